@@ -1,0 +1,304 @@
+"""Theorem 1 (adaptive nonlinear H-infinity, paper eq. 10) and the rigid baselines.
+
+Every law is a numba kernel ``kernel(x, ref, thhat, gains, const, u_out, thdot_out)``
+(docs/architecture.md) wrapped by :class:`Law`, which owns the gains, checks their
+conditions (§1.3) and packs them. ``make_law(params)`` builds one from the controller's
+ROS parameters (:mod:`robot_hinf_control.params`), so the controller node, the offline
+simulator and the bag analysis all build the very same object.
+
+Rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
+"""
+import math
+
+import numpy as np
+
+from . import params as P
+from .arm import JOINTS, RIGID_LABELS, ArmParameters
+from .dynamics import gravity, inertia, regressor_into
+from .jit import kernel
+from .trajectory import make_trajectory
+
+
+class GainError(ValueError):
+    """A gain breaks a condition of the law; the message names the condition."""
+
+
+# -------------------------------------------------------------------------------------- kernels
+
+@kernel
+def _sliding(x, ref, alpha2, e1, e2, r, s, sd):
+    """e1, e2, r = e2 + alpha2 e1, s = qd' - alpha2 e1, sdot = qd'' - alpha2 e2 (§1.1)."""
+    for j in range(2):
+        e1[j] = x[j] - ref[0, j]
+        e2[j] = x[2 + j] - ref[1, j]
+        r[j] = e2[j] + alpha2 * e1[j]
+        s[j] = ref[1, j] - alpha2 * e1[j]
+        sd[j] = ref[2, j] - alpha2 * e2[j]
+
+
+@kernel
+def rigid_kernel(x, ref, thhat, gains, const, mode, u_out, thdot_out):
+    """Theorem 1 family on the link state x[0:4].
+
+    mode 0: adaptive H-inf (10):  u = Y thhat - mu2 - alpha3 r,  thhat_dot = -Gamma Y^T r
+    mode 1: Slotine-Li (§1.5):    u = Y thhat - alpha3 r,        same update
+    mode 2: computed torque:      u = Y a0 - alpha3 r            (a0 = const, known parameters)
+    mode 3: computed torque + H-inf (paper eq. 15, §1.4): u = Y a0 - mu2 - alpha3 r
+    with mu2 = r/(4 gamma^2) + (beta1 - alpha2) e1 + e2.
+    """
+    gamma = gains[0]
+    beta1 = gains[1]
+    alpha2 = gains[2]
+    alpha3 = gains[3]
+    e1 = np.empty(2)
+    e2 = np.empty(2)
+    r = np.empty(2)
+    s = np.empty(2)
+    sd = np.empty(2)
+    _sliding(x, ref, alpha2, e1, e2, r, s, sd)
+    y = np.empty((2, 5))
+    regressor_into(x[0:2], x[2:4], s, sd, y)
+    th = thhat if mode < 2 else const
+    k_w = 1.0 / (4.0 * gamma * gamma)
+    for i in range(2):
+        acc = 0.0
+        for j in range(5):
+            acc += y[i, j] * th[j]
+        acc -= alpha3 * r[i]
+        if mode == 0 or mode == 3:
+            acc -= k_w * r[i] + (beta1 - alpha2) * e1[i] + e2[i]
+        u_out[i] = acc
+    if mode < 2:
+        for j in range(5):
+            thdot_out[j] = -gains[4 + j] * (y[0, j] * r[0] + y[1, j] * r[1])
+
+
+@kernel
+def pd_kernel(x, ref, gains, u_out):
+    """PD on the link errors (§1.5): u = -Kp e1 - Kd e2; gains = (kp1, kp2, kd1, kd2)."""
+    for j in range(2):
+        u_out[j] = -gains[j] * (x[j] - ref[0, j]) - gains[2 + j] * (x[2 + j] - ref[1, j])
+
+
+@kernel
+def motor_pd_kernel(x, ref, gains, const, u_out):
+    """Motor-side PD with gravity compensation for the elastic arm (Tomei-style baseline).
+
+    qmd = qd + K0^{-1} g0(qd) is the motor position that holds the link at qd statically;
+    u = g0(qd) + Kp (qmd - qm) + Kd (qd' - qm'). gains = (kp1, kp2, kd1, kd2),
+    const = nominal (a1..a5, k1, k2).
+    """
+    g = gravity(ref[0], const[0:5])
+    for j in range(2):
+        qmd = ref[0, j] + g[j] / const[5 + j]
+        u_out[j] = g[j] + gains[j] * (qmd - x[4 + j]) + gains[2 + j] * (ref[1, j] - x[6 + j])
+
+
+@kernel
+def rigid_storage(x, ref, thhat, gains, a_true, with_estimates):
+    """V of §1.4: 1/2 beta1 |e1|^2 + 1/2 r^T B(q) r + 1/2 thtilde^T Gamma^{-1} thtilde."""
+    beta1 = gains[1]
+    alpha2 = gains[2]
+    e1 = np.empty(2)
+    e2 = np.empty(2)
+    r = np.empty(2)
+    s = np.empty(2)
+    sd = np.empty(2)
+    _sliding(x, ref, alpha2, e1, e2, r, s, sd)
+    b = inertia(x[0:2], a_true)
+    v = 0.5 * beta1 * (e1[0] ** 2 + e1[1] ** 2)
+    v += 0.5 * (r[0] * (b[0, 0] * r[0] + b[0, 1] * r[1]) + r[1] * (b[1, 0] * r[0] + b[1, 1] * r[1]))
+    if with_estimates:
+        for j in range(5):
+            d = thhat[j] - a_true[j]
+            v += 0.5 * d * d / gains[4 + j]
+    return v
+
+
+# ----------------------------------------------------------------------------------- wrappers
+
+LAWS = ('adaptive_hinf', 'slotine_li', 'computed_torque', 'computed_torque_hinf', 'pd',
+        'motor_pd', 'elastic_adaptive_hinf')
+_RIGID_MODE = {'adaptive_hinf': 0, 'slotine_li': 1, 'computed_torque': 2, 'computed_torque_hinf': 3}
+LAW_ID = {name: i for i, name in enumerate(LAWS)}
+
+
+def alpha2_interval(beta1):
+    """The open interval of alpha2 for which mu1 = alpha2 beta1 - alpha2^2 - 1 > 0 (§1.3)."""
+    if beta1 <= 2.0:
+        return None
+    d = math.sqrt(beta1 * beta1 - 4.0)
+    return (beta1 - d) / 2.0, (beta1 + d) / 2.0
+
+
+def check_theorem1_gains(gamma, beta1, alpha2, alpha3, adaptation_gain=None, need_gamma=True):
+    """Raise GainError naming the first violated condition of §1.3 (mu1 > 0 etc.)."""
+    if need_gamma and not gamma > 0.0:
+        raise GainError(f'condition gamma > 0 violated: gamma = {gamma}')
+    if not beta1 > 2.0:
+        raise GainError(f'condition beta1 > 2 violated: beta1 = {beta1}')
+    mu1 = alpha2 * beta1 - alpha2 ** 2 - 1.0
+    if not mu1 > 0.0:
+        lo, hi = alpha2_interval(beta1)
+        raise GainError(f'condition mu1 = alpha2 beta1 - alpha2^2 - 1 > 0 violated: mu1 = {mu1:.6g} '
+                        f'(alpha2 = {alpha2} must lie in ({lo:.6g}, {hi:.6g}) for beta1 = {beta1})')
+    if not alpha3 > 0.0:
+        raise GainError(f'condition alpha3 > 0 violated: alpha3 = {alpha3}')
+    if adaptation_gain is not None:
+        g = np.asarray(adaptation_gain, dtype=float)
+        if g.size not in (1, 5):
+            raise GainError(f'adaptation_gain needs 1 or 5 values (Gamma = diag), got {g.size}')
+        if not np.all(g > 0.0):
+            raise GainError(f'condition Gamma > 0 violated: adaptation_gain = {g.tolist()}')
+    return mu1
+
+
+def linear_pd_gains(gamma, beta1, alpha2, alpha3):
+    """The linear part of the H-inf law as PD gains (§1.5): Kd = 1/(4g^2) + alpha3 + 1,
+    Kp = alpha2 (1/(4g^2) + alpha3) + beta1 - alpha2."""
+    k_w = 1.0 / (4.0 * gamma ** 2)
+    return alpha2 * (k_w + alpha3) + beta1 - alpha2, k_w + alpha3 + 1.0
+
+
+def _per_joint(v, name):
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.size == 1:
+        a = np.repeat(a, 2)
+    if a.size != 2:
+        raise GainError(f'{name} needs 1 or 2 values (one per joint), got {a.size}')
+    return a
+
+
+class Law:
+    """A configured control law: gains checked and packed, initial estimates built.
+
+    ``params`` is the controller's flat parameter dict (names of params.CONTROLLER);
+    missing entries take the table's defaults.
+    """
+
+    def __init__(self, params):
+        self.params = P.resolve('controller', params)
+        p = self.params
+        self.name = p['law']
+        self.model = p['model']
+        self.law_id = LAW_ID[self.name]
+        self.nominal = ArmParameters.from_mapping(p)
+        self.trajectory = make_trajectory(P.sub(p, 'trajectory'))
+        self.gamma = float(p['gamma'])
+        self.effort_limit = float(p['effort_limit'])
+        self.joint_names = JOINTS
+        if self.name == 'elastic_adaptive_hinf' and self.model != 'elastic_2link':
+            raise GainError('law elastic_adaptive_hinf needs model elastic_2link')
+        if self.name == 'motor_pd' and self.model != 'elastic_2link':
+            raise GainError('law motor_pd needs model elastic_2link')
+        self._configure()
+
+    # ---- configuration per family
+    def _configure(self):
+        p = self.params
+        n = self.name
+        if n in _RIGID_MODE:
+            self.mode = _RIGID_MODE[n]
+            adaptive = self.mode < 2
+            check_theorem1_gains(p['gamma'], p['beta1'], p['alpha2'], p['alpha3'],
+                                 p['adaptation_gain'] if adaptive else None,
+                                 need_gamma=True)
+            gam = np.asarray(p['adaptation_gain'], dtype=float)
+            gam = np.repeat(gam, 5) if gam.size == 1 else gam
+            self.gains = np.concatenate([[p['gamma'], p['beta1'], p['alpha2'], p['alpha3']], gam])
+            self.const = self.nominal.a.copy()
+            if adaptive:
+                self.labels = RIGID_LABELS
+                self.thhat0 = self._initial(self.nominal.a)
+            else:
+                self.labels, self.thhat0 = (), np.zeros(0)
+        elif n in ('pd', 'motor_pd'):
+            kp0, kd0 = linear_pd_gains(p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'],
+                                       p['alpha2'], p['alpha3'])
+            kp = _per_joint(p['kp'] or [kp0], 'kp')
+            kd = _per_joint(p['kd'] or [kd0], 'kd')
+            if not np.all(kp > 0):
+                raise GainError(f'condition kp > 0 violated: kp = {kp.tolist()}')
+            if not np.all(kd > 0):
+                raise GainError(f'condition kd > 0 violated: kd = {kd.tolist()}')
+            self.gains = np.concatenate([kp, kd])
+            self.const = np.concatenate([self.nominal.a, self.nominal.k])
+            self.labels, self.thhat0 = (), np.zeros(0)
+        else:
+            from . import elastic_law as E
+            self.gains, self.const = E.pack_gains(p)
+            self.labels = E.ELASTIC_ESTIMATE_LABELS
+            p0 = self.nominal.elastic_vector()
+            if p['initial_estimates']:
+                th0 = self._explicit_initial(len(self.labels))
+            else:
+                th0 = E.initial_estimates(p0, p['initial_estimate_scale'])
+            self.thhat0, self.notes = E.check_initial_estimates(th0, self.gains, self.const)
+
+    def _initial(self, vector):
+        if self.params['initial_estimates']:
+            return self._explicit_initial(vector.size)
+        return float(self.params['initial_estimate_scale']) * vector
+
+    def _explicit_initial(self, n):
+        th = np.asarray(self.params['initial_estimates'], dtype=float)
+        if th.size != n:
+            raise GainError(f'initial_estimates needs {n} values for law {self.name}, got {th.size}')
+        return th.copy()
+
+    # ---- evaluation
+    @property
+    def n_estimates(self):
+        return len(self.labels)
+
+    @property
+    def has_storage(self):
+        return self.name in ('adaptive_hinf', 'slotine_li', 'computed_torque_hinf',
+                             'computed_torque', 'elastic_adaptive_hinf')
+
+    def reference(self, t):
+        return self.trajectory.eval_many(np.array([t]))[0]
+
+    def evaluate(self, x, ref, thhat):
+        """One law evaluation: returns (u, thhat_dot); nothing is stored."""
+        u = np.empty(2)
+        thdot = np.zeros(self.n_estimates)
+        evaluate_law(self.law_id, np.asarray(x, dtype=float), ref, np.asarray(thhat, dtype=float),
+                     self.gains, self.const, u, thdot)
+        return u, thdot
+
+    def post_step(self, thhat):
+        """After an Euler/RK4 step of the estimates (elastic: map thhat4, thhat6 onto D)."""
+        law_post_step(self.law_id, thhat, self.gains, self.const)
+
+    def with_changes(self, changes):
+        """A new Law with some parameters changed, or GainError naming the broken condition."""
+        merged = dict(self.params)
+        merged.update(changes)
+        return Law(merged)
+
+
+def make_law(params):
+    return Law(params)
+
+
+@kernel
+def evaluate_law(law_id, x, ref, thhat, gains, const, u_out, thdot_out):
+    """Dispatch on the law id (numba: no first-class functions, so the cache stays valid)."""
+    if law_id <= 3:
+        rigid_kernel(x, ref, thhat, gains, const, law_id, u_out, thdot_out)
+    elif law_id == 4:
+        pd_kernel(x, ref, gains, u_out)
+    elif law_id == 5:
+        motor_pd_kernel(x, ref, gains, const, u_out)
+    else:
+        # Theorem 2 is wired in when robot_hinf_control.elastic_law lands.
+        for j in range(2):
+            u_out[j] = np.nan
+
+
+@kernel
+def law_post_step(law_id, thhat, gains, const):
+    """After each complete step of the estimates (Theorem 2: map thhat4, thhat6 onto D, §2.6)."""
+    if law_id == 6:
+        pass  # wired in with robot_hinf_control.elastic_law

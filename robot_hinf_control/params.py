@@ -1,0 +1,209 @@
+"""The declarative parameter table of every node (one source for declaration, validation,
+defaults of offline runs and the README's parameter table), after ros2_controllers'
+generate_parameter_library.
+
+A ``Param`` has a ROS type, a default, an optional range and a read-only flag. Gains
+are *live* (changeable with ``ros2 param set``); whatever defines the model or the
+experiment's structure is read-only. Law-specific conditions (mu1 > 0, ...) are checked
+by :mod:`robot_hinf_control.laws`, which knows which gains each law uses.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arm import ArmParameters
+
+_ARM = ArmParameters()
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    type: str              # 'double', 'integer', 'bool', 'string', 'double_array', 'string_array'
+    default: object
+    description: str
+    lo: float = None       # inclusive bounds of the ROS descriptor (None = unbounded)
+    hi: float = None
+    read_only: bool = False
+    choices: tuple = ()
+
+
+def _physical(prefix_desc):
+    return [
+        Param('model', 'string', 'rigid_2link', f'{prefix_desc} model', read_only=True,
+              choices=('rigid_2link', 'elastic_2link')),
+        Param('mass', 'double_array', _ARM.mass, 'link masses m_i [kg]', read_only=True),
+        Param('length', 'double_array', _ARM.length, 'link lengths l_i [m]', read_only=True),
+        Param('com', 'double_array', _ARM.com,
+              'distance of link i centre of mass from its joint lc_i [m]', read_only=True),
+        Param('inertia', 'double_array', _ARM.inertia,
+              'link inertia about its centre of mass I_i [kg m^2]', read_only=True),
+        Param('gravity', 'double', _ARM.gravity, 'gravity g0 [m/s^2]; 0 = horizontal arm',
+              lo=0.0, hi=100.0, read_only=True),
+        Param('stiffness', 'double_array', _ARM.stiffness,
+              'elastic joint stiffness k_i [N m/rad] (elastic model)', read_only=True),
+        Param('motor_inertia', 'double_array', _ARM.motor_inertia,
+              'motor inertia reflected to the link side J_i [kg m^2] (elastic model)', read_only=True),
+    ]
+
+
+SIM = [
+    *_physical('plant'),
+    Param('rate_hz', 'double', 1000.0, 'state publishing and command period 1/rate [Hz]',
+          lo=1.0, hi=20000.0, read_only=True),
+    Param('substeps', 'integer', 1, 'RK4 steps per period', lo=1, hi=1000, read_only=True),
+    Param('initial_positions', 'double_array', [0.0, 0.0],
+          'initial link positions [rad] (elastic: motors start at qm = ql + K^-1 g(ql))', read_only=True),
+    Param('initial_velocities', 'double_array', [0.0, 0.0], 'initial link velocities [rad/s]',
+          read_only=True),
+    Param('disturbance.profile', 'string', 'paper',
+          'disturbance profile (paper = control-law.md §6.1)', read_only=True,
+          choices=('none', 'paper', 'pulses', 'steps', 'sine_bursts', 'noise')),
+    Param('disturbance.scale', 'double', 1.0, 'multiplier on the whole profile', read_only=True),
+    Param('disturbance.amplitude', 'double_array', [5.0],
+          'per-channel amplitude [N m] (parametric profiles)', read_only=True),
+    Param('disturbance.t_start', 'double', 1.0, 'window start [s]', lo=0.0, read_only=True),
+    Param('disturbance.t_end', 'double', 9.0, 'window end [s]', lo=0.0, read_only=True),
+    Param('disturbance.frequency', 'double_array', [4.0], 'sine_bursts frequency [rad/s]',
+          read_only=True),
+    Param('disturbance.period', 'double', 2.0, 'pulses period [s]', lo=0.0, read_only=True),
+    Param('disturbance.duty', 'double', 0.5, 'pulses duty cycle', lo=0.0, hi=1.0, read_only=True),
+    Param('disturbance.seed', 'integer', 0, 'noise seed', read_only=True),
+    Param('disturbance.bandwidth', 'double', 20.0, 'noise bandwidth [rad/s]', lo=0.0, read_only=True),
+    Param('mode', 'string', 'realtime', 'realtime (wall-clock period) or lockstep (wait for '
+          'the command of each state; deterministic)', read_only=True,
+          choices=('realtime', 'lockstep')),
+    Param('duration', 'double', 0.0, 'stop after this simulated time [s]; 0 = run until stopped',
+          lo=0.0, read_only=True),
+    Param('publish_clock', 'bool', False, 'publish /clock with the simulation time', read_only=True),
+    Param('effort_limit', 'double', 0.0, 'saturate applied efforts at +-limit [N m]; 0 = none', lo=0.0),
+    Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
+          read_only=True),
+]
+
+CONTROLLER = [
+    Param('law', 'string', 'adaptive_hinf', 'control law', read_only=True,
+          choices=('adaptive_hinf', 'elastic_adaptive_hinf', 'slotine_li', 'computed_torque',
+                   'computed_torque_hinf', 'pd', 'motor_pd')),
+    *_physical('controller nominal'),
+    Param('initial_estimate_scale', 'double', 0.5,
+          'initial estimates = scale x nominal parameter vectors (paper: 0.5)', lo=0.0, read_only=True),
+    Param('initial_estimates', 'double_array', [],
+          'explicit initial estimates (overrides the scale; empty = unused)', read_only=True),
+    Param('gamma', 'double', 0.1, 'L2-gain bound gamma (> 0)', lo=0.0),
+    Param('beta1', 'double', 3.0, 'storage weight beta1 (> 2)', lo=0.0),
+    Param('alpha2', 'double', 1.5, 'sliding gain alpha2 (mu1 = alpha2 beta1 - alpha2^2 - 1 > 0)', lo=0.0),
+    Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)', lo=0.0),
+    Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)', lo=0.0),
+    Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)', lo=0.0),
+    Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)', lo=0.0),
+    Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)', lo=0.0),
+    Param('delta', 'double_array', [400.0, 400.0],
+          'Theorem 2 a priori lower bounds delta_i < k_i [N m/rad]', read_only=True),
+    Param('alpha_sq', 'double', 2.0, 'Theorem 2 a priori lower bound alpha^2 of det B1',
+          lo=0.0, read_only=True),
+    Param('adaptation_gain', 'double_array', [200.0],
+          'Theorem 1: Gamma (one scalar, or one value per estimate); Theorem 2: G1..G6'),
+    Param('kp', 'double_array', [], 'PD position gains [N m/rad] (empty = H-inf linear gains, §1.5)'),
+    Param('kd', 'double_array', [], 'PD velocity gains [N m s/rad] (empty = H-inf linear gains, §1.5)'),
+    Param('trajectory.type', 'string', 'sine', 'reference trajectory', read_only=True,
+          choices=('sine', 'quintic', 'sum_of_sines')),
+    Param('trajectory.amplitude', 'double_array', [0.1, 0.1], 'sine amplitude [rad]', read_only=True),
+    Param('trajectory.frequency', 'double_array', [2.0, 2.0], 'sine angular frequency [rad/s]',
+          read_only=True),
+    Param('trajectory.phase', 'double_array', [0.0, 0.0], 'sine phase [rad]', read_only=True),
+    Param('trajectory.offset', 'double_array', [0.0, 0.0], 'offset [rad]', read_only=True),
+    Param('trajectory.start', 'double_array', [0.0, 0.0], 'quintic start [rad]', read_only=True),
+    Param('trajectory.goal', 'double_array', [0.5, 0.5], 'quintic goal [rad]', read_only=True),
+    Param('trajectory.t0', 'double', 0.0, 'quintic start time [s]', read_only=True),
+    Param('trajectory.duration', 'double', 2.0, 'quintic duration [s]', lo=0.0, read_only=True),
+    Param('trajectory.amplitudes', 'double_array', [0.05, 0.03], 'sum_of_sines amplitudes [rad]',
+          read_only=True),
+    Param('trajectory.frequencies', 'double_array', [1.0, 3.0], 'sum_of_sines frequencies [rad/s]',
+          read_only=True),
+    Param('effort_limit', 'double', 0.0, 'saturate commands at +-limit [N m]; 0 = none', lo=0.0),
+    Param('state_timeout', 'double', 0.5,
+          'wall-clock seconds without a valid state before zero effort and ERROR', lo=0.0),
+    Param('estimate_publish_decimation', 'integer', 1, 'publish estimates every N-th step', lo=1),
+    Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
+          read_only=True),
+]
+
+RECORDER = [
+    Param('output', 'string', '', 'bag folder (default bags/<UTC timestamp>)', read_only=True),
+    Param('topics', 'string_array', [], 'topics to record (default: every topic of the contract)',
+          read_only=True),
+    Param('max_duration', 'double', 0.0, 'stop after this many seconds; 0 = until stopped',
+          lo=0.0, read_only=True),
+    Param('qos_depth', 'integer', 1000, 'keep-last depth of every subscription', lo=1,
+          read_only=True),
+]
+
+TABLES = {'sim': SIM, 'controller': CONTROLLER, 'recorder': RECORDER}
+
+
+def defaults(node):
+    return {p.name: (list(p.default) if isinstance(p.default, list) else p.default)
+            for p in TABLES[node]}
+
+
+def coerce(node, name, value):
+    """Convert ``value`` to the table's type for ``node.name``; raises ValueError naming it."""
+    spec = {p.name: p for p in TABLES[node]}.get(name)
+    if spec is None:
+        raise ValueError(f"unknown parameter '{node}.{name}'")
+    try:
+        if spec.type == 'double':
+            v = float(value)
+            if not np.isfinite(v):
+                raise ValueError('not finite')
+        elif spec.type == 'integer':
+            v = int(value)
+        elif spec.type == 'bool':
+            v = value if isinstance(value, bool) else str(value).lower() in ('1', 'true', 'yes')
+        elif spec.type == 'string':
+            v = str(value)
+        elif spec.type == 'double_array':
+            seq = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
+            v = [float(x) for x in seq]
+            if not all(np.isfinite(v)):
+                raise ValueError('not finite')
+        else:
+            seq = value if isinstance(value, (list, tuple)) else [value]
+            v = [str(x) for x in seq]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"parameter '{node}.{name}' expects {spec.type}, got {value!r} ({exc})")
+    if spec.choices and v not in spec.choices:
+        raise ValueError(f"parameter '{node}.{name}' must be one of {', '.join(spec.choices)}, got {v!r}")
+    vals = v if isinstance(v, list) else [v]
+    if spec.type in ('double', 'integer', 'double_array'):
+        for x in vals:
+            if spec.lo is not None and x < spec.lo or spec.hi is not None and x > spec.hi:
+                raise ValueError(f"parameter '{node}.{name}' = {x} outside [{spec.lo}, {spec.hi}]")
+    return v
+
+
+def resolve(node, overrides):
+    """Defaults of ``node`` updated with ``overrides`` (each coerced and range-checked)."""
+    out = defaults(node)
+    for k, v in (overrides or {}).items():
+        out[k] = coerce(node, k, v)
+    return out
+
+
+def sub(params, prefix):
+    """The ``prefix.*`` entries of a flat parameter dict, without the prefix."""
+    n = len(prefix) + 1
+    return {k[n:]: v for k, v in params.items() if k.startswith(prefix + '.')}
+
+
+def markdown_table(node):
+    rows = ['| parameter | type | default | range | live | description |', '|---|---|---|---|---|---|']
+    for p in TABLES[node]:
+        rng = '' if p.lo is None and p.hi is None else f'[{p.lo if p.lo is not None else "-inf"}, ' \
+            f'{p.hi if p.hi is not None else "inf"}]'
+        if p.choices:
+            rng = ' \\| '.join(p.choices)
+        rows.append(f'| `{p.name}` | {p.type} | `{p.default}` | {rng} | '
+                    f'{"no" if p.read_only else "yes"} | {p.description} |')
+    return '\n'.join(rows)

@@ -1,0 +1,130 @@
+"""The simulated plants (rigid and elastic two-link arm) and their fixed-step integrator.
+
+The sim node and the offline simulator both advance the plant with :func:`plant_step`:
+classical RK4 with ``substeps`` steps per control period, command u and disturbance w held
+(zero-order hold, control-law.md §6.1 sampled-data variant).
+"""
+import numpy as np
+
+from . import params as P
+from .arm import JOINTS, MOTOR_JOINTS, RIGID_LABELS, ArmParameters
+from .disturbance import make_disturbance
+from .dynamics import elastic_rhs, rigid_rhs, static_motor_positions
+from .jit import kernel
+
+MODELS = ('rigid_2link', 'elastic_2link')
+MODEL_ID = {m: i for i, m in enumerate(MODELS)}
+ELASTIC_PHYSICAL_LABELS = RIGID_LABELS + ('k1', 'k2', 'J1', 'J2')
+
+
+@kernel
+def plant_rhs(model_id, x, u, w, p, dx):
+    if model_id == 0:
+        rigid_rhs(x, u, w, p, dx)
+    else:
+        elastic_rhs(x, u, w, p, dx)
+
+
+@kernel
+def rk4_step(model_id, x, u, w, p, h):
+    """One classical RK4 step of length h with u and w held; updates x in place."""
+    n = x.size
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    tmp = np.empty(n)
+    plant_rhs(model_id, x, u, w, p, k1)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * h * k1[i]
+    plant_rhs(model_id, tmp, u, w, p, k2)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * h * k2[i]
+    plant_rhs(model_id, tmp, u, w, p, k3)
+    for i in range(n):
+        tmp[i] = x[i] + h * k3[i]
+    plant_rhs(model_id, tmp, u, w, p, k4)
+    for i in range(n):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@kernel
+def plant_step(model_id, x, u, w, p, dt, substeps):
+    """Advance x in place over one period dt = substeps RK4 steps (u, w held)."""
+    h = dt / substeps
+    for _ in range(substeps):
+        rk4_step(model_id, x, u, w, p, h)
+
+
+@kernel
+def saturate(u, limit):
+    if limit > 0.0:
+        for i in range(u.size):
+            if u[i] > limit:
+                u[i] = limit
+            elif u[i] < -limit:
+                u[i] = -limit
+
+
+class Plant:
+    """A configured plant from the sim's parameters (names of params.SIM)."""
+
+    def __init__(self, params):
+        self.params = P.resolve('sim', params)
+        p = self.params
+        self.model = p['model']
+        self.model_id = MODEL_ID[self.model]
+        self.arm = ArmParameters.from_mapping(p)
+        self.elastic = self.model == 'elastic_2link'
+        self.p = self.arm.elastic_vector() if self.elastic else self.arm.rigid_vector()
+        self.nx = 8 if self.elastic else 4
+        self.nw = 4 if self.elastic else 2
+        self.rate_hz = float(p['rate_hz'])
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        self.substeps = int(p['substeps'])
+        self.effort_limit = float(p['effort_limit'])
+        self.disturbance = make_disturbance(P.sub(p, 'disturbance'), self.nw)
+        self.link_joints = JOINTS
+        self.joint_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
+        self.disturbance_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
+
+    @property
+    def dt(self):
+        return self.period_ns * 1e-9
+
+    def initial_state(self):
+        q0 = np.asarray(self.params['initial_positions'], dtype=float)
+        v0 = np.asarray(self.params['initial_velocities'], dtype=float)
+        if q0.size != 2 or v0.size != 2:
+            raise ValueError('initial_positions and initial_velocities need 2 values each')
+        if not self.elastic:
+            return np.concatenate([q0, v0])
+        return np.concatenate([q0, v0, static_motor_positions(q0, self.p), v0])
+
+    def true_parameters(self):
+        """(labels, values): every parameter label the core defines for this model."""
+        if not self.elastic:
+            return RIGID_LABELS, self.p.copy()
+        from . import elastic_law as E
+        labels = ELASTIC_PHYSICAL_LABELS + tuple(E.ELASTIC_ESTIMATE_LABELS)
+        return labels, np.concatenate([self.p, E.true_estimate_vector(self.p)])
+
+    def true_for(self, labels):
+        """The true values matching a law's estimate labels (NaN where the plant has none)."""
+        names, values = self.true_parameters()
+        lookup = dict(zip(names, values))
+        return np.array([lookup.get(lab, np.nan) for lab in labels])
+
+    def step(self, x, u, w):
+        """One control period in place: saturate u by effort_limit, RK4 substeps."""
+        u = np.array(u, dtype=float)
+        saturate(u, self.effort_limit)
+        plant_step(self.model_id, x, u, np.asarray(w, dtype=float), self.p, self.dt, self.substeps)
+        return u
+
+    def joint_efforts(self, x, u_applied):
+        """Effort field of joint_states: actuator torque; elastic link joints: spring torque."""
+        if not self.elastic:
+            return np.asarray(u_applied, dtype=float)
+        spring = self.p[5:7] * (x[4:6] - x[0:2])
+        return np.concatenate([spring, u_applied])

@@ -1,0 +1,193 @@
+"""Offline closed-loop simulation, both variants of control-law.md §6.1.
+
+``sampled`` (default, what the nodes do): the law once per period at t_k, u_k and w(t_k)
+held over the period, estimates by explicit Euler, plant by RK4 with substeps.
+``continuous`` (verification): the law inside every RK4 stage, estimates and the
+bookkeeping integrals Iz = int|z|^2, Iw = int|w|^2 in the RK4 state, w varying inside
+the step; with it the dissipation identity of §5 holds to integration error.
+
+A run records N + 1 samples k = 0..N (t_N = duration); the command of the last sample is
+computed and reported but not applied. The loop itself is one numba kernel per chunk.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .jit import kernel
+from .laws import evaluate_law, law_post_step
+from .plant import plant_rhs, plant_step, saturate
+
+CHUNK = 20000  # samples per numba call: bounds the memory of precomputed references
+
+
+@kernel
+def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, substeps,
+                   limit, X, U, TH, last_applied):
+    n = refs.shape[0]
+    u = np.empty(2)
+    thdot = np.zeros(th.size)
+    for k in range(n):
+        X[k, :] = x
+        TH[k, :] = th
+        evaluate_law(law_id, x, refs[k], th, gains, const, u, thdot)
+        saturate(u, limit)
+        U[k, :] = u
+        if k == n - 1 and last_applied == 0:
+            break
+        plant_step(model_id, x, u, ws[k], p, dt, substeps)
+        for i in range(th.size):
+            th[i] += dt * thdot[i]
+        law_post_step(law_id, th, gains, const)
+
+
+@kernel
+def _closed_loop_rhs(model_id, law_id, nx, z, ref, w, p, gains, const, limit, dz, u):
+    """d/dt of (x, thhat, Iz, Iw) with the law evaluated at this stage."""
+    nth = z.size - nx - 2
+    x = z[0:nx]
+    th = z[nx:nx + nth]
+    thdot = np.zeros(nth)
+    evaluate_law(law_id, x, ref, th, gains, const, u, thdot)
+    saturate(u, limit)
+    dx = np.empty(nx)
+    plant_rhs(model_id, x, u, w, p, dx)
+    for i in range(nx):
+        dz[i] = dx[i]
+    for i in range(nth):
+        dz[nx + i] = thdot[i]
+    e = 0.0
+    for j in range(2):
+        e += (x[j] - ref[0, j]) ** 2 + (x[2 + j] - ref[1, j]) ** 2
+    dz[nx + nth] = e
+    ww = 0.0
+    for i in range(w.size):
+        ww += w[i] * w[i]
+    dz[nx + nth + 1] = ww
+
+
+@kernel
+def _continuous_chunk(model_id, law_id, nx, z, p, gains, const, refs, ws, dt, substeps,
+                      limit, X, U, TH, IZ, IW, last_applied):
+    """refs/ws on the half-substep grid: index 2*substeps*k + m is t_k + m h/2."""
+    n = X.shape[0]
+    nz = z.size
+    nth = nz - nx - 2
+    h = dt / substeps
+    k1 = np.empty(nz)
+    k2 = np.empty(nz)
+    k3 = np.empty(nz)
+    k4 = np.empty(nz)
+    tmp = np.empty(nz)
+    u = np.empty(2)
+    th = np.empty(nth)
+    for k in range(n):
+        X[k, :] = z[0:nx]
+        TH[k, :] = z[nx:nx + nth]
+        IZ[k] = z[nz - 2]
+        IW[k] = z[nz - 1]
+        base = 2 * substeps * k
+        _closed_loop_rhs(model_id, law_id, nx, z, refs[base], ws[base], p, gains, const, limit, k1, u)
+        U[k, :] = u
+        if k == n - 1 and last_applied == 0:
+            break
+        for m in range(substeps):
+            i0 = base + 2 * m
+            _closed_loop_rhs(model_id, law_id, nx, z, refs[i0], ws[i0], p, gains, const, limit, k1, u)
+            for i in range(nz):
+                tmp[i] = z[i] + 0.5 * h * k1[i]
+            _closed_loop_rhs(model_id, law_id, nx, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
+                             limit, k2, u)
+            for i in range(nz):
+                tmp[i] = z[i] + 0.5 * h * k2[i]
+            _closed_loop_rhs(model_id, law_id, nx, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
+                             limit, k3, u)
+            for i in range(nz):
+                tmp[i] = z[i] + h * k3[i]
+            _closed_loop_rhs(model_id, law_id, nx, tmp, refs[i0 + 2], ws[i0 + 2], p, gains, const,
+                             limit, k4, u)
+            for i in range(nz):
+                z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        for i in range(nth):
+            th[i] = z[nx + i]
+        law_post_step(law_id, th, gains, const)
+        for i in range(nth):
+            z[nx + i] = th[i]
+
+
+@dataclass
+class SimResult:
+    """Sampled series of one run; row k is the sample at t_ns[k]."""
+
+    t_ns: np.ndarray
+    x: np.ndarray            # (N+1, nx) plant state
+    u: np.ndarray            # (N+1, 2) command computed at t_k (applied over [t_k, t_k+1))
+    thhat: np.ndarray        # (N+1, n_est) estimates that produced u_k
+    ref: np.ndarray          # (N+1, 5, 2)
+    w: np.ndarray            # (N+1, nw) disturbance at t_k
+    variant: str
+    iz: np.ndarray = None    # continuous variant: int_0^t |z|^2 (RK4 state)
+    iw: np.ndarray = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def t(self):
+        return self.t_ns * 1e-9
+
+    @property
+    def e1(self):
+        return self.x[:, 0:2] - self.ref[:, 0, :]
+
+    @property
+    def e2(self):
+        return self.x[:, 2:4] - self.ref[:, 1, :]
+
+
+def sample_times_ns(duration, period_ns):
+    n = int(round(duration * 1e9 / period_ns))
+    return np.arange(n + 1, dtype=np.int64) * period_ns
+
+
+def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None):
+    """Run the closed loop of ``plant`` (plant.Plant) and ``law`` (laws.Law) offline."""
+    if variant not in ('sampled', 'continuous'):
+        raise ValueError(f"variant must be 'sampled' or 'continuous', got {variant!r}")
+    t_ns = sample_times_ns(duration, plant.period_ns)
+    n = t_ns.size
+    dt = plant.dt
+    x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
+    th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
+    X = np.empty((n, plant.nx))
+    U = np.empty((n, 2))
+    TH = np.empty((n, th.size))
+    t = t_ns * 1e-9
+    ref_all = np.empty((n, 5, 2))
+    w_all = np.empty((n, plant.nw))
+    iz = iw = None
+    limit = max(plant.effort_limit, law.effort_limit) if min(plant.effort_limit, law.effort_limit) == 0 \
+        else min(plant.effort_limit, law.effort_limit)
+    if variant == 'continuous':
+        iz = np.empty(n)
+        iw = np.empty(n)
+        z = np.concatenate([x, th, [0.0, 0.0]])
+    for start in range(0, n, CHUNK):
+        stop = min(start + CHUNK, n)
+        last = 1 if stop < n else 0
+        ts = t[start:stop]
+        ref_all[start:stop] = law.trajectory.eval_many(ts)
+        w_all[start:stop] = plant.disturbance.eval_many(ts)
+        if variant == 'sampled':
+            _sampled_chunk(plant.model_id, law.law_id, x, th, plant.p, law.gains, law.const,
+                           ref_all[start:stop], w_all[start:stop], dt, plant.substeps, limit,
+                           X[start:stop], U[start:stop], TH[start:stop], last)
+        else:
+            s = plant.substeps
+            m = stop - start
+            # half-substep grid from t_start to t_{stop-1} + dt (one extra period when last)
+            fine = t[start] + np.arange(2 * s * m + 1) * (dt / (2 * s))
+            refs = law.trajectory.eval_many(fine)
+            ws = plant.disturbance.eval_many(fine)
+            _continuous_chunk(plant.model_id, law.law_id, plant.nx, z, plant.p, law.gains, law.const,
+                              refs, ws, dt, s, limit, X[start:stop], U[start:stop], TH[start:stop],
+                              iz[start:stop], iw[start:stop], last)
+    return SimResult(t_ns=t_ns, x=X, u=U, thhat=TH, ref=ref_all, w=w_all, variant=variant,
+                     iz=iz, iw=iw)

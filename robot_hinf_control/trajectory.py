@@ -1,0 +1,133 @@
+"""Desired link trajectories with analytic derivatives up to order 4 (control-law.md §0.3).
+
+Theorem 1 needs qd, qd', qd''; Theorem 2 needs qd up to qd''''. Every trajectory returns
+an array of shape (..., 5, 2): derivative order 0..4, joint 1..2.
+"""
+import numpy as np
+
+ORDERS = 5
+
+
+class Sine:
+    """qd_j(t) = offset_j + amplitude_j sin(frequency_j t + phase_j); the paper's 0.1 sin 2t."""
+
+    kind = 'sine'
+
+    def __init__(self, amplitude=(0.1, 0.1), frequency=(2.0, 2.0), phase=(0.0, 0.0),
+                 offset=(0.0, 0.0)):
+        self.amplitude = np.asarray(amplitude, dtype=float).reshape(2)
+        self.frequency = np.asarray(frequency, dtype=float).reshape(2)
+        self.phase = np.asarray(phase, dtype=float).reshape(2)
+        self.offset = np.asarray(offset, dtype=float).reshape(2)
+
+    def eval_many(self, t):
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.empty((t.size, ORDERS, 2))
+        for j in range(2):
+            arg = self.frequency[j] * t + self.phase[j]
+            s, c = np.sin(arg), np.cos(arg)
+            w = self.frequency[j]
+            a = self.amplitude[j]
+            # d^k/dt^k sin = w^k sin(arg + k pi/2): cycle through (s, c, -s, -c)
+            cyc = (s, c, -s, -c, s)
+            for k in range(ORDERS):
+                out[:, k, j] = a * w ** k * cyc[k]
+            out[:, 0, j] += self.offset[j]
+        return out
+
+
+class SumOfSines:
+    """qd_j(t) = offset_j + sum_i A_ij sin(w_i t + phi_ij): a richer, persistently exciting reference."""
+
+    kind = 'sum_of_sines'
+
+    def __init__(self, amplitudes, frequencies, phases=None, offset=(0.0, 0.0)):
+        a = np.asarray(amplitudes, dtype=float).reshape(-1)
+        self.frequencies = np.asarray(frequencies, dtype=float).reshape(-1)
+        n = self.frequencies.size
+        if a.size == n:
+            a = np.repeat(a[:, None], 2, axis=1)
+        self.amplitudes = a.reshape(n, 2)
+        ph = np.zeros((n, 2)) if phases is None or len(phases) == 0 else np.asarray(phases, float)
+        if ph.size == n:
+            ph = np.repeat(ph.reshape(n, 1), 2, axis=1)
+        self.phases = ph.reshape(n, 2)
+        self.offset = np.asarray(offset, dtype=float).reshape(2)
+
+    def eval_many(self, t):
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.zeros((t.size, ORDERS, 2))
+        for i, w in enumerate(self.frequencies):
+            for j in range(2):
+                arg = w * t + self.phases[i, j]
+                s, c = np.sin(arg), np.cos(arg)
+                cyc = (s, c, -s, -c, s)
+                for k in range(ORDERS):
+                    out[:, k, j] += self.amplitudes[i, j] * w ** k * cyc[k]
+        out[:, 0, :] += self.offset
+        return out
+
+
+class Quintic:
+    """Point-to-point quintic from ``start`` to ``goal`` over [t0, t0 + duration], at rest at both ends.
+
+    qd = start + (goal - start) (10 s^3 - 15 s^4 + 6 s^5), s = (t - t0)/duration clipped to [0, 1].
+    Its fourth derivative jumps at the ends (a quintic is only C^2 there; Theorem 2 still
+    only needs qd'''' to exist pointwise).
+    """
+
+    kind = 'quintic'
+
+    def __init__(self, start=(0.0, 0.0), goal=(0.5, 0.5), t0=0.0, duration=2.0):
+        self.start = np.asarray(start, dtype=float).reshape(2)
+        self.goal = np.asarray(goal, dtype=float).reshape(2)
+        self.t0 = float(t0)
+        self.duration = float(duration)
+        if not self.duration > 0.0:
+            raise ValueError(f'quintic duration must be > 0, got {self.duration}')
+
+    def eval_many(self, t):
+        t = np.asarray(t, dtype=float).reshape(-1)
+        T = self.duration
+        s = (t - self.t0) / T
+        inside = (s > 0.0) & (s < 1.0)
+        s = np.clip(s, 0.0, 1.0)
+        polys = (
+            10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5,
+            (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T,
+            (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2,
+            (60 - 360 * s + 360 * s ** 2) / T ** 3,
+            (-360 + 720 * s) / T ** 4,
+        )
+        out = np.empty((t.size, ORDERS, 2))
+        d = self.goal - self.start
+        for k in range(ORDERS):
+            p = polys[k] if k == 0 else np.where(inside, polys[k], 0.0)
+            out[:, k, :] = p[:, None] * d[None, :]
+        out[:, 0, :] += self.start
+        return out
+
+
+def evaluate(traj, t):
+    """Reference at one time t: array (5, 2)."""
+    return traj.eval_many(np.array([t]))[0]
+
+
+def make_trajectory(spec):
+    """Build a trajectory from the controller's ``trajectory.*`` parameters (a dict without prefix)."""
+    spec = dict(spec or {})
+    kind = spec.pop('type', 'sine')
+    def pair(key, default):
+        v = spec.get(key, default)
+        v = [float(x) for x in (v if isinstance(v, (list, tuple, np.ndarray)) else [v])]
+        return v * 2 if len(v) == 1 else v
+    if kind == 'sine':
+        return Sine(pair('amplitude', (0.1, 0.1)), pair('frequency', (2.0, 2.0)),
+                    pair('phase', (0.0, 0.0)), pair('offset', (0.0, 0.0)))
+    if kind == 'quintic':
+        return Quintic(pair('start', (0.0, 0.0)), pair('goal', (0.5, 0.5)),
+                       float(spec.get('t0', 0.0)), float(spec.get('duration', 2.0)))
+    if kind == 'sum_of_sines':
+        return SumOfSines(spec.get('amplitudes', (0.05, 0.03)), spec.get('frequencies', (1.0, 3.0)),
+                          spec.get('phases') or None, pair('offset', (0.0, 0.0)))
+    raise ValueError(f"unknown trajectory.type '{kind}' (sine, quintic, sum_of_sines)")
