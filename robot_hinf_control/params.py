@@ -4,8 +4,9 @@ generate_parameter_library.
 
 A ``Param`` has a ROS type, a default, an optional range and a read-only flag. Gains
 are *live* (changeable with ``ros2 param set``); whatever defines the model or the
-experiment's structure is read-only. Law-specific conditions (mu1 > 0, ...) are checked
-by :mod:`robot_hinf_control.laws`, which knows which gains each law uses.
+experiment's structure is read-only. Gains carry no descriptor range on purpose: their
+conditions (gamma > 0, beta1 > 2, mu1 > 0, ...) are checked by :mod:`robot_hinf_control.laws`,
+which knows which gains each law uses and names the broken condition in its refusal.
 """
 from dataclasses import dataclass
 
@@ -90,14 +91,14 @@ CONTROLLER = [
           'initial estimates = scale x nominal parameter vectors (paper: 0.5)', lo=0.0, read_only=True),
     Param('initial_estimates', 'double_array', [],
           'explicit initial estimates (overrides the scale; empty = unused)', read_only=True),
-    Param('gamma', 'double', 0.1, 'L2-gain bound gamma (> 0)', lo=0.0),
-    Param('beta1', 'double', 3.0, 'storage weight beta1 (> 2)', lo=0.0),
-    Param('alpha2', 'double', 1.5, 'sliding gain alpha2 (mu1 = alpha2 beta1 - alpha2^2 - 1 > 0)', lo=0.0),
-    Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)', lo=0.0),
-    Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)', lo=0.0),
-    Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)', lo=0.0),
-    Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)', lo=0.0),
-    Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)', lo=0.0),
+    Param('gamma', 'double', 0.1, 'L2-gain bound gamma (> 0)'),
+    Param('beta1', 'double', 3.0, 'storage weight beta1 (> 2)'),
+    Param('alpha2', 'double', 1.5, 'sliding gain alpha2 (mu1 = alpha2 beta1 - alpha2^2 - 1 > 0)'),
+    Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)'),
+    Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)'),
+    Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)'),
+    Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)'),
+    Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)'),
     Param('delta', 'double_array', [400.0, 400.0],
           'Theorem 2 a priori lower bounds delta_i < k_i [N m/rad]', read_only=True),
     Param('alpha_sq', 'double', 2.0, 'Theorem 2 a priori lower bound alpha^2 of det B1',

@@ -1,0 +1,134 @@
+"""Metrics of one run from its sampled series (control-law.md §6.1 definitions).
+
+The same function scores an offline result and a recorded bag, so the numbers printed by
+``run_experiment`` and ``analyze_bag`` agree. Integrals: z by the trapezoid rule; w by the
+left rectangle rule, exact for the sim's zero-order-held disturbance (interfaces.md
+``disturbance``); a continuous-variant run passes its RK4-integrated Iz, Iw instead.
+"""
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+
+def cumulative_trapezoid(y, t):
+    out = np.zeros_like(t, dtype=float)
+    if t.size > 1:
+        out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))
+    return out
+
+
+def cumulative_held(y, t):
+    """int_0^t of a signal held constant from each sample to the next."""
+    out = np.zeros_like(t, dtype=float)
+    if t.size > 1:
+        out[1:] = np.cumsum(y[:-1] * np.diff(t))
+    return out
+
+
+def _rms(a, axis=0):
+    return np.sqrt(np.mean(np.square(a), axis=axis)) if a.size else np.full(a.shape[1:], np.nan)
+
+
+@dataclass
+class Metrics:
+    duration: float
+    window: tuple
+    e1_rms: list               # per joint, whole run
+    e1_max: list
+    e1_rms_window: list        # per joint, window
+    e1_max_window: list
+    e2_rms: list
+    e2_max: list
+    e2_rms_window: list
+    e2_max_window: list
+    e1_norm_rms_window: float  # rms/max of |e1| (Euclidean) over the window (§6.1)
+    e1_norm_max_window: float
+    effort_rms: list
+    effort_peak: list
+    effort_peak_abs: float
+    l2_ratio: float            # sqrt(int|z|^2 / int|w|^2)
+    int_z2: float
+    int_w2: float
+    gamma: float = None
+    v0: float = None
+    residual_max: float = None  # max_t V(t) - V(0) + int|z|^2 - gamma^2 int|w|^2
+    residual_final: float = None
+    residual: np.ndarray = field(default=None, repr=False)
+
+    def as_dict(self):
+        d = asdict(self)
+        d.pop('residual')
+        return d
+
+
+def compute_metrics(t, e1, e2, u, w, window=None, gamma=None, v=None, iz=None, iw=None,
+                    restarts=()):
+    """Metrics of sampled series (t in s). ``v`` = storage V(t_k) (None: no residual).
+
+    ``window`` defaults to the last half of the run. ``restarts`` are sample indices where
+    the residual restarts (a gain change makes V a different function).
+    """
+    t = np.asarray(t, dtype=float)
+    e1 = np.asarray(e1, dtype=float)
+    e2 = np.asarray(e2, dtype=float)
+    u = np.asarray(u, dtype=float)
+    w = np.asarray(w, dtype=float) if w is not None else np.zeros((t.size, 2))
+    if window is None:
+        window = (t[0] + 0.5 * (t[-1] - t[0]), t[-1])
+    win = (t >= window[0] - 1e-12) & (t <= window[1] + 1e-12)
+    z2 = np.sum(e1 ** 2, axis=1) + np.sum(e2 ** 2, axis=1)
+    w2 = np.sum(w ** 2, axis=1)
+    iz = cumulative_trapezoid(z2, t) if iz is None else np.asarray(iz, dtype=float)
+    iw = cumulative_held(w2, t) if iw is None else np.asarray(iw, dtype=float)
+    norm1 = np.linalg.norm(e1, axis=1)
+    m = Metrics(
+        duration=float(t[-1] - t[0]), window=(float(window[0]), float(window[1])),
+        e1_rms=_rms(e1).tolist(), e1_max=np.max(np.abs(e1), axis=0).tolist(),
+        e1_rms_window=_rms(e1[win]).tolist(), e1_max_window=np.max(np.abs(e1[win]), axis=0).tolist(),
+        e2_rms=_rms(e2).tolist(), e2_max=np.max(np.abs(e2), axis=0).tolist(),
+        e2_rms_window=_rms(e2[win]).tolist(), e2_max_window=np.max(np.abs(e2[win]), axis=0).tolist(),
+        e1_norm_rms_window=float(np.sqrt(np.mean(norm1[win] ** 2))),
+        e1_norm_max_window=float(np.max(norm1[win])),
+        effort_rms=_rms(u).tolist(), effort_peak=np.max(np.abs(u), axis=0).tolist(),
+        effort_peak_abs=float(np.max(np.abs(u))),
+        l2_ratio=float(np.sqrt(iz[-1] / iw[-1])) if iw[-1] > 0 else float('inf'),
+        int_z2=float(iz[-1]), int_w2=float(iw[-1]), gamma=gamma,
+    )
+    if v is not None and gamma is not None:
+        m.residual = dissipation_residual(v, iz, iw, gamma, restarts)
+        m.v0 = float(v[0])
+        m.residual_max = float(np.max(m.residual))
+        m.residual_final = float(m.residual[-1])
+    return m
+
+
+def dissipation_residual(v, iz, iw, gamma, restarts=()):
+    """R(t) = V(t) - V(t0) + int_t0^t |z|^2 - gamma^2 int_t0^t |w|^2 (§5), restarted at t0 in restarts."""
+    v = np.asarray(v, dtype=float)
+    r = np.empty_like(v)
+    starts = sorted({0, *[int(i) for i in restarts if 0 < int(i) < v.size]})
+    bounds = starts + [v.size]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        r[a:b] = v[a:b] - v[a] + (iz[a:b] - iz[a]) - gamma ** 2 * (iw[a:b] - iw[a])
+    return r
+
+
+def format_summary(m, title=''):
+    """Human-readable multi-line summary of one run."""
+    def j(vals, fmt='{:.4g}'):
+        return ', '.join(fmt.format(x) for x in vals)
+    lines = [title] if title else []
+    w0, w1 = m.window
+    lines += [
+        f'  e1 rms [rad]        all: ({j(m.e1_rms)})   [{w0:g}, {w1:g}] s: ({j(m.e1_rms_window)})',
+        f'  e1 max [rad]        all: ({j(m.e1_max)})   [{w0:g}, {w1:g}] s: ({j(m.e1_max_window)})',
+        f'  |e1| rms/max window: {m.e1_norm_rms_window:.4g} / {m.e1_norm_max_window:.4g} rad',
+        f'  effort rms [N m]: ({j(m.effort_rms)})   peak: ({j(m.effort_peak)})',
+        f'  L2 ratio ||z||/||w||: {m.l2_ratio:.4g}   (int|z|^2 = {m.int_z2:.4g}, int|w|^2 = {m.int_w2:.4g})',
+    ]
+    if m.residual_max is not None:
+        lines.append(f'  dissipation residual max_t R(t): {m.residual_max:+.3e}   '
+                     f'(gamma = {m.gamma:g}, V(0) = {m.v0:.4g})')
+    else:
+        lines.append('  dissipation residual: n/a (law has no storage function)')
+    return '\n'.join(lines)
