@@ -1,0 +1,683 @@
+"""rosbag2 (ROS 2 Jazzy) MCAP bag writer, without rclpy.
+
+A bag is a folder ``<folder>`` holding ``<basename(folder)>_0.mcap`` and ``metadata.yaml``,
+laid out like ``ros2 bag record -s mcap`` writes them:
+
+* MCAP header profile ``ros2``; one Schema per type (encoding ``ros2msg``, data = the full
+  definition text rosbag2 builds, see ``schema.full_text``); one Channel per topic (message
+  encoding ``cdr``, metadata ``offered_qos_profiles`` (YAML list, Jazzy string enums) and
+  ``topic_type_hash`` (RIHS01));
+* a Metadata record ``rosbag2`` (key ``serialized_metadata``) at open and an updated one at
+  close, exactly as rosbag2's SequentialWriter calls ``update_metadata``;
+* uncompressed, indexed chunks (with CRCs) and message indexes, a summary section (schemas,
+  channels, statistics, chunk and metadata indexes, summary offsets) and the footer;
+* ``metadata.yaml``: ``rosbag2_bagfile_information`` version 9, equal to the close-time record.
+
+Crash safety: Schema and Channel records go straight to the file when a topic is added;
+messages are buffered in the current chunk, which is written and flushed to the OS when it
+reaches ``chunk_size`` bytes or is ``chunk_flush_s`` old (checked on every write and by
+``maybe_flush()``, which a recorder calls from a timer). A SIGKILLed writer therefore leaves a
+file whose complete records cover everything but the last ``chunk_flush_s`` seconds;
+``reader.read_bag`` reads it (with a warning) and ``recover_bag(folder)`` rewrites it into a
+finalized bag with a matching ``metadata.yaml``. With ``metadata_snapshot_s`` set, the writer
+also rewrites ``metadata.yaml`` after a chunk flush at most that often, so the folder always
+has a current description.
+
+Offline writing of whole runs: ``write_joint_states`` / ``write_float64_multiarrays`` /
+``write_clocks`` / ``write_batch`` encode N messages at once (numpy) and queue them; queued
+batches are merged by log time (stable: ties keep the order in which the batches were queued)
+and written at the next ``flush()``, ``write_raw()`` or ``close()``.
+"""
+from __future__ import annotations
+
+import os
+import struct
+import time
+import zlib
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from . import cdr
+from .schema import full_text, normalize_type, type_hash as lookup_type_hash
+
+__all__ = ['BagWriter', 'qos_profile', 'INFINITE_DURATION', 'dump_yaml', 'BagWriteError',
+           'bag_metadata_yaml']
+
+MAGIC = b'\x89MCAP0\r\n'
+PROFILE = 'ros2'
+LIBRARY = 'robot_hinf_control.bag (rosbag2 jazzy layout)'
+INT64_MAX = 9223372036854775807
+INFINITE_DURATION = {'sec': 9223372036, 'nsec': 854775807}  # RMW_DURATION_INFINITE
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA = 7, 8, 11, 12
+OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 13, 14, 15
+
+_REC = struct.Struct('<BQ')
+_MSG = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log_time, publish_time
+MSG_HEADER_LEN = _MSG.size      # 31
+_U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
+
+
+class BagWriteError(RuntimeError):
+    pass
+
+
+# ----------------------------------------------------------------------------- helpers
+def _s(text: str) -> bytes:
+    b = text.encode('utf-8')
+    return _U32.pack(len(b)) + b
+
+
+def _map_ss(d: Mapping[str, str]) -> bytes:
+    body = b''.join(_s(k) + _s(v) for k, v in d.items())
+    return _U32.pack(len(body)) + body
+
+
+def _record(op: int, content: bytes) -> bytes:
+    return _REC.pack(op, len(content)) + content
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+def _str_representer(dumper, data):
+    if '\n' in data:
+        return dumper.represent_scalar('tag:yaml.org,2002:str', data, style='|')
+    return dumper.represent_scalar('tag:yaml.org,2002:str', data)
+
+
+_Dumper.add_representer(str, _str_representer)
+
+
+def dump_yaml(obj) -> str:
+    """Block-style YAML (multi-line strings as literal blocks), key order kept."""
+    return yaml.dump(obj, Dumper=_Dumper, sort_keys=False, default_flow_style=False,
+                     allow_unicode=True, width=100000)
+
+
+def qos_profile(reliability: str = 'reliable', durability: str = 'volatile',
+                history: str = 'keep_last', depth: int = 1000,
+                deadline=None, lifespan=None, liveliness: str = 'automatic',
+                liveliness_lease_duration=None,
+                avoid_ros_namespace_conventions: bool = False) -> dict:
+    """One QoS profile in rosbag2 Jazzy's (metadata version 9) YAML form."""
+    return {'history': history, 'depth': int(depth), 'reliability': reliability,
+            'durability': durability,
+            'deadline': dict(deadline or INFINITE_DURATION),
+            'lifespan': dict(lifespan or INFINITE_DURATION),
+            'liveliness': liveliness,
+            'liveliness_lease_duration': dict(liveliness_lease_duration or INFINITE_DURATION),
+            'avoid_ros_namespace_conventions': bool(avoid_ros_namespace_conventions)}
+
+
+def _qos_list(qos, depth: int) -> list[dict]:
+    if isinstance(qos, str):
+        if qos == 'reliable':
+            return [qos_profile('reliable', 'volatile', depth=depth)]
+        if qos == 'transient_local':
+            return [qos_profile('reliable', 'transient_local', depth=depth)]
+        if qos == 'best_effort':
+            return [qos_profile('best_effort', 'volatile', depth=depth)]
+        raise ValueError(f"qos must be 'reliable', 'transient_local', 'best_effort', a profile "
+                         f"dict or a list of them, got {qos!r}")
+    if isinstance(qos, Mapping):
+        return [dict(qos)]
+    return [dict(q) for q in qos]
+
+
+def _norm_topic(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+def bag_metadata_yaml(md: dict) -> str:
+    return dump_yaml({'rosbag2_bagfile_information': md})
+
+
+class _Topic:
+    __slots__ = ('name', 'type', 'channel_id', 'schema_id', 'qos', 'type_hash', 'count',
+                 'seq', 'serialization_format')
+
+    def __init__(self, name, type_name, channel_id, schema_id, qos, thash):
+        self.name, self.type, self.channel_id, self.schema_id = name, type_name, channel_id, \
+            schema_id
+        self.qos, self.type_hash = qos, thash
+        self.count = 0
+        self.seq = 0
+        self.serialization_format = 'cdr'
+
+
+class _Batch:
+    __slots__ = ('topic', 'payloads', 'log', 'pub')
+
+    def __init__(self, topic, payloads, log, pub):
+        self.topic, self.payloads, self.log, self.pub = topic, payloads, log, pub
+
+
+# ----------------------------------------------------------------------------- writer
+class BagWriter:
+    """Write one rosbag2 MCAP bag folder. See the module docstring.
+
+    Parameters: ``folder`` (created; an existing folder is accepted only if it holds no bag
+    yet, unless ``exist_ok``), ``chunk_flush_s`` (max age of the buffered chunk),
+    ``chunk_size`` (bytes; rosbag2's default 768 KiB), ``custom_data`` (initial
+    ``custom_data``; ``close(custom_data)`` adds to it), ``metadata_snapshot_s`` (rewrite
+    ``metadata.yaml`` at most this often after chunk flushes; None = only at close),
+    ``file_name`` (default ``<basename>_0.mcap``), ``ros_distro``.
+    """
+
+    def __init__(self, folder: str | os.PathLike, *, chunk_flush_s: float = 0.5,
+                 chunk_size: int = 768 * 1024, custom_data: Mapping[str, str] | None = None,
+                 metadata_snapshot_s: float | None = None, file_name: str | None = None,
+                 ros_distro: str = 'jazzy', exist_ok: bool = False,
+                 tmp_suffix: str | None = None):
+        self.folder = os.fspath(folder)
+        base = os.path.basename(os.path.normpath(os.path.abspath(self.folder)))
+        self.file_name = file_name or f'{base}_0.mcap'
+        self.path = os.path.join(self.folder, self.file_name)
+        if os.path.isdir(self.folder) and not exist_ok:
+            existing = [f for f in os.listdir(self.folder)
+                        if f.endswith('.mcap') or f == 'metadata.yaml']
+            if existing:
+                raise BagWriteError(f'{self.folder}: already holds a bag ({existing}); '
+                                    'refusing to overwrite')
+        os.makedirs(self.folder, exist_ok=True)
+        self._write_path = self.path + tmp_suffix if tmp_suffix else self.path
+        self._f = open(self._write_path, 'wb', buffering=1 << 20)
+        self._pos = 0
+        self.chunk_flush_s = float(chunk_flush_s)
+        self.chunk_size = int(chunk_size)
+        self.metadata_snapshot_s = metadata_snapshot_s
+        self.ros_distro = ros_distro
+        self.custom_data: dict[str, str] = dict(custom_data or {})
+        self._topics: dict[str, _Topic] = {}
+        self._by_id: dict[int, _Topic] = {}
+        self._schemas: dict[str, tuple[int, str, bytes]] = {}  # type -> (id, encoding, data)
+        self._schema_records: list[bytes] = []
+        self._channel_records: list[bytes] = []
+        self._chunk = bytearray()
+        self._chunk_idx: dict[int, list[int]] = {}
+        self._chunk_start = None
+        self._chunk_end = None
+        self._chunk_t0 = time.monotonic()
+        self._chunk_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self._metadata_count = 0
+        self._msg_count = 0
+        self._start = None
+        self._end = None
+        self._pending: list[_Batch] = []
+        self._last_snapshot = 0.0
+        self._closed = False
+        self._write(MAGIC)
+        self._write(_record(OP_HEADER, _s(PROFILE) + _s(LIBRARY)))
+        self._write_metadata_record('rosbag2',
+                                    {'serialized_metadata': dump_yaml(self._bag_metadata(
+                                        initial=True))})
+        self._f.flush()
+
+    # ---------------------------------------------------------------- low level
+    def _write(self, b: bytes) -> None:
+        self._f.write(b)
+        self._pos += len(b)
+
+    def _write_metadata_record(self, name: str, data: Mapping[str, str]) -> None:
+        rec = _record(OP_METADATA, _s(name) + _map_ss(data))
+        offset = self._pos
+        self._write(rec)
+        self._metadata_indexes.append(_record(OP_METADATA_INDEX, _U64.pack(offset) +
+                                              _U64.pack(len(rec)) + _s(name)))
+        self._metadata_count += 1
+
+    # ---------------------------------------------------------------- topics
+    def add_topic(self, topic: str, type_name: str, qos='reliable', depth: int = 1000, *,
+                  offered_qos_profiles: Sequence[Mapping] | None = None,
+                  type_hash: str | None = None, definition: str | None = None,
+                  schema_encoding: str = 'ros2msg') -> int:
+        """Create the channel of ``topic`` (leading '/' added) of type ``type_name``.
+
+        ``qos``: 'reliable' (reliable, volatile, keep-last ``depth``), 'transient_local'
+        (reliable, transient-local, keep-last ``depth``), 'best_effort', a profile dict or a
+        list (``offered_qos_profiles`` overrides it: the publishers' offered profiles).
+        ``type_hash`` / ``definition`` default to the installed interface files.
+        Returns the channel id; adding an existing topic with the same type is a no-op."""
+        if self._closed:
+            raise BagWriteError('writer is closed')
+        name = _norm_topic(topic)
+        tname = normalize_type(type_name)
+        if name in self._topics:
+            t = self._topics[name]
+            if t.type != tname:
+                raise BagWriteError(f'topic {name} already added with type {t.type}, '
+                                    f'not {tname}')
+            return t.channel_id
+        if tname not in self._schemas:
+            text = full_text(tname) if definition is None else definition
+            sid = len(self._schemas) + 1
+            data = text.encode('utf-8')
+            self._schemas[tname] = (sid, schema_encoding, data)
+            rec = _record(OP_SCHEMA, _U16.pack(sid) + _s(tname) + _s(schema_encoding) +
+                          _U32.pack(len(data)) + data)
+            self._schema_records.append(rec)
+            self._write(rec)
+        sid = self._schemas[tname][0]
+        thash = lookup_type_hash(tname) if type_hash is None else type_hash
+        qlist = _qos_list(offered_qos_profiles if offered_qos_profiles is not None else qos,
+                          depth)
+        cid = len(self._topics) + 1
+        t = _Topic(name, tname, cid, sid, qlist, thash)
+        meta = {'offered_qos_profiles': dump_yaml(qlist) if qlist else '',
+                'topic_type_hash': thash}
+        rec = _record(OP_CHANNEL, _U16.pack(cid) + _U16.pack(sid) + _s(name) + _s('cdr') +
+                      _map_ss(meta))
+        self._channel_records.append(rec)
+        self._write(rec)
+        self._topics[name] = t
+        self._by_id[cid] = t
+        self._f.flush()
+        return cid
+
+    def has_topic(self, topic: str) -> bool:
+        return _norm_topic(topic) in self._topics
+
+    @property
+    def topics(self) -> dict[str, str]:
+        return {n: t.type for n, t in self._topics.items()}
+
+    def _topic(self, topic: str) -> _Topic:
+        try:
+            return self._topics[topic]
+        except KeyError:
+            try:
+                return self._topics[_norm_topic(topic)]
+            except KeyError:
+                raise BagWriteError(f'unknown topic {topic!r}: call add_topic first') from None
+
+    # ---------------------------------------------------------------- streaming writes
+    def write_raw(self, topic: str, data: bytes, log_time_ns: int,
+                  publish_time_ns: int | None = None) -> None:
+        """Append one message: ``data`` = the CDR payload as received on the wire."""
+        if self._pending:
+            self.flush_batches()
+        t = self._topic(topic)
+        lt = int(log_time_ns)
+        pt = lt if publish_time_ns is None else int(publish_time_ns)
+        t.seq += 1
+        t.count += 1
+        buf = self._chunk
+        off = len(buf)
+        buf += _MSG.pack(OP_MESSAGE, 22 + len(data), t.channel_id, t.seq & 0xFFFFFFFF, lt, pt)
+        buf += data
+        idx = self._chunk_idx.get(t.channel_id)
+        if idx is None:
+            idx = self._chunk_idx[t.channel_id] = []
+        idx.append(lt)
+        idx.append(off)
+        if self._chunk_start is None:
+            self._chunk_start = self._chunk_end = lt
+        else:
+            if lt < self._chunk_start:
+                self._chunk_start = lt
+            if lt > self._chunk_end:
+                self._chunk_end = lt
+        self._msg_count += 1
+        if len(buf) >= self.chunk_size or \
+                time.monotonic() - self._chunk_t0 >= self.chunk_flush_s:
+            self._flush_chunk()
+
+    def maybe_flush(self) -> bool:
+        """Flush the buffered chunk if it is older than ``chunk_flush_s`` (call from a timer).
+        Returns True if something was written."""
+        if self._pending:
+            self.flush_batches()
+            return True
+        if self._chunk and time.monotonic() - self._chunk_t0 >= self.chunk_flush_s:
+            self._flush_chunk()
+            return True
+        if not self._chunk:
+            self._chunk_t0 = time.monotonic()
+        return False
+
+    def flush(self) -> None:
+        """Write queued batches and the buffered chunk, and flush the file to the OS."""
+        self.flush_batches()
+        self._flush_chunk()
+        self._f.flush()
+
+    def _flush_chunk(self) -> None:
+        self._chunk_t0 = time.monotonic()
+        if not self._chunk:
+            return
+        records = bytes(self._chunk)
+        index = {ch: np.asarray(v, dtype='<u8').tobytes() for ch, v in self._chunk_idx.items()}
+        start, end = self._chunk_start, self._chunk_end
+        self._chunk = bytearray()
+        self._chunk_idx = {}
+        self._chunk_start = self._chunk_end = None
+        self._write_chunk(records, start, end, index)
+        self._f.flush()
+        self._maybe_snapshot()
+
+    def _write_chunk(self, records: bytes, start: int, end: int,
+                     index: Mapping[int, bytes]) -> None:
+        """One Chunk record + its Message Index records; ``index[ch]`` = packed
+        (log_time u64, offset u64) pairs."""
+        n = len(records)
+        crc = zlib.crc32(records)
+        content = struct.pack('<QQQI', start, end, n, crc) + _s('') + _U64.pack(n)
+        chunk_offset = self._pos
+        self._write(_REC.pack(OP_CHUNK, len(content) + n) + content)
+        self._write(records)
+        chunk_length = self._pos - chunk_offset
+        mi_offsets = {}
+        mi_start = self._pos
+        for ch in sorted(index):
+            entries = index[ch]
+            mi_offsets[ch] = self._pos
+            self._write(_record(OP_MESSAGE_INDEX, _U16.pack(ch) + _U32.pack(len(entries)) +
+                                entries))
+        mi_len = self._pos - mi_start
+        mio = b''.join(_U16.pack(ch) + _U64.pack(o) for ch, o in mi_offsets.items())
+        self._chunk_indexes.append(_record(
+            OP_CHUNK_INDEX,
+            struct.pack('<QQQQ', start, end, chunk_offset, chunk_length) +
+            _U32.pack(len(mio)) + mio + _U64.pack(mi_len) + _s('') + _U64.pack(n) +
+            _U64.pack(n)))
+        self._start = start if self._start is None else min(self._start, start)
+        self._end = end if self._end is None else max(self._end, end)
+
+    def _maybe_snapshot(self) -> None:
+        if self.metadata_snapshot_s is None:
+            return
+        now = time.monotonic()
+        if now - self._last_snapshot >= self.metadata_snapshot_s:
+            self._last_snapshot = now
+            self.write_metadata_yaml()
+
+    # ---------------------------------------------------------------- batch writes
+    def write_batch(self, topic: str, payloads, log_times_ns,
+                    publish_times_ns=None) -> None:
+        """Queue N messages of one topic: ``payloads`` an (N, L) uint8 array (equal sizes)
+        or a list of bytes; ``log_times_ns`` (N,). Written, merged by log time with the
+        other queued batches, at the next flush()/write_raw()/close()."""
+        t = self._topic(topic)
+        log = np.asarray(log_times_ns, dtype=np.int64).ravel()
+        pub = log if publish_times_ns is None else \
+            np.asarray(publish_times_ns, dtype=np.int64).ravel()
+        if isinstance(payloads, np.ndarray):
+            if payloads.ndim != 2 or payloads.dtype != np.uint8:
+                raise ValueError('payloads must be an (N, L) uint8 array or a list of bytes')
+        elif not isinstance(payloads, list):
+            payloads = list(payloads)
+        if len(payloads) != log.size or pub.size != log.size:
+            raise ValueError(f'{t.name}: {len(payloads)} payloads, {log.size} log times, '
+                             f'{pub.size} publish times')
+        if log.size:
+            self._pending.append(_Batch(t, payloads, log, pub))
+
+    def write_joint_states(self, topic: str, stamps_ns, names: Sequence[str], position=None,
+                           velocity=None, effort=None, *, log_times_ns=None,
+                           frame_id: str = '') -> None:
+        """Queue N sensor_msgs/JointState messages from (N, n) arrays (None = empty field);
+        log time = stamp unless ``log_times_ns`` is given. The topic is added (reliable) if
+        new."""
+        self.add_topic(topic, 'sensor_msgs/msg/JointState')
+        payloads = cdr.encode_joint_states(stamps_ns, names, position, velocity, effort,
+                                           frame_id)
+        self.write_batch(topic, payloads, stamps_ns if log_times_ns is None else log_times_ns)
+
+    def write_float64_multiarrays(self, topic: str, log_times_ns, values) -> None:
+        """Queue N std_msgs/Float64MultiArray messages (rows of ``values``)."""
+        self.add_topic(topic, 'std_msgs/msg/Float64MultiArray')
+        self.write_batch(topic, cdr.encode_float64_multiarrays(values), log_times_ns)
+
+    def write_clocks(self, topic: str, stamps_ns, *, log_times_ns=None) -> None:
+        """Queue N rosgraph_msgs/Clock messages."""
+        self.add_topic(topic, 'rosgraph_msgs/msg/Clock')
+        self.write_batch(topic, cdr.encode_clocks(stamps_ns),
+                         stamps_ns if log_times_ns is None else log_times_ns)
+
+    def flush_batches(self) -> None:
+        """Merge the queued batches by log time and write them as chunks."""
+        if not self._pending:
+            return
+        self._flush_chunk()
+        batches, self._pending = self._pending, []
+        mats = []
+        for b in batches:
+            t = b.topic
+            n = b.log.size
+            seq = (np.arange(t.seq + 1, t.seq + 1 + n, dtype=np.uint64) & 0xFFFFFFFF)
+            t.seq += n
+            t.count += n
+            if isinstance(b.payloads, np.ndarray):
+                length = b.payloads.shape[1]
+                dt = np.dtype([('op', 'u1'), ('len', '<u8'), ('ch', '<u2'), ('seq', '<u4'),
+                               ('log', '<u8'), ('pub', '<u8'), ('data', 'u1', (length,))])
+                rec = np.empty(n, dtype=dt)
+                rec['op'] = OP_MESSAGE
+                rec['len'] = 22 + length
+                rec['ch'] = t.channel_id
+                rec['seq'] = seq
+                rec['log'] = b.log
+                rec['pub'] = b.pub
+                rec['data'] = b.payloads
+                mats.append(rec.view(np.uint8).reshape(n, dt.itemsize))
+            else:
+                rows = [_MSG.pack(OP_MESSAGE, 22 + len(p), t.channel_id, int(s), int(lt),
+                                  int(pt)) + bytes(p)
+                        for p, s, lt, pt in zip(b.payloads, seq.tolist(), b.log.tolist(),
+                                                b.pub.tolist())]
+                mats.append(rows)
+        self._msg_count += sum(b.log.size for b in batches)
+        same_times = all(isinstance(m, np.ndarray) for m in mats) and \
+            all(b.log.size == batches[0].log.size and np.array_equal(b.log, batches[0].log)
+                for b in batches[1:])
+        if same_times:
+            # every topic has a message at every log time: row-wise interleave, vectorized
+            blob = np.hstack(mats).tobytes() if len(mats) > 1 else mats[0].tobytes()
+            n = batches[0].log.size
+            log = np.broadcast_to(batches[0].log[:, None], (n, len(batches))).ravel()
+            ch = np.tile(np.array([b.topic.channel_id for b in batches], dtype=np.int64), n)
+            sizes = np.tile(np.array([m.shape[1] for m in mats], dtype=np.int64), n)
+        else:
+            log_all = np.concatenate([b.log for b in batches])
+            order = np.argsort(log_all, kind='stable')
+            bidx = np.concatenate([np.full(b.log.size, i, dtype=np.int64)
+                                   for i, b in enumerate(batches)])[order]
+            ridx = np.concatenate([np.arange(b.log.size, dtype=np.int64)
+                                   for b in batches])[order]
+            views = []
+            for m in mats:
+                if isinstance(m, np.ndarray):
+                    mv = memoryview(m.tobytes())
+                    w = m.shape[1]
+                    views.append([mv[i * w:(i + 1) * w] for i in range(m.shape[0])])
+                else:
+                    views.append(m)
+            blob = b''.join([views[bi][ri] for bi, ri in zip(bidx.tolist(), ridx.tolist())])
+            log = log_all[order]
+            ch = np.array([b.topic.channel_id for b in batches], dtype=np.int64)[bidx]
+            sizes_per = [np.full(b.log.size, m.shape[1], dtype=np.int64)
+                         if isinstance(m, np.ndarray)
+                         else np.array([len(r) for r in m], dtype=np.int64)
+                         for b, m in zip(batches, mats)]
+            sizes = np.concatenate(sizes_per)[order]
+        ends = np.cumsum(sizes)
+        starts = ends - sizes
+        # chunk boundaries: ~chunk_size bytes each
+        cno = starts // max(self.chunk_size, 1)
+        cuts = np.flatnonzero(np.diff(cno)) + 1
+        bounds = np.concatenate([[0], cuts, [sizes.size]])
+        mv = memoryview(blob)
+        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+            base = int(starts[a])
+            stop = int(ends[b - 1])
+            lg = log[a:b]
+            chs = ch[a:b]
+            offs = (starts[a:b] - base).astype('<u8')
+            index = {}
+            for c in np.unique(chs).tolist():
+                sel = chs == c
+                pairs = np.empty((int(sel.sum()), 2), dtype='<u8')
+                pairs[:, 0] = lg[sel]
+                pairs[:, 1] = offs[sel]
+                index[c] = pairs.tobytes()
+            self._write_chunk(bytes(mv[base:stop]), int(lg.min()), int(lg.max()), index)
+        self._f.flush()
+        self._maybe_snapshot()
+
+    # ---------------------------------------------------------------- metadata
+    def _bag_metadata(self, initial: bool = False) -> dict:
+        if initial or self._start is None:
+            start, dur = INT64_MAX, 0
+        else:
+            start, dur = self._start, self._end - self._start
+        topics = [] if initial else [
+            {'topic_metadata': {'name': t.name, 'type': t.type,
+                                'serialization_format': t.serialization_format,
+                                'offered_qos_profiles': t.qos,
+                                'type_description_hash': t.type_hash},
+             'message_count': t.count - self._buffered_count(t)}
+            for t in self._topics.values()]
+        count = 0 if initial else sum(x['message_count'] for x in topics)
+        return {
+            'version': 9,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': int(dur)},
+            'starting_time': {'nanoseconds_since_epoch': int(start)},
+            'message_count': int(count),
+            'topics_with_message_count': topics,
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [self.file_name],
+            'files': [{'path': self.file_name,
+                       'starting_time': {'nanoseconds_since_epoch': int(start)},
+                       'duration': {'nanoseconds': int(dur)},
+                       'message_count': int(count)}],
+            'custom_data': dict(self.custom_data) if self.custom_data else None,
+            'ros_distro': self.ros_distro,
+        }
+
+    def _buffered_count(self, t: _Topic) -> int:
+        idx = self._chunk_idx.get(t.channel_id)
+        n = len(idx) // 2 if idx else 0
+        return n + sum(b.log.size for b in self._pending if b.topic is t)
+
+    def metadata(self) -> dict:
+        """The BagMetadata (``rosbag2_bagfile_information``) of what is written so far."""
+        return self._bag_metadata()
+
+    def write_metadata_yaml(self) -> None:
+        """(Re)write ``metadata.yaml`` describing the messages written to the file so far."""
+        text = bag_metadata_yaml(self._bag_metadata())
+        tmp = os.path.join(self.folder, '.metadata.yaml.tmp')
+        with open(tmp, 'w', encoding='utf-8') as f:
+            f.write(text)
+        os.replace(tmp, os.path.join(self.folder, 'metadata.yaml'))
+
+    def update_custom_data(self, custom_data: Mapping[str, str], *,
+                           write_record: bool = True) -> None:
+        """Add ``custom_data`` entries now; with ``write_record`` also write an updated
+        ``rosbag2`` metadata record into the file (so a crash keeps them)."""
+        for k, v in custom_data.items():
+            if not isinstance(k, str) or not isinstance(v, str):
+                raise TypeError('custom_data must map str to str')
+            self.custom_data[k] = v
+        if write_record:
+            self._flush_chunk()
+            self._write_metadata_record('rosbag2', {'serialized_metadata': dump_yaml(
+                self._bag_metadata())})
+            self._f.flush()
+
+    # ---------------------------------------------------------------- close
+    def close(self, custom_data: Mapping[str, str] | None = None) -> dict:
+        """Finalize the .mcap (summary, footer) and write metadata.yaml. Returns the
+        BagMetadata dict. Idempotent."""
+        if self._closed:
+            return self._final
+        if custom_data:
+            self.update_custom_data(custom_data, write_record=False)
+        self.flush_batches()
+        self._flush_chunk()
+        md = self._bag_metadata()
+        self._write_metadata_record('rosbag2', {'serialized_metadata': dump_yaml(md)})
+        self._write(_record(OP_DATA_END, _U32.pack(0)))
+        summary_start = self._pos
+        summary = bytearray()
+        groups = []
+
+        def group(op, recs):
+            if recs:
+                s = summary_start + len(summary)
+                for r in recs:
+                    summary.extend(r)
+                groups.append((op, s, summary_start + len(summary) - s))
+
+        group(OP_SCHEMA, self._schema_records)
+        group(OP_CHANNEL, self._channel_records)
+        counts = b''.join(_U16.pack(t.channel_id) + _U64.pack(t.count)
+                          for t in self._topics.values() if t.count)
+        stats = struct.pack('<QHIIII', self._msg_count, len(self._schemas), len(self._topics),
+                            0, self._metadata_count, len(self._chunk_indexes)) + \
+            struct.pack('<QQ', self._start or 0, self._end or 0) + _U32.pack(len(counts)) + \
+            counts
+        group(OP_STATISTICS, [_record(OP_STATISTICS, stats)])
+        group(OP_CHUNK_INDEX, self._chunk_indexes)
+        group(OP_METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + len(summary)
+        for op, s, ln in groups:
+            summary.extend(_record(OP_SUMMARY_OFFSET, struct.pack('<BQQ', op, s, ln)))
+        # footer: CRC32 over the summary section up to and including summary_offset_start
+        summary.extend(_REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) +
+                       _U64.pack(summary_offset_start))
+        crc = zlib.crc32(summary)
+        self._write(bytes(summary) + _U32.pack(crc) + MAGIC)
+        self._f.close()
+        if self._write_path != self.path:
+            os.replace(self._write_path, self.path)
+        self._closed = True
+        self._final = md
+        self.write_metadata_yaml_final(md)
+        return md
+
+    def write_metadata_yaml_final(self, md: dict) -> None:
+        tmp = os.path.join(self.folder, '.metadata.yaml.tmp')
+        with open(tmp, 'w', encoding='utf-8') as f:
+            f.write(bag_metadata_yaml(md))
+        os.replace(tmp, os.path.join(self.folder, 'metadata.yaml'))
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def message_count(self) -> int:
+        return self._msg_count
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def __del__(self):  # best effort: never leave an unfinalized file behind silently
+        try:
+            if not self._closed and not self._f.closed:
+                self._f.flush()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def write_messages(folder, messages: Iterable[tuple[str, str, bytes, int]], *,
+                   custom_data=None) -> dict:
+    """Convenience: write (topic, type, payload, log_time_ns) tuples to a new bag."""
+    with BagWriter(folder, custom_data=custom_data) as w:
+        for topic, type_name, data, t in messages:
+            w.add_topic(topic, type_name)
+            w.write_raw(topic, data, t)
+    return w._final
