@@ -1,0 +1,605 @@
+"""Analysis of one run (a recorded bag or an offline result): the numbers of ``analyze_bag``.
+
+A :class:`Run` is the sampled series of one experiment aligned on the ``joint_states``
+stamps t_k (docs/architecture.md, "Bag samples at stamp t_k"): state x_k, errors e1, e2,
+the command u_k computed from x_k, the disturbance w(t_k), the estimates thhat_k, the true
+parameters, the node parameters and the gain changes. :func:`run_from_bag` builds one from
+any conformant rosbag2 MCAP bag (a subset of the interfaces.md topics is fine: what is
+missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimResult`.
+
+:func:`analyze` scores a Run with :func:`metrics.compute_metrics` (so ``run_experiment`` and
+``analyze_bag`` print the same numbers) and adds:
+
+* the dissipation residual R(t) = V(t) - V(t0) + int_t0^t |z|^2 - gamma^2 int_t0^t |w|^2 of
+  control-law.md §5, V from :func:`storage.storage_series` with the *true* parameters and the
+  law rebuilt from the recorded controller parameters; t0 restarts at every gain change of
+  ``/parameter_events`` (from that sample on the law is rebuilt with the changed gains, and
+  its own gamma weighs |w|^2). A run passes when max R <= 1e-3 max(V(0), 1), the tolerance
+  of §6.1 for the sampled-data variant.
+* Parameter-estimate error: E(t) = |thhat(t) - theta| over every estimate whose label has a
+  true value. Reported: E(T), E(T)/E(0), and the **convergence time** t_c = the first sample
+  time after which E stays <= ``CONVERGENCE_FRACTION`` (10 %) of E(0) until the end (None:
+  not converged; 0 when E(0) = 0). Theorem 2 runs also report it per estimate vector th1..th6.
+* rejected inputs (from ``/diagnostics`` key-values whose key contains "reject", last value
+  per status, summed over statuses) and the achieved loop rate: samples per second of stamp
+  time, of recording (log) time, their ratio (real-time factor), and gaps in the stamps.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import params as P
+from .metrics import Metrics, compute_metrics, cumulative_held, cumulative_trapezoid, format_summary
+
+CONVERGENCE_FRACTION = 0.10
+RESIDUAL_TOLERANCE = 1e-3      # relative to max(V(0), 1): §6.1 sampled-data tolerance
+LINK_JOINTS = ('joint1', 'joint2')
+MOTOR_JOINTS = ('joint1_motor', 'joint2_motor')
+
+TOPICS = {
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'effort_commands': 'std_msgs/msg/Float64MultiArray',
+    'disturbance': 'sensor_msgs/msg/JointState',
+    'sim/true_parameters': 'sensor_msgs/msg/JointState',
+    'controller/parameter_estimates': 'sensor_msgs/msg/JointState',
+    'controller/reference': 'sensor_msgs/msg/JointState',
+    'controller/tracking_error': 'sensor_msgs/msg/JointState',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+}
+
+
+class AnalysisError(RuntimeError):
+    """A run cannot be analysed (e.g. no joint states); the message says why."""
+
+
+# ---------------------------------------------------------------------------------- the data
+
+@dataclass
+class Run:
+    """Sampled series of one experiment, row k = the sample at stamp ``t_ns[k]``."""
+
+    name: str
+    t_ns: np.ndarray                  # (N,) int64 stamps of joint_states
+    model: str                        # 'rigid_2link' | 'elastic_2link'
+    x: np.ndarray                     # (N, 4 | 8) state (NaN where unknown)
+    e1: np.ndarray                    # (N, 2)
+    e2: np.ndarray                    # (N, 2)
+    u: np.ndarray                     # (N, 2) command computed at t_k
+    w: np.ndarray = None              # (N, 2 | 4) disturbance at t_k (None: not recorded)
+    thhat: np.ndarray = None          # (N, n) estimates at t_k (None: none)
+    labels: tuple = ()
+    true: dict = None                 # label -> true value (sim/true_parameters)
+    sim_params: dict = None
+    controller_params: dict = None
+    gain_changes: list = field(default_factory=list)   # [(sample index, {param: value})]
+    log_ns: np.ndarray = None         # recording time of each joint_states sample
+    diagnostics: list = field(default_factory=list)    # [(log_ns, status name, {key: value})]
+    notes: list = field(default_factory=list)
+    iz: np.ndarray = None             # optional RK4-integrated int|z|^2 (continuous variant)
+    iw: np.ndarray = None
+
+    @property
+    def t(self):
+        return self.t_ns * 1e-9
+
+    @property
+    def elastic(self):
+        return self.model == 'elastic_2link'
+
+
+def run_from_sim(result, plant, law, name='offline', sim_params=None, controller_params=None):
+    """A Run from an offline :class:`simulate.SimResult` (the ground truth of the tests)."""
+    labels, values = plant.true_parameters()
+    return Run(name=name, t_ns=np.asarray(result.t_ns), model=plant.model, x=result.x,
+               e1=result.e1, e2=result.e2, u=result.u, w=result.w,
+               thhat=result.thhat if law.n_estimates else None, labels=tuple(law.labels),
+               true=dict(zip(labels, np.asarray(values, dtype=float).tolist())),
+               sim_params=dict(plant.params if sim_params is None else sim_params),
+               controller_params=dict(law.params if controller_params is None else controller_params),
+               log_ns=np.asarray(result.t_ns), iz=result.iz, iw=result.iw)
+
+
+# ------------------------------------------------------------------------- parameter helpers
+
+def flatten_params(d, prefix=''):
+    """A node's parameters as a flat ``{dotted.name: value}`` dict.
+
+    Accepts the flat form, nested dicts, and the ROS parameter-file form
+    ``{node: {ros__parameters: {...}}}``.
+    """
+    if not isinstance(d, dict):
+        return {}
+    if len(d) == 1:
+        (k, v), = d.items()
+        if isinstance(v, dict) and 'ros__parameters' in v:
+            return flatten_params(v['ros__parameters'], prefix)
+    if 'ros__parameters' in d and isinstance(d['ros__parameters'], dict):
+        return flatten_params(d['ros__parameters'], prefix)
+    out = {}
+    for k, v in d.items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(flatten_params(v, key + '.'))
+        else:
+            out[key] = v
+    return out
+
+
+def known_params(node, d):
+    """Only the parameters the table of ``node`` defines (drops use_sim_time etc.)."""
+    names = {p.name for p in P.TABLES[node]}
+    return {k: v for k, v in (d or {}).items() if k in names}
+
+
+def build_law(controller_params):
+    from .laws import Law
+    return Law(known_params('controller', controller_params))
+
+
+def law_label(params):
+    """Short legend text of a law and its gains, e.g. ``adaptive_hinf γ=0.1 Γ=200``."""
+    p = P.resolve('controller', known_params('controller', params or {}))
+    name = p['law']
+
+    def num(v):
+        v = np.atleast_1d(np.asarray(v, dtype=float))
+        if v.size and np.all(v == v[0]):
+            return f'{v[0]:g}'
+        return ','.join(f'{x:g}' for x in v)
+
+    if name in ('pd', 'motor_pd'):
+        from .laws import linear_pd_gains
+        kp0, kd0 = linear_pd_gains(p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'], p['alpha2'],
+                                   p['alpha3'])
+        return f"{name} Kp={num(p['kp'] or [kp0])} Kd={num(p['kd'] or [kd0])}"
+    if name == 'slotine_li':
+        return f"{name} Γ={num(p['adaptation_gain'])}"
+    if name == 'computed_torque':
+        return name
+    if name == 'computed_torque_hinf':
+        return f"{name} γ={p['gamma']:g}"
+    if name == 'elastic_adaptive_hinf':
+        return f"{name} γ={p['gamma']:g} G={num(p['adaptation_gain'])}"
+    return f"{name} γ={p['gamma']:g} Γ={num(p['adaptation_gain'])}"
+
+
+# --------------------------------------------------------------------------------- analysis
+
+@dataclass
+class Analysis:
+    """Everything ``analyze_bag`` reports about one run (``as_dict`` is the JSON)."""
+
+    name: str
+    label: str
+    law: str
+    model: str
+    metrics: Metrics
+    samples: int
+    residual_tolerance: float = None
+    residual_ok: bool = None
+    residual_note: str = ''
+    segments: list = field(default_factory=list)      # [{t_start, changes, gamma}]
+    estimates: dict = None
+    rejected_inputs: int = None
+    rejected_by_source: dict = None
+    rate: dict = None
+    notes: list = field(default_factory=list)
+    run: Run = field(default=None, repr=False)
+    iz: np.ndarray = field(default=None, repr=False)
+    iw: np.ndarray = field(default=None, repr=False)
+    est_error_series: np.ndarray = field(default=None, repr=False)
+
+    def as_dict(self):
+        m = self.metrics.as_dict()
+        m['window'] = list(m['window'])
+        return _jsonable({
+            'name': self.name, 'label': self.label, 'law': self.law, 'model': self.model,
+            'samples': self.samples, 'metrics': m,
+            'residual_tolerance': self.residual_tolerance, 'residual_ok': self.residual_ok,
+            'residual_note': self.residual_note, 'segments': self.segments,
+            'estimates': self.estimates, 'rejected_inputs': self.rejected_inputs,
+            'rejected_by_source': self.rejected_by_source, 'rate': self.rate, 'notes': self.notes,
+        })
+
+    def summary(self):
+        """The run_experiment summary lines (metrics.format_summary) for this run."""
+        return format_summary(self.metrics, title=f'{self.name}: {self.label}')
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (np.floating, float)):
+        f = float(o)
+        return f if math.isfinite(f) else (None if math.isnan(f) else ('inf' if f > 0 else '-inf'))
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+def parse_window(text):
+    """``'T0:T1'`` (either side may be empty) -> (t0 or None, t1 or None) in seconds."""
+    if text is None:
+        return None
+    if ':' not in text:
+        raise ValueError(f"--window expects T0:T1 (seconds), got {text!r}")
+    a, b = text.split(':', 1)
+    t0 = float(a) if a.strip() else None
+    t1 = float(b) if b.strip() else None
+    if t0 is not None and t1 is not None and t1 <= t0:
+        raise ValueError(f'--window {text}: T1 must be greater than T0')
+    return t0, t1
+
+
+def convergence_time(t, err, fraction=CONVERGENCE_FRACTION):
+    """First time after which ``err`` stays <= fraction * err[0] (None: never; 0 if err[0] = 0)."""
+    err = np.asarray(err, dtype=float)
+    if err.size == 0 or not np.isfinite(err[0]):
+        return None
+    if err[0] == 0.0:
+        return 0.0 if np.all(err == 0.0) else None
+    above = np.nonzero(~(err <= fraction * err[0]))[0]
+    if above.size == 0:
+        return float(t[0])
+    last = above[-1]
+    if last == err.size - 1:
+        return None
+    return float(t[last + 1])
+
+
+def _estimate_report(run):
+    """Estimate-error figures, or (None, None) when the run has no estimates or no truth."""
+    if run.thhat is None or not run.labels or not run.true:
+        return None, None
+    idx = [i for i, lab in enumerate(run.labels) if lab in run.true and np.isfinite(run.true[lab])]
+    if not idx:
+        return None, None
+    th = run.thhat[:, idx]
+    ok = np.all(np.isfinite(th), axis=1)
+    if not np.any(ok):
+        return None, None
+    t = run.t[ok]
+    th = th[ok]
+    theta = np.array([run.true[run.labels[i]] for i in idx])
+    diff = th - theta
+    err = np.linalg.norm(diff, axis=1)
+    rep = {
+        'labels_compared': len(idx),
+        'error_initial': float(err[0]), 'error_final': float(err[-1]),
+        'error_final_rel': float(err[-1] / err[0]) if err[0] > 0 else 0.0,
+        'convergence_fraction': CONVERGENCE_FRACTION,
+        'convergence_time': convergence_time(t, err),
+        'final': {run.labels[i]: float(th[-1, j]) for j, i in enumerate(idx)},
+        'true': {run.labels[i]: float(theta[j]) for j, i in enumerate(idx)},
+    }
+    groups = {}
+    for j, i in enumerate(idx):
+        lab = run.labels[i]
+        if '.' in lab:
+            groups.setdefault(lab.split('.', 1)[0], []).append(j)
+    if len(groups) > 1:
+        rep['groups'] = {}
+        for g, cols in groups.items():
+            e = np.linalg.norm(diff[:, cols], axis=1)
+            rep['groups'][g] = {
+                'n': len(cols), 'error_initial': float(e[0]), 'error_final': float(e[-1]),
+                'error_final_rel': float(e[-1] / e[0]) if e[0] > 0 else 0.0,
+                'convergence_time': convergence_time(t, e),
+                'norm_true': float(np.linalg.norm(theta[cols])),
+            }
+    full = np.full(run.t.size, np.nan)
+    full[ok] = err
+    return rep, full
+
+
+def _true_plant_vector(run):
+    labs = ('a1', 'a2', 'a3', 'a4', 'a5') + (('k1', 'k2', 'J1', 'J2') if run.elastic else ())
+    if not run.true or any(lab not in run.true for lab in labs):
+        return None
+    return np.array([run.true[lab] for lab in labs], dtype=float)
+
+
+def _residual(run, law, iz, iw):
+    """(R(t) or None, V(0), segments, note): the §5 residual restarted at every gain change."""
+    from .laws import GainError
+    from .storage import storage_series
+    p_true = _true_plant_vector(run)
+    if p_true is None:
+        return None, None, [], 'no true parameters in the bag (sim/true_parameters)'
+    if not law.has_storage:
+        return None, None, [], f'law {law.name} has no storage function'
+    nx = 8 if run.elastic else 4
+    if run.x.shape[1] < nx or not np.all(np.isfinite(run.x[:, :nx])):
+        return None, None, [], 'state incomplete (joint_states lacks joints or velocities)'
+    if law.n_estimates:
+        if run.thhat is None or run.thhat.shape[1] != law.n_estimates:
+            return None, None, [], 'parameter estimates not recorded'
+        th = _reorder(run.thhat, run.labels, law.labels)
+        if th is None or not np.all(np.isfinite(th)):
+            return None, None, [], 'parameter estimates incomplete'
+    else:
+        th = np.zeros((run.t_ns.size, 0))
+    ref = law.trajectory.eval_many(run.t)
+    n = run.t_ns.size
+    bounds = [0]
+    laws = [law]
+    segments = [{'t_start': float(run.t[0]), 'changes': {}, 'gamma': law.gamma}]
+    for k, changes in sorted(run.gain_changes, key=lambda c: c[0]):
+        if not 0 < k < n:
+            continue
+        try:
+            new = laws[-1].with_changes(known_params('controller', changes))
+        except (GainError, ValueError) as exc:
+            segments.append({'t_start': float(run.t[k]), 'changes': changes, 'error': str(exc)})
+            continue
+        if k == bounds[-1]:
+            laws[-1] = new
+            segments[-1]['changes'].update(changes)
+            segments[-1]['gamma'] = new.gamma
+            continue
+        bounds.append(k)
+        laws.append(new)
+        segments.append({'t_start': float(run.t[k]), 'changes': changes, 'gamma': new.gamma})
+    segments = [s for s in segments if 'error' not in s] + [s for s in segments if 'error' in s]
+    bounds.append(n)
+    r = np.empty(n)
+    v0 = None
+    for a, b, lw in zip(bounds[:-1], bounds[1:], laws):
+        v = storage_series(lw, run.x[a:b, :nx], ref[a:b], th[a:b], p_true)
+        if v is None:
+            return None, None, segments, f'law {lw.name} has no storage function'
+        if v0 is None:
+            v0 = float(v[0])
+        r[a:b] = v - v[0] + (iz[a:b] - iz[a]) - lw.gamma ** 2 * (iw[a:b] - iw[a])
+    return r, v0, segments, ''
+
+
+def _reorder(th, have, want):
+    if tuple(have) == tuple(want):
+        return th
+    pos = {lab: i for i, lab in enumerate(have)}
+    if any(lab not in pos for lab in want):
+        return None
+    return th[:, [pos[lab] for lab in want]]
+
+
+def _rate_report(run):
+    t = run.t_ns
+    rep = {'samples': int(t.size)}
+    if t.size > 1:
+        d = np.diff(t)
+        period = float(np.median(d))
+        span = (t[-1] - t[0]) * 1e-9
+        rep['period_s'] = period * 1e-9
+        rep['rate_stamps_hz'] = (t.size - 1) / span if span > 0 else None
+        rep['stamp_gaps'] = int(np.count_nonzero(d > 1.5 * period))
+        rep['missing_samples'] = int(np.sum(np.maximum(np.round(d / period) - 1, 0))) if period > 0 else 0
+        if run.log_ns is not None and run.log_ns.size == t.size:
+            lspan = (run.log_ns[-1] - run.log_ns[0]) * 1e-9
+            rep['rate_log_hz'] = (t.size - 1) / lspan if lspan > 0 else None
+            rep['realtime_factor'] = span / lspan if lspan > 0 else None
+    rates = [float(v) for _, _, kv in run.diagnostics for k, v in kv.items()
+             if 'rate' in k.lower() and _isnum(v)]
+    if rates:
+        rep['rate_diagnostics_hz'] = rates[-1]
+    return rep
+
+
+def _isnum(v):
+    try:
+        return math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _rejected(run):
+    last = {}
+    for _, status, kv in run.diagnostics:
+        for k, v in kv.items():
+            if 'reject' in k.lower() and _isnum(v):
+                last[status] = int(float(v))
+    if not last:
+        return None, None
+    return int(sum(last.values())), last
+
+
+def analyze(run, window=None):
+    """Score one Run; ``window`` = (t0, t1) in seconds of stamp time (None parts: run ends)."""
+    if run.t_ns.size < 2:
+        raise AnalysisError(f'{run.name}: fewer than 2 joint_states samples')
+    t = run.t
+    notes = list(run.notes)
+    if window is None:
+        win = (t[0] + 0.5 * (t[-1] - t[0]), t[-1])
+    else:
+        win = (t[0] if window[0] is None else window[0], t[-1] if window[1] is None else window[1])
+        if not np.any((t >= win[0] - 1e-12) & (t <= win[1] + 1e-12)):
+            raise AnalysisError(f'{run.name}: window [{win[0]:g}, {win[1]:g}] s holds no sample '
+                                f'(run spans [{t[0]:g}, {t[-1]:g}] s)')
+    w = run.w
+    if w is None:
+        w = np.zeros((t.size, 2))
+    e1, e2 = run.e1, run.e2
+    good = np.all(np.isfinite(e1), axis=1) & np.all(np.isfinite(e2), axis=1)
+    if not np.all(good):
+        notes.append(f'{int(np.count_nonzero(~good))} samples without tracking error dropped')
+    u = np.where(np.isfinite(run.u), run.u, np.nan)
+    z2 = np.sum(e1 ** 2, axis=1) + np.sum(e2 ** 2, axis=1)
+    w2 = np.sum(w ** 2, axis=1)
+    iz = run.iz if run.iz is not None else cumulative_trapezoid(np.where(good, z2, 0.0), t)
+    iw = run.iw if run.iw is not None else cumulative_held(np.where(np.isfinite(w2), w2, 0.0), t)
+    law = None
+    gamma = None
+    label = run.name
+    law_name = '?'
+    if run.controller_params is not None:
+        try:
+            law = build_law(run.controller_params)
+            gamma = law.gamma
+            label = law_label(run.controller_params)
+            law_name = law.name
+        except Exception as exc:  # noqa: BLE001 - report, keep the other metrics
+            notes.append(f'controller parameters do not rebuild a law: {exc}')
+    else:
+        notes.append('no controller_parameters in metadata: no law, no residual')
+    uu = u[good]
+    if not np.all(np.isfinite(uu)):
+        notes.append('effort metrics over the samples with a command only')
+        uu = np.where(np.isfinite(uu), uu, 0.0)
+    m = compute_metrics(t[good], e1[good], e2[good], uu, w[good], window=win, gamma=gamma,
+                        iz=iz[good], iw=iw[good])
+    a = Analysis(name=run.name, label=label, law=law_name, model=run.model, metrics=m,
+                 samples=int(t.size), run=run, iz=iz, iw=iw)
+    if run.w is None:
+        notes.append('no disturbance topic: L2 ratio undefined (w taken as 0)')
+    if law is not None:
+        r, v0, segs, why = _residual(run, law, iz, iw)
+        a.segments = segs
+        if r is not None:
+            m.residual = r
+            m.v0 = v0
+            m.residual_max = float(np.max(r))
+            m.residual_final = float(r[-1])
+            a.residual_tolerance = RESIDUAL_TOLERANCE * max(v0, 1.0)
+            a.residual_ok = bool(m.residual_max <= a.residual_tolerance)
+        else:
+            a.residual_note = why
+    a.estimates, a.est_error_series = _estimate_report(run)
+    a.rejected_inputs, a.rejected_by_source = _rejected(run)
+    a.rate = _rate_report(run)
+    a.notes = notes
+    return a
+
+
+# ------------------------------------------------------------------------------------ table
+
+def _fmt(v, spec='{:.4g}'):
+    if v is None:
+        return '-'
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (list, tuple)):
+        return ' / '.join(_fmt(x, spec) for x in v)
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if math.isnan(f):
+        return 'nan'
+    if math.isinf(f):
+        return 'inf'
+    return spec.format(f)
+
+
+def table_rows(analyses):
+    """[(row title, [cell per analysis])]: the rows of the comparison table."""
+    def row(title, fn):
+        cells = []
+        for a in analyses:
+            try:
+                cells.append(fn(a))
+            except Exception:  # noqa: BLE001 - a missing quantity is '-'
+                cells.append('-')
+        return title, cells
+
+    def w(a):
+        return f'[{a.metrics.window[0]:g}, {a.metrics.window[1]:g}] s'
+
+    def resid(a):
+        m = a.metrics
+        if m.residual_max is None:
+            return 'n/a' + (f' ({a.residual_note})' if a.residual_note else '')
+        verdict = 'ok' if a.residual_ok else 'VIOLATED'
+        return f'{m.residual_max:+.3e} {verdict}'
+
+    def est(a, key, spec='{:.4g}'):
+        return _fmt(a.estimates[key], spec) if a.estimates else '-'
+
+    def conv(a):
+        if not a.estimates:
+            return '-'
+        tc = a.estimates['convergence_time']
+        return 'not converged' if tc is None else f'{tc:.3g} s'
+
+    def conv_th1(a):
+        g = (a.estimates or {}).get('groups', {}).get('th1')
+        if not g:
+            return '-'
+        tc = g['convergence_time']
+        return f"{g['error_final_rel']:.3g} / " + ('not converged' if tc is None else f'{tc:.3g} s')
+
+    def rate(a, key, spec='{:.1f}'):
+        return _fmt((a.rate or {}).get(key), spec)
+
+    rows = [
+        row('law', lambda a: a.label),
+        row('model', lambda a: a.model),
+        row('samples / duration [s]', lambda a: f'{a.samples} / {a.metrics.duration:g}'),
+        row('window', w),
+        row('e1 rms all [rad] (j1 / j2)', lambda a: _fmt(a.metrics.e1_rms)),
+        row('e1 max all [rad]', lambda a: _fmt(a.metrics.e1_max)),
+        row('e1 rms window [rad]', lambda a: _fmt(a.metrics.e1_rms_window)),
+        row('e1 max window [rad]', lambda a: _fmt(a.metrics.e1_max_window)),
+        row('e2 rms all [rad/s]', lambda a: _fmt(a.metrics.e2_rms)),
+        row('e2 max all [rad/s]', lambda a: _fmt(a.metrics.e2_max)),
+        row('e2 rms window [rad/s]', lambda a: _fmt(a.metrics.e2_rms_window)),
+        row('e2 max window [rad/s]', lambda a: _fmt(a.metrics.e2_max_window)),
+        row('|e1| rms / max window [rad]',
+            lambda a: _fmt([a.metrics.e1_norm_rms_window, a.metrics.e1_norm_max_window])),
+        row('effort rms [N m]', lambda a: _fmt(a.metrics.effort_rms)),
+        row('effort peak [N m]', lambda a: _fmt(a.metrics.effort_peak)),
+        row('L2 ratio ||z||/||w||', lambda a: _fmt(a.metrics.l2_ratio)),
+        row('int|z|^2 / int|w|^2', lambda a: _fmt([a.metrics.int_z2, a.metrics.int_w2])),
+        row('gamma / V(0)', lambda a: _fmt([a.metrics.gamma, a.metrics.v0])),
+        row('residual max R(t)', resid),
+        row('gain changes (restarts)', lambda a: str(max(len(a.segments) - 1, 0))),
+        row('estimate error end |th-theta|', lambda a: est(a, 'error_final')),
+        row('  relative to start', lambda a: est(a, 'error_final_rel', '{:.3g}')),
+        row(f'  converged to {CONVERGENCE_FRACTION:.0%} at', conv),
+        row('  th1 rel. error / conv.', conv_th1),
+        row('rejected inputs', lambda a: '-' if a.rejected_inputs is None else str(a.rejected_inputs)),
+        row('loop rate stamps [Hz]', lambda a: rate(a, 'rate_stamps_hz')),
+        row('loop rate recording [Hz]', lambda a: rate(a, 'rate_log_hz')),
+        row('real-time factor', lambda a: rate(a, 'realtime_factor', '{:.3g}')),
+        row('stamp gaps / missing samples',
+            lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
+    ]
+    if not any(a.estimates and a.estimates.get('groups', {}).get('th1') for a in analyses):
+        rows = [r for r in rows if r[0] != '  th1 rel. error / conv.']
+    return rows
+
+
+def format_table(analyses, names=None):
+    """ONE plain-text table, one column per run."""
+    rows = table_rows(analyses)
+    heads = names or [a.name for a in analyses]
+    w0 = max(len(r[0]) for r in rows)
+    widths = [max(len(h), *(len(r[1][i]) for r in rows)) for i, h in enumerate(heads)]
+    sep = '  '
+    lines = [' ' * w0 + sep + sep.join(h.ljust(wd) for h, wd in zip(heads, widths))]
+    lines.append('-' * len(lines[0]))
+    for title, cells in rows:
+        lines.append(title.ljust(w0) + sep + sep.join(c.ljust(wd) for c, wd in zip(cells, widths)))
+    return '\n'.join(line.rstrip() for line in lines)
+
+
+def markdown_table(analyses, names=None, rows=None):
+    """The same table in GitHub markdown (README)."""
+    all_rows = table_rows(analyses)
+    if rows is not None:
+        all_rows = [r for r in all_rows if r[0] in rows]
+    heads = names or [a.label for a in analyses]
+    out = ['| | ' + ' | '.join(heads) + ' |', '|---|' + '---|' * len(heads)]
+    for title, cells in all_rows:
+        out.append(f'| {title.strip()} | ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
+    return '\n'.join(out)
