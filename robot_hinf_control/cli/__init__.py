@@ -1,0 +1,1 @@
+"""Command-line tools: run_experiment, analyze_bag."""

@@ -1,0 +1,147 @@
+"""Experiments: a params-file config -> closed loop (offline, or the ROS graph) -> bag -> summary.
+
+The offline run is the same closed loop as the nodes (the same Plant, Law and
+integrator, :mod:`robot_hinf_control.simulate`, sampled variant by default) in one
+process, written to a bag in the exact format of the recorder (interfaces.md), so every
+downstream tool treats both alike.
+"""
+import datetime
+import os
+
+import numpy as np
+import yaml
+
+from . import params as P
+from .laws import Law
+from .metrics import compute_metrics, format_summary
+from .plant import Plant
+from .simulate import simulate
+from .storage import storage_series
+
+NODES = ('sim', 'controller', 'recorder')
+
+
+def _flatten(d, prefix=''):
+    out = {}
+    for k, v in (d or {}).items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + '.'))
+        else:
+            out[key] = v
+    return out
+
+
+def load_config(path):
+    """Read a ROS params file into {node: flat parameter dict} (nested keys joined by '.')."""
+    try:
+        with open(path) as f:
+            raw = yaml.safe_load(f) or {}
+    except OSError as exc:
+        raise ValueError(f'cannot read config {path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f'config {path} is not valid YAML: {exc}') from None
+    cfg = {n: {} for n in NODES}
+    for node, body in raw.items():
+        name = node.strip('/').split('/')[-1]
+        if name not in cfg:
+            raise ValueError(f"config {path}: unknown node '{node}' (expected {', '.join(NODES)})")
+        cfg[name] = _flatten((body or {}).get('ros__parameters', {}))
+    return cfg
+
+
+def parse_set(items):
+    """``--set node.param=value`` strings -> {node: {param: value}} (values parsed as YAML)."""
+    out = {n: {} for n in NODES}
+    for item in items or ():
+        key, sep, value = item.partition('=')
+        node, dot, name = key.partition('.')
+        if not sep or not dot or node not in out:
+            raise ValueError(f"--set expects NODE.PARAM=VALUE with NODE in {', '.join(NODES)}, got '{item}'")
+        out[node][name] = yaml.safe_load(value)
+    return out
+
+
+def merge(cfg, overrides):
+    out = {n: dict(cfg.get(n, {})) for n in NODES}
+    for n, d in (overrides or {}).items():
+        out[n].update(d)
+    return out
+
+
+def resolved(cfg, duration=None):
+    """Resolve both nodes' parameters against the table (type and range checks)."""
+    sim = P.resolve('sim', cfg['sim'])
+    ctrl = P.resolve('controller', cfg['controller'])
+    if duration is not None:
+        sim['duration'] = float(duration)
+    if not sim['duration'] > 0:
+        raise ValueError('an experiment needs sim.duration > 0 (or --duration)')
+    if ctrl['model'] != sim['model']:
+        ctrl['model'] = sim['model']
+    return sim, ctrl
+
+
+def default_output(config_path):
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+    base = os.path.splitext(os.path.basename(config_path))[0]
+    return os.path.join('bags', f'{base}_{stamp}')
+
+
+def params_yaml(params):
+    return yaml.safe_dump({k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()},
+                          sort_keys=True, default_flow_style=None)
+
+
+def run_offline(config_path, output_dir, duration=None, overrides=None, variant='sampled'):
+    """Simulate in-process and write the bag; returns (bag folder, Metrics, SimResult)."""
+    cfg = merge(load_config(config_path), overrides)
+    sim_p, ctrl_p = resolved(cfg, duration)
+    plant = Plant(sim_p)
+    law = Law(ctrl_p)
+    res = simulate(plant, law, sim_p['duration'], variant)
+    write_bag(output_dir, res, plant, law, sim_p, law.params)
+    return output_dir, score(res, plant, law), res
+
+
+def score(res, plant, law):
+    """Metrics of a SimResult (storage function from the true plant parameters)."""
+    v = storage_series(law, res.x, res.ref, res.thhat, plant.p) if law.has_storage else None
+    return compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,
+                           iz=res.iz, iw=res.iw)
+
+
+def write_bag(folder, res, plant, law, sim_params, ctrl_params):
+    """Write a SimResult as the recorder would have recorded it (docs/architecture.md):
+    one message per topic and control step, log time = the step's simulation time."""
+    from .bag.writer import BagWriter
+    from .bag import cdr
+    t = res.t_ns
+    applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])  # u_{k-1} acts over the period ending at t_k
+    if plant.elastic:
+        spring = plant.p[5:7] * (res.x[:, 4:6] - res.x[:, 0:2])
+        pos = np.hstack([res.x[:, 0:2], res.x[:, 4:6]])
+        vel = np.hstack([res.x[:, 2:4], res.x[:, 6:8]])
+        efforts = np.hstack([spring, applied])
+    else:
+        pos, vel, efforts = res.x[:, 0:2], res.x[:, 2:4], applied
+    link = list(plant.link_joints)
+    bw = BagWriter(folder, exist_ok=True)
+    labels, values = plant.true_parameters()
+    bw.add_topic('/sim/true_parameters', 'sensor_msgs/msg/JointState', qos='transient_local', depth=1)
+    bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(int(t[0]), list(labels), values, [], []),
+                 int(t[0]))
+    bw.write_joint_states('/joint_states', t, list(plant.joint_names), pos, vel, efforts)
+    bw.write_float64_multiarrays('/effort_commands', t, res.u)
+    bw.write_joint_states('/disturbance', t, list(plant.disturbance_names), None, None, res.w)
+    if law.n_estimates:
+        bw.write_joint_states('/controller/parameter_estimates', t, list(law.labels), res.thhat)
+    bw.write_joint_states('/controller/reference', t, link, res.ref[:, 0], res.ref[:, 1], res.ref[:, 2])
+    bw.write_joint_states('/controller/tracking_error', t, link, res.e1, res.e2)
+    bw.close({'sim_parameters': params_yaml(sim_params),
+              'controller_parameters': params_yaml(ctrl_params)})
+    return folder
+
+
+def print_summary(title, m, out=print):
+    out(format_summary(m, title))
