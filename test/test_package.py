@@ -1,0 +1,29 @@
+"""Package layout and documentation stay true."""
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_readme_parameter_tables_are_current():
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, 'scripts', 'readme_params.py'), '--check'],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout
+
+
+def test_package_xml_format_3_ament_python():
+    root = ET.parse(os.path.join(ROOT, 'package.xml')).getroot()
+    assert root.get('format') == '3'
+    assert root.findtext('name') == 'robot_hinf_control'
+    assert root.find('export').findtext('build_type') == 'ament_python'
+    assert os.path.isfile(os.path.join(ROOT, 'resource', 'robot_hinf_control'))
+
+
+def test_core_imports_without_rclpy():
+    code = ('import sys, robot_hinf_control.laws, robot_hinf_control.simulate, robot_hinf_control.metrics, '
+            'robot_hinf_control.experiment, robot_hinf_control.storage, robot_hinf_control.plant; '
+            'assert "rclpy" not in sys.modules, "core imported rclpy"')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
