@@ -515,8 +515,9 @@ def elastic_closed_loop_rk4(p, y0, gains, const, thtrue, dt, nsteps, disturb, am
     y = (x 8 | thhat 105 | Iz | Iw | S), the law evaluated in every stage, thhat4/thhat6
     mapped onto D after each step, V evaluated after each step.
 
-    rec has shape (nsteps // rec_every + 1, 8): t, |e1|, u1, u2, V, Iz, Iw, S, filled every
-    rec_every steps (u is the k1-stage torque).  Returns
+    rec has shape (nsteps // rec_every + 1, 12): t, |e1|, u1, u2, V, Iz, Iw, S, z = (e1, e2),
+    filled every rec_every steps (u is the k1-stage torque; the last row is t = T with the
+    torque of the last step).  Returns
     (y_final, max R, max |R + S|, peak |u|, V(0)).
     """
     n = y0.shape[0]
@@ -551,6 +552,10 @@ def elastic_closed_loop_rk4(p, y0, gains, const, thtrue, dt, nsteps, disturb, am
             rec[irec, 5] = y[113]
             rec[irec, 6] = y[114]
             rec[irec, 7] = y[115]
+            rec[irec, 8] = y[0] - ref[0, 0]
+            rec[irec, 9] = y[1] - ref[0, 1]
+            rec[irec, 10] = y[2] - ref[1, 0]
+            rec[irec, 11] = y[3] - ref[1, 1]
             rec[irec, 4] = _storage_at(t, y, p, gains, const, thtrue, amp, omega, ref, u, thd)
             irec += 1
         for i in range(n):
@@ -583,6 +588,10 @@ def elastic_closed_loop_rk4(p, y0, gains, const, thtrue, dt, nsteps, disturb, am
         rec[irec, 5] = y[113]
         rec[irec, 6] = y[114]
         rec[irec, 7] = y[115]
+        rec[irec, 8] = y[0] - ref[0, 0]
+        rec[irec, 9] = y[1] - ref[0, 1]
+        rec[irec, 10] = y[2] - ref[1, 0]
+        rec[irec, 11] = y[3] - ref[1, 1]
         rec[irec, 4] = _storage_at(tn, y, p, gains, const, thtrue, amp, omega, ref, u, thd)
     return y, rmax, idmax, upk, v0
 
@@ -598,6 +607,7 @@ class ElasticRun:
     Iz: np.ndarray
     Iw: np.ndarray
     S: np.ndarray
+    z: np.ndarray
     y_final: np.ndarray
     max_residual: float
     identity_error: float
@@ -609,6 +619,22 @@ class ElasticRun:
         m = (self.t >= t0 - 1e-9) & (self.t <= t1 + 1e-9)
         e = self.e1[m]
         return float(np.sqrt(np.mean(e * e))), float(np.max(e))
+
+    def l2(self):
+        """sqrt(int |z|^2 / int |w|^2) over the run (§6.1)."""
+        return float(np.sqrt(self.Iz[-1] / self.Iw[-1])) if self.Iw[-1] > 0 else float('inf')
+
+    def peak_u_after(self, t0=1.0):
+        m = self.t > t0
+        return float(np.max(np.abs(self.u[m]))) if np.any(m) else 0.0
+
+
+def l2_incremental(run_w, run_0):
+    """L2inc = sqrt(int |z_w - z_0|^2 / int |w|^2) (§6.1), trapezoid on the recorded samples."""
+    dz = run_w.z - run_0.z
+    f = np.sum(dz * dz, axis=1)
+    integ = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(run_w.t)))
+    return float(np.sqrt(integ / run_w.Iw[-1]))
 
 
 def elastic_initial_state(p):
@@ -634,12 +660,12 @@ def run_elastic_scenario(p, gains, const, thhat0=None, T=10.0, dt=1e-3, disturb=
     y0 = np.zeros(116)
     y0[0:8] = elastic_initial_state(p)
     y0[8:113] = thhat0
-    rec = np.zeros((nsteps // rec_every + 1, 8))
+    rec = np.zeros((nsteps // rec_every + 1, 12))
     y, rmax, idmax, upk, v0 = elastic_closed_loop_rk4(
         p, y0, gains, const, true_estimate_vector(p), dt, nsteps, disturb, amp, omega,
         rec_every, with_slack, rec)
     return ElasticRun(t=rec[:, 0], e1=rec[:, 1], u=rec[:, 2:4], V=rec[:, 4], Iz=rec[:, 5],
-                      Iw=rec[:, 6], S=rec[:, 7], y_final=y, max_residual=rmax,
+                      Iw=rec[:, 6], S=rec[:, 7], z=rec[:, 8:12], y_final=y, max_residual=rmax,
                       identity_error=idmax, peak_u=upk, V0=v0)
 
 # the kernels above index the diagnostic tuple by position: keep them in sync
