@@ -27,6 +27,7 @@ missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimRe
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -603,3 +604,351 @@ def markdown_table(analyses, names=None, rows=None):
     for title, cells in all_rows:
         out.append(f'| {title.strip()} | ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
     return '\n'.join(out)
+
+
+# ------------------------------------------------------------------------------ from a bag
+
+class BagError(RuntimeError):
+    """A bag cannot be read or analysed; the message names the file."""
+
+
+def _find_topic(data, name):
+    """The bag topic for contract topic ``name``: '/name', else a unique '/<ns>/name'."""
+    want = name if name.startswith('/') else '/' + name
+    if want in data.series:
+        return want
+    if name.startswith('/'):
+        return None
+    hits = [t for t in data.series if t.endswith(want)]
+    return hits[0] if len(hits) == 1 else None
+
+
+def _columns(series, field_name, names):
+    """(N, len(names)) array of one JointState field for the given joint names (NaN: absent)."""
+    arr = getattr(series, field_name)
+    n = len(series)
+    out = np.full((n, len(names)), np.nan)
+    if series.names_per_message is None:
+        for j, nm in enumerate(names):
+            if nm in series.names:
+                c = series.names.index(nm)
+                if c < arr.shape[1]:
+                    out[:, j] = arr[:, c]
+        return out
+    for i, msg_names in enumerate(series.names_per_message):
+        for j, nm in enumerate(names):
+            if nm in msg_names:
+                c = msg_names.index(nm)
+                if c < arr.shape[1]:
+                    out[i, j] = arr[i, c]
+    return out
+
+
+def align(master_ns, stamps_ns, values, hold=False):
+    """Rows of ``values`` at the master stamps: exact stamp matches (``hold``: the latest at or
+    before), NaN elsewhere. Duplicate stamps: the last one recorded wins."""
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    values = np.asarray(values, dtype=float)
+    out = np.full((master_ns.size,) + values.shape[1:], np.nan)
+    if stamps_ns.size == 0:
+        return out, 0
+    order = np.argsort(stamps_ns, kind='stable')
+    s = stamps_ns[order]
+    idx = np.searchsorted(s, master_ns, side='right') - 1
+    valid = idx >= 0
+    ic = np.clip(idx, 0, None)
+    sel = valid if hold else valid & (s[ic] == master_ns)
+    out[sel] = values[order][ic[sel]]
+    return out, int(np.count_nonzero(~sel))
+
+
+def _pair_commands(cmd, applied, max_shift=20):
+    """Command i answers state i + d (in order, interfaces.md): find d from the applied efforts.
+
+    ``applied[k]`` is the torque applied over the period ending at t_k, i.e. u_{k-1}; the
+    shift with the smallest median mismatch wins if it is clearly better than d = 0.
+    Returns (u aligned to states (NaN where none), d, note)."""
+    n_s, n_c = applied.shape[0], cmd.shape[0]
+    u = np.full((n_s, 2), np.nan)
+
+    def place(d):
+        out = np.full((n_s, 2), np.nan)
+        lo = max(0, -d)
+        hi = min(n_c, n_s - d)
+        if hi > lo:
+            out[lo + d:hi + d] = cmd[lo:hi, :2]
+        return out
+
+    def score(d):
+        cand = place(d)
+        nxt = applied[1:]
+        diff = np.abs(cand[:-1] - nxt)
+        ok = np.all(np.isfinite(diff), axis=1)
+        if np.count_nonzero(ok) < 10:
+            return np.inf
+        return float(np.median(np.max(diff[ok], axis=1)))
+
+    d_best, note = 0, ''
+    if np.any(np.isfinite(applied)) and n_c >= 10:
+        s0 = score(0)
+        if s0 > 1e-9:
+            shifts = [d for d in range(-max_shift, max_shift + 1) if d != 0]
+            scores = [score(d) for d in shifts]
+            k = int(np.argmin(scores))
+            if scores[k] < 0.1 * s0:
+                d_best = shifts[k]
+                note = (f'effort_commands paired with a shift of {d_best:+d} states (the applied '
+                        'efforts in joint_states match it; recorder started late?)')
+    u = place(d_best)
+    if n_c != n_s and not note:
+        note = f'{n_c} effort_commands for {n_s} joint_states: paired in order from the first'
+    return u, d_best, note
+
+
+def _param_value(v):
+    """rcl_interfaces/ParameterValue -> Python value (None: not set)."""
+    t = int(getattr(v, 'type', 0))
+    return {1: lambda: bool(v.bool_value), 2: lambda: int(v.integer_value),
+            3: lambda: float(v.double_value), 4: lambda: str(v.string_value),
+            5: lambda: list(v.byte_array_value), 6: lambda: [bool(x) for x in v.bool_array_value],
+            7: lambda: [int(x) for x in v.integer_array_value],
+            8: lambda: [float(x) for x in v.double_array_value],
+            9: lambda: [str(x) for x in v.string_array_value]}.get(t, lambda: None)()
+
+
+def _parameter_events(raw, node='controller'):
+    """[(log_ns, stamp_ns, {name: value})] of changed parameters of ``node``."""
+    out = []
+    for log, msg in zip(raw.log_time_ns, raw.decode()):
+        name = str(getattr(msg, 'node', '')).rstrip('/')
+        if name.split('/')[-1] != node:
+            continue
+        ch = {p.name: _param_value(p.value) for p in getattr(msg, 'changed_parameters', [])}
+        ch = {k: v for k, v in ch.items() if v is not None}
+        if ch:
+            st = msg.stamp
+            out.append((int(log), int(st.sec) * 1_000_000_000 + int(st.nanosec), ch))
+    return out
+
+
+def _diagnostics(raw):
+    out = []
+    for log, msg in zip(raw.log_time_ns, raw.decode()):
+        for st in getattr(msg, 'status', []):
+            out.append((int(log), str(st.name), {kv.key: kv.value for kv in st.values}))
+    return out
+
+
+def _load_yaml_params(text, what, notes):
+    import yaml
+    if text is None:
+        notes.append(f'no {what} in metadata custom_data')
+        return None
+    try:
+        d = yaml.safe_load(text) if isinstance(text, str) else text
+    except yaml.YAMLError as exc:
+        notes.append(f'{what} in custom_data is not YAML: {exc}')
+        return None
+    return flatten_params(d) if isinstance(d, dict) else None
+
+
+def run_from_bag(path, allow_truncated=False):
+    """Read a bag folder (or .mcap file) into a :class:`Run`; raises BagError naming the file."""
+    import warnings as _warnings
+    from .bag.reader import BagReadError, BagTruncatedWarning, read_bag
+    notes = []
+    try:
+        with _warnings.catch_warnings():
+            _warnings.simplefilter('ignore', BagTruncatedWarning)
+            data = read_bag(path)
+    except BagReadError as exc:
+        raise BagError(str(exc)) from None
+    except (OSError, ValueError, KeyError, IndexError, EOFError) as exc:
+        raise BagError(f'{path}: cannot read the bag: {type(exc).__name__}: {exc}') from None
+    if data.truncated:
+        msg = '; '.join(w for w in data.warnings if 'truncated' in w) or f'{path}: truncated'
+        if not allow_truncated:
+            raise BagError(f'{msg} (use --allow-truncated to analyse the complete part)')
+        notes.append(msg)
+    topic = {name: _find_topic(data, name) for name in TOPICS}
+    missing = [name for name, t in topic.items() if t is None]
+    for name in missing:
+        if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
+            notes.append(f'topic {name} missing')
+    try:
+        return _run_from_data(path, data, topic, notes)
+    except AnalysisError as exc:
+        raise BagError(f'{path}: {exc}') from None
+    except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
+        raise BagError(f'{path}: malformed content: {type(exc).__name__}: {exc}') from None
+
+
+def _run_from_data(path, data, topic, notes):
+    sim_p = _load_yaml_params(data.custom_data.get('sim_parameters'), 'sim_parameters', notes)
+    ctrl_p = _load_yaml_params(data.custom_data.get('controller_parameters'),
+                               'controller_parameters', notes)
+    js = data[topic['joint_states']] if topic['joint_states'] else None
+    te = data[topic['controller/tracking_error']] if topic['controller/tracking_error'] else None
+    master = js if js is not None and len(js) else te
+    if master is None or len(master) < 2:
+        raise AnalysisError('no joint_states (nor tracking_error) samples: nothing to align on')
+    # master timeline: sorted unique stamps
+    order = np.argsort(master.stamps_ns, kind='stable')
+    st = master.stamps_ns[order]
+    keep = np.ones(st.size, dtype=bool)
+    keep[:-1] = st[1:] != st[:-1]
+    dup = int(np.count_nonzero(~keep))
+    if dup:
+        notes.append(f'{dup} duplicate joint_states stamps (the last one kept)')
+    rows = order[keep]
+    t_ns = st[keep].astype(np.int64)
+    log_ns = master.log_time_ns[rows].astype(np.int64)
+    n = t_ns.size
+    model = (sim_p or {}).get('model') or (ctrl_p or {}).get('model')
+    if model is None and js is not None:
+        model = 'elastic_2link' if any(nm.endswith('_motor') for nm in js.names) else 'rigid_2link'
+    model = model or 'rigid_2link'
+    elastic = model == 'elastic_2link'
+    nx = 8 if elastic else 4
+    x = np.full((n, nx), np.nan)
+    applied = np.full((n, 2), np.nan)
+    if js is not None and master is js:
+        act = MOTOR_JOINTS if elastic else LINK_JOINTS
+        pos = _columns(js, 'position', LINK_JOINTS)[rows]
+        vel = _columns(js, 'velocity', LINK_JOINTS)[rows]
+        x[:, 0:2], x[:, 2:4] = pos, vel
+        if elastic:
+            x[:, 4:6] = _columns(js, 'position', MOTOR_JOINTS)[rows]
+            x[:, 6:8] = _columns(js, 'velocity', MOTOR_JOINTS)[rows]
+        applied = _columns(js, 'effort', act)[rows]
+        if not np.all(np.isfinite(x)):
+            notes.append('joint_states lacks some joints/fields of the state')
+    elif js is None:
+        notes.append('timeline from tracking_error stamps (no joint_states)')
+    law = None
+    if ctrl_p is not None:
+        try:
+            law = build_law(ctrl_p)
+        except Exception as exc:  # noqa: BLE001
+            notes.append(f'controller_parameters do not rebuild a law: {exc}')
+    # tracking errors: recorded, else from the reference, else from the law's trajectory
+    e1 = e2 = None
+    if te is not None:
+        p, miss = align(t_ns, te.stamps_ns, _columns(te, 'position', LINK_JOINTS))
+        v, _ = align(t_ns, te.stamps_ns, _columns(te, 'velocity', LINK_JOINTS))
+        if miss < n:
+            e1, e2 = p, v
+            if miss:
+                notes.append(f'tracking_error missing at {miss} of {n} stamps')
+    ref = None
+    if topic['controller/reference']:
+        rs = data[topic['controller/reference']]
+        rp, miss = align(t_ns, rs.stamps_ns, _columns(rs, 'position', LINK_JOINTS))
+        rv, _ = align(t_ns, rs.stamps_ns, _columns(rs, 'velocity', LINK_JOINTS))
+        if miss < n:
+            ref = (rp, rv)
+    if e1 is None or np.any(~np.isfinite(e1)):
+        if ref is None and law is not None:
+            r5 = law.trajectory.eval_many(t_ns * 1e-9)
+            ref = (r5[:, 0], r5[:, 1])
+            notes.append('reference rebuilt from the controller trajectory parameters')
+        if ref is not None and np.any(np.isfinite(x[:, 0])):
+            c1, c2 = x[:, 0:2] - ref[0], x[:, 2:4] - ref[1]
+            if e1 is None:
+                e1, e2 = c1, c2
+                notes.append('tracking errors computed from joint_states and the reference')
+            else:
+                bad = ~np.isfinite(e1)
+                e1[bad], e2[bad] = c1[bad], c2[bad]
+    if e1 is None:
+        raise AnalysisError('neither tracking_error nor (joint_states and a reference): '
+                            'no tracking error to score')
+    # commands, paired in order with the states
+    if topic['effort_commands']:
+        ec = data[topic['effort_commands']]
+        cmd = np.asarray(ec.data, dtype=float)
+        if cmd.ndim != 2 or cmd.shape[1] < 2:
+            notes.append('effort_commands do not carry 2 torques: ignored')
+            u = np.full((n, 2), np.nan)
+        else:
+            u, _, note = _pair_commands(cmd, applied)
+            if note:
+                notes.append(note)
+    else:
+        u = np.full((n, 2), np.nan)
+    if np.any(~np.isfinite(u)) and np.any(np.isfinite(applied)):
+        nxt = np.vstack([applied[1:], applied[-1:]])       # applied over [t_k, t_k+1) = u_k
+        fill = ~np.isfinite(u) & np.isfinite(nxt)
+        if np.any(fill):
+            u[fill] = nxt[fill]
+            notes.append(f'{int(np.count_nonzero(np.any(fill, axis=1)))} commands taken from the '
+                         'applied joint efforts')
+    # disturbance
+    w = None
+    if topic['disturbance']:
+        ds = data[topic['disturbance']]
+        names = LINK_JOINTS + MOTOR_JOINTS if elastic else LINK_JOINTS
+        w, miss = align(t_ns, ds.stamps_ns, _columns(ds, 'effort', names))
+        if miss:
+            notes.append(f'disturbance missing at {miss} of {n} stamps (taken as 0 there)')
+            w = np.where(np.isfinite(w), w, 0.0)
+    # estimates (held between samples when decimated)
+    thhat, labels = None, ()
+    if topic['controller/parameter_estimates']:
+        es = data[topic['controller/parameter_estimates']]
+        if len(es):
+            labels = tuple(es.names)
+            vals = _columns(es, 'position', list(labels))
+            thhat, miss = align(t_ns, es.stamps_ns, vals, hold=True)
+            exact = align(t_ns, es.stamps_ns, vals)[1]
+            if exact:
+                notes.append(f'estimates held between samples at {exact} of {n} stamps '
+                             '(decimated publishing)')
+    elif law is not None and law.n_estimates:
+        notes.append('law adapts but controller/parameter_estimates is not recorded')
+    true = None
+    if topic['sim/true_parameters']:
+        tp = data[topic['sim/true_parameters']]
+        if len(tp):
+            true = dict(zip(tp.names, np.asarray(tp.position[-1], dtype=float).tolist()))
+    gain_changes = []
+    if topic['/parameter_events']:
+        try:
+            events = _parameter_events(data[topic['/parameter_events']])
+        except Exception as exc:  # noqa: BLE001 - a broken event stream must not hide the rest
+            notes.append(f'/parameter_events not decodable: {exc}')
+            events = []
+        order_log = np.maximum.accumulate(log_ns)
+        for ev_log, _, ch in events:
+            k = int(np.searchsorted(order_log, ev_log, side='left'))
+            if k < n:
+                gain_changes.append((k, ch))
+        if gain_changes:
+            notes.append(f'{len(gain_changes)} controller parameter change(s) in /parameter_events')
+    diags = []
+    if topic['/diagnostics']:
+        try:
+            diags = _diagnostics(data[topic['/diagnostics']])
+        except Exception as exc:  # noqa: BLE001
+            notes.append(f'/diagnostics not decodable: {exc}')
+    return Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
+               thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
+               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes)
+
+
+def analyze_bag(path, window=None, allow_truncated=False):
+    """run_from_bag + analyze; raises BagError naming the file."""
+    run = run_from_bag(path, allow_truncated=allow_truncated)
+    try:
+        return analyze(run, window)
+    except AnalysisError as exc:
+        raise BagError(f'{path}: {exc}') from None
+
+
+def print_bag_summary(path, out=print, window=None):
+    """The run_experiment summary (metrics.format_summary) of a recorded bag, plus notes."""
+    a = analyze_bag(path, window)
+    out(a.summary())
+    for note in a.notes:
+        out(f'  note: {note}')
+    return a

@@ -1,0 +1,86 @@
+"""analyze_bag BAG [BAG ...] [--plots DIR] [--json FILE] [--window T0:T1] [--allow-truncated]
+
+Prints one metrics table, one column per bag (interfaces.md, "Command-line tools"; every
+quantity is defined in robot_hinf_control/analysis.py), the run_experiment summary lines
+of each bag, and what each bag lacks. ``--plots`` writes the PNG figures (all bags
+overlaid), ``--json`` every metric. A bag that cannot be read is reported by name on stderr;
+the exit code is then 1 (2: bad command line).
+"""
+import argparse
+import json
+import os
+import sys
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog='analyze_bag', description=__doc__.split('\n\n')[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('bags', nargs='+', metavar='BAG', help='bag folder (or .mcap file)')
+    p.add_argument('--plots', metavar='DIR', help='write PNG figures into DIR')
+    p.add_argument('--json', metavar='FILE', help='write every metric as JSON ("-" = stdout)')
+    p.add_argument('--window', metavar='T0:T1',
+                   help='late window in seconds of stamp time (default: the last half; '
+                        'either side may be omitted, e.g. 5:)')
+    p.add_argument('--allow-truncated', action='store_true',
+                   help='analyse the complete part of a truncated bag instead of failing')
+    return p
+
+
+def _column_names(paths):
+    base = [os.path.basename(os.path.normpath(p)) or p for p in paths]
+    return [b if base.count(b) == 1 else p for b, p in zip(base, paths)]
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    from .. import analysis as A
+    try:
+        window = A.parse_window(args.window)
+    except ValueError as exc:
+        print(f'analyze_bag: error: {exc}', file=sys.stderr)
+        return 2
+    results, failed = [], []
+    for path in args.bags:
+        try:
+            results.append(A.analyze_bag(path, window, allow_truncated=args.allow_truncated))
+        except A.BagError as exc:
+            print(f'analyze_bag: error: {exc}', file=sys.stderr)
+            failed.append(path)
+        except KeyboardInterrupt:
+            return 130
+        except Exception as exc:  # noqa: BLE001 - name the bag, no traceback
+            print(f'analyze_bag: error: {path}: {type(exc).__name__}: {exc}', file=sys.stderr)
+            failed.append(path)
+    if results:
+        names = _column_names([a.name for a in results])
+        print(A.format_table(results, names))
+        for name, a in zip(names, results):
+            print()
+            print(A.format_summary(a.metrics, title=f'summary {name}: {a.label}'))
+            for note in a.notes:
+                print(f'  note: {note}')
+            if a.residual_note:
+                print(f'  note: no dissipation residual: {a.residual_note}')
+        try:
+            if args.plots:
+                from ..figures import make_figures
+                paths = make_figures(results, args.plots)
+                print(f'\nfigures: {", ".join(paths)}')
+            if args.json:
+                doc = {'bags': {n: a.as_dict() for n, a in zip(names, results)},
+                       'failed': failed}
+                text = json.dumps(doc, indent=1, allow_nan=False)
+                if args.json == '-':
+                    print(text)
+                else:
+                    with open(args.json, 'w') as f:
+                        f.write(text + '\n')
+                    print(f'metrics: {args.json}')
+        except OSError as exc:
+            print(f'analyze_bag: error: {exc}', file=sys.stderr)
+            return 1
+    return 1 if failed else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

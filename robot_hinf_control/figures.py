@@ -1,0 +1,476 @@
+"""PNG figures of one or several runs, like the paper's Figs. 1-4, plus estimates and R(t).
+
+Every figure overlays the runs given (one colour per run, the legend is each run's law and
+gains, :func:`analysis.law_label`); time is stamp time in seconds, units are on every axis.
+The interval where a disturbance acts is shaded light grey on the response figures.
+
+=========================  ===============================================================
+file                       content
+=========================  ===============================================================
+fig1_disturbance.png       w per joint (elastic: link side w1 and motor side w2) [N m]
+fig2_control.png           commanded torque u per actuator [N m]
+fig3_position_error.png    e1 = q - qd per joint [rad], and |e1| on a log scale
+fig4_velocity_error.png    e2 = q' - qd' per joint [rad/s], and |e2| on a log scale
+estimates.png              estimates against their true values (rigid: a1..a5; Theorem 2:
+                           th1.*, th2.* and the normalized error norms of th3..th6)
+residual.png               dissipation residual R(t) of control-law.md §5, with tolerance
+elastic_motor.png          (elastic only) motor positions qm and link deflection ql - qm
+=========================  ===============================================================
+
+matplotlib only, the Agg backend (no display needed).
+"""
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+COLORS = ('#1f77b4', '#d62728', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2',
+          '#7f7f7f', '#bcbd22', '#17becf')
+MAX_POINTS = 3000          # per line, after min/max decimation
+DPI = 110
+STYLE = {
+    'axes.grid': True, 'grid.alpha': 0.3, 'grid.linewidth': 0.6, 'axes.spines.top': False,
+    'axes.spines.right': False, 'font.size': 9, 'axes.titlesize': 10, 'axes.labelsize': 9,
+    'legend.fontsize': 8, 'legend.framealpha': 0.85, 'lines.linewidth': 1.1,
+    'figure.constrained_layout.use': True,
+}
+FIGURE_FILES = ('fig1_disturbance.png', 'fig2_control.png', 'fig3_position_error.png',
+                'fig4_velocity_error.png', 'estimates.png', 'residual.png')
+
+
+def decimate(t, y, max_points=MAX_POINTS):
+    """Min/max envelope decimation: keeps every peak of ``y`` with <= ~max_points points."""
+    t = np.asarray(t)
+    y = np.asarray(y, dtype=float)
+    n = t.size
+    if n <= max_points:
+        return t, y
+    buckets = max_points // 2
+    size = n // buckets
+    m = buckets * size
+    yb = y[:m].reshape(buckets, size)
+    tb = t[:m].reshape(buckets, size)
+    with np.errstate(invalid='ignore'):
+        ok = np.isfinite(yb).any(axis=1)
+        safe = np.where(np.isfinite(yb), yb, np.nan)
+        imin = np.nanargmin(np.where(ok[:, None], safe, 0.0), axis=1)
+        imax = np.nanargmax(np.where(ok[:, None], safe, 0.0), axis=1)
+    lo, hi = np.minimum(imin, imax), np.maximum(imin, imax)
+    rows = np.arange(buckets)
+    tt = np.stack([tb[rows, lo], tb[rows, hi]], axis=1).reshape(-1)
+    yy = np.stack([yb[rows, lo], yb[rows, hi]], axis=1).reshape(-1)
+    yy[np.repeat(~ok, 2)] = np.nan
+    if m < n:
+        tt = np.concatenate([tt, t[m:][[0, -1]]])
+        yy = np.concatenate([yy, y[m:][[0, -1]]])
+    return tt, yy
+
+
+def _labels(analyses):
+    labels = [a.label for a in analyses]
+    out = []
+    for i, lab in enumerate(labels):
+        if labels.count(lab) > 1:
+            lab = f'{lab} ({os.path.basename(os.path.normpath(analyses[i].name))})'
+        out.append(lab)
+    return out
+
+
+def _active_spans(t, w, eps=1e-12):
+    """Intervals where |w| > eps (merged), for shading."""
+    if w is None:
+        return []
+    act = np.any(np.abs(np.nan_to_num(w)) > eps, axis=1)
+    if not np.any(act):
+        return []
+    d = np.diff(act.astype(np.int8))
+    starts = list(np.nonzero(d == 1)[0] + 1)
+    stops = list(np.nonzero(d == -1)[0] + 1)
+    if act[0]:
+        starts = [0] + starts
+    if act[-1]:
+        stops = stops + [act.size - 1]
+    spans = []
+    for a, b in zip(starts, stops):
+        if spans and t[a] - spans[-1][1] < 0.3:
+            spans[-1] = (spans[-1][0], t[b])
+        else:
+            spans.append((t[a], t[b]))
+    return spans
+
+
+def _shade(ax, spans):
+    for a, b in spans:
+        ax.axvspan(a, b, color='0.5', alpha=0.08, lw=0)
+
+
+def _plot(ax, t, y, color, label=None, **kw):
+    tt, yy = decimate(t, y)
+    return ax.plot(tt, yy, color=color, label=label, **kw)
+
+
+def _shade_handle(spans):
+    if not spans:
+        return []
+    from matplotlib.patches import Patch
+    return [Patch(color='0.5', alpha=0.15, lw=0, label='disturbance active')]
+
+
+def _log_floor(ax, decades=2.5):
+    """Keep a log axis readable: at most ``decades`` below its top (zero crossings dip)."""
+    lo, hi = ax.get_ylim()
+    if hi > 0:
+        ax.set_ylim(max(lo, hi * 10 ** -decades), hi)
+
+
+def _finish(fig, path, handles_ax=None, ncol=None, extra=()):
+    if handles_ax is not None:
+        h, lab = handles_ax.get_legend_handles_labels()
+        h = list(h) + list(extra)
+        lab = list(lab) + [e.get_label() for e in extra]
+        if h:
+            fig.legend(h, lab, loc='outside lower center', ncol=ncol or min(len(h), 4), frameon=False)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _title(fig, text, analyses):
+    models = {a.model for a in analyses}
+    fig.suptitle(f"{text}  ({', '.join(sorted(models))})", fontsize=11, fontweight='bold')
+
+
+def _time_axes(axes, t_end):
+    for ax in np.atleast_1d(axes).ravel():
+        ax.set_xlim(left=0 if t_end > 0 else None)
+    for ax in np.atleast_2d(axes)[-1]:
+        ax.set_xlabel('t [s]')
+
+
+def _spans(analyses):
+    for a in analyses:
+        if a.run.w is not None:
+            return _active_spans(a.run.t, a.run.w)
+    return []
+
+
+# ------------------------------------------------------------------------- the figures
+
+def fig_disturbance(analyses, path):
+    """Fig. 1: disturbances per joint [N m]."""
+    elastic = any(a.run.elastic for a in analyses)
+    with plt.rc_context(STYLE):
+        if elastic:
+            fig, axes = plt.subplots(2, 2, figsize=(10, 5.2), sharex=True)
+            names = [('w1 link 1 [N m]', 0), ('w1 link 2 [N m]', 1), ('w2 motor 1 [N m]', 2),
+                     ('w2 motor 2 [N m]', 3)]
+        else:
+            fig, axes = plt.subplots(2, 1, figsize=(8, 4.8), sharex=True)
+            names = [('w joint 1 [N m]', 0), ('w joint 2 [N m]', 1)]
+        flat = np.atleast_1d(axes).ravel()
+        labels = _labels(analyses)
+        drawn = False
+        shown = []
+        for i, a in enumerate(analyses):
+            w = a.run.w
+            if w is None:
+                continue
+            same = [k for k, (t0, w0) in enumerate(shown)
+                    if w0.shape == w.shape and np.array_equal(t0, a.run.t_ns) and np.allclose(w0, w)]
+            if same:
+                continue      # identical disturbance: drawn once
+            shown.append((a.run.t_ns, w))
+            if len(analyses) > 1 and i == 0 and all(
+                    b.run.w is not None and b.run.w.shape == w.shape and b.run.t_ns.size == w.shape[0]
+                    and np.allclose(b.run.w, w) for b in analyses):
+                labels = ['all runs (identical)'] + labels[1:]
+            for ax, (name, col) in zip(flat, names):
+                if col < w.shape[1]:
+                    _plot(ax, a.run.t, w[:, col], COLORS[i % 10], labels[i],
+                          ls='-' if i == 0 else '--')
+                    drawn = True
+        for ax, (name, _) in zip(flat, names):
+            ax.set_ylabel(name)
+            if not drawn:
+                ax.text(0.5, 0.5, 'no disturbance recorded', transform=ax.transAxes, ha='center')
+        _time_axes(axes if elastic else axes[:, None], 1)
+        _title(fig, 'Fig. 1: disturbances', analyses)
+        return _finish(fig, path, flat[0])
+
+
+def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None):
+    with plt.rc_context(STYLE):
+        nrow = 3 if log_norm_label else 2
+        fig, axes = plt.subplots(nrow, 1, figsize=(8, 2.2 * nrow + 0.6), sharex=True)
+        labels = _labels(analyses)
+        spans = _spans(analyses)
+        for ax in axes:
+            _shade(ax, spans)
+        for i, a in enumerate(analyses):
+            y = series(a)
+            if y is None:
+                continue
+            for j in range(2):
+                _plot(axes[j], a.run.t, y[:, j], COLORS[i % 10], labels[i])
+            if log_norm_label:
+                nrm = np.linalg.norm(y, axis=1)
+                nrm = np.where(nrm > 0, nrm, np.nan)
+                _plot(axes[2], a.run.t, nrm, COLORS[i % 10], labels[i])
+        for j in range(2):
+            axes[j].set_ylabel(f'{ylabel} joint {j + 1}')
+            axes[j].axhline(0, color='k', lw=0.5)
+        if log_norm_label:
+            axes[2].set_yscale('log')
+            axes[2].set_ylabel(log_norm_label)
+        _time_axes(axes[:, None], 1)
+        _title(fig, title, analyses)
+        if log_norm_label:
+            _log_floor(axes[2])
+        return _finish(fig, path, axes[0], extra=_shade_handle(spans))
+
+
+def fig_control(analyses, path):
+    """Fig. 2: control inputs [N m] (the command computed at each sample)."""
+    return _per_joint_figure(analyses, path, lambda a: a.run.u, 'u [N m]',
+                             'Fig. 2: control inputs')
+
+
+def fig_position_error(analyses, path):
+    """Fig. 3: position errors e1 = q - qd [rad]."""
+    return _per_joint_figure(analyses, path, lambda a: a.run.e1, 'e1 [rad]',
+                             'Fig. 3: position errors', '|e1| [rad] (log)')
+
+
+def fig_velocity_error(analyses, path):
+    """Fig. 4: velocity errors e2 = q' - qd' [rad/s]."""
+    return _per_joint_figure(analyses, path, lambda a: a.run.e2, 'e2 [rad/s]',
+                             'Fig. 4: velocity errors', '|e2| [rad/s] (log)')
+
+
+def _estimate_columns(a):
+    """(labels, index) of the estimates to draw against truth individually."""
+    labs = list(a.run.labels)
+    if any(lab.startswith('th') for lab in labs):
+        idx = [i for i, lab in enumerate(labs) if lab.startswith(('th1.', 'th2.'))]
+    else:
+        idx = list(range(len(labs)))
+    return [labs[i] for i in idx], idx
+
+
+def fig_estimates(analyses, path):
+    """Estimates against their true values (dashed black)."""
+    with_est = [(i, a) for i, a in enumerate(analyses) if a.run.thhat is not None and a.run.labels]
+    labels = _labels(analyses)
+    with plt.rc_context(STYLE):
+        if not with_est:
+            fig, ax = plt.subplots(figsize=(6, 2.5))
+            ax.text(0.5, 0.5, 'no adaptive estimates in these runs\n(' + '; '.join(labels) + ')',
+                    ha='center', va='center', transform=ax.transAxes)
+            ax.set_axis_off()
+            return _finish(fig, path)
+        names = []
+        for _, a in with_est:
+            for lab in _estimate_columns(a)[0]:
+                if lab not in names:
+                    names.append(lab)
+        groups = []
+        for _, a in with_est:
+            for lab in a.run.labels:
+                g = lab.split('.', 1)[0] if '.' in lab else None
+                if g and g not in ('th1', 'th2') and g not in groups:
+                    groups.append(g)
+        npanel = len(names) + (1 if groups else 0)
+        ncol = 2 if npanel <= 6 else 3
+        nrow = int(np.ceil(npanel / ncol))
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.1 * nrow + 0.8), sharex=True,
+                                 squeeze=False)
+        flat = axes.ravel()
+        for p, lab in enumerate(names):
+            ax = flat[p]
+            truth = None
+            for i, a in with_est:
+                labs = list(a.run.labels)
+                if lab in labs:
+                    _plot(ax, a.run.t, a.run.thhat[:, labs.index(lab)], COLORS[i % 10], labels[i])
+                    if a.run.true and lab in a.run.true:
+                        truth = a.run.true[lab]
+            if truth is not None:
+                ax.axhline(truth, color='k', ls='--', lw=1.0, label='true value')
+            ax.set_title(lab, loc='left', fontsize=9)
+            ax.set_ylabel(_estimate_unit(lab))
+        if groups:
+            ax = flat[len(names)]
+            styles = ['-', '--', ':', '-.']
+            for i, a in with_est:
+                labs = list(a.run.labels)
+                for s, g in enumerate(groups):
+                    cols = [k for k, lab in enumerate(labs) if lab.startswith(g + '.')]
+                    if not cols or not a.run.true:
+                        continue
+                    theta = np.array([a.run.true.get(labs[k], np.nan) for k in cols])
+                    if not np.all(np.isfinite(theta)) or np.linalg.norm(theta) == 0:
+                        continue
+                    err = np.linalg.norm(a.run.thhat[:, cols] - theta, axis=1) / np.linalg.norm(theta)
+                    _plot(ax, a.run.t, err, COLORS[i % 10],
+                          f'{g} ({len(cols)})' if i == with_est[0][0] else None, ls=styles[s % 4])
+            ax.set_yscale('log')
+            ax.set_title('|th_i - theta_i| / |theta_i|', loc='left', fontsize=9)
+            ax.set_ylabel('normalized error [-]')
+            ax.legend(loc='best', fontsize=7)
+        for q in range(npanel, flat.size):
+            flat[q].set_axis_off()
+        for c in range(ncol):
+            col_axes = [axes[r, c] for r in range(nrow) if r * ncol + c < npanel]
+            if col_axes:
+                col_axes[-1].set_xlabel('t [s]')
+                col_axes[-1].xaxis.set_tick_params(labelbottom=True)
+        _title(fig, 'Parameter estimates (dashed: true value)', analyses)
+        return _finish(fig, path, flat[0], ncol=min(len(with_est) + 1, 4))
+
+
+def _estimate_unit(lab):
+    base = lab.split('.', 1)[-1]
+    return {'a1': 'a1 [kg m²]', 'a2': 'a2 [kg m²]', 'a3': 'a3 [kg m²]', 'a4': 'a4 [N m]',
+            'a5': 'a5 [N m]', 'k1': 'k1 [N m/rad]', 'k2': 'k2 [N m/rad]'}.get(base, base)
+
+
+def fig_residual(analyses, path):
+    """R(t) = V(t) - V(t0) + int|z|^2 - gamma^2 int|w|^2 (§5); <= 0 is what Theorems 1/2 promise."""
+    labels = _labels(analyses)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5.4), sharex=True,
+                                 gridspec_kw={'height_ratios': [2, 1]})
+        missing = []
+        maxima = []
+        tol = None
+        for i, a in enumerate(analyses):
+            r = a.metrics.residual
+            if r is None:
+                missing.append(f'{labels[i]}: {a.residual_note or "n/a"}')
+                continue
+            _plot(axes[0], a.run.t, r, COLORS[i % 10], labels[i])
+            tol = max(tol or 0.0, a.residual_tolerance or 0.0)
+            for s in a.segments[1:]:
+                if 't_start' in s and 'error' not in s:
+                    axes[0].axvline(s['t_start'], color=COLORS[i % 10], ls=':', lw=0.8)
+            k = int(np.argmax(r))
+            axes[0].plot(a.run.t[k], r[k], 'o', color=COLORS[i % 10], ms=5)
+            maxima.append((COLORS[i % 10], f"max R = {r[k]:+.3g} at t = {a.run.t[k]:.3g} s  "
+                           f"({'ok' if a.residual_ok else 'VIOLATED'})"))
+        for i, a in enumerate(analyses):
+            z, w = a.iz, a.iw
+            if z is None or w is None or not np.any(w > 0):
+                continue
+            # from where 1 % of the disturbance energy has entered (before: ratio meaningless)
+            ok = w >= 0.01 * w[-1]
+            ratio = np.full(w.shape, np.nan)
+            ratio[ok] = np.sqrt(np.maximum(z[ok], 0.0) / w[ok])
+            _plot(axes[1], a.run.t, ratio, COLORS[i % 10], labels[i])
+            g = a.metrics.gamma
+            if g and a.law not in ('pd', 'motor_pd', 'computed_torque'):
+                axes[1].axhline(g, color=COLORS[i % 10], ls='--', lw=0.8)
+        axes[0].axhline(0, color='k', lw=0.7)
+        if tol:
+            axes[0].axhspan(0, tol, color='tab:green', alpha=0.12, lw=0,
+                            label=f'tolerance 1e-3·max(V(0),1) = {tol:.2g}')
+        axes[0].set_ylabel('R(t) [J]  (unit weights)')
+        axes[0].set_title('dissipation residual: V(t) - V(0) + ∫|z|² - γ²∫|w|²  (must stay ≤ 0; '
+                          'dotted: gain change, restart)', loc='left', fontsize=9)
+        for m, (col, text) in enumerate(maxima):
+            axes[0].text(0.99, 0.97 - 0.075 * m, text, transform=axes[0].transAxes, ha='right',
+                         va='top', fontsize=8, color=col,
+                         bbox=dict(facecolor='white', edgecolor='none', alpha=0.8, pad=1))
+        if missing:
+            axes[0].text(0.01, 0.03, 'no residual: ' + '; '.join(missing), transform=axes[0].transAxes,
+                         fontsize=7, color='0.3', va='bottom')
+        axes[1].set_yscale('log')
+        axes[1].set_ylabel('running ||z||/||w|| [-]')
+        axes[1].set_title('running L2 ratio sqrt(∫|z|²/∫|w|²), from 1 % of ∫|w|²  (dashed: γ)',
+                          loc='left', fontsize=9)
+        axes[1].set_xlabel('t [s]')
+        _title(fig, 'Dissipation inequality (D)', analyses)
+        return _finish(fig, path, axes[0])
+
+
+def fig_elastic_motor(analyses, path):
+    """Elastic arm: motor positions qm, and link deflection ql - qm [rad]."""
+    el = [(i, a) for i, a in enumerate(analyses) if a.run.elastic and a.run.x.shape[1] >= 8]
+    if not el:
+        return None
+    labels = _labels(analyses)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(2, 2, figsize=(10, 5.2), sharex=True)
+        for i, a in el:
+            x = a.run.x
+            for j in range(2):
+                _plot(axes[0, j], a.run.t, x[:, 4 + j], COLORS[i % 10], labels[i])
+                _plot(axes[1, j], a.run.t, x[:, j] - x[:, 4 + j], COLORS[i % 10], labels[i])
+        for j in range(2):
+            axes[0, j].set_ylabel(f'qm{j + 1} [rad]')
+            axes[1, j].set_ylabel(f'ql{j + 1} - qm{j + 1} [rad]')
+            axes[0, j].set_title(f'motor {j + 1} position', loc='left', fontsize=9)
+            axes[1, j].set_title(f'joint {j + 1} deflection', loc='left', fontsize=9)
+        _time_axes(axes, 1)
+        _title(fig, 'Elastic joints: motor side', analyses)
+        return _finish(fig, path, axes[0, 0])
+
+
+def make_figures(analyses, out_dir):
+    """Write every figure for ``analyses`` (a list of analysis.Analysis) into ``out_dir``."""
+    os.makedirs(out_dir, exist_ok=True)
+    out = [
+        fig_disturbance(analyses, os.path.join(out_dir, 'fig1_disturbance.png')),
+        fig_control(analyses, os.path.join(out_dir, 'fig2_control.png')),
+        fig_position_error(analyses, os.path.join(out_dir, 'fig3_position_error.png')),
+        fig_velocity_error(analyses, os.path.join(out_dir, 'fig4_velocity_error.png')),
+        fig_estimates(analyses, os.path.join(out_dir, 'estimates.png')),
+        fig_residual(analyses, os.path.join(out_dir, 'residual.png')),
+    ]
+    m = fig_elastic_motor(analyses, os.path.join(out_dir, 'elastic_motor.png'))
+    if m:
+        out.append(m)
+    return out
+
+
+def fig_attenuation(points, path, title='Attenuation: measured L2 ratio against gamma'):
+    """Sweep curve. ``points``: dicts with gamma, l2_ratio, bound, e1_window (|e1| rms, late
+    window), label (text of the other swept values) and v0_zero (True if V(0) = 0)."""
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+        series = {}
+        for p in points:
+            series.setdefault(p.get('series', ''), []).append(p)
+        gs_all = np.array([p['gamma'] for p in points], dtype=float)
+        g_line = np.geomspace(gs_all.min() * 0.8, gs_all.max() * 1.25, 50) if gs_all.size else []
+        axes[0].plot(g_line, g_line, color='k', lw=1.0, label='ratio = γ (V(0) = 0 bound)')
+        for c, (name, pts) in enumerate(series.items()):
+            pts = sorted(pts, key=lambda p: p['gamma'])
+            g = np.array([p['gamma'] for p in pts])
+            col = COLORS[c % 10]
+            lab = name or 'measured'
+            axes[0].plot(g, [p['l2_ratio'] for p in pts], 'o-', color=col, label=f'{lab}: ||z||/||w||')
+            b = np.array([p['bound'] for p in pts], dtype=float)
+            if np.any(np.abs(b - g) > 1e-9 * g):
+                axes[0].plot(g, b, 'v--', color=col, ms=5, lw=0.8,
+                             label=f'{lab}: bound sqrt(γ² + V(0)/∫|w|²)')
+            axes[1].plot(g, [p['e1_window'] for p in pts], 's-', color=col, label=lab)
+        for ax in axes:
+            ax.set_xscale('log')
+            ax.set_yscale('log')
+            ax.set_xlabel('γ [-]')
+        axes[0].set_ylabel('||z||₂ / ||w||₂  [-]')
+        axes[0].set_title('empirical L2 gain vs. Theorem bound', loc='left')
+        axes[1].set_ylabel('|e1| rms, late window [rad]')
+        axes[1].set_title('late-window position error', loc='left')
+        axes[0].legend(loc='best', fontsize=7)
+        if len(series) > 1 or next(iter(series), ''):
+            axes[1].legend(loc='best', fontsize=7)
+        fig.suptitle(title, fontsize=11, fontweight='bold')
+        fig.savefig(path, dpi=DPI)
+        plt.close(fig)
+        return path
