@@ -2,11 +2,44 @@
 
 Kernels are written as plain scalar Python over numpy arrays so that they run
 unchanged with ``NUMBA_DISABLE_JIT=1`` (for debugging and coverage) and compiled by
-numba otherwise.  ``cache=True`` keeps the machine code in ``__pycache__`` so only the
-first process on a machine pays the compilation.
+numba otherwise, with the machine code cached on disk so only the first process on a
+machine pays the compilation.
+
+Why a cache folder keyed by a hash of the package's sources: numba's cache only
+checks the timestamp of the file that defines a kernel, not of the kernels it calls in
+other modules, so after an edit of ``laws.py`` the cached loop of ``simulate.py`` would
+silently keep the old law. Keying the whole cache by the sources makes any edit start a
+fresh cache. ``NUMBA_CACHE_DIR`` set by the user wins.
 """
+import hashlib
+import os
+
+_PKG = os.path.dirname(os.path.abspath(__file__))
+
+
+def _source_hash():
+    h = hashlib.sha256()
+    for folder, dirs, files in sorted(os.walk(_PKG)):
+        dirs[:] = sorted(d for d in dirs if d != '__pycache__')
+        for name in sorted(files):
+            if name.endswith('.py'):
+                with open(os.path.join(folder, name), 'rb') as f:
+                    h.update(name.encode() + b'\0' + f.read())
+    return h.hexdigest()[:16]
+
+
+def _cache_dir():
+    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
+    return os.path.join(base, 'robot_hinf_control', 'numba-' + _source_hash())
+
+
+if 'NUMBA_CACHE_DIR' not in os.environ:
+    os.environ['NUMBA_CACHE_DIR'] = _cache_dir()
+
 try:
     import numba as _numba
+    from numba.core import config as _config
+    _config.CACHE_DIR = os.environ['NUMBA_CACHE_DIR']  # in case numba was imported before us
 except ImportError:  # pragma: no cover - numba is pinned; this keeps the core importable
     _numba = None
 

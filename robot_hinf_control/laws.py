@@ -15,6 +15,7 @@ import numpy as np
 from . import params as P
 from .arm import JOINTS, RIGID_LABELS, ArmParameters
 from .dynamics import gravity, inertia, regressor_into
+from .elastic_law import elastic_adaptive_hinf_kernel, elastic_post_step
 from .jit import kernel
 from .trajectory import make_trajectory
 
@@ -160,6 +161,13 @@ def linear_pd_gains(gamma, beta1, alpha2, alpha3):
     return alpha2 * (k_w + alpha3) + beta1 - alpha2, k_w + alpha3 + 1.0
 
 
+# Motor PD: kp = the joint stiffness (1000 N m/rad) makes the series stiffness k kp/(k + kp)
+# = 500 N m/rad, four times the gravity gradient at the origin (122.6 N m/rad), so the
+# gravity-compensated equilibrium is stable (Tomei 1991); kd = 60 damps the motor
+# (J = 0.5). The linear H-inf gains of §1.5 (Kp = 40.5) would let the arm fall over.
+MOTOR_PD_DEFAULT = (1000.0, 60.0)
+
+
 def _per_joint(v, name):
     a = np.asarray(v, dtype=float).reshape(-1)
     if a.size == 1:
@@ -187,6 +195,7 @@ class Law:
         self.gamma = float(p['gamma'])
         self.effort_limit = float(p['effort_limit'])
         self.joint_names = JOINTS
+        self.notes = []  # non-fatal remarks of the configuration (e.g. an estimate mapped onto D)
         if self.name == 'elastic_adaptive_hinf' and self.model != 'elastic_2link':
             raise GainError('law elastic_adaptive_hinf needs model elastic_2link')
         if self.name == 'motor_pd' and self.model != 'elastic_2link':
@@ -213,8 +222,11 @@ class Law:
             else:
                 self.labels, self.thhat0 = (), np.zeros(0)
         elif n in ('pd', 'motor_pd'):
-            kp0, kd0 = linear_pd_gains(p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'],
-                                       p['alpha2'], p['alpha3'])
+            if n == 'pd':
+                kp0, kd0 = linear_pd_gains(p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'],
+                                           p['alpha2'], p['alpha3'])
+            else:
+                kp0, kd0 = MOTOR_PD_DEFAULT
             kp = _per_joint(p['kp'] or [kp0], 'kp')
             kd = _per_joint(p['kd'] or [kd0], 'kd')
             if not np.all(kp > 0):
@@ -225,15 +237,32 @@ class Law:
             self.const = np.concatenate([self.nominal.a, self.nominal.k])
             self.labels, self.thhat0 = (), np.zeros(0)
         else:
-            from . import elastic_law as E
-            self.gains, self.const = E.pack_gains(p)
+            self._configure_elastic()
+
+    def _configure_elastic(self):
+        """Theorem 2 (§2.8): gains, a priori bounds, initial estimates per §2.7."""
+        from . import elastic_law as E
+        p = self.params
+        G = np.asarray(p['adaptation_gain'], dtype=float).reshape(-1)
+        if G.size != 6:
+            raise GainError(f'Theorem 2 needs six adaptation gains G1..G6 in adaptation_gain, got {G.size}')
+        delta = np.asarray(p['delta'], dtype=float).reshape(-1)
+        if delta.size != 2:
+            raise GainError(f'delta needs one value per joint (2), got {delta.size}')
+        try:
+            self.gains, self.const = E.pack_gains({
+                k: p[k] for k in ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5',
+                                  'c3', 'c4', 'alpha_sq')} | {'G': tuple(G), 'delta': tuple(delta)})
             self.labels = E.ELASTIC_ESTIMATE_LABELS
-            p0 = self.nominal.elastic_vector()
             if p['initial_estimates']:
                 th0 = self._explicit_initial(len(self.labels))
             else:
-                th0 = E.initial_estimates(p0, p['initial_estimate_scale'])
-            self.thhat0, self.notes = E.check_initial_estimates(th0, self.gains, self.const)
+                th0 = E.initial_estimates(self.nominal.elastic_vector(), p['initial_estimate_scale'])
+            th0, self.notes = E.map_initial_onto_d(th0, self.const)
+            self.notes += E.check_elastic_gains(self.gains, self.const, th0)
+        except ValueError as exc:
+            raise GainError(str(exc)) from None
+        self.thhat0 = th0
 
     def _initial(self, vector):
         if self.params['initial_estimates']:
@@ -292,13 +321,11 @@ def evaluate_law(law_id, x, ref, thhat, gains, const, u_out, thdot_out):
     elif law_id == 5:
         motor_pd_kernel(x, ref, gains, const, u_out)
     else:
-        # Theorem 2 is wired in when robot_hinf_control.elastic_law lands.
-        for j in range(2):
-            u_out[j] = np.nan
+        elastic_adaptive_hinf_kernel(x, ref, thhat, gains, const, u_out, thdot_out)
 
 
 @kernel
 def law_post_step(law_id, thhat, gains, const):
     """After each complete step of the estimates (Theorem 2: map thhat4, thhat6 onto D, §2.6)."""
     if law_id == 6:
-        pass  # wired in with robot_hinf_control.elastic_law
+        elastic_post_step(thhat, gains, const)

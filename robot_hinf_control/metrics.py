@@ -54,6 +54,7 @@ class Metrics:
     residual_max: float = None  # max_t V(t) - V(0) + int|z|^2 - gamma^2 int|w|^2
     residual_final: float = None
     residual: np.ndarray = field(default=None, repr=False)
+    diverged_at: float = None  # time the closed loop blew up (samples after it are dropped)
 
     def as_dict(self):
         d = asdict(self)
@@ -118,6 +119,9 @@ def format_summary(m, title=''):
     def j(vals, fmt='{:.4g}'):
         return ', '.join(fmt.format(x) for x in vals)
     lines = [title] if title else []
+    if m.diverged_at is not None:
+        lines.append(f'  CLOSED LOOP UNSTABLE: the state diverged at t = {m.diverged_at:.3f} s; '
+                     f'metrics cover [0, {m.diverged_at:.3f}) s only')
     w0, w1 = m.window
     lines += [
         f'  e1 rms [rad]        all: ({j(m.e1_rms)})   [{w0:g}, {w1:g}] s: ({j(m.e1_rms_window)})',

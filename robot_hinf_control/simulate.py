@@ -189,5 +189,22 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None):
             _continuous_chunk(plant.model_id, law.law_id, plant.nx, z, plant.p, law.gains, law.const,
                               refs, ws, dt, s, limit, X[start:stop], U[start:stop], TH[start:stop],
                               iz[start:stop], iw[start:stop], last)
-    return SimResult(t_ns=t_ns, x=X, u=U, thhat=TH, ref=ref_all, w=w_all, variant=variant,
-                     iz=iz, iw=iw)
+    res = SimResult(t_ns=t_ns, x=X, u=U, thhat=TH, ref=ref_all, w=w_all, variant=variant,
+                    iz=iz, iw=iw)
+    return _cut_at_divergence(res)
+
+
+def _cut_at_divergence(res):
+    """An unstable loop (e.g. the rigid law on the elastic arm) overflows to inf/NaN: keep the
+    samples before the first non-finite one and say when it happened in ``extra``."""
+    finite = np.isfinite(res.x).all(axis=1) & np.isfinite(res.u).all(axis=1) \
+        & np.isfinite(res.thhat).all(axis=1)
+    if finite.all():
+        return res
+    k = int(np.argmin(finite))
+    res.extra['diverged_at'] = float(res.t[k])
+    for name in ('t_ns', 'x', 'u', 'thhat', 'ref', 'w', 'iz', 'iw'):
+        arr = getattr(res, name)
+        if arr is not None:
+            setattr(res, name, arr[:max(k, 1)])
+    return res
