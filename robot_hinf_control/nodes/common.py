@@ -1,0 +1,598 @@
+"""Helpers shared by the rclpy nodes (sim_node, controller_node): the ROS plumbing only.
+
+* :func:`declare_table` declares every parameter of a :mod:`robot_hinf_control.params` table
+  with a ``ParameterDescriptor`` (description, type, range where the table gives one, choices as
+  ``additional_constraints``, read-only) and returns the flat value dict the core expects.
+  Two rclpy quirks are handled here: an integer given in a params file for a double parameter
+  (``gravity: 0``) is coerced instead of aborting the node, and an empty-array default
+  (``kp: []``) is declared as a typed, empty array (rclpy would infer ``BYTE_ARRAY``).
+* QoS profiles of the contract (:func:`data_qos`, :func:`latched_qos`).
+* A hand-written CDR codec for the two hot message types (``sensor_msgs/JointState`` and
+  ``std_msgs/Float64MultiArray``): the 1 kHz loops take and publish serialized bytes and never
+  build Python message objects (that alone costs ~40 us per JointState in rclpy). Encoding
+  follows Fast-CDR (XCDR1, little endian, alignment relative to the payload start, no
+  alignment for an empty sequence) and produces exact payloads without trailing padding;
+  decoding accepts any valid payload (trailing padding ignored) and raises
+  :class:`CdrError` on a truncated one.
+* :class:`StateMatcher` validates a decoded JointState against the expected joint names
+  (matched by name, never by index) and returns the state vector or the kind of rejection.
+* :class:`KindLog`: throttled once-per-kind logging with per-kind counters.
+* :func:`diagnostic_array`: builds a ``diagnostic_msgs/DiagnosticArray``.
+* :class:`FastLoop`: a tiny wait-set loop over raw-taking subscriptions that are invisible to
+  the node's executor, with ``executor.spin_once(0)`` for the slow entities (parameter
+  services, ``~/reset``) at a bounded cadence.
+"""
+import array
+import ctypes
+import math
+import struct
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+from rclpy.callback_groups import CallbackGroup
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.parameter import Parameter
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+from .. import params as P
+
+# ------------------------------------------------------------------------------ parameters
+
+_TYPES = {
+    'double': (ParameterType.PARAMETER_DOUBLE, Parameter.Type.DOUBLE),
+    'integer': (ParameterType.PARAMETER_INTEGER, Parameter.Type.INTEGER),
+    'bool': (ParameterType.PARAMETER_BOOL, Parameter.Type.BOOL),
+    'string': (ParameterType.PARAMETER_STRING, Parameter.Type.STRING),
+    'double_array': (ParameterType.PARAMETER_DOUBLE_ARRAY, Parameter.Type.DOUBLE_ARRAY),
+    'string_array': (ParameterType.PARAMETER_STRING_ARRAY, Parameter.Type.STRING_ARRAY),
+}
+_INT64_MAX = 2 ** 63 - 1
+
+
+def descriptor_for(spec):
+    """The ParameterDescriptor of one params.Param."""
+    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.type][0],
+                            description=spec.description, read_only=bool(spec.read_only))
+    if spec.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    if spec.lo is not None or spec.hi is not None:
+        if spec.type == 'double':
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.lo) if spec.lo is not None else -math.inf,
+                to_value=float(spec.hi) if spec.hi is not None else math.inf, step=0.0)]
+        elif spec.type == 'integer':
+            d.integer_range = [IntegerRange(
+                from_value=int(spec.lo) if spec.lo is not None else -_INT64_MAX,
+                to_value=int(spec.hi) if spec.hi is not None else _INT64_MAX, step=0)]
+        else:  # array bounds are checked by params.coerce (descriptors range scalars only)
+            d.additional_constraints = (d.additional_constraints + '; ' if d.additional_constraints
+                                        else '') + f'every value in [{spec.lo}, {spec.hi}]'
+    return d
+
+
+def _coerced_override(node, spec):
+    """A params-file value of a compatible but different type (int for double), coerced."""
+    overrides = getattr(node, '_parameter_overrides', {})
+    ov = overrides.get(spec.name)
+    if ov is None:
+        return None
+    t = ov.type_
+    if spec.type == 'double' and t == Parameter.Type.INTEGER:
+        return float(ov.value)
+    if spec.type == 'double_array' and t == Parameter.Type.INTEGER_ARRAY:
+        return [float(v) for v in ov.value]
+    if spec.type == 'double_array' and t in (Parameter.Type.DOUBLE, Parameter.Type.INTEGER):
+        return [float(ov.value)]
+    if spec.type == 'string_array' and t == Parameter.Type.STRING:
+        return [ov.value]
+    return None
+
+
+def declare_table(node, table_name):
+    """Declare every parameter of ``params.TABLES[table_name]`` on ``node``; returns {name: value}.
+
+    Values are validated by ``params.coerce`` (choices, array ranges); a bad value raises
+    ValueError naming the parameter, so the node fails at start-up with a clear message.
+    """
+    out = {}
+    for spec in P.TABLES[table_name]:
+        desc = descriptor_for(spec)
+        coerced = _coerced_override(node, spec)
+        default = spec.default
+        if coerced is not None:
+            value, ignore = coerced, True
+        else:
+            value, ignore = default, False
+        if isinstance(value, (list, tuple)) and len(value) == 0:
+            param = node.declare_parameter(spec.name, _TYPES[spec.type][1], desc,
+                                           ignore_override=ignore)
+            if param.type_ == Parameter.Type.NOT_SET:
+                # rclpy infers BYTE_ARRAY from [], so store the typed empty array directly.
+                empty = Parameter(spec.name, _TYPES[spec.type][1], [])
+                store = getattr(node, '_parameters', None)
+                if isinstance(store, dict):
+                    store[spec.name] = empty
+                param = empty
+        else:
+            if isinstance(value, tuple):
+                value = list(value)
+            param = node.declare_parameter(spec.name, value, desc, ignore_override=ignore)
+        v = param.value
+        if isinstance(v, (array.array, np.ndarray, tuple)):
+            v = list(v)
+        out[spec.name] = P.coerce(table_name, spec.name, v if v is not None else default)
+    return out
+
+
+def parameter_value(param):
+    """Plain Python value of an rclpy Parameter (lists for arrays)."""
+    v = param.value
+    if isinstance(v, (array.array, np.ndarray, tuple)):
+        v = list(v)
+    return v
+
+
+# ------------------------------------------------------------------------------------- QoS
+
+def data_qos(depth):
+    """Contract QoS of every data topic: reliable, volatile, keep-last ``depth``."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def latched_qos():
+    """``sim/true_parameters``: reliable, transient-local, depth 1."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def diagnostics_qos():
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+# ------------------------------------------------------------------------------------- CDR
+
+class CdrError(ValueError):
+    """A payload that is not a valid CDR encoding of the expected type."""
+
+
+_ENCAP = b'\x00\x01\x00\x00'           # CDR_LE, options 0
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+_NS = 1_000_000_000
+
+
+def _pad(n, a):
+    return (-n) % a
+
+
+def _string(buf, off, s):
+    """Append CDR string at payload offset off; returns new offset."""
+    b = s.encode() + b'\x00'
+    p = _pad(off, 4)
+    buf += b'\x00' * p
+    buf += _U32.pack(len(b))
+    buf += b
+    return off + p + 4 + len(b)
+
+
+def _doubles(buf, off, values):
+    p = _pad(off, 4)
+    buf += b'\x00' * p
+    off += p
+    n = len(values)
+    buf += _U32.pack(n)
+    off += 4
+    if n:
+        p = _pad(off, 8)
+        buf += b'\x00' * p
+        off += p
+        buf += struct.pack(f'<{n}d', *values)
+        off += 8 * n
+    return off
+
+
+def stamp_of(t_ns):
+    """(sec, nanosec) of an integer nanosecond count."""
+    return int(t_ns // _NS), int(t_ns % _NS)
+
+
+def encode_joint_state(t_ns, names, position=(), velocity=(), effort=(), frame_id=''):
+    """Exact CDR payload of a sensor_msgs/JointState (general, any lengths)."""
+    sec, nsec = stamp_of(t_ns)
+    buf = bytearray(_ENCAP)
+    buf += _STAMP.pack(sec, nsec)
+    off = _string(buf, 8, frame_id)
+    p = _pad(off, 4)
+    buf += b'\x00' * p
+    off += p
+    buf += _U32.pack(len(names))
+    off += 4
+    for n in names:
+        off = _string(buf, off, n)
+    for arr in (position, velocity, effort):
+        off = _doubles(buf, off, list(np.asarray(arr, dtype=float).reshape(-1)))
+    return bytes(buf)
+
+
+class JointStateEncoder:
+    """Fast encoder for a fixed name list and fixed array lengths (one template, pack_into).
+
+    ``lengths`` = (n_position, n_velocity, n_effort); each is 0 or len(names).
+    """
+
+    def __init__(self, names, lengths=None, frame_id=''):
+        n = len(names)
+        self.names = tuple(names)
+        self.lengths = tuple(lengths) if lengths is not None else (n, n, n)
+        tmpl = encode_joint_state(0, self.names, *[np.zeros(k) for k in self.lengths],
+                                  frame_id=frame_id)
+        self._template = bytearray(tmpl)
+        # locate the arrays: re-walk the layout
+        off = 8
+        off += 4 + len(frame_id.encode()) + 1
+        off += _pad(off, 4) + 4
+        for s in self.names:
+            off += _pad(off, 4)
+            off += 4 + len(s.encode()) + 1
+        self._offsets = []
+        for k in self.lengths:
+            off += _pad(off, 4) + 4
+            if k:
+                off += _pad(off, 8)
+                self._offsets.append((off + 4, struct.Struct(f'<{k}d'), k))
+                off += 8 * k
+            else:
+                self._offsets.append(None)
+        assert off + 4 == len(tmpl), (off, len(tmpl))
+
+    def encode(self, t_ns, *arrays):
+        """Payload bytes for stamp t_ns and the arrays (position, velocity, effort), in order."""
+        buf = self._template
+        _STAMP.pack_into(buf, 4, int(t_ns // _NS), int(t_ns % _NS))
+        for slot, a in zip(self._offsets, arrays):
+            if slot is not None:
+                slot[1].pack_into(buf, slot[0], *a)
+        return bytes(buf)
+
+
+def decode_joint_state(data):
+    """(t_ns, names tuple, position, velocity, effort) from a JointState payload.
+
+    Arrays are float64 numpy arrays (copies). Raises CdrError on malformed data.
+    """
+    try:
+        if len(data) < 4 or data[1] != 1:
+            raise CdrError('not a little-endian CDR payload')
+        mv = memoryview(data)[4:]
+        sec, nsec = _STAMP.unpack_from(mv, 0)
+        (flen,) = _U32.unpack_from(mv, 8)
+        off = 12 + flen
+        if flen < 1 or off > len(mv):
+            raise CdrError('bad frame_id')
+        off += _pad(off, 4)
+        (nn,) = _U32.unpack_from(mv, off)
+        off += 4
+        if nn > 10000:
+            raise CdrError('absurd name count')
+        names = []
+        for _ in range(nn):
+            off += _pad(off, 4)
+            (sl,) = _U32.unpack_from(mv, off)
+            off += 4
+            if sl < 1 or off + sl > len(mv):
+                raise CdrError('bad name string')
+            names.append(bytes(mv[off:off + sl - 1]).decode())
+            off += sl
+        arrays = []
+        for _ in range(3):
+            off += _pad(off, 4)
+            (k,) = _U32.unpack_from(mv, off)
+            off += 4
+            if k:
+                off += _pad(off, 8)
+                if off + 8 * k > len(mv):
+                    raise CdrError('truncated array')
+                arrays.append(np.frombuffer(mv, dtype='<f8', count=k, offset=off).copy())
+                off += 8 * k
+            else:
+                arrays.append(np.zeros(0))
+    except struct.error as exc:
+        raise CdrError(f'truncated JointState: {exc}') from None
+    except UnicodeDecodeError as exc:
+        raise CdrError(f'bad name encoding: {exc}') from None
+    return sec * _NS + nsec, tuple(names), arrays[0], arrays[1], arrays[2]
+
+
+_F64MA_HEAD = _ENCAP + _U32.pack(0) + _U32.pack(0)   # empty layout.dim, data_offset 0
+
+
+def encode_float64_multi_array(values):
+    """Exact CDR payload of std_msgs/Float64MultiArray with an empty layout."""
+    n = len(values)
+    if n == 0:
+        return _F64MA_HEAD + _U32.pack(0)
+    return _F64MA_HEAD + _U32.pack(n) + b'\x00' * 4 + struct.pack(f'<{n}d', *values)
+
+
+_F64x2 = struct.Struct('<4xIII4x2d')   # the common case: no dims, 2 values
+
+
+def decode_float64_multi_array(data):
+    """The data field (numpy float64) of a Float64MultiArray payload; CdrError if malformed."""
+    try:
+        if len(data) >= 36 and data[4:8] == b'\x00\x00\x00\x00':
+            ndim, _off, n, a, b = _F64x2.unpack_from(data, 0)
+            if n == 2:
+                return np.array((a, b))
+        if len(data) < 4 or data[1] != 1:
+            raise CdrError('not a little-endian CDR payload')
+        mv = memoryview(data)[4:]
+        (nd,) = _U32.unpack_from(mv, 0)
+        off = 4
+        if nd > 1000:
+            raise CdrError('absurd dim count')
+        for _ in range(nd):
+            off += _pad(off, 4)
+            (sl,) = _U32.unpack_from(mv, off)
+            off += 4 + sl
+            off += _pad(off, 4)
+            off += 8                      # size, stride
+        off += _pad(off, 4)
+        off += 4                          # data_offset
+        (k,) = _U32.unpack_from(mv, off)
+        off += 4
+        if not k:
+            return np.zeros(0)
+        off += _pad(off, 8)
+        if off + 8 * k > len(mv):
+            raise CdrError('truncated data')
+        return np.frombuffer(mv, dtype='<f8', count=k, offset=off).copy()
+    except struct.error as exc:
+        raise CdrError(f'truncated Float64MultiArray: {exc}') from None
+
+
+def encode_clock(t_ns):
+    """CDR payload of rosgraph_msgs/Clock."""
+    return _ENCAP + _STAMP.pack(*stamp_of(t_ns))
+
+
+# ------------------------------------------------------------------------- state matching
+
+REJECT_KINDS = ('malformed', 'non_finite', 'missing_name', 'unknown_name', 'duplicate_name',
+                'wrong_length', 'old_stamp')
+
+
+def state_joint_names(model):
+    from ..arm import JOINTS, MOTOR_JOINTS
+    return JOINTS + MOTOR_JOINTS if model == 'elastic_2link' else JOINTS
+
+
+def pack_state(position, velocity):
+    """State vector of docs/architecture.md from per-joint arrays in the expected name order.
+
+    Rigid (2 joints): (q, qdot); elastic (4 joints: links then motors): (ql, ql', qm, qm').
+    """
+    n = len(position)
+    out = np.empty(2 * n)
+    for b in range(n // 2):
+        out[4 * b:4 * b + 2] = position[2 * b:2 * b + 2]
+        out[4 * b + 2:4 * b + 4] = velocity[2 * b:2 * b + 2]
+    return out
+
+
+def unpack_state(x):
+    """(position, velocity) per joint in the joint_states order from a state vector."""
+    nb = x.size // 4
+    pos = np.concatenate([x[4 * b:4 * b + 2] for b in range(nb)])
+    vel = np.concatenate([x[4 * b + 2:4 * b + 4] for b in range(nb)])
+    return pos, vel
+
+
+class StateMatcher:
+    """Validate a decoded JointState against the expected names (matched by name).
+
+    ``check(names, position, velocity, effort, t_ns)`` returns ``(x, None)`` or
+    ``(None, kind)`` with kind in REJECT_KINDS. ``accept(t_ns)`` records the accepted stamp.
+    """
+
+    def __init__(self, names):
+        self.names = tuple(names)
+        self._index = {n: i for i, n in enumerate(self.names)}
+        self._perm_cache = {self.names: None}
+        self.last_t_ns = None
+
+    def _perm(self, names):
+        perm = self._perm_cache.get(names, False)
+        if perm is not False:
+            return perm, None
+        if len(set(names)) != len(names):
+            return None, 'duplicate_name'
+        unknown = [n for n in names if n not in self._index]
+        if unknown:
+            return None, 'unknown_name'
+        if len(names) < len(self.names):
+            return None, 'missing_name'
+        perm = np.array([names.index(n) for n in self.names])
+        if len(self._perm_cache) < 64:
+            self._perm_cache[names] = perm
+        return perm, None
+
+    def check(self, names, position, velocity, effort, t_ns):
+        perm, kind = self._perm(names)
+        if kind:
+            return None, kind
+        n = len(names)
+        if position.size != n or velocity.size != n or effort.size not in (0, n):
+            return None, 'wrong_length'
+        if perm is not None:
+            position = position[perm]
+            velocity = velocity[perm]
+        x = pack_state(position, velocity)
+        if not np.isfinite(x).all() or (effort.size and not np.isfinite(effort).all()):
+            return None, 'non_finite'
+        if self.last_t_ns is not None and t_ns <= self.last_t_ns:
+            return None, 'old_stamp'
+        return x, None
+
+
+# --------------------------------------------------------------------------------- logging
+
+class KindLog:
+    """Counters per kind; the first occurrence of a kind is logged at once, later ones at most
+    every ``period`` seconds as a summary ("... (N so far)")."""
+
+    def __init__(self, logger, kinds, period=5.0):
+        self.logger = logger
+        self.counts = {k: 0 for k in kinds}
+        self.period = period
+        self._last = {}
+
+    def hit(self, kind, detail=''):
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        now = time.monotonic()
+        last = self._last.get(kind)
+        if last is None or now - last >= self.period:
+            self._last[kind] = now
+            self.logger.warning(f'{detail or kind}: dropped ({self.counts[kind]} so far)')
+
+    @property
+    def total(self):
+        return sum(self.counts.values())
+
+
+# ----------------------------------------------------------------------------- diagnostics
+
+def diagnostic_array(node, level, message, name, values, hardware_id='robot_hinf_control'):
+    """A DiagnosticArray with one DiagnosticStatus; ``values`` is an ordered mapping."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    msg = DiagnosticArray()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    st = DiagnosticStatus()
+    st.level = bytes([int(level)])
+    st.name = name
+    st.message = message
+    st.hardware_id = hardware_id
+    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    msg.status = [st]
+    return msg
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return str(v)
+
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+class Stats:
+    """Running mean/max of a duration (seconds), reset at every report."""
+
+    def __init__(self):
+        self.n = 0
+        self.sum = 0.0
+        self.max = 0.0
+
+    def add(self, v):
+        self.n += 1
+        self.sum += v
+        if v > self.max:
+            self.max = v
+
+    def take(self):
+        mean = self.sum / self.n if self.n else 0.0
+        out = (self.n, mean, self.max)
+        self.n, self.sum, self.max = 0, 0.0, 0.0
+        return out
+
+
+# ------------------------------------------------------------------------------- fast loop
+
+class ManualGroup(CallbackGroup):
+    """Callback group whose entities the executor never runs: FastLoop takes them itself."""
+
+    def can_execute(self, entity):
+        return False
+
+    def beginning_execution(self, entity):
+        return False
+
+    def ending_execution(self, entity):
+        pass
+
+
+def reduce_timer_slack():
+    """Ask Linux for 1 ns timer slack (default 50 us), so timed waits wake on time."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_TIMERSLACK = 29
+        libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+class FastLoop:
+    """Wait on a few raw subscriptions (plus a wake-up guard condition) without an executor.
+
+    ``wait(timeout_ns)`` returns the list of ready subscriptions (possibly empty);
+    ``take(sub)`` returns the next serialized message (bytes) or None. ``service(executor)``
+    runs ready slow entities (parameter services, ~/reset) via ``spin_once(0)`` at most every
+    ``slow_period`` seconds.
+    """
+
+    def __init__(self, node, subscriptions, slow_period=0.02):
+        self.node = node
+        self.subs = list(subscriptions)
+        self.context = node.context
+        self.guard = node.create_guard_condition(lambda: None, callback_group=ManualGroup())
+        self.context.on_shutdown(self.wake)
+        self._ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, self.context.handle)
+        self.slow_period = slow_period
+        self._next_slow = 0.0
+
+    def wake(self):
+        try:
+            self.guard.trigger()
+        except Exception:  # noqa: BLE001 - destroyed at shutdown
+            pass
+
+    def wait(self, timeout_ns):
+        ws = self._ws
+        ws.clear_entities()
+        for s in self.subs:
+            ws.add_subscription(s.handle)
+        ws.add_guard_condition(self.guard.handle)
+        ws.wait(int(max(timeout_ns, 0)))
+        ready = ws.get_ready_entities('subscription')
+        if not ready:
+            return ()
+        return [s for s in self.subs if s.handle.pointer in ready]
+
+    @staticmethod
+    def take(sub):
+        res = sub.handle.take_message(sub.msg_type, True)
+        if res is None:
+            return None
+        return res[0]
+
+    def service(self, executor, force=False):
+        """One ``spin_once(0)`` of the node's executor, at most every ``slow_period`` s."""
+        now = time.monotonic()
+        if not force and now < self._next_slow:
+            return
+        self._next_slow = now + self.slow_period
+        if self.context.ok():
+            executor.spin_once(timeout_sec=0.0)
+
+
+def ok(node):
+    return rclpy.ok(context=node.context)
