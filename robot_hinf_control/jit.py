@@ -8,8 +8,9 @@ machine pays the compilation.
 Why a cache folder keyed by a hash of the package's sources: numba's cache only
 checks the timestamp of the file that defines a kernel, not of the kernels it calls in
 other modules, so after an edit of ``laws.py`` the cached loop of ``simulate.py`` would
-silently keep the old law. Keying the whole cache by the sources makes any edit start a
-fresh cache. ``NUMBA_CACHE_DIR`` set by the user wins.
+silently keep the old law. Keying the whole cache by the sources of every module that
+defines kernels makes any edit of one of them start a fresh cache (edits elsewhere, e.g. in
+the nodes, keep it). ``NUMBA_CACHE_DIR`` set by the user wins.
 """
 import hashlib
 import os
@@ -24,7 +25,9 @@ def _source_hash():
         for name in sorted(files):
             if name.endswith('.py'):
                 with open(os.path.join(folder, name), 'rb') as f:
-                    h.update(name.encode() + b'\0' + f.read())
+                    src = f.read()
+                if b'@kernel' in src or name == 'jit.py':
+                    h.update(name.encode() + b'\0' + src)
     return h.hexdigest()[:16]
 
 
