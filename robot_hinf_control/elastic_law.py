@@ -153,29 +153,53 @@ class ElasticGains:
         return gains, const
 
 
-def pack_gains(mapping):
-    """dict-based packer: keys of GAINS_LAYOUT / CONST_LAYOUT (or G, delta tuples);
-    missing keys take the ElasticGains defaults."""
+def pack_gains(mapping, strict=False):
+    """dict-based packer -> (gains, const) in GAINS_LAYOUT / CONST_LAYOUT order.
+
+    Keys: gamma, beta1, alpha2, alpha3, alpha4, alpha5, c3, c4, alpha_sq; the adaptation
+    gains as ``G`` (six scalars), ``G1``..``G6`` or ``adaptation_gain`` (the controller
+    parameter name; six scalars G1..G6); ``delta`` (per joint) or ``delta_1``, ``delta_2``.
+    Missing keys take the ElasticGains defaults (§6.4, gamma = 1).  Other keys are ignored
+    unless ``strict``.  The values are not checked here: see :func:`check_elastic_gains`.
+    """
     m = dict(mapping)
     kw = {}
     for k in ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4', 'alpha_sq'):
         if k in m:
             kw[k] = float(m.pop(k))
     G = list(ElasticGains().G)
-    if 'G' in m:
-        G = list(m.pop('G'))
+    for key in ('adaptation_gain', 'G'):
+        if key in m:
+            vals = np.atleast_1d(np.asarray(m.pop(key), dtype=float)).tolist()
+            if len(vals) != 6:
+                raise ValueError(f'{key}: Theorem 2 needs six scalar adaptation gains G1..G6, '
+                                 f'got {len(vals)} value(s)')
+            G = vals
     for i in range(6):
         if f'G{i + 1}' in m:
             G[i] = float(m.pop(f'G{i + 1}'))
     d = list(ElasticGains().delta)
     if 'delta' in m:
-        d = list(m.pop('delta'))
+        d = np.atleast_1d(np.asarray(m.pop('delta'), dtype=float)).tolist()
+        if len(d) == 1:
+            d = d * 2
     for i in range(2):
         if f'delta_{i + 1}' in m:
             d[i] = float(m.pop(f'delta_{i + 1}'))
-    if m:
+    if strict and m:
         raise ValueError(f'unknown Theorem 2 gain(s): {sorted(m)}')
     return ElasticGains(G=tuple(G), delta=tuple(d), **kw).pack()
+
+
+def check_initial_estimates(thhat0, gains, const):
+    """Check the gains, map thhat4(0), thhat6(0) onto D if needed (§2.7) and check thhat2(0).
+
+    Returns (thhat0 as used, list of notes).  Raises ValueError naming the violated condition.
+    """
+    check_elastic_gains(gains, const)
+    th, notes = map_initial_onto_d(thhat0, const)
+    notes = notes + check_elastic_gains(gains, const, th)
+    return th, notes
 
 
 def check_elastic_gains(gains, const, thhat0=None):
@@ -233,7 +257,7 @@ def check_elastic_gains(gains, const, thhat0=None):
                                 f'projection (21) starts in its second branch')
         for name, o in (('thhat4', TH4), ('thhat6', TH6)):
             if not in_d(th[o:o + 2], c[2]):
-                raise ValueError(f'{name}(0) in D violated ({name}(0) = {tuple(th[o:o + 2])}, '
+                raise ValueError(f'{name}(0) in D violated ({name}(0) = {tuple(float(v) for v in th[o:o + 2])}, '
                                  f'D = {{s1 >= {c[2]}, s1 - s2 >= {c[2]}}}); map it onto D first')
     return warnings
 
@@ -243,8 +267,8 @@ def map_initial_onto_d(thhat0, const):
     th = np.array(thhat0, dtype=float)
     msgs = []
     for name, o in (('thhat4', TH4), ('thhat6', TH6)):
-        old = tuple(th[o:o + 2])
-        n = map_onto_d(th[o], th[o + 1], float(const[2]))
+        old = (float(th[o]), float(th[o + 1]))
+        n = map_onto_d(old[0], old[1], float(const[2]))
         if n != old:
             th[o], th[o + 1] = n
             msgs.append(f'{name}(0) = {old} outside D, mapped onto D: {n}')

@@ -114,6 +114,10 @@ def map_onto_d_inplace(v, i0, b):
     return moved
 
 
-def in_d(s, b):
-    """True if s = (s1, s2) lies in D (closed) for b = alpha^2."""
-    return bool(s[0] >= b and s[0] - s[1] >= b)
+def in_d(s, b, tol=0.0):
+    """True if s = (s1, s2) lies in D (closed) for b = alpha^2, up to ``tol``.
+
+    A point mapped onto face 2 by :func:`map_onto_d` satisfies s1 - s2 = b only up to
+    rounding (a few ulps), so callers checking a mapped point should pass tol ~ 1e-12.
+    """
+    return bool(s[0] >= b - tol and s[0] - s[1] >= b - tol)
