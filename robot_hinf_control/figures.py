@@ -27,6 +27,7 @@ import matplotlib
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 
 COLORS = ('#1f77b4', '#d62728', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2',
@@ -461,8 +462,11 @@ def fig_attenuation(points, path, title='Attenuation: measured L2 ratio against 
             axes[1].plot(g, [p['e1_window'] for p in pts], 's-', color=col, label=lab)
         for ax in axes:
             ax.set_xscale('log')
-            ax.set_yscale('log')
             ax.set_xlabel('γ [-]')
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}'))
+        axes[0].set_yscale('log')
+        axes[0].yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}'))
+        axes[1].set_ylim(bottom=0)
         axes[0].set_ylabel('||z||₂ / ||w||₂  [-]')
         axes[0].set_title('empirical L2 gain vs. Theorem bound', loc='left')
         axes[1].set_ylabel('|e1| rms, late window [rad]')
