@@ -1,0 +1,493 @@
+"""bag_recorder: records the contract topics into a rosbag2 (Jazzy) MCAP bag (interfaces.md).
+
+Node name ``recorder``. Parameters (every one with a descriptor; the table is
+``robot_hinf_control.params.RECORDER``): ``output`` (bag folder; default
+``bags/<UTC timestamp>``), ``topics`` (default: every contract topic and
+``/parameter_events``), ``max_duration`` (s, 0 = until stopped), ``qos_depth``; plus
+``parameter_timeout`` (s to keep trying to read the ``sim`` / ``controller`` parameters).
+
+How it works:
+
+* Subscriptions are created at start with the contract QoS (reliable, volatile, keep-last
+  ``qos_depth``; ``sim/true_parameters`` transient-local depth 1; ``/parameter_events`` with
+  rclpy's parameter-events profile), as raw (serialized) subscriptions. Topics of ``topics``
+  that are not contract topics are subscribed once a publisher shows their type.
+* A wait-set loop (no executor callbacks on the hot path) takes every ready message and writes
+  the bytes as received (``BagWriter.write_raw``); log time = wall clock at take
+  (non-decreasing), publish time = the sender's source timestamp. A topic's channel is created
+  at its first message, or as soon as a publisher is seen, with the publishers' offered QoS
+  (as rosbag2 does).
+* The executor is spun (``spin_once(0)``) every 20 ms for the parameter clients: once the
+  ``sim`` / ``controller`` parameter services appear, every parameter is read
+  (list_parameters + get_parameters) and stored as YAML text in ``custom_data`` under
+  ``sim_parameters`` / ``controller_parameters`` (and in an in-file ``rosbag2`` record at once,
+  so a killed recorder keeps them). Nodes that do not answer within ``parameter_timeout``
+  are reported with a warning and left out.
+* Readiness: after the subscriptions exist the node logs ``recorder ready`` and creates
+  ``<output>/.ready`` (removed when the bag is finalized).
+* SIGINT / SIGTERM (own handlers: a flag and a wake-up, so a signal never interrupts a write)
+  or ``max_duration`` finalize the bag (summary, footer, ``metadata.yaml``); exit code 0.
+  A SIGKILL loses at most the last ``chunk_flush_s`` (0.5 s) of messages: chunks are flushed
+  that often and ``metadata.yaml`` is rewritten every second;
+  ``robot_hinf_control.bag.recover_bag(folder)`` finalizes such a bag.
+"""
+from __future__ import annotations
+
+import datetime
+import os
+import signal
+import sys
+import time
+
+import rclpy
+import yaml
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.callback_groups import CallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_parameter_events)
+from rclpy.signals import SignalHandlerOptions
+
+from ..bag.writer import BagWriter, qos_profile
+from ..bag.schema import normalize_type
+
+# relative contract name -> (type, QoS kind)
+CONTRACT_TOPICS = {
+    'joint_states': ('sensor_msgs/msg/JointState', 'data'),
+    'effort_commands': ('std_msgs/msg/Float64MultiArray', 'data'),
+    'disturbance': ('sensor_msgs/msg/JointState', 'data'),
+    'sim/true_parameters': ('sensor_msgs/msg/JointState', 'latched'),
+    'controller/parameter_estimates': ('sensor_msgs/msg/JointState', 'data'),
+    'controller/reference': ('sensor_msgs/msg/JointState', 'data'),
+    'controller/tracking_error': ('sensor_msgs/msg/JointState', 'data'),
+    '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', 'data'),
+    '/clock': ('rosgraph_msgs/msg/Clock', 'data'),
+    '/parameter_events': ('rcl_interfaces/msg/ParameterEvent', 'parameter_events'),
+}
+PARAMETER_NODES = (('sim', 'sim_parameters'), ('controller', 'controller_parameters'))
+DRAIN_MAX = 5000          # messages taken from one subscription per loop iteration
+SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discovery)
+CHUNK_FLUSH_S = 0.5
+METADATA_SNAPSHOT_S = 1.0
+
+
+class _ManualGroup(CallbackGroup):
+    """Entities the executor never runs (the recorder's loop takes them itself)."""
+
+    def can_execute(self, entity):
+        return False
+
+    def beginning_execution(self, entity):
+        return False
+
+    def ending_execution(self, entity):
+        pass
+
+
+def _msg_class(type_name: str):
+    pkg, ns, name = normalize_type(type_name).split('/')
+    mod = __import__(f'{pkg}.{ns}', fromlist=[name])
+    return getattr(mod, name)
+
+
+def _enum_name(v) -> str:
+    name = getattr(v, 'name', None)
+    return name.lower() if name else str(v)
+
+
+def _duration(d) -> dict:
+    ns = int(getattr(d, 'nanoseconds', 0))
+    if ns < 0 or ns >= 2**63 - 1:
+        return {'sec': 9223372036, 'nsec': 854775807}
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return {'sec': sec, 'nsec': nsec}
+
+
+def offered_qos_dict(q) -> dict:
+    """An rclpy QoSProfile in rosbag2 Jazzy's YAML form."""
+    return qos_profile(reliability=_enum_name(q.reliability),
+                       durability=_enum_name(q.durability),
+                       history=_enum_name(q.history), depth=int(q.depth),
+                       deadline=_duration(q.deadline), lifespan=_duration(q.lifespan),
+                       liveliness=_enum_name(q.liveliness),
+                       liveliness_lease_duration=_duration(q.liveliness_lease_duration),
+                       avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions))
+
+
+def parameter_value(pv):
+    """rcl_interfaces/ParameterValue -> plain Python value."""
+    t = pv.type
+    if t == ParameterType.PARAMETER_BOOL:
+        return bool(pv.bool_value)
+    if t == ParameterType.PARAMETER_INTEGER:
+        return int(pv.integer_value)
+    if t == ParameterType.PARAMETER_DOUBLE:
+        return float(pv.double_value)
+    if t == ParameterType.PARAMETER_STRING:
+        return str(pv.string_value)
+    if t == ParameterType.PARAMETER_BYTE_ARRAY:
+        return [int(b) if not isinstance(b, bytes) else b[0] for b in pv.byte_array_value]
+    if t == ParameterType.PARAMETER_BOOL_ARRAY:
+        return [bool(x) for x in pv.bool_array_value]
+    if t == ParameterType.PARAMETER_INTEGER_ARRAY:
+        return [int(x) for x in pv.integer_array_value]
+    if t == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        return [float(x) for x in pv.double_array_value]
+    if t == ParameterType.PARAMETER_STRING_ARRAY:
+        return [str(x) for x in pv.string_array_value]
+    return None
+
+
+def parameters_yaml(values: dict) -> str:
+    """Flat {name: value} as YAML (the same form the offline runner writes)."""
+    return yaml.safe_dump(values, sort_keys=True, default_flow_style=None)
+
+
+class _ParamFetch:
+    """Reads every parameter of one node through its parameter services, asynchronously."""
+
+    def __init__(self, node, target: str, key: str):
+        self.node, self.target, self.key = node, target, key
+        self.list_cli = node.create_client(ListParameters, f'{target}/list_parameters')
+        self.get_cli = node.create_client(GetParameters, f'{target}/get_parameters')
+        self.state = 'waiting'   # waiting -> listing -> getting -> done | failed
+        self.names: list[str] = []
+        self.result: dict | None = None
+        self.sent_at = 0.0
+
+    def step(self, on_done):
+        now = time.monotonic()
+        if self.state == 'waiting':
+            if self.list_cli.service_is_ready() and self.get_cli.service_is_ready():
+                self.state = 'listing'
+                self.sent_at = now
+                fut = self.list_cli.call_async(ListParameters.Request(prefixes=[], depth=0))
+                fut.add_done_callback(lambda f: self._listed(f, on_done))
+        elif self.state in ('listing', 'getting') and now - self.sent_at > 2.0:
+            self.node.get_logger().warn(f'no answer from {self.target} parameter services; '
+                                        'retrying')
+            self.state = 'waiting'
+
+    def _listed(self, fut, on_done):
+        if self.state != 'listing':
+            return
+        try:
+            names = sorted(fut.result().result.names)
+        except Exception as e:  # noqa: BLE001
+            self.node.get_logger().warn(f'list_parameters of {self.target} failed: {e}')
+            self.state = 'waiting'
+            return
+        self.names = names
+        self.state = 'getting'
+        self.sent_at = time.monotonic()
+        fut2 = self.get_cli.call_async(GetParameters.Request(names=names))
+        fut2.add_done_callback(lambda f: self._got(f, on_done))
+
+    def _got(self, fut, on_done):
+        if self.state != 'getting':
+            return
+        try:
+            values = fut.result().values
+        except Exception as e:  # noqa: BLE001
+            self.node.get_logger().warn(f'get_parameters of {self.target} failed: {e}')
+            self.state = 'waiting'
+            return
+        self.result = {n: parameter_value(v) for n, v in zip(self.names, values)}
+        self.state = 'done'
+        on_done(self)
+
+
+class _Sub:
+    __slots__ = ('sub', 'topic', 'type', 'count', 'has_channel')
+
+    def __init__(self, sub, topic, type_name):
+        self.sub, self.topic, self.type = sub, topic, type_name
+        self.count = 0
+        self.has_channel = False
+
+
+class Recorder:
+    def __init__(self, node):
+        self.node = node
+        log = node.get_logger()
+        self.log = log
+        self.params = self._declare()
+        out = self.params['output'] or os.path.join(
+            'bags', datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ'))
+        self.output = out
+        self.depth = int(self.params['qos_depth'])
+        self.group = _ManualGroup()
+        self.subs: list[_Sub] = []
+        self.pending: dict[str, str] = {}  # resolved topic -> '' (type unknown yet)
+        self.stop_reason = None
+        self.writer = BagWriter(out, chunk_flush_s=CHUNK_FLUSH_S,
+                                metadata_snapshot_s=METADATA_SNAPSHOT_S)
+        self._last_lt = 0
+        requested = list(self.params['topics']) or list(CONTRACT_TOPICS)
+        for name in requested:
+            known = CONTRACT_TOPICS.get(name) or CONTRACT_TOPICS.get(name.lstrip('/'))
+            resolved = node.resolve_topic_name(name)
+            if known is None:
+                for rel, spec in CONTRACT_TOPICS.items():
+                    if node.resolve_topic_name(rel) == resolved:
+                        known = spec
+            if known is None:
+                self.pending[resolved] = ''
+            else:
+                self._subscribe(resolved, known[0], known[1])
+        self.fetch = [_ParamFetch(node, target, key) for target, key in PARAMETER_NODES]
+        self.param_deadline = time.monotonic() + float(self.params['parameter_timeout'])
+        self.param_warned = False
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(node)
+        self.guard = node.create_guard_condition(lambda: None, callback_group=self.group)
+        self._ws = None
+        self._ws_size = -1
+        self.started = time.monotonic()
+        self._next_graph = 0.0
+        os.makedirs(out, exist_ok=True)
+        with open(os.path.join(out, '.ready'), 'w') as f:
+            f.write(f'{os.getpid()}\n')
+        log.info(f'recorder ready: recording {len(self.subs)} topics'
+                 f'{f" (+{len(self.pending)} awaiting a publisher)" if self.pending else ""}'
+                 f' to {out}')
+
+    # ------------------------------------------------------------------ parameters
+    def _declare(self):
+        node = self.node
+        try:
+            from .common import declare_table
+            values = declare_table(node, 'recorder')
+        except ImportError:  # pragma: no cover - fallback when nodes.common is unavailable
+            values = {}
+            for name, default, desc in (
+                    ('output', '', 'bag folder (default bags/<UTC timestamp>)'),
+                    ('topics', [''], 'topics to record (default: every contract topic)'),
+                    ('max_duration', 0.0, 'stop after this many seconds; 0 = until stopped'),
+                    ('qos_depth', 1000, 'keep-last depth of every subscription')):
+                values[name] = node.declare_parameter(
+                    name, default, ParameterDescriptor(description=desc, read_only=True)).value
+            values['topics'] = [t for t in values['topics'] if t]
+        d = ParameterDescriptor(
+            description='seconds to keep trying to read the sim and controller parameters '
+                        'through their parameter services', read_only=True,
+            type=ParameterType.PARAMETER_DOUBLE)
+        values['parameter_timeout'] = float(
+            node.declare_parameter('parameter_timeout', 30.0, d).value)
+        values['topics'] = [t for t in (values.get('topics') or []) if t]
+        return values
+
+    def _params_done(self, fetch: _ParamFetch):
+        text = parameters_yaml(fetch.result)
+        self.writer.update_custom_data({fetch.key: text})
+        self.log.info(f'stored {len(fetch.result)} parameters of {fetch.target} in '
+                      f'custom_data[{fetch.key}]')
+
+    # ------------------------------------------------------------------ subscriptions
+    def _qos(self, kind):
+        if kind == 'latched':
+            return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        if kind == 'parameter_events':
+            return qos_profile_parameter_events
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+    def _subscribe(self, topic, type_name, kind, qos=None):
+        cls = _msg_class(type_name)
+        sub = self.node.create_subscription(cls, topic, lambda m: None,
+                                            qos or self._qos(kind), raw=True,
+                                            callback_group=self.group)
+        self.subs.append(_Sub(sub, sub.topic_name, normalize_type(type_name)))
+
+    def _ensure_channel(self, s: _Sub):
+        try:
+            infos = self.node.get_publishers_info_by_topic(s.topic)
+            offered = [offered_qos_dict(i.qos_profile) for i in infos]
+        except Exception:  # noqa: BLE001 - graph unavailable (shutting down)
+            offered = []
+        if not offered:
+            offered = None
+        kind = 'transient_local' if s.sub.qos_profile.durability == \
+            DurabilityPolicy.TRANSIENT_LOCAL else 'reliable'
+        self.writer.add_topic(s.topic, s.type, qos=kind, depth=s.sub.qos_profile.depth,
+                              offered_qos_profiles=offered)
+        s.has_channel = True
+
+    def _graph_tick(self):
+        """Create channels of subscribed topics whose publishers appeared; subscribe to
+        non-contract topics whose type became known."""
+        for s in self.subs:
+            if not s.has_channel and self.node.count_publishers(s.topic) > 0:
+                self._ensure_channel(s)
+        if self.pending:
+            types = dict(self.node.get_topic_names_and_types())
+            for topic in list(self.pending):
+                if topic in types and types[topic]:
+                    tname = types[topic][0]
+                    infos = self.node.get_publishers_info_by_topic(topic)
+                    tl = infos and all(i.qos_profile.durability ==
+                                       DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+                    be = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                             for i in infos)
+                    qos = QoSProfile(
+                        history=HistoryPolicy.KEEP_LAST, depth=self.depth,
+                        reliability=ReliabilityPolicy.BEST_EFFORT if be else
+                        ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL if tl else
+                        DurabilityPolicy.VOLATILE)
+                    try:
+                        self._subscribe(topic, tname, 'data', qos)
+                        self.log.info(f'subscribed to {topic} ({tname})')
+                    except (ImportError, AttributeError, ValueError) as e:
+                        self.log.warn(f'cannot record {topic} of type {tname}: {e}')
+                    del self.pending[topic]
+
+    # ------------------------------------------------------------------ main loop
+    def request_stop(self, reason):
+        if self.stop_reason is None:
+            self.stop_reason = reason
+        try:
+            self.guard.trigger()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def _drain(self, s: _Sub) -> None:
+        handle = s.sub.handle
+        cls = s.sub.msg_type
+        w = self.writer
+        topic = s.topic
+        for _ in range(DRAIN_MAX):
+            res = handle.take_message(cls, True)
+            if res is None:
+                return
+            data, info = res
+            lt = time.time_ns()
+            if lt < self._last_lt:
+                lt = self._last_lt
+            self._last_lt = lt
+            if not s.has_channel:
+                self._ensure_channel(s)
+            pt = info.get('source_timestamp') if isinstance(info, dict) else None
+            w.write_raw(topic, data, lt, pt or lt)
+            s.count += 1
+
+    def run(self):
+        ctx = self.node.context
+        max_d = float(self.params['max_duration'])
+        next_slow = 0.0
+        while self.stop_reason is None and ctx.ok():
+            if self._ws_size != len(self.subs):
+                self._ws = _rclpy.WaitSet(len(self.subs), 1, 0, 0, 0, 0, ctx.handle)
+                self._ws_size = len(self.subs)
+            ws = self._ws
+            ws.clear_entities()
+            for s in self.subs:
+                ws.add_subscription(s.sub.handle)
+            ws.add_guard_condition(self.guard.handle)
+            ws.wait(int(SLOW_PERIOD * 1e9))
+            ready = ws.get_ready_entities('subscription')
+            if ready:
+                for s in self.subs:
+                    if s.sub.handle.pointer in ready:
+                        self._drain(s)
+            self.writer.maybe_flush()
+            now = time.monotonic()
+            if now >= next_slow:
+                next_slow = now + SLOW_PERIOD
+                self._slow(now)
+            if max_d > 0 and now - self.started >= max_d:
+                self.request_stop(f'max_duration {max_d:g} s reached')
+
+    def _slow(self, now):
+        for f in self.fetch:
+            if f.state != 'done':
+                f.step(self._params_done)
+        if not self.param_warned and now > self.param_deadline:
+            missing = [f.target for f in self.fetch if f.state != 'done']
+            if missing:
+                self.log.warn(f'parameters of {missing} not available after '
+                              f'{self.params["parameter_timeout"]:g} s; recording without them '
+                              '(still trying)')
+            self.param_warned = True
+        for _ in range(8):
+            if not self.node.context.ok():
+                break
+            self.executor.spin_once(timeout_sec=0.0)
+        if now >= self._next_graph:
+            self._next_graph = now + 0.5
+            self._graph_tick()
+
+    def close(self):
+        """Take what is still queued, finalize the bag, remove the .ready marker."""
+        if self.writer.closed:
+            return
+        try:
+            if self.node.context.ok():
+                for s in self.subs:
+                    self._drain(s)
+        except Exception:  # noqa: BLE001 - shutting down
+            pass
+        missing = [f.target for f in self.fetch if f.state != 'done']
+        if missing:
+            self.log.warn(f'no parameters recorded for {missing} (node(s) not found)')
+        md = self.writer.close()
+        try:
+            os.remove(os.path.join(self.output, '.ready'))
+        except OSError:
+            pass
+        counts = ', '.join(f'{s.topic}={s.count}' for s in self.subs if s.count)
+        self.log.info(f'recorder finished ({self.stop_reason or "shutdown"}): '
+                      f'{md["message_count"]} messages in {self.output} [{counts}]')
+
+
+def main(args=None):
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    rec = None
+    rc = 0
+
+    def on_signal(signum, _frame):
+        if rec is not None:
+            rec.request_stop(signal.Signals(signum).name)
+        else:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        node = rclpy.create_node('recorder')
+        rec = Recorder(node)
+        rec.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as e:  # noqa: BLE001 - report, finalize what we have, fail
+        if node is not None:
+            node.get_logger().error(f'recorder failed: {type(e).__name__}: {e}')
+        else:
+            print(f'recorder failed: {type(e).__name__}: {e}', file=sys.stderr)
+        rc = 1
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if rec is not None:
+            try:
+                rec.close()
+            except Exception as e:  # noqa: BLE001
+                print(f'recorder: finalizing the bag failed: {e}', file=sys.stderr)
+                rc = 1
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,229 @@
+"""bag_recorder over real DDS: a test node publishes, the recorder (a subprocess) records.
+
+* SIGTERM -> finalized bag, exactly N messages per topic, passes check_bag --strict --rosbags,
+  the `sim` node's parameters in custom_data (no `controller` node: recorded without, warned);
+* SIGKILL while publishing -> the file reads (truncation warning) and holds an exact prefix of
+  what was published, missing at most the last ~1 s; recover_bag makes it a conformant bag.
+"""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from robot_hinf_control.bag import BagTruncatedWarning, cdr, read_bag, recover_bag  # noqa: E402
+
+from test_bag_io import run_check_bag  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DOMAIN = 50 + os.getpid() % 50
+NAMES = ['joint1', 'joint2']
+
+
+def _env():
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(DOMAIN)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONPATH'] = ROOT + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+@pytest.fixture(scope='module')
+def ros():
+    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+class Publisher:
+    """A node named `sim` (with a few parameters, spun in a thread) publishing raw CDR."""
+
+    def __init__(self, ctx):
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        self.node = rclpy.create_node('sim', context=ctx)
+        self.node.declare_parameter('model', 'rigid_2link')
+        self.node.declare_parameter('mass', [1.5, 2.5])
+        self.node.declare_parameter('rate_hz', 1000.0)
+        data = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pubs = {
+            'joint_states': self.node.create_publisher(JointState, 'joint_states', data),
+            'effort_commands': self.node.create_publisher(Float64MultiArray, 'effort_commands',
+                                                          data),
+            'controller/tracking_error': self.node.create_publisher(
+                JointState, 'controller/tracking_error', data),
+            'sim/true_parameters': self.node.create_publisher(JointState,
+                                                              'sim/true_parameters', latched),
+        }
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.running = True
+        self.thread.start()
+
+    def _spin(self):
+        while self.running:
+            try:
+                self.ex.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutting down
+                return
+
+    def wait_matched(self, topics, timeout=15.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(self.pubs[t].get_subscription_count() >= 1 for t in topics):
+                return
+            time.sleep(0.05)
+        raise AssertionError(f'recorder did not match {topics} within {timeout} s')
+
+    def publish_step(self, k, topics):
+        t = 10**9 + k * 1_000_000
+        for topic in topics:
+            if topic == 'effort_commands':
+                data = cdr.encode_float64_multiarray([k, -k])
+            else:
+                data = cdr.encode_joint_state(t, NAMES, [k, 2 * k], [0.5, 0.25], [1.0, k])
+            self.pubs[topic].publish(data)
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+
+
+def start_recorder(out, *extra):
+    cmd = [sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder', '--ros-args',
+           '-p', f'output:={out}', '-p', 'parameter_timeout:=5.0', *extra]
+    log = open(str(out) + '.log', 'w')
+    proc = subprocess.Popen(cmd, env=_env(), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    end = time.monotonic() + 30
+    while not os.path.exists(os.path.join(out, '.ready')):
+        if proc.poll() is not None or time.monotonic() > end:
+            proc.kill()
+            proc.wait(timeout=10)
+            raise AssertionError(f'recorder not ready: {open(str(out) + ".log").read()}')
+        time.sleep(0.05)
+    return proc
+
+
+def stop(proc, sig=signal.SIGTERM, timeout=20):
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)
+        raise AssertionError('recorder did not exit after signal') from None
+
+
+def test_sigterm_records_everything(ros, tmp_path):
+    out = tmp_path / 'rec'
+    proc = start_recorder(out)
+    pub = None
+    try:
+        pub = Publisher(ros)
+        topics = ['joint_states', 'effort_commands', 'controller/tracking_error']
+        pub.wait_matched(topics + ['sim/true_parameters'])
+        pub.publish_step(0, ['sim/true_parameters'])
+        n = 1500
+        for k in range(n):
+            pub.publish_step(k, topics)
+            if k % 50 == 0:
+                time.sleep(0.02)   # ~1.5 kHz bursts, well inside the depth of 1000
+        # let parameters be fetched (the `sim` node answers; there is no `controller`)
+        end = time.monotonic() + 10
+        while time.monotonic() < end:
+            if 'sim_parameters' in open(out / 'metadata.yaml').read() and \
+                    'effort_commands' in open(out / 'metadata.yaml').read():
+                break
+            time.sleep(0.1)
+        time.sleep(1.0)
+        rc = stop(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if pub is not None:
+            pub.close()
+    log = open(str(out) + '.log').read()
+    assert rc == 0, log
+    assert 'recorder ready' in log and 'controller' in log
+    assert not os.path.exists(out / '.ready')
+    run_check_bag(out, '--expect-topic', f'/joint_states:sensor_msgs/msg/JointState:{n}')
+    b = read_bag(out)
+    assert not b.truncated
+    for topic in ('joint_states', 'controller/tracking_error'):
+        s = b[topic]
+        assert len(s) == n, (topic, len(s))
+        assert np.array_equal(s.position[:, 0], np.arange(n))
+        assert np.array_equal(s.stamps_ns, 10**9 + np.arange(n) * 1_000_000)
+    assert len(b['effort_commands']) == n
+    assert np.array_equal(b['effort_commands'].data[:, 0], np.arange(n))
+    assert len(b['sim/true_parameters']) == 1
+    assert b.topics['/sim/true_parameters'].offered_qos_profiles[0]['durability'] == \
+        'transient_local'
+    assert np.all(np.diff(b['joint_states'].log_time_ns) >= 0)
+    import yaml
+    simp = yaml.safe_load(b.custom_data['sim_parameters'])
+    assert simp['model'] == 'rigid_2link' and simp['mass'] == [1.5, 2.5]
+    assert simp['rate_hz'] == 1000.0
+    assert 'controller_parameters' not in b.custom_data
+    assert '/parameter_events' in b.topics
+
+
+def test_sigkill_loses_at_most_the_last_second(ros, tmp_path):
+    out = tmp_path / 'killed'
+    proc = start_recorder(out, '-p', 'topics:=[joint_states]')
+    pub = None
+    sent_at = []
+    try:
+        pub = Publisher(ros)
+        pub.wait_matched(['joint_states'])
+        t0 = time.monotonic()
+        k = 0
+        killed_at = None
+        while time.monotonic() - t0 < 4.0:
+            pub.publish_step(k, ['joint_states'])
+            sent_at.append(time.monotonic())
+            k += 1
+            if killed_at is None and time.monotonic() - t0 > 3.0:
+                proc.kill()
+                killed_at = time.monotonic()
+            time.sleep(0.002)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if pub is not None:
+            pub.close()
+    sent_at = np.array(sent_at)
+    with pytest.warns(BagTruncatedWarning):
+        b = read_bag(out)
+    assert b.truncated
+    js = b['joint_states']
+    m = len(js)
+    # an exact prefix of what was published ...
+    assert np.array_equal(js.position[:, 0], np.arange(m))
+    # ... missing at most what was published in the last ~1 s before the kill
+    must_have = int(np.count_nonzero(sent_at < killed_at - 1.0))
+    assert m >= must_have > 100, (m, must_have)
+    md = recover_bag(out)
+    assert md['message_count'] >= m
+    run_check_bag(out)
