@@ -51,8 +51,8 @@ def decimate(t, y, max_points=MAX_POINTS):
     n = t.size
     if n <= max_points:
         return t, y
-    buckets = max_points // 2
-    size = n // buckets
+    size = int(np.ceil(n / (max_points // 2)))
+    buckets = n // size
     m = buckets * size
     yb = y[:m].reshape(buckets, size)
     tb = t[:m].reshape(buckets, size)
@@ -66,9 +66,9 @@ def decimate(t, y, max_points=MAX_POINTS):
     tt = np.stack([tb[rows, lo], tb[rows, hi]], axis=1).reshape(-1)
     yy = np.stack([yb[rows, lo], yb[rows, hi]], axis=1).reshape(-1)
     yy[np.repeat(~ok, 2)] = np.nan
-    if m < n:
-        tt = np.concatenate([tt, t[m:][[0, -1]]])
-        yy = np.concatenate([yy, y[m:][[0, -1]]])
+    if m < n:                      # the remainder (< size samples) as is
+        tt = np.concatenate([tt, t[m:]])
+        yy = np.concatenate([yy, y[m:]])
     return tt, yy
 
 
@@ -122,18 +122,29 @@ def _shade_handle(spans):
     return [Patch(color='0.5', alpha=0.15, lw=0, label='disturbance active')]
 
 
-def _log_floor(ax, decades=2.5):
-    """Keep a log axis readable: at most ``decades`` below its top (zero crossings dip)."""
-    lo, hi = ax.get_ylim()
-    if hi > 0:
-        ax.set_ylim(max(lo, hi * 10 ** -decades), hi)
+def _log_floor(ax, decades=4.0):
+    """Keep a log axis readable: zero crossings dip to ~0, so the floor is set by the bulk
+    of the data (2nd percentile / 2), never more than ``decades`` below the top."""
+    ys = [np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines()]
+    ys = np.concatenate(ys) if ys else np.zeros(0)
+    ys = ys[np.isfinite(ys) & (ys > 0)]
+    if ys.size:
+        hi = ax.get_ylim()[1]
+        ax.set_ylim(max(np.percentile(ys, 2) / 2, hi * 10 ** -decades), hi)
 
 
 def _finish(fig, path, handles_ax=None, ncol=None, extra=()):
     if handles_ax is not None:
-        h, lab = handles_ax.get_legend_handles_labels()
-        h = list(h) + list(extra)
-        lab = list(lab) + [e.get_label() for e in extra]
+        h, lab = [], []
+        for ax in np.atleast_1d(handles_ax):
+            for hh, ll in zip(*ax.get_legend_handles_labels()):
+                if ll not in lab:
+                    h.append(hh)
+                    lab.append(ll)
+        tail = [k for k, ll in enumerate(lab) if ll.startswith(('tolerance', 'true value'))]
+        order = [k for k in range(len(lab)) if k not in tail] + tail
+        h = [h[k] for k in order] + list(extra)
+        lab = [lab[k] for k in order] + [e.get_label() for e in extra]
         if h:
             fig.legend(h, lab, loc='outside lower center', ncol=ncol or min(len(h), 4), frameon=False)
     fig.savefig(path, dpi=DPI)
@@ -319,7 +330,7 @@ def fig_estimates(analyses, path):
                     err = np.linalg.norm(a.run.thhat[:, cols] - theta, axis=1) / np.linalg.norm(theta)
                     _plot(ax, a.run.t, err, COLORS[i % 10],
                           f'{g} ({len(cols)})' if i == with_est[0][0] else None, ls=styles[s % 4])
-            ax.set_yscale('log')
+            _auto_log(ax)
             ax.set_title('|th_i - theta_i| / |theta_i|', loc='left', fontsize=9)
             ax.set_ylabel('normalized error [-]')
             ax.legend(loc='best', fontsize=7)
@@ -332,6 +343,15 @@ def fig_estimates(analyses, path):
                 col_axes[-1].xaxis.set_tick_params(labelbottom=True)
         _title(fig, 'Parameter estimates (dashed: true value)', analyses)
         return _finish(fig, path, flat[0], ncol=min(len(with_est) + 1, 4))
+
+
+def _auto_log(ax, ratio=20.0):
+    """Log y-scale only if the plotted positive data span more than ``ratio``."""
+    ys = [ln.get_ydata() for ln in ax.get_lines()]
+    ys = np.concatenate([np.asarray(y, dtype=float) for y in ys]) if ys else np.zeros(0)
+    ys = ys[np.isfinite(ys) & (ys > 0)]
+    if ys.size and ys.max() / ys.min() > ratio:
+        ax.set_yscale('log')
 
 
 def _estimate_unit(lab):
@@ -377,25 +397,27 @@ def fig_residual(analyses, path):
                 axes[1].axhline(g, color=COLORS[i % 10], ls='--', lw=0.8)
         axes[0].axhline(0, color='k', lw=0.7)
         if tol:
+            lo, hi = axes[0].get_ylim()
+            span = hi - lo
             axes[0].axhspan(0, tol, color='tab:green', alpha=0.12, lw=0,
                             label=f'tolerance 1e-3·max(V(0),1) = {tol:.2g}')
+            # the band must not set the scale: show it up to 15 % of the data range above 0
+            axes[0].set_ylim(lo, max(hi, min(tol, 0.15 * span)) + 0.05 * span)
         axes[0].set_ylabel('R(t) [J]  (unit weights)')
         axes[0].set_title('dissipation residual: V(t) - V(0) + ∫|z|² - γ²∫|w|²  (must stay ≤ 0; '
                           'dotted: gain change, restart)', loc='left', fontsize=9)
+        maxima += [('0.35', f'no residual: {text}') for text in missing]
         for m, (col, text) in enumerate(maxima):
             axes[0].text(0.99, 0.97 - 0.075 * m, text, transform=axes[0].transAxes, ha='right',
                          va='top', fontsize=8, color=col,
                          bbox=dict(facecolor='white', edgecolor='none', alpha=0.8, pad=1))
-        if missing:
-            axes[0].text(0.01, 0.03, 'no residual: ' + '; '.join(missing), transform=axes[0].transAxes,
-                         fontsize=7, color='0.3', va='bottom')
         axes[1].set_yscale('log')
         axes[1].set_ylabel('running ||z||/||w|| [-]')
         axes[1].set_title('running L2 ratio sqrt(∫|z|²/∫|w|²), from 1 % of ∫|w|²  (dashed: γ)',
                           loc='left', fontsize=9)
         axes[1].set_xlabel('t [s]')
         _title(fig, 'Dissipation inequality (D)', analyses)
-        return _finish(fig, path, axes[0])
+        return _finish(fig, path, axes)
 
 
 def fig_elastic_motor(analyses, path):
