@@ -279,3 +279,25 @@ def test_closed_loop_gamma1_dissipation_and_tracking():
     assert np.all(np.abs(th[7:9] - 500.0) < 5.0)
     assert th[30] >= 2.0 and th[30] - th[31] >= 2.0 - 1e-12
     assert math.isfinite(run_w.S[-1]) and run_w.S[-1] > 0
+
+
+# gamma -> (rms/max |e1| on [5, 10] with w, the same with w = 0, L2, L2inc, identity error, peak |u|), §6.4
+ROWS = {1.0: ((0.0311, 0.0606), (0.0054, 0.0089), 0.019, 0.0157, 6.2e-7, 166),
+        0.3: ((0.0261, 0.0554), (0.0060, 0.0099), 0.013, 0.0118, 9.7e-7, 164),
+        0.1: ((0.0144, 0.0313), (0.0052, 0.0092), 0.006, 0.0055, 1.8e-6, 613)}
+
+
+@pytest.mark.parametrize('gamma', sorted(ROWS))
+def test_section_6_4_rows(gamma):
+    with_w, without_w, l2, l2inc, ident, peak = ROWS[gamma]
+    g, c = E.ElasticGains.recommended(gamma).pack()
+    rw = E.run_elastic_scenario(P, g, c, disturb=True)
+    r0 = E.run_elastic_scenario(P, g, c, disturb=False)
+    assert rw.rms_max_e1() == (pytest.approx(with_w[0], rel=0.03), pytest.approx(with_w[1], rel=0.03))
+    for measured, spec in zip(r0.rms_max_e1(), without_w):
+        assert spec / 1.5 < measured < spec * 1.5
+    assert rw.l2() == pytest.approx(l2, abs=0.001)
+    assert E.l2_incremental(rw, r0) == pytest.approx(l2inc, rel=0.05)
+    assert rw.max_residual <= 1e-12 * rw.V0 and r0.max_residual <= 1e-12 * r0.V0
+    assert rw.identity_error < 3 * ident
+    assert rw.peak_u == pytest.approx(peak, rel=0.02)

@@ -337,7 +337,6 @@ def build():
         S(n) for n in ('ig', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4'))
     G1, G3, G5 = S('G1'), S('G3'), S('G5')
     gains = [ig, beta1, alpha2, alpha3, alpha4, alpha5, c3, c4, G1, G3, G5]
-    qdd = vec('qdd', 2)
 
     # ---- layer 1 (stage 0)
     e1, e2, r, sv, sdv, n3, u3, tau2, th1d = (vec('e1', 2), vec('e2', 2), vec('r', 2),
