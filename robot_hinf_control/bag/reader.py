@@ -223,9 +223,17 @@ def scan_mcap(path: str) -> McapScan:
                     res.statistics = (mc,)
                 elif op == 6 and top_level:
                     handle_chunk(body, q)
+                elif op == 7 and top_level:
+                    if chunks and chunks[-1]['index'] is not None:
+                        (cid,) = _U16.unpack_from(b, body)
+                        (nb,) = _U32.unpack_from(b, body + 2)
+                        chunks[-1]['index'][cid] = np.frombuffer(
+                            b, dtype='<u8', count=(nb // 16) * 2, offset=body + 6)
                 elif op == 2 and top_level:
                     return q, True
                 elif op in (7, 8, 9, 10, 13, 14, 15) or op >= 0x80:
+                    if op == 15:
+                        data_end[0] = True
                     pass
                 else:
                     raise BagReadError(f'{path}: corrupted: invalid record opcode 0x{op:02x} '
@@ -259,13 +267,11 @@ def scan_mcap(path: str) -> McapScan:
             a = len(dec)
             dec.extend(data)
             data_src, b_end, sid = dec, len(dec), 1
-        src_marks.append((len(chs), sid))
-        pos, ok = scan_records(data_src, a, b_end, False)
-        if not ok:
-            raise BagReadError(f'{path}: corrupted: record inside the chunk at byte '
-                               f'{body - 9} runs past the chunk end')
-        src_marks.append((len(chs), 0))
+        chunks.append({'src': data_src, 'a': a, 'b': b_end, 'sid': sid, 'index': {},
+                       'pos': body - 9})
 
+    chunks = []
+    data_end = [False]
     p = 8
     src_marks.append((0, 0))
     while p < size:
@@ -277,7 +283,7 @@ def scan_mcap(path: str) -> McapScan:
         q = p + 9 + ln
         if q > size:
             if op == 6 and not finalized:
-                salvage_chunk(buf, p, size, chs, src_marks, scan_records)
+                chunks.append({'salvage': p, 'index': None})
             cut(p, f'record (opcode 0x{op:02x}, {ln} bytes) runs past the end of the file')
             break
         p2, ok = scan_records(buf, p, q, True)
@@ -295,6 +301,24 @@ def scan_mcap(path: str) -> McapScan:
         cut(p, 'no trailing magic')
     if dec is not None:
         res.sources.append(dec)
+    n_top = len(chs)
+    fast = None
+    if finalized and data_end[0] and res.statistics is not None and chunks and \
+            all(c['index'] for c in chunks):
+        fast = _chunks_from_index(chunks, set(res.channels))
+        if fast is not None and fast[0].size + n_top != res.statistics[0]:
+            fast = None
+    if fast is None:
+        for c in chunks:
+            if 'salvage' in c:
+                salvage_chunk(buf, c['salvage'], size, chs, src_marks, scan_records)
+                continue
+            src_marks.append((len(chs), c['sid']))
+            pos, ok = scan_records(c['src'], c['a'], c['b'], False)
+            if not ok:
+                raise BagReadError(f'{path}: corrupted: record inside the chunk at byte '
+                                   f'{c["pos"]} runs past the chunk end')
+            src_marks.append((len(chs), 0))
     n = len(chs)
     res.ch = np.array(chs, dtype=np.int64)
     res.log = np.array(logs, dtype=np.int64)
@@ -302,12 +326,64 @@ def scan_mcap(path: str) -> McapScan:
     res.seq = np.array(seqs, dtype=np.int64)
     res.off = np.array(offs, dtype=np.int64)
     res.ln = np.array(lns, dtype=np.int64)
+    if fast is not None:
+        f_ch, f_log, f_pub, f_seq, f_off, f_ln, f_src = fast
+        res.ch = np.concatenate([res.ch, f_ch])
+        res.log = np.concatenate([res.log, f_log])
+        res.pub = np.concatenate([res.pub, f_pub])
+        res.seq = np.concatenate([res.seq, f_seq])
+        res.off = np.concatenate([res.off, f_off])
+        res.ln = np.concatenate([res.ln, f_ln])
+        res.src = np.concatenate([np.zeros(n, dtype=np.int8), f_src])
+        return res
     src = np.zeros(n, dtype=np.int8)
     for (i0, sid), (i1, _) in zip(src_marks, src_marks[1:] + [(n, 0)]):
         if sid:
             src[i0:i1] = sid
     res.src = src
     return res
+
+
+_HDR_COLS = np.arange(31, dtype=np.int64)
+
+
+def _chunks_from_index(chunks, channel_ids):
+    """Message records of finalized chunks located through their Message Index records,
+    decoded with numpy (no per-message Python). None if anything does not check out (the
+    caller then walks the chunks record by record)."""
+    out = [[], [], [], [], [], [], []]
+    for c in chunks:
+        if 'salvage' in c:
+            return None
+        parts = [e.reshape(-1, 2)[:, 1] for e in c['index'].values()]
+        if not parts:
+            continue
+        offs = np.sort(np.concatenate(parts).astype(np.int64)) + c['a']
+        if offs.size == 0:
+            continue
+        if offs[0] < c['a'] or offs[-1] + 31 > c['b']:
+            return None
+        arr = np.frombuffer(c['src'], dtype=np.uint8)
+        hdr = arr[offs[:, None] + _HDR_COLS]
+        if not (hdr[:, 0] == 5).all():
+            return None
+        ln = np.ascontiguousarray(hdr[:, 1:9]).view('<u8').ravel().astype(np.int64)
+        ends = offs + 9 + ln
+        if (ln < 22).any() or ends[-1] > c['b'] or (ends[:-1] > offs[1:]).any():
+            return None
+        ch = np.ascontiguousarray(hdr[:, 9:11]).view('<u2').ravel().astype(np.int64)
+        if not np.isin(ch, list(channel_ids)).all():
+            return None
+        out[0].append(ch)
+        out[1].append(np.ascontiguousarray(hdr[:, 15:23]).view('<u8').ravel().astype(np.int64))
+        out[2].append(np.ascontiguousarray(hdr[:, 23:31]).view('<u8').ravel().astype(np.int64))
+        out[3].append(np.ascontiguousarray(hdr[:, 11:15]).view('<u4').ravel().astype(np.int64))
+        out[4].append(offs + 31)
+        out[5].append(ln - 22)
+        out[6].append(np.full(offs.size, c['sid'], dtype=np.int8))
+    if not out[0]:
+        return None
+    return tuple(np.concatenate(x) for x in out)
 
 
 def salvage_chunk(buf, p, size, chs, src_marks, scan_records):
@@ -449,8 +525,11 @@ def _gather(scan_sources, src, off, length):
     cols = np.arange(length, dtype=np.int64)
     for sid in np.unique(src).tolist():
         arr = np.frombuffer(scan_sources[sid], dtype=np.uint8)
-        rows = np.flatnonzero(src == sid) if len(scan_sources) > 1 else np.arange(n)
-        o = off[rows]
+        if len(scan_sources) > 1 and not (src == sid).all():
+            rows, contiguous = np.flatnonzero(src == sid), False
+            o = off[rows]
+        else:
+            rows, contiguous, o = np.arange(n), True, off
         # runs of equally spaced payloads (offline bags: whole chunks) -> strided block copies
         if o.size > 1:
             d = np.diff(o)
@@ -460,7 +539,7 @@ def _gather(scan_sources, src, off, length):
         else:
             starts, stops = np.array([0]), np.array([o.size])
         long_runs = (stops - starts) >= 16
-        if long_runs.sum() * 64 >= o.size / 4 and long_runs.any():
+        if long_runs.any() and (stops - starts)[long_runs].sum() * 2 >= o.size:
             done = np.zeros(o.size, dtype=bool)
             for a, b in zip(starts[long_runs].tolist(), stops[long_runs].tolist()):
                 k = b - a
@@ -470,7 +549,10 @@ def _gather(scan_sources, src, off, length):
                     continue
                 view = np.lib.stride_tricks.as_strided(arr[o0:], shape=(k, length),
                                                        strides=(step, 1), writeable=False)
-                out[rows[a:b]] = view
+                if contiguous:
+                    out[a:b] = view
+                else:
+                    out[rows[a:b]] = view
                 done[a:b] = True
             rest = np.flatnonzero(~done)
         else:
