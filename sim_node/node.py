@@ -223,7 +223,7 @@ class SimNode(Node):
                   'rejected_total': self.rejects.total}
         for kk, c in self.rejects.counts.items():
             values[f'rejected_{kk}'] = c
-        self.pub_diag.publish(C.diagnostic_array(self, level, msg, 'sim', values))
+        self.pub_diag.publish(C.diagnostic_array(self, level, msg, self.get_fully_qualified_name(), values))
 
     def summary(self):
         wall = time.monotonic() - self.t_start if self.t_start else 0.0
@@ -369,6 +369,9 @@ def main(args=None):
         node.run(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:   # noqa: BLE001 - a publish racing the signal handler's shutdown
+        if rclpy.ok():
+            raise
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=0.1)

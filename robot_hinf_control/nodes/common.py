@@ -242,9 +242,13 @@ class JointStateEncoder:
         for s in self.names:
             off += _pad(off, 4)
             off += 4 + len(s.encode()) + 1
+        self._names_end = 4 + off
+        self._names_block = bytes(tmpl[12:self._names_end])
         self._offsets = []
+        counts = []
         for k in self.lengths:
             off += _pad(off, 4) + 4
+            counts.append((off, k))
             if k:
                 off += _pad(off, 8)
                 self._offsets.append((off + 4, struct.Struct(f'<{k}d'), k))
@@ -252,6 +256,24 @@ class JointStateEncoder:
             else:
                 self._offsets.append(None)
         assert off + 4 == len(tmpl), (off, len(tmpl))
+        # payload offsets of the three sequence lengths (absolute = + 4 - 4: count precedes)
+        self._counts = tuple((o, k) for o, k in counts)
+
+    def decode(self, data):
+        """Fast path of decode_joint_state for payloads with exactly this layout (names, array
+        lengths, frame_id): (t_ns, position, velocity, effort), or None for any other layout."""
+        tmpl = self._template
+        if not len(tmpl) <= len(data) < len(tmpl) + 8 or data[12:self._names_end] != self._names_block:
+            return None
+        for o, k in self._counts:
+            if _U32.unpack_from(data, o)[0] != k:
+                return None
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        out = [sec * _NS + nsec]
+        for slot in self._offsets:
+            out.append(np.array(slot[1].unpack_from(data, slot[0])) if slot is not None
+                       else np.zeros(0))
+        return tuple(out)
 
     def encode(self, t_ns, *arrays):
         """Payload bytes for stamp t_ns and the arrays (position, velocity, effort), in order."""

@@ -63,6 +63,7 @@ from ..laws import GainError, Law
 from ..plant import saturate
 from . import common as C
 
+REF_CHUNK = 200
 NODE_ONLY = ('state_timeout', 'estimate_publish_decimation', 'qos_depth')
 
 
@@ -102,6 +103,9 @@ class ControllerNode(Node):
         self.enc_err = C.JointStateEncoder(link, (2, 2, 0))
         self._make_est_encoder()
         self.zero_cmd = C.encode_float64_multi_array((0.0, 0.0))
+        n = len(self.state_names)
+        self.dec_state = C.JointStateEncoder(self.state_names, (n, n, n))
+        self._ref_cache = None
 
         self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS)
         self.pending = None          # rate_{k-1}
@@ -171,11 +175,16 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------------ control step
     def on_state(self, data):
-        try:
-            t_ns, names, pos, vel, eff = C.decode_joint_state(data)
-        except C.CdrError as exc:
-            self.rejects.hit('malformed', f'malformed joint_states ({exc})')
-            return
+        fast = self.dec_state.decode(data)
+        if fast is not None:
+            t_ns, pos, vel, eff = fast
+            names = self.state_names
+        else:
+            try:
+                t_ns, names, pos, vel, eff = C.decode_joint_state(data)
+            except C.CdrError as exc:
+                self.rejects.hit('malformed', f'malformed joint_states ({exc})')
+                return
         x, kind = self.matcher.check(names, pos, vel, eff, t_ns)
         if kind is not None:
             self.rejects.hit(kind, f'joint_states rejected: {kind} (names {list(names)}, stamp {t_ns} ns)')
@@ -191,7 +200,7 @@ class ControllerNode(Node):
             dt = (t_ns - self.last_t_ns) * 1e-9
             th += dt * self.pending
             law.post_step(th)
-        ref = law.reference(t_ns * 1e-9)
+        ref = self._reference(law, t_ns)
         u, rate = law.evaluate(x, ref, th)
         saturate(u, law.effort_limit)
         self.pub_cmd.publish(C.encode_float64_multi_array(u))
@@ -210,6 +219,22 @@ class ControllerNode(Node):
             self.timed_out = False
             self.get_logger().info('joint_states resumed')
         self.compute.add(time.perf_counter() - t0)
+
+    def _reference(self, law, t_ns):
+        """ref(t_k), evaluated REF_CHUNK samples ahead on the observed stamp grid (one numpy
+        call per chunk instead of one per step; t = t_ns * 1e-9 exactly as offline)."""
+        c = self._ref_cache
+        if c is not None and c[0] is law.trajectory:
+            i, r = divmod(t_ns - c[1], c[2])
+            if r == 0 and 0 <= i < c[3].shape[0]:
+                return c[3][i]
+        step = t_ns - self.last_t_ns if self.last_t_ns is not None else 0
+        if step <= 0:
+            return law.reference(t_ns * 1e-9)
+        ts = t_ns + np.arange(REF_CHUNK, dtype=np.int64) * step
+        refs = law.trajectory.eval_many(ts * 1e-9)
+        self._ref_cache = (law.trajectory, t_ns, step, refs)
+        return refs[0]
 
     def _check_timeout(self, now):
         if self.last_valid_wall is None or self.state_timeout <= 0.0:
@@ -255,7 +280,7 @@ class ControllerNode(Node):
 
     def publish_diagnostics(self, now):
         level, msg, values = self.status(now)
-        self.pub_diag.publish(C.diagnostic_array(self, level, msg, 'controller', values))
+        self.pub_diag.publish(C.diagnostic_array(self, level, msg, self.get_fully_qualified_name(), values))
 
     # -------------------------------------------------------------------------------- loop
     def run(self, executor):
@@ -299,6 +324,9 @@ def main(args=None):
         node.run(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:   # noqa: BLE001 - a publish racing the signal handler's shutdown
+        if rclpy.ok():
+            raise
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=0.1)

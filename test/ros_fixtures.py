@@ -1,0 +1,172 @@
+"""Helpers for tests that run the real nodes over DDS (no mocks).
+
+* Every test process gets its own ``ROS_DOMAIN_ID`` (derived from the pid, 5..94) and
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; node processes inherit it.
+* :class:`NodeProcess` starts ``python -m <module> --ros-args ...`` with its output in a log
+  file and stops it with a signal and a timeout (killed if it does not exit).
+* :class:`Probe` is an rclpy node in its own context spun by a background thread, with
+  helpers to subscribe (messages stored in lists), publish and wait with timeouts.
+"""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DOMAIN_ID = 5 + os.getpid() % 90
+
+
+def ros_env(extra=None):
+    env = dict(os.environ)
+    env['PYTHONPATH'] = ROOT + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
+    env['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
+    env.update(extra or {})
+    return env
+
+
+os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+
+def write_params(path, sim=None, controller=None, recorder=None):
+    body = {}
+    for name, vals in (('sim', sim), ('controller', controller), ('recorder', recorder)):
+        if vals is not None:
+            body[name] = {'ros__parameters': dict(vals)}
+    with open(path, 'w') as f:
+        yaml.safe_dump(body, f)
+    return str(path)
+
+
+class NodeProcess:
+    """One node process; ``stop()`` returns its exit code."""
+
+    def __init__(self, module, log_path, params_file=None, ros_args=(), namespace=None):
+        args = [sys.executable, '-m', module, '--ros-args']
+        if params_file:
+            args += ['--params-file', str(params_file)]
+        if namespace:
+            args += ['-r', f'__ns:={namespace}']
+        args += list(ros_args)
+        self.log_path = str(log_path)
+        self._log = open(self.log_path, 'w')
+        self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT,
+                                     env=ros_env(), cwd=ROOT)
+
+    def log(self):
+        with open(self.log_path) as f:
+            return f.read()
+
+    def wait_log(self, text, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if text in self.log():
+                return True
+            if self.proc.poll() is not None:
+                return text in self.log()
+            time.sleep(0.05)
+        return False
+
+    def wait(self, timeout):
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, sig=signal.SIGINT, timeout=10.0):
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            rc = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5)
+            rc = None
+        self._log.close()
+        return rc
+
+
+class Probe:
+    """A test-side rclpy node (own context, background executor thread)."""
+
+    def __init__(self, name='probe'):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self.inbox = {}
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while not self._stop and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutdown races
+                if self._stop:
+                    return
+
+    def subscribe(self, msg_type, topic, depth=10000, qos=None):
+        from robot_hinf_control.nodes.common import data_qos
+        box = self.inbox.setdefault(topic, [])
+
+        def cb(msg):
+            with self.lock:
+                box.append(msg)
+        return self.node.create_subscription(msg_type, topic, cb, qos or data_qos(depth))
+
+    def publisher(self, msg_type, topic, depth=1000):
+        from robot_hinf_control.nodes.common import data_qos
+        return self.node.create_publisher(msg_type, topic, data_qos(depth))
+
+    def messages(self, topic):
+        with self.lock:
+            return list(self.inbox.get(topic, []))
+
+    def clear(self, topic):
+        with self.lock:
+            self.inbox.get(topic, []).clear()
+
+    def wait_for(self, predicate, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            time.sleep(0.02)
+        return bool(predicate())
+
+    def call(self, srv_type, name, request, timeout=10.0):
+        cli = self.node.create_client(srv_type, name)
+        try:
+            if not cli.wait_for_service(timeout_sec=timeout):
+                raise TimeoutError(f'service {name} not available')
+            fut = cli.call_async(request)
+            end = time.monotonic() + timeout
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            if not fut.done():
+                raise TimeoutError(f'service {name} did not answer')
+            return fut.result()
+        finally:
+            self.node.destroy_client(cli)
+
+    def close(self):
+        self._stop = True
+        self.thread.join(5)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)

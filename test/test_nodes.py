@@ -1,0 +1,441 @@
+"""sim_node and controller_node as real processes over DDS (no mocks).
+
+* lockstep closed loop == robot_hinf_control.simulate.simulate(..., 'sampled') sample by sample;
+* bad joint_states of every kind are dropped, counted in /diagnostics, estimates untouched;
+* live gain changes applied, invalid ones refused with the condition named, old law kept;
+* ~/reset restores thhat0; state timeout -> zero effort and ERROR;
+* SIGINT / SIGTERM -> exit code 0 without a traceback; entry points importable;
+* the hand-written CDR codec agrees with rclpy's serializer.
+"""
+import itertools
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from ros_fixtures import NodeProcess, Probe, write_params
+
+CTRL = 'robot_hinf_control.nodes.controller_node'
+SIM = 'sim_node.node'
+NS = 1_000_000_000
+
+
+def _no_traceback(proc):
+    log = proc.log()
+    assert 'Traceback' not in log, log[-3000:]
+
+
+# --------------------------------------------------------------------------- pure checks
+
+def test_entry_points_importable():
+    import importlib
+    import os
+    for mod in (CTRL, SIM):
+        assert callable(importlib.import_module(mod).main)
+    setup = open(os.path.join(os.path.dirname(os.path.dirname(__file__)), 'setup.py')).read()
+    assert "'sim_node = sim_node.node:main'" in setup
+    assert "'controller_node = robot_hinf_control.nodes.controller_node:main'" in setup
+
+
+def test_cdr_codec_matches_rclpy():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from robot_hinf_control.nodes import common as C
+    t_ns = 12 * NS + 345
+    for names in [(), ('a',), ('joint1', 'joint2'), ('abcdef',), ('abcdefg', 'x', 'joint1_motor')]:
+        for frame in ('', 'abc', 'frame_x'):
+            for lens in itertools.product(sorted({0, len(names)}), repeat=3):
+                arrs = [np.arange(k, dtype=float) + 0.5 for k in lens]
+                m = JointState(name=list(names), position=list(arrs[0]), velocity=list(arrs[1]),
+                               effort=list(arrs[2]))
+                m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = 12, 345, frame
+                ref = serialize_message(m)
+                mine = C.encode_joint_state(t_ns, names, *arrs, frame_id=frame)
+                assert deserialize_message(mine, JointState) == m
+                assert len(mine) <= len(ref)          # rclpy may pad, we do not
+                d = C.decode_joint_state(ref)
+                assert d[0] == t_ns and d[1] == tuple(names)
+                for a, b in zip(d[2:], arrs):
+                    np.testing.assert_array_equal(a, b)
+                if names and lens == (len(names),) * 3:
+                    enc = C.JointStateEncoder(names, lens, frame_id=frame)
+                    assert enc.encode(t_ns, *arrs) == mine
+                    fast = enc.decode(mine)
+                    assert fast[0] == t_ns
+                    for a, b in zip(fast[1:], arrs):
+                        np.testing.assert_array_equal(a, b)
+    for data in ([], [1.0, 2.0], [1.0, 2.0, 3.0]):
+        mine = C.encode_float64_multi_array(data)
+        assert list(deserialize_message(mine, Float64MultiArray).data) == data
+        np.testing.assert_array_equal(
+            C.decode_float64_multi_array(serialize_message(Float64MultiArray(data=data))), data)
+    m = Float64MultiArray(data=[1.0, 2.0])
+    m.layout.dim = [MultiArrayDimension(label='xy', size=2, stride=2)]
+    np.testing.assert_array_equal(C.decode_float64_multi_array(serialize_message(m)), [1.0, 2.0])
+    with pytest.raises(C.CdrError):
+        C.decode_joint_state(C.encode_joint_state(0, ('joint1',), [1.0])[:-6])
+
+
+# ------------------------------------------------------------------ lockstep == offline
+
+LOCKSTEP_SIM = {'mode': 'lockstep', 'duration': 1.2, 'rate_hz': 1000.0,
+                'initial_positions': [0.05, -0.03], 'initial_velocities': [0.1, 0.0],
+                'disturbance.profile': 'paper'}
+LOCKSTEP_CTRL = {'law': 'adaptive_hinf', 'state_timeout': 5.0}
+
+
+def _wait_matched(subs, timeout=20.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if all(s.get_publisher_count() >= 1 for s in subs):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_lockstep_equals_offline_sampled(tmp_path):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from robot_hinf_control.laws import Law
+    from robot_hinf_control.plant import Plant
+    from robot_hinf_control.simulate import simulate
+
+    cfg = write_params(tmp_path / 'p.yaml', sim=LOCKSTEP_SIM, controller=LOCKSTEP_CTRL)
+    probe = Probe('lockstep_probe')
+    ctrl = sim = None
+    try:
+        subs = [probe.subscribe(JointState, 'controller/tracking_error'),
+                probe.subscribe(JointState, 'controller/parameter_estimates'),
+                probe.subscribe(Float64MultiArray, 'effort_commands'),
+                probe.subscribe(JointState, 'joint_states'),
+                probe.subscribe(JointState, 'disturbance')]
+        ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
+        assert _wait_matched(subs[:3]), ctrl.log()
+        sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
+        assert sim.wait(60) == 0, sim.log()
+        n = int(round(LOCKSTEP_SIM['duration'] * 1000)) + 1
+        topics = ['controller/tracking_error', 'controller/parameter_estimates', 'effort_commands',
+                  'joint_states', 'disturbance']
+        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics), 10), \
+            [len(probe.messages(t)) for t in topics]
+        assert ctrl.proc.poll() is None
+        assert ctrl.stop(signal.SIGINT) == 0
+        _no_traceback(ctrl)
+        _no_traceback(sim)
+        assert 'sim finished: mode=lockstep states=%d' % n in sim.log()
+    finally:
+        if sim is not None:
+            sim.stop()
+        if ctrl is not None:
+            ctrl.stop()
+        probe.close()
+
+    plant = Plant(LOCKSTEP_SIM)
+    law = Law(LOCKSTEP_CTRL)
+    res = simulate(plant, law, LOCKSTEP_SIM['duration'], 'sampled')
+    assert res.t_ns.size == n
+    err = probe.messages('controller/tracking_error')
+    est = probe.messages('controller/parameter_estimates')
+    js = probe.messages('joint_states')
+    cmd = probe.messages('effort_commands')
+    dist = probe.messages('disturbance')
+    assert len(err) == len(est) == len(js) == len(cmd) == len(dist) == n
+
+    def stamps(msgs):
+        return np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs])
+    for msgs in (err, est, js, dist):
+        np.testing.assert_array_equal(stamps(msgs), res.t_ns)
+    e1 = np.array([m.position for m in err])
+    e2 = np.array([m.velocity for m in err])
+    np.testing.assert_allclose(e1, res.e1, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e2, res.e2, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array([m.position for m in est]), res.thhat, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array([m.data for m in cmd]), res.u, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(np.array([m.effort for m in dist]), res.w, rtol=0, atol=1e-12)
+    q = np.array([m.position for m in js])
+    np.testing.assert_allclose(q, res.x[:, 0:2], rtol=0, atol=1e-9)
+    applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
+    np.testing.assert_allclose(np.array([m.effort for m in js]), applied, rtol=0, atol=1e-8)
+    assert list(est[0].name) == list(law.labels)
+    assert list(js[0].name) == ['joint1', 'joint2']
+    assert np.abs(res.e1).max() > 1e-3         # the comparison is not trivially about zeros
+
+
+# --------------------------------------------------------- controller against a fake sim
+
+CTRL_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0}
+TIMEOUT = 0.4
+
+
+class FakeSim:
+    """The probe plays the sim: publishes joint_states, collects the controller's outputs."""
+
+    def __init__(self, probe):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        self.probe = probe
+        self.JointState = JointState
+        self.pub = probe.publisher(JointState, 'joint_states')
+        self.raw_pub = self.pub
+        self.subs = [probe.subscribe(Float64MultiArray, 'effort_commands'),
+                     probe.subscribe(JointState, 'controller/parameter_estimates')]
+        probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)
+
+    def state(self, t_ns, names=('joint1', 'joint2'), position=(0.01, -0.02),
+              velocity=(0.0, 0.1), effort=(0.0, 0.0)):
+        m = self.JointState(name=list(names), position=[float(v) for v in position],
+                            velocity=[float(v) for v in velocity], effort=[float(v) for v in effort])
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t_ns // NS), int(t_ns % NS)
+        self.pub.publish(m)
+
+    def commands(self):
+        return self.probe.messages('effort_commands')
+
+    def estimates(self):
+        return self.probe.messages('controller/parameter_estimates')
+
+    def diag(self, node='/controller'):
+        """Latest DiagnosticStatus of ``node`` received (or None)."""
+        for arr in reversed(self.probe.messages('/diagnostics')):
+            for st in arr.status:
+                if st.name == node:
+                    return st
+        return None
+
+    def fresh_diag(self, timeout=4.0, node='/controller'):
+        self.probe.clear('/diagnostics')
+        ok = self.probe.wait_for(lambda: self.diag(node) is not None, timeout)
+        assert ok, 'no /diagnostics from ' + node
+        st = self.diag(node)
+        return st, {kv.key: kv.value for kv in st.values}
+
+    def step(self, t_ns, timeout=5.0, **kw):
+        """Send one state and wait for the one command answering it."""
+        n = len(self.commands())
+        self.state(t_ns, **kw)
+        assert self.probe.wait_for(lambda: len(self.commands()) >= n + 1, timeout), 'no command'
+        return np.array(self.commands()[-1].data)
+
+
+@pytest.fixture(scope='module')
+def controller(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('ctrl')
+    cfg = write_params(tmp / 'p.yaml', controller=CTRL_PARAMS)
+    probe = Probe('fake_sim')
+    fake = FakeSim(probe)
+    proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
+    try:
+        assert _wait_matched(fake.subs), proc.log()
+        assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
+        fake.t_ns = 0
+        yield proc, fake
+    finally:
+        rc = proc.stop(signal.SIGINT)
+        probe.close()
+    assert rc == 0, proc.log()
+    _no_traceback(proc)
+
+
+def _next(fake, dt_ns=1_000_000):
+    fake.t_ns += dt_ns
+    return fake.t_ns
+
+
+def _reset(fake):
+    from std_srvs.srv import Trigger
+    res = fake.probe.call(Trigger, '/controller/reset', Trigger.Request())
+    assert res.success, res.message
+
+
+def test_bad_states_are_dropped_and_counted(controller):
+    from robot_hinf_control.laws import Law
+    from robot_hinf_control.nodes.common import encode_joint_state
+    _proc, fake = controller
+    law = Law(CTRL_PARAMS)
+    _reset(fake)
+    t1 = _next(fake)
+    x1 = np.array([0.01, -0.02, 0.0, 0.1])
+    u1 = fake.step(t1)
+    ref1 = law.reference(t1 * 1e-9)
+    u_exp, rate1 = law.evaluate(x1, ref1, law.thhat0)
+    np.testing.assert_allclose(u1, u_exp, rtol=1e-12, atol=1e-12)
+    _, before = fake.fresh_diag()
+    n_cmd = len(fake.commands())
+    n_est = len(fake.estimates())
+
+    bad = [
+        ('non_finite', dict(position=(math.nan, 0.0))),
+        ('non_finite', dict(velocity=(0.0, math.inf))),
+        ('missing_name', dict(names=('joint1',), position=(0.0,), velocity=(0.0,), effort=(0.0,))),
+        ('unknown_name', dict(names=('joint1', 'joint2', 'joint3'), position=(0.0, 0.0, 0.0),
+                              velocity=(0.0, 0.0, 0.0), effort=(0.0, 0.0, 0.0))),
+        ('unknown_name', dict(names=('joint1', 'elbow'))),
+        ('duplicate_name', dict(names=('joint1', 'joint1'))),
+        ('wrong_length', dict(position=(0.0,))),
+        ('wrong_length', dict(velocity=(0.0, 0.0, 0.0))),
+        ('wrong_length', dict(effort=(0.0,))),
+    ]
+    expect = {}
+    for kind, kw in bad:
+        fake.state(_next(fake), **kw)
+        expect[kind] = expect.get(kind, 0) + 1
+    fake.state(t1)                        # same stamp as the accepted one
+    fake.state(t1 - 500_000)              # older
+    expect['old_stamp'] = 2
+    fake.pub.publish(encode_joint_state(_next(fake), ('joint1', 'joint2'), [0.0, 0.0])[:-10])
+    expect['malformed'] = 1
+    time.sleep(0.3)
+    assert len(fake.commands()) == n_cmd, 'a bad state was answered'
+    assert len(fake.estimates()) == n_est
+    st, vals = fake.fresh_diag()
+    for kind, c in expect.items():
+        assert int(vals[f'rejected_{kind}']) - int(before[f'rejected_{kind}']) == c, (kind, vals)
+    assert st.level == b'\x01'            # WARN: running with rejected inputs
+
+    # the estimator was not touched: the next valid state applies exactly one Euler step
+    # from the last accepted state, with dt from the stamps (names in another order, too)
+    t2 = _next(fake)
+    th2 = law.thhat0 + (t2 - t1) * 1e-9 * rate1
+    law.post_step(th2)
+    u2 = fake.step(t2, names=('joint2', 'joint1'), position=(-0.02, 0.01), velocity=(0.1, 0.0))
+    assert fake.probe.wait_for(lambda: len(fake.estimates()) >= n_est + 1, 3)
+    np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-13, atol=1e-13)
+    u2_exp, _ = law.evaluate(x1, law.reference(t2 * 1e-9), th2)
+    np.testing.assert_allclose(u2, u2_exp, rtol=1e-12, atol=1e-12)
+
+
+def _set(fake, **values):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    req = SetParameters.Request()
+    req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    return fake.probe.call(SetParameters, '/controller/set_parameters', req).results
+
+
+def _get(fake, *names):
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    req = GetParameters.Request(names=list(names))
+    res = fake.probe.call(GetParameters, '/controller/get_parameters', req)
+    return [parameter_value_to_python(v) for v in res.values]
+
+
+def test_live_gain_change_and_refusal(controller):
+    from robot_hinf_control.laws import Law
+    _proc, fake = controller
+    x = np.array([0.01, -0.02, 0.0, 0.1])
+
+    (r,) = _set(fake, beta1=2.0)
+    assert not r.successful and 'beta1 > 2' in r.reason, r.reason
+    (r,) = _set(fake, alpha2=5.0)
+    assert not r.successful and 'mu1' in r.reason, r.reason
+    (r,) = _set(fake, gamma=-1.0)
+    assert not r.successful and 'gamma > 0' in r.reason, r.reason
+    (r,) = _set(fake, law='pd')
+    assert not r.successful                          # read-only
+    assert _get(fake, 'beta1', 'alpha2', 'gamma') == [3.0, 1.5, 0.1]
+    _reset(fake)
+    t = _next(fake)
+    u = fake.step(t)
+    law = Law(CTRL_PARAMS)
+    np.testing.assert_allclose(u, law.evaluate(x, law.reference(t * 1e-9), law.thhat0)[0],
+                               rtol=1e-12, atol=1e-12)
+
+    (r,) = _set(fake, gamma=0.2)
+    assert r.successful, r.reason
+    assert _get(fake, 'gamma') == [0.2]
+    _reset(fake)
+    t = _next(fake)
+    u = fake.step(t)
+    law2 = Law(dict(CTRL_PARAMS, gamma=0.2))
+    ref = law2.reference(t * 1e-9)
+    np.testing.assert_allclose(u, law2.evaluate(x, ref, law2.thhat0)[0], rtol=1e-12, atol=1e-12)
+    assert not np.allclose(u, law.evaluate(x, ref, law.thhat0)[0])
+    (r,) = _set(fake, gamma=0.1)
+    assert r.successful
+
+
+def test_reset_restores_initial_estimates(controller):
+    from robot_hinf_control.laws import Law
+    _proc, fake = controller
+    law = Law(CTRL_PARAMS)
+    for _ in range(5):
+        fake.step(_next(fake), position=(0.2, -0.3), velocity=(1.0, -1.0))
+    fake.probe.wait_for(lambda: False, 0.1)
+    assert not np.allclose(fake.estimates()[-1].position, law.thhat0)
+    _reset(fake)
+    n = len(fake.estimates())
+    fake.step(_next(fake))
+    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n, 3)
+    np.testing.assert_array_equal(fake.estimates()[-1].position, law.thhat0)
+
+
+def test_state_timeout_zero_effort_and_error(controller):
+    _proc, fake = controller
+    (r,) = _set(fake, state_timeout=TIMEOUT)
+    assert r.successful, r.reason
+    fake.step(_next(fake), position=(0.3, 0.3))
+    assert np.abs(np.array(fake.commands()[-1].data)).max() > 0
+    n = len(fake.commands())
+    time.sleep(TIMEOUT + 0.3)
+    assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 2, 3)
+    assert all(list(m.data) == [0.0, 0.0] for m in fake.commands()[n:])
+    st, vals = fake.fresh_diag()
+    assert st.level == b'\x02', (st.message, vals)
+    assert float(vals['state_age_s']) > TIMEOUT
+    # states resume: no more zeros, the loop runs again
+    fake.step(_next(fake, 700_000_000))
+    time.sleep(0.1)
+    n = len(fake.commands())
+    time.sleep(0.2)
+    assert len(fake.commands()) == n
+    (r,) = _set(fake, state_timeout=CTRL_PARAMS['state_timeout'])
+    assert r.successful
+
+
+# --------------------------------------------------------------------------- signals
+
+def test_controller_exits_0_on_sigterm(tmp_path):
+    proc = NodeProcess(CTRL, tmp_path / 'c.log', namespace='/sigterm_test')
+    assert proc.wait_log("law 'adaptive_hinf'", 30), proc.log()
+    time.sleep(0.3)
+    assert proc.stop(signal.SIGTERM) == 0, proc.log()
+    _no_traceback(proc)
+
+
+def test_realtime_loop_runs_and_both_exit_0(tmp_path):
+    """Realtime sim (unbounded) + controller in their own namespace; SIGTERM the sim and SIGINT
+    the controller while running."""
+    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': 'realtime', 'duration': 0.0},
+                       controller={'state_timeout': 2.0})
+    ctrl = NodeProcess(CTRL, tmp_path / 'c.log', cfg, namespace='/rt_test')
+    sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/rt_test')
+    probe = Probe('rt_probe')
+    try:
+        from diagnostic_msgs.msg import DiagnosticArray
+        probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)
+        assert sim.wait_log('starting', 30), sim.log()
+
+        def sim_diag():
+            for arr in reversed(probe.messages('/diagnostics')):
+                for st in arr.status:
+                    if st.name == '/rt_test/sim':
+                        return {kv.key: kv.value for kv in st.values}
+        assert probe.wait_for(lambda: sim_diag() is not None and
+                              int(sim_diag()['state_index']) > 500, 10), sim.log()
+        vals = sim_diag()
+        assert float(vals['rate_hz']) > 500, vals
+        assert sim.stop(signal.SIGTERM) == 0, sim.log()
+        assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
+        _no_traceback(sim)
+        _no_traceback(ctrl)
+    finally:
+        sim.stop()
+        ctrl.stop()
+        probe.close()
