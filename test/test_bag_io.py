@@ -288,13 +288,13 @@ def test_mcap_ros2_decodes_every_message(tmp_path):
     assert sum(seen.values()) == 1 + 7 * 400
 
 
-def _lz4_bag(path, chunked=True):
-    """A file written by the `mcap` library (schemas inside lz4 chunks, as foreign
-    rosbag2 writers may do)."""
+def _foreign_bag(path, chunked=True, compression='lz4'):
+    """A file written by the `mcap` library (schemas and channels inside the chunks, like
+    rosbag2's C++ writer; optionally lz4-compressed, or not chunked at all)."""
     from mcap.writer import CompressionType, Writer
     with open(path, 'wb') as f:
-        w = Writer(f, compression=CompressionType.LZ4 if chunked else CompressionType.NONE,
-                   use_chunking=chunked, chunk_size=2000)
+        w = Writer(f, compression=CompressionType.LZ4 if compression == 'lz4' else
+                   CompressionType.NONE, use_chunking=chunked, chunk_size=2000)
         w.start(profile='ros2', library='test')
         sid = w.register_schema('sensor_msgs/msg/JointState', 'ros2msg',
                                 full_text('sensor_msgs/msg/JointState').encode())
@@ -306,14 +306,53 @@ def _lz4_bag(path, chunked=True):
         w.finish()
 
 
-@pytest.mark.parametrize('chunked', [True, False])
-def test_reader_accepts_foreign_mcap(tmp_path, chunked):
-    pytest.importorskip('lz4')
+@pytest.mark.parametrize('chunked,compression', [(True, 'lz4'), (True, ''), (False, '')])
+def test_reader_accepts_foreign_mcap(tmp_path, chunked, compression):
+    if compression == 'lz4':
+        pytest.importorskip('lz4')
     p = tmp_path / 'foreign.mcap'
-    _lz4_bag(p, chunked)
+    _foreign_bag(p, chunked, compression)
     b = read_bag(p)
     js = b['joint_states']
     assert len(js) == 500 and np.array_equal(js.position[:, 1], np.arange(500))
+    assert np.array_equal(js.stamps_ns, np.arange(500) * 1000)
+
+
+def test_index_fast_path_equals_record_walk(tmp_path, monkeypatch):
+    """Finalized files are read through their message indexes (numpy); the result must be
+    identical to walking every record."""
+    from robot_hinf_control.bag import reader
+    bag = tmp_path / 'fast'
+    w = BagWriter(bag, chunk_size=3000)
+    w.add_topic('joint_states', 'sensor_msgs/msg/JointState')
+    w.add_topic('effort_commands', 'std_msgs/msg/Float64MultiArray')
+    rng = np.random.default_rng(9)
+    for k in range(2000):   # irregular interleave, as a recorder writes
+        t = k * 1000
+        if rng.random() < 0.7:
+            w.write_raw('joint_states', cdr.encode_joint_state(t, NAMES2, rng.normal(size=2)),
+                        t)
+        if rng.random() < 0.5:
+            w.write_raw('effort_commands', cdr.encode_float64_multiarray(rng.normal(size=2)),
+                        t)
+    w.close()
+    calls = []
+    orig = reader._chunks_from_index
+    monkeypatch.setattr(reader, '_chunks_from_index',
+                        lambda *a: calls.append(1) or orig(*a))
+    fast = read_bag(bag)
+    assert calls
+    monkeypatch.setattr(reader, '_chunks_from_index', lambda *a: None)
+    slow = read_bag(bag)
+    for t in ('joint_states', 'effort_commands'):
+        a, b = fast[t], slow[t]
+        assert len(a) == len(b) > 500
+        assert np.array_equal(a.log_time_ns, b.log_time_ns)
+        if t == 'joint_states':
+            assert np.array_equal(a.position, b.position)
+            assert np.array_equal(a.stamps_ns, b.stamps_ns)
+        else:
+            assert np.array_equal(a.data, b.data)
 
 
 def test_truncated_file_reads_prefix_with_warning(tmp_path):

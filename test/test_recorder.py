@@ -227,3 +227,24 @@ def test_sigkill_loses_at_most_the_last_second(ros, tmp_path):
     md = recover_bag(out)
     assert md['message_count'] >= m
     run_check_bag(out)
+
+
+def test_max_duration_and_refuses_existing_bag(ros, tmp_path):
+    out = tmp_path / 'short'
+    proc = start_recorder(out, '-p', 'max_duration:=1.5', '-p', 'topics:=[joint_states]')
+    try:
+        rc = proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert rc == 0, open(str(out) + '.log').read()
+    assert 'max_duration' in open(str(out) + '.log').read()
+    assert os.path.isfile(out / 'metadata.yaml')
+    # a second recorder into the same folder refuses (exit 1, bag untouched)
+    before = open(out / 'metadata.yaml').read()
+    cmd = [sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder', '--ros-args',
+           '-p', f'output:={out}']
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=30, cwd=ROOT)
+    assert r.returncode == 1 and 'already holds a bag' in (r.stdout + r.stderr)
+    assert open(out / 'metadata.yaml').read() == before
