@@ -460,42 +460,47 @@ def make_figures(analyses, out_dir):
     return out
 
 
-def fig_attenuation(points, path, title='Attenuation: measured L2 ratio against gamma'):
-    """Sweep curve. ``points``: dicts with gamma, l2_ratio, bound, e1_window (|e1| rms, late
-    window), label (text of the other swept values) and v0_zero (True if V(0) = 0)."""
+def fig_attenuation(points, path, title='Attenuation: measured L2 ratio against γ'):
+    """Sweep curve. ``points``: dicts with gamma, l2_ratio, bound (sqrt(gamma^2 + V(0)/int|w|^2)),
+    e1_window (|e1| rms over the late window) and series (text of the other swept values)."""
+    fmt = matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}')
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
         series = {}
         for p in points:
             series.setdefault(p.get('series', ''), []).append(p)
-        gs_all = np.array([p['gamma'] for p in points], dtype=float)
-        g_line = np.geomspace(gs_all.min() * 0.8, gs_all.max() * 1.25, 50) if gs_all.size else []
-        axes[0].plot(g_line, g_line, color='k', lw=1.0, label='ratio = γ (V(0) = 0 bound)')
+        gs_all = np.array(sorted({float(p['gamma']) for p in points}), dtype=float)
+        g_line = np.geomspace(gs_all.min() * 0.8, gs_all.max() * 1.25, 50)
+        axes[0].plot(g_line, g_line, color='k', lw=1.0, label='bound for V(0) = 0: ratio = γ')
         for c, (name, pts) in enumerate(series.items()):
             pts = sorted(pts, key=lambda p: p['gamma'])
-            g = np.array([p['gamma'] for p in pts])
+            g = np.array([p['gamma'] for p in pts], dtype=float)
             col = COLORS[c % 10]
             lab = name or 'measured'
-            axes[0].plot(g, [p['l2_ratio'] for p in pts], 'o-', color=col, label=f'{lab}: ||z||/||w||')
+            axes[0].plot(g, [p['l2_ratio'] for p in pts], 'o-', color=col,
+                         label=f'{lab}: measured ||z||/||w||')
             b = np.array([p['bound'] for p in pts], dtype=float)
-            if np.any(np.abs(b - g) > 1e-9 * g):
+            if np.any(np.isfinite(b) & (np.abs(b - g) > 0.01 * g)):
                 axes[0].plot(g, b, 'v--', color=col, ms=5, lw=0.8,
                              label=f'{lab}: bound sqrt(γ² + V(0)/∫|w|²)')
             axes[1].plot(g, [p['e1_window'] for p in pts], 's-', color=col, label=lab)
         for ax in axes:
             ax.set_xscale('log')
             ax.set_xlabel('γ [-]')
-            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}'))
+            ax.set_xticks(gs_all)
+            ax.xaxis.set_major_formatter(fmt)
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         axes[0].set_yscale('log')
-        axes[0].yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}'))
+        axes[0].yaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+        axes[0].yaxis.set_major_formatter(fmt)
+        axes[0].yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         axes[1].set_ylim(bottom=0)
         axes[0].set_ylabel('||z||₂ / ||w||₂  [-]')
-        axes[0].set_title('empirical L2 gain vs. Theorem bound', loc='left')
+        axes[0].set_title('empirical L2 gain (z = (e1, e2)) vs. Theorem bound', loc='left')
         axes[1].set_ylabel('|e1| rms, late window [rad]')
         axes[1].set_title('late-window position error', loc='left')
-        axes[0].legend(loc='best', fontsize=7)
-        if len(series) > 1 or next(iter(series), ''):
-            axes[1].legend(loc='best', fontsize=7)
+        h, lab = axes[0].get_legend_handles_labels()
+        fig.legend(h, lab, loc='outside lower center', ncol=2, frameon=False, fontsize=8)
         fig.suptitle(title, fontsize=11, fontweight='bold')
         fig.savefig(path, dpi=DPI)
         plt.close(fig)
