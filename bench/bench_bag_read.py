@@ -5,9 +5,9 @@
 Writes a synthetic 1 kHz run (default 10 minutes, joint_states + effort_commands +
 parameter_estimates = 1.8 M messages; --topics 7 adds disturbance, reference, tracking_error
 and /clock = 4.2 M) with BagWriter's vectorized helpers, in blocks of 60 s, then reads it back
-with read_bag (records walked + every payload decoded into numpy arrays) and prints messages
-per minute for both, plus, for comparison, mcap-ros2-support's generic decoder on the first
-20 000 messages. Best of --repeat reads.
+with read_bag (records located + every payload decoded into numpy arrays) and prints messages
+per minute for both, plus, for comparison, mcap-ros2-support's generic decoder (Python objects)
+on a 10 s bag. Best of --repeat reads.
 """
 import argparse
 import os
@@ -82,19 +82,25 @@ def main():
         assert js.position.shape == (int(args.minutes * 60000), 4)
         print(f'read_bag: {n} messages decoded into arrays in {best:.2f} s -> '
               f'{n / best * 60 / 1e6:.1f} M msgs/min ({n / best / 1e6:.2f} M msgs/s)')
-        # generic decoder, for comparison
+        # generic decoder, for comparison, on a 10 s bag (it decodes every message into
+        # Python objects, so the whole 10-minute bag would take minutes)
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
-        k = 5000
+        small = folder + '_10s'
+        k, _ = write(small, 10 / 60, args.topics)
         t0 = time.perf_counter()
-        with open(b.files[0], 'rb') as f:
-            for i, _ in enumerate(make_reader(f, decoder_factories=[DecoderFactory()])
-                                  .iter_decoded_messages(log_time_order=False)):
-                if i + 1 >= k:
-                    break
+        with open(read_bag(small, decode=False).files[0], 'rb') as f:
+            got = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()])
+                      .iter_decoded_messages(log_time_order=False))
         dt = time.perf_counter() - t0
-        print(f'mcap-ros2-support (generic decoder, first {k}): {k / dt * 60 / 1e6:.2f} '
-              f'M msgs/min')
+        assert got == k
+        t0 = time.perf_counter()
+        read_bag(small)
+        dt2 = time.perf_counter() - t0
+        print(f'10 s bag ({k} messages): mcap-ros2-support generic decoder '
+              f'{k / dt * 60 / 1e6:.2f} M msgs/min, read_bag {k / dt2 * 60 / 1e6:.1f} M msgs/min')
+        if not args.keep:
+            shutil.rmtree(small, ignore_errors=True)
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
