@@ -149,10 +149,25 @@ def test_sigterm_records_everything(ros, tmp_path):
         # let parameters be fetched (the `sim` node answers; there is no `controller`)
         end = time.monotonic() + 10
         while time.monotonic() < end:
-            if 'sim_parameters' in open(out / 'metadata.yaml').read() and \
-                    'effort_commands' in open(out / 'metadata.yaml').read():
+            if 'sim_parameters' in open(out / 'metadata.yaml').read():
                 break
             time.sleep(0.1)
+        else:
+            raise AssertionError('sim parameters not stored within 10 s')
+        # a gain change (-> /parameter_events) and a diagnostics message, both serialized
+        # by rclpy itself
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        from rclpy.parameter import Parameter
+        from rclpy.qos import QoSProfile
+        diag = pub.node.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
+        end = time.monotonic() + 10
+        while diag.get_subscription_count() < 1 and time.monotonic() < end:
+            time.sleep(0.05)
+        da = DiagnosticArray()
+        da.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name='sim', message='ok',
+                                      values=[KeyValue(key='rate', value='1000')])]
+        diag.publish(da)
+        pub.node.set_parameters([Parameter('rate_hz', value=500.0)])
         time.sleep(1.0)
         rc = stop(proc)
     finally:
@@ -184,7 +199,11 @@ def test_sigterm_records_everything(ros, tmp_path):
     assert simp['model'] == 'rigid_2link' and simp['mass'] == [1.5, 2.5]
     assert simp['rate_hz'] == 1000.0
     assert 'controller_parameters' not in b.custom_data
-    assert '/parameter_events' in b.topics
+    events = [e for e in b['/parameter_events'].decode() if e.node == '/sim']
+    assert any(p.name == 'rate_hz' and p.value.double_value == 500.0
+               for e in events for p in e.changed_parameters), events
+    d = b['/diagnostics'].decode()
+    assert len(d) == 1 and d[0].status[0].values[0].value == '1000'
 
 
 def test_sigkill_loses_at_most_the_last_second(ros, tmp_path):

@@ -592,6 +592,9 @@ class BagWriter:
             self._write_metadata_record('rosbag2', {'serialized_metadata': dump_yaml(
                 self._bag_metadata())})
             self._f.flush()
+            if self.metadata_snapshot_s is not None:
+                self._last_snapshot = time.monotonic()
+                self.write_metadata_yaml()
 
     # ---------------------------------------------------------------- close
     def close(self, custom_data: Mapping[str, str] | None = None) -> dict:
