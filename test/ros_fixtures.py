@@ -1,6 +1,6 @@
 """Helpers for tests that run the real nodes over DDS (no mocks).
 
-* Every test process gets its own ``ROS_DOMAIN_ID`` (derived from the pid, 5..94) and
+* Every test process gets its own ``ROS_DOMAIN_ID`` (derived from the pid, 1..49) and
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; node processes inherit it.
 * :class:`NodeProcess` starts ``python -m <module> --ros-args ...`` with its output in a log
   file and stops it with a signal and a timeout (killed if it does not exit).
@@ -17,7 +17,7 @@ import time
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DOMAIN_ID = 5 + os.getpid() % 90
+DOMAIN_ID = 1 + os.getpid() % 49   # test_recorder.py uses 50..99
 
 
 def ros_env(extra=None):

@@ -1,0 +1,236 @@
+"""Pure-Python launcher of the ROS graph of one experiment (no ros2launch needed).
+
+``run_graph(config_path, output_dir, duration, overrides)`` starts, as separate processes
+(``python -m <module> --ros-args --params-file CONFIG -p name:=value ...``):
+
+1. ``bag_recorder`` (``output`` = ``output_dir``), and waits until it is ready (it logs
+   ``recorder ready`` and creates ``<output>/.ready``);
+2. ``controller_node``, and waits (at most ``discovery_timeout``) until the recorder has read
+   the controller's parameters, i.e. has discovered it (DDS discovery on a busy host can take
+   seconds);
+3. ``sim_node`` with ``duration`` set (required > 0: an experiment ends). The sim waits for its
+   subscribers and publishers to be matched before its first state, so nothing is lost.
+
+It then waits for the sim to finish (its "sim finished" log line, after state N and its
+command), sends SIGINT to the controller at once (before its ``state_timeout`` would start
+zero-effort commands that answer no state), waits for the sim to exit, lets the recorder drain for ``drain_s`` and sends it SIGINT so it finalizes
+the bag. Every wait has a timeout; a process that does not stop is killed. Any process that
+fails (non-zero exit, early exit, timeout) raises :class:`GraphError` with the tail of every
+log; all processes are stopped in any case (also on KeyboardInterrupt).
+
+``overrides`` is ``{node: {param: value}}`` (``experiment.parse_set``'s form) for the nodes
+``sim``, ``controller``, ``recorder``; values are converted with the parameter table's types
+(an integer for a double parameter becomes a double, lists become ``[a, b]``). As the offline
+runner does, the controller's ``model`` follows the sim's.
+"""
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from . import params as P
+
+MODULES = {
+    'recorder': 'robot_hinf_control.nodes.bag_recorder',
+    'controller': 'robot_hinf_control.nodes.controller_node',
+    'sim': 'sim_node.node',
+}
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class GraphError(RuntimeError):
+    """A process of the graph failed; the message holds the tails of the logs."""
+
+
+def ros_value(node, name, value):
+    """The ``-p name:=value`` text of a value, typed by the parameter table."""
+    table = {p.name: p for p in P.TABLES[node]}
+    v = P.coerce(node, name, value) if name in table else value
+    return _yaml(v)
+
+
+def _yaml(v):
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return '[' + ', '.join(_yaml(x) for x in v) + ']'
+    if isinstance(v, str):
+        return "'" + v.replace("'", "''") + "'" if v == '' or ':' in v or v[0] in '[{' else v
+    return str(v)
+
+
+def _param_args(node, values):
+    args = []
+    for name, value in values.items():
+        args += ['-p', f'{name}:={ros_value(node, name, value)}']
+    return args
+
+
+class _Proc:
+    def __init__(self, name, module, ros_args, log_dir, env):
+        self.name = name
+        self.log_path = os.path.join(log_dir, f'{name}.log')
+        self._log = open(self.log_path, 'w')
+        cmd = [sys.executable, '-m', module, '--ros-args', *ros_args]
+        self.cmd = cmd
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env,
+                                     start_new_session=True)
+
+    def log_text(self):
+        try:
+            with open(self.log_path) as f:
+                return f.read()
+        except OSError:
+            return ''
+
+    def tail(self, n=15):
+        lines = self.log_text().splitlines()[-n:]
+        return f'--- {self.name} ({self.log_path}) ---\n' + '\n'.join(lines)
+
+    def running(self):
+        return self.proc.poll() is None
+
+    def stop(self, timeout, sig=signal.SIGINT):
+        """Signal, wait ``timeout`` s, then SIGTERM and SIGKILL; returns the exit code (None if killed)."""
+        if self.running():
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            pass
+        for s, t in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if self.running():
+                self.proc.send_signal(s)
+            try:
+                self.proc.wait(t)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        return None
+
+    def close(self):
+        if not self._log.closed:
+            self._log.close()
+
+
+def _child_env(extra=None):
+    env = dict(os.environ)
+    env['PYTHONPATH'] = ROOT + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    env.update(extra or {})
+    return env
+
+
+def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir=None,
+              ready_timeout=60.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None):
+    """Run recorder, controller and sim on ``config_path``; returns the bag folder.
+
+    ``duration`` (s of simulation time) overrides ``sim.duration``; ``run_timeout`` bounds the
+    wait for the sim (default 120 s + 20 x duration); logs go to ``log_dir`` (default a fresh
+    temporary folder, named in any error).
+    """
+    from .experiment import load_config, merge
+    cfg = merge(load_config(config_path), overrides or {})
+    over = {n: dict((overrides or {}).get(n, {})) for n in MODULES}
+    if duration is not None:
+        over['sim']['duration'] = float(duration)
+    sim_p = P.resolve('sim', {**cfg['sim'], **over['sim']})
+    ctrl_p = P.resolve('controller', {**cfg['controller'], **over['controller']})
+    if not sim_p['duration'] > 0:
+        raise ValueError('run_graph needs sim.duration > 0 (or duration=...)')
+    if ctrl_p['model'] != sim_p['model']:
+        over['controller']['model'] = sim_p['model']
+    output_dir = os.path.abspath(output_dir)
+    if os.path.exists(output_dir) and os.listdir(output_dir):
+        raise ValueError(f'output folder {output_dir} exists and is not empty')
+    over['recorder']['output'] = output_dir
+    os.makedirs(os.path.dirname(output_dir) or '.', exist_ok=True)
+    log_dir = log_dir or tempfile.mkdtemp(prefix='run_graph_')
+    os.makedirs(log_dir, exist_ok=True)
+    child_env = _child_env(env)
+    config_path = os.path.abspath(config_path)
+    if run_timeout is None:
+        run_timeout = 120.0 + 20.0 * float(sim_p['duration'])
+
+    def ros_args(node):
+        return ['--params-file', config_path, *_param_args(node, over[node])]
+
+    procs = {}
+
+    def fail(msg):
+        raise GraphError(msg + '\n' + '\n'.join(p.tail() for p in procs.values()))
+
+    try:
+        procs['recorder'] = _Proc('recorder', MODULES['recorder'], ros_args('recorder'), log_dir,
+                                  child_env)
+        rec = procs['recorder']
+        end = time.monotonic() + ready_timeout
+        while not (os.path.exists(os.path.join(output_dir, '.ready'))
+                   or 'recorder ready' in rec.log_text()):
+            if not rec.running():
+                fail(f'recorder exited with {rec.proc.returncode} before it was ready')
+            if time.monotonic() > end:
+                fail(f'recorder not ready after {ready_timeout} s')
+            time.sleep(0.05)
+        procs['controller'] = _Proc('controller', MODULES['controller'], ros_args('controller'),
+                                    log_dir, child_env)
+        ctrl = procs['controller']
+        # the recorder has discovered the controller once it has read its parameters; only
+        # then start the sim (whose start-up waits for every subscriber it has discovered)
+        end = time.monotonic() + discovery_timeout
+        while 'parameters of controller' not in rec.log_text() and time.monotonic() < end:
+            if not ctrl.running():
+                fail(f'controller exited with {ctrl.proc.returncode} at start-up')
+            time.sleep(0.05)
+        procs['sim'] = _Proc('sim', MODULES['sim'], ros_args('sim'), log_dir, child_env)
+        sim = procs['sim']
+        end = time.monotonic() + run_timeout
+        while sim.running() and 'sim finished' not in sim.log_text():
+            if not ctrl.running():
+                fail(f'controller exited with {ctrl.proc.returncode} while the sim was running')
+            if not rec.running():
+                fail(f'recorder exited with {rec.proc.returncode} while the sim was running')
+            if time.monotonic() > end:
+                fail(f'sim did not finish within {run_timeout} s')
+            time.sleep(0.05)
+        # stop the controller as soon as the sim is done (before its state_timeout fires)
+        rc = ctrl.stop(stop_timeout)
+        if rc != 0:
+            fail(f'controller did not stop cleanly on SIGINT (exit {rc})')
+        try:
+            sim_rc = sim.proc.wait(stop_timeout)
+        except subprocess.TimeoutExpired:
+            fail(f'sim did not exit within {stop_timeout} s of finishing')
+        if sim_rc != 0:
+            fail(f'sim exited with {sim_rc}')
+        time.sleep(drain_s)
+        rc = rec.stop(stop_timeout)
+        if rc != 0:
+            fail(f'recorder did not finalize the bag cleanly on SIGINT (exit {rc})')
+        return output_dir
+    finally:
+        for name in ('sim', 'controller', 'recorder'):
+            p = procs.get(name)
+            if p is not None:
+                if p.running():
+                    p.stop(10.0)
+                p.close()
+
+
+def main(argv=None):
+    """``python -m robot_hinf_control.launch CONFIG OUTPUT [DURATION]`` (debugging aid)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) < 2:
+        print('usage: python -m robot_hinf_control.launch CONFIG OUTPUT [DURATION]', file=sys.stderr)
+        return 2
+    print(run_graph(argv[0], argv[1], float(argv[2]) if len(argv) > 2 else None))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""robot_hinf_control.launch.run_graph (real processes) and the install layout ``ros2 run`` needs."""
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from ros_fixtures import ROOT, ros_env, write_params
+
+CHECK_BAG = os.path.join(os.path.dirname(ROOT), 'shared', 'tools', 'check_bag.py')
+
+
+def test_ros_value_formatting():
+    from robot_hinf_control.launch import ros_value
+    assert ros_value('sim', 'gravity', 0) == '0.0'
+    assert ros_value('sim', 'mass', [1, 2]) == '[1.0, 2.0]'
+    assert ros_value('sim', 'mode', 'lockstep') == 'lockstep'
+    assert ros_value('sim', 'publish_clock', True) == 'true'
+    assert ros_value('sim', 'substeps', 2) == '2'
+    assert ros_value('controller', 'kp', []) == '[]'
+    with pytest.raises(ValueError):
+        ros_value('sim', 'mode', 'warp')
+
+
+def test_run_graph_lockstep_records_every_sample(tmp_path, monkeypatch):
+    pytest.importorskip('robot_hinf_control.nodes.bag_recorder')
+    from robot_hinf_control.launch import run_graph
+    for k, v in ros_env().items():
+        monkeypatch.setenv(k, v)
+    cfg = write_params(tmp_path / 'cfg.yaml',
+                       sim={'mode': 'lockstep', 'duration': 5.0, 'initial_positions': [0.05, 0.0]},
+                       controller={'law': 'adaptive_hinf'}, recorder={})
+    bag = run_graph(cfg, str(tmp_path / 'bag'), duration=0.5,
+                    overrides={'controller': {'gamma': 0.2}, 'sim': {'gravity': 9}},
+                    log_dir=str(tmp_path / 'logs'))
+    assert os.path.isdir(bag)
+    with open(os.path.join(bag, 'metadata.yaml')) as f:
+        md = yaml.safe_load(f)['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count'] for t in md['topics_with_message_count']}
+    n = 501
+    for topic in ('/joint_states', '/effort_commands', '/disturbance', '/controller/tracking_error',
+                  '/controller/reference', '/controller/parameter_estimates'):
+        assert counts.get(topic) == n, (topic, counts)
+    assert counts.get('/sim/true_parameters') == 1
+    custom = md.get('custom_data') or {}
+    ctrl = yaml.safe_load(custom['controller_parameters'])
+    sim = yaml.safe_load(custom['sim_parameters'])
+    assert ctrl['gamma'] == 0.2 and sim['gravity'] == 9.0 and sim['duration'] == 0.5
+    if os.path.isfile(CHECK_BAG):
+        proc = subprocess.run([sys.executable, CHECK_BAG, bag, '--strict'], capture_output=True,
+                              text=True, timeout=120)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+
+
+def test_run_graph_refuses_unbounded_run(tmp_path):
+    from robot_hinf_control.launch import run_graph
+    cfg = write_params(tmp_path / 'cfg.yaml', sim={'duration': 0.0})
+    with pytest.raises(ValueError, match='duration'):
+        run_graph(cfg, str(tmp_path / 'bag'))
+
+
+def _copy_package(dst):
+    for name in ('setup.py', 'setup.cfg', 'package.xml', 'resource', 'robot_hinf_control',
+                 'sim_node', 'config'):
+        src = os.path.join(ROOT, name)
+        if os.path.isdir(src):
+            shutil.copytree(src, os.path.join(dst, name),
+                            ignore=shutil.ignore_patterns('__pycache__', '*.egg-info'))
+        elif os.path.exists(src):
+            shutil.copy2(src, dst)
+
+
+EXES = ('sim_node', 'controller_node', 'bag_recorder', 'run_experiment', 'analyze_bag')
+
+
+def test_colcon_style_install_layout(tmp_path):
+    """What ``colcon build`` runs for ament_python (setup.py install with setup.cfg's
+    install_scripts = $base/lib/robot_hinf_control): the layout ``ros2 run`` relies on."""
+    src = tmp_path / 'src'
+    src.mkdir()
+    _copy_package(str(src))
+    prefix = tmp_path / 'install'
+    proc = subprocess.run(
+        [sys.executable, 'setup.py', '-q', 'egg_info', '--egg-base', str(tmp_path),
+         'build', '--build-base', str(tmp_path / 'build'),
+         'install', '--prefix', str(prefix), '--single-version-externally-managed',
+         '--record', str(tmp_path / 'record.txt')],
+        cwd=str(src), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'robot_hinf_control').is_file()
+    assert (prefix / 'share' / 'robot_hinf_control' / 'package.xml').is_file()
+    for exe in EXES:
+        path = prefix / 'lib' / 'robot_hinf_control' / exe
+        assert path.is_file() and os.access(path, os.X_OK), exe
+    site = [p for p in prefix.rglob('site-packages')][0]
+    assert (site / 'sim_node' / 'node.py').is_file()
+    assert (site / 'robot_hinf_control' / 'nodes' / 'controller_node.py').is_file()
+    # the installed console script starts the real entry point (imports resolve)
+    env = ros_env({'PYTHONPATH': str(site) + os.pathsep + os.environ.get('PYTHONPATH', '')})
+    script = prefix / 'lib' / 'robot_hinf_control' / 'controller_node'
+    code = (f'import runpy, sys; sys.argv = ["controller_node", "--ros-args", "-p", "gamma:=-1.0"]; '
+            f'runpy.run_path({str(script)!r}, run_name="__main__")')
+    run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60,
+                         env=env, cwd=str(tmp_path))
+    assert run.returncode == 1 and 'gamma > 0' in run.stderr, run.stderr[-2000:]
+
+
+def test_pip_install_layout(tmp_path):
+    """The PyPI-wheels path: ``pip install --prefix`` places the ament index and the package;
+    executables land in bin/ (on PATH). Needs the ``wheel`` package with old setuptools."""
+    try:
+        import setuptools
+        major = int(setuptools.__version__.split('.')[0])
+    except (ImportError, ValueError):
+        major = 0
+    if major < 70:
+        pytest.importorskip('wheel', reason='pip needs bdist_wheel (setuptools < 70 without wheel)')
+    src = tmp_path / 'src'
+    src.mkdir()
+    _copy_package(str(src))
+    prefix = tmp_path / 'pip'
+    proc = subprocess.run([sys.executable, '-m', 'pip', 'install', '-q', '--no-deps',
+                           '--no-build-isolation', '--no-index', '--prefix', str(prefix), '.'],
+                          cwd=str(src), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'robot_hinf_control').is_file()
+    for exe in EXES:
+        assert (prefix / 'bin' / exe).is_file(), exe
