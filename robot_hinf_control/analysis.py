@@ -389,10 +389,12 @@ def _rate_report(run):
             lspan = (run.log_ns[-1] - run.log_ns[0]) * 1e-9
             rep['rate_log_hz'] = (t.size - 1) / lspan if lspan > 0 else None
             rep['realtime_factor'] = span / lspan if lspan > 0 else None
-    rates = [float(v) for _, _, kv in run.diagnostics for k, v in kv.items()
-             if 'rate' in k.lower() and _isnum(v)]
-    if rates:
-        rep['rate_diagnostics_hz'] = rates[-1]
+    diag = _diagnostics_report(run)
+    if diag:
+        rep['diagnostics'] = diag
+        rates = {src: d['rate_hz_mean'] for src, d in diag.items() if 'rate_hz_mean' in d}
+        if rates:
+            rep['rate_diagnostics_hz'] = rates
     return rep
 
 
@@ -403,15 +405,54 @@ def _isnum(v):
         return False
 
 
-def _rejected(run):
-    last = {}
+def _short(status):
+    return status.strip('/').split('/')[-1] or status
+
+
+def _diagnostics_report(run):
+    """Per status name (node): mean achieved ``rate_hz`` (messages after the first), compute
+    time mean/max, missed periods, last reject counters (diagnostics key-values of the nodes)."""
+    per = {}
     for _, status, kv in run.diagnostics:
-        for k, v in kv.items():
-            if 'reject' in k.lower() and _isnum(v):
-                last[status] = int(float(v))
-    if not last:
+        per.setdefault(_short(status), []).append(kv)
+    out = {}
+    for src, msgs in per.items():
+        d = {'messages': len(msgs)}
+        rates = [float(kv['rate_hz']) for kv in msgs[1:] if _isnum(kv.get('rate_hz'))]
+        if not rates:
+            rates = [float(v) for kv in msgs for k, v in kv.items()
+                     if 'achieved' in k.lower() and _isnum(v)]
+        if rates:
+            d['rate_hz_mean'] = float(np.mean(rates))
+            d['rate_hz_min'] = float(np.min(rates))
+        for key, agg in (('compute_time_mean_us', np.mean), ('step_compute_time_mean_us', np.mean),
+                         ('compute_time_max_us', np.max), ('step_compute_time_max_us', np.max)):
+            vals = [float(kv[key]) for kv in msgs if _isnum(kv.get(key))]
+            if vals:
+                d[key.replace('step_', '')] = float(agg(vals))
+        for key in ('missed_periods', 'late_ticks', 'zero_commands_sent'):
+            if _isnum(msgs[-1].get(key)):
+                d[key] = int(float(msgs[-1][key]))
+        last = {}
+        for kv in msgs:
+            for k, v in kv.items():
+                if 'reject' in k.lower() and _isnum(v):
+                    last[k] = int(float(v))
+        if last:
+            total = [v for k, v in last.items() if 'total' in k.lower()]
+            d['rejected_total'] = total[-1] if total else int(sum(last.values()))
+            d['rejected'] = {k: v for k, v in last.items() if 'total' not in k.lower()}
+        out[src] = d
+    return out
+
+
+def _rejected(run):
+    """(total, {source: count}) of rejected inputs over the diagnostics' sources, or (None, None)."""
+    diag = _diagnostics_report(run)
+    by = {src: d['rejected_total'] for src, d in diag.items() if 'rejected_total' in d}
+    if not by:
         return None, None
-    return int(sum(last.values())), last
+    return int(sum(by.values())), by
 
 
 def analyze(run, window=None):
@@ -539,6 +580,18 @@ def table_rows(analyses):
         tc = g['convergence_time']
         return f"{g['error_final_rel']:.3g} / " + ('not converged' if tc is None else f'{tc:.3g} s')
 
+    def rejected(a):
+        if a.rejected_inputs is None:
+            return '-'
+        parts = ', '.join(f'{k} {v}' for k, v in (a.rejected_by_source or {}).items())
+        return f'{a.rejected_inputs} ({parts})' if parts else str(a.rejected_inputs)
+
+    def compute(a):
+        d = (a.rate or {}).get('diagnostics', {}).get('controller', {})
+        if 'compute_time_mean_us' not in d:
+            return '-'
+        return f"{d['compute_time_mean_us']:.1f} / {d.get('compute_time_max_us', float('nan')):.1f}"
+
     def rate(a, key, spec='{:.1f}'):
         return _fmt((a.rate or {}).get(key), spec)
 
@@ -568,15 +621,18 @@ def table_rows(analyses):
         row('  relative to start', lambda a: est(a, 'error_final_rel', '{:.3g}')),
         row(f'  converged to {CONVERGENCE_FRACTION:.0%} at', conv),
         row('  th1 rel. error / conv.', conv_th1),
-        row('rejected inputs', lambda a: '-' if a.rejected_inputs is None else str(a.rejected_inputs)),
+        row('rejected inputs', rejected),
+        row('diagnostics rate [Hz]', lambda a: ', '.join(
+            f'{k} {v:.1f}' for k, v in (a.rate or {}).get('rate_diagnostics_hz', {}).items()) or '-'),
+        row('controller compute mean/max [us]', compute),
         row('loop rate stamps [Hz]', lambda a: rate(a, 'rate_stamps_hz')),
         row('loop rate recording [Hz]', lambda a: rate(a, 'rate_log_hz')),
         row('real-time factor', lambda a: rate(a, 'realtime_factor', '{:.3g}')),
         row('stamp gaps / missing samples',
             lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
     ]
-    if not any(a.estimates and a.estimates.get('groups', {}).get('th1') for a in analyses):
-        rows = [r for r in rows if r[0] != '  th1 rel. error / conv.']
+    optional = {'  th1 rel. error / conv.', 'diagnostics rate [Hz]', 'controller compute mean/max [us]'}
+    rows = [r for r in rows if r[0] not in optional or any(c != '-' for c in r[1])]
     return rows
 
 

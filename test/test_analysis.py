@@ -108,10 +108,15 @@ def write_hand_bag(folder, skip=(), controller=None, diagnostics=True):
         bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(0, RIGID, TRUE, [], []), 0)
     if diagnostics:
         bw.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+        # the nodes' key-values: rejected_total and one counter per kind (not double counted)
         for k, (a, b) in enumerate([(0, 1), (2, 3)]):
             bw.write_raw('/diagnostics', diagnostic_array(T_NS[2 * k], [
-                ('controller', {'rejected inputs': a, 'achieved rate [Hz]': 9.9}),
-                ('sim', {'rejected inputs': b})]), int(T_NS[2 * k]) + 1)
+                ('/controller', {'rejected_total': a, 'rejected_nan': a, 'rate_hz': 9.9 + k,
+                                 'compute_time_mean_us': 10.0 * (k + 1),
+                                 'compute_time_max_us': 30.0 * (k + 1)}),
+                ('/sim', {'rejected_total': b, 'rejected_size': 1, 'rejected_nan': b - 1,
+                          'rate_hz': 10.0, 'target_rate_hz': 10.0, 'missed_periods': k})]),
+                int(T_NS[2 * k]) + 1)
     bw.close({'sim_parameters': params_text({'model': 'rigid_2link', 'rate_hz': 10.0}),
               'controller_parameters': params_text(law)})
     return folder
@@ -140,7 +145,12 @@ def test_hand_computed_metrics(tmp_path):
     assert e['convergence_time'] == pytest.approx(0.3)      # <= 0.4 = 10 % from t = 0.3 s on
     assert a.rejected_inputs == 2 + 3 and a.rejected_by_source == {'controller': 2, 'sim': 3}
     assert a.rate['rate_stamps_hz'] == pytest.approx(10.0)
-    assert a.rate['rate_diagnostics_hz'] == pytest.approx(9.9)
+    assert a.rate['rate_diagnostics_hz'] == pytest.approx({'controller': 10.9, 'sim': 10.0})
+    d = a.rate['diagnostics']
+    assert d['controller']['compute_time_mean_us'] == pytest.approx(15.0)
+    assert d['controller']['compute_time_max_us'] == pytest.approx(60.0)
+    assert d['sim']['missed_periods'] == 1 and d['sim']['rejected'] == {'rejected_size': 1,
+                                                                         'rejected_nan': 2}
     assert a.rate['stamp_gaps'] == 0
 
 
