@@ -446,3 +446,27 @@ def test_metadata_snapshot_and_update_custom_data(tmp_path):
     recover_bag(tmp_path / 'killed')
     run_check_bag(tmp_path / 'killed')
     run_check_bag(bag)
+
+
+def test_split_bag_and_wire_padding(tmp_path):
+    """A bag of two .mcap files (as rosbag2 splits) reads as one; payloads with up to 3
+    trailing pad bytes (as on the wire) decode on the fast path."""
+    import yaml
+    a, b = tmp_path / 'split', tmp_path / 'part2'
+    for folder, k0 in ((a, 0), (b, 100)):
+        w = BagWriter(folder)
+        w.add_topic('joint_states', 'sensor_msgs/msg/JointState')
+        for k in range(k0, k0 + 100):
+            w.write_raw('joint_states', cdr.encode_joint_state(k, NAMES2, [k, k], [], []) +
+                        b'\xaa\xbb\xcc', k)
+        w.close()
+    os.replace(b / 'part2_0.mcap', a / 'split_1.mcap')
+    mp = a / 'metadata.yaml'
+    doc = yaml.safe_load(open(mp))
+    doc['rosbag2_bagfile_information']['relative_file_paths'].append('split_1.mcap')
+    open(mp, 'w').write(yaml.safe_dump(doc))
+    r = read_bag(a)
+    js = r['joint_states']
+    assert len(js) == 200 and r.topics['/joint_states'].count == 200
+    assert np.array_equal(js.position[:, 0], np.arange(200))
+    assert js.velocity.shape == (200, 0)

@@ -603,7 +603,7 @@ def _joint_states(topic, scan_sources, src, off, ln, log, pub) -> JointStateSeri
             if row0[:2] != b'\x00\x01':
                 raise ValueError('not CDR_LE')
             prefix_end, fields, end = _js_layout(row0)
-            if end != L and not (L - end <= 3 and not mat[:, end:].any()):
+            if not 0 <= L - end <= 3:  # <= 3 alignment pad bytes may end a wire payload
                 raise ValueError('length mismatch')
             same = (mat[:, :2] == mat[0, :2]).all() and \
                 (mat[:, 12:prefix_end] == mat[0, 12:prefix_end]).all()
