@@ -27,7 +27,8 @@ __all__ = ['DefinitionNotFoundError', 'full_text', 'type_hash', 'find_share_dir'
 
 SEPARATOR = '=' * 80 + '\n'
 # the expressions rosbag2_cpp's LocalMessageDefinitionSource uses
-PACKAGE_TYPENAME_RE = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/((?:msg|srv)/)?([a-zA-Z][a-zA-Z0-9_]*)$')
+PACKAGE_TYPENAME_RE = re.compile(
+    r'^([a-zA-Z][a-zA-Z0-9_]*)/((?:msg|srv)/)?([a-zA-Z][a-zA-Z0-9_]*)$')
 MSG_FIELD_TYPE_RE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
 PRIMITIVE_TYPES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8',
                              'int16', 'uint16', 'int32', 'uint32', 'int64', 'uint64',

@@ -42,8 +42,8 @@ import yaml
 from . import cdr
 from .schema import full_text, normalize_type, type_hash as lookup_type_hash
 
-__all__ = ['BagWriter', 'recover_bag', 'qos_profile', 'INFINITE_DURATION', 'dump_yaml', 'BagWriteError',
-           'bag_metadata_yaml']
+__all__ = ['BagWriter', 'recover_bag', 'qos_profile', 'INFINITE_DURATION', 'dump_yaml',
+           'BagWriteError', 'bag_metadata_yaml', 'write_messages']
 
 MAGIC = b'\x89MCAP0\r\n'
 PROFILE = 'ros2'
