@@ -1007,4 +1007,6 @@ def print_bag_summary(path, out=print, window=None):
     out(a.summary())
     for note in a.notes:
         out(f'  note: {note}')
+    if a.residual_note:
+        out(f'  note: no dissipation residual: {a.residual_note}')
     return a
