@@ -309,6 +309,8 @@ class BagWriter:
         t.count += 1
         buf = self._chunk
         off = len(buf)
+        if not off:
+            self._chunk_t0 = time.monotonic()   # chunk age counts from its first message
         buf += _MSG.pack(OP_MESSAGE, 22 + len(data), t.channel_id, t.seq & 0xFFFFFFFF, lt, pt)
         buf += data
         idx = self._chunk_idx.get(t.channel_id)
@@ -337,8 +339,6 @@ class BagWriter:
         if self._chunk and time.monotonic() - self._chunk_t0 >= self.chunk_flush_s:
             self._flush_chunk()
             return True
-        if not self._chunk:
-            self._chunk_t0 = time.monotonic()
         return False
 
     def flush(self) -> None:
@@ -563,9 +563,8 @@ class BagWriter:
         }
 
     def _buffered_count(self, t: _Topic) -> int:
-        idx = self._chunk_idx.get(t.channel_id)
-        n = len(idx) // 2 if idx else 0
-        return n + sum(b.log.size for b in self._pending if b.topic is t)
+        idx = self._chunk_idx.get(t.channel_id)   # queued batches are not counted yet
+        return len(idx) // 2 if idx else 0
 
     def metadata(self) -> dict:
         """The BagMetadata (``rosbag2_bagfile_information``) of what is written so far."""
@@ -736,7 +735,7 @@ def recover_bag(folder: str | os.PathLike) -> dict:
                         offered_qos_profiles=_load_yaml_qos(meta.get('offered_qos_profiles')),
                         type_hash=meta.get('topic_type_hash', ''),
                         definition=sch[2].decode('utf-8'), schema_encoding=sch[1])
-            w._topics[topic].serialization_format = enc
+            w._topic(topic).serialization_format = enc
             topic_of[cid] = topic
         order = np.argsort(scan.log, kind='stable')
         for i in order.tolist():
