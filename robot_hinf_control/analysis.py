@@ -343,6 +343,8 @@ def _residual(run, law, iz, iw):
         except (GainError, ValueError) as exc:
             segments.append({'t_start': float(run.t[k]), 'changes': changes, 'error': str(exc)})
             continue
+        if np.array_equal(new.gains, laws[-1].gains) and np.array_equal(new.const, laws[-1].const):
+            continue          # e.g. state_timeout, decimation: the same law, V unchanged
         if k == bounds[-1]:
             laws[-1] = new
             segments[-1]['changes'].update(changes)

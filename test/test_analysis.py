@@ -293,6 +293,8 @@ def test_gain_change_restarts_the_residual(tmp_path):
     bw.write_raw('/parameter_events', parameter_event(ev_log, change), ev_log)
     bw.write_raw('/parameter_events', parameter_event(ev_log, {'gamma': 5.0}, node='/other'),
                  ev_log + 1)
+    late = int(t_ns[ks + 500])                  # not a gain: same law, no restart
+    bw.write_raw('/parameter_events', parameter_event(late, {'state_timeout': 2.0}), late)
     bw.close({'controller_parameters': params_text(p1)})
     a = A.analyze_bag(tmp_path / 'change')
     assert [s['t_start'] for s in a.segments] == pytest.approx([0.0, 1.5])
