@@ -5,9 +5,11 @@
 
 Prints: the step as a node calls it (Python -> numba kernel, preallocated buffers), the same
 step inside a compiled loop (amortized), the post-step map onto D, and the whole 10 s / 1 kHz
-scenario in the continuous-time variant (RK4, law in every stage = 4 law evaluations per step,
-plus the storage function V after each step for the dissipation residual), best of several
-repetitions after a warm-up (numba's cache is warm after the first run on a machine).
+scenario of config/elastic.yaml in the continuous-time variant of the shared simulator (RK4,
+law in every stage = 4 law evaluations per step), plain and in the verification mode
+(slack=True: the slack S of §5 in the RK4 state, one more law evaluation per stage for its
+intermediates, then the storage function V at every sample for R(t) and |R + S|), best of
+several repetitions after a warm-up (numba's cache is warm after the first run on a machine).
 """
 import os
 import sys
@@ -18,8 +20,15 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from robot_hinf_control import elastic_law as E  # noqa: E402
-from robot_hinf_control.arm import ArmParameters  # noqa: E402
+from robot_hinf_control.experiment import load_config, resolved  # noqa: E402
 from robot_hinf_control.jit import kernel  # noqa: E402
+from robot_hinf_control.laws import Law  # noqa: E402
+from robot_hinf_control.metrics import dissipation_residual  # noqa: E402
+from robot_hinf_control.plant import Plant  # noqa: E402
+from robot_hinf_control.simulate import simulate  # noqa: E402
+from robot_hinf_control.storage import storage_series  # noqa: E402
+
+CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config', 'elastic.yaml')
 
 
 @kernel
@@ -41,20 +50,36 @@ def best(fn, reps):
     return min(times), float(np.median(times))
 
 
+def configured(disturb):
+    cfg = load_config(CONFIG)
+    if not disturb:
+        cfg['sim']['disturbance.profile'] = 'none'
+    s, c = resolved(cfg, 10.0)
+    return Plant(s), Law(c)
+
+
+def verification_run(plant, law):
+    """Continuous run with the slack, V at every sample, max R and max |R + S| (§5)."""
+    res = simulate(plant, law, 10.0, 'continuous', slack=True)
+    v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
+    r = dissipation_residual(v, res.iz, res.iw, law.gamma)
+    return float(np.max(r)), float(np.max(np.abs(r + res.slack)))
+
+
 def main():
-    p = ArmParameters().elastic_vector()
-    gains, const = E.ElasticGains().pack()
-    th = E.initial_estimates(p, 0.5)
+    plant, law = configured(True)
+    gains, const = law.gains, law.const
+    th = law.thhat0.copy()
     x = np.array([0.01, -0.02, 0.1, 0.2, 0.13, 0.02, 0.1, -0.1])
-    ref = np.zeros((5, 2))
-    E.sine_reference(0.3, 0.1, 2.0, ref)
+    ref = law.reference(0.3)
     u = np.empty(2)
     thd = np.empty(105)
 
     t0 = time.perf_counter()
     E.elastic_adaptive_hinf_kernel(x, ref, th, gains, const, u, thd)
     _loop(10, x, ref, th, gains, const, u, thd)
-    E.run_elastic_scenario(p, gains, const, T=0.01)
+    simulate(plant, law, 0.01, 'continuous')
+    verification_run(plant, law)
     print(f'warm-up (compile or cache load): {time.perf_counter() - t0:.2f} s')
 
     n = 20000
@@ -78,10 +103,16 @@ def main():
     print(f'post_step (map thhat4, thhat6 onto D), Python -> kernel: {1e6 * b / n:.2f} us')
 
     for disturb in (True, False):
-        b, m = best(lambda: E.run_elastic_scenario(p, gains, const, T=10.0, disturb=disturb), 5)
-        print(f'10 s elastic scenario, continuous variant, w {"on " if disturb else "off"}: '
-              f'{b:.3f} s (median {m:.3f} s) = {10.0 / b:.0f}x real time '
-              f'(40000 law evaluations + 10000 storage evaluations + bookkeeping)')
+        pl, lw = configured(disturb)
+        tag = 'on ' if disturb else 'off'
+        b, m = best(lambda: simulate(pl, lw, 10.0, 'continuous'), 5)
+        print(f'10 s elastic scenario, continuous variant, w {tag}: '
+              f'{b:.3f} s (median {m:.3f} s) = {10.0 / b:.0f}x real time (40000 law evaluations)')
+        b, m = best(lambda: verification_run(pl, lw), 5)
+        rmax, ident = verification_run(pl, lw)
+        print(f'  same with slack=True + V at every sample:   {b:.3f} s (median {m:.3f} s) = '
+              f'{10.0 / b:.0f}x real time (80000 law evaluations + 10001 storage evaluations); '
+              f'max R = {rmax:.2e}, max |R + S| = {ident:.2e}')
 
 
 if __name__ == '__main__':

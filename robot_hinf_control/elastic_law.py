@@ -3,7 +3,8 @@
 The law itself is generated (``elastic_generated.elastic_law_eval``, §2.4); this module
 adds the labels, monomial parameter vectors, initial estimates (§2.7), gain packing and
 conditions (§2.8), the post-step map onto D (§2.6), the storage function of (I2) and its
-right-hand side (§5), and a continuous-time RK4 closed loop for verification (§6.1/§6.4).
+right-hand side (§5). The closed loop that verifies them is the shared one
+(``simulate(plant, law, T, 'continuous', slack=True)`` with ``storage.law_slack``).
 
 Array layouts
 -------------
@@ -22,12 +23,11 @@ thhat4 (2) | thhat5 (71, §2.3 order) | thhat6 (2); labels :data:`ELASTIC_ESTIMA
 plant vector ``p`` = (a1..a5, k1, k2, J1, J2).
 """
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .arm import theta4 as _theta4
-from .dynamics import elastic_rhs
 from .elastic_generated import (DIAG_NAMES, THETA3_EXPONENTS, THETA3_MONOMIALS,
                                 THETA5_EXPONENTS, THETA5_MONOMIALS, elastic_law_eval)
 from .jit import kernel
@@ -466,231 +466,6 @@ def estimate_rate_part(thhat, thdot, gains, p_true):
     G = np.array([_block_gain(i, np.asarray(gains, float)) for i in range(N_ESTIMATES)])
     return float(np.sum((np.asarray(thhat) - thtrue) * np.asarray(thdot) / G))
 
-
-# ---------------------------------------------------------------------------------------
-# verification closed loop (continuous-time variant, §6.1): RK4 with the law in every stage
-
-@kernel
-def sine_reference(t, amp, omega, ref):
-    """qd_j(t) = amp sin(omega t) on both joints, derivatives 0..4 into ref (§0.3)."""
-    for k in range(5):
-        v = amp * omega ** k * math.sin(omega * t + 0.5 * k * math.pi)
-        ref[k, 0] = v
-        ref[k, 1] = v
-
-
-@kernel
-def _win(t, t0, t1):
-    if t <= t0 or t >= t1:
-        return 0.0
-    if t < t0 + 0.1:
-        return 0.5 * (1.0 - math.cos(math.pi * (t - t0) / 0.1))
-    if t > t1 - 0.1:
-        return 0.5 * (1.0 - math.cos(math.pi * (t1 - t) / 0.1))
-    return 1.0
-
-
-@kernel
-def paper_disturbance_elastic(t, w):
-    """Elastic paper-style disturbance of §6.1: w1 = the rigid profile (link), w2 (motor)."""
-    w[0] = 10.0 * _win(t, 1.0, 3.0) - 10.0 * _win(t, 6.0, 7.5)
-    w[1] = 5.0 * math.sin(4.0 * t) * _win(t, 4.0, 9.0)
-    w[2] = 5.0 * math.sin(7.0 * t) * _win(t, 2.0, 8.0)
-    w[3] = 4.0 * _win(t, 5.5, 8.5)
-
-
-@kernel
-def _cl_rhs(t, y, p, gains, const, thtrue, disturb, amp, omega, dy, ref, u, w, with_slack):
-    sine_reference(t, amp, omega, ref)
-    if disturb:
-        paper_disturbance_elastic(t, w)
-    else:
-        w[:] = 0.0
-    x = y[0:8]
-    th = y[8:113]
-    d = elastic_law_eval(x, ref, th, gains, const, u, dy[8:113])
-    elastic_rhs(x, u, w, p, dy[0:8])
-    e11 = d[38]
-    e12 = d[39]
-    e21 = d[40]
-    e22 = d[41]
-    dy[113] = e11 * e11 + e12 * e12 + e21 * e21 + e22 * e22
-    dy[114] = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3]
-    if with_slack:
-        dy[115] = -_i2_rhs_d(x, th, dy[8:113], w, gains, const, p, d)
-    else:
-        dy[115] = 0.0
-
-
-@kernel
-def _storage_at(t, y, p, gains, const, thtrue, amp, omega, ref, u, thd):
-    sine_reference(t, amp, omega, ref)
-    x = y[0:8]
-    th = y[8:113]
-    d = elastic_law_eval(x, ref, th, gains, const, u, thd)
-    vs, ve = _storage_parts_d(x, th, gains, p, thtrue, d)
-    return vs + ve
-
-
-@kernel
-def elastic_closed_loop_rk4(p, y0, gains, const, thtrue, dt, nsteps, disturb, amp, omega,
-                            rec_every, with_slack, rec):
-    """Continuous-time closed loop (§6.1): classical RK4 on the 116-state
-    y = (x 8 | thhat 105 | Iz | Iw | S), the law evaluated in every stage, thhat4/thhat6
-    mapped onto D after each step, V evaluated after each step.
-
-    rec has shape (nsteps // rec_every + 1, 12): t, |e1|, u1, u2, V, Iz, Iw, S, z = (e1, e2),
-    filled every rec_every steps (u is the k1-stage torque; the last row is t = T with the
-    torque of the last step).  Returns
-    (y_final, max R, max |R + S|, peak |u|, V(0)).
-    """
-    n = y0.shape[0]
-    y = y0.copy()
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    yt = np.empty(n)
-    ref = np.empty((5, 2))
-    u = np.empty(2)
-    w = np.empty(4)
-    thd = np.empty(105)
-    v0 = _storage_at(0.0, y, p, gains, const, thtrue, amp, omega, ref, u, thd)
-    gam2 = gains[0] * gains[0]
-    rmax = 0.0
-    idmax = 0.0
-    upk = 0.0
-    irec = 0
-    for kstep in range(nsteps):
-        t = kstep * dt
-        _cl_rhs(t, y, p, gains, const, thtrue, disturb, amp, omega, k1, ref, u, w, with_slack)
-        ua = max(abs(u[0]), abs(u[1]))
-        if ua > upk:
-            upk = ua
-        if kstep % rec_every == 0:
-            sine_reference(t, amp, omega, ref)
-            rec[irec, 0] = t
-            rec[irec, 1] = math.sqrt((y[0] - ref[0, 0]) ** 2 + (y[1] - ref[0, 1]) ** 2)
-            rec[irec, 2] = u[0]
-            rec[irec, 3] = u[1]
-            rec[irec, 5] = y[113]
-            rec[irec, 6] = y[114]
-            rec[irec, 7] = y[115]
-            rec[irec, 8] = y[0] - ref[0, 0]
-            rec[irec, 9] = y[1] - ref[0, 1]
-            rec[irec, 10] = y[2] - ref[1, 0]
-            rec[irec, 11] = y[3] - ref[1, 1]
-            rec[irec, 4] = _storage_at(t, y, p, gains, const, thtrue, amp, omega, ref, u, thd)
-            irec += 1
-        for i in range(n):
-            yt[i] = y[i] + 0.5 * dt * k1[i]
-        _cl_rhs(t + 0.5 * dt, yt, p, gains, const, thtrue, disturb, amp, omega, k2, ref, u, w, with_slack)
-        for i in range(n):
-            yt[i] = y[i] + 0.5 * dt * k2[i]
-        _cl_rhs(t + 0.5 * dt, yt, p, gains, const, thtrue, disturb, amp, omega, k3, ref, u, w, with_slack)
-        for i in range(n):
-            yt[i] = y[i] + dt * k3[i]
-        _cl_rhs(t + dt, yt, p, gains, const, thtrue, disturb, amp, omega, k4, ref, u, w, with_slack)
-        for i in range(n):
-            y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        map_onto_d_inplace(y, 8 + TH4, const[2])
-        map_onto_d_inplace(y, 8 + TH6, const[2])
-        tn = (kstep + 1) * dt
-        v = _storage_at(tn, y, p, gains, const, thtrue, amp, omega, ref, u, thd)
-        r = v - v0 + y[113] - gam2 * y[114]
-        if r > rmax:
-            rmax = r
-        if abs(r + y[115]) > idmax:
-            idmax = abs(r + y[115])
-    if irec < rec.shape[0]:
-        tn = nsteps * dt
-        sine_reference(tn, amp, omega, ref)
-        rec[irec, 0] = tn
-        rec[irec, 1] = math.sqrt((y[0] - ref[0, 0]) ** 2 + (y[1] - ref[0, 1]) ** 2)
-        rec[irec, 2] = u[0]
-        rec[irec, 3] = u[1]
-        rec[irec, 5] = y[113]
-        rec[irec, 6] = y[114]
-        rec[irec, 7] = y[115]
-        rec[irec, 8] = y[0] - ref[0, 0]
-        rec[irec, 9] = y[1] - ref[0, 1]
-        rec[irec, 10] = y[2] - ref[1, 0]
-        rec[irec, 11] = y[3] - ref[1, 1]
-        rec[irec, 4] = _storage_at(tn, y, p, gains, const, thtrue, amp, omega, ref, u, thd)
-    return y, rmax, idmax, upk, v0
-
-
-@dataclass
-class ElasticRun:
-    """Result of :func:`run_elastic_scenario` (figures defined in §6.1)."""
-
-    t: np.ndarray
-    e1: np.ndarray
-    u: np.ndarray
-    V: np.ndarray
-    Iz: np.ndarray
-    Iw: np.ndarray
-    S: np.ndarray
-    z: np.ndarray
-    y_final: np.ndarray
-    max_residual: float
-    identity_error: float
-    peak_u: float
-    V0: float
-    info: dict = field(default_factory=dict)
-
-    def rms_max_e1(self, t0=5.0, t1=10.0):
-        m = (self.t >= t0 - 1e-9) & (self.t <= t1 + 1e-9)
-        e = self.e1[m]
-        return float(np.sqrt(np.mean(e * e))), float(np.max(e))
-
-    def l2(self):
-        """sqrt(int |z|^2 / int |w|^2) over the run (§6.1)."""
-        return float(np.sqrt(self.Iz[-1] / self.Iw[-1])) if self.Iw[-1] > 0 else float('inf')
-
-    def peak_u_after(self, t0=1.0):
-        m = self.t > t0
-        return float(np.max(np.abs(self.u[m]))) if np.any(m) else 0.0
-
-
-def l2_incremental(run_w, run_0):
-    """L2inc = sqrt(int |z_w - z_0|^2 / int |w|^2) (§6.1), trapezoid on the recorded samples."""
-    dz = run_w.z - run_0.z
-    f = np.sum(dz * dz, axis=1)
-    integ = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(run_w.t)))
-    return float(np.sqrt(integ / run_w.Iw[-1]))
-
-
-def elastic_initial_state(p):
-    """x(0) of §2.7: link at rest at 0, motor at the static equilibrium qm = K^{-1} g(0)."""
-    p = np.asarray(p, float)
-    x = np.zeros(8)
-    x[4] = (p[3] + p[4]) / p[5]
-    x[5] = p[4] / p[6]
-    return x
-
-
-def run_elastic_scenario(p, gains, const, thhat0=None, T=10.0, dt=1e-3, disturb=True,
-                         rec_dt=2e-3, with_slack=True, amp=0.1, omega=2.0):
-    """§6.4 scenario, continuous-time variant (§6.1), with R(t) and the identity |R + S|."""
-    p = np.asarray(p, float)
-    gains = np.asarray(gains, float)
-    const = np.asarray(const, float)
-    if thhat0 is None:
-        thhat0 = initial_estimates(p, 0.5)
-    check_elastic_gains(gains, const, thhat0)
-    nsteps = int(round(T / dt))
-    rec_every = max(1, int(round(rec_dt / dt)))
-    y0 = np.zeros(116)
-    y0[0:8] = elastic_initial_state(p)
-    y0[8:113] = thhat0
-    rec = np.zeros((nsteps // rec_every + 1, 12))
-    y, rmax, idmax, upk, v0 = elastic_closed_loop_rk4(
-        p, y0, gains, const, true_estimate_vector(p), dt, nsteps, disturb, amp, omega,
-        rec_every, with_slack, rec)
-    return ElasticRun(t=rec[:, 0], e1=rec[:, 1], u=rec[:, 2:4], V=rec[:, 4], Iz=rec[:, 5],
-                      Iw=rec[:, 6], S=rec[:, 7], z=rec[:, 8:12], y_final=y, max_residual=rmax,
-                      identity_error=idmax, peak_u=upk, V0=v0)
 
 # the kernels above index the diagnostic tuple by position: keep them in sync
 assert (DIAG_INDEX['tau2_1'], DIAG_INDEX['M_1_1'], DIAG_INDEX['eta1_1'], DIAG_INDEX['tau4_1'],

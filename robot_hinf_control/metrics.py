@@ -114,6 +114,15 @@ def dissipation_residual(v, iz, iw, gamma, restarts=()):
     return r
 
 
+def l2_incremental(t, z_w, z_0, int_w2):
+    """L2inc = sqrt(int |z_w - z_0|^2 dt / int |w|^2 dt) (§6.1): z_w, z_0 (N, nz) from the
+    disturbed and the undisturbed run on the same samples t (s), trapezoid rule; int_w2 of
+    the disturbed run."""
+    dz = np.asarray(z_w, dtype=float) - np.asarray(z_0, dtype=float)
+    integ = cumulative_trapezoid(np.sum(dz * dz, axis=1), np.asarray(t, dtype=float))[-1]
+    return float(np.sqrt(integ / int_w2)) if int_w2 > 0 else float('inf')
+
+
 def format_summary(m, title=''):
     """Human-readable multi-line summary of one run."""
     def j(vals, fmt='{:.4g}'):

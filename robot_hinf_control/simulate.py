@@ -5,6 +5,9 @@ held over the period, estimates by explicit Euler, plant by RK4 with substeps.
 ``continuous`` (verification): the law inside every RK4 stage, estimates and the
 bookkeeping integrals Iz = int|z|^2, Iw = int|w|^2 in the RK4 state, w varying inside
 the step; with it the dissipation identity of §5 holds to integration error.
+``continuous`` with ``slack=True`` (the sharper check of §5): the RK4 state also carries the
+slack S(t) = int -(right-hand side of (I1)/(I2)) dt (integrand: ``storage.law_slack``), so
+R(t) + S(t) = 0 up to integration error; recorded as ``SimResult.slack``.
 
 A run records N + 1 samples k = 0..N (t_N = duration); the command of the last sample is
 computed and reported but not applied. The loop itself is one numba kernel per chunk.
@@ -16,6 +19,7 @@ import numpy as np
 from .jit import kernel
 from .laws import evaluate_law, law_post_step
 from .plant import plant_rhs, plant_step, saturate
+from .storage import law_slack
 
 CHUNK = 20000  # samples per numba call: bounds the memory of precomputed references
 
@@ -41,9 +45,10 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
 
 
 @kernel
-def _closed_loop_rhs(model_id, law_id, nx, z, ref, w, p, gains, const, limit, dz, u):
-    """d/dt of (x, thhat, Iz, Iw) with the law evaluated at this stage."""
-    nth = z.size - nx - 2
+def _closed_loop_rhs(model_id, law_id, nx, ns, z, ref, w, p, gains, const, limit, thtrue, dz, u):
+    """d/dt of (x, thhat, Iz, Iw[, S]) with the law evaluated at this stage; ns = 1 appends the
+    slack integrand of storage.law_slack (verification mode), ns = 0 leaves it out."""
+    nth = z.size - nx - 2 - ns
     x = z[0:nx]
     th = z[nx:nx + nth]
     thdot = np.zeros(nth)
@@ -63,15 +68,19 @@ def _closed_loop_rhs(model_id, law_id, nx, z, ref, w, p, gains, const, limit, dz
     for i in range(w.size):
         ww += w[i] * w[i]
     dz[nx + nth + 1] = ww
+    if ns:
+        dz[nx + nth + 2] = law_slack(law_id, x, ref, th, thdot, w, gains, const, p, thtrue)
 
 
 @kernel
-def _continuous_chunk(model_id, law_id, nx, z, p, gains, const, refs, ws, dt, substeps,
-                      limit, X, U, TH, IZ, IW, last_applied):
-    """refs/ws on the half-substep grid: index 2*substeps*k + m is t_k + m h/2."""
+def _continuous_chunk(model_id, law_id, nx, ns, z, p, gains, const, thtrue, refs, ws, dt, substeps,
+                      limit, X, U, TH, IZ, IW, SL, last_applied):
+    """refs/ws on the half-substep grid: index 2*substeps*k + m is t_k + m h/2.
+
+    z = (x, thhat, Iz, Iw) or, with ns = 1, (x, thhat, Iz, Iw, S) recorded into SL."""
     n = X.shape[0]
     nz = z.size
-    nth = nz - nx - 2
+    nth = nz - nx - 2 - ns
     h = dt / substeps
     k1 = np.empty(nz)
     k2 = np.empty(nz)
@@ -83,28 +92,32 @@ def _continuous_chunk(model_id, law_id, nx, z, p, gains, const, refs, ws, dt, su
     for k in range(n):
         X[k, :] = z[0:nx]
         TH[k, :] = z[nx:nx + nth]
-        IZ[k] = z[nz - 2]
-        IW[k] = z[nz - 1]
+        IZ[k] = z[nx + nth]
+        IW[k] = z[nx + nth + 1]
+        if ns:
+            SL[k] = z[nx + nth + 2]
         base = 2 * substeps * k
-        _closed_loop_rhs(model_id, law_id, nx, z, refs[base], ws[base], p, gains, const, limit, k1, u)
+        _closed_loop_rhs(model_id, law_id, nx, ns, z, refs[base], ws[base], p, gains, const, limit,
+                         thtrue, k1, u)
         U[k, :] = u
         if k == n - 1 and last_applied == 0:
             break
         for m in range(substeps):
             i0 = base + 2 * m
-            _closed_loop_rhs(model_id, law_id, nx, z, refs[i0], ws[i0], p, gains, const, limit, k1, u)
+            _closed_loop_rhs(model_id, law_id, nx, ns, z, refs[i0], ws[i0], p, gains, const, limit,
+                             thtrue, k1, u)
             for i in range(nz):
                 tmp[i] = z[i] + 0.5 * h * k1[i]
-            _closed_loop_rhs(model_id, law_id, nx, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
-                             limit, k2, u)
+            _closed_loop_rhs(model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
+                             limit, thtrue, k2, u)
             for i in range(nz):
                 tmp[i] = z[i] + 0.5 * h * k2[i]
-            _closed_loop_rhs(model_id, law_id, nx, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
-                             limit, k3, u)
+            _closed_loop_rhs(model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
+                             limit, thtrue, k3, u)
             for i in range(nz):
                 tmp[i] = z[i] + h * k3[i]
-            _closed_loop_rhs(model_id, law_id, nx, tmp, refs[i0 + 2], ws[i0 + 2], p, gains, const,
-                             limit, k4, u)
+            _closed_loop_rhs(model_id, law_id, nx, ns, tmp, refs[i0 + 2], ws[i0 + 2], p, gains, const,
+                             limit, thtrue, k4, u)
             for i in range(nz):
                 z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(nth):
@@ -127,6 +140,7 @@ class SimResult:
     variant: str
     iz: np.ndarray = None    # continuous variant: int_0^t |z|^2 (RK4 state)
     iw: np.ndarray = None
+    slack: np.ndarray = None  # continuous variant with slack=True: S(t) of §5 (RK4 state)
     extra: dict = field(default_factory=dict)
 
     @property
@@ -147,10 +161,17 @@ def sample_times_ns(duration, period_ns):
     return np.arange(n + 1, dtype=np.int64) * period_ns
 
 
-def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None):
-    """Run the closed loop of ``plant`` (plant.Plant) and ``law`` (laws.Law) offline."""
+def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slack=False):
+    """Run the closed loop of ``plant`` (plant.Plant) and ``law`` (laws.Law) offline.
+
+    ``slack=True`` (continuous variant only, verification): integrate the slack S of §5 in
+    the RK4 state and return it as ``SimResult.slack`` (zero for laws without an identity).
+    """
     if variant not in ('sampled', 'continuous'):
         raise ValueError(f"variant must be 'sampled' or 'continuous', got {variant!r}")
+    if slack and variant != 'continuous':
+        raise ValueError("slack=True needs the continuous variant (the identity of §5 holds "
+                         "only in continuous time)")
     t_ns = sample_times_ns(duration, plant.period_ns)
     n = t_ns.size
     dt = plant.dt
@@ -162,13 +183,16 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None):
     t = t_ns * 1e-9
     ref_all = np.empty((n, 5, 2))
     w_all = np.empty((n, plant.nw))
-    iz = iw = None
+    iz = iw = sl = None
+    ns = 1 if slack else 0
     limit = max(plant.effort_limit, law.effort_limit) if min(plant.effort_limit, law.effort_limit) == 0 \
         else min(plant.effort_limit, law.effort_limit)
     if variant == 'continuous':
         iz = np.empty(n)
         iw = np.empty(n)
-        z = np.concatenate([x, th, [0.0, 0.0]])
+        z = np.concatenate([x, th, [0.0, 0.0], [0.0] * ns])
+        sl = np.empty(n) if ns else np.empty(0)
+        thtrue = plant.true_for(law.labels) if ns else np.empty(0)
     for start in range(0, n, CHUNK):
         stop = min(start + CHUNK, n)
         last = 1 if stop < n else 0
@@ -186,11 +210,12 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None):
             fine = t[start] + np.arange(2 * s * m + 1) * (dt / (2 * s))
             refs = law.trajectory.eval_many(fine)
             ws = plant.disturbance.eval_many(fine)
-            _continuous_chunk(plant.model_id, law.law_id, plant.nx, z, plant.p, law.gains, law.const,
-                              refs, ws, dt, s, limit, X[start:stop], U[start:stop], TH[start:stop],
-                              iz[start:stop], iw[start:stop], last)
+            _continuous_chunk(plant.model_id, law.law_id, plant.nx, ns, z, plant.p, law.gains,
+                              law.const, thtrue, refs, ws, dt, s, limit, X[start:stop], U[start:stop],
+                              TH[start:stop], iz[start:stop], iw[start:stop],
+                              sl[start:stop] if ns else sl, last)
     res = SimResult(t_ns=t_ns, x=X, u=U, thhat=TH, ref=ref_all, w=w_all, variant=variant,
-                    iz=iz, iw=iw)
+                    iz=iz, iw=iw, slack=sl if ns else None)
     return _cut_at_divergence(res)
 
 
@@ -203,7 +228,7 @@ def _cut_at_divergence(res):
         return res
     k = int(np.argmin(finite))
     res.extra['diverged_at'] = float(res.t[k])
-    for name in ('t_ns', 'x', 'u', 'thhat', 'ref', 'w', 'iz', 'iw'):
+    for name in ('t_ns', 'x', 'u', 'thhat', 'ref', 'w', 'iz', 'iw', 'slack'):
         arr = getattr(res, name)
         if arr is not None:
             setattr(res, name, arr[:max(k, 1)])

@@ -126,3 +126,27 @@ def test_late_window_ranking():
     _, pd = run({'law': 'pd'}, {}, 'sampled')
     assert hinf.e1_norm_rms_window < sl.e1_norm_rms_window
     assert hinf.e1_norm_rms_window < 0.05 * pd.e1_norm_rms_window
+
+
+@pytest.mark.parametrize('gain, v0', [([1.0], 1292.0), ([200.0], 6.96)])
+def test_slack_identity_theorem1(gain, v0):
+    """§5 sharper check: with S = int (mu1|e1|^2 + alpha3|r|^2 + gamma^2|w - w*|^2) dt in the RK4
+    state, R(t) + S(t) = 0 to integration error (spec: 1e-10 to 4e-8 absolute at dt = 1 ms)
+    for the paper row gamma = 0.1, Gamma = I and 200 I; Slotine-Li has no such identity."""
+    plant, law = Plant({}), Law({'gamma': 0.1, 'adaptation_gain': gain})
+    res = simulate(plant, law, 10.0, 'continuous', slack=True)
+    v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
+    m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,
+                        iz=res.iz, iw=res.iw)
+    assert m.v0 == pytest.approx(v0, rel=1e-3)
+    assert res.slack.shape == (10001,) and res.slack[0] == 0.0
+    assert np.all(np.diff(res.slack) >= 0.0) and res.slack[-1] > 1.0
+    assert np.max(np.abs(m.residual + res.slack)) <= 1e-7
+    assert m.residual_max <= 1e-12 * m.v0
+    # the check can fail: Slotine-Li's slack is 0 (no identity), so |R + S| = |R| is large
+    sl = Law({'law': 'slotine_li', 'gamma': 0.1, 'adaptation_gain': gain})
+    r_sl = simulate(plant, sl, 10.0, 'continuous', slack=True)
+    assert np.all(r_sl.slack == 0.0)
+    v_sl = storage_series(sl, r_sl.x, r_sl.ref, r_sl.thhat, plant.p)
+    resid = v_sl - v_sl[0] + r_sl.iz - 0.1 ** 2 * r_sl.iw
+    assert np.max(np.abs(resid + r_sl.slack)) > 1e-2

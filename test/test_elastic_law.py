@@ -1,5 +1,7 @@
 """Theorem 2 (elastic joints): labels, initial estimates, §2.8 check values, gain conditions,
-the pointwise identity (I2), the plant energy balance and the §6.4 closed loop."""
+the pointwise identity (I2), the plant energy balance and the §6.4 closed loop (through the
+shared Plant, Law, simulator, storage and metrics, with the slack S of §5 in the RK4 state)."""
+import functools
 import math
 
 import numpy as np
@@ -8,18 +10,40 @@ import pytest
 from robot_hinf_control import elastic_law as E
 from robot_hinf_control.arm import ArmParameters
 from robot_hinf_control.dynamics import elastic_energy, elastic_rhs, gravity
+from robot_hinf_control.experiment import load_config, resolved
+from robot_hinf_control.laws import Law
+from robot_hinf_control.metrics import compute_metrics, l2_incremental
+from robot_hinf_control.plant import Plant
+from robot_hinf_control.simulate import simulate
+from robot_hinf_control.storage import storage_series
 
 P = ArmParameters().elastic_vector()          # (10, 2.5, 5/3, 98.1, 24.525, 1000, 1000, .5, .5)
 TRUTH = E.true_estimate_vector(P)
+CFG = load_config('config/elastic.yaml')      # the §6.4 scenario at gamma = 1
+
+
+def configured(gamma=1.0, disturb=True):
+    """(Plant, Law) of config/elastic.yaml with the §6.4 weights of ``gamma``."""
+    rec = E.ElasticGains.recommended(gamma)
+    ctrl = {**CFG['controller'], 'gamma': gamma, 'c3': rec.c3, 'c4': rec.c4,
+            'alpha4': rec.alpha4, 'alpha5': rec.alpha5}
+    sim = {**CFG['sim'], **({} if disturb else {'disturbance.profile': 'none'})}
+    s, c = resolved({'sim': sim, 'controller': ctrl}, 10.0)
+    return Plant(s), Law(c)
 
 
 @pytest.fixture(scope='module')
 def nominal():
+    plant, law = configured()
     g, c = E.ElasticGains().pack()
-    th0 = E.initial_estimates(P, 0.5)
-    x0 = E.elastic_initial_state(P)
-    ref = np.zeros((5, 2))
-    E.sine_reference(0.0, 0.1, 2.0, ref)
+    np.testing.assert_array_equal(law.gains, g)
+    np.testing.assert_array_equal(law.const, c)
+    np.testing.assert_array_equal(plant.p, P)
+    th0 = law.thhat0
+    np.testing.assert_array_equal(th0, E.initial_estimates(P, 0.5))
+    x0 = plant.initial_state()
+    np.testing.assert_allclose(x0, [0, 0, 0, 0, 0.122625, 0.024525, 0, 0], atol=1e-15)
+    ref = law.reference(0.0)
     return g, c, th0, x0, ref
 
 
@@ -258,27 +282,68 @@ def test_elastic_plant_conserves_energy():
 
 # ----------------------------------------------------------------------------- closed loop (§6.4)
 
+class Run:
+    """One continuous-variant run (§6.1) with R(t) and the identity error |R + S| of §5."""
+
+    def __init__(self, gamma, disturb):
+        plant, law = configured(gamma, disturb)
+        self.res = res = simulate(plant, law, 10.0, 'continuous', slack=True)
+        v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
+        self.m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, window=(5.0, 10.0),
+                                 gamma=law.gamma, v=v, iz=res.iz, iw=res.iw)
+        self.identity_error = float(np.max(np.abs(self.m.residual + res.slack)))
+        self.z = np.hstack([res.e1, res.e2])
+
+    def rms_max_e1(self):
+        return self.m.e1_norm_rms_window, self.m.e1_norm_max_window
+
+
+@functools.lru_cache(maxsize=None)
+def run(gamma, disturb):
+    return Run(gamma, disturb)
+
+
+def l2inc(rw, r0):
+    np.testing.assert_array_equal(rw.res.t_ns, r0.res.t_ns)
+    return l2_incremental(rw.res.t, rw.z, r0.z, rw.m.int_w2)
+
+
 def test_closed_loop_gamma1_dissipation_and_tracking():
-    g, c = E.ElasticGains().pack()
-    run_w = E.run_elastic_scenario(P, g, c, T=10.0, disturb=True)
-    run_0 = E.run_elastic_scenario(P, g, c, T=10.0, disturb=False)
-    assert run_w.V0 == pytest.approx(1.0357e8, rel=1e-4)
-    assert run_w.Iw[-1] == pytest.approx(505.99, abs=0.01)
-    for run in (run_w, run_0):
-        assert run.max_residual <= 1e-12 * run.V0          # R(t) <= 0 up to integration error
-        assert run.identity_error <= 1e-13 * run.V0        # |R + S| (measured 6e-7 absolute)
-        assert run.peak_u == pytest.approx(166, abs=2)
+    run_w, run_0 = run(1.0, True), run(1.0, False)
+    assert run_w.m.v0 == pytest.approx(1.0357e8, rel=1e-4)
+    assert run_w.m.int_w2 == pytest.approx(505.99, abs=0.01)
+    assert run_0.m.int_w2 == 0.0
+    for r in (run_w, run_0):
+        assert r.m.diverged_at is None and r.res.x.shape == (10001, 8)
+        assert r.m.residual_max <= 1e-12 * r.m.v0           # R(t) <= 0 up to integration error
+        assert r.identity_error <= 1e-13 * r.m.v0           # |R + S| (measured 6e-7 absolute)
+        assert r.m.effort_peak_abs == pytest.approx(166, abs=2)
     rms, mx = run_w.rms_max_e1()
     assert rms == pytest.approx(0.0311, rel=0.03) and mx == pytest.approx(0.0606, rel=0.03)
     rms0, mx0 = run_0.rms_max_e1()
     assert 0.0054 / 1.5 < rms0 < 0.0054 * 1.5 and 0.0089 / 1.5 < mx0 < 0.0089 * 1.5
-    assert run_w.l2() == pytest.approx(0.019, abs=0.001)
-    assert E.l2_incremental(run_w, run_0) == pytest.approx(0.0157, rel=0.05)
+    assert run_w.m.l2_ratio == pytest.approx(0.019, abs=0.001)
+    assert l2inc(run_w, run_0) == pytest.approx(0.0157, rel=0.05)
     # thhat2 stays near 500 (projection (21) inactive) and thhat4, thhat6 in D
-    th = run_w.y_final[8:113]
+    th = run_w.res.thhat[-1]
     assert np.all(np.abs(th[7:9] - 500.0) < 5.0)
     assert th[30] >= 2.0 and th[30] - th[31] >= 2.0 - 1e-12
-    assert math.isfinite(run_w.S[-1]) and run_w.S[-1] > 0
+    S = run_w.res.slack
+    assert math.isfinite(S[-1]) and S[-1] > 0 and np.all(np.diff(S) >= -1e-12)   # integrand >= 0
+
+
+def test_slack_mode_leaves_the_trajectory_alone():
+    """slack=True only appends S to the RK4 state: every other recorded series is bitwise
+    that of the plain continuous run."""
+    plant, law = configured()
+    plain = simulate(plant, law, 1.0, 'continuous')
+    assert plain.slack is None
+    with_s = run(1.0, True).res
+    n = plain.t_ns.size
+    for name in ('x', 'u', 'thhat', 'iz', 'iw'):
+        np.testing.assert_array_equal(getattr(with_s, name)[:n], getattr(plain, name)[:n])
+    with pytest.raises(ValueError, match='continuous'):
+        simulate(plant, law, 1.0, 'sampled', slack=True)
 
 
 # gamma -> (rms/max |e1| on [5, 10] with w, the same with w = 0, L2, L2inc, identity error, peak |u|), §6.4
@@ -289,15 +354,13 @@ ROWS = {1.0: ((0.0311, 0.0606), (0.0054, 0.0089), 0.019, 0.0157, 6.2e-7, 166),
 
 @pytest.mark.parametrize('gamma', sorted(ROWS))
 def test_section_6_4_rows(gamma):
-    with_w, without_w, l2, l2inc, ident, peak = ROWS[gamma]
-    g, c = E.ElasticGains.recommended(gamma).pack()
-    rw = E.run_elastic_scenario(P, g, c, disturb=True)
-    r0 = E.run_elastic_scenario(P, g, c, disturb=False)
+    with_w, without_w, l2, l2inc_spec, ident, peak = ROWS[gamma]
+    rw, r0 = run(gamma, True), run(gamma, False)
     assert rw.rms_max_e1() == (pytest.approx(with_w[0], rel=0.03), pytest.approx(with_w[1], rel=0.03))
     for measured, spec in zip(r0.rms_max_e1(), without_w):
         assert spec / 1.5 < measured < spec * 1.5
-    assert rw.l2() == pytest.approx(l2, abs=0.001)
-    assert E.l2_incremental(rw, r0) == pytest.approx(l2inc, rel=0.05)
-    assert rw.max_residual <= 1e-12 * rw.V0 and r0.max_residual <= 1e-12 * r0.V0
+    assert rw.m.l2_ratio == pytest.approx(l2, abs=0.001)
+    assert l2inc(rw, r0) == pytest.approx(l2inc_spec, rel=0.05)
+    assert rw.m.residual_max <= 1e-12 * rw.m.v0 and r0.m.residual_max <= 1e-12 * r0.m.v0
     assert rw.identity_error < 3 * ident
-    assert rw.peak_u == pytest.approx(peak, rel=0.02)
+    assert rw.m.effort_peak_abs == pytest.approx(peak, rel=0.02)
