@@ -720,47 +720,59 @@ def align(master_ns, stamps_ns, values, hold=False):
     return out, int(np.count_nonzero(~sel))
 
 
-def _pair_commands(cmd, applied, max_shift=20):
-    """Command i answers state i + d (in order, interfaces.md): find d from the applied efforts.
+def _pair_commands(cmd, applied):
+    """Pair the unstamped commands with the states: command i answers one state k_i, in order
+    (interfaces.md: exactly one command per state).
 
-    ``applied[k]`` is the torque applied over the period ending at t_k, i.e. u_{k-1}; the
-    shift with the smallest median mismatch wins if it is clearly better than d = 0.
-    Returns (u aligned to states (NaN where none), d, note)."""
+    1. Anchors: commands whose two torques equal, bit for bit, the torques applied over the
+       next period (joint_states effort at k + 1 is u_k, docs/architecture.md), kept while k
+       increases.
+    2. The commands between two anchors take the states after the first anchor in order;
+       before the first anchor and after the last one, in order from it.
+    Without usable efforts (no effort field, saturation everywhere) every command is paired
+    in order from the first state. A recorder that lost commands therefore does not shift the
+    rest. Returns (u (n_states, 2) with NaN where a state has no command, note)."""
     n_s, n_c = applied.shape[0], cmd.shape[0]
+    c2 = np.ascontiguousarray(cmd[:, :2], dtype=np.float64)
     u = np.full((n_s, 2), np.nan)
-
-    def place(d):
-        out = np.full((n_s, 2), np.nan)
-        lo = max(0, -d)
-        hi = min(n_c, n_s - d)
-        if hi > lo:
-            out[lo + d:hi + d] = cmd[lo:hi, :2]
-        return out
-
-    def score(d):
-        cand = place(d)
-        nxt = applied[1:]
-        diff = np.abs(cand[:-1] - nxt)
-        ok = np.all(np.isfinite(diff), axis=1)
-        if np.count_nonzero(ok) < 10:
-            return np.inf
-        return float(np.median(np.max(diff[ok], axis=1)))
-
-    d_best, note = 0, ''
-    if np.any(np.isfinite(applied)) and n_c >= 10:
-        s0 = score(0)
-        if s0 > 1e-9:
-            shifts = [d for d in range(-max_shift, max_shift + 1) if d != 0]
-            scores = [score(d) for d in shifts]
-            k = int(np.argmin(scores))
-            if scores[k] < 0.1 * s0:
-                d_best = shifts[k]
-                note = (f'effort_commands paired with a shift of {d_best:+d} states (the applied '
-                        'efforts in joint_states match it; recorder started late?)')
-    u = place(d_best)
-    if n_c != n_s and not note:
+    anchors_i = np.zeros(0, dtype=np.int64)
+    anchors_k = np.zeros(0, dtype=np.int64)
+    if n_s > 1 and n_c and np.any(np.isfinite(applied[1:])):
+        av = np.ascontiguousarray(applied[1:, :2], dtype=np.float64).view('V16').ravel()
+        cv = c2.view('V16').ravel()
+        order = np.argsort(av, kind='stable')
+        sa = av[order]
+        pos = np.clip(np.searchsorted(sa, cv), 0, sa.size - 1)
+        cand = np.where(sa[pos] == cv, order[pos], -1).astype(np.int64)
+        prev_max = np.concatenate([[-1], np.maximum.accumulate(cand)[:-1]])
+        ok = (cand >= 0) & (cand > prev_max)
+        anchors_i, anchors_k = np.flatnonzero(ok), cand[ok]
+    idx = np.arange(n_c, dtype=np.int64)
+    if anchors_i.size:
+        a = np.searchsorted(anchors_i, idx, side='right') - 1
+        before = a < 0
+        a0 = np.clip(a, 0, None)
+        k = anchors_k[a0] + (idx - anchors_i[a0])
+        nxt = np.append(anchors_k[1:], n_s)[a0]
+        k[before] = anchors_k[0] - (anchors_i[0] - idx[before])
+        valid = np.where(before, (k >= 0) & (k < anchors_k[0]), k < nxt)
+    else:
+        k = idx
+        valid = k < n_s
+    valid &= k >= 0
+    u[k[valid]] = c2[valid]
+    note = ''
+    offsets = np.unique(anchors_k - anchors_i) if anchors_i.size else np.zeros(0, dtype=np.int64)
+    lost = n_s - int(np.count_nonzero(valid))
+    if offsets.size == 1 and offsets[0] != 0:
+        note = (f'effort_commands paired with a shift of {int(offsets[0]):+d} states (the applied '
+                'efforts in joint_states match it; recorder started late?)')
+    elif offsets.size > 1:
+        note = (f'{n_c} effort_commands for {n_s} joint_states: paired by the applied efforts; '
+                f'{lost} states without a recorded command (commands lost by the recorder?)')
+    elif n_c != n_s and not anchors_i.size:
         note = f'{n_c} effort_commands for {n_s} joint_states: paired in order from the first'
-    return u, d_best, note
+    return u, note
 
 
 def _param_value(v):
@@ -929,7 +941,7 @@ def _run_from_data(path, data, topic, notes):
             notes.append('effort_commands do not carry 2 torques: ignored')
             u = np.full((n, 2), np.nan)
         else:
-            u, _, note = _pair_commands(cmd, applied)
+            u, note = _pair_commands(cmd, applied)
             if note:
                 notes.append(note)
     else:

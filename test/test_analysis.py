@@ -249,6 +249,24 @@ def test_commands_paired_in_order_with_late_start(tmp_path):
     np.testing.assert_array_equal(run.u[3:], res.u[3:])
 
 
+def test_commands_lost_mid_run_do_not_shift_the_rest(tmp_path):
+    """The recorder lost 40 commands in the middle (seen in a lockstep graph run)."""
+    plant, law = Plant({}), Law({})
+    res = simulate(plant, law, 0.5)
+    keep = np.r_[0:100, 140:res.t_ns.size]
+    applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
+    bw = BagWriter(tmp_path / 'lost')
+    bw.write_joint_states('/joint_states', res.t_ns, LINK, res.x[:, :2], res.x[:, 2:], applied)
+    bw.write_float64_multiarrays('/effort_commands', res.t_ns[keep], res.u[keep])
+    bw.write_joint_states('/controller/tracking_error', res.t_ns, LINK, res.e1, res.e2)
+    bw.close({'controller_parameters': params_text({'law': 'adaptive_hinf'})})
+    run = A.run_from_bag(tmp_path / 'lost')
+    assert any('40 states without a recorded command' in n for n in run.notes), run.notes
+    np.testing.assert_array_equal(run.u[keep], res.u[keep])
+    # the 40 lost ones are filled from the applied efforts of the next state (= u_k)
+    np.testing.assert_array_equal(run.u[100:140], res.u[100:140])
+
+
 def _sampled_with_gain_change(plant, law1, law2, duration, t_switch):
     """The sampled-data loop of simulate.py, switching law1 -> law2 at t_switch."""
     n = int(round(duration * plant.rate_hz)) + 1
