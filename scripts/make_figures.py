@@ -10,8 +10,10 @@ analyses the disturbed bags with analyze_bag's code, and writes into --out:
 * attenuation.png: the gamma sweep (0.1, 0.3, 1) of adaptive_hinf from zero initial error
   (q'(0) = qd'(0) = 0.2 rad/s) with exact and with the paper's initial estimates, against the
   bound sqrt(gamma^2 + V(0)/int|w|^2);
-* README_table.md: the metrics table for the README (control-law.md §6.3 columns, plus the
-  attenuation table).
+* elastic/*.png: the same figures for the elastic arm (Theorem 2 vs motor-side PD, with the
+  motor positions and the joint deflections);
+* README_table.md: the metrics tables for the README (control-law.md §6.3 / §6.4 columns,
+  plus the attenuation table).
 """
 import argparse
 import os
@@ -22,9 +24,11 @@ import tempfile
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-LAWS = [('adaptive_hinf', 'config/paper_rigid.yaml'),
-        ('slotine_li', 'config/baseline_slotine_li.yaml'),
-        ('pd', 'config/baseline_pd.yaml')]
+LAWS = [('adaptive_hinf', 'config/paper_rigid.yaml', None),
+        ('slotine_li', 'config/baseline_slotine_li.yaml', None),
+        ('pd', 'config/baseline_pd.yaml', None)]
+ELASTIC = [('elastic_adaptive_hinf', 'config/elastic.yaml', None),
+           ('motor_pd', 'config/elastic.yaml', {'controller': {'law': 'motor_pd'}})]
 NO_W = {'sim': {'disturbance.profile': 'none'}}
 
 
@@ -36,6 +40,24 @@ def l2_inc(a_w, a_0):
     assert np.array_equal(rw.t_ns, r0.t_ns)
     dz = np.sum((rw.e1 - r0.e1) ** 2 + (rw.e2 - r0.e2) ** 2, axis=1)
     return float(np.sqrt(cumulative_trapezoid(dz, rw.t)[-1] / a_w.metrics.int_w2))
+
+
+def run_laws(laws, work):
+    """Offline runs with and without w; returns (analyses with w, analyses without)."""
+    from robot_hinf_control import analysis as A
+    from robot_hinf_control import experiment as X
+    rows_w, rows_0 = [], []
+    for name, cfg, ov in laws:
+        bag_w = os.path.join(work, name)
+        bag_0 = os.path.join(work, name + '_no_w')
+        ov0 = X.merge(X.merge({}, ov), NO_W)
+        for bag, o in ((bag_w, ov), (bag_0, ov0)):
+            if os.path.isdir(bag):
+                shutil.rmtree(bag)
+            X.run_offline(os.path.join(ROOT, cfg), bag, None, o)
+        rows_w.append(A.analyze_bag(bag_w))
+        rows_0.append(A.analyze_bag(bag_0))
+    return rows_w, rows_0
 
 
 def table(rows_w, rows_0):
@@ -68,23 +90,15 @@ def main(argv=None):
     import matplotlib
     matplotlib.use('Agg')
     from robot_hinf_control import analysis as A
-    from robot_hinf_control import experiment as X
     from robot_hinf_control import sweep as S
     from robot_hinf_control.figures import make_figures
     work = args.keep_bags or tempfile.mkdtemp(prefix='make_figures_')
     os.makedirs(args.out, exist_ok=True)
     try:
-        rows_w, rows_0 = [], []
-        for name, cfg in LAWS:
-            bag_w = os.path.join(work, name)
-            bag_0 = os.path.join(work, name + '_no_w')
-            for bag, ov in ((bag_w, None), (bag_0, NO_W)):
-                if os.path.isdir(bag):
-                    shutil.rmtree(bag)
-                X.run_offline(os.path.join(ROOT, cfg), bag, None, ov)
-            rows_w.append(A.analyze_bag(bag_w))
-            rows_0.append(A.analyze_bag(bag_0))
+        rows_w, rows_0 = run_laws(LAWS, work)
         paths = make_figures(rows_w, args.out)
+        el_w, el_0 = run_laws(ELASTIC, os.path.join(work, 'elastic'))
+        el_paths = make_figures(el_w, os.path.join(args.out, 'elastic'))
         lines = []
         sweep_dir = os.path.join(work, 'sweep')
         if os.path.isdir(sweep_dir):
@@ -119,12 +133,27 @@ def main(argv=None):
             init = 'exact' if r['point']['initial_estimate_scale'] == 1.0 else 'theta/2 (paper)'
             doc.append(f"| {r['gamma']:g} | {init} | {r['v0']:.3g} | {r['l2_ratio']:.4f} "
                        f"| {r['bound']:.4f} | {r['e1_window']:.4f} |")
-        doc += ['', 'Figures: ' + ', '.join(f'`{os.path.basename(p)}`' for p in paths), '']
+        doc += [
+            '',
+            '### Elastic joints (Theorem 2, control-law.md §6.4), offline, sampled at 1 kHz',
+            '',
+            'config/elastic.yaml: gamma = 1, c3 = 100, c4 = 0.1, alpha4 = 30, alpha5 = 0.015, '
+            'G = (200, 200, 1, 1, 1, 1), all 105 estimates start at theta/2, k = 1000 N m/rad, '
+            'J = 0.5 kg m^2, the `paper` disturbance on links (w1) and motors (w2). motor_pd: PD on '
+            'the motor side with gravity compensation from the (here exact) nominal model, at its '
+            'default gains (the linear gains of the H-inf law at gamma = 1: Kp = 3.375, Kd = 2.25; '
+            'with Kp = 40.5, Kd = 27 it does worse: 0.24 / 0.45 rad). adaptive_hinf, the rigid law '
+            'applied to the elastic arm, diverges within 0.4 s.',
+            '',
+            table(el_w, el_0),
+            '',
+            'Figures: ' + ', '.join(f'`{os.path.basename(p)}`' for p in paths)
+            + '; elastic: ' + ', '.join(f'`elastic/{os.path.basename(p)}`' for p in el_paths), '']
         with open(os.path.join(args.out, 'README_table.md'), 'w') as f:
             f.write('\n'.join(doc))
         print(A.format_table(rows_w, [a.law for a in rows_w]))
         print('\n'.join(doc))
-        print('wrote', ', '.join(paths))
+        print('wrote', ', '.join(paths + el_paths))
     finally:
         if not args.keep_bags:
             shutil.rmtree(work, ignore_errors=True)
