@@ -233,8 +233,9 @@ def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None
                 nrm = np.linalg.norm(y, axis=1)
                 nrm = np.where(nrm > 0, nrm, np.nan)
                 _plot(axes[2], a.run.t, nrm, COLORS[i % 10], labels[i])
+        side = 'motor' if ylabel.startswith('u') and any(a.run.elastic for a in analyses) else 'joint'
         for j in range(2):
-            axes[j].set_ylabel(f'{ylabel} joint {j + 1}')
+            axes[j].set_ylabel(f'{ylabel} {side} {j + 1}')
             axes[j].axhline(0, color='k', lw=0.5)
         if log_norm_label:
             axes[2].set_yscale('log')
