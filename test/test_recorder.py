@@ -138,6 +138,16 @@ def test_sigterm_records_everything(ros, tmp_path):
     pub = None
     try:
         pub = Publisher(ros)
+        # a `controller` without parameter services: its declarations on /parameter_events
+        # are the recorder's fallback
+        ctrl = rclpy.create_node('controller', context=ros, start_parameter_services=False)
+        evpub = getattr(ctrl, '_parameter_event_publisher', None)
+        end = time.monotonic() + 10
+        while evpub is not None and evpub.get_subscription_count() < 1 and \
+                time.monotonic() < end:
+            time.sleep(0.05)
+        ctrl.declare_parameter('law', 'adaptive_hinf')
+        ctrl.declare_parameter('gamma', 0.2)
         topics = ['joint_states', 'effort_commands', 'controller/tracking_error']
         pub.wait_matched(topics + ['sim/true_parameters'])
         pub.publish_step(0, ['sim/true_parameters'])
@@ -176,9 +186,12 @@ def test_sigterm_records_everything(ros, tmp_path):
             proc.wait(timeout=10)
         if pub is not None:
             pub.close()
+            ctrl.destroy_node()
     log = open(str(out) + '.log').read()
     assert rc == 0, log
-    assert 'recorder ready' in log and 'controller' in log
+    assert 'recorder ready' in log and 'parameters of sim in custom_data[sim_parameters]' in log, log
+    assert 'parameters of controller in custom_data[controller_parameters] (from its ' \
+        '/parameter_events' in log, log
     assert not os.path.exists(out / '.ready')
     run_check_bag(out, '--expect-topic', f'/joint_states:sensor_msgs/msg/JointState:{n}')
     b = read_bag(out)
@@ -198,7 +211,8 @@ def test_sigterm_records_everything(ros, tmp_path):
     simp = yaml.safe_load(b.custom_data['sim_parameters'])
     assert simp['model'] == 'rigid_2link' and simp['mass'] == [1.5, 2.5]
     assert simp['rate_hz'] == 1000.0
-    assert 'controller_parameters' not in b.custom_data
+    ctrlp = yaml.safe_load(b.custom_data['controller_parameters'])
+    assert ctrlp['law'] == 'adaptive_hinf' and ctrlp['gamma'] == 0.2
     events = [e for e in b['/parameter_events'].decode() if e.node == '/sim']
     assert any(p.name == 'rate_hz' and p.value.double_value == 500.0
                for e in events for p in e.changed_parameters), events

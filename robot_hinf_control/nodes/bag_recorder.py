@@ -4,7 +4,8 @@ Node name ``recorder``. Parameters (every one with a descriptor; the table is
 ``robot_hinf_control.params.RECORDER``): ``output`` (bag folder; default
 ``bags/<UTC timestamp>``), ``topics`` (default: every contract topic and
 ``/parameter_events``), ``max_duration`` (s, 0 = until stopped), ``qos_depth``; plus
-``parameter_timeout`` (s to keep trying to read the ``sim`` / ``controller`` parameters).
+``parameter_timeout`` (s after which still missing ``sim`` / ``controller`` parameters are
+reported; the recorder keeps trying until it stops).
 
 How it works:
 
@@ -21,8 +22,10 @@ How it works:
   ``sim`` / ``controller`` parameter services appear, every parameter is read
   (list_parameters + get_parameters) and stored as YAML text in ``custom_data`` under
   ``sim_parameters`` / ``controller_parameters`` (and in an in-file ``rosbag2`` record at once,
-  so a killed recorder keeps them). Nodes that do not answer within ``parameter_timeout``
-  are reported with a warning and left out.
+  so a killed recorder keeps them). The log line ``stored N parameters of <node> in
+  custom_data[<key>]`` tells a launcher it is done. A node whose services never answered
+  (e.g. it exited first) falls back, at close, to the parameters it declared on the recorded
+  ``/parameter_events``; otherwise it is reported with a warning and left out.
 * Readiness: after the subscriptions exist the node logs ``recorder ready`` and creates
   ``<output>/.ready`` (removed when the bag is finalized).
 * SIGINT / SIGTERM (own handlers: a flag and a wake-up, so a signal never interrupts a write)
@@ -200,12 +203,13 @@ class _ParamFetch:
 
 
 class _Sub:
-    __slots__ = ('sub', 'topic', 'type', 'count', 'has_channel')
+    __slots__ = ('sub', 'topic', 'type', 'count', 'has_channel', 'is_events')
 
     def __init__(self, sub, topic, type_name):
         self.sub, self.topic, self.type = sub, topic, type_name
         self.count = 0
         self.has_channel = False
+        self.is_events = type_name == 'rcl_interfaces/msg/ParameterEvent'
 
 
 class Recorder:
@@ -222,6 +226,7 @@ class Recorder:
         self.subs: list[_Sub] = []
         self.pending: dict[str, str] = {}  # resolved topic -> '' (type unknown yet)
         self.stop_reason = None
+        self.events: list[bytes] = []   # recorded /parameter_events payloads (fallback)
         self.writer = BagWriter(out, chunk_flush_s=CHUNK_FLUSH_S,
                                 metadata_snapshot_s=METADATA_SNAPSHOT_S)
         self._last_lt = 0
@@ -271,8 +276,9 @@ class Recorder:
                     name, default, ParameterDescriptor(description=desc, read_only=True)).value
             values['topics'] = [t for t in values['topics'] if t]
         d = ParameterDescriptor(
-            description='seconds to keep trying to read the sim and controller parameters '
-                        'through their parameter services', read_only=True,
+            description='seconds after which sim/controller parameters that could not be read '
+                        'yet are reported (reading is retried until the recorder stops)',
+            read_only=True,
             type=ParameterType.PARAMETER_DOUBLE)
         values['parameter_timeout'] = float(
             node.declare_parameter('parameter_timeout', 30.0, d).value)
@@ -284,6 +290,33 @@ class Recorder:
         self.writer.update_custom_data({fetch.key: text})
         self.log.info(f'stored {len(fetch.result)} parameters of {fetch.target} in '
                       f'custom_data[{fetch.key}]')
+
+    def _params_from_events(self, fetch: _ParamFetch):
+        """Fallback when a node's parameter services were never reached (e.g. it exited
+        first): its declarations (new_parameters) recorded on /parameter_events."""
+        if not self.events:
+            return
+        from rclpy.serialization import deserialize_message
+        from rcl_interfaces.msg import ParameterEvent
+        ns = self.node.get_namespace().rstrip('/')
+        fqn = f'{ns}/{fetch.target}'
+        values = {}
+        for data in self.events:
+            try:
+                ev = deserialize_message(data, ParameterEvent)
+            except Exception:  # noqa: BLE001
+                continue
+            if ev.node == fqn:
+                for p in ev.new_parameters:
+                    values.setdefault(p.name, parameter_value(p.value))
+        if values:
+            fetch.result = values
+            fetch.state = 'done'
+            self.writer.update_custom_data({fetch.key: parameters_yaml(values)},
+                                           write_record=False)
+            self.log.info(f'stored {len(values)} parameters of {fetch.target} in '
+                          f'custom_data[{fetch.key}] (from its /parameter_events '
+                          'declarations; its parameter services never answered)')
 
     # ------------------------------------------------------------------ subscriptions
     def _qos(self, kind):
@@ -375,6 +408,8 @@ class Recorder:
             pt = info.get('source_timestamp') if isinstance(info, dict) else None
             w.write_raw(topic, data, lt, pt or lt)
             s.count += 1
+            if s.is_events:
+                self.events.append(data)
 
     def run(self):
         ctx = self.node.context
@@ -432,6 +467,9 @@ class Recorder:
                     self._drain(s)
         except Exception:  # noqa: BLE001 - shutting down
             pass
+        for f in self.fetch:
+            if f.state != 'done':
+                self._params_from_events(f)
         missing = [f.target for f in self.fetch if f.state != 'done']
         if missing:
             self.log.warn(f'no parameters recorded for {missing} (node(s) not found)')
