@@ -344,3 +344,21 @@ def test_bag_agrees_with_offline_ground_truth(tmp_path):
     assert a.metrics.v0 == pytest.approx(truth.v0, rel=1e-12)
     assert A.format_summary(a.metrics) == A.format_summary(truth)
     assert a.notes == []
+
+
+def test_namespaced_topics_and_mcap_file_path(tmp_path):
+    """A graph run under a namespace (/arm/joint_states ...), read from the .mcap file itself."""
+    plant, law = Plant({}), Law({})
+    res = simulate(plant, law, 0.3)
+    bw = BagWriter(tmp_path / 'ns')
+    applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
+    bw.write_joint_states('/arm/joint_states', res.t_ns, LINK, res.x[:, :2], res.x[:, 2:], applied)
+    bw.write_float64_multiarrays('/arm/effort_commands', res.t_ns, res.u)
+    bw.write_joint_states('/arm/disturbance', res.t_ns, LINK, None, None, res.w)
+    bw.write_joint_states('/arm/controller/tracking_error', res.t_ns, LINK, res.e1, res.e2)
+    bw.close({'controller_parameters': params_text({'law': 'adaptive_hinf'})})
+    mcap = next(p for p in os.listdir(tmp_path / 'ns') if p.endswith('.mcap'))
+    a = A.analyze_bag(tmp_path / 'ns' / mcap)
+    assert a.samples == res.t_ns.size
+    np.testing.assert_allclose(a.metrics.effort_peak, np.max(np.abs(res.u), axis=0))
+    assert not any('joint_states' in n or 'disturbance' in n for n in a.notes), a.notes
