@@ -53,7 +53,10 @@ TOPICS = {
 }
 
 
-class AnalysisError(RuntimeError):
+NO_ESTIMATES = ('pd', 'motor_pd', 'computed_torque', 'computed_torque_hinf')
+
+
+class AnalysisError(ValueError):
     """A run cannot be analysed (e.g. no joint states); the message says why."""
 
 
@@ -80,6 +83,7 @@ class Run:
     log_ns: np.ndarray = None         # recording time of each joint_states sample
     diagnostics: list = field(default_factory=list)    # [(log_ns, status name, {key: value})]
     notes: list = field(default_factory=list)
+    missing: list = field(default_factory=list)        # contract topics not in the bag
     iz: np.ndarray = None             # optional RK4-integrated int|z|^2 (continuous variant)
     iw: np.ndarray = None
 
@@ -204,6 +208,7 @@ class Analysis:
             'residual_note': self.residual_note, 'segments': self.segments,
             'estimates': self.estimates, 'rejected_inputs': self.rejected_inputs,
             'rejected_by_source': self.rejected_by_source, 'rate': self.rate, 'notes': self.notes,
+            'missing_topics': self.run.missing if self.run is not None else [],
         })
 
     def summary(self):
@@ -594,6 +599,11 @@ def table_rows(analyses):
             return '-'
         return f"{d['compute_time_mean_us']:.1f} / {d.get('compute_time_max_us', float('nan')):.1f}"
 
+    def missing_topics(a):
+        miss = [t for t in a.run.missing
+                if not (t == 'controller/parameter_estimates' and a.law in NO_ESTIMATES)]
+        return ', '.join(miss) or 'none'
+
     def rate(a, key, spec='{:.1f}'):
         return _fmt((a.rate or {}).get(key), spec)
 
@@ -630,6 +640,7 @@ def table_rows(analyses):
         row('loop rate stamps [Hz]', lambda a: rate(a, 'rate_stamps_hz')),
         row('loop rate recording [Hz]', lambda a: rate(a, 'rate_log_hz')),
         row('real-time factor', lambda a: rate(a, 'realtime_factor', '{:.3g}')),
+        row('topics missing', missing_topics),
         row('stamp gaps / missing samples',
             lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
     ]
@@ -666,7 +677,7 @@ def markdown_table(analyses, names=None, rows=None):
 
 # ------------------------------------------------------------------------------ from a bag
 
-class BagError(RuntimeError):
+class BagError(ValueError):
     """A bag cannot be read or analysed; the message names the file."""
 
 
@@ -846,7 +857,9 @@ def run_from_bag(path, allow_truncated=False):
         if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
             notes.append(f'topic {name} missing')
     try:
-        return _run_from_data(path, data, topic, notes)
+        run = _run_from_data(path, data, topic, notes)
+        run.missing = missing
+        return run
     except AnalysisError as exc:
         raise BagError(f'{path}: {exc}') from None
     except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
