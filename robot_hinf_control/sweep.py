@@ -37,10 +37,14 @@ def l2_bound(gamma, v0, int_w2, slack=0.0):
     return math.sqrt(gamma ** 2 + max(float(v0 or 0.0) + slack, 0.0) / int_w2)
 
 
+THEOREM_LAWS = ('adaptive_hinf', 'elastic_adaptive_hinf', 'computed_torque_hinf')
+
+
 def bound_of(analysis, with_tolerance=True):
-    """(B) for an :class:`analysis.Analysis` (inf when the law has no storage function)."""
+    """(B) for an :class:`analysis.Analysis`; inf for laws without the guarantee (Slotine-Li,
+    PD, computed torque: the theorem says nothing about them) or without a storage function."""
     m = analysis.metrics
-    if m.v0 is None or m.gamma is None:
+    if m.v0 is None or m.gamma is None or analysis.law not in THEOREM_LAWS:
         return math.inf
     slack = analysis.residual_tolerance or 0.0 if with_tolerance else 0.0
     return l2_bound(m.gamma, m.v0, m.int_w2, slack)
@@ -167,7 +171,9 @@ def format_attenuation(rows):
     for r in rows:
         name = point_name(r['point'])
         v0 = '-' if r['v0'] is None else f"{r['v0']:.4g}"
-        verdict = 'no bound' if math.isinf(r['bound']) else ('under' if r['under_bound'] else 'ABOVE')
-        lines.append(f"{name:40s} {r['gamma']:8.4g} {r['l2_ratio']:10.4g} {r['bound']:10.4g} "
+        verdict = 'no guarantee' if math.isinf(r['bound']) else \
+            ('under' if r['under_bound'] else 'ABOVE')
+        bound = '-' if math.isinf(r['bound']) else f"{r['bound']:.4g}"
+        lines.append(f"{name:40s} {r['gamma']:8.4g} {r['l2_ratio']:10.4g} {bound:>10s} "
                      f"{v0:>10s} {r['e1_window']:12.4g}  {verdict}")
     return '\n'.join(lines)
