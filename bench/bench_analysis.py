@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python bench/bench_analysis.py [--duration 600] [--bag DIR] [--keep]
 
-Writes (once, cached under --bag) the offline run of config/paper_rigid.yaml over
+Writes (once, cached under --bag) the offline run of --config (config/paper_rigid.yaml) over
 ``--duration`` simulated seconds at 1 kHz (600 s: 600,001 samples on each of 6 topics, about
 3.6 million messages, ~0.5 GB), then times ``read_bag`` and ``analyze`` separately and
 together (what ``analyze_bag`` does, without the figures). Target: >= 1e6 messages/minute.
@@ -23,6 +23,8 @@ def main(argv=None):
     ap.add_argument('--duration', type=float, default=600.0, help='simulated seconds (default 600)')
     ap.add_argument('--bag', help='bag folder to (re)use (default: a temporary folder)')
     ap.add_argument('--keep', action='store_true', help='keep the temporary bag')
+    ap.add_argument('--config', default=os.path.join(ROOT, 'config', 'paper_rigid.yaml'),
+                    help='experiment config (default config/paper_rigid.yaml; e.g. config/elastic.yaml)')
     ap.add_argument('--figures', action='store_true', help='also time the PNG figures')
     args = ap.parse_args(argv)
     from robot_hinf_control import analysis as A
@@ -35,7 +37,7 @@ def main(argv=None):
         bag = os.path.join(tmp, 'long')
     if not os.path.isfile(os.path.join(bag, 'metadata.yaml')):
         t0 = time.perf_counter()
-        X.run_offline(os.path.join(ROOT, 'config', 'paper_rigid.yaml'), bag, args.duration)
+        X.run_offline(args.config, bag, args.duration)
         print(f'wrote {bag} ({args.duration:g} s at 1 kHz) in {time.perf_counter() - t0:.1f} s')
     size = sum(os.path.getsize(os.path.join(bag, f)) for f in os.listdir(bag))
     try:

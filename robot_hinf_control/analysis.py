@@ -1,7 +1,11 @@
 """Analysis of one run (a recorded bag or an offline result): the numbers of ``analyze_bag``.
 
-A :class:`Run` is the sampled series of one experiment aligned on the ``joint_states``
-stamps t_k (docs/architecture.md, "Bag samples at stamp t_k"): state x_k, errors e1, e2,
+Alignment. A :class:`Run` is the sampled series of one experiment aligned on the
+``joint_states`` stamps t_k (docs/architecture.md, "Bag samples at stamp t_k"); every stamped
+topic joins by exact stamp (estimates: the latest at or before, for decimated publishing);
+``effort_commands`` (no stamp) are paired with the states in order, anchored where a command
+equals bit for bit the effort applied over the next period (:func:`_pair_commands`), so
+commands a recorder lost do not shift the rest. A Run holds the state x_k, errors e1, e2,
 the command u_k computed from x_k, the disturbance w(t_k), the estimates thhat_k, the true
 parameters, the node parameters and the gain changes. :func:`run_from_bag` builds one from
 any conformant rosbag2 MCAP bag (a subset of the interfaces.md topics is fine: what is
@@ -12,17 +16,19 @@ missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimRe
 
 * the dissipation residual R(t) = V(t) - V(t0) + int_t0^t |z|^2 - gamma^2 int_t0^t |w|^2 of
   control-law.md §5, V from :func:`storage.storage_series` with the *true* parameters and the
-  law rebuilt from the recorded controller parameters; t0 restarts at every gain change of
-  ``/parameter_events`` (from that sample on the law is rebuilt with the changed gains, and
-  its own gamma weighs |w|^2). A run passes when max R <= 1e-3 max(V(0), 1), the tolerance
-  of §6.1 for the sampled-data variant.
+  law rebuilt from the recorded controller parameters; t0 restarts at every change of
+  ``/parameter_events`` (node ``controller``) that alters the law: from the first sample
+  recorded after the event the law is rebuilt with the changed gains, and its own gamma
+  weighs |w|^2. A run passes when max R <= 1e-3 max(V(0), 1), the tolerance of §6.1 for the
+  sampled-data variant. Integrals: |z|^2 by the trapezoid rule, |w|^2 held (metrics.py).
 * Parameter-estimate error: E(t) = |thhat(t) - theta| over every estimate whose label has a
   true value. Reported: E(T), E(T)/E(0), and the **convergence time** t_c = the first sample
   time after which E stays <= ``CONVERGENCE_FRACTION`` (10 %) of E(0) until the end (None:
   not converged; 0 when E(0) = 0). Theorem 2 runs also report it per estimate vector th1..th6.
-* rejected inputs (from ``/diagnostics`` key-values whose key contains "reject", last value
-  per status, summed over statuses) and the achieved loop rate: samples per second of stamp
-  time, of recording (log) time, their ratio (real-time factor), and gaps in the stamps.
+* rejected inputs (from ``/diagnostics``: per node its last ``rejected_total``, else the sum
+  of its last ``rejected_*`` counters; summed over the nodes) and the achieved loop rate:
+  samples per second of stamp time, of recording (log) time, their ratio (real-time
+  factor), gaps in the stamps, and the nodes' own ``rate_hz`` (mean) and compute times.
 """
 from __future__ import annotations
 
