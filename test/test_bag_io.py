@@ -293,8 +293,9 @@ def _foreign_bag(path, chunked=True, compression='lz4'):
     rosbag2's C++ writer; optionally lz4-compressed, or not chunked at all)."""
     from mcap.writer import CompressionType, Writer
     with open(path, 'wb') as f:
-        w = Writer(f, compression=CompressionType.LZ4 if compression == 'lz4' else
-                   CompressionType.NONE, use_chunking=chunked, chunk_size=2000)
+        comp = {'lz4': CompressionType.LZ4, 'zstd': CompressionType.ZSTD}.get(
+            compression, CompressionType.NONE)
+        w = Writer(f, compression=comp, use_chunking=chunked, chunk_size=2000)
         w.start(profile='ros2', library='test')
         sid = w.register_schema('sensor_msgs/msg/JointState', 'ros2msg',
                                 full_text('sensor_msgs/msg/JointState').encode())
@@ -306,10 +307,11 @@ def _foreign_bag(path, chunked=True, compression='lz4'):
         w.finish()
 
 
-@pytest.mark.parametrize('chunked,compression', [(True, 'lz4'), (True, ''), (False, '')])
+@pytest.mark.parametrize('chunked,compression', [(True, 'lz4'), (True, 'zstd'), (True, ''),
+                                                 (False, '')])
 def test_reader_accepts_foreign_mcap(tmp_path, chunked, compression):
-    if compression == 'lz4':
-        pytest.importorskip('lz4')
+    if compression:
+        pytest.importorskip({'lz4': 'lz4', 'zstd': 'zstandard'}[compression])
     p = tmp_path / 'foreign.mcap'
     _foreign_bag(p, chunked, compression)
     b = read_bag(p)

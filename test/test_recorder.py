@@ -215,9 +215,9 @@ def test_sigterm_records_everything(ros, tmp_path):
     assert ctrlp['law'] == 'adaptive_hinf' and ctrlp['gamma'] == 0.2
     events = [e for e in b['/parameter_events'].decode() if e.node == '/sim']
     assert any(p.name == 'rate_hz' and p.value.double_value == 500.0
-               for e in events for p in e.changed_parameters), events
+               for e in events for p in e.changed_parameters), (events, log)
     d = b['/diagnostics'].decode()
-    assert len(d) == 1 and d[0].status[0].values[0].value == '1000'
+    assert len(d) == 1 and d[0].status[0].values[0].value == '1000', (d, log)
 
 
 def test_sigkill_loses_at_most_the_last_second(ros, tmp_path):
