@@ -281,3 +281,26 @@ def test_max_duration_and_refuses_existing_bag(ros, tmp_path):
     r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=30, cwd=ROOT)
     assert r.returncode == 1 and 'already holds a bag' in (r.stdout + r.stderr)
     assert open(out / 'metadata.yaml').read() == before
+
+
+def test_sigint_finalizes(ros, tmp_path):
+    out = tmp_path / 'int'
+    proc = start_recorder(out, '-p', 'topics:=[joint_states, /custom_topic]')
+    pub = None
+    try:
+        pub = Publisher(ros)
+        pub.wait_matched(['joint_states'])
+        for k in range(200):
+            pub.publish_step(k, ['joint_states'])
+        time.sleep(0.5)
+        rc = stop(proc, signal.SIGINT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if pub is not None:
+            pub.close()
+    assert rc == 0, open(str(out) + '.log').read()
+    run_check_bag(out)
+    b = read_bag(out)
+    assert len(b['joint_states']) == 200 and '/custom_topic' not in b.topics
