@@ -292,6 +292,14 @@ def test_sigint_finalizes(ros, tmp_path):
         pub.wait_matched(['joint_states'])
         for k in range(200):
             pub.publish_step(k, ['joint_states'])
+        # a topic outside the contract: subscribed once its publisher shows the type
+        from std_msgs.msg import String
+        cp = pub.node.create_publisher(String, '/custom_topic', 10)
+        end = time.monotonic() + 15
+        while cp.get_subscription_count() < 1 and time.monotonic() < end:
+            time.sleep(0.05)
+        for k in range(10):
+            cp.publish(String(data=f'hello {k}'))
         time.sleep(0.5)
         rc = stop(proc, signal.SIGINT)
     finally:
@@ -303,4 +311,6 @@ def test_sigint_finalizes(ros, tmp_path):
     assert rc == 0, open(str(out) + '.log').read()
     run_check_bag(out)
     b = read_bag(out)
-    assert len(b['joint_states']) == 200 and '/custom_topic' not in b.topics
+    assert len(b['joint_states']) == 200
+    assert [m.data for m in b['/custom_topic'].decode()] == [f'hello {k}' for k in range(10)]
+    assert b.topics['/custom_topic'].type == 'std_msgs/msg/String'
