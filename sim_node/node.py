@@ -20,7 +20,8 @@ Start: before state 0 the node waits until ``joint_states`` has a matched subscr
 many matched subscribers as the graph shows, so a recorder started first is matched too; after
 2 s with at least one it goes on with a warning), ``effort_commands`` has a matched publisher,
 and the ``disturbance`` (and ``/clock``) publishers are matched to every subscriber the graph
-shows; then it waits 0.2 s more for late matches. Parameter services are served meanwhile.
+shows; then it waits until these counts have not changed for 0.5 s (endpoint discovery on a
+busy host trickles in), so a recorder or probe that was started first is matched. Parameter services are served meanwhile.
 
 Modes:
 
@@ -57,6 +58,7 @@ from robot_hinf_control.nodes import common as C
 from robot_hinf_control.plant import Plant
 
 CMD_KINDS = ('malformed', 'wrong_length', 'non_finite', 'unsolicited')
+SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
 DIST_CHUNK = 200          # disturbance samples evaluated per numpy call
 LAT_RING = 1 << 17        # latencies kept for percentiles when running unbounded
 
@@ -240,6 +242,7 @@ class SimNode(Node):
     def wait_for_match(self, executor):
         logged = 0.0
         settle = None
+        last_counts = None
         t0 = time.monotonic()
         while C.ok(self):
             now = time.monotonic()
@@ -253,9 +256,14 @@ class SimNode(Node):
                 if self.pub_clock is not None:
                     need.append(self.pub_clock.get_subscription_count()
                                 >= self.count_subscribers('/clock'))
+            counts = (js, self.count_subscribers('joint_states'),
+                      self.pub_dist.get_subscription_count(), self.sub_cmd.get_publisher_count())
+            if counts != last_counts:
+                settle = None          # the graph is still changing
+                last_counts = counts
             if all(need):
                 if settle is None:
-                    settle = now + 0.2
+                    settle = now + SETTLE_S
                 elif now >= settle:
                     self.get_logger().info(
                         f'matched ({js} joint_states subscribers, '
