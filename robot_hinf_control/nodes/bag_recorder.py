@@ -275,13 +275,14 @@ class Recorder:
                 values[name] = node.declare_parameter(
                     name, default, ParameterDescriptor(description=desc, read_only=True)).value
             values['topics'] = [t for t in values['topics'] if t]
-        d = ParameterDescriptor(
-            description='seconds after which sim/controller parameters that could not be read '
-                        'yet are reported (reading is retried until the recorder stops)',
-            read_only=True,
-            type=ParameterType.PARAMETER_DOUBLE)
-        values['parameter_timeout'] = float(
-            node.declare_parameter('parameter_timeout', 30.0, d).value)
+        if 'parameter_timeout' not in values:   # not (yet) in params.RECORDER
+            d = ParameterDescriptor(
+                description='seconds after which sim/controller parameters that could not be '
+                            'read yet are reported (reading is retried until the recorder '
+                            'stops)', read_only=True, type=ParameterType.PARAMETER_DOUBLE)
+            values['parameter_timeout'] = node.declare_parameter('parameter_timeout', 30.0,
+                                                                 d).value
+        values['parameter_timeout'] = float(values['parameter_timeout'])
         values['topics'] = [t for t in (values.get('topics') or []) if t]
         return values
 
