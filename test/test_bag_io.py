@@ -94,6 +94,8 @@ def _masked_equal(ours_fn, theirs: bytes):
     ([f'a{i}' for i in range(1, 10)], 9, 0, 0, 'x', 7),
     ([], 0, 0, 0, '', 3),
     (['j'], 1, 1, 1, 'abc', -1_500_000_000),
+    (NAMES4, 0, 0, 4, '', 123),          # disturbance: values in effort only
+    (['ab', 'cde'], 0, 2, 0, 'xy', 5),
 ])
 def test_joint_state_encoder_matches_rclpy(names, npos, nvel, neff, frame, stamp):
     pytest.importorskip('rclpy')
