@@ -766,30 +766,48 @@ def _pair_commands(cmd, applied):
         anchors_i, anchors_k = np.flatnonzero(ok), cand[ok]
     idx = np.arange(n_c, dtype=np.int64)
     if anchors_i.size:
-        a = np.searchsorted(anchors_i, idx, side='right') - 1
-        before = a < 0
-        a0 = np.clip(a, 0, None)
-        k = anchors_k[a0] + (idx - anchors_i[a0])
-        nxt = np.append(anchors_k[1:], n_s)[a0]
-        k[before] = anchors_k[0] - (anchors_i[0] - idx[before])
-        valid = np.where(before, (k >= 0) & (k < anchors_k[0]), k < nxt)
+        d = _robust_offsets(anchors_k - anchors_i)
+        a = np.clip(np.searchsorted(anchors_i, idx, side='right') - 1, 0, None)
+        k = idx + d[a]
+        valid = (k >= 0) & (k < n_s)
+        # a state recorded twice over (offset steps down: states lost): first command wins
+        first = np.ones(n_c, dtype=bool)
+        first[1:] = k[1:] > np.maximum.accumulate(k)[:-1]
+        valid &= first
+        offsets = np.unique(d)
     else:
         k = idx
         valid = k < n_s
-    valid &= k >= 0
+        offsets = np.zeros(0, dtype=np.int64)
     u[k[valid]] = c2[valid]
     note = ''
-    offsets = np.unique(anchors_k - anchors_i) if anchors_i.size else np.zeros(0, dtype=np.int64)
-    lost = n_s - int(np.count_nonzero(valid))
+    paired = int(np.count_nonzero(valid))
     if offsets.size == 1 and offsets[0] != 0:
         note = (f'effort_commands paired with a shift of {int(offsets[0]):+d} states (the applied '
                 'efforts in joint_states match it; recorder started late?)')
     elif offsets.size > 1:
-        note = (f'{n_c} effort_commands for {n_s} joint_states: paired by the applied efforts; '
-                f'{lost} states without a recorded command (commands lost by the recorder?)')
+        note = (f'{n_c} effort_commands for {n_s} joint_states, paired by the applied efforts: '
+                f'{n_c - paired} commands without a recorded state, {n_s - paired} states '
+                'without a recorded command (messages lost by the recorder?)')
     elif n_c != n_s and not anchors_i.size:
         note = f'{n_c} effort_commands for {n_s} joint_states: paired in order from the first'
     return u, note
+
+
+def _robust_offsets(d, width=501):
+    """State-minus-command index offsets of the anchors made piecewise constant.
+
+    A command the sim applied late (realtime mode: it arrived after the next tick) matches a
+    later state, so lateness only *adds* to the true offset, for a while; losses by the
+    recorder *step* it for good (lost commands or unanswered states: up, lost states: down).
+    A grey opening (min then max filter over ``width`` anchors) removes the positive bumps
+    narrower than ``width`` and keeps the steps."""
+    from scipy.ndimage import grey_opening
+    d = np.asarray(d, dtype=np.int64)
+    if d.size < 3:
+        return d.copy()
+    w = min(width, d.size - (1 - d.size % 2))       # odd, <= size
+    return grey_opening(d, size=w, mode='nearest')
 
 
 def _param_value(v):

@@ -261,7 +261,8 @@ def test_commands_lost_mid_run_do_not_shift_the_rest(tmp_path):
     bw.write_joint_states('/controller/tracking_error', res.t_ns, LINK, res.e1, res.e2)
     bw.close({'controller_parameters': params_text({'law': 'adaptive_hinf'})})
     run = A.run_from_bag(tmp_path / 'lost')
-    assert any('40 states without a recorded command' in n for n in run.notes), run.notes
+    assert any('0 commands without a recorded state, 40 states without a recorded command' in n
+               for n in run.notes), run.notes
     np.testing.assert_array_equal(run.u[keep], res.u[keep])
     # the 40 lost ones are filled from the applied efforts of the next state (= u_k)
     np.testing.assert_array_equal(run.u[100:140], res.u[100:140])
@@ -362,3 +363,22 @@ def test_namespaced_topics_and_mcap_file_path(tmp_path):
     assert a.samples == res.t_ns.size
     np.testing.assert_allclose(a.metrics.effort_peak, np.max(np.abs(res.u), axis=0))
     assert not any('joint_states' in n or 'disturbance' in n for n in a.notes), a.notes
+
+
+def test_late_commands_do_not_break_the_in_order_pairing():
+    """Realtime sim: for 30 periods the command came after the tick, so the sim applied the
+    previous one (held) and each late command one period later: still paired in order."""
+    rng = np.random.default_rng(1)
+    n = 3000
+    u = rng.normal(size=(n, 2)) * 50
+    applied = np.vstack([np.zeros((1, 2)), u[:-1]])
+    for k in range(1200, 1230):           # over [t_k, t_k+1) the sim applied u_{k-1}, not u_k
+        applied[k + 1] = u[k - 1]
+    out, note = A._pair_commands(u, applied)
+    np.testing.assert_array_equal(out, u)
+    assert note == ''
+    # and with 25 commands lost in the middle as well
+    keep = np.r_[0:2000, 2025:n]
+    out, note = A._pair_commands(u[keep], applied)
+    np.testing.assert_array_equal(out[keep], u[keep])
+    assert np.all(np.isnan(out[2000:2025])) and '25 states without' in note
