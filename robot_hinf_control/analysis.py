@@ -345,7 +345,8 @@ def _residual(run, law, iz, iw):
     n = run.t_ns.size
     bounds = [0]
     laws = [law]
-    segments = [{'t_start': float(run.t[0]), 'changes': {}, 'gamma': law.gamma}]
+    segments = [{'t_start': float(run.t[0]), 'changes': {}, 'gamma': law.gamma,
+                 'label': law_label(law.params)}]
     for k, changes in sorted(run.gain_changes, key=lambda c: c[0]):
         if not 0 < k < n:
             continue
@@ -360,10 +361,12 @@ def _residual(run, law, iz, iw):
             laws[-1] = new
             segments[-1]['changes'].update(changes)
             segments[-1]['gamma'] = new.gamma
+            segments[-1]['label'] = law_label(new.params)
             continue
         bounds.append(k)
         laws.append(new)
-        segments.append({'t_start': float(run.t[k]), 'changes': changes, 'gamma': new.gamma})
+        segments.append({'t_start': float(run.t[k]), 'changes': changes, 'gamma': new.gamma,
+                         'label': law_label(new.params)})
     segments = [s for s in segments if 'error' not in s] + [s for s in segments if 'error' in s]
     bounds.append(n)
     r = np.empty(n)
@@ -520,6 +523,11 @@ def analyze(run, window=None):
     if law is not None:
         r, v0, segs, why = _residual(run, law, iz, iw)
         a.segments = segs
+        changed = [sg for sg in segs[1:] if 'error' not in sg]
+        if changed:
+            last = changed[-1]
+            gains = last['label'].split(' ', 1)[1] if ' ' in last['label'] else last['label']
+            a.label += f" → {gains} at {last['t_start']:.3g} s"
         if r is not None:
             m.residual = r
             m.v0 = v0
