@@ -138,6 +138,9 @@ RECORDER = [
           lo=0.0, read_only=True),
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every subscription', lo=1,
           read_only=True),
+    Param('parameter_timeout', 'double', 30.0, 'seconds after which sim/controller parameters '
+          'that could not be read yet are reported (reading is retried until the recorder stops)',
+          lo=0.0, read_only=True),
 ]
 
 TABLES = {'sim': SIM, 'controller': CONTROLLER, 'recorder': RECORDER}
