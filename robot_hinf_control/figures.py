@@ -238,11 +238,12 @@ def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None
             axes[j].set_ylabel(f'{ylabel} {side} {j + 1}')
             axes[j].axhline(0, color='k', lw=0.5)
         if log_norm_label:
-            axes[2].set_yscale('log')
+            if _has_positive(axes[2]):
+                axes[2].set_yscale('log')
             axes[2].set_ylabel(log_norm_label)
         _time_axes(axes[:, None], 1)
         _title(fig, title, analyses)
-        if log_norm_label:
+        if log_norm_label and axes[2].get_yscale() == 'log':
             _log_floor(axes[2])
         return _finish(fig, path, axes[0], extra=_shade_handle(spans))
 
@@ -346,6 +347,14 @@ def fig_estimates(analyses, path):
         return _finish(fig, path, flat[0], ncol=min(len(with_est) + 1, 4))
 
 
+def _has_positive(ax):
+    for ln in ax.get_lines():
+        y = np.asarray(ln.get_ydata(), dtype=float)
+        if np.any(np.isfinite(y) & (y > 0)):
+            return True
+    return False
+
+
 def _auto_log(ax, ratio=20.0):
     """Log y-scale only if the plotted positive data span more than ``ratio``."""
     ys = [ln.get_ydata() for ln in ax.get_lines()]
@@ -412,7 +421,8 @@ def fig_residual(analyses, path):
             axes[0].text(0.99, 0.97 - 0.075 * m, text, transform=axes[0].transAxes, ha='right',
                          va='top', fontsize=8, color=col,
                          bbox=dict(facecolor='white', edgecolor='none', alpha=0.8, pad=1))
-        axes[1].set_yscale('log')
+        if _has_positive(axes[1]):
+            axes[1].set_yscale('log')
         axes[1].set_ylabel('running ||z||/||w|| [-]')
         axes[1].set_title('running L2 ratio sqrt(∫|z|²/∫|w|²), from 1 % of ∫|w|²  (dashed: γ)',
                           loc='left', fontsize=9)

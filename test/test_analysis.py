@@ -174,8 +174,9 @@ def test_convergence_time_definition():
 def test_cli_single_bag_table_and_json(tmp_path):
     bag = write_hand_bag(tmp_path / 'hand')
     js = tmp_path / 'm.json'
-    proc = analyze_cli(str(bag), '--json', str(js))
+    proc = analyze_cli(str(bag), '--json', str(js), '--plots', str(tmp_path / 'figs'))
     assert proc.returncode == 0, proc.stderr
+    assert len([f for f in os.listdir(tmp_path / 'figs') if f.endswith('.png')]) == 6
     out = proc.stdout
     assert 'L2 ratio ||z||/||w||' in out and 'rejected inputs' in out
     assert 'summary hand' in out and 'dissipation residual' in out   # format_summary lines

@@ -79,6 +79,10 @@ def main(argv=None):
         except OSError as exc:
             print(f'analyze_bag: error: {exc}', file=sys.stderr)
             return 1
+        except Exception as exc:  # noqa: BLE001 - a figure bug must not hide the table
+            print(f'analyze_bag: error while writing figures/JSON: {type(exc).__name__}: {exc}',
+                  file=sys.stderr)
+            return 1
     return 1 if failed else 0
 
 
