@@ -204,7 +204,7 @@ def fig_disturbance(analyses, path):
             for ax, (name, col) in zip(flat, names):
                 if col < w.shape[1]:
                     _plot(ax, a.run.t, w[:, col], COLORS[i % 10], labels[i],
-                          ls='-' if i == 0 else '--')
+                          ls='-' if len(shown) == 1 else '--')
                     drawn = True
         for ax, (name, _) in zip(flat, names):
             ax.set_ylabel(name)
