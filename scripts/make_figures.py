@@ -70,7 +70,8 @@ def table(rows_w, rows_0):
         if m.residual_max is None:
             resid = 'n/a (no V)'
         else:
-            resid = f"{m.residual_max:+.3g} ({'ok' if a.residual_ok else '**violated**'})"
+            val = '0' if m.residual_max == 0 else f'{m.residual_max:+.3g}'
+            resid = f"{val} ({'ok' if a.residual_ok else '**violated**'})"
         est = '-' if not a.estimates else \
             f"{a.estimates['error_final']:.3g} ({a.estimates['error_final_rel']:.2f})"
         lines.append(
@@ -143,7 +144,9 @@ def main(argv=None):
             'the motor side with gravity compensation from the (here exact) nominal model, at its '
             'default gains (the linear gains of the H-inf law at gamma = 1: Kp = 3.375, Kd = 2.25; '
             'with Kp = 40.5, Kd = 27 it does worse: 0.24 / 0.45 rad). adaptive_hinf, the rigid law '
-            'applied to the elastic arm, diverges within 0.4 s.',
+            'applied to the elastic arm, diverges within 0.4 s. The estimate error is dominated by the '
+            '71 monomials th5 (G5 = 1: they hardly move); no estimate converges on this '
+            'single-sine reference (no persistent excitation), nor does it need to.',
             '',
             table(el_w, el_0),
             '',
