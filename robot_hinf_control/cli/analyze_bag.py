@@ -2,8 +2,8 @@
 
 Prints one metrics table, one column per bag (interfaces.md, "Command-line tools"; every
 quantity is defined in robot_hinf_control/analysis.py), the run_experiment summary lines
-of each bag, and what each bag lacks. ``--plots`` writes the PNG figures (all bags
-overlaid), ``--json`` every metric. A bag that cannot be read is reported by name on stderr;
+of each bag, and what each bag lacks. --plots writes the PNG figures (all bags
+overlaid), --json every metric. A bag that cannot be read is reported by name on stderr;
 the exit code is then 1 (2: bad command line).
 """
 import argparse
