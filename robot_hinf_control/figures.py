@@ -245,6 +245,7 @@ def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None
         _title(fig, title, analyses)
         if log_norm_label and axes[2].get_yscale() == 'log':
             _log_floor(axes[2])
+            _log_ticks(axes[2])
         return _finish(fig, path, axes[0], extra=_shade_handle(spans))
 
 
@@ -333,6 +334,8 @@ def fig_estimates(analyses, path):
                     _plot(ax, a.run.t, err, COLORS[i % 10],
                           f'{g} ({len(cols)})' if i == with_est[0][0] else None, ls=styles[s % 4])
             _auto_log(ax)
+            if ax.get_yscale() == 'log':
+                _log_ticks(ax)
             ax.set_title('|th_i - theta_i| / |theta_i|', loc='left', fontsize=9)
             ax.set_ylabel('normalized error [-]')
             ax.legend(loc='best', fontsize=7)
@@ -345,6 +348,16 @@ def fig_estimates(analyses, path):
                 col_axes[-1].xaxis.set_tick_params(labelbottom=True)
         _title(fig, 'Parameter estimates (dashed: true value)', analyses)
         return _finish(fig, path, flat[0], ncol=min(len(with_est) + 1, 4))
+
+
+def _log_ticks(ax):
+    """Decade labels as plain numbers (0.01, 0.1, 1), no minor labels."""
+    lo, hi = ax.get_ylim()
+    narrow = lo > 0 and hi / lo < 10 ** 2.5
+    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(
+        base=10.0, subs=(1.0, 2.0, 5.0) if narrow else (1.0,)))
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}'))
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
 
 
 def _has_positive(ax):
@@ -423,6 +436,7 @@ def fig_residual(analyses, path):
                          bbox=dict(facecolor='white', edgecolor='none', alpha=0.8, pad=1))
         if _has_positive(axes[1]):
             axes[1].set_yscale('log')
+            _log_ticks(axes[1])
         axes[1].set_ylabel('running ||z||/||w|| [-]')
         axes[1].set_title('running L2 ratio sqrt(∫|z|²/∫|w|²), from 1 % of ∫|w|²  (dashed: γ)',
                           loc='left', fontsize=9)
