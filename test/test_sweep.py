@@ -72,3 +72,10 @@ def test_every_ratio_under_its_bound_and_curve_monotone(sweep):
         ratios = [r['l2_ratio'] for r in pts]
         assert all(b >= 0.95 * a for a, b in zip(ratios, ratios[1:])), ratios   # monotone enough
         assert ratios[-1] > ratios[0]
+
+
+def test_analyze_bag_on_the_sweep_folder(sweep):
+    """analyze_bag OUTPUT_DIR compares every point's bag side by side."""
+    from robot_hinf_control.cli.analyze_bag import expand_bags
+    out, results, _ = sweep
+    assert expand_bags([str(out)]) == sorted(str(b) for _, b in results)

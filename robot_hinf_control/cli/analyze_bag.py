@@ -15,7 +15,8 @@ import sys
 def build_parser():
     p = argparse.ArgumentParser(prog='analyze_bag', description=__doc__.split('\n\n')[1],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('bags', nargs='+', metavar='BAG', help='bag folder (or .mcap file)')
+    p.add_argument('bags', nargs='+', metavar='BAG',
+                   help='bag folder (or .mcap file); a folder of bags (a sweep) means all of them')
     p.add_argument('--plots', metavar='DIR', help='write PNG figures into DIR')
     p.add_argument('--json', metavar='FILE', help='write every metric as JSON ("-" = stdout)')
     p.add_argument('--window', metavar='T0:T1',
@@ -24,6 +25,21 @@ def build_parser():
     p.add_argument('--allow-truncated', action='store_true',
                    help='analyse the complete part of a truncated bag instead of failing')
     return p
+
+
+def expand_bags(paths):
+    """A folder that is not a bag but holds bags (a sweep's output) stands for those bags."""
+    out = []
+    for p in paths:
+        if os.path.isdir(p) and not os.path.isfile(os.path.join(p, 'metadata.yaml')) and \
+                not any(f.endswith('.mcap') for f in os.listdir(p)):
+            subs = sorted(os.path.join(p, d) for d in os.listdir(p)
+                          if os.path.isfile(os.path.join(p, d, 'metadata.yaml')))
+            if subs:
+                out.extend(subs)
+                continue
+        out.append(p)
+    return out
 
 
 def _column_names(paths):
@@ -40,7 +56,7 @@ def main(argv=None):
         print(f'analyze_bag: error: {exc}', file=sys.stderr)
         return 2
     results, failed = [], []
-    for path in args.bags:
+    for path in expand_bags(args.bags):
         try:
             results.append(A.analyze_bag(path, window, allow_truncated=args.allow_truncated))
         except A.BagError as exc:
