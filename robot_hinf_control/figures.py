@@ -299,7 +299,7 @@ def fig_estimates(analyses, path):
                 g = lab.split('.', 1)[0] if '.' in lab else None
                 if g and g not in ('th1', 'th2') and g not in groups:
                     groups.append(g)
-        npanel = len(names) + (1 if groups else 0)
+        npanel = len(names) + 1          # + the error-norm panel
         ncol = 2 if npanel <= 6 else 3
         nrow = int(np.ceil(npanel / ncol))
         fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.1 * nrow + 0.8), sharex=True,
@@ -339,6 +339,20 @@ def fig_estimates(analyses, path):
             ax.set_title('|th_i - theta_i| / |theta_i|', loc='left', fontsize=9)
             ax.set_ylabel('normalized error [-]')
             ax.legend(loc='best', fontsize=7)
+        if not groups:
+            ax = flat[len(names)]
+            from .analysis import CONVERGENCE_FRACTION
+            for i, a in with_est:
+                err = a.est_error_series
+                if err is None or not np.any(np.isfinite(err)) or not err[0] > 0:
+                    continue
+                _plot(ax, a.run.t, err / err[0], COLORS[i % 10], labels[i])
+            ax.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
+            ax.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
+                    transform=ax.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)
+            ax.set_ylim(bottom=0)
+            ax.set_title('|th - theta| / |th(0) - theta|', loc='left', fontsize=9)
+            ax.set_ylabel('relative error [-]')
         for q in range(npanel, flat.size):
             flat[q].set_axis_off()
         for c in range(ncol):
