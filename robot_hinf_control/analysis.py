@@ -90,6 +90,7 @@ class Run:
     diagnostics: list = field(default_factory=list)    # [(log_ns, status name, {key: value})]
     notes: list = field(default_factory=list)
     missing: list = field(default_factory=list)        # contract topics not in the bag
+    est_exact: np.ndarray = None      # samples whose estimates were published (None: all)
     iz: np.ndarray = None             # optional RK4-integrated int|z|^2 (continuous variant)
     iw: np.ndarray = None
 
@@ -369,15 +370,23 @@ def _residual(run, law, iz, iw):
                          'label': law_label(new.params)})
     segments = [s for s in segments if 'error' not in s] + [s for s in segments if 'error' in s]
     bounds.append(n)
-    r = np.empty(n)
+    # V needs the estimates *of that sample*: with decimated publishing only at those samples
+    exact = run.est_exact if (law.n_estimates and run.est_exact is not None) else np.ones(n, bool)
+    r = np.full(n, np.nan)
     v0 = None
     for a, b, lw in zip(bounds[:-1], bounds[1:], laws):
-        v = storage_series(lw, run.x[a:b, :nx], ref[a:b], th[a:b], p_true)
+        sel = a + np.flatnonzero(exact[a:b])
+        if sel.size == 0:
+            continue
+        v = storage_series(lw, run.x[sel, :nx], ref[sel], th[sel], p_true)
         if v is None:
             return None, None, segments, f'law {lw.name} has no storage function'
         if v0 is None:
             v0 = float(v[0])
-        r[a:b] = v - v[0] + (iz[a:b] - iz[a]) - lw.gamma ** 2 * (iw[a:b] - iw[a])
+        s0 = sel[0]
+        r[sel] = v - v[0] + (iz[sel] - iz[s0]) - lw.gamma ** 2 * (iw[sel] - iw[s0])
+    if v0 is None:
+        return None, None, segments, 'no sample with its own parameter estimates'
     return r, v0, segments, ''
 
 
@@ -531,8 +540,8 @@ def analyze(run, window=None):
         if r is not None:
             m.residual = r
             m.v0 = v0
-            m.residual_max = float(np.max(r))
-            m.residual_final = float(r[-1])
+            m.residual_max = float(np.nanmax(r))
+            m.residual_final = float(r[np.flatnonzero(np.isfinite(r))[-1]])
             a.residual_tolerance = RESIDUAL_TOLERANCE * max(v0, 1.0)
             a.residual_ok = bool(m.residual_max <= a.residual_tolerance)
         else:
@@ -1008,17 +1017,19 @@ def _run_from_data(path, data, topic, notes):
             notes.append(f'disturbance missing at {miss} of {n} stamps (taken as 0 there)')
             w = np.where(np.isfinite(w), w, 0.0)
     # estimates (held between samples when decimated)
-    thhat, labels = None, ()
+    thhat, labels, est_exact = None, (), None
     if topic['controller/parameter_estimates']:
         es = data[topic['controller/parameter_estimates']]
         if len(es):
             labels = tuple(es.names)
             vals = _columns(es, 'position', list(labels))
             thhat, miss = align(t_ns, es.stamps_ns, vals, hold=True)
-            exact = align(t_ns, es.stamps_ns, vals)[1]
-            if exact:
-                notes.append(f'estimates held between samples at {exact} of {n} stamps '
-                             '(decimated publishing)')
+            exact_vals, held = align(t_ns, es.stamps_ns, vals)
+            if held:
+                est_exact = np.all(np.isfinite(exact_vals), axis=1)
+                notes.append(f'estimates held between samples at {held} of {n} stamps '
+                             '(decimated publishing): the residual is evaluated at the '
+                             f'{int(np.count_nonzero(est_exact))} samples with estimates')
     elif law is not None and law.n_estimates:
         notes.append('law adapts but controller/parameter_estimates is not recorded')
     true = None
@@ -1048,7 +1059,8 @@ def _run_from_data(path, data, topic, notes):
             notes.append(f'/diagnostics not decodable: {exc}')
     return Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
                thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
-               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes)
+               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
+               est_exact=est_exact)
 
 
 def analyze_bag(path, window=None, allow_truncated=False):

@@ -411,12 +411,13 @@ def fig_residual(analyses, path):
             if r is None:
                 missing.append(f'{labels[i]}: {a.residual_note or "n/a"}')
                 continue
-            _plot(axes[0], a.run.t, r, COLORS[i % 10], labels[i])
+            fin = np.isfinite(r)           # decimated estimates: R only where they were published
+            _plot(axes[0], a.run.t[fin], r[fin], COLORS[i % 10], labels[i])
             tol = max(tol or 0.0, a.residual_tolerance or 0.0)
             for s in a.segments[1:]:
                 if 't_start' in s and 'error' not in s:
                     axes[0].axvline(s['t_start'], color=COLORS[i % 10], ls=':', lw=0.8)
-            k = int(np.argmax(r))
+            k = int(np.nanargmax(r))
             axes[0].plot(a.run.t[k], r[k], 'o', color=COLORS[i % 10], ms=5)
             maxima.append((COLORS[i % 10], f"max R = {r[k]:+.3g} at t = {a.run.t[k]:.3g} s  "
                            f"({'ok' if a.residual_ok else 'VIOLATED'})"))

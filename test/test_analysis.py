@@ -383,3 +383,27 @@ def test_late_commands_do_not_break_the_in_order_pairing():
     out, note = A._pair_commands(u[keep], applied)
     np.testing.assert_array_equal(out[keep], u[keep])
     assert np.all(np.isnan(out[2000:2025])) and '25 states without' in note
+
+
+def test_decimated_estimates_residual_at_published_samples(tmp_path):
+    """estimate_publish_decimation = 10: V is evaluated only where thhat was published."""
+    from robot_hinf_control import experiment as X
+    plant, law = Plant({}), Law({})
+    res = simulate(plant, law, 2.0)
+    X.write_bag(str(tmp_path / 'full'), res, plant, law, plant.params, law.params)
+    bw = BagWriter(tmp_path / 'dec')
+    applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
+    bw.write_joint_states('/joint_states', res.t_ns, LINK, res.x[:, :2], res.x[:, 2:], applied)
+    bw.write_float64_multiarrays('/effort_commands', res.t_ns, res.u)
+    bw.write_joint_states('/disturbance', res.t_ns, LINK, None, None, res.w)
+    bw.write_joint_states('/controller/parameter_estimates', res.t_ns[::10], RIGID, res.thhat[::10])
+    bw.write_joint_states('/controller/tracking_error', res.t_ns, LINK, res.e1, res.e2)
+    bw.add_topic('/sim/true_parameters', 'sensor_msgs/msg/JointState', qos='transient_local', depth=1)
+    bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(0, RIGID, plant.p, [], []), 0)
+    bw.close({'controller_parameters': params_text({'law': 'adaptive_hinf'})})
+    full, dec = A.analyze_bag(tmp_path / 'full'), A.analyze_bag(tmp_path / 'dec')
+    r = dec.metrics.residual
+    assert np.all(np.isfinite(r[::10])) and np.all(np.isnan(r[1::10]))
+    np.testing.assert_allclose(r[::10], full.metrics.residual[::10], rtol=1e-12, atol=1e-12)
+    assert any('decimated' in n for n in dec.notes)
+    assert dec.residual_ok
