@@ -164,10 +164,9 @@ def law_label(params):
         return ','.join(f'{x:g}' for x in v)
 
     if name in ('pd', 'motor_pd'):
-        from .laws import linear_pd_gains
-        kp0, kd0 = linear_pd_gains(p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'], p['alpha2'],
-                                   p['alpha3'])
-        return f"{name} Kp={num(p['kp'] or [kp0])} Kd={num(p['kd'] or [kd0])}"
+        from .laws import Law  # the law resolves its default gains: one place decides them
+        gains = Law(p).gains
+        return f"{name} Kp={num(gains[0:2])} Kd={num(gains[2:4])}"
     if name == 'slotine_li':
         return f"{name} Γ={num(p['adaptation_gain'])}"
     if name == 'computed_torque':
