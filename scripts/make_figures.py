@@ -142,8 +142,9 @@ def main(argv=None):
             'G = (200, 200, 1, 1, 1, 1), all 105 estimates start at theta/2, k = 1000 N m/rad, '
             'J = 0.5 kg m^2, the `paper` disturbance on links (w1) and motors (w2). motor_pd: PD on '
             'the motor side with gravity compensation from the (here exact) nominal model, at its '
-            'default gains (the linear gains of the H-inf law at gamma = 1: Kp = 3.375, Kd = 2.25; '
-            'with Kp = 40.5, Kd = 27 it does worse: 0.24 / 0.45 rad). adaptive_hinf, the rigid law '
+            'default gains Kp = 1000 N m/rad (the joint stiffness), Kd = 60 (with the H-inf linear '
+            'gains Kp = 40.5, Kd = 27 the arm falls over). It knows the exact gravity model, which '
+            'Theorem 2 must learn from theta/2: it wins with w, loses without. adaptive_hinf, the rigid law '
             'applied to the elastic arm, diverges within 0.4 s. The estimate error is dominated by the '
             '71 monomials th5 (G5 = 1: they hardly move); no estimate converges on this '
             'single-sine reference (no persistent excitation), nor does it need to.',
