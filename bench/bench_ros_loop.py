@@ -142,6 +142,13 @@ def role_ctrl(kind):
             ('controller/tracking_error', 'controller/reference', 'controller/parameter_estimates')]
 
     def on_state(msg):
+        try:
+            _on_state(msg)
+        except Exception as exc:  # noqa: BLE001 - EventsExecutor would swallow it
+            print(f'controller callback failed: {exc!r}', flush=True)
+            raise
+
+    def _on_state(msg):
         t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         x = np.array([*msg.position, *msg.velocity])
         if state['pending'] is not None:
@@ -168,7 +175,9 @@ def role_ctrl(kind):
     ex = _executor(kind)
     ex.add_node(node)
     try:
-        ex.spin()
+        # EventsExecutor.spin() of rclpy 7.1.6 runs nothing at all (spin_once works)
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -273,6 +282,31 @@ def role_sim(kind, mode, duration, rate):
         rclpy.try_shutdown()
 
 
+# ------------------------------------------------------------------------ platform baseline
+
+def platform_jitter(rate, seconds):
+    """A bare 1/rate sleep loop in this process: how late does the OS wake us (no DDS)?"""
+    import ctypes
+    try:
+        ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)     # PR_SET_TIMERSLACK = 1 ns
+    except (OSError, AttributeError):
+        pass
+    period = int(round(1e9 / rate))
+    n = int(seconds * rate)
+    over = np.empty(n)
+    nxt = time.monotonic_ns() + period
+    for i in range(n):
+        d = nxt - time.monotonic_ns()
+        if d > 0:
+            time.sleep(d * 1e-9)
+        now = time.monotonic_ns()
+        over[i] = (now - nxt) * 1e-3
+        nxt += period
+        if now - nxt > period:
+            nxt = now + period
+    return over
+
+
 # --------------------------------------------------------------------------------- main
 
 def main():
@@ -298,6 +332,10 @@ def main():
           f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}')
     hdr = (f'{"variant":14s} {"mode":9s} {"rate Hz":>8s} {"med us":>8s} {"p99 us":>8s} {"max us":>9s} '
            f'{"missed":>7s} {"late":>5s} {"xRT":>6s} {"load":>5s}')
+    over = platform_jitter(a.rate, min(a.duration, 5.0))
+    print(f'# platform: bare sleep loop at {a.rate:g} Hz, wake-up lateness median {np.median(over):.1f} us, '
+          f'p99 {np.percentile(over, 99):.1f} us, max {over.max():.1f} us, '
+          f'{int((over > 1e6 / a.rate).sum())} of {over.size} wake-ups > 1 period late')
     print(hdr)
     for v in a.variants.split(','):
         for mode, dur in (('realtime', a.duration), ('lockstep', a.lockstep_duration or a.duration)):

@@ -44,6 +44,7 @@ Loop: see robot_hinf_control.nodes.common (raw CDR in and out, a hand-rolled wai
 ``spin_once(0)`` every 20 ms for the parameter services) and bench/bench_ros_loop.py.
 SIGINT and SIGTERM end the node with exit code 0.
 """
+import gc
 import sys
 import time
 
@@ -374,6 +375,8 @@ def main(args=None):
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         C.reduce_timer_slack()
+        gc.collect()
+        gc.freeze()      # start-up objects leave the collector: no long gen-2 pauses in the loop
         node.run(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

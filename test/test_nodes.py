@@ -88,7 +88,7 @@ LOCKSTEP_SIM = {'mode': 'lockstep', 'duration': 1.2, 'rate_hz': 1000.0,
 LOCKSTEP_CTRL = {'law': 'adaptive_hinf', 'state_timeout': 5.0}
 ELASTIC = {'model': 'elastic_2link'}
 LOCKSTEP_CASES = {
-    'rigid_adaptive_hinf': (LOCKSTEP_SIM, LOCKSTEP_CTRL),
+    'rigid_adaptive_hinf': (dict(LOCKSTEP_SIM, publish_clock=True), LOCKSTEP_CTRL),
     # Theorem 2 on the elastic arm: 4 joints in joint_states, motor disturbances, more estimates
     'elastic_adaptive_hinf': (dict(LOCKSTEP_SIM, duration=0.4, **ELASTIC),
                               dict(LOCKSTEP_CTRL, law='elastic_adaptive_hinf', gamma=1.0,
@@ -140,6 +140,10 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
                 for t in topics]
         if not law.n_estimates:
             probe.subscribe(JointState, 'controller/parameter_estimates')
+        if sim_p.get('publish_clock'):
+            from rosgraph_msgs.msg import Clock
+            probe.subscribe(Clock, '/clock')
+            topics.append('/clock')
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
         assert _wait_matched(subs[:2]), ctrl.log()
         sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
@@ -194,6 +198,9 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
         spring = plant.p[5:7] * (res.x[:, 4:6] - res.x[:, 0:2])
         np.testing.assert_allclose(eff[:, 0:2], spring, rtol=0, atol=1e-7)
     assert np.abs(res.e1).max() > 1e-3         # the comparison is not trivially about zeros
+    if sim_p.get('publish_clock'):
+        clock = probe.messages('/clock')
+        np.testing.assert_array_equal([c.clock.sec * NS + c.clock.nanosec for c in clock], res.t_ns)
 
 
 # --------------------------------------------------------- controller against a fake sim
@@ -401,9 +408,10 @@ def test_reset_restores_initial_estimates(controller):
     assert not np.allclose(fake.estimates()[-1].position, law.thhat0)
     _reset(fake)
     n = len(fake.estimates())
-    fake.step(_next(fake))
+    fake.step(1_000_000)        # a restarted sim: stamps from the start again are accepted
     assert fake.probe.wait_for(lambda: len(fake.estimates()) > n, 3)
     np.testing.assert_array_equal(fake.estimates()[-1].position, law.thhat0)
+    assert fake.estimates()[-1].header.stamp.nanosec == 1_000_000
 
 
 def test_state_timeout_zero_effort_and_error(controller):

@@ -39,7 +39,8 @@ Decisions where the contract is silent:
   whole change with the law's reason and the running law keeps its gains. On success the
   gains are swapped between two steps; the estimates and the pending update are kept.
   ``state_timeout`` and ``estimate_publish_decimation`` apply to the node itself.
-* ``~/reset`` sets thhat = thhat0 and drops the pending update, effective at the next state.
+* ``~/reset`` sets thhat = thhat0, drops the pending update and forgets the last accepted
+  stamp (so a restarted sim, whose stamps start again at 0, is followed); effective at once.
 
 Loop (see robot_hinf_control.nodes.common.FastLoop and bench/bench_ros_loop.py): rclpy's
 executors cost 300-500 us per callback here, too much for 1 kHz, so the state subscription is
@@ -49,6 +50,7 @@ outgoing messages are encoded by a small hand-written CDR codec; parameter servi
 thread (so parameter callbacks never race the control step). /diagnostics at 1 Hz.
 SIGINT and SIGTERM end the node with exit code 0.
 """
+import gc
 import sys
 import time
 
@@ -111,7 +113,6 @@ class ControllerNode(Node):
         self.pending = None          # rate_{k-1}
         self.last_t_ns = None
         self.steps = 0
-        self.reset_pending = False
         self.last_valid_wall = None
         self.timed_out = False
         self.zero_period = 0.02
@@ -167,10 +168,15 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_reset(self, _request, response):
-        self.reset_pending = True
+        # runs in the loop's thread between two steps, so it may act at once
+        self.thhat[:] = self.law.thhat0
+        self.pending = None
+        self.last_t_ns = None
+        self.matcher.last_t_ns = None
         response.success = True
-        response.message = f'estimates reset to thhat0 ({self.law.n_estimates} values) at the next state'
-        self.get_logger().info('reset requested')
+        response.message = (f'estimates reset to thhat0 ({self.law.n_estimates} values); '
+                            'stamp history cleared')
+        self.get_logger().info('estimates reset to thhat0')
         return response
 
     # ------------------------------------------------------------------------ control step
@@ -192,11 +198,7 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         law = self.law
         th = self.thhat
-        if self.reset_pending:
-            th[:] = law.thhat0
-            self.pending = None
-            self.reset_pending = False
-        elif self.pending is not None:
+        if self.pending is not None:
             dt = (t_ns - self.last_t_ns) * 1e-9
             th += dt * self.pending
             law.post_step(th)
@@ -321,6 +323,8 @@ def main(args=None):
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         C.reduce_timer_slack()
+        gc.collect()
+        gc.freeze()      # start-up objects leave the collector: no long gen-2 pauses in the loop
         node.run(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
