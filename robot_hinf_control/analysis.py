@@ -117,30 +117,6 @@ def run_from_sim(result, plant, law, name='offline', sim_params=None, controller
 
 # ------------------------------------------------------------------------- parameter helpers
 
-def flatten_params(d, prefix=''):
-    """A node's parameters as a flat ``{dotted.name: value}`` dict.
-
-    Accepts the flat form, nested dicts, and the ROS parameter-file form
-    ``{node: {ros__parameters: {...}}}``.
-    """
-    if not isinstance(d, dict):
-        return {}
-    if len(d) == 1:
-        (k, v), = d.items()
-        if isinstance(v, dict) and 'ros__parameters' in v:
-            return flatten_params(v['ros__parameters'], prefix)
-    if 'ros__parameters' in d and isinstance(d['ros__parameters'], dict):
-        return flatten_params(d['ros__parameters'], prefix)
-    out = {}
-    for k, v in d.items():
-        key = f'{prefix}{k}'
-        if isinstance(v, dict):
-            out.update(flatten_params(v, key + '.'))
-        else:
-            out[key] = v
-    return out
-
-
 def known_params(node, d):
     """Only the parameters the table of ``node`` defines (drops use_sim_time etc.)."""
     names = {p.name for p in P.TABLES[node]}
@@ -870,7 +846,7 @@ def _load_yaml_params(text, what, notes):
     except yaml.YAMLError as exc:
         notes.append(f'{what} in custom_data is not YAML: {exc}')
         return None
-    return flatten_params(d) if isinstance(d, dict) else None
+    return P.flatten_params(d) if isinstance(d, dict) else None
 
 
 def run_from_bag(path, allow_truncated=False):

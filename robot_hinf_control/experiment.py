@@ -21,17 +21,6 @@ from .storage import storage_series
 NODES = ('sim', 'controller', 'recorder')
 
 
-def _flatten(d, prefix=''):
-    out = {}
-    for k, v in (d or {}).items():
-        key = f'{prefix}{k}'
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + '.'))
-        else:
-            out[key] = v
-    return out
-
-
 def load_config(path):
     """Read a ROS params file into {node: flat parameter dict} (nested keys joined by '.')."""
     try:
@@ -46,7 +35,7 @@ def load_config(path):
         name = node.strip('/').split('/')[-1]
         if name not in cfg:
             raise ValueError(f"config {path}: unknown node '{node}' (expected {', '.join(NODES)})")
-        cfg[name] = _flatten((body or {}).get('ros__parameters', {}))
+        cfg[name] = P.flatten_params((body or {}).get('ros__parameters', {}))
     return cfg
 
 

@@ -211,3 +211,27 @@ def markdown_table(node):
         rows.append(f'| `{p.name}` | {p.type} | `{p.default}` | {rng} | '
                     f'{"no" if p.read_only else "yes"} | {p.description} |')
     return '\n'.join(rows)
+
+
+def flatten_params(d, prefix=''):
+    """A node's parameters as a flat ``{dotted.name: value}`` dict.
+
+    Accepts the flat form, nested dicts, and the ROS parameter-file form
+    ``{node: {ros__parameters: {...}}}``.
+    """
+    if not isinstance(d, dict):
+        return {}
+    if len(d) == 1:
+        (k, v), = d.items()
+        if isinstance(v, dict) and 'ros__parameters' in v:
+            return flatten_params(v['ros__parameters'], prefix)
+    if 'ros__parameters' in d and isinstance(d['ros__parameters'], dict):
+        return flatten_params(d['ros__parameters'], prefix)
+    out = {}
+    for k, v in d.items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(flatten_params(v, key + '.'))
+        else:
+            out[key] = v
+    return out

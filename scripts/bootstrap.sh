@@ -10,7 +10,14 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.robot_hinf_control-installed
 want="$(cat requirements.txt setup.py setup.cfg | sha256sum | cut -d' ' -f1)"
-if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+installed() {  # the stamp matches and the package and its executables are really there
+  [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] || return 1
+  for exe in sim_node controller_node bag_recorder run_experiment analyze_bag; do
+    [ -x ".venv/bin/$exe" ] || return 1
+  done
+  .venv/bin/python -c "import robot_hinf_control" 2>/dev/null
+}
+if ! installed; then
   .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.txt 2>&1 \
     | grep -v "^WARNING: Location" || true
   .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e . 2>&1 \
