@@ -18,6 +18,10 @@ the bag. Every wait has a timeout; a process that does not stop is killed. Any p
 fails (non-zero exit, early exit, timeout) raises :class:`GraphError` with the tail of every
 log; all processes are stopped in any case (also on KeyboardInterrupt).
 
+Unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set, the processes get a Fast DDS profile with
+participant announcements every 0.25 s (:func:`discovery_profile`; default 3 s): a process
+that joined the running graph was otherwise sometimes matched only at the next announcement.
+
 ``overrides`` is ``{node: {param: value}}`` (``experiment.parse_set``'s form) for the nodes
 ``sim``, ``controller``, ``recorder``; values are converted with the parameter table's types
 (an integer for a double parameter becomes a double, lists become ``[a, b]``). As the offline
@@ -117,9 +121,47 @@ class _Proc:
             self._log.close()
 
 
+DISCOVERY_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<!-- robot_hinf_control: faster participant discovery for a graph started process by process -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="robot_hinf_control_discovery" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>10</sec></leaseDuration>
+          <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
+          <initialAnnouncements><count>10</count><period><sec>0</sec><nanosec>50000000</nanosec></period></initialAnnouncements>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
+def discovery_profile():
+    """Path of a Fast DDS XML profile with participant announcements every 0.25 s (default
+    3 s) and 10 initial announcements 50 ms apart. Measured here: a participant joining a
+    running graph was sometimes matched only after the next 3 s announcement, so the sim
+    could start before the recorder was matched to it."""
+    path = os.path.join(tempfile.gettempdir(), f'robot_hinf_control_discovery_{os.getuid()}.xml')
+    try:
+        with open(path) as f:
+            if f.read() == DISCOVERY_XML:
+                return path
+    except OSError:
+        pass
+    tmp = path + f'.{os.getpid()}'
+    with open(tmp, 'w') as f:
+        f.write(DISCOVERY_XML)
+    os.replace(tmp, path)
+    return path
+
+
 def _child_env(extra=None):
     env = dict(os.environ)
     env['PYTHONPATH'] = ROOT + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
+    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', discovery_profile())
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
     env.update(extra or {})

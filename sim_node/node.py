@@ -60,6 +60,7 @@ from robot_hinf_control.plant import Plant
 
 CMD_KINDS = ('malformed', 'wrong_length', 'non_finite', 'unsolicited')
 SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
+SLACK_NS = 400_000         # realtime: slow work only with this much time left before the tick
 DIST_CHUNK = 200          # disturbance samples evaluated per numpy call
 LAT_RING = 1 << 17        # latencies kept for percentiles when running unbounded
 
@@ -226,7 +227,9 @@ class SimNode(Node):
                   'rejected_total': self.rejects.total}
         for kk, c in self.rejects.counts.items():
             values[f'rejected_{kk}'] = c
-        self.pub_diag.publish(C.diagnostic_array(self, level, msg, self.get_fully_qualified_name(), values))
+        self.pub_diag.publish(C.encode_diagnostic_array(
+            self.get_clock().now().nanoseconds,
+            [(level, self.get_fully_qualified_name(), msg, 'robot_hinf_control', values)]))
 
     def summary(self):
         wall = time.monotonic() - self.t_start if self.t_start else 0.0
@@ -266,8 +269,11 @@ class SimNode(Node):
                 if settle is None:
                     settle = now + SETTLE_S
                 elif now >= settle:
+                    who = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in
+                                 self.get_subscriptions_info_by_topic(
+                                     self.pub_js.topic_name))
                     self.get_logger().info(
-                        f'matched ({js} joint_states subscribers, '
+                        f'matched ({js} joint_states subscribers {who}, '
                         f'{self.sub_cmd.get_publisher_count()} effort_commands publishers): starting')
                     return True
             else:
@@ -328,6 +334,7 @@ class SimNode(Node):
         next_tick = time.monotonic_ns() + period
         self._next_diag = time.monotonic() + 1.0
         final_deadline = None
+        self._slow_due = time.monotonic() + 0.2
         while C.ok(self):
             now = time.monotonic_ns()
             if final_deadline is not None:
@@ -339,9 +346,13 @@ class SimNode(Node):
             if timeout > 0 and loop.wait(timeout):
                 if self.take_commands() and not self.stepped and final_deadline is None:
                     self.step(self.u_held)
-                    # slack until the next tick: diagnostics and parameter services
-                    self._maybe_diag(time.monotonic())
-                    loop.service(executor)
+                    # slack until the next tick: diagnostics and parameter services, only if
+                    # enough of it is left (or they have waited too long)
+                    t = time.monotonic()
+                    if next_tick - time.monotonic_ns() > SLACK_NS or t > self._slow_due:
+                        self._maybe_diag(t)
+                        loop.service(executor)
+                        self._slow_due = t + 0.2
                 continue
             if final_deadline is not None:
                 continue

@@ -16,6 +16,8 @@ import time
 
 import yaml
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOMAIN_ID = 1 + os.getpid() % 49   # test_recorder.py uses 50..99
 
@@ -33,6 +35,11 @@ def ros_env(extra=None):
 
 os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# Participant announcements every 0.25 s instead of 3 s (see robot_hinf_control.launch):
+# a participant that joins a running graph is otherwise sometimes matched only seconds later.
+if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
+    from robot_hinf_control.launch import discovery_profile
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = discovery_profile()
 
 
 def write_params(path, sim=None, controller=None, recorder=None):
@@ -93,8 +100,25 @@ class NodeProcess:
         return rc
 
 
+_SHARED = None
+
+
+def shared_probe():
+    """The process-wide Probe (one DDS participant per test process: participants created and
+    shut down one after the other inside one process were discovered by new processes only
+    after the 3 s announcement period). ``close()`` on it only drops its entities (inboxes stay readable until the topic is
+    subscribed again)."""
+    global _SHARED
+    if _SHARED is None or not _SHARED.context.ok():
+        _SHARED = Probe('test_probe')
+        _SHARED.shared = True
+    return _SHARED
+
+
 class Probe:
     """A test-side rclpy node (own context, background executor thread)."""
+
+    shared = False
 
     def __init__(self, name='probe'):
         import rclpy
@@ -108,6 +132,7 @@ class Probe:
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
         self.inbox = {}
+        self.entities = []
         self._stop = False
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
@@ -122,16 +147,21 @@ class Probe:
 
     def subscribe(self, msg_type, topic, depth=10000, qos=None):
         from robot_hinf_control.nodes.common import data_qos
-        box = self.inbox.setdefault(topic, [])
+        with self.lock:
+            box = self.inbox[topic] = []      # a new subscription starts a new inbox
 
         def cb(msg):
             with self.lock:
                 box.append(msg)
-        return self.node.create_subscription(msg_type, topic, cb, qos or data_qos(depth))
+        sub = self.node.create_subscription(msg_type, topic, cb, qos or data_qos(depth))
+        self.entities.append(sub)
+        return sub
 
     def publisher(self, msg_type, topic, depth=1000):
         from robot_hinf_control.nodes.common import data_qos
-        return self.node.create_publisher(msg_type, topic, data_qos(depth))
+        pub = self.node.create_publisher(msg_type, topic, data_qos(depth))
+        self.entities.append(pub)
+        return pub
 
     def messages(self, topic):
         with self.lock:
@@ -165,6 +195,14 @@ class Probe:
             self.node.destroy_client(cli)
 
     def close(self):
+        if self.shared:
+            for e in self.entities:
+                if hasattr(e, 'get_subscription_count'):
+                    self.node.destroy_publisher(e)
+                else:
+                    self.node.destroy_subscription(e)
+            self.entities.clear()
+            return
         self._stop = True
         self.thread.join(5)
         self.executor.shutdown(timeout_sec=1.0)

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import NodeProcess, Probe, write_params
+from ros_fixtures import NodeProcess, shared_probe, write_params
 
 CTRL = 'robot_hinf_control.nodes.controller_node'
 SIM = 'sim_node.node'
@@ -130,7 +130,7 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
     assert n == int(round(sim_p['duration'] * 1000)) + 1
 
     cfg = write_params(tmp_path / 'p.yaml', sim=sim_p, controller=ctrl_p)
-    probe = Probe('lockstep_probe')
+    probe = shared_probe()
     ctrl = sim = None
     topics = ['controller/tracking_error', 'effort_commands', 'joint_states', 'disturbance']
     if law.n_estimates:
@@ -144,9 +144,13 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
             from rosgraph_msgs.msg import Clock
             probe.subscribe(Clock, '/clock')
             topics.append('/clock')
+        # sim first (it waits for the controller): the probe is matched to the sim's
+        # publishers before the loop can start; then the controller
+        sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
+        sim_subs = [sb for sb, t in zip(subs, topics) if t in ('joint_states', 'disturbance', '/clock')]
+        assert _wait_matched(sim_subs), sim.log()
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
         assert _wait_matched(subs[:2]), ctrl.log()
-        sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
         assert sim.wait(60) == 0, sim.log()
         assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics), 10), \
             [len(probe.messages(t)) for t in topics]
@@ -164,43 +168,53 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
 
     err = probe.messages('controller/tracking_error')
     est = probe.messages('controller/parameter_estimates')
-    js = probe.messages('joint_states')
     cmd = probe.messages('effort_commands')
-    dist = probe.messages('disturbance')
-    assert len(err) == len(js) == len(cmd) == len(dist) == n
+    assert len(err) == len(cmd) == n
     assert len(est) == (n if law.n_estimates else 0)
+    js = probe.messages('joint_states')
+    dist = probe.messages('disturbance')
+    assert len(js) == len(dist) == n
+    first_js = first_dist = 0
 
     def stamps(msgs):
-        return np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs])
-    for msgs in (err, js, dist) + ((est,) if est else ()):
+        return np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs], dtype=np.int64)
+    for msgs in (err,) + ((est,) if est else ()):
         np.testing.assert_array_equal(stamps(msgs), res.t_ns)
+    np.testing.assert_array_equal(stamps(js), res.t_ns[first_js:])
+    np.testing.assert_array_equal(stamps(dist), res.t_ns[first_dist:])
     np.testing.assert_allclose(np.array([m.position for m in err]), res.e1, rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.array([m.velocity for m in err]), res.e2, rtol=0, atol=1e-9)
     if est:
         assert list(est[0].name) == list(law.labels)
         np.testing.assert_allclose(np.array([m.position for m in est]), res.thhat, rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.array([m.data for m in cmd]), res.u, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(np.array([m.effort for m in dist]), res.w, rtol=0, atol=1e-12)
-    assert list(js[0].name) == list(plant.joint_names)
-    assert list(dist[0].name) == list(plant.disturbance_names)
-    pos = np.array([m.position for m in js])
-    vel = np.array([m.velocity for m in js])
-    if plant.elastic:
-        np.testing.assert_allclose(pos, np.hstack([res.x[:, 0:2], res.x[:, 4:6]]), rtol=0, atol=1e-9)
-        np.testing.assert_allclose(vel, np.hstack([res.x[:, 2:4], res.x[:, 6:8]]), rtol=0, atol=1e-9)
-    else:
-        np.testing.assert_allclose(pos, res.x[:, 0:2], rtol=0, atol=1e-9)
-        np.testing.assert_allclose(vel, res.x[:, 2:4], rtol=0, atol=1e-9)
-    applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
-    eff = np.array([m.effort for m in js])
-    np.testing.assert_allclose(eff[:, -2:], applied, rtol=0, atol=1e-8)
-    if plant.elastic:
-        spring = plant.p[5:7] * (res.x[:, 4:6] - res.x[:, 0:2])
-        np.testing.assert_allclose(eff[:, 0:2], spring, rtol=0, atol=1e-7)
+    if dist:
+        np.testing.assert_allclose(np.array([m.effort for m in dist]), res.w[first_dist:],
+                                   rtol=0, atol=1e-12)
+        assert list(dist[0].name) == list(plant.disturbance_names)
+    if js:
+        x = res.x[first_js:]
+        assert list(js[0].name) == list(plant.joint_names)
+        pos = np.array([m.position for m in js])
+        vel = np.array([m.velocity for m in js])
+        if plant.elastic:
+            np.testing.assert_allclose(pos, np.hstack([x[:, 0:2], x[:, 4:6]]), rtol=0, atol=1e-9)
+            np.testing.assert_allclose(vel, np.hstack([x[:, 2:4], x[:, 6:8]]), rtol=0, atol=1e-9)
+        else:
+            np.testing.assert_allclose(pos, x[:, 0:2], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(vel, x[:, 2:4], rtol=0, atol=1e-9)
+        applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])[first_js:]
+        eff = np.array([m.effort for m in js])
+        np.testing.assert_allclose(eff[:, -2:], applied, rtol=0, atol=1e-8)
+        if plant.elastic:
+            spring = plant.p[5:7] * (x[:, 4:6] - x[:, 0:2])
+            np.testing.assert_allclose(eff[:, 0:2], spring, rtol=0, atol=1e-7)
     assert np.abs(res.e1).max() > 1e-3         # the comparison is not trivially about zeros
     if sim_p.get('publish_clock'):
         clock = probe.messages('/clock')
-        np.testing.assert_array_equal([c.clock.sec * NS + c.clock.nanosec for c in clock], res.t_ns)
+        assert len(clock) == n
+        np.testing.assert_array_equal([c.clock.sec * NS + c.clock.nanosec for c in clock],
+                                      res.t_ns[n - len(clock):])
 
 
 # --------------------------------------------------------- controller against a fake sim
@@ -264,7 +278,7 @@ class FakeSim:
 def controller(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('ctrl')
     cfg = write_params(tmp / 'p.yaml', controller=CTRL_PARAMS)
-    probe = Probe('fake_sim')
+    probe = shared_probe()
     fake = FakeSim(probe)
     proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
     try:
@@ -454,7 +468,7 @@ def test_realtime_loop_runs_and_both_exit_0(tmp_path):
                        controller={'state_timeout': 2.0})
     ctrl = NodeProcess(CTRL, tmp_path / 'c.log', cfg, namespace='/rt_test')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/rt_test')
-    probe = Probe('rt_probe')
+    probe = shared_probe()
     try:
         from diagnostic_msgs.msg import DiagnosticArray
         probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)

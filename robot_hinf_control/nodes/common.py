@@ -17,7 +17,8 @@
 * :class:`StateMatcher` validates a decoded JointState against the expected joint names
   (matched by name, never by index) and returns the state vector or the kind of rejection.
 * :class:`KindLog`: throttled once-per-kind logging with per-kind counters.
-* :func:`diagnostic_array`: builds a ``diagnostic_msgs/DiagnosticArray``.
+* :func:`encode_diagnostic_array`: a ``diagnostic_msgs/DiagnosticArray`` payload (raw too:
+  building the Python message took ~1 ms, long enough to make the 1 kHz loop miss a period).
 * :class:`FastLoop`: a tiny wait-set loop over raw-taking subscriptions that are invisible to
   the node's executor, with ``executor.spin_once(0)`` for the slow entities (parameter
   services, ``~/reset``) at a bounded cadence.
@@ -492,19 +493,32 @@ class KindLog:
 
 # ----------------------------------------------------------------------------- diagnostics
 
-def diagnostic_array(node, level, message, name, values, hardware_id='robot_hinf_control'):
-    """A DiagnosticArray with one DiagnosticStatus; ``values`` is an ordered mapping."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    msg = DiagnosticArray()
-    msg.header.stamp = node.get_clock().now().to_msg()
-    st = DiagnosticStatus()
-    st.level = bytes([int(level)])
-    st.name = name
-    st.message = message
-    st.hardware_id = hardware_id
-    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
-    msg.status = [st]
-    return msg
+def encode_diagnostic_array(t_ns, statuses):
+    """Exact CDR payload of diagnostic_msgs/DiagnosticArray (raw publishing: ~20 us instead of
+    ~1 ms for building the Python message). ``statuses`` = [(level, name, message, hardware_id,
+    {key: value})]."""
+    buf = bytearray(_ENCAP)
+    buf += _STAMP.pack(*stamp_of(t_ns))
+    off = _string(buf, 8, '')
+    p = _pad(off, 4)
+    buf += b'\x00' * p
+    off += p
+    buf += _U32.pack(len(statuses))
+    off += 4
+    for level, name, message, hw, values in statuses:
+        buf += bytes([int(level) & 0xFF])
+        off += 1
+        for text in (name, message, hw):
+            off = _string(buf, off, text)
+        p = _pad(off, 4)
+        buf += b'\x00' * p
+        off += p
+        buf += _U32.pack(len(values))
+        off += 4
+        for k, v in values.items():
+            off = _string(buf, off, str(k))
+            off = _string(buf, off, _fmt(v))
+    return bytes(buf)
 
 
 def _fmt(v):

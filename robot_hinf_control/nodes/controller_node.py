@@ -39,6 +39,9 @@ Decisions where the contract is silent:
   whole change with the law's reason and the running law keeps its gains. On success the
   gains are swapped between two steps; the estimates and the pending update are kept.
   ``state_timeout`` and ``estimate_publish_decimation`` apply to the node itself.
+* Start-up: when the first state arrives, the controller first waits (at most 2 s) until each
+  output publisher is matched with every subscriber the graph shows (the sim applies the same
+  rule to its own topics), so a recorder started first records every step.
 * ``~/reset`` sets thhat = thhat0, drops the pending update and forgets the last accepted
   stamp (so a restarted sim, whose stamps start again at 0, is followed); effective at once.
 
@@ -66,6 +69,7 @@ from ..plant import saturate
 from . import common as C
 
 REF_CHUNK = 200
+OUTPUT_MATCH_TIMEOUT = 2.0
 NODE_ONLY = ('state_timeout', 'estimate_publish_decimation', 'qos_depth')
 
 
@@ -211,6 +215,7 @@ class ControllerNode(Node):
         if self.enc_est is not None and self.steps % self.decimation == 0:
             self.pub_est.publish(self.enc_est.encode(t_ns, th))
         self.pending = rate
+        self._prefetch_reference(law, t_ns)
         self.last_t_ns = t_ns
         self.matcher.last_t_ns = t_ns
         self.steps += 1
@@ -233,10 +238,19 @@ class ControllerNode(Node):
         step = t_ns - self.last_t_ns if self.last_t_ns is not None else 0
         if step <= 0:
             return law.reference(t_ns * 1e-9)
+        return self._fill_reference(law, t_ns, step)[0]
+
+    def _fill_reference(self, law, t_ns, step):
         ts = t_ns + np.arange(REF_CHUNK, dtype=np.int64) * step
         refs = law.trajectory.eval_many(ts * 1e-9)
         self._ref_cache = (law.trajectory, t_ns, step, refs)
-        return refs[0]
+        return refs
+
+    def _prefetch_reference(self, law, t_ns):
+        """After the step's messages are out: the next chunk before this one runs out."""
+        c = self._ref_cache
+        if c is not None and c[0] is law.trajectory and (t_ns - c[1]) // c[2] == REF_CHUNK - 1:
+            self._fill_reference(law, t_ns + c[2], c[2])
 
     def _check_timeout(self, now):
         if self.last_valid_wall is None or self.state_timeout <= 0.0:
@@ -282,13 +296,46 @@ class ControllerNode(Node):
 
     def publish_diagnostics(self, now):
         level, msg, values = self.status(now)
-        self.pub_diag.publish(C.diagnostic_array(self, level, msg, self.get_fully_qualified_name(), values))
+        self.pub_diag.publish(C.encode_diagnostic_array(
+            self.get_clock().now().nanoseconds,
+            [(level, self.get_fully_qualified_name(), msg, 'robot_hinf_control', values)]))
 
     # -------------------------------------------------------------------------------- loop
+    def outputs_matched(self):
+        """Every output publisher matched with every subscriber the graph shows."""
+        for pub in (self.pub_cmd, self.pub_est, self.pub_ref, self.pub_err):
+            if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
+                return False
+        return True
+
+    def wait_for_outputs(self, executor):
+        """Before the first state is taken: at most OUTPUT_MATCH_TIMEOUT s for the outputs to be
+        matched with every subscriber already discovered (a recorder started first), so the
+        first samples reach it. The state itself stays queued; the sim waits for its command."""
+        end = time.monotonic() + OUTPUT_MATCH_TIMEOUT
+        while C.ok(self) and time.monotonic() < end:
+            if self.outputs_matched():
+                return
+            executor.spin_once(timeout_sec=0.005)
+        if C.ok(self):
+            self.get_logger().warning('not every subscriber of the outputs is matched; starting anyway')
+
     def run(self, executor):
         loop = self.loop
         sub = self.sub_state
         next_diag = time.monotonic() + 1.0
+        started = False
+        while not started and C.ok(self):
+            # until the first state: keep the outputs' matches up to date, answer nothing yet
+            if loop.wait(20_000_000):
+                self.wait_for_outputs(executor)
+                started = True
+                break
+            loop.service(executor)
+            now = time.monotonic()
+            if now >= next_diag:
+                self.publish_diagnostics(now)
+                next_diag = now + 1.0
         while C.ok(self):
             now = time.monotonic()
             wait = min(next_diag - now, 0.02)
