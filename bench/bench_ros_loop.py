@@ -20,6 +20,28 @@ prints its speed as a multiple of real time. The load average is printed because
 shared 2-core machine.
 
     python bench/bench_ros_loop.py [--duration 10] [--rate 1000] [--variants loop,single,events]
+
+Findings on the project's 2-vCPU VM (2026-12-12, 10 s at 1 kHz, load average 0.4-1.8 from other
+users' jobs; numbers vary run to run by +-20 %):
+
+* platform: even a bare ``time.sleep`` loop at 1 kHz wakes > 1 ms late 1.5-2.5 % of the time,
+  max 30-160 ms, with or without SCHED_FIFO (the stalls are the host's, not the guest's
+  scheduler). That alone rules out p99 <= 1 ms for anything here; realtime runs reach
+  ~880-920 Hz (late ticks re-anchor the schedule instead of bursting), 3-5 % missed periods,
+  latency median 370-430 us, p99 5-11 ms.
+* lockstep (no timer, back-to-back round trips): ``loop`` 2.3-2.6x real time (median
+  round-trip part state -> command 190-230 us); ``single`` 1.5-1.7x, ``events`` 1.8x;
+  ``loop-async`` (Fast DDS asynchronous publication) 1.3-1.4x, i.e. worse: the publisher
+  thread hop costs more than it saves; with the recorder as a third process 1.6-2.0x.
+* what limits the rate: per-message DDS cost, not Python arithmetic. Law evaluation, Euler
+  update, RK4 step, CDR encode/decode together take ~20 us per step; one inter-process
+  publish costs ~30 us (rclpy -> rcl -> rmw_fastrtps -> Fast DDS SHM), and every hop costs
+  ~60-100 us of wake-up (DDS receive thread -> wait set -> Python). A cycle has 7 publishes
+  (sim: joint_states, disturbance; controller: command, error, reference, estimates) and 2
+  hops. Typed rclpy messages add ~25 us per JointState and the executors ~150-300 us per
+  callback, hence the gap to ``single``/``events``.
+* rclpy 7.1.6 EventsExecutor: ``spin()`` runs no callback at all (``spin_once`` works, used
+  here) and the process ignores SIGTERM/SIGINT in ``spin()``.
 """
 import argparse
 import os

@@ -254,13 +254,13 @@ class SimNode(Node):
             need = [js >= 1, self.sub_cmd.get_publisher_count() >= 1]
             relaxed = now - t0 > 2.0 and all(need)
             if not relaxed:
-                need.append(js >= self.count_subscribers('joint_states'))
+                need.append(js >= self.count_subscribers(self.pub_js.topic_name))
                 need.append(self.pub_dist.get_subscription_count()
-                            >= self.count_subscribers('disturbance'))
+                            >= self.count_subscribers(self.pub_dist.topic_name))
                 if self.pub_clock is not None:
                     need.append(self.pub_clock.get_subscription_count()
-                                >= self.count_subscribers('/clock'))
-            counts = (js, self.count_subscribers('joint_states'),
+                                >= self.count_subscribers(self.pub_clock.topic_name))
+            counts = (js, self.count_subscribers(self.pub_js.topic_name),
                       self.pub_dist.get_subscription_count(), self.sub_cmd.get_publisher_count())
             if counts != last_counts:
                 settle = None          # the graph is still changing
