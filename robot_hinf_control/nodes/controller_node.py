@@ -39,9 +39,11 @@ Decisions where the contract is silent:
   whole change with the law's reason and the running law keeps its gains. On success the
   gains are swapped between two steps; the estimates and the pending update are kept.
   ``state_timeout`` and ``estimate_publish_decimation`` apply to the node itself.
-* Start-up: when the first state arrives, the controller first waits (at most 2 s) until each
-  output publisher is matched with every subscriber the graph shows (the sim applies the same
-  rule to its own topics), so a recorder started first records every step.
+* Start-up: when the first state arrives, the controller first waits (at most 3 s) until it
+  has been up for 1 s (time to discover the participants already running) and each output
+  publisher is matched with every subscriber the graph shows (the sim applies the same rule
+  to its own topics), so a recorder started first records every step. Started before the
+  sim, as run_graph does, this costs nothing.
 * ``~/reset`` sets thhat = thhat0, drops the pending update and forgets the last accepted
   stamp (so a restarted sim, whose stamps start again at 0, is followed); effective at once.
 
@@ -69,7 +71,8 @@ from ..plant import saturate
 from . import common as C
 
 REF_CHUNK = 200
-OUTPUT_MATCH_TIMEOUT = 2.0
+OUTPUT_MATCH_TIMEOUT = 3.0
+DISCOVERY_S = 1.0      # a node younger than this may not have discovered every subscriber yet
 NODE_ONLY = ('state_timeout', 'estimate_publish_decimation', 'qos_depth')
 
 
@@ -127,6 +130,7 @@ class ControllerNode(Node):
         self.rate_t0 = time.monotonic()
         self.last_rate = 0.0
         self.loop = C.FastLoop(self, [self.sub_state])
+        self._t_created = time.monotonic()
         # load the numba kernels now (from the on-disk cache), not at the first state
         x0 = np.zeros(2 * len(self.state_names))
         self.law.evaluate(x0, self.law.reference(0.0), self.thhat)
@@ -313,8 +317,9 @@ class ControllerNode(Node):
         matched with every subscriber already discovered (a recorder started first), so the
         first samples reach it. The state itself stays queued; the sim waits for its command."""
         end = time.monotonic() + OUTPUT_MATCH_TIMEOUT
+        up = self._t_created + DISCOVERY_S
         while C.ok(self) and time.monotonic() < end:
-            if self.outputs_matched():
+            if time.monotonic() >= up and self.outputs_matched():
                 return
             executor.spin_once(timeout_sec=0.005)
         if C.ok(self):
