@@ -135,15 +135,21 @@ DISCOVERY_XML = """<?xml version="1.0" encoding="UTF-8" ?>
       </builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="robot_hinf_control_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
 """
 
 
 def discovery_profile():
     """Path of a Fast DDS XML profile with participant announcements every 0.25 s (default
-    3 s) and 10 initial announcements 50 ms apart. Measured here: a participant joining a
-    running graph was sometimes matched only after the next 3 s announcement, so the sim
-    could start before the recorder was matched to it."""
+    3 s), 10 initial announcements 50 ms apart and writer heartbeats every 0.1 s (default 3 s).
+    Measured here: a participant joining a running graph was sometimes matched only after the
+    next 3 s announcement (so the sim could start before the recorder was matched to it), and
+    a writer waited up to 3 s for the acknowledgement of its last samples."""
     path = os.path.join(tempfile.gettempdir(), f'robot_hinf_control_discovery_{os.getuid()}.xml')
     try:
         with open(path) as f:

@@ -36,7 +36,8 @@ Modes:
   simulation time slips behind wall time instead.
 
 With ``duration`` > 0 the node publishes states k = 0..N (t_N = duration), waits for the
-command answering state N (lockstep: forever; realtime: at most 1 s) and exits 0, logging a
+command answering state N (lockstep: forever; realtime: at most 1 s), waits (at most 5 s) until
+every reliable subscriber has acknowledged every sample, and exits 0, logging a
 one-line summary ("sim finished: ...": achieved rate, state -> command latency median, p99,
 max, missed periods, late ticks, speed as a multiple of real time).
 
@@ -60,6 +61,7 @@ from robot_hinf_control.plant import Plant
 
 CMD_KINDS = ('malformed', 'wrong_length', 'non_finite', 'unsolicited')
 SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
+ACK_TIMEOUT_S = 5.0       # at the end: wait this long for every subscriber to acknowledge
 SLACK_NS = 400_000         # realtime: slow work only with this much time left before the tick
 DIST_CHUNK = 200          # disturbance samples evaluated per numpy call
 LAT_RING = 1 << 17        # latencies kept for percentiles when running unbounded
@@ -301,6 +303,13 @@ class SimNode(Node):
             self.phase = 'finished'
             self.publish_diagnostics(time.monotonic())
             self.get_logger().info(self.summary())
+            # the last states must reach every (slower) subscriber before the node goes away
+            from rclpy.duration import Duration
+            end = time.monotonic() + ACK_TIMEOUT_S
+            for pub in (self.pub_js, self.pub_dist, self.pub_clock, self.pub_true):
+                left = max(end - time.monotonic(), 0.0)
+                if pub is not None and not pub.wait_for_all_acked(Duration(seconds=left)):
+                    self.get_logger().warning(f'{pub.topic_name}: not every sample acknowledged')
 
     def _maybe_diag(self, now):
         if now >= self._next_diag:
