@@ -7,6 +7,7 @@
 * :class:`Probe` is an rclpy node in its own context spun by a background thread, with
   helpers to subscribe (messages stored in lists), publish and wait with timeouts.
 """
+import atexit
 import os
 import signal
 import subprocess
@@ -101,6 +102,22 @@ class NodeProcess:
 
 
 _SHARED = None
+
+
+def _close_shared():
+    """At interpreter exit: stop the shared probe's executor thread and shut its context down
+    (a daemon thread still inside rclpy at finalization aborts the process)."""
+    global _SHARED
+    if _SHARED is not None:
+        _SHARED.shared = False
+        try:
+            _SHARED.close()
+        except Exception:  # noqa: BLE001 - best effort at exit
+            pass
+        _SHARED = None
+
+
+atexit.register(_close_shared)
 
 
 def shared_probe():

@@ -47,13 +47,15 @@ Decisions where the contract is silent:
 * ``~/reset`` sets thhat = thhat0, drops the pending update and forgets the last accepted
   stamp (so a restarted sim, whose stamps start again at 0, is followed); effective at once.
 
-Loop (see robot_hinf_control.nodes.common.FastLoop and bench/bench_ros_loop.py): rclpy's
-executors cost 300-500 us per callback here, too much for 1 kHz, so the state subscription is
-raw and taken by a hand-rolled wait-set loop in the main thread, JointState is decoded and the
-outgoing messages are encoded by a small hand-written CDR codec; parameter services and
-``~/reset`` run through ``SingleThreadedExecutor.spin_once(0)`` every 20 ms in the same
-thread (so parameter callbacks never race the control step). /diagnostics at 1 Hz.
-SIGINT and SIGTERM end the node with exit code 0.
+Loop (see robot_hinf_control.nodes.common.FastLoop and bench/bench_ros_loop.py): the state
+subscription is raw and taken by a hand-rolled wait-set loop in the main thread (it is in a
+callback group the executor never runs); JointState is decoded and every outgoing message
+encoded by a small hand-written CDR codec, so no Python message object is built per step.
+Parameter services and ``~/reset`` run through ``SingleThreadedExecutor.spin_once(0)`` every
+20 ms in the same thread, so parameter callbacks never race the control step. On this
+project's 2-vCPU VM the lockstep loop runs at 2.3-2.6x real time at 1 kHz, against 1.5-1.7x
+for the same work in executor callbacks with typed messages (1.8x with the EventsExecutor).
+/diagnostics at 1 Hz (raw too). SIGINT and SIGTERM end the node with exit code 0.
 """
 import gc
 import sys
