@@ -29,8 +29,10 @@ users' jobs; numbers vary run to run by +-20 %):
   scheduler). That alone rules out p99 <= 1 ms for anything here; realtime runs reach
   ~880-920 Hz (late ticks re-anchor the schedule instead of bursting), 3-5 % missed periods,
   latency median 370-430 us, p99 5-11 ms.
+* realtime, the executors vs the loop: ``events`` ~840-940 Hz with about as many missed
+  periods as ``loop`` (the platform dominates), ``single`` ~870-920 Hz with 3x more misses.
 * lockstep (no timer, back-to-back round trips): ``loop`` 2.3-2.6x real time (median
-  round-trip part state -> command 190-230 us); ``single`` 1.5-1.7x, ``events`` 1.8x;
+  state -> command 190-230 us); ``single`` 1.5-1.75x, ``events`` 1.8-2.3x;
   ``loop-async`` (Fast DDS asynchronous publication) 1.3-1.4x, i.e. worse: the publisher
   thread hop costs more than it saves; with the recorder as a third process 1.6-2.0x.
 * what limits the rate: per-message DDS cost, not Python arithmetic. Law evaluation, Euler
