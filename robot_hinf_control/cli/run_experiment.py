@@ -60,7 +60,9 @@ def main(argv=None):
         from ..launch import run_graph
         bag = run_graph(args.config, output, duration=args.duration, overrides=overrides)
         print(f'ROS graph run of {args.config}: bag {bag}')
-        from ..analysis import print_bag_summary
+        from ..analysis import analyze_bag, format_table, print_bag_summary
+        # the full table has the loop's side too: achieved rate, misses, rejected inputs
+        print(format_table([analyze_bag(bag)]))
         print_bag_summary(bag)
         return 0
     except (ValueError, OSError) as exc:
