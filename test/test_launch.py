@@ -108,23 +108,32 @@ def test_colcon_style_install_layout(tmp_path):
 
 
 def test_pip_install_layout(tmp_path):
-    """The PyPI-wheels path: ``pip install --prefix`` places the ament index and the package;
-    executables land in bin/ (on PATH). Needs the ``wheel`` package with old setuptools."""
-    try:
-        import setuptools
-        major = int(setuptools.__version__.split('.')[0])
-    except (ImportError, ValueError):
-        major = 0
-    if major < 70:
-        pytest.importorskip('wheel', reason='pip needs bdist_wheel (setuptools < 70 without wheel)')
+    """The PyPI-wheels path: the wheel pip builds carries the ament index marker, package.xml
+    and the console scripts that pip puts in bin/ (on PATH). The wheel is inspected rather than
+    installed: ``pip install --prefix`` would first uninstall this very package from the venv."""
+    import configparser
+    import zipfile
     src = tmp_path / 'src'
     src.mkdir()
     _copy_package(str(src))
-    prefix = tmp_path / 'pip'
-    proc = subprocess.run([sys.executable, '-m', 'pip', 'install', '-q', '--no-deps',
-                           '--no-build-isolation', '--no-index', '--prefix', str(prefix), '.'],
+    proc = subprocess.run([sys.executable, '-m', 'pip', 'wheel', '-q', '--no-deps',
+                           '--no-build-isolation', '--no-index', '-w', str(tmp_path / 'dist'), '.'],
                           cwd=str(src), capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'robot_hinf_control').is_file()
+    wheel, = (tmp_path / 'dist').glob('robot_hinf_control-*.whl')
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        data = [n for n in names if '.data/data/' in n]
+        assert any(n.endswith('share/ament_index/resource_index/packages/robot_hinf_control') for n in data)
+        assert any(n.endswith('share/robot_hinf_control/package.xml') for n in data)
+        assert any(n.endswith('share/robot_hinf_control/config/paper_rigid.yaml') for n in data)
+        assert 'sim_node/node.py' in names and 'robot_hinf_control/nodes/controller_node.py' in names
+        ep, = [n for n in names if n.endswith('entry_points.txt')]
+        cp = configparser.ConfigParser()
+        cp.read_string(zf.read(ep).decode())
+    scripts = dict(cp['console_scripts'])
+    assert set(EXES) <= set(scripts)
+    assert scripts['sim_node'] == 'sim_node.node:main'
+    # and the venv this suite runs in has them on PATH (the README's pip path)
     for exe in EXES:
-        assert (prefix / 'bin' / exe).is_file(), exe
+        assert os.access(os.path.join(os.path.dirname(sys.executable), exe), os.X_OK), exe
