@@ -87,29 +87,29 @@ def regressor(q, qd, s, sd):
 
 
 @kernel
-def rigid_rhs(x, u, w, p, dx):
-    """Rigid plant B qdd + C qdot + g + w = u (paper eq. 5), state x = (q, qdot).
-
-    Writes dx = (qdot, qdd).  B^{-1} is applied in closed form.
-    """
+def _link_accel(x, p, tau1, tau2, dx):
+    """dx[0:4] = (qdot, qdd) of B(q) qdd + C(q, qdot) qdot + g(q) = tau, B^{-1} in closed form."""
     c2 = math.cos(x[1])
-    s2 = math.sin(x[1])
-    c1 = math.cos(x[0])
+    h = p[1] * math.sin(x[1])
     c12 = math.cos(x[0] + x[1])
     qd1 = x[2]
     qd2 = x[3]
     b11 = p[0] + 2.0 * p[1] * c2
     b12 = p[2] + p[1] * c2
     b22 = p[2]
-    h = p[1] * s2
-    # rhs = u - w - C qdot - g
-    r1 = u[0] - w[0] + h * qd2 * qd1 + h * (qd1 + qd2) * qd2 - p[3] * c1 - p[4] * c12
-    r2 = u[1] - w[1] - h * qd1 * qd1 - p[4] * c12
+    r1 = tau1 + h * qd2 * qd1 + h * (qd1 + qd2) * qd2 - p[3] * math.cos(x[0]) - p[4] * c12
+    r2 = tau2 - h * qd1 * qd1 - p[4] * c12
     det = b11 * b22 - b12 * b12
     dx[0] = qd1
     dx[1] = qd2
     dx[2] = (b22 * r1 - b12 * r2) / det
     dx[3] = (-b12 * r1 + b11 * r2) / det
+
+
+@kernel
+def rigid_rhs(x, u, w, p, dx):
+    """Rigid plant B qdd + C qdot + g + w = u (paper eq. 5), state x = (q, qdot)."""
+    _link_accel(x, p, u[0] - w[0], u[1] - w[1], dx)
 
 
 @kernel
@@ -119,25 +119,9 @@ def elastic_rhs(x, u, w, p, dx):
     B1(ql) ql'' + C ql' + g + K(ql - qm) + w1 = 0,   B2 qm'' - K(ql - qm) + w2 = u,
     with w = (w1, w2) and p = (a1..a5, k1, k2, J1, J2).
     """
-    c2 = math.cos(x[1])
-    s2 = math.sin(x[1])
-    c1 = math.cos(x[0])
-    c12 = math.cos(x[0] + x[1])
-    qd1 = x[2]
-    qd2 = x[3]
-    b11 = p[0] + 2.0 * p[1] * c2
-    b12 = p[2] + p[1] * c2
-    b22 = p[2]
-    h = p[1] * s2
     el1 = p[5] * (x[0] - x[4])
     el2 = p[6] * (x[1] - x[5])
-    r1 = -w[0] + h * qd2 * qd1 + h * (qd1 + qd2) * qd2 - p[3] * c1 - p[4] * c12 - el1
-    r2 = -w[1] - h * qd1 * qd1 - p[4] * c12 - el2
-    det = b11 * b22 - b12 * b12
-    dx[0] = qd1
-    dx[1] = qd2
-    dx[2] = (b22 * r1 - b12 * r2) / det
-    dx[3] = (-b12 * r1 + b11 * r2) / det
+    _link_accel(x, p, -w[0] - el1, -w[1] - el2, dx)
     dx[4] = x[6]
     dx[5] = x[7]
     dx[6] = (u[0] + el1 - w[2]) / p[7]

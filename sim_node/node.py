@@ -45,14 +45,11 @@ Loop: see robot_hinf_control.nodes.common (raw CDR in and out, a hand-rolled wai
 ``spin_once(0)`` every 20 ms for the parameter services) and bench/bench_ros_loop.py.
 SIGINT and SIGTERM end the node with exit code 0.
 """
-import gc
 import sys
 import time
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from robot_hinf_control import params as P
@@ -383,33 +380,7 @@ class SimNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    executor = None
-    try:
-        try:
-            node = SimNode()
-        except ValueError as exc:
-            print(f'sim: invalid configuration: {exc}', file=sys.stderr)
-            return 1
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        C.reduce_timer_slack()
-        gc.collect()
-        gc.freeze()      # start-up objects leave the collector: no long gen-2 pauses in the loop
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:   # noqa: BLE001 - a publish racing the signal handler's shutdown
-        if rclpy.ok():
-            raise
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=0.1)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return C.run_node(SimNode, 'sim', args)
 
 
 if __name__ == '__main__':

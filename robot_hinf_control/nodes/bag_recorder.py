@@ -44,9 +44,8 @@ import time
 
 import rclpy
 import yaml
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
-from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
@@ -55,6 +54,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..bag.writer import BagWriter, qos_profile
 from ..bag.schema import normalize_type
+from .common import ManualGroup, declare_table
 
 # relative contract name -> (type, QoS kind)
 CONTRACT_TOPICS = {
@@ -74,19 +74,6 @@ DRAIN_MAX = 5000          # messages taken from one subscription per loop iterat
 SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discovery)
 CHUNK_FLUSH_S = 0.5
 METADATA_SNAPSHOT_S = 1.0
-
-
-class _ManualGroup(CallbackGroup):
-    """Entities the executor never runs (the recorder's loop takes them itself)."""
-
-    def can_execute(self, entity):
-        return False
-
-    def beginning_execution(self, entity):
-        return False
-
-    def ending_execution(self, entity):
-        pass
 
 
 def _msg_class(type_name: str):
@@ -222,7 +209,7 @@ class Recorder:
             'bags', datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ'))
         self.output = out
         self.depth = int(self.params['qos_depth'])
-        self.group = _ManualGroup()
+        self.group = ManualGroup()
         self.subs: list[_Sub] = []
         self.pending: dict[str, str] = {}  # resolved topic -> '' (type unknown yet)
         self.stop_reason = None
@@ -261,27 +248,7 @@ class Recorder:
 
     # ------------------------------------------------------------------ parameters
     def _declare(self):
-        node = self.node
-        try:
-            from .common import declare_table
-            values = declare_table(node, 'recorder')
-        except ImportError:  # pragma: no cover - fallback when nodes.common is unavailable
-            values = {}
-            for name, default, desc in (
-                    ('output', '', 'bag folder (default bags/<UTC timestamp>)'),
-                    ('topics', [''], 'topics to record (default: every contract topic)'),
-                    ('max_duration', 0.0, 'stop after this many seconds; 0 = until stopped'),
-                    ('qos_depth', 1000, 'keep-last depth of every subscription')):
-                values[name] = node.declare_parameter(
-                    name, default, ParameterDescriptor(description=desc, read_only=True)).value
-            values['topics'] = [t for t in values['topics'] if t]
-        if 'parameter_timeout' not in values:   # not (yet) in params.RECORDER
-            d = ParameterDescriptor(
-                description='seconds after which sim/controller parameters that could not be '
-                            'read yet are reported (reading is retried until the recorder '
-                            'stops)', read_only=True, type=ParameterType.PARAMETER_DOUBLE)
-            values['parameter_timeout'] = node.declare_parameter('parameter_timeout', 30.0,
-                                                                 d).value
+        values = declare_table(self.node, 'recorder')
         values['parameter_timeout'] = float(values['parameter_timeout'])
         values['topics'] = [t for t in (values.get('topics') or []) if t]
         return values

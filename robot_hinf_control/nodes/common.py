@@ -632,3 +632,44 @@ class FastLoop:
 
 def ok(node):
     return rclpy.ok(context=node.context)
+
+
+def run_node(make_node, name, args=None):
+    """The ``main`` of a fast-loop node: init, build, run its loop, exit 0 on SIGINT/SIGTERM.
+
+    ``make_node()`` raising ValueError (GainError, a parameter outside the table) is an
+    invalid configuration: one line on stderr, exit code 1, no traceback.
+    """
+    import gc
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    try:
+        try:
+            node = make_node()
+        except ValueError as exc:
+            print(f'{name}: invalid configuration: {exc}', file=sys.stderr)
+            return 1
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        reduce_timer_slack()
+        gc.collect()
+        gc.freeze()      # start-up objects leave the collector: no long gen-2 pauses in the loop
+        node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:   # noqa: BLE001 - a publish racing the signal handler's shutdown
+        if rclpy.ok():
+            raise
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=0.1)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

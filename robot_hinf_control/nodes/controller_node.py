@@ -57,14 +57,11 @@ project's 2-vCPU VM the lockstep loop runs at 2.3-2.6x real time at 1 kHz, again
 for the same work in executor callbacks with typed messages (1.8x with the EventsExecutor).
 /diagnostics at 1 Hz (raw too). SIGINT and SIGTERM end the node with exit code 0.
 """
-import gc
 import sys
 import time
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from .. import params as P
@@ -365,33 +362,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    executor = None
-    try:
-        try:
-            node = ControllerNode()
-        except ValueError as exc:   # GainError or a parameter outside the table
-            print(f'controller: invalid configuration: {exc}', file=sys.stderr)
-            return 1
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        C.reduce_timer_slack()
-        gc.collect()
-        gc.freeze()      # start-up objects leave the collector: no long gen-2 pauses in the loop
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:   # noqa: BLE001 - a publish racing the signal handler's shutdown
-        if rclpy.ok():
-            raise
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=0.1)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return C.run_node(ControllerNode, 'controller', args)
 
 
 if __name__ == '__main__':
