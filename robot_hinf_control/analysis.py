@@ -600,7 +600,11 @@ def table_rows(analyses):
     def missing_topics(a):
         miss = [t for t in a.run.missing
                 if not (t == 'controller/parameter_estimates' and a.law in NO_ESTIMATES)]
-        return ', '.join(miss) or 'none'
+        # an offline run has no node diagnostics and no parameter changes: not a defect
+        optional = [t for t in miss if t in ('/diagnostics', '/parameter_events')]
+        required = [t for t in miss if t not in optional]
+        text = ', '.join(required) or 'none'
+        return text + (f" (optional, absent: {', '.join(optional)})" if optional else '')
 
     def rate(a, key, spec='{:.1f}'):
         return _fmt((a.rate or {}).get(key), spec)
