@@ -41,8 +41,9 @@ every reliable subscriber has acknowledged every sample, and exits 0, logging a
 one-line summary ("sim finished: ...": achieved rate, state -> command latency median, p99,
 max, missed periods, late ticks, speed as a multiple of real time).
 
-Loop: see robot_hinf_control.nodes.common (raw CDR in and out, a hand-rolled wait set,
-``spin_once(0)`` every 20 ms for the parameter services) and bench/bench_ros_loop.py.
+Loop: see robot_hinf_control.nodes.common (raw CDR in and out via robot_hinf_control.bag.cdr,
+a hand-rolled wait set, ``spin_once(0)`` every 20 ms for the parameter services) and
+bench/bench_ros_loop.py.
 SIGINT and SIGTERM end the node with exit code 0.
 """
 import sys
@@ -53,6 +54,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from robot_hinf_control import params as P
+from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import common as C
 from robot_hinf_control.plant import Plant
 
@@ -94,8 +96,8 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         n = len(pl.joint_names)
-        self.enc_js = C.JointStateEncoder(pl.joint_names, (n, n, n))
-        self.enc_dist = C.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
+        self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n))
+        self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
         self.rejects = C.KindLog(self.get_logger(), CMD_KINDS)
         self.loop = C.FastLoop(self, [self.sub_cmd])
         pl.step(pl.initial_state(), np.zeros(2), np.zeros(pl.nw))   # load the numba kernels now
@@ -163,7 +165,7 @@ class SimNode(Node):
         self.w = self._disturbance(k)
         self.pub_dist.publish(self.enc_dist.encode(t_ns, (), (), self.w))
         if self.pub_clock is not None:
-            self.pub_clock.publish(C.encode_clock(t_ns))
+            self.pub_clock.publish(cdr.encode_clock(t_ns))
 
     def step(self, u):
         """Integrate state k -> k + 1 with u (and w(t_k)) held."""
@@ -191,8 +193,8 @@ class SimNode(Node):
             if len(self.lat) > 4 * LAT_RING:
                 del self.lat[:-LAT_RING]
             try:
-                u = C.decode_float64_multi_array(data)
-            except C.CdrError as exc:
+                u = cdr.decode_float64_multiarray(data)
+            except cdr.CdrError as exc:
                 self.rejects.hit('malformed', f'malformed effort_commands ({exc})')
                 continue
             if u.size != 2:
@@ -226,7 +228,7 @@ class SimNode(Node):
                   'rejected_total': self.rejects.total}
         for kk, c in self.rejects.counts.items():
             values[f'rejected_{kk}'] = c
-        self.pub_diag.publish(C.encode_diagnostic_array(
+        self.pub_diag.publish(cdr.encode_diagnostic_array(
             self.get_clock().now().nanoseconds,
             [(level, self.get_fully_qualified_name(), msg, 'robot_hinf_control', values)]))
 

@@ -44,7 +44,7 @@ def test_cdr_codec_matches_rclpy():
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from robot_hinf_control.nodes import common as C
+    from robot_hinf_control.bag import cdr
     t_ns = 12 * NS + 345
     for names in [(), ('a',), ('joint1', 'joint2'), ('abcdef',), ('abcdefg', 'x', 'joint1_motor')]:
         for frame in ('', 'abc', 'frame_x'):
@@ -54,30 +54,40 @@ def test_cdr_codec_matches_rclpy():
                                effort=list(arrs[2]))
                 m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = 12, 345, frame
                 ref = serialize_message(m)
-                mine = C.encode_joint_state(t_ns, names, *arrs, frame_id=frame)
+                mine = cdr.encode_joint_state(t_ns, names, *arrs, frame_id=frame)
                 assert deserialize_message(mine, JointState) == m
                 assert len(mine) <= len(ref)          # rclpy may pad, we do not
-                d = C.decode_joint_state(ref)
+                d = cdr.decode_joint_state_arrays(ref)
                 assert d[0] == t_ns and d[1] == tuple(names)
                 for a, b in zip(d[2:], arrs):
                     np.testing.assert_array_equal(a, b)
                 if names and lens == (len(names),) * 3:
-                    enc = C.JointStateEncoder(names, lens, frame_id=frame)
+                    enc = cdr.JointStateEncoder(names, lens, frame_id=frame)
                     assert enc.encode(t_ns, *arrs) == mine
                     fast = enc.decode(mine)
                     assert fast[0] == t_ns
                     for a, b in zip(fast[1:], arrs):
                         np.testing.assert_array_equal(a, b)
     for data in ([], [1.0, 2.0], [1.0, 2.0, 3.0]):
-        mine = C.encode_float64_multi_array(data)
+        mine = cdr.encode_float64_multiarray(data)
         assert list(deserialize_message(mine, Float64MultiArray).data) == data
         np.testing.assert_array_equal(
-            C.decode_float64_multi_array(serialize_message(Float64MultiArray(data=data))), data)
+            cdr.decode_float64_multiarray(serialize_message(Float64MultiArray(data=data))), data)
     m = Float64MultiArray(data=[1.0, 2.0])
     m.layout.dim = [MultiArrayDimension(label='xy', size=2, stride=2)]
-    np.testing.assert_array_equal(C.decode_float64_multi_array(serialize_message(m)), [1.0, 2.0])
-    with pytest.raises(C.CdrError):
-        C.decode_joint_state(C.encode_joint_state(0, ('joint1',), [1.0])[:-6])
+    np.testing.assert_array_equal(cdr.decode_float64_multiarray(serialize_message(m)), [1.0, 2.0])
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_joint_state_arrays(cdr.encode_joint_state(0, ('joint1',), [1.0])[:-6])
+    # diagnostics (raw in both nodes)
+    from diagnostic_msgs.msg import DiagnosticArray
+    statuses = [(1, '/sim', 'late', 'robot_hinf_control', {'rate': 998.25, 'missed': 3}),
+                (0, 'x', '', '', {})]
+    d = deserialize_message(cdr.encode_diagnostic_array(t_ns, statuses), DiagnosticArray)
+    assert (d.header.stamp.sec, d.header.stamp.nanosec) == (12, 345)
+    assert [(s.level, s.name, s.message, s.hardware_id, [(v.key, v.value) for v in s.values])
+            for s in d.status] == [
+        (b'\x01', '/sim', 'late', 'robot_hinf_control', [('rate', '998.25'), ('missed', '3')]),
+        (b'\x00', 'x', '', '', [])]
 
 
 # ------------------------------------------------------------------ lockstep == offline
@@ -306,7 +316,7 @@ def _reset(fake):
 
 def test_bad_states_are_dropped_and_counted(controller):
     from robot_hinf_control.laws import Law
-    from robot_hinf_control.nodes.common import encode_joint_state
+    from robot_hinf_control.bag.cdr import encode_joint_state
     _proc, fake = controller
     law = Law(CTRL_PARAMS)
     _reset(fake)

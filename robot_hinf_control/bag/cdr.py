@@ -1,16 +1,28 @@
 """Hand-written CDR (XCDR1, little endian) encoders and decoders for the contract's messages.
 
+The one CDR codec of the package: the bag writer/reader and the offline runner use it, and so do
+the rclpy nodes (``sim_node``, ``controller_node``), whose 1 kHz loops take and publish
+serialized bytes and never build Python message objects (that alone costs ~40 us per JointState
+in rclpy). No rclpy import here.
+
 Payloads start with the 4-byte encapsulation header ``00 01 00 00`` (CDR_LE), as rmw_fastrtps
-puts on the wire; alignment is relative to the byte after that header and padding bytes are
-zeros. Encoders produce the exact length (no trailing bytes beyond the last field), which is
-what ``rosbags`` and the MCAP readers accept; rclpy's ``serialize_message`` may return extra
-bytes (its size estimate), see ``test/test_bag_io.py``.
+puts on the wire; alignment is relative to the byte after that header, padding bytes are zeros
+and an empty sequence gets no alignment for its (absent) elements. Encoders produce the exact
+length (no trailing bytes beyond the last field), which is what ``rosbags`` and the MCAP readers
+accept; rclpy's ``serialize_message`` may return extra bytes (its size estimate), see
+``test/test_bag_io.py``. Decoders accept any valid payload of either endianness (trailing
+padding ignored) and raise :class:`CdrError` on a truncated or malformed one.
 
 Single-message encoders: ``encode_joint_state``, ``encode_float64_multiarray``,
-``encode_clock``. Vectorized encoders return an (N, L) uint8 array, one payload per row:
-``encode_joint_states``, ``encode_float64_multiarrays``, ``encode_clocks``.
-Decoders: ``decode_joint_state`` (one message, any layout), ``decode_joint_states_fixed``
-(rows of equal layout, vectorized), ``decode_float64_multiarray``.
+``encode_clock``, ``encode_diagnostic_array``. Vectorized encoders return an (N, L) uint8
+array, one payload per row: ``encode_joint_states``, ``encode_float64_multiarrays``,
+``encode_clocks``. :class:`JointStateEncoder`: one fixed layout (names, array lengths,
+frame_id) as a template, for the hot loops: ``encode`` packs stamp and values into it,
+``decode`` is the fast path of the decoder for payloads of exactly that layout.
+Decoders: ``decode_joint_state`` (one message, any layout; frame_id and names list),
+``decode_joint_state_arrays`` (the same parse; names as a tuple, no frame_id, strict UTF-8:
+what the controller validates), ``decode_float64_multiarray``, ``decode_clock``; the bag
+reader decodes rows of one layout vectorized itself.
 """
 from __future__ import annotations
 
@@ -20,13 +32,15 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ['CDR_LE_HEADER', 'encode_joint_state', 'encode_float64_multiarray', 'encode_clock',
-           'encode_joint_states', 'encode_float64_multiarrays', 'encode_clocks',
-           'decode_joint_state', 'decode_float64_multiarray', 'decode_clock',
+           'encode_diagnostic_array', 'encode_joint_states', 'encode_float64_multiarrays',
+           'encode_clocks', 'JointStateEncoder', 'decode_joint_state',
+           'decode_joint_state_arrays', 'decode_float64_multiarray', 'decode_clock',
            'joint_state_layout', 'CdrError', 'split_stamp']
 
 CDR_LE_HEADER = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
 _I32U32 = struct.Struct('<iI')
+_NS = 1_000_000_000
 
 
 class CdrError(ValueError):
@@ -92,13 +106,27 @@ def encode_joint_state(stamp_ns: int, names: Sequence[str], position=(), velocit
     return bytes(w.b)
 
 
+_F64MA_HEAD = CDR_LE_HEADER + bytes(8)    # empty layout.dim, layout.data_offset 0
+_F64MA_EMPTY = _F64MA_HEAD + _U32.pack(0)
+
+
 def encode_float64_multiarray(values, *, _pad: bytes = b'\x00') -> bytes:
-    """std_msgs/msg/Float64MultiArray with an empty layout (the ros2_controllers convention)."""
-    w = _Buf(_pad)
-    w.u32(0)   # layout.dim: empty sequence
-    w.u32(0)   # layout.data_offset
-    w.f64seq(values)
-    return bytes(w.b)
+    """std_msgs/msg/Float64MultiArray with an empty layout (the ros2_controllers convention).
+
+    ``values``: a numpy array (any shape, flattened) or a flat sequence of numbers."""
+    if isinstance(values, np.ndarray):
+        data = np.ascontiguousarray(values, dtype='<f8').ravel().tobytes()
+        n = len(data) >> 3
+    else:
+        try:
+            n = len(values)
+            data = struct.pack(f'<{n}d', *values)
+        except (TypeError, struct.error):
+            data = np.ascontiguousarray(values, dtype='<f8').ravel().tobytes()
+            n = len(data) >> 3
+    if not n:
+        return _F64MA_EMPTY
+    return _F64MA_HEAD + _U32.pack(n) + _pad * 4 + data
 
 
 def encode_clock(stamp_ns: int) -> bytes:
@@ -204,87 +232,225 @@ def encode_clocks(stamps_ns) -> np.ndarray:
     return out
 
 
+# ----------------------------------------------------------------------------- hot loops
+class JointStateEncoder:
+    """Fast JointState codec for a fixed name list and fixed array lengths (one template,
+    ``pack_into``): what the 1 kHz node loops use.
+
+    ``lengths`` = (n_position, n_velocity, n_effort), default all ``len(names)``.
+    """
+
+    def __init__(self, names, lengths=None, frame_id=''):
+        n = len(names)
+        self.names = tuple(names)
+        self.lengths = tuple(lengths) if lengths is not None else (n, n, n)
+        tmpl = encode_joint_state(0, self.names, *[np.zeros(k) for k in self.lengths],
+                                  frame_id=frame_id)
+        self._template = bytearray(tmpl)
+        # locate the fields: re-walk the layout (payload offsets; absolute = + 4)
+        off = 8
+        off += 4 + len(frame_id.encode()) + 1
+        off += (-off) % 4 + 4
+        for s in self.names:
+            off += (-off) % 4
+            off += 4 + len(s.encode()) + 1
+        self._names_end = 4 + off
+        self._names_block = bytes(tmpl[12:self._names_end])
+        self._offsets = []
+        counts = []
+        for k in self.lengths:
+            off += (-off) % 4 + 4
+            counts.append((off, k))    # absolute offset of the count: off - 4 + 4
+            if k:
+                off += (-off) % 8
+                self._offsets.append((off + 4, struct.Struct(f'<{k}d'), k))
+                off += 8 * k
+            else:
+                self._offsets.append(None)
+        assert off + 4 == len(tmpl), (off, len(tmpl))
+        self._counts = tuple(counts)
+
+    def decode(self, data):
+        """Fast path of decode_joint_state_arrays for payloads with exactly this layout (names,
+        array lengths, frame_id): (t_ns, position, velocity, effort), or None for any other
+        layout (the caller then takes the general decoder)."""
+        tmpl = self._template
+        if not len(tmpl) <= len(data) < len(tmpl) + 8 or \
+                data[12:self._names_end] != self._names_block:
+            return None
+        for o, k in self._counts:
+            if _U32.unpack_from(data, o)[0] != k:
+                return None
+        sec, nsec = _I32U32.unpack_from(data, 4)
+        out = [sec * _NS + nsec]
+        for slot in self._offsets:
+            out.append(np.array(slot[1].unpack_from(data, slot[0])) if slot is not None
+                       else np.zeros(0))
+        return tuple(out)
+
+    def encode(self, t_ns, *arrays):
+        """Payload bytes for stamp t_ns and the arrays (position, velocity, effort), in order."""
+        buf = self._template
+        _I32U32.pack_into(buf, 4, int(t_ns // _NS), int(t_ns % _NS))
+        for slot, a in zip(self._offsets, arrays):
+            if slot is not None:
+                slot[1].pack_into(buf, slot[0], *a)
+        return bytes(buf)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return str(v)
+
+
+def encode_diagnostic_array(stamp_ns: int, statuses) -> bytes:
+    """diagnostic_msgs/msg/DiagnosticArray -> exact CDR payload bytes (raw publishing: ~20 us
+    instead of ~1 ms for building the Python message). ``statuses`` = [(level, name, message,
+    hardware_id, {key: value})]; float values are written with ``%.6g``."""
+    w = _header_prefix(*split_stamp(stamp_ns), '')
+    w.u32(len(statuses))
+    for level, name, message, hw, values in statuses:
+        w.b.append(int(level) & 0xFF)
+        w.string(name)
+        w.string(message)
+        w.string(hw)
+        w.u32(len(values))
+        for k, v in values.items():
+            w.string(str(k))
+            w.string(_fmt(v))
+    return bytes(w.b)
+
+
 # ----------------------------------------------------------------------------- decoders
-class _Reader:
-    """Minimal CDR reader used by the per-message (any layout) decoders."""
+_LE = (struct.Struct('<I'), struct.Struct('<iI'), np.dtype('<f8'))
+_BE = (struct.Struct('>I'), struct.Struct('>iI'), np.dtype('>f8'))
 
-    __slots__ = ('b', 'p', 'end', 'base', 'le')
 
-    def __init__(self, b, start=0, end=None):
-        if end is None:
-            end = len(b)
-        if end - start < 4:
-            raise CdrError('payload shorter than the CDR encapsulation header')
-        if b[start] != 0 or b[start + 1] not in (0, 1):
-            raise CdrError(f'unsupported CDR encapsulation {bytes(b[start:start + 4]).hex()}')
-        self.b, self.le = b, b[start + 1] == 1
-        self.base = start + 4
-        self.p = self.base
-        self.end = end
+def _open(b, start, end):
+    """Check the encapsulation header; (structs of its endianness, payload base, end)."""
+    if end is None:
+        end = len(b)
+    if end - start < 4:
+        raise CdrError('payload shorter than the CDR encapsulation header')
+    if b[start] != 0 or b[start + 1] not in (0, 1):
+        raise CdrError(f'unsupported CDR encapsulation {bytes(b[start:start + 4]).hex()}')
+    return (_LE if b[start + 1] == 1 else _BE), start + 4, end
 
-    def _align(self, n):
-        self.p += (-(self.p - self.base)) % n
 
-    def u32(self):
-        self._align(4)
-        if self.p + 4 > self.end:
+def _decode_joint_state(b, start, end, errors):
+    (u32, stamp, f8), base, end = _open(b, start, end)
+    if base + 12 > end:
+        raise CdrError('payload too short (header)')
+    sec, nsec = stamp.unpack_from(b, base)
+    p = base + 8
+    strings = []
+    nn = 0
+    while True:                   # frame_id, then the name count and the names
+        p += (base - p) % 4
+        if p + 4 > end:
             raise CdrError('payload too short (uint32)')
-        v = struct.unpack_from('<I' if self.le else '>I', self.b, self.p)[0]
-        self.p += 4
-        return v
-
-    def i32(self):
-        self._align(4)
-        if self.p + 4 > self.end:
-            raise CdrError('payload too short (int32)')
-        v = struct.unpack_from('<i' if self.le else '>i', self.b, self.p)[0]
-        self.p += 4
-        return v
-
-    def string(self):
-        n = self.u32()
-        if n == 0 or self.p + n > self.end:
+        (sl,) = u32.unpack_from(b, p)
+        p += 4
+        if sl == 0 or p + sl > end:
             raise CdrError('bad string length')
-        s = bytes(self.b[self.p:self.p + n - 1]).decode('utf-8', 'replace')
-        self.p += n
-        return s
-
-    def f64seq(self):
-        n = self.u32()
-        if n:
-            self._align(8)
-        if self.p + 8 * n > self.end:
-            raise CdrError('payload too short (float64[])')
-        a = np.frombuffer(self.b, dtype='<f8' if self.le else '>f8', count=n, offset=self.p)
-        self.p += 8 * n
-        return a.astype(np.float64)
+        strings.append(bytes(b[p:p + sl - 1]))
+        p += sl
+        if len(strings) == 1:
+            p += (base - p) % 4
+            if p + 4 > end:
+                raise CdrError('payload too short (uint32)')
+            (nn,) = u32.unpack_from(b, p)
+            p += 4
+            if 5 * nn > end - p:  # a name takes >= 5 bytes (length, NUL)
+                raise CdrError('bad name count')
+        if len(strings) > nn:
+            break
+    arrays = []
+    for _ in range(3):
+        p += (base - p) % 4
+        if p + 4 > end:
+            raise CdrError('payload too short (uint32)')
+        (k,) = u32.unpack_from(b, p)
+        p += 4
+        if k:
+            p += (base - p) % 8
+            if p + 8 * k > end:
+                raise CdrError('payload too short (float64[])')
+            arrays.append(np.frombuffer(b, dtype=f8, count=k, offset=p).astype(np.float64))
+            p += 8 * k
+        else:
+            arrays.append(np.zeros(0))
+    try:
+        frame = strings[0].decode('utf-8', 'replace')
+        names = [s.decode('utf-8', errors) for s in strings[1:]]
+    except UnicodeDecodeError as exc:
+        raise CdrError(f'bad name encoding: {exc}') from None
+    return sec * _NS + nsec, frame, names, arrays[0], arrays[1], arrays[2]
 
 
 def decode_joint_state(b, start=0, end=None):
-    """One JointState payload -> (stamp_ns, frame_id, names, position, velocity, effort)."""
-    r = _Reader(b, start, end)
-    sec = r.i32()
-    nsec = r.u32()
-    frame = r.string()
-    names = [r.string() for _ in range(r.u32())]
-    pos = r.f64seq()
-    vel = r.f64seq()
-    eff = r.f64seq()
-    return sec * 1_000_000_000 + nsec, frame, names, pos, vel, eff
+    """One JointState payload (``b[start:end]``) -> (stamp_ns, frame_id, names, position,
+    velocity, effort); names a list, undecodable UTF-8 replaced, arrays float64 copies."""
+    return _decode_joint_state(b, start, end, 'replace')
+
+
+def decode_joint_state_arrays(b, start=0, end=None):
+    """One JointState payload -> (stamp_ns, names, position, velocity, effort): names a tuple
+    (hashable, what the controller's StateMatcher keys on), a name that is not valid UTF-8 is a
+    CdrError (a malformed message), frame_id not returned."""
+    s, _frame, names, pos, vel, eff = _decode_joint_state(b, start, end, 'strict')
+    return s, tuple(names), pos, vel, eff
+
+
+_F64x2 = struct.Struct('<4xIII4x2d')   # the common case: CDR_LE, no dims, 2 values
 
 
 def decode_float64_multiarray(b, start=0, end=None) -> np.ndarray:
-    """One Float64MultiArray payload -> data (layout ignored)."""
-    r = _Reader(b, start, end)
-    for _ in range(r.u32()):  # layout.dim[]: label, size, stride
-        r.string()
-        r.u32()
-        r.u32()
-    r.u32()  # data_offset
-    return r.f64seq()
+    """One Float64MultiArray payload -> data (float64 copy; layout ignored)."""
+    if end is None:
+        end = len(b)
+    if end - start >= 36 and b[start + 1] == 1 and b[start] == 0:
+        nd, _o, n, x, y = _F64x2.unpack_from(b, start)
+        if n == 2 and nd == 0:
+            return np.array((x, y))
+    (u32, _stamp, f8), base, end = _open(b, start, end)
+    p = base
+    if p + 4 > end:
+        raise CdrError('payload too short (uint32)')
+    (nd,) = u32.unpack_from(b, p)
+    p += 4
+    if 12 * nd > end - p:
+        raise CdrError('bad dim count')
+    for _ in range(nd):           # layout.dim[]: label, size, stride
+        p += (base - p) % 4
+        if p + 4 > end:
+            raise CdrError('payload too short (uint32)')
+        (sl,) = u32.unpack_from(b, p)
+        p += 4
+        if sl == 0 or p + sl > end:
+            raise CdrError('bad string length')
+        p += sl
+        p += (base - p) % 4
+        p += 8
+    p += (base - p) % 4
+    p += 4                        # data_offset
+    if p + 4 > end:
+        raise CdrError('payload too short (uint32)')
+    (k,) = u32.unpack_from(b, p)
+    p += 4
+    if not k:
+        return np.zeros(0)
+    p += (base - p) % 8
+    if p + 8 * k > end:
+        raise CdrError('payload too short (float64[])')
+    return np.frombuffer(b, dtype=f8, count=k, offset=p).astype(np.float64)
 
 
 def decode_clock(b, start=0, end=None) -> int:
-    r = _Reader(b, start, end)
-    sec = r.i32()
-    return sec * 1_000_000_000 + r.u32()
+    """One rosgraph_msgs/Clock payload -> stamp_ns."""
+    (_u32, stamp, _f8), base, end = _open(b, start, end)
+    if base + 8 > end:
+        raise CdrError('payload too short (Clock)')
+    sec, nsec = stamp.unpack_from(b, base)
+    return sec * _NS + nsec

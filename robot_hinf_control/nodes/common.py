@@ -7,18 +7,12 @@
   (``gravity: 0``) is coerced instead of aborting the node, and an empty-array default
   (``kp: []``) is declared as a typed, empty array (rclpy would infer ``BYTE_ARRAY``).
 * QoS profiles of the contract (:func:`data_qos`, :func:`latched_qos`).
-* A hand-written CDR codec for the two hot message types (``sensor_msgs/JointState`` and
-  ``std_msgs/Float64MultiArray``): the 1 kHz loops take and publish serialized bytes and never
-  build Python message objects (that alone costs ~40 us per JointState in rclpy). Encoding
-  follows Fast-CDR (XCDR1, little endian, alignment relative to the payload start, no
-  alignment for an empty sequence) and produces exact payloads without trailing padding;
-  decoding accepts any valid payload (trailing padding ignored) and raises
-  :class:`CdrError` on a truncated one.
+* The CDR codec is :mod:`robot_hinf_control.bag.cdr` (rclpy-free, shared with the bag
+  writer/reader): the 1 kHz loops take and publish serialized bytes with its
+  ``JointStateEncoder`` and raw encoders/decoders and never build Python message objects.
 * :class:`StateMatcher` validates a decoded JointState against the expected joint names
   (matched by name, never by index) and returns the state vector or the kind of rejection.
 * :class:`KindLog`: throttled once-per-kind logging with per-kind counters.
-* :func:`encode_diagnostic_array`: a ``diagnostic_msgs/DiagnosticArray`` payload (raw too:
-  building the Python message took ~1 ms, long enough to make the 1 kHz loop miss a period).
 * :class:`FastLoop`: a tiny wait-set loop over raw-taking subscriptions that are invisible to
   the node's executor, with ``executor.spin_once(0)`` for the slow entities (parameter
   services, ``~/reset``) at a bounded cadence.
@@ -26,7 +20,6 @@
 import array
 import ctypes
 import math
-import struct
 import time
 
 import numpy as np
@@ -158,235 +151,6 @@ def diagnostics_qos():
                       durability=DurabilityPolicy.VOLATILE)
 
 
-# ------------------------------------------------------------------------------------- CDR
-
-class CdrError(ValueError):
-    """A payload that is not a valid CDR encoding of the expected type."""
-
-
-_ENCAP = b'\x00\x01\x00\x00'           # CDR_LE, options 0
-_U32 = struct.Struct('<I')
-_STAMP = struct.Struct('<iI')
-_NS = 1_000_000_000
-
-
-def _pad(n, a):
-    return (-n) % a
-
-
-def _string(buf, off, s):
-    """Append CDR string at payload offset off; returns new offset."""
-    b = s.encode() + b'\x00'
-    p = _pad(off, 4)
-    buf += b'\x00' * p
-    buf += _U32.pack(len(b))
-    buf += b
-    return off + p + 4 + len(b)
-
-
-def _doubles(buf, off, values):
-    p = _pad(off, 4)
-    buf += b'\x00' * p
-    off += p
-    n = len(values)
-    buf += _U32.pack(n)
-    off += 4
-    if n:
-        p = _pad(off, 8)
-        buf += b'\x00' * p
-        off += p
-        buf += struct.pack(f'<{n}d', *values)
-        off += 8 * n
-    return off
-
-
-def stamp_of(t_ns):
-    """(sec, nanosec) of an integer nanosecond count."""
-    return int(t_ns // _NS), int(t_ns % _NS)
-
-
-def encode_joint_state(t_ns, names, position=(), velocity=(), effort=(), frame_id=''):
-    """Exact CDR payload of a sensor_msgs/JointState (general, any lengths)."""
-    sec, nsec = stamp_of(t_ns)
-    buf = bytearray(_ENCAP)
-    buf += _STAMP.pack(sec, nsec)
-    off = _string(buf, 8, frame_id)
-    p = _pad(off, 4)
-    buf += b'\x00' * p
-    off += p
-    buf += _U32.pack(len(names))
-    off += 4
-    for n in names:
-        off = _string(buf, off, n)
-    for arr in (position, velocity, effort):
-        off = _doubles(buf, off, list(np.asarray(arr, dtype=float).reshape(-1)))
-    return bytes(buf)
-
-
-class JointStateEncoder:
-    """Fast encoder for a fixed name list and fixed array lengths (one template, pack_into).
-
-    ``lengths`` = (n_position, n_velocity, n_effort); each is 0 or len(names).
-    """
-
-    def __init__(self, names, lengths=None, frame_id=''):
-        n = len(names)
-        self.names = tuple(names)
-        self.lengths = tuple(lengths) if lengths is not None else (n, n, n)
-        tmpl = encode_joint_state(0, self.names, *[np.zeros(k) for k in self.lengths],
-                                  frame_id=frame_id)
-        self._template = bytearray(tmpl)
-        # locate the arrays: re-walk the layout
-        off = 8
-        off += 4 + len(frame_id.encode()) + 1
-        off += _pad(off, 4) + 4
-        for s in self.names:
-            off += _pad(off, 4)
-            off += 4 + len(s.encode()) + 1
-        self._names_end = 4 + off
-        self._names_block = bytes(tmpl[12:self._names_end])
-        self._offsets = []
-        counts = []
-        for k in self.lengths:
-            off += _pad(off, 4) + 4
-            counts.append((off, k))
-            if k:
-                off += _pad(off, 8)
-                self._offsets.append((off + 4, struct.Struct(f'<{k}d'), k))
-                off += 8 * k
-            else:
-                self._offsets.append(None)
-        assert off + 4 == len(tmpl), (off, len(tmpl))
-        # payload offsets of the three sequence lengths (absolute = + 4 - 4: count precedes)
-        self._counts = tuple((o, k) for o, k in counts)
-
-    def decode(self, data):
-        """Fast path of decode_joint_state for payloads with exactly this layout (names, array
-        lengths, frame_id): (t_ns, position, velocity, effort), or None for any other layout."""
-        tmpl = self._template
-        if not len(tmpl) <= len(data) < len(tmpl) + 8 or data[12:self._names_end] != self._names_block:
-            return None
-        for o, k in self._counts:
-            if _U32.unpack_from(data, o)[0] != k:
-                return None
-        sec, nsec = _STAMP.unpack_from(data, 4)
-        out = [sec * _NS + nsec]
-        for slot in self._offsets:
-            out.append(np.array(slot[1].unpack_from(data, slot[0])) if slot is not None
-                       else np.zeros(0))
-        return tuple(out)
-
-    def encode(self, t_ns, *arrays):
-        """Payload bytes for stamp t_ns and the arrays (position, velocity, effort), in order."""
-        buf = self._template
-        _STAMP.pack_into(buf, 4, int(t_ns // _NS), int(t_ns % _NS))
-        for slot, a in zip(self._offsets, arrays):
-            if slot is not None:
-                slot[1].pack_into(buf, slot[0], *a)
-        return bytes(buf)
-
-
-def decode_joint_state(data):
-    """(t_ns, names tuple, position, velocity, effort) from a JointState payload.
-
-    Arrays are float64 numpy arrays (copies). Raises CdrError on malformed data.
-    """
-    try:
-        if len(data) < 4 or data[1] != 1:
-            raise CdrError('not a little-endian CDR payload')
-        mv = memoryview(data)[4:]
-        sec, nsec = _STAMP.unpack_from(mv, 0)
-        (flen,) = _U32.unpack_from(mv, 8)
-        off = 12 + flen
-        if flen < 1 or off > len(mv):
-            raise CdrError('bad frame_id')
-        off += _pad(off, 4)
-        (nn,) = _U32.unpack_from(mv, off)
-        off += 4
-        if nn > 10000:
-            raise CdrError('absurd name count')
-        names = []
-        for _ in range(nn):
-            off += _pad(off, 4)
-            (sl,) = _U32.unpack_from(mv, off)
-            off += 4
-            if sl < 1 or off + sl > len(mv):
-                raise CdrError('bad name string')
-            names.append(bytes(mv[off:off + sl - 1]).decode())
-            off += sl
-        arrays = []
-        for _ in range(3):
-            off += _pad(off, 4)
-            (k,) = _U32.unpack_from(mv, off)
-            off += 4
-            if k:
-                off += _pad(off, 8)
-                if off + 8 * k > len(mv):
-                    raise CdrError('truncated array')
-                arrays.append(np.frombuffer(mv, dtype='<f8', count=k, offset=off).copy())
-                off += 8 * k
-            else:
-                arrays.append(np.zeros(0))
-    except struct.error as exc:
-        raise CdrError(f'truncated JointState: {exc}') from None
-    except UnicodeDecodeError as exc:
-        raise CdrError(f'bad name encoding: {exc}') from None
-    return sec * _NS + nsec, tuple(names), arrays[0], arrays[1], arrays[2]
-
-
-_F64MA_HEAD = _ENCAP + _U32.pack(0) + _U32.pack(0)   # empty layout.dim, data_offset 0
-
-
-def encode_float64_multi_array(values):
-    """Exact CDR payload of std_msgs/Float64MultiArray with an empty layout."""
-    n = len(values)
-    if n == 0:
-        return _F64MA_HEAD + _U32.pack(0)
-    return _F64MA_HEAD + _U32.pack(n) + b'\x00' * 4 + struct.pack(f'<{n}d', *values)
-
-
-_F64x2 = struct.Struct('<4xIII4x2d')   # the common case: no dims, 2 values
-
-
-def decode_float64_multi_array(data):
-    """The data field (numpy float64) of a Float64MultiArray payload; CdrError if malformed."""
-    try:
-        if len(data) >= 36 and data[4:8] == b'\x00\x00\x00\x00':
-            ndim, _off, n, a, b = _F64x2.unpack_from(data, 0)
-            if n == 2:
-                return np.array((a, b))
-        if len(data) < 4 or data[1] != 1:
-            raise CdrError('not a little-endian CDR payload')
-        mv = memoryview(data)[4:]
-        (nd,) = _U32.unpack_from(mv, 0)
-        off = 4
-        if nd > 1000:
-            raise CdrError('absurd dim count')
-        for _ in range(nd):
-            off += _pad(off, 4)
-            (sl,) = _U32.unpack_from(mv, off)
-            off += 4 + sl
-            off += _pad(off, 4)
-            off += 8                      # size, stride
-        off += _pad(off, 4)
-        off += 4                          # data_offset
-        (k,) = _U32.unpack_from(mv, off)
-        off += 4
-        if not k:
-            return np.zeros(0)
-        off += _pad(off, 8)
-        if off + 8 * k > len(mv):
-            raise CdrError('truncated data')
-        return np.frombuffer(mv, dtype='<f8', count=k, offset=off).copy()
-    except struct.error as exc:
-        raise CdrError(f'truncated Float64MultiArray: {exc}') from None
-
-
-def encode_clock(t_ns):
-    """CDR payload of rosgraph_msgs/Clock."""
-    return _ENCAP + _STAMP.pack(*stamp_of(t_ns))
-
-
 # ------------------------------------------------------------------------- state matching
 
 REJECT_KINDS = ('malformed', 'non_finite', 'missing_name', 'unknown_name', 'duplicate_name',
@@ -492,40 +256,6 @@ class KindLog:
 
 
 # ----------------------------------------------------------------------------- diagnostics
-
-def encode_diagnostic_array(t_ns, statuses):
-    """Exact CDR payload of diagnostic_msgs/DiagnosticArray (raw publishing: ~20 us instead of
-    ~1 ms for building the Python message). ``statuses`` = [(level, name, message, hardware_id,
-    {key: value})]."""
-    buf = bytearray(_ENCAP)
-    buf += _STAMP.pack(*stamp_of(t_ns))
-    off = _string(buf, 8, '')
-    p = _pad(off, 4)
-    buf += b'\x00' * p
-    off += p
-    buf += _U32.pack(len(statuses))
-    off += 4
-    for level, name, message, hw, values in statuses:
-        buf += bytes([int(level) & 0xFF])
-        off += 1
-        for text in (name, message, hw):
-            off = _string(buf, off, text)
-        p = _pad(off, 4)
-        buf += b'\x00' * p
-        off += p
-        buf += _U32.pack(len(values))
-        off += 4
-        for k, v in values.items():
-            off = _string(buf, off, str(k))
-            off = _string(buf, off, _fmt(v))
-    return bytes(buf)
-
-
-def _fmt(v):
-    if isinstance(v, float):
-        return f'{v:.6g}'
-    return str(v)
-
 
 OK, WARN, ERROR = 0, 1, 2
 

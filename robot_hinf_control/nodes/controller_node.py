@@ -50,7 +50,8 @@ Decisions where the contract is silent:
 Loop (see robot_hinf_control.nodes.common.FastLoop and bench/bench_ros_loop.py): the state
 subscription is raw and taken by a hand-rolled wait-set loop in the main thread (it is in a
 callback group the executor never runs); JointState is decoded and every outgoing message
-encoded by a small hand-written CDR codec, so no Python message object is built per step.
+encoded by the raw CDR codec robot_hinf_control.bag.cdr, so no Python message object is built
+per step.
 Parameter services and ``~/reset`` run through ``SingleThreadedExecutor.spin_once(0)`` every
 20 ms in the same thread, so parameter callbacks never race the control step. On this
 project's 2-vCPU VM the lockstep loop runs at 2.3-2.6x real time at 1 kHz, against 1.5-1.7x
@@ -65,6 +66,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from .. import params as P
+from ..bag import cdr
 from ..laws import GainError, Law
 from ..plant import saturate
 from . import common as C
@@ -107,12 +109,12 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         link = tuple(self.law.joint_names)
-        self.enc_ref = C.JointStateEncoder(link, (2, 2, 2))
-        self.enc_err = C.JointStateEncoder(link, (2, 2, 0))
+        self.enc_ref = cdr.JointStateEncoder(link, (2, 2, 2))
+        self.enc_err = cdr.JointStateEncoder(link, (2, 2, 0))
         self._make_est_encoder()
-        self.zero_cmd = C.encode_float64_multi_array((0.0, 0.0))
+        self.zero_cmd = cdr.encode_float64_multiarray((0.0, 0.0))
         n = len(self.state_names)
-        self.dec_state = C.JointStateEncoder(self.state_names, (n, n, n))
+        self.dec_state = cdr.JointStateEncoder(self.state_names, (n, n, n))
         self._ref_cache = None
 
         self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS)
@@ -142,7 +144,7 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ configuration
     def _make_est_encoder(self):
         labels = tuple(self.law.labels)
-        self.enc_est = C.JointStateEncoder(labels, (len(labels), 0, 0)) if labels else None
+        self.enc_est = cdr.JointStateEncoder(labels, (len(labels), 0, 0)) if labels else None
 
     def _on_set_parameters(self, parameters):
         changes = {}
@@ -194,8 +196,8 @@ class ControllerNode(Node):
             names = self.state_names
         else:
             try:
-                t_ns, names, pos, vel, eff = C.decode_joint_state(data)
-            except C.CdrError as exc:
+                t_ns, names, pos, vel, eff = cdr.decode_joint_state_arrays(data)
+            except cdr.CdrError as exc:
                 self.rejects.hit('malformed', f'malformed joint_states ({exc})')
                 return
         x, kind = self.matcher.check(names, pos, vel, eff, t_ns)
@@ -212,7 +214,7 @@ class ControllerNode(Node):
         ref = self._reference(law, t_ns)
         u, rate = law.evaluate(x, ref, th)
         saturate(u, law.effort_limit)
-        self.pub_cmd.publish(C.encode_float64_multi_array(u))
+        self.pub_cmd.publish(cdr.encode_float64_multiarray(u))
         self.pub_err.publish(self.enc_err.encode(t_ns, x[0:2] - ref[0], x[2:4] - ref[1]))
         self.pub_ref.publish(self.enc_ref.encode(t_ns, ref[0], ref[1], ref[2]))
         if self.enc_est is not None and self.steps % self.decimation == 0:
@@ -299,7 +301,7 @@ class ControllerNode(Node):
 
     def publish_diagnostics(self, now):
         level, msg, values = self.status(now)
-        self.pub_diag.publish(C.encode_diagnostic_array(
+        self.pub_diag.publish(cdr.encode_diagnostic_array(
             self.get_clock().now().nanoseconds,
             [(level, self.get_fully_qualified_name(), msg, 'robot_hinf_control', values)]))
 
