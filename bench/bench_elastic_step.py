@@ -18,7 +18,9 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from timing import best  # noqa: E402
 from robot_hinf_control import elastic_law as E  # noqa: E402
 from robot_hinf_control.experiment import load_config, resolved  # noqa: E402
 from robot_hinf_control.jit import kernel  # noqa: E402
@@ -39,15 +41,6 @@ def _loop(n, x, ref, th, gains, const, u, thd):
         E.elastic_adaptive_hinf_kernel(x, ref, th, gains, const, u, thd)
         acc += u[0]
     return acc
-
-
-def best(fn, reps):
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), float(np.median(times))
 
 
 def configured(disturb):

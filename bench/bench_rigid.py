@@ -10,24 +10,16 @@ the first run on a machine).
 """
 import os
 import sys
-import time
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from timing import best  # noqa: E402
 from robot_hinf_control.laws import Law, evaluate_law  # noqa: E402
 from robot_hinf_control.plant import Plant  # noqa: E402
 from robot_hinf_control.simulate import simulate  # noqa: E402
-
-
-def best(fn, reps):
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), float(np.median(times))
 
 
 def main():

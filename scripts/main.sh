@@ -6,11 +6,8 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash scripts/bootstrap.sh
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 90) + 5 ))}"
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export MPLBACKEND=Agg
+. scripts/env.sh
 out="bags/paper_rigid_$(date -u +%Y%m%dT%H%M%SZ)"
 .venv/bin/run_experiment config/paper_rigid.yaml --output "$out" "$@"
-if .venv/bin/python -c "import robot_hinf_control.figures" 2>/dev/null; then
-  .venv/bin/analyze_bag "$out" --plots "$out/figures" > /dev/null && echo "figures: $out/figures"
-fi
+.venv/bin/analyze_bag "$out" --plots "$out/figures" > /dev/null
+echo "figures: $out/figures"
