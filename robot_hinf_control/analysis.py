@@ -140,8 +140,7 @@ def law_label(params):
         return ','.join(f'{x:g}' for x in v)
 
     if name in ('pd', 'motor_pd'):
-        from .laws import Law  # the law resolves its default gains: one place decides them
-        gains = Law(p).gains
+        gains = build_law(p).gains  # the law resolves its default gains: one place decides them
         return f"{name} Kp={num(gains[0:2])} Kd={num(gains[2:4])}"
     if name == 'slotine_li':
         return f"{name} Γ={num(p['adaptation_gain'])}"

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .arm import theta4 as _theta4
+from .conditions import check_sliding_gains
 from .elastic_generated import (DIAG_NAMES, THETA3_EXPONENTS, THETA3_MONOMIALS,
                                 THETA5_EXPONENTS, THETA5_MONOMIALS, elastic_law_eval)
 from .jit import kernel
@@ -220,18 +221,8 @@ def check_elastic_gains(gains, const, thhat0=None):
     if not (np.all(np.isfinite(g)) and np.all(np.isfinite(c))):
         raise ValueError('gains and const must be finite')
     gamma, beta1, alpha2, alpha3, alpha4, alpha5, c3, c4 = g[:8]
-    if not gamma > 0:
-        raise ValueError(f'gamma > 0 violated (gamma = {gamma})')
-    if not beta1 > 2:
-        raise ValueError(f'beta1 > 2 violated (beta1 = {beta1})')
-    mu1 = alpha2 * beta1 - alpha2 ** 2 - 1.0
-    if not mu1 > 0:
-        lo = (beta1 - math.sqrt(beta1 ** 2 - 4)) / 2
-        hi = (beta1 + math.sqrt(beta1 ** 2 - 4)) / 2
-        raise ValueError(f'mu1 = alpha2 beta1 - alpha2^2 - 1 > 0 violated (mu1 = {mu1}): '
-                         f'alpha2 = {alpha2} must lie in ({lo:.6g}, {hi:.6g})')
-    for name, val in (('alpha3', alpha3), ('alpha4', alpha4), ('alpha5', alpha5),
-                      ('c3', c3), ('c4', c4)):
+    check_sliding_gains(gamma, beta1, alpha2, alpha3)
+    for name, val in (('alpha4', alpha4), ('alpha5', alpha5), ('c3', c3), ('c4', c4)):
         if not val > 0:
             raise ValueError(f'{name} > 0 violated ({name} = {val})')
     for i in range(6):

@@ -109,13 +109,12 @@ def write_bag(folder, res, plant, law, sim_params, ctrl_params):
     from .bag import cdr
     t = res.t_ns
     applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])  # u_{k-1} acts over the period ending at t_k
+    efforts = plant.joint_efforts(res.x, applied)
     if plant.elastic:
-        spring = plant.p[5:7] * (res.x[:, 4:6] - res.x[:, 0:2])
         pos = np.hstack([res.x[:, 0:2], res.x[:, 4:6]])
         vel = np.hstack([res.x[:, 2:4], res.x[:, 6:8]])
-        efforts = np.hstack([spring, applied])
     else:
-        pos, vel, efforts = res.x[:, 0:2], res.x[:, 2:4], applied
+        pos, vel = res.x[:, 0:2], res.x[:, 2:4]
     link = list(plant.link_joints)
     bw = BagWriter(folder, exist_ok=True)
     labels, values = plant.true_parameters()

@@ -8,20 +8,16 @@ simulator and the bag analysis all build the very same object.
 
 Rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
 """
-import math
 
 import numpy as np
 
 from . import params as P
 from .arm import JOINTS, RIGID_LABELS, ArmParameters
+from .conditions import GainError, alpha2_interval, check_sliding_gains  # noqa: F401 (re-exported)
 from .dynamics import gravity, inertia, regressor_into
 from .elastic_law import elastic_adaptive_hinf_kernel, elastic_post_step
 from .jit import kernel
 from .trajectory import make_trajectory
-
-
-class GainError(ValueError):
-    """A gain breaks a condition of the law; the message names the condition."""
 
 
 # -------------------------------------------------------------------------------------- kernels
@@ -124,27 +120,9 @@ _RIGID_MODE = {'adaptive_hinf': 0, 'slotine_li': 1, 'computed_torque': 2, 'compu
 LAW_ID = {name: i for i, name in enumerate(LAWS)}
 
 
-def alpha2_interval(beta1):
-    """The open interval of alpha2 for which mu1 = alpha2 beta1 - alpha2^2 - 1 > 0 (§1.3)."""
-    if beta1 <= 2.0:
-        return None
-    d = math.sqrt(beta1 * beta1 - 4.0)
-    return (beta1 - d) / 2.0, (beta1 + d) / 2.0
-
-
-def check_theorem1_gains(gamma, beta1, alpha2, alpha3, adaptation_gain=None, need_gamma=True):
-    """Raise GainError naming the first violated condition of §1.3 (mu1 > 0 etc.)."""
-    if need_gamma and not gamma > 0.0:
-        raise GainError(f'condition gamma > 0 violated: gamma = {gamma}')
-    if not beta1 > 2.0:
-        raise GainError(f'condition beta1 > 2 violated: beta1 = {beta1}')
-    mu1 = alpha2 * beta1 - alpha2 ** 2 - 1.0
-    if not mu1 > 0.0:
-        lo, hi = alpha2_interval(beta1)
-        raise GainError(f'condition mu1 = alpha2 beta1 - alpha2^2 - 1 > 0 violated: mu1 = {mu1:.6g} '
-                        f'(alpha2 = {alpha2} must lie in ({lo:.6g}, {hi:.6g}) for beta1 = {beta1})')
-    if not alpha3 > 0.0:
-        raise GainError(f'condition alpha3 > 0 violated: alpha3 = {alpha3}')
+def check_theorem1_gains(gamma, beta1, alpha2, alpha3, adaptation_gain=None):
+    """Raise GainError naming the first violated condition of §1.3 (and Gamma > 0); returns mu1."""
+    mu1 = check_sliding_gains(gamma, beta1, alpha2, alpha3)
     if adaptation_gain is not None:
         g = np.asarray(adaptation_gain, dtype=float)
         if g.size not in (1, 5):
@@ -210,8 +188,7 @@ class Law:
             self.mode = _RIGID_MODE[n]
             adaptive = self.mode < 2
             check_theorem1_gains(p['gamma'], p['beta1'], p['alpha2'], p['alpha3'],
-                                 p['adaptation_gain'] if adaptive else None,
-                                 need_gamma=True)
+                                 p['adaptation_gain'] if adaptive else None)
             gam = np.asarray(p['adaptation_gain'], dtype=float)
             gam = np.repeat(gam, 5) if gam.size == 1 else gam
             self.gains = np.concatenate([[p['gamma'], p['beta1'], p['alpha2'], p['alpha3']], gam])
@@ -258,8 +235,7 @@ class Law:
                 th0 = self._explicit_initial(len(self.labels))
             else:
                 th0 = E.initial_estimates(self.nominal.elastic_vector(), p['initial_estimate_scale'])
-            th0, self.notes = E.map_initial_onto_d(th0, self.const)
-            self.notes += E.check_elastic_gains(self.gains, self.const, th0)
+            th0, self.notes = E.check_initial_estimates(th0, self.gains, self.const)
         except ValueError as exc:
             raise GainError(str(exc)) from None
         self.thhat0 = th0

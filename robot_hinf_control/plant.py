@@ -123,8 +123,11 @@ class Plant:
         return u
 
     def joint_efforts(self, x, u_applied):
-        """Effort field of joint_states: actuator torque; elastic link joints: spring torque."""
+        """Effort field of joint_states: actuator torque; elastic link joints: spring torque
+        K (qm - ql). One sample (x of shape (nx,)) or a series (shape (N, nx))."""
+        u_applied = np.asarray(u_applied, dtype=float)
         if not self.elastic:
-            return np.asarray(u_applied, dtype=float)
-        spring = self.p[5:7] * (x[4:6] - x[0:2])
-        return np.concatenate([spring, u_applied])
+            return u_applied
+        x = np.asarray(x, dtype=float)
+        spring = self.p[5:7] * (x[..., 4:6] - x[..., 0:2])
+        return np.concatenate([spring, u_applied], axis=-1)
