@@ -185,8 +185,9 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     w_all = np.empty((n, plant.nw))
     iz = iw = sl = None
     ns = 1 if slack else 0
-    limit = max(plant.effort_limit, law.effort_limit) if min(plant.effort_limit, law.effort_limit) == 0 \
-        else min(plant.effort_limit, law.effort_limit)
+    # controller and sim may both saturate (0 = none): the tighter limit acts
+    limits = [lim for lim in (plant.effort_limit, law.effort_limit) if lim > 0]
+    limit = min(limits) if limits else 0.0
     if variant == 'continuous':
         iz = np.empty(n)
         iw = np.empty(n)
