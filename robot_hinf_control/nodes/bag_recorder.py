@@ -452,6 +452,9 @@ class Recorder:
 
 
 def main(args=None):
+    from .usage import handle_help
+    if handle_help('recorder', args):   # -h / --help: usage, exit 0, no node, no bag folder
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     rec = None

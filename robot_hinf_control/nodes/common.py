@@ -369,7 +369,11 @@ def run_node(make_node, name, args=None):
 
     ``make_node()`` raising ValueError (GainError, a parameter outside the table) is an
     invalid configuration: one line on stderr, exit code 1, no traceback.
+    ``-h`` / ``--help`` before any ``--ros-args``: usage (nodes/usage.py), exit 0, no node.
     """
+    from .usage import handle_help
+    if handle_help(name, args):
+        return 0
     import gc
     import sys
 
