@@ -9,9 +9,21 @@ laid out like ``ros2 bag record -s mcap`` writes them:
   ``topic_type_hash`` (RIHS01));
 * a Metadata record ``rosbag2`` (key ``serialized_metadata``) at open and an updated one at
   close, exactly as rosbag2's SequentialWriter calls ``update_metadata``;
-* uncompressed, indexed chunks (with CRCs) and message indexes, a summary section (schemas,
-  channels, statistics, chunk and metadata indexes, summary offsets) and the footer;
+* indexed chunks (with the CRC of their uncompressed records) and message indexes, a summary
+  section (schemas, channels, statistics, chunk and metadata indexes, summary offsets) and the
+  footer;
 * ``metadata.yaml``: ``rosbag2_bagfile_information`` version 9, equal to the close-time record.
+
+Compression (``compression='zstd'`` or ``'lz4'``): every chunk's records are compressed on
+their own (MCAP-internal chunk compression, what ``ros2 bag record -s mcap
+--storage-preset-profile zstd_fast`` / ``zstd_small`` writes). As with those presets, rosbag2's
+own compression layer is not involved, so ``metadata.yaml`` keeps ``compression_format: ''``
+and ``compression_mode: ''`` (rosbag2's SequentialWriter leaves them empty; ``file`` /
+``message`` there would mean a whole compressed ``.mcap.zstd`` file or compressed payloads,
+and make rosbag2's reader decompress what is not). Message indexes, chunk indexes and the
+crash-safety below are unchanged: a chunk is compressed and written whole when it is flushed.
+zstd needs the ``zstandard`` package, lz4 the ``lz4`` package (both pinned in
+requirements.txt; the ``mcap`` library needs them as well).
 
 Crash safety: Schema and Channel records go straight to the file when a topic is added;
 messages are buffered in the current chunk, which is written and flushed to the OS when it
@@ -43,7 +55,8 @@ from . import cdr
 from .schema import full_text, normalize_type, type_hash as lookup_type_hash
 
 __all__ = ['BagWriter', 'recover_bag', 'qos_profile', 'INFINITE_DURATION', 'dump_yaml',
-           'BagWriteError', 'bag_metadata_yaml', 'write_messages']
+           'BagWriteError', 'bag_metadata_yaml', 'write_messages', 'COMPRESSIONS',
+           'chunk_compression']
 
 MAGIC = b'\x89MCAP0\r\n'
 PROFILE = 'ros2'
@@ -63,6 +76,55 @@ _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
 
 class BagWriteError(RuntimeError):
     pass
+
+
+COMPRESSIONS = ('none', 'zstd', 'lz4')
+ZSTD_LEVEL = 1   # zstandard's fastest non-negative level (the zstd_fast preset uses the fastest)
+
+
+def _compressor(compression: str, level: int | None = None):
+    """(MCAP compression name, bytes -> bytes) for 'none' / '' / 'zstd' / 'lz4'."""
+    c = (compression or 'none').lower()
+    if c == 'none':
+        return '', None
+    if c == 'zstd':
+        try:
+            import zstandard
+        except ImportError:
+            raise BagWriteError('compression zstd needs the `zstandard` package') from None
+        z = zstandard.ZstdCompressor(level=ZSTD_LEVEL if level is None else int(level),
+                                     write_content_size=True)
+        return 'zstd', z.compress
+    if c == 'lz4':
+        try:
+            import lz4.frame
+        except ImportError:
+            raise BagWriteError('compression lz4 needs the `lz4` package') from None
+        lvl = 0 if level is None else int(level)
+        return 'lz4', lambda b: lz4.frame.compress(b, compression_level=lvl, store_size=True)
+    raise BagWriteError(f"compression must be one of {', '.join(COMPRESSIONS)}, "
+                        f"got {compression!r}")
+
+
+def chunk_compression(path) -> str:
+    """Compression of the first chunk of an .mcap file ('' = none, or no chunk), by walking
+    its top-level records up to the first chunk."""
+    with open(path, 'rb') as f:
+        f.seek(len(MAGIC))
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                return ''
+            op, ln = _REC.unpack(head)
+            if op == OP_FOOTER:
+                return ''
+            if op == OP_CHUNK:
+                body = f.read(48)
+                if len(body) < 32:
+                    return ''
+                (n,) = _U32.unpack_from(body, 28)
+                return body[32:32 + n].decode('utf-8', 'replace')
+            f.seek(ln, 1)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -166,15 +228,19 @@ class BagWriter:
     ``chunk_size`` (bytes; rosbag2's default 768 KiB), ``custom_data`` (initial
     ``custom_data``; ``close(custom_data)`` adds to it), ``metadata_snapshot_s`` (rewrite
     ``metadata.yaml`` at most this often after chunk flushes; None = only at close),
-    ``file_name`` (default ``<basename>_0.mcap``), ``ros_distro``.
+    ``file_name`` (default ``<basename>_0.mcap``), ``ros_distro``, ``compression``
+    ('none' (default), 'zstd' or 'lz4': chunk compression, see the module docstring) and
+    ``compression_level`` (zstd level, default 1; lz4 frame level, default 0).
     """
 
     def __init__(self, folder: str | os.PathLike, *, chunk_flush_s: float = 0.5,
                  chunk_size: int = 768 * 1024, custom_data: Mapping[str, str] | None = None,
                  metadata_snapshot_s: float | None = None, file_name: str | None = None,
                  ros_distro: str = 'jazzy', exist_ok: bool = False,
-                 tmp_suffix: str | None = None):
+                 tmp_suffix: str | None = None, compression: str = 'none',
+                 compression_level: int | None = None):
         self.folder = os.fspath(folder)
+        self.compression, self._compress = _compressor(compression, compression_level)
         base = os.path.basename(os.path.normpath(os.path.abspath(self.folder)))
         self.file_name = file_name or f'{base}_0.mcap'
         self.path = os.path.join(self.folder, self.file_name)
@@ -367,10 +433,13 @@ class BagWriter:
         (log_time u64, offset u64) pairs."""
         n = len(records)
         crc = zlib.crc32(records)
-        content = struct.pack('<QQQI', start, end, n, crc) + _s('') + _U64.pack(n)
+        data = records if self._compress is None else self._compress(records)
+        m = len(data)
+        content = struct.pack('<QQQI', start, end, n, crc) + _s(self.compression) + \
+            _U64.pack(m)
         chunk_offset = self._pos
-        self._write(_REC.pack(OP_CHUNK, len(content) + n) + content)
-        self._write(records)
+        self._write(_REC.pack(OP_CHUNK, len(content) + m) + content)
+        self._write(data)
         chunk_length = self._pos - chunk_offset
         mi_offsets = {}
         mi_start = self._pos
@@ -384,8 +453,8 @@ class BagWriter:
         self._chunk_indexes.append(_record(
             OP_CHUNK_INDEX,
             struct.pack('<QQQQ', start, end, chunk_offset, chunk_length) +
-            _U32.pack(len(mio)) + mio + _U64.pack(mi_len) + _s('') + _U64.pack(n) +
-            _U64.pack(n)))
+            _U32.pack(len(mio)) + mio + _U64.pack(mi_len) + _s(self.compression) +
+            _U64.pack(m) + _U64.pack(n)))
         self._start = start if self._start is None else min(self._start, start)
         self._end = end if self._end is None else max(self._end, end)
 
@@ -691,7 +760,8 @@ def recover_bag(folder: str | os.PathLike) -> dict:
     Every complete message of the cut ``.mcap`` file (including the complete records of a
     partly written last chunk) is rewritten, with its channels, schemas, QoS, type hashes and
     the ``custom_data`` of the last in-file ``rosbag2`` record / ``metadata.yaml``, into a
-    finalized file of the same name, and ``metadata.yaml`` is rebuilt. A file that is already
+    finalized file of the same name (chunks compressed as the original's first chunk), and
+    ``metadata.yaml`` is rebuilt. A file that is already
     finalized is left as it is (only ``metadata.yaml`` is rebuilt if missing). Returns the
     new BagMetadata dict. Raises ``reader.BagReadError`` for a corrupted (not merely cut)
     file."""
@@ -723,7 +793,7 @@ def recover_bag(folder: str | os.PathLike) -> dict:
         except Exception:  # noqa: BLE001 - a snapshot cut mid-write is not fatal
             pass
     w = BagWriter(folder, exist_ok=True, file_name=name, tmp_suffix='.recovering',
-                  custom_data=custom)
+                  custom_data=custom, compression=chunk_compression(path) or 'none')
     topic_of = {}
     try:
         for cid in sorted(scan.channels):

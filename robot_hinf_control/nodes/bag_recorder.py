@@ -5,7 +5,9 @@ Node name ``recorder``. Parameters (every one with a descriptor; the table is
 ``bags/<UTC timestamp>``), ``topics`` (default: every contract topic and
 ``/parameter_events``), ``max_duration`` (s, 0 = until stopped), ``qos_depth``; plus
 ``parameter_timeout`` (s after which still missing ``sim`` / ``controller`` parameters are
-reported; the recorder keeps trying until it stops).
+reported; the recorder keeps trying until it stops) and ``compression`` (``none`` | ``zstd`` |
+``lz4``: MCAP chunk compression, as ``ros2 bag record -s mcap --storage-preset-profile
+zstd_fast``; every chunk is compressed when it is flushed, so the crash safety below holds).
 
 How it works:
 
@@ -215,7 +217,8 @@ class Recorder:
         self.stop_reason = None
         self.events: list[bytes] = []   # recorded /parameter_events payloads (fallback)
         self.writer = BagWriter(out, chunk_flush_s=CHUNK_FLUSH_S,
-                                metadata_snapshot_s=METADATA_SNAPSHOT_S)
+                                metadata_snapshot_s=METADATA_SNAPSHOT_S,
+                                compression=self.params.get('compression', 'none'))
         self._last_lt = 0
         requested = list(self.params['topics']) or list(CONTRACT_TOPICS)
         for name in requested:
