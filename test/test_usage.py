@@ -71,12 +71,17 @@ def test_module_help_and_ros_args_after_help(tmp_path):
 
 
 def test_usage_text_marks_live_and_read_only():
+    for node in EXES:
+        lines = usage_text(node).splitlines()
+        for p in P.TABLES[node]:
+            head = [ln for ln in lines if ln.startswith(f'  {p.name} ({p.type}, default ')]
+            assert len(head) == 1, p.name
+            assert head[0].endswith(', read-only)' if p.read_only else ', live)'), head
+            if p.choices:
+                assert ' | '.join(p.choices) in head[0]
     text = usage_text('controller')
-    assert '  gamma (double, default 0.1, live)' in text
     assert '  law (string, default adaptive_hinf, range adaptive_hinf | ' in text
-    assert 'read-only)' in text
-    text = usage_text('sim')
-    assert '  rate_hz (double, default 1000.0, range [1.0, 20000.0], read-only)' in text
+    assert '  gamma (double, default 0.1' in text
 
 
 def test_only_arguments_before_ros_args_count():
