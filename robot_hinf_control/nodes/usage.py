@@ -124,7 +124,7 @@ def usage_text(node: str) -> str:
         *parameter_lines(node),
         '',
         'Full documentation: README.md (sections "The nodes" and "Parameters") and the '
-        'interface contract shared/design/interfaces.md (topics, parameters, bag format).',
+        'interface contract docs/interfaces.md (topics, parameters, bag format).',
     ]
     return '\n'.join(lines) + '\n'
 
