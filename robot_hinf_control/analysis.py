@@ -91,6 +91,9 @@ class Run:
     notes: list = field(default_factory=list)
     missing: list = field(default_factory=list)        # contract topics not in the bag
     est_exact: np.ndarray = None      # samples whose estimates were published (None: all)
+    answered: np.ndarray = None       # samples a stamped command answers (None: unknown)
+    applied: np.ndarray = None        # joint_states effort of the actuated joints (u_{k-1})
+    diverged_at: float = None         # plant divergence time [s] (None: none)
     iz: np.ndarray = None             # optional RK4-integrated int|z|^2 (continuous variant)
     iw: np.ndarray = None
 
@@ -178,6 +181,8 @@ class Analysis:
     iz: np.ndarray = field(default=None, repr=False)
     iw: np.ndarray = field(default=None, repr=False)
     est_error_series: np.ndarray = field(default=None, repr=False)
+    loop: dict = None                 # answered states and command lag (stamped commands)
+    diverged_at: float = None
 
     def as_dict(self):
         m = self.metrics.as_dict()
@@ -189,6 +194,7 @@ class Analysis:
             'residual_note': self.residual_note, 'segments': self.segments,
             'estimates': self.estimates, 'rejected_inputs': self.rejected_inputs,
             'rejected_by_source': self.rejected_by_source, 'rate': self.rate, 'notes': self.notes,
+            'loop': self.loop, 'diverged_at': self.diverged_at,
             'missing_topics': self.run.missing if self.run is not None else [],
         })
 
@@ -445,6 +451,43 @@ def _diagnostics_report(run):
     return out
 
 
+def _loop_report(run):
+    """Answered states and the lag of the applied commands, exact from a bag of stamped
+    commands: the effort applied over [t_k, t_k+1) (joint_states effort at k + 1) is matched
+    bit for bit with the command that answered state j; its lag is k - j periods. Periods whose
+    applied effort matches no command (a tighter sim limit, the sim's zero effort after
+    ``command_timeout``) are counted as ``lag_unknown``. None without stamped commands."""
+    if run.answered is None or run.applied is None:
+        return None
+    n = run.t_ns.size
+    rep = {'states': int(n), 'answered': int(np.count_nonzero(run.answered))}
+    rep['skipped'] = rep['states'] - rep['answered']
+    rep['answered_share'] = rep['answered'] / n if n else None
+    idx = np.flatnonzero(run.answered & np.all(np.isfinite(run.u), axis=1))
+    lookup = {}
+    u = np.ascontiguousarray(run.u, dtype=np.float64)
+    for k in idx:
+        lookup[u[k].tobytes()] = int(k)
+    app = np.ascontiguousarray(run.applied, dtype=np.float64)
+    lags = []
+    unknown = 0
+    for k in range(n - 1):
+        j = lookup.get(app[k + 1].tobytes())
+        if j is None or j > k:
+            unknown += 1
+        else:
+            lags.append(k - j)
+    rep['lag_unknown'] = unknown
+    if lags:
+        lg = np.asarray(lags)
+        rep['lag_p50'] = float(np.percentile(lg, 50, method='lower'))
+        rep['lag_p99'] = float(np.percentile(lg, 99, method='higher'))
+        rep['lag_max'] = int(lg.max())
+        vals, cnt = np.unique(np.minimum(lg, 10), return_counts=True)
+        rep['lag_hist'] = {(f'{int(v)}' if v < 10 else '10+'): int(c) for v, c in zip(vals, cnt)}
+    return rep
+
+
 def _rejected(run):
     """(total, {source: count}) of rejected inputs over the diagnostics' sources, or (None, None)."""
     diag = _diagnostics_report(run)
@@ -460,6 +503,11 @@ def analyze(run, window=None):
         raise AnalysisError(f'{run.name}: fewer than 2 joint_states samples')
     t = run.t
     notes = list(run.notes)
+    if run.diverged_at is not None:
+        keep = t < run.diverged_at
+        if np.count_nonzero(keep) >= 2 and not np.all(keep):
+            run = _cut(run, keep)
+            t = run.t
     if window is None:
         win = (t[0] + 0.5 * (t[-1] - t[0]), t[-1])
     else:
@@ -474,6 +522,10 @@ def analyze(run, window=None):
     good = np.all(np.isfinite(e1), axis=1) & np.all(np.isfinite(e2), axis=1)
     if not np.all(good):
         notes.append(f'{int(np.count_nonzero(~good))} samples without tracking error dropped')
+    if np.count_nonzero(good) < 2:
+        raise AnalysisError(f'{run.name}: fewer than 2 samples with a finite tracking error'
+                            + (f' (plant diverged at t = {run.diverged_at:.6g} s)'
+                               if run.diverged_at is not None else ''))
     u = np.where(np.isfinite(run.u), run.u, np.nan)
     z2 = np.sum(e1 ** 2, axis=1) + np.sum(e2 ** 2, axis=1)
     w2 = np.sum(w ** 2, axis=1)
@@ -523,8 +575,22 @@ def analyze(run, window=None):
     a.estimates, a.est_error_series = _estimate_report(run)
     a.rejected_inputs, a.rejected_by_source = _rejected(run)
     a.rate = _rate_report(run)
+    a.loop = _loop_report(run)
+    a.diverged_at = run.diverged_at
     a.notes = notes
     return a
+
+
+def _cut(run, keep):
+    """The Run restricted to the samples ``keep`` (a prefix: before a divergence)."""
+    import dataclasses
+    changes = {}
+    for f in dataclasses.fields(run):
+        v = getattr(run, f.name)
+        if isinstance(v, np.ndarray) and v.shape[:1] == keep.shape:
+            changes[f.name] = v[keep]
+    changes['gain_changes'] = [(k, c) for k, c in run.gain_changes if k < np.count_nonzero(keep)]
+    return dataclasses.replace(run, **changes)
 
 
 # ------------------------------------------------------------------------------------ table
@@ -608,7 +674,22 @@ def table_rows(analyses):
     def rate(a, key, spec='{:.1f}'):
         return _fmt((a.rate or {}).get(key), spec)
 
+    def answered(a):
+        lp = a.loop
+        if not lp:
+            return '-'
+        return f"{lp['answered']} / {lp['states']} ({lp['answered_share']:.1%}; {lp['skipped']} skipped)"
+
+    def lag(a):
+        lp = a.loop
+        if not lp or 'lag_p50' not in lp:
+            return '-'
+        hist = ' '.join(f'{k}:{v}' for k, v in lp['lag_hist'].items())
+        return (f"{lp['lag_p50']:.0f} / {lp['lag_p99']:.0f} / {lp['lag_max']}  [{hist}"
+                + (f"; unknown {lp['lag_unknown']}" if lp['lag_unknown'] else '') + ']')
+
     rows = [
+        row('plant diverged at [s]', lambda a: '-' if a.diverged_at is None else f'{a.diverged_at:.6g}'),
         row('law', lambda a: a.label),
         row('model', lambda a: a.model),
         row('samples / duration [s]', lambda a: f'{a.samples} / {a.metrics.duration:g}'),
@@ -635,6 +716,8 @@ def table_rows(analyses):
         row(f'  converged to {CONVERGENCE_FRACTION:.0%} at', conv),
         row('  th1 rel. error / conv.', conv_th1),
         row('rejected inputs', rejected),
+        row('states answered', answered),
+        row('command lag p50/p99/max [periods]', lag),
         row('diagnostics rate [Hz]', lambda a: ', '.join(
             f'{k} {v:.1f}' for k, v in (a.rate or {}).get('rate_diagnostics_hz', {}).items()) or '-'),
         row('controller compute mean/max [us]', compute),
@@ -645,7 +728,8 @@ def table_rows(analyses):
         row('stamp gaps / missing samples',
             lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
     ]
-    optional = {'  th1 rel. error / conv.', 'diagnostics rate [Hz]', 'controller compute mean/max [us]'}
+    optional = {'  th1 rel. error / conv.', 'diagnostics rate [Hz]', 'controller compute mean/max [us]',
+                'plant diverged at [s]', 'states answered', 'command lag p50/p99/max [periods]'}
     rows = [r for r in rows if r[0] not in optional or any(c != '-' for c in r[1])]
     return rows
 
@@ -950,10 +1034,16 @@ def _run_from_data(path, data, topic, notes):
         if miss < n:
             ref = (rp, rv)
     if e1 is None or np.any(~np.isfinite(e1)):
-        if ref is None and law is not None:
+        if law is not None and (ref is None or not np.all(np.isfinite(ref[0]))):
+            # the controller's own reference, t = t_ns * 1e-9 exactly as it evaluates it: also
+            # at the states it skipped (answered a newer one), which have no recorded reference
             r5 = law.trajectory.eval_many(t_ns * 1e-9)
-            ref = (r5[:, 0], r5[:, 1])
-            notes.append('reference rebuilt from the controller trajectory parameters')
+            if ref is None:
+                notes.append('reference rebuilt from the controller trajectory parameters')
+                ref = (r5[:, 0], r5[:, 1])
+            else:
+                ref = (np.where(np.isfinite(ref[0]), ref[0], r5[:, 0]),
+                       np.where(np.isfinite(ref[1]), ref[1], r5[:, 1]))
         if ref is not None and np.any(np.isfinite(x[:, 0])):
             c1, c2 = x[:, 0:2] - ref[0], x[:, 2:4] - ref[1]
             if e1 is None:
@@ -965,13 +1055,18 @@ def _run_from_data(path, data, topic, notes):
     if e1 is None:
         raise AnalysisError('neither tracking_error nor (joint_states and a reference): '
                             'no tracking error to score')
-    # commands, paired in order with the states
+    # commands: by the stamp of the state they answer when they carry it, else in order
+    answered = None
     if topic['effort_commands']:
         ec = data[topic['effort_commands']]
         cmd = np.asarray(ec.data, dtype=float)
         if cmd.ndim != 2 or cmd.shape[1] < 2:
             notes.append('effort_commands do not carry 2 torques: ignored')
             u = np.full((n, 2), np.nan)
+        elif getattr(ec, 'answered_ns', None) is not None:
+            u, answered, note = _pair_by_stamp(cmd, ec.answered_ns, t_ns)
+            if note:
+                notes.append(note)
         else:
             u, note = _pair_commands(cmd, applied)
             if note:
@@ -1035,10 +1130,59 @@ def _run_from_data(path, data, topic, notes):
             diags = _diagnostics(data[topic['/diagnostics']])
         except Exception as exc:  # noqa: BLE001
             notes.append(f'/diagnostics not decodable: {exc}')
-    return Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
-               thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
-               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
-               est_exact=est_exact)
+    run = Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
+              thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
+              gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
+              est_exact=est_exact, answered=answered, applied=applied)
+    run.diverged_at, why = _divergence(run)
+    if run.diverged_at is not None:
+        notes.insert(0, f'plant diverged at t = {run.diverged_at:.6g} s ({why}): metrics cover '
+                        'the run up to there')
+    return run
+
+
+def _pair_by_stamp(cmd, answered_ns, t_ns):
+    """Exact pairing of stamped commands (bag.cdr.CommandEncoder): command i answers the state
+    stamped answered_ns[i]; -1 answers no state (the controller's watchdog zeros). Returns
+    (u (n, 2) with NaN at the states no command answers, answered (n,) bool, note)."""
+    n = t_ns.size
+    u = np.full((n, 2), np.nan)
+    a = np.asarray(answered_ns, dtype=np.int64)
+    valid = a >= 0
+    k = np.searchsorted(t_ns, a)
+    kc = np.clip(k, 0, max(n - 1, 0))
+    hit = valid & (k < n) & (t_ns[kc] == a)
+    u[kc[hit]] = cmd[hit, :2]
+    answered = np.zeros(n, dtype=bool)
+    answered[kc[hit]] = True
+    parts = []
+    unknown = int(np.count_nonzero(valid & ~hit))
+    if unknown:
+        parts.append(f'{unknown} commands answer a state that is not in the bag')
+    watchdog = int(np.count_nonzero(~valid))
+    if watchdog:
+        parts.append(f'{watchdog} watchdog commands (zero effort, answering no state)')
+    skipped = n - int(np.count_nonzero(answered))
+    if skipped:
+        parts.append(f'{skipped} of {n} states ({skipped / n:.1%}) not answered: skipped by the '
+                     'controller (it answers the newest state) or their command was lost; '
+                     'their effort is the one the sim applied')
+    return u, answered, '; '.join(parts)
+
+
+def _divergence(run):
+    """(t, reason) of a plant divergence: the sim's diagnostics (``diverged_at_s``), else the
+    first non-finite state; (None, '') for a sound run."""
+    for _, status, kv in run.diagnostics:
+        if _short(status) == 'sim' and _isnum(kv.get('diverged_at_s')):
+            return float(kv['diverged_at_s']), 'reported by the sim'
+    bad = ~np.all(np.isfinite(run.x), axis=1) if run.x.size else np.zeros(0, bool)
+    if run.x.size and np.any(np.isfinite(run.x)) and np.any(bad):
+        first_good = int(np.argmax(~bad))
+        later = np.flatnonzero(bad[first_good:])
+        if later.size:
+            return float(run.t[first_good + later[0]]), 'non-finite state in joint_states'
+    return None, ''
 
 
 def analyze_bag(path, window=None, allow_truncated=False):

@@ -5,9 +5,11 @@
 
 1. ``bag_recorder`` (``output`` = ``output_dir``), and waits until it is ready (it logs
    ``recorder ready`` and creates ``<output>/.ready``);
-2. ``controller_node``, and waits (at most ``discovery_timeout``) until the recorder has read
-   the controller's parameters, i.e. has discovered it (DDS discovery on a busy host can take
-   seconds);
+2. ``controller_node``, and waits (at most ``ready_timeout``) until it logs ``controller
+   ready`` (kernels loaded, first evaluation done: the sim must never run open loop while the
+   controller is still loading) and then (at most ``discovery_timeout``) until the recorder has
+   read the controller's parameters, i.e. has discovered it (DDS discovery on a busy host can
+   take seconds);
 3. ``sim_node`` with ``duration`` set (required > 0: an experiment ends). The sim waits for its
    subscribers and publishers to be matched before its first state, so nothing is lost.
 
@@ -15,8 +17,11 @@ It then waits for the sim to finish (its "sim finished" log line, after state N 
 command), sends SIGINT to the controller at once (before its ``state_timeout`` would start
 zero-effort commands that answer no state), waits for the sim to exit, lets the recorder drain for ``drain_s`` and sends it SIGINT so it finalizes
 the bag. Every wait has a timeout; a process that does not stop is killed. Any process that
-fails (non-zero exit, early exit, timeout) raises :class:`GraphError` with the tail of every
-log; all processes are stopped in any case (also on KeyboardInterrupt).
+fails (non-zero exit, early exit, timeout) raises :class:`GraphError`: its ``summary`` is one
+line (which node, why: the last line of its log), ``details`` the tail of every log. A sim
+that logs "plant diverged at t = ..." ends the run: the graph is stopped, the bag finalized,
+and :class:`PlantDiverged` (a GraphError) is raised with that line and the bag. All processes
+are stopped in any case (also on KeyboardInterrupt).
 
 Unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set, the processes get a Fast DDS profile with
 participant announcements every 0.25 s (:func:`discovery_profile`; default 3 s): a process
@@ -45,7 +50,37 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 class GraphError(RuntimeError):
-    """A process of the graph failed; the message holds the tails of the logs."""
+    """A process of the graph failed: ``summary`` (one line), ``details`` (log tails),
+    ``log_dir``; ``str()`` is both."""
+
+    def __init__(self, summary, details='', log_dir=None):
+        super().__init__(summary + ('\n' + details if details else ''))
+        self.summary = summary
+        self.details = details
+        self.log_dir = log_dir
+
+
+class PlantDiverged(GraphError):
+    """The sim reported a diverged plant; ``bag`` is the finalized recording."""
+
+    def __init__(self, summary, details='', log_dir=None, bag=None):
+        super().__init__(summary, details, log_dir)
+        self.bag = bag
+
+
+DIVERGED = 'plant diverged at t ='
+
+
+def last_line(text):
+    """The last meaningful log line (ROS prefixes removed), for a one-line failure."""
+    for line in reversed(text.splitlines()):
+        line = line.strip()
+        if not line or line.startswith(('Traceback', 'File ', '^')):
+            continue
+        if '] [' in line and line.startswith('['):
+            line = line.rsplit(']: ', 1)[-1]
+        return line
+    return '(no output)'
 
 
 def ros_value(node, name, value):
@@ -175,7 +210,7 @@ def _child_env(extra=None):
 
 
 def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir=None,
-              ready_timeout=60.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None):
+              ready_timeout=120.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None):
     """Run recorder, controller and sim on ``config_path``; returns the bag folder.
 
     ``duration`` (s of simulation time) overrides ``sim.duration``; ``run_timeout`` bounds the
@@ -210,8 +245,16 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
 
     procs = {}
 
-    def fail(msg):
-        raise GraphError(msg + '\n' + '\n'.join(p.tail() for p in procs.values()))
+    def fail(msg, who=None):
+        if who is not None:
+            msg = f'{msg}: {last_line(procs[who].log_text())}'
+        raise GraphError(msg, '\n'.join(p.tail() for p in procs.values()), log_dir)
+
+    def check_alive(*names):
+        for name in names:
+            p = procs[name]
+            if not p.running():
+                fail(f'{name} exited with {p.proc.returncode}', name)
 
     try:
         procs['recorder'] = _Proc('recorder', MODULES['recorder'], ros_args('recorder'), log_dir,
@@ -221,45 +264,64 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
         while not (os.path.exists(os.path.join(output_dir, '.ready'))
                    or 'recorder ready' in rec.log_text()):
             if not rec.running():
-                fail(f'recorder exited with {rec.proc.returncode} before it was ready')
+                fail(f'recorder failed at start-up (exit {rec.proc.returncode})', 'recorder')
             if time.monotonic() > end:
-                fail(f'recorder not ready after {ready_timeout} s')
+                fail(f'recorder not ready after {ready_timeout} s', 'recorder')
             time.sleep(0.05)
         procs['controller'] = _Proc('controller', MODULES['controller'], ros_args('controller'),
                                     log_dir, child_env)
         ctrl = procs['controller']
+        end = time.monotonic() + ready_timeout
+        while 'controller ready' not in ctrl.log_text():
+            if not ctrl.running():
+                fail(f'controller failed at start-up (exit {ctrl.proc.returncode})', 'controller')
+            check_alive('recorder')
+            if time.monotonic() > end:
+                fail(f'controller not ready to compute after {ready_timeout} s', 'controller')
+            time.sleep(0.05)
         # the recorder has discovered the controller once it has read its parameters; only
         # then start the sim (whose start-up waits for every subscriber it has discovered)
         end = time.monotonic() + discovery_timeout
         while 'parameters of controller' not in rec.log_text() and time.monotonic() < end:
-            if not ctrl.running():
-                fail(f'controller exited with {ctrl.proc.returncode} at start-up')
+            check_alive('controller', 'recorder')
             time.sleep(0.05)
         procs['sim'] = _Proc('sim', MODULES['sim'], ros_args('sim'), log_dir, child_env)
         sim = procs['sim']
         end = time.monotonic() + run_timeout
-        while sim.running() and 'sim finished' not in sim.log_text():
-            if not ctrl.running():
-                fail(f'controller exited with {ctrl.proc.returncode} while the sim was running')
-            if not rec.running():
-                fail(f'recorder exited with {rec.proc.returncode} while the sim was running')
+        diverged = None
+        while True:
+            text = sim.log_text()
+            if 'sim finished' in text:
+                break
+            if DIVERGED in text:
+                diverged = DIVERGED + text.split(DIVERGED, 1)[1].splitlines()[0]
+                break
+            if not sim.running():
+                fail(f'sim exited with {sim.proc.returncode} before it finished', 'sim')
+            check_alive('controller', 'recorder')
             if time.monotonic() > end:
-                fail(f'sim did not finish within {run_timeout} s')
+                fail(f'sim did not finish within {run_timeout} s', 'sim')
             time.sleep(0.05)
         # stop the controller as soon as the sim is done (before its state_timeout fires)
         rc = ctrl.stop(stop_timeout)
         if rc != 0:
-            fail(f'controller did not stop cleanly on SIGINT (exit {rc})')
-        try:
-            sim_rc = sim.proc.wait(stop_timeout)
-        except subprocess.TimeoutExpired:
-            fail(f'sim did not exit within {stop_timeout} s of finishing')
-        if sim_rc != 0:
-            fail(f'sim exited with {sim_rc}')
+            fail(f'controller did not stop cleanly on SIGINT (exit {rc})', 'controller')
+        if diverged is not None:
+            sim.stop(stop_timeout)
+        else:
+            try:
+                sim_rc = sim.proc.wait(stop_timeout)
+            except subprocess.TimeoutExpired:
+                fail(f'sim did not exit within {stop_timeout} s of finishing', 'sim')
+            if sim_rc != 0:
+                fail(f'sim exited with {sim_rc}', 'sim')
         time.sleep(drain_s)
         rc = rec.stop(stop_timeout)
         if rc != 0:
-            fail(f'recorder did not finalize the bag cleanly on SIGINT (exit {rc})')
+            fail(f'recorder did not finalize the bag cleanly on SIGINT (exit {rc})', 'recorder')
+        if diverged is not None:
+            raise PlantDiverged(diverged, '\n'.join(p.tail() for p in procs.values()), log_dir,
+                                output_dir)
         return output_dir
     finally:
         for name in ('sim', 'controller', 'recorder'):

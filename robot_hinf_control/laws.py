@@ -17,6 +17,7 @@ from .conditions import GainError, alpha2_interval, check_sliding_gains  # noqa:
 from .dynamics import gravity, inertia, regressor_into
 from .elastic_law import elastic_adaptive_hinf_kernel, elastic_post_step
 from .jit import kernel
+from .plant import effort_limits
 from .trajectory import make_trajectory
 
 
@@ -171,7 +172,7 @@ class Law:
         self.nominal = ArmParameters.from_mapping(p)
         self.trajectory = make_trajectory(P.sub(p, 'trajectory'))
         self.gamma = float(p['gamma'])
-        self.effort_limit = float(p['effort_limit'])
+        self.effort_limit = effort_limits(p['effort_limit'])
         self.joint_names = JOINTS
         self.notes = []  # non-fatal remarks of the configuration (e.g. an estimate mapped onto D)
         if self.name == 'elastic_adaptive_hinf' and self.model != 'elastic_2link':

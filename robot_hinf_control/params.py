@@ -4,9 +4,19 @@ generate_parameter_library.
 
 A ``Param`` has a ROS type, a default, an optional range and a read-only flag. Gains
 are *live* (changeable with ``ros2 param set``); whatever defines the model or the
-experiment's structure is read-only. Gains carry no descriptor range on purpose: their
-conditions (gamma > 0, beta1 > 2, mu1 > 0, ...) are checked by :mod:`robot_hinf_control.laws`,
-which knows which gains each law uses and names the broken condition in its refusal.
+experiment's structure is read-only. Every gain has a *numerically safe* range in its
+descriptor (``ros2 param describe`` shows it; offline configs are checked against it too):
+wide enough for any sensible tuning, narrow enough that no product of gains, states and
+periods can overflow (gamma >= 1e-3 keeps 1/(4 gamma^2) <= 2.5e5; Gamma <= 1e5; kp <= 1e6).
+The law's own conditions (gamma > 0, beta1 > 2, mu1 > 0, ...) are checked on top by
+:mod:`robot_hinf_control.laws`, which names the broken condition in its refusal.
+
+Safety defaults (docs/interfaces.md, "Realtime loop and failure handling"): both nodes limit
+the actuator effort to ``EFFORT_LIMIT`` = (300, 150) N m. The paper's arm (10 kg and 5 kg links
+of 1 m) needs 122.6 / 24.5 N m just to hold itself horizontal and peaks at 145 / 32 N m in the
+paper scenario (192 N m at gamma = 0.3); arms of that size and reach have joint torque limits of
+that order (KUKA LBR iiwa 14: 320 / 176 N m at its shoulder / elbow class joints; UR10: 330 /
+150 N m), so the limits never bind in the paper's runs but stop an absurd command.
 """
 from dataclasses import dataclass
 
@@ -15,6 +25,8 @@ import numpy as np
 from .arm import ArmParameters
 
 _ARM = ArmParameters()
+EFFORT_LIMIT = [300.0, 150.0]
+_GAIN_MAX = 1e6
 
 
 @dataclass(frozen=True)
@@ -77,7 +89,21 @@ SIM = [
     Param('duration', 'double', 0.0, 'stop after this simulated time [s]; 0 = run until stopped',
           lo=0.0, read_only=True),
     Param('publish_clock', 'bool', False, 'publish /clock with the simulation time', read_only=True),
-    Param('effort_limit', 'double', 0.0, 'saturate applied efforts at +-limit [N m]; 0 = none', lo=0.0),
+    Param('effort_limit', 'double_array', EFFORT_LIMIT,
+          'actuator limit: applied efforts saturate at +-limit [N m], one value for every '
+          'joint or one per joint; 0 = none (for that joint)', lo=0.0, hi=1e6),
+    Param('command_timeout', 'double', 0.02,
+          'realtime: a command answering a state older than this (simulation time) is not '
+          'applied any more: zero effort until a fresher one arrives [s]; 0 = hold forever',
+          lo=0.0, hi=10.0),
+    Param('runaway_velocity', 'double', 100.0,
+          'a joint (link or motor) faster than this, or a non-finite state, ends the run: '
+          '"plant diverged at t = ..." and ERROR [rad/s]; 0 = non-finite only', lo=0.0, hi=1e6,
+          read_only=True),
+    Param('realtime_priority', 'integer', 10,
+          'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
+          'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
+          'delay the control loop; 0 = normal scheduling. Realtime mode only', lo=0, hi=98, read_only=True),
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
           read_only=True),
 ]
@@ -91,22 +117,26 @@ CONTROLLER = [
           'initial estimates = scale x nominal parameter vectors (paper: 0.5)', lo=0.0, read_only=True),
     Param('initial_estimates', 'double_array', [],
           'explicit initial estimates (overrides the scale; empty = unused)', read_only=True),
-    Param('gamma', 'double', 0.1, 'L2-gain bound gamma (> 0)'),
-    Param('beta1', 'double', 3.0, 'storage weight beta1 (> 2)'),
-    Param('alpha2', 'double', 1.5, 'sliding gain alpha2 (mu1 = alpha2 beta1 - alpha2^2 - 1 > 0)'),
-    Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)'),
-    Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)'),
-    Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)'),
-    Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)'),
-    Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)'),
+    Param('gamma', 'double', 0.1, 'L2-gain bound gamma (> 0)', lo=1e-3, hi=1e3),
+    Param('beta1', 'double', 3.0, 'storage weight beta1 (> 2)', lo=2.0, hi=1e4),
+    Param('alpha2', 'double', 1.5, 'sliding gain alpha2 (mu1 = alpha2 beta1 - alpha2^2 - 1 > 0)',
+          lo=0.0, hi=1e4),
+    Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)', lo=0.0, hi=1e5),
+    Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)', lo=0.0, hi=_GAIN_MAX),
+    Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)', lo=0.0, hi=_GAIN_MAX),
+    Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)', lo=1e-6, hi=_GAIN_MAX),
+    Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)', lo=1e-6, hi=_GAIN_MAX),
     Param('delta', 'double_array', [400.0, 400.0],
           'Theorem 2 a priori lower bounds delta_i < k_i [N m/rad]', read_only=True),
     Param('alpha_sq', 'double', 2.0, 'Theorem 2 a priori lower bound alpha^2 of det B1',
           lo=0.0, read_only=True),
     Param('adaptation_gain', 'double_array', [200.0],
-          'Theorem 1: Gamma (one scalar, or one value per estimate); Theorem 2: G1..G6'),
-    Param('kp', 'double_array', [], 'PD position gains [N m/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 1000)'),
-    Param('kd', 'double_array', [], 'PD velocity gains [N m s/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 60)'),
+          'Theorem 1: Gamma (one scalar, or one value per estimate); Theorem 2: G1..G6',
+          lo=0.0, hi=1e5),
+    Param('kp', 'double_array', [], 'PD position gains [N m/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 1000)',
+          lo=0.0, hi=_GAIN_MAX),
+    Param('kd', 'double_array', [], 'PD velocity gains [N m s/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 60)',
+          lo=0.0, hi=1e5),
     Param('trajectory.type', 'string', 'sine', 'reference trajectory', read_only=True,
           choices=('sine', 'quintic', 'sum_of_sines')),
     Param('trajectory.amplitude', 'double_array', [0.1, 0.1], 'sine amplitude [rad]', read_only=True),
@@ -122,9 +152,31 @@ CONTROLLER = [
           read_only=True),
     Param('trajectory.frequencies', 'double_array', [1.0, 3.0], 'sum_of_sines frequencies [rad/s]',
           read_only=True),
-    Param('effort_limit', 'double', 0.0, 'saturate commands at +-limit [N m]; 0 = none', lo=0.0),
+    Param('effort_limit', 'double_array', EFFORT_LIMIT,
+          'commands saturate at +-limit [N m], one value for every joint or one per joint; '
+          '0 = none (for that joint)', lo=0.0, hi=1e6),
     Param('state_timeout', 'double', 0.5,
           'wall-clock seconds without a valid state before zero effort and ERROR', lo=0.0),
+    Param('position_bound', 'double', 20.0,
+          'plausibility: a joint_states position beyond +-bound is rejected (implausible) [rad]',
+          lo=0.0, hi=1e6),
+    Param('velocity_bound', 'double', 50.0,
+          'plausibility: a joint_states velocity beyond +-bound is rejected (implausible) [rad/s]',
+          lo=0.0, hi=1e6),
+    Param('max_stamp_jump', 'double', 0.02,
+          'a state stamped further ahead of the last accepted one than this plus twice the '
+          'wall-clock time since is rejected (stamp_jump); the estimates never integrate over '
+          'more than this per step [s]', lo=1e-6, hi=3600.0),
+    Param('restart_estimates', 'string', 'initial',
+          'estimates after a sim restart (stamps starting again): initial = thhat0 (a fresh '
+          'run), keep = the learned ones', choices=('initial', 'keep')),
+    Param('realtime_priority', 'integer', 10,
+          'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
+          'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
+          'delay the control loop; 0 = normal scheduling', lo=0, hi=98, read_only=True),
+    Param('max_state_bytes', 'integer', 65536,
+          'a joint_states message larger than this is rejected before decoding (oversized)',
+          lo=256, hi=1 << 24, read_only=True),
     Param('estimate_publish_decimation', 'integer', 1, 'publish estimates every N-th step', lo=1),
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
           read_only=True),
@@ -141,6 +193,9 @@ RECORDER = [
     Param('parameter_timeout', 'double', 30.0, 'seconds after which sim/controller parameters '
           'that could not be read yet are reported (reading is retried until the recorder stops)',
           lo=0.0, read_only=True),
+    Param('compression', 'string', 'none', 'MCAP chunk compression (as rosbag2\'s zstd_fast '
+          'preset; metadata.yaml compression fields stay empty)', read_only=True,
+          choices=('none', 'zstd', 'lz4')),
 ]
 
 TABLES = {'sim': SIM, 'controller': CONTROLLER, 'recorder': RECORDER}

@@ -57,13 +57,37 @@ def plant_step(model_id, x, u, w, p, dt, substeps):
 
 
 @kernel
-def saturate(u, limit):
-    if limit > 0.0:
-        for i in range(u.size):
-            if u[i] > limit:
-                u[i] = limit
-            elif u[i] < -limit:
-                u[i] = -limit
+def saturate(u, limits):
+    """Clip u[i] to +-limits[i] in place (limits[i] = 0: joint i unlimited); returns the
+    number of entries clipped."""
+    n = 0
+    for i in range(u.size):
+        lim = limits[i]
+        if lim > 0.0:
+            if u[i] > lim:
+                u[i] = lim
+                n += 1
+            elif u[i] < -lim:
+                u[i] = -lim
+                n += 1
+    return n
+
+
+def effort_limits(value, n=2, name='effort_limit'):
+    """Per-joint limits (float64, shape (n,)) from one value for every joint or one per joint."""
+    a = np.atleast_1d(np.asarray(value, dtype=float)).reshape(-1)
+    if a.size == 1:
+        a = np.repeat(a, n)
+    if a.size != n or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f'{name} needs 1 or {n} non-negative values, got {np.asarray(value).tolist()}')
+    return a
+
+
+def combined_limits(a, b):
+    """Both sides saturate (controller and actuator): the tighter positive limit acts."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    return np.where((a > 0) & (b > 0), np.minimum(a, b), np.maximum(a, b))
 
 
 class Plant:
@@ -82,7 +106,7 @@ class Plant:
         self.rate_hz = float(p['rate_hz'])
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.substeps = int(p['substeps'])
-        self.effort_limit = float(p['effort_limit'])
+        self.effort_limit = effort_limits(p['effort_limit'])
         self.disturbance = make_disturbance(P.sub(p, 'disturbance'), self.nw)
         self.link_joints = JOINTS
         self.joint_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
@@ -115,10 +139,24 @@ class Plant:
         lookup = dict(zip(names, values))
         return np.array([lookup.get(lab, np.nan) for lab in labels])
 
+    def runaway(self, x, max_velocity):
+        """None while the state is finite and every joint (link and motor) is no faster than
+        ``max_velocity`` (0 = finiteness only); else the reason, naming the joint."""
+        if not np.isfinite(x).all():
+            return 'state not finite'
+        if max_velocity > 0:
+            vel = np.concatenate([x[4 * b + 2:4 * b + 4] for b in range(self.nx // 4)])
+            i = int(np.argmax(np.abs(vel)))
+            if abs(vel[i]) > max_velocity:
+                return (f'|velocity| of {self.joint_names[i]} = {abs(vel[i]):.4g} rad/s > '
+                        f'runaway_velocity {max_velocity:g}')
+        return None
+
     def step(self, x, u, w):
-        """One control period in place: saturate u by effort_limit, RK4 substeps."""
+        """One control period in place: saturate u by effort_limit, RK4 substeps.
+        Returns the applied u; ``self.saturated`` is the number of entries clipped."""
         u = np.array(u, dtype=float)
-        saturate(u, self.effort_limit)
+        self.saturated = saturate(u, self.effort_limit)
         plant_step(self.model_id, x, u, np.asarray(w, dtype=float), self.p, self.dt, self.substeps)
         return u
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from .jit import kernel
 from .laws import evaluate_law, law_post_step
-from .plant import plant_rhs, plant_step, saturate
+from .plant import combined_limits, plant_rhs, plant_step, saturate
 from .storage import law_slack
 
 CHUNK = 20000  # samples per numba call: bounds the memory of precomputed references
@@ -186,8 +186,7 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     iz = iw = sl = None
     ns = 1 if slack else 0
     # controller and sim may both saturate (0 = none): the tighter limit acts
-    limits = [lim for lim in (plant.effort_limit, law.effort_limit) if lim > 0]
-    limit = min(limits) if limits else 0.0
+    limit = combined_limits(plant.effort_limit, law.effort_limit)
     if variant == 'continuous':
         iz = np.empty(n)
         iw = np.empty(n)

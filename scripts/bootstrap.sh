@@ -25,3 +25,6 @@ if ! installed; then
   .venv/bin/python -c "import robot_hinf_control, rclpy, mcap_ros2" 
   echo "$want" > "$stamp"
 fi
+# Compile the numba kernels ahead (cached on disk per source version; about 1 s when cached),
+# so that no node start-up and no first experiment pays the compilation.
+.venv/bin/python -m robot_hinf_control.warmup

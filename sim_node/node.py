@@ -5,44 +5,58 @@ effort applied over the period that ends at the stamp: u_{k-1}, zeros at k = 0, 
 joints: the spring torque K (qm - ql)), ``disturbance`` (w(t_k) in ``effort``, held by the
 plant over the period that starts at the stamp), ``sim/true_parameters`` (transient-local,
 once), ``/clock`` when ``publish_clock``, ``/diagnostics`` at 1 Hz. Subscribes
-``effort_commands`` (joint1, joint2), applied with a zero-order hold (saturated at
-``effort_limit``, 0 = none, the only live parameter).
+``effort_commands`` (joint1, joint2), applied with a zero-order hold and saturated at
+``effort_limit`` (per joint, default (300, 150) N m, live).
 
-Pairing: commands carry no stamp; the controller answers every state with one command, so
-the n-th command received answers the n-th state published that is still unanswered. A
-command that arrives while no state is unanswered (e.g. the controller's zero effort after
-its state timeout) is ``unsolicited``: counted and dropped. A command of the wrong length or
-with non-finite values still consumes its pairing slot (it *is* the answer), but is ignored
-and the previous command is held (counted as ``wrong_length`` / ``non_finite`` /
-``malformed``, logged once per kind, then at most every 5 s).
+Commands: the **newest** valid command is the one held. Our controller stamps each command
+with the state it answers (layout label ``stamp_ns:<t>``, bag.cdr.CommandEncoder), so the
+sim knows the lag of what it applies exactly, in periods; a command without that label (a
+foreign controller, ``ros2 topic pub``) answers the newest published state; one labelled -1
+(the controller's watchdog zeros) answers no state. Rejected, counted per kind and logged once
+per kind then at most every 5 s: ``oversized``, ``malformed``, ``wrong_length``, ``non_finite``,
+``unknown_stamp`` (answers a state never published). A command older than the one held is
+dropped (``stale_commands``). Saturation is not an error: counted as ``saturated_commands``.
+
+Modes:
+
+* ``lockstep``: publish state k, wait (without timeout) for its command, integrate one period
+  (RK4, ``substeps``) with u_k and w(t_k) held, publish state k + 1. Deterministic; the samples
+  are those of ``robot_hinf_control.simulate.simulate(plant, law, duration, 'sampled')``. The
+  watchdog's zero effort also releases the wait (the controller has lost the states; the run
+  goes on open loop, visibly, instead of hanging).
+* ``realtime``: a wall-clock schedule at ``rate_hz``. State k is published at tick k; the plant
+  is integrated as soon as the command answering state k arrives; if it has not arrived by
+  tick k + 1 the newest command is held (``missed``) and the plant integrated then. The lag of
+  every applied command (periods between the state it answers and the period it is applied
+  over) is recorded: ``lag_p99_periods`` and a histogram in diagnostics and the summary. A
+  command answering a state more than ``command_timeout`` older is not applied any more: zero
+  effort (``stale_periods``), so the lag of anything applied is bounded by construction. A tick
+  that wakes more than one period late is not caught up by a burst: the schedule is
+  re-anchored (``late_ticks``), so simulation time slips behind wall time instead. Parameter
+  services and diagnostics run in the slack before a tick, and at least every 0.2 s whatever
+  the load.
+
+Fail-safe: after every period the state is checked (robot_hinf_control.plant.Plant.runaway):
+non-finite, or a joint faster than ``runaway_velocity``, and the plant has **diverged**: the
+node logs "plant diverged at t = ... s: <reason>", stops integrating and publishing states,
+reports ERROR with ``diverged_at_s`` in /diagnostics and keeps serving its parameters and
+diagnostics until it is stopped (run_experiment stops the graph and exits non-zero).
 
 Start: before state 0 the node waits until ``joint_states`` has a matched subscriber (and as
 many matched subscribers as the graph shows, so a recorder started first is matched too; after
 2 s with at least one it goes on with a warning), ``effort_commands`` has a matched publisher,
 and the ``disturbance`` (and ``/clock``) publishers are matched to every subscriber the graph
 shows; then it waits until these counts have not changed for 0.5 s (endpoint discovery on a
-busy host trickles in), so a recorder or probe that was started first is matched. Parameter services are served meanwhile.
-
-Modes:
-
-* ``lockstep``: publish state k, wait (without timeout) for its command, integrate one period
-  (RK4, ``substeps``) with u_k and w(t_k) held, publish state k + 1. Deterministic; the samples
-  are those of ``robot_hinf_control.simulate.simulate(plant, law, duration, 'sampled')``.
-* ``realtime``: a wall-clock schedule at ``rate_hz``. State k is published at tick k; the plant
-  is integrated as soon as its command arrives; if it has not arrived by tick k + 1 the last
-  command is held, the period counted ``missed`` and the plant integrated then. A late
-  command is kept as the latest command (held from then on). A tick that wakes more than one
-  period late is not caught up by a burst: the schedule is re-anchored (``late_ticks``), so
-  simulation time slips behind wall time instead.
+busy host trickles in). Parameter services are served meanwhile.
 
 With ``duration`` > 0 the node publishes states k = 0..N (t_N = duration), waits for the
 command answering state N (lockstep: forever; realtime: at most 1 s), waits (at most 5 s) until
 every reliable subscriber has acknowledged every sample, and exits 0, logging a
 one-line summary ("sim finished: ...": achieved rate, state -> command latency median, p99,
-max, missed periods, late ticks, speed as a multiple of real time).
+max, lag percentiles, missed periods, late ticks, speed as a multiple of real time).
 
 Loop: see robot_hinf_control.nodes.common (raw CDR in and out via robot_hinf_control.bag.cdr,
-a hand-rolled wait set, ``spin_once(0)`` every 20 ms for the parameter services) and
+a hand-rolled wait set, ``spin_once(0)`` for the parameter services) and
 bench/bench_ros_loop.py.
 SIGINT and SIGTERM end the node with exit code 0.
 """
@@ -56,14 +70,18 @@ from rclpy.node import Node
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import common as C
-from robot_hinf_control.plant import Plant
+from robot_hinf_control.plant import Plant, effort_limits
 
-CMD_KINDS = ('malformed', 'wrong_length', 'non_finite', 'unsolicited')
+CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
 SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
 ACK_TIMEOUT_S = 5.0       # at the end: wait this long for every subscriber to acknowledge
 SLACK_NS = 400_000         # realtime: slow work only with this much time left before the tick
+SLOW_MAX_S = 0.2          # ... but at least this often, whatever the load
 DIST_CHUNK = 200          # disturbance samples evaluated per numpy call
 LAT_RING = 1 << 17        # latencies kept for percentiles when running unbounded
+CMD_DRAIN_MAX = 64        # commands taken per wake-up at most (the newest valid one is held)
+MAX_COMMAND_BYTES = 4096  # far above any command for a few joints
+LAG_BINS = 12             # lag histogram: 0 .. 10 periods, and more
 
 
 class SimNode(Node):
@@ -82,6 +100,8 @@ class SimNode(Node):
         self.period_ns = pl.period_ns
         duration = float(self.values['duration'])
         self.n_last = int(round(duration * 1e9 / self.period_ns)) if duration > 0 else None
+        self.runaway_velocity = float(self.values['runaway_velocity'])
+        self._set_command_timeout(self.values['command_timeout'])
 
         qos = C.data_qos(self.values['qos_depth'])
         self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
@@ -103,8 +123,9 @@ class SimNode(Node):
         pl.step(pl.initial_state(), np.zeros(2), np.zeros(pl.nw))   # load the numba kernels now
 
         self.k = 0                     # index of the last published state
-        self.answered = 0              # states answered so far (= index of the oldest unanswered)
-        self.u_held = np.zeros(2)      # latest valid command
+        self.u_held = np.zeros(2)      # newest valid command
+        self.held_j = None             # index of the state it answers (None: no state)
+        self.answered_k = -1           # newest state index a command has answered
         self.u_applied = np.zeros(2)
         self.stepped = False           # state k already integrated to k + 1
         self.w = np.zeros(pl.nw)
@@ -112,27 +133,41 @@ class SimNode(Node):
         self._dist = np.zeros((0, pl.nw))
         self.t_pub = np.zeros(LAT_RING, dtype=np.int64)
         self.lat = []                  # state -> command latencies [ns]
-        self.missed = 0
-        self.late_ticks = 0
+        self.lag_hist = np.zeros(LAG_BINS, dtype=np.int64)
+        self.events = {'missed': 0, 'late_ticks': 0, 'stale_periods': 0, 'stale_commands': 0,
+                       'saturated_commands': 0, 'watchdog_commands': 0}
+        self._events_window = dict(self.events)
         self.step_stats = C.Stats()
         self.phase = 'waiting for subscribers'
+        self.diverged = None           # (t_s, reason)
         self.t_start = None
         self.rate_k0 = 0
         self.rate_t0 = time.monotonic()
+        self._slow_due = 0.0
         self.get_logger().info(
             f"model '{pl.model}', {self.mode} at {pl.rate_hz:g} Hz, "
-            f"duration {'unbounded' if self.n_last is None else f'{duration:g} s ({self.n_last + 1} states)'}")
+            f"duration {'unbounded' if self.n_last is None else f'{duration:g} s ({self.n_last + 1} states)'}, "
+            f"effort limit {pl.effort_limit.tolist()} N m")
 
     # ----------------------------------------------------------------------- parameters
+    def _set_command_timeout(self, seconds):
+        self.command_timeout = float(seconds)
+        self.timeout_periods = int(round(self.command_timeout * 1e9 / self.period_ns))
+
     def _on_set_parameters(self, parameters):
         for prm in parameters:
-            if prm.name != 'effort_limit':
+            if prm.name not in ('effort_limit', 'command_timeout'):
                 continue
             try:
-                v = P.coerce('sim', 'effort_limit', C.parameter_value(prm))
+                v = P.coerce('sim', prm.name, C.parameter_value(prm))
+                if prm.name == 'effort_limit':
+                    v = effort_limits(v)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-            self.plant.effort_limit = float(v)
+            if prm.name == 'effort_limit':
+                self.plant.effort_limit = v
+            else:
+                self._set_command_timeout(v)
         return SetParametersResult(successful=True)
 
     # -------------------------------------------------------------------------- helpers
@@ -167,33 +202,48 @@ class SimNode(Node):
         if self.pub_clock is not None:
             self.pub_clock.publish(cdr.encode_clock(t_ns))
 
-    def step(self, u):
-        """Integrate state k -> k + 1 with u (and w(t_k)) held."""
+    def step(self):
+        """Integrate state k -> k + 1 with the held command (and w(t_k)); False if the plant
+        diverged (then nothing more is integrated)."""
         t0 = time.perf_counter()
+        k = self.k
+        u = self.u_held
+        j = self.held_j
+        if j is not None:
+            lag = k - j
+            if self.timeout_periods and lag > self.timeout_periods:
+                u = np.zeros(2)
+                self.events['stale_periods'] += 1
+            self.lag_hist[min(lag, LAG_BINS - 1)] += 1
         self.u_applied = self.plant.step(self.x, u, self.w)
+        if self.plant.saturated:
+            self.events['saturated_commands'] += 1
         self.stepped = True
         self.step_stats.add(time.perf_counter() - t0)
+        why = self.plant.runaway(self.x, self.runaway_velocity)
+        if why is not None:
+            t = (k + 1) * self.period_ns * 1e-9
+            self.diverged = (t, why)
+            self.phase = 'diverged'
+            self.get_logger().error(f'plant diverged at t = {t:.6g} s: {why}; stopped integrating '
+                                    '(parameters and diagnostics stay served)')
+            return False
+        return True
 
     def take_commands(self):
-        """Take every queued command; returns True if the answer to state k arrived."""
+        """Take the queued commands (at most CMD_DRAIN_MAX); the newest valid one is held.
+        Returns True if one of them answers state k (or answers no particular state)."""
         got = False
-        while True:
+        for _ in range(CMD_DRAIN_MAX):
             data = self.loop.take(self.sub_cmd)
             if data is None:
-                return got
+                break
             now = time.perf_counter_ns()
-            if self.answered > self.k:
-                self.rejects.hit('unsolicited', 'effort_commands with no state waiting for it')
+            if len(data) > MAX_COMMAND_BYTES:
+                self.rejects.hit('oversized', f'effort_commands of {len(data)} bytes: not decoded')
                 continue
-            idx = self.answered
-            self.answered += 1
-            if idx == self.k:
-                got = True
-            self.lat.append(now - int(self.t_pub[idx % LAT_RING]))
-            if len(self.lat) > 4 * LAT_RING:
-                del self.lat[:-LAT_RING]
             try:
-                u = cdr.decode_float64_multiarray(data)
+                u, ans = cdr.decode_command(data)
             except cdr.CdrError as exc:
                 self.rejects.hit('malformed', f'malformed effort_commands ({exc})')
                 continue
@@ -203,19 +253,64 @@ class SimNode(Node):
             if not np.isfinite(u).all():
                 self.rejects.hit('non_finite', f'effort_commands not finite: {u.tolist()}')
                 continue
+            if ans is None:
+                j = self.k                      # unstamped: answers the newest state
+            elif ans < 0:
+                j = None                        # the watchdog's zeros: answer no state
+                self.events['watchdog_commands'] += 1
+            else:
+                j, r = divmod(ans, self.period_ns)
+                if r or j > self.k:
+                    self.rejects.hit('unknown_stamp', f'effort_commands answering stamp {ans} ns, '
+                                                      'which was never published')
+                    continue
+                if j < self.answered_k:
+                    self.events['stale_commands'] += 1
+                    continue
+                if self.k - j < LAT_RING:
+                    self.lat.append(now - int(self.t_pub[j % LAT_RING]))
+                    if len(self.lat) > 4 * LAT_RING:
+                        del self.lat[:-LAT_RING]
             self.u_held = u
+            self.held_j = j
+            if j is not None:
+                self.answered_k = j
+            if j is None or j == self.k:
+                got = True
+        return got
 
     # ------------------------------------------------------------------------ diagnostics
+    def lag_percentile(self, p, hist=None):
+        h = self.lag_hist if hist is None else hist
+        n = int(h.sum())
+        if not n:
+            return float('nan')
+        c = np.cumsum(h)
+        return float(np.searchsorted(c, p / 100.0 * n))
+
     def publish_diagnostics(self, now):
         n, mean, mx = self.step_stats.take()
         dt = now - self.rate_t0
         rate = (self.k - self.rate_k0) / dt if dt > 0 else 0.0
         self.rate_k0, self.rate_t0 = self.k, now
         lat = np.asarray(self.lat[-2000:], dtype=float) * 1e-3
-        if self.phase != 'running':
+        window = self.rejects.take_window()
+        ev = {k: v - self._events_window[k] for k, v in self.events.items()}
+        self._events_window = dict(self.events)
+        if self.diverged is not None:
+            level, msg = C.ERROR, (f'plant diverged at t = {self.diverged[0]:.6g} s: '
+                                   f'{self.diverged[1]}; stopped (restart the sim)')
+        elif self.phase != 'running':
             level, msg = C.WARN, self.phase
-        elif self.rejects.total or self.missed:
-            level, msg = C.WARN, f'running; {self.missed} missed periods, {self.rejects.total} commands rejected'
+        elif window:
+            level, msg = C.WARN, 'running; ' + C.window_message(window, 'effort_commands')
+        elif ev['stale_periods']:
+            level, msg = C.WARN, (f"running; {ev['stale_periods']} periods without a fresh command "
+                                  f'in the last second (zero effort applied): is the controller '
+                                  'overloaded?')
+        elif ev['missed'] > 0.05 * max(n, 1):
+            level, msg = C.WARN, (f"running; {ev['missed']} of {n} periods missed their command "
+                                  'in the last second')
         else:
             level, msg = C.OK, 'running'
         values = {'mode': self.mode, 'model': self.plant.model, 'state_index': self.k,
@@ -224,23 +319,34 @@ class SimNode(Node):
                   'step_compute_time_mean_us': mean * 1e6, 'step_compute_time_max_us': mx * 1e6,
                   'latency_median_us': float(np.median(lat)) if lat.size else float('nan'),
                   'latency_max_us': float(lat.max()) if lat.size else float('nan'),
-                  'missed_periods': self.missed, 'late_ticks': self.late_ticks,
-                  'rejected_total': self.rejects.total}
+                  'lag_p50_periods': self.lag_percentile(50), 'lag_p99_periods': self.lag_percentile(99),
+                  'lag_max_periods': float(np.flatnonzero(self.lag_hist).max()) if self.lag_hist.any() else float('nan'),
+                  'missed_periods': self.events['missed'], 'late_ticks': self.events['late_ticks'],
+                  'rejected_total': self.rejects.total,
+                  'diverged_at_s': self.diverged[0] if self.diverged else float('nan')}
+        for kk in ('stale_periods', 'stale_commands', 'saturated_commands', 'watchdog_commands'):
+            values[kk] = self.events[kk]
         for kk, c in self.rejects.counts.items():
             values[f'rejected_{kk}'] = c
         self.pub_diag.publish(cdr.encode_diagnostic_array(
             self.get_clock().now().nanoseconds,
-            [(level, self.get_fully_qualified_name(), msg, 'robot_hinf_control', values)]))
+            [(level, self.get_fully_qualified_name(), msg, self.plant.model, values)]))
 
     def summary(self):
         wall = time.monotonic() - self.t_start if self.t_start else 0.0
         lat = np.asarray(self.lat, dtype=float) * 1e-3
         sim_t = self.k * self.period_ns * 1e-9
         q = (lambda p: float(np.percentile(lat, p))) if lat.size else (lambda p: float('nan'))
+        hist = ' '.join(f'{i}{"+" if i == LAG_BINS - 1 else ""}:{int(c)}'
+                        for i, c in enumerate(self.lag_hist) if c)
+        e = self.events
         return (f'sim finished: mode={self.mode} states={self.k + 1} wall={wall:.3f}s '
                 f'rate={self.k / wall if wall > 0 else 0:.1f}Hz xRT={sim_t / wall if wall > 0 else 0:.2f} '
                 f'latency_us median={q(50):.1f} p99={q(99):.1f} max={lat.max() if lat.size else float("nan"):.1f} '
-                f'missed={self.missed} late_ticks={self.late_ticks} '
+                f'lag_periods p50={self.lag_percentile(50):.0f} p99={self.lag_percentile(99):.0f} '
+                f'hist=[{hist}] '
+                f"missed={e['missed']} late_ticks={e['late_ticks']} stale_periods={e['stale_periods']} "
+                f"saturated={e['saturated_commands']} "
                 f'rejected={self.rejects.total} ({", ".join(f"{k}={v}" for k, v in self.rejects.counts.items() if v)})')
 
     # ------------------------------------------------------------------------------ loops
@@ -290,6 +396,8 @@ class SimNode(Node):
         self.publish_true_parameters()
         if not self.wait_for_match(executor):
             return
+        if self.mode == 'realtime':
+            C.raise_priority(self, self.values['realtime_priority'])
         self.phase = 'running'
         self.t_start = time.monotonic()
         self.rate_t0 = self.t_start
@@ -298,22 +406,42 @@ class SimNode(Node):
             self._run_lockstep(executor)
         else:
             self._run_realtime(executor)
-        if C.ok(self):
-            self.phase = 'finished'
-            self.publish_diagnostics(time.monotonic())
-            self.get_logger().info(self.summary())
-            # the last states must reach every (slower) subscriber before the node goes away
-            from rclpy.duration import Duration
-            end = time.monotonic() + ACK_TIMEOUT_S
-            for pub in (self.pub_js, self.pub_dist, self.pub_clock, self.pub_true):
-                left = max(end - time.monotonic(), 0.0)
-                if pub is not None and not pub.wait_for_all_acked(Duration(seconds=left)):
-                    self.get_logger().warning(f'{pub.topic_name}: not every sample acknowledged')
+        if not C.ok(self):
+            return
+        if self.diverged is not None:
+            self._serve(executor)
+            return
+        self.phase = 'finished'
+        self.publish_diagnostics(time.monotonic())
+        self.get_logger().info(self.summary())
+        # the last states must reach every (slower) subscriber before the node goes away
+        from rclpy.duration import Duration
+        end = time.monotonic() + ACK_TIMEOUT_S
+        for pub in (self.pub_js, self.pub_dist, self.pub_clock, self.pub_true):
+            left = max(end - time.monotonic(), 0.0)
+            if pub is not None and not pub.wait_for_all_acked(Duration(seconds=left)):
+                self.get_logger().warning(f'{pub.topic_name}: not every sample acknowledged')
 
-    def _maybe_diag(self, now):
+    def _serve(self, executor):
+        """After a divergence: no more states; parameters and diagnostics until stopped."""
+        self.publish_diagnostics(time.monotonic())
+        self._next_diag = time.monotonic() + 1.0
+        while C.ok(self):
+            if self.loop.wait(20_000_000):
+                while self.loop.take(self.sub_cmd) is not None:
+                    pass
+            self._slow(executor, time.monotonic(), force=True)
+
+    def _slow(self, executor, now, force=False):
+        """Diagnostics (1 Hz) and parameter services."""
         if now >= self._next_diag:
             self.publish_diagnostics(now)
             self._next_diag = now + 1.0
+        self.loop.service(executor, force=force)
+        self._slow_due = now + SLOW_MAX_S
+
+    def _finished(self):
+        return self.n_last is not None and self.k >= self.n_last
 
     def _run_lockstep(self, executor):
         loop = self.loop
@@ -321,9 +449,10 @@ class SimNode(Node):
         last_warn = time.monotonic()
         while C.ok(self):
             if loop.wait(20_000_000) and self.take_commands():
-                if self.n_last is not None and self.k >= self.n_last:
+                if self._finished():
                     return
-                self.step(self.u_held)
+                if not self.step():
+                    return
                 self.k += 1
                 self.publish_state()
                 last_warn = time.monotonic()
@@ -333,7 +462,9 @@ class SimNode(Node):
                     last_warn = now
                     self.get_logger().warning(f'lockstep: still waiting for the command of state {self.k}')
             now = time.monotonic()
-            self._maybe_diag(now)
+            if now >= self._next_diag:
+                self.publish_diagnostics(now)
+                self._next_diag = now + 1.0
             loop.service(executor)
 
     def _run_realtime(self, executor):
@@ -342,25 +473,24 @@ class SimNode(Node):
         next_tick = time.monotonic_ns() + period
         self._next_diag = time.monotonic() + 1.0
         final_deadline = None
-        self._slow_due = time.monotonic() + 0.2
+        self._slow_due = time.monotonic() + SLOW_MAX_S
         while C.ok(self):
             now = time.monotonic_ns()
             if final_deadline is not None:
-                if self.answered > self.k or now >= final_deadline:
+                if self.answered_k >= self.k or now >= final_deadline:
                     return
                 timeout = final_deadline - now
             else:
                 timeout = next_tick - now
             if timeout > 0 and loop.wait(timeout):
                 if self.take_commands() and not self.stepped and final_deadline is None:
-                    self.step(self.u_held)
+                    if not self.step():
+                        return
                     # slack until the next tick: diagnostics and parameter services, only if
                     # enough of it is left (or they have waited too long)
                     t = time.monotonic()
                     if next_tick - time.monotonic_ns() > SLACK_NS or t > self._slow_due:
-                        self._maybe_diag(t)
-                        loop.service(executor)
-                        self._slow_due = t + 0.2
+                        self._slow(executor, t)
                 continue
             if final_deadline is not None:
                 continue
@@ -368,17 +498,21 @@ class SimNode(Node):
             if now < next_tick:
                 continue
             if not self.stepped:
-                self.missed += 1
-                self.step(self.u_held)
+                self.events['missed'] += 1
+                if not self.step():
+                    return
             self.k += 1
             self.publish_state()
-            if self.n_last is not None and self.k >= self.n_last:
+            if self._finished():
                 final_deadline = time.monotonic_ns() + max(10 * period, 1_000_000_000)
             if now - next_tick > period:
-                self.late_ticks += 1
+                self.events['late_ticks'] += 1
                 next_tick = now + period
             else:
                 next_tick += period
+            t = time.monotonic()
+            if t > self._slow_due:
+                self._slow(executor, t)
 
 
 def main(args=None):

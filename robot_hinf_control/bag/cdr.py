@@ -35,7 +35,7 @@ __all__ = ['CDR_LE_HEADER', 'encode_joint_state', 'encode_float64_multiarray', '
            'encode_diagnostic_array', 'encode_joint_states', 'encode_float64_multiarrays',
            'encode_clocks', 'JointStateEncoder', 'decode_joint_state',
            'decode_joint_state_arrays', 'decode_float64_multiarray', 'decode_clock',
-           'joint_state_layout', 'CdrError', 'split_stamp']
+           'joint_state_layout', 'CdrError', 'split_stamp', 'CommandEncoder', 'decode_command']
 
 CDR_LE_HEADER = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
@@ -408,13 +408,21 @@ _F64x2 = struct.Struct('<4xIII4x2d')   # the common case: CDR_LE, no dims, 2 val
 
 def decode_float64_multiarray(b, start=0, end=None) -> np.ndarray:
     """One Float64MultiArray payload -> data (float64 copy; layout ignored)."""
+    return decode_command(b, start, end)[0]
+
+
+def decode_command(b, start=0, end=None):
+    """One effort_commands payload -> (data, answered_ns): ``answered_ns`` is the stamp of the
+    state the command answers when the first layout dimension is labelled
+    ``stamp_ns:<int>`` (what our controller writes, see :class:`CommandEncoder`), else None."""
     if end is None:
         end = len(b)
     if end - start >= 36 and b[start + 1] == 1 and b[start] == 0:
         nd, _o, n, x, y = _F64x2.unpack_from(b, start)
         if n == 2 and nd == 0:
-            return np.array((x, y))
+            return np.array((x, y)), None
     (u32, _stamp, f8), base, end = _open(b, start, end)
+    answered = None
     p = base
     if p + 4 > end:
         raise CdrError('payload too short (uint32)')
@@ -430,6 +438,12 @@ def decode_float64_multiarray(b, start=0, end=None) -> np.ndarray:
         p += 4
         if sl == 0 or p + sl > end:
             raise CdrError('bad string length')
+        if answered is None and sl > len(COMMAND_STAMP_LABEL) and \
+                bytes(b[p:p + len(COMMAND_STAMP_LABEL)]) == COMMAND_STAMP_LABEL:
+            try:
+                answered = int(bytes(b[p + len(COMMAND_STAMP_LABEL):p + sl - 1]))
+            except ValueError:
+                raise CdrError('bad stamp_ns label') from None
         p += sl
         p += (base - p) % 4
         p += 8
@@ -440,11 +454,69 @@ def decode_float64_multiarray(b, start=0, end=None) -> np.ndarray:
     (k,) = u32.unpack_from(b, p)
     p += 4
     if not k:
-        return np.zeros(0)
+        return np.zeros(0), answered
     p += (base - p) % 8
     if p + 8 * k > end:
         raise CdrError('payload too short (float64[])')
-    return np.frombuffer(b, dtype=f8, count=k, offset=p).astype(np.float64)
+    return np.frombuffer(b, dtype=f8, count=k, offset=p).astype(np.float64), answered
+
+
+COMMAND_STAMP_LABEL = b'stamp_ns:'
+_CMD_DIGITS = 19          # int64 nanoseconds, zero-padded: every command has the same length
+
+
+class CommandEncoder:
+    """effort_commands (std_msgs/Float64MultiArray) that say which state they answer.
+
+    ``data`` holds one torque per actuated joint, as ros2_controllers'
+    JointGroupEffortController expects (it reads ``data`` only). The layout has one dimension
+    of size and stride n, labelled ``stamp_ns:<19 digits>`` with the header stamp of the
+    joint_states the command was computed from: the sim applies the newest command and knows its
+    lag exactly, and a bag pairs every command with its state by stamp even when the
+    controller skipped states (docs/interfaces.md, "Time and pairing"). The label has a fixed
+    width, so every payload of one controller has the same length (vectorized bag reading).
+    """
+
+    def __init__(self, n):
+        self.n = int(n)
+        w = _Buf()
+        w.u32(1)
+        w.string(COMMAND_STAMP_LABEL.decode() + '0' * _CMD_DIGITS)
+        w.u32(self.n)
+        w.u32(self.n)
+        w.u32(0)                  # data_offset
+        w.f64seq(np.zeros(self.n))
+        self._template = bytearray(w.b)
+        self._label_at = 4 + 8 + len(COMMAND_STAMP_LABEL)
+        self._data_at = len(w.b) - 8 * self.n
+        self._pack = struct.Struct(f'<{self.n}d')
+        self.length = len(w.b)
+
+    def encode(self, answered_ns, values):
+        buf = self._template
+        t = int(answered_ns)
+        digits = (f'{t:0{_CMD_DIGITS}d}' if -10 ** (_CMD_DIGITS - 1) < t < 10 ** _CMD_DIGITS
+                  else '0' * _CMD_DIGITS)
+        buf[self._label_at:self._label_at + _CMD_DIGITS] = digits.encode()
+        self._pack.pack_into(buf, self._data_at, *values)
+        return bytes(buf)
+
+    def stamps(self, mat):
+        """answered_ns of an (N, length) uint8 matrix of payloads of this layout (bag reader)."""
+        d = mat[:, self._label_at:self._label_at + _CMD_DIGITS]
+        neg = d[:, 0] == ord('-')
+        dd = d.astype(np.int64) - ord('0')
+        dd[neg, 0] = 0
+        out = np.zeros(mat.shape[0], dtype=np.int64)
+        for j in range(_CMD_DIGITS):
+            out = out * 10 + dd[:, j]
+        return np.where(neg, -out, out)
+
+    def matches(self, mat):
+        """Rows of ``mat`` that have exactly this layout (everything but stamp and data)."""
+        t = np.frombuffer(bytes(self._template), dtype=np.uint8)
+        fixed = np.r_[0:self._label_at, self._label_at + _CMD_DIGITS:self._data_at]
+        return (mat[:, fixed] == t[fixed]).all(axis=1)
 
 
 def decode_clock(b, start=0, end=None) -> int:

@@ -441,6 +441,8 @@ class Float64ArraySeries:
     log_time_ns: np.ndarray
     publish_time_ns: np.ndarray
     data: np.ndarray
+    # effort_commands of our controller: the stamp of the state each one answers (cdr.CommandEncoder)
+    answered_ns: np.ndarray | None = None
 
     def __len__(self):
         return int(self.log_time_ns.size)
@@ -661,15 +663,38 @@ def _f64_arrays(topic, scan_sources, src, off, ln, log, pub) -> Float64ArraySeri
             if (cnt == m).all() and (L == 20 + 8 * m or (m == 0 and L == 16)):
                 data = np.ascontiguousarray(mat[:, 20:20 + 8 * m]).view('<f8').reshape(n, m)
                 return Float64ArraySeries(topic, log, pub, data)
+        for m in range(1, 65):        # stamped commands (cdr.CommandEncoder) of m joints
+            enc = _command_encoder(m)
+            if enc.length > L:
+                break
+            if enc.length == L and enc.matches(mat).all():
+                data = np.ascontiguousarray(mat[:, L - 8 * m:]).view('<f8').reshape(n, m)
+                return Float64ArraySeries(topic, log, pub, data, enc.stamps(mat))
     rows = []
+    stamps = []
     for i in range(n):
         sid, o = int(src[i]), int(off[i])
-        rows.append(cdr.decode_float64_multiarray(scan_sources[sid], o, o + int(ln[i])))
+        r, a = cdr.decode_command(scan_sources[sid], o, o + int(ln[i]))
+        rows.append(r)
+        stamps.append(a)
     width = max((r.size for r in rows), default=0)
     data = np.full((n, width), np.nan)
     for i, r in enumerate(rows):
         data[i, :r.size] = r
-    return Float64ArraySeries(topic, log, pub, data)
+    answered = None
+    if n and any(a is not None for a in stamps):
+        answered = np.array([-1 if a is None else a for a in stamps], dtype=np.int64)
+    return Float64ArraySeries(topic, log, pub, data, answered)
+
+
+_CMD_ENCODERS = {}
+
+
+def _command_encoder(m):
+    enc = _CMD_ENCODERS.get(m)
+    if enc is None:
+        enc = _CMD_ENCODERS[m] = cdr.CommandEncoder(m)
+    return enc
 
 
 def _clocks(topic, scan_sources, src, off, ln, log, pub) -> ClockSeries:

@@ -57,8 +57,16 @@ def main(argv=None):
             print(f'offline run ({args.variant}) of {args.config}: bag {bag}')
             X.print_summary('summary:', metrics)
             return 0
-        from ..launch import run_graph
-        bag = run_graph(args.config, output, duration=args.duration, overrides=overrides)
+        from ..launch import GraphError, PlantDiverged, run_graph
+        try:
+            bag = run_graph(args.config, output, duration=args.duration, overrides=overrides)
+        except PlantDiverged as exc:
+            print(f'run_experiment: {exc.summary} (bag {exc.bag}: analyze_bag shows the run up '
+                  'to the divergence)', file=sys.stderr)
+            return 3
+        except GraphError as exc:
+            print(f'run_experiment: {exc.summary} (logs: {exc.log_dir})', file=sys.stderr)
+            return 1
         print(f'ROS graph run of {args.config}: bag {bag}')
         from ..analysis import analyze_bag, format_table, print_bag_summary
         # the full table has the loop's side too: achieved rate, misses, rejected inputs

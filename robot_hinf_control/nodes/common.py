@@ -153,8 +153,8 @@ def diagnostics_qos():
 
 # ------------------------------------------------------------------------- state matching
 
-REJECT_KINDS = ('malformed', 'non_finite', 'missing_name', 'unknown_name', 'duplicate_name',
-                'wrong_length', 'old_stamp')
+REJECT_KINDS = ('oversized', 'malformed', 'non_finite', 'missing_name', 'unknown_name',
+                'duplicate_name', 'wrong_length', 'implausible', 'old_stamp', 'stamp_jump')
 
 
 def state_joint_names(model):
@@ -186,15 +186,15 @@ def unpack_state(x):
 class StateMatcher:
     """Validate a decoded JointState against the expected names (matched by name).
 
-    ``check(names, position, velocity, effort, t_ns)`` returns ``(x, None)`` or
-    ``(None, kind)`` with kind in REJECT_KINDS. ``accept(t_ns)`` records the accepted stamp.
+    ``check(names, position, velocity, effort)`` returns ``(x, None)`` or ``(None, kind)``
+    with kind in REJECT_KINDS (the form of the message; its stamp is judged by
+    robot_hinf_control.supervisor.StampGate).
     """
 
     def __init__(self, names):
         self.names = tuple(names)
         self._index = {n: i for i, n in enumerate(self.names)}
         self._perm_cache = {self.names: None}
-        self.last_t_ns = None
 
     def _perm(self, names):
         perm = self._perm_cache.get(names, False)
@@ -212,7 +212,7 @@ class StateMatcher:
             self._perm_cache[names] = perm
         return perm, None
 
-    def check(self, names, position, velocity, effort, t_ns):
+    def check(self, names, position, velocity, effort):
         perm, kind = self._perm(names)
         if kind:
             return None, kind
@@ -225,8 +225,6 @@ class StateMatcher:
         x = pack_state(position, velocity)
         if not np.isfinite(x).all() or (effort.size and not np.isfinite(effort).all()):
             return None, 'non_finite'
-        if self.last_t_ns is not None and t_ns <= self.last_t_ns:
-            return None, 'old_stamp'
         return x, None
 
 
@@ -241,9 +239,11 @@ class KindLog:
         self.counts = {k: 0 for k in kinds}
         self.period = period
         self._last = {}
+        self._window = {}
 
     def hit(self, kind, detail=''):
         self.counts[kind] = self.counts.get(kind, 0) + 1
+        self._window[kind] = self._window.get(kind, 0) + 1
         now = time.monotonic()
         last = self._last.get(kind)
         if last is None or now - last >= self.period:
@@ -253,6 +253,18 @@ class KindLog:
     @property
     def total(self):
         return sum(self.counts.values())
+
+    def take_window(self):
+        """{kind: count} since the last call (what the diagnostics level is judged on)."""
+        w, self._window = self._window, {}
+        return w
+
+
+def window_message(window, what):
+    """'3 joint_states rejected in the last second (stamp_jump 2, implausible 1)'."""
+    n = sum(window.values())
+    kinds = ', '.join(f'{k} {v}' for k, v in sorted(window.items(), key=lambda kv: -kv[1]))
+    return f'{n} {what} rejected in the last second ({kinds})'
 
 
 # ----------------------------------------------------------------------------- diagnostics
@@ -294,6 +306,36 @@ class ManualGroup(CallbackGroup):
 
     def ending_execution(self, entity):
         pass
+
+
+def raise_priority(node, priority):
+    """SCHED_FIFO at ``priority`` for every thread of the process (the loop and the DDS
+    threads, which deliver its messages), where the OS allows it; logs the outcome once.
+
+    Why: on a 2-core machine beside CPU hogs, a loop at normal priority waits for its time
+    slice (ms), which is what made the realtime loop fall behind. A FIFO thread runs as soon as
+    its message arrives; the kernel's RT throttling (95 % by default) still leaves the others
+    time, and every loop of this package blocks in a wait between steps."""
+    import os
+    if priority <= 0 or not hasattr(os, 'sched_setscheduler'):
+        return False
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    failed = None
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+        except (OSError, ValueError) as exc:
+            failed = exc
+    if failed is not None and len(tids) == 1 or failed is not None and \
+            os.sched_getscheduler(0) != os.SCHED_FIFO:
+        node.get_logger().warning(f'realtime_priority {priority}: SCHED_FIFO not allowed here '
+                                  f'({failed}); running at normal priority')
+        return False
+    node.get_logger().info(f'SCHED_FIFO priority {priority} for {len(tids)} threads')
+    return True
 
 
 def reduce_timer_slack():

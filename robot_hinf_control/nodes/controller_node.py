@@ -5,47 +5,57 @@ Topics (interfaces.md): subscribes ``joint_states``; publishes ``effort_commands
 ``/diagnostics``; service ``~/reset`` (std_srvs/Trigger) restores the initial estimates.
 Every parameter of ``params.CONTROLLER`` is declared with a descriptor.
 
-One step per accepted state (docs/architecture.md "Sampled-data step"), at the state's
-stamp t_k (simulation time, never wall time):
+Each wake-up of the loop takes what is queued on ``joint_states`` (at most ``DRAIN_MAX``
+messages or ``DRAIN_BUDGET_S`` of work, so diagnostics and the watchdog keep their cadence
+under a flood) and answers only the **newest valid** state; the valid ones it did not answer
+are ``skipped`` (counted, never an error: the newest data wins over a backlog, so the lag
+from a state to its command stays about one compute time however busy the machine is).
+One step per answered state (docs/architecture.md "Sampled-data step"), at the state's stamp
+t_k (simulation time, never wall time):
 
-1. the pending Euler update of the estimates, ``thhat_k = thhat_{k-1} + dt * rate_{k-1}``
-   with ``dt = (t_k - t_{k-1}) * 1e-9`` from the stamps, then ``law.post_step(thhat_k)``;
-2. ``u_k, rate_k = law.evaluate(x_k, ref(t_k), thhat_k)``, u_k saturated at the law's
-   ``effort_limit`` (0 = none);
-3. publish ``effort_commands`` first (it is what the sim waits for), then tracking error,
-   reference and (every ``estimate_publish_decimation``-th step, counted from the first
-   accepted state) the estimates thhat_k, all stamped t_k. A law without estimates
-   (``pd``, ``computed_torque``, ...) publishes no estimates at all.
+1. the pending Euler update of the estimates, ``thhat_k = thhat_j + dt * rate_j`` from the
+   last answered state j, ``dt = min((t_k - t_j) * 1e-9, max_stamp_jump)``, then
+   ``law.post_step(thhat_k)``; an update that would leave the estimates non-finite or beyond
+   ``ESTIMATE_LIMIT`` is not applied (``estimate_rejected``);
+2. ``u_k, rate_k = law.evaluate(x_k, ref(t_k), thhat_k)``; a non-finite u or rate is replaced
+   by zero effort and no adaptation (``output_non_finite``); u saturated at ``effort_limit``
+   (per joint; ``saturated_commands`` counts the commands clipped);
+3. publish ``effort_commands`` first (it is what the sim waits for), with the stamp t_k in its
+   layout (bag.cdr.CommandEncoder), then tracking error, reference and (every
+   ``estimate_publish_decimation``-th step) the estimates thhat_k, all stamped t_k.
+
+Validation of a state, in this order (each rejection counted per kind in diagnostics
+``rejected_<kind>``, logged once per kind then at most every 5 s, never answered, never
+touching the estimator): ``oversized`` (more than ``max_state_bytes``, before any decoding),
+``malformed`` (CDR parse), names (``duplicate_name``, ``unknown_name``, ``missing_name``;
+matched by name, any order), ``wrong_length``, ``non_finite``, ``implausible`` (beyond
+``position_bound`` / ``velocity_bound``), then the stamp (robot_hinf_control.supervisor
+.StampGate): ``old_stamp``, ``stamp_jump`` (further ahead than ``max_stamp_jump`` plus twice
+the wall time since the last accepted state). A stamp that goes back to the start of a
+timeline is a **sim restart**: followed at once, without ``~/reset``; the estimates start
+again from thhat0 (``restart_estimates: initial``, the default: a restarted sim is a new run,
+and a lockstep re-run then equals a fresh one bit for bit) or keep the learned values
+(``keep``); reported in the log and as ``restarts`` in diagnostics. Until 50 states of the new
+timeline are answered the old one is kept; a state continuing it means the "restart" was a
+stray message: the saved estimates are restored (``restarts_reverted``).
 
 Decisions where the contract is silent:
 
-* Validation, in this order: CDR parse (``malformed``), names (``duplicate_name``,
-  ``unknown_name``: any name that is not an expected joint, ``missing_name``), array lengths
-  (``wrong_length``: position and velocity must have one value per name, effort none or one
-  per name), ``non_finite`` (position, velocity, effort), ``old_stamp`` (stamp <= the last
-  accepted one). Expected names: rigid ``joint1, joint2``; elastic also ``joint1_motor,
-  joint2_motor`` (matched by name, any order). A rejected state is dropped without an answer
-  (the sim sees a missing command, which is what happened), counted per kind (diagnostics
-  ``rejected_<kind>``) and logged once per kind, then at most every 5 s; the estimator is
-  never touched.
-* ``state_timeout`` is armed by the first accepted state (before it the node is WARN
-  "waiting for joint_states" and publishes nothing: an unsolicited command would be paired
-  with a state the sim has not published yet). After ``state_timeout`` wall-clock seconds
-  without an accepted state the node is ERROR and publishes zero effort every 20 ms (a
-  watchdog that keeps the actuators at zero without flooding a graph that has stopped). When states resume, the pending estimate update is
+* ``state_timeout`` is armed by the first accepted state. After ``state_timeout`` wall-clock
+  seconds without an accepted state the node is ERROR and publishes zero effort every 20 ms
+  (stamped -1: it answers no state). When states resume, the pending estimate update is
   discarded (a stale rate over a long gap would be an arbitrary jump) and the loop restarts.
 * Live gain changes (``ros2 param set``): the new values are merged into a new
-  ``Law.with_changes``; a GainError (or a value outside the table's type/range) refuses the
-  whole change with the law's reason and the running law keeps its gains. On success the
-  gains are swapped between two steps; the estimates and the pending update are kept.
-  ``state_timeout`` and ``estimate_publish_decimation`` apply to the node itself.
-* Start-up: when the first state arrives, the controller first waits (at most 3 s) until it
-  has been up for 1 s (time to discover the participants already running) and each output
-  publisher is matched with every subscriber the graph shows (the sim applies the same rule
-  to its own topics), so a recorder started first records every step. Started before the
-  sim, as run_graph does, this costs nothing.
-* ``~/reset`` sets thhat = thhat0, drops the pending update and forgets the last accepted
-  stamp (so a restarted sim, whose stamps start again at 0, is followed); effective at once.
+  ``Law.with_changes``; a value outside the descriptor's range is refused by rclpy, a
+  GainError refuses the whole change with the law's reason; the running law keeps its
+  gains. On success the gains are swapped between two steps; the estimates are kept.
+* Start-up: the kernels are loaded and the law evaluated once before the node logs
+  ``controller ready`` (run_experiment starts the sim only then). When the first state
+  arrives, the controller waits (at most 3 s) until it has been up for 1 s and each output
+  publisher is matched with every subscriber the graph shows, so a recorder started first
+  records every step.
+* ``~/reset`` sets thhat = thhat0, drops the pending update and forgets the stamp timeline;
+  effective at once.
 
 Loop (see robot_hinf_control.nodes.common.FastLoop and bench/bench_ros_loop.py): the state
 subscription is raw and taken by a hand-rolled wait-set loop in the main thread (it is in a
@@ -69,12 +79,20 @@ from .. import params as P
 from ..bag import cdr
 from ..laws import GainError, Law
 from ..plant import saturate
+from ..supervisor import Plausibility, StampGate
 from . import common as C
 
 REF_CHUNK = 200
 OUTPUT_MATCH_TIMEOUT = 3.0
 DISCOVERY_S = 1.0      # a node younger than this may not have discovered every subscriber yet
-NODE_ONLY = ('state_timeout', 'estimate_publish_decimation', 'qos_depth')
+DRAIN_MAX = 64         # states taken per wake-up at most (the newest valid one is answered)
+DRAIN_BUDGET_S = 0.002  # and at most this much work per wake-up
+ESTIMATE_LIMIT = 1e8   # |thhat| beyond this is numerically absurd for any arm
+NO_STATE_NS = -1       # the answered stamp of a command that answers no state (watchdog zeros)
+NODE_ONLY = ('realtime_priority', 'state_timeout', 'estimate_publish_decimation', 'qos_depth', 'position_bound',
+             'velocity_bound', 'max_stamp_jump', 'restart_estimates', 'max_state_bytes')
+EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
+               'output_non_finite', 'estimate_rejected')
 
 
 class ControllerNode(Node):
@@ -95,6 +113,11 @@ class ControllerNode(Node):
         self.matcher = C.StateMatcher(self.state_names)
         self.state_timeout = float(self.values['state_timeout'])
         self.decimation = int(self.values['estimate_publish_decimation'])
+        self.max_bytes = int(self.values['max_state_bytes'])
+        self.restart_policy = self.values['restart_estimates']
+        self.plausible = Plausibility(self.values['position_bound'], self.values['velocity_bound'])
+        self.max_jump_s = float(self.values['max_stamp_jump'])
+        self.gate = StampGate(self.max_jump_s)
 
         qos = C.data_qos(self.values['qos_depth'])
         self.sub_state = self.create_subscription(
@@ -111,15 +134,21 @@ class ControllerNode(Node):
         link = tuple(self.law.joint_names)
         self.enc_ref = cdr.JointStateEncoder(link, (2, 2, 2))
         self.enc_err = cdr.JointStateEncoder(link, (2, 2, 0))
+        self.enc_cmd = cdr.CommandEncoder(2)
         self._make_est_encoder()
-        self.zero_cmd = cdr.encode_float64_multiarray((0.0, 0.0))
+        self.zero_cmd = self.enc_cmd.encode(NO_STATE_NS, (0.0, 0.0))
         n = len(self.state_names)
         self.dec_state = cdr.JointStateEncoder(self.state_names, (n, n, n))
         self._ref_cache = None
 
         self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS)
-        self.pending = None          # rate_{k-1}
-        self.last_t_ns = None
+        self.events = {k: 0 for k in EVENT_KINDS}
+        self._events_window = dict(self.events)
+        self._warned = {}
+        self.pending = None          # rate_j of the last answered state j
+        self.last_t_ns = None        # stamp of the last answered state
+        self.period_ns = None        # smallest stamp step seen (the reference cache's grid)
+        self._saved = None           # (thhat, pending, last_t_ns) while a restart is provisional
         self.steps = 0
         self.last_valid_wall = None
         self.timed_out = False
@@ -129,17 +158,19 @@ class ControllerNode(Node):
         self.compute = C.Stats()
         self.rate_steps = 0
         self.rate_t0 = time.monotonic()
-        self.last_rate = 0.0
         self.loop = C.FastLoop(self, [self.sub_state])
         self._t_created = time.monotonic()
-        # load the numba kernels now (from the on-disk cache), not at the first state
+        # load the numba kernels now (from the on-disk cache, compiled by scripts/bootstrap.sh),
+        # not at the first state
         x0 = np.zeros(2 * len(self.state_names))
         self.law.evaluate(x0, self.law.reference(0.0), self.thhat)
         self.law.post_step(self.thhat.copy())
-        saturate(np.zeros(2), 0.0)
+        saturate(np.zeros(2), self.law.effort_limit)
         self.get_logger().info(
             f"law '{self.law.name}' on model '{self.law.model}', {self.law.n_estimates} estimates, "
-            f"expecting joints {', '.join(self.state_names)}")
+            f"expecting joints {', '.join(self.state_names)}, effort limit "
+            f"{self.law.effort_limit.tolist()} N m")
+        self.get_logger().info('controller ready: kernels loaded, first evaluation done')
 
     # ------------------------------------------------------------------ configuration
     def _make_est_encoder(self):
@@ -174,22 +205,52 @@ class ControllerNode(Node):
             self.state_timeout = float(changes['state_timeout'])
         if 'estimate_publish_decimation' in changes:
             self.decimation = int(changes['estimate_publish_decimation'])
+        if 'position_bound' in changes or 'velocity_bound' in changes:
+            self.plausible = Plausibility(changes.get('position_bound', self.plausible.position_bound),
+                                          changes.get('velocity_bound', self.plausible.velocity_bound))
+        if 'max_stamp_jump' in changes:
+            self.max_jump_s = float(changes['max_stamp_jump'])
+            self.gate.max_jump_ns = int(round(self.max_jump_s * 1e9))
+        if 'restart_estimates' in changes:
+            self.restart_policy = changes['restart_estimates']
         return SetParametersResult(successful=True)
+
+    def _forget_timeline(self):
+        self.pending = None
+        self.last_t_ns = None
+        self.period_ns = None
+        self._saved = None
+        self._ref_cache = None
 
     def _on_reset(self, _request, response):
         # runs in the loop's thread between two steps, so it may act at once
         self.thhat[:] = self.law.thhat0
-        self.pending = None
-        self.last_t_ns = None
-        self.matcher.last_t_ns = None
+        self._forget_timeline()
+        self.gate.reset()
         response.success = True
         response.message = (f'estimates reset to thhat0 ({self.law.n_estimates} values); '
                             'stamp history cleared')
         self.get_logger().info('estimates reset to thhat0')
         return response
 
-    # ------------------------------------------------------------------------ control step
-    def on_state(self, data):
+    # ------------------------------------------------------------------------ validation
+    def _event(self, kind, n=1):
+        self.events[kind] += n
+
+    def _warn(self, kind, text):
+        """Log ``text`` at once the first time, then at most every 5 s per kind."""
+        now = time.monotonic()
+        if now - self._warned.get(kind, -1e9) >= 5.0:
+            self._warned[kind] = now
+            n = self.events.get(kind, 0)
+            self.get_logger().warning(text + (f' ({n} so far)' if n > 1 else ''))
+
+    def _validate(self, data):
+        """(t_ns, x) of a well-formed, plausible state, or None (rejection counted)."""
+        if len(data) > self.max_bytes:
+            self.rejects.hit('oversized', f'joint_states of {len(data)} bytes > max_state_bytes '
+                                          f'{self.max_bytes}: not decoded')
+            return None
         fast = self.dec_state.decode(data)
         if fast is not None:
             t_ns, pos, vel, eff = fast
@@ -199,22 +260,119 @@ class ControllerNode(Node):
                 t_ns, names, pos, vel, eff = cdr.decode_joint_state_arrays(data)
             except cdr.CdrError as exc:
                 self.rejects.hit('malformed', f'malformed joint_states ({exc})')
-                return
-        x, kind = self.matcher.check(names, pos, vel, eff, t_ns)
+                return None
+        x, kind = self.matcher.check(names, pos, vel, eff)
         if kind is not None:
-            self.rejects.hit(kind, f'joint_states rejected: {kind} (names {list(names)}, stamp {t_ns} ns)')
-            return
+            shown = list(names[:8]) + (['...'] if len(names) > 8 else [])
+            self.rejects.hit(kind, f'joint_states rejected: {kind} (names {shown}, stamp {t_ns} ns)')
+            return None
+        why = self.plausible.check(pos, vel)
+        if why is not None:
+            self.rejects.hit('implausible', f'joint_states rejected: implausible ({why}, stamp {t_ns} ns)')
+            return None
+        return t_ns, x
+
+    def _restart(self, t_ns):
+        """A new stamp timeline (sim restart): estimates per restart_estimates, old ones saved
+        until the restart is final."""
+        if self._saved is None:
+            self._saved = (self.thhat.copy(), self.pending, self.last_t_ns, self.period_ns)
+        old = self.last_t_ns
+        if self.restart_policy == 'initial':
+            self.thhat[:] = self.law.thhat0
+        self.pending = None
+        self.last_t_ns = None
+        self.period_ns = None
+        self._ref_cache = None
+        self._event('restarts')
+        self._warn('restarts',
+            f'joint_states stamps went from {old * 1e-9 if old is not None else float("nan"):.6g} s '
+            f'to {t_ns * 1e-9:.6g} s: sim restart followed, estimates '
+            f"{'reset to the initial ones' if self.restart_policy == 'initial' else 'kept'} "
+            f'(restart_estimates = {self.restart_policy})')
+
+    def _revert(self, t_ns):
+        th, self.pending, self.last_t_ns, self.period_ns = self._saved
+        self.thhat[:] = th
+        self._saved = None
+        self._ref_cache = None
+        self._event('restarts_reverted')
+        self._warn('restarts_reverted',
+            f'a state at {t_ns * 1e-9:.6g} s continues the timeline before the restart: the '
+            'restart was a stray message, estimates restored')
+
+    def drain(self):
+        """Take the queued states (within the budget) and answer the newest valid one.
+        Returns True when the budget ran out with messages possibly left."""
+        loop = self.loop
+        sub = self.sub_state
+        gate = self.gate
+        t_end = time.perf_counter() + DRAIN_BUDGET_S
+        newest = None
+        taken = 0
+        while taken < DRAIN_MAX:
+            data = loop.take(sub)
+            if data is None:
+                break
+            taken += 1
+            cand = self._validate(data)
+            if cand is not None:
+                t_ns, x = cand
+                wall = time.monotonic()
+                verdict = gate.classify(t_ns, wall)
+                if verdict in ('old_stamp', 'stamp_jump'):
+                    self.rejects.hit(verdict, f'joint_states rejected: {verdict} (stamp '
+                                              f'{t_ns * 1e-9:.9g} s, last accepted '
+                                              f'{gate.last_ns * 1e-9:.9g} s)')
+                else:
+                    if newest is not None:
+                        self._event('skipped')
+                    if verdict == 'ok':
+                        gate.accept(t_ns, wall)
+                        if self._saved is not None and not gate.provisional:
+                            self._saved = None           # the restart is final
+                    elif verdict == 'restart':
+                        self._restart(t_ns)
+                        gate.start_timeline(t_ns, wall)
+                    else:
+                        self._revert(t_ns)
+                        gate.revert(t_ns, wall)
+                    newest = (t_ns, x)
+            if time.perf_counter() > t_end:
+                break
+        if newest is not None:
+            self.answer(*newest)
+        return taken >= DRAIN_MAX or (taken and time.perf_counter() > t_end)
+
+    # ------------------------------------------------------------------------ control step
+    def answer(self, t_ns, x):
         t0 = time.perf_counter()
         law = self.law
         th = self.thhat
         if self.pending is not None:
-            dt = (t_ns - self.last_t_ns) * 1e-9
-            th += dt * self.pending
-            law.post_step(th)
+            gap = t_ns - self.last_t_ns
+            dt = min(gap * 1e-9, self.max_jump_s)
+            th_new = th + dt * self.pending
+            law.post_step(th_new)
+            if np.isfinite(th_new).all() and np.abs(th_new).max(initial=0.0) <= ESTIMATE_LIMIT:
+                th[:] = th_new
+            else:
+                self._event('estimate_rejected')
+                self._warn('estimate_rejected', 'estimate update not applied: it would leave the '
+                                                'estimates non-finite or beyond 1e8')
+            if self.period_ns is None or gap < self.period_ns:
+                self.period_ns = gap
         ref = self._reference(law, t_ns)
         u, rate = law.evaluate(x, ref, th)
-        saturate(u, law.effort_limit)
-        self.pub_cmd.publish(cdr.encode_float64_multiarray(u))
+        if not (np.isfinite(u).all() and np.isfinite(rate).all()):
+            self._event('output_non_finite')
+            self._warn('output_non_finite', f'law output not finite (u = {u.tolist()}): zero '
+                                            'effort, no adaptation this step')
+            u = np.zeros(2)
+            rate = np.zeros_like(rate)
+        if saturate(u, law.effort_limit):
+            self._event('saturated_commands')
+        self.pub_cmd.publish(self.enc_cmd.encode(t_ns, u))
         self.pub_err.publish(self.enc_err.encode(t_ns, x[0:2] - ref[0], x[2:4] - ref[1]))
         self.pub_ref.publish(self.enc_ref.encode(t_ns, ref[0], ref[1], ref[2]))
         if self.enc_est is not None and self.steps % self.decimation == 0:
@@ -222,26 +380,24 @@ class ControllerNode(Node):
         self.pending = rate
         self._prefetch_reference(law, t_ns)
         self.last_t_ns = t_ns
-        self.matcher.last_t_ns = t_ns
         self.steps += 1
         self.rate_steps += 1
-        now = time.monotonic()
-        self.last_valid_wall = now
+        self.last_valid_wall = time.monotonic()
         if self.timed_out:
             self.timed_out = False
             self.get_logger().info('joint_states resumed')
         self.compute.add(time.perf_counter() - t0)
 
     def _reference(self, law, t_ns):
-        """ref(t_k), evaluated REF_CHUNK samples ahead on the observed stamp grid (one numpy
-        call per chunk instead of one per step; t = t_ns * 1e-9 exactly as offline)."""
+        """ref(t_k), evaluated REF_CHUNK samples ahead on the stamp grid (one numpy call per
+        chunk instead of one per step; t = t_ns * 1e-9 exactly as offline)."""
         c = self._ref_cache
         if c is not None and c[0] is law.trajectory:
             i, r = divmod(t_ns - c[1], c[2])
             if r == 0 and 0 <= i < c[3].shape[0]:
                 return c[3][i]
-        step = t_ns - self.last_t_ns if self.last_t_ns is not None else 0
-        if step <= 0:
+        step = self.period_ns
+        if not step or step <= 0:
             return law.reference(t_ns * 1e-9)
         return self._fill_reference(law, t_ns, step)[0]
 
@@ -254,7 +410,7 @@ class ControllerNode(Node):
     def _prefetch_reference(self, law, t_ns):
         """After the step's messages are out: the next chunk before this one runs out."""
         c = self._ref_cache
-        if c is not None and c[0] is law.trajectory and (t_ns - c[1]) // c[2] == REF_CHUNK - 1:
+        if c is not None and c[0] is law.trajectory and (t_ns - c[1]) // c[2] >= REF_CHUNK - 1:
             self._fill_reference(law, t_ns + c[2], c[2])
 
     def _check_timeout(self, now):
@@ -280,20 +436,39 @@ class ControllerNode(Node):
         rate = self.rate_steps / dt if dt > 0 else 0.0
         self.rate_steps, self.rate_t0 = 0, now
         age = (now - self.last_valid_wall) if self.last_valid_wall is not None else float('nan')
+        window = self.rejects.take_window()
+        ev_window = {k: v - self._events_window[k] for k, v in self.events.items()}
+        self._events_window = dict(self.events)
         if self.timed_out:
-            level, msg = C.ERROR, f'no valid joint_states for {age:.3g} s (timeout {self.state_timeout} s): zero effort'
+            level, msg = C.ERROR, (f'no valid joint_states for {age:.3g} s (timeout '
+                                   f'{self.state_timeout} s): zero effort')
+            if window:
+                msg += '; ' + C.window_message(window, 'joint_states')
         elif self.last_valid_wall is None:
             level, msg = C.WARN, 'waiting for joint_states'
-        elif self.rejects.total:
-            level, msg = C.WARN, f'running; {self.rejects.total} joint_states rejected so far'
+            if window:
+                msg += '; ' + C.window_message(window, 'joint_states')
+        elif window:
+            level, msg = C.WARN, 'running; ' + C.window_message(window, 'joint_states')
+        elif ev_window['output_non_finite'] or ev_window['estimate_rejected']:
+            level, msg = C.WARN, ('running; non-finite law output or estimate update in the last '
+                                  'second: zero effort / estimates held (check the gains)')
         else:
             level, msg = C.OK, 'running'
+        if ev_window['restarts']:
+            msg += f"; sim restart followed (estimates: {self.restart_policy})"
         values = {'law': self.law.name, 'model': self.law.model, 'steps': self.steps,
                   'rate_hz': rate, 'compute_time_mean_us': mean * 1e6,
                   'compute_time_max_us': mx * 1e6, 'state_age_s': age,
                   'rejected_total': self.rejects.total}
         for k, c in self.rejects.counts.items():
             values[f'rejected_{k}'] = c
+        answered = n
+        skipped = ev_window['skipped']
+        values['skipped_states'] = self.events['skipped']
+        values['skipped_share'] = skipped / (answered + skipped) if answered + skipped else 0.0
+        for k in EVENT_KINDS[1:]:
+            values[k] = self.events[k]
         values['estimate_norm'] = float(np.linalg.norm(self.thhat)) if self.thhat.size else 0.0
         values['zero_commands_sent'] = self.zero_sent
         values['last_stamp_ns'] = self.last_t_ns if self.last_t_ns is not None else -1
@@ -303,7 +478,7 @@ class ControllerNode(Node):
         level, msg, values = self.status(now)
         self.pub_diag.publish(cdr.encode_diagnostic_array(
             self.get_clock().now().nanoseconds,
-            [(level, self.get_fully_qualified_name(), msg, 'robot_hinf_control', values)]))
+            [(level, self.get_fully_qualified_name(), msg, self.law.model, values)]))
 
     # -------------------------------------------------------------------------------- loop
     def outputs_matched(self):
@@ -327,8 +502,8 @@ class ControllerNode(Node):
             self.get_logger().warning('not every subscriber of the outputs is matched; starting anyway')
 
     def run(self, executor):
+        C.raise_priority(self, self.values['realtime_priority'])
         loop = self.loop
-        sub = self.sub_state
         next_diag = time.monotonic() + 1.0
         started = False
         while not started and C.ok(self):
@@ -342,6 +517,7 @@ class ControllerNode(Node):
             if now >= next_diag:
                 self.publish_diagnostics(now)
                 next_diag = now + 1.0
+        more = False
         while C.ok(self):
             now = time.monotonic()
             wait = min(next_diag - now, 0.02)
@@ -349,12 +525,8 @@ class ControllerNode(Node):
                 wait = min(wait, self.next_zero - now)
             elif self.last_valid_wall is not None and self.state_timeout > 0:
                 wait = min(wait, self.last_valid_wall + self.state_timeout - now + 1e-4)
-            if loop.wait(int(max(wait, 0.0) * 1e9)):
-                while True:
-                    data = loop.take(sub)
-                    if data is None:
-                        break
-                    self.on_state(data)
+            if more or loop.wait(int(max(wait, 0.0) * 1e9)):
+                more = self.drain()
             now = time.monotonic()
             self._check_timeout(now)
             if now >= next_diag:

@@ -1,0 +1,128 @@
+"""Which joint_states a controller may act on: plausibility and the stamp timeline.
+
+The controller node answers the newest valid state (docs/interfaces.md, "Realtime loop and
+failure handling"); this module decides what *valid* means beyond the message's form, with no
+rclpy, so that every rule is testable alone:
+
+* :class:`Plausibility`: a state whose positions or velocities lie beyond the configured
+  bounds is ``implausible`` (a finite but absurd q = 1e6 rad must not reach the law, whose
+  regressor would command 4e7 N m and move the estimates by as much).
+* :class:`StampGate`: the stamp of a state against the timeline of the states accepted so far.
+
+  - ``ok``: newer than the last accepted state by at most ``max_jump`` plus twice the
+    wall-clock time since it was accepted. The allowance grows with wall time because a
+    controller that stalled for 100 ms and skipped the states in between legitimately meets a
+    state 100 ms ahead; the factor 2 admits a sim running up to twice as fast as the wall
+    clock. A far-future stamp (sec = 2^31 - 1, or +1e6 s) is ``stamp_jump``: rejected, so it
+    can neither integrate the estimates over 1e9 s nor make every later real state look old.
+  - ``old_stamp``: not newer than the last accepted one (a duplicate, a late copy).
+  - ``restart``: a stamp that went back to the start of a timeline (at most ``max_jump``
+    after 0: a restarted sim publishes t = 0 first) or a run of ``rebase_after`` rejected
+    states that are consistent among themselves (a peer that switched clocks). The caller
+    starts a new timeline at once, so a lockstep sim, which waits for the answer to its state
+    0, is answered; the old timeline is kept *provisionally*.
+  - ``revert``: while provisional, a state that continues the old timeline. The "restart" was
+    one stray message (e.g. a probe publishing stamp 0): the caller restores what it saved
+    (its estimates), so one forged stamp can move them by no more than one answered step.
+    After ``confirm_after`` accepted states of the new timeline the restart is final.
+
+Times are integer nanoseconds (stamps) and float seconds (wall clock, ``time.monotonic()``).
+"""
+import numpy as np
+
+
+class Plausibility:
+    """|position| <= position_bound and |velocity| <= velocity_bound for every joint
+    (a bound of 0 disables that check)."""
+
+    def __init__(self, position_bound, velocity_bound):
+        self.position_bound = float(position_bound)
+        self.velocity_bound = float(velocity_bound)
+
+    def check(self, position, velocity):
+        """None if plausible, else a short reason naming the worst joint value."""
+        if self.position_bound > 0:
+            a = np.abs(position)
+            if a.size and a.max() > self.position_bound:
+                return f'|position| = {a.max():.6g} rad > position_bound {self.position_bound:g}'
+        if self.velocity_bound > 0:
+            a = np.abs(velocity)
+            if a.size and a.max() > self.velocity_bound:
+                return f'|velocity| = {a.max():.6g} rad/s > velocity_bound {self.velocity_bound:g}'
+        return None
+
+
+class StampGate:
+    """The stamp timeline of the accepted states (see the module docstring).
+
+    ``classify(t_ns, wall)`` returns 'ok', 'old_stamp', 'stamp_jump', 'restart' or 'revert'
+    and changes nothing but the rebase candidate; the caller then calls ``accept(t_ns, wall)``
+    for an 'ok' state, ``start_timeline(t_ns, wall)`` for a 'restart' (after saving what it
+    needs to restore), or ``revert(t_ns, wall)``. ``provisional`` tells whether a restart can
+    still be reverted.
+    """
+
+    def __init__(self, max_jump_s, rebase_after=20, confirm_after=50, wall_factor=2.0):
+        self.max_jump_ns = int(round(float(max_jump_s) * 1e9))
+        self.rebase_after = int(rebase_after)
+        self.confirm_after = int(confirm_after)
+        self.wall_factor = float(wall_factor)
+        self.reset()
+
+    def reset(self):
+        self.last_ns = None
+        self.last_wall = None
+        self._saved = None              # (last_ns, last_wall) of the provisional old timeline
+        self._confirm_left = 0
+        self._cand = None               # (t_ns, wall, count) of consistent rejected stamps
+
+    @property
+    def provisional(self):
+        return self._saved is not None
+
+    def _follows(self, last_ns, last_wall, t_ns, wall):
+        gap = t_ns - last_ns
+        allowance = self.max_jump_ns + self.wall_factor * max(wall - last_wall, 0.0) * 1e9
+        return 0 < gap <= allowance
+
+    def classify(self, t_ns, wall):
+        if self.last_ns is None:
+            return 'ok'
+        if self._saved is not None and self._follows(*self._saved, t_ns, wall):
+            return 'revert'
+        if self._follows(self.last_ns, self.last_wall, t_ns, wall):
+            return 'ok'
+        if t_ns < self.last_ns and 0 <= t_ns <= self.max_jump_ns:
+            return 'restart'
+        kind = 'stamp_jump' if t_ns > self.last_ns else 'old_stamp'
+        c = self._cand
+        if c is not None and self._follows(c[0], c[1], t_ns, wall):
+            self._cand = (t_ns, wall, c[2] + 1)
+            if c[2] + 1 >= self.rebase_after:
+                return 'restart'
+        else:
+            self._cand = (t_ns, wall, 1)
+        return kind
+
+    def accept(self, t_ns, wall):
+        self.last_ns, self.last_wall = int(t_ns), float(wall)
+        self._cand = None
+        if self._saved is not None:
+            self._confirm_left -= 1
+            if self._confirm_left <= 0:
+                self._saved = None
+
+    def start_timeline(self, t_ns, wall):
+        """A restart: the state t_ns opens a new timeline; the old one stays provisional."""
+        if self.last_ns is not None and self._saved is None:
+            self._saved = (self.last_ns, self.last_wall)
+        self._confirm_left = self.confirm_after
+        self.last_ns, self.last_wall = int(t_ns), float(wall)
+        self._cand = None
+
+    def revert(self, t_ns, wall):
+        """Back to the provisional old timeline, which t_ns continues."""
+        self._saved = None
+        self._confirm_left = 0
+        self.last_ns, self.last_wall = int(t_ns), float(wall)
+        self._cand = None

@@ -1,0 +1,51 @@
+"""Compile every numba kernel ahead of the first run (``python -m robot_hinf_control.warmup``).
+
+scripts/bootstrap.sh runs this once per source version, so that neither a node's start-up nor
+the first experiment pays numba's compilation (about a minute on a busy 2-core machine: long
+enough, before this existed, for a launcher to start the sim while the controller was still
+compiling). The kernels land in the on-disk cache of :mod:`robot_hinf_control.jit`; a second
+run only loads them. Every law on its model, both simulation variants (and the slack), the
+plant step and the storage functions are exercised.
+"""
+import sys
+import time
+
+
+def warm():
+    import numpy as np
+
+    from .laws import LAW_ID, Law
+    from .plant import Plant
+    from .simulate import simulate
+    from .storage import storage_series
+
+    t0 = time.perf_counter()
+    for model, laws in (('rigid_2link', ('adaptive_hinf', 'slotine_li', 'computed_torque',
+                                         'computed_torque_hinf', 'pd')),
+                        ('elastic_2link', ('elastic_adaptive_hinf', 'motor_pd', 'adaptive_hinf'))):
+        plant = Plant({'model': model, 'disturbance.profile': 'paper'})
+        for name in laws:
+            assert name in LAW_ID
+            params = {'model': model, 'law': name}
+            if name == 'elastic_adaptive_hinf':
+                params.update(gamma=1.0, adaptation_gain=[200.0, 200.0, 1.0, 1.0, 1.0, 1.0])
+            law = Law(params)
+            for variant in ('sampled', 'continuous'):
+                res = simulate(plant, law, 0.002, variant)
+            if law.has_storage:
+                simulate(plant, law, 0.002, 'continuous', slack=True)
+                storage_series(law, res.x, res.ref, res.thhat, plant.p)
+            u, _ = law.evaluate(plant.initial_state(), law.reference(0.0), law.thhat0)
+            law.post_step(law.thhat0.copy())
+            plant.step(plant.initial_state(), np.asarray(u), np.zeros(plant.nw))
+    return time.perf_counter() - t0
+
+
+def main():
+    dt = warm()
+    print(f'numba kernels ready ({dt:.1f} s)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
