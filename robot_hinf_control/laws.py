@@ -164,7 +164,10 @@ class Law:
     """
 
     def __init__(self, params):
-        self.params = P.resolve('controller', params)
+        try:
+            self.params = P.resolve('controller', params)
+        except ValueError as exc:      # a value outside its numerically safe range
+            raise GainError(str(exc)) from None
         p = self.params
         self.name = p['law']
         self.model = p['model']

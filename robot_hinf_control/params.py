@@ -39,6 +39,7 @@ class Param:
     hi: float = None
     read_only: bool = False
     choices: tuple = ()
+    condition: str = ''    # the law's own condition, named in a range refusal (e.g. 'gamma > 0')
 
 
 def _physical(prefix_desc):
@@ -117,26 +118,26 @@ CONTROLLER = [
           'initial estimates = scale x nominal parameter vectors (paper: 0.5)', lo=0.0, read_only=True),
     Param('initial_estimates', 'double_array', [],
           'explicit initial estimates (overrides the scale; empty = unused)', read_only=True),
-    Param('gamma', 'double', 0.1, 'L2-gain bound gamma (> 0)', lo=1e-3, hi=1e3),
-    Param('beta1', 'double', 3.0, 'storage weight beta1 (> 2)', lo=2.0, hi=1e4),
+    Param('gamma', 'double', 0.1, 'L2-gain bound gamma (> 0)', lo=1e-3, hi=1e3, condition='gamma > 0'),
+    Param('beta1', 'double', 3.0, 'storage weight beta1 (> 2)', lo=2.0, hi=1e4, condition='beta1 > 2'),
     Param('alpha2', 'double', 1.5, 'sliding gain alpha2 (mu1 = alpha2 beta1 - alpha2^2 - 1 > 0)',
-          lo=0.0, hi=1e4),
-    Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)', lo=0.0, hi=1e5),
-    Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)', lo=0.0, hi=_GAIN_MAX),
-    Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)', lo=0.0, hi=_GAIN_MAX),
-    Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)', lo=1e-6, hi=_GAIN_MAX),
-    Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)', lo=1e-6, hi=_GAIN_MAX),
+          lo=0.0, hi=1e4, condition='mu1 > 0'),
+    Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)', lo=0.0, hi=1e5, condition='alpha3 > 0'),
+    Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)', lo=0.0, hi=_GAIN_MAX, condition='alpha4 > 0'),
+    Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)', lo=0.0, hi=_GAIN_MAX, condition='alpha5 > 0'),
+    Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)', lo=1e-6, hi=_GAIN_MAX, condition='c3 > 0'),
+    Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)', lo=1e-6, hi=_GAIN_MAX, condition='c4 > 0'),
     Param('delta', 'double_array', [400.0, 400.0],
           'Theorem 2 a priori lower bounds delta_i < k_i [N m/rad]', read_only=True),
     Param('alpha_sq', 'double', 2.0, 'Theorem 2 a priori lower bound alpha^2 of det B1',
           lo=0.0, read_only=True),
     Param('adaptation_gain', 'double_array', [200.0],
           'Theorem 1: Gamma (one scalar, or one value per estimate); Theorem 2: G1..G6',
-          lo=0.0, hi=1e5),
+          lo=0.0, hi=1e5, condition='Gamma > 0'),
     Param('kp', 'double_array', [], 'PD position gains [N m/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 1000)',
-          lo=0.0, hi=_GAIN_MAX),
+          lo=0.0, hi=_GAIN_MAX, condition='kp > 0'),
     Param('kd', 'double_array', [], 'PD velocity gains [N m s/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 60)',
-          lo=0.0, hi=1e5),
+          lo=0.0, hi=1e5, condition='kd > 0'),
     Param('trajectory.type', 'string', 'sine', 'reference trajectory', read_only=True,
           choices=('sine', 'quintic', 'sum_of_sines')),
     Param('trajectory.amplitude', 'double_array', [0.1, 0.1], 'sine amplitude [rad]', read_only=True),
@@ -238,7 +239,8 @@ def coerce(node, name, value):
     if spec.type in ('double', 'integer', 'double_array'):
         for x in vals:
             if spec.lo is not None and x < spec.lo or spec.hi is not None and x > spec.hi:
-                raise ValueError(f"parameter '{node}.{name}' = {x} outside [{spec.lo}, {spec.hi}]")
+                why = f' (and the law needs {spec.condition})' if spec.condition else ''
+                raise ValueError(f"parameter '{node}.{name}' = {x} outside [{spec.lo}, {spec.hi}]{why}")
     return v
 
 

@@ -16,9 +16,14 @@ def weights(gamma):
     return {'gamma': gamma, 'c3': c3, 'c4': c4, 'alpha4': 0.3 * c3, 'alpha5': 0.15 * c4}
 
 
+# §6.4 is the law without actuator limits (the gamma = 0.1 row peaks at 613 N m, beyond the
+# nodes' default (300, 150) N m): the verification runs switch the limits off.
+NO_LIMIT = {'effort_limit': [0.0]}
+
+
 def run(ctrl=None, sim=None, variant='continuous', duration=10.0):
-    s, c = resolved({'sim': {**CFG['sim'], **(sim or {})},
-                     'controller': {**CFG['controller'], **(ctrl or {})}}, duration)
+    s, c = resolved({'sim': {**CFG['sim'], **NO_LIMIT, **(sim or {})},
+                     'controller': {**CFG['controller'], **NO_LIMIT, **(ctrl or {})}}, duration)
     plant, law = Plant(s), Law(c)
     res = simulate(plant, law, duration, variant)
     return res, score(res, plant, law)

@@ -25,9 +25,10 @@ CFG = load_config('config/elastic.yaml')      # the §6.4 scenario at gamma = 1
 def configured(gamma=1.0, disturb=True):
     """(Plant, Law) of config/elastic.yaml with the §6.4 weights of ``gamma``."""
     rec = E.ElasticGains.recommended(gamma)
+    # §6.4 is the law without actuator limits (gamma = 0.1 peaks at 613 N m): limits off
     ctrl = {**CFG['controller'], 'gamma': gamma, 'c3': rec.c3, 'c4': rec.c4,
-            'alpha4': rec.alpha4, 'alpha5': rec.alpha5}
-    sim = {**CFG['sim'], **({} if disturb else {'disturbance.profile': 'none'})}
+            'alpha4': rec.alpha4, 'alpha5': rec.alpha5, 'effort_limit': [0.0]}
+    sim = {**CFG['sim'], 'effort_limit': [0.0], **({} if disturb else {'disturbance.profile': 'none'})}
     s, c = resolved({'sim': sim, 'controller': ctrl}, 10.0)
     return Plant(s), Law(c)
 

@@ -320,6 +320,8 @@ def test_bad_states_are_dropped_and_counted(controller):
     _proc, fake = controller
     law = Law(CTRL_PARAMS)
     _reset(fake)
+    # a timeline well away from 0: a stamp going back near 0 would be a sim restart (followed)
+    fake.t_ns = max(fake.t_ns, NS)
     t1 = _next(fake)
     x1 = np.array([0.01, -0.02, 0.0, 0.1])
     u1 = fake.step(t1)
@@ -396,8 +398,12 @@ def test_live_gain_change_and_refusal(controller):
     assert not r.successful and 'beta1 > 2' in r.reason, r.reason
     (r,) = _set(fake, alpha2=5.0)
     assert not r.successful and 'mu1' in r.reason, r.reason
-    (r,) = _set(fake, gamma=-1.0)
-    assert not r.successful and 'gamma > 0' in r.reason, r.reason
+    # outside the descriptor's numerically safe range: refused by rclpy before the law sees it
+    for bad in (dict(gamma=-1.0), dict(gamma=1e-200), dict(adaptation_gain=[1e300]),
+                dict(kp=[1e300, 1.0])):
+        (r,) = _set(fake, **bad)
+        assert not r.successful and ('out of range' in r.reason or 'outside' in r.reason), \
+            (bad, r.reason)
     (r,) = _set(fake, law='pd')
     assert not r.successful                          # read-only
     assert _get(fake, 'beta1', 'alpha2', 'gamma') == [3.0, 1.5, 0.1]
@@ -432,7 +438,8 @@ def test_reset_restores_initial_estimates(controller):
     assert not np.allclose(fake.estimates()[-1].position, law.thhat0)
     _reset(fake)
     n = len(fake.estimates())
-    fake.step(1_000_000)        # a restarted sim: stamps from the start again are accepted
+    fake.t_ns = 1_000_000
+    fake.step(fake.t_ns)        # after ~/reset stamps from the start again are accepted
     assert fake.probe.wait_for(lambda: len(fake.estimates()) > n, 3)
     np.testing.assert_array_equal(fake.estimates()[-1].position, law.thhat0)
     assert fake.estimates()[-1].header.stamp.nanosec == 1_000_000

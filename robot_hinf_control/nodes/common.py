@@ -92,8 +92,11 @@ def declare_table(node, table_name):
     ValueError naming the parameter, so the node fails at start-up with a clear message.
     """
     out = {}
+    overrides = getattr(node, '_parameter_overrides', {})
     for spec in P.TABLES[table_name]:
         desc = descriptor_for(spec)
+        if spec.name in overrides:     # our message (naming the condition) before rclpy's
+            P.coerce(table_name, spec.name, parameter_value(overrides[spec.name]))
         coerced = _coerced_override(node, spec)
         default = spec.default
         if coerced is not None:
@@ -426,9 +429,10 @@ def run_node(make_node, name, args=None):
     node = None
     executor = None
     try:
+        from rclpy.exceptions import ParameterException
         try:
             node = make_node()
-        except ValueError as exc:
+        except (ValueError, ParameterException) as exc:
             print(f'{name}: invalid configuration: {exc}', file=sys.stderr)
             return 1
         executor = SingleThreadedExecutor()
