@@ -32,6 +32,7 @@ missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimRe
 """
 from __future__ import annotations
 
+import bisect
 import math
 import os
 from dataclasses import dataclass, field
@@ -464,19 +465,22 @@ def _loop_report(run):
     rep['skipped'] = rep['states'] - rep['answered']
     rep['answered_share'] = rep['answered'] / n if n else None
     idx = np.flatnonzero(run.answered & np.all(np.isfinite(run.u), axis=1))
-    lookup = {}
+    lookup = {}                 # command bytes -> the answered states with it (increasing)
     u = np.ascontiguousarray(run.u, dtype=np.float64)
     for k in idx:
-        lookup[u[k].tobytes()] = int(k)
+        lookup.setdefault(u[k].tobytes(), []).append(int(k))
     app = np.ascontiguousarray(run.applied, dtype=np.float64)
     lags = []
     unknown = 0
     for k in range(n - 1):
-        j = lookup.get(app[k + 1].tobytes())
-        if j is None or j > k:
+        # equal commands (e.g. saturated at the limits) answer several states: the newest one
+        # at or before k (the sim applies the newest command it has)
+        js = lookup.get(app[k + 1].tobytes())
+        i = bisect.bisect_right(js, k) - 1 if js else -1
+        if i < 0:
             unknown += 1
         else:
-            lags.append(k - j)
+            lags.append(k - js[i])
     rep['lag_unknown'] = unknown
     if lags:
         lg = np.asarray(lags)
@@ -1007,6 +1011,10 @@ def _run_from_data(path, data, topic, notes):
             x[:, 4:6] = _columns(js, 'position', MOTOR_JOINTS)[rows]
             x[:, 6:8] = _columns(js, 'velocity', MOTOR_JOINTS)[rows]
         applied = _columns(js, 'effort', act)[rows]
+        recorded = [a for a in (js.position, js.velocity) if a.size]
+        if recorded and not any(np.isfinite(a).any() for a in recorded):
+            raise AnalysisError('joint_states hold no finite position or velocity (all NaN/inf): '
+                                'nothing to analyse')
         if not np.all(np.isfinite(x)):
             notes.append('joint_states lacks some joints/fields of the state')
     elif js is None:
@@ -1177,7 +1185,8 @@ def _divergence(run):
         if _short(status) == 'sim' and _isnum(kv.get('diverged_at_s')):
             return float(kv['diverged_at_s']), 'reported by the sim'
     bad = ~np.all(np.isfinite(run.x), axis=1) if run.x.size else np.zeros(0, bool)
-    if run.x.size and np.any(np.isfinite(run.x)) and np.any(bad):
+    # a complete state first: a bag that lacks a field everywhere (no velocities) has not diverged
+    if run.x.size and np.any(~bad) and np.any(bad):
         first_good = int(np.argmax(~bad))
         later = np.flatnonzero(bad[first_good:])
         if later.size:

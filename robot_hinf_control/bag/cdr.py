@@ -495,8 +495,9 @@ class CommandEncoder:
     def encode(self, answered_ns, values):
         buf = self._template
         t = int(answered_ns)
-        digits = (f'{t:0{_CMD_DIGITS}d}' if -10 ** (_CMD_DIGITS - 1) < t < 10 ** _CMD_DIGITS
-                  else '0' * _CMD_DIGITS)
+        if not -10 ** (_CMD_DIGITS - 1) < t < 10 ** _CMD_DIGITS:
+            t = -1                # does not fit the label: answers no state (never state 0)
+        digits = f'{t:0{_CMD_DIGITS}d}'
         buf[self._label_at:self._label_at + _CMD_DIGITS] = digits.encode()
         self._pack.pack_into(buf, self._data_at, *values)
         return bytes(buf)
