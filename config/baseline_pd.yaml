@@ -1,6 +1,6 @@
 # Baseline: PD with the linear gains of the H-inf law at gamma = 0.1 (Kp = 40.5, Kd = 27,
 # control-law.md §1.5) on the same scenario and disturbance as paper_rigid.yaml.
-sim:
+/**/sim:
   ros__parameters:
     model: rigid_2link
     mass: [10.0, 5.0]
@@ -16,7 +16,7 @@ sim:
     mode: realtime
     duration: 10.0
     publish_clock: false
-controller:
+/**/controller:
   ros__parameters:
     law: pd
     model: rigid_2link
@@ -36,5 +36,5 @@ controller:
     trajectory.amplitude: [0.1, 0.1]
     trajectory.frequency: [2.0, 2.0]
     state_timeout: 0.5
-recorder:
+/**/recorder:
   ros__parameters: {}

@@ -1,6 +1,6 @@
 # Baseline: Slotine-Li (Theorem 1 without mu2, control-law.md §1.5) on the same scenario and
 # disturbance as paper_rigid.yaml, same alpha2, alpha3 and Gamma = 200 I.
-sim:
+/**/sim:
   ros__parameters:
     model: rigid_2link
     mass: [10.0, 5.0]
@@ -16,7 +16,7 @@ sim:
     mode: realtime
     duration: 10.0
     publish_clock: false
-controller:
+/**/controller:
   ros__parameters:
     law: slotine_li
     model: rigid_2link
@@ -35,5 +35,5 @@ controller:
     trajectory.amplitude: [0.1, 0.1]
     trajectory.frequency: [2.0, 2.0]
     state_timeout: 0.5
-recorder:
+/**/recorder:
   ros__parameters: {}

@@ -3,7 +3,7 @@
 # alpha4 = 0.3 c3, alpha5 = 0.15 c4, G = (200, 200, 1, 1, 1, 1), a priori bounds delta = 400,
 # alpha^2 = 2; link at rest at the origin, motors at the static equilibrium; every estimate
 # starts at half its nominal value (§2.7); the paper disturbance on links (w1) and motors (w2).
-sim:
+/**/sim:
   ros__parameters:
     model: elastic_2link
     mass: [10.0, 5.0]
@@ -20,7 +20,7 @@ sim:
     disturbance.profile: paper
     mode: realtime
     duration: 10.0
-controller:
+/**/controller:
   ros__parameters:
     law: elastic_adaptive_hinf
     model: elastic_2link
@@ -47,5 +47,5 @@ controller:
     trajectory.amplitude: [0.1, 0.1]
     trajectory.frequency: [2.0, 2.0]
     state_timeout: 0.5
-recorder:
+/**/recorder:
   ros__parameters: {}

@@ -2,7 +2,7 @@
 # control-law.md §6.2: gamma = 0.1, beta1 = 3, alpha2 = 1.5, alpha3 = 1, Gamma = 200 I,
 # estimates start at half the true values, robot at rest at the origin, 10 s at 1 kHz,
 # disturbance = the documented stand-in for the paper's Fig. 1 (§6.1 "paper" profile).
-sim:
+/**/sim:
   ros__parameters:
     model: rigid_2link
     mass: [10.0, 5.0]
@@ -18,7 +18,7 @@ sim:
     mode: realtime
     duration: 10.0
     publish_clock: false
-controller:
+/**/controller:
   ros__parameters:
     law: adaptive_hinf
     model: rigid_2link
@@ -37,5 +37,5 @@ controller:
     trajectory.amplitude: [0.1, 0.1]
     trajectory.frequency: [2.0, 2.0]
     state_timeout: 0.5
-recorder:
+/**/recorder:
   ros__parameters: {}

@@ -35,7 +35,12 @@ def load_config(path):
         name = node.strip('/').split('/')[-1]
         if name not in cfg:
             raise ValueError(f"config {path}: unknown node '{node}' (expected {', '.join(NODES)})")
-        cfg[name] = P.flatten_params((body or {}).get('ros__parameters', {}))
+        body = body or {}
+        if not isinstance(body, dict) or set(body) - {'ros__parameters'}:
+            extra = sorted(set(body) - {'ros__parameters'}) if isinstance(body, dict) else body
+            raise ValueError(f"config {path}: section '{node}' holds {extra!r}: its parameters "
+                             "belong under 'ros__parameters' (misspelled?)")
+        cfg[name] = P.flatten_params(body.get('ros__parameters') or {})
     return cfg
 
 

@@ -101,6 +101,9 @@ SIM = [
           'a joint (link or motor) faster than this, or a non-finite state, ends the run: '
           '"plant diverged at t = ..." and ERROR [rad/s]; 0 = non-finite only', lo=0.0, hi=1e6,
           read_only=True),
+    Param('runaway_position', 'double', 100.0,
+          'a joint (link or motor) beyond +-this ends the run like runaway_velocity [rad]; '
+          '0 = no position check', lo=0.0, hi=1e6, read_only=True),
     Param('realtime_priority', 'integer', 10,
           'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
           'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
@@ -158,12 +161,13 @@ CONTROLLER = [
           '0 = none (for that joint)', lo=0.0, hi=1e6),
     Param('state_timeout', 'double', 0.5,
           'wall-clock seconds without a valid state before zero effort and ERROR', lo=0.0),
-    Param('position_bound', 'double', 20.0,
-          'plausibility: a joint_states position beyond +-bound is rejected (implausible) [rad]',
-          lo=0.0, hi=1e6),
-    Param('velocity_bound', 'double', 50.0,
-          'plausibility: a joint_states velocity beyond +-bound is rejected (implausible) [rad/s]',
-          lo=0.0, hi=1e6),
+    Param('position_bound', 'double', 100.0,
+          'plausibility: a joint_states position beyond +-bound is rejected (implausible) [rad]; '
+          'the default is the sim\'s runaway_position, so the controller never goes blind on a '
+          'plant the sim still runs; 0 = no check', lo=0.0, hi=1e6),
+    Param('velocity_bound', 'double', 100.0,
+          'plausibility: a joint_states velocity beyond +-bound is rejected (implausible) '
+          '[rad/s]; default = the sim\'s runaway_velocity; 0 = no check', lo=0.0, hi=1e6),
     Param('max_stamp_jump', 'double', 0.02,
           'a state stamped further ahead of the last accepted one than this plus twice the '
           'wall-clock time since is rejected (stamp_jump); the estimates never integrate over '

@@ -139,11 +139,18 @@ class Plant:
         lookup = dict(zip(names, values))
         return np.array([lookup.get(lab, np.nan) for lab in labels])
 
-    def runaway(self, x, max_velocity):
-        """None while the state is finite and every joint (link and motor) is no faster than
-        ``max_velocity`` (0 = finiteness only); else the reason, naming the joint."""
+    def runaway(self, x, max_velocity, max_position=0.0):
+        """None while the state is finite, every joint (link and motor) is no faster than
+        ``max_velocity`` and within +-``max_position`` (0 = that check off); else the reason,
+        naming the joint."""
         if not np.isfinite(x).all():
             return 'state not finite'
+        if max_position > 0:
+            pos = np.concatenate([x[4 * b:4 * b + 2] for b in range(self.nx // 4)])
+            i = int(np.argmax(np.abs(pos)))
+            if abs(pos[i]) > max_position:
+                return (f'|position| of {self.joint_names[i]} = {abs(pos[i]):.4g} rad > '
+                        f'runaway_position {max_position:g}')
         if max_velocity > 0:
             vel = np.concatenate([x[4 * b + 2:4 * b + 4] for b in range(self.nx // 4)])
             i = int(np.argmax(np.abs(vel)))

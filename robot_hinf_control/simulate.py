@@ -216,10 +216,11 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
                               sl[start:stop] if ns else sl, last)
     res = SimResult(t_ns=t_ns, x=X, u=U, thhat=TH, ref=ref_all, w=w_all, variant=variant,
                     iz=iz, iw=iw, slack=sl if ns else None)
-    return _cut_at_divergence(res, float(plant.params.get('runaway_velocity', 0.0)))
+    return _cut_at_divergence(res, float(plant.params.get('runaway_velocity', 0.0)),
+                              float(plant.params.get('runaway_position', 0.0)))
 
 
-def _cut_at_divergence(res, max_velocity=0.0):
+def _cut_at_divergence(res, max_velocity=0.0, max_position=0.0):
     """An unstable loop (e.g. the rigid law on the elastic arm) overflows to inf/NaN or, with
     the actuators saturated, runs away: keep the samples before the first non-finite one or the
     first with a joint faster than ``max_velocity`` (the sim node's ``runaway_velocity`` rule,
@@ -231,6 +232,11 @@ def _cut_at_divergence(res, max_velocity=0.0):
         vel = np.concatenate([res.x[:, 4 * b + 2:4 * b + 4] for b in range(nb)], axis=1)
         with np.errstate(invalid='ignore'):
             finite &= ~(np.abs(vel) > max_velocity).any(axis=1)
+    if max_position > 0:
+        nb = res.x.shape[1] // 4
+        pos = np.concatenate([res.x[:, 4 * b:4 * b + 2] for b in range(nb)], axis=1)
+        with np.errstate(invalid='ignore'):
+            finite &= ~(np.abs(pos) > max_position).any(axis=1)
     if finite.all():
         return res
     k = int(np.argmin(finite))

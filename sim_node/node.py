@@ -37,7 +37,8 @@ Modes:
   the load.
 
 Fail-safe: after every period the state is checked (robot_hinf_control.plant.Plant.runaway):
-non-finite, or a joint faster than ``runaway_velocity``, and the plant has **diverged**: the
+non-finite, a joint faster than ``runaway_velocity`` or beyond ``runaway_position``, and the
+plant has **diverged**: the
 node logs "plant diverged at t = ... s: <reason>", stops integrating and publishing states,
 reports ERROR with ``diverged_at_s`` in /diagnostics and keeps serving its parameters and
 diagnostics until it is stopped (run_experiment stops the graph and exits non-zero).
@@ -101,6 +102,7 @@ class SimNode(Node):
         duration = float(self.values['duration'])
         self.n_last = int(round(duration * 1e9 / self.period_ns)) if duration > 0 else None
         self.runaway_velocity = float(self.values['runaway_velocity'])
+        self.runaway_position = float(self.values['runaway_position'])
         self._set_command_timeout(self.values['command_timeout'])
 
         qos = C.data_qos(self.values['qos_depth'])
@@ -220,7 +222,7 @@ class SimNode(Node):
             self.events['saturated_commands'] += 1
         self.stepped = True
         self.step_stats.add(time.perf_counter() - t0)
-        why = self.plant.runaway(self.x, self.runaway_velocity)
+        why = self.plant.runaway(self.x, self.runaway_velocity, self.runaway_position)
         if why is not None:
             t = (k + 1) * self.period_ns * 1e-9
             self.diverged = (t, why)

@@ -47,7 +47,7 @@ def write_params(path, sim=None, controller=None, recorder=None):
     body = {}
     for name, vals in (('sim', sim), ('controller', controller), ('recorder', recorder)):
         if vals is not None:
-            body[name] = {'ros__parameters': dict(vals)}
+            body[f'/**/{name}'] = {'ros__parameters': dict(vals)}   # any namespace
     with open(path, 'w') as f:
         yaml.safe_dump(body, f)
     return str(path)
