@@ -15,7 +15,7 @@
     initial_positions: [0.0, 0.0]
     initial_velocities: [0.0, 0.0]
     disturbance.profile: paper
-    mode: realtime
+    mode: lockstep     # deterministic: the paper numbers bit for bit; --set sim.mode=realtime for the live loop
     duration: 10.0
     publish_clock: false
 /**/controller:

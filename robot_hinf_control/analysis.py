@@ -3,9 +3,15 @@
 Alignment. A :class:`Run` is the sampled series of one experiment aligned on the
 ``joint_states`` stamps t_k (docs/architecture.md, "Bag samples at stamp t_k"); every stamped
 topic joins by exact stamp (estimates: the latest at or before, for decimated publishing);
-``effort_commands`` (no stamp) are paired with the states in order, anchored where a command
-equals bit for bit the effort applied over the next period (:func:`_pair_commands`), so
-commands a recorder lost do not shift the rest. A Run holds the state x_k, errors e1, e2,
+``effort_commands`` pair with the state whose stamp their layout label carries
+(bag.cdr.CommandEncoder, :func:`_pair_by_stamp`): exact, whatever the controller skipped (it
+answers the newest state) or the recorder lost; a skipped state's effort is the one the sim
+applied (joint_states effort at k + 1). Commands without the label (older bags, other
+controllers) are paired in order, anchored where a command equals bit for bit the effort
+applied over the next period (:func:`_pair_commands`), so commands a recorder lost do not shift
+the rest. :func:`_loop_report` gives the answered share and the exact lag of every applied
+command; :func:`_divergence` the time a plant diverged (the sim's ``diverged_at_s``, or the
+first non-finite state), after which :func:`analyze` scores the run up to there. A Run holds the state x_k, errors e1, e2,
 the command u_k computed from x_k, the disturbance w(t_k), the estimates thhat_k, the true
 parameters, the node parameters and the gain changes. :func:`run_from_bag` builds one from
 any conformant rosbag2 MCAP bag (a subset of the interfaces.md topics is fine: what is
@@ -95,6 +101,7 @@ class Run:
     answered: np.ndarray = None       # samples a stamped command answers (None: unknown)
     applied: np.ndarray = None        # joint_states effort of the actuated joints (u_{k-1})
     diverged_at: float = None         # plant divergence time [s] (None: none)
+    recorder_losses: dict = None      # {topic: {recorded, lost, gaps}} (the recorder's count)
     iz: np.ndarray = None             # optional RK4-integrated int|z|^2 (continuous variant)
     iw: np.ndarray = None
 
@@ -183,6 +190,7 @@ class Analysis:
     iw: np.ndarray = field(default=None, repr=False)
     est_error_series: np.ndarray = field(default=None, repr=False)
     loop: dict = None                 # answered states and command lag (stamped commands)
+    recorder_losses: dict = None
     diverged_at: float = None
 
     def as_dict(self):
@@ -196,6 +204,7 @@ class Analysis:
             'estimates': self.estimates, 'rejected_inputs': self.rejected_inputs,
             'rejected_by_source': self.rejected_by_source, 'rate': self.rate, 'notes': self.notes,
             'loop': self.loop, 'diverged_at': self.diverged_at,
+            'recorder_losses': self.recorder_losses,
             'missing_topics': self.run.missing if self.run is not None else [],
         })
 
@@ -581,6 +590,7 @@ def analyze(run, window=None):
     a.rate = _rate_report(run)
     a.loop = _loop_report(run)
     a.diverged_at = run.diverged_at
+    a.recorder_losses = run.recorder_losses
     a.notes = notes
     return a
 
@@ -729,11 +739,15 @@ def table_rows(analyses):
         row('loop rate recording [Hz]', lambda a: rate(a, 'rate_log_hz')),
         row('real-time factor', lambda a: rate(a, 'realtime_factor', '{:.3g}')),
         row('topics missing', missing_topics),
+        row('samples lost (recorder count)', lambda a: '-' if a.recorder_losses is None else (
+            ', '.join(f"{t.strip('/')} {d['lost']}" for t, d in sorted(a.recorder_losses.items())
+                      if d.get('lost')) or '0')),
         row('stamp gaps / missing samples',
             lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
     ]
     optional = {'  th1 rel. error / conv.', 'diagnostics rate [Hz]', 'controller compute mean/max [us]',
-                'plant diverged at [s]', 'states answered', 'command lag p50/p99/max [periods]'}
+                'plant diverged at [s]', 'states answered', 'command lag p50/p99/max [periods]',
+                'samples lost (recorder count)'}
     rows = [r for r in rows if r[0] not in optional or any(c != '-' for c in r[1])]
     return rows
 
@@ -1142,11 +1156,38 @@ def _run_from_data(path, data, topic, notes):
               thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
               est_exact=est_exact, answered=answered, applied=applied)
+    run.recorder_losses = _recorder_losses(data.custom_data, notes)
     run.diverged_at, why = _divergence(run)
     if run.diverged_at is not None:
         notes.insert(0, f'plant diverged at t = {run.diverged_at:.6g} s ({why}): metrics cover '
                         'the run up to there')
     return run
+
+
+def _recorder_losses(custom, notes):
+    """The recorder's own count of lost samples (custom_data ``recorder_losses``, from the
+    publishers' sequence numbers) and its warnings (a topic published with another type)."""
+    import yaml
+    warn = custom.get('recorder_warnings')
+    if warn:
+        try:
+            for topic, text in (yaml.safe_load(warn) or {}).items():
+                notes.append(f'topic {topic} not recorded: {text}')
+        except yaml.YAMLError:
+            pass
+    text = custom.get('recorder_losses')
+    if not text:
+        return None
+    try:
+        losses = yaml.safe_load(text) or {}
+    except yaml.YAMLError:
+        return None
+    lost = {t: int(d.get('lost', 0)) for t, d in losses.items() if isinstance(d, dict)}
+    if any(lost.values()):
+        parts = ', '.join(f'{t} {n}' for t, n in sorted(lost.items()) if n)
+        notes.insert(0, f'THE RECORDER LOST {sum(lost.values())} SAMPLES ({parts}): the '
+                        'metrics and the residual are computed over the samples recorded only')
+    return losses
 
 
 def _pair_by_stamp(cmd, answered_ns, t_ns):

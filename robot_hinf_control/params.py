@@ -93,10 +93,15 @@ SIM = [
     Param('effort_limit', 'double_array', EFFORT_LIMIT,
           'actuator limit: applied efforts saturate at +-limit [N m], one value for every '
           'joint or one per joint; 0 = none (for that joint)', lo=0.0, hi=1e6),
-    Param('command_timeout', 'double', 0.02,
-          'realtime: a command answering a state older than this (simulation time) is not '
-          'applied any more: zero effort until a fresher one arrives [s]; 0 = hold forever',
-          lo=0.0, hi=10.0),
+    Param('max_lag', 'integer', 2,
+          'realtime: a period is never integrated with a command answering a state more than '
+          'this many periods older; the sim waits for a fresher one instead (simulation time '
+          'slips behind wall time, counted as lag_waits), so the lag is bounded by construction',
+          lo=0, hi=1000),
+    Param('command_timeout', 'double', 0.1,
+          'realtime: after this much wall time without a fresh enough command the controller is '
+          'lost: zero effort, the sim goes on at the wall-clock rate until fresh commands '
+          'come back [s]', lo=0.001, hi=60.0),
     Param('runaway_velocity', 'double', 100.0,
           'a joint (link or motor) faster than this, or a non-finite state, ends the run: '
           '"plant diverged at t = ..." and ERROR [rad/s]; 0 = non-finite only', lo=0.0, hi=1e6,
@@ -194,6 +199,11 @@ RECORDER = [
     Param('max_duration', 'double', 0.0, 'stop after this many seconds; 0 = until stopped',
           lo=0.0, read_only=True),
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every subscription', lo=1,
+          read_only=True),
+    Param('flow_control', 'bool', True,
+          'publish recorder/progress (the newest state stamp recorded on every topic) so that '
+          'a lockstep sim never runs more than 500 states ahead of what is recorded: nothing is '
+          'lost whatever the load; false = a stalled recorder loses (and counts) samples',
           read_only=True),
     Param('parameter_timeout', 'double', 30.0, 'seconds after which sim/controller parameters '
           'that could not be read yet are reported (reading is retried until the recorder stops)',

@@ -28,13 +28,16 @@ Modes:
   is integrated as soon as the command answering state k arrives; if it has not arrived by
   tick k + 1 the newest command is held (``missed``) and the plant integrated then. The lag of
   every applied command (periods between the state it answers and the period it is applied
-  over) is recorded: ``lag_p99_periods`` and a histogram in diagnostics and the summary. A
-  command answering a state more than ``command_timeout`` older is not applied any more: zero
-  effort (``stale_periods``), so the lag of anything applied is bounded by construction. A tick
-  that wakes more than one period late is not caught up by a burst: the schedule is
-  re-anchored (``late_ticks``), so simulation time slips behind wall time instead. Parameter
-  services and diagnostics run in the slack before a tick, and at least every 0.2 s whatever
-  the load.
+  over) is recorded: ``lag_p99_periods`` and a histogram in diagnostics and the summary.
+  **Bounded lag by construction**: a period is never integrated with a command answering a
+  state more than ``max_lag`` (2) periods older: at such a tick the sim waits for a fresher
+  command (``lag_waits``; simulation time slips behind wall time, as a simulator of a plant
+  whose controller is late may). After ``command_timeout`` (0.1 s) of wall time without one
+  the controller is *lost*: zero effort, the sim goes on at the wall-clock rate
+  (``lost_periods``, WARN) until fresh commands come back. A tick that wakes more than one
+  period late is not caught up by a burst: the schedule is re-anchored (``late_ticks``).
+  Parameter services and diagnostics run in the slack before a tick, and at least every 0.2 s
+  whatever the load.
 
 Fail-safe: after every period the state is checked (robot_hinf_control.plant.Plant.runaway):
 non-finite, a joint faster than ``runaway_velocity`` or beyond ``runaway_position``, and the
@@ -74,6 +77,8 @@ from robot_hinf_control.nodes import common as C
 from robot_hinf_control.plant import Plant, effort_limits
 
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
+RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
+                          # (half the keep-last depth: the recorder's queues never overflow)
 SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
 ACK_TIMEOUT_S = 5.0       # at the end: wait this long for every subscriber to acknowledge
 SLACK_NS = 400_000         # realtime: slow work only with this much time left before the tick
@@ -103,7 +108,9 @@ class SimNode(Node):
         self.n_last = int(round(duration * 1e9 / self.period_ns)) if duration > 0 else None
         self.runaway_velocity = float(self.values['runaway_velocity'])
         self.runaway_position = float(self.values['runaway_position'])
-        self._set_command_timeout(self.values['command_timeout'])
+        self.command_timeout = float(self.values['command_timeout'])
+        self.max_lag = int(self.values['max_lag'])
+        self.controller_lost = False
 
         qos = C.data_qos(self.values['qos_depth'])
         self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
@@ -115,13 +122,22 @@ class SimNode(Node):
         self.sub_cmd = self.create_subscription(
             Float64MultiArray, 'effort_commands', lambda _m: None, qos,
             callback_group=C.ManualGroup(), raw=True)
+        # lockstep flow control: a recorder's progress (the newest state stamp it has taken
+        # on every topic); the sim never runs more than RECORDER_WINDOW states ahead of it
+        self.sub_progress = self.create_subscription(
+            Clock, 'recorder/progress', lambda _m: None, C.data_qos(10),
+            callback_group=C.ManualGroup(), raw=True)
+        self.progress_ns = -1
+        self.recorder_waits = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         n = len(pl.joint_names)
         self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n))
         self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
         self.rejects = C.KindLog(self.get_logger(), CMD_KINDS)
-        self.loop = C.FastLoop(self, [self.sub_cmd])
+        # the progress subscription is waited on in lockstep only (realtime never waits for it)
+        self.loop = C.FastLoop(self, [self.sub_cmd] + ([self.sub_progress]
+                                                        if self.mode == 'lockstep' else []))
         pl.step(pl.initial_state(), np.zeros(2), np.zeros(pl.nw))   # load the numba kernels now
 
         self.k = 0                     # index of the last published state
@@ -136,7 +152,8 @@ class SimNode(Node):
         self.t_pub = np.zeros(LAT_RING, dtype=np.int64)
         self.lat = []                  # state -> command latencies [ns]
         self.lag_hist = np.zeros(LAG_BINS, dtype=np.int64)
-        self.events = {'missed': 0, 'late_ticks': 0, 'stale_periods': 0, 'stale_commands': 0,
+        self.events = {'missed': 0, 'late_ticks': 0, 'lag_waits': 0, 'lost_periods': 0,
+                       'stale_commands': 0,
                        'saturated_commands': 0, 'watchdog_commands': 0}
         self._events_window = dict(self.events)
         self.step_stats = C.Stats()
@@ -152,13 +169,9 @@ class SimNode(Node):
             f"effort limit {pl.effort_limit.tolist()} N m")
 
     # ----------------------------------------------------------------------- parameters
-    def _set_command_timeout(self, seconds):
-        self.command_timeout = float(seconds)
-        self.timeout_periods = int(round(self.command_timeout * 1e9 / self.period_ns))
-
     def _on_set_parameters(self, parameters):
         for prm in parameters:
-            if prm.name not in ('effort_limit', 'command_timeout'):
+            if prm.name not in ('effort_limit', 'command_timeout', 'max_lag'):
                 continue
             try:
                 v = P.coerce('sim', prm.name, C.parameter_value(prm))
@@ -168,8 +181,10 @@ class SimNode(Node):
                 return SetParametersResult(successful=False, reason=str(exc))
             if prm.name == 'effort_limit':
                 self.plant.effort_limit = v
+            elif prm.name == 'max_lag':
+                self.max_lag = int(v)
             else:
-                self._set_command_timeout(v)
+                self.command_timeout = float(v)
         return SetParametersResult(successful=True)
 
     # -------------------------------------------------------------------------- helpers
@@ -211,12 +226,11 @@ class SimNode(Node):
         k = self.k
         u = self.u_held
         j = self.held_j
-        if j is not None:
-            lag = k - j
-            if self.timeout_periods and lag > self.timeout_periods:
-                u = np.zeros(2)
-                self.events['stale_periods'] += 1
-            self.lag_hist[min(lag, LAG_BINS - 1)] += 1
+        if self.controller_lost:
+            u = np.zeros(2)
+            self.events['lost_periods'] += 1
+        elif j is not None:
+            self.lag_hist[min(k - j, LAG_BINS - 1)] += 1
         self.u_applied = self.plant.step(self.x, u, self.w)
         if self.plant.saturated:
             self.events['saturated_commands'] += 1
@@ -277,6 +291,9 @@ class SimNode(Node):
             self.held_j = j
             if j is not None:
                 self.answered_k = j
+                if self.controller_lost and self._fresh():
+                    self.controller_lost = False
+                    self.get_logger().info('fresh commands again: the controller is back')
             if j is None or j == self.k:
                 got = True
         return got
@@ -306,10 +323,14 @@ class SimNode(Node):
             level, msg = C.WARN, self.phase
         elif window:
             level, msg = C.WARN, 'running; ' + C.window_message(window, 'effort_commands')
-        elif ev['stale_periods']:
-            level, msg = C.WARN, (f"running; {ev['stale_periods']} periods without a fresh command "
-                                  f'in the last second (zero effort applied): is the controller '
-                                  'overloaded?')
+        elif ev['lost_periods']:
+            level, msg = C.WARN, (f"running; {ev['lost_periods']} periods with zero effort in the "
+                                  f'last second: no fresh command for {self.command_timeout:g} s '
+                                  '(is the controller running?)')
+        elif ev['lag_waits']:
+            level, msg = C.WARN, (f"running; waited {ev['lag_waits']} times in the last second for "
+                                  f'a command fresher than max_lag = {self.max_lag} periods '
+                                  '(simulation time slips: the controller is slow)')
         elif ev['missed'] > 0.05 * max(n, 1):
             level, msg = C.WARN, (f"running; {ev['missed']} of {n} periods missed their command "
                                   'in the last second')
@@ -324,9 +345,10 @@ class SimNode(Node):
                   'lag_p50_periods': self.lag_percentile(50), 'lag_p99_periods': self.lag_percentile(99),
                   'lag_max_periods': float(np.flatnonzero(self.lag_hist).max()) if self.lag_hist.any() else float('nan'),
                   'missed_periods': self.events['missed'], 'late_ticks': self.events['late_ticks'],
-                  'rejected_total': self.rejects.total,
+                  'rejected_total': self.rejects.total, 'recorder_waits': self.recorder_waits,
                   'diverged_at_s': self.diverged[0] if self.diverged else float('nan')}
-        for kk in ('stale_periods', 'stale_commands', 'saturated_commands', 'watchdog_commands'):
+        for kk in ('lag_waits', 'lost_periods', 'stale_commands', 'saturated_commands',
+                   'watchdog_commands'):
             values[kk] = self.events[kk]
         for kk, c in self.rejects.counts.items():
             values[f'rejected_{kk}'] = c
@@ -347,7 +369,8 @@ class SimNode(Node):
                 f'latency_us median={q(50):.1f} p99={q(99):.1f} max={lat.max() if lat.size else float("nan"):.1f} '
                 f'lag_periods p50={self.lag_percentile(50):.0f} p99={self.lag_percentile(99):.0f} '
                 f'hist=[{hist}] '
-                f"missed={e['missed']} late_ticks={e['late_ticks']} stale_periods={e['stale_periods']} "
+                f"missed={e['missed']} late_ticks={e['late_ticks']} lag_waits={e['lag_waits']} "
+                f"lost_periods={e['lost_periods']} recorder_waits={self.recorder_waits} "
                 f"saturated={e['saturated_commands']} "
                 f'rejected={self.rejects.total} ({", ".join(f"{k}={v}" for k, v in self.rejects.counts.items() if v)})')
 
@@ -416,6 +439,10 @@ class SimNode(Node):
         self.phase = 'finished'
         self.publish_diagnostics(time.monotonic())
         self.get_logger().info(self.summary())
+        if self.mode == 'lockstep' and not self._wait_for_recorder(executor, self.k,
+                                                                   timeout=ACK_TIMEOUT_S):
+            self.get_logger().warning('the recorder has not taken the last states within '
+                                      f'{ACK_TIMEOUT_S} s')
         # the last states must reach every (slower) subscriber before the node goes away
         from rclpy.duration import Duration
         end = time.monotonic() + ACK_TIMEOUT_S
@@ -442,8 +469,51 @@ class SimNode(Node):
         self.loop.service(executor, force=force)
         self._slow_due = now + SLOW_MAX_S
 
+    def _fresh(self):
+        """The newest command answers a state at most max_lag periods before state k."""
+        return self.k - self.answered_k <= self.max_lag
+
     def _finished(self):
         return self.n_last is not None and self.k >= self.n_last
+
+    def _take_progress(self):
+        while True:
+            data = self.loop.take(self.sub_progress)
+            if data is None:
+                return
+            try:
+                t = cdr.decode_clock(data)
+            except cdr.CdrError:
+                continue
+            if t > self.progress_ns:
+                self.progress_ns = t
+
+    def _wait_for_recorder(self, executor, k, timeout=None):
+        """Lockstep: block until a recorder (if one publishes its progress) has taken state
+        k - RECORDER_WINDOW on every topic: a stalled recorder (SIGSTOP, a busy machine) then
+        stalls the run instead of losing samples. False if ``timeout`` s passed."""
+        self._take_progress()
+        need = (k - RECORDER_WINDOW) * self.period_ns if timeout is None else k * self.period_ns
+        if self.progress_ns >= need or self.sub_progress.get_publisher_count() == 0:
+            return True
+        self.recorder_waits += 1
+        t0 = time.monotonic()
+        last_log = t0 - 4.0          # the first line after 1 s of waiting, then every 5 s
+        while C.ok(self) and self.progress_ns < need:
+            if self.sub_progress.get_publisher_count() == 0:
+                return True          # the recorder went away: nothing to wait for
+            now = time.monotonic()
+            if timeout is not None and now - t0 > timeout:
+                return False
+            if now - last_log > 5.0:
+                last_log = now
+                self.get_logger().warning(
+                    f'lockstep: waiting for the recorder (it has state '
+                    f'{self.progress_ns * 1e-9:.4g} s, the sim is at {k * self.period_ns * 1e-9:.4g} s)')
+            self.loop.wait(20_000_000)
+            self._take_progress()
+            self._slow(executor, now)
+        return True
 
     def _run_lockstep(self, executor):
         loop = self.loop
@@ -456,6 +526,7 @@ class SimNode(Node):
                 if not self.step():
                     return
                 self.k += 1
+                self._wait_for_recorder(executor, self.k)
                 self.publish_state()
                 last_warn = time.monotonic()
             else:
@@ -472,9 +543,11 @@ class SimNode(Node):
     def _run_realtime(self, executor):
         loop = self.loop
         period = self.period_ns
+        timeout_ns = int(self.command_timeout * 1e9)
         next_tick = time.monotonic_ns() + period
         self._next_diag = time.monotonic() + 1.0
         final_deadline = None
+        waiting_since = None           # at a due tick, waiting for a fresh enough command
         self._slow_due = time.monotonic() + SLOW_MAX_S
         while C.ok(self):
             now = time.monotonic_ns()
@@ -482,17 +555,22 @@ class SimNode(Node):
                 if self.answered_k >= self.k or now >= final_deadline:
                     return
                 timeout = final_deadline - now
+            elif waiting_since is not None:
+                timeout = waiting_since + timeout_ns - now
             else:
                 timeout = next_tick - now
             if timeout > 0 and loop.wait(timeout):
-                if self.take_commands() and not self.stepped and final_deadline is None:
+                got = self.take_commands()
+                if final_deadline is None and not self.stepped and \
+                        (got or (waiting_since is not None and self._fresh())):
                     if not self.step():
                         return
-                    # slack until the next tick: diagnostics and parameter services, only if
-                    # enough of it is left (or they have waited too long)
-                    t = time.monotonic()
-                    if next_tick - time.monotonic_ns() > SLACK_NS or t > self._slow_due:
-                        self._slow(executor, t)
+                    if waiting_since is None:
+                        # slack until the next tick: diagnostics and parameter services, only
+                        # if enough of it is left (or they have waited too long)
+                        t = time.monotonic()
+                        if next_tick - time.monotonic_ns() > SLACK_NS or t > self._slow_due:
+                            self._slow(executor, t)
                 continue
             if final_deadline is not None:
                 continue
@@ -500,9 +578,24 @@ class SimNode(Node):
             if now < next_tick:
                 continue
             if not self.stepped:
-                self.events['missed'] += 1
+                if self._fresh() or self.controller_lost:
+                    self.events['missed'] += 1
+                elif waiting_since is None:
+                    waiting_since = now          # simulation time stops until a fresh command
+                    self.events['lag_waits'] += 1
+                    continue
+                elif now - waiting_since >= timeout_ns:
+                    self.controller_lost = True
+                    self.events['missed'] += 1
+                    self.get_logger().warning(
+                        f'no command fresher than {self.max_lag} periods for '
+                        f'{self.command_timeout:g} s: the controller is lost, zero effort '
+                        'until fresh commands come back')
+                else:
+                    continue
                 if not self.step():
                     return
+            waiting_since = None
             self.k += 1
             self.publish_state()
             if self._finished():

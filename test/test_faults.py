@@ -335,11 +335,12 @@ def test_realtime_sim_zeroes_a_stale_command(tmp_path):
         assert probe.wait_for(lambda: len(fc.states) > 200, 30), sim.log()
         eff = np.array([list(m.effort) for m in fc.states[:200]])
         held = np.flatnonzero(np.all(eff == [5.0, -5.0], axis=1))
-        # the answer to state 0 applies from the period it arrived in (1 or a few ticks late)
-        assert held.size >= 1 and held[0] <= 5 and np.all(np.diff(held) == 1), held
-        # ... and for command_timeout (20 periods after state 0) at most, then zero effort
-        assert held[-1] <= 21, held
+        # the answer to state 0 acts over periods 0..max_lag (2) at most: then the sim waits
+        # command_timeout (0.1 s) for a fresher one, declares the controller lost and goes on
+        # with zero effort
+        assert held.size >= 1 and held[-1] <= 3 and np.all(np.diff(held) == 1), held
         assert np.all(eff[held[-1] + 1:] == 0.0)
+        assert 'the controller is lost' in sim.log()
         assert sim.stop(signal.SIGINT) == 0, sim.log()
     finally:
         sim.stop()

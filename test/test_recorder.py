@@ -216,8 +216,11 @@ def test_sigterm_records_everything(ros, tmp_path):
     events = [e for e in b['/parameter_events'].decode() if e.node == '/sim']
     assert any(p.name == 'rate_hz' and p.value.double_value == 500.0
                for e in events for p in e.changed_parameters), (events, log)
-    d = b['/diagnostics'].decode()
+    # the recorder's own status (recorded / lost per topic) is recorded too: leave it out
+    d = [m for m in b['/diagnostics'].decode() if m.status[0].name != '/recorder']
     assert len(d) == 1 and d[0].status[0].values[0].value == '1000', (d, log)
+    own = [m for m in b['/diagnostics'].decode() if m.status[0].name == '/recorder']
+    assert own and {kv.key for kv in own[-1].status[0].values} >= {'recorded_total', 'lost_total'}
 
 
 def test_sigkill_loses_at_most_the_last_second(ros, tmp_path):

@@ -68,10 +68,18 @@ def main(argv=None):
             print(f'run_experiment: {exc.summary} (logs: {exc.log_dir})', file=sys.stderr)
             return 1
         print(f'ROS graph run of {args.config}: bag {bag}')
-        from ..analysis import analyze_bag, format_table, print_bag_summary
+        from ..analysis import analyze_bag, format_table
+        a = analyze_bag(bag)
+        for note in a.notes:       # a recording with losses says so first
+            if note.startswith('THE RECORDER LOST'):
+                print(f'WARNING: {note}')
         # the full table has the loop's side too: achieved rate, misses, rejected inputs
-        print(format_table([analyze_bag(bag)]))
-        print_bag_summary(bag)
+        print(format_table([a]))
+        print(a.summary())
+        for note in a.notes:
+            print(f'  note: {note}')
+        if a.residual_note:
+            print(f'  note: no dissipation residual: {a.residual_note}')
         return 0
     except (ValueError, OSError) as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)

@@ -9,7 +9,7 @@ reported; the recorder keeps trying until it stops) and ``compression`` (``none`
 ``lz4``: MCAP chunk compression, as ``ros2 bag record -s mcap --storage-preset-profile
 zstd_fast``; every chunk is compressed when it is flushed, so the crash safety below holds).
 
-How it works:
+How it works (losses and flow control: docs/interfaces.md, "Recording without silent loss"):
 
 * Subscriptions are created at start with the contract QoS (reliable, volatile, keep-last
   ``qos_depth``; ``sim/true_parameters`` transient-local depth 1; ``/parameter_events`` with
@@ -41,6 +41,7 @@ from __future__ import annotations
 import datetime
 import os
 import signal
+import struct
 import sys
 import time
 
@@ -54,6 +55,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_parameter_events)
 from rclpy.signals import SignalHandlerOptions
 
+from ..bag import cdr
 from ..bag.writer import BagWriter, qos_profile
 from ..bag.schema import normalize_type
 from .common import ManualGroup, declare_table
@@ -72,8 +74,17 @@ CONTRACT_TOPICS = {
     '/parameter_events': ('rcl_interfaces/msg/ParameterEvent', 'parameter_events'),
 }
 PARAMETER_NODES = (('sim', 'sim_parameters'), ('controller', 'controller_parameters'))
+# topics whose newest stamp makes the recorder's progress (what a lockstep sim may not run
+# ahead of): every one of them carries the stamp of a state, once per answered state
+PROGRESS_TOPICS = ('joint_states', 'disturbance', 'effort_commands', 'controller/reference',
+                   'controller/tracking_error')
+# one publisher each: a gap in its DDS publication sequence numbers is a lost sample
+TRACKED_TOPICS = PROGRESS_TOPICS + ('controller/parameter_estimates', '/clock')
+PROGRESS_PERIOD_S = 0.005  # publish recorder/progress at most this often (when it advanced)
+LOSS_LOG_S = 5.0           # a topic's loss is logged at once, then at most this often
 DRAIN_MAX = 5000          # messages taken from one subscription per loop iteration
 SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discovery)
+_STAMP = struct.Struct('<iI')
 CHUNK_FLUSH_S = 0.5
 METADATA_SNAPSHOT_S = 1.0
 
@@ -192,13 +203,24 @@ class _ParamFetch:
 
 
 class _Sub:
-    __slots__ = ('sub', 'topic', 'type', 'count', 'has_channel', 'is_events')
+    __slots__ = ('sub', 'topic', 'type', 'count', 'has_channel', 'is_events', 'tracked',
+                 'progress', 'is_cmd', 'last_seq', 'lost', 'gaps', 'newest_ns', 'logged',
+                 'untracked')
 
-    def __init__(self, sub, topic, type_name):
+    def __init__(self, sub, topic, type_name, tracked=False, progress=False):
         self.sub, self.topic, self.type = sub, topic, type_name
         self.count = 0
         self.has_channel = False
         self.is_events = type_name == 'rcl_interfaces/msg/ParameterEvent'
+        self.tracked = tracked          # losses counted from publication sequence numbers
+        self.progress = progress        # part of recorder/progress
+        self.is_cmd = type_name == 'std_msgs/msg/Float64MultiArray'
+        self.last_seq = None
+        self.lost = 0
+        self.gaps = 0
+        self.newest_ns = None
+        self.logged = -1e9
+        self.untracked = ''             # why losses cannot be counted exactly (several writers)
 
 
 class Recorder:
@@ -220,6 +242,23 @@ class Recorder:
                                 metadata_snapshot_s=METADATA_SNAPSHOT_S,
                                 compression=self.params.get('compression', 'none'))
         self._last_lt = 0
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rosgraph_msgs.msg import Clock
+        from .common import diagnostics_qos
+        # flow control for lockstep sims: the newest state stamp every progress topic has
+        # reached, taken and written (sim_node waits when it runs too far ahead of it)
+        self.pub_progress = node.create_publisher(Clock, 'recorder/progress', QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE)) if self.params['flow_control'] else None
+        self.pub_diag = node.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
+        self._progress_sent = None
+        self._next_progress = 0.0
+        self._next_diag = time.monotonic() + 1.0
+        self._lost_window = 0
+        self._losses_saved = None
+        self.warnings = {}              # topic -> warning text (type mismatch)
+        self._tracked_names = {node.resolve_topic_name(t) for t in TRACKED_TOPICS}
+        self._progress_names = {node.resolve_topic_name(t) for t in PROGRESS_TOPICS}
         requested = list(self.params['topics']) or list(CONTRACT_TOPICS)
         for name in requested:
             known = CONTRACT_TOPICS.get(name) or CONTRACT_TOPICS.get(name.lstrip('/'))
@@ -306,7 +345,10 @@ class Recorder:
         sub = self.node.create_subscription(cls, topic, lambda m: None,
                                             qos or self._qos(kind), raw=True,
                                             callback_group=self.group)
-        self.subs.append(_Sub(sub, sub.topic_name, normalize_type(type_name)))
+        name = sub.topic_name
+        self.subs.append(_Sub(sub, name, normalize_type(type_name),
+                              tracked=name in getattr(self, '_tracked_names', ()),
+                              progress=name in getattr(self, '_progress_names', ())))
 
     def _ensure_channel(self, s: _Sub):
         try:
@@ -328,6 +370,7 @@ class Recorder:
         for s in self.subs:
             if not s.has_channel and self.node.count_publishers(s.topic) > 0:
                 self._ensure_channel(s)
+            self._check_publishers(s)
         if self.pending:
             types = dict(self.node.get_topic_names_and_types())
             for topic in list(self.pending):
@@ -350,6 +393,116 @@ class Recorder:
                     except (ImportError, AttributeError, ValueError) as e:
                         self.log.warn(f'cannot record {topic} of type {tname}: {e}')
                     del self.pending[topic]
+
+    def _check_publishers(self, s: _Sub):
+        """A contract topic published with another type is matched by nothing (DDS pairs by
+        type): say so once, and keep it in custom_data so that analyze_bag can tell why the
+        topic is missing. Several publishers on a tracked topic make sequence gaps ambiguous."""
+        try:
+            infos = self.node.get_publishers_info_by_topic(s.topic)
+        except Exception:  # noqa: BLE001 - graph unavailable (shutting down)
+            return
+        for i in infos:
+            other = normalize_type(i.topic_type)
+            if other != s.type and s.topic not in self.warnings:
+                text = (f'{s.topic} is published as {other} by {i.node_namespace.rstrip("/")}/'
+                        f'{i.node_name}; the contract type is {s.type}: nothing of it is recorded')
+                self.warnings[s.topic] = text
+                self.log.warn(text)
+                self.writer.update_custom_data({'recorder_warnings': yaml.safe_dump(
+                    dict(self.warnings), sort_keys=True)}, write_record=False)
+        if s.tracked and not s.untracked:
+            same = [i for i in infos if normalize_type(i.topic_type) == s.type]
+            if len(same) > 1:
+                s.untracked = f'{len(same)} publishers: losses not counted exactly'
+
+    # ------------------------------------------------------------------ losses, progress
+    def _sequence(self, s: _Sub, seq):
+        """Count the samples lost before this one from the writer's sequence numbers."""
+        last = s.last_seq
+        s.last_seq = seq
+        if last is None or s.untracked:
+            return
+        if seq > last + 1:
+            n = seq - last - 1
+            s.lost += n
+            s.gaps += 1
+            self._lost_window += n
+            now = time.monotonic()
+            if now - s.logged >= LOSS_LOG_S:
+                s.logged = now
+                self.log.warn(f'{s.topic}: {n} samples lost before this one (sequence '
+                              f'{last + 1}..{seq - 1}); {s.lost} lost so far in {s.gaps} gaps: '
+                              'the recorder fell behind the keep-last depth')
+        # seq <= last: a new writer (a restarted node): its numbering starts again
+
+    def _stamp(self, s: _Sub, data):
+        """The state stamp a progress-topic message carries (header, or a command's label)."""
+        try:
+            if s.is_cmd:
+                _, ans = cdr.decode_command(data)
+                return ans if ans is not None and ans >= 0 else None
+            if len(data) >= 12 and data[1] == 1:
+                sec, nsec = _STAMP.unpack_from(data, 4)
+                return sec * 1_000_000_000 + nsec
+        except (cdr.CdrError, struct.error):
+            return None
+        return None
+
+    def progress_ns(self):
+        """min over the progress topics seen so far of the newest stamp taken (None: none)."""
+        vals = [s.newest_ns for s in self.subs if s.progress and s.newest_ns is not None]
+        return min(vals) if vals else None
+
+    def _maybe_progress(self, now):
+        if self.pub_progress is None:
+            return
+        p = self.progress_ns()
+        if p is None or p == self._progress_sent or now < self._next_progress:
+            return
+        self._progress_sent = p
+        self._next_progress = now + PROGRESS_PERIOD_S
+        self.pub_progress.publish(cdr.encode_clock(p))
+
+    def losses(self):
+        """{topic: {recorded, lost, gaps[, note]}} of the tracked topics that were seen."""
+        out = {}
+        for s in self.subs:
+            if s.tracked and (s.count or s.lost):
+                d = {'recorded': s.count, 'lost': s.lost, 'gaps': s.gaps}
+                if s.untracked:
+                    d['note'] = s.untracked
+                out[s.topic] = d
+        return out
+
+    def _save_losses(self, force=False):
+        text = yaml.safe_dump(self.losses(), sort_keys=True)
+        if force or text != self._losses_saved:
+            self._losses_saved = text
+            self.writer.update_custom_data({'recorder_losses': text}, write_record=False)
+
+    def publish_diagnostics(self, now):
+        lost = sum(s.lost for s in self.subs)
+        recorded = sum(s.count for s in self.subs)
+        if self.warnings:
+            level, msg = 2, '; '.join(self.warnings.values())
+        elif self._lost_window:
+            level, msg = 1, (f'{self._lost_window} samples lost in the last second ({lost} in '
+                             'all): the recorder falls behind; see lost_<topic>')
+        else:
+            level, msg = 0, 'recording'
+        self._lost_window = 0
+        values = {'recorded_total': recorded, 'lost_total': lost}
+        for s in self.subs:
+            if s.tracked:
+                key = s.topic.strip('/').replace('/', '.')
+                values[f'recorded_{key}'] = s.count
+                values[f'lost_{key}'] = s.lost
+        p = self.progress_ns()
+        values['progress_stamp_ns'] = p if p is not None else -1
+        self.pub_diag.publish(cdr.encode_diagnostic_array(
+            self.node.get_clock().now().nanoseconds,
+            [(level, self.node.get_fully_qualified_name(), msg, 'bag_recorder', values)]))
 
     # ------------------------------------------------------------------ main loop
     def request_stop(self, reason):
@@ -379,6 +532,14 @@ class Recorder:
             pt = info.get('source_timestamp') if isinstance(info, dict) else None
             w.write_raw(topic, data, lt, pt or lt)
             s.count += 1
+            if s.tracked and isinstance(info, dict):
+                seq = info.get('publication_sequence_number')
+                if seq:
+                    self._sequence(s, int(seq))
+            if s.progress:
+                t = self._stamp(s, data)
+                if t is not None and (s.newest_ns is None or t > s.newest_ns):
+                    s.newest_ns = t
             if s.is_events:
                 self.events.append(data)
 
@@ -401,8 +562,13 @@ class Recorder:
                 for s in self.subs:
                     if s.sub.handle.pointer in ready:
                         self._drain(s)
-            self.writer.maybe_flush()
             now = time.monotonic()
+            self._maybe_progress(now)
+            self.writer.maybe_flush()
+            if now >= self._next_diag:
+                self._next_diag = now + 1.0
+                self.publish_diagnostics(now)
+                self._save_losses()
             if now >= next_slow:
                 next_slow = now + SLOW_PERIOD
                 self._slow(now)
@@ -444,6 +610,10 @@ class Recorder:
         missing = [f.target for f in self.fetch if f.state != 'done']
         if missing:
             self.log.warn(f'no parameters recorded for {missing} (node(s) not found)')
+        self._save_losses(force=True)
+        lost = {s.topic: s.lost for s in self.subs if s.lost}
+        if lost:
+            self.log.warn(f'samples lost (from the publishers\' sequence numbers): {lost}')
         md = self.writer.close()
         try:
             os.remove(os.path.join(self.output, '.ready'))
@@ -454,8 +624,29 @@ class Recorder:
                       f'{md["message_count"]} messages in {self.output} [{counts}]')
 
 
+def recover_main(argv):
+    """``bag_recorder --recover BAG [BAG ...]``: finalize bags whose recorder was killed."""
+    from ..bag import BagReadError, recover_bag
+    if not argv:
+        print('usage: bag_recorder --recover BAG [BAG ...]', file=sys.stderr)
+        return 2
+    rc = 0
+    for folder in argv:
+        try:
+            md = recover_bag(folder)
+        except (BagReadError, OSError, ValueError) as exc:
+            print(f'bag_recorder: cannot recover {folder}: {exc}', file=sys.stderr)
+            rc = 1
+            continue
+        print(f'{folder}: recovered, {md.get("message_count", "?")} messages')
+    return rc
+
+
 def main(args=None):
     from .usage import handle_help
+    argv = sys.argv[1:] if args is None else list(args)
+    if argv[:1] == ['--recover']:
+        return recover_main(argv[1:])
     if handle_help('recorder', args):   # -h / --help: usage, exit 0, no node, no bag folder
         return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -502,6 +502,17 @@ class ControllerNode(Node):
             self.get_logger().warning('not every subscriber of the outputs is matched; starting anyway')
 
     def run(self, executor):
+        try:
+            self._run(executor)
+        finally:
+            try:
+                self.get_logger().info(
+                    f"controller stopped: {self.steps} states answered, {self.events['skipped']} "
+                    f'skipped, {self.rejects.total} rejected, {self.events["restarts"]} restarts')
+            except Exception:  # noqa: BLE001 - logging at shutdown is best effort
+                pass
+
+    def _run(self, executor):
         C.raise_priority(self, self.values['realtime_priority'])
         loop = self.loop
         next_diag = time.monotonic() + 1.0

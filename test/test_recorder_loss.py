@@ -1,0 +1,106 @@
+"""No recorded sample lost silently: the real graph (recorder, controller, sim processes over
+DDS) with the recorder stalled (SIGSTOP, then SIGCONT) in the middle of a run.
+
+* lockstep: the sim never runs more than 500 states ahead of the recorder's progress
+  (``recorder/progress``), so a stalled recorder stalls the run and every sample of every
+  topic is recorded (counted with the independent mcap-ros2-support decoder);
+* realtime: the run goes on (the control loop never waits for the recorder); what the
+  recorder lost is counted exactly, per topic, from the publishers' sequence numbers, and
+  equals published - recorded; analyze_bag puts it at the top of its notes.
+"""
+import os
+import re
+import signal
+import time
+
+import pytest
+
+from ros_fixtures import NodeProcess, write_params
+from test_nodes import CTRL, SIM, _no_traceback
+
+REC = 'robot_hinf_control.nodes.bag_recorder'
+TOPICS = ('/joint_states', '/disturbance', '/effort_commands', '/controller/tracking_error',
+          '/controller/reference', '/controller/parameter_estimates')
+
+
+def _count(bag):
+    """Messages per topic, decoded by mcap-ros2-support (not our reader)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    path = [os.path.join(bag, f) for f in os.listdir(bag) if f.endswith('.mcap')][0]
+    counts = {}
+    with open(path, 'rb') as f:
+        for _schema, channel, _message, _msg in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+def _graph(tmp_path, mode, duration, stall_at, stall_s):
+    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': mode, 'duration': duration},
+                       controller={'state_timeout': 5.0},
+                       recorder={'output': str(tmp_path / 'bag')})
+    rec = NodeProcess(REC, tmp_path / 'rec.log', cfg)
+    ctrl = sim = None
+    try:
+        assert rec.wait_log('recorder ready', 30), rec.log()
+        ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
+        assert ctrl.wait_log('controller ready', 60), ctrl.log()
+        assert rec.wait_log('parameters of controller', 30), rec.log()
+        sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
+        assert sim.wait_log('starting', 60), sim.log()
+        time.sleep(stall_at)
+        rec.proc.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(stall_s)
+        finally:
+            rec.proc.send_signal(signal.SIGCONT)
+        assert sim.wait(120) == 0, sim.log()
+        assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
+        time.sleep(0.5)
+        assert rec.stop(signal.SIGINT, timeout=60) == 0, rec.log()
+        for p in (rec, ctrl, sim):
+            _no_traceback(p)
+        return tmp_path / 'bag', rec, ctrl, sim
+    finally:
+        for p in (sim, ctrl, rec):
+            if p is not None:
+                if p.proc.poll() is None:
+                    p.proc.send_signal(signal.SIGCONT)
+                p.stop()
+
+
+def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
+    bag, rec, _ctrl, sim = _graph(tmp_path, 'lockstep', 3.0, stall_at=0.3, stall_s=3.0)
+    counts = _count(str(bag))
+    for t in TOPICS:
+        assert counts.get(t) == 3001, (t, counts)
+    assert 'samples lost' not in rec.log()
+    # the 3 s stall was longer than the run takes: the sim must have waited for the recorder
+    assert 'waiting for the recorder' in sim.log(), sim.log()[-2000:]
+
+
+def test_realtime_losses_are_counted_exactly(tmp_path):
+    import yaml
+    from robot_hinf_control.analysis import analyze_bag
+    bag, rec, ctrl, sim = _graph(tmp_path, 'realtime', 4.0, stall_at=0.5, stall_s=2.5)
+    counts = _count(str(bag))
+    with open(os.path.join(bag, 'metadata.yaml')) as f:
+        md = yaml.safe_load(f)['rosbag2_bagfile_information']
+    losses = yaml.safe_load(md['custom_data']['recorder_losses'])
+    # the sim published states 0..4000, the controller one command (etc.) per answered state
+    published = {'/joint_states': 4001, '/disturbance': 4001}
+    m = re.search(r'controller stopped: (\d+) states answered', ctrl.log())
+    assert m, ctrl.log()[-2000:]
+    for t in ('/effort_commands', '/controller/tracking_error', '/controller/reference',
+              '/controller/parameter_estimates'):
+        published[t] = int(m.group(1))
+    lost_any = 0
+    for t, n in published.items():
+        assert losses[t]['recorded'] == counts[t], (t, losses[t], counts[t])
+        assert losses[t]['lost'] == n - counts[t], (t, losses[t], n, counts[t])
+        lost_any += losses[t]['lost']
+    assert lost_any > 0, 'a 2.5 s stall at 1 kHz must overflow the 1000-deep queues'
+    assert 'samples lost' in rec.log()
+    a = analyze_bag(str(bag))
+    assert a.notes[0].startswith('THE RECORDER LOST'), a.notes
