@@ -61,7 +61,7 @@ sys.path.insert(0, ROOT)
 
 SUMMARY = re.compile(r'sim finished: mode=(\w+) states=(\d+) wall=([\d.]+)s rate=([\d.]+)Hz '
                      r'xRT=([\d.]+) latency_us median=([\d.na]+) p99=([\d.na]+) max=([\d.na]+) '
-                     r'missed=(\d+) late_ticks=(\d+)')
+                     r'.*?missed=(\d+) late_ticks=(\d+)')
 
 
 def env_for(domain, extra=None):

@@ -795,6 +795,96 @@ def _find_topic(data, name):
     return hits[0] if len(hits) == 1 else None
 
 
+def _contract_name(name):
+    """'joint_states', '/joint_states', '/diagnostics', 'diagnostics' -> the TOPICS key."""
+    for key in (name, name.lstrip('/'), '/' + name.lstrip('/')):
+        if key in TOPICS:
+            return key
+    return None
+
+
+def parse_topic_map(items):
+    """``--topic NAME=BAGTOPIC`` items -> {contract topic: bag topic}; ValueError if malformed."""
+    out = {}
+    for item in items or ():
+        name, sep, bag_topic = str(item).partition('=')
+        key = _contract_name(name.strip())
+        bag_topic = bag_topic.strip()
+        if not sep or not bag_topic or key is None:
+            raise ValueError(f"--topic expects NAME=BAGTOPIC with NAME one of "
+                             f"{', '.join(TOPICS)}, got {item!r}")
+        out[key] = bag_topic if bag_topic.startswith('/') else '/' + bag_topic
+    return out
+
+
+# contract topics found by type (and a look at the content) when not found by name; the
+# other JointState topics (reference, tracking_error, estimates) look alike: --topic only
+_BY_TYPE = ('joint_states', 'effort_commands', 'disturbance', 'sim/true_parameters',
+            '/diagnostics', '/parameter_events')
+
+
+def _fits(name, series):
+    """Whether a bag series of the right type can be contract topic ``name`` (by content)."""
+    names = set(getattr(series, 'names', None) or ())
+    if name == 'joint_states':
+        return set(LINK_JOINTS) <= names and series.position.size > 0 and series.velocity.size > 0
+    if name == 'disturbance':
+        return set(LINK_JOINTS) <= names and series.position.size == 0 and series.effort.size > 0
+    if name == 'sim/true_parameters':     # latched, published once (estimates: every step)
+        return {'a1', 'a2', 'a3', 'a4', 'a5'} <= names and len(series) <= 10
+    if name == 'effort_commands':
+        d = np.asarray(series.data)
+        return d.ndim == 2 and d.shape[1] >= 2
+    return True
+
+
+def _resolve_topics(data, topic_map, notes):
+    """{contract topic: bag topic or None}: ``topic_map`` (``--topic``) first, then by name
+    ('/name' or a unique '/<ns>/name'), then by type for the topics of ``_BY_TYPE``: the one
+    bag topic of that type that no contract topic claimed and whose content fits (a remapped
+    ``joint_states``: JointState with joint1 and joint2). Every choice not by name is a note."""
+    topic = {}
+    for name, bag_topic in (topic_map or {}).items():
+        info = data.topics.get(bag_topic)
+        if info is None:
+            same = sorted(t for t, i in data.topics.items() if i.type == TOPICS[name])
+            raise BagError(f"{data.path}: --topic {name}={bag_topic}: no such topic in the bag "
+                           f"({TOPICS[name]} topics: {', '.join(same) or 'none'})")
+        if info.type != TOPICS[name]:
+            raise BagError(f'{data.path}: --topic {name}={bag_topic}: {bag_topic} is '
+                           f'{info.type}, not {TOPICS[name]}')
+        topic[name] = bag_topic
+        if bag_topic != _find_topic(data, name):
+            notes.append(f'topic {name} read from {bag_topic} (--topic)')
+    claimed = set(topic.values())
+    for name in TOPICS:
+        if name not in topic:
+            t = _find_topic(data, name)
+            topic[name] = t if t not in claimed else None
+            if topic[name]:
+                claimed.add(t)
+    for name in _BY_TYPE:
+        if topic[name] is not None:
+            continue
+        # never a topic named like another contract topic (a namespaced reference is no state)
+        free = [t for t in data.series
+                if t not in claimed and data.topics[t].type == TOPICS[name]
+                and not any(t.endswith('/' + o.lstrip('/')) for o in TOPICS if o != name)]
+        cand = [t for t in free if _fits(name, data.series[t])]
+        if len(cand) == 1:
+            topic[name] = cand[0]
+            claimed.add(cand[0])
+            what = ' with joints joint1, joint2' if name in ('joint_states', 'disturbance') else ''
+            notes.append(f'topic {name} not in the bag by that name: read from {cand[0]}, the '
+                         f'only unclaimed {TOPICS[name]} topic{what} (--topic '
+                         f'{name}=BAGTOPIC chooses another)')
+        elif len(cand) > 1:
+            notes.append(f"topic {name} not in the bag by that name and {len(cand)} unclaimed "
+                         f"{TOPICS[name]} topics could be it ({', '.join(sorted(cand))}): "
+                         f'choose one with --topic {name}=BAGTOPIC')
+    return topic
+
+
 def _columns(series, field_name, names):
     """(N, len(names)) array of one JointState field for the given joint names (NaN: absent)."""
     arr = getattr(series, field_name)
@@ -954,8 +1044,57 @@ def _load_yaml_params(text, what, notes):
     return P.flatten_params(d) if isinstance(d, dict) else None
 
 
-def run_from_bag(path, allow_truncated=False):
-    """Read a bag folder (or .mcap file) into a :class:`Run`; raises BagError naming the file."""
+def run_from_bag(path, allow_truncated=False, topics=None):
+    """Read a bag folder (or .mcap file) into a :class:`Run`; raises BagError naming the file.
+    A bag of several runs (stamps that go back: :func:`runs_from_bag`) gives its last run."""
+    return runs_from_bag(path, allow_truncated, topics)[-1]
+
+
+# a timeline goes back (sim restart) when the stamps after the step stay below the old ones
+_RESTART_CONFIRM = 3          # samples after the step that must stay below the old timeline
+_MAX_BACK_STEPS = 1000        # beyond this the stamps are just unordered: one timeline
+
+
+def _timeline_cuts(stamps):
+    """Indices (into ``stamps``, in recording order) where a new timeline starts: the stamp
+    goes back below the current timeline's newest one and the next samples (up to
+    ``_RESTART_CONFIRM``) stay below it too. A single stray old stamp is no cut."""
+    st = np.asarray(stamps, dtype=np.int64)
+    back = np.flatnonzero(st[1:] < st[:-1]) + 1
+    if back.size == 0 or back.size > _MAX_BACK_STEPS:
+        return []
+    cuts = []
+    for b in back:
+        start = cuts[-1] if cuts else 0
+        newest = st[start:b].max()
+        nxt = st[b + 1:b + 1 + _RESTART_CONFIRM]
+        if st[b] < newest and nxt.size and np.all(nxt < newest):
+            cuts.append(int(b))
+    return cuts
+
+
+def _slice_series(series, mask):
+    """The messages ``mask`` of one reader series (any kind)."""
+    import dataclasses
+    n = len(series)
+    idx = np.flatnonzero(mask)
+    ch = {}
+    for f in dataclasses.fields(series):
+        v = getattr(series, f.name)
+        if isinstance(v, np.ndarray) and v.shape[:1] == (n,):
+            ch[f.name] = v[mask]
+        elif f.name in ('payloads', 'names_per_message') and isinstance(v, list) and len(v) == n:
+            ch[f.name] = [v[i] for i in idx]
+    return dataclasses.replace(series, **ch)
+
+
+def runs_from_bag(path, allow_truncated=False, topics=None):
+    """Read a bag into one :class:`Run` per timeline: [run] normally; a bag whose master
+    stamps (joint_states, else tracking_error) go back and continue from there (a sim restart
+    mid-recording) holds several runs, named ``<path>#1``, ``#2``, ..., each with the messages
+    recorded in its log-time span, and a note saying so. ``topics``: {contract topic: bag
+    topic} (``--topic``, :func:`parse_topic_map`)."""
+    import dataclasses
     import warnings as _warnings
     from .bag.reader import BagReadError, BagTruncatedWarning, read_bag
     notes = []
@@ -972,25 +1111,104 @@ def run_from_bag(path, allow_truncated=False):
         if not allow_truncated:
             raise BagError(f'{msg} (use --allow-truncated to analyse the complete part)')
         notes.append(msg)
-    topic = {name: _find_topic(data, name) for name in TOPICS}
+    for key, infile, used in getattr(data, 'custom_data_conflicts', ()):
+        notes.append(f"custom_data['{key}'] of metadata.yaml differs from the in-file rosbag2 "
+                     f"metadata record ({data.custom_data_record}){_param_diff(infile, used)}: "
+                     'the metadata.yaml value is used')
+    topic = _resolve_topics(data, topics, notes)
     missing = [name for name, t in topic.items() if t is None]
     for name in missing:
         if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
             notes.append(f'topic {name} missing')
+    master_topic = next((topic[n] for n in ('joint_states', 'controller/tracking_error')
+                         if topic[n] and len(data[topic[n]])), None)
+    spans = []
+    if master_topic is not None:
+        master = data[master_topic]
+        order = np.argsort(master.log_time_ns, kind='stable')
+        cuts = _timeline_cuts(master.stamps_ns[order])
+        if cuts:
+            log = master.log_time_ns[order].astype(np.int64)
+            bounds = [int(log[0]) - 1] + [int((log[c - 1] + log[c]) // 2) + 1 for c in cuts] \
+                + [None]
+            firsts = [0] + cuts
+            spans = [(bounds[i], bounds[i + 1], int(log[firsts[i]]))
+                     for i in range(len(firsts))]
     try:
-        run = _run_from_data(path, data, topic, notes)
-        run.missing = missing
-        return run
+        if not spans:
+            run = _run_from_data(path, data, topic, notes)
+            run.missing = missing
+            return [run]
+        events = []
+        if topic['/parameter_events']:
+            try:
+                events = _parameter_events(data[topic['/parameter_events']])
+            except Exception:  # noqa: BLE001 - reported by _run_from_data
+                events = []
+        runs = []
+        k = len(spans)
+        base = os.fspath(path)
+        for i, (lo, hi, first_log) in enumerate(spans, 1):
+            series = {}
+            for t, ser in data.series.items():
+                lt = np.asarray(ser.log_time_ns, dtype=np.int64)
+                mask = np.ones(lt.size, bool) if hi is None else lt < hi
+                # the true parameters are latched (sent once): the newest one before the end;
+                # the first run also has what was recorded before its first state
+                if i > 1 and t != topic['sim/true_parameters']:
+                    mask &= lt >= lo
+                series[t] = _slice_series(ser, mask)
+            sub = dataclasses.replace(data, series=series)
+            st = series[master_topic].stamps_ns
+            seg_notes = [f'{master_topic} stamps go back {k - 1} time(s) (a sim restart '
+                         f'mid-recording?): the bag holds {k} runs, analysed separately as '
+                         f'#1..#{k}; this is #{i}, stamps {st.min() * 1e-9:g} to '
+                         f'{st.max() * 1e-9:g} s'] + list(notes)
+            prior = {}
+            for ev_log, _, ch in events:
+                if i > 1 and ev_log < first_log:
+                    prior.update(ch)
+            try:
+                run = _run_from_data(path, sub, topic, seg_notes, prior_changes=prior)
+            except AnalysisError as exc:
+                raise AnalysisError(f'run #{i}: {exc}') from None
+            run.name = f'{base}#{i}'
+            run.missing = missing
+            runs.append(run)
+        return runs
     except AnalysisError as exc:
-        raise BagError(f'{path}: {exc}') from None
+        hints = [n for n in notes if 'could be it' in n]      # ambiguous by type: say so
+        raise BagError(f'{path}: {exc}' + (f" ({'; '.join(hints)})" if hints else '')) from None
     except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
         raise BagError(f'{path}: malformed content: {type(exc).__name__}: {exc}') from None
 
 
-def _run_from_data(path, data, topic, notes):
+def _param_diff(a, b, limit=4):
+    """' (gamma: 0.1 in the record, 0.3 in metadata.yaml)' for two parameter YAML texts."""
+    import yaml
+    try:
+        da = P.flatten_params(yaml.safe_load(a) or {})
+        db = P.flatten_params(yaml.safe_load(b) or {})
+    except (yaml.YAMLError, AttributeError, TypeError):
+        return ''
+    if not da or not db:
+        return ''
+    keys = sorted(k for k in set(da) | set(db) if da.get(k) != db.get(k))
+    if not keys:
+        return ''
+    parts = [f'{k}: {da.get(k, "absent")!r} in the record, {db.get(k, "absent")!r} in '
+             'metadata.yaml' for k in keys[:limit]]
+    return ' (' + '; '.join(parts) + (f'; {len(keys) - limit} more' if len(keys) > limit else '') + ')'
+
+
+def _run_from_data(path, data, topic, notes, prior_changes=None):
     sim_p = _load_yaml_params(data.custom_data.get('sim_parameters'), 'sim_parameters', notes)
     ctrl_p = _load_yaml_params(data.custom_data.get('controller_parameters'),
                                'controller_parameters', notes)
+    if prior_changes and ctrl_p is not None:
+        ctrl_p = {**ctrl_p, **prior_changes}
+        notes.append(f'controller parameters of this run: the recorded ones with the '
+                     f"change(s) of /parameter_events before it ({', '.join(sorted(prior_changes))})")
     js = data[topic['joint_states']] if topic['joint_states'] else None
     te = data[topic['controller/tracking_error']] if topic['controller/tracking_error'] else None
     master = js if js is not None and len(js) else te
@@ -1235,13 +1453,22 @@ def _divergence(run):
     return None, ''
 
 
-def analyze_bag(path, window=None, allow_truncated=False):
-    """run_from_bag + analyze; raises BagError naming the file."""
-    run = run_from_bag(path, allow_truncated=allow_truncated)
-    try:
-        return analyze(run, window)
-    except AnalysisError as exc:
-        raise BagError(f'{path}: {exc}') from None
+def analyze_bag_runs(path, window=None, allow_truncated=False, topics=None):
+    """runs_from_bag + analyze: one Analysis per run of the bag (a sim restart mid-recording
+    gives several, named ``<path>#1``, ...); raises BagError naming the file."""
+    out = []
+    for run in runs_from_bag(path, allow_truncated=allow_truncated, topics=topics):
+        try:
+            out.append(analyze(run, window))
+        except AnalysisError as exc:
+            raise BagError(f'{path}: {exc}') from None
+    return out
+
+
+def analyze_bag(path, window=None, allow_truncated=False, topics=None):
+    """run_from_bag + analyze; raises BagError naming the file. A bag of several runs
+    gives the analysis of its last one (``analyze_bag_runs`` gives all)."""
+    return analyze_bag_runs(path, window, allow_truncated, topics)[-1]
 
 
 def print_bag_summary(path, out=print, window=None):

@@ -94,8 +94,12 @@ def make_disturbance(spec, nw):
         raise ValueError('disturbance.scale must be finite')
     t0 = float(spec.get('t_start', 1.0))
     t1 = float(spec.get('t_end', 9.0))
+    if t1 < t0:        # an inverted window is a configuration error whatever the profile
+        raise ValueError(f'disturbance.t_end = {t1:g} is before disturbance.t_start = {t0:g}: '
+                         'the disturbance window [t_start, t_end] is inverted')
     if name not in ('none', 'paper') and not t1 > t0 + 2 * EDGE:
-        raise ValueError(f'disturbance window needs t_end > t_start + {2 * EDGE}, got [{t0}, {t1}]')
+        raise ValueError(f'disturbance window needs disturbance.t_end > disturbance.t_start + '
+                         f'{2 * EDGE}, got [{t0}, {t1}]')
     amp = _arr(spec.get('amplitude', 5.0), nw, 'amplitude')
     if name == 'none':
         terms = []

@@ -82,17 +82,44 @@ def default_output(config_path):
     return os.path.join('bags', f'{base}_{stamp}')
 
 
+BAG_FILES = ('metadata.yaml', '.ready', '.metadata.yaml.tmp')
+
+
+def check_output(output_dir, force=False):
+    """Refuse an existing, non-empty output folder (one line naming it) unless ``force``;
+    with ``force`` the earlier bag there (its ``*.mcap`` files, ``metadata.yaml``, the
+    recorder's ``.ready``) is removed so the folder holds the new bag only; other files stay."""
+    if not (os.path.isdir(output_dir) and os.listdir(output_dir)):
+        if os.path.exists(output_dir) and not os.path.isdir(output_dir):
+            raise ValueError(f'output {output_dir} exists and is not a folder')
+        return
+    if not force:
+        raise ValueError(f'output folder {output_dir} exists and is not empty '
+                         '(--force writes into it, replacing the bag there)')
+    for f in os.listdir(output_dir):
+        p = os.path.join(output_dir, f)
+        if os.path.isfile(p) and (f in BAG_FILES or '.mcap' in f):
+            os.remove(p)
+
+
 def params_yaml(params):
     return yaml.safe_dump({k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()},
                           sort_keys=True, default_flow_style=None)
 
 
-def run_offline(config_path, output_dir, duration=None, overrides=None, variant='sampled'):
-    """Simulate in-process and write the bag; returns (bag folder, Metrics, SimResult)."""
+def run_offline(config_path, output_dir, duration=None, overrides=None, variant='sampled',
+                force=None):
+    """Simulate in-process and write the bag; returns (bag folder, Metrics, SimResult).
+
+    ``force``: None (library default) writes into ``output_dir`` as it is; False refuses an
+    existing non-empty folder and True replaces the bag in it (:func:`check_output`, as
+    ``run_experiment`` does), both only after the config has been validated."""
     cfg = merge(load_config(config_path), overrides)
     sim_p, ctrl_p = resolved(cfg, duration)
     plant = Plant(sim_p)
     law = Law(ctrl_p)
+    if force is not None:
+        check_output(output_dir, force)
     res = simulate(plant, law, sim_p['duration'], variant)
     write_bag(output_dir, res, plant, law, sim_p, law.params)
     return output_dir, score(res, plant, law), res

@@ -37,6 +37,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 from . import params as P
@@ -210,12 +211,14 @@ def _child_env(extra=None):
 
 
 def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir=None,
-              ready_timeout=120.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None):
+              ready_timeout=120.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None,
+              force=False):
     """Run recorder, controller and sim on ``config_path``; returns the bag folder.
 
     ``duration`` (s of simulation time) overrides ``sim.duration``; ``run_timeout`` bounds the
     wait for the sim (default 120 s + 20 x duration); logs go to ``log_dir`` (default a fresh
-    temporary folder, named in any error).
+    temporary folder, named in any error). An existing non-empty ``output_dir`` is refused
+    unless ``force`` (then the bag in it is replaced: experiment.check_output).
     """
     from .experiment import load_config, merge
     cfg = merge(load_config(config_path), overrides or {})
@@ -229,8 +232,8 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
     if ctrl_p['model'] != sim_p['model']:
         over['controller']['model'] = sim_p['model']
     output_dir = os.path.abspath(output_dir)
-    if os.path.exists(output_dir) and os.listdir(output_dir):
-        raise ValueError(f'output folder {output_dir} exists and is not empty')
+    from .experiment import check_output
+    check_output(output_dir, force)     # non-empty: refused, unless force (old bag removed)
     over['recorder']['output'] = output_dir
     os.makedirs(os.path.dirname(output_dir) or '.', exist_ok=True)
     log_dir = log_dir or tempfile.mkdtemp(prefix='run_graph_')
@@ -244,6 +247,13 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
         return ['--params-file', config_path, *_param_args(node, over[node])]
 
     procs = {}
+    # a SIGTERM to the launcher must stop the graph too: its processes are in their own
+    # sessions (so a terminal's Ctrl-C reaches only the launcher) and would otherwise run on
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        def on_term(signum, _frame):
+            raise KeyboardInterrupt(f'signal {signum}')
+        previous = signal.signal(signal.SIGTERM, on_term)
 
     def fail(msg, who=None):
         if who is not None:
@@ -328,8 +338,11 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
             p = procs.get(name)
             if p is not None:
                 if p.running():
+                    p.proc.send_signal(signal.SIGCONT)     # in case it was stopped
                     p.stop(10.0)
                 p.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def main(argv=None):

@@ -221,32 +221,100 @@ def defaults(node):
             for p in TABLES[node]}
 
 
+def _is_bool(x):
+    return isinstance(x, (bool, np.bool_))
+
+
+def _is_number(x):
+    """An int or float (numpy's too), never a bool or a string."""
+    return isinstance(x, (int, float, np.integer, np.floating)) and not _is_bool(x)
+
+
+def _type_error(node, name, spec, value, why=''):
+    return ValueError(f"parameter '{node}.{name}' expects {spec.type}, got {value!r}"
+                      + (f' ({why})' if why else ''))
+
+
+def _numeric_text(x):
+    """A string holding a number (PyYAML reads ``1e-3`` as a string; rcl as a double)."""
+    try:
+        return int(x.strip())
+    except ValueError:
+        try:
+            return float(x.strip())
+        except ValueError:
+            raise TypeError from None
+
+
+def _to_double(x):
+    if isinstance(x, str):
+        x = _numeric_text(x)
+    if not _is_number(x):
+        raise TypeError
+    v = float(x)
+    if not np.isfinite(v):
+        raise ArithmeticError('not finite')
+    return v
+
+
+def _to_integer(x):
+    if isinstance(x, str):
+        x = _numeric_text(x)
+    if _is_number(x) and isinstance(x, (float, np.floating)):
+        if not np.isfinite(x):
+            raise ArithmeticError('not finite')
+        if float(x) != int(x):
+            raise ArithmeticError('not a whole number')
+        return int(x)
+    if not _is_number(x):
+        raise TypeError
+    return int(x)
+
+
+_BOOL_TEXT = {'true': True, 'false': False}
+
+
 def coerce(node, name, value):
-    """Convert ``value`` to the table's type for ``node.name``; raises ValueError naming it."""
+    """Convert ``value`` to the table's type for ``node.name``; raises ValueError naming it.
+
+    Strict like ROS: a bool is not a number (``gamma: true`` is refused, not 1.0), an integer
+    parameter takes a whole number only (``substeps: 2.5`` is refused; 2.0 is 2), a number
+    or a string is not a bool (only ``true``/``false``), a string parameter takes a string, an
+    array takes a list of its element type (or one scalar of it) and never a mix. A string
+    that spells a number counts as that number (PyYAML reads ``1e-3`` as a string).
+    The message names the parameter: ``parameter 'controller.gamma' expects double, got True``.
+    """
     spec = {p.name: p for p in TABLES[node]}.get(name)
     if spec is None:
         raise ValueError(f"unknown parameter '{node}.{name}'")
     try:
         if spec.type == 'double':
-            v = float(value)
-            if not np.isfinite(v):
-                raise ValueError('not finite')
+            v = _to_double(value)
         elif spec.type == 'integer':
-            v = int(value)
+            v = _to_integer(value)
         elif spec.type == 'bool':
-            v = value if isinstance(value, bool) else str(value).lower() in ('1', 'true', 'yes')
+            if _is_bool(value):
+                v = bool(value)
+            elif isinstance(value, str) and value.strip().lower() in _BOOL_TEXT:
+                v = _BOOL_TEXT[value.strip().lower()]
+            else:
+                raise TypeError
         elif spec.type == 'string':
-            v = str(value)
+            if not isinstance(value, str):
+                raise TypeError
+            v = value
         elif spec.type == 'double_array':
-            seq = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
-            v = [float(x) for x in seq]
-            if not all(np.isfinite(v)):
-                raise ValueError('not finite')
+            seq = list(value) if isinstance(value, (list, tuple, np.ndarray)) else [value]
+            v = [_to_double(x) for x in seq]
         else:
-            seq = value if isinstance(value, (list, tuple)) else [value]
-            v = [str(x) for x in seq]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"parameter '{node}.{name}' expects {spec.type}, got {value!r} ({exc})")
+            seq = list(value) if isinstance(value, (list, tuple, np.ndarray)) else [value]
+            if not all(isinstance(x, str) for x in seq):
+                raise TypeError
+            v = list(seq)
+    except TypeError:
+        raise _type_error(node, name, spec, value) from None
+    except ArithmeticError as exc:
+        raise _type_error(node, name, spec, value, str(exc)) from None
     if spec.choices and v not in spec.choices:
         raise ValueError(f"parameter '{node}.{name}' must be one of {', '.join(spec.choices)}, got {v!r}")
     vals = v if isinstance(v, list) else [v]

@@ -73,6 +73,24 @@ def saturate(u, limits):
     return n
 
 
+@kernel
+def runaway_index(x, max_velocity, max_position):
+    """-1 while x (blocks of (q1, q2, q1', q2')) is finite, every velocity within
+    +-max_velocity and every position within +-max_position (0 = that check off); -2 if x is
+    not finite; else the index into x of the first offending entry."""
+    for i in range(x.size):
+        if not np.isfinite(x[i]):
+            return -2
+    for i in range(x.size):
+        v = abs(x[i])
+        if (i % 4) >= 2:
+            if max_velocity > 0.0 and v > max_velocity:
+                return i
+        elif max_position > 0.0 and v > max_position:
+            return i
+    return -1
+
+
 def effort_limits(value, n=2, name='effort_limit'):
     """Per-joint limits (float64, shape (n,)) from one value for every joint or one per joint."""
     a = np.atleast_1d(np.asarray(value, dtype=float)).reshape(-1)
@@ -143,21 +161,16 @@ class Plant:
         """None while the state is finite, every joint (link and motor) is no faster than
         ``max_velocity`` and within +-``max_position`` (0 = that check off); else the reason,
         naming the joint."""
-        if not np.isfinite(x).all():
+        i = runaway_index(x, float(max_velocity), float(max_position))
+        if i == -1:
+            return None
+        if i == -2:
             return 'state not finite'
-        if max_position > 0:
-            pos = np.concatenate([x[4 * b:4 * b + 2] for b in range(self.nx // 4)])
-            i = int(np.argmax(np.abs(pos)))
-            if abs(pos[i]) > max_position:
-                return (f'|position| of {self.joint_names[i]} = {abs(pos[i]):.4g} rad > '
-                        f'runaway_position {max_position:g}')
-        if max_velocity > 0:
-            vel = np.concatenate([x[4 * b + 2:4 * b + 4] for b in range(self.nx // 4)])
-            i = int(np.argmax(np.abs(vel)))
-            if abs(vel[i]) > max_velocity:
-                return (f'|velocity| of {self.joint_names[i]} = {abs(vel[i]):.4g} rad/s > '
-                        f'runaway_velocity {max_velocity:g}')
-        return None
+        joint = self.joint_names[2 * (i // 4) + i % 2]
+        if i % 4 >= 2:
+            return (f'|velocity| of {joint} = {abs(x[i]):.4g} rad/s > '
+                    f'runaway_velocity {max_velocity:g}')
+        return f'|position| of {joint} = {abs(x[i]):.4g} rad > runaway_position {max_position:g}'
 
     def step(self, x, u, w):
         """One control period in place: saturate u by effort_limit, RK4 substeps.

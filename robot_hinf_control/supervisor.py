@@ -30,6 +30,18 @@ Times are integer nanoseconds (stamps) and float seconds (wall clock, ``time.mon
 """
 import numpy as np
 
+from .jit import kernel
+
+
+@kernel
+def finite_within(a, limit):
+    """Every entry of ``a`` finite and of magnitude <= limit (the 1 kHz loops' checks)."""
+    for i in range(a.size):
+        v = a[i]
+        if not np.isfinite(v) or abs(v) > limit:
+            return False
+    return True
+
 
 class Plausibility:
     """|position| <= position_bound and |velocity| <= velocity_bound for every joint
@@ -41,6 +53,9 @@ class Plausibility:
 
     def check(self, position, velocity):
         """None if plausible, else a short reason naming the worst joint value."""
+        if finite_within(position, self.position_bound or np.inf) and \
+                finite_within(velocity, self.velocity_bound or np.inf):
+            return None
         if self.position_bound > 0:
             a = np.abs(position)
             if a.size and a.max() > self.position_bound:

@@ -38,6 +38,10 @@ def warm():
             u, _ = law.evaluate(plant.initial_state(), law.reference(0.0), law.thhat0)
             law.post_step(law.thhat0.copy())
             plant.step(plant.initial_state(), np.asarray(u), np.zeros(plant.nw))
+            plant.runaway(plant.initial_state(), 1.0, 1.0)
+    from .supervisor import Plausibility, finite_within
+    finite_within(np.zeros(2), 1.0)
+    Plausibility(1.0, 1.0).check(np.zeros(2), np.zeros(2))
     return time.perf_counter() - t0
 
 

@@ -139,6 +139,7 @@ class SimNode(Node):
         self.loop = C.FastLoop(self, [self.sub_cmd] + ([self.sub_progress]
                                                         if self.mode == 'lockstep' else []))
         pl.step(pl.initial_state(), np.zeros(2), np.zeros(pl.nw))   # load the numba kernels now
+        pl.runaway(pl.initial_state(), 1.0, 1.0)
 
         self.k = 0                     # index of the last published state
         self.u_held = np.zeros(2)      # newest valid command

@@ -421,6 +421,14 @@ def decode_command(b, start=0, end=None):
         nd, _o, n, x, y = _F64x2.unpack_from(b, start)
         if n == 2 and nd == 0:
             return np.array((x, y)), None
+        # the stamped layout of CommandEncoder(2): fixed offsets, no parsing
+        if end - start == _CMD2_LEN and nd == 1 and b[start + 12:start + 21] == COMMAND_STAMP_LABEL:
+            try:
+                answered = int(b[start + 21:start + 21 + _CMD_DIGITS])
+            except ValueError:
+                answered = None
+            if answered is not None:
+                return np.array(_CMD2_DATA.unpack_from(b, start + _CMD2_LEN - 16)), answered
     (u32, _stamp, f8), base, end = _open(b, start, end)
     answered = None
     p = base
@@ -463,6 +471,8 @@ def decode_command(b, start=0, end=None):
 
 COMMAND_STAMP_LABEL = b'stamp_ns:'
 _CMD_DIGITS = 19          # int64 nanoseconds, zero-padded: every command has the same length
+_CMD2_LEN = 76            # CommandEncoder(2).length (checked in the tests)
+_CMD2_DATA = struct.Struct('<2d')
 
 
 class CommandEncoder:

@@ -17,7 +17,9 @@ Per topic (``BagData[topic]``, the leading '/' optional):
   mcap-ros2-support from the bag's own schema text.
 
 ``BagData.metadata`` is the ``rosbag2_bagfile_information`` dict (``metadata.yaml``, else the
-last in-file ``rosbag2`` record), ``custom_data`` its custom_data, ``topics`` the per-topic
+last in-file ``rosbag2`` record), ``custom_data`` its custom_data (both sources merged; where
+they disagree metadata.yaml's value is used and the key is listed in
+``custom_data_conflicts`` and ``warnings``), ``topics`` the per-topic
 ``TopicInfo`` (type, count, QoS, type hash, definition), ``missing`` the requested topics
 not in the bag.
 
@@ -492,6 +494,10 @@ class BagData:
     missing: list
     warnings: list
     truncated: bool = False
+    # custom_data keys whose metadata.yaml value (used) differs from the in-file rosbag2
+    # metadata record's: [(key, in-file value, metadata.yaml value)], and that record's file
+    custom_data_conflicts: list = field(default_factory=list)
+    custom_data_record: str = ''
 
     def __getitem__(self, topic: str):
         try:
@@ -792,9 +798,14 @@ def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) 
     if md is None:
         md = infile if isinstance(infile, dict) else {}
     custom = {}
+    conflicts = []
     if isinstance(infile, dict) and isinstance(infile.get('custom_data'), dict):
         custom.update(infile['custom_data'])
     if isinstance(md.get('custom_data'), dict):
+        if md is not infile:
+            # metadata.yaml wins (what ``ros2 bag info`` shows), but never silently
+            conflicts = [(k, custom[k], v) for k, v in md['custom_data'].items()
+                         if k in custom and str(custom[k]) != str(v)]
         custom.update(md['custom_data'])
     yaml_topics = {}
     for t in md.get('topics_with_message_count') or []:
@@ -868,4 +879,10 @@ def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) 
         payloads = [bytes(sources[int(a)][int(o):int(o) + int(k)])
                     for a, o, k in zip(src, off, ln)]
         series[topic] = RawSeries(topic, info.type, log, pub, payloads, info.definition)
-    return BagData(path, files, md, custom, infos, series, missing, warn_list, truncated)
+    for k, _, _ in conflicts:
+        warn_list.append(f'{path}: custom_data[{k!r}] of metadata.yaml differs from the in-file '
+                         f'rosbag2 metadata record of {os.path.basename(last[0])}: '
+                         'the metadata.yaml value is used')
+    return BagData(path, files, md, custom, infos, series, missing, warn_list, truncated,
+                   custom_data_conflicts=conflicts,
+                   custom_data_record=os.path.basename(last[0]) if last else '')

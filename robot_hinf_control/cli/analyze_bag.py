@@ -1,10 +1,14 @@
-"""analyze_bag BAG [BAG ...] [--plots DIR] [--json FILE] [--window T0:T1] [--allow-truncated]
+"""analyze_bag BAG [BAG ...] [--plots DIR] [--json FILE|-] [--window T0:T1] [--allow-truncated]
+[--topic NAME=BAGTOPIC ...]
 
 Prints one metrics table, one column per bag (interfaces.md, "Command-line tools"; every
 quantity is defined in robot_hinf_control/analysis.py), the run_experiment summary lines
 of each bag, and what each bag lacks. --plots writes the PNG figures (all bags
-overlaid), --json every metric. A bag that cannot be read is reported by name on stderr;
-the exit code is then 1 (2: bad command line).
+overlaid), --json every metric (with "-" the JSON alone goes to stdout, the table to
+stderr). --topic reads a contract topic from another bag topic (a remapped recording). A bag
+whose stamps go back (a sim restart mid-recording) gives one column per run (BAG#1, BAG#2).
+A bag that cannot be read is reported by name on stderr; the exit code is then 1 (2: bad
+command line).
 """
 import argparse
 import json
@@ -24,6 +28,9 @@ def build_parser():
                         'either side may be omitted, e.g. 5:)')
     p.add_argument('--allow-truncated', action='store_true',
                    help='analyse the complete part of a truncated bag instead of failing')
+    p.add_argument('--topic', action='append', default=[], metavar='NAME=BAGTOPIC',
+                   help='read contract topic NAME from bag topic BAGTOPIC, e.g. '
+                        'joint_states=/my_states (repeatable)')
     return p
 
 
@@ -52,13 +59,17 @@ def main(argv=None):
     from .. import analysis as A
     try:
         window = A.parse_window(args.window)
+        topics = A.parse_topic_map(args.topic)
     except ValueError as exc:
         print(f'analyze_bag: error: {exc}', file=sys.stderr)
         return 2
+    # --json -: stdout carries the JSON document only; everything else goes to stderr
+    out = sys.stderr if args.json == '-' else sys.stdout
     results, failed = [], []
     for path in expand_bags(args.bags):
         try:
-            results.append(A.analyze_bag(path, window, allow_truncated=args.allow_truncated))
+            results.extend(A.analyze_bag_runs(path, window, allow_truncated=args.allow_truncated,
+                                              topics=topics))
         except A.BagError as exc:
             print(f'analyze_bag: error: {exc}', file=sys.stderr)
             failed.append(path)
@@ -69,19 +80,19 @@ def main(argv=None):
             failed.append(path)
     if results:
         names = _column_names([a.name for a in results])
-        print(A.format_table(results, names))
+        print(A.format_table(results, names), file=out)
         for name, a in zip(names, results):
-            print()
-            print(A.format_summary(a.metrics, title=f'summary {name}: {a.label}'))
+            print(file=out)
+            print(A.format_summary(a.metrics, title=f'summary {name}: {a.label}'), file=out)
             for note in a.notes:
-                print(f'  note: {note}')
+                print(f'  note: {note}', file=out)
             if a.residual_note:
-                print(f'  note: no dissipation residual: {a.residual_note}')
+                print(f'  note: no dissipation residual: {a.residual_note}', file=out)
         try:
             if args.plots:
                 from ..figures import make_figures
                 paths = make_figures(results, args.plots)
-                print(f'\nfigures: {", ".join(paths)}')
+                print(f'\nfigures: {", ".join(paths)}', file=out)
             if args.json:
                 doc = {'bags': {n: a.as_dict() for n, a in zip(names, results)},
                        'failed': failed}
@@ -91,7 +102,7 @@ def main(argv=None):
                 else:
                     with open(args.json, 'w') as f:
                         f.write(text + '\n')
-                    print(f'metrics: {args.json}')
+                    print(f'metrics: {args.json}', file=out)
         except OSError as exc:
             print(f'analyze_bag: error: {exc}', file=sys.stderr)
             return 1

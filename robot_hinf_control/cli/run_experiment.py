@@ -1,4 +1,4 @@
-"""run_experiment CONFIG.yaml [--duration S] [--output DIR] [--offline] [--set NODE.PARAM=VALUE ...]
+"""run_experiment CONFIG.yaml [--duration S] [--output DIR] [--force] [--offline] [--set NODE.PARAM=VALUE ...]
 [--sweep PARAM=V1,V2,... ...] [--variant sampled|continuous]
 
 Runs the closed loop of a params-file config: by default as three ROS processes (recorder,
@@ -19,6 +19,9 @@ def build_parser():
     p.add_argument('config', help='ROS params file with sim/controller/recorder sections')
     p.add_argument('--duration', type=float, help='simulated seconds (overrides sim.duration)')
     p.add_argument('--output', help='bag folder (default bags/<config>_<UTC time>)')
+    p.add_argument('--force', action='store_true',
+                   help='write into an existing non-empty --output folder, replacing the bag '
+                        'there (default: refuse it)')
     p.add_argument('--offline', action='store_true', help='simulate in-process, no ROS graph')
     p.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                    help='override one parameter of one node, e.g. controller.law=slotine_li')
@@ -53,13 +56,15 @@ def main(argv=None):
                       overrides=overrides, variant=args.variant)
             return 0
         if args.offline:
-            bag, metrics, _ = X.run_offline(args.config, output, args.duration, overrides, args.variant)
+            bag, metrics, _ = X.run_offline(args.config, output, args.duration, overrides, args.variant,
+                                            force=args.force)
             print(f'offline run ({args.variant}) of {args.config}: bag {bag}')
             X.print_summary('summary:', metrics)
             return 0
         from ..launch import GraphError, PlantDiverged, run_graph
         try:
-            bag = run_graph(args.config, output, duration=args.duration, overrides=overrides)
+            bag = run_graph(args.config, output, duration=args.duration, overrides=overrides,
+                            force=args.force)
         except PlantDiverged as exc:
             print(f'run_experiment: {exc.summary} (bag {exc.bag}: analyze_bag shows the run up '
                   'to the divergence)', file=sys.stderr)

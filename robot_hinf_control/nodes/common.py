@@ -76,6 +76,8 @@ def _coerced_override(node, spec):
     t = ov.type_
     if spec.type == 'double' and t == Parameter.Type.INTEGER:
         return float(ov.value)
+    if spec.type == 'integer' and t == Parameter.Type.DOUBLE:
+        return int(ov.value)   # a whole number: params.coerce refused 2.5 before
     if spec.type == 'double_array' and t == Parameter.Type.INTEGER_ARRAY:
         return [float(v) for v in ov.value]
     if spec.type == 'double_array' and t in (Parameter.Type.DOUBLE, Parameter.Type.INTEGER):

@@ -79,7 +79,7 @@ from .. import params as P
 from ..bag import cdr
 from ..laws import GainError, Law
 from ..plant import saturate
-from ..supervisor import Plausibility, StampGate
+from ..supervisor import Plausibility, StampGate, finite_within
 from . import common as C
 
 REF_CHUNK = 200
@@ -166,6 +166,8 @@ class ControllerNode(Node):
         self.law.evaluate(x0, self.law.reference(0.0), self.thhat)
         self.law.post_step(self.thhat.copy())
         saturate(np.zeros(2), self.law.effort_limit)
+        finite_within(np.zeros(2), 1.0)
+        self.plausible.check(np.zeros(2), np.zeros(2))
         self.get_logger().info(
             f"law '{self.law.name}' on model '{self.law.model}', {self.law.n_estimates} estimates, "
             f"expecting joints {', '.join(self.state_names)}, effort limit "
@@ -354,7 +356,7 @@ class ControllerNode(Node):
             dt = min(gap * 1e-9, self.max_jump_s)
             th_new = th + dt * self.pending
             law.post_step(th_new)
-            if np.isfinite(th_new).all() and np.abs(th_new).max(initial=0.0) <= ESTIMATE_LIMIT:
+            if finite_within(th_new, ESTIMATE_LIMIT):
                 th[:] = th_new
             else:
                 self._event('estimate_rejected')
@@ -364,7 +366,7 @@ class ControllerNode(Node):
                 self.period_ns = gap
         ref = self._reference(law, t_ns)
         u, rate = law.evaluate(x, ref, th)
-        if not (np.isfinite(u).all() and np.isfinite(rate).all()):
+        if not (finite_within(u, np.inf) and finite_within(rate, np.inf)):
             self._event('output_non_finite')
             self._warn('output_non_finite', f'law output not finite (u = {u.tolist()}): zero '
                                             'effort, no adaptation this step')
