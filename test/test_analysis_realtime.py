@@ -115,8 +115,8 @@ def cli(*args):
 
 
 def json_part(stdout):
-    """--json -: the JSON document follows the table and the summaries on stdout."""
-    return json.loads(stdout[stdout.index('\n{\n') + 1:])
+    """--json -: stdout is the JSON document alone (the table and the summaries go to stderr)."""
+    return json.loads(stdout)
 
 
 # --------------------------------------------------------------- (a) stamped, skipped states
@@ -208,10 +208,9 @@ def test_diverged_bag_cli_reports_the_time(offline, tmp_path, how):
                          stop_at=1300 if how == 'diagnostics' else None)
     proc = cli(bag, '--json', '-')
     assert proc.returncode == 0, proc.stderr
-    assert proc.stderr == ''
-    row = [ln for ln in proc.stdout.splitlines() if ln.startswith('plant diverged at [s]')]
+    row = [ln for ln in proc.stderr.splitlines() if ln.startswith('plant diverged at [s]')]
     assert len(row) == 1 and row[0].split()[-1] == '1.234'
-    assert proc.stdout.index('plant diverged at [s]') < proc.stdout.index('\n{\n')
+    assert 'analyze_bag: error' not in proc.stderr
     doc = json_part(proc.stdout)
     assert doc['failed'] == []
     (rep,) = doc['bags'].values()
