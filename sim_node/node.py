@@ -151,7 +151,8 @@ class SimNode(Node):
         self._dist_k0 = 0
         self._dist = np.zeros((0, pl.nw))
         self.t_pub = np.zeros(LAT_RING, dtype=np.int64)
-        self.lat = []                  # state -> command latencies [ns]
+        self.lat = np.zeros(LAT_RING, dtype=np.int64)   # state -> command latencies [ns], a ring
+        self.lat_n = 0
         self.lag_hist = np.zeros(LAG_BINS, dtype=np.int64)
         self.events = {'missed': 0, 'late_ticks': 0, 'lag_waits': 0, 'lost_periods': 0,
                        'stale_commands': 0,
@@ -285,9 +286,8 @@ class SimNode(Node):
                     self.events['stale_commands'] += 1
                     continue
                 if self.k - j < LAT_RING:
-                    self.lat.append(now - int(self.t_pub[j % LAT_RING]))
-                    if len(self.lat) > 4 * LAT_RING:
-                        del self.lat[:-LAT_RING]
+                    self.lat[self.lat_n % LAT_RING] = now - int(self.t_pub[j % LAT_RING])
+                    self.lat_n += 1
             self.u_held = u
             self.held_j = j
             if j is not None:
@@ -300,6 +300,12 @@ class SimNode(Node):
         return got
 
     # ------------------------------------------------------------------------ diagnostics
+    def _latencies(self, n):
+        """The newest min(n, recorded, LAT_RING) latencies in microseconds."""
+        n = min(n, self.lat_n, LAT_RING)
+        idx = (self.lat_n - n + np.arange(n)) % LAT_RING
+        return self.lat[idx].astype(float) * 1e-3
+
     def lag_percentile(self, p, hist=None):
         h = self.lag_hist if hist is None else hist
         n = int(h.sum())
@@ -313,7 +319,7 @@ class SimNode(Node):
         dt = now - self.rate_t0
         rate = (self.k - self.rate_k0) / dt if dt > 0 else 0.0
         self.rate_k0, self.rate_t0 = self.k, now
-        lat = np.asarray(self.lat[-2000:], dtype=float) * 1e-3
+        lat = self._latencies(2000)
         window = self.rejects.take_window()
         ev = {k: v - self._events_window[k] for k, v in self.events.items()}
         self._events_window = dict(self.events)
@@ -359,7 +365,7 @@ class SimNode(Node):
 
     def summary(self):
         wall = time.monotonic() - self.t_start if self.t_start else 0.0
-        lat = np.asarray(self.lat, dtype=float) * 1e-3
+        lat = self._latencies(LAT_RING)
         sim_t = self.k * self.period_ns * 1e-9
         q = (lambda p: float(np.percentile(lat, p))) if lat.size else (lambda p: float('nan'))
         hist = ' '.join(f'{i}{"+" if i == LAG_BINS - 1 else ""}:{int(c)}'

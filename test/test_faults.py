@@ -229,6 +229,21 @@ def test_sim_restart_is_followed_and_a_stray_restart_reverted(ctrl):
     assert int(vals['restarts_reverted']) - int(before['restarts_reverted']) == 1
 
 
+def test_diagnostics_level_follows_the_current_condition(ctrl):
+    """diagnostic_aggregator conventions: WARN while rejections happen (last second), OK again
+    after; hardware_id names the controlled arm's model."""
+    _proc, fake = ctrl
+    t0, _th0, _rate0 = _start(fake, 70.0)
+    fake.state(t0 + 1_000_000, position=(1e6, 0.0))          # one implausible state
+    assert fake.probe.wait_for(lambda: (fake.diag() is not None and fake.diag().level == b'\x01'
+                                        and 'implausible' in fake.diag().message), 4), fake.diag()
+    st = fake.diag()
+    assert st.hardware_id == 'rigid_2link'
+    fake.step(t0 + 2_000_000)                                 # a valid state: running again
+    assert fake.probe.wait_for(lambda: (fake.diag() is not None and fake.diag().level == b'\x00'),
+                               5), fake.diag()
+
+
 # ------------------------------------------------------------------------------- the sim
 
 class FakeController:
@@ -381,3 +396,4 @@ def test_run_experiment_startup_failure_is_one_line(tmp_path):
     assert len(lines) == 1, r.stderr
     assert 'controller failed at start-up' in lines[0] and 'mu1' in lines[0], lines[0]
     assert 'Traceback' not in r.stderr
+
