@@ -40,24 +40,25 @@ class Param:
     read_only: bool = False
     choices: tuple = ()
     condition: str = ''    # the law's own condition, named in a range refusal (e.g. 'gamma > 0')
+    length: str = ''       # array length rule, shown in the descriptor (checked by the law/plant)
 
 
 def _physical(prefix_desc):
     return [
         Param('model', 'string', 'rigid_2link', f'{prefix_desc} model', read_only=True,
               choices=('rigid_2link', 'elastic_2link')),
-        Param('mass', 'double_array', _ARM.mass, 'link masses m_i [kg]', read_only=True),
-        Param('length', 'double_array', _ARM.length, 'link lengths l_i [m]', read_only=True),
+        Param('mass', 'double_array', _ARM.mass, 'link masses m_i [kg]', read_only=True, length='2 values, one per joint'),
+        Param('length', 'double_array', _ARM.length, 'link lengths l_i [m]', read_only=True, length='2 values, one per joint'),
         Param('com', 'double_array', _ARM.com,
-              'distance of link i centre of mass from its joint lc_i [m]', read_only=True),
+              'distance of link i centre of mass from its joint lc_i [m]', read_only=True, length='2 values, one per joint'),
         Param('inertia', 'double_array', _ARM.inertia,
-              'link inertia about its centre of mass I_i [kg m^2]', read_only=True),
+              'link inertia about its centre of mass I_i [kg m^2]', read_only=True, length='2 values, one per joint'),
         Param('gravity', 'double', _ARM.gravity, 'gravity g0 [m/s^2]; 0 = horizontal arm',
               lo=0.0, hi=100.0, read_only=True),
         Param('stiffness', 'double_array', _ARM.stiffness,
-              'elastic joint stiffness k_i [N m/rad] (elastic model)', read_only=True),
+              'elastic joint stiffness k_i [N m/rad] (elastic model)', read_only=True, length='2 values, one per joint'),
         Param('motor_inertia', 'double_array', _ARM.motor_inertia,
-              'motor inertia reflected to the link side J_i [kg m^2] (elastic model)', read_only=True),
+              'motor inertia reflected to the link side J_i [kg m^2] (elastic model)', read_only=True, length='2 values, one per joint'),
     ]
 
 
@@ -67,9 +68,9 @@ SIM = [
           lo=1.0, hi=20000.0, read_only=True),
     Param('substeps', 'integer', 1, 'RK4 steps per period', lo=1, hi=1000, read_only=True),
     Param('initial_positions', 'double_array', [0.0, 0.0],
-          'initial link positions [rad] (elastic: motors start at qm = ql + K^-1 g(ql))', read_only=True),
+          'initial link positions [rad] (elastic: motors start at qm = ql + K^-1 g(ql))', read_only=True, length='2 values, one per joint'),
     Param('initial_velocities', 'double_array', [0.0, 0.0], 'initial link velocities [rad/s]',
-          read_only=True),
+          read_only=True, length='2 values, one per joint'),
     Param('disturbance.profile', 'string', 'paper',
           'disturbance profile (paper = control-law.md §6.1)', read_only=True,
           choices=('none', 'paper', 'pulses', 'steps', 'sine_bursts', 'noise')),
@@ -92,7 +93,7 @@ SIM = [
     Param('publish_clock', 'bool', False, 'publish /clock with the simulation time', read_only=True),
     Param('effort_limit', 'double_array', EFFORT_LIMIT,
           'actuator limit: applied efforts saturate at +-limit [N m], one value for every '
-          'joint or one per joint; 0 = none (for that joint)', lo=0.0, hi=1e6),
+          'joint or one per joint; 0 = none (for that joint)', lo=0.0, hi=1e6, length='1 value (every joint) or 2 (one per joint)'),
     Param('max_lag', 'integer', 2,
           'realtime: a period is never integrated with a command answering a state more than '
           'this many periods older; the sim waits for a fresher one instead (simulation time '
@@ -112,7 +113,7 @@ SIM = [
     Param('realtime_priority', 'integer', 10,
           'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
           'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
-          'delay the control loop; 0 = normal scheduling. Realtime mode only', lo=0, hi=98, read_only=True),
+          'delay the control loop; 0 = normal scheduling', lo=0, hi=98, read_only=True),
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
           read_only=True),
 ]
@@ -136,25 +137,25 @@ CONTROLLER = [
     Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)', lo=1e-6, hi=_GAIN_MAX, condition='c3 > 0'),
     Param('c4', 'double', 0.1, 'Theorem 2 storage weight c4 (> 0)', lo=1e-6, hi=_GAIN_MAX, condition='c4 > 0'),
     Param('delta', 'double_array', [400.0, 400.0],
-          'Theorem 2 a priori lower bounds delta_i < k_i [N m/rad]', read_only=True),
+          'Theorem 2 a priori lower bounds delta_i < k_i [N m/rad]', read_only=True, length='2 values, one per joint'),
     Param('alpha_sq', 'double', 2.0, 'Theorem 2 a priori lower bound alpha^2 of det B1',
           lo=0.0, read_only=True),
     Param('adaptation_gain', 'double_array', [200.0],
           'Theorem 1: Gamma (one scalar, or one value per estimate); Theorem 2: G1..G6',
-          lo=0.0, hi=1e5, condition='Gamma > 0'),
+          lo=0.0, hi=1e5, condition='Gamma > 0', length='Theorem 1: 1 value or 5 (one per estimate); Theorem 2: 6 (G1..G6)'),
     Param('kp', 'double_array', [], 'PD position gains [N m/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 1000)',
-          lo=0.0, hi=_GAIN_MAX, condition='kp > 0'),
+          lo=0.0, hi=_GAIN_MAX, condition='kp > 0', length='empty, 1 value (every joint) or 2 (one per joint)'),
     Param('kd', 'double_array', [], 'PD velocity gains [N m s/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 60)',
-          lo=0.0, hi=1e5, condition='kd > 0'),
+          lo=0.0, hi=1e5, condition='kd > 0', length='empty, 1 value (every joint) or 2 (one per joint)'),
     Param('trajectory.type', 'string', 'sine', 'reference trajectory', read_only=True,
           choices=('sine', 'quintic', 'sum_of_sines')),
-    Param('trajectory.amplitude', 'double_array', [0.1, 0.1], 'sine amplitude [rad]', read_only=True),
+    Param('trajectory.amplitude', 'double_array', [0.1, 0.1], 'sine amplitude [rad]', read_only=True, length='2 values, one per joint'),
     Param('trajectory.frequency', 'double_array', [2.0, 2.0], 'sine angular frequency [rad/s]',
-          read_only=True),
-    Param('trajectory.phase', 'double_array', [0.0, 0.0], 'sine phase [rad]', read_only=True),
-    Param('trajectory.offset', 'double_array', [0.0, 0.0], 'offset [rad]', read_only=True),
-    Param('trajectory.start', 'double_array', [0.0, 0.0], 'quintic start [rad]', read_only=True),
-    Param('trajectory.goal', 'double_array', [0.5, 0.5], 'quintic goal [rad]', read_only=True),
+          read_only=True, length='2 values, one per joint'),
+    Param('trajectory.phase', 'double_array', [0.0, 0.0], 'sine phase [rad]', read_only=True, length='2 values, one per joint'),
+    Param('trajectory.offset', 'double_array', [0.0, 0.0], 'offset [rad]', read_only=True, length='2 values, one per joint'),
+    Param('trajectory.start', 'double_array', [0.0, 0.0], 'quintic start [rad]', read_only=True, length='2 values, one per joint'),
+    Param('trajectory.goal', 'double_array', [0.5, 0.5], 'quintic goal [rad]', read_only=True, length='2 values, one per joint'),
     Param('trajectory.t0', 'double', 0.0, 'quintic start time [s]', read_only=True),
     Param('trajectory.duration', 'double', 2.0, 'quintic duration [s]', lo=0.0, read_only=True),
     Param('trajectory.amplitudes', 'double_array', [0.05, 0.03], 'sum_of_sines amplitudes [rad]',
@@ -163,7 +164,7 @@ CONTROLLER = [
           read_only=True),
     Param('effort_limit', 'double_array', EFFORT_LIMIT,
           'commands saturate at +-limit [N m], one value for every joint or one per joint; '
-          '0 = none (for that joint)', lo=0.0, hi=1e6),
+          '0 = none (for that joint)', lo=0.0, hi=1e6, length='1 value (every joint) or 2 (one per joint)'),
     Param('state_timeout', 'double', 0.5,
           'wall-clock seconds without a valid state before zero effort and ERROR', lo=0.0),
     Param('position_bound', 'double', 100.0,

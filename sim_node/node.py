@@ -428,8 +428,9 @@ class SimNode(Node):
         self.publish_true_parameters()
         if not self.wait_for_match(executor):
             return
-        if self.mode == 'realtime':
-            C.raise_priority(self, self.values['realtime_priority'])
+        # both modes: in lockstep too, because a FIFO controller woken by our publish would
+        # otherwise preempt this process in the middle of it (measured: 86 us per publish)
+        C.raise_priority(self, self.values['realtime_priority'])
         self.phase = 'running'
         self.t_start = time.monotonic()
         self.rate_t0 = self.t_start

@@ -244,6 +244,35 @@ def test_diagnostics_level_follows_the_current_condition(ctrl):
                                5), fake.diag()
 
 
+def test_descriptors_carry_ranges_and_array_lengths(ctrl):
+    """What `ros2 param describe /controller gamma adaptation_gain` shows."""
+    from rcl_interfaces.srv import DescribeParameters
+    _proc, fake = ctrl
+    res = fake.probe.call(DescribeParameters, '/controller/describe_parameters',
+                          DescribeParameters.Request(names=['gamma', 'adaptation_gain', 'kp',
+                                                            'effort_limit', 'max_stamp_jump']))
+    d = {x.name: x for x in res.descriptors}
+    assert (d['gamma'].floating_point_range[0].from_value,
+            d['gamma'].floating_point_range[0].to_value) == (1e-3, 1e3)
+    assert 'every value in [0.0, 100000.0]' in d['adaptation_gain'].additional_constraints
+    assert 'Theorem 2: 6' in d['adaptation_gain'].additional_constraints
+    assert 'one per joint' in d['kp'].additional_constraints
+    assert 'one per joint' in d['effort_limit'].additional_constraints
+    assert d['max_stamp_jump'].floating_point_range[0].from_value == 1e-6
+
+
+def test_misspelled_ros__parameters_is_an_error_naming_the_key(tmp_path):
+    cfg = tmp_path / 'p.yaml'
+    cfg.write_text('/**/controller:\n  ros_parameters:\n    gamma: 0.3\n')
+    proc = NodeProcess(CTRL, tmp_path / 'c.log', cfg)
+    try:
+        assert proc.wait(60) == 1, proc.log()
+        lines = [ln for ln in proc.log().splitlines() if ln.strip()]
+        assert len(lines) == 1 and 'ros_parameters' in lines[0] and 'misspelled' in lines[0], lines
+    finally:
+        proc.stop()
+
+
 # ------------------------------------------------------------------------------- the sim
 
 class FakeController:

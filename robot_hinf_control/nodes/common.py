@@ -64,6 +64,9 @@ def descriptor_for(spec):
         else:  # array bounds are checked by params.coerce (descriptors range scalars only)
             d.additional_constraints = (d.additional_constraints + '; ' if d.additional_constraints
                                         else '') + f'every value in [{spec.lo}, {spec.hi}]'
+    if spec.length:
+        d.additional_constraints = (d.additional_constraints + '; ' if d.additional_constraints
+                                    else '') + spec.length
     return d
 
 
@@ -411,6 +414,27 @@ def ok(node):
     return rclpy.ok(context=node.context)
 
 
+def check_params_files(argv):
+    """The structure of every ``--params-file`` in ``argv``: each node section must hold its
+    parameters under ``ros__parameters``. rcl silently ignores a section with that key
+    misspelled, so the node would run its defaults; raises ValueError naming the key."""
+    import yaml
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == '--params-file']
+    for path in files:
+        try:
+            with open(path) as f:
+                doc = yaml.safe_load(f) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f'params file {path}: {exc}') from None
+        if not isinstance(doc, dict):
+            raise ValueError(f'params file {path}: not a mapping of node sections')
+        for section, body in doc.items():
+            extra = sorted(set(body) - {'ros__parameters'}) if isinstance(body, dict) else body
+            if extra:
+                raise ValueError(f"params file {path}: section '{section}' holds {extra!r}: its "
+                                 "parameters belong under 'ros__parameters' (misspelled?)")
+
+
 def run_node(make_node, name, args=None):
     """The ``main`` of a fast-loop node: init, build, run its loop, exit 0 on SIGINT/SIGTERM.
 
@@ -423,6 +447,11 @@ def run_node(make_node, name, args=None):
         return 0
     import gc
     import sys
+    try:
+        check_params_files(sys.argv[1:] if args is None else list(args))
+    except ValueError as exc:
+        print(f'{name}: invalid configuration: {exc}', file=sys.stderr)
+        return 1
 
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
