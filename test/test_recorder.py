@@ -317,3 +317,75 @@ def test_sigint_finalizes(ros, tmp_path):
     assert len(b['joint_states']) == 200
     assert [m.data for m in b['/custom_topic'].decode()] == [f'hello {k}' for k in range(10)]
     assert b.topics['/custom_topic'].type == 'std_msgs/msg/String'
+
+
+def test_recover_command_finalizes_a_killed_recording(ros, tmp_path):
+    """`bag_recorder --recover BAG`: the entry point of recover_bag."""
+    out = tmp_path / 'killed'
+    proc = start_recorder(out, '-p', 'topics:=[joint_states]')
+    pub = None
+    try:
+        pub = Publisher(ros)
+        pub.wait_matched(['joint_states'])
+        for k in range(300):
+            pub.publish_step(k, ['joint_states'])
+            time.sleep(0.002)
+        time.sleep(1.2)                      # past a chunk flush
+        proc.kill()
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if pub is not None:
+            pub.close()
+    r = subprocess.run([sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder',
+                        '--recover', str(out)], capture_output=True, text=True, timeout=60,
+                       env=_env(), cwd=ROOT)
+    assert r.returncode == 0 and 'recovered' in r.stdout, r.stdout + r.stderr
+    b = read_bag(out)                        # finalized: no truncation warning any more
+    assert not b.truncated and len(b['joint_states']) == 300
+    run_check_bag(out)
+    r = subprocess.run([sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder',
+                        '--recover', str(tmp_path / 'nope')], capture_output=True, text=True,
+                       timeout=60, env=_env(), cwd=ROOT)
+    assert r.returncode == 1 and 'cannot recover' in r.stderr, r.stderr
+
+
+def test_topic_of_another_type_is_reported_not_recorded(ros, tmp_path):
+    """A plant node that publishes `disturbance` as Float64MultiArray: the recorder warns and
+    keeps the reason in custom_data; analyze_bag names the topic as not recorded, and why."""
+    import yaml
+    from std_msgs.msg import Float64MultiArray
+    from robot_hinf_control.analysis import analyze_bag
+    out = tmp_path / 'typed'
+    proc = start_recorder(out, '-p', 'topics:=[joint_states, disturbance, controller/tracking_error]')
+    pub = None
+    try:
+        pub = Publisher(ros)
+        wrong = pub.node.create_publisher(Float64MultiArray, 'disturbance', 10)
+        pub.wait_matched(['joint_states'])
+        log_path = str(out) + '.log'
+        end = time.monotonic() + 20
+        while 'is published as std_msgs/msg/Float64MultiArray' not in open(log_path).read():
+            wrong.publish(Float64MultiArray(data=[1.0, 2.0]))
+            assert time.monotonic() < end, open(log_path).read()
+            time.sleep(0.1)
+        pub.wait_matched(['controller/tracking_error'])
+        for k in range(50):
+            pub.publish_step(k, ['joint_states', 'controller/tracking_error'])
+            time.sleep(0.002)
+        time.sleep(0.5)
+        assert stop(proc) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if pub is not None:
+            pub.close()
+    b = read_bag(out)
+    assert 'disturbance' not in b and '/disturbance' not in b
+    warn = yaml.safe_load(b.custom_data['recorder_warnings'])
+    assert 'Float64MultiArray' in warn['/disturbance'], warn
+    a = analyze_bag(str(out))
+    assert any('/disturbance not recorded' in n and 'Float64MultiArray' in n for n in a.notes), a.notes

@@ -368,9 +368,9 @@ class Recorder:
         """Create channels of subscribed topics whose publishers appeared; subscribe to
         non-contract topics whose type became known."""
         for s in self.subs:
-            if not s.has_channel and self.node.count_publishers(s.topic) > 0:
+            same = self._check_publishers(s)
+            if not s.has_channel and same:
                 self._ensure_channel(s)
-            self._check_publishers(s)
         if self.pending:
             types = dict(self.node.get_topic_names_and_types())
             for topic in list(self.pending):
@@ -397,11 +397,12 @@ class Recorder:
     def _check_publishers(self, s: _Sub):
         """A contract topic published with another type is matched by nothing (DDS pairs by
         type): say so once, and keep it in custom_data so that analyze_bag can tell why the
-        topic is missing. Several publishers on a tracked topic make sequence gaps ambiguous."""
+        topic is missing. Several publishers on a tracked topic make sequence gaps ambiguous.
+        Returns the number of publishers of the contract type."""
         try:
             infos = self.node.get_publishers_info_by_topic(s.topic)
         except Exception:  # noqa: BLE001 - graph unavailable (shutting down)
-            return
+            return 0
         for i in infos:
             other = normalize_type(i.topic_type)
             if other != s.type and s.topic not in self.warnings:
@@ -411,10 +412,10 @@ class Recorder:
                 self.log.warn(text)
                 self.writer.update_custom_data({'recorder_warnings': yaml.safe_dump(
                     dict(self.warnings), sort_keys=True)}, write_record=False)
-        if s.tracked and not s.untracked:
-            same = [i for i in infos if normalize_type(i.topic_type) == s.type]
-            if len(same) > 1:
-                s.untracked = f'{len(same)} publishers: losses not counted exactly'
+        same = [i for i in infos if normalize_type(i.topic_type) == s.type]
+        if s.tracked and not s.untracked and len(same) > 1:
+            s.untracked = f'{len(same)} publishers: losses not counted exactly'
+        return len(same)
 
     # ------------------------------------------------------------------ losses, progress
     def _sequence(self, s: _Sub, seq):
