@@ -36,10 +36,10 @@ def _count(bag):
     return counts
 
 
-def _graph(tmp_path, mode, duration, stall_at, stall_s):
+def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
     cfg = write_params(tmp_path / 'p.yaml', sim={'mode': mode, 'duration': duration},
                        controller={'state_timeout': 5.0},
-                       recorder={'output': str(tmp_path / 'bag')})
+                       recorder={'output': str(tmp_path / 'bag'), 'qos_depth': recorder_depth})
     rec = NodeProcess(REC, tmp_path / 'rec.log', cfg)
     ctrl = sim = None
     try:
@@ -83,7 +83,10 @@ def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
 def test_realtime_losses_are_counted_exactly(tmp_path):
     import yaml
     from robot_hinf_control.analysis import analyze_bag
-    bag, rec, ctrl, sim = _graph(tmp_path, 'realtime', 4.0, stall_at=0.5, stall_s=2.5)
+    # the recorder's queues are 100 deep here (the writers' 1000): after the stall the samples
+    # the writers kept overflow them for sure, so the counting path is exercised
+    bag, rec, ctrl, sim = _graph(tmp_path, 'realtime', 4.0, stall_at=0.5, stall_s=2.5,
+                                 recorder_depth=100)
     counts = _count(str(bag))
     with open(os.path.join(bag, 'metadata.yaml')) as f:
         md = yaml.safe_load(f)['rosbag2_bagfile_information']
@@ -100,7 +103,7 @@ def test_realtime_losses_are_counted_exactly(tmp_path):
         assert losses[t]['recorded'] == counts[t], (t, losses[t], counts[t])
         assert losses[t]['lost'] == n - counts[t], (t, losses[t], n, counts[t])
         lost_any += losses[t]['lost']
-    assert lost_any > 0, 'a 2.5 s stall at 1 kHz must overflow the 1000-deep queues'
+    assert lost_any > 0, 'a 2.5 s stall at 1 kHz must overflow 100-deep queues'
     assert 'samples lost' in rec.log()
     a = analyze_bag(str(bag))
     assert a.notes[0].startswith('THE RECORDER LOST'), a.notes

@@ -410,8 +410,26 @@ class FastLoop:
             executor.spin_once(timeout_sec=0.0)
 
 
+_STOP = []   # the signal that asked the process to stop (run_node's handler), if any
+
+
 def ok(node):
-    return rclpy.ok(context=node.context)
+    """The loop goes on: no stop signal yet and the context is up."""
+    return not _STOP and rclpy.ok(context=node.context)
+
+
+def flush_publishers(node, publishers, timeout):
+    """Before the node goes away: wait (at most ``timeout`` s in all) until every reliable
+    subscriber has acknowledged every sample, so a slower recorder gets the last ones."""
+    from rclpy.duration import Duration
+    end = time.monotonic() + timeout
+    for pub in publishers:
+        left = max(end - time.monotonic(), 0.0)
+        try:
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                node.get_logger().warning(f'{pub.topic_name}: not every sample acknowledged')
+        except Exception:  # noqa: BLE001 - best effort at shutdown
+            return
 
 
 def check_params_files(argv):
@@ -453,12 +471,27 @@ def run_node(make_node, name, args=None):
         print(f'{name}: invalid configuration: {exc}', file=sys.stderr)
         return 1
 
+    import signal
+
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    # own SIGINT/SIGTERM handlers: a flag the loops check (within 20 ms), so that a node can
+    # finish cleanly (e.g. the controller lets a lagging recorder acknowledge its last
+    # samples) instead of rclpy shutting its context down under it
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
+
+    def on_signal(signum, _frame):
+        _STOP.append(signum)
+        loop = getattr(node, 'loop', None)
+        if loop is not None:
+            loop.wake()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     try:
         from rclpy.exceptions import ParameterException
         try:
@@ -472,12 +505,16 @@ def run_node(make_node, name, args=None):
         gc.collect()
         gc.freeze()      # start-up objects leave the collector: no long gen-2 pauses in the loop
         node.run(executor)
+        if _STOP and hasattr(node, 'flush_outputs'):
+            node.flush_outputs()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:   # noqa: BLE001 - a publish racing the signal handler's shutdown
         if rclpy.ok():
             raise
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if executor is not None:
             executor.shutdown(timeout_sec=0.1)
         if node is not None:

@@ -483,6 +483,11 @@ class ControllerNode(Node):
             [(level, self.get_fully_qualified_name(), msg, self.law.model, values)]))
 
     # -------------------------------------------------------------------------------- loop
+    def flush_outputs(self, timeout=5.0):
+        """On SIGINT/SIGTERM: the last commands, errors, references and estimates reach a
+        recorder that lags (at most ``timeout`` s), as the sim does with its states."""
+        C.flush_publishers(self, (self.pub_cmd, self.pub_err, self.pub_ref, self.pub_est), timeout)
+
     def outputs_matched(self):
         """Every output publisher matched with every subscriber the graph shows."""
         for pub in (self.pub_cmd, self.pub_est, self.pub_ref, self.pub_err):
