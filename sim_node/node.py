@@ -135,9 +135,10 @@ class SimNode(Node):
         self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n))
         self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
         self.rejects = C.KindLog(self.get_logger(), CMD_KINDS)
-        # the progress subscription is waited on in lockstep only (realtime never waits for it)
-        self.loop = C.FastLoop(self, [self.sub_cmd] + ([self.sub_progress]
-                                                        if self.mode == 'lockstep' else []))
+        self.loop = C.FastLoop(self, [self.sub_cmd])
+        # its own wait set: waiting for the recorder must not wake on queued commands (the
+        # controller's watchdog zeros), nor the command wait on progress messages
+        self.progress_loop = C.FastLoop(self, [self.sub_progress])
         pl.step(pl.initial_state(), np.zeros(2), np.zeros(pl.nw))   # load the numba kernels now
         pl.runaway(pl.initial_state(), 1.0, 1.0)
 
@@ -452,12 +453,8 @@ class SimNode(Node):
             self.get_logger().warning('the recorder has not taken the last states within '
                                       f'{ACK_TIMEOUT_S} s')
         # the last states must reach every (slower) subscriber before the node goes away
-        from rclpy.duration import Duration
-        end = time.monotonic() + ACK_TIMEOUT_S
-        for pub in (self.pub_js, self.pub_dist, self.pub_clock, self.pub_true):
-            left = max(end - time.monotonic(), 0.0)
-            if pub is not None and not pub.wait_for_all_acked(Duration(seconds=left)):
-                self.get_logger().warning(f'{pub.topic_name}: not every sample acknowledged')
+        C.flush_publishers(self, [p for p in (self.pub_js, self.pub_dist, self.pub_clock,
+                                              self.pub_true) if p is not None], ACK_TIMEOUT_S)
 
     def _serve(self, executor):
         """After a divergence: no more states; parameters and diagnostics until stopped."""
@@ -486,7 +483,7 @@ class SimNode(Node):
 
     def _take_progress(self):
         while True:
-            data = self.loop.take(self.sub_progress)
+            data = self.progress_loop.take(self.sub_progress)
             if data is None:
                 return
             try:
@@ -518,7 +515,7 @@ class SimNode(Node):
                 self.get_logger().warning(
                     f'lockstep: waiting for the recorder (it has state '
                     f'{self.progress_ns * 1e-9:.4g} s, the sim is at {k * self.period_ns * 1e-9:.4g} s)')
-            self.loop.wait(20_000_000)
+            self.progress_loop.wait(20_000_000)
             self._take_progress()
             self._slow(executor, now)
         return True
