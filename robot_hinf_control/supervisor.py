@@ -72,9 +72,10 @@ class StampGate:
 
     ``classify(t_ns, wall)`` returns 'ok', 'old_stamp', 'stamp_jump', 'restart' or 'revert'
     and changes nothing but the rebase candidate; the caller then calls ``accept(t_ns, wall)``
-    for an 'ok' state, ``start_timeline(t_ns, wall)`` for a 'restart' (after saving what it
-    needs to restore), or ``revert(t_ns, wall)``. ``provisional`` tells whether a restart can
-    still be reverted.
+    for an 'ok' state, ``start_timeline(t_ns, wall, memo)`` for a 'restart' (``memo``: what
+    the caller needs to restore the old timeline, e.g. its estimates; kept while the restart is
+    provisional and dropped when it is final), or ``revert(t_ns, wall)``, which returns that
+    memo. ``provisional`` tells whether a restart can still be reverted.
     """
 
     def __init__(self, max_jump_s, rebase_after=20, confirm_after=50, wall_factor=2.0):
@@ -87,7 +88,7 @@ class StampGate:
     def reset(self):
         self.last_ns = None
         self.last_wall = None
-        self._saved = None              # (last_ns, last_wall) of the provisional old timeline
+        self._saved = None              # (last_ns, last_wall, memo) of the provisional old timeline
         self._confirm_left = 0
         self._cand = None               # (t_ns, wall, count) of consistent rejected stamps
 
@@ -103,7 +104,7 @@ class StampGate:
     def classify(self, t_ns, wall):
         if self.last_ns is None:
             return 'ok'
-        if self._saved is not None and self._follows(*self._saved, t_ns, wall):
+        if self._saved is not None and self._follows(self._saved[0], self._saved[1], t_ns, wall):
             return 'revert'
         if self._follows(self.last_ns, self.last_wall, t_ns, wall):
             return 'ok'
@@ -127,17 +128,20 @@ class StampGate:
             if self._confirm_left <= 0:
                 self._saved = None
 
-    def start_timeline(self, t_ns, wall):
-        """A restart: the state t_ns opens a new timeline; the old one stays provisional."""
+    def start_timeline(self, t_ns, wall, memo=None):
+        """A restart: the state t_ns opens a new timeline; the old one (and ``memo``) stays
+        provisional. A second restart while provisional keeps the first old timeline."""
         if self.last_ns is not None and self._saved is None:
-            self._saved = (self.last_ns, self.last_wall)
+            self._saved = (self.last_ns, self.last_wall, memo)
         self._confirm_left = self.confirm_after
         self.last_ns, self.last_wall = int(t_ns), float(wall)
         self._cand = None
 
     def revert(self, t_ns, wall):
-        """Back to the provisional old timeline, which t_ns continues."""
+        """Back to the provisional old timeline, which t_ns continues; returns its memo."""
+        memo = self._saved[2] if self._saved is not None else None
         self._saved = None
         self._confirm_left = 0
         self.last_ns, self.last_wall = int(t_ns), float(wall)
         self._cand = None
+        return memo

@@ -17,29 +17,16 @@ import numpy as np
 import pytest
 
 from ros_fixtures import NodeProcess, ROOT, ros_env, shared_probe, write_params
-from test_nodes import CTRL, NS, SIM, FakeSim, _no_traceback, _reset, _set, _wait_matched
+from test_nodes import (CTRL, CTRL_PARAMS, NS, SIM, _no_traceback, _reset,  # noqa: F401
+                        controller)
 
-CTRL_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0}
 LIMITS = np.array([300.0, 150.0])      # the default effort limits (params.EFFORT_LIMIT)
 
 
 @pytest.fixture(scope='module')
-def ctrl(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('faults')
-    cfg = write_params(tmp / 'p.yaml', controller=CTRL_PARAMS)
-    probe = shared_probe()
-    fake = FakeSim(probe)
-    proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
-    try:
-        assert _wait_matched(fake.subs), proc.log()
-        assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
-        assert proc.wait_log('controller ready', 30), proc.log()
-        yield proc, fake
-    finally:
-        rc = proc.stop(signal.SIGINT)
-        probe.close()
-    assert rc == 0, proc.log()
-    _no_traceback(proc)
+def ctrl(controller):
+    """test_nodes' controller process against the probe's fake sim (one per module)."""
+    return controller
 
 
 def _law():

@@ -58,7 +58,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..bag import cdr
 from ..bag.writer import BagWriter, qos_profile
 from ..bag.schema import normalize_type
-from .common import ManualGroup, declare_table
+from .common import KindLog, ManualGroup, declare_table
 
 # relative contract name -> (type, QoS kind)
 CONTRACT_TOPICS = {
@@ -81,7 +81,6 @@ PROGRESS_TOPICS = ('joint_states', 'disturbance', 'effort_commands', 'controller
 # one publisher each: a gap in its DDS publication sequence numbers is a lost sample
 TRACKED_TOPICS = PROGRESS_TOPICS + ('controller/parameter_estimates', '/clock')
 PROGRESS_PERIOD_S = 0.005  # publish recorder/progress at most this often (when it advanced)
-LOSS_LOG_S = 5.0           # a topic's loss is logged at once, then at most this often
 DRAIN_MAX = 5000          # messages taken from one subscription per loop iteration
 SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discovery)
 _STAMP = struct.Struct('<iI')
@@ -204,8 +203,7 @@ class _ParamFetch:
 
 class _Sub:
     __slots__ = ('sub', 'topic', 'type', 'count', 'has_channel', 'is_events', 'tracked',
-                 'progress', 'is_cmd', 'last_seq', 'lost', 'gaps', 'newest_ns', 'logged',
-                 'untracked')
+                 'progress', 'is_cmd', 'last_seq', 'lost', 'gaps', 'newest_ns', 'untracked')
 
     def __init__(self, sub, topic, type_name, tracked=False, progress=False):
         self.sub, self.topic, self.type = sub, topic, type_name
@@ -219,7 +217,6 @@ class _Sub:
         self.lost = 0
         self.gaps = 0
         self.newest_ns = None
-        self.logged = -1e9
         self.untracked = ''             # why losses cannot be counted exactly (several writers)
 
 
@@ -255,6 +252,7 @@ class Recorder:
         self._next_progress = 0.0
         self._next_diag = time.monotonic() + 1.0
         self._lost_window = 0
+        self._loss_log = KindLog(log, ())
         self._losses_saved = None
         self.warnings = {}              # topic -> warning text (type mismatch)
         self._tracked_names = {node.resolve_topic_name(t) for t in TRACKED_TOPICS}
@@ -429,12 +427,11 @@ class Recorder:
             s.lost += n
             s.gaps += 1
             self._lost_window += n
-            now = time.monotonic()
-            if now - s.logged >= LOSS_LOG_S:
-                s.logged = now
-                self.log.warn(f'{s.topic}: {n} samples lost before this one (sequence '
-                              f'{last + 1}..{seq - 1}); {s.lost} lost so far in {s.gaps} gaps: '
-                              'the recorder fell behind the keep-last depth')
+            # each topic's loss at once, then at most every 5 s
+            self._loss_log.throttled(s.topic, f'{s.topic}: {n} samples lost before this one '
+                                              f'(sequence {last + 1}..{seq - 1}); {s.lost} lost so '
+                                              f'far in {s.gaps} gaps: the recorder fell behind '
+                                              'the keep-last depth')
         # seq <= last: a new writer (a restarted node): its numbering starts again
 
     def _stamp(self, s: _Sub, data):

@@ -252,11 +252,18 @@ class KindLog:
     def hit(self, kind, detail=''):
         self.counts[kind] = self.counts.get(kind, 0) + 1
         self._window[kind] = self._window.get(kind, 0) + 1
+        self.throttled(kind, lambda: f'{detail or kind}: dropped ({self.counts[kind]} so far)')
+
+    def throttled(self, key, text):
+        """Warn ``text`` (a string or a callable making it) at once the first time for
+        ``key``, then at most every ``period`` s; True if it was logged."""
         now = time.monotonic()
-        last = self._last.get(kind)
-        if last is None or now - last >= self.period:
-            self._last[kind] = now
-            self.logger.warning(f'{detail or kind}: dropped ({self.counts[kind]} so far)')
+        last = self._last.get(key)
+        if last is not None and now - last < self.period:
+            return False
+        self._last[key] = now
+        self.logger.warning(text() if callable(text) else text)
+        return True
 
     @property
     def total(self):

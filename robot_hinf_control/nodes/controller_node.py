@@ -144,11 +144,10 @@ class ControllerNode(Node):
         self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS)
         self.events = {k: 0 for k in EVENT_KINDS}
         self._events_window = dict(self.events)
-        self._warned = {}
+        self.event_log = C.KindLog(self.get_logger(), ())   # throttled warnings of events
         self.pending = None          # rate_j of the last answered state j
         self.last_t_ns = None        # stamp of the last answered state
         self.period_ns = None        # smallest stamp step seen (the reference cache's grid)
-        self._saved = None           # (thhat, pending, last_t_ns) while a restart is provisional
         self.steps = 0
         self.last_valid_wall = None
         self.timed_out = False
@@ -218,10 +217,10 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _forget_timeline(self):
+        """No pending update, no last stamp: the next state starts a timeline."""
         self.pending = None
         self.last_t_ns = None
         self.period_ns = None
-        self._saved = None
         self._ref_cache = None
 
     def _on_reset(self, _request, response):
@@ -241,11 +240,8 @@ class ControllerNode(Node):
 
     def _warn(self, kind, text):
         """Log ``text`` at once the first time, then at most every 5 s per kind."""
-        now = time.monotonic()
-        if now - self._warned.get(kind, -1e9) >= 5.0:
-            self._warned[kind] = now
-            n = self.events.get(kind, 0)
-            self.get_logger().warning(text + (f' ({n} so far)' if n > 1 else ''))
+        n = self.events.get(kind, 0)
+        self.event_log.throttled(kind, text + (f' ({n} so far)' if n > 1 else ''))
 
     def _validate(self, data):
         """(t_ns, x) of a well-formed, plausible state, or None (rejection counted)."""
@@ -275,28 +271,24 @@ class ControllerNode(Node):
         return t_ns, x
 
     def _restart(self, t_ns):
-        """A new stamp timeline (sim restart): estimates per restart_estimates, old ones saved
-        until the restart is final."""
-        if self._saved is None:
-            self._saved = (self.thhat.copy(), self.pending, self.last_t_ns, self.period_ns)
+        """A new stamp timeline (sim restart): estimates per restart_estimates. Returns what
+        restores the old timeline (the gate keeps it until the restart is final)."""
+        memo = (self.thhat.copy(), self.pending, self.last_t_ns, self.period_ns)
         old = self.last_t_ns
         if self.restart_policy == 'initial':
             self.thhat[:] = self.law.thhat0
-        self.pending = None
-        self.last_t_ns = None
-        self.period_ns = None
-        self._ref_cache = None
+        self._forget_timeline()
         self._event('restarts')
         self._warn('restarts',
             f'joint_states stamps went from {old * 1e-9 if old is not None else float("nan"):.6g} s '
             f'to {t_ns * 1e-9:.6g} s: sim restart followed, estimates '
             f"{'reset to the initial ones' if self.restart_policy == 'initial' else 'kept'} "
             f'(restart_estimates = {self.restart_policy})')
+        return memo
 
-    def _revert(self, t_ns):
-        th, self.pending, self.last_t_ns, self.period_ns = self._saved
+    def _revert(self, t_ns, memo):
+        th, self.pending, self.last_t_ns, self.period_ns = memo
         self.thhat[:] = th
-        self._saved = None
         self._ref_cache = None
         self._event('restarts_reverted')
         self._warn('restarts_reverted',
@@ -331,14 +323,10 @@ class ControllerNode(Node):
                         self._event('skipped')
                     if verdict == 'ok':
                         gate.accept(t_ns, wall)
-                        if self._saved is not None and not gate.provisional:
-                            self._saved = None           # the restart is final
                     elif verdict == 'restart':
-                        self._restart(t_ns)
-                        gate.start_timeline(t_ns, wall)
+                        gate.start_timeline(t_ns, wall, self._restart(t_ns))
                     else:
-                        self._revert(t_ns)
-                        gate.revert(t_ns, wall)
+                        self._revert(t_ns, gate.revert(t_ns, wall))
                     newest = (t_ns, x)
             if time.perf_counter() > t_end:
                 break
