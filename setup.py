@@ -11,7 +11,7 @@ setup(
     version='0.1.0',
     packages=find_packages(include=['robot_hinf_control', 'robot_hinf_control.*',
                                     'sim_node', 'sim_node.*']),
-    package_data={'robot_hinf_control': ['py.typed']},
+    package_data={'robot_hinf_control': ['py.typed', 'urdf/*.urdf', 'urdf/LICENSE.*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

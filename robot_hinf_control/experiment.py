@@ -127,7 +127,8 @@ def run_offline(config_path, output_dir, duration=None, overrides=None, variant=
 
 def score(res, plant, law):
     """Metrics of a SimResult (storage function from the true plant parameters)."""
-    v = storage_series(law, res.x, res.ref, res.thhat, plant.p) if law.has_storage else None
+    p_true = plant.true_for(law.model_labels) if getattr(law, 'urdf', False) else plant.p
+    v = storage_series(law, res.x, res.ref, res.thhat, p_true) if law.has_storage else None
     m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,
                         iz=res.iz, iw=res.iw)
     m.diverged_at = res.extra.get('diverged_at')

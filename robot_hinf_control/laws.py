@@ -35,19 +35,40 @@ def _sliding(x, ref, alpha2, e1, e2, r, s, sd):
 
 
 @kernel
-def rigid_kernel(x, ref, thhat, gains, const, mode, u_out, thdot_out):
-    """Theorem 1 family on the link state x[0:4].
+def theorem1_core(e1, e2, r, y, th, gamma, beta1, alpha2, alpha3, adapt, mode, u_out, thdot_out):
+    """The Theorem 1 family on any number of joints n, given the regressor y = Y (n x p).
 
     mode 0: adaptive H-inf (10):  u = Y thhat - mu2 - alpha3 r,  thhat_dot = -Gamma Y^T r
     mode 1: Slotine-Li (§1.5):    u = Y thhat - alpha3 r,        same update
-    mode 2: computed torque:      u = Y a0 - alpha3 r            (a0 = const, known parameters)
+    mode 2: computed torque:      u = Y a0 - alpha3 r            (th = a0, known parameters)
     mode 3: computed torque + H-inf (paper eq. 15, §1.4): u = Y a0 - mu2 - alpha3 r
-    with mu2 = r/(4 gamma^2) + (beta1 - alpha2) e1 + e2.
+    with mu2 = r/(4 gamma^2) + (beta1 - alpha2) e1 + e2; alpha3 is per joint (§7.3),
+    adapt = diag(Gamma). The one copy of the law: the closed-form two-link kernel and the
+    URDF arms (urdf_model) both call it.
     """
-    gamma = gains[0]
-    beta1 = gains[1]
+    n = e1.size
+    p = th.size
+    k_w = 1.0 / (4.0 * gamma * gamma)
+    for i in range(n):
+        acc = 0.0
+        for j in range(p):
+            acc += y[i, j] * th[j]
+        acc -= alpha3[i] * r[i]
+        if mode == 0 or mode == 3:
+            acc -= k_w * r[i] + (beta1 - alpha2) * e1[i] + e2[i]
+        u_out[i] = acc
+    if mode < 2:
+        for j in range(p):
+            acc = 0.0
+            for i in range(n):
+                acc += y[i, j] * r[i]
+            thdot_out[j] = -adapt[j] * acc
+
+
+@kernel
+def rigid_kernel(x, ref, thhat, gains, const, mode, u_out, thdot_out):
+    """Theorem 1 family (:func:`theorem1_core`) on the closed-form two-link arm, x[0:4]."""
     alpha2 = gains[2]
-    alpha3 = gains[3]
     e1 = np.empty(2)
     e2 = np.empty(2)
     r = np.empty(2)
@@ -57,18 +78,11 @@ def rigid_kernel(x, ref, thhat, gains, const, mode, u_out, thdot_out):
     y = np.empty((2, 5))
     regressor_into(x[0:2], x[2:4], s, sd, y)
     th = thhat if mode < 2 else const
-    k_w = 1.0 / (4.0 * gamma * gamma)
-    for i in range(2):
-        acc = 0.0
-        for j in range(5):
-            acc += y[i, j] * th[j]
-        acc -= alpha3 * r[i]
-        if mode == 0 or mode == 3:
-            acc -= k_w * r[i] + (beta1 - alpha2) * e1[i] + e2[i]
-        u_out[i] = acc
-    if mode < 2:
-        for j in range(5):
-            thdot_out[j] = -gains[4 + j] * (y[0, j] * r[0] + y[1, j] * r[1])
+    a3 = np.empty(2)
+    a3[0] = gains[3]
+    a3[1] = gains[3]
+    theorem1_core(e1, e2, r, y, th, gains[0], gains[1], alpha2, a3, gains[4:9], mode,
+                  u_out, thdot_out)
 
 
 @kernel
@@ -162,6 +176,12 @@ class Law:
     ``params`` is the controller's flat parameter dict (names of params.CONTROLLER);
     missing entries take the table's defaults.
     """
+
+    def __new__(cls, params=None, *args, **kwargs):
+        # model urdf is the n-joint family of the same laws: Law(params) builds it too
+        if cls is Law and dict(params or {}).get('model') == 'urdf':
+            return UrdfLaw(params)
+        return super().__new__(cls)
 
     def __init__(self, params):
         try:
@@ -284,11 +304,7 @@ class Law:
         """A new Law with some parameters changed, or GainError naming the broken condition."""
         merged = dict(self.params)
         merged.update(changes)
-        return Law(merged)
-
-
-def make_law(params):
-    return Law(params)
+        return make_law(merged)
 
 
 @kernel
@@ -309,3 +325,203 @@ def law_post_step(law_id, thhat, gains, const):
     """After each complete step of the estimates (Theorem 2: map thhat4, thhat6 onto D, §2.6)."""
     if law_id == 6:
         elastic_post_step(thhat, gains, const)
+
+
+# ------------------------------------------------------------------------- any arm (URDF, §7)
+
+_URDF_LAWS = ('adaptive_hinf', 'slotine_li', 'computed_torque', 'computed_torque_hinf', 'pd')
+
+
+class UrdfLaw:
+    """Theorem 1 and the rigid baselines on a URDF arm of n joints (control-law.md §7).
+
+    Same interface as :class:`Law` (evaluate, post_step, with_changes, labels, thhat0, ...),
+    the same gain conditions (§1.3, per joint for alpha3_per_joint) and the same kernel
+    (:func:`theorem1_core`); the regressor comes from :class:`urdf_model.UrdfModel`. The
+    estimates are the standard inertial parameters of the controller's URDF (its nominal
+    model), labelled ``<link>.<kind>`` in the model's joint order, starting at
+    ``initial_estimate_scale`` x the URDF's values.
+    """
+
+    urdf = True
+    law_id = -1
+
+    def __init__(self, params, model=None):
+        try:
+            self.params = P.resolve('controller', params)
+        except ValueError as exc:
+            raise GainError(str(exc)) from None
+        p = self.params
+        self.name = p['law']
+        self.model = 'urdf'
+        if self.name not in _URDF_LAWS:
+            raise GainError(f"law {self.name} needs model elastic_2link: Theorem 2 is written for the "
+                            "two-link elastic arm (its regressors are generated for it, §2.4; what n joints "
+                            "would need: docs/control-law.md §7.5); "
+                            f"model urdf runs {', '.join(_URDF_LAWS)}")
+        from .urdf_model import load_model
+        try:
+            self.robot = model if model is not None else load_model(p)
+        except ValueError as exc:
+            raise GainError(str(exc)) from None
+        rb = self.robot
+        n = self.n = rb.n
+        self.joint_names = rb.joint_names
+        self.state_joint_names = rb.joint_names
+        self.model_labels = rb.labels
+        self.nominal_theta = rb.theta.copy()
+        self.trajectory = make_trajectory(P.sub(p, 'trajectory'), n)
+        self.gamma = float(p['gamma'])
+        lim = p['effort_limit']
+        # the table's two-link default means: the URDF's own <limit effort> (§7.4)
+        self.effort_limit = (rb.effort_limit.copy() if list(lim) == list(P.EFFORT_LIMIT)
+                             else effort_limits(lim, n))
+        self.notes = []
+        self.mode = _RIGID_MODE.get(self.name, -1)
+        if self.name == 'pd':
+            self._configure_pd()
+        else:
+            self._configure_theorem1()
+        self._zeros = np.zeros(n)
+
+    def _alpha3(self):
+        p = self.params
+        if p['alpha3_per_joint']:
+            a3 = np.asarray(p['alpha3_per_joint'], dtype=float)
+            if a3.size != self.n:
+                raise GainError(f'alpha3_per_joint needs {self.n} values (one per joint), got {a3.size}')
+            if not np.all(a3 > 0):
+                raise GainError(f'condition alpha3 > 0 violated: alpha3_per_joint = {a3.tolist()}')
+            return a3
+        return np.full(self.n, float(p['alpha3']))
+
+    def _adaptation_gain(self):
+        g = np.asarray(self.params['adaptation_gain'], dtype=float).reshape(-1)
+        npar = self.nominal_theta.size
+        nbody = len(self.robot.bodies)
+        if g.size == 1:
+            g = np.repeat(g, npar)
+        elif g.size == 10 and npar != 10:
+            g = np.concatenate([np.tile(g, nbody), np.repeat(g[-1:], npar - 10 * nbody)])
+        if g.size != npar:
+            raise GainError(f'adaptation_gain needs 1, 10 (one per kind) or {npar} values (one per '
+                            f'estimate) on this model, got {g.size}')
+        if not np.all(g > 0.0):
+            raise GainError(f'condition Gamma > 0 violated: adaptation_gain has {int(np.sum(g <= 0))} '
+                            'entries <= 0')
+        return g
+
+    def _configure_theorem1(self):
+        p = self.params
+        adaptive = self.mode < 2
+        check_sliding_gains(p['gamma'], p['beta1'], p['alpha2'], p['alpha3'])
+        self.alpha3 = self._alpha3()
+        self.adapt = self._adaptation_gain() if adaptive else np.zeros(0)
+        self.beta1, self.alpha2 = float(p['beta1']), float(p['alpha2'])
+        self.gains = np.concatenate([[p['gamma'], p['beta1'], p['alpha2']], self.alpha3, self.adapt])
+        self.const = self.nominal_theta.copy()
+        if adaptive:
+            self.labels = self.model_labels
+            if p['initial_estimates']:
+                th = np.asarray(p['initial_estimates'], dtype=float)
+                if th.size != self.nominal_theta.size:
+                    raise GainError(f'initial_estimates needs {self.nominal_theta.size} values for '
+                                    f'law {self.name} on this model, got {th.size}')
+                self.thhat0 = th.copy()
+            else:
+                self.thhat0 = float(p['initial_estimate_scale']) * self.nominal_theta
+        else:
+            self.labels, self.thhat0 = (), np.zeros(0)
+
+    def _configure_pd(self):
+        from .trajectory import per_joint
+        p = self.params
+        a3 = self._alpha3()
+        kp0, kd0 = linear_pd_gains(p['gamma'], p['beta1'], p['alpha2'], a3)
+        try:
+            kp = np.asarray(per_joint(p['kp'], self.n, 'kp') if p['kp'] else kp0, dtype=float)
+            kd = np.asarray(per_joint(p['kd'], self.n, 'kd') if p['kd'] else kd0, dtype=float)
+        except ValueError as exc:
+            raise GainError(str(exc)) from None
+        if not np.all(kp > 0):
+            raise GainError(f'condition kp > 0 violated: kp = {kp.tolist()}')
+        if not np.all(kd > 0):
+            raise GainError(f'condition kd > 0 violated: kd = {kd.tolist()}')
+        self.kp, self.kd = kp, kd
+        self.gains = np.concatenate([kp, kd])
+        self.const = self.nominal_theta.copy()
+        self.labels, self.thhat0 = (), np.zeros(0)
+
+    @property
+    def n_estimates(self):
+        return len(self.labels)
+
+    @property
+    def has_storage(self):
+        return self.name != 'pd'
+
+    def reference(self, t):
+        return self.trajectory.eval_many(np.array([t]))[0]
+
+    def sliding(self, x, ref):
+        """e1, e2, r, s, sdot of §1.1 on n joints."""
+        n = self.n
+        a2 = self.params['alpha2']
+        e1 = x[:n] - ref[0]
+        e2 = x[n:2 * n] - ref[1]
+        return e1, e2, e2 + a2 * e1, ref[1] - a2 * e1, ref[2] - a2 * e2
+
+    def evaluate(self, x, ref, thhat):
+        """One law evaluation: returns (u, thhat_dot); nothing is stored."""
+        x = np.asarray(x, dtype=float)
+        n = self.n
+        u = np.empty(n)
+        thdot = np.zeros(self.n_estimates)
+        if self.name == 'pd':
+            u[:] = -self.kp * (x[:n] - ref[0]) - self.kd * (x[n:2 * n] - ref[1])
+            return u, thdot
+        e1, e2, r, s, sd = self.sliding(x, ref)
+        y = self.robot.regressor(x[:n], x[n:2 * n], s, sd)
+        th = np.asarray(thhat, dtype=float) if self.mode < 2 else self.const
+        theorem1_core(e1, e2, r, y, th, self.gamma, self.beta1, self.alpha2, self.alpha3,
+                      self.adapt, self.mode, u, thdot)
+        return u, thdot
+
+    def post_step(self, thhat):
+        pass
+
+    def with_changes(self, changes):
+        merged = dict(self.params)
+        merged.update(changes)
+        structural = {k for k in changes if k in ('robot_description', 'urdf_path', 'joints',
+                                                  'locked_positions', 'gravity')}
+        return UrdfLaw(merged, None if structural else self.robot)
+
+    def storage_series(self, x, ref, thhat, theta_true):
+        """V of §1.4 per sample with the true standard parameters ``theta_true`` (in
+        ``model_labels`` order): r^T B r = r^T (R(q, 0, r) - R(q, 0, 0)) theta_true, so the
+        true B needs no second model."""
+        x = np.asarray(x, dtype=float)
+        n = self.n
+        out = np.empty(x.shape[0])
+        z = self._zeros
+        tt = np.asarray(theta_true, dtype=float)
+        est = self.n_estimates > 0
+        for k in range(x.shape[0]):
+            e1, e2, r, s, sd = self.sliding(x[k], ref[k])
+            q = x[k, :n]
+            br = (self.robot.regressor(q, z, z, r) - self.robot.regressor(q, z, z, z)) @ tt
+            v = 0.5 * self.beta1 * (e1 @ e1) + 0.5 * (r @ br)
+            if est:
+                d = thhat[k] - tt
+                v += 0.5 * np.sum(d * d / self.adapt)
+            out[k] = v
+        return out
+
+
+def make_law(params):
+    """The configured law of the controller's parameters: :class:`UrdfLaw` for model urdf,
+    else :class:`Law`."""
+    if P.resolve('controller', params)['model'] == 'urdf':
+        return UrdfLaw(params)
+    return Law(params)

@@ -45,8 +45,20 @@ class Param:
 
 def _physical(prefix_desc):
     return [
-        Param('model', 'string', 'rigid_2link', f'{prefix_desc} model', read_only=True,
-              choices=('rigid_2link', 'elastic_2link')),
+        Param('model', 'string', 'rigid_2link', f'{prefix_desc} model (urdf: any serial arm '
+              'from robot_description or urdf_path, rigid, Theorem 1 laws)', read_only=True,
+              choices=('rigid_2link', 'elastic_2link', 'urdf')),
+        Param('robot_description', 'string', '', 'model urdf: the URDF XML itself (the ROS '
+              'convention, as robot_state_publisher has it); wins over urdf_path', read_only=True),
+        Param('urdf_path', 'string', '', 'model urdf: a URDF file, or the name of one shipped '
+              'in robot_hinf_control/urdf/ (paper_2link.urdf, ur5.urdf, panda.urdf)',
+              read_only=True),
+        Param('joints', 'string_array', [], 'model urdf: the controlled joints in command order '
+              '(empty: every movable joint, URDF tree order); other joints in a JointState are '
+              'ignored', read_only=True),
+        Param('locked_positions', 'double_array', [], 'model urdf: positions the uncontrolled '
+              'movable joints are locked at, in URDF order (empty: 0 clipped into each joint\'s '
+              'limits) [rad or m]', read_only=True),
         Param('mass', 'double_array', _ARM.mass, 'link masses m_i [kg]', read_only=True, length='2 values, one per joint'),
         Param('length', 'double_array', _ARM.length, 'link lengths l_i [m]', read_only=True, length='2 values, one per joint'),
         Param('com', 'double_array', _ARM.com,
@@ -132,6 +144,9 @@ CONTROLLER = [
     Param('alpha2', 'double', 1.5, 'sliding gain alpha2 (mu1 = alpha2 beta1 - alpha2^2 - 1 > 0)',
           lo=0.0, hi=1e4, condition='mu1 > 0'),
     Param('alpha3', 'double', 1.0, 'damping gain alpha3 (> 0)', lo=0.0, hi=1e5, condition='alpha3 > 0'),
+    Param('alpha3_per_joint', 'double_array', [], 'Theorem 1: damping gain per joint (n values, '
+          'each > 0), replacing alpha3 (empty: alpha3 on every joint)', lo=0.0, hi=1e5,
+          condition='alpha3 > 0', length='empty or one value per joint'),
     Param('alpha4', 'double', 30.0, 'Theorem 2 eta1 gain alpha4 (> 0)', lo=0.0, hi=_GAIN_MAX, condition='alpha4 > 0'),
     Param('alpha5', 'double', 0.015, 'Theorem 2 eta2 gain alpha5 (> 0)', lo=0.0, hi=_GAIN_MAX, condition='alpha5 > 0'),
     Param('c3', 'double', 100.0, 'Theorem 2 storage weight c3 (> 0)', lo=1e-6, hi=_GAIN_MAX, condition='c3 > 0'),
@@ -141,8 +156,9 @@ CONTROLLER = [
     Param('alpha_sq', 'double', 2.0, 'Theorem 2 a priori lower bound alpha^2 of det B1',
           lo=0.0, read_only=True),
     Param('adaptation_gain', 'double_array', [200.0],
-          'Theorem 1: Gamma (one scalar, or one value per estimate); Theorem 2: G1..G6',
-          lo=0.0, hi=1e5, condition='Gamma > 0', length='Theorem 1: 1 value or 5 (one per estimate); Theorem 2: 6 (G1..G6)'),
+          'Theorem 1: Gamma (one scalar, or one value per estimate; model urdf also 10: one '
+          'per kind m, mx, my, mz, ixx, ixy, iyy, ixz, iyz, izz, for every link); Theorem 2: G1..G6',
+          lo=0.0, hi=1e5, condition='Gamma > 0', length='Theorem 1: 1 value or one per estimate (urdf: or 10, per kind); Theorem 2: 6 (G1..G6)'),
     Param('kp', 'double_array', [], 'PD position gains [N m/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 1000)',
           lo=0.0, hi=_GAIN_MAX, condition='kp > 0', length='empty, 1 value (every joint) or 2 (one per joint)'),
     Param('kd', 'double_array', [], 'PD velocity gains [N m s/rad] (empty: pd = H-inf linear gains of §1.5, motor_pd = 60)',

@@ -12,7 +12,7 @@ from .disturbance import make_disturbance
 from .dynamics import elastic_rhs, rigid_rhs, static_motor_positions
 from .jit import kernel
 
-MODELS = ('rigid_2link', 'elastic_2link')
+MODELS = ('rigid_2link', 'elastic_2link', 'urdf')
 MODEL_ID = {m: i for i, m in enumerate(MODELS)}
 ELASTIC_PHYSICAL_LABELS = RIGID_LABELS + ('k1', 'k2', 'J1', 'J2')
 
@@ -109,7 +109,13 @@ def combined_limits(a, b):
 
 
 class Plant:
-    """A configured plant from the sim's parameters (names of params.SIM)."""
+    """A configured plant from the sim's parameters (names of params.SIM); model urdf builds
+    a :class:`UrdfPlant`."""
+
+    def __new__(cls, params=None, *args, **kwargs):
+        if cls is Plant and dict(params or {}).get('model') == 'urdf':
+            return UrdfPlant(params)
+        return super().__new__(cls)
 
     def __init__(self, params):
         self.params = P.resolve('sim', params)
@@ -189,3 +195,96 @@ class Plant:
         x = np.asarray(x, dtype=float)
         spring = self.p[5:7] * (x[..., 4:6] - x[..., 0:2])
         return np.concatenate([spring, u_applied], axis=-1)
+
+
+class UrdfPlant:
+    """A rigid URDF arm (control-law.md §7): B q'' + C q' + g + w = u by Pinocchio's ABA,
+    integrated like the two-link plants (RK4, ``substeps`` per period, u and w held).
+
+    State x = (q, q') of the controlled joints in command order (``joints``); the other
+    movable joints are locked (:class:`urdf_model.UrdfModel`). Actuators saturate at
+    ``effort_limit``; its table default means the URDF's ``<limit effort>``, and an explicit
+    value is still capped by the URDF's (a real joint cannot exceed its rating).
+    """
+
+    elastic = False
+    model_id = -1
+
+    def __init__(self, params, model=None):
+        from .urdf_model import load_model
+        from .trajectory import per_joint
+        self.params = P.resolve('sim', params)
+        p = self.params
+        self.model = 'urdf'
+        self.robot = model if model is not None else load_model(p)
+        rb = self.robot
+        n = self.n = rb.n
+        self.p = rb.theta.copy()
+        self.labels = rb.labels
+        self.nx = 2 * n
+        self.nw = n
+        self.rate_hz = float(p['rate_hz'])
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        self.substeps = int(p['substeps'])
+        lim = p['effort_limit']
+        self.effort_limit = (rb.effort_limit.copy() if list(lim) == list(P.EFFORT_LIMIT)
+                             else combined_limits(effort_limits(lim, n), rb.effort_limit))
+        self.disturbance = make_disturbance(P.sub(p, 'disturbance'), n)
+        self.link_joints = rb.joint_names
+        self.joint_names = rb.joint_names
+        self.disturbance_names = rb.joint_names
+        self._q0 = np.asarray(per_joint(p['initial_positions'], n, 'initial_positions'))
+        self._v0 = np.asarray(per_joint(p['initial_velocities'], n, 'initial_velocities'))
+        self.saturated = 0
+
+    @property
+    def dt(self):
+        return self.period_ns * 1e-9
+
+    def initial_state(self):
+        return np.concatenate([self._q0, self._v0])
+
+    def true_parameters(self):
+        return self.labels, self.p.copy()
+
+    def true_for(self, labels):
+        lookup = dict(zip(self.labels, self.p))
+        return np.array([lookup.get(lab, np.nan) for lab in labels])
+
+    def rhs(self, x, u, w):
+        n = self.n
+        return np.concatenate([x[n:], self.robot.acceleration(x[:n], x[n:], u - w)])
+
+    def step(self, x, u, w):
+        """One control period in place (saturate u, RK4 substeps); returns the applied u."""
+        u = np.array(u, dtype=float)
+        self.saturated = saturate(u, self.effort_limit)
+        w = np.asarray(w, dtype=float)
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            k1 = self.rhs(x, u, w)
+            k2 = self.rhs(x + 0.5 * h * k1, u, w)
+            k3 = self.rhs(x + 0.5 * h * k2, u, w)
+            k4 = self.rhs(x + h * k3, u, w)
+            x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return u
+
+    def runaway(self, x, max_velocity, max_position=0.0):
+        """As :meth:`Plant.runaway`, on x = (q, q') of n joints."""
+        n = self.n
+        if not np.all(np.isfinite(x)):
+            return 'state not finite'
+        if max_velocity > 0:
+            i = int(np.argmax(np.abs(x[n:])))
+            if abs(x[n + i]) > max_velocity:
+                return (f'|velocity| of {self.joint_names[i]} = {abs(x[n + i]):.4g} rad/s > '
+                        f'runaway_velocity {max_velocity:g}')
+        if max_position > 0:
+            i = int(np.argmax(np.abs(x[:n])))
+            if abs(x[i]) > max_position:
+                return (f'|position| of {self.joint_names[i]} = {abs(x[i]):.4g} rad > '
+                        f'runaway_position {max_position:g}')
+        return None
+
+    def joint_efforts(self, x, u_applied):
+        return np.asarray(u_applied, dtype=float)

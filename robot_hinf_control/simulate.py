@@ -149,11 +149,13 @@ class SimResult:
 
     @property
     def e1(self):
-        return self.x[:, 0:2] - self.ref[:, 0, :]
+        n = self.ref.shape[2]
+        return self.x[:, 0:n] - self.ref[:, 0, :]
 
     @property
     def e2(self):
-        return self.x[:, 2:4] - self.ref[:, 1, :]
+        n = self.ref.shape[2]
+        return self.x[:, n:2 * n] - self.ref[:, 1, :]
 
 
 def sample_times_ns(duration, period_ns):
@@ -169,6 +171,11 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     """
     if variant not in ('sampled', 'continuous'):
         raise ValueError(f"variant must be 'sampled' or 'continuous', got {variant!r}")
+    if plant.model_id < 0 or law.law_id < 0:
+        if variant != 'sampled':
+            raise ValueError('model urdf runs the sampled variant only (Pinocchio is called '
+                             'from Python, not inside the compiled RK4 loop)')
+        return simulate_stepwise(plant, law, duration, x0, thhat0)
     if slack and variant != 'continuous':
         raise ValueError("slack=True needs the continuous variant (the identity of §5 holds "
                          "only in continuous time)")
@@ -245,4 +252,50 @@ def _cut_at_divergence(res, max_velocity=0.0, max_position=0.0):
         arr = getattr(res, name)
         if arr is not None:
             setattr(res, name, arr[:max(k, 1)])
+    return res
+
+
+def simulate_stepwise(plant, law, duration, x0=None, thhat0=None):
+    """The sampled variant as a Python loop over ``law.evaluate`` and ``plant.step``: what the
+    nodes do, for any plant and law (a URDF arm, §7, or a closed-form law on a URDF plant).
+
+    Same order of operations as the compiled loop: sample, evaluate, saturate (the tighter of
+    both limits), integrate the plant, Euler step of the estimates, post_step. The run stops
+    at the first sample the sim's runaway rule rejects (``extra['diverged_at']``).
+    """
+    t_ns = sample_times_ns(duration, plant.period_ns)
+    n = t_ns.size
+    dt = plant.dt
+    t = t_ns * 1e-9
+    x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
+    th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
+    nu = len(law.joint_names)
+    X = np.empty((n, plant.nx))
+    U = np.empty((n, nu))
+    TH = np.empty((n, th.size))
+    ref_all = law.trajectory.eval_many(t)
+    w_all = plant.disturbance.eval_many(t)
+    limit = combined_limits(plant.effort_limit, law.effort_limit)
+    vmax = float(plant.params.get('runaway_velocity', 0.0))
+    pmax = float(plant.params.get('runaway_position', 0.0))
+    stop = n
+    diverged = None
+    for k in range(n):
+        X[k] = x
+        TH[k] = th
+        if plant.runaway(x, vmax, pmax) is not None:
+            stop, diverged = max(k, 1), float(t[k])
+            break
+        u, thdot = law.evaluate(x, ref_all[k], th)
+        saturate(u, limit)
+        U[k] = u
+        if k == n - 1:
+            break
+        plant.step(x, u, w_all[k])
+        th += dt * thdot
+        law.post_step(th)
+    res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop],
+                    ref=ref_all[:stop], w=w_all[:stop], variant='sampled')
+    if diverged is not None:
+        res.extra['diverged_at'] = diverged
     return res

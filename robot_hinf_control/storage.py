@@ -41,6 +41,9 @@ def storage_series(law, x, ref, thhat, p_true):
     laws are scored with the same V, at the configured gamma, as the paper's comparison).
     """
     x = np.ascontiguousarray(x, dtype=float)
+    if getattr(law, 'urdf', False):
+        # p_true: the true standard parameters in law.model_labels order (§7.2)
+        return law.storage_series(x, ref, thhat, p_true) if law.has_storage else None
     n = x.shape[0]
     out = np.empty(n)
     ref = np.ascontiguousarray(ref, dtype=float)

@@ -1,7 +1,8 @@
 """Desired link trajectories with analytic derivatives up to order 4 (control-law.md §0.3).
 
 Theorem 1 needs qd, qd', qd''; Theorem 2 needs qd up to qd''''. Every trajectory returns
-an array of shape (..., 5, 2): derivative order 0..4, joint 1..2.
+an array of shape (..., 5, n): derivative order 0..4, joint 1..n (n = 2 for the closed-form
+arm, the controlled joints of a URDF arm, §7).
 """
 import numpy as np
 
@@ -15,15 +16,16 @@ class Sine:
 
     def __init__(self, amplitude=(0.1, 0.1), frequency=(2.0, 2.0), phase=(0.0, 0.0),
                  offset=(0.0, 0.0)):
-        self.amplitude = np.asarray(amplitude, dtype=float).reshape(2)
-        self.frequency = np.asarray(frequency, dtype=float).reshape(2)
-        self.phase = np.asarray(phase, dtype=float).reshape(2)
-        self.offset = np.asarray(offset, dtype=float).reshape(2)
+        self.amplitude = np.asarray(amplitude, dtype=float).reshape(-1)
+        n = self.n = self.amplitude.size
+        self.frequency = np.asarray(frequency, dtype=float).reshape(n)
+        self.phase = np.asarray(phase, dtype=float).reshape(n)
+        self.offset = np.asarray(offset, dtype=float).reshape(n)
 
     def eval_many(self, t):
         t = np.asarray(t, dtype=float).reshape(-1)
-        out = np.empty((t.size, ORDERS, 2))
-        for j in range(2):
+        out = np.empty((t.size, ORDERS, self.n))
+        for j in range(self.n):
             arg = self.frequency[j] * t + self.phase[j]
             s, c = np.sin(arg), np.cos(arg)
             w = self.frequency[j]
@@ -44,21 +46,22 @@ class SumOfSines:
     def __init__(self, amplitudes, frequencies, phases=None, offset=(0.0, 0.0)):
         a = np.asarray(amplitudes, dtype=float).reshape(-1)
         self.frequencies = np.asarray(frequencies, dtype=float).reshape(-1)
+        self.offset = np.asarray(offset, dtype=float).reshape(-1)
+        nj = self.n = self.offset.size
         n = self.frequencies.size
         if a.size == n:
-            a = np.repeat(a[:, None], 2, axis=1)
-        self.amplitudes = a.reshape(n, 2)
-        ph = np.zeros((n, 2)) if phases is None or len(phases) == 0 else np.asarray(phases, float)
+            a = np.repeat(a[:, None], nj, axis=1)
+        self.amplitudes = a.reshape(n, nj)
+        ph = np.zeros((n, nj)) if phases is None or len(phases) == 0 else np.asarray(phases, float)
         if ph.size == n:
-            ph = np.repeat(ph.reshape(n, 1), 2, axis=1)
-        self.phases = ph.reshape(n, 2)
-        self.offset = np.asarray(offset, dtype=float).reshape(2)
+            ph = np.repeat(ph.reshape(n, 1), nj, axis=1)
+        self.phases = ph.reshape(n, nj)
 
     def eval_many(self, t):
         t = np.asarray(t, dtype=float).reshape(-1)
-        out = np.zeros((t.size, ORDERS, 2))
+        out = np.zeros((t.size, ORDERS, self.n))
         for i, w in enumerate(self.frequencies):
-            for j in range(2):
+            for j in range(self.n):
                 arg = w * t + self.phases[i, j]
                 s, c = np.sin(arg), np.cos(arg)
                 cyc = (s, c, -s, -c, s)
@@ -79,8 +82,9 @@ class Quintic:
     kind = 'quintic'
 
     def __init__(self, start=(0.0, 0.0), goal=(0.5, 0.5), t0=0.0, duration=2.0):
-        self.start = np.asarray(start, dtype=float).reshape(2)
-        self.goal = np.asarray(goal, dtype=float).reshape(2)
+        self.start = np.asarray(start, dtype=float).reshape(-1)
+        self.n = self.start.size
+        self.goal = np.asarray(goal, dtype=float).reshape(self.n)
         self.t0 = float(t0)
         self.duration = float(duration)
         if not self.duration > 0.0:
@@ -99,7 +103,7 @@ class Quintic:
             (60 - 360 * s + 360 * s ** 2) / T ** 3,
             (-360 + 720 * s) / T ** 4,
         )
-        out = np.empty((t.size, ORDERS, 2))
+        out = np.empty((t.size, ORDERS, self.n))
         d = self.goal - self.start
         for k in range(ORDERS):
             p = polys[k] if k == 0 else np.where(inside, polys[k], 0.0)
@@ -109,18 +113,31 @@ class Quintic:
 
 
 def evaluate(traj, t):
-    """Reference at one time t: array (5, 2)."""
+    """Reference at one time t: array (5, n)."""
     return traj.eval_many(np.array([t]))[0]
 
 
-def make_trajectory(spec):
-    """Build a trajectory from the controller's ``trajectory.*`` parameters (a dict without prefix)."""
+def per_joint(v, n, name):
+    """One value per joint from 1 value (every joint) or n; two equal values (the parameter
+    tables' two-link defaults) also count as one for every joint."""
+    v = [float(x) for x in (v if isinstance(v, (list, tuple, np.ndarray)) else [v])]
+    if len(v) == 2 and n != 2 and v[0] == v[1]:
+        v = v[:1]
+    if len(v) == 1:
+        return v * n
+    if len(v) != n:
+        raise ValueError(f'{name} needs 1 value (every joint) or {n} (one per joint), got {len(v)}')
+    return v
+
+
+def make_trajectory(spec, n=2):
+    """Build a trajectory from the controller's ``trajectory.*`` parameters (a dict without
+    prefix) for n joints."""
     spec = dict(spec or {})
     kind = spec.pop('type', 'sine')
+
     def pair(key, default):
-        v = spec.get(key, default)
-        v = [float(x) for x in (v if isinstance(v, (list, tuple, np.ndarray)) else [v])]
-        return v * 2 if len(v) == 1 else v
+        return per_joint(spec.get(key, default), n, f'trajectory.{key}')
     if kind == 'sine':
         return Sine(pair('amplitude', (0.1, 0.1)), pair('frequency', (2.0, 2.0)),
                     pair('phase', (0.0, 0.0)), pair('offset', (0.0, 0.0)))

@@ -1,0 +1,211 @@
+"""Any serial arm from its URDF: the rigid model of control-law.md §7 through Pinocchio.
+
+Theorem 1 needs only the Slotine-Li regressor Y(q, q', s, sdot) with
+Y theta = B(q) sdot + C(q, q') s + g(q) (§1.1) and B(q) for the storage function (§1.4).
+Pinocchio gives the joint-torque regressor R(q, v, a) of the *standard* inertial parameters
+(10 per moving body: m, m c, and the inertia about the joint frame's origin) with
+R(q, v, a) theta = B(q) a + C(q, v) v + g(q). With C in Christoffel form, C(q, v) w is a
+symmetric bilinear form in (v, w), so (§7.1)
+
+    Y(q, q', s, sdot) = R(q, 0, sdot) + [R(q, q' + s, 0) - R(q, q' - s, 0)] / 4,
+
+gravity cancelling in the difference: three regressor evaluations, no derivative.
+
+Joints: ``joints`` names the controlled joints in command order (default: every movable
+joint of the URDF in its tree order). Every other movable joint is *locked*
+(``pin.buildReducedModel``) at its entry of ``locked_positions`` (URDF order of the locked
+joints; default 0 clipped into the joint's limits), so its body is lumped into its parent's
+inertia. Only 1-DoF revolute and prismatic joints can be controlled (a ``continuous`` joint
+has two configuration coordinates in Pinocchio: declare it ``revolute`` with limits).
+
+Joint armature (Pinocchio's ``model.armature``; zero for a URDF) enters the dynamics but not
+the regressor of the standard parameters; where it is non-zero, one column per joint is
+appended (label ``<joint>.armature``), so Y theta stays exact.
+
+Everything here works in *command order*; Pinocchio's own order is the tree order, and the
+two are mapped by an index array. The parameter vector is ordered by Pinocchio's joint order
+(the tree order of the controlled joints), 10 labels per body ``<link>.<kind>`` with the
+kinds of :data:`KINDS`.
+"""
+import os
+
+import numpy as np
+
+KINDS = ('m', 'mx', 'my', 'mz', 'ixx', 'ixy', 'iyy', 'ixz', 'iyz', 'izz')
+URDF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'urdf')
+
+
+def resolve_urdf_path(path):
+    """A URDF path as given, else relative to the package's ``urdf/`` folder (configs name the
+    shipped arms by file name: ``panda.urdf``)."""
+    if os.path.isfile(path):
+        return path
+    shipped = os.path.join(URDF_DIR, path)
+    if os.path.isfile(shipped):
+        return shipped
+    shipped = os.path.join(URDF_DIR, os.path.basename(path))
+    if os.path.isfile(shipped):
+        return shipped
+    raise ValueError(f"urdf_path '{path}' is neither a file nor one of the shipped URDFs "
+                     f"({', '.join(sorted(f for f in os.listdir(URDF_DIR) if f.endswith('.urdf')))})")
+
+
+def urdf_xml(robot_description='', urdf_path=''):
+    """The URDF text: ``robot_description`` (the ROS convention: the XML itself) wins over
+    ``urdf_path``."""
+    if robot_description:
+        return robot_description
+    if not urdf_path:
+        raise ValueError("model 'urdf' needs robot_description (the URDF XML) or urdf_path")
+    with open(resolve_urdf_path(urdf_path)) as f:
+        return f.read()
+
+
+class UrdfModel:
+    """The rigid dynamics of a URDF arm in command order (q, q' of length n)."""
+
+    def __init__(self, xml, joints=(), locked_positions=(), gravity=9.81):
+        import pinocchio as pin
+        self._pin = pin
+        try:
+            full = pin.buildModelFromXML(xml)
+        except (RuntimeError, ValueError) as exc:
+            raise ValueError(f'the URDF cannot be parsed: {exc}') from None
+        movable = []
+        for i in range(1, full.njoints):
+            jm = full.joints[i]
+            if jm.nv == 0:
+                continue
+            if jm.nq != 1 or jm.nv != 1:
+                raise ValueError(f"joint '{full.names[i]}' ({jm.shortname()}) has {jm.nq} position "
+                                 "coordinates: only 1-DoF revolute and prismatic joints are "
+                                 "supported (declare a continuous joint revolute with limits)")
+            movable.append(full.names[i])
+        joints = tuple(joints) or tuple(movable)
+        dup = sorted({j for j in joints if joints.count(j) > 1})
+        if dup:
+            raise ValueError(f'joints names {dup} more than once')
+        unknown = [j for j in joints if j not in movable]
+        if unknown:
+            raise ValueError(f'joints {unknown} are not movable joints of the URDF '
+                             f'(its movable joints: {movable})')
+        locked = [j for j in movable if j not in joints]
+        lp = np.asarray(locked_positions, dtype=float).reshape(-1)
+        if lp.size not in (0, len(locked)):
+            raise ValueError(f'locked_positions needs {len(locked)} values (one per locked joint '
+                             f'{locked}) or none, got {lp.size}')
+        q_ref = pin.neutral(full)
+        for k, name in enumerate(locked):
+            jid = full.getJointId(name)
+            iq = full.joints[jid].idx_q
+            lo, hi = full.lowerPositionLimit[iq], full.upperPositionLimit[iq]
+            q_ref[iq] = lp[k] if lp.size else float(np.clip(0.0, lo, hi))
+        model = pin.buildReducedModel(full, [full.getJointId(n) for n in locked], q_ref) \
+            if locked else full
+        model.gravity.linear = np.array([0.0, 0.0, -float(gravity)])
+        self.model = model
+        self.data = model.createData()
+        self.name = full.name
+        self.joint_names = joints
+        self.locked_joints = tuple(locked)
+        self.locked_positions = tuple(float(q_ref[full.joints[full.getJointId(n)].idx_q])
+                                      for n in locked)
+        self.n = len(joints)
+        # command order -> Pinocchio's velocity index
+        self.index = np.array([model.joints[model.getJointId(j)].idx_v for j in joints])
+        self.lower = model.lowerPositionLimit[self.index].copy()
+        self.upper = model.upperPositionLimit[self.index].copy()
+        self.effort_limit = model.effortLimit[self.index].copy()
+        self.velocity_limit = model.velocityLimit[self.index].copy()
+        self.armature = np.asarray(model.armature)[self.index].copy()
+        self._with_armature = bool(np.any(self.armature != 0.0))
+        labels, values = [], []
+        for i in range(1, model.njoints):
+            link = self._body_name(i)
+            labels += [f'{link}.{k}' for k in KINDS]
+            values.append(np.asarray(model.inertias[i].toDynamicParameters()).reshape(-1))
+        if self._with_armature:
+            labels += [f'{j}.armature' for j in joints]
+            values.append(self.armature)
+        self.labels = tuple(labels)
+        self.theta = np.concatenate(values)
+        self.bodies = tuple(self._body_name(i) for i in range(1, model.njoints))
+        self._qp = np.zeros(model.nq)
+        self._vp = np.zeros(model.nv)
+        self._ap = np.zeros(model.nv)
+        self._zero = np.zeros(model.nv)
+
+    def _body_name(self, i):
+        for f in self.model.frames:
+            if f.parentJoint == i and f.type == self._pin.FrameType.BODY:
+                return f.name
+        return self.model.names[i]
+
+    @property
+    def n_parameters(self):
+        return self.theta.size
+
+    # ---- Pinocchio order <-> command order
+    def _to_pin(self, v, out):
+        out[self.index] = v
+        return out
+
+    def regressor(self, q, qd, s, sd):
+        """Y(q, q', s, sdot) of §7.1 (n x p, rows in command order)."""
+        pin, m, d = self._pin, self.model, self.data
+        qp = self._to_pin(q, self._qp)
+        a = pin.computeJointTorqueRegressor(m, d, qp, self._zero, self._to_pin(sd, self._ap)).copy()
+        vp = self._vp
+        vp[self.index] = np.asarray(qd) + np.asarray(s)
+        y = pin.computeJointTorqueRegressor(m, d, qp, vp, self._zero).copy()
+        vp[self.index] = np.asarray(qd) - np.asarray(s)
+        y -= pin.computeJointTorqueRegressor(m, d, qp, vp, self._zero)
+        y *= 0.25
+        y += a
+        y = y[self.index]
+        if self._with_armature:
+            y = np.hstack([y, np.diag(np.asarray(sd, dtype=float))])
+        return y
+
+    def inertia(self, q):
+        """B(q) in command order (symmetric: Pinocchio's crba fills the upper triangle)."""
+        b = self._pin.crba(self.model, self.data, self._to_pin(q, self._qp))
+        b = np.triu(b) + np.triu(b, 1).T
+        return b[np.ix_(self.index, self.index)]
+
+    def coriolis(self, q, qd):
+        """C(q, q') in command order, Christoffel form (so Bdot - 2C is skew, (P1))."""
+        c = self._pin.computeCoriolisMatrix(self.model, self.data, self._to_pin(q, self._qp),
+                                            self._to_pin(qd, self._vp))
+        return c[np.ix_(self.index, self.index)]
+
+    def gravity(self, q):
+        g = self._pin.computeGeneralizedGravity(self.model, self.data, self._to_pin(q, self._qp))
+        return g[self.index]
+
+    def inverse_dynamics(self, q, qd, qdd):
+        """B(q) q'' + C(q, q') q' + g(q) (RNEA) in command order."""
+        tau = self._pin.rnea(self.model, self.data, self._to_pin(q, self._qp),
+                             self._to_pin(qd, self._vp), self._to_pin(qdd, self._ap))
+        return tau[self.index]
+
+    def acceleration(self, q, qd, tau):
+        """q'' of B q'' + C q' + g = tau by the articulated-body algorithm, command order."""
+        qdd = self._pin.aba(self.model, self.data, self._to_pin(q, self._qp),
+                            self._to_pin(qd, self._vp), self._to_pin(tau, self._ap))
+        return qdd[self.index]
+
+    def energy(self, q, qd):
+        """Kinetic + potential energy (the u = w = 0 conservation check)."""
+        pin, m, d = self._pin, self.model, self.data
+        qp = self._to_pin(q, self._qp).copy()
+        vp = self._to_pin(qd, self._vp).copy()
+        return pin.computeKineticEnergy(m, d, qp, vp) + pin.computePotentialEnergy(m, d, qp)
+
+
+def load_model(params):
+    """The UrdfModel of a node's flat parameters (``robot_description`` / ``urdf_path``,
+    ``joints``, ``locked_positions``, ``gravity``)."""
+    return UrdfModel(urdf_xml(params.get('robot_description', ''), params.get('urdf_path', '')),
+                     params.get('joints') or (), params.get('locked_positions') or (),
+                     params.get('gravity', 9.81))
