@@ -5,7 +5,7 @@ the first experiment pays numba's compilation (about a minute on a busy 2-core m
 enough, before this existed, for a launcher to start the sim while the controller was still
 compiling). The kernels land in the on-disk cache of :mod:`robot_hinf_control.jit`; a second
 run only loads them. Every law on its model, both simulation variants (and the slack), the
-plant step and the storage functions are exercised.
+plant step and the storage functions are exercised, and the URDF path (§7) once.
 """
 import sys
 import time
@@ -39,6 +39,11 @@ def warm():
             law.post_step(law.thhat0.copy())
             plant.step(plant.initial_state(), np.asarray(u), np.zeros(plant.nw))
             plant.runaway(plant.initial_state(), 1.0, 1.0)
+    # model urdf calls the shared Theorem 1 kernel from Python (its own specialisation)
+    plant = Plant({'model': 'urdf', 'urdf_path': 'paper_2link.urdf'})
+    for name in ('adaptive_hinf', 'computed_torque_hinf'):
+        law = Law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
+        simulate(plant, law, 0.002)
     from .supervisor import Plausibility, finite_within
     finite_within(np.zeros(2), 1.0)
     Plausibility(1.0, 1.0).check(np.zeros(2), np.zeros(2))

@@ -1,0 +1,151 @@
+"""Theorem 1 on URDF arms (control-law.md §7): the paper arm through the URDF path reproduces the
+closed form, the gain conditions and refusals of the two-link laws hold on n joints, and the
+dissipation identity holds along sampled runs of a 6-joint arm."""
+import numpy as np
+import pytest
+
+from robot_hinf_control.experiment import load_config, resolved, score
+from robot_hinf_control.laws import GainError, Law, UrdfLaw
+from robot_hinf_control.plant import Plant, UrdfPlant
+from robot_hinf_control.simulate import simulate
+
+PAPER = 'config/paper_rigid.yaml'
+URDF = {'model': 'urdf', 'urdf_path': 'paper_2link.urdf'}
+
+
+@pytest.fixture(scope='module')
+def paper():
+    sim, ctrl = resolved(load_config(PAPER))
+    return sim, ctrl
+
+
+def test_factories_dispatch_on_the_model(paper):
+    sim, ctrl = paper
+    assert isinstance(Plant(dict(sim, **URDF)), UrdfPlant)
+    assert isinstance(Law(dict(ctrl, **URDF)), UrdfLaw)
+    assert type(Plant(sim)) is Plant and type(Law(ctrl)) is Law
+
+
+def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
+    """Pinocchio's ABA integrated by RK4 equals the closed-form plant along the adaptive paper
+    scenario (10 s, 1 kHz, disturbance on)."""
+    sim, ctrl = paper
+    law = Law(ctrl)
+    a = simulate(Plant(sim), law, 10.0)
+    b = simulate(Plant(dict(sim, **URDF)), law, 10.0)
+    np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.thhat, a.thhat, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('name', ['computed_torque_hinf', 'computed_torque', 'pd'])
+def test_urdf_laws_without_adaptation_reproduce_the_closed_form(paper, name):
+    sim, ctrl = paper
+    cf_plant, cf_law = Plant(sim), Law(dict(ctrl, law=name))
+    u_plant, u_law = Plant(dict(sim, **URDF)), Law(dict(ctrl, law=name, **URDF))
+    a = simulate(cf_plant, cf_law, 10.0)
+    b = simulate(u_plant, u_law, 10.0)
+    np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
+    ma, mb = score(a, cf_plant, cf_law), score(b, u_plant, u_law)
+    if name == 'computed_torque_hinf':
+        assert ma.residual_max == 0.0 and mb.residual_max <= 1e-9
+        np.testing.assert_allclose(mb.residual, ma.residual, atol=1e-6)
+
+
+def test_standard_parameter_estimates_start_at_half_and_keep_the_bound(paper):
+    """The adaptive URDF law estimates the 20 standard parameters (a different estimator than
+    the 5 base parameters, §7.2); with Gamma = 20 it keeps the dissipation bound."""
+    sim, ctrl = paper
+    plant = Plant(dict(sim, **URDF))
+    law = Law(dict(ctrl, adaptation_gain=[20.0], **URDF))
+    assert law.n_estimates == 20 and law.labels[0] == 'link1.m'
+    np.testing.assert_allclose(law.thhat0, 0.5 * plant.p)
+    res = simulate(plant, law, 10.0)
+    m = score(res, plant, law)
+    assert m.residual_max <= 1e-3 * max(m.v0, 1.0)
+    # the zero columns of the planar arm (link1 mass, off-axis inertia) never adapt
+    i_m1, i_ixx = law.labels.index('link1.m'), law.labels.index('link2.ixx')
+    assert res.thhat[-1, i_m1] == law.thhat0[i_m1] and res.thhat[-1, i_ixx] == law.thhat0[i_ixx]
+    assert res.thhat[-1, law.labels.index('link2.iyy')] != law.thhat0[law.labels.index('link2.iyy')]
+
+
+UR5 = {'model': 'urdf', 'urdf_path': 'ur5.urdf'}
+UR5_POSE = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+
+
+def _ur5(law='adaptive_hinf', disturbance='none', **extra):
+    sim = dict(UR5, initial_positions=UR5_POSE, **{'disturbance.profile': disturbance,
+                                                  'disturbance.amplitude': [2.0, 2.0, 1.0, 0.3, 0.3, 0.1],
+                                                  'disturbance.t_start': 0.5, 'disturbance.t_end': 2.5})
+    ctrl = dict(UR5, law=law, gamma=0.5, beta1=3.0, alpha2=1.5, alpha3=0.5,
+                adaptation_gain=[1.0], **{'trajectory.type': 'sine', 'trajectory.offset': UR5_POSE,
+                                          'trajectory.amplitude': [0.05],
+                                          'trajectory.phase': [-1.5707963267948966]})
+    ctrl.update(extra)
+    return Plant(sim), Law(ctrl)
+
+
+def test_six_joint_arm_tracks_without_disturbance_and_keeps_the_bound_with_it():
+    plant, law = _ur5()
+    res = simulate(plant, law, 3.0)
+    e = np.abs(res.e1).max(axis=1)
+    assert e[-500:].max() < 0.2 * max(e[:500].max(), 1e-6) or e[-500:].max() < 1e-4
+    plant, law = _ur5(disturbance='sine_bursts')
+    res = simulate(plant, law, 3.0)
+    m = score(res, plant, law)
+    # sampled data: R <= 1e-3 max(V(0), 1) is the bound of §6.1 (here about 1e-6 V(0))
+    assert m.residual_max <= 1e-3 * max(m.v0, 1.0) and m.int_w2 > 0.1
+    assert np.all(np.abs(res.u).max(axis=0) <= plant.effort_limit)
+
+
+def test_urdf_effort_limits_are_the_default_and_cap_explicit_ones():
+    plant, law = _ur5()
+    np.testing.assert_allclose(plant.effort_limit, [150, 150, 150, 28, 28, 28])
+    np.testing.assert_allclose(law.effort_limit, [150, 150, 150, 28, 28, 28])
+    capped = Plant(dict(UR5, effort_limit=[100.0]))
+    np.testing.assert_allclose(capped.effort_limit, [100, 100, 100, 28, 28, 28])
+    assert law.with_changes({'effort_limit': [10.0]}).effort_limit.tolist() == [10.0] * 6
+
+
+@pytest.mark.parametrize('change, match', [
+    ({'law': 'elastic_adaptive_hinf'}, r'§7\.5'),
+    ({'law': 'motor_pd'}, 'needs model elastic_2link'),
+    ({'beta1': 2.0}, 'beta1 > 2'),
+    ({'alpha2': 3.0}, 'mu1'),
+    ({'alpha3_per_joint': [1.0, 2.0]}, 'needs 6 values'),
+    ({'alpha3_per_joint': [1.0, 1.0, 1.0, 1.0, 1.0, 0.0]}, 'alpha3 > 0'),
+    ({'adaptation_gain': [1.0, 2.0]}, '1, 10 .* or 60'),
+    ({'initial_estimates': [1.0]}, 'needs 60 values'),
+    ({'joints': ['elbow_joint', 'nope']}, 'not movable joints'),
+])
+def test_bad_gains_and_models_are_refused_naming_the_condition(change, match):
+    with pytest.raises(GainError, match=match):
+        _ur5(**change) if 'law' not in change else Law(dict(UR5, **change))
+
+
+def test_per_joint_damping_and_gamma_per_kind_are_applied():
+    _, law = _ur5(alpha3_per_joint=[4.0, 4.0, 2.0, 0.5, 0.5, 0.25],
+                  adaptation_gain=[1, 2, 3, 4, 5, 6, 7, 8, 9, 10])
+    np.testing.assert_allclose(law.alpha3, [4.0, 4.0, 2.0, 0.5, 0.5, 0.25])
+    np.testing.assert_allclose(law.adapt[:20], list(range(1, 11)) * 2)
+    # live tuning keeps the model object (no URDF re-parse) and re-checks the conditions
+    tuned = law.with_changes({'alpha3': 2.0, 'alpha3_per_joint': []})
+    assert tuned.robot is law.robot and np.all(tuned.alpha3 == 2.0)
+    with pytest.raises(GainError, match='beta1 > 2'):
+        law.with_changes({'beta1': 1.5})
+
+
+def test_a_runaway_urdf_plant_stops_the_offline_run():
+    """Panda with the paper's gains at 1 kHz: the sampled loop is unstable (§7.4); the run is cut
+    at the sim's runaway rule instead of overflowing."""
+    pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+    joints = [f'panda_joint{i}' for i in range(1, 8)]
+    plant = Plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
+                   'initial_positions': pose, 'effort_limit': [0.0], 'disturbance.profile': 'none'})
+    plant.effort_limit[:] = 0.0      # no saturation: let it run away
+    law = Law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
+               'effort_limit': [0.0], 'trajectory.offset': pose})
+    res = simulate(plant, law, 1.0)
+    assert 'diverged_at' in res.extra and res.extra['diverged_at'] < 0.5
+    assert np.all(np.isfinite(res.x))
