@@ -141,13 +141,15 @@ def write_bag(folder, res, plant, law, sim_params, ctrl_params):
     from .bag.writer import BagWriter
     from .bag import cdr
     t = res.t_ns
-    applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])  # u_{k-1} acts over the period ending at t_k
+    nu = res.u.shape[1]                  # actuated joints (2, or n of a URDF arm)
+    applied = np.vstack([np.zeros((1, nu)), res.u[:-1]])  # u_{k-1} acts over the period ending at t_k
     efforts = plant.joint_efforts(res.x, applied)
     if plant.elastic:
         pos = np.hstack([res.x[:, 0:2], res.x[:, 4:6]])
         vel = np.hstack([res.x[:, 2:4], res.x[:, 6:8]])
     else:
-        pos, vel = res.x[:, 0:2], res.x[:, 2:4]
+        n = res.x.shape[1] // 2          # rigid: x = (q, q') of n joints
+        pos, vel = res.x[:, 0:n], res.x[:, n:2 * n]
     link = list(plant.link_joints)
     bw = BagWriter(folder, exist_ok=True)
     labels, values = plant.true_parameters()
