@@ -8,6 +8,12 @@ once), ``/clock`` when ``publish_clock``, ``/diagnostics`` at 1 Hz. Subscribes
 ``effort_commands`` (joint1, joint2), applied with a zero-order hold and saturated at
 ``effort_limit`` (per joint, default (300, 150) N m, live).
 
+Model ``urdf`` (robot_hinf_control.plant.UrdfPlant): ``joint_states`` and ``disturbance``
+carry the URDF's controlled ``joints`` (command order; the locked joints are not published),
+``effort_commands`` needs one value per controlled joint in that order, ``sim/true_parameters``
+the URDF's standard inertial parameters (labels ``<link>.<kind>``), and ``effort_limit``
+defaults to the URDF's ``<limit effort>`` (an explicit value is capped by it, live too).
+
 Commands: the **newest** valid command is the one held. Our controller stamps each command
 with the state it answers (layout label ``stamp_ns:<t>``, bag.cdr.CommandEncoder), so the
 sim knows the lag of what it applies exactly, in periods; a command without that label (a
@@ -74,7 +80,7 @@ from rclpy.node import Node
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import common as C
-from robot_hinf_control.plant import Plant, effort_limits
+from robot_hinf_control.plant import Plant, combined_limits, effort_limits
 
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
 RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
@@ -132,6 +138,8 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         n = len(pl.joint_names)
+        self.block = C.state_block(pl.model, n)    # layout of x (common.pack_state)
+        self.nu = nu = int(pl.effort_limit.size)   # actuators: values per command
         self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n))
         self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
         self.rejects = C.KindLog(self.get_logger(), CMD_KINDS)
@@ -139,14 +147,14 @@ class SimNode(Node):
         # its own wait set: waiting for the recorder must not wake on queued commands (the
         # controller's watchdog zeros), nor the command wait on progress messages
         self.progress_loop = C.FastLoop(self, [self.sub_progress])
-        pl.step(pl.initial_state(), np.zeros(2), np.zeros(pl.nw))   # load the numba kernels now
+        pl.step(pl.initial_state(), np.zeros(nu), np.zeros(pl.nw))   # load the numba kernels now
         pl.runaway(pl.initial_state(), 1.0, 1.0)
 
         self.k = 0                     # index of the last published state
-        self.u_held = np.zeros(2)      # newest valid command
+        self.u_held = np.zeros(nu)     # newest valid command
         self.held_j = None             # index of the state it answers (None: no state)
         self.answered_k = -1           # newest state index a command has answered
-        self.u_applied = np.zeros(2)
+        self.u_applied = np.zeros(nu)
         self.stepped = False           # state k already integrated to k + 1
         self.w = np.zeros(pl.nw)
         self._dist_k0 = 0
@@ -166,6 +174,12 @@ class SimNode(Node):
         self.rate_k0 = 0
         self.rate_t0 = time.monotonic()
         self._slow_due = 0.0
+        robot = getattr(pl, 'robot', None)
+        if robot is not None:
+            self.get_logger().info(
+                f"robot '{robot.name}': joints {', '.join(pl.joint_names)}"
+                + (f"; locked {', '.join(f'{j} at {v:g}' for j, v in zip(robot.locked_joints, robot.locked_positions))}"
+                   if robot.locked_joints else ''))
         self.get_logger().info(
             f"model '{pl.model}', {self.mode} at {pl.rate_hz:g} Hz, "
             f"duration {'unbounded' if self.n_last is None else f'{duration:g} s ({self.n_last + 1} states)'}, "
@@ -179,7 +193,7 @@ class SimNode(Node):
             try:
                 v = P.coerce('sim', prm.name, C.parameter_value(prm))
                 if prm.name == 'effort_limit':
-                    v = effort_limits(v)
+                    v = self._effort_limit(v)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             if prm.name == 'effort_limit':
@@ -189,6 +203,17 @@ class SimNode(Node):
             else:
                 self.command_timeout = float(v)
         return SetParametersResult(successful=True)
+
+    def _effort_limit(self, value):
+        """The actuator limits of an ``effort_limit`` value, as the plant builds them: a URDF
+        arm's table default means the URDF's own limits, and any value is capped by them."""
+        pl = self.plant
+        robot = getattr(pl, 'robot', None)
+        if robot is None:
+            return effort_limits(value, self.nu)
+        if list(value) == list(P.EFFORT_LIMIT):
+            return robot.effort_limit.copy()
+        return combined_limits(effort_limits(value, self.nu), robot.effort_limit)
 
     # -------------------------------------------------------------------------- helpers
     def _disturbance(self, k):
@@ -212,7 +237,7 @@ class SimNode(Node):
         """Publish state self.k (x, applied effort, disturbance, clock)."""
         k = self.k
         t_ns = k * self.period_ns
-        pos, vel = C.unpack_state(self.x)
+        pos, vel = C.unpack_state(self.x, self.block)
         eff = self.plant.joint_efforts(self.x, self.u_applied)
         self.pub_js.publish(self.enc_js.encode(t_ns, pos, vel, eff))
         self.t_pub[k % LAT_RING] = time.perf_counter_ns()
@@ -230,7 +255,7 @@ class SimNode(Node):
         u = self.u_held
         j = self.held_j
         if self.controller_lost:
-            u = np.zeros(2)
+            u = np.zeros(self.nu)
             self.events['lost_periods'] += 1
         elif j is not None:
             self.lag_hist[min(k - j, LAG_BINS - 1)] += 1
@@ -266,8 +291,9 @@ class SimNode(Node):
             except cdr.CdrError as exc:
                 self.rejects.hit('malformed', f'malformed effort_commands ({exc})')
                 continue
-            if u.size != 2:
-                self.rejects.hit('wrong_length', f'effort_commands with {u.size} values (need 2)')
+            if u.size != self.nu:
+                self.rejects.hit('wrong_length', f'effort_commands with {u.size} values '
+                                                 f'(need {self.nu})')
                 continue
             if not np.isfinite(u).all():
                 self.rejects.hit('non_finite', f'effort_commands not finite: {u.tolist()}')

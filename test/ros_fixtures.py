@@ -43,13 +43,21 @@ if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
     os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = discovery_profile()
 
 
+class _NoAliases(yaml.SafeDumper):
+    """rcl's params-file parser refuses YAML aliases ("Will not support aliasing"): a list
+    shared by two sections (the same ``joints`` for sim and controller) is written twice."""
+
+    def ignore_aliases(self, data):
+        return True
+
+
 def write_params(path, sim=None, controller=None, recorder=None):
     body = {}
     for name, vals in (('sim', sim), ('controller', controller), ('recorder', recorder)):
         if vals is not None:
             body[f'/**/{name}'] = {'ros__parameters': dict(vals)}   # any namespace
     with open(path, 'w') as f:
-        yaml.safe_dump(body, f)
+        yaml.dump(body, f, Dumper=_NoAliases)
     return str(path)
 
 

@@ -145,7 +145,7 @@ def test_flood_of_junk_keeps_diagnostics_and_loop_alive(ctrl):
     time.sleep(0.3)
     _expect_step(fake, t0, th0, rate0, t0 + 1_000_000)
     vals = _counts(fake)
-    assert int(vals['rejected_unknown_name']) > 1000
+    assert int(vals['rejected_missing_name']) > 1000     # 'a', 'b' ignored; joint1, joint2 missing
 
 
 def test_stalled_controller_answers_the_newest_state_only(ctrl):

@@ -336,10 +336,15 @@ def test_bad_states_are_dropped_and_counted(controller):
         ('non_finite', dict(position=(math.nan, 0.0))),
         ('non_finite', dict(velocity=(0.0, math.inf))),
         ('missing_name', dict(names=('joint1',), position=(0.0,), velocity=(0.0,), effort=(0.0,))),
-        ('unknown_name', dict(names=('joint1', 'joint2', 'joint3'), position=(0.0, 0.0, 0.0),
+        # a joint that is not controlled is ignored, but joint2 is still missing
+        ('missing_name', dict(names=('joint1', 'elbow'))),
+        ('missing_name', dict(names=('joint1', 'joint3', 'elbow'), position=(0.0, 0.0, 0.0),
                               velocity=(0.0, 0.0, 0.0), effort=(0.0, 0.0, 0.0))),
-        ('unknown_name', dict(names=('joint1', 'elbow'))),
         ('duplicate_name', dict(names=('joint1', 'joint1'))),
+        ('duplicate_name', dict(names=('joint1', 'joint2', 'tool', 'tool'), position=(0.0,) * 4,
+                                velocity=(0.0,) * 4, effort=(0.0,) * 4)),
+        # the lengths are judged against the message's own names, extra ones included
+        ('wrong_length', dict(names=('joint1', 'joint2', 'tool'))),
         ('wrong_length', dict(position=(0.0,))),
         ('wrong_length', dict(velocity=(0.0, 0.0, 0.0))),
         ('wrong_length', dict(effort=(0.0,))),
@@ -361,16 +366,24 @@ def test_bad_states_are_dropped_and_counted(controller):
         assert int(vals[f'rejected_{kind}']) - int(before[f'rejected_{kind}']) == c, (kind, vals)
     assert st.level == b'\x01'            # WARN: running with rejected inputs
 
+    assert 'unknown_name' not in ' '.join(vals)      # extra names are no rejection any more
+
     # the estimator was not touched: the next valid state applies exactly one Euler step
-    # from the last accepted state, with dt from the stamps (names in another order, too)
+    # from the last accepted state, with dt from the stamps (names in another order, and a
+    # joint that is not controlled, too: ignored)
     t2 = _next(fake)
     th2 = law.thhat0 + (t2 - t1) * 1e-9 * rate1
     law.post_step(th2)
-    u2 = fake.step(t2, names=('joint2', 'joint1'), position=(-0.02, 0.01), velocity=(0.1, 0.0))
+    u2 = fake.step(t2, names=('joint2', 'gripper_joint', 'joint1'), position=(-0.02, 7.0, 0.01),
+                   velocity=(0.1, math.nan, 0.0), effort=(0.0, 1.0, 0.0))
     assert fake.probe.wait_for(lambda: len(fake.estimates()) >= n_est + 1, 3)
     np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-13, atol=1e-13)
     u2_exp, _ = law.evaluate(x1, law.reference(t2 * 1e-9), th2)
     np.testing.assert_allclose(u2, u2_exp, rtol=1e-12, atol=1e-12)
+    _, vals = fake.fresh_diag()
+    assert 'gripper_joint' in vals['ignored_joints'].split(', '), vals
+    assert int(vals['rejected_total']) - int(before['rejected_total']) == sum(expect.values())
+    assert _proc.log().count('gripper_joint: not controlled, ignored') == 1, _proc.log()[-2000:]
 
 
 def _set(fake, **values):

@@ -11,7 +11,8 @@
   writer/reader): the 1 kHz loops take and publish serialized bytes with its
   ``JointStateEncoder`` and raw encoders/decoders and never build Python message objects.
 * :class:`StateMatcher` validates a decoded JointState against the expected joint names
-  (matched by name, never by index) and returns the state vector or the kind of rejection.
+  (matched by name, never by index; names not controlled are ignored) and returns the state
+  vector or the kind of rejection.
 * :class:`KindLog`: throttled once-per-kind logging with per-kind counters.
 * :class:`FastLoop`: a tiny wait-set loop over raw-taking subscriptions that are invisible to
   the node's executor, with ``executor.spin_once(0)`` for the slow entities (parameter
@@ -161,8 +162,8 @@ def diagnostics_qos():
 
 # ------------------------------------------------------------------------- state matching
 
-REJECT_KINDS = ('oversized', 'malformed', 'non_finite', 'missing_name', 'unknown_name',
-                'duplicate_name', 'wrong_length', 'implausible', 'old_stamp', 'stamp_jump')
+REJECT_KINDS = ('oversized', 'malformed', 'non_finite', 'missing_name', 'duplicate_name',
+                'wrong_length', 'implausible', 'old_stamp', 'stamp_jump')
 
 
 def state_joint_names(model):
@@ -170,70 +171,132 @@ def state_joint_names(model):
     return JOINTS + MOTOR_JOINTS if model == 'elastic_2link' else JOINTS
 
 
-def pack_state(position, velocity):
-    """State vector of docs/architecture.md from per-joint arrays in the expected name order.
+def state_block(model, n):
+    """Joints per block of the state vector of ``n`` joints (docs/architecture.md): the
+    elastic arm's x = (ql, ql', qm, qm') has blocks of 2 (links, then motors); every other
+    model's x = (q, q') is one block of all n joints (rigid two-link arm, a URDF arm)."""
+    return 2 if model == 'elastic_2link' else int(n)
 
-    Rigid (2 joints): (q, qdot); elastic (4 joints: links then motors): (ql, ql', qm, qm').
+
+def pack_state(position, velocity, block=None):
+    """State vector from per-joint arrays in the expected name order: blocks of ``block``
+    joints (default: one block of every joint), each (positions, velocities).
+
+    Rigid two-link arm and URDF arms: (q, q'); elastic (block 2, links then motors):
+    (ql, ql', qm, qm').
     """
     n = len(position)
+    if block is None or block >= n:
+        return np.concatenate((position, velocity))
     out = np.empty(2 * n)
-    for b in range(n // 2):
-        out[4 * b:4 * b + 2] = position[2 * b:2 * b + 2]
-        out[4 * b + 2:4 * b + 4] = velocity[2 * b:2 * b + 2]
+    for b in range(n // block):
+        out[2 * block * b:2 * block * b + block] = position[block * b:block * (b + 1)]
+        out[2 * block * b + block:2 * block * (b + 1)] = velocity[block * b:block * (b + 1)]
     return out
 
 
-def unpack_state(x):
-    """(position, velocity) per joint in the joint_states order from a state vector."""
-    nb = x.size // 4
-    pos = np.concatenate([x[4 * b:4 * b + 2] for b in range(nb)])
-    vel = np.concatenate([x[4 * b + 2:4 * b + 4] for b in range(nb)])
+def unpack_state(x, block=None):
+    """(position, velocity) per joint in the joint_states order from a state vector of
+    blocks of ``block`` joints (default: one block, x = (q, q'))."""
+    n = x.size // 2
+    if block is None or block >= n:
+        return x[:n], x[n:]
+    nb = n // block
+    pos = np.concatenate([x[2 * block * b:2 * block * b + block] for b in range(nb)])
+    vel = np.concatenate([x[2 * block * b + block:2 * block * (b + 1)] for b in range(nb)])
     return pos, vel
 
 
 class StateMatcher:
-    """Validate a decoded JointState against the expected names (matched by name).
+    """Validate a decoded JointState against the expected names (matched by name, any order).
 
-    ``check(names, position, velocity, effort)`` returns ``(x, None)`` or ``(None, kind)``
-    with kind in REJECT_KINDS (the form of the message; its stamp is judged by
-    robot_hinf_control.supervisor.StampGate).
+    Names in the message that are not expected are **ignored** (a robot's
+    joint_state_broadcaster publishes every joint: a gripper's fingers, a tool joint); an
+    expected name that is absent is ``missing_name``, a name given twice ``duplicate_name``.
+    ``ignored`` holds every name ignored so far (in the order first seen); ``on_ignored(names)``
+    is called with the names ignored for the first time when a state carrying them is accepted.
+
+    ``select(names, position, velocity, effort)`` returns ``(position, velocity, None)`` of the
+    expected joints in the expected order, or ``(None, None, kind)`` with kind in REJECT_KINDS
+    (the form of the message; its stamp is judged by robot_hinf_control.supervisor.StampGate);
+    ``why`` then details it (the missing or duplicated names). ``pack(position, velocity)`` is
+    the state vector (blocks of ``block`` joints, :func:`pack_state`); ``check`` does both.
     """
 
-    def __init__(self, names):
+    CACHE = 64     # layouts whose permutation is kept
+
+    def __init__(self, names, block=None, on_ignored=None):
         self.names = tuple(names)
+        self.block = len(self.names) if block is None else int(block)
         self._index = {n: i for i, n in enumerate(self.names)}
-        self._perm_cache = {self.names: None}
+        self._perm_cache = {self.names: (None, ())}
+        self.ignored = {}
+        self._last_ignored = ()
+        self.on_ignored = on_ignored
+        self.why = ''
 
     def _perm(self, names):
-        perm = self._perm_cache.get(names, False)
-        if perm is not False:
-            return perm, None
-        if len(set(names)) != len(names):
-            return None, 'duplicate_name'
-        unknown = [n for n in names if n not in self._index]
-        if unknown:
-            return None, 'unknown_name'
-        if len(names) < len(self.names):
-            return None, 'missing_name'
-        perm = np.array([names.index(n) for n in self.names])
-        if len(self._perm_cache) < 64:
-            self._perm_cache[names] = perm
-        return perm, None
+        """(perm, ignored names, None) of an acceptable name list, else (None, (), kind)."""
+        hit = self._perm_cache.get(names)
+        if hit is not None:
+            return hit[0], hit[1], None
+        where = {}
+        dup = []
+        for i, n in enumerate(names):
+            if n in where:
+                dup.append(n)
+            where[n] = i
+        if dup:
+            self.why = f'{sorted(set(dup))} given more than once'
+            return None, (), 'duplicate_name'
+        missing = [n for n in self.names if n not in where]
+        if missing:
+            self.why = f'missing {missing}'
+            return None, (), 'missing_name'
+        perm = np.array([where[n] for n in self.names])
+        ignored = tuple(n for n in names if n not in self._index)
+        if not ignored and np.array_equal(perm, np.arange(len(names))):
+            perm = None
+        if len(self._perm_cache) < self.CACHE:
+            self._perm_cache[names] = (perm, ignored)
+        return perm, ignored, None
 
-    def check(self, names, position, velocity, effort):
-        perm, kind = self._perm(names)
+    def select(self, names, position, velocity, effort):
+        perm, ignored, kind = self._perm(names)
         if kind:
-            return None, kind
+            return None, None, kind
         n = len(names)
         if position.size != n or velocity.size != n or effort.size not in (0, n):
-            return None, 'wrong_length'
+            self.why = (f'{n} names, {position.size} positions, {velocity.size} velocities, '
+                        f'{effort.size} efforts')
+            return None, None, 'wrong_length'
         if perm is not None:
             position = position[perm]
             velocity = velocity[perm]
-        x = pack_state(position, velocity)
-        if not np.isfinite(x).all() or (effort.size and not np.isfinite(effort).all()):
-            return None, 'non_finite'
-        return x, None
+            if effort.size:
+                effort = effort[perm]
+        if not (np.isfinite(position).all() and np.isfinite(velocity).all()) or \
+                (effort.size and not np.isfinite(effort).all()):
+            self.why = ''
+            return None, None, 'non_finite'
+        if ignored and ignored is not self._last_ignored:
+            self._last_ignored = ignored
+            new = [n for n in ignored if n not in self.ignored]
+            if new:
+                self.ignored.update(dict.fromkeys(new))
+                if self.on_ignored is not None:
+                    self.on_ignored(new)
+        return position, velocity, None
+
+    def pack(self, position, velocity):
+        return pack_state(position, velocity, self.block)
+
+    def check(self, names, position, velocity, effort):
+        """``(x, None)`` or ``(None, kind)``: :meth:`select` then :meth:`pack`."""
+        pos, vel, kind = self.select(names, position, velocity, effort)
+        if kind:
+            return None, kind
+        return self.pack(pos, vel), None
 
 
 # --------------------------------------------------------------------------------- logging
@@ -487,7 +550,11 @@ def run_node(make_node, name, args=None):
     # own SIGINT/SIGTERM handlers: a flag the loops check (within 20 ms), so that a node can
     # finish cleanly (e.g. the controller lets a lagging recorder acknowledge its last
     # samples) instead of rclpy shutting its context down under it
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as exc:   # e.g. a params file rcl cannot parse (YAML aliases)
+        print(f'{name}: invalid configuration: ' + ' '.join(str(exc).split()), file=sys.stderr)
+        return 1
     node = None
     executor = None
 

@@ -27,8 +27,12 @@ t_k (simulation time, never wall time):
 Validation of a state, in this order (each rejection counted per kind in diagnostics
 ``rejected_<kind>``, logged once per kind then at most every 5 s, never answered, never
 touching the estimator): ``oversized`` (more than ``max_state_bytes``, before any decoding),
-``malformed`` (CDR parse), names (``duplicate_name``, ``unknown_name``, ``missing_name``;
-matched by name, any order), ``wrong_length``, ``non_finite``, ``implausible`` (beyond
+``malformed`` (CDR parse), names (``duplicate_name``, ``missing_name``; matched by name, any
+order; names of joints that are not controlled are **ignored**, not rejected: a robot's
+joint_state_broadcaster publishes every joint, fingers and tool joints too; they are logged
+once at INFO and listed as ``ignored_joints`` in diagnostics), ``wrong_length`` (the arrays
+against the message's own names), ``non_finite`` (of the controlled joints), ``implausible``
+(beyond
 ``position_bound`` / ``velocity_bound``), then the stamp (robot_hinf_control.supervisor
 .StampGate): ``old_stamp``, ``stamp_jump`` (further ahead than ``max_stamp_jump`` plus twice
 the wall time since the last accepted state). A stamp that goes back to the start of a
@@ -38,6 +42,12 @@ and a lockstep re-run then equals a fresh one bit for bit) or keep the learned v
 (``keep``); reported in the log and as ``restarts`` in diagnostics. Until 50 states of the new
 timeline are answered the old one is kept; a state continuing it means the "restart" was a
 stray message: the saved estimates are restored (``restarts_reverted``).
+
+Joints: the two-link models expect ``joint1, joint2`` (elastic: and ``joint1_motor,
+joint2_motor``) and command two efforts; model ``urdf`` expects the URDF's controlled
+``joints`` (command order) and commands one effort per joint in that order, the reference and
+tracking error carry those names and the estimates the URDF's standard-parameter labels
+(``<link>.<kind>``, the labels of the sim's ``sim/true_parameters``).
 
 Decisions where the contract is silent:
 
@@ -110,7 +120,9 @@ class ControllerNode(Node):
         self.thhat = self.law.thhat0.copy()
         self.state_names = tuple(getattr(self.law, 'state_joint_names', None)
                                  or C.state_joint_names(self.law.model))
-        self.matcher = C.StateMatcher(self.state_names)
+        self.matcher = C.StateMatcher(
+            self.state_names, C.state_block(self.law.model, len(self.state_names)),
+            on_ignored=self._on_ignored)
         self.state_timeout = float(self.values['state_timeout'])
         self.decimation = int(self.values['estimate_publish_decimation'])
         self.max_bytes = int(self.values['max_state_bytes'])
@@ -132,11 +144,12 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         link = tuple(self.law.joint_names)
-        self.enc_ref = cdr.JointStateEncoder(link, (2, 2, 2))
-        self.enc_err = cdr.JointStateEncoder(link, (2, 2, 0))
-        self.enc_cmd = cdr.CommandEncoder(2)
+        nj = self.n_joints = len(link)      # commanded (link) joints: 2, or the URDF's n
+        self.enc_ref = cdr.JointStateEncoder(link, (nj, nj, nj))
+        self.enc_err = cdr.JointStateEncoder(link, (nj, nj, 0))
+        self.enc_cmd = cdr.CommandEncoder(nj)
         self._make_est_encoder()
-        self.zero_cmd = self.enc_cmd.encode(NO_STATE_NS, (0.0, 0.0))
+        self.zero_cmd = self.enc_cmd.encode(NO_STATE_NS, np.zeros(nj))
         n = len(self.state_names)
         self.dec_state = cdr.JointStateEncoder(self.state_names, (n, n, n))
         self._ref_cache = None
@@ -164,19 +177,28 @@ class ControllerNode(Node):
         x0 = np.zeros(2 * len(self.state_names))
         self.law.evaluate(x0, self.law.reference(0.0), self.thhat)
         self.law.post_step(self.thhat.copy())
-        saturate(np.zeros(2), self.law.effort_limit)
-        finite_within(np.zeros(2), 1.0)
-        self.plausible.check(np.zeros(2), np.zeros(2))
+        saturate(np.zeros(nj), self.law.effort_limit)
+        finite_within(np.zeros(nj), 1.0)
+        self.plausible.check(np.zeros(nj), np.zeros(nj))
+        robot = getattr(self.law, 'robot', None)
+        where = (f" (robot '{robot.name}', {robot.n} joints"
+                 + (f", locked {', '.join(robot.locked_joints)}" if robot.locked_joints else '')
+                 + ')') if robot is not None else ''
         self.get_logger().info(
-            f"law '{self.law.name}' on model '{self.law.model}', {self.law.n_estimates} estimates, "
-            f"expecting joints {', '.join(self.state_names)}, effort limit "
-            f"{self.law.effort_limit.tolist()} N m")
+            f"law '{self.law.name}' on model '{self.law.model}'{where}, {self.law.n_estimates} "
+            f"estimates, expecting joints {', '.join(self.state_names)}, commanding "
+            f"{', '.join(link)}, effort limit {self.law.effort_limit.tolist()} N m")
         self.get_logger().info('controller ready: kernels loaded, first evaluation done')
 
     # ------------------------------------------------------------------ configuration
     def _make_est_encoder(self):
         labels = tuple(self.law.labels)
         self.enc_est = cdr.JointStateEncoder(labels, (len(labels), 0, 0)) if labels else None
+
+    def _on_ignored(self, names):
+        self.get_logger().info(
+            f"joint_states also carries {', '.join(names)}: not controlled, ignored (listed as "
+            "ignored_joints in diagnostics)")
 
     def _on_set_parameters(self, parameters):
         changes = {}
@@ -259,16 +281,19 @@ class ControllerNode(Node):
             except cdr.CdrError as exc:
                 self.rejects.hit('malformed', f'malformed joint_states ({exc})')
                 return None
-        x, kind = self.matcher.check(names, pos, vel, eff)
+        matcher = self.matcher
+        pos, vel, kind = matcher.select(names, pos, vel, eff)
         if kind is not None:
-            shown = list(names[:8]) + (['...'] if len(names) > 8 else [])
-            self.rejects.hit(kind, f'joint_states rejected: {kind} (names {shown}, stamp {t_ns} ns)')
+            shown = list(names[:12]) + (['...'] if len(names) > 12 else [])
+            why = f'{matcher.why}; ' if matcher.why else ''
+            self.rejects.hit(kind, f'joint_states rejected: {kind} ({why}names {shown}, '
+                                   f'stamp {t_ns} ns)')
             return None
         why = self.plausible.check(pos, vel)
         if why is not None:
             self.rejects.hit('implausible', f'joint_states rejected: implausible ({why}, stamp {t_ns} ns)')
             return None
-        return t_ns, x
+        return t_ns, matcher.pack(pos, vel)
 
     def _restart(self, t_ns):
         """A new stamp timeline (sim restart): estimates per restart_estimates. Returns what
@@ -358,12 +383,13 @@ class ControllerNode(Node):
             self._event('output_non_finite')
             self._warn('output_non_finite', f'law output not finite (u = {u.tolist()}): zero '
                                             'effort, no adaptation this step')
-            u = np.zeros(2)
+            u = np.zeros(self.n_joints)
             rate = np.zeros_like(rate)
         if saturate(u, law.effort_limit):
             self._event('saturated_commands')
         self.pub_cmd.publish(self.enc_cmd.encode(t_ns, u))
-        self.pub_err.publish(self.enc_err.encode(t_ns, x[0:2] - ref[0], x[2:4] - ref[1]))
+        nj = self.n_joints      # x starts with (q, q') of the link joints in every model
+        self.pub_err.publish(self.enc_err.encode(t_ns, x[0:nj] - ref[0], x[nj:2 * nj] - ref[1]))
         self.pub_ref.publish(self.enc_ref.encode(t_ns, ref[0], ref[1], ref[2]))
         if self.enc_est is not None and self.steps % self.decimation == 0:
             self.pub_est.publish(self.enc_est.encode(t_ns, th))
@@ -462,6 +488,7 @@ class ControllerNode(Node):
         values['estimate_norm'] = float(np.linalg.norm(self.thhat)) if self.thhat.size else 0.0
         values['zero_commands_sent'] = self.zero_sent
         values['last_stamp_ns'] = self.last_t_ns if self.last_t_ns is not None else -1
+        values['ignored_joints'] = ', '.join(self.matcher.ignored)
         return level, msg, values
 
     def publish_diagnostics(self, now):
