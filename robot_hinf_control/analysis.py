@@ -31,6 +31,16 @@ missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimRe
   true value. Reported: E(T), E(T)/E(0), and the **convergence time** t_c = the first sample
   time after which E stays <= ``CONVERGENCE_FRACTION`` (10 %) of E(0) until the end (None:
   not converged; 0 when E(0) = 0). Theorem 2 runs also report it per estimate vector th1..th6.
+* URDF arms (model ``urdf``, control-law.md §7): everything above on the n controlled joints
+  of the run, named as the URDF names them (the controller's ``joints``, command order): the
+  state x = (q, q') of 2n entries, e1, e2, u, w with n columns, per-joint metrics. V uses B
+  of the controller's URDF recorded with the run (``robot_description``, else ``urdf_path``,
+  a file or a shipped URDF: urdf_model.resolve_urdf_path) with the *true* standard inertial
+  parameters of ``/sim/true_parameters`` matched by label to the law's ``model_labels``.
+  The estimate report adds per body (``<link>``) errors and the **model torque error**
+  e_tau(t) = Y(q, q', s, s') (thhat - theta) per joint [N m] (:func:`_model_torque_error`):
+  of the 10 n standard parameters only some combinations act on the joint torques along a
+  given trajectory, so |thhat - theta| need not shrink while the loop's model error does.
 * rejected inputs (from ``/diagnostics``: per node its last ``rejected_total``, else the sum
   of its last ``rejected_*`` counters; summed over the nodes) and the achieved loop rate:
   samples per second of stamp time, of recording (log) time, their ratio (real-time
@@ -81,12 +91,12 @@ class Run:
 
     name: str
     t_ns: np.ndarray                  # (N,) int64 stamps of joint_states
-    model: str                        # 'rigid_2link' | 'elastic_2link'
-    x: np.ndarray                     # (N, 4 | 8) state (NaN where unknown)
-    e1: np.ndarray                    # (N, 2)
-    e2: np.ndarray                    # (N, 2)
-    u: np.ndarray                     # (N, 2) command computed at t_k
-    w: np.ndarray = None              # (N, 2 | 4) disturbance at t_k (None: not recorded)
+    model: str                        # 'rigid_2link' | 'elastic_2link' | 'urdf'
+    x: np.ndarray                     # (N, 4 | 8 | 2n) state (NaN where unknown)
+    e1: np.ndarray                    # (N, 2 | n)
+    e2: np.ndarray                    # (N, 2 | n)
+    u: np.ndarray                     # (N, 2 | n) command computed at t_k
+    w: np.ndarray = None              # (N, 2 | 4 | n) disturbance at t_k (None: not recorded)
     thhat: np.ndarray = None          # (N, n) estimates at t_k (None: none)
     labels: tuple = ()
     true: dict = None                 # label -> true value (sim/true_parameters)
@@ -104,10 +114,20 @@ class Run:
     recorder_losses: dict = None      # {topic: {recorded, lost, gaps}} (the recorder's count)
     iz: np.ndarray = None             # optional RK4-integrated int|z|^2 (continuous variant)
     iw: np.ndarray = None
+    joints: tuple = LINK_JOINTS       # controlled (link) joints, command order (URDF: n names)
+    robot: str = None                 # URDF arms: the robot's name (<robot name=...>)
 
     @property
     def t(self):
         return self.t_ns * 1e-9
+
+    @property
+    def n_joints(self):
+        return len(self.joints)
+
+    @property
+    def urdf(self):
+        return self.model == 'urdf'
 
     @property
     def elastic(self):
@@ -117,13 +137,15 @@ class Run:
 def run_from_sim(result, plant, law, name='offline', sim_params=None, controller_params=None):
     """A Run from an offline :class:`simulate.SimResult` (the ground truth of the tests)."""
     labels, values = plant.true_parameters()
+    robot = getattr(plant, 'robot', None)
     return Run(name=name, t_ns=np.asarray(result.t_ns), model=plant.model, x=result.x,
                e1=result.e1, e2=result.e2, u=result.u, w=result.w,
                thhat=result.thhat if law.n_estimates else None, labels=tuple(law.labels),
                true=dict(zip(labels, np.asarray(values, dtype=float).tolist())),
                sim_params=dict(plant.params if sim_params is None else sim_params),
                controller_params=dict(law.params if controller_params is None else controller_params),
-               log_ns=np.asarray(result.t_ns), iz=result.iz, iw=result.iw)
+               log_ns=np.asarray(result.t_ns), iz=result.iz, iw=result.iw,
+               joints=tuple(plant.link_joints), robot=robot.name if robot is not None else None)
 
 
 # ------------------------------------------------------------------------- parameter helpers
@@ -152,7 +174,8 @@ def law_label(params):
 
     if name in ('pd', 'motor_pd'):
         gains = build_law(p).gains  # the law resolves its default gains: one place decides them
-        return f"{name} Kp={num(gains[0:2])} Kd={num(gains[2:4])}"
+        h = gains.size // 2         # (Kp per joint, Kd per joint): 2 + 2, or n + n (URDF)
+        return f"{name} Kp={num(gains[0:h])} Kd={num(gains[h:])}"
     if name == 'slotine_li':
         return f"{name} Γ={num(p['adaptation_gain'])}"
     if name == 'computed_torque':
@@ -192,10 +215,34 @@ class Analysis:
     loop: dict = None                 # answered states and command lag (stamped commands)
     recorder_losses: dict = None
     diverged_at: float = None
+    joints: tuple = LINK_JOINTS       # controlled joints (the columns of e1, e2, u)
+    robot: str = None                 # URDF arms: the robot's name
+    torque_error_series: np.ndarray = field(default=None, repr=False)  # URDF: e_tau (N, n)
+
+    @property
+    def model_text(self):
+        """The model for tables and titles: ``urdf panda (7 joints)`` for a URDF arm."""
+        if self.model != 'urdf':
+            return self.model
+        return f"urdf {self.robot or '?'} ({len(self.joints)} joints)"
+
+    def per_joint(self):
+        """{joint name: its metrics} (the per-joint lists of Metrics keyed by joint name)."""
+        m = self.metrics
+        keys = ('e1_rms', 'e1_max', 'e1_rms_window', 'e1_max_window', 'e2_rms', 'e2_max',
+                'e2_rms_window', 'e2_max_window', 'effort_rms', 'effort_peak')
+        out = {}
+        for j, name in enumerate(self.joints):
+            out[name] = {k: getattr(m, k)[j] for k in keys if j < len(getattr(m, k))}
+        return out
 
     def as_dict(self):
         m = self.metrics.as_dict()
         m['window'] = list(m['window'])
+        extra = {}
+        if self.model == 'urdf':      # (the two-link JSON stays as it was)
+            extra = {'robot': self.robot, 'joints': list(self.joints),
+                     'per_joint': self.per_joint()}
         return _jsonable({
             'name': self.name, 'label': self.label, 'law': self.law, 'model': self.model,
             'samples': self.samples, 'metrics': m,
@@ -206,6 +253,7 @@ class Analysis:
             'loop': self.loop, 'diverged_at': self.diverged_at,
             'recorder_losses': self.recorder_losses,
             'missing_topics': self.run.missing if self.run is not None else [],
+            **extra,
         })
 
     def summary(self):
@@ -305,23 +353,85 @@ def _estimate_report(run):
     return rep, full
 
 
-def _true_plant_vector(run):
-    labs = ('a1', 'a2', 'a3', 'a4', 'a5') + (('k1', 'k2', 'J1', 'J2') if run.elastic else ())
+def _true_plant_vector(run, law=None):
+    """The true plant vector storage.storage_series expects: rigid (a1..a5), elastic
+    (a, k, J), or for a URDF law its true standard parameters in ``law.model_labels`` order
+    (matched by label to /sim/true_parameters). None when a label has no true value."""
+    if getattr(law, 'urdf', False):
+        labs = law.model_labels
+    else:
+        labs = ('a1', 'a2', 'a3', 'a4', 'a5') + (('k1', 'k2', 'J1', 'J2') if run.elastic else ())
     if not run.true or any(lab not in run.true for lab in labs):
         return None
     return np.array([run.true[lab] for lab in labs], dtype=float)
+
+
+def _no_truth_note(run, law):
+    if getattr(law, 'urdf', False) and run.true:
+        have = sum(lab in run.true for lab in law.model_labels)
+        miss = [lab for lab in law.model_labels if lab not in run.true]
+        return (f'sim/true_parameters has {have} of the {len(law.model_labels)} standard '
+                f"parameters of the controller's URDF (missing e.g. {', '.join(miss[:3])}): "
+                "the sim's URDF has other bodies or joints")
+    return 'no true parameters in the bag (sim/true_parameters)'
+
+
+def _model_torque_error(run, law):
+    """URDF arms: e_tau(t_k) = Y(q, q', s, s') (thhat_k - theta) [N m], (N, n) in command
+    order (NaN where a sample lacks state or estimates), or None (no estimates or no truth).
+
+    This is the estimate error as the loop feels it: the torque by which the adapted model
+    term Y thhat of the law differs from the true Y theta at the reference's s, s' (§7.1).
+    Along one trajectory only some combinations of the 10 n standard parameters are excited
+    (no persistent excitation); |thhat - theta| may stay large while e_tau goes to zero.
+    The law of the first segment (the recorded controller parameters) gives s, s'."""
+    if not getattr(law, 'urdf', False) or not law.n_estimates or run.thhat is None:
+        return None
+    theta = _true_plant_vector(run, law)
+    th = _reorder(run.thhat, run.labels, law.labels)
+    if theta is None or th is None:
+        return None
+    n = law.n
+    if run.x.shape[1] < 2 * n:
+        return None
+    ref = law.trajectory.eval_many(run.t)
+    out = np.full((run.t_ns.size, n), np.nan)
+    ok = np.all(np.isfinite(run.x[:, :2 * n]), axis=1) & np.all(np.isfinite(th), axis=1)
+    rb = law.robot
+    for k in np.flatnonzero(ok):
+        x = run.x[k]
+        _, _, _, s, sd = law.sliding(x, ref[k])
+        out[k] = rb.regressor(x[:n], x[n:2 * n], s, sd) @ (th[k] - theta)
+    return out
+
+
+def _torque_error_report(t, tau, win):
+    """Report of the model torque error: rms per joint over the run and the window, |e_tau|
+    at the first sample and its rms over the window."""
+    ok = np.all(np.isfinite(tau), axis=1)
+    if np.count_nonzero(ok) < 2:
+        return None
+    t, tau = t[ok], tau[ok]
+    sel = (t >= win[0] - 1e-12) & (t <= win[1] + 1e-12)
+    if not np.any(sel):
+        sel = np.ones(t.size, bool)
+    nrm = np.linalg.norm(tau, axis=1)
+    return {'rms': np.sqrt(np.mean(tau ** 2, axis=0)).tolist(),
+            'rms_window': np.sqrt(np.mean(tau[sel] ** 2, axis=0)).tolist(),
+            'norm_initial': float(nrm[0]), 'norm_rms_window': float(np.sqrt(np.mean(nrm[sel] ** 2))),
+            'norm_max': float(nrm.max())}
 
 
 def _residual(run, law, iz, iw):
     """(R(t) or None, V(0), segments, note): the §5 residual restarted at every gain change."""
     from .laws import GainError
     from .storage import storage_series
-    p_true = _true_plant_vector(run)
+    p_true = _true_plant_vector(run, law)
     if p_true is None:
-        return None, None, [], 'no true parameters in the bag (sim/true_parameters)'
+        return None, None, [], _no_truth_note(run, law)
     if not law.has_storage:
         return None, None, [], f'law {law.name} has no storage function'
-    nx = 8 if run.elastic else 4
+    nx = 8 if run.elastic else (2 * law.n if getattr(law, 'urdf', False) else 4)
     if run.x.shape[1] < nx or not np.all(np.isfinite(run.x[:, :nx])):
         return None, None, [], 'state incomplete (joint_states lacks joints or velocities)'
     if law.n_estimates:
@@ -530,7 +640,7 @@ def analyze(run, window=None):
                                 f'(run spans [{t[0]:g}, {t[-1]:g}] s)')
     w = run.w
     if w is None:
-        w = np.zeros((t.size, 2))
+        w = np.zeros((t.size, run.e1.shape[1]))
     e1, e2 = run.e1, run.e2
     good = np.all(np.isfinite(e1), axis=1) & np.all(np.isfinite(e2), axis=1)
     if not np.all(good):
@@ -565,7 +675,8 @@ def analyze(run, window=None):
     m = compute_metrics(t[good], e1[good], e2[good], uu, w[good], window=win, gamma=gamma,
                         iz=iz[good], iw=iw[good])
     a = Analysis(name=run.name, label=label, law=law_name, model=run.model, metrics=m,
-                 samples=int(t.size), run=run, iz=iz, iw=iw)
+                 samples=int(t.size), run=run, iz=iz, iw=iw, joints=tuple(run.joints),
+                 robot=run.robot)
     if run.w is None:
         notes.append('no disturbance topic: L2 ratio undefined (w taken as 0)')
     if law is not None:
@@ -586,6 +697,13 @@ def analyze(run, window=None):
         else:
             a.residual_note = why
     a.estimates, a.est_error_series = _estimate_report(run)
+    if a.estimates is not None and getattr(law, 'urdf', False):
+        a.torque_error_series = _model_torque_error(run, law)
+        if a.torque_error_series is not None:
+            a.estimates['model_torque_error'] = _torque_error_report(t, a.torque_error_series, win)
+        a.estimates['mass_ratio_final'] = {
+            lab[:-2]: a.estimates['final'][lab] / a.estimates['true'][lab]
+            for lab in a.estimates['final'] if lab.endswith('.m') and a.estimates['true'][lab]}
     a.rejected_inputs, a.rejected_by_source = _rejected(run)
     a.rate = _rate_report(run)
     a.loop = _loop_report(run)
@@ -702,13 +820,23 @@ def table_rows(analyses):
         return (f"{lp['lag_p50']:.0f} / {lp['lag_p99']:.0f} / {lp['lag_max']}  [{hist}"
                 + (f"; unknown {lp['lag_unknown']}" if lp['lag_unknown'] else '') + ']')
 
+    def joints(a):
+        return ', '.join(a.joints) if a.model == 'urdf' else '-'
+
+    def torque_error(a):
+        te = (a.estimates or {}).get('model_torque_error')
+        return _fmt([te['norm_initial'], te['norm_rms_window']]) if te else '-'
+
+    two = all(len(a.joints) == 2 for a in analyses)
+    per_joint = '(j1 / j2)' if two else '(per joint, order of joints)'
     rows = [
         row('plant diverged at [s]', lambda a: '-' if a.diverged_at is None else f'{a.diverged_at:.6g}'),
         row('law', lambda a: a.label),
-        row('model', lambda a: a.model),
+        row('model', lambda a: a.model_text),
+        row('joints', joints),
         row('samples / duration [s]', lambda a: f'{a.samples} / {a.metrics.duration:g}'),
         row('window', w),
-        row('e1 rms all [rad] (j1 / j2)', lambda a: _fmt(a.metrics.e1_rms)),
+        row(f'e1 rms all [rad] {per_joint}', lambda a: _fmt(a.metrics.e1_rms)),
         row('e1 max all [rad]', lambda a: _fmt(a.metrics.e1_max)),
         row('e1 rms window [rad]', lambda a: _fmt(a.metrics.e1_rms_window)),
         row('e1 max window [rad]', lambda a: _fmt(a.metrics.e1_max_window)),
@@ -729,6 +857,7 @@ def table_rows(analyses):
         row('  relative to start', lambda a: est(a, 'error_final_rel', '{:.3g}')),
         row(f'  converged to {CONVERGENCE_FRACTION:.0%} at', conv),
         row('  th1 rel. error / conv.', conv_th1),
+        row('  model torque error |Y(th-theta)| t0 / rms window [N m]', torque_error),
         row('rejected inputs', rejected),
         row('states answered', answered),
         row('command lag p50/p99/max [periods]', lag),
@@ -745,7 +874,8 @@ def table_rows(analyses):
         row('stamp gaps / missing samples',
             lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
     ]
-    optional = {'  th1 rel. error / conv.', 'diagnostics rate [Hz]', 'controller compute mean/max [us]',
+    optional = {'  th1 rel. error / conv.', 'joints',
+                '  model torque error |Y(th-theta)| t0 / rms window [N m]', 'diagnostics rate [Hz]', 'controller compute mean/max [us]',
                 'plant diverged at [s]', 'states answered', 'command lag p50/p99/max [periods]',
                 'samples lost (recorder count)'}
     rows = [r for r in rows if r[0] not in optional or any(c != '-' for c in r[1])]
@@ -823,14 +953,19 @@ _BY_TYPE = ('joint_states', 'effort_commands', 'disturbance', 'sim/true_paramete
             '/diagnostics', '/parameter_events')
 
 
-def _fits(name, series):
-    """Whether a bag series of the right type can be contract topic ``name`` (by content)."""
+def _fits(name, series, joints=LINK_JOINTS):
+    """Whether a bag series of the right type can be contract topic ``name`` (by content).
+    ``joints``: the controlled joints the run's parameters name (None: a URDF run whose
+    joints are unknown; then any JointState with the right fields fits)."""
     names = set(getattr(series, 'names', None) or ())
+    has = set(joints or ()) <= names and bool(names)
     if name == 'joint_states':
-        return set(LINK_JOINTS) <= names and series.position.size > 0 and series.velocity.size > 0
+        return has and series.position.size > 0 and series.velocity.size > 0
     if name == 'disturbance':
-        return set(LINK_JOINTS) <= names and series.position.size == 0 and series.effort.size > 0
+        return has and series.position.size == 0 and series.effort.size > 0
     if name == 'sim/true_parameters':     # latched, published once (estimates: every step)
+        if joints is None or tuple(joints) != LINK_JOINTS:      # URDF: <link>.m, ...
+            return any(nm.endswith('.m') for nm in names) and len(series) <= 10
         return {'a1', 'a2', 'a3', 'a4', 'a5'} <= names and len(series) <= 10
     if name == 'effort_commands':
         d = np.asarray(series.data)
@@ -838,7 +973,7 @@ def _fits(name, series):
     return True
 
 
-def _resolve_topics(data, topic_map, notes):
+def _resolve_topics(data, topic_map, notes, joints=LINK_JOINTS):
     """{contract topic: bag topic or None}: ``topic_map`` (``--topic``) first, then by name
     ('/name' or a unique '/<ns>/name'), then by type for the topics of ``_BY_TYPE``: the one
     bag topic of that type that no contract topic claimed and whose content fits (a remapped
@@ -870,11 +1005,12 @@ def _resolve_topics(data, topic_map, notes):
         free = [t for t in data.series
                 if t not in claimed and data.topics[t].type == TOPICS[name]
                 and not any(t.endswith('/' + o.lstrip('/')) for o in TOPICS if o != name)]
-        cand = [t for t in free if _fits(name, data.series[t])]
+        cand = [t for t in free if _fits(name, data.series[t], joints)]
         if len(cand) == 1:
             topic[name] = cand[0]
             claimed.add(cand[0])
-            what = ' with joints joint1, joint2' if name in ('joint_states', 'disturbance') else ''
+            what = (f" with joints {', '.join(joints)}" if joints else '') \
+                if name in ('joint_states', 'disturbance') else ''
             notes.append(f'topic {name} not in the bag by that name: read from {cand[0]}, the '
                          f'only unclaimed {TOPICS[name]} topic{what} (--topic '
                          f'{name}=BAGTOPIC chooses another)')
@@ -928,22 +1064,25 @@ def _pair_commands(cmd, applied):
     """Pair the unstamped commands with the states: command i answers one state k_i, in order
     (interfaces.md: exactly one command per state).
 
-    1. Anchors: commands whose two torques equal, bit for bit, the torques applied over the
+    1. Anchors: commands whose torques equal, bit for bit, the torques applied over the
        next period (joint_states effort at k + 1 is u_k, docs/architecture.md), kept while k
        increases.
     2. The commands between two anchors take the states after the first anchor in order;
        before the first anchor and after the last one, in order from it.
     Without usable efforts (no effort field, saturation everywhere) every command is paired
     in order from the first state. A recorder that lost commands therefore does not shift the
-    rest. Returns (u (n_states, 2) with NaN where a state has no command, note)."""
+    rest. Returns (u (n_states, nu) with NaN where a state has no command, note); nu =
+    applied.shape[1], the actuated joints (2, or n of a URDF arm)."""
     n_s, n_c = applied.shape[0], cmd.shape[0]
-    c2 = np.ascontiguousarray(cmd[:, :2], dtype=np.float64)
-    u = np.full((n_s, 2), np.nan)
+    nu = applied.shape[1]
+    c2 = np.ascontiguousarray(cmd[:, :nu], dtype=np.float64)
+    u = np.full((n_s, nu), np.nan)
     anchors_i = np.zeros(0, dtype=np.int64)
     anchors_k = np.zeros(0, dtype=np.int64)
     if n_s > 1 and n_c and np.any(np.isfinite(applied[1:])):
-        av = np.ascontiguousarray(applied[1:, :2], dtype=np.float64).view('V16').ravel()
-        cv = c2.view('V16').ravel()
+        row = f'V{8 * nu}'                  # one row of nu float64 as one comparable item
+        av = np.ascontiguousarray(applied[1:, :nu], dtype=np.float64).view(row).ravel()
+        cv = c2.view(row).ravel()
         order = np.argsort(av, kind='stable')
         sa = av[order]
         pos = np.clip(np.searchsorted(sa, cv), 0, sa.size - 1)
@@ -1031,6 +1170,17 @@ def _diagnostics(raw):
     return out
 
 
+def _expected_joints(custom):
+    """The controlled joints a bag's recorded parameters name, for finding topics by content:
+    the two links, or a URDF run's joints (None: a URDF run whose joints are unknown)."""
+    quiet = []
+    sim_p = _load_yaml_params(custom.get('sim_parameters'), 'sim_parameters', quiet)
+    ctrl_p = _load_yaml_params(custom.get('controller_parameters'), 'controller_parameters', quiet)
+    if ((sim_p or {}).get('model') or (ctrl_p or {}).get('model')) != 'urdf':
+        return LINK_JOINTS
+    return _recorded_joints(sim_p, ctrl_p)[0]
+
+
 def _load_yaml_params(text, what, notes):
     import yaml
     if text is None:
@@ -1115,7 +1265,7 @@ def runs_from_bag(path, allow_truncated=False, topics=None):
         notes.append(f"custom_data['{key}'] of metadata.yaml differs from the in-file rosbag2 "
                      f"metadata record ({data.custom_data_record}){_param_diff(infile, used)}: "
                      'the metadata.yaml value is used')
-    topic = _resolve_topics(data, topics, notes)
+    topic = _resolve_topics(data, topics, notes, _expected_joints(data.custom_data))
     missing = [name for name, t in topic.items() if t is None]
     for name in missing:
         if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
@@ -1201,6 +1351,40 @@ def _param_diff(a, b, limit=4):
     return ' (' + '; '.join(parts) + (f'; {len(keys) - limit} more' if len(keys) > limit else '') + ')'
 
 
+def _recorded_joints(sim_p, ctrl_p):
+    """(controlled joints, robot name) of a URDF run from its recorded parameters alone:
+    the ``joints`` parameter, else every movable joint of the recorded URDF (the controller's
+    first); (None, None) when neither names them (no parameters, URDF not found)."""
+    for p in (ctrl_p, sim_p):
+        if p and p.get('joints'):
+            return tuple(str(j) for j in p['joints']), None
+    from .urdf_model import load_model
+    for p in (ctrl_p, sim_p):
+        if p and (p.get('robot_description') or p.get('urdf_path')):
+            try:
+                rb = load_model(p)
+            except Exception:  # noqa: BLE001 - unreadable URDF: the caller falls back
+                continue
+            return tuple(rb.joint_names), rb.name
+    return None, None
+
+
+def _urdf_joints(law, sim_p, ctrl_p, js, notes):
+    """(joints, robot) of a URDF run: the rebuilt law's (the controller's URDF and ``joints``,
+    command order), else the recorded ``joints`` / URDF, else every joint of joint_states."""
+    if getattr(law, 'urdf', False):
+        return tuple(law.joint_names), law.robot.name
+    joints, robot = _recorded_joints(sim_p, ctrl_p)
+    if joints:
+        return joints, robot
+    if js is not None and js.names:
+        notes.append('model urdf without a readable URDF or joints parameter: every joint of '
+                     'joint_states taken as controlled')
+        return tuple(js.names), None
+    raise AnalysisError('model urdf: no joint names (no readable URDF, no joints parameter, no '
+                        'joint_states)')
+
+
 def _run_from_data(path, data, topic, notes, prior_changes=None):
     sim_p = _load_yaml_params(data.custom_data.get('sim_parameters'), 'sim_parameters', notes)
     ctrl_p = _load_yaml_params(data.custom_data.get('controller_parameters'),
@@ -1231,14 +1415,24 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
         model = 'elastic_2link' if any(nm.endswith('_motor') for nm in js.names) else 'rigid_2link'
     model = model or 'rigid_2link'
     elastic = model == 'elastic_2link'
-    nx = 8 if elastic else 4
+    law = law_error = None
+    if ctrl_p is not None:
+        try:
+            law = build_law(ctrl_p)
+        except Exception as exc:  # noqa: BLE001 - noted below, the rest is still analysed
+            law_error = exc
+    joints, robot = LINK_JOINTS, None
+    if model == 'urdf':
+        joints, robot = _urdf_joints(law, sim_p, ctrl_p, js, notes)
+    nj = len(joints)
+    nx = 8 if elastic else 2 * nj
     x = np.full((n, nx), np.nan)
-    applied = np.full((n, 2), np.nan)
+    applied = np.full((n, nj), np.nan)
     if js is not None and master is js:
-        act = MOTOR_JOINTS if elastic else LINK_JOINTS
-        pos = _columns(js, 'position', LINK_JOINTS)[rows]
-        vel = _columns(js, 'velocity', LINK_JOINTS)[rows]
-        x[:, 0:2], x[:, 2:4] = pos, vel
+        act = MOTOR_JOINTS if elastic else joints
+        pos = _columns(js, 'position', joints)[rows]
+        vel = _columns(js, 'velocity', joints)[rows]
+        x[:, 0:nj], x[:, nj:2 * nj] = pos, vel
         if elastic:
             x[:, 4:6] = _columns(js, 'position', MOTOR_JOINTS)[rows]
             x[:, 6:8] = _columns(js, 'velocity', MOTOR_JOINTS)[rows]
@@ -1251,17 +1445,13 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
             notes.append('joint_states lacks some joints/fields of the state')
     elif js is None:
         notes.append('timeline from tracking_error stamps (no joint_states)')
-    law = None
-    if ctrl_p is not None:
-        try:
-            law = build_law(ctrl_p)
-        except Exception as exc:  # noqa: BLE001
-            notes.append(f'controller_parameters do not rebuild a law: {exc}')
+    if law_error is not None:
+        notes.append(f'controller_parameters do not rebuild a law: {law_error}')
     # tracking errors: recorded, else from the reference, else from the law's trajectory
     e1 = e2 = None
     if te is not None:
-        p, miss = align(t_ns, te.stamps_ns, _columns(te, 'position', LINK_JOINTS))
-        v, _ = align(t_ns, te.stamps_ns, _columns(te, 'velocity', LINK_JOINTS))
+        p, miss = align(t_ns, te.stamps_ns, _columns(te, 'position', joints))
+        v, _ = align(t_ns, te.stamps_ns, _columns(te, 'velocity', joints))
         if miss < n:
             e1, e2 = p, v
             if miss:
@@ -1269,8 +1459,8 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
     ref = None
     if topic['controller/reference']:
         rs = data[topic['controller/reference']]
-        rp, miss = align(t_ns, rs.stamps_ns, _columns(rs, 'position', LINK_JOINTS))
-        rv, _ = align(t_ns, rs.stamps_ns, _columns(rs, 'velocity', LINK_JOINTS))
+        rp, miss = align(t_ns, rs.stamps_ns, _columns(rs, 'position', joints))
+        rv, _ = align(t_ns, rs.stamps_ns, _columns(rs, 'velocity', joints))
         if miss < n:
             ref = (rp, rv)
     if e1 is None or np.any(~np.isfinite(e1)):
@@ -1285,7 +1475,7 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
                 ref = (np.where(np.isfinite(ref[0]), ref[0], r5[:, 0]),
                        np.where(np.isfinite(ref[1]), ref[1], r5[:, 1]))
         if ref is not None and np.any(np.isfinite(x[:, 0])):
-            c1, c2 = x[:, 0:2] - ref[0], x[:, 2:4] - ref[1]
+            c1, c2 = x[:, 0:nj] - ref[0], x[:, nj:2 * nj] - ref[1]
             if e1 is None:
                 e1, e2 = c1, c2
                 notes.append('tracking errors computed from joint_states and the reference')
@@ -1300,11 +1490,11 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
     if topic['effort_commands']:
         ec = data[topic['effort_commands']]
         cmd = np.asarray(ec.data, dtype=float)
-        if cmd.ndim != 2 or cmd.shape[1] < 2:
-            notes.append('effort_commands do not carry 2 torques: ignored')
-            u = np.full((n, 2), np.nan)
+        if cmd.ndim != 2 or cmd.shape[1] < nj:
+            notes.append(f'effort_commands do not carry {nj} torques: ignored')
+            u = np.full((n, nj), np.nan)
         elif getattr(ec, 'answered_ns', None) is not None:
-            u, answered, note = _pair_by_stamp(cmd, ec.answered_ns, t_ns)
+            u, answered, note = _pair_by_stamp(cmd, ec.answered_ns, t_ns, nj)
             if note:
                 notes.append(note)
         else:
@@ -1312,7 +1502,7 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
             if note:
                 notes.append(note)
     else:
-        u = np.full((n, 2), np.nan)
+        u = np.full((n, nj), np.nan)
     if np.any(~np.isfinite(u)) and np.any(np.isfinite(applied)):
         nxt = np.vstack([applied[1:], applied[-1:]])       # applied over [t_k, t_k+1) = u_k
         fill = ~np.isfinite(u) & np.isfinite(nxt)
@@ -1324,7 +1514,7 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
     w = None
     if topic['disturbance']:
         ds = data[topic['disturbance']]
-        names = LINK_JOINTS + MOTOR_JOINTS if elastic else LINK_JOINTS
+        names = LINK_JOINTS + MOTOR_JOINTS if elastic else joints
         w, miss = align(t_ns, ds.stamps_ns, _columns(ds, 'effort', names))
         if miss:
             notes.append(f'disturbance missing at {miss} of {n} stamps (taken as 0 there)')
@@ -1373,7 +1563,8 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
     run = Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
               thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
-              est_exact=est_exact, answered=answered, applied=applied)
+              est_exact=est_exact, answered=answered, applied=applied, joints=tuple(joints),
+              robot=robot)
     run.recorder_losses = _recorder_losses(data.custom_data, notes)
     run.diverged_at, why = _divergence(run)
     if run.diverged_at is not None:
@@ -1408,18 +1599,19 @@ def _recorder_losses(custom, notes):
     return losses
 
 
-def _pair_by_stamp(cmd, answered_ns, t_ns):
+def _pair_by_stamp(cmd, answered_ns, t_ns, nu=2):
     """Exact pairing of stamped commands (bag.cdr.CommandEncoder): command i answers the state
     stamped answered_ns[i]; -1 answers no state (the controller's watchdog zeros). Returns
-    (u (n, 2) with NaN at the states no command answers, answered (n,) bool, note)."""
+    (u (n, nu) with NaN at the states no command answers, answered (n,) bool, note); ``nu``
+    actuated joints (2, or n of a URDF arm)."""
     n = t_ns.size
-    u = np.full((n, 2), np.nan)
+    u = np.full((n, nu), np.nan)
     a = np.asarray(answered_ns, dtype=np.int64)
     valid = a >= 0
     k = np.searchsorted(t_ns, a)
     kc = np.clip(k, 0, max(n - 1, 0))
     hit = valid & (k < n) & (t_ns[kc] == a)
-    u[kc[hit]] = cmd[hit, :2]
+    u[kc[hit]] = cmd[hit, :nu]
     answered = np.zeros(n, dtype=bool)
     answered[kc[hit]] = True
     parts = []

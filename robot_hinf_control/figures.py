@@ -153,7 +153,7 @@ def _finish(fig, path, handles_ax=None, ncol=None, extra=()):
 
 
 def _title(fig, text, analyses):
-    models = {a.model for a in analyses}
+    models = {getattr(a, 'model_text', a.model) for a in analyses}
     fig.suptitle(f"{text}  ({', '.join(sorted(models))})", fontsize=11, fontweight='bold')
 
 
@@ -175,6 +175,9 @@ def _spans(analyses):
 
 def fig_disturbance(analyses, path):
     """Fig. 1: disturbances per joint [N m]."""
+    if _grid_joints(analyses) is not None:
+        return _per_joint_grid(analyses, path, lambda a: a.run.w, 'w [N m]',
+                               'Fig. 1: disturbances', _grid_joints(analyses), shade=False)
     elastic = any(a.run.elastic for a in analyses)
     with plt.rc_context(STYLE):
         if elastic:
@@ -215,7 +218,96 @@ def fig_disturbance(analyses, path):
         return _finish(fig, path, flat[0])
 
 
+def _joints(a):
+    return tuple(getattr(a, 'joints', None) or a.run.joints)
+
+
+def _grid_joints(analyses):
+    """None when every run has two joints (the paper's layout: one row per joint), else the
+    joint names of all runs (union, in order of appearance): one panel per joint name."""
+    if all(len(_joints(a)) == 2 for a in analyses):
+        return None
+    names = []
+    for a in analyses:
+        names += [j for j in _joints(a) if j not in names]
+    return names
+
+
+def _joint_grid(npanel, height=1.9):
+    """(fig, axes (nrow, ncol), flat) of ``npanel`` panels sharing the time axis: two
+    columns up to 8 panels, else three; the unused panels are switched off, the lowest
+    panel of every column carries the time axis."""
+    ncol = 2 if npanel <= 8 else 3
+    nrow = int(np.ceil(npanel / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, height * nrow + 1.0), sharex=True,
+                             squeeze=False)
+    flat = axes.ravel()
+    for q in range(npanel, flat.size):
+        flat[q].set_axis_off()
+    return fig, axes, flat
+
+
+def _grid_time_axes(axes, npanel):
+    nrow, ncol = axes.shape
+    for ax in axes.ravel()[:npanel]:
+        ax.set_xlim(left=0)
+    for c in range(ncol):
+        col = [axes[r, c] for r in range(nrow) if r * ncol + c < npanel]
+        if col:
+            col[-1].set_xlabel('t [s]')
+            col[-1].xaxis.set_tick_params(labelbottom=True)
+
+
+def _per_joint_grid(analyses, path, series, ylabel, title, names, log_norm_label=None,
+                    shade=True):
+    """n joints (URDF arms): one panel per joint (titled with its name, the runs overlaid in
+    their colours), then the norm over the joints on a log scale. A grid keeps every joint on
+    its own scale: on a 7-joint arm the errors of the wrist and of the base differ by orders
+    of magnitude, and one shared axis would show the largest only."""
+    with plt.rc_context(STYLE):
+        npanel = len(names) + (1 if log_norm_label else 0)
+        fig, axes, flat = _joint_grid(npanel)
+        labels = _labels(analyses)
+        spans = _spans(analyses) if shade else []
+        for ax in flat[:npanel]:
+            _shade(ax, spans)
+        drawn = False
+        for i, a in enumerate(analyses):
+            y = series(a)
+            if y is None:
+                continue
+            drawn = True
+            for c, jn in enumerate(_joints(a)):
+                if c < y.shape[1]:
+                    _plot(flat[names.index(jn)], a.run.t, y[:, c], COLORS[i % 10], labels[i])
+            if log_norm_label:
+                nrm = np.linalg.norm(y, axis=1)
+                nrm = np.where(nrm > 0, nrm, np.nan)
+                _plot(flat[len(names)], a.run.t, nrm, COLORS[i % 10], labels[i])
+        for p, jn in enumerate(names):
+            flat[p].set_title(jn, loc='left', fontsize=9)
+            flat[p].set_ylabel(ylabel)
+            flat[p].axhline(0, color='k', lw=0.5)
+            if not drawn:
+                flat[p].text(0.5, 0.5, 'not recorded', transform=flat[p].transAxes, ha='center')
+        if log_norm_label:
+            ax = flat[len(names)]
+            ax.set_title(f'norm over the {len(names)} joints', loc='left', fontsize=9)
+            if _has_positive(ax):
+                ax.set_yscale('log')
+            ax.set_ylabel(log_norm_label)
+        _grid_time_axes(axes, npanel)
+        _title(fig, title, analyses)
+        if log_norm_label and flat[len(names)].get_yscale() == 'log':
+            _log_floor(flat[len(names)])
+            _log_ticks(flat[len(names)])
+        return _finish(fig, path, flat[0], extra=_shade_handle(spans))
+
+
 def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None):
+    names = _grid_joints(analyses)
+    if names is not None:
+        return _per_joint_grid(analyses, path, series, ylabel, title, names, log_norm_label)
     with plt.rc_context(STYLE):
         nrow = 3 if log_norm_label else 2
         fig, axes = plt.subplots(nrow, 1, figsize=(8, 2.2 * nrow + 0.6), sharex=True)
@@ -234,8 +326,10 @@ def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None
                 nrm = np.where(nrm > 0, nrm, np.nan)
                 _plot(axes[2], a.run.t, nrm, COLORS[i % 10], labels[i])
         side = 'motor' if ylabel.startswith('u') and any(a.run.elastic for a in analyses) else 'joint'
+        own = _joints(analyses[0])      # a two-joint URDF arm with other names: its names
         for j in range(2):
-            axes[j].set_ylabel(f'{ylabel} {side} {j + 1}')
+            axes[j].set_ylabel(f'{ylabel} {side} {j + 1}' if own == ('joint1', 'joint2')
+                               else f'{ylabel} {own[j]}')
             axes[j].axhline(0, color='k', lw=0.5)
         if log_norm_label:
             if _has_positive(axes[2]):
@@ -288,6 +382,8 @@ def fig_estimates(analyses, path):
                     ha='center', va='center', transform=ax.transAxes)
             ax.set_axis_off()
             return _finish(fig, path)
+        if any(a.model == 'urdf' for _, a in with_est):
+            return _fig_estimates_urdf(with_est, labels, path, analyses)
         names = []
         for _, a in with_est:
             for lab in _estimate_columns(a)[0]:
@@ -362,6 +458,116 @@ def fig_estimates(analyses, path):
                 col_axes[-1].xaxis.set_tick_params(labelbottom=True)
         _title(fig, 'Parameter estimates (dashed: true value)', analyses)
         return _finish(fig, path, flat[0], ncol=min(len(with_est) + 1, 4))
+
+
+RUN_STYLES = ('-', '--', ':', '-.')
+
+
+def _palette(n):
+    """n distinct colours (one per joint or body): tab10, tab20, else viridis."""
+    if n <= 10:
+        return list(COLORS[:n])
+    cmap = matplotlib.colormaps['tab20' if n <= 20 else 'viridis']
+    return [cmap(k) for k in range(n)] if n <= 20 else [cmap(k / (n - 1)) for k in range(n)]
+
+
+def _bodies(a):
+    """The bodies of a URDF run's estimates (labels ``<link>.<kind>``), in label order."""
+    out = []
+    for lab in a.run.labels:
+        body, _, kind = lab.rpartition('.')
+        if kind == 'm' and body not in out:
+            out.append(body)
+    return out
+
+
+def _fig_estimates_urdf(with_est, labels, path, analyses):
+    """Estimates of a URDF arm: 10 standard parameters per body (m, m c, inertia about the
+    joint frame), 70 on a 7-joint arm. Seventy panels of thhat_i against theta_i are
+    unreadable, and thhat_i / theta_i is undefined for the many parameters that are zero
+    (the products of inertia and first moments of a symmetric link). Four panels a control
+    engineer can read instead:
+
+    * the **mass** estimates as thhat_m / m per body (one curve per body, 1 = true): the one
+      kind every body has, non-zero, and in one unit;
+    * per body the normalized error |thhat_b - theta_b| / |theta_b| of its 10 parameters;
+    * the **model torque error** Y(q, q', s, s') (thhat - theta) per joint [N m]
+      (analysis._model_torque_error): the estimate error as the loop feels it. A single
+      reference excites only some parameter combinations, so the parameter errors need not
+      shrink (no persistent excitation) while this torque error, the part that matters for
+      tracking, does;
+    * |thhat - theta| / |thhat(0) - theta| over all estimates per run, with the 10 %
+      convergence line of the two-link figure.
+
+    Colours are per body or per joint (legends in the panels); with several runs the line
+    style tells the runs apart (the figure legend)."""
+    from .analysis import CONVERGENCE_FRACTION
+    bodies, joints = [], []
+    for _, a in with_est:
+        bodies += [b for b in _bodies(a) if b not in bodies]
+        joints += [j for j in _joints(a) if j not in joints]
+    bcol = dict(zip(bodies, _palette(len(bodies))))
+    jcol = dict(zip(joints, _palette(len(joints))))
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(2, 2, figsize=(11, 7.6), sharex=True)
+        (ax_m, ax_b), (ax_t, ax_e) = axes
+        has_tau = False
+        for r, (i, a) in enumerate(with_est):
+            ls = RUN_STYLES[r % len(RUN_STYLES)]
+            first = r == 0
+            labs = list(a.run.labels)
+            true = a.run.true or {}
+            th, t = a.run.thhat, a.run.t
+            for b in _bodies(a):
+                m = true.get(b + '.m')
+                if m and np.isfinite(m):
+                    _plot(ax_m, t, th[:, labs.index(b + '.m')] / m, bcol[b], b if first else None,
+                          ls=ls)
+                cols = [k for k, lab in enumerate(labs) if lab.rpartition('.')[0] == b
+                        and lab in true and np.isfinite(true[lab])]
+                theta = np.array([true[labs[k]] for k in cols])
+                if cols and np.linalg.norm(theta) > 0:
+                    err = np.linalg.norm(th[:, cols] - theta, axis=1) / np.linalg.norm(theta)
+                    _plot(ax_b, t, err, bcol[b], b if first else None, ls=ls)
+            tau = getattr(a, 'torque_error_series', None)
+            has_tau = has_tau or tau is not None
+            if tau is not None:
+                for c, jn in enumerate(_joints(a)):
+                    _plot(ax_t, t, tau[:, c], jcol[jn], jn if first else None, ls=ls)
+            err = a.est_error_series
+            if err is not None and np.any(np.isfinite(err)) and err[0] > 0:
+                _plot(ax_e, t, err / err[0], COLORS[i % 10], labels[i], ls=ls)
+        ax_m.axhline(1.0, color='k', ls='--', lw=1.0)
+        ax_m.set_title('mass estimates / true mass, per body  (dashed: true)', loc='left',
+                       fontsize=9)
+        ax_m.set_ylabel('m̂ / m [-]')
+        ax_b.set_title('|θ̂_b − θ_b| / |θ_b| per body (its 10 parameters)', loc='left', fontsize=9)
+        ax_b.set_ylabel('normalized error [-]')
+        _auto_log(ax_b)
+        if ax_b.get_yscale() == 'log':
+            _log_ticks(ax_b)
+        ax_t.axhline(0, color='k', lw=0.5)
+        ax_t.set_title("model torque error Y(q, q', s, ṡ)(θ̂ − θ) per joint", loc='left', fontsize=9)
+        ax_t.set_ylabel('[N m]')
+        if not has_tau:
+            ax_t.text(0.5, 0.5, 'no true parameters: not computed', transform=ax_t.transAxes,
+                      ha='center')
+        ax_e.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
+        ax_e.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
+                  transform=ax_e.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)
+        ax_e.set_ylim(bottom=0)
+        ax_e.set_title('|θ̂ − θ| / |θ̂(0) − θ|, all estimates', loc='left', fontsize=9)
+        ax_e.set_ylabel('relative error [-]')
+        for ax, names in ((ax_m, bodies), (ax_t, joints)):
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(loc='best', fontsize=7, ncol=2 if len(names) > 4 else 1)
+        for ax in axes[-1]:
+            ax.set_xlabel('t [s]')
+        for ax in axes.ravel():
+            ax.set_xlim(left=0)
+        n_est = max(len(a.run.labels) for _, a in with_est)
+        _title(fig, f'Parameter estimates ({n_est} standard inertial parameters)', analyses)
+        return _finish(fig, path, ax_e, ncol=min(len(with_est), 4))
 
 
 def _log_ticks(ax):
