@@ -8,7 +8,10 @@ its two finger joints locked. Real processes over DDS, no mocks.
   (the fingers, a tool joint) and in another order is answered (the extra names are ignored,
   logged once, listed in diagnostics); a missing controlled joint is rejected
   (``missing_name``) and, with no valid state for ``state_timeout``, the controller commands
-  zero effort on its 7 joints; duplicated names stay a rejection;
+  zero effort on its 7 joints; duplicated names stay a rejection; the effort field is not
+  judged (NaN, as joint_state_broadcaster fills it in, is accepted);
+* the ros2_control worked example of docs/interfaces.md: remapped to a joint_state_broadcaster's
+  and a JointGroupEffortController's topics, robot_description on the command line;
 * refusals in one line with exit 1: Theorem 2 on model urdf, a joint the URDF does not have;
   the sim rejects a command with the two-link arm's 2 values (``wrong_length``).
 """
@@ -139,7 +142,7 @@ BROADCAST = ('panda_finger_joint2', J[3], J[0], 'tool_changer_joint', J[6], J[1]
              J[4], 'panda_finger_joint1')
 
 
-def _broadcast(q, qd, names=BROADCAST):
+def _broadcast(q, qd, names=BROADCAST, effort=0.0):
     """position / velocity / effort lists for ``names`` from q, qd in URDF order (J); the
     extra joints get values the controller must not look at."""
     pos, vel = dict(zip(J, q)), dict(zip(J, qd))
@@ -147,7 +150,7 @@ def _broadcast(q, qd, names=BROADCAST):
              'tool_changer_joint': 1e9}
     return dict(names=names, position=[pos.get(nm, extra.get(nm)) for nm in names],
                 velocity=[vel.get(nm, math.nan) for nm in names],
-                effort=[0.0] * len(names))
+                effort=[effort] * len(names))
 
 
 @pytest.fixture(scope='module')
@@ -194,11 +197,12 @@ def test_extra_and_reordered_joints_are_accepted(panda_controller):
     assert np.abs(u1).max() > 0.1
     assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)
     assert tuple(fake.estimates()[-1].name) == tuple(law.labels)
-    # the next state (names in yet another order): one Euler step of the 70 estimates
+    # the next state (names in yet another order; effort NaN, as joint_state_broadcaster
+    # fills it in without an effort state interface): one Euler step of the 70 estimates
     t2 = t1 + 1_000_000
     th2 = law.thhat0 + 1e-3 * rate1
     n_est = len(fake.estimates())
-    u2 = fake.step(t2, **_broadcast(q, qd, names=tuple(reversed(BROADCAST))))
+    u2 = fake.step(t2, **_broadcast(q, qd, names=tuple(reversed(BROADCAST)), effort=math.nan))
     assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)
     np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-13, atol=1e-13)
     u2_exp, _ = law.evaluate(x, law.reference(t2 * 1e-9), th2)
@@ -261,6 +265,57 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
     assert u.size == 7 and np.all(np.isfinite(u)) and np.abs(u).max() > 0
     (r,) = _set(fake, state_timeout=FAKE_CTRL['state_timeout'])
     assert r.successful, r.reason
+
+
+# ------------------------------------------------------- ros2_control (docs/interfaces.md)
+
+def test_ros2_control_remapping_as_documented(tmp_path):
+    """The worked example of docs/interfaces.md ("ros2_control robots"): the controller
+    remapped to a joint_state_broadcaster's joint_states and a JointGroupEffortController's
+    commands, the URDF given as robot_description on the command line; the probe plays both
+    (every joint, effort NaN, stamps from the epoch as a real controller manager's clock)."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from robot_hinf_control.urdf_model import resolve_urdf_path
+    xml = open(resolve_urdf_path('panda.urdf')).read()
+    law = _law()
+    args = ['-r', 'joint_states:=/panda/joint_states',
+            '-r', 'effort_commands:=/panda/effort_controller/commands',
+            '-p', 'model:=urdf', '-p', f'robot_description:={xml}',
+            '-p', f"joints:=[{', '.join(JOINTS_CMD)}]",
+            '-p', f"trajectory.offset:=[{', '.join(map(repr, Q0[::-1]))}]",
+            '-p', 'gamma:=0.5', '-p', 'adaptation_gain:=[1.0]']
+    probe = shared_probe()
+    pub = probe.publisher(JointState, '/panda/joint_states')
+    sub = probe.subscribe(Float64MultiArray, '/panda/effort_controller/commands')
+    proc = NodeProcess(CTRL, tmp_path / 'c.log', ros_args=args, namespace='/r2c')
+    try:
+        assert proc.wait_log('controller ready', 60), proc.log()
+        assert _wait_matched([sub]), proc.log()
+        assert probe.wait_for(lambda: pub.get_subscription_count() >= 1, 20), proc.log()
+        q = np.array(Q0) + 0.02
+        qd = np.full(7, 0.01)
+        t = time.time_ns()
+        kw = _broadcast(q, qd, effort=math.nan)
+        m = JointState(name=list(kw['names']), position=kw['position'], velocity=kw['velocity'],
+                       effort=kw['effort'])
+        m.header.stamp.sec, m.header.stamp.nanosec = t // NS, t % NS
+        pub.publish(m)
+        assert probe.wait_for(lambda: probe.messages('/panda/effort_controller/commands'), 5), \
+            proc.log()[-3000:]
+        (cmd,) = probe.messages('/panda/effort_controller/commands')
+        x = np.concatenate([q[::-1], qd[::-1]])
+        u_exp, _ = law.evaluate(x, law.reference(t * 1e-9), law.thhat0)
+        # data: one effort per joint in the joints order (all JointGroupEffortController reads)
+        np.testing.assert_allclose(cmd.data, np.clip(u_exp, -law.effort_limit, law.effort_limit),
+                                   rtol=1e-12, atol=1e-12)
+        assert cmd.layout.dim[0].label == f'stamp_ns:{t:019d}'
+        assert proc.stop(signal.SIGINT) == 0, proc.log()
+        _no_traceback(proc)
+    finally:
+        proc.stop()
+        probe.close()
 
 
 # ------------------------------------------------------------------------------ refusals

@@ -217,7 +217,9 @@ class StateMatcher:
     is called with the names ignored for the first time when a state carrying them is accepted.
 
     ``select(names, position, velocity, effort)`` returns ``(position, velocity, None)`` of the
-    expected joints in the expected order, or ``(None, None, kind)`` with kind in REJECT_KINDS
+    expected joints in the expected order (non-finite values there are ``non_finite``; the
+    ignored joints' values and the effort field are not judged, only the arrays' lengths), or
+    ``(None, None, kind)`` with kind in REJECT_KINDS
     (the form of the message; its stamp is judged by robot_hinf_control.supervisor.StampGate);
     ``why`` then details it (the missing or duplicated names). ``pack(position, velocity)`` is
     the state vector (blocks of ``block`` joints, :func:`pack_state`); ``check`` does both.
@@ -273,10 +275,9 @@ class StateMatcher:
         if perm is not None:
             position = position[perm]
             velocity = velocity[perm]
-            if effort.size:
-                effort = effort[perm]
-        if not (np.isfinite(position).all() and np.isfinite(velocity).all()) or \
-                (effort.size and not np.isfinite(effort).all()):
+        # effort is not read: only its length is checked (ros2_control's joint_state_broadcaster
+        # fills NaN in for a joint without an effort state interface)
+        if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
             self.why = ''
             return None, None, 'non_finite'
         if ignored and ignored is not self._last_ignored:

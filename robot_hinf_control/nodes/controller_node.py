@@ -31,8 +31,9 @@ touching the estimator): ``oversized`` (more than ``max_state_bytes``, before an
 order; names of joints that are not controlled are **ignored**, not rejected: a robot's
 joint_state_broadcaster publishes every joint, fingers and tool joints too; they are logged
 once at INFO and listed as ``ignored_joints`` in diagnostics), ``wrong_length`` (the arrays
-against the message's own names), ``non_finite`` (of the controlled joints), ``implausible``
-(beyond
+against the message's own names), ``non_finite`` (a position or velocity of a controlled
+joint; the effort field is not read: ros2_control's joint_state_broadcaster fills NaN in for a
+joint without an effort state interface), ``implausible`` (beyond
 ``position_bound`` / ``velocity_bound``), then the stamp (robot_hinf_control.supervisor
 .StampGate): ``old_stamp``, ``stamp_jump`` (further ahead than ``max_stamp_jump`` plus twice
 the wall time since the last accepted state). A stamp that goes back to the start of a
