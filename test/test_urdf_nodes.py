@@ -143,7 +143,7 @@ BROADCAST = ('panda_finger_joint2', J[3], J[0], 'tool_changer_joint', J[6], J[1]
 
 
 def _broadcast(q, qd, names=BROADCAST, effort=0.0):
-    """position / velocity / effort lists for ``names`` from q, qd in URDF order (J); the
+    """position / velocity / effort lists for ``names`` from q, qd in URDF order (as J); the
     extra joints get values the controller must not look at."""
     pos, vel = dict(zip(J, q)), dict(zip(J, qd))
     extra = {'panda_finger_joint1': 0.04, 'panda_finger_joint2': 0.04,
