@@ -745,6 +745,20 @@ def _fmt(v, spec='{:.4g}'):
     return spec.format(f)
 
 
+def compact_names(names):
+    """Joint names for a table cell: ``panda_joint1..7`` for names that differ only by a
+    trailing run of consecutive integers, else the names joined by ', '."""
+    names = list(names)
+    if len(names) > 2:
+        import re
+        parts = [re.fullmatch(r'(.*?)(\d+)', nm) for nm in names]
+        if all(parts) and len({m.group(1) for m in parts}) == 1:
+            nums = [int(m.group(2)) for m in parts]
+            if nums == list(range(nums[0], nums[0] + len(nums))):
+                return f'{parts[0].group(1)}{nums[0]}..{nums[-1]}'
+    return ', '.join(names)
+
+
 def table_rows(analyses):
     """[(row title, [cell per analysis])]: the rows of the comparison table."""
     def row(title, fn):
@@ -821,7 +835,7 @@ def table_rows(analyses):
                 + (f"; unknown {lp['lag_unknown']}" if lp['lag_unknown'] else '') + ']')
 
     def joints(a):
-        return ', '.join(a.joints) if a.model == 'urdf' else '-'
+        return compact_names(a.joints) if a.model == 'urdf' else '-'
 
     def torque_error(a):
         te = (a.estimates or {}).get('model_torque_error')

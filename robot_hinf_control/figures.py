@@ -17,6 +17,14 @@ residual.png               dissipation residual R(t) of control-law.md §5, with
 elastic_motor.png          (elastic only) motor positions qm and link deflection ql - qm
 =========================  ===============================================================
 
+URDF arms with n joints (model ``urdf``, more than two joints): figs. 1-4 are grids of one
+panel per joint, titled with the URDF's joint name (two columns up to 8 panels, else three),
+figs. 3-4 end with the norm over the joints on a log scale: every joint keeps its own scale
+(:func:`_per_joint_grid`). estimates.png shows the masses per body (thhat_m / m), the
+per-body normalized error, the model torque error Y(thhat - theta) per joint and the
+relative error over all estimates instead of one panel per estimate
+(:func:`_fig_estimates_urdf` says why). A two-joint URDF arm keeps the paper's layout.
+
 matplotlib only, the Agg backend (no display needed).
 """
 from __future__ import annotations
@@ -512,28 +520,34 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
         fig, axes = plt.subplots(2, 2, figsize=(11, 7.6), sharex=True)
         (ax_m, ax_b), (ax_t, ax_e) = axes
         has_tau = False
+        named = set()             # (panel, name) already in a legend: the first run drawing it
+
+        def once(ax, name):
+            if (id(ax), name) in named:
+                return None
+            named.add((id(ax), name))
+            return name
+
         for r, (i, a) in enumerate(with_est):
             ls = RUN_STYLES[r % len(RUN_STYLES)]
-            first = r == 0
             labs = list(a.run.labels)
             true = a.run.true or {}
             th, t = a.run.thhat, a.run.t
             for b in _bodies(a):
                 m = true.get(b + '.m')
                 if m and np.isfinite(m):
-                    _plot(ax_m, t, th[:, labs.index(b + '.m')] / m, bcol[b], b if first else None,
-                          ls=ls)
+                    _plot(ax_m, t, th[:, labs.index(b + '.m')] / m, bcol[b], once(ax_m, b), ls=ls)
                 cols = [k for k, lab in enumerate(labs) if lab.rpartition('.')[0] == b
                         and lab in true and np.isfinite(true[lab])]
                 theta = np.array([true[labs[k]] for k in cols])
                 if cols and np.linalg.norm(theta) > 0:
                     err = np.linalg.norm(th[:, cols] - theta, axis=1) / np.linalg.norm(theta)
-                    _plot(ax_b, t, err, bcol[b], b if first else None, ls=ls)
+                    _plot(ax_b, t, err, bcol[b], once(ax_b, b), ls=ls)
             tau = getattr(a, 'torque_error_series', None)
             has_tau = has_tau or tau is not None
             if tau is not None:
                 for c, jn in enumerate(_joints(a)):
-                    _plot(ax_t, t, tau[:, c], jcol[jn], jn if first else None, ls=ls)
+                    _plot(ax_t, t, tau[:, c], jcol[jn], once(ax_t, jn), ls=ls)
             err = a.est_error_series
             if err is not None and np.any(np.isfinite(err)) and err[0] > 0:
                 _plot(ax_e, t, err / err[0], COLORS[i % 10], labels[i], ls=ls)
@@ -566,7 +580,8 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
         for ax in axes.ravel():
             ax.set_xlim(left=0)
         n_est = max(len(a.run.labels) for _, a in with_est)
-        _title(fig, f'Parameter estimates ({n_est} standard inertial parameters)', analyses)
+        runs = '; line style: run' if len(with_est) > 1 else ''
+        _title(fig, f'Parameter estimates ({n_est} standard parameters{runs})', analyses)
         return _finish(fig, path, ax_e, ncol=min(len(with_est), 4))
 
 
