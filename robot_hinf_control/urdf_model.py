@@ -16,7 +16,8 @@ joint of the URDF in its tree order). Every other movable joint is *locked*
 (``pin.buildReducedModel``) at its entry of ``locked_positions`` (URDF order of the locked
 joints; default 0 clipped into the joint's limits), so its body is lumped into its parent's
 inertia. Only 1-DoF revolute and prismatic joints can be controlled (a ``continuous`` joint
-has two configuration coordinates in Pinocchio: declare it ``revolute`` with limits).
+has two configuration coordinates in Pinocchio: declare it ``revolute`` with limits); a
+continuous joint that is not controlled is locked at its angle.
 
 Joint armature (Pinocchio's ``model.armature``; zero for a URDF) enters the dynamics but not
 the regressor of the standard parameters; where it is non-zero, one column per joint is
@@ -71,17 +72,22 @@ class UrdfModel:
             full = pin.buildModelFromXML(xml)
         except (RuntimeError, ValueError) as exc:
             raise ValueError(f'the URDF cannot be parsed: {exc}') from None
-        movable = []
+        movable, unsupported = [], {}
         for i in range(1, full.njoints):
             jm = full.joints[i]
             if jm.nv == 0:
                 continue
-            if jm.nq != 1 or jm.nv != 1:
-                raise ValueError(f"joint '{full.names[i]}' ({jm.shortname()}) has {jm.nq} position "
-                                 "coordinates: only 1-DoF revolute and prismatic joints are "
-                                 "supported (declare a continuous joint revolute with limits)")
             movable.append(full.names[i])
+            if jm.nq != 1 or jm.nv != 1:
+                unsupported[full.names[i]] = jm
         joints = tuple(joints) or tuple(movable)
+        for name in joints:
+            if name in unsupported:
+                jm = unsupported[name]
+                raise ValueError(f"joint '{name}' ({jm.shortname()}) has {jm.nq} position "
+                                 "coordinates: only 1-DoF revolute and prismatic joints can be "
+                                 "controlled (declare a continuous joint revolute with limits, or "
+                                 "leave it out of joints to lock it)")
         dup = sorted({j for j in joints if joints.count(j) > 1})
         if dup:
             raise ValueError(f'joints names {dup} more than once')
@@ -97,9 +103,17 @@ class UrdfModel:
         q_ref = pin.neutral(full)
         for k, name in enumerate(locked):
             jid = full.getJointId(name)
-            iq = full.joints[jid].idx_q
-            lo, hi = full.lowerPositionLimit[iq], full.upperPositionLimit[iq]
-            q_ref[iq] = lp[k] if lp.size else float(np.clip(0.0, lo, hi))
+            jm = full.joints[jid]
+            iq = jm.idx_q
+            if jm.nq == 2 and jm.nv == 1:     # continuous: (cos, sin) of the angle
+                angle = lp[k] if lp.size else 0.0
+                q_ref[iq:iq + 2] = (np.cos(angle), np.sin(angle))
+            elif jm.nq != 1:
+                raise ValueError(f"joint '{name}' ({jm.shortname()}) cannot be locked at a "
+                                 "position: only 1-DoF joints are supported")
+            else:
+                lo, hi = full.lowerPositionLimit[iq], full.upperPositionLimit[iq]
+                q_ref[iq] = lp[k] if lp.size else float(np.clip(0.0, lo, hi))
         model = pin.buildReducedModel(full, [full.getJointId(n) for n in locked], q_ref) \
             if locked else full
         model.gravity.linear = np.array([0.0, 0.0, -float(gravity)])
@@ -108,8 +122,7 @@ class UrdfModel:
         self.name = full.name
         self.joint_names = joints
         self.locked_joints = tuple(locked)
-        self.locked_positions = tuple(float(q_ref[full.joints[full.getJointId(n)].idx_q])
-                                      for n in locked)
+        self.locked_positions = tuple(self._locked_value(full, q_ref, n) for n in locked)
         self.n = len(joints)
         # command order -> Pinocchio's velocity index
         self.index = np.array([model.joints[model.getJointId(j)].idx_v for j in joints])
@@ -134,6 +147,13 @@ class UrdfModel:
         self._vp = np.zeros(model.nv)
         self._ap = np.zeros(model.nv)
         self._zero = np.zeros(model.nv)
+
+    @staticmethod
+    def _locked_value(full, q_ref, name):
+        jm = full.joints[full.getJointId(name)]
+        if jm.nq == 2:
+            return float(np.arctan2(q_ref[jm.idx_q + 1], q_ref[jm.idx_q]))
+        return float(q_ref[jm.idx_q])
 
     def _body_name(self, i):
         for f in self.model.frames:

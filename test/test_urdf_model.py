@@ -127,6 +127,11 @@ def test_continuous_joints_and_bad_xml_are_refused():
     xml = urdf_xml(urdf_path='paper_2link.urdf').replace('type="revolute"', 'type="continuous"', 1)
     with pytest.raises(ValueError, match='only 1-DoF revolute and prismatic'):
         UrdfModel(xml)
+    # not controlled, a continuous joint is locked at its angle (here joint1 at 90 degrees)
+    locked = UrdfModel(xml, joints=['joint2'], locked_positions=[np.pi / 2])
+    assert locked.locked_joints == ('joint1',)
+    assert locked.locked_positions[0] == pytest.approx(np.pi / 2)
+    assert locked.gravity(np.zeros(1))[0] == pytest.approx(0.0, abs=1e-12)   # link2 hangs vertical
     with pytest.raises(ValueError, match='needs robot_description'):
         urdf_xml('', '')
     assert resolve_urdf_path('panda.urdf').endswith('urdf/panda.urdf')
