@@ -194,6 +194,11 @@ CONTROLLER = [
           'a state stamped further ahead of the last accepted one than this plus twice the '
           'wall-clock time since is rejected (stamp_jump); the estimates never integrate over '
           'more than this per step [s]', lo=1e-6, hi=3600.0),
+    Param('reference_time', 'string', 'stamp',
+          'time of the reference trajectory: stamp = the state\'s stamp (simulation time, as '
+          'the sim publishes it), first_state = the stamp minus that of the first answered state '
+          '(a real robot\'s wall-clock stamps; again from 0 after a restart or ~/reset)',
+          read_only=True, choices=('stamp', 'first_state')),
     Param('restart_estimates', 'string', 'initial',
           'estimates after a sim restart (stamps starting again): initial = thhat0 (a fresh '
           'run), keep = the learned ones', choices=('initial', 'keep')),

@@ -285,7 +285,8 @@ def test_ros2_control_remapping_as_documented(tmp_path):
             '-p', 'model:=urdf', '-p', f'robot_description:={xml}',
             '-p', f"joints:=[{', '.join(JOINTS_CMD)}]",
             '-p', f"trajectory.offset:=[{', '.join(map(repr, Q0[::-1]))}]",
-            '-p', 'gamma:=0.5', '-p', 'adaptation_gain:=[1.0]']
+            '-p', 'gamma:=0.5', '-p', 'adaptation_gain:=[1.0]',
+            '-p', 'reference_time:=first_state']
     probe = shared_probe()
     pub = probe.publisher(JointState, '/panda/joint_states')
     sub = probe.subscribe(Float64MultiArray, '/panda/effort_controller/commands')
@@ -306,11 +307,21 @@ def test_ros2_control_remapping_as_documented(tmp_path):
             proc.log()[-3000:]
         (cmd,) = probe.messages('/panda/effort_controller/commands')
         x = np.concatenate([q[::-1], qd[::-1]])
-        u_exp, _ = law.evaluate(x, law.reference(t * 1e-9), law.thhat0)
+        # reference_time first_state: the reference starts at the first state, whatever the
+        # clock of the stamps
+        u_exp, rate = law.evaluate(x, law.reference(0.0), law.thhat0)
         # data: one effort per joint in the joints order (all JointGroupEffortController reads)
         np.testing.assert_allclose(cmd.data, np.clip(u_exp, -law.effort_limit, law.effort_limit),
                                    rtol=1e-12, atol=1e-12)
         assert cmd.layout.dim[0].label == f'stamp_ns:{t:019d}'
+        t2 = t + 2_000_000
+        m.header.stamp.sec, m.header.stamp.nanosec = t2 // NS, t2 % NS
+        pub.publish(m)
+        assert probe.wait_for(lambda: len(probe.messages('/panda/effort_controller/commands')) > 1, 5)
+        cmd2 = probe.messages('/panda/effort_controller/commands')[1]
+        u2_exp, _ = law.evaluate(x, law.reference(2e-3), law.thhat0 + 2e-3 * rate)
+        np.testing.assert_allclose(cmd2.data, np.clip(u2_exp, -law.effort_limit, law.effort_limit),
+                                   rtol=1e-12, atol=1e-12)
         assert proc.stop(signal.SIGINT) == 0, proc.log()
         _no_traceback(proc)
     finally:

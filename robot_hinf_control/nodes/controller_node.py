@@ -162,6 +162,10 @@ class ControllerNode(Node):
         self.pending = None          # rate_j of the last answered state j
         self.last_t_ns = None        # stamp of the last answered state
         self.period_ns = None        # smallest stamp step seen (the reference cache's grid)
+        # reference_time first_state: a robot's stamps are wall-clock time (about 1.7e9 s), so
+        # the reference runs from the first answered state of the timeline instead
+        self.origin_from_first = self.values['reference_time'] == 'first_state'
+        self.origin_ns = 0 if not self.origin_from_first else None
         self.steps = 0
         self.last_valid_wall = None
         self.timed_out = False
@@ -245,6 +249,8 @@ class ControllerNode(Node):
         self.last_t_ns = None
         self.period_ns = None
         self._ref_cache = None
+        if self.origin_from_first:
+            self.origin_ns = None
 
     def _on_reset(self, _request, response):
         # runs in the loop's thread between two steps, so it may act at once
@@ -299,7 +305,7 @@ class ControllerNode(Node):
     def _restart(self, t_ns):
         """A new stamp timeline (sim restart): estimates per restart_estimates. Returns what
         restores the old timeline (the gate keeps it until the restart is final)."""
-        memo = (self.thhat.copy(), self.pending, self.last_t_ns, self.period_ns)
+        memo = (self.thhat.copy(), self.pending, self.last_t_ns, self.period_ns, self.origin_ns)
         old = self.last_t_ns
         if self.restart_policy == 'initial':
             self.thhat[:] = self.law.thhat0
@@ -313,7 +319,7 @@ class ControllerNode(Node):
         return memo
 
     def _revert(self, t_ns, memo):
-        th, self.pending, self.last_t_ns, self.period_ns = memo
+        th, self.pending, self.last_t_ns, self.period_ns, self.origin_ns = memo
         self.thhat[:] = th
         self._ref_cache = None
         self._event('restarts_reverted')
@@ -378,7 +384,10 @@ class ControllerNode(Node):
                                                 'estimates non-finite or beyond 1e8')
             if self.period_ns is None or gap < self.period_ns:
                 self.period_ns = gap
-        ref = self._reference(law, t_ns)
+        if self.origin_ns is None:
+            self.origin_ns = t_ns
+        t_ref_ns = t_ns - self.origin_ns
+        ref = self._reference(law, t_ref_ns)
         u, rate = law.evaluate(x, ref, th)
         if not (finite_within(u, np.inf) and finite_within(rate, np.inf)):
             self._event('output_non_finite')
@@ -395,7 +404,7 @@ class ControllerNode(Node):
         if self.enc_est is not None and self.steps % self.decimation == 0:
             self.pub_est.publish(self.enc_est.encode(t_ns, th))
         self.pending = rate
-        self._prefetch_reference(law, t_ns)
+        self._prefetch_reference(law, t_ref_ns)
         self.last_t_ns = t_ns
         self.steps += 1
         self.rate_steps += 1
