@@ -116,10 +116,20 @@ class Run:
     iw: np.ndarray = None
     joints: tuple = LINK_JOINTS       # controlled (link) joints, command order (URDF: n names)
     robot: str = None                 # URDF arms: the robot's name (<robot name=...>)
+    ref_origin_ns: int = 0            # stamp where the reference's time is 0 (reference_time)
 
     @property
     def t(self):
         return self.t_ns * 1e-9
+
+    @property
+    def t_ref(self):
+        """The time the controller evaluated its reference at: the stamp, or with
+        ``reference_time: first_state`` the stamp minus the first answered state's (as the
+        controller computes it: (t_ns - origin_ns) * 1e-9)."""
+        if not self.ref_origin_ns:
+            return self.t
+        return (self.t_ns - self.ref_origin_ns) * 1e-9
 
     @property
     def n_joints(self):
@@ -394,7 +404,7 @@ def _model_torque_error(run, law):
     n = law.n
     if run.x.shape[1] < 2 * n:
         return None
-    ref = law.trajectory.eval_many(run.t)
+    ref = law.trajectory.eval_many(run.t_ref)
     out = np.full((run.t_ns.size, n), np.nan)
     ok = np.all(np.isfinite(run.x[:, :2 * n]), axis=1) & np.all(np.isfinite(th), axis=1)
     rb = law.robot
@@ -442,7 +452,7 @@ def _residual(run, law, iz, iw):
             return None, None, [], 'parameter estimates incomplete'
     else:
         th = np.zeros((run.t_ns.size, 0))
-    ref = law.trajectory.eval_many(run.t)
+    ref = law.trajectory.eval_many(run.t_ref)
     n = run.t_ns.size
     bounds = [0]
     laws = [law]
@@ -652,8 +662,11 @@ def analyze(run, window=None):
     u = np.where(np.isfinite(run.u), run.u, np.nan)
     z2 = np.sum(e1 ** 2, axis=1) + np.sum(e2 ** 2, axis=1)
     w2 = np.sum(w ** 2, axis=1)
-    iz = run.iz if run.iz is not None else cumulative_trapezoid(np.where(good, z2, 0.0), t)
-    iw = run.iw if run.iw is not None else cumulative_held(np.where(np.isfinite(w2), w2, 0.0), t)
+    # integrate over time since the first stamp: wall-clock stamps (~1.7e9 s, a robot's) have
+    # a resolution of 2.4e-7 s as doubles, 2.4e-4 of a 1 ms period; sim stamps start at 0
+    ti = t if run.t_ns[0] == 0 else (run.t_ns - run.t_ns[0]) * 1e-9
+    iz = run.iz if run.iz is not None else cumulative_trapezoid(np.where(good, z2, 0.0), ti)
+    iw = run.iw if run.iw is not None else cumulative_held(np.where(np.isfinite(w2), w2, 0.0), ti)
     law = None
     gamma = None
     label = run.name
@@ -1399,6 +1412,33 @@ def _urdf_joints(law, sim_p, ctrl_p, js, notes):
                         'joint_states)')
 
 
+def _reference_origin(ctrl_p, data, topic, t_ns, notes):
+    """The stamp [ns] at which the controller's reference time is 0: 0 for ``reference_time:
+    stamp`` (the default; simulation time), else (``first_state``: a real robot's wall-clock
+    stamps) the first state the controller answered in this run: the earliest state a stamped
+    command answers, else the first reference / tracking_error stamp (published for answered
+    states only), else the first joint_states stamp. A ``~/reset`` restarts it in the
+    controller; a bag does not show that (the residual after a reset is then off)."""
+    if (ctrl_p or {}).get('reference_time', 'stamp') != 'first_state' or t_ns.size == 0:
+        return 0
+    first, how = None, ''
+    if topic['effort_commands']:
+        a = getattr(data[topic['effort_commands']], 'answered_ns', None)
+        if a is not None:
+            a = np.asarray(a, dtype=np.int64)
+            a = a[np.isin(a, t_ns)]
+            if a.size:
+                first, how = int(a.min()), 'the first state a stamped command answers'
+    for name in ('controller/reference', 'controller/tracking_error'):
+        if first is None and topic[name] and len(data[topic[name]]):
+            first, how = int(np.min(data[topic[name]].stamps_ns)), f'the first {name} stamp'
+    if first is None:
+        first, how = int(t_ns[0]), 'the first joint_states stamp'
+    notes.append(f'reference_time first_state: the reference runs from t = {first * 1e-9:.9g} s '
+                 f'({how})')
+    return first
+
+
 def _run_from_data(path, data, topic, notes, prior_changes=None):
     sim_p = _load_yaml_params(data.custom_data.get('sim_parameters'), 'sim_parameters', notes)
     ctrl_p = _load_yaml_params(data.custom_data.get('controller_parameters'),
@@ -1461,6 +1501,7 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
         notes.append('timeline from tracking_error stamps (no joint_states)')
     if law_error is not None:
         notes.append(f'controller_parameters do not rebuild a law: {law_error}')
+    origin_ns = _reference_origin(ctrl_p, data, topic, t_ns, notes)
     # tracking errors: recorded, else from the reference, else from the law's trajectory
     e1 = e2 = None
     if te is not None:
@@ -1481,7 +1522,7 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
         if law is not None and (ref is None or not np.all(np.isfinite(ref[0]))):
             # the controller's own reference, t = t_ns * 1e-9 exactly as it evaluates it: also
             # at the states it skipped (answered a newer one), which have no recorded reference
-            r5 = law.trajectory.eval_many(t_ns * 1e-9)
+            r5 = law.trajectory.eval_many((t_ns - origin_ns) * 1e-9)
             if ref is None:
                 notes.append('reference rebuilt from the controller trajectory parameters')
                 ref = (r5[:, 0], r5[:, 1])
@@ -1578,7 +1619,7 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
               thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
               est_exact=est_exact, answered=answered, applied=applied, joints=tuple(joints),
-              robot=robot)
+              robot=robot, ref_origin_ns=origin_ns)
     run.recorder_losses = _recorder_losses(data.custom_data, notes)
     run.diverged_at, why = _divergence(run)
     if run.diverged_at is not None:

@@ -333,13 +333,13 @@ def test_two_joint_urdf_through_run_offline_and_analyze_bag(paper_urdf):
 
 # --------------------------------------------------- the bag format of the ROS graph
 
-def write_graph_bag(folder, r, ctrl_params, skip=None, sim_params=None):
+def write_graph_bag(folder, r, ctrl_params, skip=None, sim_params=None, t0_ns=0):
     """The offline run as the nodes and the recorder write it: stamped commands of 7 values
     (cdr.CommandEncoder), the states in ``skip`` not answered (the sim holds the newest
     command; no reference, error, estimates for them), the parameters as the recorder reads
-    them from the nodes (``ctrl_params``, ``sim_params``)."""
+    them from the nodes (``ctrl_params``, ``sim_params``); stamps shifted by ``t0_ns``."""
     res, plant, law = r['res'], r['plant'], r['law']
-    t = res.t_ns
+    t = res.t_ns + t0_ns
     n = t.size
     answered = np.ones(n, bool) if skip is None else ~skip
     held = np.maximum.accumulate(np.where(answered, np.arange(n), -1))
@@ -349,7 +349,8 @@ def write_graph_bag(folder, r, ctrl_params, skip=None, sim_params=None):
     labels, values = plant.true_parameters()
     bw.add_topic('/sim/true_parameters', 'sensor_msgs/msg/JointState', qos='transient_local',
                  depth=1)
-    bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(0, list(labels), values, [], []), 0)
+    bw.write_raw('/sim/true_parameters',
+                 cdr.encode_joint_state(int(t[0]), list(labels), values, [], []), int(t[0]))
     bw.write_joint_states('/joint_states', t, list(J), res.x[:, :7], res.x[:, 7:], applied)
     bw.write_joint_states('/disturbance', t, list(J), None, None, res.w)
     a = np.flatnonzero(answered)
@@ -396,6 +397,28 @@ def test_graph_format_skipped_states_pair_by_stamp(panda, tmp_path):
     assert a.residual_ok is True            # at the samples with their own estimates
 
 
+def test_reference_time_first_state_with_epoch_stamps(panda, tmp_path):
+    """reference_time first_state (a robot's wall-clock stamps): the controller's reference
+    runs from its first answered state; the analysis evaluates V (and rebuilds a reference
+    that was not recorded) at the same time, so the residual is the offline one."""
+    r = panda['runs']['adaptive_hinf']
+    m = r['metrics']
+    t0 = 1_734_000_123_456_789_000
+    ctrl = dict(r['law'].params, reference_time='first_state')
+    skip = np.zeros(N, bool)
+    skip[:3] = True                       # the first states come before the controller is up
+    a = A.analyze_bag(write_graph_bag(tmp_path / 'epoch', r, ctrl, t0_ns=t0))
+    assert a.run.ref_origin_ns == t0
+    assert any('reference_time first_state' in n for n in a.notes)
+    assert close(a.metrics.residual_max, m.residual_max, m.v0)
+    assert close(a.metrics.residual_final, m.residual_final, m.v0)
+    np.testing.assert_allclose(a.torque_error_series,
+                               A.analyze_bag(r['bag']).torque_error_series, rtol=0, atol=1e-12)
+    # first answered state 3: its stamp is the origin
+    a = A.analyze_bag(write_graph_bag(tmp_path / 'late', r, ctrl, skip=skip, t0_ns=t0))
+    assert a.run.ref_origin_ns == t0 + 3_000_000
+
+
 def test_urdf_path_of_another_machine_and_unreadable_urdf(panda, tmp_path):
     """A recorded urdf_path that does not exist here resolves to the shipped URDF of the same
     name (urdf_model.resolve_urdf_path); a URDF found nowhere still gives the metrics on the
@@ -437,3 +460,39 @@ def test_real_graph_lockstep_equals_offline_score(tmp_path):
     assert close(doc['metrics']['residual_final'], m.residual_final, m.v0)
     assert all(close(g, s, 0.0) for g, s in zip(doc['metrics']['e1_rms'], m.e1_rms))
     assert doc['residual_ok'] is True
+
+
+def test_ros2_control_recording_of_a_real_arm(panda, tmp_path):
+    """A real Panda under ros2_control, recorded without our sim: joint_state_broadcaster's
+    joint_states carry the finger joints too, in another order, effort NaN (no effort state
+    interface); our commands on /effort_controller/commands; no sim parameters, no truth, no
+    disturbance, no tracking error recorded (reference_time first_state: the errors come from
+    the states and the controller's reference from its first answered state). The metrics are
+    those of the 7 controlled joints; no residual, and why."""
+    r = panda['runs']['adaptive_hinf']
+    res, law = r['res'], r['law']
+    t = res.t_ns + 1_734_000_000 * 10 ** 9               # controller manager: epoch stamps
+    names = ['panda_finger_joint1', 'panda_finger_joint2'] + list(J)[::-1]
+    pos = np.hstack([np.full((N, 2), 0.04), res.x[:, 6::-1]])
+    vel = np.hstack([np.zeros((N, 2)), res.x[:, :6:-1]])
+    bw = BagWriter(tmp_path / 'hw')
+    bw.write_joint_states('/joint_states', t, names, pos, vel, np.full((N, 9), np.nan))
+    enc = cdr.CommandEncoder(7)
+    bw.add_topic('/effort_controller/commands', 'std_msgs/msg/Float64MultiArray')
+    bw.write_batch('/effort_controller/commands',
+                   [enc.encode(int(t[k]), res.u[k]) for k in range(N)], t + 1000)
+    bw.write_joint_states('/controller/parameter_estimates', t, list(law.labels), res.thhat)
+    bw.close({'controller_parameters': params_yaml(dict(law.params, use_sim_time=False,
+                                                        reference_time='first_state'))})
+    a = A.analyze_bag(str(tmp_path / 'hw'))
+    m = r['metrics']
+    assert a.joints == J and a.robot == 'panda'
+    np.testing.assert_array_equal(a.run.x[:, :7], res.x[:, :7])
+    np.testing.assert_array_equal(a.run.e1, res.e1)
+    np.testing.assert_array_equal(a.run.e2, res.e2)
+    np.testing.assert_array_equal(a.run.u, res.u)
+    assert all(close(g, s, 0.0) for g, s in zip(a.metrics.e1_rms, m.e1_rms))
+    assert all(close(g, s, 0.0) for g, s in zip(a.metrics.effort_peak, m.effort_peak))
+    assert a.metrics.residual_max is None and 'sim/true_parameters' in a.residual_note
+    assert a.estimates is None                                  # nothing to compare with
+    assert any('effort_commands not in the bag by that name' in n for n in a.notes), a.notes
