@@ -41,6 +41,12 @@ missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimRe
   e_tau(t) = Y(q, q', s, s') (thhat - theta) per joint [N m] (:func:`_model_torque_error`):
   of the 10 n standard parameters only some combinations act on the joint torques along a
   given trajectory, so |thhat - theta| need not shrink while the loop's model error does.
+  The JSON adds ``robot``, ``joints`` and ``per_joint`` (the metrics keyed by joint name).
+* Reference time: the controller's ``reference_time`` (``stamp``, or ``first_state``: from
+  the first answered state, a real robot's wall-clock stamps) is honoured wherever the
+  analysis evaluates the reference (V, a reference not recorded), :func:`_reference_origin`;
+  the integrals run over the time since the first stamp (wall-clock seconds as doubles
+  resolve only 2.4e-7 s).
 * rejected inputs (from ``/diagnostics``: per node its last ``rejected_total``, else the sum
   of its last ``rejected_*`` counters; summed over the nodes) and the achieved loop rate:
   samples per second of stamp time, of recording (log) time, their ratio (real-time

@@ -162,7 +162,34 @@ def _finish(fig, path, handles_ax=None, ncol=None, extra=()):
 
 def _title(fig, text, analyses):
     models = {getattr(a, 'model_text', a.model) for a in analyses}
-    fig.suptitle(f"{text}  ({', '.join(sorted(models))})", fontsize=11, fontweight='bold')
+    t0 = getattr(analyses[0], 'figure_t0_ns', 0) if analyses else 0
+    since = ''
+    if t0:                              # exact: seconds and nanoseconds of the stamp
+        since = f';  t = stamp − {t0 // 10 ** 9}.{t0 % 10 ** 9:09d}'.rstrip('0').rstrip('.') + ' s'
+    fig.suptitle(f"{text}  ({', '.join(sorted(models))}){since}", fontsize=11, fontweight='bold')
+
+
+WALL_CLOCK_NS = 10 ** 15      # stamps beyond 1e6 s (11.6 days) are wall-clock time, not sim time
+
+
+def _relative_time(analyses):
+    """Runs stamped with wall-clock time (a real robot's controller manager: ~1.7e9 s) drawn
+    against the time since the earliest first stamp, every figure's title says from when;
+    simulation stamps (from 0) are drawn as they are. Returns shifted copies."""
+    import dataclasses
+    firsts = [int(a.run.t_ns[0]) for a in analyses if a.run is not None and a.run.t_ns.size]
+    if not firsts or min(firsts) < WALL_CLOCK_NS:
+        return analyses
+    t0 = min(firsts)
+    out = []
+    for a in analyses:
+        run = dataclasses.replace(a.run, t_ns=a.run.t_ns - t0)
+        segs = [dict(sg, t_start=sg['t_start'] - t0 * 1e-9) if 't_start' in sg else sg
+                for sg in a.segments]
+        b = dataclasses.replace(a, run=run, segments=segs)
+        b.figure_t0_ns = t0
+        out.append(b)
+    return out
 
 
 def _time_axes(axes, t_end):
@@ -707,6 +734,7 @@ def fig_elastic_motor(analyses, path):
 def make_figures(analyses, out_dir):
     """Write every figure for ``analyses`` (a list of analysis.Analysis) into ``out_dir``."""
     os.makedirs(out_dir, exist_ok=True)
+    analyses = _relative_time(list(analyses))
     out = [
         fig_disturbance(analyses, os.path.join(out_dir, 'fig1_disturbance.png')),
         fig_control(analyses, os.path.join(out_dir, 'fig2_control.png')),

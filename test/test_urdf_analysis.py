@@ -462,7 +462,7 @@ def test_real_graph_lockstep_equals_offline_score(tmp_path):
     assert doc['residual_ok'] is True
 
 
-def test_ros2_control_recording_of_a_real_arm(panda, tmp_path):
+def test_ros2_control_recording_of_a_real_arm(panda, tmp_path, monkeypatch):
     """A real Panda under ros2_control, recorded without our sim: joint_state_broadcaster's
     joint_states carry the finger joints too, in another order, effort NaN (no effort state
     interface); our commands on /effort_controller/commands; no sim parameters, no truth, no
@@ -496,3 +496,20 @@ def test_ros2_control_recording_of_a_real_arm(panda, tmp_path):
     assert a.metrics.residual_max is None and 'sim/true_parameters' in a.residual_note
     assert a.estimates is None                                  # nothing to compare with
     assert any('effort_commands not in the bag by that name' in n for n in a.notes), a.notes
+    # the figures: time since the first stamp (not 0 .. 1.7e9 s), the title says from when
+    import matplotlib.pyplot as plt
+    from robot_hinf_control import figures as F
+    seen = {}
+    orig = plt.Figure.savefig
+
+    def grab(fig, path, *args, **kw):
+        seen[os.path.basename(str(path))] = (fig.axes[0].get_xlim(), fig._suptitle.get_text())
+        return orig(fig, path, *args, **kw)
+
+    monkeypatch.setattr(plt.Figure, 'savefig', grab)
+    F.make_figures([a], tmp_path / 'figures')
+    assert len(seen) == 6
+    for name, ((lo, hi), title) in seen.items():
+        assert 't = stamp − 1734000000 s' in title, (name, title)
+        if name.startswith(('fig2', 'fig3', 'fig4')):    # (no w, no truth: the rest is empty)
+            assert lo <= 0.0 and 1.5 <= hi < 2.0, (name, lo, hi)

@@ -8,7 +8,9 @@ overlaid), --json every metric (with "-" the JSON alone goes to stdout, the tabl
 stderr). --topic reads a contract topic from another bag topic (a remapped recording). A bag
 whose stamps go back (a sim restart mid-recording) gives one column per run (BAG#1, BAG#2).
 A bag that cannot be read is reported by name on stderr; the exit code is then 1 (2: bad
-command line).
+command line). URDF arms (model urdf) are analysed on the joints the controller's URDF and
+``joints`` name (per-joint columns, the residual from the controller's URDF with the true
+parameters of sim/true_parameters; analysis.py).
 """
 import argparse
 import json
