@@ -30,7 +30,7 @@ For each config it prints
 
 The delayed and worst-case loops are local copies of simulate.simulate_stepwise (same order of
 operations; with delay 0 and the config's disturbance the result equals it, checked below).
-Takes about a minute for the three configs (--quick: the config run only).
+Takes about 40 s for the three configs (--quick: the config runs only).
 """
 import os
 import sys
