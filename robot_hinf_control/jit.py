@@ -43,7 +43,12 @@ try:
     import numba as _numba
     from numba.core import config as _config
     _config.CACHE_DIR = os.environ['NUMBA_CACHE_DIR']  # in case numba was imported before us
-except ImportError:  # pragma: no cover - numba is pinned; this keeps the core importable
+except ImportError as _exc:  # pragma: no cover - numba is pinned; this keeps the core importable
+    # say so: every kernel then runs as plain Python, about 15x slower (a stray module named
+    # like one of numba's imports on sys.path did this silently once)
+    import sys as _sys
+    print(f'robot_hinf_control: numba unavailable ({_exc}): kernels run as plain Python, '
+          'much slower', file=_sys.stderr)
     _numba = None
 
 

@@ -9,7 +9,8 @@ symmetric bilinear form in (v, w), so (§7.1)
 
     Y(q, q', s, sdot) = R(q, 0, sdot) + [R(q, q' + s, 0) - R(q, q' - s, 0)] / 4,
 
-gravity cancelling in the difference: three regressor evaluations, no derivative.
+gravity cancelling in the difference; folded into two regressor evaluations (:meth:`regressor`),
+no derivative.
 
 Joints: ``joints`` names the controlled joints in command order (default: every movable
 joint of the URDF in its tree order). Every other movable joint is *locked*
@@ -33,6 +34,7 @@ import os
 import numpy as np
 
 KINDS = ('m', 'mx', 'my', 'mz', 'ixx', 'ixy', 'iyy', 'ixz', 'iyz', 'izz')
+_SQRT2 = float(np.sqrt(2.0))
 URDF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'urdf')
 
 
@@ -170,21 +172,25 @@ class UrdfModel:
         out[self.index] = v
         return out
 
-    def regressor(self, q, qd, s, sd):
-        """Y(q, q', s, sdot) of §7.1 (n x p, rows in command order)."""
+    def regressor(self, q, qd, s, sdot):
+        """Y(q, q', s, sdot) of §7.1 (n x p, rows in command order), from two regressor calls:
+        2 R(q, q' + s/8, sdot/2) - R(q, sqrt2 (q' - s/8), 0) = B sdot + 2 [h(q' + s/8)
+        - h(q' - s/8)] + g = B sdot + C(q, q') s + g (h quadratic, gravity once)."""
         pin, m, d = self._pin, self.model, self.data
+        qd = np.asarray(qd, dtype=float)
+        s = np.asarray(s, dtype=float)
         qp = self._to_pin(q, self._qp)
-        a = pin.computeJointTorqueRegressor(m, d, qp, self._zero, self._to_pin(sd, self._ap)).copy()
         vp = self._vp
-        vp[self.index] = np.asarray(qd) + np.asarray(s)
-        y = pin.computeJointTorqueRegressor(m, d, qp, vp, self._zero).copy()
-        vp[self.index] = np.asarray(qd) - np.asarray(s)
+        vp[self.index] = qd + 0.125 * s
+        ap = self._ap
+        ap[self.index] = 0.5 * np.asarray(sdot, dtype=float)
+        y = pin.computeJointTorqueRegressor(m, d, qp, vp, ap).copy()
+        y *= 2.0
+        vp[self.index] = _SQRT2 * (qd - 0.125 * s)
         y -= pin.computeJointTorqueRegressor(m, d, qp, vp, self._zero)
-        y *= 0.25
-        y += a
         y = y[self.index]
         if self._with_armature:
-            y = np.hstack([y, np.diag(np.asarray(sd, dtype=float))])
+            y = np.hstack([y, np.diag(np.asarray(sdot, dtype=float))])
         return y
 
     def inertia(self, q):
