@@ -36,7 +36,9 @@ from robot_hinf_control.analysis import analyze_bag  # noqa: E402
 from robot_hinf_control.experiment import parse_set  # noqa: E402
 from robot_hinf_control.launch import GraphError, PlantDiverged, run_graph  # noqa: E402
 
-CONFIGS = {'paper_rigid': 'config/paper_rigid.yaml', 'elastic': 'config/elastic.yaml'}
+CONFIGS = {'paper_rigid': 'config/paper_rigid.yaml', 'elastic': 'config/elastic.yaml',
+           'paper_rigid_urdf': 'config/paper_rigid_urdf.yaml', 'ur5': 'config/ur5.yaml',
+           'panda': 'config/panda.yaml'}
 
 
 def hogs(n):

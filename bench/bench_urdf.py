@@ -8,7 +8,7 @@ with its own 600 s deadline, started and killed by this script):
 
 * the control step as the controller node calls it, ``UrdfLaw.evaluate(x, ref, thhat)`` on a
   state of config/ur5.yaml (6 joints, 60 estimates) and config/panda.yaml (7 joints, 70
-  estimates): Python call, the regressor's three Pinocchio evaluations and the compiled
+  estimates): Python call, the regressor's two Pinocchio evaluations and the compiled
   Theorem 1 kernel; median and p99 of N individually timed calls, and the regressor alone;
   the plant's RK4 period (``UrdfPlant.step``, four ABA calls) for reference;
 * the offline 10 s scenario of each config: the closed loop alone
