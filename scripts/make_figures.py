@@ -12,6 +12,8 @@ analyses the disturbed bags with analyze_bag's code, and writes into --out:
   bound sqrt(gamma^2 + V(0)/int|w|^2);
 * elastic/*.png: the same figures for the elastic arm (Theorem 2 vs motor-side PD, with the
   motor positions and the joint deflections);
+* panda/*.png: the figures of a URDF arm, the Franka Panda of config/panda.yaml (7 joints, 70
+  estimates; Theorem 1 vs Slotine-Li and PD), one panel per joint;
 * README_table.md: the metrics tables for the README (control-law.md §6.3 / §6.4 columns,
   plus the attenuation table).
 """
@@ -29,6 +31,9 @@ LAWS = [('adaptive_hinf', 'config/paper_rigid.yaml', None),
         ('pd', 'config/baseline_pd.yaml', None)]
 ELASTIC = [('elastic_adaptive_hinf', 'config/elastic.yaml', None),
            ('motor_pd', 'config/elastic.yaml', {'controller': {'law': 'motor_pd'}})]
+PANDA = [('adaptive_hinf', 'config/panda.yaml', None),
+         ('slotine_li', 'config/panda.yaml', {'controller': {'law': 'slotine_li'}}),
+         ('pd', 'config/panda.yaml', {'controller': {'law': 'pd'}})]
 NO_W = {'sim': {'disturbance.profile': 'none'}}
 
 
@@ -100,6 +105,8 @@ def main(argv=None):
         paths = make_figures(rows_w, args.out)
         el_w, el_0 = run_laws(ELASTIC, os.path.join(work, 'elastic'))
         el_paths = make_figures(el_w, os.path.join(args.out, 'elastic'))
+        pa_w, _ = run_laws(PANDA, os.path.join(work, 'panda'))
+        make_figures(pa_w, os.path.join(args.out, 'panda'))
         lines = []
         sweep_dir = os.path.join(work, 'sweep')
         if os.path.isdir(sweep_dir):
