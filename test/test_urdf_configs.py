@@ -111,3 +111,32 @@ def test_slotine_li_breaks_the_bound_on_the_paper_arm(tmp_path):
     _, m, _ = E.run_offline(os.path.join(ROOT, 'config', 'paper_rigid_urdf.yaml'), str(tmp_path),
                             duration=4.0, overrides={'controller': {'law': 'slotine_li'}})
     assert m.residual_max > 1e-2, m.residual_max
+
+
+@pytest.mark.parametrize('name', ['ur5.yaml', 'panda.yaml'])
+def test_config_runs_over_the_ros_graph_as_offline(name, tmp_path):
+    """`run_experiment CONFIG` (sim, controller and recorder as processes over DDS, lockstep):
+    exit 0, every sample answered and recorded, and the analysis of the recorded bag gives the
+    offline run's numbers."""
+    import json
+    import subprocess
+    import sys
+    pytest.importorskip('rclpy')
+    from ros_fixtures import ros_env
+    cfg = os.path.join(ROOT, 'config', name)
+    out = tmp_path / 'graph'
+    proc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.run_experiment', cfg,
+                           '--duration', '0.5', '--output', str(out)], capture_output=True,
+                          text=True, timeout=240, cwd=ROOT, env=ros_env())
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert 'residual max R(t)' in proc.stdout and ' ok' in proc.stdout
+    doc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', str(out),
+                          '--json', '-'], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert doc.returncode == 0, doc.stderr
+    (run,) = json.loads(doc.stdout)['bags'].values()
+    _, m, _ = E.run_offline(cfg, str(tmp_path / 'offline'), duration=0.5)
+    assert run['samples'] == 501 and run['loop']['answered'] == 501
+    assert run['residual_ok'] is True
+    np.testing.assert_allclose(run['metrics']['e1_rms'], m.e1_rms, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(run['metrics']['effort_peak'], m.effort_peak, rtol=1e-9)
+    assert abs(run['metrics']['residual_max'] - m.residual_max) <= 1e-9 * max(m.v0, 1.0)
