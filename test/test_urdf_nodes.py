@@ -267,6 +267,39 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
     assert r.successful, r.reason
 
 
+def test_live_tuning_on_seven_joints(panda_controller):
+    """ros2 param set on a URDF controller: per-joint damping and gamma take effect at the next
+    state (the model is kept, not re-parsed); a wrong length or a broken condition is refused
+    naming it, and the running law stays."""
+    proc, fake = panda_controller
+    _reset(fake)
+    law = _law()
+    a3 = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]
+    (r1, r2) = _set(fake, alpha3_per_joint=a3, gamma=0.7)
+    assert r1.successful and r2.successful, (r1.reason, r2.reason)
+    q, qd = np.array(Q0) + 0.01, np.full(7, 0.03)
+    x = np.concatenate([q[::-1], qd[::-1]])
+    t = 9 * NS
+    u = fake.step(t, **_broadcast(q, qd))
+    tuned = law.with_changes({'alpha3_per_joint': a3, 'gamma': 0.7})
+    u_exp, _ = tuned.evaluate(x, tuned.reference(t * 1e-9), tuned.thhat0)
+    np.testing.assert_allclose(u, np.clip(u_exp, -tuned.effort_limit, tuned.effort_limit),
+                               rtol=1e-12, atol=1e-12)
+    (bad,) = _set(fake, alpha3_per_joint=[1.0, 2.0])
+    assert not bad.successful and 'needs 7 values' in bad.reason, bad.reason
+    (bad,) = _set(fake, beta1=2.0)
+    assert not bad.successful and 'beta1 > 2' in bad.reason, bad.reason
+    u2 = fake.step(t + 1_000_000, **_broadcast(q, qd))
+    assert np.all(np.isfinite(u2)) and not np.allclose(u2, 0.0)
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    req = SetParameters.Request(parameters=[   # an empty list needs its type spelled out
+        Parameter('alpha3_per_joint', Parameter.Type.DOUBLE_ARRAY, []).to_parameter_msg(),
+        Parameter('gamma', value=FAKE_CTRL['gamma']).to_parameter_msg()])
+    res = fake.probe.call(SetParameters, '/controller/set_parameters', req).results
+    assert all(r.successful for r in res), [r.reason for r in res]
+
+
 # ------------------------------------------------------- ros2_control (docs/interfaces.md)
 
 def test_ros2_control_remapping_as_documented(tmp_path):
