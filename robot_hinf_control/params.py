@@ -122,6 +122,11 @@ SIM = [
     Param('runaway_position', 'double', 100.0,
           'a joint (link or motor) beyond +-this ends the run like runaway_velocity [rad]; '
           '0 = no position check', lo=0.0, hi=1e6, read_only=True),
+    Param('urdf_limits', 'bool', True,
+          'model urdf: the URDF\'s joint limits act as the robot\'s safety stop: a joint more '
+          'than 0.1 rad (m) beyond its <limit lower/upper> or faster than 1.5 x its <limit '
+          'velocity> ends the run like runaway_velocity; false = runaway_velocity/position only',
+          read_only=True),
     Param('realtime_priority', 'integer', 10,
           'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
           'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '

@@ -197,12 +197,18 @@ class Plant:
         return np.concatenate([spring, u_applied], axis=-1)
 
 
+URDF_VELOCITY_FACTOR = 1.5   # x <limit velocity>: beyond it a real arm's safety layer stops
+URDF_POSITION_MARGIN = 0.1   # rad (m) beyond <limit lower/upper>: past the hardware end stops
+
+
 class UrdfPlant:
     """A rigid URDF arm (control-law.md §7): B q'' + C q' + g + w = u by Pinocchio's ABA,
     integrated like the two-link plants (RK4, ``substeps`` per period, u and w held).
 
     State x = (q, q') of the controlled joints in command order (``joints``); the other
-    movable joints are locked (:class:`urdf_model.UrdfModel`). Actuators saturate at
+    movable joints are locked (:class:`urdf_model.UrdfModel`). With ``urdf_limits`` (default)
+    the URDF's joint limits are the robot's safety stop in :meth:`runaway`: a joint faster
+    than 1.5 x its velocity limit or 0.1 beyond its position limits ends the run. Actuators saturate at
     ``effort_limit``; its table default means the URDF's ``<limit effort>``, and an explicit
     value is still capped by the URDF's (a real joint cannot exceed its rating).
     """
@@ -233,6 +239,13 @@ class UrdfPlant:
         self.link_joints = rb.joint_names
         self.joint_names = rb.joint_names
         self.disturbance_names = rb.joint_names
+        # the URDF's limits as the robot's safety stop (§7.4): where the URDF gives them
+        self.check_limits = bool(p['urdf_limits'])
+        vel = rb.velocity_limit
+        self._vmax = np.where(np.isfinite(vel) & (vel > 0), URDF_VELOCITY_FACTOR * vel, np.inf)
+        finite = np.isfinite(rb.lower) & np.isfinite(rb.upper) & (rb.upper - rb.lower < 1e6)
+        self._qlo = np.where(finite, rb.lower - URDF_POSITION_MARGIN, -np.inf)
+        self._qhi = np.where(finite, rb.upper + URDF_POSITION_MARGIN, np.inf)
         self._q0 = np.asarray(per_joint(p['initial_positions'], n, 'initial_positions'))
         self._v0 = np.asarray(per_joint(p['initial_velocities'], n, 'initial_velocities'))
         self.saturated = 0
@@ -284,6 +297,20 @@ class UrdfPlant:
             if abs(x[i]) > max_position:
                 return (f'|position| of {self.joint_names[i]} = {abs(x[i]):.4g} rad > '
                         f'runaway_position {max_position:g}')
+        if self.check_limits:
+            over = np.abs(x[n:]) > self._vmax
+            if over.any():
+                i = int(np.argmax(over))
+                return (f'|velocity| of {self.joint_names[i]} = {abs(x[n + i]):.4g} > '
+                        f'{URDF_VELOCITY_FACTOR:g} x its URDF velocity limit '
+                        f'{self._vmax[i] / URDF_VELOCITY_FACTOR:g} (urdf_limits)')
+            out = (x[:n] < self._qlo) | (x[:n] > self._qhi)
+            if out.any():
+                i = int(np.argmax(out))
+                return (f'position of {self.joint_names[i]} = {x[i]:.4g} is more than '
+                        f'{URDF_POSITION_MARGIN:g} beyond its URDF limits '
+                        f'[{self._qlo[i] + URDF_POSITION_MARGIN:g}, '
+                        f'{self._qhi[i] - URDF_POSITION_MARGIN:g}] (urdf_limits)')
         return None
 
     def joint_efforts(self, x, u_applied):

@@ -149,3 +149,33 @@ def test_a_runaway_urdf_plant_stops_the_offline_run():
     res = simulate(plant, law, 1.0)
     assert 'diverged_at' in res.extra and res.extra['diverged_at'] < 0.5
     assert np.all(np.isfinite(res.x))
+
+
+def test_urdf_limits_are_the_robots_safety_stop():
+    """The paper's gains on the Panda at 1 kHz (§7.4): the saturated sampled loop swings the
+    wrist far beyond the URDF's velocity limits without ever reaching runaway_velocity
+    (100 rad/s). With urdf_limits (default) the run ends like a real arm's safety stop, naming
+    the joint and the limit; without, only the 100 rad/s rule applies."""
+    pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+    joints = [f'panda_joint{i}' for i in range(1, 8)]
+    base = {'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
+            'initial_positions': pose, 'disturbance.profile': 'none'}
+    law = Law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
+               'trajectory.offset': pose})
+    plant = Plant(base)
+    res = simulate(plant, law, 2.0)
+    assert 0.0 < res.extra['diverged_at'] < 0.5
+    x = res.x[-1].copy()
+    x[7 + 5] = 4.0                       # joint 6: 4 rad/s > 1.5 x 2.61
+    why = plant.runaway(x, 100.0, 100.0)
+    assert why == ('|velocity| of panda_joint6 = 4 > 1.5 x its URDF velocity limit 2.61 '
+                   '(urdf_limits)'), why
+    x = np.concatenate([pose, np.zeros(7)])
+    x[3] = 0.1                           # joint 4 above its upper limit -0.0698 by 0.17
+    assert 'panda_joint4 = 0.1 is more than 0.1 beyond its URDF limits [-3.0718, -0.0698]' \
+        in plant.runaway(x, 100.0, 100.0)
+    assert plant.runaway(np.concatenate([pose, np.zeros(7)]), 100.0, 100.0) is None
+    free = Plant(dict(base, urdf_limits=False))
+    res = simulate(free, law, 2.0)
+    assert 'diverged_at' not in res.extra          # a violent limit cycle, within 100 rad/s
+    assert np.abs(res.x[:, 7:]).max() > 5.0
