@@ -300,6 +300,36 @@ def test_live_tuning_on_seven_joints(panda_controller):
     assert all(r.successful for r in res), [r.reason for r in res]
 
 
+def test_mostly_saturated_commands_warn_with_the_likely_cause(panda_controller):
+    """Commands saturated in most steps of a diagnostics window: WARN naming the share and the
+    likely cause (gains too high for the arm and rate, §7.4), not just a counter."""
+    proc, fake = panda_controller
+    _reset(fake)
+    (r,) = _set(fake, effort_limit=[0.01])
+    assert r.successful, r.reason
+    try:
+        q, qd = np.array(Q0) + 0.05, np.full(7, 0.2)
+        t = 20 * NS
+        fake.probe.clear('/diagnostics')
+        warned = None
+        end = time.monotonic() + 6.0
+        k = 0
+        while warned is None and time.monotonic() < end:   # steps across >= 1 whole window
+            u = fake.step(t + k * 1_000_000, **_broadcast(q, qd))
+            assert np.all(np.abs(u) <= 0.01)
+            k += 1
+            st = fake.diag('/controller')
+            if st is not None and 'saturated at effort_limit' in st.message:
+                warned = st
+        assert warned is not None, 'no saturation warning in 6 s'
+        vals = {kv.key: kv.value for kv in warned.values}
+        assert float(vals['saturated_share']) > 0.5 and warned.level == b'\x01', vals
+        assert proc.wait_log('the gains may be too high for this arm and rate', 5)
+    finally:
+        (r,) = _set(fake, effort_limit=list(map(float, _law().effort_limit)))
+        assert r.successful, r.reason
+
+
 # ------------------------------------------------------- ros2_control (docs/interfaces.md)
 
 def test_ros2_control_remapping_as_documented(tmp_path):

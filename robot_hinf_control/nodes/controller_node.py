@@ -106,6 +106,8 @@ EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
                'output_non_finite', 'estimate_rejected')
 
 
+SATURATION_WARN_SHARE = 0.5  # WARN above this share of saturated commands per window
+
 class ControllerNode(Node):
     """The controller; ``run()`` is its loop (returns on shutdown)."""
 
@@ -481,6 +483,17 @@ class ControllerNode(Node):
                                   'second: zero effort / estimates held (check the gains)')
         else:
             level, msg = C.OK, 'running'
+        steps_window = n
+        sat_share = ev_window['saturated_commands'] / steps_window if steps_window else 0.0
+        if sat_share > SATURATION_WARN_SHARE and steps_window >= 10:
+            # saturation breaks (I1) while it acts; most of the time saturated is a gain
+            # problem, not a disturbance: say so instead of only counting
+            text = (f'{100 * sat_share:.0f} % of the commands saturated at effort_limit in the '
+                    'last window: the gains may be too high for this arm and rate '
+                    '(docs/control-law.md §7.4)')
+            self._warn('saturated_commands', text)
+            if level == C.OK:
+                level, msg = C.WARN, 'running; ' + text
         if ev_window['restarts']:
             msg += f"; sim restart followed (estimates: {self.restart_policy})"
         values = {'law': self.law.name, 'model': self.law.model, 'steps': self.steps,
@@ -495,6 +508,7 @@ class ControllerNode(Node):
         values['skipped_share'] = skipped / (answered + skipped) if answered + skipped else 0.0
         for k in EVENT_KINDS[1:]:
             values[k] = self.events[k]
+        values['saturated_share'] = sat_share
         values['estimate_norm'] = float(np.linalg.norm(self.thhat)) if self.thhat.size else 0.0
         values['zero_commands_sent'] = self.zero_sent
         values['last_stamp_ns'] = self.last_t_ns if self.last_t_ns is not None else -1
