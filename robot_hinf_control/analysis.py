@@ -1207,11 +1207,22 @@ def _expected_joints(custom):
     """The controlled joints a bag's recorded parameters name, for finding topics by content:
     the two links, or a URDF run's joints (None: a URDF run whose joints are unknown)."""
     quiet = []
-    sim_p = _load_yaml_params(custom.get('sim_parameters'), 'sim_parameters', quiet)
-    ctrl_p = _load_yaml_params(custom.get('controller_parameters'), 'controller_parameters', quiet)
+    sim_p = _params_of(custom, 'sim', quiet)
+    ctrl_p = _params_of(custom, 'controller', quiet)
     if ((sim_p or {}).get('model') or (ctrl_p or {}).get('model')) != 'urdf':
         return LINK_JOINTS
     return _recorded_joints(sim_p, ctrl_p)[0]
+
+
+def _params_of(custom, node, notes):
+    """A node's recorded parameters; for a URDF run from ``urdf_path`` with the URDF text
+    recorded next to them (custom_data ``<node>_urdf``) as its robot_description, so the bag
+    is analysed with the arm it ran with, wherever the file is now."""
+    p = _load_yaml_params(custom.get(f'{node}_parameters'), f'{node}_parameters', notes)
+    xml = custom.get(f'{node}_urdf')
+    if p is not None and xml and not p.get('robot_description'):
+        p['robot_description'] = xml
+    return p
 
 
 def _load_yaml_params(text, what, notes):
@@ -1446,9 +1457,8 @@ def _reference_origin(ctrl_p, data, topic, t_ns, notes):
 
 
 def _run_from_data(path, data, topic, notes, prior_changes=None):
-    sim_p = _load_yaml_params(data.custom_data.get('sim_parameters'), 'sim_parameters', notes)
-    ctrl_p = _load_yaml_params(data.custom_data.get('controller_parameters'),
-                               'controller_parameters', notes)
+    sim_p = _params_of(data.custom_data, 'sim', notes)
+    ctrl_p = _params_of(data.custom_data, 'controller', notes)
     if prior_changes and ctrl_p is not None:
         ctrl_p = {**ctrl_p, **prior_changes}
         notes.append(f'controller parameters of this run: the recorded ones with the '

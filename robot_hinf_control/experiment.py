@@ -163,8 +163,14 @@ def write_bag(folder, res, plant, law, sim_params, ctrl_params):
         bw.write_joint_states('/controller/parameter_estimates', t, list(law.labels), res.thhat)
     bw.write_joint_states('/controller/reference', t, link, res.ref[:, 0], res.ref[:, 1], res.ref[:, 2])
     bw.write_joint_states('/controller/tracking_error', t, link, res.e1, res.e2)
-    bw.close({'sim_parameters': params_yaml(sim_params),
-              'controller_parameters': params_yaml(ctrl_params)})
+    from .urdf_model import urdf_text_of
+    custom = {'sim_parameters': params_yaml(sim_params),
+              'controller_parameters': params_yaml(ctrl_params)}
+    for node, params in (('sim', sim_params), ('controller', ctrl_params)):
+        xml = urdf_text_of(params)
+        if xml:
+            custom[f'{node}_urdf'] = xml
+    bw.close(custom)
     return folder
 
 

@@ -229,6 +229,20 @@ class UrdfModel:
         return pin.computeKineticEnergy(m, d, qp, vp) + pin.computePotentialEnergy(m, d, qp)
 
 
+def urdf_text_of(params):
+    """The URDF text a node's parameters ran with when it came from ``urdf_path`` (None when
+    ``robot_description`` holds it already, the model is not urdf, or the file is gone): a
+    recorder and the offline writer store it next to the parameters (custom_data
+    ``<node>_urdf``), so a bag carries its arm wherever it is analysed."""
+    if (params or {}).get('model') != 'urdf' or params.get('robot_description') \
+            or not params.get('urdf_path'):
+        return None
+    try:
+        return urdf_xml('', params['urdf_path'])
+    except (OSError, ValueError):
+        return None
+
+
 def load_model(params):
     """The UrdfModel of a node's flat parameters (``robot_description`` / ``urdf_path``,
     ``joints``, ``locked_positions``, ``gravity``)."""

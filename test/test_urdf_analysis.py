@@ -16,6 +16,7 @@ controlled (fingers locked), and the paper arm's URDF (2 joints).
 """
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -447,9 +448,21 @@ def test_real_graph_lockstep_equals_offline_score(tmp_path):
     pytest.importorskip('robot_hinf_control.nodes.bag_recorder')
     from ros_fixtures import ros_env
     from robot_hinf_control.launch import run_graph
-    cfg = write_config(tmp_path / 'panda.yaml', sim=dict(SIM, duration=0.6))
+    from robot_hinf_control.urdf_model import resolve_urdf_path
+    # the nodes run an arm from a private file, which is gone when the bag is analysed: the
+    # recorder stored its text next to the parameters (custom_data <node>_urdf)
+    own = tmp_path / 'my_panda.urdf'
+    shutil.copy(resolve_urdf_path('panda.urdf'), own)
+    cfg = write_config(tmp_path / 'panda.yaml', sim=dict(SIM, duration=0.6, urdf_path=str(own)),
+                       ctrl=dict(CTRL, urdf_path=str(own)))
     off = offline(cfg, tmp_path / 'offline')
     bag = run_graph(cfg, str(tmp_path / 'graph'), env=ros_env(), log_dir=str(tmp_path / 'logs'))
+    with open(own) as f:
+        xml = f.read()
+    os.remove(own)
+    with open(os.path.join(bag, 'metadata.yaml')) as f:
+        custom = yaml.safe_load(f)['rosbag2_bagfile_information']['custom_data']
+    assert custom['controller_urdf'] == xml and custom['sim_urdf'] == xml
     proc = cli(bag, '--json', '-')
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)['bags']['graph']
@@ -513,3 +526,31 @@ def test_ros2_control_recording_of_a_real_arm(panda, tmp_path, monkeypatch):
         assert 't = stamp − 1734000000 s' in title, (name, title)
         if name.startswith(('fig2', 'fig3', 'fig4')):    # (no w, no truth: the rest is empty)
             assert lo <= 0.0 and 1.5 <= hi < 2.0, (name, lo, hi)
+
+
+def test_offline_bag_carries_the_urdf_of_a_private_file(tmp_path):
+    """run_offline of an arm from a private URDF file: the bag keeps the URDF text
+    (custom_data controller_urdf / sim_urdf), so the residual is computed after the file is
+    gone; robot_description given directly is not stored twice."""
+    from robot_hinf_control.urdf_model import resolve_urdf_path
+    own = tmp_path / 'my_panda.urdf'
+    shutil.copy(resolve_urdf_path('panda.urdf'), own)
+    cfg = write_config(tmp_path / 'p.yaml', sim=dict(SIM, duration=0.3, urdf_path=str(own)),
+                       ctrl=dict(CTRL, urdf_path=str(own)))
+    off = offline(cfg, tmp_path / 'bag')
+    os.remove(own)
+    a = A.analyze_bag(str(tmp_path / 'bag'))
+    m = off['metrics']
+    assert a.residual_note == '' and close(a.metrics.residual_max, m.residual_max, m.v0)
+    with open(tmp_path / 'bag' / 'metadata.yaml') as f:
+        custom = yaml.safe_load(f)['rosbag2_bagfile_information']['custom_data']
+    assert custom['controller_urdf'].startswith('<?xml') and 'sim_urdf' in custom
+    shutil.copy(resolve_urdf_path('panda.urdf'), own)
+    xml = own.read_text()
+    cfg = write_config(tmp_path / 'q.yaml', sim=dict(SIM, duration=0.1, urdf_path='',
+                                                      robot_description=xml),
+                       ctrl=dict(CTRL, urdf_path='', robot_description=xml))
+    offline(cfg, tmp_path / 'bag2')
+    with open(tmp_path / 'bag2' / 'metadata.yaml') as f:
+        custom = yaml.safe_load(f)['rosbag2_bagfile_information']['custom_data']
+    assert 'controller_urdf' not in custom and 'sim_urdf' not in custom

@@ -294,8 +294,13 @@ class Recorder:
         return values
 
     def _params_done(self, fetch: _ParamFetch):
+        from ..urdf_model import urdf_text_of
         text = parameters_yaml(fetch.result)
-        self.writer.update_custom_data({fetch.key: text})
+        data = {fetch.key: text}
+        xml = urdf_text_of(fetch.result)
+        if xml:   # the arm the node ran with, whatever happens to its file later
+            data[fetch.key.replace('_parameters', '_urdf')] = xml
+        self.writer.update_custom_data(data)
         self.log.info(f'stored {len(fetch.result)} parameters of {fetch.target} in '
                       f'custom_data[{fetch.key}]')
 
