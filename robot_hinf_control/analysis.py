@@ -1363,7 +1363,8 @@ def runs_from_bag(path, allow_truncated=False, topics=None):
                 if i > 1 and ev_log < first_log:
                     prior.update(ch)
             try:
-                run = _run_from_data(path, sub, topic, seg_notes, prior_changes=prior)
+                run = _run_from_data(path, sub, topic, seg_notes, prior_changes=prior,
+                                     first_timeline=i == 1)
             except AnalysisError as exc:
                 raise AnalysisError(f'run #{i}: {exc}') from None
             run.name = f'{base}#{i}'
@@ -1456,7 +1457,7 @@ def _reference_origin(ctrl_p, data, topic, t_ns, notes):
     return first
 
 
-def _run_from_data(path, data, topic, notes, prior_changes=None):
+def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=True):
     sim_p = _params_of(data.custom_data, 'sim', notes)
     ctrl_p = _params_of(data.custom_data, 'controller', notes)
     if prior_changes and ctrl_p is not None:
@@ -1599,6 +1600,18 @@ def _run_from_data(path, data, topic, notes, prior_changes=None):
             vals = _columns(es, 'position', list(labels))
             thhat, miss = align(t_ns, es.stamps_ns, vals, hold=True)
             exact_vals, held = align(t_ns, es.stamps_ns, vals)
+            before = t_ns < np.min(es.stamps_ns)
+            if before.any() and law is not None and law.n_estimates and (
+                    first_timeline or (ctrl_p or {}).get('restart_estimates') == 'initial'):
+                # states the controller did not answer before its first answer (a realtime
+                # start, the newest state wins): its estimates were thhat0 there, exactly
+                th0 = dict(zip(law.labels, law.thhat0))
+                row = np.array([th0.get(lab, np.nan) for lab in labels])
+                thhat[before] = row
+                exact_vals[before] = row
+                held -= int(np.count_nonzero(before))
+                notes.append(f'estimates before the controller\'s first answer ({int(before.sum())} '
+                             'stamps): its initial estimates thhat0')
             if held:
                 est_exact = np.all(np.isfinite(exact_vals), axis=1)
                 notes.append(f'estimates held between samples at {held} of {n} stamps '

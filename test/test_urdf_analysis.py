@@ -554,3 +554,20 @@ def test_offline_bag_carries_the_urdf_of_a_private_file(tmp_path):
     with open(tmp_path / 'bag2' / 'metadata.yaml') as f:
         custom = yaml.safe_load(f)['rosbag2_bagfile_information']['custom_data']
     assert 'controller_urdf' not in custom and 'sim_urdf' not in custom
+
+
+def test_states_before_the_first_answer_have_the_initial_estimates(panda, tmp_path):
+    """A realtime start where the controller's first answer is state 3 (states 0-2 skipped,
+    the newest wins): before its first answer the controller held thhat0, so the residual is
+    evaluated there too instead of 'parameter estimates incomplete'. (The states of this bag
+    come from the offline run, whose estimates had moved by states 1-2: V there differs a
+    little from the offline one; V(0) is the same.)"""
+    r = panda['runs']['adaptive_hinf']
+    skip = np.zeros(N, bool)
+    skip[:3] = True
+    a = A.analyze_bag(write_graph_bag(tmp_path / 'g', r, r['law'].params, skip=skip))
+    m = r['metrics']
+    assert a.residual_note == '', a.residual_note
+    np.testing.assert_array_equal(a.run.thhat[:3], np.repeat(r['law'].thhat0[None], 3, axis=0))
+    assert any("before the controller's first answer (3 stamps)" in n for n in a.notes)
+    assert a.metrics.v0 == pytest.approx(m.v0, rel=1e-12) and a.residual_ok is True
