@@ -117,9 +117,7 @@ def graph(tmp, mode, duration, stall_at=None, stall_s=0.0, flow=True, rss=False)
     finally:
         for p in (sim, ctrl, rec):
             if p is not None:
-                if p.proc.poll() is None:
-                    p.proc.send_signal(signal.SIGCONT)
-                p.stop()
+                p.stop()          # resumes a recorder left stopped, then stops it
 
 
 def published(out):

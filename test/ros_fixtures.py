@@ -98,6 +98,8 @@ class NodeProcess:
 
     def stop(self, sig=signal.SIGINT, timeout=10.0):
         if self.proc.poll() is None:
+            # a process stopped by a test (SIGSTOP) acts on no other signal until continued
+            self.proc.send_signal(signal.SIGCONT)
             self.proc.send_signal(sig)
         try:
             rc = self.proc.wait(timeout)

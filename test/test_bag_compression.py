@@ -204,11 +204,7 @@ def test_recorder_records_zstd(tmp_path):
         time.sleep(1.0)
         rc = R.stop(proc)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        if pub is not None:
-            pub.close()
+        R.cleanup(proc, pub)
         rclpy.shutdown(context=ctx)
     log = open(str(out) + '.log').read()
     assert rc == 0, log

@@ -284,14 +284,17 @@ class FakeSim:
         return np.array(self.commands()[-1].data)
 
 
-@pytest.fixture(scope='module')
-def controller(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('ctrl')
-    cfg = write_params(tmp / 'p.yaml', controller=CTRL_PARAMS)
+def controller_process(tmp_path_factory, name, params):
+    """A controller process with ``params`` and a FakeSim matched to it both ways (the body of
+    the module fixtures here and in test_urdf_nodes); stopped with SIGINT, which must exit 0
+    without a traceback."""
+    tmp = tmp_path_factory.mktemp(name)
+    cfg = write_params(tmp / 'p.yaml', controller=params)
     probe = shared_probe()
     fake = FakeSim(probe)
     proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
     try:
+        assert proc.wait_log('controller ready', 60), proc.log()
         assert _wait_matched(fake.subs), proc.log()
         assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
         fake.t_ns = 0
@@ -301,6 +304,11 @@ def controller(tmp_path_factory):
         probe.close()
     assert rc == 0, proc.log()
     _no_traceback(proc)
+
+
+@pytest.fixture(scope='module')
+def controller(tmp_path_factory):
+    yield from controller_process(tmp_path_factory, 'ctrl', CTRL_PARAMS)
 
 
 def _next(fake, dt_ns=1_000_000):

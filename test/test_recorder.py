@@ -132,6 +132,16 @@ def stop(proc, sig=signal.SIGTERM, timeout=20):
         raise AssertionError('recorder did not exit after signal') from None
 
 
+def cleanup(proc, pub=None):
+    """The ``finally`` of every recorder test: a recorder still running is killed, the
+    publisher's node closed."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=10)
+    if pub is not None:
+        pub.close()
+
+
 def test_sigterm_records_everything(ros, tmp_path):
     out = tmp_path / 'rec'
     proc = start_recorder(out)
@@ -181,11 +191,8 @@ def test_sigterm_records_everything(ros, tmp_path):
         time.sleep(1.0)
         rc = stop(proc)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+        cleanup(proc, pub)
         if pub is not None:
-            pub.close()
             ctrl.destroy_node()
     log = open(str(out) + '.log').read()
     assert rc == 0, log
@@ -244,11 +251,7 @@ def test_sigkill_loses_at_most_the_last_second(ros, tmp_path):
             time.sleep(0.002)
         proc.wait(timeout=10)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        if pub is not None:
-            pub.close()
+        cleanup(proc, pub)
     sent_at = np.array(sent_at)
     with pytest.warns(BagTruncatedWarning):
         b = read_bag(out)
@@ -271,9 +274,7 @@ def test_max_duration_and_refuses_existing_bag(ros, tmp_path):
     try:
         rc = proc.wait(timeout=20)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+        cleanup(proc)
     assert rc == 0, open(str(out) + '.log').read()
     assert 'max_duration' in open(str(out) + '.log').read()
     assert os.path.isfile(out / 'metadata.yaml')
@@ -306,11 +307,7 @@ def test_sigint_finalizes(ros, tmp_path):
         time.sleep(0.5)
         rc = stop(proc, signal.SIGINT)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        if pub is not None:
-            pub.close()
+        cleanup(proc, pub)
     assert rc == 0, open(str(out) + '.log').read()
     run_check_bag(out)
     b = read_bag(out)
@@ -334,11 +331,7 @@ def test_recover_command_finalizes_a_killed_recording(ros, tmp_path):
         proc.kill()
         proc.wait(timeout=10)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        if pub is not None:
-            pub.close()
+        cleanup(proc, pub)
     r = subprocess.run([sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder',
                         '--recover', str(out)], capture_output=True, text=True, timeout=60,
                        env=_env(), cwd=ROOT)
@@ -378,11 +371,7 @@ def test_topic_of_another_type_is_reported_not_recorded(ros, tmp_path):
         time.sleep(0.5)
         assert stop(proc) == 0
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        if pub is not None:
-            pub.close()
+        cleanup(proc, pub)
     b = read_bag(out)
     assert 'disturbance' not in b and '/disturbance' not in b
     warn = yaml.safe_load(b.custom_data['recorder_warnings'])

@@ -65,9 +65,7 @@ def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
     finally:
         for p in (sim, ctrl, rec):
             if p is not None:
-                if p.proc.poll() is None:
-                    p.proc.send_signal(signal.SIGCONT)
-                p.stop()
+                p.stop()          # resumes a recorder left stopped, then stops it
 
 
 def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):

@@ -25,7 +25,8 @@ import numpy as np
 import pytest
 
 from ros_fixtures import NodeProcess, ROOT, ros_env, shared_probe, write_params
-from test_nodes import CTRL, NS, SIM, FakeSim, _no_traceback, _reset, _set, _wait_matched
+from test_nodes import (CTRL, NS, SIM, _no_traceback, _reset, _set, _wait_matched,
+                        controller_process)
 
 J = tuple(f'panda_joint{i}' for i in range(1, 8))
 Q0 = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]       # a rest pose inside every joint's limits
@@ -155,21 +156,7 @@ def _broadcast(q, qd, names=BROADCAST, effort=0.0):
 
 @pytest.fixture(scope='module')
 def panda_controller(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('panda_ctrl')
-    cfg = write_params(tmp / 'p.yaml', controller=FAKE_CTRL)
-    probe = shared_probe()
-    fake = FakeSim(probe)
-    proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
-    try:
-        assert proc.wait_log('controller ready', 60), proc.log()
-        assert _wait_matched(fake.subs), proc.log()
-        assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
-        yield proc, fake
-    finally:
-        rc = proc.stop(signal.SIGINT)
-        probe.close()
-    assert rc == 0, proc.log()
-    _no_traceback(proc)
+    yield from controller_process(tmp_path_factory, 'panda_ctrl', FAKE_CTRL)
 
 
 def _law():
