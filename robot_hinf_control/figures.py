@@ -472,18 +472,12 @@ def fig_estimates(analyses, path):
             ax.legend(loc='best', fontsize=7)
         if not groups:
             ax = flat[len(names)]
-            from .analysis import CONVERGENCE_FRACTION
             for i, a in with_est:
                 err = a.est_error_series
                 if err is None or not np.any(np.isfinite(err)) or not err[0] > 0:
                     continue
                 _plot(ax, a.run.t, err / err[0], COLORS[i % 10], labels[i])
-            ax.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
-            ax.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
-                    transform=ax.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)
-            ax.set_ylim(bottom=0)
-            ax.set_title('|th - theta| / |th(0) - theta|', loc='left', fontsize=9)
-            ax.set_ylabel('relative error [-]')
+            _convergence_axes(ax, '|th - theta| / |th(0) - theta|')
         for q in range(npanel, flat.size):
             flat[q].set_axis_off()
         for c in range(ncol):
@@ -536,7 +530,6 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
 
     Colours are per body or per joint (legends in the panels); with several runs the line
     style tells the runs apart (the figure legend)."""
-    from .analysis import CONVERGENCE_FRACTION
     bodies, joints = [], []
     for _, a in with_est:
         bodies += [b for b in _bodies(a) if b not in bodies]
@@ -593,12 +586,7 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
         if not has_tau:
             ax_t.text(0.5, 0.5, 'no true parameters: not computed', transform=ax_t.transAxes,
                       ha='center')
-        ax_e.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
-        ax_e.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
-                  transform=ax_e.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)
-        ax_e.set_ylim(bottom=0)
-        ax_e.set_title('|θ̂ − θ| / |θ̂(0) − θ|, all estimates', loc='left', fontsize=9)
-        ax_e.set_ylabel('relative error [-]')
+        _convergence_axes(ax_e, '|θ̂ − θ| / |θ̂(0) − θ|, all estimates')
         for ax, names in ((ax_m, bodies), (ax_t, joints)):
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(loc='best', fontsize=7, ncol=2 if len(names) > 4 else 1)
@@ -628,6 +616,18 @@ def _has_positive(ax):
         if np.any(np.isfinite(y) & (y > 0)):
             return True
     return False
+
+
+def _convergence_axes(ax, title):
+    """A relative estimate-error panel: the convergence threshold of analyze_bag marked and
+    labelled, y from 0."""
+    from .analysis import CONVERGENCE_FRACTION
+    ax.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
+    ax.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
+            transform=ax.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)
+    ax.set_ylim(bottom=0)
+    ax.set_title(title, loc='left', fontsize=9)
+    ax.set_ylabel('relative error [-]')
 
 
 def _auto_log(ax, ratio=20.0):

@@ -17,7 +17,7 @@ from .conditions import GainError, alpha2_interval, check_sliding_gains  # noqa:
 from .dynamics import gravity, inertia, regressor_into
 from .elastic_law import elastic_adaptive_hinf_kernel, elastic_post_step
 from .jit import kernel
-from .plant import effort_limits
+from .plant import effort_limits, urdf_effort_limits
 from .trajectory import make_trajectory
 
 
@@ -372,17 +372,13 @@ class UrdfLaw:
         self.nominal_theta = rb.theta.copy()
         self.trajectory = make_trajectory(P.sub(p, 'trajectory'), n)
         self.gamma = float(p['gamma'])
-        lim = p['effort_limit']
-        # the table's two-link default means: the URDF's own <limit effort> (§7.4)
-        self.effort_limit = (rb.effort_limit.copy() if list(lim) == list(P.EFFORT_LIMIT)
-                             else effort_limits(lim, n))
+        self.effort_limit = urdf_effort_limits(p['effort_limit'], rb.effort_limit)
         self.notes = []
         self.mode = _RIGID_MODE.get(self.name, -1)
         if self.name == 'pd':
             self._configure_pd()
         else:
             self._configure_theorem1()
-        self._zeros = np.zeros(n)
 
     def _alpha3(self):
         p = self.params
@@ -504,13 +500,12 @@ class UrdfLaw:
         x = np.asarray(x, dtype=float)
         n = self.n
         out = np.empty(x.shape[0])
-        z = self._zeros
         tt = np.asarray(theta_true, dtype=float)
         est = self.n_estimates > 0
         for k in range(x.shape[0]):
             e1, e2, r, s, sd = self.sliding(x[k], ref[k])
             q = x[k, :n]
-            br = (self.robot.regressor(q, z, z, r) - self.robot.regressor(q, z, z, z)) @ tt
+            br = self.robot.inertia_regressor(q, r) @ tt
             v = 0.5 * self.beta1 * (e1 @ e1) + 0.5 * (r @ br)
             if est:
                 d = thhat[k] - tt
@@ -521,7 +516,5 @@ class UrdfLaw:
 
 def make_law(params):
     """The configured law of the controller's parameters: :class:`UrdfLaw` for model urdf,
-    else :class:`Law`."""
-    if P.resolve('controller', params)['model'] == 'urdf':
-        return UrdfLaw(params)
+    else :class:`Law` (``Law(params)`` itself dispatches so)."""
     return Law(params)

@@ -74,6 +74,13 @@ def _physical(prefix_desc):
     ]
 
 
+# the same in both nodes of the control loop
+_REALTIME_PRIORITY = Param(
+    'realtime_priority', 'integer', 10,
+    'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
+    'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
+    'delay the control loop; 0 = normal scheduling', lo=0, hi=98, read_only=True)
+
 SIM = [
     *_physical('plant'),
     Param('rate_hz', 'double', 1000.0, 'state publishing and command period 1/rate [Hz]',
@@ -127,10 +134,7 @@ SIM = [
           'than 0.1 rad (m) beyond its <limit lower/upper> or faster than 1.5 x its <limit '
           'velocity> ends the run like runaway_velocity; false = runaway_velocity/position only',
           read_only=True),
-    Param('realtime_priority', 'integer', 10,
-          'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
-          'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
-          'delay the control loop; 0 = normal scheduling', lo=0, hi=98, read_only=True),
+    _REALTIME_PRIORITY,
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
           read_only=True),
 ]
@@ -207,10 +211,7 @@ CONTROLLER = [
     Param('restart_estimates', 'string', 'initial',
           'estimates after a sim restart (stamps starting again): initial = thhat0 (a fresh '
           'run), keep = the learned ones', choices=('initial', 'keep')),
-    Param('realtime_priority', 'integer', 10,
-          'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
-          'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
-          'delay the control loop; 0 = normal scheduling', lo=0, hi=98, read_only=True),
+    _REALTIME_PRIORITY,
     Param('max_state_bytes', 'integer', 65536,
           'a joint_states message larger than this is rejected before decoding (oversized)',
           lo=256, hi=1 << 24, read_only=True),

@@ -101,6 +101,17 @@ def effort_limits(value, n=2, name='effort_limit'):
     return a
 
 
+def urdf_effort_limits(value, urdf_limits, cap=False):
+    """Per-joint limits of a URDF arm from an ``effort_limit`` value (§7.4): the table's
+    two-link default means the URDF's own ``<limit effort>``; ``cap`` (actuators): any other
+    value is capped by them too."""
+    urdf_limits = np.asarray(urdf_limits, dtype=float)
+    if list(value) == list(P.EFFORT_LIMIT):
+        return urdf_limits.copy()
+    lim = effort_limits(value, urdf_limits.size)
+    return combined_limits(lim, urdf_limits) if cap else lim
+
+
 def combined_limits(a, b):
     """Both sides saturate (controller and actuator): the tighter positive limit acts."""
     a = np.asarray(a, dtype=float)
@@ -130,7 +141,7 @@ class Plant:
         self.rate_hz = float(p['rate_hz'])
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.substeps = int(p['substeps'])
-        self.effort_limit = effort_limits(p['effort_limit'])
+        self.effort_limit = self.actuator_limits(p['effort_limit'])
         self.disturbance = make_disturbance(P.sub(p, 'disturbance'), self.nw)
         self.link_joints = JOINTS
         self.joint_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
@@ -139,6 +150,10 @@ class Plant:
     @property
     def dt(self):
         return self.period_ns * 1e-9
+
+    def actuator_limits(self, value):
+        """The per-joint actuator limits of an ``effort_limit`` value (also a live change)."""
+        return effort_limits(value)
 
     def initial_state(self):
         q0 = np.asarray(self.params['initial_positions'], dtype=float)
@@ -232,9 +247,7 @@ class UrdfPlant:
         self.rate_hz = float(p['rate_hz'])
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.substeps = int(p['substeps'])
-        lim = p['effort_limit']
-        self.effort_limit = (rb.effort_limit.copy() if list(lim) == list(P.EFFORT_LIMIT)
-                             else combined_limits(effort_limits(lim, n), rb.effort_limit))
+        self.effort_limit = self.actuator_limits(p['effort_limit'])
         self.disturbance = make_disturbance(P.sub(p, 'disturbance'), n)
         self.link_joints = rb.joint_names
         self.joint_names = rb.joint_names
@@ -253,6 +266,10 @@ class UrdfPlant:
     @property
     def dt(self):
         return self.period_ns * 1e-9
+
+    def actuator_limits(self, value):
+        """As :meth:`Plant.actuator_limits`: the URDF's limits by default, and a cap always."""
+        return urdf_effort_limits(value, self.robot.effort_limit, cap=True)
 
     def initial_state(self):
         return np.concatenate([self._q0, self._v0])

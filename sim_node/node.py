@@ -80,7 +80,7 @@ from rclpy.node import Node
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import common as C
-from robot_hinf_control.plant import Plant, combined_limits, effort_limits
+from robot_hinf_control.plant import Plant
 
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
 RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
@@ -193,7 +193,7 @@ class SimNode(Node):
             try:
                 v = P.coerce('sim', prm.name, C.parameter_value(prm))
                 if prm.name == 'effort_limit':
-                    v = self._effort_limit(v)
+                    v = self.plant.actuator_limits(v)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             if prm.name == 'effort_limit':
@@ -203,17 +203,6 @@ class SimNode(Node):
             else:
                 self.command_timeout = float(v)
         return SetParametersResult(successful=True)
-
-    def _effort_limit(self, value):
-        """The actuator limits of an ``effort_limit`` value, as the plant builds them: a URDF
-        arm's table default means the URDF's own limits, and any value is capped by them."""
-        pl = self.plant
-        robot = getattr(pl, 'robot', None)
-        if robot is None:
-            return effort_limits(value, self.nu)
-        if list(value) == list(P.EFFORT_LIMIT):
-            return robot.effort_limit.copy()
-        return combined_limits(effort_limits(value, self.nu), robot.effort_limit)
 
     # -------------------------------------------------------------------------- helpers
     def _disturbance(self, k):

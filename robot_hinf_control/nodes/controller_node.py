@@ -483,9 +483,8 @@ class ControllerNode(Node):
                                   'second: zero effort / estimates held (check the gains)')
         else:
             level, msg = C.OK, 'running'
-        steps_window = n
-        sat_share = ev_window['saturated_commands'] / steps_window if steps_window else 0.0
-        if sat_share > SATURATION_WARN_SHARE and steps_window >= 10:
+        sat_share = ev_window['saturated_commands'] / n if n else 0.0   # n: steps this window
+        if sat_share > SATURATION_WARN_SHARE and n >= 10:
             # saturation breaks (I1) while it acts; most of the time saturated is a gain
             # problem, not a disturbance: say so instead of only counting
             text = (f'{100 * sat_share:.0f} % of the commands saturated at effort_limit in the '
