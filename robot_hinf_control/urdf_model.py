@@ -193,6 +193,18 @@ class UrdfModel:
             y = np.hstack([y, np.diag(np.asarray(sdot, dtype=float))])
         return y
 
+    def inertia_regressor(self, q, a):
+        """The n x p matrix W with W theta = B(q) a for any parameters theta: R(q, 0, a) -
+        R(q, 0, 0) (two calls), so a storage function needs B only of the true parameters."""
+        pin, m, d = self._pin, self.model, self.data
+        qp = self._to_pin(q, self._qp)
+        w = pin.computeJointTorqueRegressor(m, d, qp, self._zero, self._to_pin(a, self._ap)).copy()
+        w -= pin.computeJointTorqueRegressor(m, d, qp, self._zero, self._zero)
+        w = w[self.index]
+        if self._with_armature:
+            w = np.hstack([w, np.diag(np.asarray(a, dtype=float))])
+        return w
+
     def inertia(self, q):
         """B(q) in command order (symmetric: Pinocchio's crba fills the upper triangle)."""
         b = self._pin.crba(self.model, self.data, self._to_pin(q, self._qp))

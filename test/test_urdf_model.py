@@ -135,3 +135,30 @@ def test_continuous_joints_and_bad_xml_are_refused():
     with pytest.raises(ValueError, match='needs robot_description'):
         urdf_xml('', '')
     assert resolve_urdf_path('panda.urdf').endswith('urdf/panda.urdf')
+
+
+def test_inertia_regressor_is_b_times_a(arm):
+    for q, _, _, a in _states(arm.n, 5):
+        np.testing.assert_allclose(arm.inertia_regressor(q, a) @ arm.theta, arm.inertia(q) @ a,
+                                   atol=1e-12)
+
+
+def test_urdf_plant_conserves_energy_without_input():
+    """u = w = 0 from a moving start: Pinocchio's ABA under the project's RK4 (the plant's
+    command-order mapping and substeps included) keeps Pinocchio's kinetic + potential
+    energy to 1e-6 over 0.5 s."""
+    from robot_hinf_control.plant import Plant
+    pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+    plant = Plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': list(PANDA_JOINTS),
+                   'initial_positions': pose, 'initial_velocities': [0.5, -0.4, 0.3, 0.6, -0.8,
+                                                                     0.7, 1.0],
+                   'substeps': 4, 'disturbance.profile': 'none'})
+    x = plant.initial_state()
+    rb = plant.robot
+    e0 = rb.energy(x[:7], x[7:])
+    speed = 0.0
+    for _ in range(500):
+        plant.step(x, np.zeros(7), np.zeros(7))
+        speed = max(speed, np.abs(x[7:]).max())
+    assert speed > 0.5                                   # it really moved
+    assert abs(rb.energy(x[:7], x[7:]) - e0) < 1e-6 * max(abs(e0), 1.0)
