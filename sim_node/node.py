@@ -27,9 +27,12 @@ Modes:
 
 * ``lockstep``: publish state k, wait (without timeout) for its command, integrate one period
   (RK4, ``substeps``) with u_k and w(t_k) held, publish state k + 1. Deterministic; the samples
-  are those of ``robot_hinf_control.simulate.simulate(plant, law, duration, 'sampled')``. The
-  watchdog's zero effort also releases the wait (the controller has lost the states; the run
-  goes on open loop, visibly, instead of hanging).
+  are those of ``robot_hinf_control.simulate.simulate(plant, law, duration, 'sampled')``.
+  Period k is integrated only with a command that answers state k (labelled with its stamp,
+  or unlabelled: a foreign controller's). Nothing in lockstep depends on wall time: the
+  controller's watchdog zeros (stamp -1: the sim waited longer than its ``state_timeout``
+  for the recorder or for the CPU) and commands answering another state are counted
+  (``watchdog_commands``, ``stale_commands``) and never applied; the summary line says so.
 * ``realtime``: a wall-clock schedule at ``rate_hz``. State k is published at tick k; the plant
   is integrated as soon as the command answering state k arrives; if it has not arrived by
   tick k + 1 the newest command is held (``missed``) and the plant integrated then. The lag of
@@ -109,6 +112,7 @@ class SimNode(Node):
         pl = self.plant
         self.x = pl.initial_state()
         self.mode = self.values['mode']
+        self.lockstep = self.mode == 'lockstep'
         self.period_ns = pl.period_ns
         duration = float(self.values['duration'])
         self.n_last = int(round(duration * 1e9 / self.period_ns)) if duration > 0 else None
@@ -290,15 +294,22 @@ class SimNode(Node):
             if ans is None:
                 j = self.k                      # unstamped: answers the newest state
             elif ans < 0:
-                j = None                        # the watchdog's zeros: answer no state
                 self.events['watchdog_commands'] += 1
+                if self.lockstep:
+                    # answers no state: a lockstep sim that waits (for the recorder, for the
+                    # CPU) holds its plant still, so a controller whose wall-clock watchdog
+                    # fired meanwhile has lost nothing; applying its zeros would integrate a
+                    # period open loop and end determinism
+                    continue
+                j = None                        # realtime: the watchdog's zeros are applied
             else:
                 j, r = divmod(ans, self.period_ns)
                 if r or j > self.k:
                     self.rejects.hit('unknown_stamp', f'effort_commands answering stamp {ans} ns, '
                                                       'which was never published')
                     continue
-                if j < self.answered_k:
+                if j < self.answered_k or (self.lockstep and j != self.k):
+                    # lockstep: state k is integrated with the answer to state k, nothing else
                     self.events['stale_commands'] += 1
                     continue
                 if self.k - j < LAT_RING:
@@ -394,6 +405,8 @@ class SimNode(Node):
                 f'hist=[{hist}] '
                 f"missed={e['missed']} late_ticks={e['late_ticks']} lag_waits={e['lag_waits']} "
                 f"lost_periods={e['lost_periods']} recorder_waits={self.recorder_waits} "
+                f"watchdog_commands={e['watchdog_commands']}"
+                f"{' (ignored)' if self.lockstep else ''} stale={e['stale_commands']} "
                 f"saturated={e['saturated_commands']} "
                 f'rejected={self.rejects.total} ({", ".join(f"{k}={v}" for k, v in self.rejects.counts.items() if v)})')
 
