@@ -121,8 +121,34 @@ def run_offline(config_path, output_dir, duration=None, overrides=None, variant=
     if force is not None:
         check_output(output_dir, force)
     res = simulate(plant, law, sim_p['duration'], variant)
+    if res.extra.get('diverged_at') is not None:
+        res.extra['diverged_why'] = divergence_reason(res, plant)
     write_bag(output_dir, res, plant, law, sim_p, law.params)
     return output_dir, score(res, plant, law), res
+
+
+def divergence_reason(res, plant):
+    """Why the sim's runaway rule (plant.Plant.runaway, the sim node's fail-safe) stopped an
+    offline run, naming the joint and the limit as the sim node's line does. The run keeps the
+    samples before the offending one, which is rebuilt by one more period from the last kept
+    sample (the same deterministic step the simulator took)."""
+    vmax = float(plant.params.get('runaway_velocity', 0.0))
+    pmax = float(plant.params.get('runaway_position', 0.0))
+    x = np.array(res.x[-1], dtype=float)
+    why = plant.runaway(x, vmax, pmax)
+    if why is None and res.u.shape[0]:
+        plant.step(x, res.u[-1], res.w[-1])
+        why = plant.runaway(x, vmax, pmax)
+    return why or 'the law output or the estimates stopped being finite'
+
+
+def divergence_line(res):
+    """'plant diverged at t = ... s: <reason>' of a diverged offline run (the sim node's
+    words), else None."""
+    t = res.extra.get('diverged_at')
+    if t is None:
+        return None
+    return f"plant diverged at t = {t:.6g} s: {res.extra.get('diverged_why') or 'runaway'}"
 
 
 def score(res, plant, law):

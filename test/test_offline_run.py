@@ -122,3 +122,24 @@ def test_bad_configuration_is_refused_clearly(tmp_path, args, message):
     assert proc.returncode == 2
     assert message in proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+def test_offline_divergence_exits_3_naming_the_joint_and_the_limit(tmp_path):
+    """As the graph run does (README, exit codes): the rigid law on the elastic arm without
+    effort limits runs away; one stderr line in the sim node's words, the bag written."""
+    out = tmp_path / 'div'
+    proc = run_cli('config/elastic.yaml', '--offline', '--output', str(out), '--duration', '1',
+                   '--set', 'controller.law=adaptive_hinf', '--set', 'controller.adaptation_gain=[200.0]',
+                   '--set', 'sim.effort_limit=[0.0]', '--set', 'controller.effort_limit=[0.0]')
+    assert proc.returncode == 3, proc.stdout[-2000:] + proc.stderr[-2000:]
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    import re
+    m = re.match(r'run_experiment: plant diverged at t = ([0-9.]+) s: \|velocity\| of '
+                 r'(joint\d(_motor)?) = ([0-9.]+) rad/s > runaway_velocity 100 ', lines[0])
+    assert m, lines[0]
+    assert float(m.group(4)) > 100.0
+    assert 'CLOSED LOOP UNSTABLE' in proc.stdout
+    msgs = decode_all(out)
+    # the samples before the offending one are in the bag, the last one before t
+    assert msgs['/joint_states'][-1][0] < float(m.group(1)) * 1e9

@@ -56,10 +56,15 @@ def main(argv=None):
                       overrides=overrides, variant=args.variant)
             return 0
         if args.offline:
-            bag, metrics, _ = X.run_offline(args.config, output, args.duration, overrides, args.variant,
-                                            force=args.force)
+            bag, metrics, res = X.run_offline(args.config, output, args.duration, overrides,
+                                              args.variant, force=args.force)
             print(f'offline run ({args.variant}) of {args.config}: bag {bag}')
             X.print_summary('summary:', metrics)
+            diverged = X.divergence_line(res)
+            if diverged:      # the graph run's exit code and line (README "exit codes")
+                print(f'run_experiment: {diverged} (bag {bag}: analyze_bag shows the run up '
+                      'to the divergence)', file=sys.stderr)
+                return 3
             return 0
         from ..launch import GraphError, PlantDiverged, run_graph
         try:
