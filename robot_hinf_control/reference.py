@@ -293,7 +293,8 @@ def hold(t0, q):
 _SAMPLES = 129     # check points per candidate duration (ends included)
 _GROW = 1.1        # geometric grid factor
 _REFINE = 1.01     # bisection stops at this ratio
-_MARGIN = 2e-3     # interior samples must stay this much (relative) inside the limits
+_PEAK_SAFETY = 2.0    # a sampled peak's estimated excess counts this many times
+_EARLY = 8            # effort: samples of largest acceleration tried before all the others
 
 
 def _basis(samples):
@@ -315,6 +316,24 @@ _S = np.linspace(0.0, 1.0, _SAMPLES)
 _H = _basis(_S)
 
 
+def _peak_ratio(values, limit):
+    """Largest |value| / limit over the samples, interior local maxima refined by the parabola
+    through them and their neighbours: between two of the 129 samples a peak of a degree-9
+    polynomial rises up to ~1e-3 (relative) above the larger sample; the parabola's vertex
+    estimates that excess, counted twice for what the parabola misses. values (N, n), limit
+    (n,) (np.inf: unchecked). The end samples are the given states, which may sit exactly on
+    a limit; a plateau has no excess."""
+    a = np.abs(values)
+    worst = np.max(a / limit)
+    y0, y1, y2 = a[:-2], a[1:-1], a[2:]
+    den = 2.0 * y1 - y0 - y2
+    local = (y1 >= y0) & (y1 >= y2) & (den > 0.0)
+    if local.any():
+        excess = np.where(local, (y2 - y0) ** 2 / (8.0 * np.where(local, den, 1.0)), 0.0)
+        worst = max(worst, np.max((y1 + _PEAK_SAFETY * excess) / limit))
+    return float(worst)
+
+
 class _Check:
     """Feasibility of Segment(0, d0, T, d1) for one pair of end states (R2).
 
@@ -331,13 +350,9 @@ class _Check:
         # P[j, m] (N, n) = H[j, 0, m] d0[m] + H[j, 1, m] d1[m]
         self.P = (_H[:, 0, :, :, None] * self.d0[None, :, None, :]
                   + _H[:, 1, :, :, None] * self.d1[None, :, None, :])
-        # Between two samples a peak can rise above the sampled maximum by ~1e-3 relative
-        # (129 samples of a degree-9 polynomial), so the interior samples keep that margin;
-        # the end samples are the given states, which may sit exactly on a limit.
-        margin = np.full((_SAMPLES, 1), 1.0 - _MARGIN)
-        margin[0] = margin[-1] = 1.0 + 1e-9
-        self.vmax = self.limits.velocity * margin
-        self.amax = self.limits.acceleration * margin
+        # a hair of slack: an end state may sit exactly on a limit
+        self.vmax = self.limits.velocity * (1.0 + 1e-9)
+        self.amax = self.limits.acceleration * (1.0 + 1e-9)
         self.check_v = bool(np.isfinite(self.limits.velocity).any())
         self.check_a = bool(np.isfinite(self.limits.acceleration).any())
         self.torque = torque
@@ -351,8 +366,8 @@ class _Check:
             # a joint whose static torque alone exceeds its share cannot be helped by time
             joints = np.isfinite(cap) & (static <= cap)
             if joints.any():
-                self.effort_joints = joints
-                self.cap = cap * margin
+                self.effort_joints = np.flatnonzero(joints)
+                self.cap = cap[self.effort_joints] * (1.0 + 1e-9)
 
     def derivative(self, j, T):
         """(N, n): the j-th time derivative of the segment at the samples."""
@@ -362,40 +377,48 @@ class _Check:
             out = out + P[m] * T ** (m - j)
         return out
 
-    def __call__(self, T):
-        T = float(T)
-        if self.check_v and np.any(np.abs(self.derivative(1, T)) > self.vmax):
-            return False
-        acc = self.derivative(2, T) if (self.check_a or self.effort_joints is not None) else None
-        if self.check_a and np.any(np.abs(acc) > self.amax):
-            return False
-        if self.effort_joints is None:
-            return True
+    def _torques(self, T, acc, early):
+        """|tau| / cap of the effort joints at the samples (N, k); with ``early``, None as soon
+        as one of the samples of largest acceleration exceeds (the common rejection)."""
         q, qd = self.derivative(0, T), self.derivative(1, T)
-        # largest accelerations first: a violation, if any, is found after a few calls
-        order = np.argsort(-np.abs(acc).max(axis=1))
         j = self.effort_joints
-        for i in order:
-            tau = np.asarray(self.torque(q[i], qd[i], acc[i]), dtype=float)
-            if np.any(np.abs(tau[j]) > self.cap[i, j]):
-                return False
-        return True
+        tau = np.empty((_SAMPLES, j.size))
+        done = np.zeros(_SAMPLES, dtype=bool)
+        if early:
+            for i in np.argsort(-np.abs(acc).max(axis=1))[:_EARLY]:
+                tau[i] = np.asarray(self.torque(q[i], qd[i], acc[i]), dtype=float)[j]
+                done[i] = True
+                if np.any(np.abs(tau[i]) > self.cap):
+                    return None
+        for i in np.flatnonzero(~done):
+            tau[i] = np.asarray(self.torque(q[i], qd[i], acc[i]), dtype=float)[j]
+        return tau
 
-
-    def ratio(self, T):
-        """Largest |value| / limit over the samples and the checked quantities (<= 1: within;
-        interior samples against the limits less the margin)."""
+    def ratio(self, T, early=False):
+        """Largest |value| / limit over the checked quantities (<= 1: within), peaks refined
+        (_peak_ratio); with ``early``, inf as soon as an effort sample is over."""
         T = float(T)
-        acc = self.derivative(2, T)
-        worst = max(np.max(np.abs(self.derivative(1, T)) / self.vmax),
-                    np.max(np.abs(acc) / self.amax))
+        worst = 0.0
+        acc = None
+        if self.check_v:
+            worst = _peak_ratio(self.derivative(1, T), self.vmax)
+            if early and worst > 1.0:
+                return worst
+        if self.check_a or self.effort_joints is not None:
+            acc = self.derivative(2, T)
+        if self.check_a:
+            worst = max(worst, _peak_ratio(acc, self.amax))
+            if early and worst > 1.0:
+                return worst
         if self.effort_joints is not None:
-            q, qd = self.derivative(0, T), self.derivative(1, T)
-            j = self.effort_joints
-            tau = np.array([np.asarray(self.torque(q[i], qd[i], acc[i]), dtype=float)
-                            for i in range(_SAMPLES)])
-            worst = max(worst, np.max(np.abs(tau[:, j]) / self.cap[:, j]))
-        return float(worst)
+            tau = self._torques(T, acc, early)
+            if tau is None:
+                return float('inf')
+            worst = max(worst, _peak_ratio(tau, self.cap))
+        return worst
+
+    def __call__(self, T):
+        return self.ratio(T, early=True) <= 1.0
 
 
 def _least_violating(check, t_lo, t_max):
@@ -482,7 +505,9 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
     if profile is None:
         return hold(t0, q), 0.0
     p0 = profile.eval_many(np.array([t0]))[0]
-    if np.max(np.abs(q - p0[0])) <= tolerance:
+    if p0.shape[1] != n:
+        raise ValueError(f'start: the profile has {p0.shape[1]} joints, the measurement {n}')
+    if np.all(np.abs(q - p0[0]) <= tolerance):
         return Reference(n, profile=profile, t0=t0), 0.0
     d_rest = _rest(q, n)
 
