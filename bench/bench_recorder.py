@@ -60,6 +60,21 @@ def count(bag):
     return out
 
 
+def against_offline(tmp, cfg, duration):
+    """(the recorded joint_states and estimates equal the offline run's bit for bit, the
+    number of recorded watchdog commands)."""
+    import numpy as np
+    from robot_hinf_control import experiment as E
+    from robot_hinf_control.bag.reader import read_bag
+    E.run_offline(cfg, os.path.join(tmp, 'offline'), duration)
+    g, o = read_bag(os.path.join(tmp, 'bag')), read_bag(os.path.join(tmp, 'offline'))
+    same = len(g['/joint_states']) == len(o['/joint_states']) and all(
+        np.array_equal(getattr(g[t], f), getattr(o[t], f))
+        for t, f in (('/joint_states', 'position'), ('/joint_states', 'velocity'),
+                     ('/joint_states', 'effort'), ('/controller/parameter_estimates', 'position')))
+    return same, int(np.sum(g['/effort_commands'].answered_ns < 0))
+
+
 def rss_kb(pid):
     try:
         with open(f'/proc/{pid}/status') as f:
@@ -72,9 +87,9 @@ def rss_kb(pid):
 
 
 def graph(tmp, mode, duration, stall_at=None, stall_s=0.0, flow=True, rss=False):
+    # the controller's shipped state_timeout (0.5 s), however long the sim waits
     cfg = write_params(os.path.join(tmp, 'p.yaml'),
                        sim={'mode': mode, 'duration': duration},
-                       controller={'state_timeout': 5.0},
                        recorder={'output': os.path.join(tmp, 'bag'), 'flow_control': flow})
     rec = NodeProcess(REC, os.path.join(tmp, 'rec.log'), cfg)
     ctrl = sim = None
@@ -104,6 +119,8 @@ def graph(tmp, mode, duration, stall_at=None, stall_s=0.0, flow=True, rss=False)
         time.sleep(0.5)
         assert rec.stop(signal.SIGINT, timeout=120) == 0, rec.log()
         out['counts'] = count(os.path.join(tmp, 'bag'))
+        if mode == 'lockstep':
+            out['equal_offline'], out['watchdog'] = against_offline(tmp, cfg, duration)
         with open(os.path.join(tmp, 'bag', 'metadata.yaml')) as f:
             md = yaml.safe_load(f)['rosbag2_bagfile_information']
         out['losses'] = yaml.safe_load(md['custom_data'].get('recorder_losses') or '{}')
@@ -128,7 +145,7 @@ def published(out):
 
 
 def part_stall(args):
-    ok = 0
+    ok = same = 0
     h = hogs(args.hogs)
     try:
         for i in range(args.runs):
@@ -137,13 +154,18 @@ def part_stall(args):
             n = int(round(args.duration * 1000)) + 1
             good = all(out['counts'].get(t) == n for t in TOPICS)
             ok += good
+            same += out['equal_offline']
             print(f'  stall run {i}: ' + ', '.join(f"{t.split('/')[-1]} {out['counts'].get(t)}"
                                                   for t in TOPICS)
-                  + f"  xRT {out['xrt']}  {'all ' + str(n) if good else 'LOSS'}", flush=True)
+                  + f"  xRT {out['xrt']}  {'all ' + str(n) if good else 'NOT ' + str(n)}"
+                  f"  watchdog commands {out['watchdog']}"
+                  f"  {'= offline' if out['equal_offline'] else 'DIFFERS from offline'}",
+                  flush=True)
     finally:
         kill(h)
     print(f'stall: {ok} of {args.runs} lockstep runs ({args.duration:g} s, {args.hogs} hogs, '
-          f'recorder stopped {args.stall:g} s) recorded every sample of every topic', flush=True)
+          f'recorder stopped {args.stall:g} s) recorded exactly one sample per state on every '
+          f'topic; {same} equal the offline run bit for bit', flush=True)
 
 
 def part_speed(args):

@@ -31,8 +31,9 @@ Modes:
   Period k is integrated only with a command that answers state k (labelled with its stamp,
   or unlabelled: a foreign controller's). Nothing in lockstep depends on wall time: the
   controller's watchdog zeros (stamp -1: the sim waited longer than its ``state_timeout``
-  for the recorder or for the CPU) and commands answering another state are counted
-  (``watchdog_commands``, ``stale_commands``) and never applied; the summary line says so.
+  for the recorder or for the CPU), its stop commands (-2) and commands answering another
+  state are counted (``watchdog_commands``, ``stop_commands``, ``stale_commands``) and never
+  applied; the summary line says so.
 * ``realtime``: a wall-clock schedule at ``rate_hz``. State k is published at tick k; the plant
   is integrated as soon as the command answering state k arrives; if it has not arrived by
   tick k + 1 the newest command is held (``missed``) and the plant integrated then. The lag of
@@ -169,7 +170,7 @@ class SimNode(Node):
         self.lag_hist = np.zeros(LAG_BINS, dtype=np.int64)
         self.events = {'missed': 0, 'late_ticks': 0, 'lag_waits': 0, 'lost_periods': 0,
                        'stale_commands': 0,
-                       'saturated_commands': 0, 'watchdog_commands': 0}
+                       'saturated_commands': 0, 'watchdog_commands': 0, 'stop_commands': 0}
         self._events_window = dict(self.events)
         self.step_stats = C.Stats()
         self.phase = 'waiting for subscribers'
@@ -294,7 +295,8 @@ class SimNode(Node):
             if ans is None:
                 j = self.k                      # unstamped: answers the newest state
             elif ans < 0:
-                self.events['watchdog_commands'] += 1
+                # -1: the controller's watchdog (lost states); -2: a stop command (deactivated)
+                self.events['watchdog_commands' if ans == -1 else 'stop_commands'] += 1
                 if self.lockstep:
                     # answers no state: a lockstep sim that waits (for the recorder, for the
                     # CPU) holds its plant still, so a controller whose wall-clock watchdog
@@ -382,7 +384,7 @@ class SimNode(Node):
                   'rejected_total': self.rejects.total, 'recorder_waits': self.recorder_waits,
                   'diverged_at_s': self.diverged[0] if self.diverged else float('nan')}
         for kk in ('lag_waits', 'lost_periods', 'stale_commands', 'saturated_commands',
-                   'watchdog_commands'):
+                   'watchdog_commands', 'stop_commands'):
             values[kk] = self.events[kk]
         for kk, c in self.rejects.counts.items():
             values[f'rejected_{kk}'] = c
@@ -406,7 +408,8 @@ class SimNode(Node):
                 f"missed={e['missed']} late_ticks={e['late_ticks']} lag_waits={e['lag_waits']} "
                 f"lost_periods={e['lost_periods']} recorder_waits={self.recorder_waits} "
                 f"watchdog_commands={e['watchdog_commands']}"
-                f"{' (ignored)' if self.lockstep else ''} stale={e['stale_commands']} "
+                f"{' (ignored)' if self.lockstep else ''} stop_commands={e['stop_commands']} "
+                f"stale={e['stale_commands']} "
                 f"saturated={e['saturated_commands']} "
                 f'rejected={self.rejects.total} ({", ".join(f"{k}={v}" for k, v in self.rejects.counts.items() if v)})')
 

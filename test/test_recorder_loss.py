@@ -23,22 +23,30 @@ TOPICS = ('/joint_states', '/disturbance', '/effort_commands', '/controller/trac
           '/controller/reference', '/controller/parameter_estimates')
 
 
+NO_STATE_LABEL = 'stamp_ns:-'     # -1: the watchdog's zeros, -2: a stop command
+
+
 def _count(bag):
-    """Messages per topic, decoded by mcap-ros2-support (not our reader)."""
+    """Messages per topic, decoded by mcap-ros2-support (not our reader); the controller's
+    commands answering no state (watchdog, stop) also under 'no_state'."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     path = [os.path.join(bag, f) for f in os.listdir(bag) if f.endswith('.mcap')][0]
-    counts = {}
+    counts = {'no_state': 0}
     with open(path, 'rb') as f:
-        for _schema, channel, _message, _msg in make_reader(
+        for _schema, channel, _message, msg in make_reader(
                 f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == '/effort_commands' and msg.layout.dim and \
+                    msg.layout.dim[0].label.startswith(NO_STATE_LABEL):
+                counts['no_state'] += 1
     return counts
 
 
 def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
+    # the controller's shipped state_timeout (0.5 s): a lockstep sim that waits longer for
+    # the recorder is not a lost sim
     cfg = write_params(tmp_path / 'p.yaml', sim={'mode': mode, 'duration': duration},
-                       controller={'state_timeout': 5.0},
                        recorder={'output': str(tmp_path / 'bag'), 'qos_depth': recorder_depth})
     rec = NodeProcess(REC, tmp_path / 'rec.log', cfg)
     ctrl = sim = None
@@ -71,6 +79,13 @@ def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
 def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
     bag, rec, _ctrl, sim = _graph(tmp_path, 'lockstep', 3.0, stall_at=0.3, stall_s=3.0)
     counts = _count(str(bag))
+    # the controller's wall-clock watchdog fires during the 3 s stall: its zeros are recorded
+    # (the sim ignored them, so it says: watchdog_commands=N (ignored)); every other command
+    # answers one state (once controller_node stops its watchdog for a waiting lockstep sim,
+    # no_state is its stop command alone)
+    m = re.search(r'watchdog_commands=(\d+) \(ignored\)', sim.log())
+    assert m and int(m.group(1)) <= counts['no_state'], (sim.log()[-2000:], counts)
+    counts['/effort_commands'] -= counts['no_state']
     for t in TOPICS:
         assert counts.get(t) == 3001, (t, counts)
     assert 'samples lost' not in rec.log()
@@ -99,6 +114,8 @@ def test_realtime_losses_are_counted_exactly(tmp_path):
     for t in ('/effort_commands', '/controller/tracking_error', '/controller/reference',
               '/controller/parameter_estimates'):
         published[t] = int(m.group(1))
+    # and the commands answering no state (a stop command at the end, after the stall)
+    published['/effort_commands'] += counts['no_state']
     lost_any = 0
     for t, n in published.items():
         assert losses[t]['recorded'] == counts[t], (t, losses[t], counts[t])

@@ -1,0 +1,105 @@
+"""A lockstep graph started by hand (the three executables, ``--params-file CONFIG``, as
+``ros2 run`` starts them) stays deterministic when the sim waits: the recorder is stopped
+(SIGSTOP) for 5 s, far longer than the controller's shipped ``state_timeout`` (0.5 s), so
+the sim waits for the recorder's flow control and the controller's watchdog fires meanwhile.
+
+The sim integrates a period only with the command answering the state it published; the
+watchdog's zeros (stamp -1, answering no state) are counted and never applied, so the
+recorded states equal the offline run's bit for bit.
+"""
+import os
+import re
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from ros_fixtures import ROOT, NodeProcess, write_params
+from test_nodes import CTRL, SIM, _no_traceback
+
+REC = 'robot_hinf_control.nodes.bag_recorder'
+DURATION = 3.0
+STALL_S = 5.0
+
+
+def _hand_started_graph(tmp_path, config):
+    """recorder, controller, sim with the config's params file (and a second one with the
+    output and duration only); the recorder stopped 5 s early in the run."""
+    cfg = os.path.join(ROOT, 'config', config)
+    run = write_params(tmp_path / 'run.yaml', sim={'duration': DURATION},
+                       recorder={'output': str(tmp_path / 'bag')})
+    extra = ('--params-file', run)
+    rec = NodeProcess(REC, tmp_path / 'rec.log', cfg, ros_args=extra)
+    ctrl = sim = None
+    try:
+        assert rec.wait_log('recorder ready', 30), rec.log()
+        ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg, ros_args=extra)
+        assert ctrl.wait_log('controller ready', 120), ctrl.log()
+        assert rec.wait_log('parameters of controller', 30), rec.log()
+        sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg, ros_args=extra)
+        assert sim.wait_log('starting', 60), sim.log()
+        time.sleep(0.2)
+        rec.proc.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(STALL_S)
+        finally:
+            rec.proc.send_signal(signal.SIGCONT)
+        assert sim.wait(120) == 0, sim.log()
+        assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
+        time.sleep(0.5)
+        assert rec.stop(signal.SIGINT, timeout=60) == 0, rec.log()
+        for p in (rec, ctrl, sim):
+            _no_traceback(p)
+        return str(tmp_path / 'bag'), sim
+    finally:
+        for p in (sim, ctrl, rec):
+            if p is not None:
+                p.stop()
+
+
+def _offline(tmp_path, config):
+    from robot_hinf_control import experiment as E
+    from robot_hinf_control.bag.reader import read_bag
+    E.run_offline(os.path.join(ROOT, 'config', config), str(tmp_path / 'offline'), DURATION)
+    return read_bag(str(tmp_path / 'offline'))
+
+
+def _assert_states_equal(graph, offline):
+    g, o = graph['/joint_states'], offline['/joint_states']
+    assert len(g) == len(o) == int(round(DURATION * 1000)) + 1
+    np.testing.assert_array_equal(g.stamps_ns, o.stamps_ns)
+    for field in ('position', 'velocity', 'effort'):
+        np.testing.assert_array_equal(getattr(g, field), getattr(o, field), err_msg=field)
+
+
+def test_watchdog_zeros_are_never_applied_by_a_lockstep_sim(tmp_path):
+    """PD (no estimates, so the controller's own reaction to its timeout changes nothing it
+    computes): the watchdog did fire during the stall, the sim ignored every zero."""
+    from robot_hinf_control.bag.reader import read_bag
+    bag, sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
+    graph = read_bag(bag)
+    cmd = graph['/effort_commands']
+    watchdog = int(np.sum(cmd.answered_ns < 0))
+    assert watchdog > 0, 'the 5 s stall must outlast the controller state_timeout (0.5 s)'
+    m = re.search(r'watchdog_commands=(\d+) \(ignored\)', sim.log())
+    assert m and int(m.group(1)) > 0, sim.log()[-2000:]
+    assert 'waiting for the recorder' in sim.log()
+    # every state answered once, and the states are the offline run's
+    states = graph['/joint_states']
+    np.testing.assert_array_equal(np.sort(cmd.answered_ns[cmd.answered_ns >= 0]), states.stamps_ns)
+    _assert_states_equal(graph, _offline(tmp_path, 'baseline_pd.yaml'))
+
+
+@pytest.mark.xfail(strict=True, reason='controller_node discards its pending estimate update '
+                   'and publishes zeros when its wall-clock state_timeout fires while a lockstep '
+                   'sim waits (a controller-side change, see the lead report for issue 17)')
+def test_adaptive_lockstep_with_a_stalled_recorder_equals_offline(tmp_path):
+    from robot_hinf_control.bag.reader import read_bag
+    bag, _sim = _hand_started_graph(tmp_path, 'paper_rigid.yaml')
+    graph = read_bag(bag)
+    offline = _offline(tmp_path, 'paper_rigid.yaml')
+    assert len(graph['/effort_commands']) == len(graph['/joint_states'])
+    _assert_states_equal(graph, offline)
+    np.testing.assert_array_equal(graph['/controller/parameter_estimates'].position,
+                                  offline['/controller/parameter_estimates'].position)
