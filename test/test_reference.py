@@ -97,6 +97,15 @@ def test_multi_piece_reference_evaluates_each_piece_in_any_order():
         ref.replace_from(2.0, [(1.0, R.Hold([0.0, 0.0]))])     # a piece before the splice time
 
 
+def test_a_final_segment_freezes_at_its_end_state():
+    d0, d1 = np.zeros((5, 2)), np.zeros((5, 2))
+    d1[0], d1[1] = [0.5, -0.5], [0.2, 0.1]
+    ref = R.Reference(2)
+    ref.replace_from(0.0, [(0.0, R.Segment(0.0, d0, 1.0, d1))])
+    assert not ref.holding and ref.end_time() == float('inf')
+    assert np.allclose(ref.eval_many([1.0, 2.0, 50.0]), d1, atol=1e-12)
+
+
 def test_versions_never_repeat_across_references():
     a, b = R.hold(0.0, [0.0, 0.0]), R.hold(0.0, [0.0, 0.0])
     assert a.version != b.version
@@ -205,6 +214,35 @@ def test_transfer_duration_cannot_help_a_target_beyond_the_limits():
     d0 = np.zeros((5, 2))
     d1 = np.zeros((5, 2)); d1[0] = 0.5; d1[1] = [2.0, 0.0]           # target velocity 2 > 1
     assert R.transfer_duration(d0, d1, limits2(), t_max=7.0) == 7.0
+
+
+def test_transfer_reaches_an_end_state_exactly_on_the_limit():
+    # arriving at the velocity limit (approached from below) is within the limits
+    d0 = np.zeros((5, 2))
+    d1 = np.zeros((5, 2)); d1[0] = [2.0, 0.5]; d1[1] = [1.0, 0.0]
+    lim = limits2(v=(1.0, 1.0))
+    T = R.transfer_duration(d0, d1, lim, t_max=50.0)
+    assert T < 10.0
+    d = R.Segment(0.0, d0, T, d1).eval_many(dense(0.0, T, 20001))
+    assert np.max(np.abs(d[:, 1]) / lim.velocity) <= 1.0 + 1e-9
+
+
+def test_transfers_between_random_states_honour_the_limits_between_samples():
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        lim = R.Limits(-np.full(3, 9.0), np.full(3, 9.0), rng.uniform(0.5, 2.0, 3),
+                       rng.uniform(1.0, 5.0, 3))
+        d0, d1 = np.zeros((5, 3)), np.zeros((5, 3))
+        for d in (d0, d1):
+            d[0] = rng.uniform(-1.0, 1.0, 3)
+            d[1] = rng.uniform(-0.7, 0.7, 3) * lim.velocity
+        T = R.transfer_duration(d0, d1, lim, t_max=60.0)
+        if T == 60.0:
+            continue
+        d = R.Segment(0.0, d0, T, d1).eval_many(dense(0.0, T, 20001))
+        worst = max(np.max(np.abs(d[:, 1]) / lim.velocity),
+                    np.max(np.abs(d[:, 2]) / lim.acceleration))
+        assert 0.97 < worst <= 1.0 + 1e-9          # within, and tight (the smallest T)
 
 
 def test_transfer_effort_check_skips_a_joint_whose_static_torque_exceeds_its_share():
