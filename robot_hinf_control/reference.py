@@ -492,10 +492,11 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
     unchanged and transfer time 0.0 (the paper's runs: the arm starts on the reference; the
     velocity mismatch of the paper's sine is the law's job). Otherwise the pieces are
     [(t0, Segment(t0, rest(q), t0+T, profile(t0+T))), (t0+T, profile)], rest(q) = q with zero
-    derivatives. The target state depends on T, so T is a fixed point of
-    T <- transfer_duration(rest(q), profile(t0+T)); after a few iterations the T used is one
-    checked against the limits with its own target (scanning upward if the iteration did not
-    settle). Returns (reference, T). With profile None: hold at q, T = 0.0.
+    derivatives. The target state depends on T, so T must satisfy
+    T = transfer_duration(rest(q), profile(t0+T)): T is searched like transfer_duration's, each
+    candidate checked with its own target profile(t0+T) — the smallest consistent T on the grid
+    (refined to ~1 %), t_max when none is. Returns (reference, T). With profile None: hold at
+    q, T = 0.0.
     """
     q = np.asarray(q, dtype=float).reshape(-1)
     n = q.size
@@ -517,19 +518,9 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
     def check(T):
         return _Check(d_rest, target(T), limits, torque, effort_limit, effort_share)(T)
 
-    T = transfer_duration(d_rest, p0, limits, torque, effort_limit, effort_share, t_min, t_max)
-    tried = [T]
-    for _ in range(6):
-        T_new = transfer_duration(d_rest, target(T), limits, torque, effort_limit,
-                                  effort_share, t_min, t_max)
-        tried.append(T_new)
-        settled = abs(T_new - T) <= 0.01 * T
-        T = T_new
-        if settled:
-            break
-    if not check(T):
-        # the fixed point oscillates: the largest iterate upward is checked with its own target
-        T = _smallest(check, max(tried), t_max)
+    # Searching T with its own target is the fixed point of T <- (R2)(rest(q), profile(t0+T))
+    # found directly: iterating that map may settle on different fixed points (or none).
+    T = _smallest(check, t_min, t_max)
     ref = Reference(n, hold=q, t0=t0)
     ref.replace_from(t0, [(t0, Segment(t0, d_rest, t0 + T, target(T))), (t0 + T, profile)])
     return ref, T
