@@ -345,6 +345,9 @@ class UrdfLaw:
 
     urdf = True
     law_id = -1
+    geometry, robust = 'euclidean', 'none'
+    halvings = 0                            # safeguarded (halved) body steps so far, §7.6
+    _body_gains = _ball = _memo = None     # set by _configure_adaptation (adaptive laws)
 
     def __init__(self, params, model=None):
         try:
@@ -428,6 +431,54 @@ class UrdfLaw:
                 self.thhat0 = float(p['initial_estimate_scale']) * self.nominal_theta
         else:
             self.labels, self.thhat0 = (), np.zeros(0)
+        self._configure_adaptation(adaptive)
+
+    def _configure_adaptation(self, adaptive):
+        """adaptation_geometry (§7.6) and adaptation_robust (§7.7) of the adaptive laws.
+
+        consistent: theorem1_core runs with unit gains on the body entries, so that it returns
+        -(Y^T r) there, and evaluate solves (Gamma_b^-1 + kappa_b H_b(thhat_b)) thhat_b' =
+        -(Y^T r)_b per body (7.6c). The barrier weight kappa_b = adaptation_barrier / g_b with
+        g_b the largest gain such that g_b H_b(thhat0_b)^-1 <= Gamma_b, so that at thhat0
+        the barrier's metric is adaptation_barrier x Gamma_b^-1 or more in every direction;
+        the update is never faster than -Gamma Y^T r anywhere. Armature entries stay
+        Euclidean."""
+        from . import geometry as G
+        p = self.params
+        self._geo = G
+        self._core_adapt = self.adapt
+        self._body_gains = None
+        self._memo = None
+        self._ball = None
+        self.geometry = p['adaptation_geometry'] if adaptive else 'euclidean'
+        self.robust = p['adaptation_robust'] if adaptive else 'none'
+        nb = self._nb = len(self.robot.bodies)
+        if self.geometry == 'consistent':
+            th0 = G.bodies(self.thhat0, nb)
+            ok = G.consistent(th0)
+            if not ok.all():
+                lam = G.min_eigenvalues(th0)
+                bad = [f'{self.robot.bodies[b]} ({lam[b]:.3g})' for b in np.flatnonzero(~ok)]
+                raise GainError('adaptation_geometry consistent needs physically consistent '
+                                'initial estimates (every pseudo-inertia positive definite, '
+                                'control-law.md §7.6); smallest eigenvalue <= 0 for '
+                                + ', '.join(bad))
+            gam = np.sqrt(G.bodies(self.adapt, nb))
+            sym = gam[:, :, None] * G.hessian(th0) * gam[:, None, :]
+            self._body_gains = float(p['adaptation_barrier']) / np.linalg.eigvalsh(sym)[:, 0]
+            self._winv = 1.0 / self.adapt
+            self._core_adapt = self.adapt.copy()
+            self._core_adapt[:G.N_BODY * nb] = 1.0
+            self._halvings = np.zeros(nb, dtype=np.int64)
+            # floor of the fallback retraction (a vector that is no step of the last evaluate)
+            self._floor = 1e-6 * np.linalg.eigvalsh(G.pseudo_inertia(th0))[:, -1]
+        if self.robust == 'projection':
+            c = self.nominal_theta
+            rho2 = float(p['adaptation_bound']) ** 2 * float(np.sum(c * c / self.adapt))
+            if not rho2 > 0:
+                raise GainError('adaptation_robust projection needs a ball of positive radius '
+                                '(nominal parameters all zero)')
+            self._ball = (c.copy(), rho2)
 
     def _configure_pd(self):
         from .trajectory import per_joint
@@ -480,18 +531,83 @@ class UrdfLaw:
         y = self.robot.regressor(x[:n], x[n:2 * n], s, sd)
         th = np.asarray(thhat, dtype=float) if self.mode < 2 else self.const
         theorem1_core(e1, e2, r, y, th, self.gamma, self.beta1, self.alpha2, self.alpha3,
-                      self.adapt, self.mode, u, thdot)
+                      self._core_adapt, self.mode, u, thdot)
+        if self.mode < 2:
+            if self._body_gains is not None:
+                self._geo.consistent_rate_inplace(th, thdot, self._winv, self._body_gains,
+                                                  self._nb)
+            if self._ball is not None:
+                self._project_rate(th, thdot)
+            if self._body_gains is not None:
+                # post_step safeguards the Euler step along this rate
+                self._memo = (th.copy(), thdot.copy())
         return u, thdot
 
+    def _metric_inverse(self, th, v):
+        """M^-1 v for the metric M of the update (Gamma^-1, or Gamma_b^-1 + kappa_b H_b per
+        body, (7.6c))."""
+        out = self.adapt * v
+        if self._body_gains is not None:
+            out[:10 * self._nb] = v[:10 * self._nb]
+            self._geo.consistent_rate_inplace(th, out, self._winv, self._body_gains, self._nb)
+        return out
+
+    def _project_rate(self, th, thdot):
+        """§7.7, (7.7a): on or outside the ball, remove the outward component of the rate in the
+        update's own metric M: thdot - M^-1 n (n^T thdot) / (n^T M^-1 n), n = Gamma^-1 (thhat - c)."""
+        c, rho2 = self._ball
+        eps = th - c
+        n = eps / self.adapt
+        if float(eps @ n) < rho2:
+            return
+        out = float(n @ thdot)
+        if out <= 0.0:
+            return
+        mn = self._metric_inverse(th, n)
+        thdot -= mn * (out / float(n @ mn))
+
     def post_step(self, thhat):
-        pass
+        """After the Euler step of the estimates, in place: consistent geometry -> the step
+        halved per body until J(thhat_new) >= J(thhat_old)/2 (§7.6; ``halvings`` counts the
+        halved steps, none in a well-tuned run); projection -> the radial retraction onto the
+        ball (§7.7)."""
+        if self._body_gains is not None:
+            memo = self._memo
+            if memo is not None and memo[0].shape == np.shape(thhat) \
+                    and self._geo.is_euler_step(memo[0], memo[1], thhat):
+                self._geo.safeguard_step_inplace(memo[0], thhat, self._nb, 60, self._halvings)
+                self.halvings += int(np.count_nonzero(self._halvings))
+            else:
+                self._clip_to_set(thhat)
+        if self._ball is not None:
+            c, rho2 = self._ball
+            eps = thhat - c
+            q = float(eps @ (eps / self.adapt))
+            if q > rho2:
+                thhat[:] = c + eps * np.sqrt(rho2 / q)
+
+    def _clip_to_set(self, thhat):
+        """A vector that is no step of the last evaluate (a reset, a foreign vector): every
+        body's pseudo-inertia with its eigenvalues floored at 1e-6 of its largest at thhat0."""
+        G = self._geo
+        nb = self._nb
+        th = G.bodies(thhat, nb)
+        ok = G.consistent(th)
+        for b in np.flatnonzero(~ok):
+            lam, vec = np.linalg.eigh(G.pseudo_inertia(th[b]))
+            J = (vec * np.maximum(lam, self._floor[b])) @ vec.T
+            thhat[10 * b:10 * b + 10] = G.parameters_of(J)
 
     def with_changes(self, changes):
         merged = dict(self.params)
         merged.update(changes)
         structural = {k for k in changes if k in ('robot_description', 'urdf_path', 'joints',
                                                   'locked_positions', 'gravity')}
-        return UrdfLaw(merged, None if structural else self.robot)
+        new = UrdfLaw(merged, None if structural else self.robot)
+        if getattr(new, '_body_gains', None) is not None and self._memo is not None \
+                and not structural:
+            new._memo = self._memo      # the pending step was taken along the old law's rate
+        return new
 
     def storage_series(self, x, ref, thhat, theta_true):
         """V of §1.4 per sample with the true standard parameters ``theta_true`` (in
@@ -507,11 +623,36 @@ class UrdfLaw:
             q = x[k, :n]
             br = self.robot.inertia_regressor(q, r) @ tt
             v = 0.5 * self.beta1 * (e1 @ e1) + 0.5 * (r @ br)
-            if est:
+            if est and self._body_gains is None:
                 d = thhat[k] - tt
                 v += 0.5 * np.sum(d * d / self.adapt)
             out[k] = v
+        if est and self._body_gains is not None:
+            out += self.estimate_storage(np.asarray(thhat, dtype=float), tt)
         return out
+
+    def estimate_storage(self, thhat, theta_true):
+        """The estimate part of V per sample (thhat of shape (N, p)): consistent geometry
+        1/2 thtilde^T Gamma^-1 thtilde + sum_b kappa_b D(theta_b, thhat_b) (7.6b); euclidean
+        1/2 thtilde^T Gamma^-1 thtilde. +inf where an estimate is not
+        consistent or a true body is singular (the storage is not defined there)."""
+        thhat = np.atleast_2d(thhat)
+        d = thhat - theta_true
+        if self._body_gains is None:
+            return 0.5 * np.sum(d * d / self.adapt, axis=1)
+        G = self._geo
+        nb = self._nb
+        nbe = G.N_BODY * nb
+        tb = G.bodies(theta_true, nb)
+        hb = thhat[:, :nbe].reshape(-1, nb, G.N_BODY)
+        try:
+            D = G.bregman(tb[None], hb)
+        except np.linalg.LinAlgError:
+            D = np.full((thhat.shape[0], nb), np.inf)
+            for k in range(thhat.shape[0]):
+                if G.consistent(hb[k]).all():
+                    D[k] = G.bregman(tb, hb[k])
+        return 0.5 * np.sum(d * d / self.adapt, axis=1) + np.sum(D * self._body_gains, axis=1)
 
 
 def make_law(params):

@@ -218,6 +218,25 @@ CONTROLLER = [
     Param('estimate_publish_decimation', 'integer', 1, 'publish estimates every N-th step', lo=1),
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
           read_only=True),
+    Param('adaptation_geometry', 'string', 'euclidean',
+          'model urdf, adaptive laws: euclidean = thhat\' = -Gamma Y^T r (the paper); consistent = '
+          'the Bregman (mirror descent) update of control-law.md §7.6, Gamma^-1 plus a log-det '
+          'barrier per body, which keeps every body\'s pseudo-inertia positive definite '
+          '(physically consistent estimates; needs consistent initial estimates)',
+          read_only=True, choices=('euclidean', 'consistent')),
+    Param('adaptation_robust', 'string', 'none',
+          'model urdf, adaptive laws: none = the update as is; projection = estimates kept in the '
+          'ball |thhat - theta_nominal| <= adaptation_bound |theta_nominal| in the Gamma^-1 metric '
+          '(control-law.md §7.7; bounded under any disturbance, the dissipation inequality kept '
+          'if the true parameters lie in the ball)', read_only=True, choices=('none', 'projection')),
+    Param('adaptation_bound', 'double', 1.0,
+          'adaptation_robust projection: radius of the ball around the nominal (the URDF\'s) '
+          'parameters, relative to |theta_nominal| in the Gamma^-1 metric', lo=1e-6, hi=1e6,
+          read_only=True),
+    Param('adaptation_barrier', 'double', 1.0,
+          'adaptation_geometry consistent: weight of the log-det barrier per body (control-law.md '
+          '§7.6): at the initial estimates its metric is this x Gamma^-1 or more in every '
+          'direction (larger: slower, further from the boundary)', lo=1e-9, hi=1e9, read_only=True),
 ]
 
 RECORDER = [
