@@ -392,6 +392,32 @@ def _no_truth_note(run, law):
     return 'no true parameters in the bag (sim/true_parameters)'
 
 
+def tracked_reference(run, law):
+    """(N, 5, n): the reference the controller tracked (control-law.md §0.4). Planned as the
+    controller plans it at activation (motion.initial_reference from the first state's
+    position: the profile itself when the arm started on it, else the transfer onto it);
+    where the recorded tracking errors say the controller tracked something else (a
+    trajectory it was sent, a recapture), orders 0 and 1 are the recorded x - e."""
+    from . import motion
+    n = len(law.joint_names)
+    t = run.t_ref
+    q0 = run.x[0, :n] if run.x.shape[1] >= n else np.full(n, np.nan)
+    if np.all(np.isfinite(q0)):
+        ref = motion.initial_reference(law, float(t[0]), q0)[0].eval_many(t)
+    else:
+        ref = law.trajectory.eval_many(t)
+    if run.e1 is not None and run.e2 is not None and run.x.shape[1] >= 2 * n:
+        with np.errstate(invalid='ignore'):
+            r0 = run.x[:, :n] - run.e1[:, :n]
+            r1 = run.x[:, n:2 * n] - run.e2[:, :n]
+            off = np.all(np.isfinite(r0) & np.isfinite(r1), axis=1) & (
+                np.any(np.abs(r0 - ref[:, 0]) > 1e-9, axis=1)
+                | np.any(np.abs(r1 - ref[:, 1]) > 1e-9, axis=1))
+        ref[off, 0] = r0[off]
+        ref[off, 1] = r1[off]
+    return ref
+
+
 def _model_torque_error(run, law):
     """URDF arms: e_tau(t_k) = Y(q, q', s, s') (thhat_k - theta) [N m], (N, n) in command
     order (NaN where a sample lacks state or estimates), or None (no estimates or no truth).
@@ -410,7 +436,7 @@ def _model_torque_error(run, law):
     n = law.n
     if run.x.shape[1] < 2 * n:
         return None
-    ref = law.trajectory.eval_many(run.t_ref)
+    ref = tracked_reference(run, law)
     out = np.full((run.t_ns.size, n), np.nan)
     ok = np.all(np.isfinite(run.x[:, :2 * n]), axis=1) & np.all(np.isfinite(th), axis=1)
     rb = law.robot
@@ -458,7 +484,7 @@ def _residual(run, law, iz, iw):
             return None, None, [], 'parameter estimates incomplete'
     else:
         th = np.zeros((run.t_ns.size, 0))
-    ref = law.trajectory.eval_many(run.t_ref)
+    ref = tracked_reference(run, law)
     n = run.t_ns.size
     bounds = [0]
     laws = [law]
@@ -1685,7 +1711,8 @@ def _recorder_losses(custom, notes):
 
 def _pair_by_stamp(cmd, answered_ns, t_ns, nu=2):
     """Exact pairing of stamped commands (bag.cdr.CommandEncoder): command i answers the state
-    stamped answered_ns[i]; -1 answers no state (the controller's watchdog zeros). Returns
+    stamped answered_ns[i]; -1 answers no state (the controller's lost-state commands), -2 is a
+    stop command (deactivate, shutdown). Returns
     (u (n, nu) with NaN at the states no command answers, answered (n,) bool, note); ``nu``
     actuated joints (2, or n of a URDF arm)."""
     n = t_ns.size
@@ -1702,9 +1729,13 @@ def _pair_by_stamp(cmd, answered_ns, t_ns, nu=2):
     unknown = int(np.count_nonzero(valid & ~hit))
     if unknown:
         parts.append(f'{unknown} commands answer a state that is not in the bag')
-    watchdog = int(np.count_nonzero(~valid))
+    watchdog = int(np.count_nonzero(a == -1))
     if watchdog:
-        parts.append(f'{watchdog} watchdog commands (zero effort, answering no state)')
+        parts.append(f'{watchdog} watchdog commands (lost state: zero or gravity effort, '
+                     'answering no state)')
+    stops = int(np.count_nonzero(a == -2))
+    if stops:
+        parts.append(f'{stops} stop commands (deactivate or shutdown: stop_behavior)')
     skipped = n - int(np.count_nonzero(answered))
     if skipped:
         parts.append(f'{skipped} of {n} states ({skipped / n:.1%}) not answered: skipped by the '

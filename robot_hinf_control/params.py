@@ -187,6 +187,59 @@ CONTROLLER = [
           read_only=True),
     Param('trajectory.frequencies', 'double_array', [1.0, 3.0], 'sum_of_sines frequencies [rad/s]',
           read_only=True),
+    Param('reference.source', 'string', 'profile',
+          'what the controller tracks (control-law.md §0.4): profile = the trajectory.* profile, '
+          'reached from where the arm is by a transfer; hold = the position measured at '
+          'activation; trajectory = trajectory_msgs/JointTrajectory on ~/joint_trajectory '
+          '(holding until the first one)', read_only=True,
+          choices=('profile', 'hold', 'trajectory')),
+    Param('reference.start_tolerance', 'double', 1e-3,
+          'profile: an arm within this of the profile\'s first point at activation follows it at '
+          'once (no transfer; the paper\'s runs) [rad]', lo=0.0, hi=10.0),
+    Param('reference.velocity_share', 'double', 0.5,
+          'share of each joint\'s velocity limit (URDF <limit velocity>, or '
+          'reference.max_velocity) a planned motion (transfer, trajectory) may use', lo=1e-3, hi=1.0),
+    Param('reference.effort_share', 'double', 0.5,
+          'share of each joint\'s effort limit the nominal model\'s torque along a planned motion '
+          'may use (the rest is the feedback\'s headroom)', lo=1e-3, hi=1.0),
+    Param('reference.max_velocity', 'double_array', [],
+          'velocity limit of planned motions per joint [rad/s] (empty: the URDF\'s <limit '
+          'velocity>, none on the two-link arm)', lo=0.0, hi=1e4,
+          length='empty, 1 value (every joint) or one per joint'),
+    Param('reference.max_acceleration', 'double_array', [],
+          'acceleration limit of planned motions per joint [rad/s^2] (empty: none beyond the '
+          'effort share)', lo=0.0, hi=1e6, length='empty, 1 value (every joint) or one per joint'),
+    Param('reference.position_margin', 'double', 0.05,
+          'model urdf: planned and profile positions stay this far inside the URDF\'s <limit '
+          'lower/upper> (a trajectory point outside is refused) [rad or m]', lo=0.0, hi=10.0),
+    Param('reference.min_duration', 'double', 0.2,
+          'shortest transfer from the measured position to the profile [s]', lo=0.0, hi=60.0),
+    Param('anti_windup', 'string', 'freeze',
+          'adaptation while a command saturates (control-law.md §1.6): freeze = no estimate update '
+          'in a period whose command was clipped at effort_limit; none = integrate the unsaturated '
+          'rate (the paper)', choices=('freeze', 'none')),
+    Param('effort_rate_limit', 'double', 0.0,
+          'largest change of a command per second [N m/s] (0 = none); applied after the effort '
+          'limit, counted as rate_limited_commands', lo=0.0, hi=1e9),
+    Param('autostart', 'bool', True,
+          'configure and activate at start-up (false: wait in unconfigured for ros2 lifecycle '
+          'set or a lifecycle manager)', read_only=True),
+    Param('stop_behavior.deactivate', 'string', 'gravity',
+          'what an inactive controller commands for each state: gravity = the estimated model\'s '
+          'gravity torque g(q, thhat) (the arm stays where it is and can be moved by hand); zero '
+          '= one zero-effort command, then nothing', choices=('gravity', 'zero')),
+    Param('stop_behavior.shutdown', 'string', 'zero',
+          'last command on SIGINT/SIGTERM/shutdown: zero effort (a JointGroupEffortController '
+          'would apply the last command forever) or gravity at the last measured position',
+          choices=('gravity', 'zero')),
+    Param('stop_behavior.lost_state', 'string', 'gravity',
+          'command every 20 ms after state_timeout without a valid state: gravity = the '
+          'estimated gravity torque at the last measured position, zero = zero effort',
+          choices=('gravity', 'zero')),
+    Param('recapture_gap', 'double', 0.1,
+          'a gap longer than this between two answered states (a stalled controller, lost '
+          'states) re-plans the reference from where the arm is, as at activation [s]; 0 = never',
+          lo=0.0, hi=3600.0),
     Param('effort_limit', 'double_array', EFFORT_LIMIT,
           'commands saturate at +-limit [N m], one value for every joint or one per joint; '
           '0 = none (for that joint)', lo=0.0, hi=1e6, length='1 value (every joint) or 2 (one per joint)'),

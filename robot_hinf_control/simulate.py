@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .jit import kernel
+from . import motion
+from .actuation import ANTI_WINDUP, limit_command, rate_delta
 from .laws import evaluate_law, law_post_step
 from .plant import combined_limits, plant_rhs, plant_step, saturate
 from .storage import law_slack
@@ -26,7 +28,9 @@ CHUNK = 20000  # samples per numba call: bounds the memory of precomputed refere
 
 @kernel
 def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, substeps,
-                   limit, X, U, TH, last_applied):
+                   law_limit, plant_limit, max_delta, freeze, u_prev, X, U, TH, last_applied):
+    """The controller's limits and anti-windup (actuation.limit_command, §1.6), then the
+    plant's own effort limit; ``u_prev`` carries the last command across chunks."""
     n = refs.shape[0]
     u = np.empty(2)
     thdot = np.zeros(th.size)
@@ -34,13 +38,18 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
         X[k, :] = x
         TH[k, :] = th
         evaluate_law(law_id, x, refs[k], th, gains, const, u, thdot)
-        saturate(u, limit)
+        changed = limit_command(u, law_limit, u_prev, max_delta)
+        if u_prev.size == u.size:
+            for i in range(u.size):
+                u_prev[i] = u[i]
+        saturate(u, plant_limit)
         U[k, :] = u
         if k == n - 1 and last_applied == 0:
             break
         plant_step(model_id, x, u, ws[k], p, dt, substeps)
-        for i in range(th.size):
-            th[i] += dt * thdot[i]
+        if not (freeze == 1 and changed > 0):
+            for i in range(th.size):
+                th[i] += dt * thdot[i]
         law_post_step(law_id, th, gains, const)
 
 
@@ -163,11 +172,33 @@ def sample_times_ns(duration, period_ns):
     return np.arange(n + 1, dtype=np.int64) * period_ns
 
 
-def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slack=False):
+def run_reference(law, x0, reference=None):
+    """The reference a run tracks: ``reference`` if given (a reference.Reference, e.g. with
+    trajectories spliced in), else what the controller plans at activation for an arm
+    starting at x0 (motion.initial_reference at t = 0: the profile itself when the arm starts
+    on it, §0.4)."""
+    if reference is not None:
+        return reference
+    n = len(law.joint_names)
+    return motion.initial_reference(law, 0.0, np.asarray(x0, dtype=float)[:n])[0]
+
+
+def _controller_limits(plant, law):
+    """(law limit, plant limit, max change per period, freeze flag, previous-command buffer)."""
+    delta = rate_delta(law.params, plant.dt)
+    n = len(law.joint_names)
+    return (np.asarray(law.effort_limit, dtype=float), np.asarray(plant.effort_limit, dtype=float),
+            delta, ANTI_WINDUP[law.params.get('anti_windup', 'freeze')],
+            np.full(n, np.nan) if delta > 0 else np.zeros(0))
+
+
+def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slack=False,
+             reference=None):
     """Run the closed loop of ``plant`` (plant.Plant) and ``law`` (laws.Law) offline.
 
     ``slack=True`` (continuous variant only, verification): integrate the slack S of §5 in
     the RK4 state and return it as ``SimResult.slack`` (zero for laws without an identity).
+    ``reference``: what the law tracks (default :func:`run_reference`).
     """
     if variant not in ('sampled', 'continuous'):
         raise ValueError(f"variant must be 'sampled' or 'continuous', got {variant!r}")
@@ -175,7 +206,7 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
         if variant != 'sampled':
             raise ValueError('model urdf runs the sampled variant only (Pinocchio is called '
                              'from Python, not inside the compiled RK4 loop)')
-        return simulate_stepwise(plant, law, duration, x0, thhat0)
+        return simulate_stepwise(plant, law, duration, x0, thhat0, reference)
     if slack and variant != 'continuous':
         raise ValueError("slack=True needs the continuous variant (the identity of §5 holds "
                          "only in continuous time)")
@@ -184,6 +215,8 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     dt = plant.dt
     x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
+    track = run_reference(law, x, reference)
+    law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     X = np.empty((n, plant.nx))
     U = np.empty((n, 2))
     TH = np.empty((n, th.size))
@@ -204,18 +237,19 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
         stop = min(start + CHUNK, n)
         last = 1 if stop < n else 0
         ts = t[start:stop]
-        ref_all[start:stop] = law.trajectory.eval_many(ts)
+        ref_all[start:stop] = track.eval_many(ts)
         w_all[start:stop] = plant.disturbance.eval_many(ts)
         if variant == 'sampled':
             _sampled_chunk(plant.model_id, law.law_id, x, th, plant.p, law.gains, law.const,
-                           ref_all[start:stop], w_all[start:stop], dt, plant.substeps, limit,
+                           ref_all[start:stop], w_all[start:stop], dt, plant.substeps, law_limit,
+                           plant_limit, max_delta, freeze, u_prev,
                            X[start:stop], U[start:stop], TH[start:stop], last)
         else:
             s = plant.substeps
             m = stop - start
             # half-substep grid from t_start to t_{stop-1} + dt (one extra period when last)
             fine = t[start] + np.arange(2 * s * m + 1) * (dt / (2 * s))
-            refs = law.trajectory.eval_many(fine)
+            refs = track.eval_many(fine)
             ws = plant.disturbance.eval_many(fine)
             _continuous_chunk(plant.model_id, law.law_id, plant.nx, ns, z, plant.p, law.gains,
                               law.const, thtrue, refs, ws, dt, s, limit, X[start:stop], U[start:stop],
@@ -255,7 +289,7 @@ def _cut_at_divergence(res, max_velocity=0.0, max_position=0.0):
     return res
 
 
-def simulate_stepwise(plant, law, duration, x0=None, thhat0=None):
+def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None):
     """The sampled variant as a Python loop over ``law.evaluate`` and ``plant.step``: what the
     nodes do, for any plant and law (a URDF arm, §7, or a closed-form law on a URDF plant).
 
@@ -273,9 +307,9 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None):
     X = np.empty((n, plant.nx))
     U = np.empty((n, nu))
     TH = np.empty((n, th.size))
-    ref_all = law.trajectory.eval_many(t)
+    ref_all = run_reference(law, x, reference).eval_many(t)
     w_all = plant.disturbance.eval_many(t)
-    limit = combined_limits(plant.effort_limit, law.effort_limit)
+    law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     vmax = float(plant.params.get('runaway_velocity', 0.0))
     pmax = float(plant.params.get('runaway_position', 0.0))
     stop = n
@@ -287,12 +321,16 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None):
             stop, diverged = max(k, 1), float(t[k])
             break
         u, thdot = law.evaluate(x, ref_all[k], th)
-        saturate(u, limit)
+        changed = limit_command(u, law_limit, u_prev, max_delta)
+        if u_prev.size:
+            u_prev[:] = u
+        saturate(u, plant_limit)
         U[k] = u
         if k == n - 1:
             break
         plant.step(x, u, w_all[k])
-        th += dt * thdot
+        if not (freeze == 1 and changed > 0):
+            th += dt * thdot
         law.post_step(th)
     res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop],
                     ref=ref_all[:stop], w=w_all[:stop], variant='sampled')

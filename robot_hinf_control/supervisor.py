@@ -15,6 +15,12 @@ rclpy, so that every rule is testable alone:
     state 100 ms ahead; the factor 2 admits a sim running up to twice as fast as the wall
     clock. A far-future stamp (sec = 2^31 - 1, or +1e6 s) is ``stamp_jump``: rejected, so it
     can neither integrate the estimates over 1e9 s nor make every later real state look old.
+    A robot's driver stamps its states with its own wall clock, and delivery adds jitter: a
+    state that was delivered late, followed by one on time, looks like a jump against the
+    wall time between the two deliveries. So a state is also ``ok`` when its stamp is at most
+    ``max_jump`` ahead of the *lead* clock relation: the largest stamp-minus-arrival offset
+    of the accepted states (the least-delayed delivery). Delays only lower a state's offset,
+    so jitter never trips it, while a far-future stamp still does.
   - ``old_stamp``: not newer than the last accepted one (a duplicate, a late copy).
   - ``restart``: a stamp that went back to the start of a timeline (at most ``max_jump``
     after 0: a restarted sim publishes t = 0 first) or a run of ``rebase_after`` rejected
@@ -67,6 +73,17 @@ class Plausibility:
         return None
 
 
+def format_stamp(t_ns):
+    """A stamp [ns] as a log shows it: seconds with every nanosecond (1797895680.123456789 s),
+    so that two wall-clock stamps 5 ms apart do not print alike."""
+    if t_ns is None:
+        return 'none'
+    t_ns = int(t_ns)
+    sign = '-' if t_ns < 0 else ''
+    sec, ns = divmod(abs(t_ns), 1_000_000_000)
+    return f'{sign}{sec}.{ns:09d} s'
+
+
 class StampGate:
     """The stamp timeline of the accepted states (see the module docstring).
 
@@ -88,6 +105,7 @@ class StampGate:
     def reset(self):
         self.last_ns = None
         self.last_wall = None
+        self.lead_ns = None             # max of stamp - arrival over the accepted states
         self._saved = None              # (last_ns, last_wall, memo) of the provisional old timeline
         self._confirm_left = 0
         self._cand = None               # (t_ns, wall, count) of consistent rejected stamps
@@ -101,12 +119,23 @@ class StampGate:
         allowance = self.max_jump_ns + self.wall_factor * max(wall - last_wall, 0.0) * 1e9
         return 0 < gap <= allowance
 
+    def _within_lead(self, lead_ns, last_ns, t_ns, wall):
+        return lead_ns is not None and t_ns > last_ns and \
+            t_ns - int(wall * 1e9) <= lead_ns + self.max_jump_ns
+
+    def _lead(self, t_ns, wall):
+        off = int(t_ns) - int(wall * 1e9)
+        self.lead_ns = off if self.lead_ns is None else max(self.lead_ns, off)
+
     def classify(self, t_ns, wall):
         if self.last_ns is None:
             return 'ok'
-        if self._saved is not None and self._follows(self._saved[0], self._saved[1], t_ns, wall):
+        if self._saved is not None and (
+                self._follows(self._saved[0], self._saved[1], t_ns, wall)
+                or self._within_lead(self._saved[3], self._saved[0], t_ns, wall)):
             return 'revert'
-        if self._follows(self.last_ns, self.last_wall, t_ns, wall):
+        if self._follows(self.last_ns, self.last_wall, t_ns, wall) or \
+                self._within_lead(self.lead_ns, self.last_ns, t_ns, wall):
             return 'ok'
         if t_ns < self.last_ns and 0 <= t_ns <= self.max_jump_ns:
             return 'restart'
@@ -122,6 +151,7 @@ class StampGate:
 
     def accept(self, t_ns, wall):
         self.last_ns, self.last_wall = int(t_ns), float(wall)
+        self._lead(t_ns, wall)
         self._cand = None
         if self._saved is not None:
             self._confirm_left -= 1
@@ -132,16 +162,20 @@ class StampGate:
         """A restart: the state t_ns opens a new timeline; the old one (and ``memo``) stays
         provisional. A second restart while provisional keeps the first old timeline."""
         if self.last_ns is not None and self._saved is None:
-            self._saved = (self.last_ns, self.last_wall, memo)
+            self._saved = (self.last_ns, self.last_wall, memo, self.lead_ns)
         self._confirm_left = self.confirm_after
         self.last_ns, self.last_wall = int(t_ns), float(wall)
+        self.lead_ns = None
+        self._lead(t_ns, wall)
         self._cand = None
 
     def revert(self, t_ns, wall):
         """Back to the provisional old timeline, which t_ns continues; returns its memo."""
         memo = self._saved[2] if self._saved is not None else None
+        self.lead_ns = self._saved[3] if self._saved is not None else None
         self._saved = None
         self._confirm_left = 0
         self.last_ns, self.last_wall = int(t_ns), float(wall)
+        self._lead(t_ns, wall)
         self._cand = None
         return memo

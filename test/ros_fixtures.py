@@ -235,3 +235,19 @@ class Probe:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
+
+
+def answered_stamp(cmd):
+    """The stamp [ns] of the state a Float64MultiArray effort command answers (its layout
+    label, bag.cdr.CommandEncoder): -1 lost-state commands, -2 stop commands."""
+    label = cmd.layout.dim[0].label if cmd.layout.dim else ''
+    return int(label.split(':', 1)[1]) if label.startswith('stamp_ns:') else None
+
+
+def split_commands(msgs):
+    """(commands answering a state, stop commands (stamp -2), lost-state commands (-1))."""
+    answered, stops, lost = [], [], []
+    for m in msgs:
+        a = answered_stamp(m)
+        (stops if a == -2 else lost if a == -1 else answered).append(m)
+    return answered, stops, lost

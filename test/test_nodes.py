@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import NodeProcess, shared_probe, write_params
+from ros_fixtures import NodeProcess, answered_stamp, shared_probe, split_commands, write_params
 
 CTRL = 'robot_hinf_control.nodes.controller_node'
 SIM = 'sim_node.node'
@@ -178,8 +178,11 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
 
     err = probe.messages('controller/tracking_error')
     est = probe.messages('controller/parameter_estimates')
-    cmd = probe.messages('effort_commands')
+    cmd, stops, lost = split_commands(probe.messages('effort_commands'))
     assert len(err) == len(cmd) == n
+    # SIGINT: one stop command (stop_behavior.shutdown, default zero effort), no lost-state one
+    assert len(stops) == 1 and not lost
+    assert list(stops[0].data) == [0.0] * len(cmd[0].data)
     assert len(est) == (n if law.n_estimates else 0)
     js = probe.messages('joint_states')
     dist = probe.messages('disturbance')
@@ -229,7 +232,9 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
 
 # --------------------------------------------------------- controller against a fake sim
 
-CTRL_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0}
+# the fake sim jumps the arm to arbitrary states: the law is probed directly, with no
+# transfer from where the arm is (reference.start_tolerance wide; §0.4 has its own tests)
+CTRL_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'reference.start_tolerance': 10.0}
 TIMEOUT = 0.4
 
 
@@ -468,14 +473,15 @@ def test_reset_restores_initial_estimates(controller):
 
 def test_state_timeout_zero_effort_and_error(controller):
     _proc, fake = controller
-    (r,) = _set(fake, state_timeout=TIMEOUT)
-    assert r.successful, r.reason
+    (r, r2) = _set(fake, state_timeout=TIMEOUT, **{'stop_behavior.lost_state': 'zero'})
+    assert r.successful and r2.successful, (r.reason, r2.reason)
     fake.step(_next(fake), position=(0.3, 0.3))
     assert np.abs(np.array(fake.commands()[-1].data)).max() > 0
     n = len(fake.commands())
     time.sleep(TIMEOUT + 0.3)
     assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 2, 3)
     assert all(list(m.data) == [0.0, 0.0] for m in fake.commands()[n:])
+    assert {answered_stamp(m) for m in fake.commands()[n:]} == {-1}
     st, vals = fake.fresh_diag()
     assert st.level == b'\x02', (st.message, vals)
     assert float(vals['state_age_s']) > TIMEOUT
@@ -485,6 +491,32 @@ def test_state_timeout_zero_effort_and_error(controller):
     n = len(fake.commands())
     time.sleep(0.2)
     assert len(fake.commands()) == n
+    (r,) = _set(fake, state_timeout=CTRL_PARAMS['state_timeout'])
+    assert r.successful
+
+
+def test_lost_state_holds_against_gravity(controller):
+    """stop_behavior.lost_state gravity (the default): after state_timeout the controller
+    commands g(q, thhat) at the last measured position, every 20 ms, with the estimates it
+    had (the published ones), stamped -1 (answering no state)."""
+    from robot_hinf_control import motion
+    from robot_hinf_control.laws import Law
+    _proc, fake = controller
+    (r, r2) = _set(fake, state_timeout=TIMEOUT, **{'stop_behavior.lost_state': 'gravity'})
+    assert r.successful and r2.successful
+    q = (0.4, -0.7)
+    fake.step(_next(fake), position=q)
+    th = np.array(fake.estimates()[-1].position)
+    n = len(fake.commands())
+    assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 3, TIMEOUT + 3)
+    held = fake.commands()[n:]
+    assert {answered_stamp(m) for m in held} == {-1}
+    expected = motion.gravity_torque(Law(CTRL_PARAMS), np.array(q), th)
+    # the estimates of the last answered step (its pending update is discarded at the timeout)
+    np.testing.assert_allclose(np.array([m.data for m in held]), np.tile(expected, (len(held), 1)),
+                               rtol=1e-9, atol=1e-9)
+    assert np.abs(expected).max() > 10.0      # gravity of the paper's arm: not a zero command
+    fake.step(_next(fake, 700_000_000))
     (r,) = _set(fake, state_timeout=CTRL_PARAMS['state_timeout'])
     assert r.successful
 

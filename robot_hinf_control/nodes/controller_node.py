@@ -83,14 +83,17 @@ import sys
 import time
 
 import numpy as np
+from lifecycle_msgs.msg import State as LcState
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
+from .. import motion
 from .. import params as P
+from ..actuation import ANTI_WINDUP, limit_command
 from ..bag import cdr
 from ..laws import GainError, Law
-from ..plant import saturate
-from ..supervisor import Plausibility, StampGate, finite_within
+from ..reference import TrajectoryError
+from ..supervisor import Plausibility, StampGate, finite_within, format_stamp
 from . import common as C
 
 REF_CHUNK = 200
@@ -99,17 +102,36 @@ DISCOVERY_S = 1.0      # a node younger than this may not have discovered every 
 DRAIN_MAX = 64         # states taken per wake-up at most (the newest valid one is answered)
 DRAIN_BUDGET_S = 0.002  # and at most this much work per wake-up
 ESTIMATE_LIMIT = 1e8   # |thhat| beyond this is numerically absurd for any arm
-NO_STATE_NS = -1       # the answered stamp of a command that answers no state (watchdog zeros)
+NO_STATE_NS = -1       # the answered stamp of a command that answers no state (lost state)
+STOP_NS = -2           # ... and of a stop command (deactivate, shutdown: stop_behavior.*)
 NODE_ONLY = ('realtime_priority', 'state_timeout', 'estimate_publish_decimation', 'qos_depth', 'position_bound',
-             'velocity_bound', 'max_stamp_jump', 'restart_estimates', 'max_state_bytes')
+             'velocity_bound', 'max_stamp_jump', 'restart_estimates', 'max_state_bytes', 'autostart',
+             'stop_behavior.deactivate', 'stop_behavior.shutdown', 'stop_behavior.lost_state',
+             'recapture_gap')
 EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
-               'output_non_finite', 'estimate_rejected')
+               'output_non_finite', 'estimate_rejected', 'adaptation_frozen', 'recaptures',
+               'trajectories_accepted', 'trajectories_retimed', 'inactive_commands')
+TRAJECTORY_REJECT_KINDS = ('unknown_joint', 'missing_joint', 'duplicate_joint', 'empty',
+                           'non_finite', 'time_not_increasing', 'wrong_length', 'position_limit',
+                           'wrong_source', 'not_active')
+STATE_LABELS = {LcState.PRIMARY_STATE_UNCONFIGURED: 'unconfigured',
+                LcState.PRIMARY_STATE_INACTIVE: 'inactive', LcState.PRIMARY_STATE_ACTIVE: 'active',
+                LcState.PRIMARY_STATE_FINALIZED: 'finalized'}
 
 
 SATURATION_WARN_SHARE = 0.5  # WARN above this share of saturated commands per window
 
-class ControllerNode(Node):
-    """The controller; ``run()`` is its loop (returns on shutdown)."""
+
+class ControllerNode(LifecycleNode):
+    """The controller; ``run()`` is its loop (returns on shutdown or when finalized).
+
+    Lifecycle (rclpy.lifecycle, as a ros2_control controller): *configure* builds the law
+    from the parameters (model, gains and their conditions, the profile against the limits);
+    *activate* arms tracking: the next state starts the reference where the arm is (§0.4);
+    *deactivate* stops tracking (``stop_behavior.deactivate``); *cleanup* forgets the law and
+    the estimates; *shutdown* sends the ``stop_behavior.shutdown`` command and ends the loop.
+    ``autostart`` (default) configures and activates at start-up.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -117,27 +139,15 @@ class ControllerNode(Node):
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
+        from trajectory_msgs.msg import JointTrajectory
 
         self.values = C.declare_table(self, 'controller')
-        self.law = Law(self.values)
-        self.thhat = self.law.thhat0.copy()
-        self.state_names = tuple(getattr(self.law, 'state_joint_names', None)
-                                 or C.state_joint_names(self.law.model))
-        self.matcher = C.StateMatcher(
-            self.state_names, C.state_block(self.law.model, len(self.state_names)),
-            on_ignored=self._on_ignored)
-        self.state_timeout = float(self.values['state_timeout'])
-        self.decimation = int(self.values['estimate_publish_decimation'])
-        self.max_bytes = int(self.values['max_state_bytes'])
-        self.restart_policy = self.values['restart_estimates']
-        self.plausible = Plausibility(self.values['position_bound'], self.values['velocity_bound'])
-        self.max_jump_s = float(self.values['max_stamp_jump'])
-        self.gate = StampGate(self.max_jump_s)
-
         qos = C.data_qos(self.values['qos_depth'])
         self.sub_state = self.create_subscription(
             JointState, 'joint_states', lambda _m: None, qos,
             callback_group=C.ManualGroup(), raw=True)
+        self.sub_traj = self.create_subscription(
+            JointTrajectory, '~/joint_trajectory', self._on_trajectory, 10)
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'effort_commands', qos)
         self.pub_est = self.create_publisher(JointState, 'controller/parameter_estimates', qos)
         self.pub_ref = self.create_publisher(JointState, 'controller/reference', qos)
@@ -146,56 +156,181 @@ class ControllerNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        link = tuple(self.law.joint_names)
-        nj = self.n_joints = len(link)      # commanded (link) joints: 2, or the URDF's n
-        self.enc_ref = cdr.JointStateEncoder(link, (nj, nj, nj))
-        self.enc_err = cdr.JointStateEncoder(link, (nj, nj, 0))
-        self.enc_cmd = cdr.CommandEncoder(nj)
-        self._make_est_encoder()
-        self.zero_cmd = self.enc_cmd.encode(NO_STATE_NS, np.zeros(nj))
-        n = len(self.state_names)
-        self.dec_state = cdr.JointStateEncoder(self.state_names, (n, n, n))
-        self._ref_cache = None
-
+        self.law = None
         self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS)
+        self.traj_rejects = C.KindLog(self.get_logger(), TRAJECTORY_REJECT_KINDS)
         self.events = {k: 0 for k in EVENT_KINDS}
         self._events_window = dict(self.events)
         self.event_log = C.KindLog(self.get_logger(), ())   # throttled warnings of events
-        self.pending = None          # rate_j of the last answered state j
-        self.last_t_ns = None        # stamp of the last answered state
-        self.period_ns = None        # smallest stamp step seen (the reference cache's grid)
-        # reference_time first_state: a robot's stamps are wall-clock time (about 1.7e9 s), so
-        # the reference runs from the first answered state of the timeline instead
-        self.origin_from_first = self.values['reference_time'] == 'first_state'
-        self.origin_ns = 0 if not self.origin_from_first else None
+        self.active = False
+        self.finalized = False
         self.steps = 0
-        self.last_valid_wall = None
-        self.timed_out = False
-        self.zero_period = 0.02
-        self.next_zero = 0.0
-        self.zero_sent = 0
         self.compute = C.Stats()
         self.rate_steps = 0
         self.rate_t0 = time.monotonic()
         self.loop = C.FastLoop(self, [self.sub_state])
         self._t_created = time.monotonic()
+        self.zero_period = 0.02
+        self.zero_sent = 0
+        self.stop_commands = 0
+        self.last_x = None
+        if self.values['autostart']:
+            self.trigger_configure()
+            if self.law is None:
+                raise ValueError(self._configure_error)
+            self.trigger_activate()
+            self.get_logger().info('controller ready: kernels loaded, first evaluation done')
+        else:
+            self.get_logger().info("controller unconfigured (autostart false): waiting for "
+                                   "'ros2 lifecycle set /controller configure'")
+
+    # ------------------------------------------------------------------ lifecycle
+    def lifecycle_label(self):
+        try:
+            sid = self._state_machine.current_state[0]
+        except Exception:  # noqa: BLE001 - rclpy internals differ between releases
+            return 'active' if self.active else ('inactive' if self.law is not None else 'unconfigured')
+        return STATE_LABELS.get(sid, 'transitioning')
+
+    def _read_values(self):
+        out = {}
+        for spec in P.CONTROLLER:
+            v = C.parameter_value(self.get_parameter(spec.name))
+            out[spec.name] = P.coerce('controller', spec.name,
+                                      v if v is not None else spec.default)
+        return out
+
+    def on_configure(self, state):
+        self._configure_error = ''
+        try:
+            self.values = self._read_values()
+            self._configure(self.values)
+        except (GainError, ValueError) as exc:
+            self._configure_error = str(exc)
+            self.law = None
+            self.get_logger().error(f'configure failed: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        self.active = True
+        self.need_start = True
+        self.pending = None
+        self.get_logger().info('activated: the next state starts the reference where the arm is '
+                               f"(reference.source = {self.law.params['reference.source']})")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        self.active = False
+        self.pending = None
+        how = self.values['stop_behavior.deactivate']
+        self._stop_command(how, 'deactivated')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        self.law = None
+        self.active = False
+        self.get_logger().info('cleaned up: law and estimates dropped')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        if self.law is not None:
+            self._stop_command(self.values['stop_behavior.shutdown'], 'shutdown')
+        self.active = False
+        self.finalized = True
+        self.loop.wake()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state):
+        self.active = False
+        if self.law is not None:
+            self._stop_command('zero', 'error')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_command(self, how, why):
+        """The command of a controller that stops tracking (stop_behavior.*): gravity at the
+        last measured position with the current estimates, or zero effort. Stamped STOP_NS:
+        it answers no state (a lockstep sim never integrates it; a realtime one applies it)."""
+        if self.law is None:
+            return
+        u = self._hold_torque() if how == 'gravity' else np.zeros(self.n_joints)
+        self.pub_cmd.publish(self.enc_cmd.encode(STOP_NS, u))
+        self.stop_commands += 1
+        self.get_logger().info(f'{why}: commanded {how} effort {np.round(u, 4).tolist()} N m')
+
+    def _hold_torque(self, x=None):
+        """g(q, thhat) at the last measured q (motion.gravity_torque), within the effort limit;
+        zero when no state was seen yet."""
+        x = self.last_x if x is None else x
+        if x is None:
+            return np.zeros(self.n_joints)
+        u = motion.gravity_torque(self.law, x[:self.n_joints], self.thhat)
+        if not finite_within(u, np.inf):
+            return np.zeros(self.n_joints)
+        limit_command(u, self.law.effort_limit, np.zeros(0), 0.0)
+        return u
+
+    def _configure(self, values):
+        """Build the law (GainError names a broken condition) and everything sized by it."""
+        law = Law(values)
+        motion.check_reference_params(law)
+        self.law = law
+        self.thhat = law.thhat0.copy()
+        self.state_names = tuple(getattr(law, 'state_joint_names', None)
+                                 or C.state_joint_names(law.model))
+        self.matcher = C.StateMatcher(
+            self.state_names, C.state_block(law.model, len(self.state_names)),
+            on_ignored=self._on_ignored)
+        self.state_timeout = float(values['state_timeout'])
+        self.decimation = int(values['estimate_publish_decimation'])
+        self.max_bytes = int(values['max_state_bytes'])
+        self.restart_policy = values['restart_estimates']
+        self.plausible = Plausibility(values['position_bound'], values['velocity_bound'])
+        self.max_jump_s = float(values['max_stamp_jump'])
+        self.gate = StampGate(self.max_jump_s)
+        self.anti_windup = ANTI_WINDUP[values['anti_windup']]
+        self.rate_limit = float(values['effort_rate_limit'])
+        self.recapture_gap_ns = int(round(float(values['recapture_gap']) * 1e9))
+        link = tuple(law.joint_names)
+        nj = self.n_joints = len(link)      # commanded (link) joints: 2, or the URDF's n
+        self.enc_ref = cdr.JointStateEncoder(link, (nj, nj, nj))
+        self.enc_err = cdr.JointStateEncoder(link, (nj, nj, 0))
+        self.enc_cmd = cdr.CommandEncoder(nj)
+        self._make_est_encoder()
+        n = len(self.state_names)
+        self.dec_state = cdr.JointStateEncoder(self.state_names, (n, n, n))
+        self._ref_cache = None
+        self.ref_obj = None          # reference.Reference, planned at the first active state
+        self.need_start = True
+        self.u_prev = np.zeros(0)
+        self.pending = None          # rate_j of the last answered state j
+        self.last_t_ns = None        # stamp of the last answered state
+        self.period_ns = None        # smallest stamp step seen (the reference cache's grid)
+        # reference_time first_state: a robot's stamps are wall-clock time (about 1.7e9 s), so
+        # the reference runs from the first answered state of the timeline instead
+        self.origin_from_first = values['reference_time'] == 'first_state'
+        self.origin_ns = 0 if not self.origin_from_first else None
+        self.last_valid_wall = None
+        self.timed_out = False
+        self.next_zero = 0.0
+        self.last_x = None
         # load the numba kernels now (from the on-disk cache, compiled by scripts/bootstrap.sh),
         # not at the first state
         x0 = np.zeros(2 * len(self.state_names))
-        self.law.evaluate(x0, self.law.reference(0.0), self.thhat)
-        self.law.post_step(self.thhat.copy())
-        saturate(np.zeros(nj), self.law.effort_limit)
+        law.evaluate(x0, law.reference(0.0), self.thhat)
+        law.post_step(self.thhat.copy())
+        limit_command(np.zeros(nj), law.effort_limit, np.zeros(nj), 1.0)
         finite_within(np.zeros(nj), 1.0)
         self.plausible.check(np.zeros(nj), np.zeros(nj))
-        robot = getattr(self.law, 'robot', None)
+        robot = getattr(law, 'robot', None)
         where = (f" (robot '{robot.name}', {robot.n} joints"
                  + (f", locked {', '.join(robot.locked_joints)}" if robot.locked_joints else '')
                  + ')') if robot is not None else ''
         self.get_logger().info(
-            f"law '{self.law.name}' on model '{self.law.model}'{where}, {self.law.n_estimates} "
+            f"configured: law '{law.name}' on model '{law.model}'{where}, {law.n_estimates} "
             f"estimates, expecting joints {', '.join(self.state_names)}, commanding "
-            f"{', '.join(link)}, effort limit {self.law.effort_limit.tolist()} N m")
-        self.get_logger().info('controller ready: kernels loaded, first evaluation done')
+            f"{', '.join(link)}, effort limit {law.effort_limit.tolist()} N m, reference "
+            f"{values['reference.source']}")
 
     # ------------------------------------------------------------------ configuration
     def _make_est_encoder(self):
@@ -217,6 +352,9 @@ class ControllerNode(Node):
                 changes[prm.name] = P.coerce('controller', prm.name, C.parameter_value(prm))
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
+        if self.law is None:
+            # unconfigured: the values are read (and the law checked) at configure
+            return SetParametersResult(successful=True)
         law_changes = {k: v for k, v in changes.items() if k not in NODE_ONLY}
         new_law = None
         if law_changes:
@@ -231,6 +369,9 @@ class ControllerNode(Node):
         if new_law is not None:
             self.law = new_law
             self.get_logger().info(f'gains changed: {law_changes}')
+            self.anti_windup = ANTI_WINDUP[new_law.params['anti_windup']]
+            self.rate_limit = float(new_law.params['effort_rate_limit'])
+        self.values.update(changes)
         if 'state_timeout' in changes:
             self.state_timeout = float(changes['state_timeout'])
         if 'estimate_publish_decimation' in changes:
@@ -243,19 +384,28 @@ class ControllerNode(Node):
             self.gate.max_jump_ns = int(round(self.max_jump_s * 1e9))
         if 'restart_estimates' in changes:
             self.restart_policy = changes['restart_estimates']
+        if 'recapture_gap' in changes:
+            self.recapture_gap_ns = int(round(float(changes['recapture_gap']) * 1e9))
         return SetParametersResult(successful=True)
 
     def _forget_timeline(self):
-        """No pending update, no last stamp: the next state starts a timeline."""
+        """No pending update, no last stamp: the next state starts a timeline (and, active,
+        plans the reference from where the arm is)."""
         self.pending = None
         self.last_t_ns = None
         self.period_ns = None
         self._ref_cache = None
+        self.need_start = True
+        self.u_prev = np.zeros(0)
         if self.origin_from_first:
             self.origin_ns = None
 
     def _on_reset(self, _request, response):
         # runs in the loop's thread between two steps, so it may act at once
+        if self.law is None:
+            response.success = False
+            response.message = 'not configured'
+            return response
         self.thhat[:] = self.law.thhat0
         self._forget_timeline()
         self.gate.reset()
@@ -264,6 +414,42 @@ class ControllerNode(Node):
                             'stamp history cleared')
         self.get_logger().info('estimates reset to thhat0')
         return response
+
+    # ------------------------------------------------------------------------ trajectories
+    def _on_trajectory(self, msg):
+        """~/joint_trajectory (joint_trajectory_controller's semantics, §0.4): validated and
+        spliced into the reference from its start time; a refused one changes nothing."""
+        if self.law is None or not self.active or self.ref_obj is None:
+            self.traj_rejects.hit('not_active', 'joint_trajectory refused: the controller is '
+                                  f'{self.lifecycle_label()}' + ('' if self.law is None or not self.active
+                                                                  else ' and has no state yet'))
+            return
+        if self.law.params['reference.source'] != 'trajectory':
+            self.traj_rejects.hit('wrong_source', 'joint_trajectory refused: reference.source is '
+                                  f"{self.law.params['reference.source']!r}, not 'trajectory'")
+            return
+        now = (self.last_t_ns - self.origin_ns) * 1e-9
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        t_start = now if stamp == 0 else max((stamp - self.origin_ns) * 1e-9, now)
+        points = [(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                   list(p.positions), list(p.velocities), list(p.accelerations))
+                  for p in msg.points]
+        try:
+            info = motion.apply_trajectory(self.law, self.ref_obj, t_start, list(msg.joint_names),
+                                           points)
+        except TrajectoryError as exc:
+            self.traj_rejects.hit(exc.kind, f'joint_trajectory refused ({exc.kind}): {exc}; the '
+                                            'current motion goes on')
+            return
+        self._ref_cache = None
+        self._event('trajectories_accepted')
+        if info.get('retimed'):
+            self._event('trajectories_retimed')
+        self.get_logger().info(
+            f"joint_trajectory of {len(points)} points accepted: from {t_start:.4f} s to "
+            f"{info['t_end']:.4f} s (reference time)"
+            + (f", slowed down by {info['stretch_s']:.3f} s to respect the limits"
+               if info.get('retimed') else ''))
 
     # ------------------------------------------------------------------------ validation
     def _event(self, kind, n=1):
@@ -314,8 +500,8 @@ class ControllerNode(Node):
         self._forget_timeline()
         self._event('restarts')
         self._warn('restarts',
-            f'joint_states stamps went from {old * 1e-9 if old is not None else float("nan"):.6g} s '
-            f'to {t_ns * 1e-9:.6g} s: sim restart followed, estimates '
+            f'joint_states stamps went from {format_stamp(old)} to {format_stamp(t_ns)}: '
+            'sim restart followed, estimates '
             f"{'reset to the initial ones' if self.restart_policy == 'initial' else 'kept'} "
             f'(restart_estimates = {self.restart_policy})')
         return memo
@@ -326,7 +512,7 @@ class ControllerNode(Node):
         self._ref_cache = None
         self._event('restarts_reverted')
         self._warn('restarts_reverted',
-            f'a state at {t_ns * 1e-9:.6g} s continues the timeline before the restart: the '
+            f'a state at {format_stamp(t_ns)} continues the timeline before the restart: the '
             'restart was a stray message, estimates restored')
 
     def drain(self):
@@ -350,8 +536,9 @@ class ControllerNode(Node):
                 verdict = gate.classify(t_ns, wall)
                 if verdict in ('old_stamp', 'stamp_jump'):
                     self.rejects.hit(verdict, f'joint_states rejected: {verdict} (stamp '
-                                              f'{t_ns * 1e-9:.9g} s, last accepted '
-                                              f'{gate.last_ns * 1e-9:.9g} s)')
+                                              f'{format_stamp(t_ns)}, last accepted '
+                                              f'{format_stamp(gate.last_ns)}, '
+                                              f'{(t_ns - gate.last_ns) * 1e-9:+.6f} s)')
                 else:
                     if newest is not None:
                         self._event('skipped')
@@ -365,7 +552,10 @@ class ControllerNode(Node):
             if time.perf_counter() > t_end:
                 break
         if newest is not None:
-            self.answer(*newest)
+            if self.active:
+                self.answer(*newest)
+            else:
+                self.answer_inactive(*newest)
         return taken >= DRAIN_MAX or (taken and time.perf_counter() > t_end)
 
     # ------------------------------------------------------------------------ control step
@@ -373,6 +563,7 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         law = self.law
         th = self.thhat
+        gap = None
         if self.pending is not None:
             gap = t_ns - self.last_t_ns
             dt = min(gap * 1e-9, self.max_jump_s)
@@ -386,28 +577,43 @@ class ControllerNode(Node):
                                                 'estimates non-finite or beyond 1e8')
             if self.period_ns is None or gap < self.period_ns:
                 self.period_ns = gap
+        elif self.last_t_ns is not None:
+            gap = t_ns - self.last_t_ns
         if self.origin_ns is None:
             self.origin_ns = t_ns
         t_ref_ns = t_ns - self.origin_ns
-        ref = self._reference(law, t_ref_ns)
+        nj = self.n_joints      # x starts with (q, q') of the link joints in every model
+        if self.need_start:
+            self._start_reference(t_ref_ns, x[:nj])
+        elif self.recapture_gap_ns and gap is not None and gap > self.recapture_gap_ns:
+            self._recapture(t_ref_ns, x[:nj], gap)
+        ref = self._reference(t_ref_ns)
         u, rate = law.evaluate(x, ref, th)
         if not (finite_within(u, np.inf) and finite_within(rate, np.inf)):
             self._event('output_non_finite')
             self._warn('output_non_finite', f'law output not finite (u = {u.tolist()}): zero '
                                             'effort, no adaptation this step')
-            u = np.zeros(self.n_joints)
+            u = np.zeros(nj)
             rate = np.zeros_like(rate)
-        if saturate(u, law.effort_limit):
+        max_delta = self.rate_limit * gap * 1e-9 if self.rate_limit > 0 and gap else 0.0
+        changed = limit_command(u, law.effort_limit, self.u_prev, max_delta)
+        if changed:
             self._event('saturated_commands')
+            if self.anti_windup == 1 and rate.size:
+                # §1.6: the applied torque is not the law's, so its update is not integrated
+                rate = np.zeros_like(rate)
+                self._event('adaptation_frozen')
+        if self.rate_limit > 0:
+            self.u_prev = u.copy()
         self.pub_cmd.publish(self.enc_cmd.encode(t_ns, u))
-        nj = self.n_joints      # x starts with (q, q') of the link joints in every model
         self.pub_err.publish(self.enc_err.encode(t_ns, x[0:nj] - ref[0], x[nj:2 * nj] - ref[1]))
         self.pub_ref.publish(self.enc_ref.encode(t_ns, ref[0], ref[1], ref[2]))
         if self.enc_est is not None and self.steps % self.decimation == 0:
             self.pub_est.publish(self.enc_est.encode(t_ns, th))
         self.pending = rate
-        self._prefetch_reference(law, t_ref_ns)
+        self._prefetch_reference(t_ref_ns)
         self.last_t_ns = t_ns
+        self.last_x = x
         self.steps += 1
         self.rate_steps += 1
         self.last_valid_wall = time.monotonic()
@@ -416,49 +622,103 @@ class ControllerNode(Node):
             self.get_logger().info('joint_states resumed')
         self.compute.add(time.perf_counter() - t0)
 
-    def _reference(self, law, t_ns):
+    def answer_inactive(self, t_ns, x):
+        """Configured but not active: stop_behavior.deactivate 'gravity' answers every state
+        with g(q, thhat) (stamped: a lockstep sim goes on, the arm stays where it is); 'zero'
+        answers nothing (its one zero command was sent at deactivation)."""
+        self.last_t_ns = t_ns
+        self.last_x = x
+        self.last_valid_wall = time.monotonic()
+        self.pending = None
+        self.need_start = True
+        if self.timed_out:
+            self.timed_out = False
+            self.get_logger().info('joint_states resumed')
+        if self.law is None or self.values['stop_behavior.deactivate'] != 'gravity':
+            return
+        self.pub_cmd.publish(self.enc_cmd.encode(t_ns, self._hold_torque(x)))
+        self._event('inactive_commands')
+
+    def _start_reference(self, t_ref_ns, q):
+        """Activation (or a new timeline): the reference starts where the arm is (§0.4, R2)."""
+        self.need_start = False
+        self.ref_obj, T = motion.initial_reference(self.law, t_ref_ns * 1e-9, q)
+        self._ref_cache = None
+        self.u_prev = np.zeros(0)
+        src = self.law.params['reference.source']
+        if T > 0.0:
+            off = np.abs(q - self.law.trajectory.eval_many(np.array([t_ref_ns * 1e-9]))[0][0])
+            self.get_logger().info(
+                f'started {off.max():.4g} rad off the profile ({self.law.joint_names[int(off.argmax())]}): '
+                f'transfer of {T:.3f} s from the measured position onto it')
+        elif src != 'profile':
+            self.get_logger().info(f'holding the measured position {np.round(q, 5).tolist()} '
+                                   f'(reference.source = {src})')
+
+    def _recapture(self, t_ref_ns, q, gap):
+        """After a gap in the answered states: re-plan from where the arm is (§0.4)."""
+        T = motion.recapture(self.law, self.ref_obj, t_ref_ns * 1e-9, q)
+        self._ref_cache = None
+        self._event('recaptures')
+        self._warn('recaptures', f'no state answered for {gap * 1e-9:.3f} s: reference re-planned '
+                                 f'from the measured position (transfer {T:.3f} s)')
+
+    def _reference(self, t_ns):
         """ref(t_k), evaluated REF_CHUNK samples ahead on the stamp grid (one numpy call per
         chunk instead of one per step; t = t_ns * 1e-9 exactly as offline)."""
+        ro = self.ref_obj
         c = self._ref_cache
-        if c is not None and c[0] is law.trajectory:
+        if c is not None and c[0] == ro.version:
             i, r = divmod(t_ns - c[1], c[2])
             if r == 0 and 0 <= i < c[3].shape[0]:
                 return c[3][i]
         step = self.period_ns
         if not step or step <= 0:
-            return law.reference(t_ns * 1e-9)
-        return self._fill_reference(law, t_ns, step)[0]
+            return ro.evaluate(t_ns * 1e-9)
+        return self._fill_reference(t_ns, step)[0]
 
-    def _fill_reference(self, law, t_ns, step):
+    def _fill_reference(self, t_ns, step):
         ts = t_ns + np.arange(REF_CHUNK, dtype=np.int64) * step
-        refs = law.trajectory.eval_many(ts * 1e-9)
-        self._ref_cache = (law.trajectory, t_ns, step, refs)
+        ro = self.ref_obj
+        refs = ro.eval_many(ts * 1e-9)
+        self._ref_cache = (ro.version, t_ns, step, refs)
         return refs
 
-    def _prefetch_reference(self, law, t_ns):
+    def _prefetch_reference(self, t_ns):
         """After the step's messages are out: the next chunk before this one runs out."""
         c = self._ref_cache
-        if c is not None and c[0] is law.trajectory and (t_ns - c[1]) // c[2] >= REF_CHUNK - 1:
-            self._fill_reference(law, t_ns + c[2], c[2])
+        if c is not None and c[0] == self.ref_obj.version and (t_ns - c[1]) // c[2] >= REF_CHUNK - 1:
+            self._fill_reference(t_ns + c[2], c[2])
 
     def _check_timeout(self, now):
-        if self.last_valid_wall is None or self.state_timeout <= 0.0:
+        if self.law is None or self.last_valid_wall is None or self.state_timeout <= 0.0:
             return
         if now - self.last_valid_wall <= self.state_timeout:
             return
+        how = self.values['stop_behavior.lost_state']
         if not self.timed_out:
+            # the pending update is kept: its step is capped at max_stamp_jump anyway, and a
+            # lockstep sim that waited (for the recorder, for the CPU) lost nothing, so the
+            # next state must integrate exactly as offline
             self.timed_out = True
-            self.pending = None
             self.next_zero = now
+            self.lost_u = self._hold_torque() if how == 'gravity' else np.zeros(self.n_joints)
             self.get_logger().error(
-                f'no valid joint_states for {self.state_timeout} s: publishing zero effort')
+                f'no valid joint_states for {self.state_timeout} s: commanding '
+                + ('the estimated gravity torque at the last measured position '
+                   f'{np.round(self.lost_u, 3).tolist()} N m' if how == 'gravity' else 'zero effort')
+                + ' (stop_behavior.lost_state)')
         if now >= self.next_zero:
-            self.pub_cmd.publish(self.zero_cmd)
+            self.pub_cmd.publish(self.enc_cmd.encode(NO_STATE_NS, self.lost_u))
             self.zero_sent += 1
             self.next_zero = now + self.zero_period
 
     # ------------------------------------------------------------------------- diagnostics
     def status(self, now):
+        if self.law is None:
+            return (C.WARN, f'{self.lifecycle_label()}: not configured'
+                    + (f' ({self._configure_error})' if getattr(self, '_configure_error', '') else ''),
+                    {'lifecycle_state': self.lifecycle_label()})
         n, mean, mx = self.compute.take()
         dt = now - self.rate_t0
         rate = self.rate_steps / dt if dt > 0 else 0.0
@@ -483,6 +743,9 @@ class ControllerNode(Node):
                                   'second: zero effort / estimates held (check the gains)')
         else:
             level, msg = C.OK, 'running'
+        if not self.active:
+            msg = msg.replace('running', f'inactive ({self.values["stop_behavior.deactivate"]} '
+                                         'effort)', 1)
         sat_share = ev_window['saturated_commands'] / n if n else 0.0   # n: steps this window
         if sat_share > SATURATION_WARN_SHARE and n >= 10:
             # saturation breaks (I1) while it acts; most of the time saturated is a gain
@@ -512,13 +775,19 @@ class ControllerNode(Node):
         values['zero_commands_sent'] = self.zero_sent
         values['last_stamp_ns'] = self.last_t_ns if self.last_t_ns is not None else -1
         values['ignored_joints'] = ', '.join(self.matcher.ignored)
+        values['lifecycle_state'] = self.lifecycle_label()
+        values['stop_commands_sent'] = self.stop_commands
+        values['trajectories_rejected'] = self.traj_rejects.total
+        for k, c in self.traj_rejects.counts.items():
+            values[f'trajectory_rejected_{k}'] = c
         return level, msg, values
 
     def publish_diagnostics(self, now):
         level, msg, values = self.status(now)
         self.pub_diag.publish(cdr.encode_diagnostic_array(
             self.get_clock().now().nanoseconds,
-            [(level, self.get_fully_qualified_name(), msg, self.law.model, values)]))
+            [(level, self.get_fully_qualified_name(), msg,
+              self.law.model if self.law is not None else '', values)]))
 
     # -------------------------------------------------------------------------------- loop
     def flush_outputs(self, timeout=5.0):
@@ -551,38 +820,47 @@ class ControllerNode(Node):
             self._run(executor)
         finally:
             try:
+                if self.law is not None and not self.finalized:
+                    # a JointGroupEffortController applies the last command until told
+                    # otherwise: leave it the documented one, not the last tracking torque
+                    self._stop_command(self.values['stop_behavior.shutdown'], 'shutting down')
                 self.get_logger().info(
                     f"controller stopped: {self.steps} states answered, {self.events['skipped']} "
                     f'skipped, {self.rejects.total} rejected, {self.events["restarts"]} restarts')
             except Exception:  # noqa: BLE001 - logging at shutdown is best effort
                 pass
 
+    def _discard(self):
+        """Unconfigured: states are taken and dropped (no law to judge them by)."""
+        for _ in range(DRAIN_MAX):
+            if self.loop.take(self.sub_state) is None:
+                break
+
     def _run(self, executor):
         C.raise_priority(self, self.values['realtime_priority'])
         loop = self.loop
         next_diag = time.monotonic() + 1.0
         started = False
-        while not started and C.ok(self):
-            # until the first state: keep the outputs' matches up to date, answer nothing yet
-            if loop.wait(20_000_000):
-                self.wait_for_outputs(executor)
-                started = True
-                break
-            loop.service(executor)
-            now = time.monotonic()
-            if now >= next_diag:
-                self.publish_diagnostics(now)
-                next_diag = now + 1.0
         more = False
-        while C.ok(self):
+        while C.ok(self) and not self.finalized:
             now = time.monotonic()
             wait = min(next_diag - now, 0.02)
-            if self.timed_out:
-                wait = min(wait, self.next_zero - now)
-            elif self.last_valid_wall is not None and self.state_timeout > 0:
-                wait = min(wait, self.last_valid_wall + self.state_timeout - now + 1e-4)
+            if self.law is not None:
+                if self.timed_out:
+                    wait = min(wait, self.next_zero - now)
+                elif self.last_valid_wall is not None and self.state_timeout > 0:
+                    wait = min(wait, self.last_valid_wall + self.state_timeout - now + 1e-4)
             if more or loop.wait(int(max(wait, 0.0) * 1e9)):
-                more = self.drain()
+                if self.law is None:
+                    self._discard()
+                    more = False
+                else:
+                    if not started:
+                        # the first state stays queued (the sim waits for its command) while
+                        # the outputs match a recorder started first
+                        self.wait_for_outputs(executor)
+                        started = True
+                    more = self.drain()
             now = time.monotonic()
             self._check_timeout(now)
             if now >= next_diag:
