@@ -1206,12 +1206,54 @@ def _param_value(v):
             9: lambda: [str(x) for x in v.string_array_value]}.get(t, lambda: None)()
 
 
-def _parameter_events(raw, node='controller'):
-    """[(log_ns, stamp_ns, {name: value})] of changed parameters of ``node``."""
+OUR_NODES = ('sim', 'controller', 'recorder')
+
+
+def _fqn(name):
+    """'/arm1/controller' of 'arm1/controller/' (a node's or a status's full name)."""
+    return '/' + str(name).strip('/')
+
+
+def run_namespace(custom, topic):
+    """(namespace of the graph a bag recorded, '' for the root; strict): our recorder
+    stores its own (custom_data ``recorder_namespace``, strict: only the nodes of exactly
+    that namespace are the run's); else the namespace of the joint_states topic (a foreign
+    recording, which may have remapped topics: not strict)."""
+    ns = (custom or {}).get('recorder_namespace')
+    if ns is not None:
+        return ns.strip('/') and _fqn(ns), True
+    t = topic.get('joint_states') or topic.get('controller/tracking_error')
+    return (t.rsplit('/', 1)[0] if t and t.startswith('/') else ''), False
+
+
+def own_node(names, node, ns, strict):
+    """The full name among ``names`` (of /parameter_events or /diagnostics, which are global:
+    every graph of the domain publishes there) of this run's ``node``: ``<ns>/<node>``; not
+    strict and absent, the only name ending in ``/<node>`` (a foreign recording whose topics
+    were remapped); else ``<ns>/<node>`` (matches nothing: another graph's node is never this
+    run's)."""
+    exact = f'{ns}/{node}'
+    if strict or exact in names:
+        return exact
+    cands = sorted({n for n in names if n.split('/')[-1] == node})
+    return cands[0] if len(cands) == 1 else exact
+
+
+def _parameter_events(raw, node='controller', ns=None, strict=False, foreign=None):
+    """[(log_ns, stamp_ns, {name: value})] of changed parameters of ``node`` of namespace
+    ``ns`` (:func:`own_node`; None: any namespace). The other nodes called ``node`` go into
+    the set ``foreign``."""
     out = []
-    for log, msg in zip(raw.log_time_ns, raw.decode()):
-        name = str(getattr(msg, 'node', '')).rstrip('/')
+    msgs = list(zip(raw.log_time_ns, raw.decode()))
+    names = {_fqn(getattr(m, 'node', '')) for _, m in msgs}
+    own = own_node(names, node, ns, strict) if ns is not None else None
+    for log, msg in msgs:
+        name = _fqn(getattr(msg, 'node', ''))
         if name.split('/')[-1] != node:
+            continue
+        if own is not None and name != own:
+            if foreign is not None:
+                foreign.add(name)
             continue
         ch = {p.name: _param_value(p.value) for p in getattr(msg, 'changed_parameters', [])}
         ch = {k: v for k, v in ch.items() if v is not None}
@@ -1221,12 +1263,28 @@ def _parameter_events(raw, node='controller'):
     return out
 
 
-def _diagnostics(raw):
+def _diagnostics(raw, ns=None, strict=False, foreign=None):
+    """[(log_ns, status name, {key: value})]; with ``ns``, the statuses of another graph's
+    sim, controller or recorder (:func:`own_node`) are left out (their names into the set
+    ``foreign``)."""
     out = []
     for log, msg in zip(raw.log_time_ns, raw.decode()):
         for st in getattr(msg, 'status', []):
             out.append((int(log), str(st.name), {kv.key: kv.value for kv in st.values}))
-    return out
+    if ns is None:
+        return out
+    names = {_fqn(name) for _, name, _ in out}
+    own = {node: own_node(names, node, ns, strict) for node in OUR_NODES}
+    keep = []
+    for item in out:
+        name = _fqn(item[1])
+        node = name.split('/')[-1]
+        if node in own and name != own[node]:
+            if foreign is not None:
+                foreign.add(name)
+            continue
+        keep.append(item)
+    return keep
 
 
 def _expected_joints(custom):
@@ -1293,6 +1351,58 @@ def _timeline_cuts(stamps):
     return cuts
 
 
+def _drop_foreign_states(data, topic, notes):
+    """The joint_states of another publisher (a probe, a second sim) left out of the run.
+    With our controller's stamped commands a state is the loop's when a command answers its
+    stamp (as many states as commands answer it), or when its stamp lies between the answered stamps recorded before and after it
+    (a state the controller skipped; across a sim restart, beyond either); any other state is
+    off the loop's timeline, and the controller rejected it: dropped, with a note. A bag
+    without stamped commands is taken as it is."""
+    import dataclasses
+    js_t, cmd_t = topic.get('joint_states'), topic.get('effort_commands')
+    if not js_t or not cmd_t:
+        return data
+    js, cmd = data[js_t], data[cmd_t]
+    ans = getattr(cmd, 'answered_ns', None)
+    if ans is None or not len(js):
+        return data
+    ans = np.asarray(ans, dtype=np.int64)
+    ans = ans[ans >= 0]
+    if not ans.size:
+        return data
+    order = np.argsort(js.log_time_ns, kind='stable')
+    st = np.asarray(js.stamps_ns, dtype=np.int64)[order]
+    n = st.size
+    # a stamp answered m times answers the first m states with it (a copy of state 0 by a
+    # probe is not answered because the real state 0 was)
+    values, counts = np.unique(ans, return_counts=True)
+    by_stamp = np.argsort(st, kind='stable')
+    s_sorted = st[by_stamp]
+    first = np.searchsorted(s_sorted, s_sorted, side='left')
+    rank = np.empty(n, dtype=np.int64)
+    rank[by_stamp] = np.arange(n) - first
+    i = np.minimum(np.searchsorted(values, st), values.size - 1)
+    answered = (values[i] == st) & (rank < counts[i])
+    if answered.all():
+        return data
+    idx = np.arange(n)
+    prev = np.maximum.accumulate(np.where(answered, idx, -1))
+    nxt = np.minimum.accumulate(np.where(answered, idx, n)[::-1])[::-1]
+    lo = np.where(prev >= 0, st[np.maximum(prev, 0)], np.iinfo(np.int64).min)
+    hi = np.where(nxt < n, st[np.minimum(nxt, n - 1)], np.iinfo(np.int64).max)
+    between = np.where(lo < hi, (st > lo) & (st < hi), (st > lo) | (st < hi))
+    ours_sorted = answered | between
+    if ours_sorted.all():
+        return data
+    ours = np.empty(n, bool)
+    ours[order] = ours_sorted
+    bad = st[~ours_sorted]
+    notes.append(f'{bad.size} {js_t} message(s) answered by no command and off the '
+                 f'timeline of the controlled loop (another publisher? stamps '
+                 f'{bad.min() * 1e-9:.6g} to {bad.max() * 1e-9:.6g} s): ignored')
+    return dataclasses.replace(data, series={**data.series, js_t: _slice_series(js, ours)})
+
+
 def _slice_series(series, mask):
     """The messages ``mask`` of one reader series (any kind)."""
     import dataclasses
@@ -1336,6 +1446,7 @@ def runs_from_bag(path, allow_truncated=False, topics=None):
                      f"metadata record ({data.custom_data_record}){_param_diff(infile, used)}: "
                      'the metadata.yaml value is used')
     topic = _resolve_topics(data, topics, notes, _expected_joints(data.custom_data))
+    data = _drop_foreign_states(data, topic, notes)
     missing = [name for name, t in topic.items() if t is None]
     for name in missing:
         if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
@@ -1361,8 +1472,10 @@ def runs_from_bag(path, allow_truncated=False, topics=None):
             return [run]
         events = []
         if topic['/parameter_events']:
+            ns, strict = run_namespace(data.custom_data, topic)
             try:
-                events = _parameter_events(data[topic['/parameter_events']])
+                events = _parameter_events(data[topic['/parameter_events']], ns=ns,
+                                           strict=strict)
             except Exception:  # noqa: BLE001 - reported by _run_from_data
                 events = []
         runs = []
@@ -1651,9 +1764,12 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
         if len(tp):
             true = dict(zip(tp.names, np.asarray(tp.position[-1], dtype=float).tolist()))
     gain_changes = []
+    ns, strict = run_namespace(data.custom_data, topic)
+    foreign = set()
     if topic['/parameter_events']:
         try:
-            events = _parameter_events(data[topic['/parameter_events']])
+            events = _parameter_events(data[topic['/parameter_events']], ns=ns, strict=strict,
+                                       foreign=foreign)
         except Exception as exc:  # noqa: BLE001 - a broken event stream must not hide the rest
             notes.append(f'/parameter_events not decodable: {exc}')
             events = []
@@ -1667,9 +1783,13 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
     diags = []
     if topic['/diagnostics']:
         try:
-            diags = _diagnostics(data[topic['/diagnostics']])
+            diags = _diagnostics(data[topic['/diagnostics']], ns, strict, foreign)
         except Exception as exc:  # noqa: BLE001
             notes.append(f'/diagnostics not decodable: {exc}')
+    if foreign:
+        notes.append(f"/parameter_events and /diagnostics of other graphs' nodes ignored "
+                     f"({', '.join(sorted(foreign))}): this run's are {ns or ''}/sim, "
+                     f"{ns or ''}/controller")
     run = Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
               thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
               gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,

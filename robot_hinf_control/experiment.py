@@ -163,7 +163,9 @@ def score(res, plant, law):
 
 def write_bag(folder, res, plant, law, sim_params, ctrl_params):
     """Write a SimResult as the recorder would have recorded it (docs/architecture.md):
-    one message per topic and control step, log time = the step's simulation time."""
+    one message per topic and control step, log time = the step's simulation time;
+    effort_commands labelled with the stamp of the state they answer (``stamp_ns``), as the
+    controller node's."""
     from .bag.writer import BagWriter
     from .bag import cdr
     t = res.t_ns
@@ -183,7 +185,13 @@ def write_bag(folder, res, plant, law, sim_params, ctrl_params):
     bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(int(t[0]), list(labels), values, [], []),
                  int(t[0]))
     bw.write_joint_states('/joint_states', t, list(plant.joint_names), pos, vel, efforts)
-    bw.write_float64_multiarrays('/effort_commands', t, res.u)
+    # stamped like the controller's (cdr.CommandEncoder): each command answers the state of
+    # its stamp, so a bag pairs commands and states the same way, offline or from the graph
+    enc = cdr.CommandEncoder(nu)
+    commands = b''.join(enc.encode(int(s), u) for s, u in zip(t, res.u))
+    bw.add_topic('/effort_commands', 'std_msgs/msg/Float64MultiArray')
+    bw.write_batch('/effort_commands',
+                   np.frombuffer(commands, dtype=np.uint8).reshape(t.size, enc.length), t)
     bw.write_joint_states('/disturbance', t, list(plant.disturbance_names), None, None, res.w)
     if law.n_estimates:
         bw.write_joint_states('/controller/parameter_estimates', t, list(law.labels), res.thhat)

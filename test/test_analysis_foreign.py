@@ -327,3 +327,112 @@ def test_custom_data_disagreement_is_reported(offline, tmp_path):
                         'in-file rosbag2 metadata record (edited.mcap) (gamma: 0.1 in the record, '
                         '0.3 in metadata.yaml): the metadata.yaml value is used'), notes[0]
     assert 'γ=0.3' in rep['label']                          # the source named is the one used
+
+
+# ------------------------------------------- 5. namespaces and foreign publishers (issue 17)
+
+def graph_bag(folder, run, ns='', custom_extra=None, extra_states=(), events=(), statuses=()):
+    """The offline run as our recorder in namespace ``ns`` records it (stamped commands,
+    custom_data recorder_namespace), plus ``extra_states`` [(log_ns, stamp_ns, pos)] on
+    joint_states from another publisher, ``events`` [(log_ns, node, {param: value})] on
+    /parameter_events and ``statuses`` [(log_ns, name, {key: value})] on /diagnostics (both
+    global topics: every graph of the domain publishes there)."""
+    from robot_hinf_control.bag import cdr
+    from robot_hinf_control.bag.writer import BagWriter
+    from test_analysis import diagnostic_array, parameter_event as ros_parameter_event
+    d = run['data']
+    bw = BagWriter(str(folder))
+    js = d['/joint_states']
+    bw.write_joint_states(f'{ns}/joint_states', js.stamps_ns, js.names, js.position, js.velocity,
+                          js.effort)
+    for lg, stamp, pos in extra_states:
+        bw.write_raw(f'{ns}/joint_states',
+                     cdr.encode_joint_state(int(stamp), js.names, pos, [0.0, 0.0], [0.0, 0.0]),
+                     int(lg))
+    c = d['/effort_commands']
+    assert c.answered_ns is not None and np.array_equal(c.answered_ns, js.stamps_ns)
+    enc = cdr.CommandEncoder(2)
+    bw.add_topic(f'{ns}/effort_commands', F64)
+    bw.write_batch(f'{ns}/effort_commands', [enc.encode(s, u) for s, u in
+                                              zip(c.answered_ns, c.data)], c.log_time_ns + 3000)
+    for topic in ('/disturbance', '/controller/parameter_estimates', '/controller/reference',
+                  '/controller/tracking_error'):
+        s = d[topic]
+        bw.write_joint_states(ns + topic, s.stamps_ns, s.names,
+                              s.position if s.position.size else None,
+                              s.velocity if s.velocity.size else None,
+                              s.effort if s.effort.size else None,
+                              log_times_ns=s.stamps_ns + 2000)
+    tp = d['/sim/true_parameters']
+    bw.add_topic(f'{ns}/sim/true_parameters', JS, qos='transient_local', depth=1)
+    bw.write_raw(f'{ns}/sim/true_parameters',
+                 cdr.encode_joint_state(0, tp.names, tp.position[0], [], []), 0)
+    bw.add_topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent')
+    for lg, node, ch in events:
+        bw.write_raw('/parameter_events', ros_parameter_event(lg, ch, node=node), int(lg))
+    bw.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+    for lg, name, kv in statuses:
+        bw.write_raw('/diagnostics', diagnostic_array(lg, [(name, kv)]), int(lg))
+    bw.close({**custom(run), **(custom_extra or {})})
+    return str(folder)
+
+
+@pytest.mark.parametrize('ns', ['/arm1', ''])
+def test_another_namespace_gain_change_and_diagnostics_are_not_this_runs(offline, tmp_path, ns):
+    """Two graphs in one domain: /arm2's gain change, its diverged sim and its rejections
+    are on the same global topics, and are not reported against this bag's run."""
+    run = offline['long']
+    other = '/arm2' if ns else '/arm2'
+    ok = {'rate_hz': 1000.0, 'diverged_at_s': float('nan'), 'rejected_total': 0}
+    bag = graph_bag(tmp_path / 'ns', run, ns, custom_extra={'recorder_namespace': ns or '/'},
+                    events=[(300_000_000, f'{other}/controller', {'gamma': 0.5}),
+                            (500_000_000, f'{ns}/controller', {'state_timeout': 0.7})],
+                    statuses=[(100_000_000 * k, f'{ns}/sim', ok) for k in range(1, 10)]
+                    + [(400_000_000, f'{other}/sim', {'rate_hz': 1000.0, 'diverged_at_s': 0.4}),
+                       (600_000_000, f'{other}/controller', {'rejected_total': 7})])
+    a = A.analyze_bag(bag)
+    assert a.run.gain_changes == [(500, {'state_timeout': 0.7})]
+    assert a.diverged_at is None
+    assert set(A._diagnostics_report(a.run)) == {'sim'}
+    assert A._rejected(a.run) == (0, {'sim': 0})
+    notes = ' | '.join(a.notes)
+    assert f"other graphs' nodes ignored ({other}/controller, {other}/sim)" in notes, notes
+    assert_same_metrics(a.as_dict(), run['analysis'])
+    # the own gain change, had it been the other graph's, is gone as well
+    bag2 = graph_bag(tmp_path / 'ns2', run, ns, custom_extra={'recorder_namespace': ns or '/'},
+                     events=[(300_000_000, f'{other}/controller', {'gamma': 0.5})])
+    assert A.analyze_bag(bag2).run.gain_changes == []
+
+
+def test_own_nodes_by_namespace_and_a_foreign_recording_by_its_only_candidate():
+    assert A.own_node({'/arm1/controller', '/arm2/controller'}, 'controller', '/arm1', True) \
+        == '/arm1/controller'
+    # our recorder's bag: only its namespace, even if the other graph's node is the only one
+    assert A.own_node({'/arm2/controller'}, 'controller', '/arm1', True) == '/arm1/controller'
+    # a foreign recording (remapped topics): the only node of that name
+    assert A.own_node({'/robot/controller'}, 'controller', '', False) == '/robot/controller'
+    assert A.own_node({'/a/controller', '/b/controller'}, 'controller', '', False) == '/controller'
+    assert A.run_namespace({'recorder_namespace': '/'}, {}) == ('', True)
+    assert A.run_namespace({'recorder_namespace': '/arm1'}, {}) == ('/arm1', True)
+    assert A.run_namespace({}, {'joint_states': '/arm3/joint_states'}) == ('/arm3', False)
+
+
+def test_a_second_joint_states_publisher_is_ignored(offline, tmp_path):
+    """A probe publishing joint_states during the recording (stamps 0 and 2e6 s, which the
+    controller rejected: no command answers them): one run, the offline run's numbers, a
+    note; not hundreds of 'runs' nor a divergence at t = 2e6 s."""
+    run = offline['long']
+    extra = []
+    for k in range(5, 1000, 7):
+        stamp = 0 if k % 2 else 2_000_000 * 10 ** 9
+        extra.append((k * 1_000_000 + 500, stamp, [1e3, -1e3] if k % 3 else [np.nan, 0.0]))
+    bag = graph_bag(tmp_path / 'probe', run, custom_extra={'recorder_namespace': '/'},
+                    extra_states=extra)
+    doc = json_doc(cli(bag, '--json', '-'))
+    (rep,) = doc['bags'].values()
+    notes = ' | '.join(rep['notes'])
+    assert f'{len(extra)} /joint_states message(s) answered by no command and off the timeline' \
+        in notes, notes
+    assert rep['samples'] == 1001 and rep.get('diverged_at') is None
+    assert not any('go back' in n for n in rep['notes'])
+    assert_same_metrics(rep, run['analysis'])

@@ -152,7 +152,7 @@ def test_skipped_states_exact_pairing_answered_and_lag(offline, tmp_path):
     assert a.diverged_at is None
     # the dissipation residual over the samples with estimates, equal to the full bag's there
     full = A.analyze_bag(offline['full'])
-    assert full.loop is None                          # unstamped commands: no loop report
+    assert full.loop['answered'] == N and full.loop['lag_max'] == 0   # offline: stamped too
     r, r_full = a.metrics.residual, full.metrics.residual
     assert r is not None and a.residual_ok
     assert np.isfinite(r[~SKIP]).all() and np.isnan(r[SKIP]).all()

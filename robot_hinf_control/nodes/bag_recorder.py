@@ -279,6 +279,10 @@ class Recorder:
         self._ws_size = -1
         self.started = time.monotonic()
         self._next_graph = 0.0
+        # the graph this bag belongs to: /parameter_events and /diagnostics are global, so
+        # analyze_bag keeps only the nodes of this namespace (<ns>/sim, <ns>/controller)
+        self.writer.update_custom_data(
+            {'recorder_namespace': node.get_namespace().rstrip('/') or '/'}, write_record=False)
         os.makedirs(out, exist_ok=True)
         with open(os.path.join(out, '.ready'), 'w') as f:
             f.write(f'{os.getpid()}\n')
