@@ -86,17 +86,17 @@ def log_det_potential(theta):
 
 
 def bregman(theta, thhat):
-    """D(theta, thhat) of (7.6a) per body (nb,), as sum_i (lam_i - 1 - log lam_i) over the
-    eigenvalues lam of Jhat^-1/2 J Jhat^-1/2 with log1p, so that a divergence of 1e-12 is not
-    lost in the cancellation of terms of order 1. +inf where J(theta) is singular."""
-    J = pseudo_inertia(theta)
-    Jh = pseudo_inertia(thhat)
-    L = np.linalg.cholesky(Jh)
-    Linv = np.linalg.inv(L)
-    lam = np.linalg.eigvalsh(Linv @ J @ np.swapaxes(Linv, -1, -2))
-    x = lam - 1.0
+    """D(theta, thhat) of (BD) per body, as sum_i (x_i - log(1 + x_i)) over the eigenvalues x
+    of Jhat^-1/2 (J - Jhat) Jhat^-1/2: J - Jhat = J(theta - thhat) is formed from the
+    parameter difference, so the rounding is relative to the error, not to J (a divergence of
+    1e-12 survives, and so does a difference quotient of D). +inf where J(theta) is
+    singular; raises LinAlgError where J(thhat) is not positive definite."""
+    th = np.asarray(theta, dtype=float)
+    hat = np.asarray(thhat, dtype=float)
+    Linv = np.linalg.inv(np.linalg.cholesky(pseudo_inertia(hat)))
+    x = np.linalg.eigvalsh(Linv @ pseudo_inertia(th - hat) @ np.swapaxes(Linv, -1, -2))
     with np.errstate(divide='ignore', invalid='ignore'):
-        d = np.where(lam > 0, x - np.log1p(np.maximum(x, -1.0 + 1e-300)), np.inf)
+        d = np.where(x > -1.0, x - np.log1p(np.maximum(x, -1.0 + 1e-300)), np.inf)
     return np.sum(d, axis=-1)
 
 
