@@ -1,0 +1,313 @@
+"""The controller as a lifecycle node (issue 15, item 3), over DDS with real processes.
+
+The probe plays the sim (test_nodes.FakeSim: it publishes joint_states and collects the
+controller's outputs) and drives the real transitions through ``/controller/change_state``
+and ``/controller/get_state`` (lifecycle_msgs), as ``ros2 lifecycle set`` or a lifecycle
+manager would. What the robot receives at each step is checked by value:
+
+* unconfigured (``autostart: false``): no command for any state;
+* configure -> inactive; with ``stop_behavior.deactivate: gravity`` every state is answered,
+  with its stamp, by g(q, thhat) (motion.gravity_torque of the law built from the same
+  parameters);
+* activate -> the law's tracking command; the reference starts at the measured q at rest;
+  the estimates integrate from the second active state on (offline Euler step, bit for bit);
+* deactivate -> one stop command (stamp -2: gravity at the last q with the learned
+  estimates), then gravity answers; activate again -> tracking starts again where the arm is
+  now, with the learned estimates; deactivate with ``zero`` -> one zero command, then nothing;
+* a trajectory sent while inactive is refused ``not_active``; one sent to a controller
+  tracking its profile is refused ``wrong_source``; both counted in /diagnostics;
+* a configure with gains the parameter ranges accept but the law refuses (alpha2 = 5 with
+  beta1 = 3: mu1 = alpha2 beta1 - alpha2^2 - 1 < 0) fails and stays unconfigured;
+* shutdown -> a stop command (zero, stop_behavior.shutdown) and the process exits 0;
+  SIGINT -> exit 0 after exactly one stop command of zeros.
+"""
+import signal
+import time
+
+import numpy as np
+import pytest
+from lifecycle_msgs.msg import Transition
+
+from ros_fixtures import NodeProcess, answered_stamp, shared_probe, split_commands, write_params
+from test_nodes import CTRL, NS, FakeSim, _no_traceback, _set, _wait_matched
+
+PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'autostart': False}
+Q_A = np.array([0.3, -0.4])        # where the arm is at the first activation
+Q_B = np.array([-0.2, 0.5])        # ... moved there (by hand) while inactive
+
+
+def _law(**changes):
+    from robot_hinf_control.laws import Law
+    return Law(dict(PARAMS, **changes))
+
+
+def _gravity(q, thhat):
+    from robot_hinf_control import motion
+    return motion.gravity_torque(_law(), np.asarray(q, float), np.asarray(thhat, float))
+
+
+def _change(probe, transition_id):
+    from lifecycle_msgs.srv import ChangeState
+    req = ChangeState.Request()
+    req.transition.id = transition_id
+    return probe.call(ChangeState, '/controller/change_state', req, timeout=15.0).success
+
+
+def _state(probe):
+    from lifecycle_msgs.srv import GetState
+    return probe.call(GetState, '/controller/get_state', GetState.Request()).current_state.label
+
+
+class Rig:
+    """FakeSim plus the reference and trajectory topics; ``t_ns`` is the stamp clock."""
+
+    def __init__(self, probe, proc):
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+        self.probe, self.proc = probe, proc
+        self.fake = FakeSim(probe)
+        probe.subscribe(JointState, 'controller/reference')
+        self.traj = probe.publisher(JointTrajectory, '/controller/joint_trajectory', depth=10)
+        self.t_ns = NS             # away from 0: going back near 0 would be a sim restart
+
+    def next(self):
+        self.t_ns += 1_000_000
+        return self.t_ns
+
+    def step(self, q, v=(0.0, 0.0)):
+        """One state at the next stamp; returns (stamp, the command answering it)."""
+        t = self.next()
+        u = self.fake.step(t, position=q, velocity=v, timeout=10.0)
+        assert answered_stamp(self.fake.commands()[-1]) == t
+        return t, u
+
+    def silent(self, q, n=5, settle=0.4):
+        """n states that must not be answered: nothing new arrives on effort_commands."""
+        before = len(self.fake.commands())
+        for _ in range(n):
+            self.fake.state(self.next(), position=q, velocity=(0.0, 0.0))
+        time.sleep(settle)
+        return self.fake.commands()[before:]
+
+    def reference_at(self, t_ns):
+        assert self.probe.wait_for(lambda: any(self._stamp(m) == t_ns for m in
+                                               self.probe.messages('controller/reference')), 5)
+        return next(m for m in self.probe.messages('controller/reference') if self._stamp(m) == t_ns)
+
+    @staticmethod
+    def _stamp(m):
+        return m.header.stamp.sec * NS + m.header.stamp.nanosec
+
+    def send_trajectory(self, positions=(0.1, 0.1)):
+        from builtin_interfaces.msg import Duration
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        msg = JointTrajectory(joint_names=['joint1', 'joint2'])
+        msg.points = [JointTrajectoryPoint(positions=list(positions),
+                                           time_from_start=Duration(sec=2))]
+        assert self.probe.wait_for(lambda: self.traj.get_subscription_count() >= 1, 10)
+        self.traj.publish(msg)
+
+    def diag(self):
+        return self.fake.fresh_diag(timeout=5.0)[1]
+
+
+@pytest.fixture(scope='module')
+def rig(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('lifecycle')
+    cfg = write_params(tmp / 'p.yaml', controller=PARAMS)
+    probe = shared_probe()
+    proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
+    try:
+        r = Rig(probe, proc)
+        assert proc.wait_log('controller unconfigured (autostart false)', 60), proc.log()
+        assert _wait_matched(r.fake.subs), proc.log()
+        assert probe.wait_for(lambda: r.fake.pub.get_subscription_count() >= 1, 20), proc.log()
+        yield r
+    finally:
+        rc = proc.stop(signal.SIGINT, timeout=15.0)
+        probe.close()
+    assert rc == 0, proc.log()[-3000:]
+    _no_traceback(proc)
+
+
+def test_configure_activate_deactivate_activate(rig):
+    from robot_hinf_control import motion
+    probe, fake = rig.probe, rig.fake
+    law = _law()
+    th0 = law.thhat0.copy()
+
+    # ---- unconfigured: states are taken and dropped, nothing is commanded
+    assert _state(probe) == 'unconfigured'
+    assert rig.silent(Q_A) == []
+    assert rig.diag()['lifecycle_state'] == 'unconfigured'
+
+    # ---- configure -> inactive: each state answered with g(q, thhat0), with its stamp
+    assert _change(probe, Transition.TRANSITION_CONFIGURE), rig.proc.log()[-2000:]
+    assert _state(probe) == 'inactive'
+    g_a = _gravity(Q_A, th0)
+    assert np.abs(g_a).max() > 10.0               # the paper's arm: not a zero command
+    for _ in range(3):
+        _t, u = rig.step(Q_A)
+        np.testing.assert_allclose(u, g_a, rtol=1e-12, atol=1e-12)
+    vals = rig.diag()
+    assert vals['lifecycle_state'] == 'inactive', vals
+    assert int(vals['inactive_commands']) == 3, vals
+    assert int(vals['steps']) == 0                # no tracking step yet
+    rig.send_trajectory()                         # not tracking: refused, counted
+    assert probe.wait_for(lambda: 'joint_trajectory refused' in rig.proc.log(), 5), rig.proc.log()
+    assert int(rig.diag()['trajectory_rejected_not_active']) == 1
+
+    # ---- activate: tracking from where the arm is (reference at Q_A, at rest)
+    assert _change(probe, Transition.TRANSITION_ACTIVATE), rig.proc.log()[-2000:]
+    assert _state(probe) == 'active'
+    x1 = np.concatenate([Q_A, [0.2, -0.1]])       # moving: the reference still starts at rest
+    t1, u1 = rig.step(Q_A, v=x1[2:])
+    ref_obj, transfer = motion.initial_reference(law, t1 * 1e-9, Q_A)
+    assert transfer > 0.0                         # off the sine profile: a transfer onto it
+    ref1 = ref_obj.evaluate(t1 * 1e-9)
+    np.testing.assert_array_equal(ref1[0], Q_A)
+    np.testing.assert_array_equal(ref1[1:], 0.0)
+    m = rig.reference_at(t1)
+    np.testing.assert_array_equal(m.position, Q_A)
+    np.testing.assert_array_equal(m.velocity, [0.0, 0.0])
+    np.testing.assert_array_equal(m.effort, [0.0, 0.0])
+    u1_exp, rate1 = law.evaluate(x1, ref1, th0)
+    np.testing.assert_allclose(u1, u1_exp, rtol=1e-12, atol=1e-12)
+    assert np.abs(u1 - g_a).max() > 0.5           # the law's output, not the holding torque
+    # the second state: one Euler step of the estimates from the first (dt from the stamps)
+    x2 = np.concatenate([Q_A + 1e-3 * x1[2:], [0.1, 0.0]])
+    t2, u2 = rig.step(x2[:2], v=x2[2:])
+    th2 = th0 + (t2 - t1) * 1e-9 * rate1
+    law.post_step(th2)
+    assert probe.wait_for(lambda: len(fake.estimates()) >= 2, 5)
+    np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-12, atol=1e-12)
+    u2_exp, _ = law.evaluate(x2, ref_obj.evaluate(t2 * 1e-9), th2)
+    np.testing.assert_allclose(u2, u2_exp, rtol=1e-10, atol=1e-10)
+    assert not np.allclose(th2, th0)
+    rig.send_trajectory()                         # reference.source profile: wrong_source
+    assert probe.wait_for(lambda: 'refused: reference.source' in rig.proc.log(), 5)
+    vals = rig.diag()
+    assert vals['lifecycle_state'] == 'active', vals
+    assert int(vals['trajectory_rejected_wrong_source']) == 1, vals
+    assert int(vals['trajectories_rejected']) == 2 and int(vals['trajectories_accepted']) == 0
+
+    # ---- deactivate: one stop command (gravity at the last q, learned estimates), then
+    # every state answered with the holding torque
+    n = len(fake.commands())
+    assert _change(probe, Transition.TRANSITION_DEACTIVATE)
+    assert probe.wait_for(lambda: len(fake.commands()) > n, 5)
+    answered, stops, lost = split_commands(fake.commands()[n:])
+    assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
+    np.testing.assert_allclose(stops[0].data, _gravity(x2[:2], th2), rtol=1e-12, atol=1e-12)
+    assert _state(probe) == 'inactive'
+    g_b = _gravity(Q_B, th2)                      # moved by hand to Q_B: held there
+    for _ in range(3):
+        _t, u = rig.step(Q_B)
+        np.testing.assert_allclose(u, g_b, rtol=1e-12, atol=1e-12)
+    vals = rig.diag()
+    assert vals['lifecycle_state'] == 'inactive'
+    assert int(vals['stop_commands_sent']) == 1 and int(vals['inactive_commands']) == 6, vals
+
+    # ---- activate again: the reference starts where the arm is now, estimates kept
+    assert _change(probe, Transition.TRANSITION_ACTIVATE)
+    x3 = np.concatenate([Q_B, [0.0, 0.0]])
+    t3, u3 = rig.step(Q_B)
+    m = rig.reference_at(t3)
+    np.testing.assert_array_equal(m.position, Q_B)
+    np.testing.assert_array_equal(m.velocity, [0.0, 0.0])
+    ref_obj3, _ = motion.initial_reference(law, t3 * 1e-9, Q_B)
+    u3_exp, _ = law.evaluate(x3, ref_obj3.evaluate(t3 * 1e-9), th2)
+    np.testing.assert_allclose(u3, u3_exp, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=0, atol=0)
+    rig.step(Q_B)
+
+    # ---- deactivate with stop_behavior.deactivate zero: one zero command, then silence
+    (r,) = _set(fake, **{'stop_behavior.deactivate': 'zero'})
+    assert r.successful, r.reason
+    n = len(fake.commands())
+    assert _change(probe, Transition.TRANSITION_DEACTIVATE)
+    assert probe.wait_for(lambda: len(fake.commands()) > n, 5)
+    assert rig.silent(Q_B) == []
+    answered, stops, lost = split_commands(fake.commands()[n:])
+    assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
+    assert list(stops[0].data) == [0.0, 0.0]
+    (r,) = _set(fake, **{'stop_behavior.deactivate': 'gravity'})
+    assert r.successful, r.reason
+
+
+def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
+    probe, fake = rig.probe, rig.fake
+    state = _state(probe)
+    if state == 'active':
+        assert _change(probe, Transition.TRANSITION_DEACTIVATE)
+        state = _state(probe)
+    if state == 'inactive':
+        assert _change(probe, Transition.TRANSITION_CLEANUP)
+    assert _state(probe) == 'unconfigured'
+    assert rig.silent(Q_A) == []                 # cleaned up: nothing commanded
+
+    # in the descriptor's range (0..1e4), refused by the law: mu1 = 5*3 - 25 - 1 < 0
+    (r,) = _set(fake, alpha2=5.0)
+    assert r.successful, r.reason               # unconfigured: judged at configure
+    from robot_hinf_control.laws import GainError
+    with pytest.raises(GainError):
+        _law(alpha2=5.0)
+    assert not _change(probe, Transition.TRANSITION_CONFIGURE)
+    assert _state(probe) == 'unconfigured'
+    assert rig.proc.wait_log('configure failed:', 5), rig.proc.log()[-2000:]
+    line = next(ln for ln in rig.proc.log().splitlines() if 'configure failed:' in ln)
+    assert 'mu1' in line, line
+    assert rig.silent(Q_A) == []
+    vals = rig.diag()
+    assert vals['lifecycle_state'] == 'unconfigured', vals
+
+    # fixed: configure, activate, track; then shutdown (from active)
+    (r,) = _set(fake, alpha2=1.5)
+    assert r.successful
+    assert _change(probe, Transition.TRANSITION_CONFIGURE), rig.proc.log()[-2000:]
+    assert _change(probe, Transition.TRANSITION_ACTIVATE)
+    assert _state(probe) == 'active'
+    rig.step(Q_A)
+    _t, u = rig.step(Q_A)
+    assert np.abs(u).max() > 10.0
+    n = len(fake.commands())
+    try:
+        ok = _change(probe, Transition.TRANSITION_ACTIVE_SHUTDOWN)
+    except TimeoutError:
+        ok = None                                # the process may end before answering
+    assert rig.proc.wait(15) == 0, rig.proc.log()[-3000:]
+    assert ok in (True, None)
+    assert probe.wait_for(lambda: len(fake.commands()) > n, 5)
+    answered, stops, lost = split_commands(fake.commands()[n:])
+    assert (len(answered), len(stops), len(lost)) == (0, 1, 0), rig.proc.log()[-2000:]
+    assert list(stops[0].data) == [0.0, 0.0]     # stop_behavior.shutdown: zero (default)
+    _no_traceback(rig.proc)
+
+
+def test_sigint_sends_one_zero_stop_command_and_exits_0(tmp_path):
+    """autostart (the default) tracks at once; SIGINT: one stop command of zeros, exit 0."""
+    cfg = write_params(tmp_path / 'p.yaml', controller={'law': 'adaptive_hinf',
+                                                        'state_timeout': 5.0})
+    probe = shared_probe()
+    fake = FakeSim(probe)
+    proc = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
+    try:
+        assert proc.wait_log('controller ready', 60), proc.log()
+        assert _wait_matched(fake.subs), proc.log()
+        assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
+        t = NS
+        for _ in range(5):
+            t += 1_000_000
+            u = fake.step(t, position=Q_A, velocity=(0.0, 0.0), timeout=10.0)
+        assert np.abs(u).max() > 10.0
+        n = len(fake.commands())
+        assert proc.stop(signal.SIGINT, timeout=15.0) == 0, proc.log()[-3000:]
+        probe.wait_for(lambda: len(fake.commands()) > n, 3)
+        time.sleep(0.2)
+        answered, stops, lost = split_commands(fake.commands()[n:])
+        assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
+        assert list(stops[0].data) == [0.0, 0.0]
+        _no_traceback(proc)
+    finally:
+        proc.stop(timeout=10.0)
+        probe.close()
