@@ -212,7 +212,7 @@ CONTROLLER = [
     Param('reference.position_margin', 'double', 0.05,
           'model urdf: planned and profile positions stay this far inside the URDF\'s <limit '
           'lower/upper> (a trajectory point outside is refused) [rad or m]', lo=0.0, hi=10.0),
-    Param('reference.min_duration', 'double', 0.2,
+    Param('reference.min_duration', 'double', 1.0,
           'shortest transfer from the measured position to the profile [s]', lo=0.0, hi=60.0),
     Param('anti_windup', 'string', 'freeze',
           'adaptation while a command saturates (control-law.md §1.6): freeze = no estimate update '
@@ -236,6 +236,11 @@ CONTROLLER = [
           'command every 20 ms after state_timeout without a valid state: gravity = the '
           'estimated gravity torque at the last measured position, zero = zero effort',
           choices=('gravity', 'zero')),
+    Param('recapture_error', 'double', 0.5,
+          'a link position error beyond this on any joint (an arm that fell, was pushed, or '
+          'could not follow) re-plans the reference from where the arm is, as at activation, '
+          'instead of letting the law saturate towards a reference far away [rad]; 0 = never '
+          '(the paper)', lo=0.0, hi=1e3),
     Param('recapture_gap', 'double', 0.1,
           'a gap longer than this between two answered states (a stalled controller, lost '
           'states) re-plans the reference from where the arm is, as at activation [s]; 0 = never',

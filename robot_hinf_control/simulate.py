@@ -28,15 +28,21 @@ CHUNK = 20000  # samples per numba call: bounds the memory of precomputed refere
 
 @kernel
 def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, substeps,
-                   law_limit, plant_limit, max_delta, freeze, u_prev, X, U, TH, last_applied):
+                   law_limit, plant_limit, max_delta, freeze, u_prev, recap, X, U, TH, last_applied):
     """The controller's limits and anti-windup (actuation.limit_command, §1.6), then the
-    plant's own effort limit; ``u_prev`` carries the last command across chunks."""
+    plant's own effort limit; ``u_prev`` carries the last command across chunks. Returns the
+    sample count done: fewer than the chunk's when a link error beyond ``recap`` (> 0) asks
+    for a recapture at that sample (the caller re-plans the reference and resumes there)."""
     n = refs.shape[0]
     u = np.empty(2)
     thdot = np.zeros(th.size)
     for k in range(n):
         X[k, :] = x
         TH[k, :] = th
+        if recap > 0.0:
+            for j in range(2):
+                if abs(x[j] - refs[k, 0, j]) > recap:
+                    return k
         evaluate_law(law_id, x, refs[k], th, gains, const, u, thdot)
         changed = limit_command(u, law_limit, u_prev, max_delta)
         if u_prev.size == u.size:
@@ -51,6 +57,7 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
             for i in range(th.size):
                 th[i] += dt * thdot[i]
         law_post_step(law_id, th, gains, const)
+    return n
 
 
 @kernel
@@ -217,6 +224,8 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
     track = run_reference(law, x, reference)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
+    recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
+    recaptures = []
     X = np.empty((n, plant.nx))
     U = np.empty((n, 2))
     TH = np.empty((n, th.size))
@@ -240,10 +249,19 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
         ref_all[start:stop] = track.eval_many(ts)
         w_all[start:stop] = plant.disturbance.eval_many(ts)
         if variant == 'sampled':
-            _sampled_chunk(plant.model_id, law.law_id, x, th, plant.p, law.gains, law.const,
-                           ref_all[start:stop], w_all[start:stop], dt, plant.substeps, law_limit,
-                           plant_limit, max_delta, freeze, u_prev,
-                           X[start:stop], U[start:stop], TH[start:stop], last)
+            k = start
+            while k < stop:
+                done = _sampled_chunk(plant.model_id, law.law_id, x, th, plant.p, law.gains,
+                                      law.const, ref_all[k:stop], w_all[k:stop], dt,
+                                      plant.substeps, law_limit, plant_limit, max_delta, freeze,
+                                      u_prev, recap, X[k:stop], U[k:stop], TH[k:stop], last)
+                k += done
+                if k < stop:
+                    # a link error beyond recapture_error: re-plan from where the arm is
+                    # (as the node does at that state), then go on from sample k
+                    motion.recapture(law, track, t[k], x[:2], force=True)
+                    recaptures.append(float(t[k]))
+                    ref_all[k:stop] = track.eval_many(t[k:stop])
         else:
             s = plant.substeps
             m = stop - start
@@ -257,6 +275,8 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
                               sl[start:stop] if ns else sl, last)
     res = SimResult(t_ns=t_ns, x=X, u=U, thhat=TH, ref=ref_all, w=w_all, variant=variant,
                     iz=iz, iw=iw, slack=sl if ns else None)
+    if recaptures:
+        res.extra['recaptures'] = recaptures
     return _cut_at_divergence(res, float(plant.params.get('runaway_velocity', 0.0)),
                               float(plant.params.get('runaway_position', 0.0)))
 
@@ -307,9 +327,12 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
     X = np.empty((n, plant.nx))
     U = np.empty((n, nu))
     TH = np.empty((n, th.size))
-    ref_all = run_reference(law, x, reference).eval_many(t)
+    track = run_reference(law, x, reference)
+    ref_all = track.eval_many(t)
     w_all = plant.disturbance.eval_many(t)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
+    recap = float(law.params.get('recapture_error', 0.0))
+    recaptures = []
     vmax = float(plant.params.get('runaway_velocity', 0.0))
     pmax = float(plant.params.get('runaway_position', 0.0))
     stop = n
@@ -320,6 +343,10 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         if plant.runaway(x, vmax, pmax) is not None:
             stop, diverged = max(k, 1), float(t[k])
             break
+        if recap > 0.0 and np.any(np.abs(x[:nu] - ref_all[k, 0]) > recap):
+            motion.recapture(law, track, t[k], x[:nu], force=True)
+            recaptures.append(float(t[k]))
+            ref_all[k:] = track.eval_many(t[k:])
         u, thdot = law.evaluate(x, ref_all[k], th)
         changed = limit_command(u, law_limit, u_prev, max_delta)
         if u_prev.size:
@@ -336,4 +363,6 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
                     ref=ref_all[:stop], w=w_all[:stop], variant='sampled')
     if diverged is not None:
         res.extra['diverged_at'] = diverged
+    if recaptures:
+        res.extra['recaptures'] = recaptures
     return res

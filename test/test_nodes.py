@@ -234,7 +234,8 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
 
 # the fake sim jumps the arm to arbitrary states: the law is probed directly, with no
 # transfer from where the arm is (reference.start_tolerance wide; §0.4 has its own tests)
-CTRL_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'reference.start_tolerance': 10.0}
+CTRL_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'reference.start_tolerance': 10.0,
+               'recapture_error': 0.0, 'recapture_gap': 0.0}
 TIMEOUT = 0.4
 
 

@@ -588,6 +588,12 @@ class ControllerNode(LifecycleNode):
         elif self.recapture_gap_ns and gap is not None and gap > self.recapture_gap_ns:
             self._recapture(t_ref_ns, x[:nj], gap)
         ref = self._reference(t_ref_ns)
+        recap = law.params['recapture_error']
+        if recap > 0.0 and np.any(np.abs(x[:nj] - ref[0]) > recap):
+            # the arm is far from its reference (it fell, was pushed, could not follow): track
+            # a transfer from where it is, as offline (simulate.py) at the same sample
+            self._recapture(t_ref_ns, x[:nj], None, force=True)
+            ref = self._reference(t_ref_ns)
         u, rate = law.evaluate(x, ref, th)
         if not (finite_within(u, np.inf) and finite_within(rate, np.inf)):
             self._event('output_non_finite')
@@ -655,13 +661,16 @@ class ControllerNode(LifecycleNode):
             self.get_logger().info(f'holding the measured position {np.round(q, 5).tolist()} '
                                    f'(reference.source = {src})')
 
-    def _recapture(self, t_ref_ns, q, gap):
-        """After a gap in the answered states: re-plan from where the arm is (§0.4)."""
-        T = motion.recapture(self.law, self.ref_obj, t_ref_ns * 1e-9, q)
+    def _recapture(self, t_ref_ns, q, gap, force=False):
+        """After a gap in the answered states, or with the arm beyond recapture_error from its
+        reference: re-plan from where the arm is (§0.4)."""
+        T = motion.recapture(self.law, self.ref_obj, t_ref_ns * 1e-9, q, force=force)
         self._ref_cache = None
         self._event('recaptures')
-        self._warn('recaptures', f'no state answered for {gap * 1e-9:.3f} s: reference re-planned '
-                                 f'from the measured position (transfer {T:.3f} s)')
+        why = (f'no state answered for {gap * 1e-9:.3f} s' if gap is not None else
+               f"link error beyond recapture_error {self.law.params['recapture_error']} rad")
+        self._warn('recaptures', f'{why}: reference re-planned from the measured position '
+                                 f'(transfer {T:.3f} s)')
 
     def _reference(self, t_ns):
         """ref(t_k), evaluated REF_CHUNK samples ahead on the stamp grid (one numpy call per
