@@ -6,7 +6,7 @@ import pytest
 
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.plant import combined_limits, effort_limits, saturate
-from robot_hinf_control.supervisor import Plausibility, StampGate
+from robot_hinf_control.supervisor import Plausibility, StampGate, format_stamp
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -200,6 +200,78 @@ def test_reset_forgets_the_timeline():
 
 
 # -------------------------------------------------------------------------- Plausibility
+def _jittery_arrivals(rate_hz, seconds, seed, stall_every=None):
+    """A driver stamping with its wall clock (epoch, about 1.8e9 s) at rate_hz, as `ros2
+    topic pub -r` with `stamp: now` or a ros2_control loop does: it takes the stamp, then
+    sends. One send in 50 is held up 5-40 ms after its stamp was taken (a busy machine), and
+    the driver's next tick comes after it (its stamp then lies several periods later while
+    it arrives one period after the late one). Delivery adds 0.1 ms + exponential(0.5 ms), in
+    order; optionally the receiver stalls 150 ms every ``stall_every`` s (a burst follows).
+    Returns (stamps_ns, arrival wall times [s] on the receiver's monotonic clock, unrelated to
+    the driver's)."""
+    rng = np.random.default_rng(seed)
+    period = 1.0 / rate_hz
+    stamps, sends = [], []
+    t = 0.0
+    while t < seconds:
+        stamp = t + rng.normal(0.0, 0.03 * period)
+        hold = rng.uniform(5e-3, 40e-3) if rng.random() < 0.02 else 0.0
+        stamps.append(stamp)
+        sends.append(stamp + hold)
+        t = max(t + period, stamp + hold + 0.2 * period)
+    stamps = 1_797_895_680 * S + np.round(np.array(stamps) * 1e9).astype(np.int64)
+    stamps = np.maximum.accumulate(stamps + np.arange(stamps.size))   # a driver's stamps increase
+    arrive = 500.0 + np.array(sends) + 1e-4 + rng.exponential(5e-4, stamps.size)
+    if stall_every:
+        for t0 in np.arange(stall_every, seconds, stall_every):
+            blocked = (arrive > 500.0 + t0) & (arrive < 500.0 + t0 + 0.15)
+            arrive[blocked] = 500.0 + t0 + 0.15
+    # one DDS writer's samples arrive in order (reliable or best effort, one stream)
+    return stamps, np.maximum.accumulate(arrive)
+
+
+@pytest.mark.parametrize('rate_hz', [100.0, 1000.0])
+def test_wall_clock_stamps_with_jitter_are_all_accepted(rate_hz):
+    """Delivery jitter never trips the gate: the lead offset is the least-delayed state's.
+    Before, 83 of 5487 such states at 100 Hz were stamp_jump and a run of them a false restart."""
+    stamps, arrive = _jittery_arrivals(rate_hz, 20.0, seed=int(rate_hz), stall_every=4.0)
+    g = gate()
+    verdicts = [feed(g, int(t), float(w)) for t, w in zip(stamps, arrive)]
+    kinds = {v: verdicts.count(v) for v in set(verdicts)}
+    assert kinds == {'ok': len(verdicts)}, kinds
+
+
+def test_lead_offset_still_rejects_a_far_future_stamp_and_a_forward_spoof():
+    stamps, arrive = _jittery_arrivals(100.0, 2.0, seed=3)
+    g = gate()
+    for t, w in zip(stamps, arrive):
+        feed(g, int(t), float(w))
+    last_t, last_w = int(stamps[-1]), float(arrive[-1])
+    assert g.classify(last_t + 3600 * S, last_w + 0.01) == 'stamp_jump'
+    # 1 s ahead of the clock relation, 10 ms of wall time later: not a jitter
+    assert g.classify(last_t + S, last_w + 0.01) == 'stamp_jump'
+    # the next regular state is fine
+    assert g.classify(last_t + 10 * MS, last_w + 0.01) == 'ok'
+
+
+def test_a_state_queued_across_a_receiver_stall_does_not_make_the_next_a_jump():
+    """The controller stops for 3 s (SIGSTOP); the state queued before the stall is taken at
+    the resume's wall time, then the live ones: every one ok."""
+    g = gate()
+    run_timeline(g, 5 * S, 1000, wall0=100.0)               # 1 kHz, wall advancing with stamps
+    t_q = 5 * S + 1000 * MS                                 # queued just before the stall
+    assert feed(g, t_q, 104.0) == 'ok'                      # taken 3 s late
+    assert feed(g, 5 * S + 4000 * MS, 104.0005) == 'ok'     # the live state, 3 s further
+    assert feed(g, 5 * S + 4001 * MS, 104.0015) == 'ok'
+
+
+def test_format_stamp_shows_every_nanosecond():
+    assert format_stamp(1_797_895_680_123_456_789) == '1797895680.123456789 s'
+    assert format_stamp(1_797_895_680_128_456_789) != format_stamp(1_797_895_680_123_456_789)
+    assert format_stamp(-1) == '-0.000000001 s'
+    assert format_stamp(None) == 'none'
+
+
 def test_plausibility_bounds():
     p = Plausibility(20.0, 50.0)
     assert p.check(np.array([20.0, -20.0]), np.array([50.0, -50.0])) is None   # bounds inclusive
