@@ -223,3 +223,73 @@ def test_graph_mode_force_replaces_the_bag(tmp_path):
     md = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count'] for t in md['topics_with_message_count']}
     assert counts['/joint_states'] == 201, counts
+
+
+# -------------------------------------------- strictness parity, parameter dumps (issue 17)
+
+@pytest.mark.parametrize('module,node,section', [
+    ('robot_hinf_control.nodes.controller_node', 'controller', {'controller': {'gama': 0.3}}),
+    ('sim_node.node', 'sim', {'sim': {'durration': 1.0}}),
+])
+def test_node_refuses_a_misspelled_parameter_as_offline_does(tmp_path, module, node, section):
+    """``gama: 0.3``: run_experiment --offline refuses it; so does the node (rclpy alone would
+    leave it undeclared and run with gamma 0.1)."""
+    params = write_params(tmp_path / 'p.yaml', **section)
+    (name,) = section[node]
+    line = one_line_error(run_node(module, params), 1)
+    assert line.startswith(f'{node}: invalid configuration: ') \
+        and f"unknown parameter '{node}.{name}'" in line and 'misspelled' in line, line
+    off = one_line_error(run_experiment(offline_config(tmp_path, **section), '--offline',
+                                        '--output', tmp_path / 'o'), 2)
+    assert f"unknown parameter '{node}.{name}'" in off, off
+
+
+def dump_parameters(probe, node):
+    """What ``ros2 param dump /<node>`` writes (ros2param's format: the node's every parameter,
+    dotted names nested, block style), from the node's list/get_parameters services."""
+    from rcl_interfaces.srv import GetParameters, ListParameters
+    names = probe.call(ListParameters, f'/{node}/list_parameters',
+                       ListParameters.Request()).result.names
+    values = probe.call(GetParameters, f'/{node}/get_parameters',
+                        GetParameters.Request(names=list(names))).values
+    from robot_hinf_control.analysis import _param_value
+    body = {}
+    for name, v in zip(names, values):
+        d = body
+        *path, last = name.split('.')
+        for p in path:
+            d = d.setdefault(p, {})
+        d[last] = _param_value(v)
+    return {f'/{node}': {'ros__parameters': body}}, dict(zip(names, map(_param_value, values)))
+
+
+@pytest.mark.parametrize('module,node,ready', [
+    ('robot_hinf_control.nodes.controller_node', 'controller', 'controller ready'),
+    ('sim_node.node', 'sim', "model 'rigid_2link'"),
+])
+def test_a_parameter_dump_restarts_the_node_with_the_same_parameters(tmp_path, module, node,
+                                                                     ready):
+    """Every empty array (``joints: []``, ``kp: []``) and the ROS-owned parameters
+    (use_sim_time, qos_overrides) of a dump are taken: the restarted node has the dumped
+    values, also ``alpha3_per_joint: []`` accepted as offline."""
+    from ros_fixtures import NodeProcess, shared_probe
+    cfg = os.path.join(ROOT, 'config', 'paper_rigid.yaml')
+    probe = shared_probe()
+    first = NodeProcess(module, tmp_path / 'first.log', cfg)
+    try:
+        assert first.wait_log(ready, 120), first.log()
+        dump, before = dump_parameters(probe, node)
+    finally:
+        assert first.stop() == 0, first.log()[-3000:]
+    empty = sorted(k for k, v in before.items() if v == [])
+    assert empty, before          # the case of the issue: the dump holds empty arrays
+    path = tmp_path / 'dump.yaml'
+    path.write_text(yaml.safe_dump(dump, default_flow_style=False))
+    again = NodeProcess(module, tmp_path / 'again.log', path)
+    try:
+        assert again.wait_log(ready, 120), again.log()
+        _, after = dump_parameters(probe, node)
+    finally:
+        assert again.stop() == 0, again.log()[-3000:]
+    assert after == before
+    assert 'invalid configuration' not in again.log()

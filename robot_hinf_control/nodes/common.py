@@ -88,22 +88,42 @@ def _coerced_override(node, spec):
         return [float(ov.value)]
     if spec.type == 'string_array' and t == Parameter.Type.STRING:
         return [ov.value]
+    if spec.type.endswith('_array') and t == Parameter.Type.NOT_SET:
+        return []    # ``[]`` in a params file (``ros2 param dump`` of an empty array): untyped
     return None
+
+
+# parameters every rclpy node has or reads (a ``ros2 param dump`` holds them too)
+ROS_OWNED = ('use_sim_time', 'start_type_description_service')
+
+
+def unknown_overrides(node, table_name):
+    """The params-file/``-p`` names given to ``node`` that its table does not have (a typo:
+    ``gama``), sorted; rclpy would silently leave them undeclared."""
+    known = {p.name for p in P.TABLES[table_name]}
+    return sorted(n for n in getattr(node, '_parameter_overrides', {})
+                  if n not in known and n not in ROS_OWNED and not n.startswith('qos_overrides.'))
 
 
 def declare_table(node, table_name):
     """Declare every parameter of ``params.TABLES[table_name]`` on ``node``; returns {name: value}.
 
     Values are validated by ``params.coerce`` (choices, array ranges); a bad value raises
-    ValueError naming the parameter, so the node fails at start-up with a clear message.
+    ValueError naming the parameter, so the node fails at start-up with a clear message. So
+    does a name the table lacks (``gama: 0.3``), as ``run_experiment`` refuses it.
     """
+    unknown = unknown_overrides(node, table_name)
+    if unknown:
+        raise ValueError(f"unknown parameter '{table_name}.{unknown[0]}'"
+                         + (f" (and {', '.join(unknown[1:])})" if unknown[1:] else '')
+                         + f': not a parameter of {table_name} (misspelled?)')
     out = {}
     overrides = getattr(node, '_parameter_overrides', {})
     for spec in P.TABLES[table_name]:
         desc = descriptor_for(spec)
-        if spec.name in overrides:     # our message (naming the condition) before rclpy's
-            P.coerce(table_name, spec.name, parameter_value(overrides[spec.name]))
         coerced = _coerced_override(node, spec)
+        if spec.name in overrides and coerced != []:   # our message (naming the condition)
+            P.coerce(table_name, spec.name, parameter_value(overrides[spec.name]))
         default = spec.default
         if coerced is not None:
             value, ignore = coerced, True
