@@ -26,6 +26,9 @@ are stopped in any case (also on KeyboardInterrupt).
 Unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set, the processes get a Fast DDS profile with
 participant announcements every 0.25 s (:func:`discovery_profile`; default 3 s): a process
 that joined the running graph was otherwise sometimes matched only at the next announcement.
+The nodes apply the same profile themselves (:func:`apply_dds_profile`, before
+``rclpy.init``), so a graph started by hand (``ros2 run``) gets it too; a profile the user
+chose wins.
 
 ``overrides`` is ``{node: {param: value}}`` (``experiment.parse_set``'s form) for the nodes
 ``sim``, ``controller``, ``recorder``; values are converted with the parameter table's types
@@ -198,6 +201,34 @@ def discovery_profile():
         f.write(DISCOVERY_XML)
     os.replace(tmp, path)
     return path
+
+
+PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+FASTDDS_RMWS = ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
+
+
+def apply_dds_profile(env=None, cwd=None):
+    """What every node of this package does before ``rclpy.init``: unless the user chose a
+    Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, ``FASTDDS_DEFAULT_PROFILES_FILE``,
+    a ``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory, which Fast DDS loads by
+    itself) or another RMW, point Fast DDS at :func:`discovery_profile`, so three nodes
+    started by hand (``ros2 run``) get the 0.25 s announcements and 0.1 s heartbeats
+    run_experiment gives them. Returns (profile path, True if it is ours) or (None, False)
+    for another RMW."""
+    env = os.environ if env is None else env
+    if env.get('RMW_IMPLEMENTATION', FASTDDS_RMWS[0]) not in FASTDDS_RMWS:
+        return None, False
+    for var in PROFILE_VARS:
+        if env.get(var):
+            return env[var], False
+    local = os.path.join(cwd or os.getcwd(), 'DEFAULT_FASTRTPS_PROFILES.xml')
+    if os.path.isfile(local):
+        return local, False
+    try:
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = discovery_profile()
+    except OSError:              # no writable temporary folder: Fast DDS's defaults
+        return None, False
+    return env['FASTRTPS_DEFAULT_PROFILES_FILE'], True
 
 
 def _child_env(extra=None):

@@ -656,6 +656,8 @@ def main(args=None):
         return recover_main(argv[1:])
     if handle_help('recorder', args):   # -h / --help: usage, exit 0, no node, no bag folder
         return 0
+    from ..launch import apply_dds_profile
+    profile, ours = apply_dds_profile()  # as the other nodes (common.run_node)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     rec = None
@@ -671,6 +673,9 @@ def main(args=None):
     signal.signal(signal.SIGTERM, on_signal)
     try:
         node = rclpy.create_node('recorder')
+        if profile:
+            node.get_logger().info(f"Fast DDS profile {profile} "
+                                   f"({'0.25 s announcements, 0.1 s heartbeats' if ours else 'yours'})")
         rec = Recorder(node)
         rec.run()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -564,6 +564,11 @@ def run_node(make_node, name, args=None):
 
     import signal
 
+    # before the DDS participant exists: the graph's discovery and heartbeat settings, so a
+    # node started by hand performs as under run_experiment (an explicit user profile wins)
+    from ..launch import apply_dds_profile
+    profile, ours = apply_dds_profile()
+
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -594,6 +599,9 @@ def run_node(make_node, name, args=None):
         except (ValueError, ParameterException) as exc:
             print(f'{name}: invalid configuration: {exc}', file=sys.stderr)
             return 1
+        if profile:
+            node.get_logger().info(f"Fast DDS profile {profile} "
+                                   f"({'0.25 s announcements, 0.1 s heartbeats' if ours else 'yours'})")
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         reduce_timer_slack()
