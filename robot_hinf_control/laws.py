@@ -558,7 +558,7 @@ class UrdfLaw:
         c, rho2 = self._ball
         eps = th - c
         n = eps / self.adapt
-        if float(eps @ n) < rho2:
+        if float(eps @ n) < rho2 * (1.0 - 1e-9):     # (the retraction lands on it up to rounding)
             return
         out = float(n @ thdot)
         if out <= 0.0:
