@@ -10,7 +10,9 @@ checks the timestamp of the file that defines a kernel, not of the kernels it ca
 other modules, so after an edit of ``laws.py`` the cached loop of ``simulate.py`` would
 silently keep the old law. Keying the whole cache by the sources of every module that
 defines kernels makes any edit of one of them start a fresh cache (edits elsewhere, e.g. in
-the nodes, keep it). ``NUMBA_CACHE_DIR`` set by the user wins.
+the nodes, keep it). ``NUMBA_CACHE_DIR`` set by the user wins. An empty cache is announced
+on stderr when this module is imported (:data:`COLD_NOTICE`): a node's first start then
+compiles for about a minute before it is ready, and must not look hung.
 """
 import hashlib
 import os
@@ -50,6 +52,28 @@ except ImportError as _exc:  # pragma: no cover - numba is pinned; this keeps th
     print(f'robot_hinf_control: numba unavailable ({_exc}): kernels run as plain Python, '
           'much slower', file=_sys.stderr)
     _numba = None
+
+
+def cache_is_cold(folder=None):
+    """True while the kernel cache (``NUMBA_CACHE_DIR``) holds no compiled kernel: the first
+    process of this source version compiles them all (about a minute on a busy 2-core
+    machine), a later one loads them (about a second)."""
+    folder = folder or os.environ['NUMBA_CACHE_DIR']
+    for _root, _dirs, files in os.walk(folder):
+        if any(f.endswith('.nbi') for f in files):
+            return False
+    return True
+
+
+COLD_NOTICE = ('robot_hinf_control: the numba kernel cache {dir} is empty: compiling the '
+               'kernels now (about a minute on a busy 2-core machine, once per source '
+               'version; `python -m robot_hinf_control.warmup` or scripts/bootstrap.sh does '
+               'it ahead)')
+
+if _numba is not None and cache_is_cold():
+    # a cold start must not look like a hung node: say what the minute is spent on
+    import sys as _sys
+    print(COLD_NOTICE.format(dir=os.environ['NUMBA_CACHE_DIR']), file=_sys.stderr, flush=True)
 
 
 def kernel(fn):

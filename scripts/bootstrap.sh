@@ -18,8 +18,11 @@ installed() {  # the stamp matches and the package and its executables are reall
   .venv/bin/python -c "import robot_hinf_control" 2>/dev/null
 }
 if ! installed; then
+  # pip -q is silent for minutes on a fresh clone: say what is going on, step by step
+  echo "bootstrap: installing the pinned dependencies (requirements.txt) into .venv; a fresh clone takes a few minutes" >&2
   .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.txt 2>&1 \
     | grep -v "^WARNING: Location" || true
+  echo "bootstrap: installing robot_hinf_control (editable) and its executables" >&2
   .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e . 2>&1 \
     | grep -v "^WARNING: Location" || true
   .venv/bin/python -c "import robot_hinf_control, rclpy, mcap_ros2" 
@@ -27,4 +30,5 @@ if ! installed; then
 fi
 # Compile the numba kernels ahead (cached on disk per source version; about 1 s when cached),
 # so that no node start-up and no first experiment pays the compilation.
+echo "bootstrap: loading the numba kernels (compiling them takes about a minute when the sources changed)" >&2
 .venv/bin/python -m robot_hinf_control.warmup

@@ -152,8 +152,11 @@ class SimNode(Node):
         # its own wait set: waiting for the recorder must not wake on queued commands (the
         # controller's watchdog zeros), nor the command wait on progress messages
         self.progress_loop = C.FastLoop(self, [self.sub_progress])
+        t0 = time.monotonic()
         pl.step(pl.initial_state(), np.zeros(nu), np.zeros(pl.nw))   # load the numba kernels now
         pl.runaway(pl.initial_state(), 1.0, 1.0)
+        if time.monotonic() - t0 > 2.0:    # not from the cache (jit.COLD_NOTICE said so)
+            self.get_logger().info(f'numba kernels compiled in {time.monotonic() - t0:.0f} s')
 
         self.k = 0                     # index of the last published state
         self.u_held = np.zeros(nu)     # newest valid command
