@@ -125,3 +125,70 @@ def test_realtime_losses_are_counted_exactly(tmp_path):
     assert 'samples lost' in rec.log()
     a = analyze_bag(str(bag))
     assert a.notes[0].startswith('THE RECORDER LOST'), a.notes
+
+
+def test_a_sigkilled_recording_keeps_its_loss_count_and_recover_clears_ready(tmp_path):
+    """Realtime, the recorder's queues overflow in a stall, then the recorder is SIGKILLed:
+    the loss it counted is in the file's own rosbag2 record (metadata.yaml is deleted here:
+    a snapshot may be older or cut), so ``--recover`` restores it; the stale ``.ready``
+    marker goes with the recovery."""
+    import subprocess
+    import sys
+    import yaml
+    from ros_fixtures import ROOT, ros_env
+    bag = tmp_path / 'bag'
+    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': 'realtime', 'duration': 8.0},
+                       recorder={'output': str(bag), 'qos_depth': 100})
+    rec = NodeProcess(REC, tmp_path / 'rec.log', cfg)
+    ctrl = sim = None
+    try:
+        assert rec.wait_log('recorder ready', 30), rec.log()
+        ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
+        assert ctrl.wait_log('controller ready', 60), ctrl.log()
+        assert rec.wait_log('parameters of controller', 30), rec.log()
+        sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
+        assert sim.wait_log('starting', 60), sim.log()
+        time.sleep(0.5)
+        rec.proc.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(0.8)
+        finally:
+            rec.proc.send_signal(signal.SIGCONT)
+        assert rec.wait_log('samples lost before this one', 20), rec.log()[-3000:]
+        time.sleep(2.5)                 # the recorder saves a new loss within a second
+        rec.proc.send_signal(signal.SIGKILL)
+        rec.proc.wait(10)
+    finally:
+        for p in (sim, ctrl, rec):
+            if p is not None:
+                p.stop()
+    assert (bag / '.ready').exists()
+    (bag / 'metadata.yaml').unlink()
+    proc = subprocess.run([sys.executable, '-m', REC, '--recover', str(bag)], capture_output=True,
+                          text=True, timeout=120, cwd=ROOT, env=ros_env())
+    assert proc.returncode == 0, proc.stderr
+    assert not (bag / '.ready').exists()
+    with open(bag / 'metadata.yaml') as f:
+        md = yaml.safe_load(f)['rosbag2_bagfile_information']
+    losses = yaml.safe_load(md['custom_data']['recorder_losses'])
+    lost = sum(v['lost'] for v in losses.values())
+    assert lost > 0, losses
+    assert f'{lost} samples lost while recording' in proc.stdout, proc.stdout
+    # each count at least what the log said before the kill
+    for topic, n in re.findall(r'(/[\w/]+): \d+ samples lost before this one \(sequence '
+                               r'\d+\.\.\d+\); (\d+) lost so far', rec.log()):
+        assert losses[topic]['lost'] >= int(n), (topic, n, losses)
+
+
+def test_recover_refuses_a_recording_in_progress(tmp_path):
+    import subprocess
+    import sys
+    from ros_fixtures import ROOT, ros_env
+    bag = tmp_path / 'live'
+    bag.mkdir()
+    (bag / '.ready').write_text(f'{os.getpid()}\n')   # this very process: alive
+    # (the recover process itself is not it: refused without touching the folder)
+    proc = subprocess.run([sys.executable, '-m', REC, '--recover', str(bag)], capture_output=True,
+                          text=True, timeout=60, cwd=ROOT, env=ros_env())
+    assert proc.returncode == 1 and 'is still recording' in proc.stderr, proc.stderr
+    assert (bag / '.ready').exists()

@@ -33,8 +33,14 @@ How it works (losses and flow control: docs/interfaces.md, "Recording without si
 * SIGINT / SIGTERM (own handlers: a flag and a wake-up, so a signal never interrupts a write)
   or ``max_duration`` finalize the bag (summary, footer, ``metadata.yaml``); exit code 0.
   A SIGKILL loses at most the last ``chunk_flush_s`` (0.5 s) of messages: chunks are flushed
-  that often and ``metadata.yaml`` is rewritten every second;
-  ``robot_hinf_control.bag.recover_bag(folder)`` finalizes such a bag.
+  that often and ``metadata.yaml`` is rewritten every second; a new loss count
+  (``recorder_losses``) also goes into an in-file ``rosbag2`` record within a second.
+  ``bag_recorder --recover BAG`` (``robot_hinf_control.bag.recover_bag``) finalizes such a
+  bag with that count and removes the stale ``.ready`` (it refuses while the pid in
+  ``.ready`` still runs). Samples the killed recorder had not yet taken from DDS are not in
+  the bag and no count can show them: a killed recording ends where its file ends.
+* ``custom_data['recorder_namespace']``: the recorder's namespace, so analyze_bag keeps only
+  that graph's nodes from the global ``/parameter_events`` and ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -254,6 +260,7 @@ class Recorder:
         self._lost_window = 0
         self._loss_log = KindLog(log, ())
         self._losses_saved = None
+        self._lost_saved = 0
         self.warnings = {}              # topic -> warning text (type mismatch)
         self._tracked_names = {node.resolve_topic_name(t) for t in TRACKED_TOPICS}
         self._progress_names = {node.resolve_topic_name(t) for t in PROGRESS_TOPICS}
@@ -486,7 +493,13 @@ class Recorder:
         text = yaml.safe_dump(self.losses(), sort_keys=True)
         if force or text != self._losses_saved:
             self._losses_saved = text
-            self.writer.update_custom_data({'recorder_losses': text}, write_record=False)
+            lost = sum(s.lost for s in self.subs)
+            # a new loss goes into the file's own rosbag2 record at once (at most every
+            # second): a SIGKILLed recording keeps its count, which --recover reads (the
+            # metadata.yaml snapshot may be older or cut)
+            new_loss = lost != self._lost_saved and not force
+            self._lost_saved = lost
+            self.writer.update_custom_data({'recorder_losses': text}, write_record=new_loss)
 
     def publish_diagnostics(self, now):
         lost = sum(s.lost for s in self.subs)
@@ -639,14 +652,59 @@ def recover_main(argv):
         return 2
     rc = 0
     for folder in argv:
+        ready = os.path.join(folder, '.ready')
+        pid = _ready_pid(ready)
+        if pid is not None and _alive(pid):
+            print(f'bag_recorder: cannot recover {folder}: its recorder (pid {pid}) is still '
+                  'recording', file=sys.stderr)
+            rc = 1
+            continue
         try:
             md = recover_bag(folder)
         except (BagReadError, OSError, ValueError) as exc:
             print(f'bag_recorder: cannot recover {folder}: {exc}', file=sys.stderr)
             rc = 1
             continue
-        print(f'{folder}: recovered, {md.get("message_count", "?")} messages')
+        try:
+            os.remove(ready)       # the marker of a live recorder, whose process is gone
+        except OSError:
+            pass
+        lost = _lost_total(md)
+        print(f'{folder}: recovered, {md.get("message_count", "?")} messages'
+              + (f'; {lost} samples lost while recording (recorder_losses)' if lost else ''))
     return rc
+
+
+def _ready_pid(path):
+    try:
+        with open(path) as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _alive(pid):
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:                           # a zombie (killed, not yet reaped) records nothing
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except (OSError, IndexError):
+        return True
+
+
+def _lost_total(md):
+    try:
+        losses = yaml.safe_load((md.get('custom_data') or {}).get('recorder_losses') or '{}')
+        return sum(int(v.get('lost', 0)) for v in losses.values())
+    except (yaml.YAMLError, AttributeError, TypeError, ValueError):
+        return 0
 
 
 def main(args=None):
