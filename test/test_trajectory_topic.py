@@ -399,3 +399,64 @@ def test_example_client_with_joint_names_in_another_order(graph):
     te, e1 = g.err()
     w = te >= t0
     assert np.abs(e1[w]).max() < E1_BOUND
+
+
+def _fill(msg, values):
+    """What ``ros2 topic pub`` does with its YAML (rosidl_runtime_py.set_message_fields, not
+    installed here): set the fields of ``msg`` from a dict, nested messages and sequences of
+    messages included."""
+    import importlib
+    types = msg.get_fields_and_field_types()
+    for key, value in values.items():
+        assert key in types, f'{type(msg).__name__} has no field {key!r}'
+        typ = types[key]
+        if isinstance(value, dict):
+            _fill(getattr(msg, key), value)
+        elif isinstance(value, list) and value and isinstance(value[0], dict):
+            pkg, name = typ[len('sequence<'):-1].split('/')
+            cls = getattr(importlib.import_module(f'{pkg}.msg'), name)
+            items = []
+            for v in value:
+                items.append(cls())
+                _fill(items[-1], v)
+            setattr(msg, key, items)
+        else:
+            setattr(msg, key, [float(v) for v in value] if typ.startswith('sequence<double')
+                    else value)
+
+
+def test_readme_command_lines_are_accepted(graph):
+    """The ``ros2 topic pub --once`` lines of examples/README.md, their YAML turned into the
+    message as ros2 topic pub does, published: accepted; the second replaces the first and its
+    last point is held."""
+    import shlex
+
+    import yaml
+    from trajectory_msgs.msg import JointTrajectory
+    g = graph
+    text = open(os.path.join(ROOT, 'examples', 'README.md')).read()
+    lines = [ln for ln in text.splitlines() if ln.startswith('ros2 topic pub --once')]
+    assert len(lines) == 2, lines
+    msgs = []
+    for ln in lines:
+        argv = shlex.split(ln)
+        assert argv[4:6] == ['/controller/joint_trajectory', 'trajectory_msgs/msg/JointTrajectory']
+        m = JointTrajectory()
+        _fill(m, yaml.safe_load(argv[6]))
+        msgs.append(m)
+    assert list(msgs[0].points[0].positions) == [0.3, -0.2]
+    assert msgs[0].points[0].time_from_start.sec == 2
+    n_acc = len(ACCEPTED.findall(g.ctrl.log()))
+    for k, m in enumerate(msgs):
+        g.pub.publish(m)
+        t0, t_end, retimed = g.accepted(n_acc + k + 1)
+        assert not retimed
+        assert abs(t_end - (t0 * 1e-9 + m.points[-1].time_from_start.sec)) < 1e-3
+    g.wait_until(t_end + 0.3)
+    last = list(msgs[-1].points[-1].positions)
+    _check_waypoints(g, t0, [p.time_from_start.sec for p in msgs[-1].points],
+                     [list(p.positions) for p in msgs[-1].points])
+    t, qd, qd1, _ = g.ref()
+    later = t > int(t_end * 1e9) + 1_000_000
+    assert later.sum() > 100
+    np.testing.assert_array_equal(qd[later], np.tile(last, (later.sum(), 1)))
