@@ -25,6 +25,11 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
+  <!-- model urdf (robot_hinf_control.urdf_model): Pinocchio's dynamics of a URDF arm -->
+  <exec_depend>pinocchio</exec_depend>
+  <!-- launch/graph.launch.py (ros2 launch) only -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

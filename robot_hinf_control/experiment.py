@@ -21,8 +21,50 @@ from .storage import storage_series
 NODES = ('sim', 'controller', 'recorder')
 
 
+PACKAGE = 'robot_hinf_control'
+
+
+def config_dirs():
+    """Where the shipped configs are: the package's share folder of every ament prefix
+    (colcon: ``<prefix>/share/robot_hinf_control/config``), of the install prefix this module
+    lies in and of ``sys.prefix`` (a pip install), then the source tree's ``config/``."""
+    import sys
+    here = os.path.dirname(os.path.abspath(__file__))
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    up = here
+    for _ in range(5):            # <prefix>/lib/python3.X/site-packages/robot_hinf_control
+        up = os.path.dirname(up)
+        prefixes.append(up)
+    prefixes.append(sys.prefix)
+    out = []
+    for d in [os.path.join(p, 'share', PACKAGE, 'config') for p in prefixes] + \
+            [os.path.join(os.path.dirname(here), 'config')]:
+        if os.path.isdir(d) and d not in out:
+            out.append(d)
+    return out
+
+
+def find_config(path):
+    """``path`` if it exists; a bare name (``paper_rigid.yaml``, ``paper_rigid``) of a shipped
+    config otherwise (:func:`config_dirs`), so ``run_experiment paper_rigid.yaml`` works from
+    any folder under colcon as in the source tree. ValueError naming where it looked."""
+    path = os.fspath(path)
+    if os.path.exists(path) or os.sep in path:
+        return path
+    names = [path] if path.endswith(('.yaml', '.yml')) else [path + '.yaml', path]
+    dirs = config_dirs()
+    for d in dirs:
+        for n in names:
+            if os.path.isfile(os.path.join(d, n)):
+                return os.path.join(d, n)
+    raise ValueError(f"cannot read config {path}: no such file here nor among the shipped "
+                     f"configs ({', '.join(dirs) or 'none installed'})")
+
+
 def load_config(path):
-    """Read a ROS params file into {node: flat parameter dict} (nested keys joined by '.')."""
+    """Read a ROS params file into {node: flat parameter dict} (nested keys joined by '.');
+    a bare name is a shipped config (:func:`find_config`)."""
+    path = find_config(path)
     try:
         with open(path) as f:
             raw = yaml.safe_load(f) or {}

@@ -251,7 +251,8 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
     temporary folder, named in any error). An existing non-empty ``output_dir`` is refused
     unless ``force`` (then the bag in it is replaced: experiment.check_output).
     """
-    from .experiment import load_config, merge
+    from .experiment import find_config, load_config, merge
+    config_path = find_config(config_path)
     cfg = merge(load_config(config_path), overrides or {})
     over = {n: dict((overrides or {}).get(n, {})) for n in MODULES}
     if duration is not None:

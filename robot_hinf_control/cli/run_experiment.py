@@ -16,7 +16,8 @@ from .. import experiment as X
 
 def build_parser():
     p = argparse.ArgumentParser(prog='run_experiment', description=__doc__.split('\n\n')[1])
-    p.add_argument('config', help='ROS params file with sim/controller/recorder sections')
+    p.add_argument('config', help='ROS params file with sim/controller/recorder sections (a bare '
+                                  'name such as paper_rigid.yaml: a shipped config)')
     p.add_argument('--duration', type=float, help='simulated seconds (overrides sim.duration)')
     p.add_argument('--output', help='bag folder (default bags/<config>_<UTC time>)')
     p.add_argument('--force', action='store_true',
@@ -45,6 +46,7 @@ def parse_sweeps(items):
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
+        args.config = X.find_config(args.config)     # a bare name: a shipped config
         overrides = X.parse_set(args.set)
         sweeps = parse_sweeps(args.sweep)
         if args.variant == 'continuous' and not args.offline:
