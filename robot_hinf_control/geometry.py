@@ -6,16 +6,16 @@ distribution iff its 4x4 *pseudo-inertia*
 
     J(theta) = [[Sigma, h], [h^T, m]],   Sigma = 1/2 tr(I) 1 - I  (= int p p^T dm),  h = m c,
 
-is positive definite (Wensing, Kim, Slotine, RA-L 2018). J is linear and one to one in theta
+is positive definite (PC) (Wensing, Kim, Slotine, RA-L 2018). J is linear and one to one in theta
 (10 numbers, the 10 entries of a symmetric 4x4), J(theta) = sum_k theta_k E_k.
 psi(theta) = -log det J(theta) is a barrier of that set; its Bregman divergence is
 
-    D(theta, thhat) = tr(Jhat^-1 J) - log det(Jhat^-1 J) - 4  >= 0                 (7.6a)
+    D(theta, thhat) = tr(Jhat^-1 J) - log det(Jhat^-1 J) - 4  >= 0                  (BD)
 
-and its Hessian H(thhat)_kl = tr(Jhat^-1 E_k Jhat^-1 E_l). The consistent update of §7.6 solves
-(Gamma_b^-1 + kappa_b H(thhat_b)) thhat_b' = -(Y^T r)_b per body
+and its Hessian H(thhat)_kl = tr(Jhat^-1 E_k Jhat^-1 E_l). The consistent update (MD) of §7.6
+solves (Gamma_b^-1 + kappa_b H(thhat_b)) thhat_b' = -(Y^T r)_b per body
 (:func:`consistent_rate_inplace`, compiled: a 10x10 Cholesky solve per body), and its sampled
-form halves a step that would shrink J by more than half (:func:`safeguard_step_inplace`).
+form (SG) halves a step that would shrink J by more than half (:func:`safeguard_step_inplace`).
 
 The numpy functions work on arrays of bodies, theta of shape (nb, 10) and J of shape
 (nb, 4, 4) (tests, the storage function, the gain rule); the kernels on flat vectors.
@@ -28,7 +28,7 @@ N_BODY = 10
 
 
 def pseudo_inertia(theta):
-    """J(theta) of (7.6a) for theta of shape (..., 10): shape (..., 4, 4)."""
+    """J(theta) of (PC) for theta of shape (..., 10): shape (..., 4, 4)."""
     th = np.asarray(theta, dtype=float)
     m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = np.moveaxis(th, -1, 0)
     J = np.empty(th.shape[:-1] + (4, 4))
@@ -109,7 +109,7 @@ def hessian(thhat):
 
 
 def consistent_rate(thhat, g, adapt, kappa):
-    """The update (7.6c) per body, v_b = -(Gamma_b^-1 + kappa_b H(thhat_b))^-1 g_b, by
+    """The update (MD) per body, v_b = -(Gamma_b^-1 + kappa_b H(thhat_b))^-1 g_b, by
     numpy's solver (the reference of :func:`consistent_rate_inplace`). thhat, g, adapt of
     shape (nb, 10), kappa (nb,)."""
     A = np.asarray(kappa, dtype=float)[:, None, None] * hessian(thhat)
@@ -121,7 +121,7 @@ def consistent_rate(thhat, g, adapt, kappa):
 
 @kernel
 def _fill_j(th, o, J):
-    """J of (7.6a) from th[o:o + 10] into the 4x4 array J."""
+    """J of (PC) from th[o:o + 10] into the 4x4 array J."""
     m, hx, hy, hz = th[o], th[o + 1], th[o + 2], th[o + 3]
     ixx, ixy, iyy, ixz, iyz, izz = th[o + 4], th[o + 5], th[o + 6], th[o + 7], th[o + 8], th[o + 9]
     J[0, 0] = 0.5 * (iyy + izz - ixx)
@@ -216,7 +216,7 @@ def _hessian_into(J, L, P, H):
 def consistent_rate_inplace(thhat, thdot, winv, kappa, n_bodies):
     """thdot holds -(Y^T r) on the body entries (theorem1_core with unit gains there);
     replace it, body by body, by the solution v of (Gamma_b^-1 + kappa_b H(thhat_b)) v =
-    -(Y^T r)_b, the update (7.6c) of §7.6 (a 10x10 Cholesky solve per body; winv = 1/Gamma
+    -(Y^T r)_b, the update (MD) of §7.6 (a 10x10 Cholesky solve per body; winv = 1/Gamma
     per entry). Entries after the bodies (armature) are left as they are."""
     J = np.empty((4, 4))
     L = np.empty((4, 4))
@@ -256,7 +256,7 @@ def consistent_rate_inplace(thhat, thdot, winv, kappa, n_bodies):
 
 @kernel
 def safeguard_step_inplace(th_old, th_new, n_bodies, max_halvings, halvings):
-    """The sampled update of §7.6: the Euler step th_old -> th_new of each body, halved until
+    """The sampled update (SG) of §7.6: the Euler step th_old -> th_new of each body, halved until
     J(th_new) - J(th_old)/2 is positive definite (one period may shrink J by at most half in
     any direction); halvings[b] = how often (-1: none worked, the body keeps th_old)."""
     Jo = np.empty((4, 4))

@@ -398,10 +398,19 @@ class UrdfLaw:
         g = np.asarray(self.params['adaptation_gain'], dtype=float).reshape(-1)
         npar = self.nominal_theta.size
         nbody = len(self.robot.bodies)
+        per_estimate = g.size == npar and not (npar == 10 and g.size == 10)
         if g.size == 1:
             g = np.repeat(g, npar)
         elif g.size == 10 and npar != 10:
             g = np.concatenate([np.tile(g, nbody), np.repeat(g[-1:], npar - 10 * nbody)])
+        if g.size == npar and self.robot.friction and not per_estimate:
+            # the friction entries (the last 2 n, §7.8) take their own gains
+            fg = np.asarray(self.params['friction_adaptation_gain'], dtype=float).reshape(-1)
+            if fg.size not in (1, 2):
+                raise GainError('friction_adaptation_gain needs 1 or 2 values (viscous, Coulomb), '
+                                f'got {fg.size}')
+            g = g.copy()
+            g[npar - 2 * self.n:] = np.repeat(np.resize(fg, 2), self.n)
         if g.size != npar:
             raise GainError(f'adaptation_gain needs 1, 10 (one per kind) or {npar} values (one per '
                             f'estimate) on this model, got {g.size}')
@@ -438,7 +447,7 @@ class UrdfLaw:
 
         consistent: theorem1_core runs with unit gains on the body entries, so that it returns
         -(Y^T r) there, and evaluate solves (Gamma_b^-1 + kappa_b H_b(thhat_b)) thhat_b' =
-        -(Y^T r)_b per body (7.6c). The barrier weight kappa_b = adaptation_barrier / g_b with
+        -(Y^T r)_b per body (MD). The barrier weight kappa_b = adaptation_barrier / g_b with
         g_b the largest gain such that g_b H_b(thhat0_b)^-1 <= Gamma_b, so that at thhat0
         the barrier's metric is adaptation_barrier x Gamma_b^-1 or more in every direction;
         the update is never faster than -Gamma Y^T r anywhere. Armature entries stay
@@ -545,7 +554,7 @@ class UrdfLaw:
 
     def _metric_inverse(self, th, v):
         """M^-1 v for the metric M of the update (Gamma^-1, or Gamma_b^-1 + kappa_b H_b per
-        body, (7.6c))."""
+        body, (MD))."""
         out = self.adapt * v
         if self._body_gains is not None:
             out[:10 * self._nb] = v[:10 * self._nb]
@@ -553,7 +562,7 @@ class UrdfLaw:
         return out
 
     def _project_rate(self, th, thdot):
-        """§7.7, (7.7a): on or outside the ball, remove the outward component of the rate in the
+        """§7.7, (PR): on or outside the ball, remove the outward component of the rate in the
         update's own metric M: thdot - M^-1 n (n^T thdot) / (n^T M^-1 n), n = Gamma^-1 (thhat - c)."""
         c, rho2 = self._ball
         eps = th - c
@@ -633,7 +642,7 @@ class UrdfLaw:
 
     def estimate_storage(self, thhat, theta_true):
         """The estimate part of V per sample (thhat of shape (N, p)): consistent geometry
-        1/2 thtilde^T Gamma^-1 thtilde + sum_b kappa_b D(theta_b, thhat_b) (7.6b); euclidean
+        1/2 thtilde^T Gamma^-1 thtilde + sum_b kappa_b D(theta_b, thhat_b) (BV); euclidean
         1/2 thtilde^T Gamma^-1 thtilde. +inf where an estimate is not
         consistent or a true body is singular (the storage is not defined there)."""
         thhat = np.atleast_2d(thhat)

@@ -137,6 +137,16 @@ SIM = [
     _REALTIME_PRIORITY,
     Param('qos_depth', 'integer', 1000, 'keep-last depth of every topic', lo=1, hi=100000,
           read_only=True),
+    Param('friction_viscous', 'double_array', [],
+          'model urdf: viscous joint friction F_v per joint, tau_f = F_v q\' + F_c tanh(q\'/v_s) '
+          '(control-law.md §7.8) [N m s/rad]; empty = none', lo=0.0, hi=1e6, read_only=True,
+          length='empty, 1 value (every joint) or one per joint'),
+    Param('friction_coulomb', 'double_array', [],
+          'model urdf: smooth Coulomb joint friction F_c per joint [N m]; empty = none', lo=0.0,
+          hi=1e6, read_only=True, length='empty, 1 value (every joint) or one per joint'),
+    Param('friction_velocity_scale', 'double', 0.05,
+          'model urdf: velocity scale v_s of the smooth Coulomb term tanh(q\'/v_s) [rad/s]',
+          lo=1e-6, hi=1e3, read_only=True),
 ]
 
 CONTROLLER = [
@@ -295,6 +305,18 @@ CONTROLLER = [
           'adaptation_geometry consistent: weight of the log-det barrier per body (control-law.md '
           '§7.6): at the initial estimates its metric is this x Gamma^-1 or more in every '
           'direction (larger: slower, further from the boundary)', lo=1e-9, hi=1e9, read_only=True),
+    Param('friction_columns', 'bool', False,
+          'model urdf: two regressor columns per joint for viscous and smooth Coulomb friction '
+          '(control-law.md §7.8), estimates <joint>.viscous and <joint>.coulomb starting at the '
+          'URDF\'s <dynamics damping friction> x initial_estimate_scale', read_only=True),
+    Param('friction_velocity_scale', 'double', 0.05,
+          'friction_columns: velocity scale v_s of the smooth Coulomb column tanh(q\'/v_s) '
+          '[rad/s] (the sim\'s friction_velocity_scale for an exact model)', lo=1e-6, hi=1e3,
+          read_only=True),
+    Param('friction_adaptation_gain', 'double_array', [1.0],
+          'friction_columns: Gamma of the friction estimates, one value or two (viscous, '
+          'Coulomb), used unless adaptation_gain has one value per estimate', lo=0.0, hi=1e5,
+          condition='Gamma > 0', length='1 or 2 values'),
 ]
 
 RECORDER = [

@@ -262,6 +262,15 @@ class UrdfPlant:
         self._q0 = np.asarray(per_joint(p['initial_positions'], n, 'initial_positions'))
         self._v0 = np.asarray(per_joint(p['initial_velocities'], n, 'initial_velocities'))
         self.saturated = 0
+        # joint friction F_v q' + F_c tanh(q'/v_s) (control-law.md §7.8), none by default
+        self.friction_viscous = np.asarray(per_joint(p['friction_viscous'], n, 'friction_viscous')
+                                           if p['friction_viscous'] else np.zeros(n), dtype=float)
+        self.friction_coulomb = np.asarray(per_joint(p['friction_coulomb'], n, 'friction_coulomb')
+                                           if p['friction_coulomb'] else np.zeros(n), dtype=float)
+        self._friction = bool(np.any(self.friction_viscous) or np.any(self.friction_coulomb))
+        self.labels = rb.labels + tuple(f'{j}.viscous' for j in rb.joint_names) \
+            + tuple(f'{j}.coulomb' for j in rb.joint_names)
+        self.p = np.concatenate([rb.theta, self.friction_viscous, self.friction_coulomb])
 
     @property
     def dt(self):
@@ -283,7 +292,11 @@ class UrdfPlant:
 
     def rhs(self, x, u, w):
         n = self.n
-        return np.concatenate([x[n:], self.robot.acceleration(x[:n], x[n:], u - w)])
+        tau = u - w
+        if self._friction:
+            tau = tau - self.robot.friction_torque(x[n:], self.friction_viscous,
+                                                   self.friction_coulomb)
+        return np.concatenate([x[n:], self.robot.acceleration(x[:n], x[n:], tau)])
 
     def step(self, x, u, w):
         """One control period in place (saturate u, RK4 substeps); returns the applied u."""

@@ -24,6 +24,12 @@ Joint armature (Pinocchio's ``model.armature``; zero for a URDF) enters the dyna
 the regressor of the standard parameters; where it is non-zero, one column per joint is
 appended (label ``<joint>.armature``), so Y theta stays exact.
 
+Joint friction (``friction=True``, control-law.md §7.8): tau_f = F_v q' + F_c tanh(q'/v_s) per
+joint, linear in (F_v, F_c); two columns per joint, diag(q') and diag(tanh(q'/v_s)) at the
+*measured* velocity (the plant's friction acts on q', not on s), labels ``<joint>.viscous``
+and ``<joint>.coulomb``, nominal values the URDF's ``<dynamics damping friction>``. B has no
+friction, so :meth:`inertia_regressor` has zero columns there.
+
 Everything here works in *command order*; Pinocchio's own order is the tree order, and the
 two are mapped by an index array. The parameter vector is ordered by Pinocchio's joint order
 (the tree order of the controlled joints), 10 labels per body ``<link>.<kind>`` with the
@@ -67,7 +73,8 @@ def urdf_xml(robot_description='', urdf_path=''):
 class UrdfModel:
     """The rigid dynamics of a URDF arm in command order (q, q' of length n)."""
 
-    def __init__(self, xml, joints=(), locked_positions=(), gravity=9.81):
+    def __init__(self, xml, joints=(), locked_positions=(), gravity=9.81, friction=False,
+                 friction_velocity_scale=0.05):
         import pinocchio as pin
         self._pin = pin
         try:
@@ -142,6 +149,15 @@ class UrdfModel:
         if self._with_armature:
             labels += [f'{j}.armature' for j in joints]
             values.append(self.armature)
+        self.friction = bool(friction)
+        self.friction_velocity_scale = float(friction_velocity_scale)
+        if self.friction:
+            if not self.friction_velocity_scale > 0:
+                raise ValueError('friction_velocity_scale must be > 0 (the tanh of the smooth '
+                                 f'Coulomb term), got {friction_velocity_scale}')
+            labels += [f'{j}.viscous' for j in joints] + [f'{j}.coulomb' for j in joints]
+            values += [np.asarray(model.damping)[self.index].copy(),
+                       np.asarray(model.friction)[self.index].copy()]
         self.labels = tuple(labels)
         self.theta = np.concatenate(values)
         self.bodies = tuple(self._body_name(i) for i in range(1, model.njoints))
@@ -191,7 +207,14 @@ class UrdfModel:
         y = y[self.index]
         if self._with_armature:
             y = np.hstack([y, np.diag(np.asarray(sdot, dtype=float))])
+        if self.friction:
+            y = np.hstack([y, np.diag(qd), np.diag(np.tanh(qd / self.friction_velocity_scale))])
         return y
+
+    def friction_torque(self, qd, viscous, coulomb):
+        """F_v q' + F_c tanh(q'/v_s) per joint (§7.8), the plant's and the regressor's."""
+        qd = np.asarray(qd, dtype=float)
+        return viscous * qd + coulomb * np.tanh(qd / self.friction_velocity_scale)
 
     def inertia_regressor(self, q, a):
         """The n x p matrix W with W theta = B(q) a for any parameters theta: R(q, 0, a) -
@@ -203,6 +226,8 @@ class UrdfModel:
         w = w[self.index]
         if self._with_armature:
             w = np.hstack([w, np.diag(np.asarray(a, dtype=float))])
+        if self.friction:
+            w = np.hstack([w, np.zeros((self.n, 2 * self.n))])
         return w
 
     def inertia(self, q):
@@ -257,7 +282,9 @@ def urdf_text_of(params):
 
 def load_model(params):
     """The UrdfModel of a node's flat parameters (``robot_description`` / ``urdf_path``,
-    ``joints``, ``locked_positions``, ``gravity``)."""
+    ``joints``, ``locked_positions``, ``gravity``; the controller's ``friction_columns`` and
+    ``friction_velocity_scale``, §7.8)."""
     return UrdfModel(urdf_xml(params.get('robot_description', ''), params.get('urdf_path', '')),
                      params.get('joints') or (), params.get('locked_positions') or (),
-                     params.get('gravity', 9.81))
+                     params.get('gravity', 9.81), bool(params.get('friction_columns', False)),
+                     params.get('friction_velocity_scale', 0.05))
