@@ -74,5 +74,6 @@
     trajectory.phase: [1.5707963267948966]
     trajectory.offset: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
     state_timeout: 0.5
+    recapture_error: 0.5   # a fallen or pushed arm is re-planned from where it is (never reached here)
 /**/recorder:
   ros__parameters: {}

@@ -59,5 +59,6 @@
     trajectory.phase: [1.5707963267948966]
     trajectory.offset: [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
     state_timeout: 0.5
+    recapture_error: 0.5   # a fallen or pushed arm is re-planned from where it is (never reached here)
 /**/recorder:
   ros__parameters: {}

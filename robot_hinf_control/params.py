@@ -246,11 +246,12 @@ CONTROLLER = [
           'command every 20 ms after state_timeout without a valid state: gravity = the '
           'estimated gravity torque at the last measured position, zero = zero effort',
           choices=('gravity', 'zero')),
-    Param('recapture_error', 'double', 0.5,
+    Param('recapture_error', 'double', 0.0,
           'a link position error beyond this on any joint (an arm that fell, was pushed, or '
           'could not follow) re-plans the reference from where the arm is, as at activation, '
           'instead of letting the law saturate towards a reference far away [rad]; 0 = never '
-          '(the paper)', lo=0.0, hi=1e3),
+          '(default: the paper\'s scenarios and baselines stay as published, PD\'s error reaches '
+          '1.6 rad; the Panda and UR5 configs use 0.5)', lo=0.0, hi=1e3),
     Param('recapture_gap', 'double', 0.1,
           'a gap longer than this between two answered states (a stalled controller, lost '
           'states) re-plans the reference from where the arm is, as at activation [s]; 0 = never',

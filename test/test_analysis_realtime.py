@@ -142,7 +142,7 @@ def test_skipped_states_exact_pairing_answered_and_lag(offline, tmp_path):
                       'lag_p99': 1.0, 'lag_max': 2, 'lag_hist': {'0': 1697, '1': 298, '2': 5}}
     notes = ' | '.join(a.notes)
     assert '1 commands answer a state that is not in the bag' in notes
-    assert f'{WATCHDOG} watchdog commands (zero effort, answering no state)' in notes
+    assert f'{WATCHDOG} watchdog commands (lost state: zero or gravity effort, answering no state)' in notes
     assert '303 of 2001 states (15.1%) not answered' in notes
     # the table rows
     rows = dict(A.table_rows([a]))

@@ -127,7 +127,8 @@ def _saturating(anti_windup):
     plant, law, _ = _setup('config/paper_rigid.yaml',
                            sim={'disturbance.profile': 'steps', 'disturbance.amplitude': [120.0, 30.0],
                                 'disturbance.t_start': 1.0, 'disturbance.t_end': 2.0, 'effort_limit': lim},
-                           controller={'effort_limit': lim, 'anti_windup': anti_windup})
+                           controller={'effort_limit': lim, 'anti_windup': anti_windup,
+                                       'recapture_error': 0.5})
     res = simulate(plant, law, 8.0)
     sat = np.any(np.abs(res.u) >= law.effort_limit * (1 - 1e-12), axis=1)
     return res, law, sat

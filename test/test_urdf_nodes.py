@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import NodeProcess, ROOT, ros_env, shared_probe, write_params
+from ros_fixtures import NodeProcess, ROOT, ros_env, shared_probe, split_commands, write_params
 from test_nodes import (CTRL, NS, SIM, _no_traceback, _reset, _set, _wait_matched,
                         controller_process)
 
@@ -101,6 +101,8 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
     js, cmd, err, est, ref, dist = (probe.messages(t) for t in (
         'joint_states', 'effort_commands', 'controller/tracking_error',
         'controller/parameter_estimates', 'controller/reference', 'disturbance'))
+    cmd, stops, lost = split_commands(cmd)     # SIGINT: one stop command (stamp -2)
+    assert len(stops) == 1 and not lost
     assert len(js) == len(cmd) == len(err) == len(est) == len(ref) == len(dist) == n
     for msgs in (js, err, est, ref, dist):
         np.testing.assert_array_equal(_stamps(msgs), res.t_ns)
@@ -134,9 +136,12 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
 # --------------------------------------------------------- controller against a fake sim
 
 JOINTS_CMD = tuple(reversed(J))          # a command order that is not the URDF's tree order
+# the fake jumps the arm between states: no transfer or recapture (test_motion covers them);
+# lost states command zero effort here (the gravity default is tested in test_nodes)
 FAKE_CTRL = dict(PANDA, joints=list(JOINTS_CMD), law='adaptive_hinf', gamma=0.5,
-                 adaptation_gain=[1.0], state_timeout=5.0,
-                 **{'trajectory.offset': Q0[::-1]})
+                 adaptation_gain=[1.0], state_timeout=5.0, recapture_gap=0.0,
+                 **{'trajectory.offset': Q0[::-1], 'reference.start_tolerance': 10.0,
+                    'stop_behavior.lost_state': 'zero'})
 EXTRA = ('panda_finger_joint1', 'panda_finger_joint2', 'tool_changer_joint')
 # what a joint_state_broadcaster might publish: every joint, in its own order
 BROADCAST = ('panda_finger_joint2', J[3], J[0], 'tool_changer_joint', J[6], J[1], J[5], J[2],
@@ -358,8 +363,16 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         (cmd,) = probe.messages('/panda/effort_controller/commands')
         x = np.concatenate([q[::-1], qd[::-1]])
         # reference_time first_state: the reference starts at the first state, whatever the
-        # clock of the stamps
-        u_exp, rate = law.evaluate(x, law.reference(0.0), law.thhat0)
+        # clock of the stamps; 0.02 rad off the profile, it starts where the arm is, at rest,
+        # and transfers onto it (control-law.md §0.4)
+        from robot_hinf_control import motion
+        from robot_hinf_control.laws import Law
+        law = Law({**law.params, 'reference.start_tolerance': 1e-3, 'recapture_gap': 0.1,
+                   'stop_behavior.lost_state': 'gravity'})     # this node's defaults
+        ref_obj, T = motion.initial_reference(law, 0.0, x[:7])
+        assert T > 0.0
+        np.testing.assert_array_equal(ref_obj.evaluate(0.0)[0], x[:7])
+        u_exp, rate = law.evaluate(x, ref_obj.evaluate(0.0), law.thhat0)
         # data: one effort per joint in the joints order (all JointGroupEffortController reads)
         np.testing.assert_allclose(cmd.data, np.clip(u_exp, -law.effort_limit, law.effort_limit),
                                    rtol=1e-12, atol=1e-12)
@@ -369,7 +382,7 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         pub.publish(m)
         assert probe.wait_for(lambda: len(probe.messages('/panda/effort_controller/commands')) > 1, 5)
         cmd2 = probe.messages('/panda/effort_controller/commands')[1]
-        u2_exp, _ = law.evaluate(x, law.reference(2e-3), law.thhat0 + 2e-3 * rate)
+        u2_exp, _ = law.evaluate(x, ref_obj.evaluate(2e-3), law.thhat0 + 2e-3 * rate)
         np.testing.assert_allclose(cmd2.data, np.clip(u2_exp, -law.effort_limit, law.effort_limit),
                                    rtol=1e-12, atol=1e-12)
         assert proc.stop(signal.SIGINT) == 0, proc.log()

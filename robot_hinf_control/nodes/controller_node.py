@@ -174,8 +174,11 @@ class ControllerNode(LifecycleNode):
         self.zero_sent = 0
         self.stop_commands = 0
         self.last_x = None
+        self._configure_error = ''
         if self.values['autostart']:
+            self._quiet_failure = True      # run_node prints the one line of a refused config
             self.trigger_configure()
+            self._quiet_failure = False
             if self.law is None:
                 raise ValueError(self._configure_error)
             self.trigger_activate()
@@ -208,7 +211,8 @@ class ControllerNode(LifecycleNode):
         except (GainError, ValueError) as exc:
             self._configure_error = str(exc)
             self.law = None
-            self.get_logger().error(f'configure failed: {exc}')
+            if not getattr(self, '_quiet_failure', False):
+                self.get_logger().error(f'configure failed: {exc}')
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
 
@@ -833,6 +837,10 @@ class ControllerNode(LifecycleNode):
                     # a JointGroupEffortController applies the last command until told
                     # otherwise: leave it the documented one, not the last tracking torque
                     self._stop_command(self.values['stop_behavior.shutdown'], 'shutting down')
+                if self.finalized and not C._STOP:
+                    # a lifecycle shutdown (no signal: run_node will not flush): the stop
+                    # command reaches the driver before the process goes
+                    C.flush_publishers(self, (self.pub_cmd,), 2.0)
                 self.get_logger().info(
                     f"controller stopped: {self.steps} states answered, {self.events['skipped']} "
                     f'skipped, {self.rejects.total} rejected, {self.events["restarts"]} restarts')
