@@ -25,9 +25,10 @@ PACKAGE = 'robot_hinf_control'
 
 
 def config_dirs():
-    """Where the shipped configs are: the package's share folder of every ament prefix
-    (colcon: ``<prefix>/share/robot_hinf_control/config``), of the install prefix this module
-    lies in and of ``sys.prefix`` (a pip install), then the source tree's ``config/``."""
+    """Where the shipped configs are: the source tree's ``config/`` when this module runs
+    from one (the configs of this very code, before any installed copy), then the package's
+    share folder of every ament prefix (colcon: ``<prefix>/share/robot_hinf_control/config``),
+    of the install prefix this module lies in and of ``sys.prefix`` (a pip install)."""
     import sys
     here = os.path.dirname(os.path.abspath(__file__))
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
@@ -37,8 +38,8 @@ def config_dirs():
         prefixes.append(up)
     prefixes.append(sys.prefix)
     out = []
-    for d in [os.path.join(p, 'share', PACKAGE, 'config') for p in prefixes] + \
-            [os.path.join(os.path.dirname(here), 'config')]:
+    for d in [os.path.join(os.path.dirname(here), 'config')] + \
+            [os.path.join(p, 'share', PACKAGE, 'config') for p in prefixes]:
         if os.path.isdir(d) and d not in out:
             out.append(d)
     return out

@@ -143,3 +143,19 @@ def test_offline_divergence_exits_3_naming_the_joint_and_the_limit(tmp_path):
     msgs = decode_all(out)
     # the samples before the offending one are in the bag, the last one before t
     assert msgs['/joint_states'][-1][0] < float(m.group(1)) * 1e9
+
+
+def test_a_shipped_config_by_its_bare_name_from_any_folder(tmp_path):
+    """``run_experiment paper_rigid.yaml`` (or ``paper_rigid``) where no such file is: the
+    shipped config (the source tree's here; colcon's share folder: test_launch.py)."""
+    proc = subprocess.run([os.path.join(BIN, 'run_experiment'), 'paper_rigid', '--offline',
+                           '--duration', '0.01', '--output', 'out'], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    assert f"offline run (sampled) of {os.path.join(ROOT, 'config', 'paper_rigid.yaml')}" \
+        in proc.stdout
+    proc = subprocess.run([os.path.join(BIN, 'run_experiment'), 'no_such_config.yaml',
+                           '--offline'], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 2 and 'no such file here nor among the shipped configs' \
+        in proc.stderr, proc.stderr
