@@ -72,7 +72,8 @@ max, lag percentiles, missed periods, late ticks, speed as a multiple of real ti
 Loop: see robot_hinf_control.nodes.common (raw CDR in and out via robot_hinf_control.bag.cdr,
 a hand-rolled wait set, ``spin_once(0)`` for the parameter services) and
 bench/bench_ros_loop.py.
-SIGINT and SIGTERM end the node with exit code 0.
+SIGINT and SIGTERM end the node with exit code 0, after the same one-line summary
+("sim stopped: ...", e.g. of an unbounded run).
 """
 import sys
 import time
@@ -395,7 +396,7 @@ class SimNode(Node):
             self.get_clock().now().nanoseconds,
             [(level, self.get_fully_qualified_name(), msg, self.plant.model, values)]))
 
-    def summary(self):
+    def summary(self, title='sim finished'):
         wall = time.monotonic() - self.t_start if self.t_start else 0.0
         lat = self._latencies(LAT_RING)
         sim_t = self.k * self.period_ns * 1e-9
@@ -403,7 +404,7 @@ class SimNode(Node):
         hist = ' '.join(f'{i}{"+" if i == LAG_BINS - 1 else ""}:{int(c)}'
                         for i, c in enumerate(self.lag_hist) if c)
         e = self.events
-        return (f'sim finished: mode={self.mode} states={self.k + 1} wall={wall:.3f}s '
+        return (f'{title}: mode={self.mode} states={self.k + 1} wall={wall:.3f}s '
                 f'rate={self.k / wall if wall > 0 else 0:.1f}Hz xRT={sim_t / wall if wall > 0 else 0:.2f} '
                 f'latency_us median={q(50):.1f} p99={q(99):.1f} max={lat.max() if lat.size else float("nan"):.1f} '
                 f'lag_periods p50={self.lag_percentile(50):.0f} p99={self.lag_percentile(99):.0f} '
@@ -475,6 +476,9 @@ class SimNode(Node):
         else:
             self._run_realtime(executor)
         if not C.ok(self):
+            # SIGINT/SIGTERM (an unbounded run ends so): the same one-line summary
+            if self.diverged is None and self.context.ok():
+                self.get_logger().info(self.summary('sim stopped'))
             return
         if self.diverged is not None:
             self._serve(executor)

@@ -103,3 +103,26 @@ def test_adaptive_lockstep_with_a_stalled_recorder_equals_offline(tmp_path):
     _assert_states_equal(graph, offline)
     np.testing.assert_array_equal(graph['/controller/parameter_estimates'].position,
                                   offline['/controller/parameter_estimates'].position)
+
+
+def test_an_unbounded_sim_prints_its_summary_on_sigint(tmp_path):
+    """``duration: 0`` (a sim started by hand runs until Ctrl-C): SIGINT ends it with exit 0
+    and the one-line summary of the run, as a bounded run ends with 'sim finished'."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from ros_fixtures import shared_probe
+    probe = shared_probe()
+    probe.subscribe(JointState, '/unb/joint_states')
+    probe.publisher(Float64MultiArray, '/unb/effort_commands')
+    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': 'realtime', 'duration': 0.0})
+    sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg, namespace='/unb')
+    try:
+        assert sim.wait_log('starting', 60), sim.log()
+        assert probe.wait_for(lambda: len(probe.messages('/unb/joint_states')) > 100, 30)
+        assert sim.stop(signal.SIGINT) == 0, sim.log()
+    finally:
+        sim.stop()
+        probe.close()
+    m = re.search(r'sim stopped: mode=realtime states=(\d+) ', sim.log())
+    assert m and int(m.group(1)) > 100, sim.log()[-2000:]
+    _no_traceback(sim)
