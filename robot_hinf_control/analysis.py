@@ -26,7 +26,13 @@ missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimRe
   ``/parameter_events`` (node ``controller``) that alters the law: from the first sample
   recorded after the event the law is rebuilt with the changed gains, and its own gamma
   weighs |w|^2. A run passes when max R <= 1e-3 max(V(0), 1), the tolerance of §6.1 for the
-  sampled-data variant. Integrals: |z|^2 by the trapezoid rule, |w|^2 held (metrics.py).
+  sampled-data variant. Quadrature of a recorded (sampled) run, on the samples' stamps
+  (metrics.cumulative_trapezoid / cumulative_held): Iz = int |z|^2 by the **trapezoid rule**
+  (z = (e1, e2) is a continuous signal known at the samples: second order in the period),
+  Iw = int |w|^2 by **held samples**, sum |w_k|^2 (t_k+1 - t_k) (the sim holds w(t_k) over
+  the period that starts at t_k, docs/interfaces.md ``disturbance``, so this sum is the exact
+  integral of the w the plant saw, not an approximation of it). The continuous variant's
+  run carries its RK4-integrated Iz, Iw instead (§5: the integrals in the integrator state).
 * Parameter-estimate error: E(t) = |thhat(t) - theta| over every estimate whose label has a
   true value. Reported: E(T), E(T)/E(0), and the **convergence time** t_c = the first sample
   time after which E stays <= ``CONVERGENCE_FRACTION`` (10 %) of E(0) until the end (None:
@@ -465,7 +471,9 @@ def _torque_error_report(t, tau, win):
 
 
 def _residual(run, law, iz, iw):
-    """(R(t) or None, V(0), segments, note): the §5 residual restarted at every gain change."""
+    """(R(t) or None, V(0), segments, note): the §5 residual restarted at every gain change;
+    ``iz``, ``iw``: the cumulative integrals (trapezoid for |z|^2, held samples for |w|^2,
+    see the module docstring)."""
     from .laws import GainError
     from .storage import storage_series
     p_true = _true_plant_vector(run, law)
