@@ -286,34 +286,33 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
     _no_traceback(rig.proc)
 
 
-def _autostarted(tmp_path, probe, fake):
-    cfg = write_params(tmp_path / 'p.yaml', controller={'law': 'adaptive_hinf',
-                                                        'state_timeout': 5.0})
-    proc = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
+def _start(tmp_path, params=None):
+    cfg = write_params(tmp_path / 'p.yaml', controller=params or {'law': 'adaptive_hinf',
+                                                                 'state_timeout': 5.0})
+    return NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
+
+
+def _track(proc, probe, fake, q=Q_A, n=5):
+    """Wait until the autostarted controller is matched, then n tracked states."""
     assert proc.wait_log('controller ready', 60), proc.log()
     assert _wait_matched(fake.subs), proc.log()
     assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
     t = NS
-    for _ in range(5):
+    for _ in range(n):
         t += 1_000_000
-        u = fake.step(t, position=Q_A, velocity=(0.0, 0.0), timeout=10.0)
+        u = fake.step(t, position=q, velocity=(0.0, 0.0), timeout=10.0)
     assert np.abs(u).max() > 10.0                 # tracking torques, not zero
-    return proc
+    return t
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'product bug (a race, hence not strict): after the lifecycle shutdown transition the '
-    'process exits without flushing its publishers (nodes/common.py run_node flushes only when '
-    'a signal stopped the loop: `if _STOP and hasattr(node, "flush_outputs")`), so the reliable '
-    'stop command published by on_shutdown is often destroyed with the participant before it '
-    'reaches the subscriber (lost in 3 of 9 runs here): a JointGroupEffortController would keep '
-    'the last tracking torque'))
 def test_shutdown_stop_command_reaches_the_robot(tmp_path):
+    """A lifecycle shutdown (no signal): the zero stop command is delivered before the process
+    exits (it flushes the command publisher; it was lost in 3 of 9 runs before it did)."""
     probe = shared_probe()
     fake = FakeSim(probe)
-    proc = None
+    proc = _start(tmp_path)
     try:
-        proc = _autostarted(tmp_path, probe, fake)
+        _track(proc, probe, fake)
         n = len(fake.commands())
         try:
             _change(probe, Transition.TRANSITION_ACTIVE_SHUTDOWN)
@@ -326,8 +325,7 @@ def test_shutdown_stop_command_reaches_the_robot(tmp_path):
         assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
         assert list(stops[0].data) == [0.0, 0.0]
     finally:
-        if proc is not None:
-            proc.stop(timeout=10.0)
+        proc.stop(timeout=10.0)
         probe.close()
 
 
@@ -335,9 +333,9 @@ def test_sigint_sends_one_zero_stop_command_and_exits_0(tmp_path):
     """autostart (the default) tracks at once; SIGINT: one stop command of zeros, exit 0."""
     probe = shared_probe()
     fake = FakeSim(probe)
-    proc = None
+    proc = _start(tmp_path)
     try:
-        proc = _autostarted(tmp_path, probe, fake)
+        _track(proc, probe, fake)
         n = len(fake.commands())
         assert proc.stop(signal.SIGINT, timeout=15.0) == 0, proc.log()[-3000:]
         probe.wait_for(lambda: len(fake.commands()) > n, 3)
@@ -347,6 +345,94 @@ def test_sigint_sends_one_zero_stop_command_and_exits_0(tmp_path):
         assert list(stops[0].data) == [0.0, 0.0]
         _no_traceback(proc)
     finally:
-        if proc is not None:
-            proc.stop(timeout=10.0)
+        proc.stop(timeout=10.0)
         probe.close()
+
+
+TRAJ_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'reference.source': 'trajectory'}
+
+
+def _accepted_or_refused(proc, probe, n_before):
+    """Wait for the controller's verdict on one more trajectory: 'accepted' or 'refused'."""
+    def verdict():
+        log = proc.log()
+        acc = log.count('points accepted')
+        return 'accepted' if acc > n_before[0] else ('refused' if log.count(
+            'joint_trajectory refused') > n_before[1] else None)
+    assert probe.wait_for(lambda: verdict() is not None, 10), proc.log()[-2000:]
+    return verdict()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'product bug: controller_node._on_trajectory refuses not_active only while ref_obj is None; '
+    'after deactivate + activate ref_obj is the old reference, so a trajectory arriving before '
+    'the first state is spliced into it, logged accepted and counted, and the next state\'s '
+    '_start_reference (need_start) replaces ref_obj by a new hold: the trajectory is dropped '
+    'silently. Expected: refused not_active (or kept and started at the first state)'))
+def test_trajectory_sent_between_activation_and_the_first_state(tmp_path):
+    """Deactivate, activate again, and send a trajectory before the next state arrives: it
+    must either be refused (not_active: no state answered since activation) or be executed.
+    What must not happen: accepted (logged, counted) and then dropped by the re-start of the
+    reference at the next state."""
+    from std_msgs.msg import Float64MultiArray  # noqa: F401 - FakeSim's types
+    probe = shared_probe()
+    rig = Rig(probe, None)
+    proc = rig.proc = _start(tmp_path, TRAJ_PARAMS)
+    try:
+        rig.t_ns = _track(proc, probe, rig.fake)
+        assert _change(probe, Transition.TRANSITION_DEACTIVATE)
+        rig.step(Q_A)                                     # inactive: gravity answer
+        assert _change(probe, Transition.TRANSITION_ACTIVATE)
+        log = proc.log()
+        before = (log.count('points accepted'), log.count('joint_trajectory refused'))
+        rig.send_trajectory(positions=Q_B)                # 1 point, 2 s, stamp 0
+        verdict = _accepted_or_refused(proc, probe, before)
+        for _ in range(300):                              # 0.3 s of states at Q_A
+            t, _u = rig.step(Q_A)
+        m = rig.reference_at(t)
+        moved = np.abs(np.array(m.position) - Q_A).max()
+        vals = rig.diag()
+        print(f'\nverdict {verdict}; reference moved {moved:.3e} rad in 0.3 s; '
+              f"accepted {vals['trajectories_accepted']}, rejected {vals['trajectories_rejected']}")
+        if verdict == 'accepted':
+            assert moved > 1e-3, ('accepted and counted, but the reference still holds Q_A: '
+                                  'the trajectory was dropped at the first state')
+        else:
+            assert int(vals['trajectory_rejected_not_active']) == 1, vals
+            np.testing.assert_array_equal(m.position, Q_A)
+    finally:
+        rc = proc.stop(timeout=10.0)
+        probe.close()
+    assert rc == 0, proc.log()[-2000:]
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'product bug: after ~/reset (_forget_timeline: last_t_ns = None) a trajectory arriving '
+    'before the next state makes _on_trajectory compute (self.last_t_ns - self.origin_ns): '
+    'TypeError in the executor callback, the controller process dies with a traceback (exit 1). '
+    'Expected: refused not_active (no state answered on the new timeline yet), node alive'))
+def test_trajectory_sent_after_reset_before_the_next_state(tmp_path):
+    """~/reset forgets the stamp timeline; a trajectory that arrives before the next state has
+    no 'now' to start from: it must be refused (or held back), and the controller must go on
+    answering states."""
+    from test_nodes import _reset
+    probe = shared_probe()
+    rig = Rig(probe, None)
+    proc = rig.proc = _start(tmp_path, TRAJ_PARAMS)
+    try:
+        rig.t_ns = _track(proc, probe, rig.fake)
+        _reset(rig.fake)
+        log = proc.log()
+        before = (log.count('points accepted'), log.count('joint_trajectory refused'))
+        rig.send_trajectory(positions=Q_B)
+        probe.wait_for(lambda: proc.proc.poll() is not None or
+                       proc.log().count('points accepted') > before[0] or
+                       proc.log().count('joint_trajectory refused') > before[1], 5)
+        assert proc.proc.poll() is None, 'the controller died: ' + proc.log()[-2500:]
+        rig.t_ns = 1_000_000                               # after ~/reset: a new timeline
+        rig.fake.step(rig.t_ns, position=Q_A, velocity=(0.0, 0.0), timeout=10.0)
+    finally:
+        rc = proc.stop(timeout=10.0)
+        probe.close()
+    assert rc == 0, proc.log()[-2000:]
+    _no_traceback(proc)
