@@ -268,9 +268,6 @@ class UrdfPlant:
         self.friction_coulomb = np.asarray(per_joint(p['friction_coulomb'], n, 'friction_coulomb')
                                            if p['friction_coulomb'] else np.zeros(n), dtype=float)
         self._friction = bool(np.any(self.friction_viscous) or np.any(self.friction_coulomb))
-        self.labels = rb.labels + tuple(f'{j}.viscous' for j in rb.joint_names) \
-            + tuple(f'{j}.coulomb' for j in rb.joint_names)
-        self.p = np.concatenate([rb.theta, self.friction_viscous, self.friction_coulomb])
 
     @property
     def dt(self):
@@ -284,10 +281,16 @@ class UrdfPlant:
         return np.concatenate([self._q0, self._v0])
 
     def true_parameters(self):
-        return self.labels, self.p.copy()
+        """The URDF's standard parameters (``labels``, ``p``) and the friction of every joint,
+        ``<joint>.viscous`` and ``<joint>.coulomb`` (zero without friction: the truth a law
+        with friction columns is scored against, §7.8)."""
+        names = self.robot.joint_names
+        labels = self.labels + tuple(f'{j}.viscous' for j in names) \
+            + tuple(f'{j}.coulomb' for j in names)
+        return labels, np.concatenate([self.p, self.friction_viscous, self.friction_coulomb])
 
     def true_for(self, labels):
-        lookup = dict(zip(self.labels, self.p))
+        lookup = dict(zip(*self.true_parameters()))
         return np.array([lookup.get(lab, np.nan) for lab in labels])
 
     def rhs(self, x, u, w):
