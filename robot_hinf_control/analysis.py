@@ -383,9 +383,13 @@ def _true_plant_vector(run, law=None):
         labs = law.model_labels
     else:
         labs = ('a1', 'a2', 'a3', 'a4', 'a5') + (('k1', 'k2', 'J1', 'J2') if run.elastic else ())
-    if not run.true or any(lab not in run.true for lab in labs):
+    true = run.true or {}
+    if getattr(law, 'urdf', False) and true:
+        # a sim without friction publishes no friction labels (control-law.md §7.8): zero
+        true = {lab: 0.0 for lab in labs if lab.endswith(('.viscous', '.coulomb'))} | true
+    if not true or any(lab not in true for lab in labs):
         return None
-    return np.array([run.true[lab] for lab in labs], dtype=float)
+    return np.array([true[lab] for lab in labs], dtype=float)
 
 
 def _no_truth_note(run, law):

@@ -281,17 +281,23 @@ class UrdfPlant:
         return np.concatenate([self._q0, self._v0])
 
     def true_parameters(self):
-        """The URDF's standard parameters (``labels``, ``p``) and the friction of every joint,
-        ``<joint>.viscous`` and ``<joint>.coulomb`` (zero without friction: the truth a law
-        with friction columns is scored against, §7.8)."""
+        """The URDF's standard parameters (``labels``, ``p``), and where the sim has friction
+        the friction of every joint, ``<joint>.viscous`` and ``<joint>.coulomb`` (§7.8; a
+        frictionless sim publishes what it always did, and the analysis takes a missing
+        friction label as zero)."""
+        if not self._friction:
+            return self.labels, self.p.copy()
         names = self.robot.joint_names
         labels = self.labels + tuple(f'{j}.viscous' for j in names) \
             + tuple(f'{j}.coulomb' for j in names)
         return labels, np.concatenate([self.p, self.friction_viscous, self.friction_coulomb])
 
     def true_for(self, labels):
+        """True values for a law's labels (NaN where the plant has none; friction the sim
+        does not have is zero)."""
         lookup = dict(zip(*self.true_parameters()))
-        return np.array([lookup.get(lab, np.nan) for lab in labels])
+        return np.array([lookup.get(lab, 0.0 if lab.endswith(('.viscous', '.coulomb')) else np.nan)
+                         for lab in labels])
 
     def rhs(self, x, u, w):
         n = self.n

@@ -56,7 +56,7 @@ def test_sim_friction_dissipates_energy_at_its_power_and_is_published():
     labels, values = plant.true_parameters()
     lookup = dict(zip(labels, values))
     assert lookup['panda_joint3.viscous'] == 1.0 and lookup['panda_joint3.coulomb'] == 0.5
-    assert dict(zip(*Plant(sim_p).true_parameters()))['panda_joint3.viscous'] == 0.0
+    assert Plant(sim_p).true_for(['panda_joint3.viscous', 'panda_joint3.coulomb']).tolist() == [0, 0]
     rng = np.random.default_rng(1)
     n = plant.n
     x = np.concatenate([plant.initial_state()[:n], rng.uniform(-0.5, 0.5, n)])
@@ -124,3 +124,18 @@ def test_panda_with_friction_residual_needs_the_columns():
         out[cols] = (m.residual_max / max(m.v0, 1.0), np.sqrt(np.mean(e1[-1000:] ** 2)))
     assert out[False][0] > 1e-3 and out[True][0] <= 1e-3
     assert out[True][1] < out[False][1]
+
+
+def test_frictionless_sim_publishes_what_it_did_and_the_bag_is_scored_with_zero_friction(tmp_path):
+    from robot_hinf_control import analysis as A
+    from robot_hinf_control.experiment import run_offline
+    sim_p, _ = resolved(load_config(PANDA))
+    labels, _ = Plant(sim_p).true_parameters()
+    assert len(labels) == 70 and not any(lab.endswith('.viscous') for lab in labels)
+    out = str(tmp_path / 'bag')
+    _, metrics, res = run_offline(PANDA, out, duration=1.0, overrides={
+        'controller': {'friction_columns': True, 'friction_velocity_scale': VS}})
+    a = A.analyze_bag(out)
+    assert a.residual_note == '' and a.residual_ok
+    assert abs(a.metrics.residual_max - metrics.residual_max) <= 1e-9 * max(1.0, metrics.v0)
+    assert res.thhat.shape[1] == 84
