@@ -264,3 +264,22 @@ def test_consistent_run_keeps_its_residual_and_tracks(panda_bag):
     assert metrics.residual_max <= 1e-3 * max(metrics.v0, 1.0)
     e1 = np.linalg.norm(res.x[:, :7] - res.ref[:, 0], axis=1)
     assert e1[-300:].max() < 0.1
+
+
+def test_a_live_gain_change_keeps_the_pending_step_safeguarded():
+    """The node evaluates, may swap the law (ros2 param set), then steps the estimates along
+    the old rate: the new law still recognises the step as one and safeguards it (SG)."""
+    sim_p, ctrl_p = panda_params()
+    law = Law(dict(ctrl_p, **CONSISTENT))
+    ref = law.reference(0.5)
+    rng = np.random.default_rng(8)
+    x = np.concatenate([ref[0] + 0.05 * rng.standard_normal(7), ref[1] + 0.5 * rng.standard_normal(7)])
+    th = law.thhat0.copy()
+    _, rate = law.evaluate(x, ref, th)
+    new_law = law.with_changes({'adaptation_gain': [5.0, 0.2, 0.2, 0.2] + [0.008] * 6})
+    assert not np.array_equal(new_law._body_gains, law._body_gains)
+    big = th + 1e4 * rate
+    new_law.post_step(big)
+    assert new_law.halvings > 0
+    Jo, Jn = G.pseudo_inertia(G.bodies(th, 7)), G.pseudo_inertia(G.bodies(big, 7))
+    assert np.all(np.linalg.eigvalsh(Jn - 0.5 * Jo) >= -1e-12)
