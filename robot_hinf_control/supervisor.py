@@ -95,11 +95,17 @@ class StampGate:
     memo. ``provisional`` tells whether a restart can still be reverted.
     """
 
-    def __init__(self, max_jump_s, rebase_after=20, confirm_after=50, wall_factor=2.0):
+    def __init__(self, max_jump_s, rebase_after=20, confirm_after=50, wall_factor=2.0,
+                 restart_holdoff_s=1.0):
         self.max_jump_ns = int(round(float(max_jump_s) * 1e9))
         self.rebase_after = int(rebase_after)
         self.confirm_after = int(confirm_after)
         self.wall_factor = float(wall_factor)
+        # a flood of stamp-0 states must not restart the timeline again and again: after a
+        # restart, restart-looking states are old for this long (a real sim restart takes
+        # longer than that: a process starts)
+        self.restart_holdoff_s = float(restart_holdoff_s)
+        self._last_restart_wall = None
         self.reset()
 
     def reset(self):
@@ -138,6 +144,9 @@ class StampGate:
                 self._within_lead(self.lead_ns, self.last_ns, t_ns, wall):
             return 'ok'
         if t_ns < self.last_ns and 0 <= t_ns <= self.max_jump_ns:
+            if self._last_restart_wall is not None and \
+                    wall - self._last_restart_wall < self.restart_holdoff_s:
+                return 'old_stamp'
             return 'restart'
         kind = 'stamp_jump' if t_ns > self.last_ns else 'old_stamp'
         c = self._cand
@@ -161,6 +170,7 @@ class StampGate:
     def start_timeline(self, t_ns, wall, memo=None):
         """A restart: the state t_ns opens a new timeline; the old one (and ``memo``) stays
         provisional. A second restart while provisional keeps the first old timeline."""
+        self._last_restart_wall = float(wall)
         if self.last_ns is not None and self._saved is None:
             self._saved = (self.last_ns, self.last_wall, memo, self.lead_ns)
         self._confirm_left = self.confirm_after
@@ -179,3 +189,53 @@ class StampGate:
         self._lead(t_ns, wall)
         self._cand = None
         return memo
+
+
+class StreamLock:
+    """One sensor: the publisher whose ``joint_states`` the controller acts on.
+
+    rclpy (Jazzy) hands a taken message's *publication sequence number* with it, not its
+    publisher's GID, so a publisher is told apart by its stream of sequence numbers: every
+    DataWriter numbers its samples 1, 2, 3, ..., so a sample with number s continues the
+    locked stream iff last < s <= last + ``max_gap`` (lost samples leave gaps, and a keep-last
+    queue drops up to its depth between two takes under a flood: the node allows ten depths).
+    The first sample locks; samples of any other stream
+    are ``foreign`` (a second publisher, stamped ahead or not, can neither displace the locked
+    stream nor make its states look old). A legitimate hand-over (a driver or sim restarted: a
+    new writer, numbering from 1 again) is a new stream after the locked one has been silent
+    for ``handover_s`` of wall time: its first sample is accepted and locks.
+
+    ``classify(seq, wall)`` returns 'locked', 'handover' (lock moved to this stream) or
+    'foreign'; a sample without a sequence number (an rmw that gives none) is 'locked'.
+    What it cannot tell: a second writer whose numbers happen to lie just above the locked
+    one's (both started at the same moment); the graph check of the node (publishers of the
+    topic, by name) reports any second publisher at ERROR anyway.
+    """
+
+    def __init__(self, max_gap=1000, handover_s=0.5):
+        self.max_gap = int(max_gap)
+        self.handover_s = float(handover_s)
+        self.reset()
+
+    def reset(self):
+        self.last_seq = None
+        self.last_wall = None
+        self.foreign = 0
+        self.handovers = 0
+
+    def classify(self, seq, wall):
+        if seq is None or seq <= 0:
+            return 'locked'
+        seq = int(seq)
+        if self.last_seq is None:
+            self.last_seq, self.last_wall = seq, float(wall)
+            return 'locked'
+        if self.last_seq < seq <= self.last_seq + self.max_gap:
+            self.last_seq, self.last_wall = seq, float(wall)
+            return 'locked'
+        if wall - self.last_wall >= self.handover_s:
+            self.last_seq, self.last_wall = seq, float(wall)
+            self.handovers += 1
+            return 'handover'
+        self.foreign += 1
+        return 'foreign'

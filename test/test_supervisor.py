@@ -112,7 +112,7 @@ def test_stamp_back_to_zero_is_a_restart_then_a_new_timeline():
 
 
 def test_old_timeline_while_provisional_is_a_revert():
-    g = gate()
+    g = gate(restart_holdoff_s=0.0)     # (the holdoff has its own test)
     run_timeline(g, 0, 5001)
     assert feed(g, 0, 5.001) == 'restart'                    # one stray stamp-0 message
     assert feed(g, MS, 5.002) == 'ok'                        # (a lockstep sim would continue)
@@ -141,7 +141,7 @@ def test_restart_is_final_after_confirm_after_states():
 
 
 def test_a_second_restart_while_provisional_keeps_the_first_old_timeline():
-    g = gate()
+    g = gate(restart_holdoff_s=0.0)
     run_timeline(g, 0, 5001)
     assert feed(g, 0, 5.001) == 'restart'
     run_timeline(g, MS, 10, wall0=5.002)
@@ -149,6 +149,54 @@ def test_a_second_restart_while_provisional_keeps_the_first_old_timeline():
     assert g.provisional
     assert feed(g, 5 * S + MS, 5.021) == 'revert'
     assert g.last_ns == 5 * S + MS
+
+
+def test_a_flood_of_stamp_zero_states_restarts_at_most_once_per_holdoff():
+    """5 k/s stamp-0 states interleaved with the real 1 kHz stream for 2 s: before, 3623 of
+    4231 were taken for sim restarts; now one restart per second at most, each reverted by the
+    real stream (so the estimates are restored each time)."""
+    g = gate(restart_holdoff_s=1.0)
+    run_timeline(g, 0, 5001)
+    verdicts = []
+    for k in range(2000):                     # the real stream goes on at 1 kHz
+        t_real = 5 * S + (k + 1) * MS
+        wall = 5.0 + (k + 1) * 1e-3
+        for j in range(5):                    # and 5 stamp-0 states between two real ones
+            verdicts.append(feed(g, 0, wall - 1e-4 * (5 - j)))
+        assert feed(g, t_real, wall) in ('ok', 'revert')
+    restarts = verdicts.count('restart')
+    assert 1 <= restarts <= 2, restarts
+    assert verdicts.count('old_stamp') == len(verdicts) - restarts
+    assert g.last_ns == 5 * S + 2000 * MS and not g.provisional
+
+
+def test_stream_lock_keeps_the_first_publisher_and_hands_over_after_silence():
+    """A second publisher (its own sequence numbers, 88 per second, as the spoof of the issue)
+    never displaces the locked 1 kHz stream; after the locked stream stops for handover_s a
+    new one (a restarted driver, numbering from 1) is followed."""
+    from robot_hinf_control.supervisor import StreamLock
+    lock = StreamLock(max_gap=1000, handover_s=0.5)
+    real_seq, spoof_seq = 10_000, 1
+    out = {'locked': 0, 'foreign': 0, 'handover': 0}
+    wall = 0.0
+    for k in range(5000):
+        wall += 1e-3
+        real_seq += 1
+        out[lock.classify(real_seq, wall)] += 1
+        if k % 11 == 0:
+            spoof_seq += 1
+            assert lock.classify(spoof_seq, wall + 1e-4) == 'foreign'
+    assert out == {'locked': 5000, 'foreign': 0, 'handover': 0}
+    # lost samples (gaps up to max_gap) still continue the stream
+    real_seq += 700
+    assert lock.classify(real_seq, wall + 0.7) == 'locked'
+    # a restarted driver: numbering from 1; foreign while the old stream is recent
+    assert lock.classify(1, wall + 0.8) == 'foreign'
+    assert lock.classify(2, wall + 0.7 + 0.51) == 'handover'
+    assert lock.classify(3, wall + 1.3) == 'locked'
+    assert lock.classify(real_seq + 1, wall + 1.3) == 'foreign'     # the old one is gone
+    assert lock.handovers == 1
+    assert lock.classify(None, wall) == 'locked'                     # no numbers: no lock
 
 
 def test_a_peer_switching_to_the_wall_clock_is_rebased():

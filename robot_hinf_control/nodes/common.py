@@ -491,14 +491,31 @@ class FastLoop:
             return None
         return res[0]
 
+    @staticmethod
+    def take_with_seq(sub):
+        """(bytes, publication sequence number or None), or None: the number tells the
+        publishers of one topic apart (supervisor.StreamLock)."""
+        res = sub.handle.take_message(sub.msg_type, True)
+        if res is None:
+            return None
+        info = res[1] if len(res) > 1 and isinstance(res[1], dict) else {}
+        return res[0], info.get('publication_sequence_number')
+
+    SERVICE_SHARE = 0.1     # parameter/lifecycle/reset services get at most this share of the time
+
     def service(self, executor, force=False):
-        """One ``spin_once(0)`` of the node's executor, at most every ``slow_period`` s."""
+        """One ``spin_once(0)`` of the node's executor, at most every ``slow_period`` s and at
+        most ``SERVICE_SHARE`` of the wall time: a storm of parameter calls then waits (its own
+        latency grows) instead of starving the control loop."""
         now = time.monotonic()
         if not force and now < self._next_slow:
             return
-        self._next_slow = now + self.slow_period
         if self.context.ok():
             executor.spin_once(timeout_sec=0.0)
+        spent = time.monotonic() - now
+        # (capped: one long transition, a configure loading a URDF, must not delay the next
+        # service call by ten times its length)
+        self._next_slow = now + min(max(self.slow_period, spent / self.SERVICE_SHARE), 0.2)
 
 
 _STOP = []   # the signal that asked the process to stop (run_node's handler), if any

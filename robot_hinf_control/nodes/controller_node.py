@@ -93,7 +93,7 @@ from ..actuation import ANTI_WINDUP, limit_command
 from ..bag import cdr
 from ..laws import GainError, Law
 from ..reference import TrajectoryError
-from ..supervisor import Plausibility, StampGate, finite_within, format_stamp
+from ..supervisor import Plausibility, StampGate, StreamLock, finite_within, format_stamp
 from . import common as C
 
 REF_CHUNK = 200
@@ -157,7 +157,9 @@ class ControllerNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.law = None
-        self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS)
+        self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS + ('foreign_publisher',))
+        self.publishers_seen = ()
+        self.next_graph_check = 0.0
         self.traj_rejects = C.KindLog(self.get_logger(), TRAJECTORY_REJECT_KINDS)
         self.events = {k: 0 for k in EVENT_KINDS}
         self._events_window = dict(self.events)
@@ -292,6 +294,10 @@ class ControllerNode(LifecycleNode):
         self.plausible = Plausibility(values['position_bound'], values['velocity_bound'])
         self.max_jump_s = float(values['max_stamp_jump'])
         self.gate = StampGate(self.max_jump_s)
+        # a keep-last queue drops up to qos_depth samples between two takes under a flood;
+        # network losses add a few: the locked stream's numbers may jump by that much
+        self.lock = StreamLock(max_gap=max(1000, 10 * int(values['qos_depth'])),
+                               handover_s=self.state_timeout if self.state_timeout > 0 else 0.5)
         self.anti_windup = ANTI_WINDUP[values['anti_windup']]
         self.rate_limit = float(values['effort_rate_limit'])
         self.recapture_gap_ns = int(round(float(values['recapture_gap']) * 1e9))
@@ -413,6 +419,7 @@ class ControllerNode(LifecycleNode):
         self.thhat[:] = self.law.thhat0
         self._forget_timeline()
         self.gate.reset()
+        self.lock.reset()
         response.success = True
         response.message = (f'estimates reset to thhat0 ({self.law.n_estimates} values); '
                             'stamp history cleared')
@@ -528,11 +535,24 @@ class ControllerNode(LifecycleNode):
         t_end = time.perf_counter() + DRAIN_BUDGET_S
         newest = None
         taken = 0
+        lock = self.lock
         while taken < DRAIN_MAX:
-            data = loop.take(sub)
-            if data is None:
+            got = loop.take_with_seq(sub)
+            if got is None:
                 break
+            data, seq = got
             taken += 1
+            who = lock.classify(seq, time.monotonic())
+            if who == 'foreign':
+                self.rejects.hit('foreign_publisher', 'joint_states rejected: from a second '
+                                 f'publisher (sequence number {seq}, the locked stream is at '
+                                 f'{lock.last_seq}); see the ERROR naming the publishers')
+                self.next_graph_check = min(self.next_graph_check, time.monotonic() + 0.1)
+                continue
+            if who == 'handover':
+                self._warn('handover', 'joint_states: the locked publisher was silent for '
+                                       f'{lock.handover_s:g} s and a new one publishes: following '
+                                       'it (a restarted driver or sim)')
             cand = self._validate(data)
             if cand is not None:
                 t_ns, x = cand
@@ -759,6 +779,10 @@ class ControllerNode(LifecycleNode):
         if not self.active:
             msg = msg.replace('running', f'inactive ({self.values["stop_behavior.deactivate"]} '
                                          'effort)', 1)
+        if len(self.publishers_seen) > 1:
+            level = C.ERROR
+            msg += (f'; {len(self.publishers_seen)} publishers on joint_states '
+                    f'({", ".join(self.publishers_seen)}): the first stream is followed')
         sat_share = ev_window['saturated_commands'] / n if n else 0.0   # n: steps this window
         if sat_share > SATURATION_WARN_SHARE and n >= 10:
             # saturation breaks (I1) while it acts; most of the time saturated is a gain
@@ -789,6 +813,8 @@ class ControllerNode(LifecycleNode):
         values['last_stamp_ns'] = self.last_t_ns if self.last_t_ns is not None else -1
         values['ignored_joints'] = ', '.join(self.matcher.ignored)
         values['lifecycle_state'] = self.lifecycle_label()
+        values['joint_states_publishers'] = len(self.publishers_seen)
+        values['publisher_handovers'] = self.lock.handovers
         values['stop_commands_sent'] = self.stop_commands
         values['trajectories_rejected'] = self.traj_rejects.total
         for k, c in self.traj_rejects.counts.items():
@@ -880,10 +906,30 @@ class ControllerNode(LifecycleNode):
                     more = self.drain()
             now = time.monotonic()
             self._check_timeout(now)
+            if now >= self.next_graph_check:
+                self._check_publishers()
+                self.next_graph_check = now + 1.0
             if now >= next_diag:
                 self.publish_diagnostics(now)
                 next_diag = now + 1.0
             loop.service(executor)
+
+    def _check_publishers(self):
+        """Every publisher of joint_states, from the graph: more than one is reported at ERROR,
+        naming them (the locked stream is still the only one acted on, StreamLock)."""
+        try:
+            infos = self.get_publishers_info_by_topic(self.sub_state.topic_name)
+        except Exception:  # noqa: BLE001 - a graph query racing shutdown
+            return
+        pubs = tuple(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name} (gid "
+                            f"{bytes(i.endpoint_gid[:16]).hex()})" for i in infos))
+        if len(pubs) > 1 and pubs != self.publishers_seen:
+            self.get_logger().error(
+                f'{len(pubs)} publishers on {self.sub_state.topic_name}: {", ".join(pubs)}; '
+                'only the first stream is acted on, the others are rejected as foreign_publisher')
+        elif len(pubs) <= 1 and len(self.publishers_seen) > 1:
+            self.get_logger().info(f'one publisher on {self.sub_state.topic_name} again')
+        self.publishers_seen = pubs
 
 
 def main(args=None):
