@@ -91,18 +91,34 @@ def test_watchdog_zeros_are_never_applied_by_a_lockstep_sim(tmp_path):
     _assert_states_equal(graph, _offline(tmp_path, 'baseline_pd.yaml'))
 
 
-@pytest.mark.xfail(strict=True, reason='controller_node discards its pending estimate update '
-                   'and publishes zeros when its wall-clock state_timeout fires while a lockstep '
-                   'sim waits (a controller-side change, see the lead report for issue 17)')
 def test_adaptive_lockstep_with_a_stalled_recorder_equals_offline(tmp_path):
+    """paper_rigid.yaml (adaptive: the estimates too), recorder stopped 5 s: the recorded
+    states and estimates are the offline run's bit for bit, every state answered once."""
     from robot_hinf_control.bag.reader import read_bag
-    bag, _sim = _hand_started_graph(tmp_path, 'paper_rigid.yaml')
+    bag, sim = _hand_started_graph(tmp_path, 'paper_rigid.yaml')
     graph = read_bag(bag)
     offline = _offline(tmp_path, 'paper_rigid.yaml')
-    assert len(graph['/effort_commands']) == len(graph['/joint_states'])
     _assert_states_equal(graph, offline)
     np.testing.assert_array_equal(graph['/controller/parameter_estimates'].position,
                                   offline['/controller/parameter_estimates'].position)
+    cmd = graph['/effort_commands']
+    np.testing.assert_array_equal(np.sort(cmd.answered_ns[cmd.answered_ns >= 0]),
+                                  graph['/joint_states'].stamps_ns)
+    m = re.search(r'watchdog_commands=(\d+) \(ignored\)', sim.log())
+    assert m, sim.log()[-2000:]
+
+
+@pytest.mark.xfail(strict=True, reason='controller_node publishes watchdog zeros (stamp -1) '
+                   'when its wall-clock state_timeout fires while a lockstep sim waits for the '
+                   'recorder: recorded, though the sim ignores them (a controller-side change, '
+                   'see the report for issue 17)')
+def test_lockstep_with_a_stalled_recorder_records_one_command_per_state(tmp_path):
+    from robot_hinf_control.bag.reader import read_bag
+    bag, _sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
+    graph = read_bag(bag)
+    cmd = graph['/effort_commands']
+    assert int(np.sum(cmd.answered_ns == -1)) == 0
+    assert len(cmd) - int(np.sum(cmd.answered_ns == -2)) == len(graph['/joint_states'])
 
 
 def test_an_unbounded_sim_prints_its_summary_on_sigint(tmp_path):
