@@ -252,6 +252,11 @@ CONTROLLER = [
           'instead of letting the law saturate towards a reference far away [rad]; 0 = never '
           '(default: the paper\'s scenarios and baselines stay as published, PD\'s error reaches '
           '1.6 rad; the Panda and UR5 configs use 0.5)', lo=0.0, hi=1e3),
+    Param('estimates_resets', 'integer', 0,
+          'set by the controller itself: the number of times its estimates were reset to '
+          'thhat0 (~/reset, a sim restart with restart_estimates initial); every change appears '
+          'in /parameter_events, so a bag shows where the residual starts again (set from '
+          'outside: refused)', lo=0),
     Param('recapture_gap', 'double', 0.1,
           'a gap longer than this between two answered states (a stalled controller, lost '
           'states) re-plans the reference from where the arm is, as at activation [s]; 0 = never',

@@ -195,7 +195,10 @@ def test_sim_restart_is_followed_and_a_stray_restart_reverted(ctrl):
     vals = _counts(fake)
     assert int(vals['restarts']) - int(before['restarts']) == 1
     assert int(vals['restarts_reverted']) - int(before['restarts_reverted']) == 1
-    # a real restart: stamps start again at 0 and go on; the estimates start from thhat0
+    # a real restart: stamps start again at 0 and go on; the estimates start from thhat0.
+    # Not within a second of the stray one: restart-looking states are old that long (a
+    # stamp-0 flood must not restart again and again; a restarted process takes longer)
+    time.sleep(1.1)
     n_est = len(fake.estimates())
     fake.step(0)
     assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)

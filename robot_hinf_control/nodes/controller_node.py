@@ -107,7 +107,7 @@ STOP_NS = -2           # ... and of a stop command (deactivate, shutdown: stop_b
 NODE_ONLY = ('realtime_priority', 'state_timeout', 'estimate_publish_decimation', 'qos_depth', 'position_bound',
              'velocity_bound', 'max_stamp_jump', 'restart_estimates', 'max_state_bytes', 'autostart',
              'stop_behavior.deactivate', 'stop_behavior.shutdown', 'stop_behavior.lost_state',
-             'recapture_gap')
+             'recapture_gap', 'estimates_resets')
 EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
                'output_non_finite', 'estimate_rejected', 'adaptation_frozen', 'recaptures',
                'trajectories_accepted', 'trajectories_retimed', 'inactive_commands')
@@ -358,6 +358,9 @@ class ControllerNode(LifecycleNode):
         for prm in parameters:
             if prm.name not in table:
                 continue
+            if prm.name == 'estimates_resets' and not getattr(self, '_own_change', False):
+                return SetParametersResult(successful=False, reason='estimates_resets is set by '
+                                           'the controller (call ~/reset to reset the estimates)')
             try:
                 changes[prm.name] = P.coerce('controller', prm.name, C.parameter_value(prm))
             except ValueError as exc:
@@ -410,6 +413,17 @@ class ControllerNode(LifecycleNode):
         if self.origin_from_first:
             self.origin_ns = None
 
+    def _count_reset(self):
+        """Record an estimate reset in /parameter_events (the bag's trace of it: the analysis
+        restarts the residual where the estimates jump back to thhat0)."""
+        from rclpy.parameter import Parameter
+        n = int(self.get_parameter('estimates_resets').value) + 1
+        self._own_change = True
+        try:
+            self.set_parameters([Parameter('estimates_resets', value=n)])
+        finally:
+            self._own_change = False
+
     def _on_reset(self, _request, response):
         # runs in the loop's thread between two steps, so it may act at once
         if self.law is None:
@@ -420,6 +434,7 @@ class ControllerNode(LifecycleNode):
         self._forget_timeline()
         self.gate.reset()
         self.lock.reset()
+        self._count_reset()
         response.success = True
         response.message = (f'estimates reset to thhat0 ({self.law.n_estimates} values); '
                             'stamp history cleared')
@@ -508,6 +523,7 @@ class ControllerNode(LifecycleNode):
         old = self.last_t_ns
         if self.restart_policy == 'initial':
             self.thhat[:] = self.law.thhat0
+            self._count_reset()
         self._forget_timeline()
         self._event('restarts')
         self._warn('restarts',
