@@ -47,6 +47,9 @@ missing is reported in ``Run.notes``), :func:`run_from_sim` from a :class:`SimRe
   e_tau(t) = Y(q, q', s, s') (thhat - theta) per joint [N m] (:func:`_model_torque_error`):
   of the 10 n standard parameters only some combinations act on the joint torques along a
   given trajectory, so |thhat - theta| need not shrink while the loop's model error does.
+  It also reports per body whether the estimate is physically consistent, its pseudo-inertia
+  positive definite (control-law.md §7.6): the share of samples where it is not, and the
+  smallest eigenvalue (:func:`_consistency_report`).
   The JSON adds ``robot``, ``joints`` and ``per_joint`` (the metrics keyed by joint name).
 * Reference time: the controller's ``reference_time`` (``stamp``, or ``first_state``: from
   the first answered state, a real robot's wall-clock stamps) is honoured wherever the
@@ -198,15 +201,20 @@ def law_label(params):
         gains = build_law(p).gains  # the law resolves its default gains: one place decides them
         h = gains.size // 2         # (Kp per joint, Kd per joint): 2 + 2, or n + n (URDF)
         return f"{name} Kp={num(gains[0:h])} Kd={num(gains[h:])}"
+    # URDF adaptation options that change the update (control-law.md §7.6-§7.8), when not default
+    extra = ''.join(f' {p[k]}' for k, default in (('adaptation_geometry', 'euclidean'),
+                                                   ('adaptation_robust', 'none'))
+                    if p['model'] == 'urdf' and p[k] != default)
+    extra += ' friction' if p['model'] == 'urdf' and p['friction_columns'] else ''
     if name == 'slotine_li':
-        return f"{name} Γ={num(p['adaptation_gain'])}"
+        return f"{name} Γ={num(p['adaptation_gain'])}{extra}"
     if name == 'computed_torque':
         return name
     if name == 'computed_torque_hinf':
         return f"{name} γ={p['gamma']:g}"
     if name == 'elastic_adaptive_hinf':
         return f"{name} γ={p['gamma']:g} G={num(p['adaptation_gain'])}"
-    return f"{name} γ={p['gamma']:g} Γ={num(p['adaptation_gain'])}"
+    return f"{name} γ={p['gamma']:g} Γ={num(p['adaptation_gain'])}{extra}"
 
 
 # --------------------------------------------------------------------------------- analysis
@@ -455,6 +463,29 @@ def _model_torque_error(run, law):
         _, _, _, s, sd = law.sliding(x, ref[k])
         out[k] = rb.regressor(x[:n], x[n:2 * n], s, sd) @ (th[k] - theta)
     return out
+
+
+def _consistency_report(run, law):
+    """URDF arms: is each body's estimate physically consistent (its pseudo-inertia positive
+    definite, control-law.md §7.6 (PC))? Per body the share of samples where it is not and
+    the smallest eigenvalue over the run; the share of samples with any body inconsistent.
+    None without estimates of every body."""
+    from . import geometry as G
+    if not getattr(law, 'urdf', False) or not law.n_estimates or run.thhat is None:
+        return None
+    th = _reorder(run.thhat, run.labels, law.labels)
+    nb = len(law.robot.bodies)
+    if th is None or th.shape[1] < G.N_BODY * nb:
+        return None
+    th = th[np.all(np.isfinite(th), axis=1)]
+    if not th.shape[0]:
+        return None
+    lam = np.linalg.eigvalsh(G.pseudo_inertia(th[:, :G.N_BODY * nb].reshape(-1, nb, G.N_BODY)))[..., 0]
+    bad = lam <= 0.0
+    return {'geometry': getattr(law, 'geometry', 'euclidean'),
+            'inconsistent_any': float(np.mean(bad.any(axis=1))),
+            'inconsistent': {b: float(np.mean(bad[:, i])) for i, b in enumerate(law.robot.bodies)},
+            'min_eigenvalue': {b: float(lam[:, i].min()) for i, b in enumerate(law.robot.bodies)}}
 
 
 def _torque_error_report(t, tau, win):
@@ -761,6 +792,7 @@ def analyze(run, window=None):
         a.estimates['mass_ratio_final'] = {
             lab[:-2]: a.estimates['final'][lab] / a.estimates['true'][lab]
             for lab in a.estimates['final'] if lab.endswith('.m') and a.estimates['true'][lab]}
+        a.estimates['consistency'] = _consistency_report(run, law)
     a.rejected_inputs, a.rejected_by_source = _rejected(run)
     a.rate = _rate_report(run)
     a.loop = _loop_report(run)
@@ -898,6 +930,12 @@ def table_rows(analyses):
         te = (a.estimates or {}).get('model_torque_error')
         return _fmt([te['norm_initial'], te['norm_rms_window']]) if te else '-'
 
+    def consistency(a):
+        c = (a.estimates or {}).get('consistency')
+        if not c:
+            return '-'
+        return f"{100 * c['inconsistent_any']:.3g} % / {min(c['min_eigenvalue'].values()):.3g}"
+
     two = all(len(a.joints) == 2 for a in analyses)
     per_joint = '(j1 / j2)' if two else '(per joint, order of joints)'
     rows = [
@@ -929,6 +967,7 @@ def table_rows(analyses):
         row(f'  converged to {CONVERGENCE_FRACTION:.0%} at', conv),
         row('  th1 rel. error / conv.', conv_th1),
         row('  model torque error |Y(th-theta)| t0 / rms window [N m]', torque_error),
+        row('  samples with a body inconsistent / min eig J(th)', consistency),
         row('rejected inputs', rejected),
         row('states answered', answered),
         row('command lag p50/p99/max [periods]', lag),
@@ -946,7 +985,8 @@ def table_rows(analyses):
             lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
     ]
     optional = {'  th1 rel. error / conv.', 'joints',
-                '  model torque error |Y(th-theta)| t0 / rms window [N m]', 'diagnostics rate [Hz]', 'controller compute mean/max [us]',
+                '  model torque error |Y(th-theta)| t0 / rms window [N m]', 'diagnostics rate [Hz]',
+                '  samples with a body inconsistent / min eig J(th)', 'controller compute mean/max [us]',
                 'plant diverged at [s]', 'states answered', 'command lag p50/p99/max [periods]',
                 'samples lost (recorder count)'}
     rows = [r for r in rows if r[0] not in optional or any(c != '-' for c in r[1])]

@@ -248,6 +248,13 @@ def test_panda_estimates_stay_consistent_and_the_bag_residual_is_within_toleranc
     assert res.extra.get('diverged_at') is None
     a = A.analyze_bag(path)
     assert a.residual_ok, (a.metrics.residual_max, a.residual_tolerance, a.residual_note)
+    # analyze_bag reports the consistency of the estimates and names the geometry
+    cons = a.estimates['consistency']
+    assert cons['geometry'] == 'consistent' and cons['inconsistent_any'] == 0.0
+    assert min(cons['min_eigenvalue'].values()) == pytest.approx(lam.min(), rel=1e-9)
+    assert a.label.endswith(' consistent')
+    rows = dict(A.table_rows([a]))
+    assert rows['  samples with a body inconsistent / min eig J(th)'][0].startswith('0 %')
     assert abs(a.metrics.residual_max - metrics.residual_max) <= 1e-9 * max(1.0, metrics.v0)
     # the analysis scored it with the Bregman storage: V(0) is that of (BV), not the Euclidean
     sim_p, ctrl_p = panda_params()
@@ -257,6 +264,15 @@ def test_panda_estimates_stay_consistent_and_the_bag_residual_is_within_toleranc
     v0 = lc.storage_series(res.x[:1], res.ref[:1], res.thhat[:1], theta)[0]
     v0e = Law(ctrl_p).storage_series(res.x[:1], res.ref[:1], res.thhat[:1], theta)[0]
     assert abs(a.metrics.v0 - v0) <= 1e-9 * v0 and abs(v0 - v0e) > 1e-3 * v0
+
+
+def test_analysis_reports_the_euclidean_estimates_inconsistent(tmp_path):
+    out = str(tmp_path / 'bag')
+    run_offline(PANDA, out, duration=0.3)
+    a = A.analyze_bag(out)
+    cons = a.estimates['consistency']
+    assert cons['geometry'] == 'euclidean' and cons['inconsistent_any'] > 0.5
+    assert min(cons['min_eigenvalue'].values()) < 0 and not a.label.endswith('consistent')
 
 
 def test_consistent_run_keeps_its_residual_and_tracks(panda_bag):
