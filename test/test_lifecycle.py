@@ -53,6 +53,23 @@ def _change(probe, transition_id):
     return probe.call(ChangeState, '/controller/change_state', req, timeout=15.0).success
 
 
+def _shutdown(probe, proc, timeout=15.0):
+    """Request the shutdown transition without waiting for the answer (the process may exit
+    before it is delivered) and wait for the process to exit; returns its exit code."""
+    from lifecycle_msgs.srv import ChangeState
+    cli = probe.node.create_client(ChangeState, '/controller/change_state')
+    try:
+        assert cli.wait_for_service(timeout_sec=10.0)
+        req = ChangeState.Request()
+        req.transition.id = Transition.TRANSITION_ACTIVE_SHUTDOWN
+        fut = cli.call_async(req)
+        rc = proc.wait(timeout)
+        assert not fut.done() or fut.result().success
+        return rc
+    finally:
+        probe.node.destroy_client(cli)
+
+
 def _state(probe):
     from lifecycle_msgs.srv import GetState
     return probe.call(GetState, '/controller/get_state', GetState.Request()).current_state.label
@@ -271,12 +288,7 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
     _t, u = rig.step(Q_A)
     assert np.abs(u).max() > 10.0
     n = len(fake.commands())
-    try:
-        ok = _change(probe, Transition.TRANSITION_ACTIVE_SHUTDOWN)
-    except TimeoutError:
-        ok = None                                # the process may end before answering
-    assert rig.proc.wait(15) == 0, rig.proc.log()[-3000:]
-    assert ok in (True, None)
+    assert _shutdown(probe, rig.proc) == 0, rig.proc.log()[-3000:]
     log = rig.proc.log()
     assert log.count('shutdown: commanded zero effort [0.0, 0.0] N m') == 1, log[-2000:]
     assert 'shutting down: commanded' not in log        # no second stop command
@@ -314,11 +326,7 @@ def test_shutdown_stop_command_reaches_the_robot(tmp_path):
     try:
         _track(proc, probe, fake)
         n = len(fake.commands())
-        try:
-            _change(probe, Transition.TRANSITION_ACTIVE_SHUTDOWN)
-        except TimeoutError:
-            pass
-        assert proc.wait(15) == 0, proc.log()[-3000:]
+        assert _shutdown(probe, proc) == 0, proc.log()[-3000:]
         assert 'shutdown: commanded zero effort' in proc.log()
         assert probe.wait_for(lambda: len(fake.commands()) > n, 5), 'stop command lost'
         answered, stops, lost = split_commands(fake.commands()[n:])
