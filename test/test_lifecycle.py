@@ -10,7 +10,7 @@ manager would. What the robot receives at each step is checked by value:
   with its stamp, by g(q, thhat) (motion.gravity_torque of the law built from the same
   parameters);
 * activate -> the law's tracking command; the reference starts at the measured q at rest;
-  the estimates integrate from the second active state on (offline Euler step, bit for bit);
+  the estimates integrate from the second active state on (the offline Euler step, to 1e-12);
 * deactivate -> one stop command (stamp -2: gravity at the last q with the learned
   estimates), then gravity answers; activate again -> tracking starts again where the arm is
   now, with the learned estimates; deactivate with ``zero`` -> one zero command, then nothing;
@@ -18,8 +18,11 @@ manager would. What the robot receives at each step is checked by value:
   tracking its profile is refused ``wrong_source``; both counted in /diagnostics;
 * a configure with gains the parameter ranges accept but the law refuses (alpha2 = 5 with
   beta1 = 3: mu1 = alpha2 beta1 - alpha2^2 - 1 < 0) fails and stays unconfigured;
-* shutdown -> a stop command (zero, stop_behavior.shutdown) and the process exits 0;
-  SIGINT -> exit 0 after exactly one stop command of zeros.
+* shutdown -> a stop command (zero, stop_behavior.shutdown), delivered, and the process
+  exits 0; SIGINT -> exit 0 after exactly one stop command of zeros;
+* with ``reference.source: trajectory``, two product bugs kept as strict xfails: a trajectory
+  sent between a re-activation and the first state is accepted, then dropped; one sent after
+  ``~/reset`` before the next state kills the controller.
 """
 import signal
 import time
@@ -382,7 +385,6 @@ def test_trajectory_sent_between_activation_and_the_first_state(tmp_path):
     must either be refused (not_active: no state answered since activation) or be executed.
     What must not happen: accepted (logged, counted) and then dropped by the re-start of the
     reference at the next state."""
-    from std_msgs.msg import Float64MultiArray  # noqa: F401 - FakeSim's types
     probe = shared_probe()
     rig = Rig(probe, None)
     proc = rig.proc = _start(tmp_path, TRAJ_PARAMS)
