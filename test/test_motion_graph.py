@@ -27,18 +27,25 @@ from robot_hinf_control import experiment as E  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def test_panda_started_off_its_reference_over_the_graph(tmp_path):
-    cfg = os.path.join(ROOT, 'config', 'panda_offset.yaml')
+UR5_OFF = '[0.8,-0.5,2.1,-1.0,-0.77,0.9]'     # config/ur5.yaml's profile start + 0.4 rad
+
+
+@pytest.mark.parametrize('name, extra', [('panda_offset.yaml', []),
+                                         ('ur5.yaml', [f'sim.initial_positions={UR5_OFF}'])])
+def test_arm_started_off_its_reference_over_the_graph(tmp_path, name, extra):
+    cfg = os.path.join(ROOT, 'config', name)
     out = tmp_path / 'graph'
+    sets = [a for x in extra for a in ('--set', x)]
     proc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.run_experiment', cfg,
-                           '--duration', '1.5', '--output', str(out)], capture_output=True,
+                           '--duration', '1.5', '--output', str(out)] + sets, capture_output=True,
                           text=True, timeout=300, cwd=ROOT, env=ros_env())
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     doc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', str(out),
                           '--json', '-'], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert doc.returncode == 0, doc.stderr
     (run,) = json.loads(doc.stdout)['bags'].values()
-    _, m, res = E.run_offline(cfg, str(tmp_path / 'offline'), duration=1.5)
+    over = E.parse_set(extra) if extra else None
+    _, m, res = E.run_offline(cfg, str(tmp_path / 'offline'), duration=1.5, overrides=over)
     assert res.extra.get('diverged_at') is None
     assert run['samples'] == 1501 and run['loop']['answered'] == 1501
     np.testing.assert_allclose(run['metrics']['e1_rms'], m.e1_rms, rtol=1e-9, atol=1e-15)
