@@ -393,8 +393,9 @@ def _true_plant_vector(run, law=None):
         labs = ('a1', 'a2', 'a3', 'a4', 'a5') + (('k1', 'k2', 'J1', 'J2') if run.elastic else ())
     true = run.true or {}
     if getattr(law, 'urdf', False) and true:
-        # a sim without friction publishes no friction labels (control-law.md §7.8): zero
-        true = {lab: 0.0 for lab in labs if lab.endswith(('.viscous', '.coulomb'))} | true
+        # a sim without friction or armature publishes no such labels (control-law.md §7.8)
+        true = {lab: 0.0 for lab in labs
+                if lab.endswith(('.viscous', '.coulomb', '.armature'))} | true
     if not true or any(lab not in true for lab in labs):
         return None
     return np.array([true[lab] for lab in labs], dtype=float)

@@ -147,6 +147,10 @@ SIM = [
     Param('friction_velocity_scale', 'double', 0.05,
           'model urdf: velocity scale v_s of the smooth Coulomb term tanh(q\'/v_s) [rad/s]',
           lo=1e-6, hi=1e3, read_only=True),
+    Param('armature', 'double_array', [],
+          'model urdf: joint armature (rotor inertia seen by the joint) per joint, added to B '
+          '(control-law.md §7.8) [kg m^2]; empty = the URDF\'s (none)', lo=0.0, hi=1e6,
+          read_only=True, length='empty, 1 value (every joint) or one per joint'),
 ]
 
 CONTROLLER = [
@@ -323,6 +327,10 @@ CONTROLLER = [
           'friction_columns: Gamma of the friction estimates, one value or two (viscous, '
           'Coulomb), used unless adaptation_gain has one value per estimate', lo=0.0, hi=1e5,
           condition='Gamma > 0', length='1 or 2 values'),
+    Param('armature_columns', 'bool', False,
+          'model urdf: one regressor column diag(sdot) per joint for an armature the URDF does '
+          'not give (control-law.md §7.8), estimates <joint>.armature from 0 (Gamma: that of '
+          'izz)', read_only=True),
 ]
 
 RECORDER = [

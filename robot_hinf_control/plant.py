@@ -293,11 +293,11 @@ class UrdfPlant:
         return labels, np.concatenate([self.p, self.friction_viscous, self.friction_coulomb])
 
     def true_for(self, labels):
-        """True values for a law's labels (NaN where the plant has none; friction the sim
-        does not have is zero)."""
+        """True values for a law's labels (NaN where the plant has none; friction or armature
+        the sim does not have is zero)."""
         lookup = dict(zip(*self.true_parameters()))
-        return np.array([lookup.get(lab, 0.0 if lab.endswith(('.viscous', '.coulomb')) else np.nan)
-                         for lab in labels])
+        zero = ('.viscous', '.coulomb', '.armature')
+        return np.array([lookup.get(lab, 0.0 if lab.endswith(zero) else np.nan) for lab in labels])
 
     def rhs(self, x, u, w):
         n = self.n

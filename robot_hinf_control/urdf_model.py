@@ -22,7 +22,9 @@ continuous joint that is not controlled is locked at its angle.
 
 Joint armature (Pinocchio's ``model.armature``; zero for a URDF) enters the dynamics but not
 the regressor of the standard parameters; where it is non-zero, one column per joint is
-appended (label ``<joint>.armature``), so Y theta stays exact.
+appended (label ``<joint>.armature``), so Y theta stays exact. ``armature`` (a sim's, per
+joint) sets it on the model; ``armature_columns`` appends the columns even where it is zero
+(a controller that does not know its arm's rotor inertias, §7.8).
 
 Joint friction (``friction=True``, control-law.md §7.8): tau_f = F_v q' + F_c tanh(q'/v_s) per
 joint, linear in (F_v, F_c); two columns per joint, diag(q') and diag(tanh(q'/v_s)) at the
@@ -74,7 +76,7 @@ class UrdfModel:
     """The rigid dynamics of a URDF arm in command order (q, q' of length n)."""
 
     def __init__(self, xml, joints=(), locked_positions=(), gravity=9.81, friction=False,
-                 friction_velocity_scale=0.05):
+                 friction_velocity_scale=0.05, armature=(), armature_columns=False):
         import pinocchio as pin
         self._pin = pin
         try:
@@ -139,8 +141,16 @@ class UrdfModel:
         self.upper = model.upperPositionLimit[self.index].copy()
         self.effort_limit = model.effortLimit[self.index].copy()
         self.velocity_limit = model.velocityLimit[self.index].copy()
+        arm = np.asarray(armature, dtype=float).reshape(-1)
+        if arm.size:
+            if arm.size not in (1, self.n) or np.any(arm < 0):
+                raise ValueError(f'armature needs 1 or {self.n} values >= 0 (one per joint), '
+                                 f'got {arm.tolist()}')
+            full_arm = np.asarray(model.armature, dtype=float).copy()
+            full_arm[self.index] = np.resize(arm, self.n)
+            model.armature = full_arm
         self.armature = np.asarray(model.armature)[self.index].copy()
-        self._with_armature = bool(np.any(self.armature != 0.0))
+        self._with_armature = bool(np.any(self.armature != 0.0) or armature_columns)
         labels, values = [], []
         for i in range(1, model.njoints):
             link = self._body_name(i)
@@ -282,9 +292,10 @@ def urdf_text_of(params):
 
 def load_model(params):
     """The UrdfModel of a node's flat parameters (``robot_description`` / ``urdf_path``,
-    ``joints``, ``locked_positions``, ``gravity``; the controller's ``friction_columns`` and
-    ``friction_velocity_scale``, §7.8)."""
+    ``joints``, ``locked_positions``, ``gravity``; the controller's ``friction_columns``,
+    ``friction_velocity_scale`` and ``armature_columns``, the sim's ``armature``, §7.8)."""
     return UrdfModel(urdf_xml(params.get('robot_description', ''), params.get('urdf_path', '')),
                      params.get('joints') or (), params.get('locked_positions') or (),
                      params.get('gravity', 9.81), bool(params.get('friction_columns', False)),
-                     params.get('friction_velocity_scale', 0.05))
+                     params.get('friction_velocity_scale', 0.05), params.get('armature') or (),
+                     bool(params.get('armature_columns', False)))

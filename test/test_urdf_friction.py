@@ -1,4 +1,5 @@
-"""Joint friction on URDF arms (control-law.md §7.8): the friction columns keep Y theta exact,
+"""Joint friction and armature on URDF arms (control-law.md §7.8): the friction and armature
+columns keep Y theta exact,
 the sim's friction dissipates energy at the rate q'^T tau_f, the identity (I1) holds
 pointwise with friction in the plant and in the law, and along a Panda run the analysis'
 residual is within tolerance with the columns and violated without them.
@@ -134,8 +135,38 @@ def test_frictionless_sim_publishes_what_it_did_and_the_bag_is_scored_with_zero_
     assert len(labels) == 70 and not any(lab.endswith('.viscous') for lab in labels)
     out = str(tmp_path / 'bag')
     _, metrics, res = run_offline(PANDA, out, duration=1.0, overrides={
-        'controller': {'friction_columns': True, 'friction_velocity_scale': VS}})
+        'controller': {'friction_columns': True, 'friction_velocity_scale': VS,
+                       'armature_columns': True}})
     a = A.analyze_bag(out)
     assert a.residual_note == '' and a.residual_ok
     assert abs(a.metrics.residual_max - metrics.residual_max) <= 1e-9 * max(1.0, metrics.v0)
-    assert res.thhat.shape[1] == 84
+    assert res.thhat.shape[1] == 70 + 7 + 14
+
+
+def test_armature_in_the_sim_and_armature_columns_in_the_law():
+    xml = urdf_xml('', 'panda.urdf')
+    arm = np.linspace(0.05, 0.2, 7)
+    sim = UrdfModel(xml, J7, (0.0, 0.0), 9.81, armature=arm)
+    plain = panda_model(False)
+    law_model = UrdfModel(xml, J7, (0.0, 0.0), 9.81, armature_columns=True)
+    n = 7
+    assert sim.labels[-n:] == law_model.labels[-n:] == tuple(f'{j}.armature' for j in J7)
+    assert np.array_equal(sim.theta[-n:], arm) and np.all(law_model.theta[-n:] == 0.0)
+    rng = np.random.default_rng(3)
+    q, qd = rng.uniform(-1, 1, n), rng.uniform(-0.5, 0.5, n)
+    s, sd = rng.standard_normal(n), rng.standard_normal(n)
+    # the sim's dynamics carry the armature: B = B_urdf + diag(armature), in ABA too
+    assert np.allclose(sim.inertia(q), plain.inertia(q) + np.diag(arm), atol=1e-12)
+    tau = rng.standard_normal(n)
+    qdd = sim.acceleration(q, qd, tau)
+    assert np.allclose(sim.inertia(q) @ qdd + plain.coriolis(q, qd) @ qd + plain.gravity(q), tau,
+                       atol=1e-9)
+    # the law's columns: Y theta = (B + diag(a)) sdot + C s + g with the sim's true vector
+    want = sim.inertia(q) @ sd + plain.coriolis(q, qd) @ s + plain.gravity(q)
+    assert np.allclose(law_model.regressor(q, qd, s, sd) @ sim.theta, want, atol=1e-10)
+    assert np.allclose(law_model.inertia_regressor(q, s) @ sim.theta, sim.inertia(q) @ s, atol=1e-12)
+    # the sim publishes it, a sim without reads as zero
+    sim_p, _ = resolved(load_config(PANDA))
+    lookup = dict(zip(*Plant(dict(sim_p, armature=arm.tolist())).true_parameters()))
+    assert lookup['panda_joint7.armature'] == arm[-1]
+    assert Plant(sim_p).true_for(['panda_joint7.armature']).tolist() == [0.0]
