@@ -197,7 +197,7 @@ def _inverse4(J, L, P):
 def _hessian_into(J, L, P, H):
     """H_kl = tr(P E_k P E_l) = sum over the nonzeros (i, j, a) of E_k and (m, n, b) of E_l
     of a b P[j, m] P[n, i], P = J^-1, of one body into the 10x10 array H (E_k has at most
-    three nonzeros, so about 300 products per body)."""
+    three nonzeros, so about 300 products per body). J must be positive definite."""
     _inverse4(J, L, P)
     for k in range(10):
         for l in range(k + 1):
@@ -217,7 +217,9 @@ def consistent_rate_inplace(thhat, thdot, winv, kappa, n_bodies):
     """thdot holds -(Y^T r) on the body entries (theorem1_core with unit gains there);
     replace it, body by body, by the solution v of (Gamma_b^-1 + kappa_b H(thhat_b)) v =
     -(Y^T r)_b, the update (MD) of §7.6 (a 10x10 Cholesky solve per body; winv = 1/Gamma
-    per entry). Entries after the bodies (armature) are left as they are."""
+    per entry). Entries after the bodies (armature) are left as they are. A body whose J is not
+    positive definite (an estimate handed in from outside the set) gets the Euclidean rate
+    Gamma_b thdot_b, finite; post_step then floors it into the set."""
     J = np.empty((4, 4))
     L = np.empty((4, 4))
     P = np.empty((4, 4))
@@ -227,6 +229,10 @@ def consistent_rate_inplace(thhat, thdot, winv, kappa, n_bodies):
     for b in range(n_bodies):
         o = 10 * b
         _fill_j(thhat, o, J)
+        if not _chol4(J, L):
+            for i in range(10):
+                thdot[o + i] /= winv[o + i]
+            continue
         _hessian_into(J, L, P, H)
         for i in range(10):
             for j in range(10):
@@ -308,5 +314,18 @@ def is_euler_step(th_old, rate, th_new):
     tol = 1e-9 * dmax + 1e-14 * tmax
     for i in range(th_old.size):
         if abs(th_new[i] - th_old[i] - h * rate[i]) > tol:
+            return False
+    return True
+
+
+@kernel
+def all_consistent(th, n_bodies):
+    """Is every body of the flat vector th physically consistent, (PC)? (compiled: the step's
+    check)."""
+    J = np.empty((4, 4))
+    L = np.empty((4, 4))
+    for b in range(n_bodies):
+        _fill_j(th, 10 * b, J)
+        if not _chol4(J, L):
             return False
     return True

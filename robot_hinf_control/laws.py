@@ -583,7 +583,8 @@ class UrdfLaw:
         if self._body_gains is not None:
             memo = self._memo
             if memo is not None and memo[0].shape == np.shape(thhat) \
-                    and self._geo.is_euler_step(memo[0], memo[1], thhat):
+                    and self._geo.is_euler_step(memo[0], memo[1], thhat) \
+                    and self._geo.all_consistent(memo[0], self._nb):
                 self._geo.safeguard_step_inplace(memo[0], thhat, self._nb, 60, self._halvings)
                 self.halvings += int(np.count_nonzero(self._halvings))
             else:

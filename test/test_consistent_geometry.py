@@ -299,3 +299,25 @@ def test_a_live_gain_change_keeps_the_pending_step_safeguarded():
     assert new_law.halvings > 0
     Jo, Jn = G.pseudo_inertia(G.bodies(th, 7)), G.pseudo_inertia(G.bodies(big, 7))
     assert np.all(np.linalg.eigvalsh(Jn - 0.5 * Jo) >= -1e-12)
+
+
+def test_an_estimate_from_outside_the_set_gets_a_finite_rate_and_is_floored_back():
+    """The node may hand the law estimates it did not produce (a restart that keeps Euclidean
+    estimates, a user's vector): evaluate stays finite (the Euclidean rate for such a body)
+    and post_step returns a consistent vector."""
+    sim_p, ctrl_p = panda_params()
+    law = Law(dict(ctrl_p, **CONSISTENT))
+    euclid = Law(ctrl_p)
+    res = simulate_stepwise(Plant(sim_p), euclid, 0.2)
+    th = res.thhat[-1].copy()
+    assert not G.consistent(G.bodies(th, 7)).all()
+    ref = law.reference(0.2)
+    x = res.x[-1]
+    u, rate = law.evaluate(x, ref, th)
+    ue, rate_e = euclid.evaluate(x, ref, th)
+    assert np.all(np.isfinite(rate)) and np.array_equal(u, ue)
+    bad = ~G.consistent(G.bodies(th, 7))
+    assert np.allclose(G.bodies(rate, 7)[bad], G.bodies(rate_e, 7)[bad], rtol=1e-14, atol=0)
+    new = th + 1e-3 * rate
+    law.post_step(new)
+    assert G.consistent(G.bodies(new, 7)).all()
