@@ -347,7 +347,7 @@ class UrdfLaw:
     law_id = -1
     geometry, robust = 'euclidean', 'none'
     halvings = 0                            # safeguarded (halved) body steps so far, §7.6
-    _body_gains = _ball = _memo = None     # set by _configure_adaptation (adaptive laws)
+    _kappa = _ball = _memo = None          # set by _configure_adaptation (adaptive laws)
 
     def __init__(self, params, model=None):
         try:
@@ -450,13 +450,13 @@ class UrdfLaw:
         -(Y^T r)_b per body (MD). The barrier weight kappa_b = adaptation_barrier / g_b with
         g_b the largest gain such that g_b H_b(thhat0_b)^-1 <= Gamma_b, so that at thhat0
         the barrier's metric is adaptation_barrier x Gamma_b^-1 or more in every direction;
-        the update is never faster than -Gamma Y^T r anywhere. Armature entries stay
-        Euclidean."""
+        the update is never faster than -Gamma Y^T r anywhere. Armature and friction entries
+        stay Euclidean."""
         from . import geometry as G
         p = self.params
         self._geo = G
         self._core_adapt = self.adapt
-        self._body_gains = None
+        self._kappa = None
         self._memo = None
         self._ball = None
         self.geometry = p['adaptation_geometry'] if adaptive else 'euclidean'
@@ -474,7 +474,7 @@ class UrdfLaw:
                                 + ', '.join(bad))
             gam = np.sqrt(G.bodies(self.adapt, nb))
             sym = gam[:, :, None] * G.hessian(th0) * gam[:, None, :]
-            self._body_gains = float(p['adaptation_barrier']) / np.linalg.eigvalsh(sym)[:, 0]
+            self._kappa = float(p['adaptation_barrier']) / np.linalg.eigvalsh(sym)[:, 0]
             self._winv = 1.0 / self.adapt
             self._core_adapt = self.adapt.copy()
             self._core_adapt[:G.N_BODY * nb] = 1.0
@@ -528,7 +528,8 @@ class UrdfLaw:
         return e1, e2, e2 + a2 * e1, ref[1] - a2 * e1, ref[2] - a2 * e2
 
     def evaluate(self, x, ref, thhat):
-        """One law evaluation: returns (u, thhat_dot); nothing is stored."""
+        """One law evaluation: returns (u, thhat_dot); nothing is stored but, with the
+        consistent geometry, this (thhat, rate) for post_step to recognise its Euler step."""
         x = np.asarray(x, dtype=float)
         n = self.n
         u = np.empty(n)
@@ -542,12 +543,12 @@ class UrdfLaw:
         theorem1_core(e1, e2, r, y, th, self.gamma, self.beta1, self.alpha2, self.alpha3,
                       self._core_adapt, self.mode, u, thdot)
         if self.mode < 2:
-            if self._body_gains is not None:
-                self._geo.consistent_rate_inplace(th, thdot, self._winv, self._body_gains,
+            if self._kappa is not None:
+                self._geo.consistent_rate_inplace(th, thdot, self._winv, self._kappa,
                                                   self._nb)
             if self._ball is not None:
                 self._project_rate(th, thdot)
-            if self._body_gains is not None:
+            if self._kappa is not None:
                 # post_step safeguards the Euler step along this rate
                 self._memo = (th.copy(), thdot.copy())
         return u, thdot
@@ -556,9 +557,9 @@ class UrdfLaw:
         """M^-1 v for the metric M of the update (Gamma^-1, or Gamma_b^-1 + kappa_b H_b per
         body, (MD))."""
         out = self.adapt * v
-        if self._body_gains is not None:
+        if self._kappa is not None:
             out[:10 * self._nb] = v[:10 * self._nb]
-            self._geo.consistent_rate_inplace(th, out, self._winv, self._body_gains, self._nb)
+            self._geo.consistent_rate_inplace(th, out, self._winv, self._kappa, self._nb)
         return out
 
     def _project_rate(self, th, thdot):
@@ -580,7 +581,7 @@ class UrdfLaw:
         halved per body until J(thhat_new) >= J(thhat_old)/2 (§7.6; ``halvings`` counts the
         halved steps, none in a well-tuned run); projection -> the radial retraction onto the
         ball (§7.7)."""
-        if self._body_gains is not None:
+        if self._kappa is not None:
             memo = self._memo
             if memo is not None and memo[0].shape == np.shape(thhat) \
                     and self._geo.is_euler_step(memo[0], memo[1], thhat) \
@@ -614,7 +615,7 @@ class UrdfLaw:
         structural = {k for k in changes if k in ('robot_description', 'urdf_path', 'joints',
                                                   'locked_positions', 'gravity')}
         new = UrdfLaw(merged, None if structural else self.robot)
-        if getattr(new, '_body_gains', None) is not None and self._memo is not None \
+        if getattr(new, '_kappa', None) is not None and self._memo is not None \
                 and not structural:
             new._memo = self._memo      # the pending step was taken along the old law's rate
         return new
@@ -633,11 +634,11 @@ class UrdfLaw:
             q = x[k, :n]
             br = self.robot.inertia_regressor(q, r) @ tt
             v = 0.5 * self.beta1 * (e1 @ e1) + 0.5 * (r @ br)
-            if est and self._body_gains is None:
+            if est and self._kappa is None:
                 d = thhat[k] - tt
                 v += 0.5 * np.sum(d * d / self.adapt)
             out[k] = v
-        if est and self._body_gains is not None:
+        if est and self._kappa is not None:
             out += self.estimate_storage(np.asarray(thhat, dtype=float), tt)
         return out
 
@@ -648,7 +649,7 @@ class UrdfLaw:
         consistent or a true body is singular (the storage is not defined there)."""
         thhat = np.atleast_2d(thhat)
         d = thhat - theta_true
-        if self._body_gains is None:
+        if self._kappa is None:
             return 0.5 * np.sum(d * d / self.adapt, axis=1)
         G = self._geo
         nb = self._nb
@@ -662,7 +663,7 @@ class UrdfLaw:
             for k in range(thhat.shape[0]):
                 if G.consistent(hb[k]).all():
                     D[k] = G.bregman(tb, hb[k])
-        return 0.5 * np.sum(d * d / self.adapt, axis=1) + np.sum(D * self._body_gains, axis=1)
+        return 0.5 * np.sum(d * d / self.adapt, axis=1) + np.sum(D * self._kappa, axis=1)
 
 
 def make_law(params):

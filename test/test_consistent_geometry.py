@@ -293,7 +293,7 @@ def test_a_live_gain_change_keeps_the_pending_step_safeguarded():
     th = law.thhat0.copy()
     _, rate = law.evaluate(x, ref, th)
     new_law = law.with_changes({'adaptation_gain': [5.0, 0.2, 0.2, 0.2] + [0.008] * 6})
-    assert not np.array_equal(new_law._body_gains, law._body_gains)
+    assert not np.array_equal(new_law._kappa, law._kappa)
     big = th + 1e4 * rate
     new_law.post_step(big)
     assert new_law.halvings > 0
