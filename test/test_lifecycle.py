@@ -20,9 +20,9 @@ manager would. What the robot receives at each step is checked by value:
   beta1 = 3: mu1 = alpha2 beta1 - alpha2^2 - 1 < 0) fails and stays unconfigured;
 * shutdown -> a stop command (zero, stop_behavior.shutdown), delivered, and the process
   exits 0; SIGINT -> exit 0 after exactly one stop command of zeros;
-* with ``reference.source: trajectory``, two product bugs kept as strict xfails: a trajectory
-  sent between a re-activation and the first state is accepted, then dropped; one sent after
-  ``~/reset`` before the next state kills the controller.
+* with ``reference.source: trajectory``: a trajectory sent between a re-activation and the
+  first state, or after ``~/reset`` before the next state, is refused ``not_active`` (there is
+  no motion to join yet) and the controller goes on.
 """
 import signal
 import time
@@ -374,12 +374,6 @@ def _accepted_or_refused(proc, probe, n_before):
     return verdict()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'product bug: controller_node._on_trajectory refuses not_active only while ref_obj is None; '
-    'after deactivate + activate ref_obj is the old reference, so a trajectory arriving before '
-    'the first state is spliced into it, logged accepted and counted, and the next state\'s '
-    '_start_reference (need_start) replaces ref_obj by a new hold: the trajectory is dropped '
-    'silently. Expected: refused not_active (or kept and started at the first state)'))
 def test_trajectory_sent_between_activation_and_the_first_state(tmp_path):
     """Deactivate, activate again, and send a trajectory before the next state arrives: it
     must either be refused (not_active: no state answered since activation) or be executed.
@@ -416,11 +410,6 @@ def test_trajectory_sent_between_activation_and_the_first_state(tmp_path):
     assert rc == 0, proc.log()[-2000:]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'product bug: after ~/reset (_forget_timeline: last_t_ns = None) a trajectory arriving '
-    'before the next state makes _on_trajectory compute (self.last_t_ns - self.origin_ns): '
-    'TypeError in the executor callback, the controller process dies with a traceback (exit 1). '
-    'Expected: refused not_active (no state answered on the new timeline yet), node alive'))
 def test_trajectory_sent_after_reset_before_the_next_state(tmp_path):
     """~/reset forgets the stamp timeline; a trajectory that arrives before the next state has
     no 'now' to start from: it must be refused (or held back), and the controller must go on

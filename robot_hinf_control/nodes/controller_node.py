@@ -445,10 +445,14 @@ class ControllerNode(LifecycleNode):
     def _on_trajectory(self, msg):
         """~/joint_trajectory (joint_trajectory_controller's semantics, §0.4): validated and
         spliced into the reference from its start time; a refused one changes nothing."""
-        if self.law is None or not self.active or self.ref_obj is None:
+        if self.law is None or not self.active or self.ref_obj is None or self.need_start \
+                or self.last_t_ns is None or self.origin_ns is None:
+            # nothing to join yet: activation (or a reset, a restart) starts the reference at
+            # the next state, which would replace a trajectory spliced now
             self.traj_rejects.hit('not_active', 'joint_trajectory refused: the controller is '
                                   f'{self.lifecycle_label()}' + ('' if self.law is None or not self.active
-                                                                  else ' and has no state yet'))
+                                                                  else ' and has no state since its '
+                                                                  'activation (or reset) yet'))
             return
         if self.law.params['reference.source'] != 'trajectory':
             self.traj_rejects.hit('wrong_source', 'joint_trajectory refused: reference.source is '
@@ -765,9 +769,13 @@ class ControllerNode(LifecycleNode):
     # ------------------------------------------------------------------------- diagnostics
     def status(self, now):
         if self.law is None:
+            values = {'lifecycle_state': self.lifecycle_label(),
+                      'trajectories_rejected': self.traj_rejects.total}
+            for k, c in self.traj_rejects.counts.items():
+                values[f'trajectory_rejected_{k}'] = c
             return (C.WARN, f'{self.lifecycle_label()}: not configured'
                     + (f' ({self._configure_error})' if getattr(self, '_configure_error', '') else ''),
-                    {'lifecycle_state': self.lifecycle_label()})
+                    values)
         n, mean, mx = self.compute.take()
         dt = now - self.rate_t0
         rate = self.rate_steps / dt if dt > 0 else 0.0
