@@ -108,17 +108,18 @@ def test_identity_I1_pointwise_with_friction_in_plant_and_law(geometry):
     assert np.allclose(law.adapt[-2 * n:], 1.0)
 
 
-def test_panda_with_friction_residual_needs_the_columns():
-    """A sim with viscous and Coulomb friction: the law without friction columns sees the
-    friction as a disturbance that is not in w, and the residual of (D) is violated; with the
-    columns it holds, and the tracking error is smaller."""
+def test_panda_with_friction_and_armature_residual_needs_the_columns():
+    """A sim with viscous and Coulomb friction and a rotor inertia on every joint (the issue's
+    independent Panda): the law without friction and armature columns sees them as a
+    disturbance that is not in w, and the residual of (D) is violated; with the columns it
+    holds (V's B includes the true armature), and the tracking error is smaller."""
     sim_p, ctrl_p = resolved(load_config(PANDA))
-    sim_p = dict(sim_p, duration=2.0, **FRICTION)
+    sim_p = dict(sim_p, duration=2.0, armature=[0.1], **FRICTION)
     out = {}
     for cols in (False, True):
         plant = Plant(sim_p)
         law = Law(dict(ctrl_p, friction_columns=cols, friction_velocity_scale=VS,
-                       friction_adaptation_gain=[10.0]))
+                       friction_adaptation_gain=[10.0], armature_columns=cols))
         res = simulate_stepwise(plant, law, 2.0)
         m = score(res, plant, law)
         e1 = np.linalg.norm(res.x[:, :7] - res.ref[:, 0], axis=1)
