@@ -283,6 +283,8 @@ def test_a_parameter_dump_restarts_the_node_with_the_same_parameters(tmp_path, m
         assert first.stop() == 0, first.log()[-3000:]
     empty = sorted(k for k, v in before.items() if v == [])
     assert empty, before          # the case of the issue: the dump holds empty arrays
+    if node == 'controller':
+        assert {'joints', 'alpha3_per_joint'} <= set(empty), empty
     path = tmp_path / 'dump.yaml'
     path.write_text(yaml.safe_dump(dump, default_flow_style=False))
     again = NodeProcess(module, tmp_path / 'again.log', path)
