@@ -534,7 +534,18 @@ def _residual(run, law, iz, iw):
     laws = [law]
     segments = [{'t_start': float(run.t[0]), 'changes': {}, 'gamma': law.gamma,
                  'label': law_label(law.params)}]
+    exact = run.est_exact if (law.n_estimates and run.est_exact is not None) else np.ones(n, bool)
+    resets = []
     for k, changes in sorted(run.gain_changes, key=lambda c: c[0]):
+        if 'estimates_resets' in changes:
+            # ~/reset or a restart with initial estimates (controller_node counts them): the
+            # residual starts again where the recorded estimates jump back to thhat0
+            k = _reset_sample(th, exact, law.thhat0, k) if law.n_estimates else k
+            changes = {c: v for c, v in changes.items() if c != 'estimates_resets'}
+            if 0 < k < n and k not in resets:
+                resets.append(k)
+            if not changes:
+                continue
         if not 0 < k < n:
             continue
         try:
@@ -555,9 +566,19 @@ def _residual(run, law, iz, iw):
         segments.append({'t_start': float(run.t[k]), 'changes': changes, 'gamma': new.gamma,
                          'label': law_label(new.params)})
     segments = [s for s in segments if 'error' not in s] + [s for s in segments if 'error' in s]
+    if resets:
+        note = (f'{len(resets)} estimate reset(s) (estimates_resets in /parameter_events): the '
+                'residual starts again there')
+        if note not in run.notes:
+            run.notes.append(note)
+        # the same law from the reset on, its integration restarted there
+        for k in resets:
+            if k not in bounds:
+                i = int(np.searchsorted(bounds, k))
+                bounds.insert(i, k)
+                laws.insert(i, laws[i - 1])
     bounds.append(n)
     # V needs the estimates *of that sample*: with decimated publishing only at those samples
-    exact = run.est_exact if (law.n_estimates and run.est_exact is not None) else np.ones(n, bool)
     r = np.full(n, np.nan)
     v0 = None
     for a, b, lw in zip(bounds[:-1], bounds[1:], laws):
@@ -574,6 +595,27 @@ def _residual(run, law, iz, iw):
     if v0 is None:
         return None, None, segments, 'no sample with its own parameter estimates'
     return r, v0, segments, ''
+
+
+RESET_SEARCH = 2000     # samples either side of a reset event searched for the jump to thhat0
+
+
+def _reset_sample(th, exact, thhat0, k):
+    """The sample near ``k`` (the event's) where the estimates jump back to thhat0: the first
+    sample with its own estimates equal to thhat0 whose previous such sample is not; ``k``
+    when there is none in the window."""
+    n = th.shape[0]
+    a, b = max(k - RESET_SEARCH, 0), min(k + RESET_SEARCH, n)
+    sel = a + np.flatnonzero(exact[a:b])
+    if sel.size == 0:
+        return k
+    tol = 1e-12 * np.maximum(np.abs(thhat0), 1.0)
+    at0 = np.all(np.abs(th[sel] - thhat0) <= tol, axis=1)
+    jumps = sel[at0 & ~np.concatenate(([False], at0[:-1]))]
+    jumps = jumps[jumps > 0]
+    if jumps.size == 0:
+        return k
+    return int(jumps[np.argmin(np.abs(jumps - k))])
 
 
 def _reorder(th, have, want):
@@ -770,6 +812,7 @@ def analyze(run, window=None):
         notes.append('no disturbance topic: L2 ratio undefined (w taken as 0)')
     if law is not None:
         r, v0, segs, why = _residual(run, law, iz, iw)
+        notes.extend(x for x in run.notes if x not in notes)   # e.g. the estimate resets
         a.segments = segs
         changed = [sg for sg in segs[1:] if 'error' not in sg]
         if changed:

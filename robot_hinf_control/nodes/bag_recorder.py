@@ -87,6 +87,8 @@ PROGRESS_TOPICS = ('joint_states', 'disturbance', 'effort_commands', 'controller
 # one publisher each: a gap in its DDS publication sequence numbers is a lost sample
 TRACKED_TOPICS = PROGRESS_TOPICS + ('controller/parameter_estimates', '/clock')
 PROGRESS_PERIOD_S = 0.005  # publish recorder/progress at most this often (when it advanced)
+PROGRESS_REPEAT_S = 0.2    # ... and at least this often (a sim that subscribed later, e.g. a
+#                            lockstep sim restarted under this recorder, gets the value too)
 DRAIN_MAX = 5000          # messages taken from one subscription per loop iteration
 SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discovery)
 _STAMP = struct.Struct('<iI')
@@ -256,6 +258,7 @@ class Recorder:
         self.pub_diag = node.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         self._progress_sent = None
         self._next_progress = 0.0
+        self._repeat_progress = 0.0
         self._next_diag = time.monotonic() + 1.0
         self._lost_window = 0
         self._loss_log = KindLog(log, ())
@@ -472,10 +475,12 @@ class Recorder:
         if self.pub_progress is None:
             return
         p = self.progress_ns()
-        if p is None or p == self._progress_sent or now < self._next_progress:
+        if p is None or now < self._next_progress or (
+                p == self._progress_sent and now < self._repeat_progress):
             return
         self._progress_sent = p
         self._next_progress = now + PROGRESS_PERIOD_S
+        self._repeat_progress = now + PROGRESS_REPEAT_S
         self.pub_progress.publish(cdr.encode_clock(p))
 
     def losses(self):
