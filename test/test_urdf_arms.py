@@ -160,8 +160,10 @@ def test_urdf_limits_are_the_robots_safety_stop():
     joints = [f'panda_joint{i}' for i in range(1, 8)]
     base = {'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
             'initial_positions': pose, 'disturbance.profile': 'none'}
+    # anti_windup none: the paper's law as published (with the default freeze the saturated
+    # stretches stop adapting and the swing builds up later, 1.3 s instead of 0.09 s)
     law = Law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
-               'trajectory.offset': pose})
+               'trajectory.offset': pose, 'anti_windup': 'none'})
     plant = Plant(base)
     res = simulate(plant, law, 2.0)
     assert 0.0 < res.extra['diverged_at'] < 0.5
