@@ -259,6 +259,22 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
     assert r.successful, r.reason
 
 
+def test_diagnostics_carry_the_learned_model(panda_controller):
+    """Per body: mass, centre of mass, smallest pseudo-inertia eigenvalue, consistent or not,
+    from the estimates the controller holds (here thhat0 = 0.5 x the URDF's: consistent)."""
+    from robot_hinf_control import geometry as G
+    _proc, fake = panda_controller
+    _reset(fake)
+    st, vals = fake.fresh_diag()
+    law = _law()
+    assert vals['inconsistent_bodies'] == ''
+    th = G.bodies(law.thhat0, len(law.robot.bodies))
+    for b, row in zip(law.robot.bodies, th):
+        text = vals[f'learned_{b}']
+        assert text.startswith(f'm {row[0]:.4g} kg, c ({row[1] / row[0]:.4g}, ') and \
+            text.endswith('consistent'), text
+
+
 def test_live_tuning_on_seven_joints(panda_controller):
     """ros2 param set on a URDF controller: per-joint damping and gamma take effect at the next
     state (the model is kept, not re-parsed); a wrong length or a broken condition is refused

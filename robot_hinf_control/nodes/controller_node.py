@@ -836,6 +836,7 @@ class ControllerNode(LifecycleNode):
         values['zero_commands_sent'] = self.zero_sent
         values['last_stamp_ns'] = self.last_t_ns if self.last_t_ns is not None else -1
         values['ignored_joints'] = ', '.join(self.matcher.ignored)
+        values.update(self._learned_model())
         values['lifecycle_state'] = self.lifecycle_label()
         values['joint_states_publishers'] = len(self.publishers_seen)
         values['publisher_handovers'] = self.lock.handovers
@@ -844,6 +845,26 @@ class ControllerNode(LifecycleNode):
         for k, c in self.traj_rejects.counts.items():
             values[f'trajectory_rejected_{k}'] = c
         return level, msg, values
+
+    def _learned_model(self):
+        """URDF arms: the estimated body parameters as a user reads them (control-law.md §7.6):
+        per body mass, centre of mass, smallest pseudo-inertia eigenvalue and whether it is
+        physically consistent; and the bodies that are not."""
+        law = self.law
+        if not getattr(law, 'urdf', False) or not law.n_estimates:
+            return {}
+        from .. import geometry as G
+        nb = len(law.robot.bodies)
+        th = G.bodies(self.thhat, nb)
+        ok = G.consistent(th)
+        lam = G.min_eigenvalues(th)
+        out = {'inconsistent_bodies': ', '.join(b for b, k in zip(law.robot.bodies, ok) if not k)}
+        for b, row, k, lm in zip(law.robot.bodies, th, ok, lam):
+            m = row[0]
+            c = row[1:4] / m if m > 0 else np.full(3, np.nan)
+            out[f'learned_{b}'] = (f'm {m:.4g} kg, c ({c[0]:.4g}, {c[1]:.4g}, {c[2]:.4g}) m, '
+                                   f'J_min {lm:.3g}, ' + ('consistent' if k else 'INCONSISTENT'))
+        return out
 
     def publish_diagnostics(self, now):
         level, msg, values = self.status(now)
