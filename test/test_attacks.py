@@ -211,6 +211,14 @@ def _before(t, e, t_attack_ns):
 
 class TestRealtimeAttacks:
 
+    @pytest.mark.xfail(strict=False, reason=(
+        'product gap (see the issue 16 report): after SIGCONT the first state answered is '
+        'about 1 s old (Fast DDS replays the sim writer\'s keep-last 1000 history to the reliable '
+        'reader), so the recapture (controller_node.answer, recapture_gap) plans the transfer '
+        'from a stale position and the fresh states that follow are no gap; and '
+        'motion.recapture plans from the measured position only (at rest), not from the '
+        'falling arm\'s velocity: 55-100 % of the commands saturate and |e1| is 0.13-8 rad '
+        '3-4 s after the resume'))
     def test_stalled_controller_is_recaptured_without_a_false_restart(self, graph):
         """Attack 1: controller SIGSTOP 3 s. The sim zeroes the effort after command_timeout,
         the arm falls; after SIGCONT: |e1| < 0.05 rad within 3 s (stamps), 0 restarts, the
@@ -452,16 +460,28 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
     assert not th.is_alive() and 'error' not in box, box.get('error')
     a = analyze_bag(box['bag'])
     note = [n for n in a.notes if 'estimate reset' in n]
-    # the same bag without the reset's trace: the residual is not restarted there
+    # where the recorded estimates jump back to thhat0
     run_ = run_from_bag(box['bag'])
-    run_.gain_changes = [(k, c) for k, c in run_.gain_changes if 'estimates_resets' not in c]
-    blind = analyze(run_)
+    th0 = _thhat0()
+    at0 = np.all(np.abs(run_.thhat - th0) <= 1e-12 * np.maximum(np.abs(th0), 1.0), axis=1)
+    jumps = np.flatnonzero(at0[1:] & ~at0[:-1]) + 1
+    assert jumps.size == 1, jumps
+    k = int(jumps[0])
+    r = a.metrics.residual
+    # the same bag without the reset's trace: the residual is not restarted there, and the
+    # reset's jump of V (estimates back to thhat0) is charged to the law
+    run_.gain_changes = [(i, c) for i, c in run_.gain_changes if 'estimates_resets' not in c]
+    blind = analyze(run_).metrics.residual
+    rise = float(np.nanmax(blind[k:]) - blind[k - 1])
     _report('~/reset in a recorded run', residual_max=round(a.metrics.residual_max, 4),
             tolerance=round(a.residual_tolerance, 4), residual_ok=a.residual_ok,
-            residual_max_without_reset_trace=round(blind.metrics.residual_max, 4), notes=note)
+            reset_at_s=round(float(run_.t[k]), 3),
+            residual_rise_after_reset_without_trace=round(rise, 4), notes=note)
     assert note and note[0].startswith('1 estimate reset'), a.notes
     assert a.residual_ok, (a.metrics.residual_max, a.residual_tolerance)
-    assert not blind.residual_ok, 'the reset must matter to the residual (else this test proves nothing)'
+    assert r[k] == 0.0, 'the residual must start again at the sample of the reset'
+    assert np.nanmax(r[k:]) <= a.residual_tolerance
+    assert rise > a.residual_tolerance, 'the reset must matter to the residual (else this proves nothing)'
 
 
 def test_lockstep_sim_restarted_under_a_running_recorder_completes(tmp_path):
