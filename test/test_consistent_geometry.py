@@ -10,7 +10,7 @@ import pytest
 
 from robot_hinf_control import analysis as A
 from robot_hinf_control import geometry as G
-from robot_hinf_control.experiment import load_config, resolved, run_offline, score
+from robot_hinf_control.experiment import load_config, resolved, run_offline
 from robot_hinf_control.laws import GainError, Law
 from robot_hinf_control.plant import Plant
 from robot_hinf_control.simulate import simulate_stepwise

@@ -6,7 +6,6 @@ one ordinary step puts them, the commands finite and within the effort limits, a
 answering the next valid state.
 """
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -24,7 +23,7 @@ LIMITS = np.array([300.0, 150.0])      # the default effort limits (params.EFFOR
 
 
 @pytest.fixture(scope='module')
-def ctrl(controller):
+def ctrl(controller):  # noqa: F811 (the imported fixture, by name)
     """test_nodes' controller process against the probe's fake sim (one per module)."""
     return controller
 

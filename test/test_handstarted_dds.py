@@ -4,13 +4,12 @@ themselves, so three nodes started by hand (``ros2 run``, no environment variabl
 as under run_experiment; a profile the user chose (either environment variable, or the
 ``DEFAULT_FASTRTPS_PROFILES.xml`` Fast DDS loads from the working directory) or another RMW
 is left alone."""
-import os
 import subprocess
 import sys
 
 import pytest
 
-from ros_fixtures import ROOT, ros_env
+from ros_fixtures import ros_env
 
 from robot_hinf_control.launch import DISCOVERY_XML, apply_dds_profile, discovery_profile
 

@@ -20,7 +20,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 from ros_fixtures import ros_env  # noqa: E402
-from test_nodes import FakeSim, controller_process  # noqa: E402
+from test_nodes import controller_process  # noqa: E402
 
 from robot_hinf_control import experiment as E  # noqa: E402
 

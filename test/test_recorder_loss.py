@@ -13,7 +13,6 @@ import re
 import signal
 import time
 
-import pytest
 
 from ros_fixtures import NodeProcess, write_params
 from test_nodes import CTRL, SIM, _no_traceback

@@ -27,7 +27,7 @@ import yaml
 from robot_hinf_control import analysis as A
 from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.experiment import (load_config, merge, params_yaml, resolved,
-                                           run_offline, score)
+                                           run_offline)
 from robot_hinf_control.laws import Law
 from robot_hinf_control.plant import Plant
 from robot_hinf_control.urdf_model import URDF_DIR

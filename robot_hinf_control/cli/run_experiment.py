@@ -6,7 +6,6 @@ controller, sim), with ``--offline`` in one process without ROS; writes the bag 
 the metrics summary (interfaces.md, "Command-line tools").
 """
 import argparse
-import os
 import sys
 
 import yaml
