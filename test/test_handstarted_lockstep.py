@@ -45,7 +45,8 @@ def _hand_started_graph(tmp_path, config):
             time.sleep(STALL_S)
         finally:
             rec.proc.send_signal(signal.SIGCONT)
-        assert sim.wait(120) == 0, sim.log()
+        # (the recorder's log too: a recorder that never resumes taking states stalls the run)
+        assert sim.wait(120) == 0, sim.log()[-3000:] + '\n--- recorder:\n' + rec.log()[-3000:]
         assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
         time.sleep(0.5)
         assert rec.stop(signal.SIGINT, timeout=60) == 0, rec.log()
