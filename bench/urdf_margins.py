@@ -1,6 +1,6 @@
 """Margins of the URDF-arm configs (issue 11): the numbers behind the gains of
-config/paper_rigid_urdf.yaml, config/ur5.yaml and config/panda.yaml (README "Robot arms from
-URDF", control-law.md §7.4).
+config/paper_rigid_urdf.yaml, config/ur5.yaml and config/panda.yaml (docs/urdf-arms.md,
+control-law.md §7.4).
 
     .venv/bin/python bench/urdf_margins.py [CONFIG ...] [--quick]
 

@@ -10,8 +10,8 @@
 #
 # Franka Emika Panda (robot_hinf_control/urdf/panda.urdf): joints panda_joint1..7 controlled
 # (70 standard parameters), the two finger joints locked at 0 (their bodies lumped into the
-# hand). Theorem 1 sampled at 1 kHz. Numbers: bench/urdf_margins.py; design: README "Robot
-# arms from URDF" and control-law.md §7.4.
+# hand). Theorem 1 sampled at 1 kHz. Numbers: bench/urdf_margins.py; design: docs/urdf-arms.md
+# and control-law.md §7.4.
 #
 # Reference: a sine per joint around q0 = (0, -0.3, 0, -2.2, 0, 2.0, 0.8); joint 2 stays in
 # -0.45..-0.15 rad, away from 0 where the axes of joints 1 and 3 align (there the inertia of

@@ -1,6 +1,6 @@
 # Universal Robots UR5 (robot_hinf_control/urdf/ur5.urdf, 6 joints, 60 standard parameters),
-# Theorem 1 sampled at 1 kHz. Numbers: bench/urdf_margins.py; design: README "Robot arms from
-# URDF" and control-law.md §7.4.
+# Theorem 1 sampled at 1 kHz. Numbers: bench/urdf_margins.py; design: docs/urdf-arms.md and
+# control-law.md §7.4.
 #
 # Reference: a sine per joint around q0 = (0, -1.2, 1.4, -1.8, -1.57, 0) (elbow bent at
 # 1.1-1.7 rad, wrist 2 at -1.97..-1.17 rad: far from the elbow and wrist singularities; the

@@ -1,36 +1,43 @@
-"""Rewrite the README's parameter tables from robot_hinf_control.params (the one source).
+"""Rewrite the parameter tables of docs/parameters.md from robot_hinf_control.params (the one source).
 
     .venv/bin/python scripts/readme_params.py          # rewrite in place
-    .venv/bin/python scripts/readme_params.py --check  # exit 1 if the README is stale
+    .venv/bin/python scripts/readme_params.py --check  # exit 1 if the tables are stale
+
+The tables sit between `<!-- params:NODE -->` and `<!-- /params:NODE -->` markers, one pair
+per node (sim, controller, recorder); the text around them is written by hand.
 """
 import os
 import re
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
 from robot_hinf_control.params import markdown_table  # noqa: E402
 
-README = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'README.md')
+PARAMETERS_MD = os.path.join(ROOT, 'docs', 'parameters.md')
+NODES = ('sim', 'controller', 'recorder')
 
 
 def render(text):
-    for node in ('sim', 'controller', 'recorder'):
+    for node in NODES:
         begin, end = f'<!-- params:{node} -->', f'<!-- /params:{node} -->'
         pattern = re.compile(re.escape(begin) + '.*?' + re.escape(end), re.S)
+        if not pattern.search(text):
+            raise SystemExit(f'{PARAMETERS_MD}: no {begin} ... {end} markers')
         text = pattern.sub(lambda _: f'{begin}\n{markdown_table(node)}\n{end}', text)
     return text
 
 
 def main():
-    with open(README) as f:
+    with open(PARAMETERS_MD, encoding='utf-8') as f:
         old = f.read()
     new = render(old)
     if '--check' in sys.argv:
         if new != old:
-            print('README parameter tables are stale: run scripts/readme_params.py')
+            print('docs/parameters.md parameter tables are stale: run scripts/readme_params.py')
             return 1
         return 0
-    with open(README, 'w') as f:
+    with open(PARAMETERS_MD, 'w', encoding='utf-8') as f:
         f.write(new)
     return 0
 

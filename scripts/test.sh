@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
-# The test command: sets everything up from nothing (.venv, pinned installs), then runs the suite.
+# The test command: sets everything up from nothing (.venv, pinned installs), lints, then runs
+# the suite. Extra arguments go to pytest: `bash scripts/test.sh -m "not ros"` is the fast loop
+# (the pure-core tests; the marker is set by test/conftest.py, registered in pyproject.toml).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash scripts/bootstrap.sh
 . scripts/env.sh
-exec .venv/bin/python -m pytest -q -p no:cacheprovider test "$@"
+# lint (pyproject.toml [tool.ruff]); a violation fails the test command before any test runs
+.venv/bin/ruff check --quiet .
+exec .venv/bin/python -m pytest -q -p no:cacheprovider -c pyproject.toml --rootdir "$root" test "$@"

@@ -204,3 +204,101 @@ def test_the_parser_sees_definitions(tmp_path):
                   'text (18) is only mentioned\n')
     tags, sections = definitions(str(md))
     assert tags == {'Q7', '17'} and sections == {'3', '3.1'}
+
+
+# ------------------------------------------------------ links and generated tables
+
+LINK = re.compile(r"(?<!!)\[[^\]]*\]\((?P<target>[^)\s]+)\)|!\[[^\]]*\]\((?P<image>[^)\s]+)\)")
+
+
+def _slug(heading):
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces to '-'."""
+    s = heading.strip().lower()
+    s = re.sub(r"[^\w\- ]", '', s)
+    return s.replace(' ', '-')
+
+
+def anchors(path):
+    out, fenced = set(), False
+    with open(path, encoding='utf-8') as f:
+        for line in f:
+            if line.lstrip().startswith('```'):
+                fenced = not fenced
+            elif not fenced and re.match(r"#{1,6}\s", line):
+                slug, n = _slug(line.lstrip('#')), 1
+                while slug in out:      # repeated headings get -1, -2, ...
+                    slug, n = f'{_slug(line.lstrip("#"))}-{n}', n + 1
+                out.add(slug)
+    return out
+
+
+def broken_links(paths):
+    """['file:line: target (why)'] for every relative link or image that does not resolve."""
+    bad = []
+    for path in paths:
+        fenced = False
+        with open(path, encoding='utf-8') as f:
+            for n, line in enumerate(f, 1):
+                if line.lstrip().startswith('```'):
+                    fenced = not fenced
+                if fenced:
+                    continue
+                for m in LINK.finditer(line):
+                    target = m.group('target') or m.group('image')
+                    if re.match(r"[a-z]+:", target):          # http:, https:, mailto:
+                        continue
+                    file_part, _, anchor = target.partition('#')
+                    dest = os.path.normpath(os.path.join(os.path.dirname(path), file_part)) \
+                        if file_part else path
+                    where = f'{os.path.relpath(path, ROOT)}:{n}: {target}'
+                    if not os.path.exists(dest):
+                        bad.append(f'{where} (no such file)')
+                    elif anchor and dest.endswith('.md') and anchor not in anchors(dest):
+                        bad.append(f'{where} (no heading with that anchor)')
+    return bad
+
+
+def user_docs():
+    docs = os.path.join(ROOT, 'docs')
+    return [os.path.join(ROOT, 'README.md'), os.path.join(ROOT, 'CONTRIBUTING.md')] + \
+        sorted(os.path.join(docs, x) for x in os.listdir(docs) if x.endswith('.md'))
+
+
+def test_every_relative_link_in_the_readme_and_docs_resolves():
+    bad = broken_links(p for p in user_docs() if os.path.isfile(p))
+    assert not bad, 'broken relative links:\n' + '\n'.join(bad)
+
+
+def test_the_link_checker_finds_broken_links(tmp_path):
+    (tmp_path / 'b.md').write_text('# A title, here\n## Sub (x)\n')
+    (tmp_path / 'a.md').write_text('[ok](b.md) [ok](b.md#a-title-here) [ok](b.md#sub-x) '
+                                   '[web](https://x.invalid/y)\n[no](c.md) [no](b.md#nope)\n'
+                                   '```\n[in code](z.md)\n```\n![img](fig.png)\n')
+    got = [b.split(': ', 1)[1] for b in broken_links([str(tmp_path / 'a.md')])]
+    assert got == ['c.md (no such file)', 'b.md#nope (no heading with that anchor)',
+                   'fig.png (no such file)'], got
+
+
+def test_the_readme_is_a_front_door():
+    with open(os.path.join(ROOT, 'README.md'), encoding='utf-8') as f:
+        text = f.read()
+    assert text.count('\n') <= 220, 'README.md: keep it short, move details to docs/'
+    assert 'bash scripts/main.sh' in text and 'bash scripts/test.sh' in text
+    # the nodes' --help points at these two sections (robot_hinf_control/nodes/usage.py)
+    assert '\n### The nodes\n' in text and '\n## Parameters\n' in text
+    assert not re.search(r"\bissue \d+", text, re.I), 'no issue numbers in user docs'
+
+
+def test_parameter_tables_in_docs_are_current():
+    """docs/parameters.md's tables are what scripts/readme_params.py renders from params.py."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        'readme_params', os.path.join(ROOT, 'scripts', 'readme_params.py'))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with open(mod.PARAMETERS_MD, encoding='utf-8') as f:
+        text = f.read()
+    for node in mod.NODES:
+        assert f'<!-- params:{node} -->' in text and f'<!-- /params:{node} -->' in text
+    assert mod.render(text) == text, ('docs/parameters.md parameter tables are stale: run '
+                                      '.venv/bin/python scripts/readme_params.py')

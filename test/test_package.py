@@ -7,7 +7,9 @@ import xml.etree.ElementTree as ET
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def test_readme_parameter_tables_are_current():
+def test_parameter_tables_script_checks_docs_parameters_md():
+    """scripts/readme_params.py --check as a user runs it (the in-process staleness check of
+    docs/parameters.md is test_docs.py::test_parameter_tables_in_docs_are_current)."""
     proc = subprocess.run([sys.executable, os.path.join(ROOT, 'scripts', 'readme_params.py'), '--check'],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stdout
