@@ -146,7 +146,11 @@ class SimNode(Node):
         n = len(pl.joint_names)
         self.block = C.state_block(pl.model, n)    # layout of x (common.pack_state)
         self.nu = nu = int(pl.effort_limit.size)   # actuators: values per command
-        self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n))
+        # a lockstep sim says so in every state (frame_id LOCKSTEP_FRAME): it waits for the
+        # answer, so a controller never takes its silence (waiting for the recorder, for the
+        # CPU) for a lost robot
+        self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n),
+                                            frame_id=cdr.LOCKSTEP_FRAME if self.lockstep else '')
         self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
         self.rejects = C.KindLog(self.get_logger(), CMD_KINDS)
         self.loop = C.FastLoop(self, [self.sub_cmd])

@@ -74,17 +74,17 @@ def _assert_states_equal(graph, offline):
         np.testing.assert_array_equal(getattr(g, field), getattr(o, field), err_msg=field)
 
 
-def test_watchdog_zeros_are_never_applied_by_a_lockstep_sim(tmp_path):
-    """PD (no estimates, so the controller's own reaction to its timeout changes nothing it
-    computes): the watchdog did fire during the stall, the sim ignored every zero."""
+def test_a_lockstep_sim_waiting_for_its_recorder_is_not_a_lost_robot(tmp_path):
+    """PD, recorder stopped 5 s (ten times the controller's state_timeout): the lockstep sim's
+    states say 'lockstep' (frame_id), so the controller publishes no lost-state command while
+    the sim waits, and the states are the offline run's."""
     from robot_hinf_control.bag.reader import read_bag
     bag, sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
     graph = read_bag(bag)
     cmd = graph['/effort_commands']
-    watchdog = int(np.sum(cmd.answered_ns < 0))
-    assert watchdog > 0, 'the 5 s stall must outlast the controller state_timeout (0.5 s)'
-    m = re.search(r'watchdog_commands=(\d+) \(ignored\)', sim.log())
-    assert m and int(m.group(1)) > 0, sim.log()[-2000:]
+    assert int(np.sum(cmd.answered_ns == -1)) == 0
+    m = re.search(r'watchdog_commands=(\d+)', sim.log())
+    assert m and int(m.group(1)) == 0, sim.log()[-2000:]
     assert 'waiting for the recorder' in sim.log()
     # every state answered once, and the states are the offline run's
     states = graph['/joint_states']
@@ -105,15 +105,11 @@ def test_adaptive_lockstep_with_a_stalled_recorder_equals_offline(tmp_path):
     cmd = graph['/effort_commands']
     np.testing.assert_array_equal(np.sort(cmd.answered_ns[cmd.answered_ns >= 0]),
                                   graph['/joint_states'].stamps_ns)
-    m = re.search(r'watchdog_commands=(\d+) \(ignored\)', sim.log())
-    assert m, sim.log()[-2000:]
 
 
-@pytest.mark.xfail(strict=True, reason='controller_node publishes watchdog zeros (stamp -1) '
-                   'when its wall-clock state_timeout fires while a lockstep sim waits for the '
-                   'recorder: recorded, though the sim ignores them (a controller-side change, '
-                   'see the report for issue 17)')
 def test_lockstep_with_a_stalled_recorder_records_one_command_per_state(tmp_path):
+    """A lockstep sim marks its states (frame_id 'lockstep'): the controller does not take a sim
+    that waits 5 s for its recorder for a lost robot, so no lost-state command is published."""
     from robot_hinf_control.bag.reader import read_bag
     bag, _sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
     graph = read_bag(bag)

@@ -233,6 +233,11 @@ def encode_clocks(stamps_ns) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- hot loops
+# header.frame_id of the joint_states of a lockstep sim: "I wait for the answer to this state"
+# (the controller's state_timeout then does not apply: a waiting sim has lost nothing)
+LOCKSTEP_FRAME = 'lockstep'
+
+
 class JointStateEncoder:
     """Fast JointState codec for a fixed name list and fixed array lengths (one template,
     ``pack_into``): what the 1 kHz node loops use.

@@ -309,6 +309,9 @@ class ControllerNode(LifecycleNode):
         self._make_est_encoder()
         n = len(self.state_names)
         self.dec_state = cdr.JointStateEncoder(self.state_names, (n, n, n))
+        self.dec_lockstep = cdr.JointStateEncoder(self.state_names, (n, n, n),
+                                                  frame_id=cdr.LOCKSTEP_FRAME)
+        self.peer_lockstep = False   # the last valid state came from a lockstep sim
         self._ref_cache = None
         self.ref_obj = None          # reference.Reference, planned at the first active state
         self.need_start = True
@@ -324,6 +327,7 @@ class ControllerNode(LifecycleNode):
         self.timed_out = False
         self.next_zero = 0.0
         self.last_x = None
+        self._state_lockstep = False
         # load the numba kernels now (from the on-disk cache, compiled by scripts/bootstrap.sh),
         # not at the first state
         x0 = np.zeros(2 * len(self.state_names))
@@ -497,6 +501,10 @@ class ControllerNode(LifecycleNode):
                                           f'{self.max_bytes}: not decoded')
             return None
         fast = self.dec_state.decode(data)
+        lockstep = False
+        if fast is None:
+            fast = self.dec_lockstep.decode(data)
+            lockstep = fast is not None
         if fast is not None:
             t_ns, pos, vel, eff = fast
             names = self.state_names
@@ -518,6 +526,7 @@ class ControllerNode(LifecycleNode):
         if why is not None:
             self.rejects.hit('implausible', f'joint_states rejected: implausible ({why}, stamp {t_ns} ns)')
             return None
+        self._state_lockstep = lockstep
         return t_ns, matcher.pack(pos, vel)
 
     def _restart(self, t_ns):
@@ -664,6 +673,7 @@ class ControllerNode(LifecycleNode):
         self._prefetch_reference(t_ref_ns)
         self.last_t_ns = t_ns
         self.last_x = x
+        self.peer_lockstep = self._state_lockstep
         self.steps += 1
         self.rate_steps += 1
         self.last_valid_wall = time.monotonic()
@@ -678,6 +688,7 @@ class ControllerNode(LifecycleNode):
         answers nothing (its one zero command was sent at deactivation)."""
         self.last_t_ns = t_ns
         self.last_x = x
+        self.peer_lockstep = self._state_lockstep
         self.last_valid_wall = time.monotonic()
         self.pending = None
         self.need_start = True
@@ -745,6 +756,10 @@ class ControllerNode(LifecycleNode):
 
     def _check_timeout(self, now):
         if self.law is None or self.last_valid_wall is None or self.state_timeout <= 0.0:
+            return
+        if self.peer_lockstep:
+            # a lockstep sim waits for its recorder or the CPU with the answer to its last
+            # state in hand: nothing is lost, and lockstep never depends on wall time
             return
         if now - self.last_valid_wall <= self.state_timeout:
             return
