@@ -2,9 +2,9 @@
 
 Every test of a module that imports (anywhere in the file, also inside a function) rclpy,
 launch / launch_ros, subprocess, multiprocessing, ros_fixtures, the package's ROS shells
-(robot_hinf_control.nodes, .cli, .launch, sim_node) or another test module that does, is marked
+(robot_hinf_control.nodes, .cli, .launch, sim_node) or a local module (test/, bench/) that does, is marked
 `ros`: it may start a node, a process or DDS. The rest is the pure core (models, laws,
-simulation, bags, analysis in one process) and runs in seconds. A new test file is covered
+simulation, bags, analysis in one process). A new test file is covered
 without anyone remembering the marker; a module can also mark itself with
 `pytestmark = pytest.mark.ros`.
 """
@@ -15,6 +15,9 @@ import os
 import pytest
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+# local modules a test may import (test helpers, bench scripts): followed, so that a test
+# importing a helper that starts processes is `ros` too
+LOCAL_DIRS = (HERE, os.path.join(os.path.dirname(HERE), 'bench'))
 
 # top-level module names whose import makes a test module `ros`
 ROS_TOP = {'rclpy', 'launch', 'launch_ros', 'subprocess', 'multiprocessing', 'ros_fixtures',
@@ -43,10 +46,12 @@ def is_ros_module(path, _seen=()):
     for name in _imported_names(path):
         if name.split('.')[0] in ROS_TOP or name.startswith(ROS_PREFIXES):
             return True
-        local = os.path.join(HERE, name.split('.')[0] + '.py')
-        if name.split('.')[0] != 'conftest' and os.path.isfile(local) and local != path \
-                and local not in _seen and is_ros_module(local, _seen + (path,)):
-            return True
+        top = name.split('.')[0]
+        for d in LOCAL_DIRS:
+            local = os.path.join(d, top + '.py')
+            if top != 'conftest' and os.path.isfile(local) and local != path \
+                    and local not in _seen and is_ros_module(local, _seen + (path,)):
+                return True
     return False
 
 

@@ -302,3 +302,21 @@ def test_parameter_tables_in_docs_are_current():
         assert f'<!-- params:{node} -->' in text and f'<!-- /params:{node} -->' in text
     assert mod.render(text) == text, ('docs/parameters.md parameter tables are stale: run '
                                       '.venv/bin/python scripts/readme_params.py')
+
+
+def test_the_ros_marker_follows_imports(tmp_path):
+    """test/conftest.py: what starts nodes, processes or DDS is `ros`, the pure core is not."""
+    import conftest
+    cases = {'pure': 'import numpy\nfrom robot_hinf_control import laws\n',
+             'rclpy': 'def f():\n    import rclpy\n',
+             'proc': 'from subprocess import run\n',
+             'shell': 'from robot_hinf_control.nodes import usage\n',
+             'launch': 'from robot_hinf_control import launch\n',
+             'helper': 'import ros_fixtures\n'}
+    got = {}
+    for name, src in cases.items():
+        p = tmp_path / f'{name}.py'
+        p.write_text(src)
+        got[name] = conftest.is_ros_module(str(p))
+    assert got == {'pure': False, 'rclpy': True, 'proc': True, 'shell': True, 'launch': True,
+                   'helper': True}, got

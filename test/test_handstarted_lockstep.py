@@ -13,7 +13,6 @@ import signal
 import time
 
 import numpy as np
-import pytest
 
 from ros_fixtures import ROOT, NodeProcess, write_params
 from test_nodes import CTRL, SIM, _no_traceback
