@@ -179,6 +179,7 @@ def run_lossy(out, loss, duration=10.0, log_dir=None, extra=None):
     with open(run_yaml, 'w') as f:
         yaml.safe_dump({f'/**/{n}': {'ros__parameters': v} for n, v in params.items()}, f)
     procs = {}
+    diverged = False
     with LossyLink(loss) as link:
         try:
             ns_sim, ns_ctrl = link.ns
@@ -193,10 +194,16 @@ def run_lossy(out, loss, duration=10.0, log_dir=None, extra=None):
                 raise GraphFailed('the recorder did not discover the controller across the '
                                   'link:\n' + procs['recorder'].log()[-2000:])
             procs['sim'] = _Proc(ns_sim, 'sim', run_yaml, os.path.join(log_dir, 'sim.log'))
-            try:
-                rc = procs['sim'].proc.wait(120 + 10 * duration)
-            except subprocess.TimeoutExpired:
-                raise GraphFailed('the sim did not finish:\n' + procs['sim'].log()[-2000:])
+            end = time.monotonic() + 120 + 10 * duration
+            while procs['sim'].proc.poll() is None:
+                if 'plant diverged at t =' in procs['sim'].log():
+                    diverged = True         # it keeps serving until stopped: the run is over
+                    procs['sim'].stop()
+                    break
+                if time.monotonic() > end:
+                    raise GraphFailed('the sim did not finish:\n' + procs['sim'].log()[-2000:])
+                time.sleep(0.1)
+            rc = procs['sim'].proc.returncode
             if rc != 0:
                 raise GraphFailed(f'sim exited {rc}:\n' + procs['sim'].log()[-2000:])
             procs['controller'].stop()
@@ -217,6 +224,7 @@ def run_lossy(out, loss, duration=10.0, log_dir=None, extra=None):
         return int(mm.group(1)) if mm else None
     res = {
         'loss': loss, 'bag': os.path.abspath(out), 'log_dir': log_dir,
+        'diverged_at': a.diverged_at if a.diverged_at is not None else (float('nan') if diverged else None),
         'e1_rms': [float(v) for v in m.e1_rms], 'e1_max': [float(v) for v in m.e1_max],
         'residual_max': m.residual_max, 'residual_tolerance': a.residual_tolerance,
         'residual_ok': a.residual_ok,
@@ -237,6 +245,9 @@ def main(argv=None):
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--keep', help='keep the bags and logs under this folder')
     args = ap.parse_args(argv)
+    def on_term(signum, _frame):     # SIGTERM too: the finally clauses remove the namespaces
+        raise KeyboardInterrupt(f'signal {signum}')
+    signal.signal(signal.SIGTERM, on_term)
     why = unavailable()
     if why:
         print(f'bench_lossy: cannot run here: {why}', file=sys.stderr)
@@ -254,6 +265,10 @@ def main(argv=None):
             rows.append({'loss': pct / 100.0, 'error': str(exc)})
             continue
         rows.append(r)
+        if r['diverged_at'] is not None:
+            print(f'{pct:6g} plant diverged at t = {r["diverged_at"]:.3f} s (e1 max '
+                  f"{[round(v, 3) for v in r['e1_max']]} rad)")
+            continue
         rt = (f"{r['residual_max']:.3g}/{r['residual_tolerance']:.3g}"
               if r['residual_max'] is not None else 'n/a')
         print(f"{pct:6g} {str([round(v, 4) for v in r['e1_rms']]):>22} "

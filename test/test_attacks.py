@@ -204,6 +204,12 @@ def _state(g):
         g['probe'].node.destroy_subscription(sub)
 
 
+def _sim_rate(diags, t0, t1):
+    """The sim's mean rate [Hz] (its diagnostics) between two wall times (None: no report)."""
+    r = [float(it[4]['rate_hz']) for it in diags.since('/sim', t0) if it[0] <= t1]
+    return round(float(np.mean(r)), 1) if r else None
+
+
 def _before(t, e, t_attack_ns):
     sel = t < t_attack_ns
     return float(np.max(np.abs(e[sel]))) if sel.any() else float('nan')
@@ -361,6 +367,7 @@ class TestRealtimeAttacks:
                     time.sleep(max(0.0, t_start + len(sent) / 200.0 - time.monotonic()))
                 t_end = time.monotonic()
                 answered = probe.wait_for(lambda: len(lat) == len(sent), 60)
+                sim_rate = _sim_rate(diags, t_start + 1.0, t_end + 0.5)
                 during = [it for it in diags.since('/controller', t_start + 1.0) if it[0] <= t_end + 0.5]
             finally:
                 probe.node.destroy_client(cli)
@@ -371,6 +378,7 @@ class TestRealtimeAttacks:
         sel = t >= int(s_start * 1e9)
         _report('parameter storm 200/s for 3 s', calls=len(sent), answered=len(lat),
                 rate_before_hz=round(float(base), 1), rate_during_hz=round(float(rate), 1),
+                sim_rate_during_hz=sim_rate,
                 latency_p50_s=round(float(np.median(lat)), 3) if lat else None,
                 latency_max_s=round(float(np.max(lat)), 3) if lat else None,
                 e1_max_before=round(_before(t, e, int(s_start * 1e9)), 4),
@@ -408,6 +416,7 @@ class TestRealtimeAttacks:
                 probe.node.destroy_publisher(pub)
                 probe.entities.remove(pub)
             _wait_sim_s(g, 1.5)
+            sim_rate = _sim_rate(diags, t_start + 1.0, t_start + flood_s + 0.5)
             vals = diags.fresh(probe, '/controller')[4]
             resets1 = _get_param(probe, '/controller', 'estimates_resets')
         finally:
@@ -416,6 +425,7 @@ class TestRealtimeAttacks:
               ('restarts', 'restarts_reverted', 'rejected_foreign_publisher', 'rejected_old_stamp')}
         sel = t >= int(s_start * 1e9)
         _report('stamp-0 flood 5 k/s for 3 s', sent=sent, rate_per_s=round(sent / flood_s),
+                sim_rate_during_hz=sim_rate,
                 **dd, e1_max_before=round(_before(t, e, int(s_start * 1e9)), 4),
                 e1_max=round(float(np.max(np.abs(e[sel]))), 4))
         assert sent / flood_s > 2000, 'the probe could not flood'
