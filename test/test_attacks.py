@@ -482,7 +482,8 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
     # reset's jump of V (estimates back to thhat0) is charged to the law
     run_.gain_changes = [(i, c) for i, c in run_.gain_changes if 'estimates_resets' not in c]
     blind = analyze(run_).metrics.residual
-    rise = float(np.nanmax(blind[k:]) - blind[k - 1])
+    prev = blind[:k][np.isfinite(blind[:k])]      # (samples without own estimates are NaN)
+    rise = float(np.nanmax(blind[k:]) - prev[-1])
     _report('~/reset in a recorded run', residual_max=round(a.metrics.residual_max, 4),
             residual_max_after_0_1s=round(float(np.nanmax(r[run_.t >= 0.1])), 4),
             tolerance=round(a.residual_tolerance, 4), residual_ok=a.residual_ok,
