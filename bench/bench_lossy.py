@@ -153,7 +153,10 @@ class _Proc:
             rc = self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            self.proc.wait(10)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                pass
             rc = None
         self._log.close()
         return rc
