@@ -951,7 +951,10 @@ class ControllerNode(LifecycleNode):
             if self.law is not None:
                 if self.timed_out:
                     wait = min(wait, self.next_zero - now)
-                elif self.last_valid_wall is not None and self.state_timeout > 0:
+                elif self.last_valid_wall is not None and self.state_timeout > 0 \
+                        and not self.peer_lockstep:
+                    # (a lockstep peer never times out: without this guard the wait went
+                    # negative once the timeout had passed and the loop spun at full speed)
                     wait = min(wait, self.last_valid_wall + self.state_timeout - now + 1e-4)
             if more or loop.wait(int(max(wait, 0.0) * 1e9)):
                 if self.law is None:
