@@ -77,7 +77,8 @@ def one_run(config, out, mode, duration, overrides):
     if run.thhat is not None:
         th = run.thhat[np.isfinite(run.thhat).all(axis=1)]
         finite.append(bool(np.all(np.abs(th) < 1e8)))
-    rec.update(e1_rms=a.metrics.e1_norm_rms_window, residual=a.metrics.residual_max,
+    rec.update(rt_factor=a.rate.get('realtime_factor'),
+               e1_rms=a.metrics.e1_norm_rms_window, residual=a.metrics.residual_max,
                v0=a.metrics.v0, diverged_at=a.diverged_at, finite=all(finite),
                loop=a.loop, samples=a.samples)
     return rec
@@ -101,7 +102,10 @@ def summarize(name, load, runs, ref, jitter):
         for r in done:
             for k, v in (r.get('loop') or {}).get('lag_hist', {}).items():
                 hist[k] = hist.get(k, 0) + v
-        line.update(e1_rms_median=float(np.median(e1)), e1_rms_worst=float(e1.max()),
+        rtf = np.array([r['rt_factor'] if r.get('rt_factor') is not None else np.nan for r in done])
+        line.update(rt_factor_median=float(np.nanmedian(rtf)) if np.isfinite(rtf).any() else None,
+                    rt_factor_worst=float(np.nanmin(rtf)) if np.isfinite(rtf).any() else None,
+                    e1_rms_median=float(np.median(e1)), e1_rms_worst=float(e1.max()),
                     e1_ratio_worst=float(e1.max() / ref['e1_rms']),
                     residual_worst=float(np.nanmax(res)) if np.any(np.isfinite(res)) else None,
                     residual_target=tol,
@@ -112,6 +116,10 @@ def summarize(name, load, runs, ref, jitter):
     return line
 
 
+def _g(v):
+    return '-' if v is None else f'{v:.3f}'
+
+
 def fmt(line, ref):
     if 'e1_rms_median' not in line:
         return (f"{line['config']:12s} {line['hogs']} hog(s): {line['completed']}/{line['runs']} "
@@ -119,7 +127,8 @@ def fmt(line, ref):
     tot = sum(line['lag_hist'].values()) or 1
     hist = ' '.join(f'{k}:{v / tot:.2%}' for k, v in line['lag_hist'].items())
     return (f"{line['config']:12s} {line['hogs']} hog(s): {line['completed']}/{line['runs']} completed, "
-            f"{line['diverged']} diverged, {line['non_finite']} non-finite | |e1| rms window "
+            f"{line['diverged']} diverged, {line['non_finite']} non-finite | real-time factor "
+            f"worst {_g(line['rt_factor_worst'])} median {_g(line['rt_factor_median'])} | |e1| rms window "
             f"median {line['e1_rms_median']:.5f} worst {line['e1_rms_worst']:.5f} "
             f"({line['e1_ratio_worst']:.3f}x lockstep {ref['e1_rms']:.5f}) | residual worst "
             f"{line['residual_worst']:+.3e} (target <= {line['residual_target']:.3g}) | answered "
@@ -165,7 +174,7 @@ def main():
                         shutil.rmtree(out, ignore_errors=True)
                         lp = r.get('loop') or {}
                         print(f"  {name} hogs={load} run {i}: "
-                              + (f"e1 {r['e1_rms']:.5f} residual {r['residual']} answered "
+                              + (f"xRT {_g(r.get('rt_factor'))} e1 {r['e1_rms']:.5f} residual {r['residual']} answered "
                                  f"{lp.get('answered_share', float('nan')):.2%} lag p99 "
                                  f"{lp.get('lag_p99')} diverged {r.get('diverged_at')}"
                                  if 'e1_rms' in r else str(r)), flush=True)

@@ -151,6 +151,17 @@ SIM = [
           'model urdf: joint armature (rotor inertia seen by the joint) per joint, added to B '
           '(control-law.md §7.8) [kg m^2]; empty = the URDF\'s (none)', lo=0.0, hi=1e6,
           read_only=True, length='empty, 1 value (every joint) or one per joint'),
+    Param('lag_policy', 'string', 'wait',
+          'realtime: at a tick whose newest command answers a state more than max_lag periods '
+          'older, wait (for a fresher one, up to command_timeout: simulation time slips, the '
+          'lag stays bounded) or hold (wait at most lag_wait, then integrate the period with '
+          'the held command, counted as late_periods: simulation time stays on the wall clock, '
+          'the lag is bounded by command_timeout only)', read_only=True,
+          choices=('wait', 'hold')),
+    Param('lag_wait', 'double', 0.5,
+          'realtime, lag_policy hold: the longest wall time a tick waits for a command within '
+          'max_lag before the period acts on the held one [periods]; below 1 the schedule '
+          'catches up, so simulation time stays on the wall clock', lo=0.0, hi=1000.0),
 ]
 
 CONTROLLER = [

@@ -99,6 +99,9 @@ LAT_RING = 1 << 17        # latencies kept for percentiles when running unbounde
 CMD_DRAIN_MAX = 64        # commands taken per wake-up at most (the newest valid one is held)
 MAX_COMMAND_BYTES = 4096  # far above any command for a few joints
 LAG_BINS = 12             # lag histogram: 0 .. 10 periods, and more
+RT_WARN = 0.9             # realtime: WARN when simulation time runs slower than this x wall time
+RT_WINDOW_MIN_S = 0.5     # ... over a diagnostics window at least this long
+RT_LOG_EVERY_S = 10.0     # the "real time lost" log line at most this often
 
 
 class SimNode(Node):
@@ -122,6 +125,8 @@ class SimNode(Node):
         self.runaway_position = float(self.values['runaway_position'])
         self.command_timeout = float(self.values['command_timeout'])
         self.max_lag = int(self.values['max_lag'])
+        self.lag_policy = self.values['lag_policy']
+        self.lag_wait = float(self.values['lag_wait'])
         self.controller_lost = False
 
         qos = C.data_qos(self.values['qos_depth'])
@@ -176,7 +181,8 @@ class SimNode(Node):
         self.lat = np.zeros(LAT_RING, dtype=np.int64)   # state -> command latencies [ns], a ring
         self.lat_n = 0
         self.lag_hist = np.zeros(LAG_BINS, dtype=np.int64)
-        self.events = {'missed': 0, 'late_ticks': 0, 'lag_waits': 0, 'lost_periods': 0,
+        self.events = {'missed': 0, 'late_ticks': 0, 'lag_waits': 0, 'late_periods': 0,
+                       'lost_periods': 0,
                        'stale_commands': 0,
                        'saturated_commands': 0, 'watchdog_commands': 0, 'stop_commands': 0}
         self._events_window = dict(self.events)
@@ -187,6 +193,9 @@ class SimNode(Node):
         self.rate_k0 = 0
         self.rate_t0 = time.monotonic()
         self._slow_due = 0.0
+        self.rt_window = float('nan')  # real-time factor over the last diagnostics window
+        self.rt_window_min = float('nan')
+        self._rt_logged = None         # when "real time lost" was last logged
         robot = getattr(pl, 'robot', None)
         if robot is not None:
             self.get_logger().info(
@@ -201,7 +210,7 @@ class SimNode(Node):
     # ----------------------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
         for prm in parameters:
-            if prm.name not in ('effort_limit', 'command_timeout', 'max_lag'):
+            if prm.name not in ('effort_limit', 'command_timeout', 'max_lag', 'lag_wait'):
                 continue
             try:
                 v = P.coerce('sim', prm.name, C.parameter_value(prm))
@@ -213,6 +222,8 @@ class SimNode(Node):
                 self.plant.effort_limit = v
             elif prm.name == 'max_lag':
                 self.max_lag = int(v)
+            elif prm.name == 'lag_wait':
+                self.lag_wait = float(v)
             else:
                 self.command_timeout = float(v)
         return SetParametersResult(successful=True)
@@ -356,6 +367,21 @@ class SimNode(Node):
         dt = now - self.rate_t0
         rate = (self.k - self.rate_k0) / dt if dt > 0 else 0.0
         self.rate_k0, self.rate_t0 = self.k, now
+        rt_run = self.realtime_factor(now)
+        rt_lost = False
+        if self.phase == 'running' and dt >= RT_WINDOW_MIN_S:
+            self.rt_window = rate / self.plant.rate_hz
+            if not self.rt_window >= self.rt_window_min:
+                self.rt_window_min = self.rt_window
+            rt_lost = not self.lockstep and self.rt_window < RT_WARN
+            if rt_lost and (self._rt_logged is None or now - self._rt_logged >= RT_LOG_EVERY_S):
+                self._rt_logged = now
+                self.get_logger().warning(
+                    f'real time lost: simulation time ran at {self.rt_window:.2f}x wall time over '
+                    f'the last {dt:.1f} s ({rt_run:.2f}x over the run; WARN below {RT_WARN:g}): '
+                    f"{self.events['lag_waits']} lag waits, {self.events['late_ticks']} late ticks "
+                    'so far (a slow controller or a busy CPU; realtime_priority needs root or an '
+                    'rtprio limit)')
         lat = self._latencies(2000)
         window = self.rejects.take_window()
         ev = {k: v - self._events_window[k] for k, v in self.events.items()}
@@ -371,6 +397,11 @@ class SimNode(Node):
             level, msg = C.WARN, (f"running; {ev['lost_periods']} periods with zero effort in the "
                                   f'last second: no fresh command for {self.command_timeout:g} s '
                                   '(is the controller running?)')
+        elif rt_lost:
+            level, msg = C.WARN, (f'running; real time lost: simulation time at '
+                                  f'{self.rt_window:.2f}x wall time over the last {dt:.1f} s '
+                                  f'({rt_run:.2f}x over the run; below {RT_WARN:g}; '
+                                  f"{ev['lag_waits']} lag waits, {ev['late_ticks']} late ticks)")
         elif ev['lag_waits']:
             level, msg = C.WARN, (f"running; waited {ev['lag_waits']} times in the last second for "
                                   f'a command fresher than max_lag = {self.max_lag} periods '
@@ -383,6 +414,8 @@ class SimNode(Node):
         values = {'mode': self.mode, 'model': self.plant.model, 'state_index': self.k,
                   'sim_time_s': self.k * self.period_ns * 1e-9, 'rate_hz': rate,
                   'target_rate_hz': self.plant.rate_hz,
+                  'realtime_factor': self.rt_window, 'realtime_factor_run': rt_run,
+                  'realtime_factor_min': self.rt_window_min,
                   'step_compute_time_mean_us': mean * 1e6, 'step_compute_time_max_us': mx * 1e6,
                   'latency_median_us': float(np.median(lat)) if lat.size else float('nan'),
                   'latency_max_us': float(lat.max()) if lat.size else float('nan'),
@@ -391,7 +424,7 @@ class SimNode(Node):
                   'missed_periods': self.events['missed'], 'late_ticks': self.events['late_ticks'],
                   'rejected_total': self.rejects.total, 'recorder_waits': self.recorder_waits,
                   'diverged_at_s': self.diverged[0] if self.diverged else float('nan')}
-        for kk in ('lag_waits', 'lost_periods', 'stale_commands', 'saturated_commands',
+        for kk in ('lag_waits', 'late_periods', 'lost_periods', 'stale_commands', 'saturated_commands',
                    'watchdog_commands', 'stop_commands'):
             values[kk] = self.events[kk]
         for kk, c in self.rejects.counts.items():
@@ -399,6 +432,13 @@ class SimNode(Node):
         self.pub_diag.publish(cdr.encode_diagnostic_array(
             self.get_clock().now().nanoseconds,
             [(level, self.get_fully_qualified_name(), msg, self.plant.model, values)]))
+
+    def realtime_factor(self, now=None):
+        """Simulated time / wall time since state 0 (nan before it)."""
+        if not self.t_start:
+            return float('nan')
+        wall = (time.monotonic() if now is None else now) - self.t_start
+        return self.k * self.period_ns * 1e-9 / wall if wall > 0 else float('nan')
 
     def summary(self, title='sim finished'):
         wall = time.monotonic() - self.t_start if self.t_start else 0.0
@@ -414,12 +454,17 @@ class SimNode(Node):
                 f'lag_periods p50={self.lag_percentile(50):.0f} p99={self.lag_percentile(99):.0f} '
                 f'hist=[{hist}] '
                 f"missed={e['missed']} late_ticks={e['late_ticks']} lag_waits={e['lag_waits']} "
+                f"late_periods={e['late_periods']} "
                 f"lost_periods={e['lost_periods']} recorder_waits={self.recorder_waits} "
                 f"watchdog_commands={e['watchdog_commands']}"
                 f"{' (ignored)' if self.lockstep else ''} stop_commands={e['stop_commands']} "
                 f"stale={e['stale_commands']} "
                 f"saturated={e['saturated_commands']} "
-                f'rejected={self.rejects.total} ({", ".join(f"{k}={v}" for k, v in self.rejects.counts.items() if v)})')
+                f'rejected={self.rejects.total} ({", ".join(f"{k}={v}" for k, v in self.rejects.counts.items() if v)}) '
+                f'realtime_factor={sim_t / wall if wall > 0 else float("nan"):.3f} '
+                f'window_min={self.rt_window_min:.3f}'
+                + (f' REAL TIME LOST (below {RT_WARN:g})'
+                   if not self.lockstep and wall > 0 and sim_t / wall < RT_WARN else ''))
 
     # ------------------------------------------------------------------------------ loops
     def wait_for_match(self, executor):
@@ -516,6 +561,13 @@ class SimNode(Node):
         self.loop.service(executor, force=force)
         self._slow_due = now + SLOW_MAX_S
 
+    def _wait_limit_ns(self):
+        """How long a due tick waits for a command within max_lag: ``command_timeout``
+        (lag_policy wait), ``lag_wait`` periods (hold; then the held command acts late)."""
+        if self.lag_policy == 'hold':
+            return int(min(self.lag_wait * self.period_ns, self.command_timeout * 1e9))
+        return int(self.command_timeout * 1e9)
+
     def _fresh(self):
         """The newest command answers a state at most max_lag periods before state k."""
         return self.k - self.answered_k <= self.max_lag
@@ -590,11 +642,11 @@ class SimNode(Node):
     def _run_realtime(self, executor):
         loop = self.loop
         period = self.period_ns
-        timeout_ns = int(self.command_timeout * 1e9)
         next_tick = time.monotonic_ns() + period
         self._next_diag = time.monotonic() + 1.0
         final_deadline = None
         waiting_since = None           # at a due tick, waiting for a fresh enough command
+        stale_since = None             # since when no command within max_lag has come
         self._slow_due = time.monotonic() + SLOW_MAX_S
         while C.ok(self):
             now = time.monotonic_ns()
@@ -603,7 +655,10 @@ class SimNode(Node):
                     return
                 timeout = final_deadline - now
             elif waiting_since is not None:
-                timeout = waiting_since + timeout_ns - now
+                # integrated while waiting: the tick is past due, publish the next state now
+                # (it once waited on here until command_timeout: nothing more comes while the
+                # controller has answered the newest state; 0.044x real time beside a hog)
+                timeout = 0 if self.stepped else waiting_since + self._wait_limit_ns() - now
             else:
                 timeout = next_tick - now
             if timeout > 0 and loop.wait(timeout):
@@ -625,23 +680,35 @@ class SimNode(Node):
             if now < next_tick:
                 continue
             if not self.stepped:
+                timeout_ns = int(self.command_timeout * 1e9)
                 if self._fresh() or self.controller_lost:
                     self.events['missed'] += 1
+                    stale_since = None
                 elif waiting_since is None:
                     waiting_since = now          # simulation time stops until a fresh command
+                    if stale_since is None:
+                        stale_since = now
                     self.events['lag_waits'] += 1
                     continue
-                elif now - waiting_since >= timeout_ns:
+                elif now - stale_since >= timeout_ns:
                     self.controller_lost = True
+                    stale_since = None
                     self.events['missed'] += 1
                     self.get_logger().warning(
                         f'no command fresher than {self.max_lag} periods for '
                         f'{self.command_timeout:g} s: the controller is lost, zero effort '
                         'until fresh commands come back')
+                elif now - waiting_since >= self._wait_limit_ns():
+                    # lag_policy hold: simulation time stays on the wall clock, the period
+                    # acts on the held command (older than max_lag), counted
+                    self.events['missed'] += 1
+                    self.events['late_periods'] += 1
                 else:
                     continue
                 if not self.step():
                     return
+            else:
+                stale_since = None
             waiting_since = None
             self.k += 1
             self.publish_state()

@@ -64,7 +64,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..bag import cdr
 from ..bag.writer import BagWriter, qos_profile
 from ..bag.schema import normalize_type
-from .common import KindLog, ManualGroup, declare_table
+from .common import KindLog, ManualGroup, declare_table, lower_priority
 
 # relative contract name -> (type, QoS kind)
 CONTRACT_TOPICS = {
@@ -94,6 +94,10 @@ SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discove
 _STAMP = struct.Struct('<iI')
 CHUNK_FLUSH_S = 0.5
 METADATA_SNAPSHOT_S = 1.0
+# niceness added to the recorder's threads (no permission needed): without SCHED_FIFO it then
+# yields the CPU to the sim and the controller, whose loop it only observes (issue 19);
+# its queues (qos_depth) absorb the delay. ROBOT_HINF_RECORDER_NICE overrides it (0 = off).
+RECORDER_NICE = 5
 
 
 def _msg_class(type_name: str):
@@ -570,6 +574,11 @@ class Recorder:
 
     def run(self):
         ctx = self.node.context
+        try:
+            nice = int(os.environ.get('ROBOT_HINF_RECORDER_NICE', RECORDER_NICE))
+        except ValueError:
+            nice = RECORDER_NICE
+        lower_priority(self.node, nice)
         max_d = float(self.params['max_duration'])
         next_slow = 0.0
         while self.stop_reason is None and ctx.ok():

@@ -167,6 +167,18 @@ def data_qos(depth):
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def loop_reader_qos(depth):
+    """The control loop's own readers (the controller's joint_states): best effort, keep-last
+    ``depth``. A reliable reader delivers in order, so one lost packet holds every later
+    state back until it is repaired (a heartbeat, 0.1 s and more): across a lossy link the
+    loop then starves. Best effort matches the reliable writers of the contract (a recorder
+    still gets every sample reliably) and simply skips what was lost; the newest state wins
+    anyway (docs/interfaces.md, "Realtime loop and failure handling")."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 def latched_qos():
     """``sim/true_parameters``: reliable, transient-local, depth 1."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -437,6 +449,30 @@ def raise_priority(node, priority):
     return True
 
 
+def lower_priority(node, niceness):
+    """Raise the niceness of every thread of the process by ``niceness`` (Linux keeps it per
+    thread: setpriority on each of /proc/self/task, the DDS threads included), so that a
+    non-critical process (the recorder) yields the CPU to a control loop at normal
+    priority. Needs no permission (lowering one's priority is always allowed). Logs once."""
+    import os
+    if niceness <= 0 or not hasattr(os, 'setpriority'):
+        return False
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    done = 0
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + niceness)
+            done += 1
+        except OSError:
+            pass
+    if node is not None:
+        node.get_logger().info(f'nice +{niceness} for {done} threads')
+    return done > 0
+
+
 def reduce_timer_slack():
     """Ask Linux for 1 ns timer slack (default 50 us), so timed waits wake on time."""
     try:
@@ -493,13 +529,14 @@ class FastLoop:
 
     @staticmethod
     def take_with_seq(sub):
-        """(bytes, publication sequence number or None), or None: the number tells the
-        publishers of one topic apart (supervisor.StreamLock)."""
+        """(bytes, publication sequence number or None, source timestamp [ns] or None), or
+        None: the number tells the publishers of one topic apart (supervisor.StreamLock), the
+        source timestamp how long a sample waited (supervisor.Freshness)."""
         res = sub.handle.take_message(sub.msg_type, True)
         if res is None:
             return None
         info = res[1] if len(res) > 1 and isinstance(res[1], dict) else {}
-        return res[0], info.get('publication_sequence_number')
+        return res[0], info.get('publication_sequence_number'), info.get('source_timestamp')
 
     SERVICE_SHARE = 0.1     # parameter/lifecycle/reset services get at most this share of the time
 
