@@ -103,11 +103,11 @@ def _plan_kwargs(law):
                 effort_share=float(p['reference.effort_share']))
 
 
-def _initial_with(law, p, t0, q):
+def _initial_with(law, p, t0, q, v=None):
     kw = _plan_kwargs(law)
     return R.start(law.trajectory, t0, np.asarray(q, dtype=float), limits=limits_for(law),
                    tolerance=float(p['reference.start_tolerance']),
-                   t_min=float(p['reference.min_duration']), **kw)
+                   t_min=float(p['reference.min_duration']), v=v, **kw)
 
 
 def initial_reference(law, t0, q):
@@ -125,18 +125,20 @@ def initial_reference(law, t0, q):
                    t_min=float(law.params['reference.min_duration']), **kw)
 
 
-def recapture(law, ref, t, q, force=False):
+def recapture(law, ref, t, q, force=False, v=None):
     """After an interruption (a gap in the states, a timeout, a link error beyond
     ``recapture_error``): re-plan from where the arm is, in place. The profile source
     transfers back onto the profile (which kept running); hold and trajectory hold the
     measured position (an interrupted trajectory is abandoned, as joint_trajectory_controller
     aborts a goal it cannot follow). ``force``: re-plan even when the arm is within the start
     tolerance of the profile (the error was measured against a transfer or a trajectory).
-    Returns the transfer time."""
-    if force and law.params['reference.source'] == 'profile':
+    ``v``: the measured velocity: the profile's transfer starts from it (a falling arm is
+    caught, not asked to stop at once). Returns the transfer time."""
+    if law.params['reference.source'] == 'profile' and (force or v is not None):
         p = dict(law.params)
-        p['reference.start_tolerance'] = 0.0
-        new, T = _initial_with(law, p, t, q)
+        if force:
+            p['reference.start_tolerance'] = 0.0
+        new, T = _initial_with(law, p, t, q, v)
     else:
         new, T = initial_reference(law, t, q)
     if law.params['reference.source'] == 'profile' and T == 0.0:

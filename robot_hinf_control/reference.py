@@ -485,7 +485,7 @@ def _rest(q, n):
 
 
 def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit=None,
-          effort_share=0.5, t_min=0.05, t_max=120.0):
+          effort_share=0.5, t_min=0.05, t_max=120.0, v=None):
     """The reference for an activation at time t0 with the arm measured at q (n,) (R2).
 
     If max |q - profile(t0)[0]| <= tolerance (per joint): Reference(n, profile=profile)
@@ -496,7 +496,9 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
     T = transfer_duration(rest(q), profile(t0+T)): T is searched like transfer_duration's, each
     candidate checked with its own target profile(t0+T) — the smallest consistent T on the grid
     (refined to ~1 %), t_max when none is. Returns (reference, T). With profile None: hold at
-    q, T = 0.0.
+    q, T = 0.0. ``v``: the measured velocity, for a recapture of a moving arm (the segment
+    then starts at (q, v) instead of at rest, v clipped into the velocity limits, so the
+    reference does not ask a falling arm to stop at once); activation starts at rest.
     """
     q = np.asarray(q, dtype=float).reshape(-1)
     n = q.size
@@ -511,6 +513,10 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
     if np.all(np.abs(q - p0[0]) <= tolerance):
         return Reference(n, profile=profile, t0=t0), 0.0
     d_rest = _rest(q, n)
+    if v is not None:
+        v = np.asarray(v, dtype=float).reshape(n)
+        vmax = limits.velocity if limits is not None else np.full(n, np.inf)
+        d_rest[1] = np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
 
     def target(T):
         return profile.eval_many(np.array([t0 + T]))[0]

@@ -239,3 +239,30 @@ class StreamLock:
             return 'handover'
         self.foreign += 1
         return 'foreign'
+
+
+class Freshness:
+    """Whether a taken state is fresh or part of a backlog (a replayed history).
+
+    After a stall of the controller process (SIGSTOP, a long GC, a starved CPU) DDS delivers
+    the writer's kept history: up to a second of old states, which the newest-wins drain
+    would answer batch by batch, re-planning from where the arm *was*. A sample's age is its
+    arrival (wall clock) minus its source timestamp (the writer's clock); clocks of two hosts
+    differ, so the age is taken relative to the smallest age seen (the best delivery): a state
+    more than ``max_age_s`` older than that is ``stale`` and skipped (counted, never
+    answered). A lockstep sim never has a backlog and is never judged (its states are
+    published after the answer, fresh by construction). ``max_age_s`` <= 0 disables it.
+    """
+
+    def __init__(self, max_age_s):
+        self.max_age_ns = int(round(float(max_age_s) * 1e9))
+        self.best_ns = None
+
+    def stale(self, source_ns, now_ns):
+        if self.max_age_ns <= 0 or not source_ns:
+            return False
+        age = int(now_ns) - int(source_ns)
+        if self.best_ns is None or age < self.best_ns:
+            self.best_ns = age
+            return False
+        return age - self.best_ns > self.max_age_ns

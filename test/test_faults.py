@@ -109,10 +109,19 @@ def test_oversized_state_is_rejected_before_decoding(ctrl):
     big = encode_joint_state(t0 + 1_000_000, names, np.zeros(len(names)), np.zeros(len(names)),
                              np.zeros(len(names)))
     assert len(big) > 3_000_000
-    fake.pub.publish(big)
+    # the controller reads joint_states best effort (a lossy link must not stall the loop):
+    # a 3 MB sample travels in fragments and may be lost whole on a busy machine, so it is
+    # sent until one arrives; each that arrives is rejected, none reaches the law
+    sent = 0
+    for _ in range(5):
+        fake.pub.publish(big)
+        sent += 1
+        if fake.probe.wait_for(lambda: int(_counts(fake)['rejected_oversized'])
+                               > int(before['rejected_oversized']), 3):
+            break
     _expect_step(fake, t0, th0, rate0, t0 + 2_000_000)
     after = _counts(fake)
-    assert int(after['rejected_oversized']) - int(before['rejected_oversized']) == 1
+    assert 1 <= int(after['rejected_oversized']) - int(before['rejected_oversized']) <= sent
 
 
 def test_flood_of_junk_keeps_diagnostics_and_loop_alive(ctrl):

@@ -93,7 +93,8 @@ from ..actuation import ANTI_WINDUP, limit_command
 from ..bag import cdr
 from ..laws import GainError, Law
 from ..reference import TrajectoryError
-from ..supervisor import Plausibility, StampGate, StreamLock, finite_within, format_stamp
+from ..supervisor import (Freshness, Plausibility, StampGate, StreamLock, finite_within,
+                          format_stamp)
 from . import common as C
 
 REF_CHUNK = 200
@@ -110,7 +111,8 @@ NODE_ONLY = ('realtime_priority', 'state_timeout', 'estimate_publish_decimation'
              'recapture_gap', 'estimates_resets')
 EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
                'output_non_finite', 'estimate_rejected', 'adaptation_frozen', 'recaptures',
-               'trajectories_accepted', 'trajectories_retimed', 'inactive_commands')
+               'trajectories_accepted', 'trajectories_retimed', 'inactive_commands',
+               'stale_skipped')
 TRAJECTORY_REJECT_KINDS = ('unknown_joint', 'missing_joint', 'duplicate_joint', 'empty',
                            'non_finite', 'time_not_increasing', 'wrong_length', 'position_limit',
                            'wrong_source', 'not_active')
@@ -144,7 +146,7 @@ class ControllerNode(LifecycleNode):
         self.values = C.declare_table(self, 'controller')
         qos = C.data_qos(self.values['qos_depth'])
         self.sub_state = self.create_subscription(
-            JointState, 'joint_states', lambda _m: None, qos,
+            JointState, 'joint_states', lambda _m: None, C.loop_reader_qos(self.values['qos_depth']),
             callback_group=C.ManualGroup(), raw=True)
         self.sub_traj = self.create_subscription(
             JointTrajectory, '~/joint_trajectory', self._on_trajectory, 10)
@@ -294,6 +296,7 @@ class ControllerNode(LifecycleNode):
         self.plausible = Plausibility(values['position_bound'], values['velocity_bound'])
         self.max_jump_s = float(values['max_stamp_jump'])
         self.gate = StampGate(self.max_jump_s)
+        self.fresh = Freshness(values['recapture_gap'])
         # a keep-last queue drops up to qos_depth samples between two takes under a flood;
         # network losses add a few: the locked stream's numbers may jump by that much
         self.lock = StreamLock(max_gap=max(1000, 10 * int(values['qos_depth'])),
@@ -403,6 +406,7 @@ class ControllerNode(LifecycleNode):
             self.restart_policy = changes['restart_estimates']
         if 'recapture_gap' in changes:
             self.recapture_gap_ns = int(round(float(changes['recapture_gap']) * 1e9))
+            self.fresh = Freshness(changes['recapture_gap'])
         return SetParametersResult(successful=True)
 
     def _forget_timeline(self):
@@ -569,7 +573,7 @@ class ControllerNode(LifecycleNode):
             got = loop.take_with_seq(sub)
             if got is None:
                 break
-            data, seq = got
+            data, seq, src_ns = got
             taken += 1
             who = lock.classify(seq, time.monotonic())
             if who == 'foreign':
@@ -583,6 +587,12 @@ class ControllerNode(LifecycleNode):
                                        f'{lock.handover_s:g} s and a new one publishes: following '
                                        'it (a restarted driver or sim)')
             cand = self._validate(data)
+            if cand is not None and not self._state_lockstep and \
+                    self.fresh.stale(src_ns, time.time_ns()):
+                # a backlog (the history DDS replays after a stall of this process): skipped,
+                # so the loop answers the first fresh state and re-plans from there
+                self._event('stale_skipped')
+                continue
             if cand is not None:
                 t_ns, x = cand
                 wall = time.monotonic()
@@ -639,12 +649,14 @@ class ControllerNode(LifecycleNode):
         if self.need_start:
             self._start_reference(t_ref_ns, x[:nj])
         elif self.recapture_gap_ns and gap is not None and gap > self.recapture_gap_ns:
-            self._recapture(t_ref_ns, x[:nj], gap)
+            self._recapture(t_ref_ns, x[:nj], gap, v=x[nj:2 * nj])
         ref = self._reference(t_ref_ns)
         recap = law.params['recapture_error']
         if recap > 0.0 and np.any(np.abs(x[:nj] - ref[0]) > recap):
             # the arm is far from its reference (it fell, was pushed, could not follow): track
             # a transfer from where it is, as offline (simulate.py) at the same sample
+            # (from rest: the controller was there and the arm could not follow; the
+            # transfer from the measured velocity is for an arm the controller lost, below)
             self._recapture(t_ref_ns, x[:nj], None, force=True)
             ref = self._reference(t_ref_ns)
         u, rate = law.evaluate(x, ref, th)
@@ -716,10 +728,10 @@ class ControllerNode(LifecycleNode):
             self.get_logger().info(f'holding the measured position {np.round(q, 5).tolist()} '
                                    f'(reference.source = {src})')
 
-    def _recapture(self, t_ref_ns, q, gap, force=False):
+    def _recapture(self, t_ref_ns, q, gap, force=False, v=None):
         """After a gap in the answered states, or with the arm beyond recapture_error from its
-        reference: re-plan from where the arm is (§0.4)."""
-        T = motion.recapture(self.law, self.ref_obj, t_ref_ns * 1e-9, q, force=force)
+        reference: re-plan from where the arm is, and how fast it moves (§0.4)."""
+        T = motion.recapture(self.law, self.ref_obj, t_ref_ns * 1e-9, q, force=force, v=v)
         self._ref_cache = None
         self._event('recaptures')
         why = (f'no state answered for {gap * 1e-9:.3f} s' if gap is not None else
