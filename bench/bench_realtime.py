@@ -20,6 +20,7 @@ About 15 s per run: the default 2 configs x 3 loads x 10 runs take about 17 minu
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -52,13 +53,34 @@ def stop(procs):
         p.wait(5)
 
 
+SUMMARY_RE = re.compile(r'sim finished: .*?xRT=([\d.]+) latency_us median=([\d.na]+) '
+                        r'p99=([\d.na]+) .*?late_ticks=(\d+) lag_waits=(\d+)(?: late_periods=(\d+))?')
+
+
+def sim_summary(log_dir):
+    """The sim's own account of the run (its summary line): real-time factor, state ->
+    command latency median / p99 [us], late ticks, lag waits, late periods."""
+    try:
+        with open(os.path.join(log_dir, 'sim.log')) as f:
+            m = SUMMARY_RE.search(f.read())
+    except OSError:
+        return None
+    if not m:
+        return None
+    return {'xrt': float(m.group(1)), 'lat_p50_us': float(m.group(2)),
+            'lat_p99_us': float(m.group(3)), 'late_ticks': int(m.group(4)),
+            'lag_waits': int(m.group(5)), 'late_periods': int(m.group(6) or 0)}
+
+
 def one_run(config, out, mode, duration, overrides):
     over = {k: dict(v) for k, v in overrides.items()}
     over.setdefault('sim', {})['mode'] = mode
     rec = {'ok': False}
     t0 = time.monotonic()
+    log_dir = tempfile.mkdtemp(prefix='bench_realtime_logs_')
     try:
-        run_graph(os.path.join(ROOT, config), out, duration=duration, overrides=over)
+        run_graph(os.path.join(ROOT, config), out, duration=duration, overrides=over,
+                  log_dir=log_dir)
         rec['ok'] = True
     except PlantDiverged as exc:
         rec['diverged'] = exc.summary
@@ -66,6 +88,8 @@ def one_run(config, out, mode, duration, overrides):
         rec['error'] = exc.summary
         return rec
     rec['wall_s'] = time.monotonic() - t0
+    rec['sim'] = sim_summary(log_dir)
+    shutil.rmtree(log_dir, ignore_errors=True)
     try:
         a = analyze_bag(out)
     except Exception as exc:  # noqa: BLE001 - report it as the run's result
@@ -105,6 +129,10 @@ def summarize(name, load, runs, ref, jitter):
         rtf = np.array([r['rt_factor'] if r.get('rt_factor') is not None else np.nan for r in done])
         line.update(rt_factor_median=float(np.nanmedian(rtf)) if np.isfinite(rtf).any() else None,
                     rt_factor_worst=float(np.nanmin(rtf)) if np.isfinite(rtf).any() else None,
+                    sim_xrt_median=_med([r['sim']['xrt'] for r in done if r.get('sim')]),
+                    lat_p99_median_us=_med([r['sim']['lat_p99_us'] for r in done if r.get('sim')]),
+                    late_periods=int(sum(r['sim']['late_periods'] for r in done if r.get('sim'))),
+                    lag_waits=int(sum(r['sim']['lag_waits'] for r in done if r.get('sim'))),
                     e1_rms_median=float(np.median(e1)), e1_rms_worst=float(e1.max()),
                     e1_ratio_worst=float(e1.max() / ref['e1_rms']),
                     residual_worst=float(np.nanmax(res)) if np.any(np.isfinite(res)) else None,
@@ -114,6 +142,10 @@ def summarize(name, load, runs, ref, jitter):
                     lag_p99_worst=float(np.nanmax(p99)) if p99.size else None,
                     lag_hist=dict(sorted(hist.items(), key=lambda kv: int(kv[0].rstrip('+')))))
     return line
+
+
+def _med(v):
+    return float(np.median(v)) if len(v) else None
 
 
 def _g(v):
@@ -128,7 +160,10 @@ def fmt(line, ref):
     hist = ' '.join(f'{k}:{v / tot:.2%}' for k, v in line['lag_hist'].items())
     return (f"{line['config']:12s} {line['hogs']} hog(s): {line['completed']}/{line['runs']} completed, "
             f"{line['diverged']} diverged, {line['non_finite']} non-finite | real-time factor "
-            f"worst {_g(line['rt_factor_worst'])} median {_g(line['rt_factor_median'])} | |e1| rms window "
+            f"worst {_g(line['rt_factor_worst'])} median {_g(line['rt_factor_median'])} (sim's "
+            f"median {_g(line.get('sim_xrt_median'))}; state->command p99 median "
+            f"{_g(line.get('lat_p99_median_us'))} us; lag waits {line.get('lag_waits')}, late "
+            f"periods {line.get('late_periods')}) | |e1| rms window "
             f"median {line['e1_rms_median']:.5f} worst {line['e1_rms_worst']:.5f} "
             f"({line['e1_ratio_worst']:.3f}x lockstep {ref['e1_rms']:.5f}) | residual worst "
             f"{line['residual_worst']:+.3e} (target <= {line['residual_target']:.3g}) | answered "
@@ -174,7 +209,7 @@ def main():
                         shutil.rmtree(out, ignore_errors=True)
                         lp = r.get('loop') or {}
                         print(f"  {name} hogs={load} run {i}: "
-                              + (f"xRT {_g(r.get('rt_factor'))} e1 {r['e1_rms']:.5f} residual {r['residual']} answered "
+                              + (f"xRT {_g(r.get('rt_factor'))} sim {r.get('sim')} e1 {r['e1_rms']:.5f} residual {r['residual']} answered "
                                  f"{lp.get('answered_share', float('nan')):.2%} lag p99 "
                                  f"{lp.get('lag_p99')} diverged {r.get('diverged_at')}"
                                  if 'e1_rms' in r else str(r)), flush=True)

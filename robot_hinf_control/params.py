@@ -162,6 +162,11 @@ SIM = [
           'realtime, lag_policy hold: the longest wall time a tick waits for a command within '
           'max_lag before the period acts on the held one [periods]; below 1 the schedule '
           'catches up, so simulation time stays on the wall clock', lo=0.0, hi=1000.0),
+    Param('catch_up', 'integer', 10,
+          'realtime, lag_policy hold: a tick that wakes late by at most this many periods is '
+          'caught up (the next periods follow at once, each waiting at most lag_wait for its '
+          'command) instead of re-anchoring the schedule (late_ticks) [periods]', lo=0, hi=1000,
+          read_only=True),
 ]
 
 CONTROLLER = [

@@ -127,6 +127,7 @@ class SimNode(Node):
         self.max_lag = int(self.values['max_lag'])
         self.lag_policy = self.values['lag_policy']
         self.lag_wait = float(self.values['lag_wait'])
+        self.catch_up = int(self.values['catch_up'])
         self.controller_lost = False
 
         qos = C.data_qos(self.values['qos_depth'])
@@ -716,7 +717,12 @@ class SimNode(Node):
                 final_deadline = time.monotonic_ns() + max(10 * period, 1_000_000_000)
             if now - next_tick > period:
                 self.events['late_ticks'] += 1
-                next_tick = now + period
+                if self.lag_policy == 'hold' and now - next_tick <= self.catch_up * period:
+                    # hold: simulation time stays on the wall clock; the next ticks are due
+                    # at once (each still waits lag_wait for a command within max_lag)
+                    next_tick += period
+                else:
+                    next_tick = now + period
             else:
                 next_tick += period
             t = time.monotonic()
