@@ -217,14 +217,6 @@ def _before(t, e, t_attack_ns):
 
 class TestRealtimeAttacks:
 
-    @pytest.mark.xfail(strict=False, reason=(
-        'product gap (see the issue 16 report): after SIGCONT the first state answered is '
-        'about 1 s old (Fast DDS replays the sim writer\'s keep-last 1000 history to the reliable '
-        'reader), so the recapture (controller_node.answer, recapture_gap) plans the transfer '
-        'from a stale position and the fresh states that follow are no gap; and '
-        'motion.recapture plans from the measured position only (at rest), not from the '
-        'falling arm\'s velocity: 55-100 % of the commands saturate and |e1| is 0.13-8 rad '
-        '3-4 s after the resume'))
     def test_stalled_controller_is_recaptured_without_a_false_restart(self, graph):
         """Attack 1: controller SIGSTOP 3 s. The sim zeroes the effort after command_timeout,
         the arm falls; after SIGCONT: |e1| < 0.05 rad within 3 s (stamps), 0 restarts, the
