@@ -137,8 +137,12 @@ class SimNode(Node):
         self.pub_clock = (self.create_publisher(Clock, '/clock', qos)
                           if self.values['publish_clock'] else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', C.diagnostics_qos())
+        # realtime: the loop's reader is best effort (a lost packet must not hold the newer
+        # commands back until its repair: across a lossy link the sim then starved to zero
+        # effort); lockstep waits for every answer, so it reads reliably
         self.sub_cmd = self.create_subscription(
-            Float64MultiArray, 'effort_commands', lambda _m: None, qos,
+            Float64MultiArray, 'effort_commands', lambda _m: None,
+            qos if self.lockstep else C.loop_reader_qos(self.values['qos_depth']),
             callback_group=C.ManualGroup(), raw=True)
         # lockstep flow control: a recorder's progress (the newest state stamp it has taken
         # on every topic); the sim never runs more than RECORDER_WINDOW states ahead of it
@@ -570,8 +574,10 @@ class SimNode(Node):
         return int(self.command_timeout * 1e9)
 
     def _fresh(self):
-        """The newest command answers a state at most max_lag periods before state k."""
-        return self.k - self.answered_k <= self.max_lag
+        """The newest command answers a state at most max_lag periods before state k (and
+        there is one: before the first command the held effort is no answer at all, so a
+        realtime sim waits for it instead of integrating the first periods at zero effort)."""
+        return self.answered_k >= 0 and self.k - self.answered_k <= self.max_lag
 
     def _finished(self):
         return self.n_last is not None and self.k >= self.n_last
