@@ -94,10 +94,11 @@ SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discove
 _STAMP = struct.Struct('<iI')
 CHUNK_FLUSH_S = 0.5
 METADATA_SNAPSHOT_S = 1.0
-# niceness added to the recorder's threads (no permission needed): without SCHED_FIFO it then
-# yields the CPU to the sim and the controller, whose loop it only observes (issue 19);
-# its queues (qos_depth) absorb the delay. ROBOT_HINF_RECORDER_NICE overrides it (0 = off).
-RECORDER_NICE = 5
+# niceness added to the recorder's threads (no permission needed), so that it yields the CPU
+# to the sim and the controller (issue 19). Off by default: measured at +5 beside one CPU hog
+# with FIFO nodes, the recorder fell 1.7 s behind in a 10 s run (more than its qos_depth
+# queues hold). ROBOT_HINF_RECORDER_NICE=N sets it.
+RECORDER_NICE = 0
 
 
 def _msg_class(type_name: str):
