@@ -45,14 +45,6 @@ def test_loss_free_link_tracks(loss_free):
     assert r['dropped_packets'] == (0, 0)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'product (see the issue 16 report): joint_states and effort_commands are RELIABLE for the '
-    'loop readers too (common.data_qos in controller_node and sim_node), so each lost packet '
-    'stalls in-order delivery until its repair and the sim, after command_timeout 0.1 s, goes '
-    'to zero effort (measured: e1 rms 0.7-7.7 rad at 5 %). Best-effort readers for those two '
-    'subscriptions (writers kept reliable, so the recorder still records everything) give e1 '
-    'rms 1.0x of the loss-free run; the residual is then violated only at t = 0.001-0.01 s: a '
-    'lost first command and the realtime sim applies zero effort before any command arrived'))
 def test_five_percent_loss_both_ways_keeps_the_loop(loss_free, tmp_path):
     r = bench_lossy.run_lossy(str(tmp_path / 'bag'), 0.05, 10.0, str(tmp_path / 'logs'))
     print(f"\n[issue 16] 5 % loss: e1 rms {np.round(r['e1_rms'], 4).tolist()} (loss-free "
