@@ -47,7 +47,14 @@ Modes:
   (``lost_periods``, WARN) until fresh commands come back. A tick that wakes more than one
   period late is not caught up by a burst: the schedule is re-anchored (``late_ticks``).
   Parameter services and diagnostics run in the slack before a tick, and at least every 0.2 s
-  whatever the load.
+  whatever the load. A tick that got its fresh command while waiting publishes the next state
+  at once. ``lag_policy`` ``hold`` instead waits at most ``lag_wait`` periods, then integrates
+  with the held command (``late_periods``), and catches up a tick late by at most ``catch_up``
+  periods: simulation time stays on the wall clock, the lag is no longer bounded by
+  ``max_lag`` (docs/benchmarks.md: the measured trade-off).
+  Real-time factor (simulated / wall time) in /diagnostics (``realtime_factor`` over the last
+  window, ``realtime_factor_run``, ``realtime_factor_min``) and the summary; a window below
+  0.9 in realtime is WARN and one log line at most every 10 s ("real time lost: ...").
 
 Fail-safe: after every period the state is checked (robot_hinf_control.plant.Plant.runaway):
 non-finite, a joint faster than ``runaway_velocity`` or beyond ``runaway_position``, and the
