@@ -598,6 +598,9 @@ def check_params_files(argv):
                                  "parameters belong under 'ros__parameters' (misspelled?)")
 
 
+TEARDOWN_S = 10.0   # run_node: the longest the DDS teardown may take after the loop ended
+
+
 def run_node(make_node, name, args=None):
     """The ``main`` of a fast-loop node: init, build, run its loop, exit 0 on SIGINT/SIGTERM.
 
@@ -672,9 +675,18 @@ def run_node(make_node, name, args=None):
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        # a node told to stop stops: the loop has ended and its last messages are flushed, so
+        # if tearing down the DDS entities hangs (seen once in a while after a run with a
+        # recorder: the process never exited), leave after TEARDOWN_S anyway
+        import os
+        import threading
+        guard = threading.Timer(TEARDOWN_S, lambda: os._exit(0))
+        guard.daemon = True
+        guard.start()
         if executor is not None:
             executor.shutdown(timeout_sec=0.1)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        guard.cancel()
     return 0
