@@ -7,9 +7,8 @@ not hold; ``anti_windup`` = freeze then skips that period's estimate update, so 
 estimates never integrate the rate of a law that is not acting (§1.6). The controller node and
 the offline loops (simulate.py) call the same kernel.
 """
-import numpy as np
-
 from .jit import kernel
+from .plant import saturate
 
 ANTI_WINDUP = {'none': 0, 'freeze': 1}
 
@@ -19,16 +18,7 @@ def limit_command(u, limit, u_prev, max_delta):
     """Clip u to +-limit (limit[i] = 0: joint i unlimited), then, when ``max_delta`` > 0 and
     ``u_prev`` holds the last command, to u_prev +- max_delta; in place. Returns the number of
     entries the two limits changed (0: u is the law's torque)."""
-    n = 0
-    for i in range(u.size):
-        lim = limit[i]
-        if lim > 0.0:
-            if u[i] > lim:
-                u[i] = lim
-                n += 1
-            elif u[i] < -lim:
-                u[i] = -lim
-                n += 1
+    n = saturate(u, limit)
     if max_delta > 0.0 and u_prev.size == u.size:
         for i in range(u.size):
             lo = u_prev[i] - max_delta
@@ -42,15 +32,8 @@ def limit_command(u, limit, u_prev, max_delta):
     return n
 
 
-def adapts(anti_windup, changed):
-    """Whether this period's estimate update is applied (§1.6)."""
-    return not (anti_windup == 1 and changed > 0)
-
-
 def rate_delta(params, period_s):
     """The largest command change per period from ``effort_rate_limit`` [N m/s] (0 = none)."""
     r = float(params.get('effort_rate_limit', 0.0) or 0.0)
     return r * float(period_s) if r > 0 else 0.0
 
-
-NO_PREVIOUS = np.zeros(0)

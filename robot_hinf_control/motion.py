@@ -14,7 +14,6 @@ shutdown): the gravity torque of the *estimated* model, g(q, thhat) = Y(q, 0, 0,
 """
 import numpy as np
 
-from . import params as P
 from . import reference as R
 from .dynamics import regressor
 from .laws import GainError
@@ -192,4 +191,4 @@ def check_reference_params(law):
 
 
 __all__ = ['limits_for', 'torque_fn', 'gravity_torque', 'initial_reference', 'recapture',
-           'apply_trajectory', 'check_profile', 'check_reference_params', 'model_vector', 'P']
+           'apply_trajectory', 'check_profile', 'check_reference_params', 'model_vector']
