@@ -138,6 +138,12 @@ def recapture(law, ref, t, q, force=False, v=None):
         if force:
             p['reference.start_tolerance'] = 0.0
         new, T = _initial_with(law, p, t, q, v)
+    elif v is not None and np.any(np.asarray(v, dtype=float) != 0.0):
+        # hold and trajectory: brake the moving arm (R3), then hold where it came to rest
+        seg, T = R.brake(t, np.asarray(q, dtype=float), _clipped_velocity(law, v),
+                         limits=limits_for(law), **_plan_kwargs(law))
+        new = R.Reference(len(q), hold=seg.d1[0], t0=t)
+        new.replace_from(t, [(t, seg), (t + T, R.Hold(seg.d1[0]))])
     else:
         new, T = initial_reference(law, t, q)
     if law.params['reference.source'] == 'profile' and T == 0.0:
@@ -145,6 +151,21 @@ def recapture(law, ref, t, q, force=False, v=None):
         return 0.0
     ref.replace_from(t, [(max(ts, t), piece) for ts, piece in new.pieces])
     return T
+
+
+def _clipped_velocity(law, v):
+    v = np.asarray(v, dtype=float).reshape(-1)
+    vmax = limits_for(law).velocity
+    return np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
+
+
+def guard_until_ns(law, t_ns, T):
+    """End [ns] of a recapture's brake and transfer of duration T [s] started at t_ns, during
+    which the estimates are not updated (``recapture_adaptation`` freeze, §0.4 R3); -1 when
+    they are (``on``, or nothing was re-planned)."""
+    if law.params.get('recapture_adaptation', 'freeze') != 'freeze' or not T > 0.0:
+        return -1
+    return int(t_ns) + int(round(float(T) * 1e9))
 
 
 def apply_trajectory(law, ref, t_start, names, points):

@@ -484,6 +484,44 @@ def _rest(q, n):
     return d
 
 
+BRAKE_MAX_S = 5.0   # a brake longer than this is no brake: the least violating one is taken
+
+
+def brake(t0, q, v, limits=None, torque=None, effort_limit=None, effort_share=0.5,
+          t_min=0.05, t_max=BRAKE_MAX_S):
+    """(Segment, T): the arm measured at q moving at v (n,) brought to rest (R3).
+
+    The segment runs from (q, v, 0, 0, 0) to rest at q + v T/2: with every higher derivative
+    zero at both ends the velocity is v (1 - S) for the symmetric smoothstep S, so the stop
+    lies exactly half the coasting distance ahead and no joint reverses. T is the smallest
+    duration whose segment (with its own stop) is within the limits, as in (R2), searched in
+    [t_min, t_max]. A fast arm may ask for more torque than any T allows (the Coriolis torque
+    at the start belongs to the measured state, not to T): then the T whose violation is
+    least, so the brake stays short and the stop near, never the t_max of a transfer.
+    """
+    q = np.asarray(q, dtype=float).reshape(-1)
+    n = q.size
+    d0 = _rest(q, n)
+    d0[1] = np.asarray(v, dtype=float).reshape(n)
+
+    def stop(T):
+        return _rest(q + 0.5 * float(T) * d0[1], n)
+
+    class _Own:
+        # _Check with the stop of each candidate T
+        def ratio(self, T, early=False):
+            return _Check(d0, stop(T), limits, torque, effort_limit, effort_share).ratio(T, early)
+
+        def __call__(self, T):
+            return self.ratio(T, early=True) <= 1.0
+
+    check = _Own()
+    T = _smallest(check, t_min, t_max)
+    if T >= t_max and not check(T):
+        T, _ratio = _least_violating(check, t_min, t_max)
+    return Segment(t0, d0, t0 + T, stop(T)), T
+
+
 def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit=None,
           effort_share=0.5, t_min=0.05, t_max=120.0, v=None):
     """The reference for an activation at time t0 with the arm measured at q (n,) (R2).
@@ -516,7 +554,18 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
     if v is not None:
         v = np.asarray(v, dtype=float).reshape(n)
         vmax = limits.velocity if limits is not None else np.full(n, np.inf)
-        d_rest[1] = np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
+        v = np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
+        if np.any(v != 0.0):
+            # a moving arm: brake it to rest first (R3), then the transfer from that rest;
+            # one segment from (q, v) onto the profile would carry the arm along v for as long
+            # as the transfer lasts (120 s when no duration is feasible: hundreds of radians)
+            seg, T_b = brake(t0, q, v, limits, torque, effort_limit, effort_share,
+                             t_min=min(t_min, 0.05))
+            rest_ref, T_t = start(profile, t0 + T_b, seg.d1[0], limits, -1.0, torque,
+                                  effort_limit, effort_share, t_min, t_max)
+            ref = Reference(n, hold=q, t0=t0)
+            ref.replace_from(t0, [(t0, seg)] + list(rest_ref.pieces))
+            return ref, T_b + T_t
 
     def target(T):
         return profile.eval_many(np.array([t0 + T]))[0]

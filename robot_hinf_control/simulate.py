@@ -28,11 +28,14 @@ CHUNK = 20000  # samples per numba call: bounds the memory of precomputed refere
 
 @kernel
 def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, substeps,
-                   law_limit, plant_limit, max_delta, freeze, u_prev, recap, X, U, TH, last_applied):
+                   law_limit, plant_limit, max_delta, freeze, u_prev, recap, guard, X, U, TH,
+                   last_applied):
     """The controller's limits and anti-windup (actuation.limit_command, §1.6), then the
     plant's own effort limit; ``u_prev`` carries the last command across chunks. Returns the
     sample count done: fewer than the chunk's when a link error beyond ``recap`` (> 0) asks
-    for a recapture at that sample (the caller re-plans the reference and resumes there)."""
+    for a recapture at that sample (the caller re-plans the reference and resumes there).
+    The first ``guard`` samples lie in a recapture's transfer: no estimate update
+    (recapture_adaptation freeze, §0.4 R3)."""
     n = refs.shape[0]
     u = np.empty(2)
     thdot = np.zeros(th.size)
@@ -53,7 +56,7 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
         if k == n - 1 and last_applied == 0:
             break
         plant_step(model_id, x, u, ws[k], p, dt, substeps)
-        if not (freeze == 1 and changed > 0):
+        if not (freeze == 1 and changed > 0) and k >= guard:
             for i in range(th.size):
                 th[i] += dt * thdot[i]
         law_post_step(law_id, th, gains, const)
@@ -226,6 +229,7 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
     recaptures = []
+    guard_ns = -1
     X = np.empty((n, plant.nx))
     U = np.empty((n, 2))
     TH = np.empty((n, th.size))
@@ -251,15 +255,17 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
         if variant == 'sampled':
             k = start
             while k < stop:
+                guard = int(np.count_nonzero(t_ns[k:stop] < guard_ns))
                 done = _sampled_chunk(plant.model_id, law.law_id, x, th, plant.p, law.gains,
                                       law.const, ref_all[k:stop], w_all[k:stop], dt,
                                       plant.substeps, law_limit, plant_limit, max_delta, freeze,
-                                      u_prev, recap, X[k:stop], U[k:stop], TH[k:stop], last)
+                                      u_prev, recap, guard, X[k:stop], U[k:stop], TH[k:stop], last)
                 k += done
                 if k < stop:
                     # a link error beyond recapture_error: re-plan from where the arm is
                     # (as the node does at that state), then go on from sample k
-                    motion.recapture(law, track, t[k], x[:2], force=True)
+                    T = motion.recapture(law, track, t[k], x[:2], force=True)
+                    guard_ns = motion.guard_until_ns(law, t_ns[k], T)
                     recaptures.append(float(t[k]))
                     ref_all[k:stop] = track.eval_many(t[k:stop])
         else:
@@ -309,13 +315,19 @@ def _cut_at_divergence(res, max_velocity=0.0, max_position=0.0):
     return res
 
 
-def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None):
+def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None, stall=None):
     """The sampled variant as a Python loop over ``law.evaluate`` and ``plant.step``: what the
     nodes do, for any plant and law (a URDF arm, §7, or a closed-form law on a URDF plant).
 
     Same order of operations as the compiled loop: sample, evaluate, saturate (the tighter of
     both limits), integrate the plant, Euler step of the estimates, post_step. The run stops
     at the first sample the sim's runaway rule rejects (``extra['diverged_at']``).
+
+    ``stall`` = (t0, length) [s]: the controller stops answering for ``length`` seconds from
+    t0 (attack 1 of docs/robustness.md, offline): the sim holds the last command for its
+    ``command_timeout``, then applies zero effort; at the first sample after, the controller
+    recaptures from the measured position and velocity, as the node does after a gap longer
+    than ``recapture_gap`` (§0.4 R3); its time is in ``extra['recaptures']``.
     """
     t_ns = sample_times_ns(duration, plant.period_ns)
     n = t_ns.size
@@ -333,18 +345,42 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0))
     recaptures = []
+    guard_ns = -1
     vmax = float(plant.params.get('runaway_velocity', 0.0))
     pmax = float(plant.params.get('runaway_position', 0.0))
     stop = n
     diverged = None
+    s0_ns = s1_ns = hold_ns = None
+    if stall is not None:
+        s0_ns = int(round(float(stall[0]) * 1e9))
+        s1_ns = s0_ns + int(round(float(stall[1]) * 1e9))
+        hold_ns = s0_ns + int(round(float(plant.params.get('command_timeout', 0.1)) * 1e9))
+    u = np.zeros(nu)
+    stalled = False
     for k in range(n):
         X[k] = x
         TH[k] = th
         if plant.runaway(x, vmax, pmax) is not None:
             stop, diverged = max(k, 1), float(t[k])
             break
+        if s0_ns is not None and s0_ns <= t_ns[k] < s1_ns:
+            # the controller is stalled: the sim's command_timeout rule, no law evaluated
+            stalled = True
+            if t_ns[k] >= hold_ns:
+                u = np.zeros(nu)
+            U[k] = u
+            if k < n - 1:
+                plant.step(x, u, w_all[k])
+            continue
+        if stalled:
+            stalled = False
+            T = motion.recapture(law, track, t[k], x[:nu], v=x[nu:2 * nu].copy())
+            guard_ns = motion.guard_until_ns(law, t_ns[k], T)
+            recaptures.append(float(t[k]))
+            ref_all[k:] = track.eval_many(t[k:])
         if recap > 0.0 and np.any(np.abs(x[:nu] - ref_all[k, 0]) > recap):
-            motion.recapture(law, track, t[k], x[:nu], force=True)
+            T = motion.recapture(law, track, t[k], x[:nu], force=True)
+            guard_ns = motion.guard_until_ns(law, t_ns[k], T)
             recaptures.append(float(t[k]))
             ref_all[k:] = track.eval_many(t[k:])
         u, thdot = law.evaluate(x, ref_all[k], th)
@@ -356,7 +392,7 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         if k == n - 1:
             break
         plant.step(x, u, w_all[k])
-        if not (freeze == 1 and changed > 0):
+        if not (freeze == 1 and changed > 0) and t_ns[k] >= guard_ns:
             th += dt * thdot
         law.post_step(th)
     res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop],

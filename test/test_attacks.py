@@ -216,59 +216,7 @@ def _before(t, e, t_attack_ns):
 
 
 class TestRealtimeAttacks:
-
-    def test_stalled_controller_is_recaptured_without_a_false_restart(self, graph):
-        """Attack 1: controller SIGSTOP 3 s. The sim zeroes the effort after command_timeout,
-        the arm falls; after SIGCONT: |e1| < 0.05 rad within 3 s (stamps), 0 restarts, the
-        estimates kept (never back to thhat0), estimates_resets unchanged."""
-        g = graph
-        probe, diags, ctrl = g['probe'], g['diags'], g['ctrl']
-        rec = Recording(g, 'sigstop')
-        try:
-            before = diags.fresh(probe, '/controller')[4]
-            resets0 = _get_param(probe, '/controller', 'estimates_resets')
-            ctrl.proc.send_signal(signal.SIGSTOP)
-            try:
-                time.sleep(3.0)
-            finally:
-                ctrl.proc.send_signal(signal.SIGCONT)
-            _wait_sim_s(g, 5.0)
-            vals = diags.fresh(probe, '/controller')[4]
-            resets1 = _get_param(probe, '/controller', 'estimates_resets')
-        finally:
-            t, e, t_est, th = rec.stop()
-        th0 = _thhat0()
-        # the resume: the first answer after the stall (the largest gap of answered stamps)
-        i = int(np.argmax(np.diff(t)))
-        assert t[i + 1] - t[i] > 1 * NS, f'no stall in the answered stamps ({np.diff(t).max()} ns)'
-        t_s, t_r = int(t[i]), int(t[i + 1])
-        late = (t >= t_r + 3 * NS) & (t <= t_r + 4 * NS)
-        assert late.any(), f'stamps up to {(t[-1] - t_r) * 1e-9:.3f} s after the resume'
-        th_before = th[np.flatnonzero(t_est <= t_s)[-1]]
-        th_after = th[t_est >= t_r]
-        rec_s = _recovery_s(t, e, t_r)
-        _report('controller SIGSTOP 3 s', e1_max_before=round(_before(t, e, t_s), 4),
-                fall_max_e1_rad=round(float(np.max(np.abs(e[t >= t_r]))), 3),
-                answered_gap_s=round((t_r - t_s) * 1e-9, 3),
-                e1_max_3to4s_after=round(float(np.max(np.abs(e[late]))), 4),
-                recovery_s=round(rec_s, 3),
-                restarts=int(_num(vals, 'restarts') - _num(before, 'restarts')),
-                recaptures=int(_num(vals, 'recaptures') - _num(before, 'recaptures')),
-                stamp_jump=int(_num(vals, 'rejected_stamp_jump') - _num(before, 'rejected_stamp_jump')))
-        assert _num(vals, 'restarts') == _num(before, 'restarts'), 'a stalled controller is no sim restart'
-        assert resets1 == resets0
-        assert not np.any(np.all(np.isclose(th_after, th0, rtol=1e-12, atol=0), axis=1)), \
-            'the estimates jumped back to thhat0'
-        assert np.linalg.norm(th_after[0] - th_before) < np.linalg.norm(th_before - th0), \
-            (th_before, th_after[0], th0)
-        assert vals.get('recaptures') is not None and \
-            _num(vals, 'recaptures') > _num(before, 'recaptures'), 'no recapture after the stall'
-        if np.max(np.abs(e[late])) >= TRACK:
-            # known gap, left open: when the arm fell far (2.1 rad in one run) the transfer
-            # back saturates (70 % of the commands) and |e1| is still 0.2-0.4 rad 3-4 s after
-            # the resume; a fall of 0.05-0.7 rad recovers within 2.1 s
-            pytest.xfail(f'|e1| {np.max(np.abs(e[late]), axis=0)} 3-4 s after the resume '
-                         f'(fall {np.max(np.abs(e[t >= t_r])):.3g} rad)')
+    """Attacks 2, 4 and 5 share one graph: each leaves the arm tracking (asserted)."""
 
     def test_spoofed_sensor_ahead_cannot_take_over(self, graph):
         """Attack 2: a second publisher of plausible states 15 ms ahead of the real ones, 88 per
@@ -431,6 +379,67 @@ class TestRealtimeAttacks:
         assert dd['restarts_reverted'] == dd['restarts']
         assert resets1 - resets0 <= dd['restarts']
         assert np.max(np.abs(e[sel])) < TRACK
+
+
+class TestStalledController:
+    """Attack 1 in a graph of its own: the arm falls, and what the recapture leaves must not
+    decide the other attacks (a class-scoped ``graph`` per class)."""
+
+    def test_stalled_controller_is_recaptured_without_a_false_restart(self, graph):
+        """Attack 1: controller SIGSTOP 3 s. The sim zeroes the effort after command_timeout,
+        the arm falls; after SIGCONT: |e1| < 0.05 rad within 3 s (stamps), 0 restarts, the
+        estimates kept (never back to thhat0), estimates_resets unchanged."""
+        g = graph
+        probe, diags, ctrl = g['probe'], g['diags'], g['ctrl']
+        rec = Recording(g, 'sigstop')
+        try:
+            before = diags.fresh(probe, '/controller')[4]
+            resets0 = _get_param(probe, '/controller', 'estimates_resets')
+            ctrl.proc.send_signal(signal.SIGSTOP)
+            try:
+                time.sleep(3.0)
+            finally:
+                ctrl.proc.send_signal(signal.SIGCONT)
+            _wait_sim_s(g, 5.0)
+            vals = diags.fresh(probe, '/controller')[4]
+            resets1 = _get_param(probe, '/controller', 'estimates_resets')
+        finally:
+            t, e, t_est, th = rec.stop()
+        th0 = _thhat0()
+        # the resume: the first answer after the stall (the largest gap of answered stamps)
+        i = int(np.argmax(np.diff(t)))
+        assert t[i + 1] - t[i] > 1 * NS, f'no stall in the answered stamps ({np.diff(t).max()} ns)'
+        t_s, t_r = int(t[i]), int(t[i + 1])
+        late = (t >= t_r + 3 * NS) & (t <= t_r + 4 * NS)
+        assert late.any(), f'stamps up to {(t[-1] - t_r) * 1e-9:.3f} s after the resume'
+        th_before = th[np.flatnonzero(t_est <= t_s)[-1]]
+        th_after = th[t_est >= t_r]
+        rec_s = _recovery_s(t, e, t_r)
+        _report('controller SIGSTOP 3 s', e1_max_before=round(_before(t, e, t_s), 4),
+                fall_max_e1_rad=round(float(np.max(np.abs(e[t >= t_r]))), 3),
+                answered_gap_s=round((t_r - t_s) * 1e-9, 3),
+                e1_max_3to4s_after=round(float(np.max(np.abs(e[late]))), 4),
+                recovery_s=round(rec_s, 3),
+                restarts=int(_num(vals, 'restarts') - _num(before, 'restarts')),
+                recaptures=int(_num(vals, 'recaptures') - _num(before, 'recaptures')),
+                stamp_jump=int(_num(vals, 'rejected_stamp_jump') - _num(before, 'rejected_stamp_jump')))
+        assert 'plant diverged' not in g['sim'].log(), g['sim'].log()[-1500:]
+        assert _num(vals, 'restarts') == _num(before, 'restarts'), 'a stalled controller is no sim restart'
+        assert _num(vals, 'adaptation_guarded') > _num(before, 'adaptation_guarded'), \
+            'the recapture transfer was learned from (recapture_adaptation freeze)'
+        assert resets1 == resets0
+        assert not np.any(np.all(np.isclose(th_after, th0, rtol=1e-12, atol=0), axis=1)), \
+            'the estimates jumped back to thhat0'
+        assert np.linalg.norm(th_after[0] - th_before) < np.linalg.norm(th_before - th0), \
+            (th_before, th_after[0], th0)
+        assert vals.get('recaptures') is not None and \
+            _num(vals, 'recaptures') > _num(before, 'recaptures'), 'no recapture after the stall'
+        if np.max(np.abs(e[late])) >= TRACK:
+            # known gap, left open: with the estimates frozen over the brake and transfer
+            # (R3) a far fall is back within 0.05 rad 3 s after the resume in 5 of 20 stall
+            # starts offline (bench/bench_stall_recovery.py), the rest within 0.05-0.9 rad
+            pytest.xfail(f'|e1| {np.max(np.abs(e[late]), axis=0)} 3-4 s after the resume '
+                         f'(fall {np.max(np.abs(e[t >= t_r])):.3g} rad)')
 
 
 # ------------------------------------------------------------ recorded runs (items 6, 7)

@@ -258,6 +258,48 @@ def test_transfer_effort_check_skips_a_joint_whose_static_torque_exceeds_its_sha
     assert bound > 1.2 * free
 
 
+# --- the brake of a moving arm (R3) ----------------------------------------------------------
+
+def test_brake_stops_half_the_coasting_distance_ahead_without_reversing():
+    q, v = np.array([0.3, -1.2]), np.array([2.0, -0.8])
+    lim = limits2(v=(3.0, 3.0), acc=(20.0, 20.0), lo=(-9, -9), hi=(9, 9))
+    seg, T = R.brake(1.5, q, v, lim)
+    assert seg.t0 == 1.5 and seg.t1 == 1.5 + T
+    d = seg.eval_many(dense(1.5, 1.5 + T, 2001))
+    assert order_rel(d[0], np.vstack([q, v, np.zeros((3, 2))])) < 1e-12
+    assert np.max(np.abs(d[-1, 0] - (q + v * T / 2))) < 1e-12 and np.max(np.abs(d[-1, 1:])) < 1e-9
+    # the speed only falls: v (1 - S) with S monotone; no joint reverses
+    assert np.all(np.diff(d[:, 1] * np.sign(v), axis=0) <= 1e-12)
+    assert np.all(d[:, 1] * np.sign(v) >= -1e-12)
+    # the shortest within the limits: the acceleration limit binds (1 % bisection)
+    ratio = np.max(np.abs(d[:, 2]) / lim.acceleration)
+    assert 0.95 < ratio <= 1.0 + 1e-9
+
+
+def test_brake_beyond_every_limit_is_short_not_a_long_coast():
+    # 14 rad/s on the elbow: the Coriolis torque at the start exceeds the share for every T
+    q, v = np.array([-0.8, 5.2]), np.array([-4.7, 13.6])
+    lim = limits2(v=(np.inf, np.inf), acc=(np.inf, np.inf), lo=(-np.inf,) * 2, hi=(np.inf,) * 2)
+    seg, T = R.brake(0.0, q, v, lim, torque=torque, effort_limit=[300.0, 150.0])
+    assert T <= R.BRAKE_MAX_S
+    assert np.max(np.abs(seg.d1[0] - q)) <= 0.5 * R.BRAKE_MAX_S * np.max(np.abs(v))
+
+
+def test_start_from_a_moving_arm_brakes_then_transfers_c4():
+    prof = Sine()
+    lim = limits2(v=(8.0, 8.0), acc=(40.0, 40.0), lo=(-20, -20), hi=(20, 20))
+    q, v = np.array([0.5, -2.0]), np.array([-3.0, 4.0])
+    ref, T = R.start(prof, 2.0, q, lim, v=v)
+    (t_b, brake), (t_t, _seg), (t_p, piece) = ref.pieces
+    assert t_b == 2.0 and isinstance(brake, R.Segment) and piece is prof
+    assert t_t == brake.t1 and t_p == 2.0 + T
+    assert np.max(np.abs(ref.evaluate(2.0)[1] - v)) < 1e-12
+    assert_knot_c4(ref, t_t)
+    assert_knot_c4(ref, t_p)
+    # the old single segment from (q, v) would have coasted on: the brake's stop is near
+    assert np.max(np.abs(brake.d1[0] - q)) < np.max(np.abs(v)) * (t_t - t_b)
+
+
 # --- JointTrajectory -------------------------------------------------------------------------
 
 WAYPOINTS = [(0.6, [0.2, -0.1]), (1.2, [0.5, 0.1]), (1.8, [0.4, 0.3]), (2.6, [0.0, 0.2]),

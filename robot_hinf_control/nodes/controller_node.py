@@ -112,7 +112,7 @@ NODE_ONLY = ('realtime_priority', 'state_timeout', 'estimate_publish_decimation'
 EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
                'output_non_finite', 'estimate_rejected', 'adaptation_frozen', 'recaptures',
                'trajectories_accepted', 'trajectories_retimed', 'inactive_commands',
-               'stale_skipped')
+               'stale_skipped', 'adaptation_guarded')
 TRAJECTORY_REJECT_KINDS = ('unknown_joint', 'missing_joint', 'duplicate_joint', 'empty',
                            'non_finite', 'time_not_increasing', 'wrong_length', 'position_limit',
                            'wrong_source', 'not_active')
@@ -134,6 +134,8 @@ class ControllerNode(LifecycleNode):
     the estimates; *shutdown* sends the ``stop_behavior.shutdown`` command and ends the loop.
     ``autostart`` (default) configures and activates at start-up.
     """
+
+    guard_until_ns = -1   # end of a recapture's transfer, on the reference clock (motion.guard_until_ns)
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -666,6 +668,10 @@ class ControllerNode(LifecycleNode):
                                             'effort, no adaptation this step')
             u = np.zeros(nj)
             rate = np.zeros_like(rate)
+        if t_ref_ns < self.guard_until_ns and rate.size:
+            # a recapture's brake and transfer: not learned from (recapture_adaptation)
+            rate = np.zeros_like(rate)
+            self._event('adaptation_guarded')
         max_delta = self.rate_limit * gap * 1e-9 if self.rate_limit > 0 and gap else 0.0
         changed = limit_command(u, law.effort_limit, self.u_prev, max_delta)
         if changed:
@@ -715,6 +721,7 @@ class ControllerNode(LifecycleNode):
     def _start_reference(self, t_ref_ns, q):
         """Activation (or a new timeline): the reference starts where the arm is (§0.4, R2)."""
         self.need_start = False
+        self.guard_until_ns = -1
         self.ref_obj, T = motion.initial_reference(self.law, t_ref_ns * 1e-9, q)
         self._ref_cache = None
         self.u_prev = np.zeros(0)
@@ -733,6 +740,7 @@ class ControllerNode(LifecycleNode):
         reference: re-plan from where the arm is, and how fast it moves (§0.4)."""
         T = motion.recapture(self.law, self.ref_obj, t_ref_ns * 1e-9, q, force=force, v=v)
         self._ref_cache = None
+        self.guard_until_ns = motion.guard_until_ns(self.law, t_ref_ns, T)
         self._event('recaptures')
         why = (f'no state answered for {gap * 1e-9:.3f} s' if gap is not None else
                f"link error beyond recapture_error {self.law.params['recapture_error']} rad")

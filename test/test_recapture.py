@@ -1,0 +1,56 @@
+"""A stalled controller, offline (simulate_stepwise with ``stall``; control-law.md §0.4 R3).
+
+The paper arm tracks its sine, the controller is silent for 3 s (the sim holds the last
+command for command_timeout, then zero effort: the arm falls 3-7 rad and moves at up to
+14 rad/s), then recaptures from the measured position and velocity. The stall starts are the
+ones where the recapture without the brake and the freeze ran the arm away or saturated it
+for seconds (bench/bench_stall_recovery.py sweeps them all).
+"""
+import numpy as np
+import pytest
+
+from robot_hinf_control.experiment import load_config, merge, resolved
+from robot_hinf_control.laws import Law
+from robot_hinf_control.plant import Plant
+from robot_hinf_control.simulate import simulate_stepwise
+
+from ros_fixtures import ROOT
+
+CONFIG = f'{ROOT}/config/paper_rigid.yaml'
+
+
+def stalled(t0, adaptation='freeze', length=3.0, after=5.0):
+    cfg = merge(load_config(CONFIG), {'controller': {'recapture_adaptation': adaptation}})
+    sim_p, ctrl_p = resolved(cfg, None)
+    plant, law = Plant(sim_p), Law(ctrl_p)
+    return simulate_stepwise(plant, law, t0 + length + after, stall=(t0, length)), law
+
+
+@pytest.mark.parametrize('t0', [3.0, 4.0, 6.5])
+def test_a_fallen_arm_is_braked_and_brought_back_without_saturating(t0):
+    res, law = stalled(t0)
+    assert res.extra.get('diverged_at') is None, res.extra
+    t, e = res.t, res.e1
+    (t_r,) = res.extra['recaptures']
+    assert t0 + 3.0 <= t_r < t0 + 3.0 + 2e-3
+    assert np.max(np.abs(e[(t >= t0) & (t < t_r)])) > 2.5          # the arm did fall
+    after = t >= t_r
+    lim = np.asarray(law.effort_limit, float)
+    saturated = np.mean(np.any(np.abs(res.u[after]) >= lim * (1 - 1e-12), axis=1))
+    assert saturated < 0.05, saturated
+    # the estimates are not moved by the stall's transient: frozen over the brake and transfer
+    th_r = res.thhat[np.argmax(after)]
+    guarded = after & (t < t_r + 1.0)
+    assert np.array_equal(res.thhat[guarded], np.broadcast_to(th_r, res.thhat[guarded].shape))
+    # back on the profile: 5 s after the resume within 0.2 rad (0.05 within 3 s is 5 of 20
+    # stall starts; docs/not-done.md)
+    assert np.max(np.abs(e[t >= t_r + 4.5])) < 0.2
+
+
+def test_learning_from_the_stall_transient_winds_the_estimates_up():
+    """The same stall with recapture_adaptation on: the Theorem 1 update driven by the
+    recapture's transient winds the estimates up until the saturated arm spins away (what the
+    freeze prevents)."""
+    res, law = stalled(6.5, 'on')
+    assert res.extra.get('diverged_at') is not None or \
+        np.max(np.abs(res.e1[res.t >= res.t[-1] - 1.0])) > 1.0
