@@ -51,7 +51,7 @@ def _physical(prefix_desc):
         Param('robot_description', 'string', '', 'model urdf: the URDF XML itself (the ROS '
               'convention, as robot_state_publisher has it); wins over urdf_path', read_only=True),
         Param('urdf_path', 'string', '', 'model urdf: a URDF file, or the name of one shipped '
-              'in robot_hinf_control/urdf/ (paper_2link.urdf, ur5.urdf, panda.urdf)',
+              'in robot_hinf_control/urdf/ (paper_2link.urdf, ur5e.urdf, panda.urdf)',
               read_only=True),
         Param('joints', 'string_array', [], 'model urdf: the controlled joints in command order '
               '(empty: every movable joint, URDF tree order); other joints in a JointState are '
@@ -271,7 +271,7 @@ CONTROLLER = [
           'could not follow) re-plans the reference from where the arm is, as at activation, '
           'instead of letting the law saturate towards a reference far away [rad]; 0 = never '
           '(default: the paper\'s scenarios and baselines stay as published, PD\'s error reaches '
-          '1.6 rad; the Panda and UR5 configs use 0.5)', lo=0.0, hi=1e3),
+          '1.6 rad; the Panda and UR5e configs use 0.5)', lo=0.0, hi=1e3),
     Param('estimates_resets', 'integer', 0,
           'set by the controller itself: the number of times its estimates were reset to '
           'thhat0 (~/reset, a sim restart with restart_estimates initial); every change appears '

@@ -8,7 +8,7 @@ from robot_hinf_control.urdf_model import UrdfModel, load_model, resolve_urdf_pa
 
 PANDA_JOINTS = tuple(f'panda_joint{i}' for i in range(1, 8))
 ARMS = {
-    'ur5': dict(urdf_path='ur5.urdf'),
+    'ur5e': dict(urdf_path='ur5e.urdf'),
     'panda': dict(urdf_path='panda.urdf', joints=list(PANDA_JOINTS)),
     # command order unlike the tree order: every identity must hold in command order too
     'panda_reordered': dict(urdf_path='panda.urdf', joints=['panda_joint7', 'panda_joint2',
@@ -73,13 +73,73 @@ def test_paper_arm_urdf_is_the_closed_form_model():
 
 
 def test_labels_are_standard_parameters_by_link_in_tree_order():
-    m = load_model(ARMS['ur5'])
+    m = load_model(ARMS['ur5e'])
     assert m.n == 6 and m.n_parameters == 60
     assert m.labels[:10] == tuple(f'shoulder_link.{k}' for k in
                                   ('m', 'mx', 'my', 'mz', 'ixx', 'ixy', 'iyy', 'ixz', 'iyz', 'izz'))
     assert m.labels[-10] == 'wrist_3_link.m'
-    assert m.theta[0] == pytest.approx(3.7)        # the URDF's shoulder_link mass
+    assert m.theta[0] == pytest.approx(3.761)      # the URDF's shoulder_link mass (UR's)
     np.testing.assert_allclose(m.effort_limit, [150, 150, 150, 28, 28, 28])
+
+
+# The UR5e's DH table (Universal Robots' "DH parameters for calculations of kinematics and
+# dynamics"): (d, a, alpha) per joint, from UR's base frame to the tool flange.
+UR5E_DH = ((0.1625, 0.0, np.pi / 2), (0.0, -0.425, 0.0), (0.0, -0.3922, 0.0),
+           (0.1333, 0.0, np.pi / 2), (0.0997, 0.0, -np.pi / 2), (0.0996, 0.0, 0.0))
+
+
+def _dh(q):
+    t = np.eye(4)
+    for (d, a, al), th in zip(UR5E_DH, q):
+        ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(al), np.sin(al)
+        t = t @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
+                          [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])
+    return t
+
+
+def test_ur5e_forward_kinematics_is_the_dh_table():
+    """ur5e.urdf's chain (UR's default_kinematics.yaml through ur_macro.xacro's frames) puts
+    tool0, seen from UR's base frame `base`, where the DH table does: the published kinematics
+    were transcribed without a slip (their calibration residue is 2e-11 m, 2e-10 rad)."""
+    import pinocchio as pin
+    m = load_model(ARMS['ur5e'])
+    md = m.model
+    d = md.createData()
+    base, tool = md.getFrameId('base'), md.getFrameId('tool0')
+    rng = np.random.default_rng(5)
+    postures = [np.zeros(6), np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]),
+                np.array([0.0, -1.2, 1.4, -1.8, -1.57, 0.0])] + [rng.uniform(-np.pi, np.pi, 6)
+                                                                  for _ in range(20)]
+    for q in postures:
+        qp = np.zeros(md.nq)
+        qp[m.index] = q
+        pin.framesForwardKinematics(md, d, qp)
+        t = d.oMf[base].actInv(d.oMf[tool]).homogeneous
+        np.testing.assert_allclose(t, _dh(q), rtol=0, atol=1e-9)
+    # at zero the arm is stretched along -x of UR's base: a2 + a3 = -0.8172 m
+    np.testing.assert_allclose(_dh(np.zeros(6))[:3, 3], [-0.8172, -0.2329, 0.0628], atol=1e-12)
+
+
+def test_ur5e_bodies_are_physically_consistent():
+    """Every body of ur5e.urdf (UR's published masses, centres of mass and inertias) is a
+    mass distribution: its pseudo-inertia J (control-law.md §7.6) is positive definite, and its
+    rotational inertia about the centre of mass satisfies the triangle inequalities. (The UR5
+    URDF it replaces had a wrist izz of 0.219 kg m^2 for a 1.2 kg link.)"""
+    from robot_hinf_control import geometry
+    m = load_model(ARMS['ur5e'])
+    th = geometry.bodies(m.theta, m.n)
+    assert geometry.consistent(th).all()
+    assert geometry.min_eigenvalues(th).min() > 1e-5
+    for b in th:
+        mass, c = b[0], b[1:4] / b[0]
+        ixx, ixy, iyy, ixz, iyz, izz = b[4:]
+        i_o = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        i_c = i_o - mass * (c @ c * np.eye(3) - np.outer(c, c))   # parallel axis theorem
+        p = np.linalg.eigvalsh(i_c)
+        assert p.min() > 0 and p[2] <= p[0] + p[1] + 1e-15
+    np.testing.assert_allclose(th[:, 0], [3.761, 8.058, 2.846, 1.37, 1.3, 0.365])
+    # the wrist 3 about its own axis (its centre of mass is on it): izz = 1.3e-4 kg m^2
+    assert m.inertia(np.zeros(6))[5, 5] == pytest.approx(1.321171875e-4, rel=1e-9)
 
 
 def test_fingers_are_locked_and_lumped_into_the_hand():
@@ -99,7 +159,7 @@ def test_fingers_are_locked_and_lumped_into_the_hand():
 
 
 def test_armature_gets_its_own_columns():
-    m = load_model(ARMS['ur5'])
+    m = load_model(ARMS['ur5e'])
     m.model.armature[:] = np.linspace(0.1, 0.6, 6)
     with_arm = UrdfModel.__new__(UrdfModel)        # rebuild the parameter vector with armature
     with_arm.__dict__.update(m.__dict__)
