@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_consistent.py [--calls N]
 
-For config/ur5.yaml (6 bodies) and config/panda.yaml (7 bodies) prints the control step as the
+For config/ur5e.yaml (6 bodies) and config/panda.yaml (7 bodies) prints the control step as the
 controller node calls it, ``UrdfLaw.evaluate(x, ref, thhat)`` followed by ``post_step`` of the
 Euler step, with ``adaptation_geometry`` euclidean (today) and consistent (a 10x10 Cholesky
 solve per body in evaluate, the step safeguard in post_step), and with
@@ -22,7 +22,7 @@ from bench_urdf import per_call_us  # noqa: E402
 from robot_hinf_control import experiment as E  # noqa: E402
 from robot_hinf_control.laws import Law  # noqa: E402
 
-CONFIGS = {'UR5': 'config/ur5.yaml', 'Panda': 'config/panda.yaml'}
+CONFIGS = {'UR5e': 'config/ur5e.yaml', 'Panda': 'config/panda.yaml'}
 VARIANTS = {
     'euclidean': {},
     'consistent': {'adaptation_geometry': 'consistent'},

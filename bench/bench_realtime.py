@@ -38,7 +38,7 @@ from robot_hinf_control.experiment import parse_set  # noqa: E402
 from robot_hinf_control.launch import GraphError, PlantDiverged, run_graph  # noqa: E402
 
 CONFIGS = {'paper_rigid': 'config/paper_rigid.yaml', 'elastic': 'config/elastic.yaml',
-           'paper_rigid_urdf': 'config/paper_rigid_urdf.yaml', 'ur5': 'config/ur5.yaml',
+           'paper_rigid_urdf': 'config/paper_rigid_urdf.yaml', 'ur5e': 'config/ur5e.yaml',
            'panda': 'config/panda.yaml'}
 
 

@@ -7,7 +7,7 @@ Prints, for each load (0 and 2 hogs by default; a hog is ``python3 -c 'while Tru
 with its own 600 s deadline, started and killed by this script):
 
 * the control step as the controller node calls it, ``UrdfLaw.evaluate(x, ref, thhat)`` on a
-  state of config/ur5.yaml (6 joints, 60 estimates) and config/panda.yaml (7 joints, 70
+  state of config/ur5e.yaml (6 joints, 66 estimates) and config/panda.yaml (7 joints, 70
   estimates): Python call, the regressor's two Pinocchio evaluations and the compiled
   Theorem 1 kernel; median and p99 of N individually timed calls, and the regressor alone;
   the plant's RK4 period (``UrdfPlant.step``, four ABA calls) for reference;
@@ -35,7 +35,7 @@ from robot_hinf_control.laws import Law  # noqa: E402
 from robot_hinf_control.plant import Plant  # noqa: E402
 from robot_hinf_control.simulate import simulate  # noqa: E402
 
-CONFIGS = {'UR5': 'config/ur5.yaml', 'Panda': 'config/panda.yaml'}
+CONFIGS = {'UR5e': 'config/ur5e.yaml', 'Panda': 'config/panda.yaml'}
 HOG = 'import time\nend = time.monotonic() + 600.0\nwhile time.monotonic() < end: pass'
 
 

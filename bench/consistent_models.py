@@ -3,7 +3,7 @@ consistent geometry: gravity torque at 5 postures before and after the configure
 
     .venv/bin/python bench/consistent_models.py
 
-For config/panda.yaml and config/ur5.yaml: the offline run of the config with each geometry;
+For config/panda.yaml and config/ur5e.yaml: the offline run of the config with each geometry;
 the gravity torque g(q; thhat) = Y(q, 0, 0, 0) thhat of the estimates at t = 0 and at the end,
 against g(q; theta) at the reference's centre and 4 postures around it (seeded, 0.3 rad per
 joint, inside the joint limits): relative error |g_hat - g| / |g| per posture, and how many
@@ -23,7 +23,7 @@ from robot_hinf_control.laws import Law  # noqa: E402
 from robot_hinf_control.plant import Plant  # noqa: E402
 from robot_hinf_control.simulate import simulate_stepwise  # noqa: E402
 
-CONFIGS = {'Panda': 'config/panda.yaml', 'UR5': 'config/ur5.yaml'}
+CONFIGS = {'Panda': 'config/panda.yaml', 'UR5e': 'config/ur5e.yaml'}
 
 
 def postures(law, k=5, spread=0.3, seed=0):

@@ -1,5 +1,5 @@
 """Margins of the URDF-arm configs (issue 11): the numbers behind the gains of
-config/paper_rigid_urdf.yaml, config/ur5.yaml and config/panda.yaml (docs/urdf-arms.md,
+config/paper_rigid_urdf.yaml, config/ur5e.yaml and config/panda.yaml (docs/urdf-arms.md,
 control-law.md §7.4).
 
     .venv/bin/python bench/urdf_margins.py [CONFIG ...] [--quick]
@@ -9,7 +9,7 @@ For each config it prints
 * the reference: joint range against the URDF limits, peak |qd'| against the velocity limits,
   the smallest singular value of the tool Jacobian (6 x n) and the gravity torque at the
   reference's centre (what the disturbance amplitudes are scaled to);
-* the sampled velocity loop: b_min = the smallest eigenvalue of B over the reference,
+* the sampled velocity loop: b_min = the smallest eigenvalue of B (the sim's, with its armature) over the reference,
   b_eff,i = min over the reference of 1 / (B^-1)_ii (the inertia joint i sees when the other
   joints move freely), the law's Kd_i = 1/(4 gamma^2) + alpha3_i + 1 and Kp_i, and
   max_t lambda_max(B(qd)^-1 Kd) dt, the velocity-loop pole's distance from 1 (a diagonal Kd
@@ -48,7 +48,7 @@ from robot_hinf_control.plant import Plant, combined_limits, saturate  # noqa: E
 from robot_hinf_control.simulate import SimResult, sample_times_ns, simulate  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CONFIGS = ('config/paper_rigid_urdf.yaml', 'config/ur5.yaml', 'config/panda.yaml')
+CONFIGS = ('config/paper_rigid_urdf.yaml', 'config/ur5e.yaml', 'config/panda.yaml')
 TOOL_FRAMES = ('tool0', 'panda_hand_tcp', 'link2')
 
 
@@ -125,13 +125,16 @@ def reference_checks(law, times):
                 jac_svmin=svmin, frame=md.frames[fid].name, g_centre=rb.gravity(np.asarray(centre)))
 
 
-def velocity_loop(law, times, dt):
+def velocity_loop(law, times, dt, plant=None):
+    """B is the plant's (the sim's: with its armature, which the velocity loop acts through);
+    the controller's model where no plant is given."""
+    rb = (plant or law).robot
     kw = 0.25 / law.gamma ** 2
     kd = law.kd if law.name == 'pd' else kw + 1.0 + law.alpha3
     kp = law.kp if law.name == 'pd' else law.alpha2 * (kw + law.alpha3) + law.beta1 - law.alpha2
     bmin, worst, beff = np.inf, 0.0, np.full(law.n, np.inf)
     for t in times:
-        b = law.robot.inertia(law.reference(t)[0])
+        b = rb.inertia(law.reference(t)[0])
         li = np.linalg.inv(np.linalg.cholesky(b))
         worst = max(worst, np.linalg.eigvalsh(li @ np.diag(kd) @ li.T)[-1])
         bmin = min(bmin, np.linalg.eigvalsh(b)[0])
@@ -141,13 +144,15 @@ def velocity_loop(law, times, dt):
                 ratio_diag=np.max(kd * dt / beff), floor=floor)
 
 
-def adaptation_modes(law, t):
-    """(spectral radius, fastest adaptation mode) of the frozen linearisation at time t."""
+def adaptation_modes(law, t, plant=None):
+    """(spectral radius, fastest adaptation mode) of the frozen linearisation at time t (B, C
+    the plant's, with its armature; Y the controller's, with its armature columns)."""
     n, rb = law.n, law.robot
+    pb = (plant or law).robot
     ref = law.reference(t)
     q, qd, qdd = ref[0], ref[1], ref[2]
     y = rb.regressor(q, qd, qd, qdd)
-    b, c = rb.inertia(q), rb.coriolis(q, qd)
+    b, c = pb.inertia(q), pb.coriolis(q, qd)
     kw = 0.25 / law.gamma ** 2
     sg = np.sqrt(law.adapt)
     p = y.shape[1]
@@ -199,7 +204,7 @@ def report(config, quick=False):
           f'{rc["jac_svmin"]:.3f}')
     print(f'  gravity at the reference centre g = {fmt(rc["g_centre"], "{:.3f}")} N m; '
           f'effort limits {fmt(plant.effort_limit, "{:g}")} N m')
-    vl = velocity_loop(law, times, dt)
+    vl = velocity_loop(law, times, dt, plant)
     print(f'  b_min {vl["b_min"]:.4f} kg m^2, b_eff {fmt(vl["b_eff"], "{:.4f}")}')
     print(f'  alpha3 {fmt(law.alpha3)}, Kd {fmt(vl["kd"])}, Kp {fmt(vl["kp"])}')
     print(f'  max_t lambda_max(B^-1 Kd) dt = {vl["ratio"]:.3f} (per joint Kd_i dt / b_eff,i <= '
@@ -207,7 +212,7 @@ def report(config, quick=False):
           f'{vl["floor"]:.3f})')
     gains = law.adapt
     per_kind = gains[:10] if gains.size >= 10 else gains
-    rho, ad = zip(*[adaptation_modes(law, t) for t in np.linspace(0.0, dur, 21)])
+    rho, ad = zip(*[adaptation_modes(law, t, plant) for t in np.linspace(0.0, dur, 21)])
     print(f'  Gamma per kind {fmt(per_kind, "{:g}")}; fastest adaptation mode {max(ad):.1f} rad/s; '
           f'spectral radius x dt {max(rho) * dt:.3f}')
     with tempfile.TemporaryDirectory() as tmp:

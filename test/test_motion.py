@@ -1,6 +1,6 @@
 """What a law tracks and commands off its reference (motion.py, actuation.py, §0.4, §1.6), offline.
 
-* The Panda and the UR5 started at their usual home posture and 0.4 rad off the profile on
+* The Panda and the UR5e started at their usual home posture and 0.4 rad off the profile on
   every joint: no safety stop, peak effort within the limits, the profile reached by the
   transfer, then the late-window error of the shipped configs to a few per cent.
 * The paper's runs (arm on the reference) are unchanged: no transfer, the profile itself.
@@ -21,7 +21,7 @@ from robot_hinf_control.plant import Plant
 from robot_hinf_control.simulate import simulate
 
 PANDA_HOME = [0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4]
-UR5_HOME = [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]
+UR5E_HOME = [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]
 
 
 def _setup(config, sim=None, controller=None, duration=None):
@@ -43,10 +43,11 @@ def _baseline(config):
 
 @pytest.mark.parametrize('config, start', [
     ('config/panda.yaml', PANDA_HOME), ('config/panda.yaml', 'offset'),
-    ('config/ur5.yaml', UR5_HOME), ('config/ur5.yaml', 'offset')])
+    ('config/ur5e.yaml', UR5E_HOME), ('config/ur5e.yaml', 'offset')])
 def test_urdf_arm_started_off_the_reference(config, start):
     """Before: the Panda tripped the safety stop at 0.002 s from its home posture and stopped
-    for offsets >= 0.05 rad; the UR5 saturated at 0.05 rad and stopped at 0.1."""
+    for offsets >= 0.05 rad; the UR5 (the URDF before the UR5e's) saturated at 0.05 rad and
+    stopped at 0.1."""
     plant0, law0, _ = _setup(config)
     q_ref0 = law0.trajectory.eval_many(np.array([0.0]))[0][0]
     q0 = q_ref0 + 0.4 if start == 'offset' else np.array(start)

@@ -27,11 +27,11 @@ from robot_hinf_control import experiment as E  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-UR5_OFF = '[0.8,-0.5,2.1,-1.0,-0.77,0.9]'     # config/ur5.yaml's profile start + 0.4 rad
+UR5E_OFF = '[0.8,-0.5,2.1,-1.0,-0.77,0.9]'    # config/ur5e.yaml's profile start + 0.4 rad
 
 
 @pytest.mark.parametrize('name, extra', [('panda_offset.yaml', []),
-                                         ('ur5.yaml', [f'sim.initial_positions={UR5_OFF}'])])
+                                         ('ur5e.yaml', [f'sim.initial_positions={UR5E_OFF}'])])
 def test_arm_started_off_its_reference_over_the_graph(tmp_path, name, extra):
     cfg = os.path.join(ROOT, 'config', name)
     out = tmp_path / 'graph'

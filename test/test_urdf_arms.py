@@ -70,16 +70,19 @@ def test_standard_parameter_estimates_start_at_half_and_keep_the_bound(paper):
     assert res.thhat[-1, law.labels.index('link2.iyy')] != law.thhat0[law.labels.index('link2.iyy')]
 
 
-UR5 = {'model': 'urdf', 'urdf_path': 'ur5.urdf'}
-UR5_POSE = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+UR5E = {'model': 'urdf', 'urdf_path': 'ur5e.urdf'}
+UR5E_POSE = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
 
 
-def _ur5(law='adaptive_hinf', disturbance='none', **extra):
-    sim = dict(UR5, initial_positions=UR5_POSE, **{'disturbance.profile': disturbance,
+def _ur5e(law='adaptive_hinf', disturbance='none', **extra):
+    """The UR5e with the rotor inertia of config/ur5e.yaml (armature 0.1 kg m^2 per joint in the
+    sim, estimated through the armature columns): its bare wrist 3 (1.3e-4 kg m^2) cannot be
+    damped by any Kd >= 1 sampled at 1 kHz (control-law.md §7.4)."""
+    sim = dict(UR5E, initial_positions=UR5E_POSE, armature=[0.1], **{'disturbance.profile': disturbance,
                                                   'disturbance.amplitude': [2.0, 2.0, 1.0, 0.3, 0.3, 0.1],
                                                   'disturbance.t_start': 0.5, 'disturbance.t_end': 2.5})
-    ctrl = dict(UR5, law=law, gamma=0.5, beta1=3.0, alpha2=1.5, alpha3=0.5,
-                adaptation_gain=[1.0], **{'trajectory.type': 'sine', 'trajectory.offset': UR5_POSE,
+    ctrl = dict(UR5E, law=law, gamma=0.5, beta1=3.0, alpha2=1.5, alpha3=0.5, armature_columns=True,
+                adaptation_gain=[1.0], **{'trajectory.type': 'sine', 'trajectory.offset': UR5E_POSE,
                                           'trajectory.amplitude': [0.05],
                                           'trajectory.phase': [-1.5707963267948966]})
     ctrl.update(extra)
@@ -87,11 +90,11 @@ def _ur5(law='adaptive_hinf', disturbance='none', **extra):
 
 
 def test_six_joint_arm_tracks_without_disturbance_and_keeps_the_bound_with_it():
-    plant, law = _ur5()
+    plant, law = _ur5e()
     res = simulate(plant, law, 3.0)
     e = np.abs(res.e1).max(axis=1)
     assert e[-500:].max() < 0.2 * max(e[:500].max(), 1e-6) or e[-500:].max() < 1e-4
-    plant, law = _ur5(disturbance='sine_bursts')
+    plant, law = _ur5e(disturbance='sine_bursts')
     res = simulate(plant, law, 3.0)
     m = score(res, plant, law)
     # sampled data: R <= 1e-3 max(V(0), 1) is the bound of §6.1 (here about 1e-6 V(0))
@@ -100,10 +103,10 @@ def test_six_joint_arm_tracks_without_disturbance_and_keeps_the_bound_with_it():
 
 
 def test_urdf_effort_limits_are_the_default_and_cap_explicit_ones():
-    plant, law = _ur5()
+    plant, law = _ur5e()
     np.testing.assert_allclose(plant.effort_limit, [150, 150, 150, 28, 28, 28])
     np.testing.assert_allclose(law.effort_limit, [150, 150, 150, 28, 28, 28])
-    capped = Plant(dict(UR5, effort_limit=[100.0]))
+    capped = Plant(dict(UR5E, effort_limit=[100.0]))
     np.testing.assert_allclose(capped.effort_limit, [100, 100, 100, 28, 28, 28])
     assert law.with_changes({'effort_limit': [10.0]}).effort_limit.tolist() == [10.0] * 6
 
@@ -115,17 +118,17 @@ def test_urdf_effort_limits_are_the_default_and_cap_explicit_ones():
     ({'alpha2': 3.0}, 'mu1'),
     ({'alpha3_per_joint': [1.0, 2.0]}, 'needs 6 values'),
     ({'alpha3_per_joint': [1.0, 1.0, 1.0, 1.0, 1.0, 0.0]}, 'alpha3 > 0'),
-    ({'adaptation_gain': [1.0, 2.0]}, '1, 10 .* or 60'),
-    ({'initial_estimates': [1.0]}, 'needs 60 values'),
+    ({'adaptation_gain': [1.0, 2.0]}, '1, 10 .* or 66'),   # 60 body + 6 armature
+    ({'initial_estimates': [1.0]}, 'needs 66 values'),
     ({'joints': ['elbow_joint', 'nope']}, 'not movable joints'),
 ])
 def test_bad_gains_and_models_are_refused_naming_the_condition(change, match):
     with pytest.raises(GainError, match=match):
-        _ur5(**change) if 'law' not in change else Law(dict(UR5, **change))
+        _ur5e(**change) if 'law' not in change else Law(dict(UR5E, **change))
 
 
 def test_per_joint_damping_and_gamma_per_kind_are_applied():
-    _, law = _ur5(alpha3_per_joint=[4.0, 4.0, 2.0, 0.5, 0.5, 0.25],
+    _, law = _ur5e(alpha3_per_joint=[4.0, 4.0, 2.0, 0.5, 0.5, 0.25],
                   adaptation_gain=[1, 2, 3, 4, 5, 6, 7, 8, 9, 10])
     np.testing.assert_allclose(law.alpha3, [4.0, 4.0, 2.0, 0.5, 0.5, 0.25])
     np.testing.assert_allclose(law.adapt[:20], list(range(1, 11)) * 2)

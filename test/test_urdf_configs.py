@@ -1,10 +1,10 @@
-"""The shipped URDF-arm configs (issue 11): config/paper_rigid_urdf.yaml, config/ur5.yaml and
+"""The shipped URDF-arm configs (issue 11): config/paper_rigid_urdf.yaml, config/ur5e.yaml and
 config/panda.yaml run offline and keep their design margins.
 
 Short runs (2 s: the disturbance starts at 1 s) through experiment.run_offline, the code path
 of ``run_experiment --offline``: no divergence, finite and small tracking errors, the
 dissipation residual <= 0 up to the sampling error of the startup (about 1.5e-4 at t = 3 ms
-against V(0) = 5.6 / 9.0 on the UR5 / Panda; it shrinks with the period), and peak efforts
+against V(0) = 3.4 / 9.0 on the UR5e / Panda; it shrinks with the period), and peak efforts
 below the URDF's limits (saturation would break (I1)). Static checks of each config: the sim
 starts at rest where the reference starts, the reference stays inside the joint limits, the
 sampled velocity loop keeps max_t lambda_max(B^-1 Kd) dt <= 0.3 (control-law.md §7.4) and the
@@ -26,7 +26,7 @@ PANDA_JOINTS = tuple(f'panda_joint{i}' for i in range(1, 8))
 # config: (joints, URDF effort limits, late-window |e1| max bound [rad])
 CONFIGS = {
     'paper_rigid_urdf.yaml': (('joint1', 'joint2'), (300.0, 150.0), 0.03),
-    'ur5.yaml': (('shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint',
+    'ur5e.yaml': (('shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint',
                   'wrist_2_joint', 'wrist_3_joint'), (150.0, 150.0, 150.0, 28.0, 28.0, 28.0), 0.03),
     'panda.yaml': (PANDA_JOINTS, (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0), 0.05),
 }
@@ -87,7 +87,7 @@ def test_config_is_what_its_comments_say(name):
     kd = 0.25 / law.gamma ** 2 + 1.0 + law.alpha3
     worst = 0.0
     for qk in q[::5]:
-        li = np.linalg.inv(np.linalg.cholesky(law.robot.inertia(qk)))
+        li = np.linalg.inv(np.linalg.cholesky(plant.robot.inertia(qk)))   # the sim's B
         worst = max(worst, np.linalg.eigvalsh(li @ np.diag(kd) @ li.T)[-1] * plant.dt)
     assert worst <= 0.301, worst
 
@@ -98,11 +98,15 @@ def test_panda_locks_the_fingers_and_estimates_seven_links():
     assert law.n_estimates == 70 and plant.n == 7
 
 
-def test_ur5_adaptation_gain_is_per_kind():
-    _, law = build('ur5.yaml')
-    assert law.n_estimates == 60
+def test_ur5e_adaptation_gain_is_per_kind_and_estimates_the_armature():
+    """60 body estimates with Gamma per kind, and the 6 armature columns (control-law.md §7.8)
+    for the rotor inertia the sim has and the URDF lacks, estimated from 0 with the gain of izz."""
+    plant, law = build('ur5e.yaml')
+    assert law.n_estimates == 66 and law.labels[-1] == 'wrist_3_joint.armature'
     per_kind = np.array([30.0, 1.2, 1.2, 1.2] + [0.048] * 6)
-    np.testing.assert_allclose(law.adapt, np.tile(per_kind, 6))
+    np.testing.assert_allclose(law.adapt, np.concatenate([np.tile(per_kind, 6), [0.048] * 6]))
+    np.testing.assert_array_equal(law.thhat0[60:], 0.0)
+    np.testing.assert_allclose(plant.robot.armature, 0.1)
 
 
 def test_slotine_li_breaks_the_bound_on_the_paper_arm(tmp_path):
@@ -113,7 +117,7 @@ def test_slotine_li_breaks_the_bound_on_the_paper_arm(tmp_path):
     assert m.residual_max > 1e-2, m.residual_max
 
 
-@pytest.mark.parametrize('name', ['ur5.yaml', 'panda.yaml'])
+@pytest.mark.parametrize('name', ['ur5e.yaml', 'panda.yaml'])
 def test_config_runs_over_the_ros_graph_as_offline(name, tmp_path):
     """`run_experiment CONFIG` (sim, controller and recorder as processes over DDS, lockstep):
     exit 0, every sample answered and recorded, and the analysis of the recorded bag gives the
