@@ -20,7 +20,7 @@
 # saturates in a limit cycle) with omega = 143 rad/s: max_t lambda_max(B^-1 Kd) dt = 0.3.
 # Joint 7 would get Kd = 0.82 < 1 + 1/(4 gamma^2) for any gamma, so it takes the floor
 # 1 + 1/(4 gamma^2) + 0.1 = 1.35 with gamma = 1 (gamma = 0.7 forces omega down to 80 rad/s).
-# alpha2 = 30, beta1 = 60 as for the UR5. Gamma per kind = G0 (1, L^2, L^4), L = 0.2 m,
+# alpha2 = 30, beta1 = 60 as for the UR5e. Gamma per kind = G0 (1, L^2, L^4), L = 0.2 m,
 # G0 = 10: fastest adaptation mode 61 rad/s; with 2 periods of command delay the loop
 # saturates at G0 = 30 (mode 107 rad/s), with 1 period at G0 = 100.
 /**/sim:
