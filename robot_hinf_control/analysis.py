@@ -421,8 +421,9 @@ def tracked_reference(run, law):
     n = len(law.joint_names)
     t = run.t_ref
     q0 = run.x[0, :n] if run.x.shape[1] >= n else np.full(n, np.nan)
+    v0 = run.x[0, n:2 * n] if run.x.shape[1] >= 2 * n else None
     if np.all(np.isfinite(q0)):
-        ref = motion.initial_reference(law, float(t[0]), q0)[0].eval_many(t)
+        ref = motion.initial_reference(law, float(t[0]), q0, v0)[0].eval_many(t)
     else:
         ref = law.trajectory.eval_many(t)
     if run.e1 is not None and run.e2 is not None and run.x.shape[1] >= 2 * n:

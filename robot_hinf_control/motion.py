@@ -109,12 +109,40 @@ def _initial_with(law, p, t0, q, v=None):
                    t_min=float(p['reference.min_duration']), v=v, **kw)
 
 
-def initial_reference(law, t0, q):
+AT_REST = 1e-3   # [rad/s]: a measured speed below this on every joint is a sensor's noise, not motion
+
+
+def moving(v):
+    """True when a measured velocity ``v`` says the arm moves (any joint beyond AT_REST)."""
+    if v is None:
+        return False
+    v = np.asarray(v, dtype=float)
+    return bool(np.any(np.abs(np.where(np.isfinite(v), v, 0.0)) > AT_REST))
+
+
+def _brake_then(law, t0, q, v):
+    """A moving arm (R3): the brake to rest, then the transfer onto the profile (profile
+    source) or a hold where it came to rest (hold, trajectory)."""
+    p = law.params
+    if p['reference.source'] == 'profile':
+        return _initial_with(law, p, t0, q, v)
+    seg, T = R.brake(t0, np.asarray(q, dtype=float), _clipped_velocity(law, v),
+                     limits=limits_for(law), **_plan_kwargs(law))
+    new = R.Reference(len(q), hold=seg.d1[0], t0=t0)
+    new.replace_from(t0, [(t0, seg), (t0 + T, R.Hold(seg.d1[0]))])
+    return new, T
+
+
+def initial_reference(law, t0, q, v=None):
     """(Reference, transfer time) for an activation at reference time ``t0`` with the arm at
     ``q``: the profile, reached by a transfer (R2) unless the arm is within
     ``reference.start_tolerance`` of it (then the profile itself, bit for bit); a hold at q for
-    ``hold`` and ``trajectory`` (which holds until the first trajectory arrives)."""
+    ``hold`` and ``trajectory`` (which holds until the first trajectory arrives). ``v``: the
+    measured velocity; an arm that moves (:func:`moving`: it fell before the first state was
+    answered, or the controller was activated on a moving arm) is braked first (R3)."""
     q = np.asarray(q, dtype=float)
+    if moving(v):
+        return _brake_then(law, t0, q, v)
     source = law.params['reference.source']
     if source != 'profile':
         return R.hold(t0, q), 0.0
@@ -131,19 +159,14 @@ def recapture(law, ref, t, q, force=False, v=None):
     measured position (an interrupted trajectory is abandoned, as joint_trajectory_controller
     aborts a goal it cannot follow). ``force``: re-plan even when the arm is within the start
     tolerance of the profile (the error was measured against a transfer or a trajectory).
-    ``v``: the measured velocity: the profile's transfer starts from it (a falling arm is
-    caught, not asked to stop at once). Returns the transfer time."""
-    if law.params['reference.source'] == 'profile' and (force or v is not None):
+    ``v``: the measured velocity: a moving arm is braked first (R3), so a falling arm is
+    caught, not asked to stop at once. Returns the transfer time."""
+    if moving(v):
+        new, T = _brake_then(law, t, q, v)
+    elif law.params['reference.source'] == 'profile' and force:
         p = dict(law.params)
-        if force:
-            p['reference.start_tolerance'] = 0.0
-        new, T = _initial_with(law, p, t, q, v)
-    elif v is not None and np.any(np.asarray(v, dtype=float) != 0.0):
-        # hold and trajectory: brake the moving arm (R3), then hold where it came to rest
-        seg, T = R.brake(t, np.asarray(q, dtype=float), _clipped_velocity(law, v),
-                         limits=limits_for(law), **_plan_kwargs(law))
-        new = R.Reference(len(q), hold=seg.d1[0], t0=t)
-        new.replace_from(t, [(t, seg), (t + T, R.Hold(seg.d1[0]))])
+        p['reference.start_tolerance'] = 0.0
+        new, T = _initial_with(law, p, t, q)
     else:
         new, T = initial_reference(law, t, q)
     if law.params['reference.source'] == 'profile' and T == 0.0:
@@ -159,11 +182,14 @@ def _clipped_velocity(law, v):
     return np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
 
 
-def guard_until_ns(law, t_ns, T):
+def guard_until_ns(law, t_ns, T, v=None, activation=False):
     """End [ns] of a recapture's brake and transfer of duration T [s] started at t_ns, during
     which the estimates are not updated (``recapture_adaptation`` freeze, §0.4 R3); -1 when
-    they are (``on``, or nothing was re-planned)."""
+    they are (``on``, or nothing was re-planned). ``activation``: the first state's plan,
+    guarded only when the arm was moving (``v``, :func:`moving`): a start from rest adapts."""
     if law.params.get('recapture_adaptation', 'freeze') != 'freeze' or not T > 0.0:
+        return -1
+    if activation and not moving(v):
         return -1
     return int(t_ns) + int(round(float(T) * 1e9))
 
@@ -211,5 +237,6 @@ def check_reference_params(law):
     check_profile(law)
 
 
-__all__ = ['limits_for', 'torque_fn', 'gravity_torque', 'initial_reference', 'recapture',
+__all__ = ['limits_for', 'torque_fn', 'gravity_torque', 'initial_reference', 'recapture', 'moving',
+           'guard_until_ns',
            'apply_trajectory', 'check_profile', 'check_reference_params', 'model_vector']

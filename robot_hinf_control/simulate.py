@@ -187,10 +187,19 @@ def run_reference(law, x0, reference=None):
     trajectories spliced in), else what the controller plans at activation for an arm
     starting at x0 (motion.initial_reference at t = 0: the profile itself when the arm starts
     on it, §0.4)."""
+    return _planned(law, x0, reference)[0]
+
+
+def _planned(law, x0, reference=None):
+    """(reference, end [ns] of the adaptation guard) of a run from x0: the guard of an arm
+    that moves at the start (motion.guard_until_ns, as the node at its first state)."""
     if reference is not None:
-        return reference
+        return reference, -1
     n = len(law.joint_names)
-    return motion.initial_reference(law, 0.0, np.asarray(x0, dtype=float)[:n])[0]
+    x0 = np.asarray(x0, dtype=float)
+    v0 = x0[n:2 * n] if x0.size >= 2 * n else None
+    ref, T = motion.initial_reference(law, 0.0, x0[:n], v0)
+    return ref, motion.guard_until_ns(law, 0, T, v0, activation=True)
 
 
 def _controller_limits(plant, law):
@@ -225,11 +234,10 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     dt = plant.dt
     x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
-    track = run_reference(law, x, reference)
+    track, guard_ns = _planned(law, x, reference)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
     recaptures = []
-    guard_ns = -1
     X = np.empty((n, plant.nx))
     U = np.empty((n, 2))
     TH = np.empty((n, th.size))
@@ -339,13 +347,12 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
     X = np.empty((n, plant.nx))
     U = np.empty((n, nu))
     TH = np.empty((n, th.size))
-    track = run_reference(law, x, reference)
+    track, guard_ns = _planned(law, x, reference)
     ref_all = track.eval_many(t)
     w_all = plant.disturbance.eval_many(t)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0))
     recaptures = []
-    guard_ns = -1
     vmax = float(plant.params.get('runaway_velocity', 0.0))
     pmax = float(plant.params.get('runaway_position', 0.0))
     stop = n

@@ -98,6 +98,7 @@ CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_st
 RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
                           # (half the keep-last depth: the recorder's queues never overflow)
 SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
+PAIR_WAIT_S = 10.0        # how long state 0 waits for each command publisher to read joint_states too
 ACK_TIMEOUT_S = 5.0       # at the end: wait this long for every subscriber to acknowledge
 SLACK_NS = 400_000         # realtime: slow work only with this much time left before the tick
 SLOW_MAX_S = 0.2          # ... but at least this often, whatever the load
@@ -496,6 +497,12 @@ class SimNode(Node):
                 if self.pub_clock is not None:
                     need.append(self.pub_clock.get_subscription_count()
                                 >= self.count_subscribers(self.pub_clock.topic_name))
+            if now - t0 <= PAIR_WAIT_S:
+                # a controller's command publisher seen before its joint_states subscription (a
+                # slow or lossy discovery): starting then lets the arm fall until the controller
+                # sees its first state; a commander that reads no joint_states (a hand-made
+                # publisher) is accepted after PAIR_WAIT_S
+                need.append(self._commanders_read_states())
             counts = (js, self.count_subscribers(self.pub_js.topic_name),
                       self.pub_dist.get_subscription_count(), self.sub_cmd.get_publisher_count())
             if counts != last_counts:
@@ -520,6 +527,14 @@ class SimNode(Node):
                                        'effort_commands publisher')
             executor.spin_once(timeout_sec=0.02)
         return False
+
+    def _commanders_read_states(self):
+        """Every node publishing effort_commands also subscribes to joint_states (graph)."""
+        def nodes(infos):
+            return {(i.node_namespace, i.node_name) for i in infos}
+        cmd = nodes(self.get_publishers_info_by_topic(self.sub_cmd.topic_name))
+        js = nodes(self.get_subscriptions_info_by_topic(self.pub_js.topic_name))
+        return cmd <= js
 
     def run(self, executor):
         self.publish_true_parameters()

@@ -177,23 +177,30 @@ def test_configure_activate_deactivate_activate(rig):
     assert probe.wait_for(lambda: 'joint_trajectory refused' in rig.proc.log(), 5), rig.proc.log()
     assert int(rig.diag()['trajectory_rejected_not_active']) == 1
 
-    # ---- activate: tracking from where the arm is (reference at Q_A, at rest)
+    # ---- activate: tracking from where the arm is and how it moves (reference at Q_A with
+    # the measured velocity: braked, then transferred, §0.4 R3); the adaptation over that
+    # transfer is switched on here (recapture_adaptation on) to check the estimates' step
+    (r,) = _set(fake, recapture_adaptation='on')
+    assert r.successful, r.reason
+    law = _law(recapture_adaptation='on')
     assert _change(probe, Transition.TRANSITION_ACTIVATE), rig.proc.log()[-2000:]
     assert _state(probe) == 'active'
-    x1 = np.concatenate([Q_A, [0.2, -0.1]])       # moving: the reference still starts at rest
+    x1 = np.concatenate([Q_A, [0.2, -0.1]])       # moving: the reference starts with its velocity
     t1, u1 = rig.step(Q_A, v=x1[2:])
-    ref_obj, transfer = motion.initial_reference(law, t1 * 1e-9, Q_A)
+    ref_obj, transfer = motion.initial_reference(law, t1 * 1e-9, Q_A, x1[2:])
     assert transfer > 0.0                         # off the sine profile: a transfer onto it
     ref1 = ref_obj.evaluate(t1 * 1e-9)
     np.testing.assert_array_equal(ref1[0], Q_A)
-    np.testing.assert_array_equal(ref1[1:], 0.0)
+    np.testing.assert_array_equal(ref1[1], x1[2:])
+    np.testing.assert_array_equal(ref1[2:], 0.0)
     m = rig.reference_at(t1)
     np.testing.assert_array_equal(m.position, Q_A)
-    np.testing.assert_array_equal(m.velocity, [0.0, 0.0])
+    np.testing.assert_array_equal(m.velocity, x1[2:])
     np.testing.assert_array_equal(m.effort, [0.0, 0.0])
+    assert 'the arm moves at the first state' in rig.proc.log()
     u1_exp, rate1 = law.evaluate(x1, ref1, th0)
     np.testing.assert_allclose(u1, u1_exp, rtol=1e-12, atol=1e-12)
-    assert np.abs(u1 - g_a).max() > 0.5           # the law's output, not the holding torque
+    assert np.abs(u1 - g_a).max() > 1e-3          # the law's output, not the holding torque
     # the second state: one Euler step of the estimates from the first (dt from the stamps)
     x2 = np.concatenate([Q_A + 1e-3 * x1[2:], [0.1, 0.0]])
     t2, u2 = rig.step(x2[:2], v=x2[2:])
@@ -201,9 +208,17 @@ def test_configure_activate_deactivate_activate(rig):
     law.post_step(th2)
     assert probe.wait_for(lambda: len(fake.estimates()) >= 2, 5)
     np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-12, atol=1e-12)
-    u2_exp, _ = law.evaluate(x2, ref_obj.evaluate(t2 * 1e-9), th2)
+    u2_exp, rate2 = law.evaluate(x2, ref_obj.evaluate(t2 * 1e-9), th2)
     np.testing.assert_allclose(u2, u2_exp, rtol=1e-10, atol=1e-10)
-    assert not np.allclose(th2, th0)
+    # (the first state is on its reference, so its rate is 0; the second is not)
+    x3 = np.concatenate([x2[:2] + 1e-3 * x2[2:], [0.1, 0.0]])
+    t3, _u3 = rig.step(x3[:2], v=x3[2:])
+    th3 = th2 + (t3 - t2) * 1e-9 * rate2
+    law.post_step(th3)
+    assert probe.wait_for(lambda: len(fake.estimates()) >= 3, 5)
+    np.testing.assert_allclose(fake.estimates()[-1].position, th3, rtol=1e-12, atol=1e-12)
+    assert not np.allclose(th3, th0)
+    x2, th2 = x3, th3                            # the last state and estimates, below
     rig.send_trajectory()                         # reference.source profile: wrong_source
     assert probe.wait_for(lambda: 'refused: reference.source' in rig.proc.log(), 5)
     vals = rig.diag()
@@ -251,8 +266,8 @@ def test_configure_activate_deactivate_activate(rig):
     answered, stops, lost = split_commands(fake.commands()[n:])
     assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
     assert list(stops[0].data) == [0.0, 0.0]
-    (r,) = _set(fake, **{'stop_behavior.deactivate': 'gravity'})
-    assert r.successful, r.reason
+    for r in _set(fake, **{'stop_behavior.deactivate': 'gravity'}, recapture_adaptation='freeze'):
+        assert r.successful, r.reason
 
 
 def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):

@@ -379,15 +379,16 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         (cmd,) = probe.messages('/panda/effort_controller/commands')
         x = np.concatenate([q[::-1], qd[::-1]])
         # reference_time first_state: the reference starts at the first state, whatever the
-        # clock of the stamps; 0.02 rad off the profile, it starts where the arm is, at rest,
-        # and transfers onto it (control-law.md §0.4)
+        # clock of the stamps; 0.02 rad off the profile, it starts where the arm is, braked
+        # from how it moves (R3), and transfers onto it (control-law.md §0.4)
         from robot_hinf_control import motion
         from robot_hinf_control.laws import Law
         law = Law({**law.params, 'reference.start_tolerance': 1e-3, 'recapture_gap': 0.1,
                    'stop_behavior.lost_state': 'gravity'})     # this node's defaults
-        ref_obj, T = motion.initial_reference(law, 0.0, x[:7])
+        ref_obj, T = motion.initial_reference(law, 0.0, x[:7], x[7:])
         assert T > 0.0
         np.testing.assert_array_equal(ref_obj.evaluate(0.0)[0], x[:7])
+        np.testing.assert_array_equal(ref_obj.evaluate(0.0)[1], x[7:])
         u_exp, rate = law.evaluate(x, ref_obj.evaluate(0.0), law.thhat0)
         # data: one effort per joint in the joints order (all JointGroupEffortController reads)
         np.testing.assert_allclose(cmd.data, np.clip(u_exp, -law.effort_limit, law.effort_limit),

@@ -649,7 +649,7 @@ class ControllerNode(LifecycleNode):
         t_ref_ns = t_ns - self.origin_ns
         nj = self.n_joints      # x starts with (q, q') of the link joints in every model
         if self.need_start:
-            self._start_reference(t_ref_ns, x[:nj])
+            self._start_reference(t_ref_ns, x[:nj], x[nj:2 * nj])
         elif self.recapture_gap_ns and gap is not None and gap > self.recapture_gap_ns:
             self._recapture(t_ref_ns, x[:nj], gap, v=x[nj:2 * nj])
         ref = self._reference(t_ref_ns)
@@ -718,11 +718,15 @@ class ControllerNode(LifecycleNode):
         self.pub_cmd.publish(self.enc_cmd.encode(t_ns, self._hold_torque(x)))
         self._event('inactive_commands')
 
-    def _start_reference(self, t_ref_ns, q):
-        """Activation (or a new timeline): the reference starts where the arm is (§0.4, R2)."""
+    def _start_reference(self, t_ref_ns, q, v):
+        """Activation (or a new timeline): the reference starts where the arm is (§0.4, R2),
+        braking it first if it moves (R3: it fell before the first state was answered)."""
         self.need_start = False
-        self.guard_until_ns = -1
-        self.ref_obj, T = motion.initial_reference(self.law, t_ref_ns * 1e-9, q)
+        self.ref_obj, T = motion.initial_reference(self.law, t_ref_ns * 1e-9, q, v)
+        self.guard_until_ns = motion.guard_until_ns(self.law, t_ref_ns, T, v, activation=True)
+        if motion.moving(v):
+            self.get_logger().warn(f'the arm moves at the first state ({np.round(v, 4).tolist()} rad/s): '
+                                   f'braked, then transferred ({T:.3f} s)')
         self._ref_cache = None
         self.u_prev = np.zeros(0)
         src = self.law.params['reference.source']
