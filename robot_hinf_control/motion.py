@@ -182,14 +182,14 @@ def _clipped_velocity(law, v):
     return np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
 
 
-def guard_until_ns(law, t_ns, T, v=None, activation=False):
+def guard_until_ns(law, t_ns, T, activation=False):
     """End [ns] of a recapture's brake and transfer of duration T [s] started at t_ns, during
     which the estimates are not updated (``recapture_adaptation`` freeze, §0.4 R3); -1 when
-    they are (``on``, or nothing was re-planned). ``activation``: the first state's plan,
-    guarded only when the arm was moving (``v``, :func:`moving`): a start from rest adapts."""
-    if law.params.get('recapture_adaptation', 'freeze') != 'freeze' or not T > 0.0:
-        return -1
-    if activation and not moving(v):
+    they are (``on``, or nothing was re-planned). ``activation``: the first state's plan
+    (after activation, a reset or a restart) always adapts: its estimates may still be the
+    initial guess, and frozen at the paper's thhat0 = a/2 they hold only half the arm's weight
+    (an arm moving at the first state then fell and spun away)."""
+    if activation or law.params.get('recapture_adaptation', 'freeze') != 'freeze' or not T > 0.0:
         return -1
     return int(t_ns) + int(round(float(T) * 1e9))
 

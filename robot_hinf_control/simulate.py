@@ -191,15 +191,15 @@ def run_reference(law, x0, reference=None):
 
 
 def _planned(law, x0, reference=None):
-    """(reference, end [ns] of the adaptation guard) of a run from x0: the guard of an arm
-    that moves at the start (motion.guard_until_ns, as the node at its first state)."""
+    """(reference, end [ns] of the adaptation guard) of a run from x0, planned as the node
+    plans at its first state (an arm moving at x0 is braked first, R3)."""
     if reference is not None:
         return reference, -1
     n = len(law.joint_names)
     x0 = np.asarray(x0, dtype=float)
     v0 = x0[n:2 * n] if x0.size >= 2 * n else None
     ref, T = motion.initial_reference(law, 0.0, x0[:n], v0)
-    return ref, motion.guard_until_ns(law, 0, T, v0, activation=True)
+    return ref, motion.guard_until_ns(law, 0, T, activation=True)
 
 
 def _controller_limits(plant, law):

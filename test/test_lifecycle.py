@@ -178,11 +178,7 @@ def test_configure_activate_deactivate_activate(rig):
     assert int(rig.diag()['trajectory_rejected_not_active']) == 1
 
     # ---- activate: tracking from where the arm is and how it moves (reference at Q_A with
-    # the measured velocity: braked, then transferred, §0.4 R3); the adaptation over that
-    # transfer is switched on here (recapture_adaptation on) to check the estimates' step
-    (r,) = _set(fake, recapture_adaptation='on')
-    assert r.successful, r.reason
-    law = _law(recapture_adaptation='on')
+    # the measured velocity: braked, then transferred, §0.4 R3), adapting
     assert _change(probe, Transition.TRANSITION_ACTIVATE), rig.proc.log()[-2000:]
     assert _state(probe) == 'active'
     x1 = np.concatenate([Q_A, [0.2, -0.1]])       # moving: the reference starts with its velocity
@@ -266,8 +262,8 @@ def test_configure_activate_deactivate_activate(rig):
     answered, stops, lost = split_commands(fake.commands()[n:])
     assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
     assert list(stops[0].data) == [0.0, 0.0]
-    for r in _set(fake, **{'stop_behavior.deactivate': 'gravity'}, recapture_adaptation='freeze'):
-        assert r.successful, r.reason
+    (r,) = _set(fake, **{'stop_behavior.deactivate': 'gravity'})
+    assert r.successful, r.reason
 
 
 def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):

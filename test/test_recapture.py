@@ -59,8 +59,9 @@ def test_learning_from_the_stall_transient_winds_the_estimates_up():
 def test_an_arm_moving_at_the_first_state_is_braked_first_offline_as_in_the_node():
     """The first state of a run may find the arm falling (a realtime sim that started before the
     controller's subscription was discovered): the reference starts at the measured velocity,
-    brakes, transfers (R3) with the estimates frozen, and the compiled loop (simulate) and the
-    node's step order (simulate_stepwise) agree."""
+    brakes, transfers (R3), adapting (a first plan is not guarded: frozen at thhat0 the
+    estimates hold half the arm's weight), and the compiled loop (simulate) and the node's step
+    order (simulate_stepwise) agree."""
     from robot_hinf_control.simulate import simulate
     over = {'sim': {'initial_positions': [0.3, -0.5], 'initial_velocities': [-3.0, 4.0]}}
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), over), 6.0)
@@ -69,14 +70,22 @@ def test_an_arm_moving_at_the_first_state_is_braked_first_offline_as_in_the_node
         assert res.extra.get('diverged_at') is None
         np.testing.assert_array_equal(res.ref[0, 0], [0.3, -0.5])
         np.testing.assert_array_equal(res.ref[0, 1], [-3.0, 4.0])
-        assert np.max(np.abs(res.e1[res.t >= 5.0])) < 0.2       # estimates from 0.5 x true
+        assert np.max(np.abs(res.e1[res.t >= 5.0])) < 0.05
         lim = np.asarray(Law(ctrl_p).effort_limit, float)
-        assert np.mean(np.any(np.abs(res.u) >= lim * (1 - 1e-12), axis=1)) < 0.05
-        # frozen over the brake and the transfer, adapting after it
-        assert np.array_equal(res.thhat[res.t < 0.5], np.broadcast_to(res.thhat[0], res.thhat[res.t < 0.5].shape))
-        assert not np.allclose(res.thhat[-1], res.thhat[0])
+        assert np.mean(np.any(np.abs(res.u) >= lim * (1 - 1e-12), axis=1)) < 0.1
+        assert not np.allclose(res.thhat[100], res.thhat[0])     # adapting from the start
     np.testing.assert_allclose(runs[0].x, runs[1].x, rtol=0, atol=1e-9)
-    # at rest at the first state: no brake, no freeze (the paper's runs unchanged)
-    sim_p, ctrl_p = resolved(load_config(CONFIG), 0.05)
-    res = simulate(Plant(sim_p), Law(ctrl_p), 0.05)
-    assert not np.allclose(res.thhat[-1], res.thhat[0])
+
+
+def test_frozen_initial_estimates_would_drop_the_arm():
+    """Why a first plan adapts: the same start with the estimates held at thhat0 (half the
+    true parameters) the whole time cannot hold the arm's weight: it hangs 0.9 rad below its
+    reference (with the adaptation frozen over the transfer only, it fell and spun away)."""
+    over = {'sim': {'initial_positions': [0.2, 0.2], 'initial_velocities': [1.0, -1.0]},
+            'controller': {'adaptation_gain': [1e-12]}}
+    sim_p, ctrl_p = resolved(merge(load_config(CONFIG), over), 4.0)
+    res = simulate_stepwise(Plant(sim_p), Law(ctrl_p), 4.0)
+    assert res.extra.get('diverged_at') is not None or np.max(np.abs(res.e1[-500:])) > 0.5
+    sim_p, ctrl_p = resolved(merge(load_config(CONFIG), {'sim': over['sim']}), 4.0)
+    res = simulate_stepwise(Plant(sim_p), Law(ctrl_p), 4.0)
+    assert res.extra.get('diverged_at') is None and np.max(np.abs(res.e1[-500:])) < 0.05
