@@ -42,7 +42,11 @@ Modes:
   **Bounded lag by construction**: a period is never integrated with a command answering a
   state more than ``max_lag`` (2) periods older: at such a tick the sim waits for a fresher
   command (``lag_waits``; simulation time slips behind wall time, as a simulator of a plant
-  whose controller is late may). After ``command_timeout`` (0.1 s) of wall time without one
+  whose controller is late may), publishing state k again after 2, 4, 8, ... periods of the
+  wait when the controller had kept up until then (``state_resends``: over a lossy link state
+  k or its answer was lost, and a best-effort reader gets no repair; the controller re-sends
+  its command for a state it already answered; a slow controller gets no copies to answer).
+  After ``command_timeout`` (0.1 s) of wall time without one
   the controller is *lost*: zero effort, the sim goes on at the wall-clock rate
   (``lost_periods``, WARN) until fresh commands come back. A tick that wakes more than one
   period late is not caught up by a burst: the schedule is re-anchored (``late_ticks``).
@@ -194,8 +198,9 @@ class SimNode(Node):
         self.lat = np.zeros(LAT_RING, dtype=np.int64)   # state -> command latencies [ns], a ring
         self.lat_n = 0
         self.lag_hist = np.zeros(LAG_BINS, dtype=np.int64)
+        self.arrival_lag = None        # periods between the newest command's state and its arrival
         self.events = {'missed': 0, 'late_ticks': 0, 'lag_waits': 0, 'late_periods': 0,
-                       'lost_periods': 0,
+                       'lost_periods': 0, 'state_resends': 0,
                        'stale_commands': 0,
                        'saturated_commands': 0, 'watchdog_commands': 0, 'stop_commands': 0}
         self._events_window = dict(self.events)
@@ -265,13 +270,22 @@ class SimNode(Node):
         t_ns = k * self.period_ns
         pos, vel = C.unpack_state(self.x, self.block)
         eff = self.plant.joint_efforts(self.x, self.u_applied)
-        self.pub_js.publish(self.enc_js.encode(t_ns, pos, vel, eff))
+        self._js_msg = self.enc_js.encode(t_ns, pos, vel, eff)
+        self.pub_js.publish(self._js_msg)
         self.t_pub[k % LAT_RING] = time.perf_counter_ns()
         self.stepped = False
         self.w = self._disturbance(k)
         self.pub_dist.publish(self.enc_dist.encode(t_ns, (), (), self.w))
         if self.pub_clock is not None:
             self.pub_clock.publish(cdr.encode_clock(t_ns))
+
+    def resend_state(self):
+        """Publish state k once more (the same message): while a due tick waits for a command
+        within max_lag over a lossy link, either state k or its answer was lost, and nothing
+        else would come until command_timeout (then zero effort); the controller answers a
+        state it has not seen, and re-sends its command for one it has answered."""
+        self.pub_js.publish(self._js_msg)
+        self.events['state_resends'] += 1
 
     def step(self):
         """Integrate state k -> k + 1 with the held command (and w(t_k)); False if the plant
@@ -353,6 +367,7 @@ class SimNode(Node):
             self.held_j = j
             if j is not None:
                 self.answered_k = j
+                self.arrival_lag = self.k - j
                 if self.controller_lost and self._fresh():
                     self.controller_lost = False
                     self.get_logger().info('fresh commands again: the controller is back')
@@ -437,8 +452,8 @@ class SimNode(Node):
                   'missed_periods': self.events['missed'], 'late_ticks': self.events['late_ticks'],
                   'rejected_total': self.rejects.total, 'recorder_waits': self.recorder_waits,
                   'diverged_at_s': self.diverged[0] if self.diverged else float('nan')}
-        for kk in ('lag_waits', 'late_periods', 'lost_periods', 'stale_commands', 'saturated_commands',
-                   'watchdog_commands', 'stop_commands'):
+        for kk in ('lag_waits', 'late_periods', 'lost_periods', 'state_resends', 'stale_commands',
+                   'saturated_commands', 'watchdog_commands', 'stop_commands'):
             values[kk] = self.events[kk]
         for kk, c in self.rejects.counts.items():
             values[f'rejected_{kk}'] = c
@@ -468,7 +483,8 @@ class SimNode(Node):
                 f'hist=[{hist}] '
                 f"missed={e['missed']} late_ticks={e['late_ticks']} lag_waits={e['lag_waits']} "
                 f"late_periods={e['late_periods']} "
-                f"lost_periods={e['lost_periods']} recorder_waits={self.recorder_waits} "
+                f"lost_periods={e['lost_periods']} state_resends={e['state_resends']} "
+                f"recorder_waits={self.recorder_waits} "
                 f"watchdog_commands={e['watchdog_commands']}"
                 f"{' (ignored)' if self.lockstep else ''} stop_commands={e['stop_commands']} "
                 f"stale={e['stale_commands']} "
@@ -675,6 +691,8 @@ class SimNode(Node):
         self._next_diag = time.monotonic() + 1.0
         final_deadline = None
         waiting_since = None           # at a due tick, waiting for a fresh enough command
+        next_resend = 1 << 62          # while waiting: when state k is published again
+        resend_gap = period
         stale_since = None             # since when no command within max_lag has come
         self._slow_due = time.monotonic() + SLOW_MAX_S
         while C.ok(self):
@@ -687,7 +705,8 @@ class SimNode(Node):
                 # integrated while waiting: the tick is past due, publish the next state now
                 # (it once waited on here until command_timeout: nothing more comes while the
                 # controller has answered the newest state; 0.044x real time beside a hog)
-                timeout = 0 if self.stepped else waiting_since + self._wait_limit_ns() - now
+                timeout = 0 if self.stepped else \
+                    min(waiting_since + self._wait_limit_ns(), next_resend) - now
             else:
                 timeout = next_tick - now
             if timeout > 0 and loop.wait(timeout):
@@ -715,6 +734,12 @@ class SimNode(Node):
                     stale_since = None
                 elif waiting_since is None:
                     waiting_since = now          # simulation time stops until a fresh command
+                    # state k again after 2 periods, then 4, 8, ...: only if the controller kept
+                    # up until now (a lost packet, not a slow controller: that one would only
+                    # get more to answer)
+                    resend_gap = 2 * period
+                    next_resend = now + resend_gap if self.arrival_lag is not None and \
+                        self.arrival_lag <= 1 else 1 << 62
                     if stale_since is None:
                         stale_since = now
                     self.events['lag_waits'] += 1
@@ -733,6 +758,10 @@ class SimNode(Node):
                     self.events['missed'] += 1
                     self.events['late_periods'] += 1
                 else:
+                    if now >= next_resend:
+                        self.resend_state()
+                        resend_gap *= 2
+                        next_resend = now + resend_gap
                     continue
                 if not self.step():
                     return

@@ -357,6 +357,10 @@ def test_sim_diverged_stops_integrating_and_keeps_serving(tmp_path):
     _no_traceback(sim)
 
 
+def _stamp(m):
+    return m.header.stamp.sec * NS + m.header.stamp.nanosec
+
+
 def test_realtime_sim_zeroes_a_stale_command(tmp_path):
     from robot_hinf_control.bag.cdr import CommandEncoder
     enc = CommandEncoder(2)
@@ -374,8 +378,12 @@ def test_realtime_sim_zeroes_a_stale_command(tmp_path):
     fc = FakeController(probe, answer, ns='/stale')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/stale')
     try:
-        assert probe.wait_for(lambda: len(fc.states) > 200, 30), sim.log()
-        eff = np.array([list(m.effort) for m in fc.states[:200]])
+        assert probe.wait_for(lambda: len({_stamp(m) for m in fc.states}) > 200, 30), sim.log()
+        # while it waits the sim publishes state k again every period (state_resends): one
+        # state per stamp, the last copy (as the recorder keeps it)
+        by_stamp = {_stamp(m): m for m in list(fc.states)}
+        assert len(by_stamp) < len(fc.states), 'no state was published again while waiting'
+        eff = np.array([list(by_stamp[t].effort) for t in sorted(by_stamp)[:200]])
         held = np.flatnonzero(np.all(eff == [5.0, -5.0], axis=1))
         # the answer to state 0 acts over periods 0..max_lag (2) at most: then the sim waits
         # command_timeout (0.1 s) for a fresher one, declares the controller lost and goes on

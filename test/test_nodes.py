@@ -367,15 +367,23 @@ def test_bad_states_are_dropped_and_counted(controller):
     for kind, kw in bad:
         fake.state(_next(fake), **kw)
         expect[kind] = expect.get(kind, 0) + 1
-    fake.state(t1)                        # same stamp as the accepted one
     fake.state(t1 - 500_000)              # older
-    expect['old_stamp'] = 2
+    expect['old_stamp'] = 1
     fake.pub.publish(encode_joint_state(_next(fake), ('joint1', 'joint2'), [0.0, 0.0])[:-10])
     expect['malformed'] = 1
     time.sleep(0.3)
     assert len(fake.commands()) == n_cmd, 'a bad state was answered'
+    # the state answered last, published again (a realtime sim whose answer was lost): the
+    # same command re-sent, bit for bit, without a second estimator step
+    fake.state(t1)
+    assert fake.probe.wait_for(lambda: len(fake.commands()) == n_cmd + 1, 3)
+    time.sleep(0.2)
+    assert len(fake.commands()) == n_cmd + 1
+    np.testing.assert_array_equal(fake.commands()[-1].data, u1)
+    assert fake.commands()[-1].layout.dim[0].label == f'stamp_ns:{t1:019d}'
     assert len(fake.estimates()) == n_est
     st, vals = fake.fresh_diag()
+    assert int(vals['commands_resent']) - int(before['commands_resent']) == 1, vals
     for kind, c in expect.items():
         assert int(vals[f'rejected_{kind}']) - int(before[f'rejected_{kind}']) == c, (kind, vals)
     assert st.level == b'\x01'            # WARN: running with rejected inputs

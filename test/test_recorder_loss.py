@@ -108,6 +108,10 @@ def test_realtime_losses_are_counted_exactly(tmp_path):
     losses = yaml.safe_load(md['custom_data']['recorder_losses'])
     # the sim published states 0..4000, the controller one command (etc.) per answered state
     published = {'/joint_states': 4001, '/disturbance': 4001}
+    # plus the states published again while the sim waited for a lost answer (state_resends)
+    r = re.search(r'state_resends=(\d+)', sim.log())
+    assert r, sim.log()[-2000:]
+    published['/joint_states'] += int(r.group(1))
     m = re.search(r'controller stopped: (\d+) states answered', ctrl.log())
     assert m, ctrl.log()[-2000:]
     for t in ('/effort_commands', '/controller/tracking_error', '/controller/reference',

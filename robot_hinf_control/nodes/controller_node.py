@@ -112,7 +112,7 @@ NODE_ONLY = ('realtime_priority', 'state_timeout', 'estimate_publish_decimation'
 EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
                'output_non_finite', 'estimate_rejected', 'adaptation_frozen', 'recaptures',
                'trajectories_accepted', 'trajectories_retimed', 'inactive_commands',
-               'stale_skipped', 'adaptation_guarded')
+               'stale_skipped', 'adaptation_guarded', 'commands_resent')
 TRAJECTORY_REJECT_KINDS = ('unknown_joint', 'missing_joint', 'duplicate_joint', 'empty',
                            'non_finite', 'time_not_increasing', 'wrong_length', 'position_limit',
                            'wrong_source', 'not_active')
@@ -136,6 +136,7 @@ class ControllerNode(LifecycleNode):
     """
 
     guard_until_ns = -1   # end of a recapture's transfer, on the reference clock (motion.guard_until_ns)
+    last_cmd = None       # the encoded command of the last answered state (re-sent on a resend)
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -414,6 +415,7 @@ class ControllerNode(LifecycleNode):
     def _forget_timeline(self):
         """No pending update, no last stamp: the next state starts a timeline (and, active,
         plans the reference from where the arm is)."""
+        self.last_cmd = None
         self.pending = None
         self.last_t_ns = None
         self.period_ns = None
@@ -569,6 +571,7 @@ class ControllerNode(LifecycleNode):
         gate = self.gate
         t_end = time.perf_counter() + DRAIN_BUDGET_S
         newest = None
+        resend = False
         taken = 0
         lock = self.lock
         while taken < DRAIN_MAX:
@@ -599,7 +602,14 @@ class ControllerNode(LifecycleNode):
                 t_ns, x = cand
                 wall = time.monotonic()
                 verdict = gate.classify(t_ns, wall)
-                if verdict in ('old_stamp', 'stamp_jump'):
+                if verdict == 'old_stamp' and t_ns == self.last_t_ns and self.last_cmd is not None \
+                        and self.active:
+                    # the state answered last, published again: a realtime sim over a lossy
+                    # link that did not get the answer (the command is re-sent, nothing stepped)
+                    resend = True
+                elif verdict == 'old_stamp' and newest is not None and t_ns == newest[0]:
+                    pass        # a copy of the state about to be answered (a resend)
+                elif verdict in ('old_stamp', 'stamp_jump'):
                     self.rejects.hit(verdict, f'joint_states rejected: {verdict} (stamp '
                                               f'{format_stamp(t_ns)}, last accepted '
                                               f'{format_stamp(gate.last_ns)}, '
@@ -621,6 +631,9 @@ class ControllerNode(LifecycleNode):
                 self.answer(*newest)
             else:
                 self.answer_inactive(*newest)
+        elif resend:
+            self.pub_cmd.publish(self.last_cmd)
+            self._event('commands_resent')
         return taken >= DRAIN_MAX or (taken and time.perf_counter() > t_end)
 
     # ------------------------------------------------------------------------ control step
@@ -682,7 +695,8 @@ class ControllerNode(LifecycleNode):
                 self._event('adaptation_frozen')
         if self.rate_limit > 0:
             self.u_prev = u.copy()
-        self.pub_cmd.publish(self.enc_cmd.encode(t_ns, u))
+        self.last_cmd = self.enc_cmd.encode(t_ns, u)
+        self.pub_cmd.publish(self.last_cmd)
         self.pub_err.publish(self.enc_err.encode(t_ns, x[0:nj] - ref[0], x[nj:2 * nj] - ref[1]))
         self.pub_ref.publish(self.enc_ref.encode(t_ns, ref[0], ref[1], ref[2]))
         if self.enc_est is not None and self.steps % self.decimation == 0:
@@ -706,6 +720,7 @@ class ControllerNode(LifecycleNode):
         answers nothing (its one zero command was sent at deactivation)."""
         self.last_t_ns = t_ns
         self.last_x = x
+        self.last_cmd = None
         self.peer_lockstep = self._state_lockstep
         self.last_valid_wall = time.monotonic()
         self.pending = None
