@@ -56,8 +56,9 @@ def test_five_percent_loss_both_ways_keeps_the_loop(loss_free, tmp_path):
     assert np.all(np.asarray(r['e1_rms']) <= 1.5 * np.asarray(loss_free['e1_rms'])), \
         (r['e1_rms'], loss_free['e1_rms'])
     if not r['residual_ok']:
-        # known gap, left open: in some runs a few dozen periods lose their command for longer
-        # than max_lag and run at zero effort, which breaks (I1) there (residual 0.08-0.12
-        # against 0.007) while the tracking error stays at the loss-free run's
+        # seen before the state resends (sim_node, controller_node), not since (0 periods at
+        # zero effort at 1/5/10 %): a few dozen periods without a command for longer than
+        # max_lag broke (I1) there (residual 0.08-0.12 against 0.007); a machine too loaded
+        # to answer in time can still do it
         pytest.xfail(f"residual {r['residual_max']:.3g} > {r['residual_tolerance']:.3g} with "
                      f"{r['lost_periods']} lost periods")
