@@ -3,8 +3,8 @@ sine, the controller silent for 3 s from t0 (the sim holds the last command for
 command_timeout, then zero effort: the arm falls), then the recapture from the measured
 position and velocity (§0.4 R3). For each t0 of a sweep: the largest fall, the recovery time
 (|e1| < 0.05 rad from then on), |e1| 3-4 s after the resume, the saturated share of the
-commands after it, and whether the arm ran away; with recapture_adaptation freeze (default)
-and on.
+commands after it, and whether the arm ran away; with recapture_adaptation rate_limited
+(default), freeze and on.
 
     .venv/bin/python bench/bench_stall_recovery.py [--step 0.5]
 """
@@ -25,7 +25,7 @@ CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'config'
 TRACK = 0.05
 
 
-def stall_run(t0, length=3.0, after=6.0, adaptation='freeze'):
+def stall_run(t0, length=3.0, after=6.0, adaptation='rate_limited'):
     cfg = merge(load_config(CONFIG), {'controller': {'recapture_adaptation': adaptation}})
     sim_p, ctrl_p = resolved(cfg, None)
     plant, law = Plant(sim_p), Law(ctrl_p)
@@ -52,7 +52,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--step', type=float, default=0.5)
     a = ap.parse_args()
-    for adaptation in ('freeze', 'on'):
+    for adaptation in ('rate_limited', 'freeze', 'on'):
         rows = [stall_run(float(t0), adaptation=adaptation) for t0 in np.arange(2.0, 12.0, a.step)]
         print(f'\nrecapture_adaptation {adaptation}')
         print(f"{'t0 s':>6} {'fall rad':>9} {'recovery s':>11} {'e1 3-4 s':>9} {'saturated':>9}")

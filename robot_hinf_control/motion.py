@@ -184,14 +184,33 @@ def _clipped_velocity(law, v):
 
 def guard_until_ns(law, t_ns, T, activation=False):
     """End [ns] of a recapture's brake and transfer of duration T [s] started at t_ns, during
-    which the estimates are not updated (``recapture_adaptation`` freeze, §0.4 R3); -1 when
-    they are (``on``, or nothing was re-planned). ``activation``: the first state's plan
-    (after activation, a reset or a restart) always adapts: its estimates may still be the
-    initial guess, and frozen at the paper's thhat0 = a/2 they hold only half the arm's weight
-    (an arm moving at the first state then fell and spun away)."""
-    if activation or law.params.get('recapture_adaptation', 'freeze') != 'freeze' or not T > 0.0:
+    which the estimates' update is limited (``recapture_adaptation``, §0.4 R3; :func:`guard_rate`);
+    -1 when it is not (``on``, or nothing was re-planned). ``activation``: the first state's
+    plan (after activation, a reset or a restart) is never limited: its estimates may still be
+    the initial guess, and frozen at the paper's thhat0 = a/2 they hold only half the arm's
+    weight (an arm moving at the first state then fell and spun away)."""
+    if activation or law.params.get('recapture_adaptation', 'rate_limited') == 'on' or not T > 0.0:
         return -1
     return int(t_ns) + int(round(float(T) * 1e9))
+
+
+def guard_rate(law):
+    """The largest |thhat'| during a recapture's window: 2 |thhat0| per second (rate_limited),
+    0 (freeze). Scale-free: the estimates may move by twice their initial size per second (on
+    the paper arm any cap from 0.6 to 20 |thhat0| / s kept all 20 stalls of
+    bench/bench_stall_recovery.py from running away; 17 to 20 of them were back within 3 s)."""
+    if law.params.get('recapture_adaptation', 'rate_limited') == 'freeze':
+        return 0.0
+    return 2.0 * float(np.linalg.norm(law.thhat0)) if law.n_estimates else 0.0
+
+
+def limit_rate(rate, cap):
+    """``rate`` scaled so that |rate| <= cap (in place); True when it was scaled."""
+    nrm = float(np.sqrt(np.dot(rate, rate)))
+    if nrm <= cap:
+        return False
+    rate *= cap / nrm
+    return True
 
 
 def apply_trajectory(law, ref, t_start, names, points):
@@ -238,5 +257,5 @@ def check_reference_params(law):
 
 
 __all__ = ['limits_for', 'torque_fn', 'gravity_torque', 'initial_reference', 'recapture', 'moving',
-           'guard_until_ns',
+           'guard_until_ns', 'guard_rate', 'limit_rate',
            'apply_trajectory', 'check_profile', 'check_reference_params', 'model_vector']

@@ -277,12 +277,12 @@ CONTROLLER = [
           'thhat0 (~/reset, a sim restart with restart_estimates initial); every change appears '
           'in /parameter_events, so a bag shows where the residual starts again (set from '
           'outside: refused)', lo=0),
-    Param('recapture_adaptation', 'string', 'freeze',
+    Param('recapture_adaptation', 'string', 'rate_limited',
           'the estimates during a recapture\'s brake and transfer (control-law.md §0.4, R3): '
-          'freeze = not updated until the re-planned reference is back on its profile or hold '
-          '(the fault\'s transient is no information about the parameters, and a Theorem 1 '
-          'update driven by it wound the paper arm\'s estimates up until the arm spun away); '
-          'on = updated as always', choices=('freeze', 'on')),
+          'rate_limited = the update\'s speed capped at |thhat\'| <= 2 |thhat0| per second (the '
+          'fault\'s transient drove the paper arm\'s Theorem 1 update to 2e4 per second and wound '
+          'its estimates up until the arm spun away); freeze = not updated; on = updated as '
+          'always', choices=('rate_limited', 'freeze', 'on')),
     Param('recapture_gap', 'double', 0.1,
           'a gap longer than this between two answered states (a stalled controller, lost '
           'states) re-plans the reference from where the arm is, as at activation [s]; 0 = never',

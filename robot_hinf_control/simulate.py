@@ -28,14 +28,14 @@ CHUNK = 20000  # samples per numba call: bounds the memory of precomputed refere
 
 @kernel
 def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, substeps,
-                   law_limit, plant_limit, max_delta, freeze, u_prev, recap, guard, X, U, TH,
-                   last_applied):
+                   law_limit, plant_limit, max_delta, freeze, u_prev, recap, guard, guard_cap,
+                   X, U, TH, last_applied):
     """The controller's limits and anti-windup (actuation.limit_command, §1.6), then the
     plant's own effort limit; ``u_prev`` carries the last command across chunks. Returns the
     sample count done: fewer than the chunk's when a link error beyond ``recap`` (> 0) asks
     for a recapture at that sample (the caller re-plans the reference and resumes there).
-    The first ``guard`` samples lie in a recapture's transfer: no estimate update
-    (recapture_adaptation freeze, §0.4 R3)."""
+    The first ``guard`` samples lie in a recapture's transfer: the update's speed is capped
+    at ``guard_cap`` (motion.guard_rate, recapture_adaptation, §0.4 R3)."""
     n = refs.shape[0]
     u = np.empty(2)
     thdot = np.zeros(th.size)
@@ -56,9 +56,17 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
         if k == n - 1 and last_applied == 0:
             break
         plant_step(model_id, x, u, ws[k], p, dt, substeps)
-        if not (freeze == 1 and changed > 0) and k >= guard:
+        if not (freeze == 1 and changed > 0):
+            scale = 1.0
+            if k < guard:
+                nrm = 0.0
+                for i in range(th.size):
+                    nrm += thdot[i] * thdot[i]
+                nrm = np.sqrt(nrm)
+                if nrm > guard_cap:
+                    scale = guard_cap / nrm
             for i in range(th.size):
-                th[i] += dt * thdot[i]
+                th[i] += dt * (thdot[i] * scale)
         law_post_step(law_id, th, gains, const)
     return n
 
@@ -235,6 +243,7 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
     track, guard_ns = _planned(law, x, reference)
+    cap = motion.guard_rate(law)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
     recaptures = []
@@ -267,7 +276,8 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
                 done = _sampled_chunk(plant.model_id, law.law_id, x, th, plant.p, law.gains,
                                       law.const, ref_all[k:stop], w_all[k:stop], dt,
                                       plant.substeps, law_limit, plant_limit, max_delta, freeze,
-                                      u_prev, recap, guard, X[k:stop], U[k:stop], TH[k:stop], last)
+                                      u_prev, recap, guard, cap, X[k:stop], U[k:stop], TH[k:stop],
+                                      last)
                 k += done
                 if k < stop:
                     # a link error beyond recapture_error: re-plan from where the arm is
@@ -399,7 +409,10 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         if k == n - 1:
             break
         plant.step(x, u, w_all[k])
-        if not (freeze == 1 and changed > 0) and t_ns[k] >= guard_ns:
+        if not (freeze == 1 and changed > 0):
+            if t_ns[k] < guard_ns:
+                thdot = np.array(thdot, dtype=float)
+                motion.limit_rate(thdot, motion.guard_rate(law))
             th += dt * thdot
         law.post_step(th)
     res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop],

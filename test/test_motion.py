@@ -123,13 +123,15 @@ def test_gravity_torque_is_the_model_gravity():
 def _saturating(anti_windup):
     """A heavy payload for one second: 120 / 30 N m more load on the paper arm, whose
     actuators are limited to 200 / 60 N m (gravity alone takes 122.6 / 24.5): the commands
-    saturate for about a second and the arm sags until recapture_error re-plans."""
+    saturate for about a second and the arm sags until recapture_error re-plans. The
+    recapture's own cap on the update (recapture_adaptation, RL) is off: this compares the
+    anti-windup rules alone."""
     lim = [200.0, 60.0]
     plant, law, _ = _setup('config/paper_rigid.yaml',
                            sim={'disturbance.profile': 'steps', 'disturbance.amplitude': [120.0, 30.0],
                                 'disturbance.t_start': 1.0, 'disturbance.t_end': 2.0, 'effort_limit': lim},
                            controller={'effort_limit': lim, 'anti_windup': anti_windup,
-                                       'recapture_error': 0.5})
+                                       'recapture_error': 0.5, 'recapture_adaptation': 'on'})
     res = simulate(plant, law, 8.0)
     sat = np.any(np.abs(res.u) >= law.effort_limit * (1 - 1e-12), axis=1)
     return res, law, sat

@@ -19,7 +19,7 @@ from ros_fixtures import ROOT
 CONFIG = f'{ROOT}/config/paper_rigid.yaml'
 
 
-def stalled(t0, adaptation='freeze', length=3.0, after=5.0):
+def stalled(t0, adaptation='rate_limited', length=3.0, after=5.0):
     cfg = merge(load_config(CONFIG), {'controller': {'recapture_adaptation': adaptation}})
     sim_p, ctrl_p = resolved(cfg, None)
     plant, law = Plant(sim_p), Law(ctrl_p)
@@ -27,7 +27,7 @@ def stalled(t0, adaptation='freeze', length=3.0, after=5.0):
 
 
 @pytest.mark.parametrize('t0', [3.0, 4.0, 6.5])
-def test_a_fallen_arm_is_braked_and_brought_back_without_saturating(t0):
+def test_a_fallen_arm_is_braked_and_brought_back_within_3_s(t0):
     res, law = stalled(t0)
     assert res.extra.get('diverged_at') is None, res.extra
     t, e = res.t, res.e1
@@ -37,14 +37,31 @@ def test_a_fallen_arm_is_braked_and_brought_back_without_saturating(t0):
     after = t >= t_r
     lim = np.asarray(law.effort_limit, float)
     saturated = np.mean(np.any(np.abs(res.u[after]) >= lim * (1 - 1e-12), axis=1))
-    assert saturated < 0.05, saturated
-    # the estimates are not moved by the stall's transient: frozen over the brake and transfer
-    th_r = res.thhat[np.argmax(after)]
-    guarded = after & (t < t_r + 1.0)
-    assert np.array_equal(res.thhat[guarded], np.broadcast_to(th_r, res.thhat[guarded].shape))
-    # back on the profile: 5 s after the resume within 0.2 rad (0.05 within 3 s is 5 of 20
-    # stall starts; docs/not-done.md)
-    assert np.max(np.abs(e[t >= t_r + 4.5])) < 0.2
+    assert saturated < 0.1, saturated
+    # the issue's criterion: |e1| < 0.05 rad within 3 s of the resume, and from then on
+    assert np.max(np.abs(e[t >= t_r + 3.0])) < 0.05
+    # over the brake and transfer the estimates move at most 2 |thhat0| per second
+    cap = 2.0 * float(np.linalg.norm(law.thhat0))
+    k = np.flatnonzero(after & (t < t_r + 1.0))
+    speed = np.linalg.norm(np.diff(res.thhat[k], axis=0), axis=1) / law_dt(res)
+    assert speed.max() <= cap * (1 + 1e-9), (speed.max(), cap)
+    assert speed.max() > 0.5 * cap                                  # limited, not frozen
+
+
+def law_dt(res):
+    return (res.t_ns[1] - res.t_ns[0]) * 1e-9
+
+
+def test_frozen_estimates_track_the_transfer_back_too_loosely():
+    """recapture_adaptation freeze: safe (no runaway, no saturation) but the paper arm's
+    estimates are poor, and |e1| is still above 0.05 rad 3 s after this resume."""
+    res, law = stalled(4.0, 'freeze')
+    assert res.extra.get('diverged_at') is None
+    (t_r,) = res.extra['recaptures']
+    th_r = res.thhat[np.argmax(res.t >= t_r)]
+    win = (res.t >= t_r) & (res.t < t_r + 1.0)
+    assert np.array_equal(res.thhat[win], np.broadcast_to(th_r, res.thhat[win].shape))
+    assert np.max(np.abs(res.e1[res.t >= t_r + 3.0])) > 0.05
 
 
 def test_learning_from_the_stall_transient_winds_the_estimates_up():

@@ -682,9 +682,10 @@ class ControllerNode(LifecycleNode):
             u = np.zeros(nj)
             rate = np.zeros_like(rate)
         if t_ref_ns < self.guard_until_ns and rate.size:
-            # a recapture's brake and transfer: not learned from (recapture_adaptation)
-            rate = np.zeros_like(rate)
-            self._event('adaptation_guarded')
+            # a recapture's brake and transfer: the update's speed limited (recapture_adaptation)
+            rate = np.array(rate, dtype=float)
+            if motion.limit_rate(rate, motion.guard_rate(law)):
+                self._event('adaptation_guarded')
         max_delta = self.rate_limit * gap * 1e-9 if self.rate_limit > 0 and gap else 0.0
         changed = limit_command(u, law.effort_limit, self.u_prev, max_delta)
         if changed:
