@@ -1871,8 +1871,19 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
             notes.append(f'/parameter_events not decodable: {exc}')
             events = []
         order_log = np.maximum.accumulate(log_ns)
-        for ev_log, _, ch in events:
+        pub = getattr(master, 'publish_time_ns', None)
+        order_pub = None
+        if pub is not None and len(pub) == len(master.log_time_ns):
+            pub = np.asarray(pub, dtype=np.int64)[rows]
+            if pub.size and np.all(pub > 0):
+                order_pub = np.maximum.accumulate(pub)
+        for ev_log, ev_stamp, ch in events:
             k = int(np.searchsorted(order_log, ev_log, side='left'))
+            if k >= n and order_pub is not None and 0 < ev_stamp <= order_pub[-1]:
+                # logged after the last sample: the recorder fell behind on one topic more
+                # than on the other; placed by when the change was made (the event's stamp)
+                # among the samples' publish times instead
+                k = int(np.searchsorted(order_pub, ev_stamp, side='left'))
             if k < n:
                 gain_changes.append((k, ch))
         if gain_changes:
