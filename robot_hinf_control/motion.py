@@ -182,14 +182,13 @@ def _clipped_velocity(law, v):
     return np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
 
 
-def guard_until_ns(law, t_ns, T, activation=False):
+def guard_until_ns(law, t_ns, T):
     """End [ns] of a recapture's brake and transfer of duration T [s] started at t_ns, during
     which the estimates' update is limited (``recapture_adaptation``, §0.4 R3; :func:`guard_rate`);
-    -1 when it is not (``on``, or nothing was re-planned). ``activation``: the first state's
-    plan (after activation, a reset or a restart) is never limited: its estimates may still be
-    the initial guess, and frozen at the paper's thhat0 = a/2 they hold only half the arm's
-    weight (an arm moving at the first state then fell and spun away)."""
-    if activation or law.params.get('recapture_adaptation', 'rate_limited') == 'on' or not T > 0.0:
+    -1 when it is not (``on``, or nothing was re-planned). Only recaptures are limited: a first
+    plan (activation, reset, restart) adapts freely, as its estimates may still be the initial
+    guess (frozen at the paper's thhat0 = a/2 they hold only half the arm's weight)."""
+    if law.params.get('recapture_adaptation', 'rate_limited') == 'on' or not T > 0.0:
         return -1
     return int(t_ns) + int(round(float(T) * 1e9))
 

@@ -194,20 +194,13 @@ def run_reference(law, x0, reference=None):
     """The reference a run tracks: ``reference`` if given (a reference.Reference, e.g. with
     trajectories spliced in), else what the controller plans at activation for an arm
     starting at x0 (motion.initial_reference at t = 0: the profile itself when the arm starts
-    on it, §0.4)."""
-    return _planned(law, x0, reference)[0]
-
-
-def _planned(law, x0, reference=None):
-    """(reference, end [ns] of the adaptation guard) of a run from x0, planned as the node
-    plans at its first state (an arm moving at x0 is braked first, R3)."""
+    on it, §0.4; an arm moving at x0 is braked first, R3)."""
     if reference is not None:
-        return reference, -1
+        return reference
     n = len(law.joint_names)
     x0 = np.asarray(x0, dtype=float)
     v0 = x0[n:2 * n] if x0.size >= 2 * n else None
-    ref, T = motion.initial_reference(law, 0.0, x0[:n], v0)
-    return ref, motion.guard_until_ns(law, 0, T, activation=True)
+    return motion.initial_reference(law, 0.0, x0[:n], v0)[0]
 
 
 def _controller_limits(plant, law):
@@ -242,7 +235,8 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     dt = plant.dt
     x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
-    track, guard_ns = _planned(law, x, reference)
+    track = run_reference(law, x, reference)
+    guard_ns = -1                  # a first plan adapts freely (motion.guard_until_ns)
     cap = motion.guard_rate(law)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
@@ -357,7 +351,9 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
     X = np.empty((n, plant.nx))
     U = np.empty((n, nu))
     TH = np.empty((n, th.size))
-    track, guard_ns = _planned(law, x, reference)
+    track = run_reference(law, x, reference)
+    guard_ns = -1                  # a first plan adapts freely (motion.guard_until_ns)
+    cap = motion.guard_rate(law)
     ref_all = track.eval_many(t)
     w_all = plant.disturbance.eval_many(t)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
@@ -412,7 +408,7 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         if not (freeze == 1 and changed > 0):
             if t_ns[k] < guard_ns:
                 thdot = np.array(thdot, dtype=float)
-                motion.limit_rate(thdot, motion.guard_rate(law))
+                motion.limit_rate(thdot, cap)
             th += dt * thdot
         law.post_step(th)
     res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop],

@@ -739,7 +739,7 @@ class ControllerNode(LifecycleNode):
         braking it first if it moves (R3: it fell before the first state was answered)."""
         self.need_start = False
         self.ref_obj, T = motion.initial_reference(self.law, t_ref_ns * 1e-9, q, v)
-        self.guard_until_ns = motion.guard_until_ns(self.law, t_ref_ns, T, activation=True)
+        self.guard_until_ns = -1        # a first plan adapts freely (motion.guard_until_ns)
         if motion.moving(v):
             self.get_logger().warn(f'the arm moves at the first state ({np.round(v, 4).tolist()} rad/s): '
                                    f'braked, then transferred ({T:.3f} s)')
