@@ -7,6 +7,8 @@ not hold; ``anti_windup`` = freeze then skips that period's estimate update, so 
 estimates never integrate the rate of a law that is not acting (§1.6). The controller node and
 the offline loops (simulate.py) call the same kernel.
 """
+import numpy as np
+
 from .jit import kernel
 from .plant import saturate
 
@@ -30,6 +32,22 @@ def limit_command(u, limit, u_prev, max_delta):
                 u[i] = lo
                 n += 1
     return n
+
+
+@kernel
+def cap_rate(rate, cap):
+    """Scale the estimates' update ``rate`` in place so that |rate| <= cap (a recapture's
+    window, control-law.md §0.4 (RL); cap 0 = freeze). Returns 1 when it was scaled."""
+    nrm = 0.0
+    for i in range(rate.size):
+        nrm += rate[i] * rate[i]
+    nrm = np.sqrt(nrm)
+    if nrm <= cap:
+        return 0
+    s = cap / nrm
+    for i in range(rate.size):
+        rate[i] *= s
+    return 1
 
 
 def rate_delta(params, period_s):

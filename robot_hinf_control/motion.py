@@ -126,8 +126,8 @@ def _brake_then(law, t0, q, v):
     p = law.params
     if p['reference.source'] == 'profile':
         return _initial_with(law, p, t0, q, v)
-    seg, T = R.brake(t0, np.asarray(q, dtype=float), _clipped_velocity(law, v),
-                     limits=limits_for(law), **_plan_kwargs(law))
+    seg, T = R.brake(t0, np.asarray(q, dtype=float), v, limits=limits_for(law),
+                     **_plan_kwargs(law))
     new = R.Reference(len(q), hold=seg.d1[0], t0=t0)
     new.replace_from(t0, [(t0, seg), (t0 + T, R.Hold(seg.d1[0]))])
     return new, T
@@ -176,12 +176,6 @@ def recapture(law, ref, t, q, force=False, v=None):
     return T
 
 
-def _clipped_velocity(law, v):
-    v = np.asarray(v, dtype=float).reshape(-1)
-    vmax = limits_for(law).velocity
-    return np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
-
-
 def guard_until_ns(law, t_ns, T):
     """End [ns] of a recapture's brake and transfer of duration T [s] started at t_ns, during
     which the estimates' update is limited (``recapture_adaptation``, §0.4 R3; :func:`guard_rate`);
@@ -201,15 +195,6 @@ def guard_rate(law):
     if law.params.get('recapture_adaptation', 'rate_limited') == 'freeze':
         return 0.0
     return 2.0 * float(np.linalg.norm(law.thhat0)) if law.n_estimates else 0.0
-
-
-def limit_rate(rate, cap):
-    """``rate`` scaled so that |rate| <= cap (in place); True when it was scaled."""
-    nrm = float(np.sqrt(np.dot(rate, rate)))
-    if nrm <= cap:
-        return False
-    rate *= cap / nrm
-    return True
 
 
 def apply_trajectory(law, ref, t_start, names, points):
@@ -256,5 +241,5 @@ def check_reference_params(law):
 
 
 __all__ = ['limits_for', 'torque_fn', 'gravity_torque', 'initial_reference', 'recapture', 'moving',
-           'guard_until_ns', 'guard_rate', 'limit_rate',
+           'guard_until_ns', 'guard_rate',
            'apply_trajectory', 'check_profile', 'check_reference_params', 'model_vector']

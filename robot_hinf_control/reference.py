@@ -484,12 +484,20 @@ def _rest(q, n):
     return d
 
 
+def _within_velocity(v, n, limits):
+    """A measured velocity as a segment may start with it: finite, within 0.999 x the limits."""
+    v = np.asarray(v, dtype=float).reshape(n)
+    vmax = limits.velocity if limits is not None else np.full(n, np.inf)
+    return np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
+
+
 BRAKE_MAX_S = 5.0   # a brake longer than this is no brake: the least violating one is taken
 
 
 def brake(t0, q, v, limits=None, torque=None, effort_limit=None, effort_share=0.5,
           t_min=0.05, t_max=BRAKE_MAX_S):
-    """(Segment, T): the arm measured at q moving at v (n,) brought to rest (R3).
+    """(Segment, T): the arm measured at q moving at v (n,) brought to rest (R3); v is taken
+    finite (non-finite entries 0) and within 0.999 x the velocity limits.
 
     The segment runs from (q, v, 0, 0, 0) to rest at q + v T/2: with every higher derivative
     zero at both ends the velocity is v (1 - S) for the symmetric smoothstep S, so the stop
@@ -502,7 +510,7 @@ def brake(t0, q, v, limits=None, torque=None, effort_limit=None, effort_share=0.
     q = np.asarray(q, dtype=float).reshape(-1)
     n = q.size
     d0 = _rest(q, n)
-    d0[1] = np.asarray(v, dtype=float).reshape(n)
+    d0[1] = _within_velocity(v, n, limits)
 
     def stop(T):
         return _rest(q + 0.5 * float(T) * d0[1], n)
@@ -552,9 +560,7 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
         return Reference(n, profile=profile, t0=t0), 0.0
     d_rest = _rest(q, n)
     if v is not None:
-        v = np.asarray(v, dtype=float).reshape(n)
-        vmax = limits.velocity if limits is not None else np.full(n, np.inf)
-        v = np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
+        v = _within_velocity(v, n, limits)
         if np.any(v != 0.0):
             # a moving arm: brake it to rest first (R3), then the transfer from that rest;
             # one segment from (q, v) onto the profile would carry the arm along v for as long

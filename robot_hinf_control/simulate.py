@@ -18,7 +18,7 @@ import numpy as np
 
 from .jit import kernel
 from . import motion
-from .actuation import ANTI_WINDUP, limit_command, rate_delta
+from .actuation import ANTI_WINDUP, cap_rate, limit_command, rate_delta
 from .laws import evaluate_law, law_post_step
 from .plant import combined_limits, plant_rhs, plant_step, saturate
 from .storage import law_slack
@@ -57,16 +57,10 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
             break
         plant_step(model_id, x, u, ws[k], p, dt, substeps)
         if not (freeze == 1 and changed > 0):
-            scale = 1.0
             if k < guard:
-                nrm = 0.0
-                for i in range(th.size):
-                    nrm += thdot[i] * thdot[i]
-                nrm = np.sqrt(nrm)
-                if nrm > guard_cap:
-                    scale = guard_cap / nrm
+                cap_rate(thdot, guard_cap)
             for i in range(th.size):
-                th[i] += dt * (thdot[i] * scale)
+                th[i] += dt * thdot[i]
         law_post_step(law_id, th, gains, const)
     return n
 
@@ -408,7 +402,7 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         if not (freeze == 1 and changed > 0):
             if t_ns[k] < guard_ns:
                 thdot = np.array(thdot, dtype=float)
-                motion.limit_rate(thdot, cap)
+                cap_rate(thdot, cap)
             th += dt * thdot
         law.post_step(th)
     res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop],

@@ -44,10 +44,11 @@ def warm():
     for name in ('adaptive_hinf', 'computed_torque_hinf'):
         law = Law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
         simulate(plant, law, 0.002)
-    from .actuation import limit_command
+    from .actuation import cap_rate, limit_command
     for n in (2, 6, 7):              # the controller node calls it per step, from Python
         limit_command(np.zeros(n), np.ones(n), np.zeros(0), 0.0)
         limit_command(np.zeros(n), np.ones(n), np.zeros(n), 1.0)
+    cap_rate(np.ones(5), 0.5)        # ... and this one in a recapture's window
     from .supervisor import Plausibility, finite_within
     finite_within(np.zeros(2), 1.0)
     Plausibility(1.0, 1.0).check(np.zeros(2), np.zeros(2))

@@ -89,7 +89,7 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from .. import motion
 from .. import params as P
-from ..actuation import ANTI_WINDUP, limit_command
+from ..actuation import ANTI_WINDUP, cap_rate, limit_command
 from ..bag import cdr
 from ..laws import GainError, Law
 from ..reference import TrajectoryError
@@ -340,6 +340,7 @@ class ControllerNode(LifecycleNode):
         law.evaluate(x0, law.reference(0.0), self.thhat)
         law.post_step(self.thhat.copy())
         limit_command(np.zeros(nj), law.effort_limit, np.zeros(nj), 1.0)
+        cap_rate(np.ones(max(law.n_estimates, 1)), 0.5)   # a recapture's cap (RL)
         finite_within(np.zeros(nj), 1.0)
         self.plausible.check(np.zeros(nj), np.zeros(nj))
         robot = getattr(law, 'robot', None)
@@ -684,7 +685,7 @@ class ControllerNode(LifecycleNode):
         if t_ref_ns < self.guard_until_ns and rate.size:
             # a recapture's brake and transfer: the update's speed limited (recapture_adaptation)
             rate = np.array(rate, dtype=float)
-            if motion.limit_rate(rate, motion.guard_rate(law)):
+            if cap_rate(rate, motion.guard_rate(law)):
                 self._event('adaptation_guarded')
         max_delta = self.rate_limit * gap * 1e-9 if self.rate_limit > 0 and gap else 0.0
         changed = limit_command(u, law.effort_limit, self.u_prev, max_delta)
