@@ -545,11 +545,15 @@ class SimNode(Node):
         return False
 
     def _commanders_read_states(self):
-        """Every node publishing effort_commands also subscribes to joint_states (graph)."""
+        """Every node publishing effort_commands also subscribes to joint_states (graph). An
+        endpoint whose node is not known yet (its node's graph info has not arrived: seen
+        across network namespaces) proves nothing: not yet."""
         def nodes(infos):
             return {(i.node_namespace, i.node_name) for i in infos}
         cmd = nodes(self.get_publishers_info_by_topic(self.sub_cmd.topic_name))
         js = nodes(self.get_subscriptions_info_by_topic(self.pub_js.topic_name))
+        if any(name == '_NODE_NAME_UNKNOWN_' for _, name in cmd | js):
+            return False
         return cmd <= js
 
     def run(self, executor):
