@@ -28,7 +28,7 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
-  <!-- model urdf (robot_hinf_control.urdf_model): Pinocchio's dynamics of a URDF arm -->
+  <!-- model urdf (robot_hinf_control.model.urdf_model): Pinocchio's dynamics of a URDF arm -->
   <exec_depend>pinocchio</exec_depend>
   <!-- launch/graph.launch.py (ros2 launch) only -->
   <exec_depend>launch</exec_depend>

@@ -27,8 +27,8 @@ def main(argv=None):
                     help='experiment config (default config/paper_rigid.yaml; e.g. config/elastic.yaml)')
     ap.add_argument('--figures', action='store_true', help='also time the PNG figures')
     args = ap.parse_args(argv)
-    from robot_hinf_control import analysis as A
-    from robot_hinf_control import experiment as X
+    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.simulation import experiment as X
     from robot_hinf_control.bag.reader import read_bag
     tmp = None
     bag = args.bag
@@ -56,7 +56,7 @@ def main(argv=None):
         print(f'analyze_bag (total): {t3 - t2:6.2f} s  {n / (t3 - t2) * 60 / 1e6:6.2f} M msgs/min'
               f'   (target >= 1 M msgs/min)')
         if args.figures:
-            from robot_hinf_control.figures import make_figures
+            from robot_hinf_control.analysis.figures import make_figures
             t4 = time.perf_counter()
             make_figures([a], os.path.join(tmp or os.path.dirname(bag), 'bench_figures'))
             print(f'figures:             {time.perf_counter() - t4:6.2f} s')

@@ -24,7 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from robot_hinf_control.bag import BagWriter, read_bag  # noqa: E402
 from robot_hinf_control.bag.reader import scan_mcap  # noqa: E402
-from robot_hinf_control.experiment import run_offline  # noqa: E402
+from robot_hinf_control.simulation.experiment import run_offline  # noqa: E402
 
 from timing import best  # noqa: E402
 

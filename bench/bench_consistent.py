@@ -19,8 +19,8 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, 'bench'))
 
 from bench_urdf import per_call_us  # noqa: E402
-from robot_hinf_control import experiment as E  # noqa: E402
-from robot_hinf_control.laws import Law  # noqa: E402
+from robot_hinf_control.simulation import experiment as E  # noqa: E402
+from robot_hinf_control.control.laws import Law  # noqa: E402
 
 CONFIGS = {'UR5e': 'config/ur5e.yaml', 'Panda': 'config/panda.yaml'}
 VARIANTS = {

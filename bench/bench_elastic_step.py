@@ -21,14 +21,14 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from timing import best  # noqa: E402
-from robot_hinf_control import elastic_law as E  # noqa: E402
-from robot_hinf_control.experiment import load_config, resolved  # noqa: E402
+from robot_hinf_control.control import elastic_law as E  # noqa: E402
+from robot_hinf_control.simulation.experiment import load_config, resolved  # noqa: E402
 from robot_hinf_control.jit import kernel  # noqa: E402
-from robot_hinf_control.laws import Law  # noqa: E402
-from robot_hinf_control.metrics import dissipation_residual  # noqa: E402
-from robot_hinf_control.plant import Plant  # noqa: E402
-from robot_hinf_control.simulate import simulate  # noqa: E402
-from robot_hinf_control.storage import storage_series  # noqa: E402
+from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.analysis.metrics import dissipation_residual  # noqa: E402
+from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
+from robot_hinf_control.control.storage import storage_series  # noqa: E402
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config', 'elastic.yaml')
 

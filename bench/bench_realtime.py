@@ -33,8 +33,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, 'bench'))
 
-from robot_hinf_control.analysis import analyze_bag  # noqa: E402
-from robot_hinf_control.experiment import parse_set  # noqa: E402
+from robot_hinf_control.analysis.report import analyze_bag  # noqa: E402
+from robot_hinf_control.simulation.experiment import parse_set  # noqa: E402
 from robot_hinf_control.launch import GraphError, PlantDiverged, run_graph  # noqa: E402
 
 CONFIGS = {'paper_rigid': 'config/paper_rigid.yaml', 'elastic': 'config/elastic.yaml',

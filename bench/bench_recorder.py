@@ -64,7 +64,7 @@ def against_offline(tmp, cfg, duration):
     """(the recorded joint_states and estimates equal the offline run's bit for bit, the
     number of recorded watchdog commands)."""
     import numpy as np
-    from robot_hinf_control import experiment as E
+    from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
     E.run_offline(cfg, os.path.join(tmp, 'offline'), duration)
     g, o = read_bag(os.path.join(tmp, 'bag')), read_bag(os.path.join(tmp, 'offline'))

@@ -17,9 +17,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from timing import best  # noqa: E402
-from robot_hinf_control.laws import Law, evaluate_law  # noqa: E402
-from robot_hinf_control.plant import Plant  # noqa: E402
-from robot_hinf_control.simulate import simulate  # noqa: E402
+from robot_hinf_control.control.laws import Law, evaluate_law  # noqa: E402
+from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 
 
 def main():

@@ -152,9 +152,9 @@ def role_ctrl(kind):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     from robot_hinf_control.nodes.common import data_qos
-    from robot_hinf_control.plant import saturate
+    from robot_hinf_control.model.limits import saturate
     rclpy.init()
     node = Node('controller')
     law = Law({})
@@ -217,7 +217,7 @@ def role_sim(kind, mode, duration, rate):
     from std_msgs.msg import Float64MultiArray
 
     from robot_hinf_control.nodes.common import data_qos
-    from robot_hinf_control.plant import Plant
+    from robot_hinf_control.model.plant import Plant
     rclpy.init()
     node = Node('sim')
     plant = Plant({'rate_hz': rate})

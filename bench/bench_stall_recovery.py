@@ -16,10 +16,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
-from robot_hinf_control.experiment import load_config, merge, resolved  # noqa: E402
-from robot_hinf_control.laws import Law  # noqa: E402
-from robot_hinf_control.plant import Plant  # noqa: E402
-from robot_hinf_control.simulate import simulate_stepwise  # noqa: E402
+from robot_hinf_control.simulation.experiment import load_config, merge, resolved  # noqa: E402
+from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.simulation.simulate import simulate_stepwise  # noqa: E402
 
 CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'config', 'paper_rigid.yaml')
 TRACK = 0.05

@@ -30,10 +30,10 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, 'bench'))
 
 from timing import best  # noqa: E402
-from robot_hinf_control import experiment as E  # noqa: E402
-from robot_hinf_control.laws import Law  # noqa: E402
-from robot_hinf_control.plant import Plant  # noqa: E402
-from robot_hinf_control.simulate import simulate  # noqa: E402
+from robot_hinf_control.simulation import experiment as E  # noqa: E402
+from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 
 CONFIGS = {'UR5e': 'config/ur5e.yaml', 'Panda': 'config/panda.yaml'}
 HOG = 'import time\nend = time.monotonic() + 600.0\nwhile time.monotonic() < end: pass'

@@ -17,11 +17,11 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from robot_hinf_control import experiment as E  # noqa: E402
-from robot_hinf_control import geometry as G  # noqa: E402
-from robot_hinf_control.laws import Law  # noqa: E402
-from robot_hinf_control.plant import Plant  # noqa: E402
-from robot_hinf_control.simulate import simulate_stepwise  # noqa: E402
+from robot_hinf_control.simulation import experiment as E  # noqa: E402
+from robot_hinf_control.control import geometry as G  # noqa: E402
+from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.simulation.simulate import simulate_stepwise  # noqa: E402
 
 CONFIGS = {'Panda': 'config/panda.yaml', 'UR5e': 'config/ur5e.yaml'}
 

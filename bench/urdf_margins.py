@@ -41,11 +41,12 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from robot_hinf_control import experiment as E  # noqa: E402
-from robot_hinf_control.disturbance import window  # noqa: E402
-from robot_hinf_control.laws import Law  # noqa: E402
-from robot_hinf_control.plant import Plant, combined_limits, saturate  # noqa: E402
-from robot_hinf_control.simulate import SimResult, sample_times_ns, simulate  # noqa: E402
+from robot_hinf_control.simulation import experiment as E  # noqa: E402
+from robot_hinf_control.model.disturbance import window  # noqa: E402
+from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.model.limits import combined_limits, saturate  # noqa: E402
+from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.simulation.simulate import SimResult, sample_times_ns, simulate  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = ('config/paper_rigid_urdf.yaml', 'config/ur5e.yaml', 'config/panda.yaml')

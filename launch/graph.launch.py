@@ -41,7 +41,7 @@ def _after(target, text, actions):
 
 
 def _graph(context):
-    from robot_hinf_control.experiment import find_config
+    from robot_hinf_control.simulation.experiment import find_config
     config = find_config(LaunchConfiguration('config').perform(context))
     ns = LaunchConfiguration('namespace').perform(context)
     duration = LaunchConfiguration('duration').perform(context)

@@ -251,7 +251,7 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
     temporary folder, named in any error). An existing non-empty ``output_dir`` is refused
     unless ``force`` (then the bag in it is replaced: experiment.check_output).
     """
-    from .experiment import find_config, load_config, merge
+    from .simulation.experiment import find_config, load_config, merge
     config_path = find_config(config_path)
     cfg = merge(load_config(config_path), overrides or {})
     over = {n: dict((overrides or {}).get(n, {})) for n in MODULES}
@@ -264,7 +264,7 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
     if ctrl_p['model'] != sim_p['model']:
         over['controller']['model'] = sim_p['model']
     output_dir = os.path.abspath(output_dir)
-    from .experiment import check_output
+    from .simulation.experiment import check_output
     check_output(output_dir, force)     # non-empty: refused, unless force (old bag removed)
     over['recorder']['output'] = output_dir
     os.makedirs(os.path.dirname(output_dir) or '.', exist_ok=True)

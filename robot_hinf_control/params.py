@@ -9,7 +9,7 @@ descriptor (``ros2 param describe`` shows it; offline configs are checked agains
 wide enough for any sensible tuning, narrow enough that no product of gains, states and
 periods can overflow (gamma >= 1e-3 keeps 1/(4 gamma^2) <= 2.5e5; Gamma <= 1e5; kp <= 1e6).
 The law's own conditions (gamma > 0, beta1 > 2, mu1 > 0, ...) are checked on top by
-:mod:`robot_hinf_control.laws`, which names the broken condition in its refusal.
+:mod:`robot_hinf_control.control.laws`, which names the broken condition in its refusal.
 
 Safety defaults (docs/interfaces.md, "Realtime loop and failure handling"): both nodes limit
 the actuator effort to ``EFFORT_LIMIT`` = (300, 150) N m. The paper's arm (10 kg and 5 kg links
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arm import ArmParameters
+from .model.arm import ArmParameters
 
 _ARM = ArmParameters()
 EFFORT_LIMIT = [300.0, 150.0]

@@ -14,10 +14,10 @@ import time
 def warm():
     import numpy as np
 
-    from .laws import LAW_ID, Law
-    from .plant import Plant
-    from .simulate import simulate
-    from .storage import storage_series
+    from .control.laws import LAW_ID, Law
+    from .model.plant import Plant
+    from .simulation.simulate import simulate
+    from .control.storage import storage_series
 
     t0 = time.perf_counter()
     for model, laws in (('rigid_2link', ('adaptive_hinf', 'slotine_li', 'computed_torque',
@@ -44,12 +44,12 @@ def warm():
     for name in ('adaptive_hinf', 'computed_torque_hinf'):
         law = Law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
         simulate(plant, law, 0.002)
-    from .actuation import cap_rate, limit_command
+    from .control.actuation import cap_rate, limit_command
     for n in (2, 6, 7):              # the controller node calls it per step, from Python
         limit_command(np.zeros(n), np.ones(n), np.zeros(0), 0.0)
         limit_command(np.zeros(n), np.ones(n), np.zeros(n), 1.0)
     cap_rate(np.ones(5), 0.5)        # ... and this one in a recapture's window
-    from .supervisor import Plausibility, finite_within
+    from .control.supervisor import Plausibility, finite_within
     finite_within(np.zeros(2), 1.0)
     Plausibility(1.0, 1.0).check(np.zeros(2), np.zeros(2))
     return time.perf_counter() - t0

@@ -40,7 +40,7 @@ NO_W = {'sim': {'disturbance.profile': 'none'}}
 def l2_inc(a_w, a_0):
     """L2inc = sqrt(int|z_w - z_0|^2 / int|w|^2) (§6.1): the disturbance-induced part."""
     import numpy as np
-    from robot_hinf_control.metrics import cumulative_trapezoid
+    from robot_hinf_control.analysis.metrics import cumulative_trapezoid
     rw, r0 = a_w.run, a_0.run
     assert np.array_equal(rw.t_ns, r0.t_ns)
     dz = np.sum((rw.e1 - r0.e1) ** 2 + (rw.e2 - r0.e2) ** 2, axis=1)
@@ -49,8 +49,8 @@ def l2_inc(a_w, a_0):
 
 def run_laws(laws, work):
     """Offline runs with and without w; returns (analyses with w, analyses without)."""
-    from robot_hinf_control import analysis as A
-    from robot_hinf_control import experiment as X
+    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.simulation import experiment as X
     rows_w, rows_0 = [], []
     for name, cfg, ov in laws:
         bag_w = os.path.join(work, name)
@@ -95,9 +95,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     import matplotlib
     matplotlib.use('Agg')
-    from robot_hinf_control import analysis as A
-    from robot_hinf_control import sweep as S
-    from robot_hinf_control.figures import make_figures
+    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.simulation import sweep as S
+    from robot_hinf_control.analysis.figures import make_figures
     work = args.keep_bags or tempfile.mkdtemp(prefix='make_figures_')
     os.makedirs(args.out, exist_ok=True)
     try:

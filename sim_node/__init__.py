@@ -1,4 +1,4 @@
 """The plant simulator node of robot_hinf_control (entry point ``sim_node.node:main``).
 
-Only the ROS adapter lives here; the plant models are in :mod:`robot_hinf_control.plant`.
+Only the ROS adapter lives here; the plant models are in :mod:`robot_hinf_control.model.plant`.
 """

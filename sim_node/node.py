@@ -96,7 +96,7 @@ from rclpy.node import Node
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import common as C
-from robot_hinf_control.plant import Plant
+from robot_hinf_control.model.plant import Plant
 
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
 RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import yaml
 
-from robot_hinf_control import analysis as A
+from robot_hinf_control.analysis import report as A
 from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.bag.schema import full_text
-from robot_hinf_control.laws import Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate
-from robot_hinf_control.storage import storage_series
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate
+from robot_hinf_control.control.storage import storage_series
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LINK = ['joint1', 'joint2']
@@ -331,8 +331,8 @@ def test_gain_change_restarts_the_residual(tmp_path):
 
 def test_bag_agrees_with_offline_ground_truth(tmp_path):
     """Offline run -> bag -> analyze_bag gives the numbers of metrics on the SimResult."""
-    from robot_hinf_control import experiment as X
-    from robot_hinf_control.metrics import compute_metrics
+    from robot_hinf_control.simulation import experiment as X
+    from robot_hinf_control.analysis.metrics import compute_metrics
     plant, law = Plant({}), Law({})
     res = simulate(plant, law, 4.0)
     X.write_bag(str(tmp_path / 'gt'), res, plant, law, plant.params, law.params)
@@ -387,7 +387,7 @@ def test_late_commands_do_not_break_the_in_order_pairing():
 
 def test_decimated_estimates_residual_at_published_samples(tmp_path):
     """estimate_publish_decimation = 10: V is evaluated only where thhat was published."""
-    from robot_hinf_control import experiment as X
+    from robot_hinf_control.simulation import experiment as X
     plant, law = Plant({}), Law({})
     res = simulate(plant, law, 2.0)
     X.write_bag(str(tmp_path / 'full'), res, plant, law, plant.params, law.params)

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 import yaml
 
-from robot_hinf_control import analysis as A
+from robot_hinf_control.analysis import report as A
 from robot_hinf_control.bag.reader import read_bag
-from robot_hinf_control.experiment import run_offline
+from robot_hinf_control.simulation.experiment import run_offline
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config', 'paper_rigid.yaml')

@@ -8,14 +8,14 @@ import subprocess
 import numpy as np
 import pytest
 
-from robot_hinf_control import analysis as A
+from robot_hinf_control.analysis import report as A
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import BagWriter, cdr
-from robot_hinf_control.experiment import (load_config, merge, params_yaml, resolved,
+from robot_hinf_control.simulation.experiment import (load_config, merge, params_yaml, resolved,
                                            run_offline, score)
-from robot_hinf_control.laws import Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config', 'paper_rigid.yaml')

@@ -47,7 +47,7 @@ def _ctrl_params():
 
 
 def _thhat0():
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     return Law(_ctrl_params()).thhat0.copy()
 
 
@@ -449,7 +449,7 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
     estimates_resets change (/parameter_events); analyze_bag restarts the residual where the
     estimates jump back to thhat0 and reports it ok (without that restart it is violated)."""
     from std_srvs.srv import Trigger
-    from robot_hinf_control.analysis import analyze, analyze_bag, run_from_bag
+    from robot_hinf_control.analysis.report import analyze, analyze_bag, run_from_bag
     from robot_hinf_control.launch import run_graph
     probe = shared_probe()
     diags = Diags(probe)

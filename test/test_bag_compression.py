@@ -157,8 +157,8 @@ def _rewrite_with_mcap_library(src_folder, dst_folder, compression):
 
 
 def test_mcap_library_zstd_bag_through_analyze_bag(tmp_path):
-    from robot_hinf_control import analysis as A
-    from robot_hinf_control.experiment import run_offline
+    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.simulation.experiment import run_offline
     src = tmp_path / 'paper'
     run_offline(os.path.join(ROOT, 'config', 'paper_rigid.yaml'), str(src), duration=2.0)
     dst = tmp_path / 'zstd' / 'paper'

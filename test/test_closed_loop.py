@@ -3,11 +3,11 @@ attenuation figures, and the baselines' failures."""
 import numpy as np
 import pytest
 
-from robot_hinf_control.laws import Law
-from robot_hinf_control.metrics import compute_metrics
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate
-from robot_hinf_control.storage import storage_series
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.analysis.metrics import compute_metrics
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate
+from robot_hinf_control.control.storage import storage_series
 
 
 def run(law_params=None, sim_params=None, variant='continuous', duration=10.0, gamma_v=None):

@@ -3,10 +3,10 @@ same simulator, plant and Law objects as the offline runs and the nodes."""
 import numpy as np
 import pytest
 
-from robot_hinf_control.experiment import load_config, resolved, score
-from robot_hinf_control.laws import Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate
+from robot_hinf_control.simulation.experiment import load_config, resolved, score
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate
 
 CFG = load_config('config/elastic.yaml')
 
@@ -80,7 +80,7 @@ def test_link_error_goes_to_zero_without_disturbance():
 
 def test_estimates_keep_their_constraints_along_the_run():
     res, _ = run(variant='sampled')
-    from robot_hinf_control.elastic_law import TH4, TH6
+    from robot_hinf_control.control.elastic_law import TH4, TH6
     th = res.thhat
     assert np.all(th[:, 7:9] >= 200.0)                 # thhat2 >= delta/2
     for o in (TH4, TH6):
@@ -105,7 +105,7 @@ def test_motor_pd_baseline_runs():
 
 
 def test_bad_elastic_configuration_is_refused():
-    from robot_hinf_control.laws import GainError
+    from robot_hinf_control.control.laws import GainError
     base = resolved(CFG)[1]
     with pytest.raises(GainError, match='six adaptation gains'):
         Law({**base, 'adaptation_gain': [200.0]})

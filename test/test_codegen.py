@@ -7,11 +7,11 @@ import pytest
 
 sp = pytest.importorskip('sympy')
 
-from robot_hinf_control import elastic_generated as EG  # noqa: E402
+from robot_hinf_control.control import elastic_generated as EG  # noqa: E402
 from robot_hinf_control.codegen import generate_elastic as GE  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-GENERATED = os.path.join(ROOT, 'robot_hinf_control', 'elastic_generated.py')
+GENERATED = os.path.join(ROOT, 'robot_hinf_control', 'control', 'elastic_generated.py')
 
 
 def test_spec_lists_and_sorting_rule():

@@ -121,7 +121,7 @@ def test_offline_inverted_disturbance_window_names_both_keys(tmp_path, profile):
 
 
 def test_disturbance_window_check_in_the_core():
-    from robot_hinf_control.disturbance import make_disturbance
+    from robot_hinf_control.model.disturbance import make_disturbance
     with pytest.raises(ValueError, match=r'disturbance\.t_end = 2 is before disturbance\.t_start = 5'):
         make_disturbance({'profile': 'none', 't_start': 5.0, 't_end': 2.0}, 2)
     with pytest.raises(ValueError, match=r'disturbance\.t_end > disturbance\.t_start'):
@@ -252,7 +252,7 @@ def dump_parameters(probe, node):
                        ListParameters.Request()).result.names
     values = probe.call(GetParameters, f'/{node}/get_parameters',
                         GetParameters.Request(names=list(names))).values
-    from robot_hinf_control.analysis import _param_value
+    from robot_hinf_control.analysis.report import _param_value
     body = {}
     for name, v in zip(names, values):
         d = body

@@ -8,12 +8,12 @@ import os
 import numpy as np
 import pytest
 
-from robot_hinf_control import analysis as A
-from robot_hinf_control import geometry as G
-from robot_hinf_control.experiment import load_config, resolved, run_offline
-from robot_hinf_control.laws import GainError, Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate_stepwise
+from robot_hinf_control.analysis import report as A
+from robot_hinf_control.control import geometry as G
+from robot_hinf_control.simulation.experiment import load_config, resolved, run_offline
+from robot_hinf_control.control.laws import GainError, Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate_stepwise
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANDA = os.path.join(ROOT, 'config', 'panda.yaml')

@@ -14,7 +14,7 @@ from ros_fixtures import NodeProcess, shared_probe, split_commands, write_params
 from test_nodes import CTRL, SIM, _no_traceback, _wait_matched
 from test_urdf_nodes import CTRL_P, SIM_P, _stamps
 
-from robot_hinf_control import geometry as G
+from robot_hinf_control.control import geometry as G
 
 BOUND = 0.5          # thhat(0) = theta_c / 2 starts on the sphere: the projection acts at once
                      # (for the first periods, until the estimates turn inwards)
@@ -26,9 +26,9 @@ def test_consistent_projected_estimates_over_the_graph_equal_offline(tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.laws import Law
-    from robot_hinf_control.plant import Plant
-    from robot_hinf_control.simulate import simulate
+    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.simulation.simulate import simulate
 
     plant = Plant(SIM_P)
     law = Law(CONSISTENT_P)

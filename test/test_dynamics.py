@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from robot_hinf_control.arm import ArmParameters, theta4
-from robot_hinf_control.dynamics import (coriolis, elastic_rhs, gravity, inertia, inertia_dot,
+from robot_hinf_control.model.arm import ArmParameters, theta4
+from robot_hinf_control.model.dynamics import (coriolis, elastic_rhs, gravity, inertia, inertia_dot,
                                          regressor, rigid_energy, rigid_rhs, static_motor_positions)
-from robot_hinf_control.plant import rk4_step
+from robot_hinf_control.model.plant import rk4_step
 
 A = ArmParameters().a
 RNG = np.random.default_rng(1)

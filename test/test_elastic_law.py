@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from robot_hinf_control import elastic_law as E
-from robot_hinf_control.arm import ArmParameters
-from robot_hinf_control.dynamics import elastic_energy, elastic_rhs, gravity
-from robot_hinf_control.experiment import load_config, resolved
-from robot_hinf_control.laws import Law
-from robot_hinf_control.metrics import compute_metrics, l2_incremental
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate
-from robot_hinf_control.storage import storage_series
+from robot_hinf_control.control import elastic_law as E
+from robot_hinf_control.model.arm import ArmParameters
+from robot_hinf_control.model.dynamics import elastic_energy, elastic_rhs, gravity
+from robot_hinf_control.simulation.experiment import load_config, resolved
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.analysis.metrics import compute_metrics, l2_incremental
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate
+from robot_hinf_control.control.storage import storage_series
 
 P = ArmParameters().elastic_vector()          # (10, 2.5, 5/3, 98.1, 24.525, 1000, 1000, .5, .5)
 TRUTH = E.true_estimate_vector(P)

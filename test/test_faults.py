@@ -29,7 +29,7 @@ def ctrl(controller):  # noqa: F811 (the imported fixture, by name)
 
 
 def _law():
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     return Law(CTRL_PARAMS)
 
 

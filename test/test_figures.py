@@ -9,11 +9,11 @@ matplotlib = pytest.importorskip('matplotlib')
 matplotlib.use('Agg')
 from matplotlib.image import imread  # noqa: E402
 
-from robot_hinf_control import analysis as A  # noqa: E402
-from robot_hinf_control import figures as F  # noqa: E402
-from robot_hinf_control.laws import Law  # noqa: E402
-from robot_hinf_control.plant import Plant  # noqa: E402
-from robot_hinf_control.simulate import simulate  # noqa: E402
+from robot_hinf_control.analysis import report as A  # noqa: E402
+from robot_hinf_control.analysis import figures as F  # noqa: E402
+from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 
 
 def _analysis(sim, ctrl, duration):

@@ -59,7 +59,7 @@ def _hand_started_graph(tmp_path, config):
 
 
 def _offline(tmp_path, config):
-    from robot_hinf_control import experiment as E
+    from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
     E.run_offline(os.path.join(ROOT, 'config', config), str(tmp_path / 'offline'), DURATION)
     return read_bag(str(tmp_path / 'offline'))

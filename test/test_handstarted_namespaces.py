@@ -18,8 +18,8 @@ REC = 'robot_hinf_control.nodes.bag_recorder'
 def test_two_namespaced_graphs_each_analysis_shows_only_its_own(tmp_path):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    from robot_hinf_control import analysis as A
-    from robot_hinf_control import experiment as E
+    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
     probe = shared_probe()
     procs = {}

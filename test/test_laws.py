@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from robot_hinf_control.arm import ArmParameters
-from robot_hinf_control.dynamics import rigid_rhs
-from robot_hinf_control.laws import GainError, Law, alpha2_interval, linear_pd_gains
-from robot_hinf_control.storage import storage_series
+from robot_hinf_control.model.arm import ArmParameters
+from robot_hinf_control.model.dynamics import rigid_rhs
+from robot_hinf_control.control.laws import GainError, Law, alpha2_interval, linear_pd_gains
+from robot_hinf_control.control.storage import storage_series
 
 A = ArmParameters().a
 
@@ -147,7 +147,7 @@ def test_computed_torque_uses_known_parameters():
     ref = law.reference(0.7)
     x = np.concatenate([ref[0], ref[1]])
     u, thdot = law.evaluate(x, ref, np.zeros(0))
-    from robot_hinf_control.dynamics import coriolis, gravity, inertia
+    from robot_hinf_control.model.dynamics import coriolis, gravity, inertia
     np.testing.assert_allclose(u, inertia(ref[0], A) @ ref[2] + coriolis(ref[0], ref[1], A) @ ref[1]
                                + gravity(ref[0], A), rtol=1e-12)
     assert thdot.size == 0

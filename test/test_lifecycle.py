@@ -7,7 +7,7 @@ manager would. What the robot receives at each step is checked by value:
 
 * unconfigured (``autostart: false``): no command for any state;
 * configure -> inactive; with ``stop_behavior.deactivate: gravity`` every state is answered,
-  with its stamp, by g(q, thhat) (motion.gravity_torque of the law built from the same
+  with its stamp, by g(q, thhat) (planner.gravity_torque of the law built from the same
   parameters);
 * activate -> the law's tracking command; the reference starts at the measured q at rest;
   the estimates integrate from the second active state on (the offline Euler step, to 1e-12);
@@ -40,13 +40,13 @@ Q_B = np.array([-0.2, 0.5])        # ... moved there (by hand) while inactive
 
 
 def _law(**changes):
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     return Law(dict(PARAMS, **changes))
 
 
 def _gravity(q, thhat):
-    from robot_hinf_control import motion
-    return motion.gravity_torque(_law(), np.asarray(q, float), np.asarray(thhat, float))
+    from robot_hinf_control.motion import planner
+    return planner.gravity_torque(_law(), np.asarray(q, float), np.asarray(thhat, float))
 
 
 def _change(probe, transition_id):
@@ -151,7 +151,7 @@ def rig(tmp_path_factory):
 
 
 def test_configure_activate_deactivate_activate(rig):
-    from robot_hinf_control import motion
+    from robot_hinf_control.motion import planner
     probe, fake = rig.probe, rig.fake
     law = _law()
     th0 = law.thhat0.copy()
@@ -183,7 +183,7 @@ def test_configure_activate_deactivate_activate(rig):
     assert _state(probe) == 'active'
     x1 = np.concatenate([Q_A, [0.2, -0.1]])       # moving: the reference starts with its velocity
     t1, u1 = rig.step(Q_A, v=x1[2:])
-    ref_obj, transfer = motion.initial_reference(law, t1 * 1e-9, Q_A, x1[2:])
+    ref_obj, transfer = planner.initial_reference(law, t1 * 1e-9, Q_A, x1[2:])
     assert transfer > 0.0                         # off the sine profile: a transfer onto it
     ref1 = ref_obj.evaluate(t1 * 1e-9)
     np.testing.assert_array_equal(ref1[0], Q_A)
@@ -246,7 +246,7 @@ def test_configure_activate_deactivate_activate(rig):
     m = rig.reference_at(t3)
     np.testing.assert_array_equal(m.position, Q_B)
     np.testing.assert_array_equal(m.velocity, [0.0, 0.0])
-    ref_obj3, _ = motion.initial_reference(law, t3 * 1e-9, Q_B)
+    ref_obj3, _ = planner.initial_reference(law, t3 * 1e-9, Q_B)
     u3_exp, _ = law.evaluate(x3, ref_obj3.evaluate(t3 * 1e-9), th2)
     np.testing.assert_allclose(u3, u3_exp, rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=0, atol=0)
@@ -280,7 +280,7 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
     # in the descriptor's range (0..1e4), refused by the law: mu1 = 5*3 - 25 - 1 < 0
     (r,) = _set(fake, alpha2=5.0)
     assert r.successful, r.reason               # unconfigured: judged at configure
-    from robot_hinf_control.laws import GainError
+    from robot_hinf_control.control.laws import GainError
     with pytest.raises(GainError):
         _law(alpha2=5.0)
     assert not _change(probe, Transition.TRANSITION_CONFIGURE)

@@ -1,4 +1,4 @@
-"""What a law tracks and commands off its reference (motion.py, actuation.py, §0.4, §1.6), offline.
+"""What a law tracks and commands off its reference (motion/planner.py, control/actuation.py, §0.4, §1.6), offline.
 
 * The Panda and the UR5e started at their usual home posture and 0.4 rad off the profile on
   every joint: no safety stop, peak effort within the limits, the profile reached by the
@@ -13,12 +13,12 @@
 import numpy as np
 import pytest
 
-from robot_hinf_control import motion
-from robot_hinf_control import reference as R
-from robot_hinf_control.experiment import load_config, merge, resolved, score
-from robot_hinf_control.laws import GainError, Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate
+from robot_hinf_control.motion import planner
+from robot_hinf_control.motion import reference as R
+from robot_hinf_control.simulation.experiment import load_config, merge, resolved, score
+from robot_hinf_control.control.laws import GainError, Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate
 
 PANDA_HOME = [0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4]
 UR5E_HOME = [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]
@@ -59,7 +59,7 @@ def test_urdf_arm_started_off_the_reference(config, start):
     # the reference starts where the arm is, at rest, and joins the profile after the transfer
     np.testing.assert_array_equal(res.ref[0, 0], q0)
     np.testing.assert_array_equal(res.ref[0, 1:], np.zeros((4, n)))
-    ref, T = motion.initial_reference(law, 0.0, q0)
+    ref, T = planner.initial_reference(law, 0.0, q0)
     assert 1.0 <= T < 5.0
     after = res.t >= T
     np.testing.assert_array_equal(res.ref[after], law.trajectory.eval_many(res.t[after]))
@@ -68,7 +68,7 @@ def test_urdf_arm_started_off_the_reference(config, start):
     limit = law.effort_limit
     assert np.all(peak < 0.75 * limit), (peak / limit).round(3).tolist()
     # the transfer respects the planned velocity limits
-    lim = motion.limits_for(law)
+    lim = planner.limits_for(law)
     assert np.all(np.abs(res.ref[:, 1]).max(axis=0) <= lim.velocity * (1 + 1e-6))
     # then the late-window error is the shipped config's to a few per cent
     _, m0 = _baseline(config)
@@ -81,7 +81,7 @@ def test_paper_start_on_the_reference_has_no_transfer():
     """The paper's arm starts at the profile's first point (its velocity differs: the law's
     job): the reference object is the profile itself, so the run is the paper's bit for bit."""
     plant, law, _ = _setup('config/paper_rigid.yaml')
-    ref, T = motion.initial_reference(law, 0.0, plant.initial_state()[:2])
+    ref, T = planner.initial_reference(law, 0.0, plant.initial_state()[:2])
     assert T == 0.0
     t = np.arange(0, 10001) * 1e-3
     np.testing.assert_array_equal(ref.eval_many(t), law.trajectory.eval_many(t))
@@ -90,7 +90,7 @@ def test_paper_start_on_the_reference_has_no_transfer():
 def test_hold_and_trajectory_sources_hold_the_measured_position():
     plant, law, _ = _setup('config/paper_rigid.yaml', controller={'reference.source': 'hold'})
     q = np.array([0.3, -0.4])
-    ref, T = motion.initial_reference(law, 2.0, q)
+    ref, T = planner.initial_reference(law, 2.0, q)
     r = ref.eval_many(np.array([2.0, 5.0, 100.0]))
     np.testing.assert_array_equal(r[:, 0], np.tile(q, (3, 1)))
     assert not np.any(r[:, 1:])
@@ -101,22 +101,22 @@ def test_profile_outside_the_urdf_limits_is_refused():
     p = dict(law.params)
     p['trajectory.offset'] = [0.0, -0.3, 0.0, -0.2, 0.0, 2.0, 0.8]   # joint 4 up to 0.1 > -0.07 - margin
     with pytest.raises(GainError, match='panda_joint4'):
-        motion.check_reference_params(Law(p))
+        planner.check_reference_params(Law(p))
 
 
 def test_gravity_torque_is_the_model_gravity():
     """g(q, theta) = Y(q, 0, 0, 0) theta: the closed form's g(q) with theta = a, and the
     URDF model's gravity (Pinocchio) with the nominal standard parameters."""
-    from robot_hinf_control.dynamics import gravity
+    from robot_hinf_control.model.dynamics import gravity
     plant, law, _ = _setup('config/paper_rigid.yaml')
     q = np.array([0.3, -1.1])
-    np.testing.assert_allclose(motion.gravity_torque(law, q, law.nominal.a), gravity(q, law.nominal.a),
+    np.testing.assert_allclose(planner.gravity_torque(law, q, law.nominal.a), gravity(q, law.nominal.a),
                                rtol=1e-13)
-    np.testing.assert_allclose(motion.gravity_torque(law, q, law.thhat0), gravity(q, law.thhat0),
+    np.testing.assert_allclose(planner.gravity_torque(law, q, law.thhat0), gravity(q, law.thhat0),
                                rtol=1e-13)
     plant, law, _ = _setup('config/panda.yaml')
     q = np.array(PANDA_HOME)
-    np.testing.assert_allclose(motion.gravity_torque(law, q, law.nominal_theta),
+    np.testing.assert_allclose(planner.gravity_torque(law, q, law.nominal_theta),
                                law.robot.gravity(q), rtol=1e-9, atol=1e-9)
 
 
@@ -180,10 +180,10 @@ def test_theorem2_with_a_trajectory_source_keeps_the_bound():
     plant, law, sim_p = _setup('config/elastic.yaml', sim={'disturbance.profile': 'paper'},
                                controller={'reference.source': 'trajectory'})
     x0 = plant.initial_state()
-    ref, _ = motion.initial_reference(law, 0.0, x0[:2])
+    ref, _ = planner.initial_reference(law, 0.0, x0[:2])
     pts = [(0.5, [0.05, 0.0], [], []), (1.0, [0.1, -0.05], [], []), (1.5, [0.05, 0.05], [], []),
            (2.0, [0.0, 0.1], [], []), (2.5, [0.0, 0.0], [], [])]
-    info = motion.apply_trajectory(law, ref, 0.2, ['joint1', 'joint2'], pts)
+    info = planner.apply_trajectory(law, ref, 0.2, ['joint1', 'joint2'], pts)
     assert info['t_end'] >= 2.7 - 1e-9
     res = simulate(plant, law, 3.5, variant='continuous', reference=ref)
     m = score(res, plant, law)
@@ -201,7 +201,7 @@ def test_theorem2_with_a_trajectory_source_keeps_the_bound():
 def test_trajectory_refusals_leave_the_reference_alone():
     plant, law, _ = _setup('config/panda.yaml', controller={'reference.source': 'trajectory'})
     q = np.array(PANDA_HOME)
-    ref, _ = motion.initial_reference(law, 0.0, q)
+    ref, _ = planner.initial_reference(law, 0.0, q)
     v = ref.version
     names = list(law.joint_names)
     bad = {
@@ -213,7 +213,7 @@ def test_trajectory_refusals_leave_the_reference_alone():
     }
     for kind, (nm, pts) in bad.items():
         with pytest.raises(R.TrajectoryError) as exc:
-            motion.apply_trajectory(law, ref, 0.5, nm, pts)
+            planner.apply_trajectory(law, ref, 0.5, nm, pts)
         assert exc.value.kind == kind, (kind, exc.value.kind, str(exc.value))
         assert ref.version == v
     np.testing.assert_array_equal(ref.evaluate(3.0)[0], q)

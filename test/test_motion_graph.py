@@ -22,7 +22,7 @@ pytest.importorskip('rclpy')
 from ros_fixtures import ros_env  # noqa: E402
 from test_nodes import controller_process  # noqa: E402
 
-from robot_hinf_control import experiment as E  # noqa: E402
+from robot_hinf_control.simulation import experiment as E  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

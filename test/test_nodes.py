@@ -1,6 +1,6 @@
 """sim_node and controller_node as real processes over DDS (no mocks).
 
-* lockstep closed loop == robot_hinf_control.simulate.simulate(..., 'sampled') sample by sample;
+* lockstep closed loop == robot_hinf_control.simulation.simulate.simulate(..., 'sampled') sample by sample;
 * bad joint_states of every kind are dropped, counted in /diagnostics, estimates untouched;
 * live gain changes applied, invalid ones refused with the condition named, old law kept;
 * ~/reset restores thhat0; state timeout -> zero effort and ERROR;
@@ -123,9 +123,9 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.laws import Law
-    from robot_hinf_control.plant import Plant
-    from robot_hinf_control.simulate import simulate
+    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.simulation.simulate import simulate
 
     sim_p, ctrl_p = LOCKSTEP_CASES[case]
     plant = Plant(sim_p)
@@ -329,7 +329,7 @@ def _reset(fake):
 
 
 def test_bad_states_are_dropped_and_counted(controller):
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     from robot_hinf_control.bag.cdr import encode_joint_state
     _proc, fake = controller
     law = Law(CTRL_PARAMS)
@@ -425,7 +425,7 @@ def _get(fake, *names):
 
 
 def test_live_gain_change_and_refusal(controller):
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     _proc, fake = controller
     x = np.array([0.01, -0.02, 0.0, 0.1])
 
@@ -464,7 +464,7 @@ def test_live_gain_change_and_refusal(controller):
 
 
 def test_reset_restores_initial_estimates(controller):
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     _proc, fake = controller
     law = Law(CTRL_PARAMS)
     for _ in range(5):
@@ -508,8 +508,8 @@ def test_lost_state_holds_against_gravity(controller):
     """stop_behavior.lost_state gravity (the default): after state_timeout the controller
     commands g(q, thhat) at the last measured position, every 20 ms, with the estimates it
     had (the published ones), stamped -1 (answering no state)."""
-    from robot_hinf_control import motion
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.motion import planner
+    from robot_hinf_control.control.laws import Law
     _proc, fake = controller
     (r, r2) = _set(fake, state_timeout=TIMEOUT, **{'stop_behavior.lost_state': 'gravity'})
     assert r.successful and r2.successful
@@ -520,7 +520,7 @@ def test_lost_state_holds_against_gravity(controller):
     assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 3, TIMEOUT + 3)
     held = fake.commands()[n:]
     assert {answered_stamp(m) for m in held} == {-1}
-    expected = motion.gravity_torque(Law(CTRL_PARAMS), np.array(q), th)
+    expected = planner.gravity_torque(Law(CTRL_PARAMS), np.array(q), th)
     # the estimates of the last answered step (its pending update is discarded at the timeout)
     np.testing.assert_allclose(np.array([m.data for m in held]), np.tile(expected, (len(held), 1)),
                                rtol=1e-9, atol=1e-9)

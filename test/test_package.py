@@ -24,8 +24,8 @@ def test_package_xml_format_3_ament_python():
 
 
 def test_core_imports_without_rclpy():
-    code = ('import sys, robot_hinf_control.laws, robot_hinf_control.simulate, robot_hinf_control.metrics, '
-            'robot_hinf_control.experiment, robot_hinf_control.storage, robot_hinf_control.plant; '
+    code = ('import sys, robot_hinf_control.control.laws, robot_hinf_control.simulation.simulate, robot_hinf_control.analysis.metrics, '
+            'robot_hinf_control.simulation.experiment, robot_hinf_control.control.storage, robot_hinf_control.model.plant; '
             'assert "rclpy" not in sys.modules, "core imported rclpy"')
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from robot_hinf_control.projection import in_d, map_onto_d, map_onto_d_inplace, proj_d, smooth_projection
+from robot_hinf_control.control.projection import in_d, map_onto_d, map_onto_d_inplace, proj_d, smooth_projection
 
 DELTA = 400.0
 B = 2.0  # alpha^2

@@ -9,10 +9,10 @@ for seconds (bench/bench_stall_recovery.py sweeps them all).
 import numpy as np
 import pytest
 
-from robot_hinf_control.experiment import load_config, merge, resolved
-from robot_hinf_control.laws import Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate_stepwise
+from robot_hinf_control.simulation.experiment import load_config, merge, resolved
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate_stepwise
 
 from ros_fixtures import ROOT
 
@@ -79,7 +79,7 @@ def test_an_arm_moving_at_the_first_state_is_braked_first_offline_as_in_the_node
     brakes, transfers (R3), adapting (a first plan is not guarded: frozen at thhat0 the
     estimates hold half the arm's weight), and the compiled loop (simulate) and the node's step
     order (simulate_stepwise) agree."""
-    from robot_hinf_control.simulate import simulate
+    from robot_hinf_control.simulation.simulate import simulate
     over = {'sim': {'initial_positions': [0.3, -0.5], 'initial_velocities': [-3.0, 4.0]}}
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), over), 6.0)
     runs = [f(Plant(sim_p), Law(ctrl_p), 6.0) for f in (simulate, simulate_stepwise)]

@@ -3,10 +3,10 @@ transfer from the measured position (R2), holds and JointTrajectory splices. Pur
 import numpy as np
 import pytest
 
-from robot_hinf_control import reference as R
-from robot_hinf_control.arm import ArmParameters
-from robot_hinf_control.dynamics import regressor
-from robot_hinf_control.trajectory import Quintic, Sine, SumOfSines
+from robot_hinf_control.motion import reference as R
+from robot_hinf_control.model.arm import ArmParameters
+from robot_hinf_control.model.dynamics import regressor
+from robot_hinf_control.motion.profiles import Quintic, Sine, SumOfSines
 
 A = ArmParameters().a
 NAMES = ['shoulder', 'elbow']

@@ -1,12 +1,12 @@
 """The realtime loop's pure pieces: the stamp gate and plausibility (supervisor.py), the effort
-limits (plant.saturate / effort_limits / combined_limits) and the stamped effort_commands codec
+limits (model.limits: saturate / effort_limits / combined_limits) and the stamped effort_commands codec
 (bag.cdr.CommandEncoder / decode_command) against rclpy's own deserializer."""
 import numpy as np
 import pytest
 
 from robot_hinf_control.bag import cdr
-from robot_hinf_control.plant import combined_limits, effort_limits, saturate
-from robot_hinf_control.supervisor import Plausibility, StampGate, format_stamp
+from robot_hinf_control.model.limits import combined_limits, effort_limits, saturate
+from robot_hinf_control.control.supervisor import Plausibility, StampGate, format_stamp
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -174,7 +174,7 @@ def test_stream_lock_keeps_the_first_publisher_and_hands_over_after_silence():
     """A second publisher (its own sequence numbers, 88 per second, as the spoof of the issue)
     never displaces the locked 1 kHz stream; after the locked stream stops for handover_s a
     new one (a restarted driver, numbering from 1) is followed."""
-    from robot_hinf_control.supervisor import StreamLock
+    from robot_hinf_control.control.supervisor import StreamLock
     lock = StreamLock(max_gap=1000, handover_s=0.5)
     real_seq, spoof_seq = 10_000, 1
     out = {'locked': 0, 'foreign': 0, 'handover': 0}

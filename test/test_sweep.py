@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from robot_hinf_control import sweep as S
+from robot_hinf_control.simulation import sweep as S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config', 'paper_rigid.yaml')

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from robot_hinf_control.disturbance import PROFILES, make_disturbance, window
-from robot_hinf_control.trajectory import make_trajectory
+from robot_hinf_control.model.disturbance import PROFILES, make_disturbance, window
+from robot_hinf_control.motion.profiles import make_trajectory
 
 SPECS = [
     {'type': 'sine'},

@@ -12,7 +12,7 @@ from the controller's log (``accepted: from <t> s``).
 
 * while the controller holds, a 5-waypoint trajectory with positions only: the published
   reference (controller/reference: position = qd, velocity = qd', effort = qd'') passes each
-  waypoint at its time, equals the offline motion.apply_trajectory splice sample for sample,
+  waypoint at its time, equals the offline planner.apply_trajectory splice sample for sample,
   then holds the last point exactly; |e1| rms and max printed and bounded;
 * a 5-waypoint trajectory with velocities, replaced mid-motion (between two of its knots) by a
   third one: the waypoints and given velocities before the splice and the new waypoints after
@@ -244,15 +244,15 @@ def graph(tmp_path_factory):
 
 def _offline(hold_at, *trajectories):
     """The reference the controller should build: a hold, then each (t_start_ns, positions,
-    times, velocities) spliced in by motion.apply_trajectory (what the node calls)."""
-    from robot_hinf_control import motion
-    from robot_hinf_control import reference as R
-    from robot_hinf_control.laws import Law
+    times, velocities) spliced in by planner.apply_trajectory (what the node calls)."""
+    from robot_hinf_control.motion import planner
+    from robot_hinf_control.motion import reference as R
+    from robot_hinf_control.control.laws import Law
     law = Law(CTRL_P)
     ref = R.hold(0.0, np.array(hold_at, float))
     for t0, pos, times, vel in trajectories:
         pts = [(tfs, p, vel[i] if vel else [], []) for i, (p, tfs) in enumerate(zip(pos, times))]
-        info = motion.apply_trajectory(law, ref, t0 * 1e-9, J, pts)
+        info = planner.apply_trajectory(law, ref, t0 * 1e-9, J, pts)
         assert not info['retimed']
     return ref
 
@@ -318,7 +318,7 @@ def test_trajectory_replaced_mid_motion_is_spliced_without_a_jump(graph):
     _check_waypoints(g, tb, B_T[:2], B_P[:2], B_V[:2])
     _check_waypoints(g, tc, C_T, C_P)
     t, qd, qd1, qd2 = g.ref()
-    # the same splice offline (motion.apply_trajectory on the hold A ended in): the recorded
+    # the same splice offline (planner.apply_trajectory on the hold A ended in): the recorded
     # reference is that one, sample for sample; B alone would have gone elsewhere
     only_b, both = _offline(A_P[-1], (tb, B_P, B_T, B_V)), _offline(A_P[-1], (tb, B_P, B_T, B_V),
                                                                    (tc, C_P, C_T, None))

@@ -24,13 +24,13 @@ import numpy as np
 import pytest
 import yaml
 
-from robot_hinf_control import analysis as A
+from robot_hinf_control.analysis import report as A
 from robot_hinf_control.bag import BagWriter, cdr
-from robot_hinf_control.experiment import (load_config, merge, params_yaml, resolved,
+from robot_hinf_control.simulation.experiment import (load_config, merge, params_yaml, resolved,
                                            run_offline)
-from robot_hinf_control.laws import Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.urdf_model import URDF_DIR
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.urdf_model import URDF_DIR
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER = os.path.join(ROOT, 'config', 'paper_rigid.yaml')
@@ -137,8 +137,8 @@ def test_cli_numbers_equal_score(panda, law):
 
 def test_residual_series_equals_score_in_process(panda):
     """The whole R(t), not only its maximum."""
-    from robot_hinf_control.metrics import dissipation_residual
-    from robot_hinf_control.storage import storage_series
+    from robot_hinf_control.analysis.metrics import dissipation_residual
+    from robot_hinf_control.control.storage import storage_series
     r = panda['runs']['adaptive_hinf']
     a = A.analyze_bag(r['bag'])
     res, law, plant = r['res'], r['law'], r['plant']
@@ -187,7 +187,7 @@ def test_estimate_report_by_label(panda):
 
 def test_model_torque_error_by_hand(panda):
     """e_tau(t_k) = Y(q, q', s, s')(thhat_k - theta) with the URDF model built here."""
-    from robot_hinf_control.urdf_model import UrdfModel
+    from robot_hinf_control.model.urdf_model import UrdfModel
     r = panda['runs']['adaptive_hinf']
     a = A.analyze_bag(r['bag'])
     with open(os.path.join(URDF_DIR, 'panda.urdf')) as f:
@@ -217,7 +217,7 @@ def _check_png(path, min_bytes=15_000, min_height=300):
 
 
 def test_figures_for_seven_joints(panda):
-    from robot_hinf_control import figures as F
+    from robot_hinf_control.analysis import figures as F
     d = panda['figures']
     assert sorted(os.listdir(d)) == sorted(F.FIGURE_FILES)
     for name in F.FIGURE_FILES:
@@ -232,7 +232,7 @@ def test_figure_panels_name_the_joints(panda, tmp_path, monkeypatch):
     """One panel per URDF joint, titled with its name, the norm panel last; the estimates
     figure: masses per body, per-body error, torque error per joint, relative error."""
     import matplotlib.pyplot as plt
-    from robot_hinf_control import figures as F
+    from robot_hinf_control.analysis import figures as F
     seen = {}
     orig = plt.Figure.savefig
 
@@ -448,7 +448,7 @@ def test_real_graph_lockstep_equals_offline_score(tmp_path):
     pytest.importorskip('robot_hinf_control.nodes.bag_recorder')
     from ros_fixtures import ros_env
     from robot_hinf_control.launch import run_graph
-    from robot_hinf_control.urdf_model import resolve_urdf_path
+    from robot_hinf_control.model.urdf_model import resolve_urdf_path
     # the nodes run an arm from a private file, which is gone when the bag is analysed: the
     # recorder stored its text next to the parameters (custom_data <node>_urdf)
     own = tmp_path / 'my_panda.urdf'
@@ -511,7 +511,7 @@ def test_ros2_control_recording_of_a_real_arm(panda, tmp_path, monkeypatch):
     assert any('effort_commands not in the bag by that name' in n for n in a.notes), a.notes
     # the figures: time since the first stamp (not 0 .. 1.7e9 s), the title says from when
     import matplotlib.pyplot as plt
-    from robot_hinf_control import figures as F
+    from robot_hinf_control.analysis import figures as F
     seen = {}
     orig = plt.Figure.savefig
 
@@ -532,7 +532,7 @@ def test_offline_bag_carries_the_urdf_of_a_private_file(tmp_path):
     """run_offline of an arm from a private URDF file: the bag keeps the URDF text
     (custom_data controller_urdf / sim_urdf), so the residual is computed after the file is
     gone; robot_description given directly is not stored twice."""
-    from robot_hinf_control.urdf_model import resolve_urdf_path
+    from robot_hinf_control.model.urdf_model import resolve_urdf_path
     own = tmp_path / 'my_panda.urdf'
     shutil.copy(resolve_urdf_path('panda.urdf'), own)
     cfg = write_config(tmp_path / 'p.yaml', sim=dict(SIM, duration=0.3, urdf_path=str(own)),

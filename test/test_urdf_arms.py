@@ -4,10 +4,10 @@ dissipation identity holds along sampled runs of a 6-joint arm."""
 import numpy as np
 import pytest
 
-from robot_hinf_control.experiment import load_config, resolved, score
-from robot_hinf_control.laws import GainError, Law, UrdfLaw
-from robot_hinf_control.plant import Plant, UrdfPlant
-from robot_hinf_control.simulate import simulate
+from robot_hinf_control.simulation.experiment import load_config, resolved, score
+from robot_hinf_control.control.laws import GainError, Law, UrdfLaw
+from robot_hinf_control.model.plant import Plant, UrdfPlant
+from robot_hinf_control.simulation.simulate import simulate
 
 PAPER = 'config/paper_rigid.yaml'
 URDF = {'model': 'urdf', 'urdf_path': 'paper_2link.urdf'}

@@ -16,9 +16,9 @@ import os
 import numpy as np
 import pytest
 
-from robot_hinf_control import experiment as E
-from robot_hinf_control.laws import Law
-from robot_hinf_control.plant import Plant
+from robot_hinf_control.simulation import experiment as E
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.model.plant import Plant
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANDA_JOINTS = tuple(f'panda_joint{i}' for i in range(1, 8))

@@ -9,11 +9,11 @@ import os
 import numpy as np
 import pytest
 
-from robot_hinf_control.experiment import load_config, resolved, score
-from robot_hinf_control.laws import Law
-from robot_hinf_control.plant import Plant
-from robot_hinf_control.simulate import simulate_stepwise
-from robot_hinf_control.urdf_model import UrdfModel, urdf_xml
+from robot_hinf_control.simulation.experiment import load_config, resolved, score
+from robot_hinf_control.control.laws import Law
+from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.simulation.simulate import simulate_stepwise
+from robot_hinf_control.model.urdf_model import UrdfModel, urdf_xml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANDA = os.path.join(ROOT, 'config', 'panda.yaml')
@@ -129,8 +129,8 @@ def test_panda_with_friction_and_armature_residual_needs_the_columns():
 
 
 def test_frictionless_sim_publishes_what_it_did_and_the_bag_is_scored_with_zero_friction(tmp_path):
-    from robot_hinf_control import analysis as A
-    from robot_hinf_control.experiment import run_offline
+    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.simulation.experiment import run_offline
     sim_p, _ = resolved(load_config(PANDA))
     labels, _ = Plant(sim_p).true_parameters()
     assert len(labels) == 70 and not any(lab.endswith('.viscous') for lab in labels)

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from robot_hinf_control.arm import ArmParameters
-from robot_hinf_control.dynamics import coriolis, gravity, inertia, regressor
-from robot_hinf_control.urdf_model import UrdfModel, load_model, resolve_urdf_path, urdf_xml
+from robot_hinf_control.model.arm import ArmParameters
+from robot_hinf_control.model.dynamics import coriolis, gravity, inertia, regressor
+from robot_hinf_control.model.urdf_model import UrdfModel, load_model, resolve_urdf_path, urdf_xml
 
 PANDA_JOINTS = tuple(f'panda_joint{i}' for i in range(1, 8))
 ARMS = {
@@ -125,7 +125,7 @@ def test_ur5e_bodies_are_physically_consistent():
     mass distribution: its pseudo-inertia J (control-law.md §7.6) is positive definite, and its
     rotational inertia about the centre of mass satisfies the triangle inequalities. (The UR5
     URDF it replaces had a wrist izz of 0.219 kg m^2 for a 1.2 kg link.)"""
-    from robot_hinf_control import geometry
+    from robot_hinf_control.control import geometry
     m = load_model(ARMS['ur5e'])
     th = geometry.bodies(m.theta, m.n)
     assert geometry.consistent(th).all()
@@ -207,7 +207,7 @@ def test_urdf_plant_conserves_energy_without_input():
     """u = w = 0 from a moving start: Pinocchio's ABA under the project's RK4 (the plant's
     command-order mapping and substeps included) keeps Pinocchio's kinetic + potential
     energy to 1e-6 over 0.5 s."""
-    from robot_hinf_control.plant import Plant
+    from robot_hinf_control.model.plant import Plant
     pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
     plant = Plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': list(PANDA_JOINTS),
                    'initial_positions': pose, 'initial_velocities': [0.5, -0.4, 0.3, 0.6, -0.8,

@@ -1,7 +1,7 @@
 """The nodes on model ``urdf`` (issue 11): a Franka Panda from its URDF, 7 joints controlled,
 its two finger joints locked. Real processes over DDS, no mocks.
 
-* lockstep sim + controller == robot_hinf_control.simulate.simulate() bit for bit: states,
+* lockstep sim + controller == robot_hinf_control.simulation.simulate.simulate() bit for bit: states,
   commands (7 values in ``joints`` order), tracking errors, the 70 estimates, the disturbance;
   ``sim/true_parameters`` carries the URDF's standard-parameter labels;
 * the controller fed by a hand-made publisher: a JointState with joints it does not control
@@ -54,9 +54,9 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.laws import Law
-    from robot_hinf_control.plant import Plant
-    from robot_hinf_control.simulate import simulate
+    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.simulation.simulate import simulate
 
     plant = Plant(SIM_P)
     law = Law(CTRL_P)
@@ -165,7 +165,7 @@ def panda_controller(tmp_path_factory):
 
 
 def _law():
-    from robot_hinf_control.laws import Law
+    from robot_hinf_control.control.laws import Law
     return Law(FAKE_CTRL)
 
 
@@ -262,7 +262,7 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
 def test_diagnostics_carry_the_learned_model(panda_controller):
     """Per body: mass, centre of mass, smallest pseudo-inertia eigenvalue, consistent or not,
     from the estimates the controller holds (here thhat0 = 0.5 x the URDF's: consistent)."""
-    from robot_hinf_control import geometry as G
+    from robot_hinf_control.control import geometry as G
     _proc, fake = panda_controller
     _reset(fake)
     st, vals = fake.fresh_diag()
@@ -348,7 +348,7 @@ def test_ros2_control_remapping_as_documented(tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.urdf_model import resolve_urdf_path
+    from robot_hinf_control.model.urdf_model import resolve_urdf_path
     xml = open(resolve_urdf_path('panda.urdf')).read()
     law = _law()
     args = ['-r', 'joint_states:=/panda/joint_states',
@@ -381,11 +381,11 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         # reference_time first_state: the reference starts at the first state, whatever the
         # clock of the stamps; 0.02 rad off the profile, it starts where the arm is, braked
         # from how it moves (R3), and transfers onto it (control-law.md §0.4)
-        from robot_hinf_control import motion
-        from robot_hinf_control.laws import Law
+        from robot_hinf_control.motion import planner
+        from robot_hinf_control.control.laws import Law
         law = Law({**law.params, 'reference.start_tolerance': 1e-3, 'recapture_gap': 0.1,
                    'stop_behavior.lost_state': 'gravity'})     # this node's defaults
-        ref_obj, T = motion.initial_reference(law, 0.0, x[:7], x[7:])
+        ref_obj, T = planner.initial_reference(law, 0.0, x[:7], x[7:])
         assert T > 0.0
         np.testing.assert_array_equal(ref_obj.evaluate(0.0)[0], x[:7])
         np.testing.assert_array_equal(ref_obj.evaluate(0.0)[1], x[7:])

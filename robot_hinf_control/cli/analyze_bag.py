@@ -2,7 +2,7 @@
 [--topic NAME=BAGTOPIC ...]
 
 Prints one metrics table, one column per bag (interfaces.md, "Command-line tools"; every
-quantity is defined in robot_hinf_control/analysis.py), the run_experiment summary lines
+quantity is defined in robot_hinf_control/analysis/report.py), the run_experiment summary lines
 of each bag, and what each bag lacks. --plots writes the PNG figures (all bags
 overlaid), --json every metric (with "-" the JSON alone goes to stdout, the table to
 stderr). --topic reads a contract topic from another bag topic (a remapped recording). A bag
@@ -10,7 +10,7 @@ whose stamps go back (a sim restart mid-recording) gives one column per run (BAG
 A bag that cannot be read is reported by name on stderr; the exit code is then 1 (2: bad
 command line). URDF arms (model urdf) are analysed on the joints the controller's URDF and
 ``joints`` name (per-joint columns, the residual from the controller's URDF with the true
-parameters of sim/true_parameters; analysis.py).
+parameters of sim/true_parameters; robot_hinf_control.analysis).
 """
 import argparse
 import json
@@ -58,7 +58,7 @@ def _column_names(paths):
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    from .. import analysis as A
+    from ..analysis import report as A
     try:
         window = A.parse_window(args.window)
         topics = A.parse_topic_map(args.topic)
@@ -92,7 +92,7 @@ def main(argv=None):
                 print(f'  note: no dissipation residual: {a.residual_note}', file=out)
         try:
             if args.plots:
-                from ..figures import make_figures
+                from ..analysis.figures import make_figures
                 paths = make_figures(results, args.plots)
                 print(f'\nfigures: {", ".join(paths)}', file=out)
             if args.json:

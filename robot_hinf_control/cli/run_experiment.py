@@ -10,7 +10,7 @@ import sys
 
 import yaml
 
-from .. import experiment as X
+from ..simulation import experiment as X
 
 
 def build_parser():
@@ -52,7 +52,7 @@ def main(argv=None):
             raise ValueError('--variant continuous needs --offline (a ROS graph is sampled by nature)')
         output = args.output or X.default_output(args.config)
         if sweeps:
-            from ..sweep import run_sweep
+            from ..simulation.sweep import run_sweep
             run_sweep(args.config, sweeps, output, offline=args.offline, duration=args.duration,
                       overrides=overrides, variant=args.variant)
             return 0
@@ -79,7 +79,7 @@ def main(argv=None):
             print(f'run_experiment: {exc.summary} (logs: {exc.log_dir})', file=sys.stderr)
             return 1
         print(f'ROS graph run of {args.config}: bag {bag}')
-        from ..analysis import analyze_bag, format_table
+        from ..analysis.report import analyze_bag, format_table
         a = analyze_bag(bag)
         for note in a.notes:       # a recording with losses says so first
             if note.startswith('THE RECORDER LOST'):

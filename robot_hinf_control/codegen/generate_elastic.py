@@ -1,4 +1,4 @@
-"""Generate ``robot_hinf_control/elastic_generated.py``: the Theorem 2 law (control-law.md §2.4).
+"""Generate ``robot_hinf_control/control/elastic_generated.py``: the Theorem 2 law (control-law.md §2.4).
 
 Run::
 
@@ -20,7 +20,7 @@ The expressions are built **layer by layer with placeholders** (§2.4):
 
 Each block of assignments gets its own common-subexpression elimination.  The output is
 plain scalar Python for numba (``@kernel``); the projections (21) and Proj_D (24)/(27) are
-called from :mod:`robot_hinf_control.projection` between the layers, in the evaluation order
+called from :mod:`robot_hinf_control.control.projection` between the layers, in the evaluation order
 of §2.8.  The output is byte-stable: every iteration is over sorted / insertion-ordered
 containers, and the script re-executes itself with ``PYTHONHASHSEED=0`` (sympy's CSE
 breaks ties through hashing).
@@ -35,7 +35,7 @@ import sympy as sp
 
 SYMPY_VERSION = '1.14.0'
 OUT_DEFAULT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                           'elastic_generated.py')
+                           'control', 'elastic_generated.py')
 
 #: Physical parameters over which Phi3 / Phi5 are expanded (exponent-tuple order).
 PARAMS = ('a1', 'a2', 'a3', 'a4', 'a5', 'k1', 'k2', 'J1', 'J2')
@@ -541,12 +541,12 @@ Regenerate with:
     python -m robot_hinf_control.codegen.generate_elastic
 
 Layers with placeholders (§2.4), one CSE per block; projections (21) and Proj_D (24)/(27)
-from robot_hinf_control.projection between the layers (evaluation order of §2.8).
-Argument layout: see robot_hinf_control/elastic_law.py (GAINS_LAYOUT, CONST_LAYOUT).
+from robot_hinf_control.control.projection between the layers (evaluation order of §2.8).
+Argument layout: see robot_hinf_control/control/elastic_law.py (GAINS_LAYOUT, CONST_LAYOUT).
 """
 import math
 
-from .jit import kernel
+from ..jit import kernel
 from .projection import proj_d, smooth_projection
 
 #: theta3 monomials (§2.2), column order of Y3.

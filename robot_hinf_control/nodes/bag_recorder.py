@@ -313,7 +313,7 @@ class Recorder:
         return values
 
     def _params_done(self, fetch: _ParamFetch):
-        from ..urdf_model import urdf_text_of
+        from ..model.urdf_model import urdf_text_of
         text = parameters_yaml(fetch.result)
         data = {fetch.key: text}
         xml = urdf_text_of(fetch.result)

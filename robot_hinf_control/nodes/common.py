@@ -199,7 +199,7 @@ REJECT_KINDS = ('oversized', 'malformed', 'non_finite', 'missing_name', 'duplica
 
 
 def state_joint_names(model):
-    from ..arm import JOINTS, MOTOR_JOINTS
+    from ..model.arm import JOINTS, MOTOR_JOINTS
     return JOINTS + MOTOR_JOINTS if model == 'elastic_2link' else JOINTS
 
 

@@ -87,13 +87,13 @@ from lifecycle_msgs.msg import State as LcState
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
-from .. import motion
+from ..motion import planner as motion
 from .. import params as P
-from ..actuation import ANTI_WINDUP, cap_rate, limit_command
+from ..control.actuation import ANTI_WINDUP, cap_rate, limit_command
 from ..bag import cdr
-from ..laws import GainError, Law
-from ..reference import TrajectoryError
-from ..supervisor import (Freshness, Plausibility, StampGate, StreamLock, finite_within,
+from ..control.laws import GainError, Law
+from ..motion.reference import TrajectoryError
+from ..control.supervisor import (Freshness, Plausibility, StampGate, StreamLock, finite_within,
                           format_stamp)
 from . import common as C
 
@@ -909,7 +909,7 @@ class ControllerNode(LifecycleNode):
         law = self.law
         if not getattr(law, 'urdf', False) or not law.n_estimates:
             return {}
-        from .. import geometry as G
+        from ..control import geometry as G
         nb = len(law.robot.bodies)
         th = G.bodies(self.thhat, nb)
         ok = G.consistent(th)

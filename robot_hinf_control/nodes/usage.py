@@ -20,7 +20,7 @@ HELP_FLAGS = ('-h', '--help')
 NODES = {
     'sim': (
         'sim_node',
-        'the simulated rigid or elastic two-link arm (plant of robot_hinf_control.plant)',
+        'the simulated rigid or elastic two-link arm (plant of robot_hinf_control.model.plant)',
         ['effort_commands (std_msgs/Float64MultiArray)'],
         ['joint_states (sensor_msgs/JointState)',
          'disturbance (sensor_msgs/JointState)',

@@ -70,7 +70,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import params as P
+from .. import params as P
 from .metrics import Metrics, compute_metrics, cumulative_held, cumulative_trapezoid, format_summary
 
 CONVERGENCE_FRACTION = 0.10
@@ -182,7 +182,7 @@ def known_params(node, d):
 
 
 def build_law(controller_params):
-    from .laws import Law
+    from ..control.laws import Law
     return Law(known_params('controller', controller_params))
 
 
@@ -413,17 +413,17 @@ def _no_truth_note(run, law):
 
 def tracked_reference(run, law):
     """(N, 5, n): the reference the controller tracked (control-law.md §0.4). Planned as the
-    controller plans it at activation (motion.initial_reference from the first state's
+    controller plans it at activation (planner.initial_reference from the first state's
     position: the profile itself when the arm started on it, else the transfer onto it);
     where the recorded tracking errors say the controller tracked something else (a
     trajectory it was sent, a recapture), orders 0 and 1 are the recorded x - e."""
-    from . import motion
+    from ..motion import planner
     n = len(law.joint_names)
     t = run.t_ref
     q0 = run.x[0, :n] if run.x.shape[1] >= n else np.full(n, np.nan)
     v0 = run.x[0, n:2 * n] if run.x.shape[1] >= 2 * n else None
     if np.all(np.isfinite(q0)):
-        ref = motion.initial_reference(law, float(t[0]), q0, v0)[0].eval_many(t)
+        ref = planner.initial_reference(law, float(t[0]), q0, v0)[0].eval_many(t)
     else:
         ref = law.trajectory.eval_many(t)
     if run.e1 is not None and run.e2 is not None and run.x.shape[1] >= 2 * n:
@@ -472,7 +472,7 @@ def _consistency_report(run, law):
     definite, control-law.md §7.6 (PC))? Per body the share of samples where it is not and
     the smallest eigenvalue over the run; the share of samples with any body inconsistent.
     None without estimates of every body."""
-    from . import geometry as G
+    from ..control import geometry as G
     if not getattr(law, 'urdf', False) or not law.n_estimates or run.thhat is None:
         return None
     th = _reorder(run.thhat, run.labels, law.labels)
@@ -511,8 +511,8 @@ def _residual(run, law, iz, iw):
     """(R(t) or None, V(0), segments, note): the §5 residual restarted at every gain change;
     ``iz``, ``iw``: the cumulative integrals (trapezoid for |z|^2, held samples for |w|^2,
     see the module docstring)."""
-    from .laws import GainError
-    from .storage import storage_series
+    from ..control.laws import GainError
+    from ..control.storage import storage_series
     p_true = _true_plant_vector(run, law)
     if p_true is None:
         return None, None, [], _no_truth_note(run, law)
@@ -1523,7 +1523,7 @@ def runs_from_bag(path, allow_truncated=False, topics=None):
     topic} (``--topic``, :func:`parse_topic_map`)."""
     import dataclasses
     import warnings as _warnings
-    from .bag.reader import BagReadError, BagTruncatedWarning, read_bag
+    from ..bag.reader import BagReadError, BagTruncatedWarning, read_bag
     notes = []
     try:
         with _warnings.catch_warnings():
@@ -1639,7 +1639,7 @@ def _recorded_joints(sim_p, ctrl_p):
     for p in (ctrl_p, sim_p):
         if p and p.get('joints'):
             return tuple(str(j) for j in p['joints']), None
-    from .urdf_model import load_model
+    from ..model.urdf_model import load_model
     for p in (ctrl_p, sim_p):
         if p and (p.get('robot_description') or p.get('urdf_path')):
             try:

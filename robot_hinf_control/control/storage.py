@@ -13,7 +13,7 @@ import numpy as np
 
 from .elastic_generated import elastic_law_eval
 from .elastic_law import N_ESTIMATES, _i2_rhs_d, _storage_parts_d, true_estimate_vector
-from .jit import kernel
+from ..jit import kernel
 from .laws import _sliding, rigid_storage
 
 

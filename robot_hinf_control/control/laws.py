@@ -11,14 +11,14 @@ Rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
 
 import numpy as np
 
-from . import params as P
-from .arm import JOINTS, RIGID_LABELS, ArmParameters
+from .. import params as P
+from ..model.arm import JOINTS, RIGID_LABELS, ArmParameters
 from .conditions import GainError, alpha2_interval, check_sliding_gains  # noqa: F401 (re-exported)
-from .dynamics import gravity, inertia, regressor_into
+from ..model.dynamics import gravity, inertia, regressor_into
 from .elastic_law import elastic_adaptive_hinf_kernel, elastic_post_step
-from .jit import kernel
-from .plant import effort_limits, urdf_effort_limits
-from .trajectory import make_trajectory
+from ..jit import kernel
+from ..model.limits import effort_limits, urdf_effort_limits
+from ..motion.profiles import make_trajectory
 
 
 # -------------------------------------------------------------------------------------- kernels
@@ -362,7 +362,7 @@ class UrdfLaw:
                             "two-link elastic arm (its regressors are generated for it, §2.4; what n joints "
                             "would need: docs/control-law.md §7.5); "
                             f"model urdf runs {', '.join(_URDF_LAWS)}")
-        from .urdf_model import load_model
+        from ..model.urdf_model import load_model
         try:
             self.robot = model if model is not None else load_model(p)
         except ValueError as exc:
@@ -490,7 +490,7 @@ class UrdfLaw:
             self._ball = (c.copy(), rho2)
 
     def _configure_pd(self):
-        from .trajectory import per_joint
+        from ..motion.profiles import per_joint
         p = self.params
         a3 = self._alpha3()
         kp0, kd0 = linear_pd_gains(p['gamma'], p['beta1'], p['alpha2'], a3)

@@ -16,12 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .jit import kernel
-from . import motion
-from .actuation import ANTI_WINDUP, cap_rate, limit_command, rate_delta
-from .laws import evaluate_law, law_post_step
-from .plant import combined_limits, plant_rhs, plant_step, saturate
-from .storage import law_slack
+from ..jit import kernel
+from ..motion import planner
+from ..control.actuation import ANTI_WINDUP, cap_rate, limit_command, rate_delta
+from ..control.laws import evaluate_law, law_post_step
+from ..model.limits import combined_limits, saturate
+from ..model.plant import plant_rhs, plant_step
+from ..control.storage import law_slack
 
 CHUNK = 20000  # samples per numba call: bounds the memory of precomputed references
 
@@ -35,7 +36,7 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
     sample count done: fewer than the chunk's when a link error beyond ``recap`` (> 0) asks
     for a recapture at that sample (the caller re-plans the reference and resumes there).
     The first ``guard`` samples lie in a recapture's transfer: the update's speed is capped
-    at ``guard_cap`` (motion.guard_rate, recapture_adaptation, §0.4 R3)."""
+    at ``guard_cap`` (planner.guard_rate, recapture_adaptation, §0.4 R3)."""
     n = refs.shape[0]
     u = np.empty(2)
     thdot = np.zeros(th.size)
@@ -187,14 +188,14 @@ def sample_times_ns(duration, period_ns):
 def run_reference(law, x0, reference=None):
     """The reference a run tracks: ``reference`` if given (a reference.Reference, e.g. with
     trajectories spliced in), else what the controller plans at activation for an arm
-    starting at x0 (motion.initial_reference at t = 0: the profile itself when the arm starts
+    starting at x0 (planner.initial_reference at t = 0: the profile itself when the arm starts
     on it, §0.4; an arm moving at x0 is braked first, R3)."""
     if reference is not None:
         return reference
     n = len(law.joint_names)
     x0 = np.asarray(x0, dtype=float)
     v0 = x0[n:2 * n] if x0.size >= 2 * n else None
-    return motion.initial_reference(law, 0.0, x0[:n], v0)[0]
+    return planner.initial_reference(law, 0.0, x0[:n], v0)[0]
 
 
 def _controller_limits(plant, law):
@@ -230,8 +231,8 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
     track = run_reference(law, x, reference)
-    guard_ns = -1                  # a first plan adapts freely (motion.guard_until_ns)
-    cap = motion.guard_rate(law)
+    guard_ns = -1                  # a first plan adapts freely (planner.guard_until_ns)
+    cap = planner.guard_rate(law)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
     recaptures = []
@@ -270,8 +271,8 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
                 if k < stop:
                     # a link error beyond recapture_error: re-plan from where the arm is
                     # (as the node does at that state), then go on from sample k
-                    T = motion.recapture(law, track, t[k], x[:2], force=True)
-                    guard_ns = motion.guard_until_ns(law, t_ns[k], T)
+                    T = planner.recapture(law, track, t[k], x[:2], force=True)
+                    guard_ns = planner.guard_until_ns(law, t_ns[k], T)
                     recaptures.append(float(t[k]))
                     ref_all[k:stop] = track.eval_many(t[k:stop])
         else:
@@ -346,8 +347,8 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
     U = np.empty((n, nu))
     TH = np.empty((n, th.size))
     track = run_reference(law, x, reference)
-    guard_ns = -1                  # a first plan adapts freely (motion.guard_until_ns)
-    cap = motion.guard_rate(law)
+    guard_ns = -1                  # a first plan adapts freely (planner.guard_until_ns)
+    cap = planner.guard_rate(law)
     ref_all = track.eval_many(t)
     w_all = plant.disturbance.eval_many(t)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
@@ -381,13 +382,13 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
             continue
         if stalled:
             stalled = False
-            T = motion.recapture(law, track, t[k], x[:nu], v=x[nu:2 * nu].copy())
-            guard_ns = motion.guard_until_ns(law, t_ns[k], T)
+            T = planner.recapture(law, track, t[k], x[:nu], v=x[nu:2 * nu].copy())
+            guard_ns = planner.guard_until_ns(law, t_ns[k], T)
             recaptures.append(float(t[k]))
             ref_all[k:] = track.eval_many(t[k:])
         if recap > 0.0 and np.any(np.abs(x[:nu] - ref_all[k, 0]) > recap):
-            T = motion.recapture(law, track, t[k], x[:nu], force=True)
-            guard_ns = motion.guard_until_ns(law, t_ns[k], T)
+            T = planner.recapture(law, track, t[k], x[:nu], force=True)
+            guard_ns = planner.guard_until_ns(law, t_ns[k], T)
             recaptures.append(float(t[k]))
             ref_all[k:] = track.eval_many(t[k:])
         u, thdot = law.evaluate(x, ref_all[k], th)

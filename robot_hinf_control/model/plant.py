@@ -6,11 +6,12 @@ classical RK4 with ``substeps`` steps per control period, command u and disturba
 """
 import numpy as np
 
-from . import params as P
+from .. import params as P
 from .arm import JOINTS, MOTOR_JOINTS, RIGID_LABELS, ArmParameters
 from .disturbance import make_disturbance
 from .dynamics import elastic_rhs, rigid_rhs, static_motor_positions
-from .jit import kernel
+from .limits import effort_limits, saturate, urdf_effort_limits
+from ..jit import kernel
 
 MODELS = ('rigid_2link', 'elastic_2link', 'urdf')
 MODEL_ID = {m: i for i, m in enumerate(MODELS)}
@@ -57,23 +58,6 @@ def plant_step(model_id, x, u, w, p, dt, substeps):
 
 
 @kernel
-def saturate(u, limits):
-    """Clip u[i] to +-limits[i] in place (limits[i] = 0: joint i unlimited); returns the
-    number of entries clipped."""
-    n = 0
-    for i in range(u.size):
-        lim = limits[i]
-        if lim > 0.0:
-            if u[i] > lim:
-                u[i] = lim
-                n += 1
-            elif u[i] < -lim:
-                u[i] = -lim
-                n += 1
-    return n
-
-
-@kernel
 def runaway_index(x, max_velocity, max_position):
     """-1 while x (blocks of (q1, q2, q1', q2')) is finite, every velocity within
     +-max_velocity and every position within +-max_position (0 = that check off); -2 if x is
@@ -89,34 +73,6 @@ def runaway_index(x, max_velocity, max_position):
         elif max_position > 0.0 and v > max_position:
             return i
     return -1
-
-
-def effort_limits(value, n=2, name='effort_limit'):
-    """Per-joint limits (float64, shape (n,)) from one value for every joint or one per joint."""
-    a = np.atleast_1d(np.asarray(value, dtype=float)).reshape(-1)
-    if a.size == 1:
-        a = np.repeat(a, n)
-    if a.size != n or not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise ValueError(f'{name} needs 1 or {n} non-negative values, got {np.asarray(value).tolist()}')
-    return a
-
-
-def urdf_effort_limits(value, urdf_limits, cap=False):
-    """Per-joint limits of a URDF arm from an ``effort_limit`` value (§7.4): the table's
-    two-link default means the URDF's own ``<limit effort>``; ``cap`` (actuators): any other
-    value is capped by them too."""
-    urdf_limits = np.asarray(urdf_limits, dtype=float)
-    if list(value) == list(P.EFFORT_LIMIT):
-        return urdf_limits.copy()
-    lim = effort_limits(value, urdf_limits.size)
-    return combined_limits(lim, urdf_limits) if cap else lim
-
-
-def combined_limits(a, b):
-    """Both sides saturate (controller and actuator): the tighter positive limit acts."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    return np.where((a > 0) & (b > 0), np.minimum(a, b), np.maximum(a, b))
 
 
 class Plant:
@@ -168,7 +124,7 @@ class Plant:
         """(labels, values): every parameter label the core defines for this model."""
         if not self.elastic:
             return RIGID_LABELS, self.p.copy()
-        from . import elastic_law as E
+        from ..control import elastic_law as E
         labels = ELASTIC_PHYSICAL_LABELS + tuple(E.ELASTIC_ESTIMATE_LABELS)
         return labels, np.concatenate([self.p, E.true_estimate_vector(self.p)])
 
@@ -233,7 +189,7 @@ class UrdfPlant:
 
     def __init__(self, params, model=None):
         from .urdf_model import load_model
-        from .trajectory import per_joint
+        from ..motion.profiles import per_joint
         self.params = P.resolve('sim', params)
         p = self.params
         self.model = 'urdf'

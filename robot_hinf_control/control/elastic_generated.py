@@ -7,12 +7,12 @@ Regenerate with:
     python -m robot_hinf_control.codegen.generate_elastic
 
 Layers with placeholders (§2.4), one CSE per block; projections (21) and Proj_D (24)/(27)
-from robot_hinf_control.projection between the layers (evaluation order of §2.8).
-Argument layout: see robot_hinf_control/elastic_law.py (GAINS_LAYOUT, CONST_LAYOUT).
+from robot_hinf_control.control.projection between the layers (evaluation order of §2.8).
+Argument layout: see robot_hinf_control/control/elastic_law.py (GAINS_LAYOUT, CONST_LAYOUT).
 """
 import math
 
-from .jit import kernel
+from ..jit import kernel
 from .projection import proj_d, smooth_projection
 
 #: theta3 monomials (§2.2), column order of Y3.

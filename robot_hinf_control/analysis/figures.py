@@ -621,7 +621,7 @@ def _has_positive(ax):
 def _convergence_axes(ax, title):
     """A relative estimate-error panel: the convergence threshold of analyze_bag marked and
     labelled, y from 0."""
-    from .analysis import CONVERGENCE_FRACTION
+    from .report import CONVERGENCE_FRACTION
     ax.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
     ax.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
             transform=ax.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)

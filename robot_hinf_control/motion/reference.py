@@ -1,7 +1,7 @@
 """The reference generator: profiles, holds, smooth transfers and JointTrajectory splices (§0.4).
 
 A :class:`Reference` is a piecewise function of the reference time t whose value is the array
-``ref[k, j] = qd_j^(k)(t)``, k = 0..4, exactly like the profiles of ``trajectory.py`` (§0.3).
+``ref[k, j] = qd_j^(k)(t)``, k = 0..4, exactly like the profiles of ``motion/profiles.py`` (§0.3).
 Its pieces are profiles (evaluated at t itself, no time shift), degree-9 Hermite
 :class:`Segment` s (R1) and holds. Every junction the functions of this module build is C^4,
 the continuity Theorem 2 needs for a continuous storage function and torque (§0.4).

@@ -43,7 +43,7 @@ import numpy as np
 
 KINDS = ('m', 'mx', 'my', 'mz', 'ixx', 'ixy', 'iyy', 'ixz', 'iyz', 'izz')
 _SQRT2 = float(np.sqrt(2.0))
-URDF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'urdf')
+URDF_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'urdf')
 
 
 def resolve_urdf_path(path):

@@ -36,7 +36,7 @@ Times are integer nanoseconds (stamps) and float seconds (wall clock, ``time.mon
 """
 import numpy as np
 
-from .jit import kernel
+from ..jit import kernel
 
 
 @kernel

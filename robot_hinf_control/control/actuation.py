@@ -5,12 +5,12 @@ joint) and the optional effort-rate limit (at most ``max_delta`` change per peri
 either changed the command, the applied torque is not the law's and the identity (I1) does
 not hold; ``anti_windup`` = freeze then skips that period's estimate update, so the
 estimates never integrate the rate of a law that is not acting (§1.6). The controller node and
-the offline loops (simulate.py) call the same kernel.
+the offline loops (simulation/simulate.py) call the same kernel.
 """
 import numpy as np
 
-from .jit import kernel
-from .plant import saturate
+from ..jit import kernel
+from ..model.limits import saturate
 
 ANTI_WINDUP = {'none': 0, 'freeze': 1}
 

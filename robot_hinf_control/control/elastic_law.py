@@ -27,11 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arm import theta4 as _theta4
+from ..model.arm import theta4 as _theta4
 from .conditions import check_sliding_gains
 from .elastic_generated import (DIAG_NAMES, THETA3_EXPONENTS, THETA3_MONOMIALS,
                                 THETA5_EXPONENTS, THETA5_MONOMIALS, elastic_law_eval)
-from .jit import kernel
+from ..jit import kernel
 from .projection import in_d, map_onto_d, map_onto_d_inplace
 
 GAINS_LAYOUT = ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4',

@@ -22,7 +22,7 @@ The numpy functions work on arrays of bodies, theta of shape (nb, 10) and J of s
 """
 import numpy as np
 
-from .jit import kernel
+from ..jit import kernel
 
 N_BODY = 10
 

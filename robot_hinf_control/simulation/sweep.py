@@ -25,7 +25,7 @@ import math
 import os
 import re
 
-from . import params as P
+from .. import params as P
 
 NODES = ('sim', 'controller', 'recorder')
 
@@ -103,7 +103,7 @@ def _run_one(config_path, folder, offline, duration, overrides, variant):
                      variant=variant)
     if offline:
         return X.run_offline(config_path, folder, duration, overrides, variant)[0]
-    from .launch import run_graph
+    from ..launch import run_graph
     return run_graph(config_path, folder, duration=duration, overrides=overrides)
 
 
@@ -115,7 +115,7 @@ def run_sweep(config_path, sweeps, output_dir, offline=True, duration=None, over
     attenuation table (measured ratio, bound (B), late-window error), writes
     ``output_dir/sweep.json`` and, with ``plot``, ``output_dir/attenuation.png``.
     """
-    from . import analysis as A
+    from ..analysis import report as A
     points = combinations(sweeps)
     for key in sweeps:
         resolve_key(key)
@@ -139,7 +139,7 @@ def run_sweep(config_path, sweeps, output_dir, offline=True, duration=None, over
                    'bags': {n: a.as_dict() for n, a in zip(names, analyses)}}, f, indent=1,
                   default=str)
     if plot and rows:
-        from .figures import fig_attenuation
+        from ..analysis.figures import fig_attenuation
         path = fig_attenuation(rows, os.path.join(output_dir, 'attenuation.png'))
         out(f'attenuation curve: {path}')
     return results

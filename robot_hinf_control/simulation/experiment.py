@@ -1,7 +1,7 @@
 """Experiments: a params-file config -> closed loop (offline, or the ROS graph) -> bag -> summary.
 
 The offline run is the same closed loop as the nodes (the same Plant, Law and
-integrator, :mod:`robot_hinf_control.simulate`, sampled variant by default) in one
+integrator, :mod:`robot_hinf_control.simulation.simulate`, sampled variant by default) in one
 process, written to a bag in the exact format of the recorder (interfaces.md), so every
 downstream tool treats both alike.
 """
@@ -11,12 +11,12 @@ import os
 import numpy as np
 import yaml
 
-from . import params as P
-from .laws import Law
-from .metrics import compute_metrics, format_summary
-from .plant import Plant
+from .. import params as P
+from ..control.laws import Law
+from ..analysis.metrics import compute_metrics, format_summary
+from ..model.plant import Plant
 from .simulate import simulate
-from .storage import storage_series
+from ..control.storage import storage_series
 
 NODES = ('sim', 'controller', 'recorder')
 
@@ -30,7 +30,7 @@ def config_dirs():
     share folder of every ament prefix (colcon: ``<prefix>/share/robot_hinf_control/config``),
     of the install prefix this module lies in and of ``sys.prefix`` (a pip install)."""
     import sys
-    here = os.path.dirname(os.path.abspath(__file__))
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))   # the package's root
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     up = here
     for _ in range(5):            # <prefix>/lib/python3.X/site-packages/robot_hinf_control
@@ -209,8 +209,8 @@ def write_bag(folder, res, plant, law, sim_params, ctrl_params):
     one message per topic and control step, log time = the step's simulation time;
     effort_commands labelled with the stamp of the state they answer (``stamp_ns``), as the
     controller node's."""
-    from .bag.writer import BagWriter
-    from .bag import cdr
+    from ..bag.writer import BagWriter
+    from ..bag import cdr
     t = res.t_ns
     nu = res.u.shape[1]                  # actuated joints (2, or n of a URDF arm)
     applied = np.vstack([np.zeros((1, nu)), res.u[:-1]])  # u_{k-1} acts over the period ending at t_k
@@ -240,7 +240,7 @@ def write_bag(folder, res, plant, law, sim_params, ctrl_params):
         bw.write_joint_states('/controller/parameter_estimates', t, list(law.labels), res.thhat)
     bw.write_joint_states('/controller/reference', t, link, res.ref[:, 0], res.ref[:, 1], res.ref[:, 2])
     bw.write_joint_states('/controller/tracking_error', t, link, res.e1, res.e2)
-    from .urdf_model import urdf_text_of
+    from ..model.urdf_model import urdf_text_of
     custom = {'sim_parameters': params_yaml(sim_params),
               'controller_parameters': params_yaml(ctrl_params)}
     for node, params in (('sim', sim_params), ('controller', ctrl_params)):

@@ -1,7 +1,7 @@
 """What a configured law tracks, and what it commands when it does not track (control-law.md §0.4).
 
 The generic reference machinery (pieces, degree-9 segments, transfers, JointTrajectory
-splicing) is :mod:`robot_hinf_control.reference`; this module binds it to a law: the
+splicing) is :mod:`robot_hinf_control.motion.reference`; this module binds it to a law: the
 ``reference.*`` parameters, the arm's limits (URDF position limits minus a margin, velocity
 limits times a share), and the law's *nominal* model as the torque a planned motion may ask
 for (a share of the effort limit; the rest is the feedback's headroom). The controller node,
@@ -15,8 +15,8 @@ shutdown): the gravity torque of the *estimated* model, g(q, thhat) = Y(q, 0, 0,
 import numpy as np
 
 from . import reference as R
-from .dynamics import regressor
-from .laws import GainError
+from ..model.dynamics import regressor
+from ..control.laws import GainError
 
 SOURCES = ('profile', 'hold', 'trajectory')
 

@@ -14,7 +14,7 @@ called from the 1 kHz law kernel.
 """
 import math
 
-from .jit import kernel
+from ..jit import kernel
 
 #: Face-activity tolerance of §2.6 ("s1 - b <= 1e-12" counts as on the face).
 FACE_TOL = 1e-12
