@@ -27,7 +27,7 @@ def main(argv=None):
                     help='experiment config (default config/paper_rigid.yaml; e.g. config/elastic.yaml)')
     ap.add_argument('--figures', action='store_true', help='also time the PNG figures')
     args = ap.parse_args(argv)
-    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.simulation import experiment as X
     from robot_hinf_control.bag.reader import read_bag
     tmp = None

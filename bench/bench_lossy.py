@@ -171,7 +171,7 @@ def run_lossy(out, loss, duration=10.0, log_dir=None, extra=None):
     numbers (analysis of the recorded bag ``out``) and the bag path. ``extra``: params
     overrides {node: {param: value}} (e.g. a controller qos change to try)."""
     import yaml
-    from robot_hinf_control.analysis.report import analyze_bag
+    from robot_hinf_control.analysis.bag_runs import analyze_bag
     log_dir = log_dir or tempfile.mkdtemp(prefix='bench_lossy_')
     os.makedirs(log_dir, exist_ok=True)
     params = {'sim': {'mode': 'realtime', 'duration': float(duration)},

@@ -498,7 +498,7 @@ def main():
         if not args.skip_read:
             print('\n(c) reading into arrays (best of %d)' % args.repeat)
             del msgs
-            from robot_hinf_control.analysis import report as A
+            from robot_hinf_control.analysis import bag_runs as A
             files = [('10-min bag (ours, offline run)', source)]
             if lib_zstd:
                 files.append(('10-min bag, mcap library zstd', lib_zstd))

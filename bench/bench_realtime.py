@@ -33,7 +33,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, 'bench'))
 
-from robot_hinf_control.analysis.report import analyze_bag  # noqa: E402
+from robot_hinf_control.analysis.bag_runs import analyze_bag  # noqa: E402
 from robot_hinf_control.simulation.experiment import parse_set  # noqa: E402
 from robot_hinf_control.launch import GraphError, PlantDiverged, run_graph  # noqa: E402
 

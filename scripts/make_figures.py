@@ -49,7 +49,7 @@ def l2_inc(a_w, a_0):
 
 def run_laws(laws, work):
     """Offline runs with and without w; returns (analyses with w, analyses without)."""
-    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.simulation import experiment as X
     rows_w, rows_0 = [], []
     for name, cfg, ov in laws:
@@ -95,7 +95,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     import matplotlib
     matplotlib.use('Agg')
-    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.analysis import bag_runs as A
+    from robot_hinf_control.analysis.tables import format_table
     from robot_hinf_control.simulation import sweep as S
     from robot_hinf_control.analysis.figures import make_figures
     work = args.keep_bags or tempfile.mkdtemp(prefix='make_figures_')
@@ -162,7 +163,7 @@ def main(argv=None):
             + '; elastic: ' + ', '.join(f'`elastic/{os.path.basename(p)}`' for p in el_paths), '']
         with open(os.path.join(args.out, 'README_table.md'), 'w') as f:
             f.write('\n'.join(doc))
-        print(A.format_table(rows_w, [a.law for a in rows_w]))
+        print(format_table(rows_w, [a.law for a in rows_w]))
         print('\n'.join(doc))
         print('wrote', ', '.join(paths + el_paths))
     finally:

@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 import yaml
 
-from robot_hinf_control.analysis import report as A
+from robot_hinf_control.analysis import bag_runs as A
+from robot_hinf_control.analysis.topics import BagError
+from robot_hinf_control.analysis.pairing import _pair_commands
+from robot_hinf_control.analysis.evaluate import convergence_time, parse_window
+from robot_hinf_control.analysis.metrics import cumulative_held, cumulative_trapezoid, format_summary
+from robot_hinf_control.analysis.tables import format_table
 from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.bag.schema import full_text
 from robot_hinf_control.control.laws import Law
@@ -155,20 +160,20 @@ def test_hand_computed_metrics(tmp_path):
 
 
 def test_window_option(tmp_path):
-    a = A.analyze_bag(write_hand_bag(tmp_path / 'hand'), window=A.parse_window('0.1:0.2'))
+    a = A.analyze_bag(write_hand_bag(tmp_path / 'hand'), window=parse_window('0.1:0.2'))
     assert a.metrics.e1_rms_window[0] == pytest.approx(math.sqrt((0.01 + 0.04) / 2))
-    assert A.parse_window('5:') == (5.0, None) and A.parse_window(':3') == (None, 3.0)
+    assert parse_window('5:') == (5.0, None) and parse_window(':3') == (None, 3.0)
     with pytest.raises(ValueError):
-        A.parse_window('3:1')
-    with pytest.raises(A.BagError, match='window'):
+        parse_window('3:1')
+    with pytest.raises(BagError, match='window'):
         A.analyze_bag(tmp_path / 'hand', window=(10.0, 20.0))
 
 
 def test_convergence_time_definition():
     t = np.arange(6.0)
-    assert A.convergence_time(t, [1, 0.5, 0.05, 0.2, 0.05, 0.01]) == 4.0   # re-entry counts
-    assert A.convergence_time(t, [1, 0.5, 0.05, 0.05, 0.05, 0.2]) is None  # leaves at the end
-    assert A.convergence_time(t, [0, 0, 0, 0, 0, 0]) == 0.0
+    assert convergence_time(t, [1, 0.5, 0.05, 0.2, 0.05, 0.01]) == 4.0   # re-entry counts
+    assert convergence_time(t, [1, 0.5, 0.05, 0.05, 0.05, 0.2]) is None  # leaves at the end
+    assert convergence_time(t, [0, 0, 0, 0, 0, 0]) == 0.0
 
 
 def test_cli_single_bag_table_and_json(tmp_path):
@@ -320,13 +325,13 @@ def test_gain_change_restarts_the_residual(tmp_path):
     assert [s['t_start'] for s in a.segments] == pytest.approx([0.0, 1.5])
     assert a.segments[1]['gamma'] == 0.3
     # ground truth: residual of each segment with its own law, gamma and start
-    iz = A.cumulative_trapezoid(np.sum(e1 ** 2 + e2 ** 2, axis=1), t_ns * 1e-9)
-    iw = A.cumulative_held(np.sum(ws ** 2, axis=1), t_ns * 1e-9)
+    iz = cumulative_trapezoid(np.sum(e1 ** 2 + e2 ** 2, axis=1), t_ns * 1e-9)
+    iw = cumulative_held(np.sum(ws ** 2, axis=1), t_ns * 1e-9)
     v2 = storage_series(law2, X[ks:], refs[ks:], TH[ks:], plant.p)
     r2 = v2 - v2[0] + iz[ks:] - iz[ks] - 0.09 * (iw[ks:] - iw[ks])
     np.testing.assert_allclose(a.metrics.residual[ks:], r2, rtol=1e-12, atol=1e-12)
     assert a.residual_ok and a.metrics.residual_max <= a.residual_tolerance
-    assert 'gain changes (restarts)' in A.format_table([a])
+    assert 'gain changes (restarts)' in format_table([a])
 
 
 def test_bag_agrees_with_offline_ground_truth(tmp_path):
@@ -344,7 +349,7 @@ def test_bag_agrees_with_offline_ground_truth(tmp_path):
     assert a.metrics.l2_ratio == pytest.approx(truth.l2_ratio, rel=1e-12)
     assert a.metrics.residual_max == pytest.approx(truth.residual_max, abs=1e-12)
     assert a.metrics.v0 == pytest.approx(truth.v0, rel=1e-12)
-    assert A.format_summary(a.metrics) == A.format_summary(truth)
+    assert format_summary(a.metrics) == format_summary(truth)
     assert a.notes == []
 
 
@@ -375,12 +380,12 @@ def test_late_commands_do_not_break_the_in_order_pairing():
     applied = np.vstack([np.zeros((1, 2)), u[:-1]])
     for k in range(1200, 1230):           # over [t_k, t_k+1) the sim applied u_{k-1}, not u_k
         applied[k + 1] = u[k - 1]
-    out, note = A._pair_commands(u, applied)
+    out, note = _pair_commands(u, applied)
     np.testing.assert_array_equal(out, u)
     assert note == ''
     # and with 25 commands lost in the middle as well
     keep = np.r_[0:2000, 2025:n]
-    out, note = A._pair_commands(u[keep], applied)
+    out, note = _pair_commands(u[keep], applied)
     np.testing.assert_array_equal(out[keep], u[keep])
     assert np.all(np.isnan(out[2000:2025])) and '25 states without' in note
 

@@ -16,7 +16,10 @@ import numpy as np
 import pytest
 import yaml
 
-from robot_hinf_control.analysis import report as A
+from robot_hinf_control.analysis import topics as A
+from robot_hinf_control.analysis.evaluate import _diagnostics_report, _rejected
+from robot_hinf_control.analysis.timelines import _timeline_cuts
+from robot_hinf_control.analysis.bag_runs import analyze_bag
 from robot_hinf_control.bag.reader import read_bag
 from robot_hinf_control.simulation.experiment import run_offline
 
@@ -53,7 +56,7 @@ def offline(tmp_path_factory):
     for key, duration in (('long', 1.0), ('short', 0.6)):
         bag = str(d / key)
         run_offline(CONFIG, bag, duration=duration)
-        out[key] = {'bag': bag, 'data': read_bag(bag), 'analysis': A.analyze_bag(bag)}
+        out[key] = {'bag': bag, 'data': read_bag(bag), 'analysis': analyze_bag(bag)}
     return out
 
 
@@ -247,7 +250,7 @@ def test_ros2_control_joint_states_with_extra_joints_in_another_order(offline, t
 # ------------------------------------------------------------------ 3. a sim restart
 
 def test_timeline_cuts():
-    cuts = A._timeline_cuts
+    cuts = _timeline_cuts
     assert cuts([0, 1, 2, 3, 0, 1, 2]) == [4]                     # a restart
     assert cuts([0, 1, 2, 3, 1, 4, 5, 6]) == []                   # one stray old stamp
     assert cuts([0, 1, 2, 3, 4, 0]) == []                         # a stray at the very end
@@ -285,7 +288,7 @@ def test_sim_restart_mid_recording_is_analysed_as_two_runs(offline, tmp_path):
     assert_same_metrics(two, second['analysis'])
     assert 'note: /joint_states stamps go back' in proc.stdout
     # the library's single-analysis call gives the last run
-    assert A.analyze_bag(bag).samples == 601
+    assert analyze_bag(bag).samples == 601
 
 
 # ---------------------------------------------------------------------- 4. --json -
@@ -390,18 +393,18 @@ def test_another_namespace_gain_change_and_diagnostics_are_not_this_runs(offline
                     statuses=[(100_000_000 * k, f'{ns}/sim', ok) for k in range(1, 10)]
                     + [(400_000_000, f'{other}/sim', {'rate_hz': 1000.0, 'diverged_at_s': 0.4}),
                        (600_000_000, f'{other}/controller', {'rejected_total': 7})])
-    a = A.analyze_bag(bag)
+    a = analyze_bag(bag)
     assert a.run.gain_changes == [(500, {'state_timeout': 0.7})]
     assert a.diverged_at is None
-    assert set(A._diagnostics_report(a.run)) == {'sim'}
-    assert A._rejected(a.run) == (0, {'sim': 0})
+    assert set(_diagnostics_report(a.run)) == {'sim'}
+    assert _rejected(a.run) == (0, {'sim': 0})
     notes = ' | '.join(a.notes)
     assert f"other graphs' nodes ignored ({other}/controller, {other}/sim)" in notes, notes
     assert_same_metrics(a.as_dict(), run['analysis'])
     # the own gain change, had it been the other graph's, is gone as well
     bag2 = graph_bag(tmp_path / 'ns2', run, ns, custom_extra={'recorder_namespace': ns or '/'},
                      events=[(300_000_000, f'{other}/controller', {'gamma': 0.5})])
-    assert A.analyze_bag(bag2).run.gain_changes == []
+    assert analyze_bag(bag2).run.gain_changes == []
 
 
 def test_own_nodes_by_namespace_and_a_foreign_recording_by_its_only_candidate():

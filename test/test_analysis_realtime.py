@@ -8,7 +8,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from robot_hinf_control.analysis import report as A
+from robot_hinf_control.analysis import bag_runs as A
+from robot_hinf_control.analysis.topics import BagError
+from robot_hinf_control.analysis.run import Run
+from robot_hinf_control.analysis.evaluate import _loop_report
+from robot_hinf_control.analysis.tables import table_rows
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.simulation.experiment import (load_config, merge, params_yaml, resolved,
@@ -145,7 +149,7 @@ def test_skipped_states_exact_pairing_answered_and_lag(offline, tmp_path):
     assert f'{WATCHDOG} watchdog commands (lost state: zero or gravity effort, answering no state)' in notes
     assert '303 of 2001 states (15.1%) not answered' in notes
     # the table rows
-    rows = dict(A.table_rows([a]))
+    rows = dict(table_rows([a]))
     assert rows['states answered'] == ['1698 / 2001 (84.9%; 303 skipped)']
     assert rows['command lag p50/p99/max [periods]'] == ['0 / 1 / 2  [0:1697 1:298 2:5]']
     assert 'plant diverged at [s]' not in rows        # optional row, absent for a sound run
@@ -183,10 +187,10 @@ def test_lag_of_repeated_commands_is_the_newest_answer(offline):
     answered = np.ones(n, bool)
     applied = np.vstack([np.zeros((1, 2)), u[:-1]])
     applied[4] = u[2]                                  # period 3 -> 4: held command of state 2
-    run = A.Run(name='r', t_ns=np.arange(n, dtype=np.int64) * 1_000_000, model='rigid_2link',
+    run = Run(name='r', t_ns=np.arange(n, dtype=np.int64) * 1_000_000, model='rigid_2link',
                 x=np.zeros((n, 4)), e1=np.zeros((n, 2)), e2=np.zeros((n, 2)), u=u,
                 answered=answered, applied=applied)
-    rep = A._loop_report(run)
+    rep = _loop_report(run)
     assert rep['lag_unknown'] == 0
     assert rep['lag_hist'] == {'0': 6, '1': 1}
     assert rep['lag_max'] == 1
@@ -270,7 +274,7 @@ def test_all_non_finite_joint_states_is_a_named_error(offline, tmp_path, with_co
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith(f'analyze_bag: error: {folder}: ')
     assert 'finite' in lines[0]
-    with pytest.raises(A.BagError, match='joint_states hold no finite position or velocity'):
+    with pytest.raises(BagError, match='joint_states hold no finite position or velocity'):
         A.analyze_bag(folder)
 
 

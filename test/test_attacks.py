@@ -449,7 +449,8 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
     estimates_resets change (/parameter_events); analyze_bag restarts the residual where the
     estimates jump back to thhat0 and reports it ok (without that restart it is violated)."""
     from std_srvs.srv import Trigger
-    from robot_hinf_control.analysis.report import analyze, analyze_bag, run_from_bag
+    from robot_hinf_control.analysis.evaluate import analyze
+    from robot_hinf_control.analysis.bag_runs import analyze_bag, run_from_bag
     from robot_hinf_control.launch import run_graph
     probe = shared_probe()
     diags = Diags(probe)

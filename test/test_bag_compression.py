@@ -157,14 +157,15 @@ def _rewrite_with_mcap_library(src_folder, dst_folder, compression):
 
 
 def test_mcap_library_zstd_bag_through_analyze_bag(tmp_path):
-    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.analysis import bag_runs as A
+    from robot_hinf_control.analysis.evaluate import parse_window
     from robot_hinf_control.simulation.experiment import run_offline
     src = tmp_path / 'paper'
     run_offline(os.path.join(ROOT, 'config', 'paper_rigid.yaml'), str(src), duration=2.0)
     dst = tmp_path / 'zstd' / 'paper'
     path = _rewrite_with_mcap_library(str(src), str(dst), 'zstd')
     assert chunk_compression(path) == 'zstd'
-    window = A.parse_window(None)
+    window = parse_window(None)
     a0 = A.analyze_bag(str(src), window)
     a1 = A.analyze_bag(str(dst), window)
 

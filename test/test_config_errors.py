@@ -252,7 +252,7 @@ def dump_parameters(probe, node):
                        ListParameters.Request()).result.names
     values = probe.call(GetParameters, f'/{node}/get_parameters',
                         GetParameters.Request(names=list(names))).values
-    from robot_hinf_control.analysis.report import _param_value
+    from robot_hinf_control.analysis.topics import _param_value
     body = {}
     for name, v in zip(names, values):
         d = body

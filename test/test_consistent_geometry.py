@@ -8,7 +8,8 @@ import os
 import numpy as np
 import pytest
 
-from robot_hinf_control.analysis import report as A
+from robot_hinf_control.analysis import bag_runs as A
+from robot_hinf_control.analysis.tables import table_rows
 from robot_hinf_control.control import geometry as G
 from robot_hinf_control.simulation.experiment import load_config, resolved, run_offline
 from robot_hinf_control.control.laws import GainError, Law
@@ -253,7 +254,7 @@ def test_panda_estimates_stay_consistent_and_the_bag_residual_is_within_toleranc
     assert cons['geometry'] == 'consistent' and cons['inconsistent_any'] == 0.0
     assert min(cons['min_eigenvalue'].values()) == pytest.approx(lam.min(), rel=1e-9)
     assert a.label.endswith(' consistent')
-    rows = dict(A.table_rows([a]))
+    rows = dict(table_rows([a]))
     assert rows['  samples with a body inconsistent / min eig J(th)'][0].startswith('0 %')
     assert abs(a.metrics.residual_max - metrics.residual_max) <= 1e-9 * max(1.0, metrics.v0)
     # the analysis scored it with the Bregman storage: V(0) is that of (BV), not the Euclidean

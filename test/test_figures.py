@@ -9,7 +9,8 @@ matplotlib = pytest.importorskip('matplotlib')
 matplotlib.use('Agg')
 from matplotlib.image import imread  # noqa: E402
 
-from robot_hinf_control.analysis import report as A  # noqa: E402
+from robot_hinf_control.analysis import evaluate as A  # noqa: E402
+from robot_hinf_control.analysis.run import run_from_sim  # noqa: E402
 from robot_hinf_control.analysis import figures as F  # noqa: E402
 from robot_hinf_control.control.laws import Law  # noqa: E402
 from robot_hinf_control.model.plant import Plant  # noqa: E402
@@ -19,7 +20,7 @@ from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 def _analysis(sim, ctrl, duration):
     plant, law = Plant(sim), Law(ctrl)
     res = simulate(plant, law, duration)
-    return A.analyze(A.run_from_sim(res, plant, law, name=ctrl.get('law', 'adaptive_hinf')))
+    return A.analyze(run_from_sim(res, plant, law, name=ctrl.get('law', 'adaptive_hinf')))
 
 
 def _check_png(path, min_bytes=15_000):

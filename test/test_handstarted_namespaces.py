@@ -18,7 +18,8 @@ REC = 'robot_hinf_control.nodes.bag_recorder'
 def test_two_namespaced_graphs_each_analysis_shows_only_its_own(tmp_path):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.analysis import bag_runs as A
+    from robot_hinf_control.analysis.evaluate import _diagnostics_report
     from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
     probe = shared_probe()
@@ -67,7 +68,7 @@ def test_two_namespaced_graphs_each_analysis_shows_only_its_own(tmp_path):
     assert one.run.gain_changes == []
     assert [c for _, c in two.run.gain_changes] == [{'gamma': 0.5}]
     assert any("other graphs' nodes ignored (/arm2/controller" in n for n in one.notes), one.notes
-    assert set(A._diagnostics_report(one.run)) <= {'sim', 'controller', 'recorder'}
+    assert set(_diagnostics_report(one.run)) <= {'sim', 'controller', 'recorder'}
     # /arm1 is the offline run, bit for bit
     E.run_offline(cfgs['arm1'], str(tmp_path / 'offline'), 3.0)
     g, o = read_bag(str(tmp_path / 'arm1')), read_bag(str(tmp_path / 'offline'))

@@ -350,7 +350,7 @@ def test_topic_of_another_type_is_reported_not_recorded(ros, tmp_path):
     keeps the reason in custom_data; analyze_bag names the topic as not recorded, and why."""
     import yaml
     from std_msgs.msg import Float64MultiArray
-    from robot_hinf_control.analysis.report import analyze_bag
+    from robot_hinf_control.analysis.bag_runs import analyze_bag
     out = tmp_path / 'typed'
     proc = start_recorder(out, '-p', 'topics:=[joint_states, disturbance, controller/tracking_error]')
     pub = None

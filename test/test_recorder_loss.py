@@ -94,7 +94,7 @@ def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
 
 def test_realtime_losses_are_counted_exactly(tmp_path):
     import yaml
-    from robot_hinf_control.analysis.report import analyze_bag
+    from robot_hinf_control.analysis.bag_runs import analyze_bag
     # the recorder's queues are 100 deep here (the writers' 1000): after the stall the samples
     # the writers kept overflow them for sure, so the counting path is exercised
     # (a stall shorter than ~1 s: beside a writer that goes on at 1 kHz, a longer one was seen

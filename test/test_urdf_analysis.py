@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 import yaml
 
-from robot_hinf_control.analysis import report as A
+from robot_hinf_control.analysis import bag_runs as A
 from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.simulation.experiment import (load_config, merge, params_yaml, resolved,
                                            run_offline)

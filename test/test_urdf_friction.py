@@ -129,7 +129,7 @@ def test_panda_with_friction_and_armature_residual_needs_the_columns():
 
 
 def test_frictionless_sim_publishes_what_it_did_and_the_bag_is_scored_with_zero_friction(tmp_path):
-    from robot_hinf_control.analysis import report as A
+    from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.simulation.experiment import run_offline
     sim_p, _ = resolved(load_config(PANDA))
     labels, _ = Plant(sim_p).true_parameters()

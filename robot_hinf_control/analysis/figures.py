@@ -521,7 +521,7 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
       kind every body has, non-zero, and in one unit;
     * per body the normalized error |thhat_b - theta_b| / |theta_b| of its 10 parameters;
     * the **model torque error** Y(q, q', s, s') (thhat - theta) per joint [N m]
-      (analysis._model_torque_error): the estimate error as the loop feels it. A single
+      (analysis.residual._model_torque_error): the estimate error as the loop feels it. A single
       reference excites only some parameter combinations, so the parameter errors need not
       shrink (no persistent excitation) while this torque error, the part that matters for
       tracking, does;
@@ -621,7 +621,7 @@ def _has_positive(ax):
 def _convergence_axes(ax, title):
     """A relative estimate-error panel: the convergence threshold of analyze_bag marked and
     labelled, y from 0."""
-    from .report import CONVERGENCE_FRACTION
+    from .run import CONVERGENCE_FRACTION
     ax.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
     ax.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
             transform=ax.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)

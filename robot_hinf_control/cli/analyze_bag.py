@@ -58,9 +58,13 @@ def _column_names(paths):
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    from ..analysis import report as A
+    from ..analysis import topics as A
+    from ..analysis.bag_runs import analyze_bag_runs
+    from ..analysis.metrics import format_summary
+    from ..analysis.tables import format_table
+    from ..analysis.evaluate import parse_window
     try:
-        window = A.parse_window(args.window)
+        window = parse_window(args.window)
         topics = A.parse_topic_map(args.topic)
     except ValueError as exc:
         print(f'analyze_bag: error: {exc}', file=sys.stderr)
@@ -70,7 +74,7 @@ def main(argv=None):
     results, failed = [], []
     for path in expand_bags(args.bags):
         try:
-            results.extend(A.analyze_bag_runs(path, window, allow_truncated=args.allow_truncated,
+            results.extend(analyze_bag_runs(path, window, allow_truncated=args.allow_truncated,
                                               topics=topics))
         except A.BagError as exc:
             print(f'analyze_bag: error: {exc}', file=sys.stderr)
@@ -82,10 +86,10 @@ def main(argv=None):
             failed.append(path)
     if results:
         names = _column_names([a.name for a in results])
-        print(A.format_table(results, names), file=out)
+        print(format_table(results, names), file=out)
         for name, a in zip(names, results):
             print(file=out)
-            print(A.format_summary(a.metrics, title=f'summary {name}: {a.label}'), file=out)
+            print(format_summary(a.metrics, title=f'summary {name}: {a.label}'), file=out)
             for note in a.notes:
                 print(f'  note: {note}', file=out)
             if a.residual_note:

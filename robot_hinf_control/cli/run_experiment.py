@@ -79,7 +79,8 @@ def main(argv=None):
             print(f'run_experiment: {exc.summary} (logs: {exc.log_dir})', file=sys.stderr)
             return 1
         print(f'ROS graph run of {args.config}: bag {bag}')
-        from ..analysis.report import analyze_bag, format_table
+        from ..analysis.bag_runs import analyze_bag
+        from ..analysis.tables import format_table
         a = analyze_bag(bag)
         for note in a.notes:       # a recording with losses says so first
             if note.startswith('THE RECORDER LOST'):

@@ -115,7 +115,8 @@ def run_sweep(config_path, sweeps, output_dir, offline=True, duration=None, over
     attenuation table (measured ratio, bound (B), late-window error), writes
     ``output_dir/sweep.json`` and, with ``plot``, ``output_dir/attenuation.png``.
     """
-    from ..analysis import report as A
+    from ..analysis import bag_runs as A
+    from ..analysis.tables import format_table
     points = combinations(sweeps)
     for key in sweeps:
         resolve_key(key)
@@ -130,7 +131,7 @@ def run_sweep(config_path, sweeps, output_dir, offline=True, duration=None, over
         results.append((point, bag))
         analyses.append(A.analyze_bag(bag))
     names = [point_name(p) for p, _ in results]
-    out(A.format_table(analyses, names))
+    out(format_table(analyses, names))
     rows = attenuation_points(results, analyses)
     out('')
     out(format_attenuation(rows))
