@@ -173,25 +173,8 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
                      f"change(s) of /parameter_events before it ({', '.join(sorted(prior_changes))})")
     js = data[topic['joint_states']] if topic['joint_states'] else None
     te = data[topic['controller/tracking_error']] if topic['controller/tracking_error'] else None
-    master = js if js is not None and len(js) else te
-    if master is None or len(master) < 2:
-        raise AnalysisError('no joint_states (nor tracking_error) samples: nothing to align on')
-    # master timeline: sorted unique stamps
-    order = np.argsort(master.stamps_ns, kind='stable')
-    st = master.stamps_ns[order]
-    keep = np.ones(st.size, dtype=bool)
-    keep[:-1] = st[1:] != st[:-1]
-    dup = int(np.count_nonzero(~keep))
-    if dup:
-        notes.append(f'{dup} duplicate joint_states stamps (the last one kept)')
-    rows = order[keep]
-    t_ns = st[keep].astype(np.int64)
-    log_ns = master.log_time_ns[rows].astype(np.int64)
-    n = t_ns.size
-    model = (sim_p or {}).get('model') or (ctrl_p or {}).get('model')
-    if model is None and js is not None:
-        model = 'elastic_2link' if any(nm.endswith('_motor') for nm in js.names) else 'rigid_2link'
-    model = model or 'rigid_2link'
+    master, rows, t_ns, log_ns = _master_timeline(js, te, notes)
+    model = _model_of(sim_p, ctrl_p, js)
     elastic = model == 'elastic_2link'
     law = law_error = None
     if ctrl_p is not None:
@@ -202,9 +185,81 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
     joints, robot = LINK_JOINTS, None
     if model == 'urdf':
         joints, robot = _urdf_joints(law, sim_p, ctrl_p, js, notes)
-    nj = len(joints)
-    nx = 8 if elastic else 2 * nj
-    x = np.full((n, nx), np.nan)
+    x, applied = _state(js, master, rows, joints, elastic, notes)
+    if law_error is not None:
+        notes.append(f'controller_parameters do not rebuild a law: {law_error}')
+    origin_ns = _reference_origin(ctrl_p, data, topic, t_ns, notes)
+    e1, e2 = _tracking_errors(data, topic, te, t_ns, joints, law, origin_ns, x, notes)
+    u, answered = _commands(data, topic, t_ns, applied, len(joints), notes)
+    w = None
+    if topic['disturbance']:
+        w = _disturbance(data[topic['disturbance']], t_ns,
+                         LINK_JOINTS + MOTOR_JOINTS if elastic else joints, notes)
+    thhat, labels, est_exact = _estimates(data, topic, t_ns, law, ctrl_p, first_timeline, notes)
+    true = None
+    if topic['sim/true_parameters']:
+        tp = data[topic['sim/true_parameters']]
+        if len(tp):
+            true = dict(zip(tp.names, np.asarray(tp.position[-1], dtype=float).tolist()))
+    ns, strict = run_namespace(data.custom_data, topic)
+    foreign = set()
+    gain_changes = []
+    if topic['/parameter_events']:
+        gain_changes = _gain_changes(data[topic['/parameter_events']], master, rows, log_ns,
+                                     ns, strict, foreign, notes)
+    diags = []
+    if topic['/diagnostics']:
+        try:
+            diags = _diagnostics(data[topic['/diagnostics']], ns, strict, foreign)
+        except Exception as exc:  # noqa: BLE001
+            notes.append(f'/diagnostics not decodable: {exc}')
+    if foreign:
+        notes.append(f"/parameter_events and /diagnostics of other graphs' nodes ignored "
+                     f"({', '.join(sorted(foreign))}): this run's are {ns or ''}/sim, "
+                     f"{ns or ''}/controller")
+    run = Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
+              thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
+              gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
+              est_exact=est_exact, answered=answered, applied=applied, joints=tuple(joints),
+              robot=robot, ref_origin_ns=origin_ns)
+    run.recorder_losses = _recorder_losses(data.custom_data, notes)
+    run.diverged_at, why = _divergence(run)
+    if run.diverged_at is not None:
+        notes.insert(0, f'plant diverged at t = {run.diverged_at:.6g} s ({why}): metrics cover '
+                        'the run up to there')
+    return run
+
+
+def _master_timeline(js, te, notes):
+    """The samples' timeline: joint_states' (else tracking_error's) sorted unique stamps;
+    (master series, its rows on the timeline, t_ns, log_ns)."""
+    master = js if js is not None and len(js) else te
+    if master is None or len(master) < 2:
+        raise AnalysisError('no joint_states (nor tracking_error) samples: nothing to align on')
+    order = np.argsort(master.stamps_ns, kind='stable')
+    st = master.stamps_ns[order]
+    keep = np.ones(st.size, dtype=bool)
+    keep[:-1] = st[1:] != st[:-1]
+    dup = int(np.count_nonzero(~keep))
+    if dup:
+        notes.append(f'{dup} duplicate joint_states stamps (the last one kept)')
+    rows = order[keep]
+    return master, rows, st[keep].astype(np.int64), master.log_time_ns[rows].astype(np.int64)
+
+
+def _model_of(sim_p, ctrl_p, js):
+    """The plant model the run used: recorded, else told by the joint names."""
+    model = (sim_p or {}).get('model') or (ctrl_p or {}).get('model')
+    if model is None and js is not None:
+        model = 'elastic_2link' if any(nm.endswith('_motor') for nm in js.names) else 'rigid_2link'
+    return model or 'rigid_2link'
+
+
+def _state(js, master, rows, joints, elastic, notes):
+    """(x, applied): the state x_k and the effort applied over the period ending at t_k, from
+    joint_states (NaN when the timeline is tracking_error's)."""
+    n, nj = rows.size, len(joints)
+    x = np.full((n, 8 if elastic else 2 * nj), np.nan)
     applied = np.full((n, nj), np.nan)
     if js is not None and master is js:
         act = MOTOR_JOINTS if elastic else joints
@@ -223,10 +278,13 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
             notes.append('joint_states lacks some joints/fields of the state')
     elif js is None:
         notes.append('timeline from tracking_error stamps (no joint_states)')
-    if law_error is not None:
-        notes.append(f'controller_parameters do not rebuild a law: {law_error}')
-    origin_ns = _reference_origin(ctrl_p, data, topic, t_ns, notes)
-    # tracking errors: recorded, else from the reference, else from the law's trajectory
+    return x, applied
+
+
+def _tracking_errors(data, topic, te, t_ns, joints, law, origin_ns, x, notes):
+    """(e1, e2): recorded, else from the state and the reference (recorded, else the
+    controller's own trajectory)."""
+    n, nj = t_ns.size, len(joints)
     e1 = e2 = None
     if te is not None:
         p, miss = align(t_ns, te.stamps_ns, _columns(te, 'position', joints))
@@ -264,7 +322,13 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
     if e1 is None:
         raise AnalysisError('neither tracking_error nor (joint_states and a reference): '
                             'no tracking error to score')
-    # commands: by the stamp of the state they answer when they carry it, else in order
+    return e1, e2
+
+
+def _commands(data, topic, t_ns, applied, nj, notes):
+    """(u, answered): the command computed from each state, by the stamp of the state it
+    answers when it carries it, else in order; gaps from the effort applied next."""
+    n = t_ns.size
     answered = None
     if topic['effort_commands']:
         ec = data[topic['effort_commands']]
@@ -289,16 +353,21 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
             u[fill] = nxt[fill]
             notes.append(f'{int(np.count_nonzero(np.any(fill, axis=1)))} commands taken from the '
                          'applied joint efforts')
-    # disturbance
-    w = None
-    if topic['disturbance']:
-        ds = data[topic['disturbance']]
-        names = LINK_JOINTS + MOTOR_JOINTS if elastic else joints
-        w, miss = align(t_ns, ds.stamps_ns, _columns(ds, 'effort', names))
-        if miss:
-            notes.append(f'disturbance missing at {miss} of {n} stamps (taken as 0 there)')
-            w = np.where(np.isfinite(w), w, 0.0)
-    # estimates (held between samples when decimated)
+    return u, answered
+
+
+def _disturbance(ds, t_ns, names, notes):
+    w, miss = align(t_ns, ds.stamps_ns, _columns(ds, 'effort', names))
+    if miss:
+        notes.append(f'disturbance missing at {miss} of {t_ns.size} stamps (taken as 0 there)')
+        w = np.where(np.isfinite(w), w, 0.0)
+    return w
+
+
+def _estimates(data, topic, t_ns, law, ctrl_p, first_timeline, notes):
+    """(thhat, labels, est_exact): the estimates held between samples when decimated, and
+    where they were recorded exactly (None: everywhere)."""
+    n = t_ns.size
     thhat, labels, est_exact = None, (), None
     if topic['controller/parameter_estimates']:
         es = data[topic['controller/parameter_estimates']]
@@ -326,60 +395,38 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
                              f'{int(np.count_nonzero(est_exact))} samples with estimates')
     elif law is not None and law.n_estimates:
         notes.append('law adapts but controller/parameter_estimates is not recorded')
-    true = None
-    if topic['sim/true_parameters']:
-        tp = data[topic['sim/true_parameters']]
-        if len(tp):
-            true = dict(zip(tp.names, np.asarray(tp.position[-1], dtype=float).tolist()))
+    return thhat, labels, est_exact
+
+
+def _gain_changes(raw, master, rows, log_ns, ns, strict, foreign, notes):
+    """[(sample index, changes)]: the controller's parameter changes, each placed at the
+    first sample logged at or after it."""
+    n = rows.size
     gain_changes = []
-    ns, strict = run_namespace(data.custom_data, topic)
-    foreign = set()
-    if topic['/parameter_events']:
-        try:
-            events = _parameter_events(data[topic['/parameter_events']], ns=ns, strict=strict,
-                                       foreign=foreign)
-        except Exception as exc:  # noqa: BLE001 - a broken event stream must not hide the rest
-            notes.append(f'/parameter_events not decodable: {exc}')
-            events = []
-        order_log = np.maximum.accumulate(log_ns)
-        pub = getattr(master, 'publish_time_ns', None)
-        order_pub = None
-        if pub is not None and len(pub) == len(master.log_time_ns):
-            pub = np.asarray(pub, dtype=np.int64)[rows]
-            if pub.size and np.all(pub > 0):
-                order_pub = np.maximum.accumulate(pub)
-        for ev_log, ev_stamp, ch in events:
-            k = int(np.searchsorted(order_log, ev_log, side='left'))
-            if k >= n and order_pub is not None and 0 < ev_stamp <= order_pub[-1]:
-                # logged after the last sample: the recorder fell behind on one topic more
-                # than on the other; placed by when the change was made (the event's stamp)
-                # among the samples' publish times instead
-                k = int(np.searchsorted(order_pub, ev_stamp, side='left'))
-            if k < n:
-                gain_changes.append((k, ch))
-        if gain_changes:
-            notes.append(f'{len(gain_changes)} controller parameter change(s) in /parameter_events')
-    diags = []
-    if topic['/diagnostics']:
-        try:
-            diags = _diagnostics(data[topic['/diagnostics']], ns, strict, foreign)
-        except Exception as exc:  # noqa: BLE001
-            notes.append(f'/diagnostics not decodable: {exc}')
-    if foreign:
-        notes.append(f"/parameter_events and /diagnostics of other graphs' nodes ignored "
-                     f"({', '.join(sorted(foreign))}): this run's are {ns or ''}/sim, "
-                     f"{ns or ''}/controller")
-    run = Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
-              thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
-              gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
-              est_exact=est_exact, answered=answered, applied=applied, joints=tuple(joints),
-              robot=robot, ref_origin_ns=origin_ns)
-    run.recorder_losses = _recorder_losses(data.custom_data, notes)
-    run.diverged_at, why = _divergence(run)
-    if run.diverged_at is not None:
-        notes.insert(0, f'plant diverged at t = {run.diverged_at:.6g} s ({why}): metrics cover '
-                        'the run up to there')
-    return run
+    try:
+        events = _parameter_events(raw, ns=ns, strict=strict, foreign=foreign)
+    except Exception as exc:  # noqa: BLE001 - a broken event stream must not hide the rest
+        notes.append(f'/parameter_events not decodable: {exc}')
+        events = []
+    order_log = np.maximum.accumulate(log_ns)
+    pub = getattr(master, 'publish_time_ns', None)
+    order_pub = None
+    if pub is not None and len(pub) == len(master.log_time_ns):
+        pub = np.asarray(pub, dtype=np.int64)[rows]
+        if pub.size and np.all(pub > 0):
+            order_pub = np.maximum.accumulate(pub)
+    for ev_log, ev_stamp, ch in events:
+        k = int(np.searchsorted(order_log, ev_log, side='left'))
+        if k >= n and order_pub is not None and 0 < ev_stamp <= order_pub[-1]:
+            # logged after the last sample: the recorder fell behind on one topic more
+            # than on the other; placed by when the change was made (the event's stamp)
+            # among the samples' publish times instead
+            k = int(np.searchsorted(order_pub, ev_stamp, side='left'))
+        if k < n:
+            gain_changes.append((k, ch))
+    if gain_changes:
+        notes.append(f'{len(gain_changes)} controller parameter change(s) in /parameter_events')
+    return gain_changes
 
 
 def _divergence(run):

@@ -43,6 +43,99 @@ def compact_names(names):
     return ', '.join(names)
 
 
+# the cells of table_rows: one function of an Analysis a row
+
+def _cell_window(a):
+    return f'[{a.metrics.window[0]:g}, {a.metrics.window[1]:g}] s'
+
+
+def _cell_residual(a):
+    m = a.metrics
+    if m.residual_max is None:
+        return 'n/a' + (f' ({a.residual_note})' if a.residual_note else '')
+    verdict = 'ok' if a.residual_ok else 'VIOLATED'
+    return f'{m.residual_max:+.3e} {verdict}'
+
+
+def _cell_estimate(a, key, spec='{:.4g}'):
+    return _fmt(a.estimates[key], spec) if a.estimates else '-'
+
+
+def _cell_convergence(a):
+    if not a.estimates:
+        return '-'
+    tc = a.estimates['convergence_time']
+    return 'not converged' if tc is None else f'{tc:.3g} s'
+
+
+def _cell_conv_th1(a):
+    g = (a.estimates or {}).get('groups', {}).get('th1')
+    if not g:
+        return '-'
+    tc = g['convergence_time']
+    return f"{g['error_final_rel']:.3g} / " + ('not converged' if tc is None else f'{tc:.3g} s')
+
+
+def _cell_rejected(a):
+    if a.rejected_inputs is None:
+        return '-'
+    parts = ', '.join(f'{k} {v}' for k, v in (a.rejected_by_source or {}).items())
+    return f'{a.rejected_inputs} ({parts})' if parts else str(a.rejected_inputs)
+
+
+def _cell_compute(a):
+    d = (a.rate or {}).get('diagnostics', {}).get('controller', {})
+    if 'compute_time_mean_us' not in d:
+        return '-'
+    return f"{d['compute_time_mean_us']:.1f} / {d.get('compute_time_max_us', float('nan')):.1f}"
+
+
+def _cell_missing_topics(a):
+    miss = [t for t in a.run.missing
+            if not (t == 'controller/parameter_estimates' and a.law in NO_ESTIMATES)]
+    # an offline run has no node diagnostics and no parameter changes: not a defect
+    optional = [t for t in miss if t in ('/diagnostics', '/parameter_events')]
+    required = [t for t in miss if t not in optional]
+    text = ', '.join(required) or 'none'
+    return text + (f" (optional, absent: {', '.join(optional)})" if optional else '')
+
+
+def _cell_rate(a, key, spec='{:.1f}'):
+    return _fmt((a.rate or {}).get(key), spec)
+
+
+def _cell_answered(a):
+    lp = a.loop
+    if not lp:
+        return '-'
+    return f"{lp['answered']} / {lp['states']} ({lp['answered_share']:.1%}; {lp['skipped']} skipped)"
+
+
+def _cell_lag(a):
+    lp = a.loop
+    if not lp or 'lag_p50' not in lp:
+        return '-'
+    hist = ' '.join(f'{k}:{v}' for k, v in lp['lag_hist'].items())
+    return (f"{lp['lag_p50']:.0f} / {lp['lag_p99']:.0f} / {lp['lag_max']}  [{hist}"
+            + (f"; unknown {lp['lag_unknown']}" if lp['lag_unknown'] else '') + ']')
+
+
+def _cell_joints(a):
+    return compact_names(a.joints) if a.model == 'urdf' else '-'
+
+
+def _cell_torque_error(a):
+    te = (a.estimates or {}).get('model_torque_error')
+    return _fmt([te['norm_initial'], te['norm_rms_window']]) if te else '-'
+
+
+def _cell_consistency(a):
+    c = (a.estimates or {}).get('consistency')
+    if not c:
+        return '-'
+    return f"{100 * c['inconsistent_any']:.3g} % / {min(c['min_eigenvalue'].values()):.3g}"
+
+
 def table_rows(analyses):
     """[(row title, [cell per analysis])]: the rows of the comparison table."""
     def row(title, fn):
@@ -54,92 +147,15 @@ def table_rows(analyses):
                 cells.append('-')
         return title, cells
 
-    def w(a):
-        return f'[{a.metrics.window[0]:g}, {a.metrics.window[1]:g}] s'
-
-    def resid(a):
-        m = a.metrics
-        if m.residual_max is None:
-            return 'n/a' + (f' ({a.residual_note})' if a.residual_note else '')
-        verdict = 'ok' if a.residual_ok else 'VIOLATED'
-        return f'{m.residual_max:+.3e} {verdict}'
-
-    def est(a, key, spec='{:.4g}'):
-        return _fmt(a.estimates[key], spec) if a.estimates else '-'
-
-    def conv(a):
-        if not a.estimates:
-            return '-'
-        tc = a.estimates['convergence_time']
-        return 'not converged' if tc is None else f'{tc:.3g} s'
-
-    def conv_th1(a):
-        g = (a.estimates or {}).get('groups', {}).get('th1')
-        if not g:
-            return '-'
-        tc = g['convergence_time']
-        return f"{g['error_final_rel']:.3g} / " + ('not converged' if tc is None else f'{tc:.3g} s')
-
-    def rejected(a):
-        if a.rejected_inputs is None:
-            return '-'
-        parts = ', '.join(f'{k} {v}' for k, v in (a.rejected_by_source or {}).items())
-        return f'{a.rejected_inputs} ({parts})' if parts else str(a.rejected_inputs)
-
-    def compute(a):
-        d = (a.rate or {}).get('diagnostics', {}).get('controller', {})
-        if 'compute_time_mean_us' not in d:
-            return '-'
-        return f"{d['compute_time_mean_us']:.1f} / {d.get('compute_time_max_us', float('nan')):.1f}"
-
-    def missing_topics(a):
-        miss = [t for t in a.run.missing
-                if not (t == 'controller/parameter_estimates' and a.law in NO_ESTIMATES)]
-        # an offline run has no node diagnostics and no parameter changes: not a defect
-        optional = [t for t in miss if t in ('/diagnostics', '/parameter_events')]
-        required = [t for t in miss if t not in optional]
-        text = ', '.join(required) or 'none'
-        return text + (f" (optional, absent: {', '.join(optional)})" if optional else '')
-
-    def rate(a, key, spec='{:.1f}'):
-        return _fmt((a.rate or {}).get(key), spec)
-
-    def answered(a):
-        lp = a.loop
-        if not lp:
-            return '-'
-        return f"{lp['answered']} / {lp['states']} ({lp['answered_share']:.1%}; {lp['skipped']} skipped)"
-
-    def lag(a):
-        lp = a.loop
-        if not lp or 'lag_p50' not in lp:
-            return '-'
-        hist = ' '.join(f'{k}:{v}' for k, v in lp['lag_hist'].items())
-        return (f"{lp['lag_p50']:.0f} / {lp['lag_p99']:.0f} / {lp['lag_max']}  [{hist}"
-                + (f"; unknown {lp['lag_unknown']}" if lp['lag_unknown'] else '') + ']')
-
-    def joints(a):
-        return compact_names(a.joints) if a.model == 'urdf' else '-'
-
-    def torque_error(a):
-        te = (a.estimates or {}).get('model_torque_error')
-        return _fmt([te['norm_initial'], te['norm_rms_window']]) if te else '-'
-
-    def consistency(a):
-        c = (a.estimates or {}).get('consistency')
-        if not c:
-            return '-'
-        return f"{100 * c['inconsistent_any']:.3g} % / {min(c['min_eigenvalue'].values()):.3g}"
-
     two = all(len(a.joints) == 2 for a in analyses)
     per_joint = '(j1 / j2)' if two else '(per joint, order of joints)'
     rows = [
         row('plant diverged at [s]', lambda a: '-' if a.diverged_at is None else f'{a.diverged_at:.6g}'),
         row('law', lambda a: a.label),
         row('model', lambda a: a.model_text),
-        row('joints', joints),
+        row('joints', _cell_joints),
         row('samples / duration [s]', lambda a: f'{a.samples} / {a.metrics.duration:g}'),
-        row('window', w),
+        row('window', _cell_window),
         row(f'e1 rms all [rad] {per_joint}', lambda a: _fmt(a.metrics.e1_rms)),
         row('e1 max all [rad]', lambda a: _fmt(a.metrics.e1_max)),
         row('e1 rms window [rad]', lambda a: _fmt(a.metrics.e1_rms_window)),
@@ -155,24 +171,24 @@ def table_rows(analyses):
         row('L2 ratio ||z||/||w||', lambda a: _fmt(a.metrics.l2_ratio)),
         row('int|z|^2 / int|w|^2', lambda a: _fmt([a.metrics.int_z2, a.metrics.int_w2])),
         row('gamma / V(0)', lambda a: _fmt([a.metrics.gamma, a.metrics.v0])),
-        row('residual max R(t)', resid),
+        row('residual max R(t)', _cell_residual),
         row('gain changes (restarts)', lambda a: str(max(len(a.segments) - 1, 0))),
-        row('estimate error end |th-theta|', lambda a: est(a, 'error_final')),
-        row('  relative to start', lambda a: est(a, 'error_final_rel', '{:.3g}')),
-        row(f'  converged to {CONVERGENCE_FRACTION:.0%} at', conv),
-        row('  th1 rel. error / conv.', conv_th1),
-        row('  model torque error |Y(th-theta)| t0 / rms window [N m]', torque_error),
-        row('  samples with a body inconsistent / min eig J(th)', consistency),
-        row('rejected inputs', rejected),
-        row('states answered', answered),
-        row('command lag p50/p99/max [periods]', lag),
+        row('estimate error end |th-theta|', lambda a: _cell_estimate(a, 'error_final')),
+        row('  relative to start', lambda a: _cell_estimate(a, 'error_final_rel', '{:.3g}')),
+        row(f'  converged to {CONVERGENCE_FRACTION:.0%} at', _cell_convergence),
+        row('  th1 rel. error / conv.', _cell_conv_th1),
+        row('  model torque error |Y(th-theta)| t0 / rms window [N m]', _cell_torque_error),
+        row('  samples with a body inconsistent / min eig J(th)', _cell_consistency),
+        row('rejected inputs', _cell_rejected),
+        row('states answered', _cell_answered),
+        row('command lag p50/p99/max [periods]', _cell_lag),
         row('diagnostics rate [Hz]', lambda a: ', '.join(
             f'{k} {v:.1f}' for k, v in (a.rate or {}).get('rate_diagnostics_hz', {}).items()) or '-'),
-        row('controller compute mean/max [us]', compute),
-        row('loop rate stamps [Hz]', lambda a: rate(a, 'rate_stamps_hz')),
-        row('loop rate recording [Hz]', lambda a: rate(a, 'rate_log_hz')),
-        row('real-time factor', lambda a: rate(a, 'realtime_factor', '{:.3g}')),
-        row('topics missing', missing_topics),
+        row('controller compute mean/max [us]', _cell_compute),
+        row('loop rate stamps [Hz]', lambda a: _cell_rate(a, 'rate_stamps_hz')),
+        row('loop rate recording [Hz]', lambda a: _cell_rate(a, 'rate_log_hz')),
+        row('real-time factor', lambda a: _cell_rate(a, 'realtime_factor', '{:.3g}')),
+        row('topics missing', _cell_missing_topics),
         row('samples lost (recorder count)', lambda a: '-' if a.recorder_losses is None else (
             ', '.join(f"{t.strip('/')} {d['lost']}" for t, d in sorted(a.recorder_losses.items())
                       if d.get('lost')) or '0')),
