@@ -241,16 +241,8 @@ def _child_env(extra=None):
     return env
 
 
-def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir=None,
-              ready_timeout=120.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None,
-              force=False):
-    """Run recorder, controller and sim on ``config_path``; returns the bag folder.
-
-    ``duration`` (s of simulation time) overrides ``sim.duration``; ``run_timeout`` bounds the
-    wait for the sim (default 120 s + 20 x duration); logs go to ``log_dir`` (default a fresh
-    temporary folder, named in any error). An existing non-empty ``output_dir`` is refused
-    unless ``force`` (then the bag in it is replaced: experiment.check_output).
-    """
+def _graph_params(config_path, duration, overrides):
+    """(config path, per-node overrides, resolved sim parameters) of one graph run."""
     from .simulation.experiment import find_config, load_config, merge
     config_path = find_config(config_path)
     cfg = merge(load_config(config_path), overrides or {})
@@ -263,6 +255,106 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
         raise ValueError('run_graph needs sim.duration > 0 (or duration=...)')
     if ctrl_p['model'] != sim_p['model']:
         over['controller']['model'] = sim_p['model']
+    return config_path, over, sim_p
+
+
+class _Graph:
+    """The three processes of one run: started in order, watched, stopped; every failure is a
+    GraphError naming the process, with the tails of every log."""
+
+    def __init__(self, config_path, over, log_dir, env):
+        self.config_path, self.over, self.log_dir, self.env = config_path, over, log_dir, env
+        self.procs = {}
+
+    def start(self, name):
+        args = ['--params-file', self.config_path, *_param_args(name, self.over[name])]
+        self.procs[name] = _Proc(name, MODULES[name], args, self.log_dir, self.env)
+        return self.procs[name]
+
+    def tails(self):
+        return '\n'.join(p.tail() for p in self.procs.values())
+
+    def fail(self, msg, who=None):
+        if who is not None:
+            msg = f'{msg}: {last_line(self.procs[who].log_text())}'
+        raise GraphError(msg, self.tails(), self.log_dir)
+
+    def check_alive(self, *names):
+        for name in names:
+            p = self.procs[name]
+            if not p.running():
+                self.fail(f'{name} exited with {p.proc.returncode}', name)
+
+    def wait_ready(self, name, ready, timeout, not_ready, alive=()):
+        p = self.procs[name]
+        end = time.monotonic() + timeout
+        while not ready():
+            if not p.running():
+                self.fail(f'{name} failed at start-up (exit {p.proc.returncode})', name)
+            self.check_alive(*alive)
+            if time.monotonic() > end:
+                self.fail(f'{name} {not_ready} after {timeout} s', name)
+            time.sleep(0.05)
+
+    def run_sim(self, run_timeout):
+        """Until the sim says it finished (None) or that the plant diverged (its line)."""
+        sim = self.procs['sim']
+        end = time.monotonic() + run_timeout
+        while True:
+            text = sim.log_text()
+            if 'sim finished' in text:
+                return None
+            if DIVERGED in text:
+                return DIVERGED + text.split(DIVERGED, 1)[1].splitlines()[0]
+            if not sim.running():
+                self.fail(f'sim exited with {sim.proc.returncode} before it finished', 'sim')
+            self.check_alive('controller', 'recorder')
+            if time.monotonic() > end:
+                self.fail(f'sim did not finish within {run_timeout} s', 'sim')
+            time.sleep(0.05)
+
+    def stop(self, diverged, stop_timeout, drain_s):
+        """Controller first (before its state_timeout fires), then the sim, then the recorder
+        once the last messages had time to arrive (it finalizes the bag)."""
+        ctrl, sim, rec = self.procs['controller'], self.procs['sim'], self.procs['recorder']
+        rc = ctrl.stop(stop_timeout)
+        if rc != 0:
+            self.fail(f'controller did not stop cleanly on SIGINT (exit {rc})', 'controller')
+        if diverged is not None:
+            sim.stop(stop_timeout)
+        else:
+            try:
+                sim_rc = sim.proc.wait(stop_timeout)
+            except subprocess.TimeoutExpired:
+                self.fail(f'sim did not exit within {stop_timeout} s of finishing', 'sim')
+            if sim_rc != 0:
+                self.fail(f'sim exited with {sim_rc}', 'sim')
+        time.sleep(drain_s)
+        rc = rec.stop(stop_timeout)
+        if rc != 0:
+            self.fail(f'recorder did not finalize the bag cleanly on SIGINT (exit {rc})', 'recorder')
+
+    def close(self):
+        for name in ('sim', 'controller', 'recorder'):
+            p = self.procs.get(name)
+            if p is not None:
+                if p.running():
+                    p.proc.send_signal(signal.SIGCONT)     # in case it was stopped
+                    p.stop(10.0)
+                p.close()
+
+
+def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir=None,
+              ready_timeout=120.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None,
+              force=False):
+    """Run recorder, controller and sim on ``config_path``; returns the bag folder.
+
+    ``duration`` (s of simulation time) overrides ``sim.duration``; ``run_timeout`` bounds the
+    wait for the sim (default 120 s + 20 x duration); logs go to ``log_dir`` (default a fresh
+    temporary folder, named in any error). An existing non-empty ``output_dir`` is refused
+    unless ``force`` (then the bag in it is replaced: experiment.check_output).
+    """
+    config_path, over, sim_p = _graph_params(config_path, duration, overrides)
     output_dir = os.path.abspath(output_dir)
     from .simulation.experiment import check_output
     check_output(output_dir, force)     # non-empty: refused, unless force (old bag removed)
@@ -270,15 +362,9 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
     os.makedirs(os.path.dirname(output_dir) or '.', exist_ok=True)
     log_dir = log_dir or tempfile.mkdtemp(prefix='run_graph_')
     os.makedirs(log_dir, exist_ok=True)
-    child_env = _child_env(env)
-    config_path = os.path.abspath(config_path)
+    graph = _Graph(os.path.abspath(config_path), over, log_dir, _child_env(env))
     if run_timeout is None:
         run_timeout = 120.0 + 20.0 * float(sim_p['duration'])
-
-    def ros_args(node):
-        return ['--params-file', config_path, *_param_args(node, over[node])]
-
-    procs = {}
     # a SIGTERM to the launcher must stop the graph too: its processes are in their own
     # sessions (so a terminal's Ctrl-C reaches only the launcher) and would otherwise run on
     previous = None
@@ -286,93 +372,28 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
         def on_term(signum, _frame):
             raise KeyboardInterrupt(f'signal {signum}')
         previous = signal.signal(signal.SIGTERM, on_term)
-
-    def fail(msg, who=None):
-        if who is not None:
-            msg = f'{msg}: {last_line(procs[who].log_text())}'
-        raise GraphError(msg, '\n'.join(p.tail() for p in procs.values()), log_dir)
-
-    def check_alive(*names):
-        for name in names:
-            p = procs[name]
-            if not p.running():
-                fail(f'{name} exited with {p.proc.returncode}', name)
-
     try:
-        procs['recorder'] = _Proc('recorder', MODULES['recorder'], ros_args('recorder'), log_dir,
-                                  child_env)
-        rec = procs['recorder']
-        end = time.monotonic() + ready_timeout
-        while not (os.path.exists(os.path.join(output_dir, '.ready'))
-                   or 'recorder ready' in rec.log_text()):
-            if not rec.running():
-                fail(f'recorder failed at start-up (exit {rec.proc.returncode})', 'recorder')
-            if time.monotonic() > end:
-                fail(f'recorder not ready after {ready_timeout} s', 'recorder')
-            time.sleep(0.05)
-        procs['controller'] = _Proc('controller', MODULES['controller'], ros_args('controller'),
-                                    log_dir, child_env)
-        ctrl = procs['controller']
-        end = time.monotonic() + ready_timeout
-        while 'controller ready' not in ctrl.log_text():
-            if not ctrl.running():
-                fail(f'controller failed at start-up (exit {ctrl.proc.returncode})', 'controller')
-            check_alive('recorder')
-            if time.monotonic() > end:
-                fail(f'controller not ready to compute after {ready_timeout} s', 'controller')
-            time.sleep(0.05)
+        rec = graph.start('recorder')
+        graph.wait_ready('recorder', lambda: (os.path.exists(os.path.join(output_dir, '.ready'))
+                                              or 'recorder ready' in rec.log_text()),
+                         ready_timeout, 'not ready')
+        ctrl = graph.start('controller')
+        graph.wait_ready('controller', lambda: 'controller ready' in ctrl.log_text(),
+                         ready_timeout, 'not ready to compute', alive=('recorder',))
         # the recorder has discovered the controller once it has read its parameters; only
         # then start the sim (whose start-up waits for every subscriber it has discovered)
         end = time.monotonic() + discovery_timeout
         while 'parameters of controller' not in rec.log_text() and time.monotonic() < end:
-            check_alive('controller', 'recorder')
+            graph.check_alive('controller', 'recorder')
             time.sleep(0.05)
-        procs['sim'] = _Proc('sim', MODULES['sim'], ros_args('sim'), log_dir, child_env)
-        sim = procs['sim']
-        end = time.monotonic() + run_timeout
-        diverged = None
-        while True:
-            text = sim.log_text()
-            if 'sim finished' in text:
-                break
-            if DIVERGED in text:
-                diverged = DIVERGED + text.split(DIVERGED, 1)[1].splitlines()[0]
-                break
-            if not sim.running():
-                fail(f'sim exited with {sim.proc.returncode} before it finished', 'sim')
-            check_alive('controller', 'recorder')
-            if time.monotonic() > end:
-                fail(f'sim did not finish within {run_timeout} s', 'sim')
-            time.sleep(0.05)
-        # stop the controller as soon as the sim is done (before its state_timeout fires)
-        rc = ctrl.stop(stop_timeout)
-        if rc != 0:
-            fail(f'controller did not stop cleanly on SIGINT (exit {rc})', 'controller')
+        graph.start('sim')
+        diverged = graph.run_sim(run_timeout)
+        graph.stop(diverged, stop_timeout, drain_s)
         if diverged is not None:
-            sim.stop(stop_timeout)
-        else:
-            try:
-                sim_rc = sim.proc.wait(stop_timeout)
-            except subprocess.TimeoutExpired:
-                fail(f'sim did not exit within {stop_timeout} s of finishing', 'sim')
-            if sim_rc != 0:
-                fail(f'sim exited with {sim_rc}', 'sim')
-        time.sleep(drain_s)
-        rc = rec.stop(stop_timeout)
-        if rc != 0:
-            fail(f'recorder did not finalize the bag cleanly on SIGINT (exit {rc})', 'recorder')
-        if diverged is not None:
-            raise PlantDiverged(diverged, '\n'.join(p.tail() for p in procs.values()), log_dir,
-                                output_dir)
+            raise PlantDiverged(diverged, graph.tails(), log_dir, output_dir)
         return output_dir
     finally:
-        for name in ('sim', 'controller', 'recorder'):
-            p = procs.get(name)
-            if p is not None:
-                if p.running():
-                    p.proc.send_signal(signal.SIGCONT)     # in case it was stopped
-                    p.stop(10.0)
-                p.close()
+        graph.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

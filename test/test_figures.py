@@ -12,6 +12,8 @@ from matplotlib.image import imread  # noqa: E402
 from robot_hinf_control.analysis import evaluate as A  # noqa: E402
 from robot_hinf_control.analysis.run import run_from_sim  # noqa: E402
 from robot_hinf_control.analysis import figures as F  # noqa: E402
+from robot_hinf_control.analysis.plotting import decimate  # noqa: E402
+from robot_hinf_control.analysis.estimate_figures import fig_estimates  # noqa: E402
 from robot_hinf_control.control.laws import Law  # noqa: E402
 from robot_hinf_control.model.plant import Plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
@@ -50,7 +52,7 @@ def test_rigid_figures_overlay(rigid_runs, tmp_path):
 
 def test_single_run_figures(rigid_runs, tmp_path):
     pd = rigid_runs[2:]                                  # PD: no estimates, no residual
-    p = F.fig_estimates(pd, tmp_path / 'estimates.png')  # a note saying so
+    p = fig_estimates(pd, tmp_path / 'estimates.png')  # a note saying so
     assert os.path.getsize(p) > 3_000
     _check_png(F.fig_residual(pd, tmp_path / 'residual.png'))
 
@@ -64,7 +66,7 @@ def test_decimation_keeps_peaks_and_ends():
     t = np.arange(100_001) * 1e-3
     y = np.sin(t)
     y[54_321] = 7.0
-    tt, yy = F.decimate(t, y, 2000)
+    tt, yy = decimate(t, y, 2000)
     assert tt.size <= 2100 and np.all(np.diff(tt) >= 0)
     assert yy.max() == 7.0 and tt[-1] == t[-1] and tt[0] == t[0]
 

@@ -233,6 +233,7 @@ def test_figure_panels_name_the_joints(panda, tmp_path, monkeypatch):
     figure: masses per body, per-body error, torque error per joint, relative error."""
     import matplotlib.pyplot as plt
     from robot_hinf_control.analysis import figures as F
+    from robot_hinf_control.analysis.estimate_figures import fig_estimates
     seen = {}
     orig = plt.Figure.savefig
 
@@ -245,7 +246,7 @@ def test_figure_panels_name_the_joints(panda, tmp_path, monkeypatch):
 
     monkeypatch.setattr(plt.Figure, 'savefig', grab)
     a = A.analyze_bag(panda['runs']['adaptive_hinf']['bag'])
-    for fig in (F.fig_position_error, F.fig_disturbance, F.fig_estimates):
+    for fig in (F.fig_position_error, F.fig_disturbance, fig_estimates):
         fig([a], tmp_path / 'x.png')
         seen[fig.__name__] = seen.pop('x.png')
     e1 = seen['fig_position_error']

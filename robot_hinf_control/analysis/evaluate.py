@@ -11,7 +11,8 @@ import numpy as np
 
 from .metrics import Metrics, compute_metrics, cumulative_held, cumulative_trapezoid, format_summary
 from .residual import _consistency_report, _model_torque_error, _residual, _torque_error_report
-from .run import AnalysisError, CONVERGENCE_FRACTION, LINK_JOINTS, RESIDUAL_TOLERANCE, Run, build_law, law_label
+from .run import (AnalysisError, CONVERGENCE_FRACTION, LINK_JOINTS, RESIDUAL_TOLERANCE, Run,
+                  build_law, law_label)
 
 
 # --------------------------------------------------------------------------------- analysis
