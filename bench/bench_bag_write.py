@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from robot_hinf_control.bag import BagWriter, read_bag  # noqa: E402
-from robot_hinf_control.bag.reader import scan_mcap  # noqa: E402
+from robot_hinf_control.bag.mcap_scan import scan_mcap  # noqa: E402
 from robot_hinf_control.simulation.experiment import run_offline  # noqa: E402
 
 from timing import best  # noqa: E402

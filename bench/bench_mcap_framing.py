@@ -49,10 +49,10 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
 from robot_hinf_control.bag import BagWriter, read_bag, recover_bag  # noqa: E402
-from robot_hinf_control.bag import reader as R  # noqa: E402
-from robot_hinf_control.bag.reader import BagTruncatedWarning, scan_mcap  # noqa: E402
+from robot_hinf_control.bag import series as R  # noqa: E402
+from robot_hinf_control.bag.mcap_scan import BagTruncatedWarning, scan_mcap  # noqa: E402
 from robot_hinf_control.bag.schema import full_text, type_hash  # noqa: E402
-from robot_hinf_control.bag.writer import dump_yaml, qos_profile  # noqa: E402
+from robot_hinf_control.bag.metadata import dump_yaml, qos_profile  # noqa: E402
 
 from bench_bag_write import contract_stream  # noqa: E402
 from timing import best  # noqa: E402

@@ -19,8 +19,9 @@ import pytest
 import yaml
 
 from robot_hinf_control.bag import BagTruncatedWarning, BagWriter, cdr, read_bag, recover_bag
-from robot_hinf_control.bag.reader import scan_mcap
-from robot_hinf_control.bag.writer import BagWriteError, chunk_compression
+from robot_hinf_control.bag.mcap_scan import scan_mcap
+from robot_hinf_control.bag.writer import BagWriteError
+from robot_hinf_control.bag.mcap_format import chunk_compression
 
 from test_bag_io import run_check_bag
 

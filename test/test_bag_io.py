@@ -325,7 +325,7 @@ def test_reader_accepts_foreign_mcap(tmp_path, chunked, compression):
 def test_index_fast_path_equals_record_walk(tmp_path, monkeypatch):
     """Finalized files are read through their message indexes (numpy); the result must be
     identical to walking every record."""
-    from robot_hinf_control.bag import reader
+    from robot_hinf_control.bag import mcap_scan
     bag = tmp_path / 'fast'
     w = BagWriter(bag, chunk_size=3000)
     w.add_topic('joint_states', 'sensor_msgs/msg/JointState')
@@ -341,12 +341,12 @@ def test_index_fast_path_equals_record_walk(tmp_path, monkeypatch):
                         t)
     w.close()
     calls = []
-    orig = reader._chunks_from_index
-    monkeypatch.setattr(reader, '_chunks_from_index',
+    orig = mcap_scan._chunks_from_index
+    monkeypatch.setattr(mcap_scan, '_chunks_from_index',
                         lambda *a: calls.append(1) or orig(*a))
     fast = read_bag(bag)
     assert calls
-    monkeypatch.setattr(reader, '_chunks_from_index', lambda *a: None)
+    monkeypatch.setattr(mcap_scan, '_chunks_from_index', lambda *a: None)
     slow = read_bag(bag)
     for t in ('joint_states', 'effort_commands'):
         a, b = fast[t], slow[t]

@@ -307,7 +307,7 @@ def test_parameter_tables_in_docs_are_current():
 def test_the_ros_marker_follows_imports(tmp_path):
     """test/conftest.py: what starts nodes, processes or DDS is `ros`, the pure core is not."""
     import conftest
-    cases = {'pure': 'import numpy\nfrom robot_hinf_control import laws\n',
+    cases = {'pure': 'import numpy\nfrom robot_hinf_control.control import laws\n',
              'rclpy': 'def f():\n    import rclpy\n',
              'proc': 'from subprocess import run\n',
              'shell': 'from robot_hinf_control.nodes import usage\n',

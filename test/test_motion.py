@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from robot_hinf_control.motion import planner
-from robot_hinf_control.motion import reference as R
+from robot_hinf_control.motion import joint_trajectory as R
 from robot_hinf_control.simulation.experiment import load_config, merge, resolved, score
 from robot_hinf_control.control.laws import GainError, Law
 from robot_hinf_control.model.plant import Plant

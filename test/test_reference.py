@@ -3,7 +3,10 @@ transfer from the measured position (R2), holds and JointTrajectory splices. Pur
 import numpy as np
 import pytest
 
+from robot_hinf_control.motion import joint_trajectory as RJ
 from robot_hinf_control.motion import reference as R
+from robot_hinf_control.motion import timing as RT
+from robot_hinf_control.motion import transfer as RS
 from robot_hinf_control.model.arm import ArmParameters
 from robot_hinf_control.model.dynamics import regressor
 from robot_hinf_control.motion.profiles import Quintic, Sine, SumOfSines
@@ -18,7 +21,7 @@ def torque(q, qd, qdd):
 
 
 def limits2(v=(1.0, 1.5), acc=(2.0, 3.0), lo=(-2.5, -2.5), hi=(2.5, 2.5)):
-    return R.Limits(np.array(lo), np.array(hi), np.array(v), np.array(acc))
+    return RT.Limits(np.array(lo), np.array(hi), np.array(v), np.array(acc))
 
 
 def rel(x, y):
@@ -66,7 +69,7 @@ def test_single_profile_reference_is_the_profile_bit_for_bit(profile):
     assert np.array_equal(ref.evaluate(1.234), profile.eval_many([1.234])[0])
     # on the reference within tolerance: start() returns it unchanged, no transfer
     q = profile.eval_many([0.7])[0, 0] + 0.5e-3
-    started, T = R.start(profile, 0.7, q, limits2(), tolerance=1e-3)
+    started, T = RS.start(profile, 0.7, q, limits2(), tolerance=1e-3)
     assert T == 0.0
     assert np.array_equal(started.eval_many(t), profile.eval_many(t))
 
@@ -161,7 +164,7 @@ def test_hold_is_constant_with_zero_derivatives():
     assert np.all(out[:, 0] == [0.25, -1.0])
     assert np.all(out[:, 1:] == 0.0)
     assert ref.holding and ref.end_time() == 3.0
-    ref2, T = R.start(None, 3.0, [0.25, -1.0])
+    ref2, T = RS.start(None, 3.0, [0.25, -1.0])
     assert T == 0.0 and np.array_equal(ref2.eval_many([5.0]), out[:1])
 
 
@@ -182,7 +185,7 @@ def test_start_off_reference_transfers_smoothly_within_the_limits():
     prof = Sine()
     t0, q = 0.7, np.array([0.3, -0.25])
     lim = limits2()
-    ref, T = R.start(prof, t0, q, lim)
+    ref, T = RS.start(prof, t0, q, lim)
     assert T > 0.05
     first = ref.evaluate(t0)
     assert np.array_equal(first[0], q) and np.all(np.abs(first[1:]) < 1e-12)
@@ -201,8 +204,8 @@ def test_start_with_torque_keeps_the_nominal_effort_within_its_share():
     t0, q = 0.7, np.array([0.3, -0.25])
     lim = limits2(v=(3.0, 3.0), acc=(20.0, 20.0))
     effort = np.array([260.0, 80.0])                 # share 0.5: 130 / 40 N m; gravity 118 / 24
-    T_free = R.start(prof, t0, q, lim)[1]
-    ref, T = R.start(prof, t0, q, lim, torque=torque, effort_limit=effort, effort_share=0.5)
+    T_free = RS.start(prof, t0, q, lim)[1]
+    ref, T = RS.start(prof, t0, q, lim, torque=torque, effort_limit=effort, effort_share=0.5)
     assert T > 1.2 * T_free                          # the effort share is what binds here
     assert_knot_c4(ref, t0 + T)
     ratios = peak_ratios(ref, t0, t0 + T, lim, effort, 0.5)
@@ -213,7 +216,7 @@ def test_start_with_torque_keeps_the_nominal_effort_within_its_share():
 def test_transfer_duration_cannot_help_a_target_beyond_the_limits():
     d0 = np.zeros((5, 2))
     d1 = np.zeros((5, 2)); d1[0] = 0.5; d1[1] = [2.0, 0.0]           # target velocity 2 > 1
-    assert R.transfer_duration(d0, d1, limits2(), t_max=7.0) == 7.0
+    assert RT.transfer_duration(d0, d1, limits2(), t_max=7.0) == 7.0
 
 
 def test_transfer_reaches_an_end_state_exactly_on_the_limit():
@@ -221,7 +224,7 @@ def test_transfer_reaches_an_end_state_exactly_on_the_limit():
     d0 = np.zeros((5, 2))
     d1 = np.zeros((5, 2)); d1[0] = [2.0, 0.5]; d1[1] = [1.0, 0.0]
     lim = limits2(v=(1.0, 1.0))
-    T = R.transfer_duration(d0, d1, lim, t_max=50.0)
+    T = RT.transfer_duration(d0, d1, lim, t_max=50.0)
     assert T < 10.0
     d = R.Segment(0.0, d0, T, d1).eval_many(dense(0.0, T, 20001))
     assert np.max(np.abs(d[:, 1]) / lim.velocity) <= 1.0 + 1e-9
@@ -230,13 +233,13 @@ def test_transfer_reaches_an_end_state_exactly_on_the_limit():
 def test_transfers_between_random_states_honour_the_limits_between_samples():
     rng = np.random.default_rng(5)
     for _ in range(40):
-        lim = R.Limits(-np.full(3, 9.0), np.full(3, 9.0), rng.uniform(0.5, 2.0, 3),
+        lim = RT.Limits(-np.full(3, 9.0), np.full(3, 9.0), rng.uniform(0.5, 2.0, 3),
                        rng.uniform(1.0, 5.0, 3))
         d0, d1 = np.zeros((5, 3)), np.zeros((5, 3))
         for d in (d0, d1):
             d[0] = rng.uniform(-1.0, 1.0, 3)
             d[1] = rng.uniform(-0.7, 0.7, 3) * lim.velocity
-        T = R.transfer_duration(d0, d1, lim, t_max=60.0)
+        T = RT.transfer_duration(d0, d1, lim, t_max=60.0)
         if T == 60.0:
             continue
         d = R.Segment(0.0, d0, T, d1).eval_many(dense(0.0, T, 20001))
@@ -249,12 +252,12 @@ def test_transfer_effort_check_skips_a_joint_whose_static_torque_exceeds_its_sha
     d0 = np.zeros((5, 2))
     d1 = np.zeros((5, 2)); d1[0] = [0.4, -0.3]
     lim = limits2(v=(3.0, 3.0), acc=(20.0, 20.0))
-    free = R.transfer_duration(d0, d1, lim)
+    free = RT.transfer_duration(d0, d1, lim)
     # joint 2's share of 40 N m (20) is below its gravity (24.5 N m): its check is skipped
-    skipped = R.transfer_duration(d0, d1, lim, torque, effort_limit=[np.inf, 40.0])
+    skipped = RT.transfer_duration(d0, d1, lim, torque, effort_limit=[np.inf, 40.0])
     assert skipped == free
     # with a generous limit on joint 2 but a tight one on joint 1, the check binds
-    bound = R.transfer_duration(d0, d1, lim, torque, effort_limit=[260.0, 1000.0])
+    bound = RT.transfer_duration(d0, d1, lim, torque, effort_limit=[260.0, 1000.0])
     assert bound > 1.2 * free
 
 
@@ -263,7 +266,7 @@ def test_transfer_effort_check_skips_a_joint_whose_static_torque_exceeds_its_sha
 def test_brake_stops_half_the_coasting_distance_ahead_without_reversing():
     q, v = np.array([0.3, -1.2]), np.array([2.0, -0.8])
     lim = limits2(v=(3.0, 3.0), acc=(20.0, 20.0), lo=(-9, -9), hi=(9, 9))
-    seg, T = R.brake(1.5, q, v, lim)
+    seg, T = RS.brake(1.5, q, v, lim)
     assert seg.t0 == 1.5 and seg.t1 == 1.5 + T
     d = seg.eval_many(dense(1.5, 1.5 + T, 2001))
     assert order_rel(d[0], np.vstack([q, v, np.zeros((3, 2))])) < 1e-12
@@ -280,16 +283,16 @@ def test_brake_beyond_every_limit_is_short_not_a_long_coast():
     # 14 rad/s on the elbow: the Coriolis torque at the start exceeds the share for every T
     q, v = np.array([-0.8, 5.2]), np.array([-4.7, 13.6])
     lim = limits2(v=(np.inf, np.inf), acc=(np.inf, np.inf), lo=(-np.inf,) * 2, hi=(np.inf,) * 2)
-    seg, T = R.brake(0.0, q, v, lim, torque=torque, effort_limit=[300.0, 150.0])
-    assert T <= R.BRAKE_MAX_S
-    assert np.max(np.abs(seg.d1[0] - q)) <= 0.5 * R.BRAKE_MAX_S * np.max(np.abs(v))
+    seg, T = RS.brake(0.0, q, v, lim, torque=torque, effort_limit=[300.0, 150.0])
+    assert T <= RS.BRAKE_MAX_S
+    assert np.max(np.abs(seg.d1[0] - q)) <= 0.5 * RS.BRAKE_MAX_S * np.max(np.abs(v))
 
 
 def test_start_from_a_moving_arm_brakes_then_transfers_c4():
     prof = Sine()
     lim = limits2(v=(8.0, 8.0), acc=(40.0, 40.0), lo=(-20, -20), hi=(20, 20))
     q, v = np.array([0.5, -2.0]), np.array([-3.0, 4.0])
-    ref, T = R.start(prof, 2.0, q, lim, v=v)
+    ref, T = RS.start(prof, 2.0, q, lim, v=v)
     (t_b, brake), (t_t, _seg), (t_p, piece) = ref.pieces
     assert t_b == 2.0 and isinstance(brake, R.Segment) and piece is prof
     assert t_t == brake.t1 and t_p == 2.0 + T
@@ -307,7 +310,7 @@ WAYPOINTS = [(0.6, [0.2, -0.1]), (1.2, [0.5, 0.1]), (1.8, [0.4, 0.3]), (2.6, [0.
 
 
 def moving_reference():
-    ref, _ = R.start(Sine(), 0.0, [0.0, 0.0], limits2())
+    ref, _ = RS.start(Sine(), 0.0, [0.0, 0.0], limits2())
     return ref
 
 
@@ -346,7 +349,7 @@ def test_trajectory_passes_through_every_waypoint_c4_and_holds_the_last(given):
             else []) for i, (tf, p) in enumerate(WAYPOINTS)]
     # the message lists the joints in the other order
     msg = [(tf, p[::-1], v[::-1], a[::-1]) for tf, p, v, a in pts]
-    info = R.plan_trajectory(ref, t_start, NAMES, NAMES[::-1], msg, R.Limits.none(2))
+    info = RJ.plan_trajectory(ref, t_start, NAMES, NAMES[::-1], msg, RT.Limits.none(2))
     assert not info['retimed'] and info['stretch_s'] == 0.0
     assert np.allclose(info['times'], t_start + np.array([w[0] for w in WAYPOINTS]), atol=1e-12)
     check_trajectory(ref, info, t_start, [(tf, np.array(p)) for tf, p in WAYPOINTS],
@@ -368,14 +371,14 @@ def test_trajectory_passes_through_every_waypoint_c4_and_holds_the_last(given):
 def test_second_trajectory_spliced_mid_motion_is_c4_at_the_splice():
     ref = moving_reference()
     pts = [(tf, p, [], []) for tf, p in WAYPOINTS]
-    first = R.plan_trajectory(ref, 1.0, NAMES, NAMES, pts, limits2())
+    first = RJ.plan_trajectory(ref, 1.0, NAMES, NAMES, pts, limits2())
     t_splice = 2.37                                     # inside a segment, the arm moving
     before = ref.evaluate(t_splice)
     t_before = np.linspace(0.0, t_splice, 200, endpoint=False)
     earlier = ref.eval_many(t_before)
     assert np.max(np.abs(before[1])) > 0.05
     second = [(0.5, [0.1, 0.1], [], []), (1.5, [0.3, -0.2], [], [])]
-    info = R.plan_trajectory(ref, t_splice, NAMES, NAMES, second, limits2())
+    info = RJ.plan_trajectory(ref, t_splice, NAMES, NAMES, second, limits2())
     after = ref.evaluate(t_splice)
     for k in range(R.ORDERS):
         jump = np.max(np.abs(after[k] - before[k]))
@@ -397,7 +400,7 @@ def test_too_fast_trajectory_is_stretched_and_then_honours_the_limits():
     ref = R.hold(0.0, [0.0, 0.0])
     lim = limits2(v=(0.5, 0.5), acc=(2.0, 2.0))
     pts = [(0.2, [0.4, 0.0], [], []), (0.4, [0.8, -0.4], [], []), (0.5, [0.2, -0.1], [], [])]
-    info = R.plan_trajectory(ref, 1.0, NAMES, NAMES, pts, lim)
+    info = RJ.plan_trajectory(ref, 1.0, NAMES, NAMES, pts, lim)
     assert info['retimed'] and info['stretch_s'] > 1.0
     assert info['t_end'] == pytest.approx(1.0 + 0.5 + info['stretch_s'], abs=1e-12)
     ratios = peak_ratios(ref, 1.0, info['t_end'], lim)
@@ -410,7 +413,7 @@ def test_trajectory_effort_within_its_share():
     lim = limits2(v=(5.0, 5.0), acc=(50.0, 50.0))
     effort = [260.0, 80.0]
     pts = [(0.3, [0.3, 0.2], [], []), (0.6, [0.0, 0.4], [], [])]
-    info = R.plan_trajectory(ref, 0.0, NAMES, NAMES, pts, lim, torque=torque, effort_limit=effort)
+    info = RJ.plan_trajectory(ref, 0.0, NAMES, NAMES, pts, lim, torque=torque, effort_limit=effort)
     assert info['retimed']
     ratios = peak_ratios(ref, 0.0, info['t_end'], lim, effort, 0.5)
     assert ratios['effort'] <= 1.0 + 1e-9
@@ -439,19 +442,19 @@ def test_every_refusal_has_its_kind_and_leaves_the_reference_untouched(kind, nam
     ref = moving_reference()
     t = np.linspace(0.0, 10.0, 101)
     values, version = ref.eval_many(t), ref.version
-    with pytest.raises(R.TrajectoryError) as err:
-        R.plan_trajectory(ref, 1.0, NAMES, names, points, limits2())
+    with pytest.raises(RJ.TrajectoryError) as err:
+        RJ.plan_trajectory(ref, 1.0, NAMES, names, points, limits2())
     assert err.value.kind == kind
     assert '\n' not in str(err.value) and str(err.value)
     assert ref.version == version and np.array_equal(ref.eval_many(t), values)
     # the same reference accepts a good trajectory afterwards
-    R.plan_trajectory(ref, 1.0, NAMES, NAMES, GOOD, limits2())
+    RJ.plan_trajectory(ref, 1.0, NAMES, NAMES, GOOD, limits2())
     assert ref.version > version
 
 
 def test_refusal_messages_name_the_culprit():
     ref = moving_reference()
-    with pytest.raises(R.TrajectoryError, match="'wrist'"):
-        R.plan_trajectory(ref, 1.0, NAMES, ['shoulder', 'wrist'], GOOD, limits2())
-    with pytest.raises(R.TrajectoryError, match=r"point 1 joint 'elbow'.*2\.6"):
-        R.plan_trajectory(ref, 1.0, NAMES, NAMES, REFUSALS[-1][2], limits2())
+    with pytest.raises(RJ.TrajectoryError, match="'wrist'"):
+        RJ.plan_trajectory(ref, 1.0, NAMES, ['shoulder', 'wrist'], GOOD, limits2())
+    with pytest.raises(RJ.TrajectoryError, match=r"point 1 joint 'elbow'.*2\.6"):
+        RJ.plan_trajectory(ref, 1.0, NAMES, NAMES, REFUSALS[-1][2], limits2())

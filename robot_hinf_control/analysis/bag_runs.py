@@ -30,7 +30,8 @@ def runs_from_bag(path, allow_truncated=False, topics=None):
     topic} (``--topic``, :func:`parse_topic_map`)."""
     import dataclasses
     import warnings as _warnings
-    from ..bag.reader import BagReadError, BagTruncatedWarning, read_bag
+    from ..bag.mcap_scan import BagReadError, BagTruncatedWarning
+    from ..bag.reader import read_bag
     notes = []
     try:
         with _warnings.catch_warnings():

@@ -53,25 +53,17 @@ import yaml
 
 from . import cdr
 from .schema import full_text, normalize_type, type_hash as lookup_type_hash
+from .mcap_format import (MAGIC, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END, OP_FOOTER,
+                          OP_HEADER, OP_MESSAGE, OP_MESSAGE_INDEX, OP_METADATA, OP_METADATA_INDEX,
+                          OP_SCHEMA, OP_STATISTICS, OP_SUMMARY_OFFSET, _MSG, _REC, _U16, _U32, _U64,
+                          _map_ss, _record, _s, chunk_compression)
+from .metadata import _norm_topic, _qos_list, bag_metadata_yaml, dump_yaml
 
-__all__ = ['BagWriter', 'recover_bag', 'qos_profile', 'INFINITE_DURATION', 'dump_yaml',
-           'BagWriteError', 'bag_metadata_yaml', 'write_messages', 'COMPRESSIONS',
-           'chunk_compression']
 
-MAGIC = b'\x89MCAP0\r\n'
+__all__ = ['BagWriter', 'recover_bag', 'BagWriteError', 'write_messages', 'COMPRESSIONS']
 PROFILE = 'ros2'
 LIBRARY = 'robot_hinf_control.bag (rosbag2 jazzy layout)'
 INT64_MAX = 9223372036854775807
-INFINITE_DURATION = {'sec': 9223372036, 'nsec': 854775807}  # RMW_DURATION_INFINITE
-
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
-OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA = 7, 8, 11, 12
-OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 13, 14, 15
-
-_REC = struct.Struct('<BQ')
-_MSG = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log_time, publish_time
-MSG_HEADER_LEN = _MSG.size      # 31
-_U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
 
 
 class BagWriteError(RuntimeError):
@@ -104,99 +96,6 @@ def _compressor(compression: str, level: int | None = None):
         return 'lz4', lambda b: lz4.frame.compress(b, compression_level=lvl, store_size=True)
     raise BagWriteError(f"compression must be one of {', '.join(COMPRESSIONS)}, "
                         f"got {compression!r}")
-
-
-def chunk_compression(path) -> str:
-    """Compression of the first chunk of an .mcap file ('' = none, or no chunk), by walking
-    its top-level records up to the first chunk."""
-    with open(path, 'rb') as f:
-        f.seek(len(MAGIC))
-        while True:
-            head = f.read(9)
-            if len(head) < 9:
-                return ''
-            op, ln = _REC.unpack(head)
-            if op == OP_FOOTER:
-                return ''
-            if op == OP_CHUNK:
-                body = f.read(48)
-                if len(body) < 32:
-                    return ''
-                (n,) = _U32.unpack_from(body, 28)
-                return body[32:32 + n].decode('utf-8', 'replace')
-            f.seek(ln, 1)
-
-
-# ----------------------------------------------------------------------------- helpers
-def _s(text: str) -> bytes:
-    b = text.encode('utf-8')
-    return _U32.pack(len(b)) + b
-
-
-def _map_ss(d: Mapping[str, str]) -> bytes:
-    body = b''.join(_s(k) + _s(v) for k, v in d.items())
-    return _U32.pack(len(body)) + body
-
-
-def _record(op: int, content: bytes) -> bytes:
-    return _REC.pack(op, len(content)) + content
-
-
-class _Dumper(yaml.SafeDumper):
-    pass
-
-
-def _str_representer(dumper, data):
-    if '\n' in data:
-        return dumper.represent_scalar('tag:yaml.org,2002:str', data, style='|')
-    return dumper.represent_scalar('tag:yaml.org,2002:str', data)
-
-
-_Dumper.add_representer(str, _str_representer)
-
-
-def dump_yaml(obj) -> str:
-    """Block-style YAML (multi-line strings as literal blocks), key order kept."""
-    return yaml.dump(obj, Dumper=_Dumper, sort_keys=False, default_flow_style=False,
-                     allow_unicode=True, width=100000)
-
-
-def qos_profile(reliability: str = 'reliable', durability: str = 'volatile',
-                history: str = 'keep_last', depth: int = 1000,
-                deadline=None, lifespan=None, liveliness: str = 'automatic',
-                liveliness_lease_duration=None,
-                avoid_ros_namespace_conventions: bool = False) -> dict:
-    """One QoS profile in rosbag2 Jazzy's (metadata version 9) YAML form."""
-    return {'history': history, 'depth': int(depth), 'reliability': reliability,
-            'durability': durability,
-            'deadline': dict(deadline or INFINITE_DURATION),
-            'lifespan': dict(lifespan or INFINITE_DURATION),
-            'liveliness': liveliness,
-            'liveliness_lease_duration': dict(liveliness_lease_duration or INFINITE_DURATION),
-            'avoid_ros_namespace_conventions': bool(avoid_ros_namespace_conventions)}
-
-
-def _qos_list(qos, depth: int) -> list[dict]:
-    if isinstance(qos, str):
-        if qos == 'reliable':
-            return [qos_profile('reliable', 'volatile', depth=depth)]
-        if qos == 'transient_local':
-            return [qos_profile('reliable', 'transient_local', depth=depth)]
-        if qos == 'best_effort':
-            return [qos_profile('best_effort', 'volatile', depth=depth)]
-        raise ValueError(f"qos must be 'reliable', 'transient_local', 'best_effort', a profile "
-                         f"dict or a list of them, got {qos!r}")
-    if isinstance(qos, Mapping):
-        return [dict(qos)]
-    return [dict(q) for q in qos]
-
-
-def _norm_topic(topic: str) -> str:
-    return topic if topic.startswith('/') else '/' + topic
-
-
-def bag_metadata_yaml(md: dict) -> str:
-    return dump_yaml({'rosbag2_bagfile_information': md})
 
 
 class _Topic:
@@ -765,7 +664,8 @@ def recover_bag(folder: str | os.PathLike) -> dict:
     finalized is left as it is (only ``metadata.yaml`` is rebuilt if missing). Returns the
     new BagMetadata dict. Raises ``reader.BagReadError`` for a corrupted (not merely cut)
     file."""
-    from .reader import BagReadError, _load_yaml_qos, _yaml, scan_mcap
+    from .mcap_scan import BagReadError, scan_mcap
+    from .reader import _load_yaml_qos, _yaml
     folder = os.fspath(folder)
     files = sorted(f for f in os.listdir(folder) if f.endswith('.mcap'))
     if len(files) != 1:

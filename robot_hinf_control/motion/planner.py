@@ -14,7 +14,10 @@ shutdown): the gravity torque of the *estimated* model, g(q, thhat) = Y(q, 0, 0,
 """
 import numpy as np
 
+from . import joint_trajectory as RJ
 from . import reference as R
+from . import timing as RT
+from . import transfer as RS
 from ..model.dynamics import regressor
 from ..control.laws import GainError
 
@@ -55,7 +58,7 @@ def limits_for(law):
         vel = _per_joint_or_inf(p['reference.max_velocity'], n, 'reference.max_velocity')
     vel = vel * float(p['reference.velocity_share'])
     acc = _per_joint_or_inf(p['reference.max_acceleration'], n, 'reference.max_acceleration')
-    return R.Limits(lower=lower, upper=upper, velocity=vel, acceleration=acc)
+    return RT.Limits(lower=lower, upper=upper, velocity=vel, acceleration=acc)
 
 
 def model_vector(law, thhat=None):
@@ -104,7 +107,7 @@ def _plan_kwargs(law):
 
 def _initial_with(law, p, t0, q, v=None):
     kw = _plan_kwargs(law)
-    return R.start(law.trajectory, t0, np.asarray(q, dtype=float), limits=limits_for(law),
+    return RS.start(law.trajectory, t0, np.asarray(q, dtype=float), limits=limits_for(law),
                    tolerance=float(p['reference.start_tolerance']),
                    t_min=float(p['reference.min_duration']), v=v, **kw)
 
@@ -126,7 +129,7 @@ def _brake_then(law, t0, q, v):
     p = law.params
     if p['reference.source'] == 'profile':
         return _initial_with(law, p, t0, q, v)
-    seg, T = R.brake(t0, np.asarray(q, dtype=float), v, limits=limits_for(law),
+    seg, T = RS.brake(t0, np.asarray(q, dtype=float), v, limits=limits_for(law),
                      **_plan_kwargs(law))
     new = R.Reference(len(q), hold=seg.d1[0], t0=t0)
     new.replace_from(t0, [(t0, seg), (t0 + T, R.Hold(seg.d1[0]))])
@@ -147,7 +150,7 @@ def initial_reference(law, t0, q, v=None):
     if source != 'profile':
         return R.hold(t0, q), 0.0
     kw = _plan_kwargs(law)
-    return R.start(law.trajectory, t0, q, limits=limits_for(law),
+    return RS.start(law.trajectory, t0, q, limits=limits_for(law),
                    tolerance=float(law.params['reference.start_tolerance']),
                    t_min=float(law.params['reference.min_duration']), **kw)
 
@@ -201,7 +204,7 @@ def apply_trajectory(law, ref, t_start, names, points):
     """Validate and splice a JointTrajectory (``points``: (time_from_start, positions,
     velocities, accelerations)) into ``ref`` from ``t_start``; raises reference
     .TrajectoryError (kind, one line) and leaves ``ref`` untouched when it is refused."""
-    return R.plan_trajectory(ref, t_start, tuple(law.joint_names), tuple(names), points,
+    return RJ.plan_trajectory(ref, t_start, tuple(law.joint_names), tuple(names), points,
                              limits_for(law), **_plan_kwargs(law))
 
 

@@ -62,7 +62,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rclpy.signals import SignalHandlerOptions
 
 from ..bag import cdr
-from ..bag.writer import BagWriter, qos_profile
+from ..bag.writer import BagWriter
+from ..bag.metadata import qos_profile
 from ..bag.schema import normalize_type
 from .common import KindLog, ManualGroup, declare_table, lower_priority
 

@@ -92,7 +92,7 @@ from .. import params as P
 from ..control.actuation import ANTI_WINDUP, cap_rate, limit_command
 from ..bag import cdr
 from ..control.laws import GainError, Law
-from ..motion.reference import TrajectoryError
+from ..motion.joint_trajectory import TrajectoryError
 from ..control.supervisor import (Freshness, Plausibility, StampGate, StreamLock, finite_within,
                           format_stamp)
 from . import common as C
