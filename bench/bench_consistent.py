@@ -20,7 +20,7 @@ sys.path.insert(0, os.path.join(ROOT, 'bench'))
 
 from bench_urdf import per_call_us  # noqa: E402
 from robot_hinf_control.simulation import experiment as E  # noqa: E402
-from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.control.laws import make_law  # noqa: E402
 
 CONFIGS = {'UR5e': 'config/ur5e.yaml', 'Panda': 'config/panda.yaml'}
 VARIANTS = {
@@ -35,7 +35,7 @@ VARIANTS = {
 def timings(config, changes, calls):
     cfg = E.load_config(os.path.join(ROOT, config))
     _, ctrl_p = E.resolved(cfg)
-    law = Law(dict(ctrl_p, **changes))
+    law = make_law(dict(ctrl_p, **changes))
     n = law.n
     ref = law.reference(0.7)
     rng = np.random.default_rng(1)

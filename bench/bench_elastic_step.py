@@ -24,7 +24,7 @@ from timing import best  # noqa: E402
 from robot_hinf_control.control import elastic_law as E  # noqa: E402
 from robot_hinf_control.simulation.experiment import load_config, resolved  # noqa: E402
 from robot_hinf_control.jit import kernel  # noqa: E402
-from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.control.laws import make_law  # noqa: E402
 from robot_hinf_control.analysis.metrics import dissipation_residual  # noqa: E402
 from robot_hinf_control.model.plant import Plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
@@ -48,7 +48,7 @@ def configured(disturb):
     if not disturb:
         cfg['sim']['disturbance.profile'] = 'none'
     s, c = resolved(cfg, 10.0)
-    return Plant(s), Law(c)
+    return Plant(s), make_law(c)
 
 
 def verification_run(plant, law):

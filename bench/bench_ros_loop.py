@@ -152,12 +152,12 @@ def role_ctrl(kind):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.control.laws import make_law
     from robot_hinf_control.nodes.common import data_qos
     from robot_hinf_control.model.limits import saturate
     rclpy.init()
     node = Node('controller')
-    law = Law({})
+    law = make_law({})
     th = law.thhat0.copy()
     state = {'pending': None, 't': None}
     qos = data_qos(1000)

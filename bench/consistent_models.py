@@ -19,7 +19,7 @@ sys.path.insert(0, ROOT)
 
 from robot_hinf_control.simulation import experiment as E  # noqa: E402
 from robot_hinf_control.control import geometry as G  # noqa: E402
-from robot_hinf_control.control.laws import Law  # noqa: E402
+from robot_hinf_control.control.laws import make_law  # noqa: E402
 from robot_hinf_control.model.plant import Plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate_stepwise  # noqa: E402
 
@@ -54,7 +54,7 @@ def main():
         cfg = E.load_config(os.path.join(ROOT, config))
         sim_p, ctrl_p = E.resolved(cfg)
         for geometry in ('euclidean', 'consistent'):
-            law = Law(dict(ctrl_p, adaptation_geometry=geometry))
+            law = make_law(dict(ctrl_p, adaptation_geometry=geometry))
             plant = Plant(sim_p)
             res = simulate_stepwise(plant, law, sim_p['duration'])
             theta = plant.true_for(law.model_labels)

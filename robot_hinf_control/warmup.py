@@ -14,7 +14,8 @@ import time
 def warm():
     import numpy as np
 
-    from .control.laws import LAW_ID, Law
+    from .control.kernels import LAW_ID
+    from .control.laws import make_law
     from .model.plant import Plant
     from .simulation.simulate import simulate
     from .control.storage import storage_series
@@ -29,7 +30,7 @@ def warm():
             params = {'model': model, 'law': name}
             if name == 'elastic_adaptive_hinf':
                 params.update(gamma=1.0, adaptation_gain=[200.0, 200.0, 1.0, 1.0, 1.0, 1.0])
-            law = Law(params)
+            law = make_law(params)
             for variant in ('sampled', 'continuous'):
                 res = simulate(plant, law, 0.002, variant)
             if law.has_storage:
@@ -42,7 +43,7 @@ def warm():
     # model urdf calls the shared Theorem 1 kernel from Python (its own specialisation)
     plant = Plant({'model': 'urdf', 'urdf_path': 'paper_2link.urdf'})
     for name in ('adaptive_hinf', 'computed_torque_hinf'):
-        law = Law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
+        law = make_law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
         simulate(plant, law, 0.002)
     from .control.actuation import cap_rate, limit_command
     for n in (2, 6, 7):              # the controller node calls it per step, from Python

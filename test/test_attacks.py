@@ -47,8 +47,8 @@ def _ctrl_params():
 
 
 def _thhat0():
-    from robot_hinf_control.control.laws import Law
-    return Law(_ctrl_params()).thhat0.copy()
+    from robot_hinf_control.control.laws import make_law
+    return make_law(_ctrl_params()).thhat0.copy()
 
 
 class Diags:

@@ -3,7 +3,7 @@ attenuation figures, and the baselines' failures."""
 import numpy as np
 import pytest
 
-from robot_hinf_control.control.laws import Law
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.analysis.metrics import compute_metrics
 from robot_hinf_control.model.plant import Plant
 from robot_hinf_control.simulation.simulate import simulate
@@ -12,7 +12,7 @@ from robot_hinf_control.control.storage import storage_series
 
 def run(law_params=None, sim_params=None, variant='continuous', duration=10.0, gamma_v=None):
     plant = Plant(sim_params or {})
-    law = Law(law_params or {})
+    law = make_law(law_params or {})
     res = simulate(plant, law, duration, variant)
     # score every rigid law with the storage function of the gamma it claims (§6.3 notes)
     v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
@@ -133,7 +133,7 @@ def test_slack_identity_theorem1(gain, v0):
     """§5 sharper check: with S = int (mu1|e1|^2 + alpha3|r|^2 + gamma^2|w - w*|^2) dt in the RK4
     state, R(t) + S(t) = 0 to integration error (spec: 1e-10 to 4e-8 absolute at dt = 1 ms)
     for the paper row gamma = 0.1, Gamma = I and 200 I; Slotine-Li has no such identity."""
-    plant, law = Plant({}), Law({'gamma': 0.1, 'adaptation_gain': gain})
+    plant, law = Plant({}), make_law({'gamma': 0.1, 'adaptation_gain': gain})
     res = simulate(plant, law, 10.0, 'continuous', slack=True)
     v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
     m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,
@@ -144,7 +144,7 @@ def test_slack_identity_theorem1(gain, v0):
     assert np.max(np.abs(m.residual + res.slack)) <= 1e-7
     assert m.residual_max <= 1e-12 * m.v0
     # the check can fail: Slotine-Li's slack is 0 (no identity), so |R + S| = |R| is large
-    sl = Law({'law': 'slotine_li', 'gamma': 0.1, 'adaptation_gain': gain})
+    sl = make_law({'law': 'slotine_li', 'gamma': 0.1, 'adaptation_gain': gain})
     r_sl = simulate(plant, sl, 10.0, 'continuous', slack=True)
     assert np.all(r_sl.slack == 0.0)
     v_sl = storage_series(sl, r_sl.x, r_sl.ref, r_sl.thhat, plant.p)

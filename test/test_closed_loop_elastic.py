@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from robot_hinf_control.simulation.experiment import load_config, resolved, score
-from robot_hinf_control.control.laws import Law
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import Plant
 from robot_hinf_control.simulation.simulate import simulate
 
@@ -24,7 +24,7 @@ NO_LIMIT = {'effort_limit': [0.0]}
 def run(ctrl=None, sim=None, variant='continuous', duration=10.0):
     s, c = resolved({'sim': {**CFG['sim'], **NO_LIMIT, **(sim or {})},
                      'controller': {**CFG['controller'], **NO_LIMIT, **(ctrl or {})}}, duration)
-    plant, law = Plant(s), Law(c)
+    plant, law = Plant(s), make_law(c)
     res = simulate(plant, law, duration, variant)
     return res, score(res, plant, law)
 
@@ -105,13 +105,13 @@ def test_motor_pd_baseline_runs():
 
 
 def test_bad_elastic_configuration_is_refused():
-    from robot_hinf_control.control.laws import GainError
+    from robot_hinf_control.control.conditions import GainError
     base = resolved(CFG)[1]
     with pytest.raises(GainError, match='six adaptation gains'):
-        Law({**base, 'adaptation_gain': [200.0]})
+        make_law({**base, 'adaptation_gain': [200.0]})
     with pytest.raises(GainError, match='c3 > 0'):
-        Law({**base, 'c3': 0.0})
+        make_law({**base, 'c3': 0.0})
     with pytest.raises(GainError, match='mu1'):
-        Law({**base, 'alpha2': 3.0})
+        make_law({**base, 'alpha2': 3.0})
     with pytest.raises(GainError, match='delta'):
-        Law({**base, 'initial_estimate_scale': 0.1})  # thhat2(0) = 100 < delta/2 = 200
+        make_law({**base, 'initial_estimate_scale': 0.1})  # thhat2(0) = 100 < delta/2 = 200

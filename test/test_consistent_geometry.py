@@ -12,7 +12,8 @@ from robot_hinf_control.analysis import bag_runs as A
 from robot_hinf_control.analysis.tables import table_rows
 from robot_hinf_control.control import geometry as G
 from robot_hinf_control.simulation.experiment import load_config, resolved, run_offline
-from robot_hinf_control.control.laws import GainError, Law
+from robot_hinf_control.control.conditions import GainError
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import Plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 
@@ -75,7 +76,7 @@ def test_shipped_arms_are_consistent_and_the_euclidean_panda_run_is_not():
     """The premise of §7.6: every body of the Panda's URDF is physically consistent, and in
     the first second of the shipped run today's update makes bodies inconsistent."""
     sim_p, ctrl_p = panda_params()
-    law = Law(ctrl_p)
+    law = make_law(ctrl_p)
     assert G.consistent(G.bodies(law.nominal_theta, 7)).all()
     res = simulate_stepwise(Plant(sim_p), law, 0.3)
     bad = np.array([~G.consistent(G.bodies(th, 7)) for th in res.thhat])
@@ -153,7 +154,7 @@ def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
     d/dt V_est = -thtilde^T Y^T r exactly (the cancellation of §1.4)."""
     rng = np.random.default_rng(seed)
     sim_p, ctrl_p = panda_params()
-    law = Law(dict(ctrl_p, **CONSISTENT))
+    law = make_law(dict(ctrl_p, **CONSISTENT))
     plant = Plant(sim_p)
     n, nb = law.n, 7
     theta = plant.true_for(law.model_labels)
@@ -189,7 +190,7 @@ def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
     want = -(y @ (th - theta)) @ r
     assert abs(ddt(lambda k: est(law, k)) - want) <= 1e-6 * abs(want)
     # ... which the Euclidean storage does not satisfy along this update (the test can fail)
-    euclid = Law(ctrl_p)
+    euclid = make_law(ctrl_p)
     assert abs(ddt(lambda k: est(euclid, k)) - want) > 1e-2 * abs(want)
 
 
@@ -197,7 +198,7 @@ def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
 
 def test_post_step_never_leaves_the_set():
     sim_p, ctrl_p = panda_params()
-    law = Law(dict(ctrl_p, **CONSISTENT))
+    law = make_law(dict(ctrl_p, **CONSISTENT))
     rng = np.random.default_rng(7)
     ref = law.reference(0.5)
     x = np.concatenate([ref[0] + 0.05 * rng.standard_normal(7), ref[1] + 0.5 * rng.standard_normal(7)])
@@ -225,10 +226,10 @@ def test_post_step_never_leaves_the_set():
 def test_inconsistent_initial_estimates_are_refused():
     # the paper's arm as a URDF has thin rods: their pseudo-inertia is singular
     with pytest.raises(GainError, match=r'consistent initial estimates.*link1'):
-        Law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', **CONSISTENT})
+        make_law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', **CONSISTENT})
     sim_p, ctrl_p = panda_params()
     with pytest.raises(GainError, match='panda_link'):
-        Law(dict(ctrl_p, initial_estimate_scale=0.0, **CONSISTENT))
+        make_law(dict(ctrl_p, initial_estimate_scale=0.0, **CONSISTENT))
 
 
 # ------------------------------------------------------------------- along trajectories
@@ -260,10 +261,10 @@ def test_panda_estimates_stay_consistent_and_the_bag_residual_is_within_toleranc
     # the analysis scored it with the Bregman storage: V(0) is that of (BV), not the Euclidean
     sim_p, ctrl_p = panda_params()
     plant = Plant(sim_p)
-    theta = plant.true_for(Law(ctrl_p).model_labels)
-    lc = Law(dict(ctrl_p, **CONSISTENT))
+    theta = plant.true_for(make_law(ctrl_p).model_labels)
+    lc = make_law(dict(ctrl_p, **CONSISTENT))
     v0 = lc.storage_series(res.x[:1], res.ref[:1], res.thhat[:1], theta)[0]
-    v0e = Law(ctrl_p).storage_series(res.x[:1], res.ref[:1], res.thhat[:1], theta)[0]
+    v0e = make_law(ctrl_p).storage_series(res.x[:1], res.ref[:1], res.thhat[:1], theta)[0]
     assert abs(a.metrics.v0 - v0) <= 1e-9 * v0 and abs(v0 - v0e) > 1e-3 * v0
 
 
@@ -287,7 +288,7 @@ def test_a_live_gain_change_keeps_the_pending_step_safeguarded():
     """The node evaluates, may swap the law (ros2 param set), then steps the estimates along
     the old rate: the new law still recognises the step as one and safeguards it (SG)."""
     sim_p, ctrl_p = panda_params()
-    law = Law(dict(ctrl_p, **CONSISTENT))
+    law = make_law(dict(ctrl_p, **CONSISTENT))
     ref = law.reference(0.5)
     rng = np.random.default_rng(8)
     x = np.concatenate([ref[0] + 0.05 * rng.standard_normal(7), ref[1] + 0.5 * rng.standard_normal(7)])
@@ -307,8 +308,8 @@ def test_an_estimate_from_outside_the_set_gets_a_finite_rate_and_is_floored_back
     estimates, a user's vector): evaluate stays finite (the Euclidean rate for such a body)
     and post_step returns a consistent vector."""
     sim_p, ctrl_p = panda_params()
-    law = Law(dict(ctrl_p, **CONSISTENT))
-    euclid = Law(ctrl_p)
+    law = make_law(dict(ctrl_p, **CONSISTENT))
+    euclid = make_law(ctrl_p)
     res = simulate_stepwise(Plant(sim_p), euclid, 0.2)
     th = res.thhat[-1].copy()
     assert not G.consistent(G.bodies(th, 7)).all()

@@ -10,7 +10,7 @@ import pytest
 
 from robot_hinf_control.control import geometry as G
 from robot_hinf_control.simulation.experiment import load_config, resolved, score
-from robot_hinf_control.control.laws import Law
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import Plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 
@@ -28,7 +28,7 @@ def relative_distance(law, th):
 @pytest.mark.parametrize('geometry', ['euclidean', 'consistent'])
 def test_projection_is_tangent_and_turns_I1_into_D_pointwise(geometry):
     sim_p, ctrl_p = resolved(load_config(PANDA))
-    free = Law(dict(ctrl_p, adaptation_geometry=geometry))
+    free = make_law(dict(ctrl_p, adaptation_geometry=geometry))
     plant = Plant(sim_p)
     n = free.n
     theta = plant.true_for(free.model_labels)      # = theta_c: inside the ball
@@ -49,7 +49,7 @@ def test_projection_is_tangent_and_turns_I1_into_D_pointwise(geometry):
         if ((th - c) / free.adapt) @ v > 0:
             break
     bound = relative_distance(free, th)[0]
-    law = Law(dict(ctrl_p, adaptation_geometry=geometry, adaptation_robust='projection',
+    law = make_law(dict(ctrl_p, adaptation_geometry=geometry, adaptation_robust='projection',
                    adaptation_bound=bound))
     u, rate = law.evaluate(x, ref, th)
     uf, v = free.evaluate(x, ref, th)
@@ -85,7 +85,7 @@ def bias_run(ctrl_changes, duration=3.0):
     sim_p = dict(sim_p, duration=duration, **{
         'disturbance.profile': 'steps', 'disturbance.t_start': 0.2,
         'disturbance.t_end': duration + 10.0, 'disturbance.amplitude': list(0.05 * lim)})
-    law = Law(dict(ctrl_p, initial_estimate_scale=1.0, **ctrl_changes))
+    law = make_law(dict(ctrl_p, initial_estimate_scale=1.0, **ctrl_changes))
     plant = Plant(sim_p)
     res = simulate_stepwise(plant, law, duration)
     return law, plant, res

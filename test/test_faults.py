@@ -29,8 +29,8 @@ def ctrl(controller):  # noqa: F811 (the imported fixture, by name)
 
 
 def _law():
-    from robot_hinf_control.control.laws import Law
-    return Law(CTRL_PARAMS)
+    from robot_hinf_control.control.laws import make_law
+    return make_law(CTRL_PARAMS)
 
 
 X = np.array([0.01, -0.02, 0.0, 0.1])

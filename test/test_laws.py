@@ -6,7 +6,8 @@ import pytest
 
 from robot_hinf_control.model.arm import ArmParameters
 from robot_hinf_control.model.dynamics import rigid_rhs
-from robot_hinf_control.control.laws import GainError, Law, alpha2_interval, linear_pd_gains
+from robot_hinf_control.control.conditions import alpha2_interval, GainError, linear_pd_gains
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.control.storage import storage_series
 
 A = ArmParameters().a
@@ -15,7 +16,7 @@ A = ArmParameters().a
 # ----------------------------------------------------------------------------- gain conditions
 
 def test_defaults_are_valid_and_mu1():
-    law = Law({})
+    law = make_law({})
     assert law.name == 'adaptive_hinf'
     np.testing.assert_allclose(law.gains[:4], [0.1, 3.0, 1.5, 1.0])
     np.testing.assert_allclose(law.thhat0, A / 2)
@@ -29,9 +30,9 @@ def test_beta1_boundary(beta1, ok):
     alpha2 = beta1 / 2
     if ok is False:
         with pytest.raises(GainError, match='beta1 > 2'):
-            Law({'beta1': beta1, 'alpha2': alpha2})
+            make_law({'beta1': beta1, 'alpha2': alpha2})
     else:
-        assert Law({'beta1': beta1, 'alpha2': alpha2}).gains[1] == beta1
+        assert make_law({'beta1': beta1, 'alpha2': alpha2}).gains[1] == beta1
 
 
 @pytest.mark.parametrize('law', ['adaptive_hinf', 'slotine_li', 'computed_torque', 'computed_torque_hinf'])
@@ -39,9 +40,9 @@ def test_alpha2_interval_boundaries(law):
     lo, hi = alpha2_interval(3.0)
     for a2 in (lo, hi, lo - 1e-3, hi + 1e-3, 0.0, 5.0):
         with pytest.raises(GainError, match='mu1'):
-            Law({'law': law, 'alpha2': a2})
+            make_law({'law': law, 'alpha2': a2})
     for a2 in (lo + 1e-6, hi - 1e-6, 1.5):
-        Law({'law': law, 'alpha2': a2})
+        make_law({'law': law, 'alpha2': a2})
 
 
 @pytest.mark.parametrize('change, condition', [
@@ -52,22 +53,22 @@ def test_alpha2_interval_boundaries(law):
 ])
 def test_bad_gains_name_their_condition(change, condition):
     with pytest.raises(GainError, match=condition.replace('(', r'\(')):
-        Law(change)
+        make_law(change)
 
 
 def test_pd_gains_default_and_refusal():
     kp, kd = linear_pd_gains(0.1, 3.0, 1.5, 1.0)
     assert (kp, kd) == pytest.approx((40.5, 27.0))
-    law = Law({'law': 'pd'})
+    law = make_law({'law': 'pd'})
     np.testing.assert_allclose(law.gains, [40.5, 40.5, 27.0, 27.0])
     with pytest.raises(GainError, match='kp > 0'):
-        Law({'law': 'pd', 'kp': [10.0, 0.0]})
+        make_law({'law': 'pd', 'kp': [10.0, 0.0]})
     with pytest.raises(GainError, match='kd > 0'):
-        Law({'law': 'pd', 'kd': [-1.0]})
+        make_law({'law': 'pd', 'kd': [-1.0]})
 
 
 def test_with_changes_keeps_old_law_on_refusal():
-    law = Law({})
+    law = make_law({})
     new = law.with_changes({'gamma': 0.3})
     assert new.gains[0] == 0.3 and law.gains[0] == 0.1
     with pytest.raises(GainError):
@@ -77,7 +78,7 @@ def test_with_changes_keeps_old_law_on_refusal():
 
 def test_elastic_only_laws_need_the_elastic_model():
     with pytest.raises(GainError, match='elastic_2link'):
-        Law({'law': 'motor_pd'})
+        make_law({'law': 'motor_pd'})
 
 
 # ------------------------------------------------------------------------ pointwise identity (I1)
@@ -113,7 +114,7 @@ def _identity_terms(law, x, ref_fn, th, w, t, a_true):
 @pytest.mark.parametrize('gamma', [0.1, 0.3, 1.0])
 def test_identity_I1_at_random_states(seed, gamma):
     rng = np.random.default_rng(seed)
-    law = Law({'gamma': gamma, 'adaptation_gain': rng.uniform(0.5, 300, 5).tolist()})
+    law = make_law({'gamma': gamma, 'adaptation_gain': rng.uniform(0.5, 300, 5).tolist()})
     x = rng.uniform(-2, 2, 4)
     th = A * rng.uniform(0.2, 1.8, 5)
     w = rng.normal(scale=5.0, size=2)
@@ -125,8 +126,8 @@ def test_identity_I1_at_random_states(seed, gamma):
 def test_slotine_li_breaks_the_identity():
     """Without mu2 the same V gives a sign-indefinite Vdot + |z|^2 - gamma^2 |w|^2."""
     rng = np.random.default_rng(3)
-    law = Law({'law': 'slotine_li'})
-    hinf = Law({})
+    law = make_law({'law': 'slotine_li'})
+    hinf = make_law({})
     worst = -math.inf
     for _ in range(20):
         x = rng.uniform(-1, 1, 4)
@@ -143,7 +144,7 @@ def test_slotine_li_breaks_the_identity():
 
 def test_computed_torque_uses_known_parameters():
     """With known parameters and r = 0, computed torque is exactly B sdot + C s + g = Y a."""
-    law = Law({'law': 'computed_torque'})
+    law = make_law({'law': 'computed_torque'})
     ref = law.reference(0.7)
     x = np.concatenate([ref[0], ref[1]])
     u, thdot = law.evaluate(x, ref, np.zeros(0))

@@ -40,8 +40,8 @@ Q_B = np.array([-0.2, 0.5])        # ... moved there (by hand) while inactive
 
 
 def _law(**changes):
-    from robot_hinf_control.control.laws import Law
-    return Law(dict(PARAMS, **changes))
+    from robot_hinf_control.control.laws import make_law
+    return make_law(dict(PARAMS, **changes))
 
 
 def _gravity(q, thhat):
@@ -280,7 +280,7 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
     # in the descriptor's range (0..1e4), refused by the law: mu1 = 5*3 - 25 - 1 < 0
     (r,) = _set(fake, alpha2=5.0)
     assert r.successful, r.reason               # unconfigured: judged at configure
-    from robot_hinf_control.control.laws import GainError
+    from robot_hinf_control.control.conditions import GainError
     with pytest.raises(GainError):
         _law(alpha2=5.0)
     assert not _change(probe, Transition.TRANSITION_CONFIGURE)

@@ -16,7 +16,8 @@ import pytest
 from robot_hinf_control.motion import planner
 from robot_hinf_control.motion import joint_trajectory as R
 from robot_hinf_control.simulation.experiment import load_config, merge, resolved, score
-from robot_hinf_control.control.laws import GainError, Law
+from robot_hinf_control.control.conditions import GainError
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import Plant
 from robot_hinf_control.simulation.simulate import simulate
 
@@ -27,7 +28,7 @@ UR5E_HOME = [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]
 def _setup(config, sim=None, controller=None, duration=None):
     over = {'sim': dict(sim or {}), 'controller': dict(controller or {})}
     sim_p, ctrl_p = resolved(merge(load_config(config), over), duration)
-    return Plant(sim_p), Law(ctrl_p), sim_p
+    return Plant(sim_p), make_law(ctrl_p), sim_p
 
 
 _BASE = {}
@@ -101,7 +102,7 @@ def test_profile_outside_the_urdf_limits_is_refused():
     p = dict(law.params)
     p['trajectory.offset'] = [0.0, -0.3, 0.0, -0.2, 0.0, 2.0, 0.8]   # joint 4 up to 0.1 > -0.07 - margin
     with pytest.raises(GainError, match='panda_joint4'):
-        planner.check_reference_params(Law(p))
+        planner.check_reference_params(make_law(p))
 
 
 def test_gravity_torque_is_the_model_gravity():

@@ -123,14 +123,14 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.control.laws import make_law
     from robot_hinf_control.model.plant import Plant
     from robot_hinf_control.simulation.simulate import simulate
 
     sim_p, ctrl_p = LOCKSTEP_CASES[case]
     plant = Plant(sim_p)
     try:
-        law = Law(ctrl_p)
+        law = make_law(ctrl_p)
     except Exception as exc:  # noqa: BLE001 - a law still being written
         pytest.skip(f'law not available: {exc}')
     res = simulate(plant, law, sim_p['duration'], 'sampled')
@@ -329,10 +329,10 @@ def _reset(fake):
 
 
 def test_bad_states_are_dropped_and_counted(controller):
-    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.control.laws import make_law
     from robot_hinf_control.bag.cdr import encode_joint_state
     _proc, fake = controller
-    law = Law(CTRL_PARAMS)
+    law = make_law(CTRL_PARAMS)
     _reset(fake)
     # a timeline well away from 0: a stamp going back near 0 would be a sim restart (followed)
     fake.t_ns = max(fake.t_ns, NS)
@@ -425,7 +425,7 @@ def _get(fake, *names):
 
 
 def test_live_gain_change_and_refusal(controller):
-    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.control.laws import make_law
     _proc, fake = controller
     x = np.array([0.01, -0.02, 0.0, 0.1])
 
@@ -445,7 +445,7 @@ def test_live_gain_change_and_refusal(controller):
     _reset(fake)
     t = _next(fake)
     u = fake.step(t)
-    law = Law(CTRL_PARAMS)
+    law = make_law(CTRL_PARAMS)
     np.testing.assert_allclose(u, law.evaluate(x, law.reference(t * 1e-9), law.thhat0)[0],
                                rtol=1e-12, atol=1e-12)
 
@@ -455,7 +455,7 @@ def test_live_gain_change_and_refusal(controller):
     _reset(fake)
     t = _next(fake)
     u = fake.step(t)
-    law2 = Law(dict(CTRL_PARAMS, gamma=0.2))
+    law2 = make_law(dict(CTRL_PARAMS, gamma=0.2))
     ref = law2.reference(t * 1e-9)
     np.testing.assert_allclose(u, law2.evaluate(x, ref, law2.thhat0)[0], rtol=1e-12, atol=1e-12)
     assert not np.allclose(u, law.evaluate(x, ref, law.thhat0)[0])
@@ -464,9 +464,9 @@ def test_live_gain_change_and_refusal(controller):
 
 
 def test_reset_restores_initial_estimates(controller):
-    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.control.laws import make_law
     _proc, fake = controller
-    law = Law(CTRL_PARAMS)
+    law = make_law(CTRL_PARAMS)
     for _ in range(5):
         fake.step(_next(fake), position=(0.2, -0.3), velocity=(1.0, -1.0))
     fake.probe.wait_for(lambda: False, 0.1)
@@ -509,7 +509,7 @@ def test_lost_state_holds_against_gravity(controller):
     commands g(q, thhat) at the last measured position, every 20 ms, with the estimates it
     had (the published ones), stamped -1 (answering no state)."""
     from robot_hinf_control.motion import planner
-    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.control.laws import make_law
     _proc, fake = controller
     (r, r2) = _set(fake, state_timeout=TIMEOUT, **{'stop_behavior.lost_state': 'gravity'})
     assert r.successful and r2.successful
@@ -520,7 +520,7 @@ def test_lost_state_holds_against_gravity(controller):
     assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 3, TIMEOUT + 3)
     held = fake.commands()[n:]
     assert {answered_stamp(m) for m in held} == {-1}
-    expected = planner.gravity_torque(Law(CTRL_PARAMS), np.array(q), th)
+    expected = planner.gravity_torque(make_law(CTRL_PARAMS), np.array(q), th)
     # the estimates of the last answered step (its pending update is discarded at the timeout)
     np.testing.assert_allclose(np.array([m.data for m in held]), np.tile(expected, (len(held), 1)),
                                rtol=1e-9, atol=1e-9)

@@ -247,8 +247,8 @@ def _offline(hold_at, *trajectories):
     times, velocities) spliced in by planner.apply_trajectory (what the node calls)."""
     from robot_hinf_control.motion import planner
     from robot_hinf_control.motion import reference as R
-    from robot_hinf_control.control.laws import Law
-    law = Law(CTRL_P)
+    from robot_hinf_control.control.laws import make_law
+    law = make_law(CTRL_P)
     ref = R.hold(0.0, np.array(hold_at, float))
     for t0, pos, times, vel in trajectories:
         pts = [(tfs, p, vel[i] if vel else [], []) for i, (p, tfs) in enumerate(zip(pos, times))]

@@ -28,7 +28,7 @@ from robot_hinf_control.analysis import bag_runs as A
 from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.simulation.experiment import (load_config, merge, params_yaml, resolved,
                                            run_offline)
-from robot_hinf_control.control.laws import Law
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import Plant
 from robot_hinf_control.model.urdf_model import URDF_DIR
 
@@ -79,7 +79,7 @@ def offline(config, folder, overrides=None, duration=None):
     _, metrics, res = run_offline(config, str(folder), duration=duration, overrides=overrides)
     sim_p, ctrl_p = resolved(merge(load_config(config), overrides), duration)
     return {'bag': str(folder), 'metrics': metrics, 'res': res, 'plant': Plant(sim_p),
-            'law': Law(ctrl_p), 'sim_p': sim_p}
+            'law': make_law(ctrl_p), 'sim_p': sim_p}
 
 
 def close(a, b, scale):

@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from robot_hinf_control.simulation.experiment import load_config, resolved, score
-from robot_hinf_control.control.laws import GainError, Law, UrdfLaw
+from robot_hinf_control.control.conditions import GainError
+from robot_hinf_control.control.laws import ClosedFormLaw, Law, make_law
+from robot_hinf_control.control.urdf_law import UrdfLaw
 from robot_hinf_control.model.plant import Plant, UrdfPlant
 from robot_hinf_control.simulation.simulate import simulate
 
@@ -22,15 +24,17 @@ def paper():
 def test_factories_dispatch_on_the_model(paper):
     sim, ctrl = paper
     assert isinstance(Plant(dict(sim, **URDF)), UrdfPlant)
-    assert isinstance(Law(dict(ctrl, **URDF)), UrdfLaw)
-    assert type(Plant(sim)) is Plant and type(Law(ctrl)) is Law
+    assert isinstance(make_law(dict(ctrl, **URDF)), UrdfLaw)
+    assert type(Plant(sim)) is Plant and type(make_law(ctrl)) is ClosedFormLaw
+    # one abstraction: both kinds are a Law, with its with_changes
+    assert isinstance(make_law(dict(ctrl, **URDF)), Law) and isinstance(make_law(ctrl), Law)
 
 
 def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
     """Pinocchio's ABA integrated by RK4 equals the closed-form plant along the adaptive paper
     scenario (10 s, 1 kHz, disturbance on)."""
     sim, ctrl = paper
-    law = Law(ctrl)
+    law = make_law(ctrl)
     a = simulate(Plant(sim), law, 10.0)
     b = simulate(Plant(dict(sim, **URDF)), law, 10.0)
     np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
@@ -41,8 +45,8 @@ def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
 @pytest.mark.parametrize('name', ['computed_torque_hinf', 'computed_torque', 'pd'])
 def test_urdf_laws_without_adaptation_reproduce_the_closed_form(paper, name):
     sim, ctrl = paper
-    cf_plant, cf_law = Plant(sim), Law(dict(ctrl, law=name))
-    u_plant, u_law = Plant(dict(sim, **URDF)), Law(dict(ctrl, law=name, **URDF))
+    cf_plant, cf_law = Plant(sim), make_law(dict(ctrl, law=name))
+    u_plant, u_law = Plant(dict(sim, **URDF)), make_law(dict(ctrl, law=name, **URDF))
     a = simulate(cf_plant, cf_law, 10.0)
     b = simulate(u_plant, u_law, 10.0)
     np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
@@ -58,7 +62,7 @@ def test_standard_parameter_estimates_start_at_half_and_keep_the_bound(paper):
     the 5 base parameters, §7.2); with Gamma = 20 it keeps the dissipation bound."""
     sim, ctrl = paper
     plant = Plant(dict(sim, **URDF))
-    law = Law(dict(ctrl, adaptation_gain=[20.0], **URDF))
+    law = make_law(dict(ctrl, adaptation_gain=[20.0], **URDF))
     assert law.n_estimates == 20 and law.labels[0] == 'link1.m'
     np.testing.assert_allclose(law.thhat0, 0.5 * plant.p)
     res = simulate(plant, law, 10.0)
@@ -86,7 +90,7 @@ def _ur5e(law='adaptive_hinf', disturbance='none', **extra):
                                           'trajectory.amplitude': [0.05],
                                           'trajectory.phase': [-1.5707963267948966]})
     ctrl.update(extra)
-    return Plant(sim), Law(ctrl)
+    return Plant(sim), make_law(ctrl)
 
 
 def test_six_joint_arm_tracks_without_disturbance_and_keeps_the_bound_with_it():
@@ -124,7 +128,7 @@ def test_urdf_effort_limits_are_the_default_and_cap_explicit_ones():
 ])
 def test_bad_gains_and_models_are_refused_naming_the_condition(change, match):
     with pytest.raises(GainError, match=match):
-        _ur5e(**change) if 'law' not in change else Law(dict(UR5E, **change))
+        _ur5e(**change) if 'law' not in change else make_law(dict(UR5E, **change))
 
 
 def test_per_joint_damping_and_gamma_per_kind_are_applied():
@@ -147,7 +151,7 @@ def test_a_runaway_urdf_plant_stops_the_offline_run():
     plant = Plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
                    'initial_positions': pose, 'effort_limit': [0.0], 'disturbance.profile': 'none'})
     plant.effort_limit[:] = 0.0      # no saturation: let it run away
-    law = Law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
+    law = make_law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
                'effort_limit': [0.0], 'trajectory.offset': pose})
     res = simulate(plant, law, 1.0)
     assert 'diverged_at' in res.extra and res.extra['diverged_at'] < 0.5
@@ -165,7 +169,7 @@ def test_urdf_limits_are_the_robots_safety_stop():
             'initial_positions': pose, 'disturbance.profile': 'none'}
     # anti_windup none: the paper's law as published (with the default freeze the saturated
     # stretches stop adapting and the swing builds up later, 1.3 s instead of 0.09 s)
-    law = Law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
+    law = make_law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
                'trajectory.offset': pose, 'anti_windup': 'none'})
     plant = Plant(base)
     res = simulate(plant, law, 2.0)

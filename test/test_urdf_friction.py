@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from robot_hinf_control.simulation.experiment import load_config, resolved, score
-from robot_hinf_control.control.laws import Law
+from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import Plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 from robot_hinf_control.model.urdf_model import UrdfModel, urdf_xml
@@ -78,7 +78,7 @@ def test_sim_friction_dissipates_energy_at_its_power_and_is_published():
 def test_identity_I1_pointwise_with_friction_in_plant_and_law(geometry):
     sim_p, ctrl_p = resolved(load_config(PANDA))
     plant = Plant(dict(sim_p, **FRICTION))
-    law = Law(dict(ctrl_p, friction_columns=True, friction_velocity_scale=VS,
+    law = make_law(dict(ctrl_p, friction_columns=True, friction_velocity_scale=VS,
                    adaptation_geometry=geometry))
     theta = plant.true_for(law.model_labels)
     assert np.all(np.isfinite(theta)) and theta[-1] == 0.5
@@ -118,7 +118,7 @@ def test_panda_with_friction_and_armature_residual_needs_the_columns():
     out = {}
     for cols in (False, True):
         plant = Plant(sim_p)
-        law = Law(dict(ctrl_p, friction_columns=cols, friction_velocity_scale=VS,
+        law = make_law(dict(ctrl_p, friction_columns=cols, friction_velocity_scale=VS,
                        friction_adaptation_gain=[10.0], armature_columns=cols))
         res = simulate_stepwise(plant, law, 2.0)
         m = score(res, plant, law)

@@ -54,12 +54,12 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.control.laws import Law
+    from robot_hinf_control.control.laws import make_law
     from robot_hinf_control.model.plant import Plant
     from robot_hinf_control.simulation.simulate import simulate
 
     plant = Plant(SIM_P)
-    law = Law(CTRL_P)
+    law = make_law(CTRL_P)
     assert plant.n == 7 and plant.robot.locked_joints == ('panda_finger_joint1',
                                                           'panda_finger_joint2')
     res = simulate(plant, law, SIM_P['duration'], 'sampled')
@@ -165,8 +165,8 @@ def panda_controller(tmp_path_factory):
 
 
 def _law():
-    from robot_hinf_control.control.laws import Law
-    return Law(FAKE_CTRL)
+    from robot_hinf_control.control.laws import make_law
+    return make_law(FAKE_CTRL)
 
 
 def test_extra_and_reordered_joints_are_accepted(panda_controller):
@@ -382,8 +382,8 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         # clock of the stamps; 0.02 rad off the profile, it starts where the arm is, braked
         # from how it moves (R3), and transfers onto it (control-law.md §0.4)
         from robot_hinf_control.motion import planner
-        from robot_hinf_control.control.laws import Law
-        law = Law({**law.params, 'reference.start_tolerance': 1e-3, 'recapture_gap': 0.1,
+        from robot_hinf_control.control.laws import make_law
+        law = make_law({**law.params, 'reference.start_tolerance': 1e-3, 'recapture_gap': 0.1,
                    'stop_behavior.lost_state': 'gravity'})     # this node's defaults
         ref_obj, T = planner.initial_reference(law, 0.0, x[:7], x[7:])
         assert T > 0.0

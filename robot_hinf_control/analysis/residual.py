@@ -138,7 +138,7 @@ def _residual(run, law, iz, iw):
     """(R(t) or None, V(0), segments, note): the §5 residual restarted at every gain change;
     ``iz``, ``iw``: the cumulative integrals (trapezoid for |z|^2, held samples for |w|^2,
     see the module docstring)."""
-    from ..control.laws import GainError
+    from ..control.conditions import GainError
     from ..control.storage import storage_series
     p_true = _true_plant_vector(run, law)
     if p_true is None:

@@ -120,8 +120,8 @@ def known_params(node, d):
 
 
 def build_law(controller_params):
-    from ..control.laws import Law
-    return Law(known_params('controller', controller_params))
+    from ..control.laws import make_law
+    return make_law(known_params('controller', controller_params))
 
 
 def law_label(params):

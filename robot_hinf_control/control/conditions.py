@@ -6,6 +6,8 @@ alpha3 > 0; each law adds its own conditions on top.
 """
 import math
 
+import numpy as np
+
 
 class GainError(ValueError):
     """A gain breaks a condition of the law; the message names the condition."""
@@ -33,3 +35,30 @@ def check_sliding_gains(gamma, beta1, alpha2, alpha3):
     if not alpha3 > 0.0:
         raise GainError(f'condition alpha3 > 0 violated: alpha3 = {alpha3}')
     return mu1
+
+
+def check_theorem1_gains(gamma, beta1, alpha2, alpha3, adaptation_gain=None):
+    """Raise GainError naming the first violated condition of §1.3 (and Gamma > 0); returns mu1."""
+    mu1 = check_sliding_gains(gamma, beta1, alpha2, alpha3)
+    if adaptation_gain is not None:
+        g = np.asarray(adaptation_gain, dtype=float)
+        if g.size not in (1, 5):
+            raise GainError(f'adaptation_gain needs 1 or 5 values (Gamma = diag), got {g.size}')
+        if not np.all(g > 0.0):
+            raise GainError(f'condition Gamma > 0 violated: adaptation_gain = {g.tolist()}')
+    return mu1
+
+
+def linear_pd_gains(gamma, beta1, alpha2, alpha3):
+    """The linear part of the H-inf law as PD gains (§1.5): Kd = 1/(4g^2) + alpha3 + 1,
+    Kp = alpha2 (1/(4g^2) + alpha3) + beta1 - alpha2."""
+    k_w = 1.0 / (4.0 * gamma ** 2)
+    return alpha2 * (k_w + alpha3) + beta1 - alpha2, k_w + alpha3 + 1.0
+
+
+def check_pd_gains(kp, kd):
+    """Raise GainError unless every kp > 0 and kd > 0 (the PD baselines, either arm)."""
+    if not np.all(kp > 0):
+        raise GainError(f'condition kp > 0 violated: kp = {kp.tolist()}')
+    if not np.all(kd > 0):
+        raise GainError(f'condition kd > 0 violated: kd = {kd.tolist()}')

@@ -14,7 +14,7 @@ import numpy as np
 from .elastic_generated import elastic_law_eval
 from .elastic_law import N_ESTIMATES, _i2_rhs_d, _storage_parts_d, true_estimate_vector
 from ..jit import kernel
-from .laws import _sliding, rigid_storage
+from .kernels import _sliding, rigid_storage
 
 
 @kernel
@@ -87,7 +87,7 @@ def rigid_slack(x, ref, w, gains):
 
 @kernel
 def law_slack(law_id, x, ref, thhat, thdot, w, gains, const, p_true, thtrue):
-    """Slack integrand of the law ``law_id`` (laws.LAW_ID) at one point, >= 0.
+    """Slack integrand of the law ``law_id`` (kernels.LAW_ID) at one point, >= 0.
 
     Theorem 1 (adaptive_hinf 0, computed_torque_hinf 3): :func:`rigid_slack`; Theorem 2
     (elastic_adaptive_hinf 6): minus (I2) incl. the projection terms (the law is evaluated

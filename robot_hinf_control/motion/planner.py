@@ -19,7 +19,7 @@ from . import reference as R
 from . import timing as RT
 from . import transfer as RS
 from ..model.dynamics import regressor
-from ..control.laws import GainError
+from ..control.conditions import GainError
 
 SOURCES = ('profile', 'hold', 'trajectory')
 

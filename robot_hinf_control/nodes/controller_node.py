@@ -91,7 +91,8 @@ from ..motion import planner as motion
 from .. import params as P
 from ..control.actuation import ANTI_WINDUP, cap_rate, limit_command
 from ..bag import cdr
-from ..control.laws import GainError, Law
+from ..control.conditions import GainError
+from ..control.laws import make_law
 from ..motion.joint_trajectory import TrajectoryError
 from ..control.supervisor import (Freshness, Plausibility, StampGate, StreamLock, finite_within,
                           format_stamp)
@@ -283,7 +284,7 @@ class ControllerNode(LifecycleNode):
 
     def _configure(self, values):
         """Build the law (GainError names a broken condition) and everything sized by it."""
-        law = Law(values)
+        law = make_law(values)
         motion.check_reference_params(law)
         self.law = law
         self.thhat = law.thhat0.copy()

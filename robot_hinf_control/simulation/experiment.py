@@ -12,7 +12,7 @@ import numpy as np
 import yaml
 
 from .. import params as P
-from ..control.laws import Law
+from ..control.laws import make_law
 from ..analysis.metrics import compute_metrics, format_summary
 from ..model.plant import Plant
 from .simulate import simulate
@@ -160,7 +160,7 @@ def run_offline(config_path, output_dir, duration=None, overrides=None, variant=
     cfg = merge(load_config(config_path), overrides)
     sim_p, ctrl_p = resolved(cfg, duration)
     plant = Plant(sim_p)
-    law = Law(ctrl_p)
+    law = make_law(ctrl_p)
     if force is not None:
         check_output(output_dir, force)
     res = simulate(plant, law, sim_p['duration'], variant)

@@ -19,7 +19,7 @@ import numpy as np
 from ..jit import kernel
 from ..motion import planner
 from ..control.actuation import ANTI_WINDUP, cap_rate, limit_command, rate_delta
-from ..control.laws import evaluate_law, law_post_step
+from ..control.kernels import evaluate_law, law_post_step
 from ..model.limits import combined_limits, saturate
 from ..model.plant import plant_rhs, plant_step
 from ..control.storage import law_slack
