@@ -28,8 +28,8 @@ For each config it prints
   state feedback, so not one of the sim's profiles): Theorem 1's residual stays <= 0 under
   any w, Slotine-Li's need not.
 
-The delayed and worst-case loops are local copies of simulate.simulate_stepwise (same order of
-operations; with delay 0 and the config's disturbance the result equals it, checked below).
+The delayed and worst-case loops are simulate.simulate_stepwise with its ``delay`` and ``w_of``
+(with delay 0 and the config's disturbance the result equals simulate, checked below).
 Takes about 40 s for the three configs (--quick: the config runs only).
 """
 import os
@@ -44,9 +44,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from robot_hinf_control.simulation import experiment as E  # noqa: E402
 from robot_hinf_control.model.disturbance import window  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
-from robot_hinf_control.model.limits import combined_limits, saturate  # noqa: E402
 from robot_hinf_control.model.plant import Plant  # noqa: E402
-from robot_hinf_control.simulation.simulate import SimResult, sample_times_ns, simulate  # noqa: E402
+from robot_hinf_control.simulation.simulate import sample_times_ns, simulate, simulate_stepwise  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = ('config/paper_rigid_urdf.yaml', 'config/ur5e.yaml', 'config/panda.yaml')
@@ -60,47 +59,19 @@ def build(config, overrides=None, duration=None):
 
 
 def run_loop(plant, law, duration, delay=0, worst_case=None):
-    """The sampled loop of simulate.simulate_stepwise, with the command computed at t_k applied
-    over [t_{k+delay}, t_{k+delay+1}) (zero before), and optionally w = w* = -r/(2 gamma^2)
-    times the window worst_case = (t0, t1) instead of the sim's profile."""
-    t_ns = sample_times_ns(duration, plant.period_ns)
-    n, dt, t = t_ns.size, plant.dt, t_ns * 1e-9
-    nj = law.n
-    x = plant.initial_state().copy()
-    th = law.thhat0.copy()
-    X, U, TH = np.empty((n, plant.nx)), np.empty((n, nj)), np.empty((n, th.size))
-    ref = law.trajectory.eval_many(t)
-    w = plant.disturbance.eval_many(t)
+    """simulate.simulate_stepwise with the command applied ``delay`` periods late and, with
+    worst_case = (t0, t1), w = w* = -r/(2 gamma^2) in that window instead of the sim's profile."""
+    w_of = None
     if worst_case is not None:
-        win = window(t, *worst_case)
-    limit = combined_limits(plant.effort_limit, law.effort_limit)
-    queue = [np.zeros(nj)] * delay
-    vmax = float(plant.params.get('runaway_velocity', 0.0))
-    pmax = float(plant.params.get('runaway_position', 0.0))
-    stop, diverged = n, None
-    a2 = law.params['alpha2']
-    for k in range(n):
-        X[k], TH[k] = x, th
-        if plant.runaway(x, vmax, pmax) is not None:
-            stop, diverged = max(k, 1), float(t[k])
-            break
-        if worst_case is not None:
-            r = (x[nj:2 * nj] - ref[k, 1]) + a2 * (x[:nj] - ref[k, 0])
-            w[k] = -r / (2.0 * law.gamma ** 2) * win[k]
-        u, thdot = law.evaluate(x, ref[k], th)
-        saturate(u, limit)
-        U[k] = u
-        if k == n - 1:
-            break
-        queue.append(u.copy())
-        plant.step(x, queue.pop(0), w[k])
-        th += dt * thdot
-        law.post_step(th)
-    res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop], ref=ref[:stop],
-                    w=w[:stop], variant='sampled')
-    if diverged is not None:
-        res.extra['diverged_at'] = diverged
-    return res
+        nj = law.n
+        a2 = law.params['alpha2']
+        t_ns = sample_times_ns(duration, plant.period_ns)
+        win = window(t_ns * 1e-9, *worst_case)
+
+        def w_of(k, x, ref_k):
+            r = (x[nj:2 * nj] - ref_k[1]) + a2 * (x[:nj] - ref_k[0])
+            return -r / (2.0 * law.gamma ** 2) * win[k]
+    return simulate_stepwise(plant, law, duration, delay=delay, w_of=w_of)
 
 
 def reference_checks(law, times):
@@ -226,7 +197,7 @@ def report(config, quick=False):
     if quick:
         return
     same = run_loop(plant, law, dur)
-    assert np.array_equal(same.x, res.x) and np.array_equal(same.u, res.u), 'run_loop != simulate'
+    assert np.array_equal(same.x, res.x) and np.array_equal(same.u, res.u), 'stepwise != simulate'
     p4, l4, _ = build(config, {'sim': {'substeps': 4}})
     m4 = E.score(simulate(p4, l4, dur), p4, l4)
     print(line('substeps 4', m4, p4) + f'  (|e1| rms change {m4.e1_norm_rms_window / m.e1_norm_rms_window - 1:+.1e})')
@@ -240,7 +211,9 @@ def report(config, quick=False):
         print('  (here 1 + alpha3 < 1/(4 gamma^2): w* = -r/(2 gamma^2) is a destabilising feedback for '
               'Theorem 1 too; (I1) lets V grow with the injected energy, and the run saturates)')
     for other in ('adaptive_hinf', 'slotine_li'):
-        po, lo, _ = build(config, {'controller': {'law': other}})
+        # the laws as published: w* drives them into saturation, where the node's anti-windup
+        # freeze (not part of (I1)) would change what the bound is measured on
+        po, lo, _ = build(config, {'controller': {'law': other, 'anti_windup': 'none'}})
         mw = E.score(run_loop(po, lo, dur, worst_case=(1.0, 9.0)), po, lo)
         print(line(f'{other}, worst-case w*', mw, po))
 

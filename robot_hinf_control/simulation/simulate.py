@@ -322,7 +322,8 @@ def _cut_at_divergence(res, max_velocity=0.0, max_position=0.0):
     return res
 
 
-def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None, stall=None):
+def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None, stall=None,
+                      delay=0, w_of=None):
     """The sampled variant as a Python loop over ``law.evaluate`` and ``plant.step``: what the
     nodes do, for any plant and law (a URDF arm, §7, or a closed-form law on a URDF plant).
 
@@ -335,6 +336,11 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
     ``command_timeout``, then applies zero effort; at the first sample after, the controller
     recaptures from the measured position and velocity, as the node does after a gap longer
     than ``recapture_gap`` (§0.4 R3); its time is in ``extra['recaptures']``.
+
+    ``delay`` [periods]: the command computed at t_k is applied over [t_{k+delay},
+    t_{k+delay+1}), zero effort before the first one arrives (what a realtime graph adds).
+    ``w_of(k, x, ref_k)``: the disturbance at sample k as a function of the state, instead of
+    the sim's profile (a state feedback such as the worst case w* of (I1)).
     """
     t_ns = sample_times_ns(duration, plant.period_ns)
     n = t_ns.size
@@ -364,6 +370,7 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         s1_ns = s0_ns + int(round(float(stall[1]) * 1e9))
         hold_ns = s0_ns + int(round(float(plant.params.get('command_timeout', 0.1)) * 1e9))
     u = np.zeros(nu)
+    queue = [np.zeros(nu)] * delay
     stalled = False
     for k in range(n):
         X[k] = x
@@ -371,6 +378,8 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         if plant.runaway(x, vmax, pmax) is not None:
             stop, diverged = max(k, 1), float(t[k])
             break
+        if w_of is not None:
+            w_all[k] = w_of(k, x, ref_all[k])
         if s0_ns is not None and s0_ns <= t_ns[k] < s1_ns:
             # the controller is stalled: the sim's command_timeout rule, no law evaluated
             stalled = True
@@ -399,7 +408,11 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
         U[k] = u
         if k == n - 1:
             break
-        plant.step(x, u, w_all[k])
+        if delay:
+            queue.append(u.copy())
+            plant.step(x, queue.pop(0), w_all[k])
+        else:
+            plant.step(x, u, w_all[k])
         if not (freeze == 1 and changed > 0):
             if t_ns[k] < guard_ns:
                 thdot = np.array(thdot, dtype=float)
