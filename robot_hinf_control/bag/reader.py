@@ -117,6 +117,38 @@ def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) 
     ``BagData.missing``. ``decode=False`` returns every topic as ``RawSeries``."""
     path = os.fspath(path)
     warn_list: list[str] = []
+    files, md = _bag_files(path, warn_list)
+    scans = [scan_mcap(f) for f in files]
+    truncated = _scan_warnings(scans, warn_list)
+    md, custom, conflicts, last = _merged_metadata(scans, md, warn_list)
+    yaml_topics = {}
+    for t in md.get('topics_with_message_count') or []:
+        tm = (t or {}).get('topic_metadata') or {}
+        if tm.get('name'):
+            yaml_topics[tm['name']] = tm
+    infos, per_topic = _topic_infos(scans, yaml_topics)
+    wanted = None if topics is None else [_norm(t) for t in topics]
+    missing = [] if wanted is None else [t for t in wanted if t not in infos]
+    if missing:
+        warn_list.append(f'{path}: topics not in the bag: {missing}')
+    series = {}
+    for topic, info in infos.items():
+        parts = [(si, np.flatnonzero(scans[si].ch == cid)) for si, cid in per_topic.get(topic, [])]
+        info.count = int(sum(p[1].size for p in parts))
+        if wanted is None or topic in wanted:
+            series[topic] = _topic_series(path, topic, info, scans, parts, decode)
+    for k, _, _ in conflicts:
+        warn_list.append(f'{path}: custom_data[{k!r}] of metadata.yaml differs from the in-file '
+                         f'rosbag2 metadata record of {os.path.basename(last[0])}: '
+                         'the metadata.yaml value is used')
+    return BagData(path, files, md, custom, infos, series, missing, warn_list, truncated,
+                   custom_data_conflicts=conflicts,
+                   custom_data_record=os.path.basename(last[0]) if last else '')
+
+
+def _bag_files(path, warn_list):
+    """(the .mcap files of a bag, its metadata.yaml dict or None): the files metadata.yaml lists,
+    else every .mcap in the folder; a path to one .mcap file is that file."""
     md = None
     if os.path.isdir(path):
         mpath = os.path.join(path, 'metadata.yaml')
@@ -147,8 +179,12 @@ def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) 
         files = [path]
     else:
         raise BagReadError(f'{path}: no such bag folder or file')
+    return files, md
 
-    scans = [scan_mcap(f) for f in files]
+
+def _scan_warnings(scans, warn_list):
+    """Warn of truncated files (also as a BagTruncatedWarning to read_bag's caller) and of a
+    profile other than ros2; whether any file was truncated."""
     truncated = False
     for s in scans:
         if s.truncated:
@@ -156,10 +192,16 @@ def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) 
             msg = (f'{s.path}: truncated ({s.problem}; the writer was probably killed): '
                    f'read the {s.ch.size} complete messages before the cut')
             warn_list.append(msg)
-            warnings.warn(msg, BagTruncatedWarning, stacklevel=2)
+            warnings.warn(msg, BagTruncatedWarning, stacklevel=3)
         if s.profile and s.profile != 'ros2':
             warn_list.append(f'{s.path}: MCAP profile {s.profile!r}, not ros2')
-    # in-file rosbag2 metadata (last record of the last file that has one)
+    return truncated
+
+
+def _merged_metadata(scans, md, warn_list):
+    """(metadata, custom_data, conflicts, (file, record) of the in-file metadata or None):
+    metadata.yaml, else the last in-file rosbag2 record; custom_data of both, metadata.yaml's
+    value where they differ (listed in conflicts)."""
     infile = None
     last = None
     for s in scans:
@@ -183,13 +225,12 @@ def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) 
             conflicts = [(k, custom[k], v) for k, v in md['custom_data'].items()
                          if k in custom and str(custom[k]) != str(v)]
         custom.update(md['custom_data'])
-    yaml_topics = {}
-    for t in md.get('topics_with_message_count') or []:
-        tm = (t or {}).get('topic_metadata') or {}
-        if tm.get('name'):
-            yaml_topics[tm['name']] = tm
+    return md, custom, conflicts, last
 
-    # collect per topic across files
+
+def _topic_infos(scans, yaml_topics):
+    """({topic: TopicInfo}, {topic: [(scan index, channel id)]}) across the files, with what
+    the files do not say taken from metadata.yaml."""
     per_topic: dict[str, list] = {}
     infos: dict[str, TopicInfo] = {}
     for si, s in enumerate(scans):
@@ -215,50 +256,31 @@ def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) 
                                      tm.get('serialization_format', 'cdr'),
                                      tm.get('offered_qos_profiles') or [],
                                      tm.get('type_description_hash', ''))
-    wanted = None if topics is None else [_norm(t) for t in topics]
-    missing = [] if wanted is None else [t for t in wanted if t not in infos]
-    if missing:
-        warn_list.append(f'{path}: topics not in the bag: {missing}')
+    return infos, per_topic
 
-    series = {}
-    for topic, info in infos.items():
-        refs = per_topic.get(topic, [])
-        parts = []
-        for si, cid in refs:
-            s = scans[si]
-            sel = np.flatnonzero(s.ch == cid)
-            parts.append((si, sel))
-        info.count = int(sum(p[1].size for p in parts))
-        if wanted is not None and topic not in wanted:
-            continue
-        # unify sources across files
-        sources, src_l, off_l, ln_l, log_l, pub_l = [], [], [], [], [], []
-        for si, sel in parts:
-            s = scans[si]
-            base = len(sources)
-            sources.extend(s.sources)
-            src_l.append(s.src[sel].astype(np.int64) + base)
-            off_l.append(s.off[sel])
-            ln_l.append(s.ln[sel])
-            log_l.append(s.log[sel])
-            pub_l.append(s.pub[sel])
-        cat = (lambda lst: np.concatenate(lst) if lst else np.zeros(0, dtype=np.int64))
-        src, off, ln, log, pub = (cat(src_l), cat(off_l), cat(ln_l), cat(log_l), cat(pub_l))
-        dec = _DECODERS.get(info.type) if decode else None
-        try:
-            if dec is not None and info.serialization_format == 'cdr':
-                series[topic] = dec(topic, sources, src, off, ln, log, pub)
-                continue
-        except cdr.CdrError as e:
-            raise BagReadError(f'{path}: topic {topic}: payload does not parse as '
-                               f'{info.type}: {e}') from None
-        payloads = [bytes(sources[int(a)][int(o):int(o) + int(k)])
-                    for a, o, k in zip(src, off, ln)]
-        series[topic] = RawSeries(topic, info.type, log, pub, payloads, info.definition)
-    for k, _, _ in conflicts:
-        warn_list.append(f'{path}: custom_data[{k!r}] of metadata.yaml differs from the in-file '
-                         f'rosbag2 metadata record of {os.path.basename(last[0])}: '
-                         'the metadata.yaml value is used')
-    return BagData(path, files, md, custom, infos, series, missing, warn_list, truncated,
-                   custom_data_conflicts=conflicts,
-                   custom_data_record=os.path.basename(last[0]) if last else '')
+
+def _topic_series(path, topic, info, scans, parts, decode):
+    """One topic's messages across the files, decoded by its type's column decoder when it
+    has one, else as RawSeries."""
+    sources, src_l, off_l, ln_l, log_l, pub_l = [], [], [], [], [], []
+    for si, sel in parts:
+        s = scans[si]
+        base = len(sources)
+        sources.extend(s.sources)
+        src_l.append(s.src[sel].astype(np.int64) + base)
+        off_l.append(s.off[sel])
+        ln_l.append(s.ln[sel])
+        log_l.append(s.log[sel])
+        pub_l.append(s.pub[sel])
+    cat = (lambda lst: np.concatenate(lst) if lst else np.zeros(0, dtype=np.int64))
+    src, off, ln, log, pub = (cat(src_l), cat(off_l), cat(ln_l), cat(log_l), cat(pub_l))
+    dec = _DECODERS.get(info.type) if decode else None
+    try:
+        if dec is not None and info.serialization_format == 'cdr':
+            return dec(topic, sources, src, off, ln, log, pub)
+    except cdr.CdrError as e:
+        raise BagReadError(f'{path}: topic {topic}: payload does not parse as '
+                           f'{info.type}: {e}') from None
+    payloads = [bytes(sources[int(a)][int(o):int(o) + int(k)])
+                for a, o, k in zip(src, off, ln)]
+    return RawSeries(topic, info.type, log, pub, payloads, info.definition)
