@@ -102,30 +102,45 @@ def scan_mcap(path: str) -> McapScan:
             buf = f.read()
     except OSError as e:
         raise BagReadError(f'{path}: cannot read: {e}') from None
-    res = McapScan(path=path)
     size = len(buf)
     if size < 8 or buf[:8] != MAGIC:
         raise BagReadError(f'{path}: not an MCAP file (leading magic missing; '
                            f'{size} bytes)')
-    finalized = size >= 16 and buf[-8:] == MAGIC
-    res.sources = [buf]
-    chs, logs, pubs, seqs, offs, lns = [], [], [], [], [], []
-    src_marks = []  # (first message index, source id)
-    dec = None
+    scan = _Scan(path, buf)
+    scan.top_level()
+    return scan.result(scan.chunk_messages())
 
-    def cut(where, msg):
-        if finalized:
-            raise BagReadError(f'{path}: corrupted: {msg} at byte {where} (file has its '
+
+class _Scan:
+    """One walk of a file's bytes (:func:`scan_mcap`): the records at top level, then the
+    messages inside the chunks (by their indexes when the file is finalized, else by walking
+    them), gathered into the columns of an :class:`McapScan`."""
+
+    def __init__(self, path, buf):
+        self.path, self.buf, self.size = path, buf, len(buf)
+        self.finalized = self.size >= 16 and buf[-8:] == MAGIC
+        self.res = McapScan(path=path)
+        self.res.sources = [buf]
+        self.chs, self.logs, self.pubs, self.seqs, self.offs, self.lns = [], [], [], [], [], []
+        self.src_marks = [(0, 0)]   # (first message index, source id)
+        self.dec = None             # the decompressed chunks, one buffer (source 1)
+        self.chunks = []
+        self.data_end = False
+
+    def cut(self, where, msg):
+        if self.finalized:
+            raise BagReadError(f'{self.path}: corrupted: {msg} at byte {where} (file has its '
                                'trailing magic, so this is not a truncation)')
-        res.truncated = True
-        res.problem = f'{msg} at byte {where} of {size}'
+        self.res.truncated = True
+        self.res.problem = f'{msg} at byte {where} of {self.size}'
 
-    def scan_records(b, p, end, top_level):
-        """Returns (position reached, ok)."""
+    def records(self, b, p, end, top_level):
+        """Walk the records of b[p:end]; returns (position reached, ok)."""
+        res, path = self.res, self.path
         unpack_rec = _REC.unpack_from
         unpack_msg = _MSG.unpack_from
-        ch_a, lo_a, pu_a, se_a, of_a, ln_a = (chs.append, logs.append, pubs.append,
-                                              seqs.append, offs.append, lns.append)
+        ch_a, lo_a, pu_a, se_a, of_a, ln_a = (self.chs.append, self.logs.append, self.pubs.append,
+                                              self.seqs.append, self.offs.append, self.lns.append)
         while p < end:
             if p + 9 > end:
                 return p, False
@@ -174,8 +189,9 @@ def scan_mcap(path: str) -> McapScan:
                     mc, = _U64.unpack_from(b, body)
                     res.statistics = (mc,)
                 elif op == 6 and top_level:
-                    handle_chunk(body, q)
+                    self.chunk(body, q)
                 elif op == 7 and top_level:
+                    chunks = self.chunks
                     if chunks and chunks[-1]['index'] is not None:
                         (cid,) = _U16.unpack_from(b, body)
                         (nb,) = _U32.unpack_from(b, body + 2)
@@ -185,8 +201,7 @@ def scan_mcap(path: str) -> McapScan:
                     return q, True
                 elif op in (7, 8, 9, 10, 13, 14, 15) or op >= 0x80:
                     if op == 15:
-                        data_end[0] = True
-                    pass
+                        self.data_end = True
                 else:
                     raise BagReadError(f'{path}: corrupted: invalid record opcode 0x{op:02x} '
                                        f'at byte {p}')
@@ -196,8 +211,10 @@ def scan_mcap(path: str) -> McapScan:
             p = q
         return p, True
 
-    def handle_chunk(body, q):
-        nonlocal dec
+    def chunk(self, body, q):
+        """A chunk record at top level: checked (CRC, size), decompressed into the second
+        source when compressed, and queued for chunk_messages."""
+        buf, path = self.buf, self.path
         start, end_t, usize, crc = _CHUNK_HEAD.unpack_from(buf, body)
         comp, r = _rd_str(buf, body + 28)
         (rlen,) = _U64.unpack_from(buf, r)
@@ -214,86 +231,98 @@ def scan_mcap(path: str) -> McapScan:
             if len(data) != usize or (crc and zlib.crc32(data) != crc):
                 raise BagReadError(f'{path}: corrupted: compressed chunk at byte {body - 9} '
                                    'fails its size/CRC check')
-            if dec is None:
-                dec = bytearray()
-            a = len(dec)
-            dec.extend(data)
-            data_src, b_end, sid = dec, len(dec), 1
-        chunks.append({'src': data_src, 'a': a, 'b': b_end, 'sid': sid, 'index': {},
-                       'pos': body - 9})
+            if self.dec is None:
+                self.dec = bytearray()
+            a = len(self.dec)
+            self.dec.extend(data)
+            data_src, b_end, sid = self.dec, len(self.dec), 1
+        self.chunks.append({'src': data_src, 'a': a, 'b': b_end, 'sid': sid, 'index': {},
+                            'pos': body - 9})
 
-    chunks = []
-    data_end = [False]
-    p = 8
-    src_marks.append((0, 0))
-    while p < size:
-        if p + 9 > size:
-            cut(p, 'incomplete record header')
-            break
-        op = buf[p]
-        _, ln = _REC.unpack_from(buf, p)
-        q = p + 9 + ln
-        if q > size:
-            if op == 6 and not finalized:
-                chunks.append({'salvage': p, 'index': None})
-            cut(p, f'record (opcode 0x{op:02x}, {ln} bytes) runs past the end of the file')
-            break
-        p2, ok = scan_records(buf, p, q, True)
-        if not ok:
-            cut(p, 'incomplete record')
-            break
-        if buf[p] == 2:  # footer
-            p = q
-            break
-        p = q
-    else:
-        if not finalized:
-            cut(size, 'file ends without footer')
-    if not res.truncated and p + 8 != size and not finalized:
-        cut(p, 'no trailing magic')
-    if dec is not None:
-        res.sources.append(dec)
-    n_top = len(chs)
-    fast = None
-    if finalized and data_end[0] and res.statistics is not None and chunks and \
-            all(c['index'] for c in chunks):
-        fast = _chunks_from_index(chunks, set(res.channels))
-        if fast is not None and fast[0].size + n_top != res.statistics[0]:
-            fast = None
-    if fast is None:
-        for c in chunks:
-            if 'salvage' in c:
-                salvage_chunk(buf, c['salvage'], size, chs, src_marks, scan_records)
-                continue
-            src_marks.append((len(chs), c['sid']))
-            pos, ok = scan_records(c['src'], c['a'], c['b'], False)
+    def top_level(self):
+        """The records outside chunks, up to the footer or where the file was cut."""
+        buf, size = self.buf, self.size
+        p = 8
+        while p < size:
+            if p + 9 > size:
+                self.cut(p, 'incomplete record header')
+                break
+            op = buf[p]
+            _, ln = _REC.unpack_from(buf, p)
+            q = p + 9 + ln
+            if q > size:
+                if op == 6 and not self.finalized:
+                    self.chunks.append({'salvage': p, 'index': None})
+                self.cut(p, f'record (opcode 0x{op:02x}, {ln} bytes) runs past the end of the file')
+                break
+            p2, ok = self.records(buf, p, q, True)
             if not ok:
-                raise BagReadError(f'{path}: corrupted: record inside the chunk at byte '
-                                   f'{c["pos"]} runs past the chunk end')
-            src_marks.append((len(chs), 0))
-    n = len(chs)
-    res.ch = np.array(chs, dtype=np.int64)
-    res.log = np.array(logs, dtype=np.int64)
-    res.pub = np.array(pubs, dtype=np.int64)
-    res.seq = np.array(seqs, dtype=np.int64)
-    res.off = np.array(offs, dtype=np.int64)
-    res.ln = np.array(lns, dtype=np.int64)
-    if fast is not None:
-        f_ch, f_log, f_pub, f_seq, f_off, f_ln, f_src = fast
-        res.ch = np.concatenate([res.ch, f_ch])
-        res.log = np.concatenate([res.log, f_log])
-        res.pub = np.concatenate([res.pub, f_pub])
-        res.seq = np.concatenate([res.seq, f_seq])
-        res.off = np.concatenate([res.off, f_off])
-        res.ln = np.concatenate([res.ln, f_ln])
-        res.src = np.concatenate([np.zeros(n, dtype=np.int8), f_src])
+                self.cut(p, 'incomplete record')
+                break
+            if buf[p] == 2:  # footer
+                p = q
+                break
+            p = q
+        else:
+            if not self.finalized:
+                self.cut(size, 'file ends without footer')
+        if not self.res.truncated and p + 8 != size and not self.finalized:
+            self.cut(p, 'no trailing magic')
+        if self.dec is not None:
+            self.res.sources.append(self.dec)
+
+    def chunk_messages(self):
+        """The chunks' messages: from the message indexes (numpy, the columns returned) when
+        the file is finalized and they account for every message, else by walking each chunk
+        into the lists (None returned)."""
+        res, chunks = self.res, self.chunks
+        n_top = len(self.chs)
+        fast = None
+        if self.finalized and self.data_end and res.statistics is not None and chunks and \
+                all(c['index'] for c in chunks):
+            fast = _chunks_from_index(chunks, set(res.channels))
+            if fast is not None and fast[0].size + n_top != res.statistics[0]:
+                fast = None
+        if fast is None:
+            for c in chunks:
+                if 'salvage' in c:
+                    salvage_chunk(self.buf, c['salvage'], self.size, self.chs, self.src_marks,
+                                  self.records)
+                    continue
+                self.src_marks.append((len(self.chs), c['sid']))
+                pos, ok = self.records(c['src'], c['a'], c['b'], False)
+                if not ok:
+                    raise BagReadError(f'{self.path}: corrupted: record inside the chunk at byte '
+                                       f'{c["pos"]} runs past the chunk end')
+                self.src_marks.append((len(self.chs), 0))
+        return fast
+
+    def result(self, fast):
+        res = self.res
+        n = len(self.chs)
+        res.ch = np.array(self.chs, dtype=np.int64)
+        res.log = np.array(self.logs, dtype=np.int64)
+        res.pub = np.array(self.pubs, dtype=np.int64)
+        res.seq = np.array(self.seqs, dtype=np.int64)
+        res.off = np.array(self.offs, dtype=np.int64)
+        res.ln = np.array(self.lns, dtype=np.int64)
+        if fast is not None:
+            f_ch, f_log, f_pub, f_seq, f_off, f_ln, f_src = fast
+            res.ch = np.concatenate([res.ch, f_ch])
+            res.log = np.concatenate([res.log, f_log])
+            res.pub = np.concatenate([res.pub, f_pub])
+            res.seq = np.concatenate([res.seq, f_seq])
+            res.off = np.concatenate([res.off, f_off])
+            res.ln = np.concatenate([res.ln, f_ln])
+            res.src = np.concatenate([np.zeros(n, dtype=np.int8), f_src])
+            return res
+        src = np.zeros(n, dtype=np.int8)
+        marks = self.src_marks
+        for (i0, sid), (i1, _) in zip(marks, marks[1:] + [(n, 0)]):
+            if sid:
+                src[i0:i1] = sid
+        res.src = src
         return res
-    src = np.zeros(n, dtype=np.int8)
-    for (i0, sid), (i1, _) in zip(src_marks, src_marks[1:] + [(n, 0)]):
-        if sid:
-            src[i0:i1] = sid
-    res.src = src
-    return res
 
 
 _HDR_COLS = np.arange(31, dtype=np.int64)
