@@ -80,6 +80,33 @@ def plan_trajectory(reference, t_start, joint_names, msg_joint_names, points, li
     if reference.n != n:
         raise ValueError(f'plan_trajectory: reference has {reference.n} joints, '
                          f'joint_names {n}')
+    _check_joint_names(joint_names, msg_joint_names)
+    points = list(points)
+    if not points:
+        raise TrajectoryError('empty', 'trajectory has no points')
+    t_start = float(t_start)
+    times, pos, vel, acc = _validated_points(points, joint_names, msg_joint_names, limits)
+    m = len(points)
+    k0 = reference.evaluate(t_start)
+    end_zeroed = (vel[-1] is not None and np.any(vel[-1] != 0.0)) or \
+                 (acc[-1] is not None and np.any(acc[-1] != 0.0))
+    positions = np.vstack([k0[0]] + pos)                      # (m + 1, n)
+    knots, offsets, worst = _retimed_knots(k0, positions, [None] + vel, acc, np.array(times),
+                                           limits, torque, effort_limit, effort_share)
+    knot_times = t_start + offsets
+    pieces = [(knot_times[i - 1], Segment(knot_times[i - 1], knots[i - 1], knot_times[i],
+                                          knots[i])) for i in range(1, m + 1)]
+    pieces.append((knot_times[-1], Hold(positions[-1])))
+    reference.replace_from(t_start, pieces)
+    stretch = float(offsets[-1] - times[-1])
+    return {'t_end': float(knot_times[-1]), 'retimed': bool(stretch > 1e-12),
+            'stretch_s': max(stretch, 0.0), 'segments': m, 'times': knot_times[1:].copy(),
+            'end_state_zeroed': bool(end_zeroed), 'limits_met': not worst,
+            'over_limit': max(worst.values(), default=0.0)}
+
+
+def _check_joint_names(joint_names, msg_joint_names):
+    """The message names every controlled joint exactly once, and no other."""
     seen = set()
     for name in msg_joint_names:
         if name in seen:
@@ -93,11 +120,13 @@ def plan_trajectory(reference, t_start, joint_names, msg_joint_names, points, li
         if name not in seen:
             raise TrajectoryError('missing_joint', f"joint '{name}' missing from the trajectory "
                                   '(every controlled joint must be given)')
-    points = list(points)
-    if not points:
-        raise TrajectoryError('empty', 'trajectory has no points')
+
+
+def _validated_points(points, joint_names, msg_joint_names, limits):
+    """(times from start with 0 first, positions, velocities or None, accelerations or None)
+    per point in the controlled joints' order, or the TrajectoryError of the first bad one."""
+    n = len(joint_names)
     perm = [msg_joint_names.index(name) for name in joint_names]
-    t_start = float(t_start)
     times, pos, vel, acc = [0.0], [], [], []
     for i, pt in enumerate(points):
         tfs, p, v, a = pt
@@ -133,14 +162,14 @@ def plan_trajectory(reference, t_start, joint_names, msg_joint_names, points, li
         pos.append(p)
         vel.append(v)
         acc.append(a)
+    return times, pos, vel, acc
 
-    m = len(points)
-    k0 = reference.evaluate(t_start)
-    end_zeroed = (vel[-1] is not None and np.any(vel[-1] != 0.0)) or \
-                 (acc[-1] is not None and np.any(acc[-1] != 0.0))
-    positions = np.vstack([k0[0]] + pos)                      # (m + 1, n)
-    given_v = [None] + vel
-    offsets = np.array(times)                                 # from t_start, before retiming
+
+def _retimed_knots(k0, positions, given_v, acc, offsets, limits, torque, effort_limit,
+                   effort_share):
+    """(knot states, knot offsets from t_start after retiming, {segment: over_limit} of the
+    segments no duration brings within the limits) (R2)."""
+    m, n = positions.shape[0] - 1, positions.shape[1]
     # Knot states follow the timing (estimated velocities use the slopes); stretching changes
     # the timing, so the estimate and the check repeat until no segment needs more time.
     for _ in range(4):
@@ -171,13 +200,4 @@ def plan_trajectory(reference, t_start, joint_names, msg_joint_names, points, li
         offsets = new
         if not stretched:
             break
-    knot_times = t_start + offsets
-    pieces = [(knot_times[i - 1], Segment(knot_times[i - 1], knots[i - 1], knot_times[i],
-                                          knots[i])) for i in range(1, m + 1)]
-    pieces.append((knot_times[-1], Hold(positions[-1])))
-    reference.replace_from(t_start, pieces)
-    stretch = float(offsets[-1] - times[-1])
-    return {'t_end': float(knot_times[-1]), 'retimed': bool(stretch > 1e-12),
-            'stretch_s': max(stretch, 0.0), 'segments': m, 'times': knot_times[1:].copy(),
-            'end_state_zeroed': bool(end_zeroed), 'limits_met': not worst,
-            'over_limit': max(worst.values(), default=0.0)}
+    return knots, offsets, worst
