@@ -162,11 +162,15 @@ SIM = [
           'realtime, lag_policy hold: the longest wall time a tick waits for a command within '
           'max_lag before the period acts on the held one [periods]; below 1 the schedule '
           'catches up, so simulation time stays on the wall clock', lo=0.0, hi=1000.0),
-    Param('catch_up', 'integer', 10,
-          'realtime, lag_policy hold: a tick that wakes late by at most this many periods is '
-          'caught up (the next periods follow at once, each waiting at most lag_wait for its '
-          'command) instead of re-anchoring the schedule (late_ticks) [periods]', lo=0, hi=1000,
-          read_only=True),
+    Param('answer_wait', 'double', 1.0,
+          'realtime: at a due tick whose own answer has not come but a command within max_lag '
+          'has, the longest wall time to wait for the answer before the period acts on the '
+          'newer-than-max_lag one [periods]; 0 = act at once', lo=0.0, hi=10.0),
+    Param('catch_up', 'integer', 50,
+          'realtime: a tick that wakes late by at most this many periods is caught up (the '
+          'next periods follow at once, each waiting at most answer_wait for its answer) '
+          'instead of re-anchoring the schedule; late ticks are counted either way [periods]',
+          lo=0, hi=1000, read_only=True),
 ]
 
 CONTROLLER = [

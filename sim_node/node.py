@@ -139,6 +139,7 @@ class SimNode(Node):
         self.max_lag = int(self.values['max_lag'])
         self.lag_policy = self.values['lag_policy']
         self.lag_wait = float(self.values['lag_wait'])
+        self.answer_wait = float(self.values['answer_wait'])
         self.catch_up = int(self.values['catch_up'])
         self.controller_lost = False
 
@@ -228,7 +229,8 @@ class SimNode(Node):
     # ----------------------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
         for prm in parameters:
-            if prm.name not in ('effort_limit', 'command_timeout', 'max_lag', 'lag_wait'):
+            if prm.name not in ('effort_limit', 'command_timeout', 'max_lag', 'lag_wait',
+                                'answer_wait'):
                 continue
             try:
                 v = P.coerce('sim', prm.name, C.parameter_value(prm))
@@ -242,6 +244,8 @@ class SimNode(Node):
                 self.max_lag = int(v)
             elif prm.name == 'lag_wait':
                 self.lag_wait = float(v)
+            elif prm.name == 'answer_wait':
+                self.answer_wait = float(v)
             else:
                 self.command_timeout = float(v)
         return SetParametersResult(successful=True)
@@ -698,6 +702,7 @@ class SimNode(Node):
         next_resend = 1 << 62          # while waiting: when state k is published again
         resend_gap = period
         stale_since = None             # since when no command within max_lag has come
+        answer_since = None            # at a due tick, waiting (answer_wait) for state k's answer
         self._slow_due = time.monotonic() + SLOW_MAX_S
         while C.ok(self):
             now = time.monotonic_ns()
@@ -711,6 +716,9 @@ class SimNode(Node):
                 # controller has answered the newest state; 0.044x real time beside a hog)
                 timeout = 0 if self.stepped else \
                     min(waiting_since + self._wait_limit_ns(), next_resend) - now
+            elif answer_since is not None:
+                timeout = 0 if self.stepped else \
+                    answer_since + int(self.answer_wait * period) - now
             else:
                 timeout = next_tick - now
             if timeout > 0 and loop.wait(timeout):
@@ -719,7 +727,7 @@ class SimNode(Node):
                         (got or (waiting_since is not None and self._fresh())):
                     if not self.step():
                         return
-                    if waiting_since is None:
+                    if waiting_since is None and answer_since is None:
                         # slack until the next tick: diagnostics and parameter services, only
                         # if enough of it is left (or they have waited too long)
                         t = time.monotonic()
@@ -733,6 +741,14 @@ class SimNode(Node):
                 continue
             if not self.stepped:
                 timeout_ns = int(self.command_timeout * 1e9)
+                if answer_since is None and self.answer_wait > 0 and self._fresh() and \
+                        not self.controller_lost:
+                    # the newest command answers an older state: give state k's own answer a
+                    # moment (a controller at normal priority wakes late) before acting on
+                    # the older one; a caught-up tick waits so too, so a burst of late ticks
+                    # does not outrun the controller
+                    answer_since = now
+                    continue
                 if self._fresh() or self.controller_lost:
                     self.events['missed'] += 1
                     stale_since = None
@@ -772,15 +788,17 @@ class SimNode(Node):
             else:
                 stale_since = None
             waiting_since = None
+            answer_since = None
             self.k += 1
             self.publish_state()
             if self._finished():
                 final_deadline = time.monotonic_ns() + max(10 * period, 1_000_000_000)
             if now - next_tick > period:
                 self.events['late_ticks'] += 1
-                if self.lag_policy == 'hold' and now - next_tick <= self.catch_up * period:
-                    # hold: simulation time stays on the wall clock; the next ticks are due
-                    # at once (each still waits lag_wait for a command within max_lag)
+                if now - next_tick <= self.catch_up * period:
+                    # simulation time stays on the wall clock: the next ticks are due at once,
+                    # each still waiting (answer_wait) for its own answer, so a late wake-up
+                    # costs no simulated time (re-anchoring cost 10 % of it without FIFO)
                     next_tick += period
                 else:
                     next_tick = now + period

@@ -99,6 +99,12 @@ METADATA_SNAPSHOT_S = 1.0
 # with FIFO nodes, the recorder fell 1.7 s behind in a 10 s run (more than its qos_depth
 # queues hold). ROBOT_HINF_RECORDER_NICE=N sets it.
 RECORDER_NICE = 0
+# wall time the recorder lets messages queue after a drain (far below the 1 s its keep-last
+# queues hold at 1 kHz, and below a lockstep sim's RECORDER_WINDOW); 0 = wake on each message
+try:
+    BATCH_S = float(os.environ.get('ROBOT_HINF_RECORDER_BATCH_S', 0.004))
+except ValueError:
+    BATCH_S = 0.004
 
 
 def _msg_class(type_name: str):
@@ -597,6 +603,11 @@ class Recorder:
                 for s in self.subs:
                     if s.sub.handle.pointer in ready:
                         self._drain(s)
+                if BATCH_S > 0:
+                    # let the next messages queue (DDS keeps qos_depth of them) and take them
+                    # in one wake-up: woken by each of the 7 messages of a period, this thread
+                    # was preempting the sim and the controller thousands of times a second
+                    time.sleep(BATCH_S)
             now = time.monotonic()
             self._maybe_progress(now)
             self.writer.maybe_flush()

@@ -21,6 +21,7 @@
 import array
 import ctypes
 import math
+import struct
 import time
 
 import numpy as np
@@ -419,9 +420,60 @@ class ManualGroup(CallbackGroup):
         pass
 
 
+def _threads():
+    import os
+    try:
+        return [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return [0]
+
+
+# sched_setattr(2) has no wrapper in Python's os module; its number per architecture
+_SYS_SCHED_SETATTR = {'x86_64': 314, 'aarch64': 274, 'riscv64': 274, 'armv7l': 380,
+                      'i686': 351}
+_SCHED_ATTR = struct.Struct('IIQiIQQQII')   # struct sched_attr, SCHED_ATTR_SIZE_VER1 (56 bytes)
+SHORT_SLICE_NS = 100_000                    # the kernel's smallest custom slice (0.1 ms)
+
+
+def short_slice(tids=None, slice_ns=SHORT_SLICE_NS):
+    """Ask the EEVDF scheduler (Linux >= 6.12) for a short time slice on every thread of the
+    process: ``sched_setattr`` with SCHED_OTHER and ``sched_runtime = slice_ns``. Returns the
+    number of threads set (0 where the kernel or the architecture does not have it).
+
+    Why: without real-time permission a loop thread waiting for its message competes with
+    the other runnable threads at normal priority. EEVDF gives a waking thread with a
+    shorter slice an earlier virtual deadline, so it preempts a CPU hog (whose default slice
+    is ~3 ms) at once instead of at the end of the hog's slice; its share of the CPU is
+    unchanged (the slice sets latency, not weight). A normal user may set it (no capability
+    is checked for a SCHED_OTHER slice), and the niceness stays what it was."""
+    import os
+    import platform
+    nr = _SYS_SCHED_SETATTR.get(platform.machine())
+    if nr is None:
+        return 0
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return 0
+    done = 0
+    for tid in (tids if tids is not None else _threads()):
+        try:
+            nice = os.getpriority(os.PRIO_PROCESS, tid)
+        except OSError:
+            continue
+        buf = ctypes.create_string_buffer(
+            _SCHED_ATTR.pack(_SCHED_ATTR.size, 0, 0, nice, 0, int(slice_ns), 0, 0, 0, 0))
+        if libc.syscall(nr, tid, buf, 0) == 0:
+            done += 1
+    return done
+
+
 def raise_priority(node, priority):
     """SCHED_FIFO at ``priority`` for every thread of the process (the loop and the DDS
-    threads, which deliver its messages), where the OS allows it; logs the outcome once.
+    threads, which deliver its messages), where the OS allows it; where it does not (no root,
+    no CAP_SYS_NICE, no rtprio limit), the short EEVDF slice of :func:`short_slice` instead.
+    ``priority`` 0 asks for neither. Logs the outcome once; returns 'fifo', 'short_slice' or
+    'normal'.
 
     Why: on a 2-core machine beside CPU hogs, a loop at normal priority waits for its time
     slice (ms), which is what made the realtime loop fall behind. A FIFO thread runs as soon as
@@ -429,11 +481,8 @@ def raise_priority(node, priority):
     time, and every loop of this package blocks in a wait between steps."""
     import os
     if priority <= 0 or not hasattr(os, 'sched_setscheduler'):
-        return False
-    try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
+        return 'normal'
+    tids = _threads()
     failed = None
     for tid in tids:
         try:
@@ -442,11 +491,18 @@ def raise_priority(node, priority):
             failed = exc
     if failed is not None and len(tids) == 1 or failed is not None and \
             os.sched_getscheduler(0) != os.SCHED_FIFO:
+        n = short_slice(tids)
+        if n:
+            node.get_logger().warning(
+                f'realtime_priority {priority}: SCHED_FIFO not allowed here ({failed}); '
+                f'running at normal priority with a {SHORT_SLICE_NS // 1000} us scheduler '
+                f'slice for {n} threads (wakes ahead of CPU hogs, no extra CPU share)')
+            return 'short_slice'
         node.get_logger().warning(f'realtime_priority {priority}: SCHED_FIFO not allowed here '
                                   f'({failed}); running at normal priority')
-        return False
+        return 'normal'
     node.get_logger().info(f'SCHED_FIFO priority {priority} for {len(tids)} threads')
-    return True
+    return 'fifo'
 
 
 def lower_priority(node, niceness):
