@@ -169,7 +169,10 @@ def fmt(line, ref):
             f"{line['residual_worst']:+.3e} (target <= {line['residual_target']:.3g}) | answered "
             f"worst {line['answered_worst']:.2%} median {line['answered_median']:.2%} | lag p99 "
             f"worst {line['lag_p99_worst']:.0f} periods, all periods: {hist} | bare sleep loop "
-            f"p99 {line['jitter_p99_us']:.0f} us max {line['jitter_max_us']:.0f} us")
+            f"p99 {line['jitter_p99_us']:.0f} us max {line['jitter_max_us']:.0f} us"
+            + (f" | lockstep xRT {', '.join(f'{x:.2f}' for x in line['lockstep_xrt'])}, "
+               f"{line['lockstep_equal']}/{line['lockstep_runs']} equal to the reference"
+               if line.get('lockstep_runs') else ''))
 
 
 def main():
@@ -180,6 +183,9 @@ def main():
     ap.add_argument('--duration', type=float, default=10.0)
     ap.add_argument('--json', help='write every run and the summary as JSON')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE')
+    ap.add_argument('--lockstep-runs', type=int, default=2,
+                    help='lockstep runs per load: the real-time factor of the deterministic '
+                         'graph and whether it equals the reference bit for bit')
     args = ap.parse_args()
     from bench_ros_loop import platform_jitter
     overrides = parse_set(args.set)
@@ -199,6 +205,16 @@ def main():
                 try:
                     time.sleep(1.0)
                     jitter = platform_jitter(1000.0, 3.0)
+                    lock = []
+                    for i in range(args.lockstep_runs):
+                        out = os.path.join(tmp, f'{name}_h{load}_lockstep{i}')
+                        r = one_run(config, out, 'lockstep', args.duration, overrides)
+                        shutil.rmtree(out, ignore_errors=True)
+                        lock.append(r)
+                        print(f"  {name} hogs={load} lockstep run {i}: xRT "
+                              f"{_g((r.get('sim') or {}).get('xrt'))} e1 {r.get('e1_rms')} "
+                              f"{'== reference' if r.get('e1_rms') == ref.get('e1_rms') else '!= reference'}",
+                              flush=True)
                     runs = []
                     for i in range(args.runs):
                         out = os.path.join(tmp, f'{name}_h{load}_{i}')
@@ -216,6 +232,10 @@ def main():
                 finally:
                     stop(hp)
                 line = summarize(name, load, runs, ref, jitter)
+                xl = [r['sim']['xrt'] for r in lock if r.get('sim')]
+                line.update(lockstep_runs=len(lock), lockstep_xrt=xl,
+                            lockstep_equal=sum(1 for r in lock
+                                               if r.get('e1_rms') == ref.get('e1_rms')))
                 report['summary'].append(line)
                 print(fmt(line, ref), flush=True)
     finally:

@@ -64,7 +64,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..bag import cdr
 from ..bag.writer import BagWriter, qos_profile
 from ..bag.schema import normalize_type
-from .common import KindLog, ManualGroup, declare_table, lower_priority
+from .common import KindLog, ManualGroup, batch, declare_table, lower_priority, task_ids
 
 # relative contract name -> (type, QoS kind)
 CONTRACT_TOPICS = {
@@ -586,6 +586,11 @@ class Recorder:
         except ValueError:
             nice = RECORDER_NICE
         lower_priority(self.node, nice)
+        if os.environ.get('ROBOT_HINF_RECORDER_BATCH_POLICY', '1') != '0':
+            # the recorder is never on the loop's path: its wake-ups must not preempt the
+            # sim's and the controller's threads (same CPU share, no wake-up preemption)
+            for tid in task_ids():
+                batch(tid)
         max_d = float(self.params['max_duration'])
         next_slow = 0.0
         while self.stop_reason is None and ctx.ok():

@@ -420,7 +420,7 @@ class ManualGroup(CallbackGroup):
         pass
 
 
-def _threads():
+def task_ids():
     import os
     try:
         return [int(t) for t in os.listdir('/proc/self/task')]
@@ -456,7 +456,7 @@ def short_slice(tids=None, slice_ns=SHORT_SLICE_NS):
     except OSError:
         return 0
     done = 0
-    for tid in (tids if tids is not None else _threads()):
+    for tid in (tids if tids is not None else task_ids()):
         try:
             nice = os.getpriority(os.PRIO_PROCESS, tid)
         except OSError:
@@ -466,6 +466,33 @@ def short_slice(tids=None, slice_ns=SHORT_SLICE_NS):
         if libc.syscall(nr, tid, buf, 0) == 0:
             done += 1
     return done
+
+
+# Fast DDS's timed-event threads (heartbeats, acknowledgement timers): woken by every publish
+# of the loop thread, not on the path of a message
+TIMER_THREADS = ('dds.ev',)
+
+
+def _thread_name(tid):
+    try:
+        with open(f'/proc/self/task/{tid}/comm') as f:
+            return f.read().strip()
+    except OSError:
+        return ''
+
+
+def batch(tid=0):
+    """SCHED_BATCH for one thread (0 = the caller; no permission needed): the same CPU share,
+    but its wake-ups never preempt a running thread. For threads that are not on the path of
+    the loop's messages: at normal priority a publish that woke Fast DDS's event thread
+    preempted the loop thread in the middle of its period (SCHED_FIFO threads of equal
+    priority do not preempt each other, which is much of why FIFO ran lockstep 2.3x faster)."""
+    import os
+    try:
+        os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+        return True
+    except (OSError, AttributeError):
+        return False
 
 
 def raise_priority(node, priority):
@@ -482,7 +509,7 @@ def raise_priority(node, priority):
     import os
     if priority <= 0 or not hasattr(os, 'sched_setscheduler'):
         return 'normal'
-    tids = _threads()
+    tids = task_ids()
     failed = None
     for tid in tids:
         try:
@@ -491,12 +518,16 @@ def raise_priority(node, priority):
             failed = exc
     if failed is not None and len(tids) == 1 or failed is not None and \
             os.sched_getscheduler(0) != os.SCHED_FIFO:
-        n = short_slice(tids)
+        timers = [t for t in tids if _thread_name(t).startswith(TIMER_THREADS)]
+        for tid in timers:
+            batch(tid)
+        n = short_slice([t for t in tids if t not in timers])
         if n:
             node.get_logger().warning(
                 f'realtime_priority {priority}: SCHED_FIFO not allowed here ({failed}); '
                 f'running at normal priority with a {SHORT_SLICE_NS // 1000} us scheduler '
-                f'slice for {n} threads (wakes ahead of CPU hogs, no extra CPU share)')
+                f'slice for {n} threads (wakes ahead of CPU hogs, no extra CPU share), '
+                f'SCHED_BATCH for {len(timers)} DDS timer threads')
             return 'short_slice'
         node.get_logger().warning(f'realtime_priority {priority}: SCHED_FIFO not allowed here '
                                   f'({failed}); running at normal priority')
