@@ -79,7 +79,9 @@ _REALTIME_PRIORITY = Param(
     'realtime_priority', 'integer', 10,
     'SCHED_FIFO priority of the node\'s threads (its loop and the DDS threads) where the OS '
     'allows it (root, CAP_SYS_NICE or an rtprio limit), so that other processes cannot '
-    'delay the control loop; 0 = normal scheduling', lo=0, hi=98, read_only=True)
+    'delay the control loop; where it refuses, a short scheduler slice for the loop threads '
+    'and SCHED_BATCH for the DDS timer threads (no permission needed); 0 = normal '
+    'scheduling', lo=0, hi=98, read_only=True)
 
 SIM = [
     *_physical('plant'),
@@ -153,15 +155,14 @@ SIM = [
           read_only=True, length='empty, 1 value (every joint) or one per joint'),
     Param('lag_policy', 'string', 'wait',
           'realtime: at a tick whose newest command answers a state more than max_lag periods '
-          'older, wait (for a fresher one, up to command_timeout: simulation time slips, the '
-          'lag stays bounded) or hold (wait at most lag_wait, then integrate the period with '
+          'older, wait (for a fresher one, up to command_timeout: simulation time slips until '
+          'catch_up recovers it, the lag stays bounded) or hold (wait at most lag_wait, then integrate the period with '
           'the held command, counted as late_periods: simulation time stays on the wall clock, '
           'the lag is bounded by command_timeout only)', read_only=True,
           choices=('wait', 'hold')),
     Param('lag_wait', 'double', 0.5,
           'realtime, lag_policy hold: the longest wall time a tick waits for a command within '
-          'max_lag before the period acts on the held one [periods]; below 1 the schedule '
-          'catches up, so simulation time stays on the wall clock', lo=0.0, hi=1000.0),
+          'max_lag before the period acts on the held one [periods]', lo=0.0, hi=1000.0),
     Param('answer_wait', 'double', 1.0,
           'realtime: at a due tick whose own answer has not come but a command within max_lag '
           'has, the longest wall time to wait for the answer before the period acts on the '

@@ -48,14 +48,17 @@ Modes:
   its command for a state it already answered; a slow controller gets no copies to answer).
   After ``command_timeout`` (0.1 s) of wall time without one
   the controller is *lost*: zero effort, the sim goes on at the wall-clock rate
-  (``lost_periods``, WARN) until fresh commands come back. A tick that wakes more than one
-  period late is not caught up by a burst: the schedule is re-anchored (``late_ticks``).
-  Parameter services and diagnostics run in the slack before a tick, and at least every 0.2 s
-  whatever the load. A tick that got its fresh command while waiting publishes the next state
-  at once. ``lag_policy`` ``hold`` instead waits at most ``lag_wait`` periods, then integrates
-  with the held command (``late_periods``), and catches up a tick late by at most ``catch_up``
-  periods: simulation time stays on the wall clock, the lag is no longer bounded by
-  ``max_lag`` (docs/benchmarks.md: the measured trade-off).
+  (``lost_periods``, WARN) until fresh commands come back. A due tick whose own answer has
+  not come waits ``answer_wait`` (1 period) for it before acting on an older command within
+  ``max_lag``. A tick that wakes late by at most ``catch_up`` periods (default 50) is caught up: the
+  ticks due meanwhile follow at once, each waiting for its answer as above, so simulation time
+  stays on the wall clock without bursting past the controller; a later one re-anchors the
+  schedule (both counted as ``late_ticks``). Parameter services and diagnostics run in the
+  slack before a tick, and at least every 0.2 s whatever the load. A tick that got its fresh
+  command while waiting publishes the next state at once. ``lag_policy`` ``hold`` instead
+  waits at most ``lag_wait`` periods, then integrates with the held command
+  (``late_periods``): the lag is no longer bounded by ``max_lag`` (docs/benchmarks.md: the
+  measured trade-off).
   Real-time factor (simulated / wall time) in /diagnostics (``realtime_factor`` over the last
   window, ``realtime_factor_run``, ``realtime_factor_min``) and the summary; a window below
   0.9 in realtime is WARN and one log line at most every 10 s ("real time lost: ...").

@@ -9,6 +9,8 @@ beyond "below 0.9 when forced to"; every wait is generous.
 import signal
 import time
 
+import numpy as np
+
 from ros_fixtures import NodeProcess, shared_probe, write_params
 from test_faults import FakeController, _sim_diag
 from test_nodes import SIM, _no_traceback
@@ -83,3 +85,51 @@ def test_lockstep_reports_the_factor_without_a_warning(tmp_path):
     assert 'real time lost' not in log, log
     assert len(fc.states) == 301
     _no_traceback(sim)
+
+
+def _stall_once(enc, at, stall_s, log):
+    """Answer every state at once, but stall stall_s once at state ``at``; log (wall, stamp)."""
+    def answer(m):
+        t = m.header.stamp.sec * NS + m.header.stamp.nanosec
+        log.append((time.monotonic_ns(), t))
+        if len(log) == at:
+            time.sleep(stall_s)
+        return enc.encode(t, (0.0, 0.0))
+    return answer
+
+
+def _offset_shift(tmp_path, catch_up, ns):
+    """How much later (wall clock against simulated time) the states come after a 30 ms
+    stall of the controller than before it [s]."""
+    from robot_hinf_control.bag.cdr import CommandEncoder
+    cfg = write_params(tmp_path / f'c{catch_up}.yaml', sim={
+        'mode': 'realtime', 'duration': 1.5, 'catch_up': catch_up, 'realtime_priority': 0,
+        'disturbance.profile': 'none'})
+    probe = shared_probe()
+    log = []
+    FakeController(probe, _stall_once(CommandEncoder(2), 400, 0.030, log), ns=ns)
+    sim = NodeProcess(SIM, tmp_path / f's{catch_up}.log', cfg, namespace=ns)
+    try:
+        assert sim.wait(120) == 0, sim.log()
+    finally:
+        sim.stop()
+        probe.close()
+    _no_traceback(sim)
+    a = np.array(log, dtype=np.int64)
+    off = (a[:, 0] - a[:, 1]) * 1e-9
+    stamps = a[:, 1]
+    before = off[(stamps >= 200 * 1_000_000) & (stamps < 390 * 1_000_000)]
+    after = off[stamps >= 1200 * 1_000_000]
+    assert before.size > 50 and after.size > 50, (before.size, after.size)
+    return float(np.median(after) - np.median(before))
+
+
+def test_a_late_controller_costs_no_simulated_time_with_catch_up(tmp_path):
+    """catch_up: after the controller stalled 30 ms (30 periods), the ticks due meanwhile
+    follow at once (each still waiting for its own answer), so 0.8 s later the states are
+    back on the wall-clock schedule; with catch_up 0 the schedule re-anchors and keeps the
+    30 ms (the control: the same run must show the difference)."""
+    kept = _offset_shift(tmp_path, 50, '/cu50')
+    lost = _offset_shift(tmp_path, 0, '/cu0')
+    assert kept < 0.010, f'with catch_up 50 the states stayed {kept * 1e3:.1f} ms late'
+    assert lost > 0.020, f'with catch_up 0 the states are only {lost * 1e3:.1f} ms late'
