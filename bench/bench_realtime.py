@@ -211,10 +211,12 @@ def main():
                         r = one_run(config, out, 'lockstep', args.duration, overrides)
                         shutil.rmtree(out, ignore_errors=True)
                         lock.append(r)
+                        report['runs'].append(dict(r, config=name, hogs=load, mode='lockstep'))
                         print(f"  {name} hogs={load} lockstep run {i}: xRT "
                               f"{_g((r.get('sim') or {}).get('xrt'))} e1 {r.get('e1_rms')} "
-                              f"{'== reference' if r.get('e1_rms') == ref.get('e1_rms') else '!= reference'}",
-                              flush=True)
+                              f"{'== reference' if r.get('e1_rms') == ref.get('e1_rms') else '!= reference'}"
+                              + (f" ({r.get('error') or r.get('diverged')})"
+                                 if r.get('error') or r.get('diverged') else ''), flush=True)
                     runs = []
                     for i in range(args.runs):
                         out = os.path.join(tmp, f'{name}_h{load}_{i}')
