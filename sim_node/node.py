@@ -98,10 +98,13 @@ from rclpy.node import Node
 
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
+from robot_hinf_control.control.supervisor import StreamLock
 from robot_hinf_control.nodes import common as C
 from robot_hinf_control.model.plant import Plant
 
-CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
+CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp',
+             'foreign_publisher')
+HANDOVER_S = 0.5          # a silent commander hands over to a new one (a restarted controller)
 RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
                           # (half the keep-last depth: the recorder's queues never overflow)
 SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
@@ -179,6 +182,11 @@ class SimNode(Node):
                                             frame_id=cdr.LOCKSTEP_FRAME if self.lockstep else '')
         self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
         self.rejects = C.KindLog(self.get_logger(), CMD_KINDS)
+        # one commander: the stamps of a second controller's commands (another graph in the
+        # same DDS domain, a stray test node) look just as valid, since every sim's time
+        # starts at 0; taken as answers they ended a lockstep run's determinism and
+        # diverged the elastic arm. Its stream of sequence numbers tells it apart.
+        self.cmd_lock = StreamLock(handover_s=HANDOVER_S)
         self.loop = C.FastLoop(self, [self.sub_cmd])
         # its own wait set: waiting for the recorder must not wake on queued commands (the
         # controller's watchdog zeros), nor the command wait on progress messages
@@ -326,9 +334,19 @@ class SimNode(Node):
         Returns True if one of them answers state k (or answers no particular state)."""
         got = False
         for _ in range(CMD_DRAIN_MAX):
-            data = self.loop.take(self.sub_cmd)
-            if data is None:
+            taken = self.loop.take_with_seq(self.sub_cmd)
+            if taken is None:
                 break
+            data, seq, _src = taken
+            who = self.cmd_lock.classify(seq, time.monotonic())
+            if who == 'foreign':
+                self.rejects.hit('foreign_publisher', 'effort_commands rejected: from a second '
+                                 f'publisher (sequence number {seq}, the locked stream is at '
+                                 f'{self.cmd_lock.last_seq}): only the first controller commands')
+                continue
+            if who == 'handover':
+                self.get_logger().warning('effort_commands: the commanding publisher was silent '
+                                          f'for {HANDOVER_S:g} s and a new one publishes: following it')
             now = time.perf_counter_ns()
             if len(data) > MAX_COMMAND_BYTES:
                 self.rejects.hit('oversized', f'effort_commands of {len(data)} bytes: not decoded')

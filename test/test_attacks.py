@@ -17,6 +17,7 @@ event-based with generous timeouts. What each attack did to the robot is printed
 for the README table.
 """
 import os
+import re
 import signal
 import threading
 import time
@@ -539,4 +540,75 @@ def test_lockstep_sim_restarted_under_a_running_recorder_completes(tmp_path):
                 p.stop()
     _report('lockstep sim restarted under a running recorder', completed=len(sims))
     for p in sims + [ctrl, rec]:
+        _no_traceback(p)
+
+
+def test_second_controller_cannot_take_over_a_lockstep_sim(tmp_path):
+    """A second controller joins a running lockstep graph (another graph in the same domain, a
+    stray node): it answers the same states with stamps that look just as valid (every sim's
+    time starts at 0). The sim follows the stream that commanded it first: the newcomer's
+    commands are foreign_publisher rejections and the run ends exactly where the offline run
+    ends. (Without the lock the sim took whichever answer came first: the elastic arm
+    diverged.) The newcomer waits unconfigured and is activated over its lifecycle services
+    once the run is past state 1200, so the test does not depend on how fast a process
+    starts on a loaded machine."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from sensor_msgs.msg import JointState
+
+    from robot_hinf_control.control.laws import make_law
+    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.nodes.common import data_qos
+    from robot_hinf_control.simulation.simulate import simulate
+
+    duration = 10.0
+    with open(CONFIG) as f:
+        cfg = yaml.safe_load(f)
+    sim_p = dict(cfg['/**/sim']['ros__parameters'], mode='lockstep', duration=duration)
+    ref = simulate(Plant(sim_p), make_law(_ctrl_params()), duration, 'sampled')
+    run = write_params(tmp_path / 'run.yaml', sim={'mode': 'lockstep', 'duration': duration})
+    intruder = tmp_path / 'intruder.yaml'
+    with open(intruder, 'w') as f:
+        yaml.safe_dump({'/**/intruder': {'ros__parameters': dict(
+            _ctrl_params(), adaptation_gain=[20.0], beta1=6.0, autostart=False)}}, f)
+    probe = shared_probe()
+    box = []
+    sub = probe.node.create_subscription(JointState, 'joint_states', box.append, data_qos(5))
+    probe.entities.append(sub)
+
+    def stamp():
+        return box[-1].header.stamp.sec * NS + box[-1].header.stamp.nanosec if box else -1
+
+    def change(tid):
+        req = ChangeState.Request()
+        req.transition.id = tid
+        return probe.call(ChangeState, '/intruder/change_state', req, timeout=60.0).success
+    procs = []
+    try:
+        other = NodeProcess(CTRL, tmp_path / 'intruder.log', str(intruder),
+                            ros_args=('-r', '__node:=intruder'))
+        procs.append(other)
+        ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', CONFIG, ros_args=('--params-file', run))
+        procs.append(ctrl)
+        assert ctrl.wait_log('controller ready', 120), ctrl.log()[-2000:]
+        sim = NodeProcess(SIM, tmp_path / 'sim.log', CONFIG, ros_args=('--params-file', run))
+        procs.append(sim)
+        assert probe.wait_for(lambda: stamp() >= 1_200_000_000 or sim.proc.poll() is not None,
+                              300), sim.log()[-2000:]
+        assert change(Transition.TRANSITION_CONFIGURE), other.log()[-2000:]
+        assert change(Transition.TRANSITION_ACTIVATE), other.log()[-2000:]
+        assert sim.wait(300) == 0, sim.log()[-3000:]
+        log = sim.log()
+        assert probe.wait_for(lambda: stamp() == ref.t_ns[-1], 30), 'no last state at the probe'
+    finally:
+        for p in procs:
+            p.stop()
+    assert f'sim finished: mode=lockstep states={ref.t_ns.size}' in log, log[-2000:]
+    np.testing.assert_allclose(np.array(box[-1].position), ref.x[-1, :2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array(box[-1].velocity), ref.x[-1, 2:4], rtol=0, atol=1e-9)
+    m = re.search(r'foreign_publisher=(\d+)', log)
+    assert m and int(m.group(1)) > 0, ('no command of the second controller reached the sim: '
+                                       'nothing was tested', log[-2000:], other.log()[-2000:])
+    _report('a second controller joins a lockstep graph', foreign_commands=int(m.group(1)))
+    for p in procs:
         _no_traceback(p)
