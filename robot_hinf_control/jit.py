@@ -14,13 +14,16 @@ the nodes, keep it). ``NUMBA_CACHE_DIR`` set by the user wins. An empty cache is
 on stderr when this module is imported (:data:`COLD_NOTICE`): a node's first start then
 compiles for about a minute before it is ready, and must not look hung.
 """
+from __future__ import annotations
+
 import hashlib
 import os
+from typing import Any, Callable, TypeVar
 
 _PKG = os.path.dirname(os.path.abspath(__file__))
 
 
-def _source_hash():
+def _source_hash() -> str:
     h = hashlib.sha256()
     for folder, dirs, files in sorted(os.walk(_PKG)):
         dirs[:] = sorted(d for d in dirs if d != '__pycache__')
@@ -33,7 +36,7 @@ def _source_hash():
     return h.hexdigest()[:16]
 
 
-def _cache_dir():
+def _cache_dir() -> str:
     base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
     return os.path.join(base, 'robot_hinf_control', 'numba-' + _source_hash())
 
@@ -44,17 +47,17 @@ if 'NUMBA_CACHE_DIR' not in os.environ:
 try:
     import numba as _numba
     from numba.core import config as _config
-    _config.CACHE_DIR = os.environ['NUMBA_CACHE_DIR']  # in case numba was imported before us
+    _config.CACHE_DIR = os.environ['NUMBA_CACHE_DIR']  # type: ignore[attr-defined]  # in case numba was imported before us
 except ImportError as _exc:  # pragma: no cover - numba is pinned; this keeps the core importable
     # say so: every kernel then runs as plain Python, about 15x slower (a stray module named
     # like one of numba's imports on sys.path did this silently once)
     import sys as _sys
     print(f'robot_hinf_control: numba unavailable ({_exc}): kernels run as plain Python, '
           'much slower', file=_sys.stderr)
-    _numba = None
+    _numba = None  # type: ignore[assignment]
 
 
-def cache_is_cold(folder=None):
+def cache_is_cold(folder: str | None = None) -> bool:
     """True while the kernel cache (``NUMBA_CACHE_DIR``) holds no compiled kernel: the first
     process of this source version compiles them all (about a minute on a busy 2-core
     machine), a later one loads them (about a second)."""
@@ -76,8 +79,12 @@ if _numba is not None and cache_is_cold():
     print(COLD_NOTICE.format(dir=os.environ['NUMBA_CACHE_DIR']), file=_sys.stderr, flush=True)
 
 
-def kernel(fn):
+_F = TypeVar('_F', bound=Callable[..., Any])
+
+
+def kernel(fn: _F) -> _F:
     """Compile ``fn`` in nopython mode with on-disk caching (identity without numba)."""
     if _numba is None:
         return fn
-    return _numba.njit(cache=True, nogil=True, error_model='numpy')(fn)
+    # the compiled dispatcher is called like fn: to a type checker it is fn
+    return _numba.njit(cache=True, nogil=True, error_model='numpy')(fn)  # type: ignore[return-value]

@@ -18,7 +18,10 @@ paper scenario (192 N m at gamma = 0.3); arms of that size and reach have joint 
 that order (KUKA LBR iiwa 14: 320 / 176 N m at its shoulder / elbow class joints; UR10: 330 /
 150 N m), so the limits never bind in the paper's runs but stop an absurd command.
 """
+from __future__ import annotations
+
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -35,15 +38,15 @@ class Param:
     type: str              # 'double', 'integer', 'bool', 'string', 'double_array', 'string_array'
     default: object
     description: str
-    lo: float = None       # inclusive bounds of the ROS descriptor (None = unbounded)
-    hi: float = None
+    lo: float | None = None    # inclusive bounds of the ROS descriptor (None = unbounded)
+    hi: float | None = None
     read_only: bool = False
-    choices: tuple = ()
+    choices: tuple[str, ...] = ()
     condition: str = ''    # the law's own condition, named in a range refusal (e.g. 'gamma > 0')
     length: str = ''       # array length rule, shown in the descriptor (checked by the law/plant)
 
 
-def _physical(prefix_desc):
+def _physical(prefix_desc: str) -> list[Param]:
     return [
         Param('model', 'string', 'rigid_2link', f'{prefix_desc} model (urdf: any serial arm '
               'from robot_description or urdf_path, rigid, Theorem 1 laws)', read_only=True,
@@ -384,26 +387,26 @@ RECORDER = [
 TABLES = {'sim': SIM, 'controller': CONTROLLER, 'recorder': RECORDER}
 
 
-def defaults(node):
+def defaults(node: str) -> dict[str, Any]:
     return {p.name: (list(p.default) if isinstance(p.default, list) else p.default)
             for p in TABLES[node]}
 
 
-def _is_bool(x):
+def _is_bool(x: object) -> bool:
     return isinstance(x, (bool, np.bool_))
 
 
-def _is_number(x):
+def _is_number(x: object) -> bool:
     """An int or float (numpy's too), never a bool or a string."""
     return isinstance(x, (int, float, np.integer, np.floating)) and not _is_bool(x)
 
 
-def _type_error(node, name, spec, value, why=''):
+def _type_error(node: str, name: str, spec: Param, value: object, why: str = '') -> ValueError:
     return ValueError(f"parameter '{node}.{name}' expects {spec.type}, got {value!r}"
                       + (f' ({why})' if why else ''))
 
 
-def _numeric_text(x):
+def _numeric_text(x: str) -> int | float:
     """A string holding a number (PyYAML reads ``1e-3`` as a string; rcl as a double)."""
     try:
         return int(x.strip())
@@ -414,7 +417,7 @@ def _numeric_text(x):
             raise TypeError from None
 
 
-def _to_double(x):
+def _to_double(x: Any) -> float:
     if isinstance(x, str):
         x = _numeric_text(x)
     if not _is_number(x):
@@ -425,7 +428,7 @@ def _to_double(x):
     return v
 
 
-def _to_integer(x):
+def _to_integer(x: Any) -> int:
     if isinstance(x, str):
         x = _numeric_text(x)
     if _is_number(x) and isinstance(x, (float, np.floating)):
@@ -442,7 +445,7 @@ def _to_integer(x):
 _BOOL_TEXT = {'true': True, 'false': False}
 
 
-def coerce(node, name, value):
+def coerce(node: str, name: str, value: Any) -> Any:
     """Convert ``value`` to the table's type for ``node.name``; raises ValueError naming it.
 
     Strict like ROS: a bool is not a number (``gamma: true`` is refused, not 1.0), an integer
@@ -453,6 +456,7 @@ def coerce(node, name, value):
     The message names the parameter: ``parameter 'controller.gamma' expects double, got True``.
     """
     spec = {p.name: p for p in TABLES[node]}.get(name)
+    v: Any
     if spec is None:
         raise ValueError(f"unknown parameter '{node}.{name}'")
     try:
@@ -494,7 +498,7 @@ def coerce(node, name, value):
     return v
 
 
-def resolve(node, overrides):
+def resolve(node: str, overrides: Mapping[str, Any] | None) -> dict[str, Any]:
     """Defaults of ``node`` updated with ``overrides`` (each coerced and range-checked)."""
     out = defaults(node)
     for k, v in (overrides or {}).items():
@@ -502,13 +506,13 @@ def resolve(node, overrides):
     return out
 
 
-def sub(params, prefix):
+def sub(params: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     """The ``prefix.*`` entries of a flat parameter dict, without the prefix."""
     n = len(prefix) + 1
     return {k[n:]: v for k, v in params.items() if k.startswith(prefix + '.')}
 
 
-def markdown_table(node):
+def markdown_table(node: str) -> str:
     rows = ['| parameter | type | default | range | live | description |', '|---|---|---|---|---|---|']
     for p in TABLES[node]:
         rng = '' if p.lo is None and p.hi is None else f'[{p.lo if p.lo is not None else "-inf"}, ' \
@@ -520,7 +524,7 @@ def markdown_table(node):
     return '\n'.join(rows)
 
 
-def flatten_params(d, prefix=''):
+def flatten_params(d: Any, prefix: str = '') -> dict[str, Any]:
     """A node's parameters as a flat ``{dotted.name: value}`` dict.
 
     Accepts the flat form, nested dicts, and the ROS parameter-file form

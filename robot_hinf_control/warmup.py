@@ -7,11 +7,13 @@ compiling). The kernels land in the on-disk cache of :mod:`robot_hinf_control.ji
 run only loads them. Every law on its model, both simulation variants (and the slack), the
 plant step and the storage functions are exercised, and the URDF path (§7) once.
 """
+from __future__ import annotations
+
 import sys
 import time
 
 
-def warm():
+def warm() -> float:
     import numpy as np
 
     from .control.kernels import LAW_ID
@@ -27,7 +29,7 @@ def warm():
         plant = Plant({'model': model, 'disturbance.profile': 'paper'})
         for name in laws:
             assert name in LAW_ID
-            params = {'model': model, 'law': name}
+            params: dict[str, object] = {'model': model, 'law': name}
             if name == 'elastic_adaptive_hinf':
                 params.update(gamma=1.0, adaptation_gain=[200.0, 200.0, 1.0, 1.0, 1.0, 1.0])
             law = make_law(params)
@@ -56,7 +58,7 @@ def warm():
     return time.perf_counter() - t0
 
 
-def main():
+def main() -> int:
     dt = warm()
     print(f'numba kernels ready ({dt:.1f} s)')
     return 0

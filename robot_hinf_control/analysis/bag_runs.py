@@ -5,8 +5,11 @@ divergence.
 from __future__ import annotations
 
 import os
+from typing import Any, Callable, Mapping
 
 import numpy as np
+
+from .evaluate import Analysis
 
 from .evaluate import _isnum, _short, analyze
 from .pairing import _pair_by_stamp, _pair_commands, align
@@ -16,13 +19,15 @@ from .topics import (BagError, _columns, _diagnostics, _expected_joints, _param_
                      _params_of, _recorded_joints, _recorder_losses, _resolve_topics, run_namespace)
 
 
-def run_from_bag(path, allow_truncated=False, topics=None):
+def run_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
+                 topics: Mapping[str, str] | None = None) -> Run:
     """Read a bag folder (or .mcap file) into a :class:`Run`; raises BagError naming the file.
     A bag of several runs (stamps that go back: :func:`runs_from_bag`) gives its last run."""
     return runs_from_bag(path, allow_truncated, topics)[-1]
 
 
-def runs_from_bag(path, allow_truncated=False, topics=None):
+def runs_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
+                  topics: Mapping[str, str] | None = None) -> list[Run]:
     """Read a bag into one :class:`Run` per timeline: [run] normally; a bag whose master
     stamps (joint_states, else tracking_error) go back and continue from there (a sim restart
     mid-recording) holds several runs, named ``<path>#1``, ``#2``, ..., each with the messages
@@ -58,17 +63,17 @@ def runs_from_bag(path, allow_truncated=False, topics=None):
             notes.append(f'topic {name} missing')
     master_topic = next((topic[n] for n in ('joint_states', 'controller/tracking_error')
                          if topic[n] and len(data[topic[n]])), None)
-    spans = []
+    spans: list[tuple[int, int | None, int]] = []    # (log lo, log hi or None, first log)
     if master_topic is not None:
         master = data[master_topic]
         order = np.argsort(master.log_time_ns, kind='stable')
         cuts = _timeline_cuts(master.stamps_ns[order])
         if cuts:
             log = master.log_time_ns[order].astype(np.int64)
-            bounds = [int(log[0]) - 1] + [int((log[c - 1] + log[c]) // 2) + 1 for c in cuts] \
-                + [None]
+            bounds: list[int | None] = [int(log[0]) - 1] + \
+                [int((log[c - 1] + log[c]) // 2) + 1 for c in cuts] + [None]
             firsts = [0] + cuts
-            spans = [(bounds[i], bounds[i + 1], int(log[firsts[i]]))
+            spans = [(int(bounds[i]), bounds[i + 1], int(log[firsts[i]]))  # type: ignore[arg-type]
                      for i in range(len(firsts))]
     try:
         if not spans:
@@ -203,7 +208,7 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
         if len(tp):
             true = dict(zip(tp.names, np.asarray(tp.position[-1], dtype=float).tolist()))
     ns, strict = run_namespace(data.custom_data, topic)
-    foreign = set()
+    foreign: set[str] = set()
     gain_changes = []
     if topic['/parameter_events']:
         gain_changes = _gain_changes(data[topic['/parameter_events']], master, rows, log_ns,
@@ -318,6 +323,7 @@ def _tracking_errors(data, topic, te, t_ns, joints, law, origin_ns, x, notes):
                 e1, e2 = c1, c2
                 notes.append('tracking errors computed from joint_states and the reference')
             else:
+                assert e2 is not None                   # recorded with e1
                 bad = ~np.isfinite(e1)
                 e1[bad], e2[bad] = c1[bad], c2[bad]
     if e1 is None:
@@ -369,7 +375,9 @@ def _estimates(data, topic, t_ns, law, ctrl_p, first_timeline, notes):
     """(thhat, labels, est_exact): the estimates held between samples when decimated, and
     where they were recorded exactly (None: everywhere)."""
     n = t_ns.size
-    thhat, labels, est_exact = None, (), None
+    thhat: np.ndarray | None = None
+    labels: tuple[str, ...] = ()
+    est_exact: np.ndarray | None = None
     if topic['controller/parameter_estimates']:
         es = data[topic['controller/parameter_estimates']]
         if len(es):
@@ -446,7 +454,10 @@ def _divergence(run):
     return None, ''
 
 
-def analyze_bag_runs(path, window=None, allow_truncated=False, topics=None):
+def analyze_bag_runs(path: str | os.PathLike[str],
+                     window: tuple[float | None, float | None] | None = None,
+                     allow_truncated: bool = False, topics: Mapping[str, str] | None = None
+                     ) -> list[Analysis]:
     """runs_from_bag + analyze: one Analysis per run of the bag (a sim restart mid-recording
     gives several, named ``<path>#1``, ...); raises BagError naming the file."""
     out = []
@@ -458,13 +469,15 @@ def analyze_bag_runs(path, window=None, allow_truncated=False, topics=None):
     return out
 
 
-def analyze_bag(path, window=None, allow_truncated=False, topics=None):
+def analyze_bag(path: str | os.PathLike[str], window: tuple[float | None, float | None] | None = None,
+                allow_truncated: bool = False, topics: Mapping[str, str] | None = None) -> Analysis:
     """run_from_bag + analyze; raises BagError naming the file. A bag of several runs
     gives the analysis of its last one (``analyze_bag_runs`` gives all)."""
     return analyze_bag_runs(path, window, allow_truncated, topics)[-1]
 
 
-def print_bag_summary(path, out=print, window=None):
+def print_bag_summary(path: str | os.PathLike[str], out: Callable[[str], Any] = print,
+                      window: tuple[float | None, float | None] | None = None) -> Analysis:
     """The run_experiment summary (metrics.format_summary) of a recorded bag, plus notes."""
     a = analyze_bag(path, window)
     out(a.summary())

@@ -5,6 +5,7 @@ says why).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Sequence
 
 import matplotlib
 
@@ -14,6 +15,9 @@ import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 from .plotting import (COLORS, RUN_STYLES, STYLE, _auto_log, _convergence_axes, _finish, _joints,
                        _labels, _log_ticks, _palette, _plot, _title)
+
+if TYPE_CHECKING:
+    from .evaluate import Analysis
 
 
 def _estimate_columns(a):
@@ -26,7 +30,7 @@ def _estimate_columns(a):
     return [labs[i] for i in idx], idx
 
 
-def fig_estimates(analyses, path):
+def fig_estimates(analyses: Sequence[Analysis], path: str) -> str:
     """Estimates against their true values (dashed black)."""
     with_est = [(i, a) for i, a in enumerate(analyses) if a.run.thhat is not None and a.run.labels]
     labels = _labels(analyses)
@@ -62,6 +66,7 @@ def fig_estimates(analyses, path):
             for i, a in with_est:
                 labs = list(a.run.labels)
                 if lab in labs:
+                    assert a.run.thhat is not None          # with_est
                     _plot(ax, a.run.t, a.run.thhat[:, labs.index(lab)], COLORS[i % 10], labels[i])
                     if a.run.true and lab in a.run.true:
                         truth = a.run.true[lab]
@@ -81,6 +86,7 @@ def fig_estimates(analyses, path):
                     theta = np.array([a.run.true.get(labs[k], np.nan) for k in cols])
                     if not np.all(np.isfinite(theta)) or np.linalg.norm(theta) == 0:
                         continue
+                    assert a.run.thhat is not None          # with_est
                     err = np.linalg.norm(a.run.thhat[:, cols] - theta, axis=1) / np.linalg.norm(theta)
                     _plot(ax, a.run.t, err, COLORS[i % 10],
                           f'{g} ({len(cols)})' if i == with_est[0][0] else None, ls=styles[s % 4])

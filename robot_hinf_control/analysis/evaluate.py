@@ -6,8 +6,11 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from .._types import ArrayLike, FloatArray
 
 from .metrics import Metrics, compute_metrics, cumulative_held, cumulative_trapezoid, format_summary
 from .residual import _consistency_report, _model_torque_error, _residual, _torque_error_report
@@ -27,34 +30,35 @@ class Analysis:
     model: str
     metrics: Metrics
     samples: int
-    residual_tolerance: float = None
-    residual_ok: bool = None
+    residual_tolerance: float | None = None
+    residual_ok: bool | None = None
     residual_note: str = ''
-    segments: list = field(default_factory=list)      # [{t_start, changes, gamma}]
-    estimates: dict = None
-    rejected_inputs: int = None
-    rejected_by_source: dict = None
-    rate: dict = None
-    notes: list = field(default_factory=list)
-    run: Run = field(default=None, repr=False)
-    iz: np.ndarray = field(default=None, repr=False)
-    iw: np.ndarray = field(default=None, repr=False)
-    est_error_series: np.ndarray = field(default=None, repr=False)
-    loop: dict = None                 # answered states and command lag (stamped commands)
-    recorder_losses: dict = None
-    diverged_at: float = None
-    joints: tuple = LINK_JOINTS       # controlled joints (the columns of e1, e2, u)
-    robot: str = None                 # URDF arms: the robot's name
-    torque_error_series: np.ndarray = field(default=None, repr=False)  # URDF: e_tau (N, n)
+    segments: list[dict[str, Any]] = field(default_factory=list)      # [{t_start, changes, gamma}]
+    estimates: dict[str, Any] | None = None
+    rejected_inputs: int | None = None
+    rejected_by_source: dict[str, int] | None = None
+    rate: dict[str, Any] | None = None
+    notes: list[str] = field(default_factory=list)
+    # analyze() always sets it; None only in an Analysis built by hand (as_dict allows that)
+    run: Run = field(default=None, repr=False)  # type: ignore[assignment]
+    iz: FloatArray | None = field(default=None, repr=False)
+    iw: FloatArray | None = field(default=None, repr=False)
+    est_error_series: FloatArray | None = field(default=None, repr=False)
+    loop: dict[str, Any] | None = None  # answered states and command lag (stamped commands)
+    recorder_losses: dict[str, Any] | None = None
+    diverged_at: float | None = None
+    joints: tuple[str, ...] = LINK_JOINTS  # controlled joints (the columns of e1, e2, u)
+    robot: str | None = None          # URDF arms: the robot's name
+    torque_error_series: FloatArray | None = field(default=None, repr=False)  # URDF: e_tau (N, n)
 
     @property
-    def model_text(self):
+    def model_text(self) -> str:
         """The model for tables and titles: ``urdf panda (7 joints)`` for a URDF arm."""
         if self.model != 'urdf':
             return self.model
         return f"urdf {self.robot or '?'} ({len(self.joints)} joints)"
 
-    def per_joint(self):
+    def per_joint(self) -> dict[str, dict[str, float]]:
         """{joint name: its metrics} (the per-joint lists of Metrics keyed by joint name)."""
         m = self.metrics
         keys = ('e1_rms', 'e1_max', 'e1_rms_window', 'e1_max_window', 'e2_rms', 'e2_max',
@@ -64,7 +68,7 @@ class Analysis:
             out[name] = {k: getattr(m, k)[j] for k in keys if j < len(getattr(m, k))}
         return out
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         m = self.metrics.as_dict()
         m['window'] = list(m['window'])
         extra = {}
@@ -84,12 +88,12 @@ class Analysis:
             **extra,
         })
 
-    def summary(self):
+    def summary(self) -> str:
         """The run_experiment summary lines (metrics.format_summary) for this run."""
         return format_summary(self.metrics, title=f'{self.name}: {self.label}')
 
 
-def _jsonable(o):
+def _jsonable(o: Any) -> Any:
     if isinstance(o, dict):
         return {str(k): _jsonable(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
@@ -106,7 +110,7 @@ def _jsonable(o):
     return o
 
 
-def parse_window(text):
+def parse_window(text: str | None) -> tuple[float | None, float | None] | None:
     """``'T0:T1'`` (either side may be empty) -> (t0 or None, t1 or None) in seconds."""
     if text is None:
         return None
@@ -120,7 +124,7 @@ def parse_window(text):
     return t0, t1
 
 
-def convergence_time(t, err, fraction=CONVERGENCE_FRACTION):
+def convergence_time(t: FloatArray, err: ArrayLike, fraction: float = CONVERGENCE_FRACTION) -> float | None:
     """First time after which ``err`` stays <= fraction * err[0] (None: never; 0 if err[0] = 0)."""
     err = np.asarray(err, dtype=float)
     if err.size == 0 or not np.isfinite(err[0]):
@@ -152,7 +156,7 @@ def _estimate_report(run):
     theta = np.array([run.true[run.labels[i]] for i in idx])
     diff = th - theta
     err = np.linalg.norm(diff, axis=1)
-    rep = {
+    rep: dict[str, Any] = {
         'labels_compared': len(idx),
         'error_initial': float(err[0]), 'error_final': float(err[-1]),
         'error_final_rel': float(err[-1] / err[0]) if err[0] > 0 else 0.0,
@@ -161,7 +165,7 @@ def _estimate_report(run):
         'final': {run.labels[i]: float(th[-1, j]) for j, i in enumerate(idx)},
         'true': {run.labels[i]: float(theta[j]) for j, i in enumerate(idx)},
     }
-    groups = {}
+    groups: dict[str, list[int]] = {}
     for j, i in enumerate(idx):
         lab = run.labels[i]
         if '.' in lab:
@@ -183,7 +187,7 @@ def _estimate_report(run):
 
 def _rate_report(run):
     t = run.t_ns
-    rep = {'samples': int(t.size)}
+    rep: dict[str, Any] = {'samples': int(t.size)}
     if t.size > 1:
         d = np.diff(t)
         period = float(np.median(d))
@@ -219,12 +223,12 @@ def _short(status):
 def _diagnostics_report(run):
     """Per status name (node): mean achieved ``rate_hz`` (messages after the first), compute
     time mean/max, missed periods, last reject counters (diagnostics key-values of the nodes)."""
-    per = {}
+    per: dict[str, list[dict[str, Any]]] = {}
     for _, status, kv in run.diagnostics:
         per.setdefault(_short(status), []).append(kv)
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for src, msgs in per.items():
-        d = {'messages': len(msgs)}
+        d: dict[str, Any] = {'messages': len(msgs)}
         rates = [float(kv['rate_hz']) for kv in msgs[1:] if _isnum(kv.get('rate_hz'))]
         if not rates:
             rates = [float(v) for kv in msgs for k, v in kv.items()
@@ -262,23 +266,23 @@ def _loop_report(run):
     if run.answered is None or run.applied is None:
         return None
     n = run.t_ns.size
-    rep = {'states': int(n), 'answered': int(np.count_nonzero(run.answered))}
+    rep: dict[str, Any] = {'states': int(n), 'answered': int(np.count_nonzero(run.answered))}
     rep['skipped'] = rep['states'] - rep['answered']
     rep['answered_share'] = rep['answered'] / n if n else None
     idx = np.flatnonzero(run.answered & np.all(np.isfinite(run.u), axis=1))
-    lookup = {}                 # command bytes -> the answered states with it (increasing)
+    lookup: dict[bytes, list[int]] = {}   # command bytes -> the answered states with it (increasing)
     u = np.ascontiguousarray(run.u, dtype=np.float64)
-    for k in idx:
-        lookup.setdefault(u[k].tobytes(), []).append(int(k))
+    for k in idx.tolist():
+        lookup.setdefault(u[k].tobytes(), []).append(k)
     app = np.ascontiguousarray(run.applied, dtype=np.float64)
-    lags = []
+    lags: list[int] = []
     unknown = 0
     for k in range(n - 1):
         # equal commands (e.g. saturated at the limits) answer several states: the newest one
         # at or before k (the sim applies the newest command it has)
         js = lookup.get(app[k + 1].tobytes())
         i = bisect.bisect_right(js, k) - 1 if js else -1
-        if i < 0:
+        if i < 0 or js is None:
             unknown += 1
         else:
             lags.append(k - js[i])
@@ -302,7 +306,7 @@ def _rejected(run):
     return int(sum(by.values())), by
 
 
-def analyze(run, window=None):
+def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -> Analysis:
     """Score one Run; ``window`` = (t0, t1) in seconds of stamp time (None parts: run ends)."""
     if run.t_ns.size < 2:
         raise AnalysisError(f'{run.name}: fewer than 2 joint_states samples')

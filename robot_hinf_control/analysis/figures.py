@@ -30,6 +30,7 @@ matplotlib only, the Agg backend (no display needed).
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence
 
 import matplotlib
 
@@ -43,6 +44,9 @@ from .plotting import (COLORS, DPI, STYLE, _finish, _grid_joints, _grid_time_axe
                        _joint_grid, _joints, _labels, _log_floor, _log_ticks, _plot, _relative_time,
                        _shade, _shade_handle, _spans, _time_axes, _title)
 
+if TYPE_CHECKING:
+    from .evaluate import Analysis
+
 
 FIGURE_FILES = ('fig1_disturbance.png', 'fig2_control.png', 'fig3_position_error.png',
                 'fig4_velocity_error.png', 'estimates.png', 'residual.png')
@@ -50,7 +54,7 @@ FIGURE_FILES = ('fig1_disturbance.png', 'fig2_control.png', 'fig3_position_error
 
 # ------------------------------------------------------------------------- the figures
 
-def fig_disturbance(analyses, path):
+def fig_disturbance(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 1: disturbances per joint [N m]."""
     if _grid_joints(analyses) is not None:
         return _per_joint_grid(analyses, path, lambda a: a.run.w, 'w [N m]',
@@ -67,7 +71,7 @@ def fig_disturbance(analyses, path):
         flat = np.atleast_1d(axes).ravel()
         labels = _labels(analyses)
         drawn = False
-        shown = []
+        shown: list[Any] = []
         for i, a in enumerate(analyses):
             w = a.run.w
             if w is None:
@@ -180,25 +184,25 @@ def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None
         return _finish(fig, path, axes[0], extra=_shade_handle(spans))
 
 
-def fig_control(analyses, path):
+def fig_control(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 2: control inputs [N m] (the command computed at each sample)."""
     return _per_joint_figure(analyses, path, lambda a: a.run.u, 'u [N m]',
                              'Fig. 2: control inputs')
 
 
-def fig_position_error(analyses, path):
+def fig_position_error(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 3: position errors e1 = q - qd [rad]."""
     return _per_joint_figure(analyses, path, lambda a: a.run.e1, 'e1 [rad]',
                              'Fig. 3: position errors', '|e1| [rad] (log)')
 
 
-def fig_velocity_error(analyses, path):
+def fig_velocity_error(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 4: velocity errors e2 = q' - qd' [rad/s]."""
     return _per_joint_figure(analyses, path, lambda a: a.run.e2, 'e2 [rad/s]',
                              'Fig. 4: velocity errors', '|e2| [rad/s] (log)')
 
 
-def fig_residual(analyses, path):
+def fig_residual(analyses: Sequence[Analysis], path: str) -> str:
     """R(t) = V(t) - V(t0) + int|z|^2 - gamma^2 int|w|^2 (§5); <= 0 is what Theorems 1/2 promise."""
     labels = _labels(analyses)
     with plt.rc_context(STYLE):
@@ -261,7 +265,7 @@ def fig_residual(analyses, path):
         return _finish(fig, path, axes)
 
 
-def fig_elastic_motor(analyses, path):
+def fig_elastic_motor(analyses: Sequence[Analysis], path: str) -> str | None:
     """Elastic arm: motor positions qm, and link deflection ql - qm [rad]."""
     el = [(i, a) for i, a in enumerate(analyses) if a.run.elastic and a.run.x.shape[1] >= 8]
     if not el:
@@ -284,31 +288,32 @@ def fig_elastic_motor(analyses, path):
         return _finish(fig, path, axes[0, 0])
 
 
-def make_figures(analyses, out_dir):
+def make_figures(analyses: Iterable[Analysis], out_dir: str) -> list[str]:
     """Write every figure for ``analyses`` (a list of analysis.Analysis) into ``out_dir``."""
     os.makedirs(out_dir, exist_ok=True)
-    analyses = _relative_time(list(analyses))
+    runs: list[Analysis] = _relative_time(list(analyses))
     out = [
-        fig_disturbance(analyses, os.path.join(out_dir, 'fig1_disturbance.png')),
-        fig_control(analyses, os.path.join(out_dir, 'fig2_control.png')),
-        fig_position_error(analyses, os.path.join(out_dir, 'fig3_position_error.png')),
-        fig_velocity_error(analyses, os.path.join(out_dir, 'fig4_velocity_error.png')),
-        fig_estimates(analyses, os.path.join(out_dir, 'estimates.png')),
-        fig_residual(analyses, os.path.join(out_dir, 'residual.png')),
+        fig_disturbance(runs, os.path.join(out_dir, 'fig1_disturbance.png')),
+        fig_control(runs, os.path.join(out_dir, 'fig2_control.png')),
+        fig_position_error(runs, os.path.join(out_dir, 'fig3_position_error.png')),
+        fig_velocity_error(runs, os.path.join(out_dir, 'fig4_velocity_error.png')),
+        fig_estimates(runs, os.path.join(out_dir, 'estimates.png')),
+        fig_residual(runs, os.path.join(out_dir, 'residual.png')),
     ]
-    m = fig_elastic_motor(analyses, os.path.join(out_dir, 'elastic_motor.png'))
+    m = fig_elastic_motor(runs, os.path.join(out_dir, 'elastic_motor.png'))
     if m:
         out.append(m)
     return out
 
 
-def fig_attenuation(points, path, title='Attenuation: measured L2 ratio against γ'):
+def fig_attenuation(points: Sequence[Mapping[str, Any]], path: str,
+                    title: str = 'Attenuation: measured L2 ratio against γ') -> str:
     """Sweep curve. ``points``: dicts with gamma, l2_ratio, bound (sqrt(gamma^2 + V(0)/int|w|^2)),
     e1_window (|e1| rms over the late window) and series (text of the other swept values)."""
     fmt = matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}')
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
-        series = {}
+        series: dict[str, list[Mapping[str, Any]]] = {}
         for p in points:
             series.setdefault(p.get('series', ''), []).append(p)
         gs_all = np.array(sorted({float(p['gamma']) for p in points}), dtype=float)

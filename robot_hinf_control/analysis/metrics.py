@@ -5,19 +5,24 @@ The same function scores an offline result and a recorded bag, so the numbers pr
 left rectangle rule, exact for the sim's zero-order-held disturbance (interfaces.md
 ``disturbance``); a continuous-variant run passes its RK4-integrated Iz, Iw instead.
 """
+from __future__ import annotations
+
 from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
 
 import numpy as np
 
+from .._types import ArrayLike, FloatArray
 
-def cumulative_trapezoid(y, t):
+
+def cumulative_trapezoid(y: FloatArray, t: FloatArray) -> FloatArray:
     out = np.zeros_like(t, dtype=float)
     if t.size > 1:
         out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))
     return out
 
 
-def cumulative_held(y, t):
+def cumulative_held(y: FloatArray, t: FloatArray) -> FloatArray:
     """int_0^t of a signal held constant from each sample to the next."""
     out = np.zeros_like(t, dtype=float)
     if t.size > 1:
@@ -25,45 +30,47 @@ def cumulative_held(y, t):
     return out
 
 
-def _rms(a, axis=0):
+def _rms(a: FloatArray, axis: int = 0) -> FloatArray:
     return np.sqrt(np.mean(np.square(a), axis=axis)) if a.size else np.full(a.shape[1:], np.nan)
 
 
 @dataclass
 class Metrics:
     duration: float
-    window: tuple
-    e1_rms: list               # per joint, whole run
-    e1_max: list
-    e1_rms_window: list        # per joint, window
-    e1_max_window: list
-    e2_rms: list
-    e2_max: list
-    e2_rms_window: list
-    e2_max_window: list
+    window: tuple[float, float]
+    e1_rms: list[float]        # per joint, whole run
+    e1_max: list[float]
+    e1_rms_window: list[float]  # per joint, window
+    e1_max_window: list[float]
+    e2_rms: list[float]
+    e2_max: list[float]
+    e2_rms_window: list[float]
+    e2_max_window: list[float]
     e1_norm_rms_window: float  # rms/max of |e1| (Euclidean) over the window (§6.1)
     e1_norm_max_window: float
-    effort_rms: list
-    effort_peak: list
+    effort_rms: list[float]
+    effort_peak: list[float]
     effort_peak_abs: float
     l2_ratio: float            # sqrt(int|z|^2 / int|w|^2)
     int_z2: float
     int_w2: float
-    gamma: float = None
-    v0: float = None
-    residual_max: float = None  # max_t V(t) - V(0) + int|z|^2 - gamma^2 int|w|^2
-    residual_final: float = None
-    residual: np.ndarray = field(default=None, repr=False)
-    diverged_at: float = None  # time the closed loop blew up (samples after it are dropped)
+    gamma: float | None = None
+    v0: float | None = None
+    residual_max: float | None = None  # max_t V(t) - V(0) + int|z|^2 - gamma^2 int|w|^2
+    residual_final: float | None = None
+    residual: FloatArray | None = field(default=None, repr=False)
+    diverged_at: float | None = None  # time the closed loop blew up (samples after it are dropped)
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop('residual')
         return d
 
 
-def compute_metrics(t, e1, e2, u, w, window=None, gamma=None, v=None, iz=None, iw=None,
-                    restarts=()):
+def compute_metrics(t: ArrayLike, e1: ArrayLike, e2: ArrayLike, u: ArrayLike, w: ArrayLike | None,
+                    window: tuple[float, float] | None = None, gamma: float | None = None,
+                    v: ArrayLike | None = None, iz: ArrayLike | None = None, iw: ArrayLike | None = None,
+                    restarts: Sequence[int] = ()) -> Metrics:
     """Metrics of sampled series (t in s). ``v`` = storage V(t_k) (None: no residual).
 
     ``window`` defaults to the last half of the run. ``restarts`` are sample indices where
@@ -97,13 +104,13 @@ def compute_metrics(t, e1, e2, u, w, window=None, gamma=None, v=None, iz=None, i
     )
     if v is not None and gamma is not None:
         m.residual = dissipation_residual(v, iz, iw, gamma, restarts)
-        m.v0 = float(v[0])
+        m.v0 = float(np.asarray(v, dtype=float)[0])
         m.residual_max = float(np.max(m.residual))
         m.residual_final = float(m.residual[-1])
     return m
 
 
-def dissipation_residual(v, iz, iw, gamma, restarts=()):
+def dissipation_residual(v: ArrayLike, iz: FloatArray, iw: FloatArray, gamma: float, restarts: Sequence[int] = ()) -> FloatArray:
     """R(t) = V(t) - V(t0) + int_t0^t |z|^2 - gamma^2 int_t0^t |w|^2 (§5), restarted at t0 in restarts."""
     v = np.asarray(v, dtype=float)
     r = np.empty_like(v)
@@ -114,7 +121,7 @@ def dissipation_residual(v, iz, iw, gamma, restarts=()):
     return r
 
 
-def l2_incremental(t, z_w, z_0, int_w2):
+def l2_incremental(t: ArrayLike, z_w: ArrayLike, z_0: ArrayLike, int_w2: float) -> float:
     """L2inc = sqrt(int |z_w - z_0|^2 dt / int |w|^2 dt) (§6.1): z_w, z_0 (N, nz) from the
     disturbed and the undisturbed run on the same samples t (s), trapezoid rule; int_w2 of
     the disturbed run."""
@@ -123,9 +130,9 @@ def l2_incremental(t, z_w, z_0, int_w2):
     return float(np.sqrt(integ / int_w2)) if int_w2 > 0 else float('inf')
 
 
-def format_summary(m, title=''):
+def format_summary(m: Metrics, title: str = '') -> str:
     """Human-readable multi-line summary of one run."""
-    def j(vals, fmt='{:.4g}'):
+    def j(vals: Sequence[float], fmt: str = '{:.4g}') -> str:
         return ', '.join(fmt.format(x) for x in vals)
     lines = [title] if title else []
     if m.diverged_at is not None:

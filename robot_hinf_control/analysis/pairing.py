@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._types import ArrayLike, FloatArray, IntArray
 
 
-def align(master_ns, stamps_ns, values, hold=False):
+
+def align(master_ns: IntArray, stamps_ns: ArrayLike, values: ArrayLike, hold: bool = False
+          ) -> tuple[FloatArray, int]:
     """Rows of ``values`` at the master stamps: exact stamp matches (``hold``: the latest at or
     before), NaN elsewhere. Duplicate stamps: the last one recorded wins."""
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)

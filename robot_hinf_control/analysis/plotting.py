@@ -5,6 +5,7 @@ grids of URDF arms, stamp time relative to a run's start; matplotlib, the Agg ba
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -13,12 +14,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 
+from .._types import ArrayLike, FloatArray  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
+
 
 COLORS = ('#1f77b4', '#d62728', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2',
           '#7f7f7f', '#bcbd22', '#17becf')
 MAX_POINTS = 3000          # per line, after min/max decimation
 DPI = 110
-STYLE = {
+STYLE: dict[RcKeyType, Any] = {
     'axes.grid': True, 'grid.alpha': 0.3, 'grid.linewidth': 0.6, 'axes.spines.top': False,
     'axes.spines.right': False, 'font.size': 9, 'axes.titlesize': 10, 'axes.labelsize': 9,
     'legend.fontsize': 8, 'legend.framealpha': 0.85, 'lines.linewidth': 1.1,
@@ -26,7 +32,7 @@ STYLE = {
 }
 
 
-def decimate(t, y, max_points=MAX_POINTS):
+def decimate(t: ArrayLike, y: ArrayLike, max_points: int = MAX_POINTS) -> tuple[np.ndarray, FloatArray]:
     """Min/max envelope decimation: keeps every peak of ``y`` with <= ~max_points points."""
     t = np.asarray(t)
     y = np.asarray(y, dtype=float)
@@ -72,13 +78,13 @@ def _active_spans(t, w, eps=1e-12):
     if not np.any(act):
         return []
     d = np.diff(act.astype(np.int8))
-    starts = list(np.nonzero(d == 1)[0] + 1)
-    stops = list(np.nonzero(d == -1)[0] + 1)
+    starts: list[int] = (np.nonzero(d == 1)[0] + 1).tolist()
+    stops: list[int] = (np.nonzero(d == -1)[0] + 1).tolist()
     if act[0]:
         starts = [0] + starts
     if act[-1]:
         stops = stops + [act.size - 1]
-    spans = []
+    spans: list[tuple[float, float]] = []
     for a, b in zip(starts, stops):
         if spans and t[a] - spans[-1][1] < 0.3:
             spans[-1] = (spans[-1][0], t[b])
@@ -107,8 +113,8 @@ def _shade_handle(spans):
 def _log_floor(ax, decades=4.0):
     """Keep a log axis readable: zero crossings dip to ~0, so the floor is set by the bulk
     of the data (2nd percentile / 2), never more than ``decades`` below the top."""
-    ys = [np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines()]
-    ys = np.concatenate(ys) if ys else np.zeros(0)
+    lines = [np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines()]
+    ys = np.concatenate(lines) if lines else np.zeros(0)
     ys = ys[np.isfinite(ys) & (ys > 0)]
     if ys.size:
         hi = ax.get_ylim()[1]
@@ -263,8 +269,8 @@ def _convergence_axes(ax, title):
 
 def _auto_log(ax, ratio=20.0):
     """Log y-scale only if the plotted positive data span more than ``ratio``."""
-    ys = [ln.get_ydata() for ln in ax.get_lines()]
-    ys = np.concatenate([np.asarray(y, dtype=float) for y in ys]) if ys else np.zeros(0)
+    lines = [ln.get_ydata() for ln in ax.get_lines()]
+    ys = np.concatenate([np.asarray(y, dtype=float) for y in lines]) if lines else np.zeros(0)
     ys = ys[np.isfinite(ys) & (ys > 0)]
     if ys.size and ys.max() / ys.min() > ratio:
         ax.set_yscale('log')

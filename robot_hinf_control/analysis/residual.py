@@ -5,9 +5,15 @@ physical consistency of the estimates of a URDF arm (§7.6).
 from __future__ import annotations
 
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from .run import known_params, law_label
+from .._types import FloatArray
+from .run import Run, known_params, law_label
+
+if TYPE_CHECKING:
+    from ..control.laws import Law
 
 
 def _true_plant_vector(run, law=None):
@@ -38,7 +44,7 @@ def _no_truth_note(run, law):
     return 'no true parameters in the bag (sim/true_parameters)'
 
 
-def tracked_reference(run, law):
+def tracked_reference(run: Run, law: Law) -> FloatArray:
     """(N, 5, n): the reference the controller tracked (control-law.md §0.4). Planned as the
     controller plans it at activation (planner.initial_reference from the first state's
     position: the profile itself when the arm started on it, else the transfer onto it);

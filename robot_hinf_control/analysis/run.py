@@ -5,10 +5,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
 from .. import params as P
+from .._types import FloatArray, IntArray, Params
+
+if TYPE_CHECKING:
+    from ..control.laws import Law
+    from ..model.plant import SimPlant
+    from ..simulation.simulate import SimResult
 
 
 CONVERGENCE_FRACTION = 0.10
@@ -43,61 +50,64 @@ class Run:
     """Sampled series of one experiment, row k = the sample at stamp ``t_ns[k]``."""
 
     name: str
-    t_ns: np.ndarray                  # (N,) int64 stamps of joint_states
+    t_ns: IntArray                    # (N,) int64 stamps of joint_states
     model: str                        # 'rigid_2link' | 'elastic_2link' | 'urdf'
-    x: np.ndarray                     # (N, 4 | 8 | 2n) state (NaN where unknown)
-    e1: np.ndarray                    # (N, 2 | n)
-    e2: np.ndarray                    # (N, 2 | n)
-    u: np.ndarray                     # (N, 2 | n) command computed at t_k
-    w: np.ndarray = None              # (N, 2 | 4 | n) disturbance at t_k (None: not recorded)
-    thhat: np.ndarray = None          # (N, n) estimates at t_k (None: none)
-    labels: tuple = ()
-    true: dict = None                 # label -> true value (sim/true_parameters)
-    sim_params: dict = None
-    controller_params: dict = None
-    gain_changes: list = field(default_factory=list)   # [(sample index, {param: value})]
-    log_ns: np.ndarray = None         # recording time of each joint_states sample
-    diagnostics: list = field(default_factory=list)    # [(log_ns, status name, {key: value})]
-    notes: list = field(default_factory=list)
-    missing: list = field(default_factory=list)        # contract topics not in the bag
-    est_exact: np.ndarray = None      # samples whose estimates were published (None: all)
-    answered: np.ndarray = None       # samples a stamped command answers (None: unknown)
-    applied: np.ndarray = None        # joint_states effort of the actuated joints (u_{k-1})
-    diverged_at: float = None         # plant divergence time [s] (None: none)
-    recorder_losses: dict = None      # {topic: {recorded, lost, gaps}} (the recorder's count)
-    iz: np.ndarray = None             # optional RK4-integrated int|z|^2 (continuous variant)
-    iw: np.ndarray = None
-    joints: tuple = LINK_JOINTS       # controlled (link) joints, command order (URDF: n names)
-    robot: str = None                 # URDF arms: the robot's name (<robot name=...>)
+    x: FloatArray                     # (N, 4 | 8 | 2n) state (NaN where unknown)
+    e1: FloatArray                    # (N, 2 | n)
+    e2: FloatArray                    # (N, 2 | n)
+    u: FloatArray                     # (N, 2 | n) command computed at t_k
+    w: FloatArray | None = None       # (N, 2 | 4 | n) disturbance at t_k (None: not recorded)
+    thhat: FloatArray | None = None   # (N, n) estimates at t_k (None: none)
+    labels: tuple[str, ...] = ()
+    true: dict[str, float] | None = None  # label -> true value (sim/true_parameters)
+    sim_params: dict[str, Any] | None = None
+    controller_params: dict[str, Any] | None = None
+    # [(sample index, {param: value})]
+    gain_changes: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+    log_ns: IntArray | None = None    # recording time of each joint_states sample
+    # [(log_ns, status name, {key: value})]
+    diagnostics: list[tuple[int, str, dict[str, Any]]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)   # contract topics not in the bag
+    est_exact: np.ndarray | None = None  # samples whose estimates were published (None: all)
+    answered: np.ndarray | None = None   # samples a stamped command answers (None: unknown)
+    applied: FloatArray | None = None    # joint_states effort of the actuated joints (u_{k-1})
+    diverged_at: float | None = None     # plant divergence time [s] (None: none)
+    recorder_losses: dict[str, Any] | None = None  # {topic: {recorded, lost, gaps}} (the recorder's count)
+    iz: FloatArray | None = None      # optional RK4-integrated int|z|^2 (continuous variant)
+    iw: FloatArray | None = None
+    joints: tuple[str, ...] = LINK_JOINTS  # controlled (link) joints, command order (URDF: n names)
+    robot: str | None = None          # URDF arms: the robot's name (<robot name=...>)
     ref_origin_ns: int = 0            # stamp where the reference's time is 0 (reference_time)
 
     @property
-    def t(self):
-        return self.t_ns * 1e-9
+    def t(self) -> FloatArray:
+        return np.asarray(self.t_ns * 1e-9, dtype=np.float64)
 
     @property
-    def t_ref(self):
+    def t_ref(self) -> FloatArray:
         """The time the controller evaluated its reference at: the stamp, or with
         ``reference_time: first_state`` the stamp minus the first answered state's (as the
         controller computes it: (t_ns - origin_ns) * 1e-9)."""
         if not self.ref_origin_ns:
             return self.t
-        return (self.t_ns - self.ref_origin_ns) * 1e-9
+        return np.asarray((self.t_ns - self.ref_origin_ns) * 1e-9, dtype=np.float64)
 
     @property
-    def n_joints(self):
+    def n_joints(self) -> int:
         return len(self.joints)
 
     @property
-    def urdf(self):
+    def urdf(self) -> bool:
         return self.model == 'urdf'
 
     @property
-    def elastic(self):
+    def elastic(self) -> bool:
         return self.model == 'elastic_2link'
 
 
-def run_from_sim(result, plant, law, name='offline', sim_params=None, controller_params=None):
+def run_from_sim(result: SimResult, plant: SimPlant, law: Law, name: str = 'offline',
+                 sim_params: Params | None = None, controller_params: Params | None = None) -> Run:
     """A Run from an offline :class:`simulate.SimResult` (the ground truth of the tests)."""
     labels, values = plant.true_parameters()
     robot = getattr(plant, 'robot', None)
@@ -113,23 +123,23 @@ def run_from_sim(result, plant, law, name='offline', sim_params=None, controller
 
 # ------------------------------------------------------------------------- parameter helpers
 
-def known_params(node, d):
+def known_params(node: str, d: Mapping[str, Any] | None) -> dict[str, Any]:
     """Only the parameters the table of ``node`` defines (drops use_sim_time etc.)."""
     names = {p.name for p in P.TABLES[node]}
     return {k: v for k, v in (d or {}).items() if k in names}
 
 
-def build_law(controller_params):
+def build_law(controller_params: Mapping[str, Any] | None) -> Law:
     from ..control.laws import make_law
     return make_law(known_params('controller', controller_params))
 
 
-def law_label(params):
+def law_label(params: Mapping[str, Any] | None) -> str:
     """Short legend text of a law and its gains, e.g. ``adaptive_hinf γ=0.1 Γ=200``."""
     p = P.resolve('controller', known_params('controller', params or {}))
     name = p['law']
 
-    def num(v):
+    def num(v: Any) -> str:
         v = np.atleast_1d(np.asarray(v, dtype=float))
         if v.size and np.all(v == v[0]):
             return f'{v[0]:g}'

@@ -4,9 +4,13 @@ the terminal, Markdown for the docs).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Callable, Collection, Iterable, Sequence
 
 
 from .run import CONVERGENCE_FRACTION, NO_ESTIMATES
+
+if TYPE_CHECKING:
+    from .evaluate import Analysis
 
 
 # ------------------------------------------------------------------------------------ table
@@ -29,14 +33,15 @@ def _fmt(v, spec='{:.4g}'):
     return spec.format(f)
 
 
-def compact_names(names):
+def compact_names(names: Iterable[str]) -> str:
     """Joint names for a table cell: ``panda_joint1..7`` for names that differ only by a
     trailing run of consecutive integers, else the names joined by ', '."""
     names = list(names)
     if len(names) > 2:
         import re
-        parts = [re.fullmatch(r'(.*?)(\d+)', nm) for nm in names]
-        if all(parts) and len({m.group(1) for m in parts}) == 1:
+        found = [re.fullmatch(r'(.*?)(\d+)', nm) for nm in names]
+        parts = [m for m in found if m is not None]
+        if len(parts) == len(found) and len({m.group(1) for m in parts}) == 1:
             nums = [int(m.group(2)) for m in parts]
             if nums == list(range(nums[0], nums[0] + len(nums))):
                 return f'{parts[0].group(1)}{nums[0]}..{nums[-1]}'
@@ -136,9 +141,9 @@ def _cell_consistency(a):
     return f"{100 * c['inconsistent_any']:.3g} % / {min(c['min_eigenvalue'].values()):.3g}"
 
 
-def table_rows(analyses):
+def table_rows(analyses: Sequence[Analysis]) -> list[tuple[str, list[str]]]:
     """[(row title, [cell per analysis])]: the rows of the comparison table."""
-    def row(title, fn):
+    def row(title: str, fn: Callable[[Analysis], str]) -> tuple[str, list[str]]:
         cells = []
         for a in analyses:
             try:
@@ -193,7 +198,7 @@ def table_rows(analyses):
             ', '.join(f"{t.strip('/')} {d['lost']}" for t, d in sorted(a.recorder_losses.items())
                       if d.get('lost')) or '0')),
         row('stamp gaps / missing samples',
-            lambda a: f"{a.rate.get('stamp_gaps', 0)} / {a.rate.get('missing_samples', 0)}"),
+            lambda a: f"{(a.rate or {}).get('stamp_gaps', 0)} / {(a.rate or {}).get('missing_samples', 0)}"),
     ]
     optional = {'  th1 rel. error / conv.', 'joints',
                 '  model torque error |Y(th-theta)| t0 / rms window [N m]', 'diagnostics rate [Hz]',
@@ -204,7 +209,7 @@ def table_rows(analyses):
     return rows
 
 
-def format_table(analyses, names=None):
+def format_table(analyses: Sequence[Analysis], names: Sequence[str] | None = None) -> str:
     """ONE plain-text table, one column per run."""
     rows = table_rows(analyses)
     heads = names or [a.name for a in analyses]
@@ -218,7 +223,8 @@ def format_table(analyses, names=None):
     return '\n'.join(line.rstrip() for line in lines)
 
 
-def markdown_table(analyses, names=None, rows=None):
+def markdown_table(analyses: Sequence[Analysis], names: Sequence[str] | None = None,
+                   rows: Collection[str] | None = None) -> str:
     """The same table in GitHub markdown (README)."""
     all_rows = table_rows(analyses)
     if rows is not None:

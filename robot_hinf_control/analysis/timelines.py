@@ -21,7 +21,7 @@ def _timeline_cuts(stamps):
     back = np.flatnonzero(st[1:] < st[:-1]) + 1
     if back.size == 0 or back.size > _MAX_BACK_STEPS:
         return []
-    cuts = []
+    cuts: list[int] = []
     for b in back:
         start = cuts[-1] if cuts else 0
         newest = st[start:b].max()

@@ -5,6 +5,8 @@ shape (a foreign bag), the run's namespace and own nodes, the controller's param
 from __future__ import annotations
 
 
+from typing import Collection, Iterable, Mapping
+
 import numpy as np
 
 from .. import params as P
@@ -36,7 +38,7 @@ def _contract_name(name):
     return None
 
 
-def parse_topic_map(items):
+def parse_topic_map(items: Iterable[str] | None) -> dict[str, str]:
     """``--topic NAME=BAGTOPIC`` items -> {contract topic: bag topic}; ValueError if malformed."""
     out = {}
     for item in items or ():
@@ -164,7 +166,7 @@ def _fqn(name):
     return '/' + str(name).strip('/')
 
 
-def run_namespace(custom, topic):
+def run_namespace(custom: Mapping[str, str] | None, topic: Mapping[str, str | None]) -> tuple[str, bool]:
     """(namespace of the graph a bag recorded, '' for the root; strict): our recorder
     stores its own (custom_data ``recorder_namespace``, strict: only the nodes of exactly
     that namespace are the run's); else the namespace of the joint_states topic (a foreign
@@ -176,7 +178,7 @@ def run_namespace(custom, topic):
     return (t.rsplit('/', 1)[0] if t and t.startswith('/') else ''), False
 
 
-def own_node(names, node, ns, strict):
+def own_node(names: Collection[str], node: str, ns: str, strict: bool) -> str:
     """The full name among ``names`` (of /parameter_events or /diagnostics, which are global:
     every graph of the domain publishes there) of this run's ``node``: ``<ns>/<node>``; not
     strict and absent, the only name ending in ``/<node>`` (a foreign recording whose topics
@@ -240,7 +242,7 @@ def _diagnostics(raw, ns=None, strict=False, foreign=None):
 def _expected_joints(custom):
     """The controlled joints a bag's recorded parameters name, for finding topics by content:
     the two links, or a URDF run's joints (None: a URDF run whose joints are unknown)."""
-    quiet = []
+    quiet: list[str] = []
     sim_p = _params_of(custom, 'sim', quiet)
     ctrl_p = _params_of(custom, 'controller', quiet)
     if ((sim_p or {}).get('model') or (ctrl_p or {}).get('model')) != 'urdf':

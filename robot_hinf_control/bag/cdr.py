@@ -27,9 +27,14 @@ reader decodes rows of one layout vectorized itself.
 from __future__ import annotations
 
 import struct
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
+
+from .._types import ArrayLike, FloatArray, IntArray
+
+#: what the decoders read: a payload, or a buffer of several (``b[start:end]``)
+Buffer = bytes | bytearray | memoryview
 
 __all__ = ['CDR_LE_HEADER', 'encode_joint_state', 'encode_float64_multiarray', 'encode_clock',
            'encode_diagnostic_array', 'encode_joint_states', 'encode_float64_multiarrays',
@@ -76,7 +81,7 @@ class _Buf:
         self.u32(len(data) + 1)
         self.b += data + b'\x00'
 
-    def f64seq(self, values) -> None:
+    def f64seq(self, values: ArrayLike) -> None:
         arr = np.ascontiguousarray(values, dtype='<f8').ravel()
         self.u32(arr.size)
         if arr.size:
@@ -91,8 +96,9 @@ def _header_prefix(sec: int, nsec: int, frame_id: str, pad: bytes = b'\x00') -> 
     return w
 
 
-def encode_joint_state(stamp_ns: int, names: Sequence[str], position=(), velocity=(),
-                       effort=(), frame_id: str = '', *, _pad: bytes = b'\x00') -> bytes:
+def encode_joint_state(stamp_ns: int, names: Sequence[str], position: ArrayLike = (),
+                       velocity: ArrayLike = (), effort: ArrayLike = (), frame_id: str = '', *,
+                       _pad: bytes = b'\x00') -> bytes:
     """sensor_msgs/msg/JointState -> exact CDR payload bytes.
 
     (``_pad`` is the alignment padding byte, for tests that mask padding out.)"""
@@ -110,7 +116,7 @@ _F64MA_HEAD = CDR_LE_HEADER + bytes(8)    # empty layout.dim, layout.data_offset
 _F64MA_EMPTY = _F64MA_HEAD + _U32.pack(0)
 
 
-def encode_float64_multiarray(values, *, _pad: bytes = b'\x00') -> bytes:
+def encode_float64_multiarray(values: np.ndarray | Sequence[float], *, _pad: bytes = b'\x00') -> bytes:
     """std_msgs/msg/Float64MultiArray with an empty layout (the ros2_controllers convention).
 
     ``values``: a numpy array (any shape, flattened) or a flat sequence of numbers."""
@@ -182,8 +188,9 @@ def joint_state_layout(names: Sequence[str], n_pos: int, n_vel: int, n_eff: int,
     return proto, off
 
 
-def encode_joint_states(stamps_ns, names: Sequence[str], position=None, velocity=None,
-                        effort=None, frame_id: str = '') -> np.ndarray:
+def encode_joint_states(stamps_ns: ArrayLike, names: Sequence[str], position: ArrayLike | None = None,
+                        velocity: ArrayLike | None = None, effort: ArrayLike | None = None,
+                        frame_id: str = '') -> np.ndarray:
     """N JointState payloads of one layout at once -> (N, L) uint8 array (row i = message i).
 
     ``position``, ``velocity``, ``effort``: (N, n_i) arrays or None (empty field)."""
@@ -206,7 +213,7 @@ def encode_joint_states(stamps_ns, names: Sequence[str], position=None, velocity
     return out
 
 
-def encode_float64_multiarrays(values) -> np.ndarray:
+def encode_float64_multiarrays(values: ArrayLike) -> np.ndarray:
     """N Float64MultiArray payloads (empty layout) -> (N, L) uint8 array."""
     arr = np.ascontiguousarray(values, dtype='<f8')
     if arr.ndim != 2:
@@ -220,7 +227,7 @@ def encode_float64_multiarrays(values) -> np.ndarray:
     return out
 
 
-def encode_clocks(stamps_ns) -> np.ndarray:
+def encode_clocks(stamps_ns: ArrayLike) -> np.ndarray:
     """N rosgraph_msgs/Clock payloads -> (N, 12) uint8 array."""
     stamps = np.asarray(stamps_ns, dtype=np.int64).ravel()
     n = stamps.size
@@ -245,11 +252,12 @@ class JointStateEncoder:
     ``lengths`` = (n_position, n_velocity, n_effort), default all ``len(names)``.
     """
 
-    def __init__(self, names, lengths=None, frame_id=''):
+    def __init__(self, names: Sequence[str], lengths: Sequence[int] | None = None, frame_id: str = ''):
         n = len(names)
         self.names = tuple(names)
         self.lengths = tuple(lengths) if lengths is not None else (n, n, n)
-        tmpl = encode_joint_state(0, self.names, *[np.zeros(k) for k in self.lengths],
+        n_pos, n_vel, n_eff = self.lengths
+        tmpl = encode_joint_state(0, self.names, np.zeros(n_pos), np.zeros(n_vel), np.zeros(n_eff),
                                   frame_id=frame_id)
         self._template = bytearray(tmpl)
         # locate the fields: re-walk the layout (payload offsets; absolute = + 4)
@@ -261,7 +269,7 @@ class JointStateEncoder:
             off += 4 + len(s.encode()) + 1
         self._names_end = 4 + off
         self._names_block = bytes(tmpl[12:self._names_end])
-        self._offsets = []
+        self._offsets: list[tuple[int, struct.Struct, int] | None] = []
         counts = []
         for k in self.lengths:
             off += (-off) % 4 + 4
@@ -275,7 +283,7 @@ class JointStateEncoder:
         assert off + 4 == len(tmpl), (off, len(tmpl))
         self._counts = tuple(counts)
 
-    def decode(self, data):
+    def decode(self, data: Buffer) -> tuple[Any, ...] | None:
         """Fast path of decode_joint_state_arrays for payloads with exactly this layout (names,
         array lengths, frame_id): (t_ns, position, velocity, effort), or None for any other
         layout (the caller then takes the general decoder)."""
@@ -293,7 +301,7 @@ class JointStateEncoder:
                        else np.zeros(0))
         return tuple(out)
 
-    def encode(self, t_ns, *arrays):
+    def encode(self, t_ns: int, *arrays: Sequence[float]) -> bytes:
         """Payload bytes for stamp t_ns and the arrays (position, velocity, effort), in order."""
         buf = self._template
         _I32U32.pack_into(buf, 4, int(t_ns // _NS), int(t_ns % _NS))
@@ -309,7 +317,8 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def encode_diagnostic_array(stamp_ns: int, statuses) -> bytes:
+def encode_diagnostic_array(stamp_ns: int,
+                            statuses: Sequence[tuple[int, str, str, str, dict[str, Any]]]) -> bytes:
     """diagnostic_msgs/msg/DiagnosticArray -> exact CDR payload bytes (raw publishing: ~20 us
     instead of ~1 ms for building the Python message). ``statuses`` = [(level, name, message,
     hardware_id, {key: value})]; float values are written with ``%.6g``."""
@@ -394,13 +403,15 @@ def _decode_joint_state(b, start, end, errors):
     return sec * _NS + nsec, frame, names, arrays[0], arrays[1], arrays[2]
 
 
-def decode_joint_state(b, start=0, end=None):
+def decode_joint_state(b: Buffer, start: int = 0, end: int | None = None
+                       ) -> tuple[int, str, list[str], FloatArray, FloatArray, FloatArray]:
     """One JointState payload (``b[start:end]``) -> (stamp_ns, frame_id, names, position,
     velocity, effort); names a list, undecodable UTF-8 replaced, arrays float64 copies."""
     return _decode_joint_state(b, start, end, 'replace')
 
 
-def decode_joint_state_arrays(b, start=0, end=None):
+def decode_joint_state_arrays(b: Buffer, start: int = 0, end: int | None = None
+                              ) -> tuple[int, tuple[str, ...], FloatArray, FloatArray, FloatArray]:
     """One JointState payload -> (stamp_ns, names, position, velocity, effort): names a tuple
     (hashable, what the controller's StateMatcher keys on), a name that is not valid UTF-8 is a
     CdrError (a malformed message), frame_id not returned."""
@@ -411,12 +422,12 @@ def decode_joint_state_arrays(b, start=0, end=None):
 _F64x2 = struct.Struct('<4xIII4x2d')   # the common case: CDR_LE, no dims, 2 values
 
 
-def decode_float64_multiarray(b, start=0, end=None) -> np.ndarray:
+def decode_float64_multiarray(b: Buffer, start: int = 0, end: int | None = None) -> FloatArray:
     """One Float64MultiArray payload -> data (float64 copy; layout ignored)."""
     return decode_command(b, start, end)[0]
 
 
-def decode_command(b, start=0, end=None):
+def decode_command(b: Buffer, start: int = 0, end: int | None = None) -> tuple[FloatArray, int | None]:
     """One effort_commands payload -> (data, answered_ns): ``answered_ns`` is the stamp of the
     state the command answers when the first layout dimension is labelled
     ``stamp_ns:<int>`` (what our controller writes, see :class:`CommandEncoder`), else None."""
@@ -492,7 +503,7 @@ class CommandEncoder:
     width, so every payload of one controller has the same length (vectorized bag reading).
     """
 
-    def __init__(self, n):
+    def __init__(self, n: int):
         self.n = int(n)
         w = _Buf()
         w.u32(1)
@@ -507,7 +518,7 @@ class CommandEncoder:
         self._pack = struct.Struct(f'<{self.n}d')
         self.length = len(w.b)
 
-    def encode(self, answered_ns, values):
+    def encode(self, answered_ns: int, values: Sequence[float]) -> bytes:
         buf = self._template
         t = int(answered_ns)
         if not -10 ** (_CMD_DIGITS - 1) < t < 10 ** _CMD_DIGITS:
@@ -517,7 +528,7 @@ class CommandEncoder:
         self._pack.pack_into(buf, self._data_at, *values)
         return bytes(buf)
 
-    def stamps(self, mat):
+    def stamps(self, mat: np.ndarray) -> IntArray:
         """answered_ns of an (N, length) uint8 matrix of payloads of this layout (bag reader)."""
         d = mat[:, self._label_at:self._label_at + _CMD_DIGITS]
         neg = d[:, 0] == ord('-')
@@ -528,14 +539,14 @@ class CommandEncoder:
             out = out * 10 + dd[:, j]
         return np.where(neg, -out, out)
 
-    def matches(self, mat):
+    def matches(self, mat: np.ndarray) -> np.ndarray:
         """Rows of ``mat`` that have exactly this layout (everything but stamp and data)."""
         t = np.frombuffer(bytes(self._template), dtype=np.uint8)
         fixed = np.r_[0:self._label_at, self._label_at + _CMD_DIGITS:self._data_at]
         return (mat[:, fixed] == t[fixed]).all(axis=1)
 
 
-def decode_clock(b, start=0, end=None) -> int:
+def decode_clock(b: Buffer, start: int = 0, end: int | None = None) -> int:
     """One rosgraph_msgs/Clock payload -> stamp_ns."""
     (_u32, stamp, _f8), base, end = _open(b, start, end)
     if base + 8 > end:

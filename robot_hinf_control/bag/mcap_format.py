@@ -3,6 +3,7 @@ the string / map encodings of the records' fields, and the compression of a file
 """
 from __future__ import annotations
 
+import os
 import struct
 from typing import Mapping
 
@@ -21,7 +22,7 @@ MSG_HEADER_LEN = _MSG.size      # 31
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
 
 
-def chunk_compression(path) -> str:
+def chunk_compression(path: str | os.PathLike[str]) -> str:
     """Compression of the first chunk of an .mcap file ('' = none, or no chunk), by walking
     its top-level records up to the first chunk."""
     with open(path, 'rb') as f:

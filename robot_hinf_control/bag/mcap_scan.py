@@ -8,6 +8,7 @@ from __future__ import annotations
 import struct
 import zlib
 from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import numpy as np
 
@@ -37,13 +38,14 @@ class McapScan:
     metadata: list = field(default_factory=list)   # [(name, {k: v})]
     statistics: tuple | None = None
     sources: list = field(default_factory=list)    # [bytes-like]
-    ch: np.ndarray = None
-    log: np.ndarray = None
-    pub: np.ndarray = None
-    seq: np.ndarray = None
-    off: np.ndarray = None
-    ln: np.ndarray = None
-    src: np.ndarray = None
+    # the message columns, (N,) each, set by the scan (_Scan.result; an empty file: size 0)
+    ch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    pub: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    seq: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    off: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    ln: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    src: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
     truncated: bool = False
     problem: str = ''
 
@@ -77,7 +79,7 @@ def _decompress(path, compression, data, usize):
             return zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
         except ImportError:
             try:
-                from compression import zstd  # Python 3.14
+                from compression import zstd  # type: ignore[import-not-found]  # Python 3.14
             except ImportError:
                 try:
                     from backports import zstd
@@ -332,7 +334,7 @@ def _chunks_from_index(chunks, channel_ids):
     """Message records of finalized chunks located through their Message Index records,
     decoded with numpy (no per-message Python). None if anything does not check out (the
     caller then walks the chunks record by record)."""
-    out = [[], [], [], [], [], [], []]
+    out: list[list[np.ndarray]] = [[], [], [], [], [], [], []]
     for c in chunks:
         if 'salvage' in c:
             return None
@@ -367,7 +369,8 @@ def _chunks_from_index(chunks, channel_ids):
     return tuple(np.concatenate(x) for x in out)
 
 
-def salvage_chunk(buf, p, size, chs, src_marks, scan_records):
+def salvage_chunk(buf: bytes | memoryview, p: int, size: int, chs: list[Any],
+                  src_marks: list[tuple[int, int]], scan_records: Callable[..., Any]) -> None:
     """A chunk cut by the end of the file: read its complete inner records (uncompressed)."""
     try:
         body = p + 9

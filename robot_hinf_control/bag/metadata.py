@@ -3,7 +3,7 @@ in Jazzy's form (string enums, RMW_DURATION_INFINITE) and block-style dumping.
 """
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Any, Mapping
 
 import yaml
 
@@ -25,7 +25,7 @@ def _str_representer(dumper, data):
 _Dumper.add_representer(str, _str_representer)
 
 
-def dump_yaml(obj) -> str:
+def dump_yaml(obj: Any) -> str:
     """Block-style YAML (multi-line strings as literal blocks), key order kept."""
     return yaml.dump(obj, Dumper=_Dumper, sort_keys=False, default_flow_style=False,
                      allow_unicode=True, width=100000)
@@ -33,9 +33,10 @@ def dump_yaml(obj) -> str:
 
 def qos_profile(reliability: str = 'reliable', durability: str = 'volatile',
                 history: str = 'keep_last', depth: int = 1000,
-                deadline=None, lifespan=None, liveliness: str = 'automatic',
-                liveliness_lease_duration=None,
-                avoid_ros_namespace_conventions: bool = False) -> dict:
+                deadline: Mapping[str, int] | None = None, lifespan: Mapping[str, int] | None = None,
+                liveliness: str = 'automatic',
+                liveliness_lease_duration: Mapping[str, int] | None = None,
+                avoid_ros_namespace_conventions: bool = False) -> dict[str, Any]:
     """One QoS profile in rosbag2 Jazzy's (metadata version 9) YAML form."""
     return {'history': history, 'depth': int(depth), 'reliability': reliability,
             'durability': durability,

@@ -39,7 +39,7 @@ import glob
 import os
 import warnings
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
 import yaml
@@ -73,7 +73,7 @@ class BagData:
     custom_data_conflicts: list = field(default_factory=list)
     custom_data_record: str = ''
 
-    def __getitem__(self, topic: str):
+    def __getitem__(self, topic: str) -> Any:
         try:
             return self.series[topic]
         except KeyError:
@@ -86,7 +86,7 @@ class BagData:
     def __contains__(self, topic: str) -> bool:
         return topic in self.series or ('/' + topic) in self.series
 
-    def get(self, topic: str, default=None):
+    def get(self, topic: str, default: Any = None) -> Any:
         try:
             return self[topic]
         except KeyError:
@@ -110,7 +110,8 @@ def _load_yaml_qos(text):
         return []
 
 
-def read_bag(path, topics: Iterable[str] | None = None, *, decode: bool = True) -> BagData:
+def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None, *,
+             decode: bool = True) -> BagData:
     """Read a rosbag2 MCAP bag (folder or .mcap file) into per-topic numpy series.
 
     ``topics``: names to read (default all); names not in the bag are listed in
@@ -262,7 +263,12 @@ def _topic_infos(scans, yaml_topics):
 def _topic_series(path, topic, info, scans, parts, decode):
     """One topic's messages across the files, decoded by its type's column decoder when it
     has one, else as RawSeries."""
-    sources, src_l, off_l, ln_l, log_l, pub_l = [], [], [], [], [], []
+    sources: list[Any] = []
+    src_l: list[np.ndarray] = []
+    off_l: list[np.ndarray] = []
+    ln_l: list[np.ndarray] = []
+    log_l: list[np.ndarray] = []
+    pub_l: list[np.ndarray] = []
     for si, sel in parts:
         s = scans[si]
         base = len(sources)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +44,7 @@ class JointStateSeries:
     frame_id: str = ''
     names_per_message: list | None = None
 
-    def __len__(self):
+    def __len__(self) -> int:
         return int(self.stamps_ns.size)
 
     def index(self, name: str) -> int:
@@ -59,7 +60,7 @@ class Float64ArraySeries:
     # effort_commands of our controller: the stamp of the state each one answers (cdr.CommandEncoder)
     answered_ns: np.ndarray | None = None
 
-    def __len__(self):
+    def __len__(self) -> int:
         return int(self.log_time_ns.size)
 
 
@@ -70,7 +71,7 @@ class ClockSeries:
     publish_time_ns: np.ndarray
     stamps_ns: np.ndarray
 
-    def __len__(self):
+    def __len__(self) -> int:
         return int(self.log_time_ns.size)
 
 
@@ -83,7 +84,7 @@ class RawSeries:
     payloads: list
     definition: str = ''
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.payloads)
 
     def decode(self) -> list:
@@ -93,6 +94,8 @@ class RawSeries:
         dec = DecoderFactory().decoder_for('cdr', Schema(id=1, name=self.type,
                                                          encoding='ros2msg',
                                                          data=self.definition.encode()))
+        if dec is None:   # ros2msg schemas always decode; say so if that ever changes
+            raise ValueError(f'no CDR decoder for {self.type}')
         return [dec(p) for p in self.payloads]
 
 
@@ -206,7 +209,8 @@ def _joint_states(topic, scan_sources, src, off, ln, log, pub) -> JointStateSeri
                                     arrs[0], arrs[1], arrs[2], frame)
     # per-message fallback (any layout, either endianness)
     stamps = np.empty(n, dtype=np.int64)
-    names_pm, vals = [], ([], [], [])
+    names_pm: list[Any] = []
+    vals: tuple[list[Any], list[Any], list[Any]] = ([], [], [])
     frame = ''
     for i in range(n):
         sid, o = int(src[i]), int(off[i])
@@ -266,7 +270,7 @@ def _f64_arrays(topic, scan_sources, src, off, ln, log, pub) -> Float64ArraySeri
     return Float64ArraySeries(topic, log, pub, data, answered)
 
 
-_CMD_ENCODERS = {}
+_CMD_ENCODERS: dict[int, cdr.CommandEncoder] = {}
 
 
 def _command_encoder(m):

@@ -46,11 +46,12 @@ import os
 import struct
 import time
 import zlib
-from typing import Iterable, Mapping, Sequence
+from typing import Any, Iterable, Literal, Mapping, Sequence, cast
 
 import numpy as np
 import yaml
 
+from .._types import ArrayLike
 from . import cdr
 from .schema import full_text, normalize_type, type_hash as lookup_type_hash
 from .mcap_format import (MAGIC, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END, OP_FOOTER,
@@ -132,6 +133,8 @@ class BagWriter:
     ``compression_level`` (zstd level, default 1; lz4 frame level, default 0).
     """
 
+    _final: dict[str, Any]        # the BagMetadata dict, once closed
+
     def __init__(self, folder: str | os.PathLike, *, chunk_flush_s: float = 0.5,
                  chunk_size: int = 768 * 1024, custom_data: Mapping[str, str] | None = None,
                  metadata_snapshot_s: float | None = None, file_name: str | None = None,
@@ -165,15 +168,15 @@ class BagWriter:
         self._channel_records: list[bytes] = []
         self._chunk = bytearray()
         self._chunk_idx: dict[int, list[int]] = {}
-        self._chunk_start = None
-        self._chunk_end = None
+        self._chunk_start: int | None = None
+        self._chunk_end: int | None = None
         self._chunk_t0 = time.monotonic()
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
         self._metadata_count = 0
         self._msg_count = 0
-        self._start = None
-        self._end = None
+        self._start: int | None = None
+        self._end: int | None = None
         self._pending: list[_Batch] = []
         self._last_snapshot = 0.0
         self._closed = False
@@ -198,7 +201,9 @@ class BagWriter:
         self._metadata_count += 1
 
     # ---------------------------------------------------------------- topics
-    def add_topic(self, topic: str, type_name: str, qos='reliable', depth: int = 1000, *,
+    def add_topic(self, topic: str, type_name: str,
+                  qos: str | Mapping[str, Any] | Sequence[Mapping[str, Any]] = 'reliable',
+                  depth: int = 1000, *,
                   offered_qos_profiles: Sequence[Mapping] | None = None,
                   type_hash: str | None = None, definition: str | None = None,
                   schema_encoding: str = 'ros2msg') -> int:
@@ -286,6 +291,7 @@ class BagWriter:
         if self._chunk_start is None:
             self._chunk_start = self._chunk_end = lt
         else:
+            assert self._chunk_end is not None           # set with _chunk_start
             if lt < self._chunk_start:
                 self._chunk_start = lt
             if lt > self._chunk_end:
@@ -319,6 +325,7 @@ class BagWriter:
         records = bytes(self._chunk)
         index = {ch: np.asarray(v, dtype='<u8').tobytes() for ch, v in self._chunk_idx.items()}
         start, end = self._chunk_start, self._chunk_end
+        assert start is not None and end is not None    # set by the chunk's first message
         self._chunk = bytearray()
         self._chunk_idx = {}
         self._chunk_start = self._chunk_end = None
@@ -366,8 +373,8 @@ class BagWriter:
             self.write_metadata_yaml()
 
     # ---------------------------------------------------------------- batch writes
-    def write_batch(self, topic: str, payloads, log_times_ns,
-                    publish_times_ns=None) -> None:
+    def write_batch(self, topic: str, payloads: np.ndarray | Iterable[bytes], log_times_ns: ArrayLike,
+                    publish_times_ns: ArrayLike | None = None) -> None:
         """Queue N messages of one topic: ``payloads`` an (N, L) uint8 array (equal sizes)
         or a list of bytes; ``log_times_ns`` (N,). Written, merged by log time with the
         other queued batches, at the next flush()/write_raw()/close()."""
@@ -386,8 +393,9 @@ class BagWriter:
         if log.size:
             self._pending.append(_Batch(t, payloads, log, pub))
 
-    def write_joint_states(self, topic: str, stamps_ns, names: Sequence[str], position=None,
-                           velocity=None, effort=None, *, log_times_ns=None,
+    def write_joint_states(self, topic: str, stamps_ns: ArrayLike, names: Sequence[str],
+                           position: ArrayLike | None = None, velocity: ArrayLike | None = None,
+                           effort: ArrayLike | None = None, *, log_times_ns: ArrayLike | None = None,
                            frame_id: str = '') -> None:
         """Queue N sensor_msgs/JointState messages from (N, n) arrays (None = empty field);
         log time = stamp unless ``log_times_ns`` is given. The topic is added (reliable) if
@@ -397,12 +405,12 @@ class BagWriter:
                                            frame_id)
         self.write_batch(topic, payloads, stamps_ns if log_times_ns is None else log_times_ns)
 
-    def write_float64_multiarrays(self, topic: str, log_times_ns, values) -> None:
+    def write_float64_multiarrays(self, topic: str, log_times_ns: ArrayLike, values: ArrayLike) -> None:
         """Queue N std_msgs/Float64MultiArray messages (rows of ``values``)."""
         self.add_topic(topic, 'std_msgs/msg/Float64MultiArray')
         self.write_batch(topic, cdr.encode_float64_multiarrays(values), log_times_ns)
 
-    def write_clocks(self, topic: str, stamps_ns, *, log_times_ns=None) -> None:
+    def write_clocks(self, topic: str, stamps_ns: ArrayLike, *, log_times_ns: ArrayLike | None = None) -> None:
         """Queue N rosgraph_msgs/Clock messages."""
         self.add_topic(topic, 'rosgraph_msgs/msg/Clock')
         self.write_batch(topic, cdr.encode_clocks(stamps_ns),
@@ -414,7 +422,7 @@ class BagWriter:
             return
         self._flush_chunk()
         batches, self._pending = self._pending, []
-        mats = []
+        mats: list[np.ndarray | list[bytes]] = []
         for b in batches:
             t = b.topic
             n = b.log.size
@@ -446,11 +454,12 @@ class BagWriter:
                 for b in batches[1:])
         if same_times:
             # every topic has a message at every log time: row-wise interleave, vectorized
-            blob = np.hstack(mats).tobytes() if len(mats) > 1 else mats[0].tobytes()
+            arrs = cast('list[np.ndarray]', mats)          # same_times: arrays only
+            blob = np.hstack(arrs).tobytes() if len(arrs) > 1 else arrs[0].tobytes()
             n = batches[0].log.size
             log = np.broadcast_to(batches[0].log[:, None], (n, len(batches))).ravel()
             ch = np.tile(np.array([b.topic.channel_id for b in batches], dtype=np.int64), n)
-            sizes = np.tile(np.array([m.shape[1] for m in mats], dtype=np.int64), n)
+            sizes = np.tile(np.array([m.shape[1] for m in arrs], dtype=np.int64), n)
         else:
             log_all = np.concatenate([b.log for b in batches])
             order = np.argsort(log_all, kind='stable')
@@ -458,7 +467,7 @@ class BagWriter:
                                    for i, b in enumerate(batches)])[order]
             ridx = np.concatenate([np.arange(b.log.size, dtype=np.int64)
                                    for b in batches])[order]
-            views = []
+            views: list[Sequence[bytes | memoryview]] = []
             for m in mats:
                 if isinstance(m, np.ndarray):
                     mv = memoryview(m.tobytes())
@@ -503,8 +512,9 @@ class BagWriter:
         if initial or self._start is None:
             start, dur = INT64_MAX, 0
         else:
+            assert self._end is not None                    # set with _start
             start, dur = self._start, self._end - self._start
-        topics = [] if initial else [
+        topics: list[dict[str, Any]] = [] if initial else [
             {'topic_metadata': {'name': t.name, 'type': t.type,
                                 'serialization_format': t.serialization_format,
                                 'offered_qos_profiles': t.qos,
@@ -628,14 +638,14 @@ class BagWriter:
     def message_count(self) -> int:
         return self._msg_count
 
-    def __enter__(self):
+    def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
 
-    def __del__(self):  # best effort: never leave an unfinalized file behind silently
+    def __del__(self) -> None:  # best effort: never leave an unfinalized file behind silently
         try:
             if not self._closed and not self._f.closed:
                 self._f.flush()
@@ -643,8 +653,8 @@ class BagWriter:
             pass
 
 
-def write_messages(folder, messages: Iterable[tuple[str, str, bytes, int]], *,
-                   custom_data=None) -> dict:
+def write_messages(folder: str | os.PathLike[str], messages: Iterable[tuple[str, str, bytes, int]], *,
+                   custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Convenience: write (topic, type, payload, log_time_ns) tuples to a new bag."""
     with BagWriter(folder, custom_data=custom_data) as w:
         for topic, type_name, data, t in messages:

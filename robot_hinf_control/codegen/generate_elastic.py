@@ -25,13 +25,21 @@ of §2.8.  The output is byte-stable: every iteration is over sorted / insertion
 containers, and the script re-executes itself with ``PYTHONHASHSEED=0`` (sympy's CSE
 breaks ties through hashing).
 """
+from __future__ import annotations
+
 import argparse
 import os
 import subprocess
 import sys
 import time
+from typing import Any, Iterable, Mapping, Sequence
 
 import sympy as sp
+
+#: a sympy expression (sympy is not typed: Any)
+Expr = Any
+#: an exponent tuple over PARAMS
+Exps = tuple[int, ...]
 
 SYMPY_VERSION = '1.14.0'
 OUT_DEFAULT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
@@ -59,7 +67,7 @@ THETA5_SPEC = (
     'J1 J2 a1 a2, J1^2 a1 a2, a1 a2^2 a3, J2^2 a1^2, J1 J2 a1^2, J1^2 a1^2, a1^2 a3^2')
 
 
-def _spec_list(text, sep):
+def _spec_list(text: str, sep: str) -> tuple[str, ...]:
     items = []
     for chunk in text.split(sep):
         chunk = chunk.strip()
@@ -68,15 +76,15 @@ def _spec_list(text, sep):
     return tuple(items)
 
 
-def spec_theta3_names():
+def spec_theta3_names() -> tuple[str, ...]:
     return _spec_list(THETA3_SPEC, ',')
 
 
-def spec_theta5_names():
+def spec_theta5_names() -> tuple[str, ...]:
     return _spec_list(THETA5_SPEC, ',')
 
 
-def monomial_name(exps):
+def monomial_name(exps: Sequence[int]) -> str:
     """Label of a monomial: factors in NAME_ORDER, '*' products, '^' powers (§2.8)."""
     parts = []
     for name in NAME_ORDER:
@@ -88,7 +96,7 @@ def monomial_name(exps):
     return '*'.join(parts)
 
 
-def sort_monomials(keys, nvars):
+def sort_monomials(keys: Iterable[Exps], nvars: int) -> list[Exps]:
     """§2.2 rule: total degree, then exponent tuple (over the first nvars params) increasing."""
     return sorted(keys, key=lambda k: (sum(k), tuple(k[:nvars])))
 
@@ -101,22 +109,22 @@ class PPoly:
 
     __slots__ = ('t',)
 
-    def __init__(self, t=None):
-        self.t = dict(t) if t else {}
+    def __init__(self, t: Mapping[Exps, Expr] | None = None):
+        self.t: dict[Exps, Expr] = dict(t) if t else {}
 
     @staticmethod
-    def const(e):
+    def const(e: Any) -> PPoly:
         e = sp.sympify(e)
         return PPoly() if e == 0 else PPoly({(0,) * len(PARAMS): e})
 
     @staticmethod
-    def mono(*names, coef=1):
+    def mono(*names: str, coef: Any = 1) -> PPoly:
         exps = [0] * len(PARAMS)
         for n in names:
             exps[PARAMS.index(n)] += 1
         return PPoly({tuple(exps): sp.sympify(coef)})
 
-    def __add__(self, o):
+    def __add__(self, o: Any) -> PPoly:
         o = _pp(o)
         r = dict(self.t)
         for k, v in o.t.items():
@@ -125,18 +133,18 @@ class PPoly:
 
     __radd__ = __add__
 
-    def __neg__(self):
+    def __neg__(self) -> PPoly:
         return PPoly({k: -v for k, v in self.t.items()})
 
-    def __sub__(self, o):
+    def __sub__(self, o: Any) -> PPoly:
         return self + (-_pp(o))
 
-    def __rsub__(self, o):
+    def __rsub__(self, o: Any) -> PPoly:
         return _pp(o) - self
 
-    def __mul__(self, o):
+    def __mul__(self, o: Any) -> PPoly:
         o = _pp(o)
-        r = {}
+        r: dict[Exps, Expr] = {}
         for k1, v1 in self.t.items():
             for k2, v2 in o.t.items():
                 k = tuple(a + b for a, b in zip(k1, k2))
@@ -147,26 +155,26 @@ class PPoly:
     __rmul__ = __mul__
 
 
-def _pp(o):
+def _pp(o: Any) -> PPoly:
     return o if isinstance(o, PPoly) else PPoly.const(o)
 
 
-def mat_mul(a, b):
+def mat_mul(a: Sequence[Sequence[Any]], b: Sequence[Sequence[Any]]) -> list[list[PPoly]]:
     return [[sum((a[i][k] * b[k][j] for k in range(len(b))), PPoly())
              for j in range(len(b[0]))] for i in range(len(a))]
 
 
-def mat_vec(a, v):
+def mat_vec(a: Sequence[Sequence[Any]], v: Sequence[Any]) -> list[PPoly]:
     return [sum((a[i][k] * v[k] for k in range(len(v))), PPoly()) for i in range(len(a))]
 
 
-def transpose(a):
+def transpose(a: Sequence[Sequence[Any]]) -> list[list[Any]]:
     return [[a[j][i] for j in range(len(a))] for i in range(len(a[0]))]
 
 
-def collect(vec, nvars):
+def collect(vec: Sequence[PPoly], nvars: int) -> tuple[list[Exps], list[list[Expr]]]:
     """Expand a PPoly 2-vector: sorted monomial keys and the 2 x n coefficient matrix."""
-    coefs = {}
+    coefs: dict[Exps, list[Expr]] = {}
     for i, p in enumerate(vec):
         for k, v in p.t.items():
             v = sp.expand(v)
@@ -188,13 +196,13 @@ class TotalDerivative:
     an error, so a missing rate cannot go unnoticed.
     """
 
-    def __init__(self, base, defs, consts):
+    def __init__(self, base: Mapping[Any, Any], defs: Mapping[Any, Expr], consts: Iterable[Any]):
         self.base = base
         self.defs = defs
         self.consts = set(consts)
-        self.memo = {}
+        self.memo: dict[Any, tuple[Expr, Expr, Expr] | None] = {}
 
-    def rate(self, s):
+    def rate(self, s: Any) -> tuple[Expr, Expr, Expr] | None:
         if s in self.memo:
             return self.memo[s]
         if s in self.base:
@@ -210,7 +218,7 @@ class TotalDerivative:
         self.memo[s] = r
         return r
 
-    def d(self, f):
+    def d(self, f: Any) -> tuple[Expr, Expr, Expr]:
         f = sp.sympify(f)
         out = [sp.S.Zero, sp.S.Zero, sp.S.Zero]
         for s in sorted(f.free_symbols, key=lambda x: x.name):
@@ -229,17 +237,17 @@ class TotalDerivative:
 # ---------------------------------------------------------------------------------------
 # code printer (plain scalar Python; integer powers as products)
 
-def _needs_paren_factor(e):
+def _needs_paren_factor(e: Expr) -> bool:
     return e.is_Add or (e.is_Number and e.is_negative) or e.is_Mul or (
         e.is_Pow and not (e.exp.is_Integer and e.exp > 0))
 
 
-def _pf(e):
+def _pf(e: Expr) -> str:
     s = pr(e)
     return f'({s})' if _needs_paren_factor(e) else s
 
 
-def _pow_str(base, n):
+def _pow_str(base: Expr, n: int) -> str:
     b = pr(base)
     if not (base.is_Symbol or (base.is_Number and not base.is_negative)):
         b = f'({b})'
@@ -248,7 +256,7 @@ def _pow_str(base, n):
     return f'{b}**{n}'
 
 
-def pr(e):
+def pr(e: Expr) -> str:
     """Print a sympy expression as numba-friendly Python (floats, no ** for small powers)."""
     if e.is_Symbol:
         return e.name
@@ -304,15 +312,15 @@ def pr(e):
 # the model
 
 
-def S(name):
+def S(name: str) -> Expr:
     return sp.Symbol(name)
 
 
-def vec(prefix, n):
+def vec(prefix: str, n: int) -> list[Expr]:
     return [S(f'{prefix}_{i + 1}') for i in range(n)]
 
 
-def mat(prefix, n, m):
+def mat(prefix: str, n: int, m: int) -> list[list[Expr]]:
     return [[S(f'{prefix}_{i + 1}_{j + 1}') for j in range(m)] for i in range(n)]
 
 
@@ -320,13 +328,13 @@ class Block:
     """A list of assignments (name, expr) that gets one CSE; exprs may only use atoms and
     names assigned in earlier blocks."""
 
-    def __init__(self, title, assigns):
+    def __init__(self, title: str, assigns: list[tuple[Expr, Expr]]):
         self.title = title
         self.assigns = assigns
 
 
-def build():
-    """Return (blocks by stage, theta3 keys, theta5 keys)."""
+def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]]:
+    """Return (blocks by stage, theta3 keys, theta5 keys, timings in seconds)."""
     t0 = time.time()
     ql, v, qm, wm = vec('ql', 2), vec('v', 2), vec('qm', 2), vec('wm', 2)
     qd = [vec(f'qd{k}', 2) for k in range(5)]
@@ -342,7 +350,7 @@ def build():
     e1, e2, r, sv, sdv, n3, u3, tau2, th1d = (vec('e1', 2), vec('e2', 2), vec('r', 2),
                                               vec('sv', 2), vec('sdv', 2), vec('n3', 2),
                                               vec('u3', 2), vec('tau2', 2), vec('th1d', 7))
-    defs = {}
+    defs: dict[Expr, Expr] = {}
     b_e = [(e1[i], ql[i] - qd[0][i]) for i in range(2)] + [(e2[i], v[i] - qd[1][i]) for i in range(2)]
     b_r = ([(r[i], e2[i] + alpha2 * e1[i]) for i in range(2)]
            + [(sv[i], qd[1][i] - alpha2 * e1[i]) for i in range(2)]
@@ -363,7 +371,7 @@ def build():
 
     # ---- layer 2 (stage 1): total derivatives of u3
     P, Pth, Ptau = vec('P', 2), vec('Pth', 2), vec('Ptau', 2)
-    base = {}
+    base: dict[Expr, Any] = {}      # a rate triple, or a callable returning one
     for i in range(2):
         base[ql[i]] = (v[i], 0, 0)
         base[v[i]] = (0, 1 if i == 0 else 0, 1 if i == 1 else 0)
@@ -383,8 +391,9 @@ def build():
     for i in range(2):
         base2[th2[i]] = (P[i], 0, 0)
 
-        def prate(i=i):
+        def prate(i: int = i) -> tuple[Expr, Expr, Expr]:
             dt = eng2.rate(tau2[i])
+            assert dt is not None      # tau2 is a defined symbol, never a constant
             return (Pth[i] * P[i] + Ptau[i] * dt[0], Ptau[i] * dt[1], Ptau[i] * dt[2])
         base2[P[i]] = prate
     A, M = vec('A', 2), mat('M', 2, 2)
@@ -394,6 +403,7 @@ def build():
     b2 = []
     for i in range(2):
         ru = eng2.rate(u3[i])
+        assert ru is not None
         A_e[i] = ru[0]
         for j in range(2):
             M_e[i][j] = ru[1 + j]
@@ -481,7 +491,11 @@ def build():
                            gains + th3d)
     A4, L = vec('A4', 2), mat('L', 2, 2)
     b4 = []
-    du4 = [eng4.rate(u4[i]) for i in range(2)]
+    du4: list[tuple[Expr, Expr, Expr]] = []
+    for i in range(2):
+        r4 = eng4.rate(u4[i])
+        assert r4 is not None      # u4 is a defined symbol, never a constant
+        du4.append(r4)
     for i in range(2):
         b4.append((A4[i], du4[i][0]))
     for i in range(2):
@@ -544,8 +558,11 @@ Layers with placeholders (§2.4), one CSE per block; projections (21) and Proj_D
 from robot_hinf_control.control.projection between the layers (evaluation order of §2.8).
 Argument layout: see robot_hinf_control/control/elastic_law.py (GAINS_LAYOUT, CONST_LAYOUT).
 """
+from __future__ import annotations
+
 import math
 
+from .._types import FloatArray
 from ..jit import kernel
 from .projection import proj_d, smooth_projection
 
@@ -570,7 +587,7 @@ DIAG = ('u3_1', 'u3_2', 'tau2_1', 'tau2_2', 'P_1', 'P_2', 'Pth_1', 'Pth_2', 'Pta
         'r_1', 'r_2', 'e1_1', 'e1_2', 'e2_1', 'e2_2')
 
 
-def _emit_block(lines, blk, bid):
+def _emit_block(lines: list[str], blk: Block, bid: int) -> None:
     exprs = [e for _, e in blk.assigns]
     reps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols(f'x{bid}_'), order='canonical')
     lines.append(f'    # {blk.title}')
@@ -580,7 +597,7 @@ def _emit_block(lines, blk, bid):
         lines.append(f'    {name.name} = {pr(sp.sympify(e))}')
 
 
-def emit(stages, keys3, keys5):
+def emit(stages: Sequence[Sequence[Block]], keys3: Sequence[Exps], keys5: Sequence[Exps]) -> str:
     names3 = tuple(monomial_name(k) for k in keys3)
     names5 = tuple(monomial_name(k) for k in keys5)
     out = [HEADER.format(sympy=sp.__version__, names3=names3, names5=names5,
@@ -589,7 +606,9 @@ def emit(stages, keys3, keys5):
     L = []
     L.append('')
     L.append('@kernel')
-    L.append('def elastic_law_eval(x, ref, th, gains, const, u_out, thdot_out):')
+    L.append('def elastic_law_eval(x: FloatArray, ref: FloatArray, th: FloatArray, gains: FloatArray,')
+    L.append('                     const: FloatArray, u_out: FloatArray, thdot_out: FloatArray'
+             ') -> tuple[float, ...]:')
     L.append('    """One evaluation of the Theorem 2 law (§2.8 steps 1-6).')
     L.append('')
     L.append('    x = (ql, ql\', qm, qm\'), ref[k, j] = qd_j^(k) (k = 0..4), th = the 105 estimates')
@@ -603,8 +622,8 @@ def emit(stages, keys3, keys5):
         for j in range(2):
             L.append(f'    qd{k}_{j + 1} = ref[{k}, {j}]')
     offs = (('th1', 0, 7), ('th2', 7, 2), ('th3', 9, 21), ('th4', 30, 2), ('th5', 32, 71), ('th6', 103, 2))
-    for name, o, n in offs:
-        for i in range(n):
+    for name, o, k in offs:
+        for i in range(k):
             L.append(f'    {name}_{i + 1} = th[{o + i}]')
     gnames = ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4',
               'G1', 'G2', 'G3', 'G4', 'G5', 'G6')
@@ -668,7 +687,7 @@ def emit(stages, keys3, keys5):
     return out[0] + '\n'.join(L)
 
 
-def generate():
+def generate() -> str:
     """Build and return the module source (str)."""
     if sp.__version__ != SYMPY_VERSION:
         raise RuntimeError(f'sympy {SYMPY_VERSION} is required for byte-stable output, '
@@ -677,7 +696,7 @@ def generate():
     return emit(stages, keys3, keys5)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('-o', '--output', default=OUT_DEFAULT)
     args = ap.parse_args(argv)

@@ -7,8 +7,11 @@ not hold; ``anti_windup`` = freeze then skips that period's estimate update, so 
 estimates never integrate the rate of a law that is not acting (§1.6). The controller node and
 the offline loops (simulation/simulate.py) call the same kernel.
 """
+from __future__ import annotations
+
 import numpy as np
 
+from .._types import FloatArray, Params
 from ..jit import kernel
 from ..model.limits import saturate
 
@@ -16,7 +19,7 @@ ANTI_WINDUP = {'none': 0, 'freeze': 1}
 
 
 @kernel
-def limit_command(u, limit, u_prev, max_delta):
+def limit_command(u: FloatArray, limit: FloatArray, u_prev: FloatArray, max_delta: float) -> int:
     """Clip u to +-limit (limit[i] = 0: joint i unlimited), then, when ``max_delta`` > 0 and
     ``u_prev`` holds the last command, to u_prev +- max_delta; in place. Returns the number of
     entries the two limits changed (0: u is the law's torque)."""
@@ -35,7 +38,7 @@ def limit_command(u, limit, u_prev, max_delta):
 
 
 @kernel
-def cap_rate(rate, cap):
+def cap_rate(rate: FloatArray, cap: float) -> int:
     """Scale the estimates' update ``rate`` in place so that |rate| <= cap (a recapture's
     window, control-law.md §0.4 (RL); cap 0 = freeze). Returns 1 when it was scaled."""
     nrm = 0.0
@@ -50,7 +53,7 @@ def cap_rate(rate, cap):
     return 1
 
 
-def rate_delta(params, period_s):
+def rate_delta(params: Params, period_s: float) -> float:
     """The largest command change per period from ``effort_rate_limit`` [N m/s] (0 = none)."""
     r = float(params.get('effort_rate_limit', 0.0) or 0.0)
     return r * float(period_s) if r > 0 else 0.0

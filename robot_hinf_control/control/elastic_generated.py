@@ -10,8 +10,11 @@ Layers with placeholders (§2.4), one CSE per block; projections (21) and Proj_D
 from robot_hinf_control.control.projection between the layers (evaluation order of §2.8).
 Argument layout: see robot_hinf_control/control/elastic_law.py (GAINS_LAYOUT, CONST_LAYOUT).
 """
+from __future__ import annotations
+
 import math
 
+from .._types import FloatArray
 from ..jit import kernel
 from .projection import proj_d, smooth_projection
 
@@ -28,7 +31,8 @@ THETA5_EXPONENTS = ((0, 0, 1, 0, 0, 0, 0, 0, 1), (0, 0, 1, 0, 0, 0, 0, 1, 0), (0
 DIAG_NAMES = ('u3_1', 'u3_2', 'tau2_1', 'tau2_2', 'P_1', 'P_2', 'Pth_1', 'Pth_2', 'Ptau_1', 'Ptau_2', 'A_1', 'A_2', 'M_1_1', 'M_1_2', 'M_2_1', 'M_2_2', 'eta1_1', 'eta1_2', 'den4', 'u4_1', 'u4_2', 'tau4_1', 'tau4_2', 'A4_1', 'A4_2', 'L_1_1', 'L_1_2', 'L_2_1', 'L_2_2', 'eta2_1', 'eta2_2', 'den6', 'u_1', 'u_2', 'tau6_1', 'tau6_2', 'r_1', 'r_2', 'e1_1', 'e1_2', 'e2_1', 'e2_2')
 
 @kernel
-def elastic_law_eval(x, ref, th, gains, const, u_out, thdot_out):
+def elastic_law_eval(x: FloatArray, ref: FloatArray, th: FloatArray, gains: FloatArray,
+                     const: FloatArray, u_out: FloatArray, thdot_out: FloatArray) -> tuple[float, ...]:
     """One evaluation of the Theorem 2 law (§2.8 steps 1-6).
 
     x = (ql, ql', qm, qm'), ref[k, j] = qd_j^(k) (k = 0..4), th = the 105 estimates

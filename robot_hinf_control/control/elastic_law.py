@@ -22,11 +22,15 @@ thhat4 (2) | thhat5 (71, §2.3 order) | thhat6 (2); labels :data:`ELASTIC_ESTIMA
 ``x`` = (ql1, ql2, ql'1, ql'2, qm1, qm2, qm'1, qm'2); ``ref[k, j]`` = qd_j^(k), k = 0..4;
 plant vector ``p`` = (a1..a5, k1, k2, J1, J2).
 """
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .._types import ArrayLike, FloatArray
 from ..model.arm import theta4 as _theta4
 from .conditions import check_sliding_gains
 from .elastic_generated import (DIAG_NAMES, THETA3_EXPONENTS, THETA3_MONOMIALS,
@@ -61,7 +65,7 @@ DIAG_INDEX = {n: i for i, n in enumerate(DIAG_NAMES)}
 # ---------------------------------------------------------------------------------------
 # parameter vectors (§2.2, §2.3, §2.7)
 
-def _monomials(p, exps):
+def _monomials(p: ArrayLike, exps: Sequence[Sequence[int]]) -> FloatArray:
     p = np.asarray(p, dtype=float)
     out = np.empty(len(exps))
     for i, e in enumerate(exps):
@@ -73,22 +77,22 @@ def _monomials(p, exps):
     return out
 
 
-def theta3(p):
+def theta3(p: ArrayLike) -> FloatArray:
     """theta3(p) of §2.2 (21 monomials in a1..a5, k1, k2), p = (a1..a5, k1, k2[, J1, J2])."""
     return _monomials(np.asarray(p, dtype=float)[:7], THETA3_EXPONENTS)
 
 
-def theta5(p):
+def theta5(p: ArrayLike) -> FloatArray:
     """theta5(p) of §2.3 (71 monomials in a1..a5, k1, k2, J1, J2), p of length 9."""
     return _monomials(np.asarray(p, dtype=float)[:9], THETA5_EXPONENTS)
 
 
-def theta4(p):
+def theta4(p: ArrayLike) -> FloatArray:
     """theta4 = (a1 a3 - a3^2, a2^2) (§0.2); also the true value of theta6."""
     return _theta4(np.asarray(p, dtype=float)[:5])
 
 
-def true_estimate_vector(p):
+def true_estimate_vector(p: ArrayLike) -> FloatArray:
     """The 105 true values, labels as ELASTIC_ESTIMATE_LABELS (§2.8).
 
     ((a, k), k, theta3(p), theta4(a), theta5(p), theta4(a)) for p = (a1..a5, k1, k2, J1, J2).
@@ -100,7 +104,7 @@ def true_estimate_vector(p):
     return np.concatenate([p[:7], p[5:7], theta3(p), t4, theta5(p), t4])
 
 
-def initial_estimates(p0, sigma=0.5):
+def initial_estimates(p0: ArrayLike, sigma: float = 0.5) -> FloatArray:
     """Initial estimates of §2.7: evaluate the monomial lists at the nominal p0, then scale.
 
     thhat1 = sigma (a0, k0), thhat2 = sigma k0, thhat3 = sigma theta3(p0),
@@ -127,20 +131,20 @@ class ElasticGains:
     alpha5: float = 0.015
     c3: float = 100.0
     c4: float = 0.1
-    G: tuple = (200.0, 200.0, 1.0, 1.0, 1.0, 1.0)
-    delta: tuple = (400.0, 400.0)
+    G: tuple[float, ...] = (200.0, 200.0, 1.0, 1.0, 1.0, 1.0)
+    delta: tuple[float, ...] = (400.0, 400.0)
     alpha_sq: float = 2.0
 
     @classmethod
-    def recommended(cls, gamma=1.0, **kw):
+    def recommended(cls, gamma: float = 1.0, **kw: Any) -> ElasticGains:
         """§6.4 weights: c3 = 100, c4 = 0.1 for gamma >= 0.3, c3 = 10, c4 = 1e-3 below;
         alpha4 = 0.3 c3, alpha5 = 0.15 c4."""
         c3, c4 = (100.0, 0.1) if gamma >= 0.3 - 1e-12 else (10.0, 1e-3)
-        base = dict(gamma=gamma, c3=c3, c4=c4, alpha4=0.3 * c3, alpha5=0.15 * c4)
+        base: dict[str, Any] = dict(gamma=gamma, c3=c3, c4=c4, alpha4=0.3 * c3, alpha5=0.15 * c4)
         base.update(kw)
         return cls(**base)
 
-    def pack(self):
+    def pack(self) -> tuple[FloatArray, FloatArray]:
         """Return (gains, const) float64 arrays in GAINS_LAYOUT / CONST_LAYOUT order."""
         G = tuple(float(g) for g in self.G)
         d = tuple(float(x) for x in self.delta)
@@ -154,7 +158,7 @@ class ElasticGains:
         return gains, const
 
 
-def pack_gains(mapping, strict=False):
+def pack_gains(mapping: Mapping[str, Any], strict: bool = False) -> tuple[FloatArray, FloatArray]:
     """dict-based packer -> (gains, const) in GAINS_LAYOUT / CONST_LAYOUT order.
 
     Keys: gamma, beta1, alpha2, alpha3, alpha4, alpha5, c3, c4, alpha_sq; the adaptation
@@ -164,7 +168,7 @@ def pack_gains(mapping, strict=False):
     unless ``strict``.  The values are not checked here: see :func:`check_elastic_gains`.
     """
     m = dict(mapping)
-    kw = {}
+    kw: dict[str, float] = {}
     for k in ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4', 'alpha_sq'):
         if k in m:
             kw[k] = float(m.pop(k))
@@ -192,7 +196,7 @@ def pack_gains(mapping, strict=False):
     return ElasticGains(G=tuple(G), delta=tuple(d), **kw).pack()
 
 
-def check_initial_estimates(thhat0, gains, const):
+def check_initial_estimates(thhat0: ArrayLike, gains: ArrayLike, const: FloatArray) -> tuple[FloatArray, list[str]]:
     """Check the gains, map thhat4(0), thhat6(0) onto D if needed (§2.7) and check thhat2(0).
 
     Returns (thhat0 as used, list of notes).  Raises ValueError naming the violated condition.
@@ -203,7 +207,7 @@ def check_initial_estimates(thhat0, gains, const):
     return th, notes
 
 
-def check_elastic_gains(gains, const, thhat0=None):
+def check_elastic_gains(gains: ArrayLike, const: ArrayLike, thhat0: ArrayLike | None = None) -> list[str]:
     """Raise ValueError naming the first violated condition of §2.8 (and §2.7 if thhat0).
 
     gamma > 0, beta1 > 2, mu1 = alpha2 beta1 - alpha2^2 - 1 > 0 (alpha2 in
@@ -233,7 +237,7 @@ def check_elastic_gains(gains, const, thhat0=None):
             raise ValueError(f'delta_{i + 1} > 0 violated (delta_{i + 1} = {c[i]})')
     if not c[2] > 0:
         raise ValueError(f'alpha_sq > 0 violated (alpha_sq = {c[2]})')
-    warnings = []
+    warnings: list[str] = []
     if thhat0 is not None:
         th = np.asarray(thhat0, dtype=float)
         if th.shape != (N_ESTIMATES,):
@@ -253,10 +257,10 @@ def check_elastic_gains(gains, const, thhat0=None):
     return warnings
 
 
-def map_initial_onto_d(thhat0, const):
+def map_initial_onto_d(thhat0: ArrayLike, const: FloatArray) -> tuple[FloatArray, list[str]]:
     """Return (thhat0 with thhat4, thhat6 mapped onto D, list of messages) (§2.7)."""
     th = np.array(thhat0, dtype=float)
-    msgs = []
+    msgs: list[str] = []
     for name, o in (('thhat4', TH4), ('thhat6', TH6)):
         old = (float(th[o]), float(th[o + 1]))
         n = map_onto_d(old[0], old[1], float(const[2]))
@@ -270,25 +274,26 @@ def map_initial_onto_d(thhat0, const):
 # the law kernel
 
 @kernel
-def elastic_adaptive_hinf_kernel(x, ref, thhat, gains, const, u_out, thdot_out):
+def elastic_adaptive_hinf_kernel(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray,
+                                 u_out: FloatArray, thdot_out: FloatArray) -> None:
     """Theorem 2 law (§2.8 steps 1-6): writes u_out[2] (motor torques), thdot_out[105]."""
     elastic_law_eval(x, ref, thhat, gains, const, u_out, thdot_out)
 
 
 @kernel
-def elastic_post_step(thhat, gains, const):
+def elastic_post_step(thhat: FloatArray, gains: FloatArray, const: FloatArray) -> None:
     """Map thhat4 and thhat6 back onto D in place, after each complete step (§2.6)."""
     map_onto_d_inplace(thhat, TH4, const[2])
     map_onto_d_inplace(thhat, TH6, const[2])
 
 
-def elastic_law_diagnostics(x, ref, thhat, gains, const):
+def elastic_law_diagnostics(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike) -> dict[str, Any]:
     """Evaluate the law once; return a dict of u, thdot and every DIAG_NAMES intermediate."""
     u = np.zeros(2)
     thd = np.zeros(N_ESTIMATES)
     d = elastic_law_eval(np.asarray(x, float), np.asarray(ref, float), np.asarray(thhat, float),
                          np.asarray(gains, float), np.asarray(const, float), u, thd)
-    out = {n: d[i] for i, n in enumerate(DIAG_NAMES)}
+    out: dict[str, Any] = {n: d[i] for i, n in enumerate(DIAG_NAMES)}
     out['u'] = u
     out['thdot'] = thd
     return out
@@ -298,7 +303,8 @@ def elastic_law_diagnostics(x, ref, thhat, gains, const):
 # storage function and identity (I2)
 
 @kernel
-def _storage_parts_d(x, th, gains, p, thtrue, d):
+def _storage_parts_d(x: FloatArray, th: FloatArray, gains: FloatArray, p: FloatArray, thtrue: FloatArray, d: tuple[float, ...]
+                     ) -> tuple[float, float]:
     """(V_state, V_est) of (I2) from the law's diagnostic tuple d (true p for Delta, B1, B2)."""
     beta1 = gains[1]
     c3 = gains[6]
@@ -329,7 +335,7 @@ def _storage_parts_d(x, th, gains, p, thtrue, d):
 
 
 @kernel
-def _block_gain(i, gains):
+def _block_gain(i: int, gains: FloatArray) -> float:
     if i < 7:
         return gains[8]
     if i < 9:
@@ -344,7 +350,8 @@ def _block_gain(i, gains):
 
 
 @kernel
-def _i2_rhs_d(x, th, thd, w, gains, const, p, d):
+def _i2_rhs_d(x: FloatArray, th: FloatArray, thd: FloatArray, w: FloatArray, gains: FloatArray, const: FloatArray, p: FloatArray,
+              d: tuple[float, ...]) -> float:
     """Right-hand side of (I2) (slack terms) from the law's diagnostic tuple d."""
     gamma = gains[0]
     beta1 = gains[1]
@@ -412,7 +419,8 @@ def _i2_rhs_d(x, th, thd, w, gains, const, p, d):
     return rhs
 
 
-def elastic_storage_parts(x, ref, thhat, gains, const, p_true):
+def elastic_storage_parts(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike,
+                          p_true: ArrayLike) -> tuple[float, float]:
     """(V_state, V_est): V of (I2) split into its state part and sum 1/2 |thtilde_i|^2 / G_i."""
     p = np.asarray(p_true, dtype=float)
     u = np.zeros(2)
@@ -424,7 +432,7 @@ def elastic_storage_parts(x, ref, thhat, gains, const, p_true):
     return _storage_parts_d(x, th, g, p, true_estimate_vector(p), d)
 
 
-def elastic_storage(x, ref, thhat, gains, const, p_true):
+def elastic_storage(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike, p_true: ArrayLike) -> float:
     """V of (I2): V2 + 1/2 c3 Delta |eta1|^2 + 1/2 c4 Delta eta2^T B2 eta2 + sum 1/2|thtilde_i|^2/G_i.
 
     Delta, B1, B2 use the true plant p_true; thtilde = thhat - true_estimate_vector(p_true).
@@ -433,7 +441,8 @@ def elastic_storage(x, ref, thhat, gains, const, p_true):
     return vs + ve
 
 
-def elastic_identity_rhs(x, ref, thhat, w, gains, const, p_true):
+def elastic_identity_rhs(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, w: ArrayLike, gains: ArrayLike, const: ArrayLike,
+                         p_true: ArrayLike) -> float:
     """Right-hand side of (I2) at one point (the slack terms, <= 0):
 
     -mu1|e1|^2 - alpha3|r|^2 - alpha4|eta1|^2 - alpha5|eta2|^2 - gamma^2|w - w*|^2
@@ -451,7 +460,7 @@ def elastic_identity_rhs(x, ref, thhat, w, gains, const, p_true):
     return _i2_rhs_d(x, th, thd, np.asarray(w, float), g, c, p, d)
 
 
-def estimate_rate_part(thhat, thdot, gains, p_true):
+def estimate_rate_part(thhat: ArrayLike, thdot: ArrayLike, gains: ArrayLike, p_true: ArrayLike) -> float:
     """d/dt of sum 1/2|thtilde_i|^2/G_i along the estimate rates, exactly (§5)."""
     thtrue = true_estimate_vector(p_true)
     G = np.array([_block_gain(i, np.asarray(gains, float)) for i in range(N_ESTIMATES)])

@@ -20,14 +20,17 @@ form (SG) halves a step that would shrink J by more than half (:func:`safeguard_
 The numpy functions work on arrays of bodies, theta of shape (nb, 10) and J of shape
 (nb, 4, 4) (tests, the storage function, the gain rule); the kernels on flat vectors.
 """
+from __future__ import annotations
+
 import numpy as np
 
+from .._types import ArrayLike, BoolArray, FloatArray, IntArray
 from ..jit import kernel
 
 N_BODY = 10
 
 
-def pseudo_inertia(theta):
+def pseudo_inertia(theta: ArrayLike) -> FloatArray:
     """J(theta) of (PC) for theta of shape (..., 10): shape (..., 4, 4)."""
     th = np.asarray(theta, dtype=float)
     m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = np.moveaxis(th, -1, 0)
@@ -45,7 +48,7 @@ def pseudo_inertia(theta):
     return J
 
 
-def parameters_of(J):
+def parameters_of(J: ArrayLike) -> FloatArray:
     """The inverse map E^-1: standard parameters (..., 10) of a symmetric J (..., 4, 4)
     (I = tr(Sigma) 1 - Sigma)."""
     J = np.asarray(J, dtype=float)
@@ -55,18 +58,18 @@ def parameters_of(J):
                      s00 + s11], axis=-1)
 
 
-def bodies(theta, n_bodies):
+def bodies(theta: ArrayLike, n_bodies: int) -> FloatArray:
     """The (nb, 10) view of the body parameters of a parameter vector (armature entries after
     them are not included)."""
     return np.asarray(theta, dtype=float)[:N_BODY * n_bodies].reshape(n_bodies, N_BODY)
 
 
-def min_eigenvalues(theta):
+def min_eigenvalues(theta: ArrayLike) -> FloatArray:
     """Smallest eigenvalue of each body's pseudo-inertia, theta (nb, 10) -> (nb,)."""
-    return np.linalg.eigvalsh(pseudo_inertia(theta))[..., 0]
+    return np.asarray(np.linalg.eigvalsh(pseudo_inertia(theta))[..., 0], dtype=np.float64)
 
 
-def consistent(theta):
+def consistent(theta: ArrayLike) -> BoolArray:
     """Per body: is J(theta) positive definite (a Cholesky factor exists)? (nb,) bools."""
     J = pseudo_inertia(theta)
     out = np.empty(J.shape[0], dtype=bool)
@@ -79,13 +82,13 @@ def consistent(theta):
     return out
 
 
-def log_det_potential(theta):
+def log_det_potential(theta: ArrayLike) -> FloatArray:
     """psi(theta) = -log det J(theta) per body (+inf where J is not positive definite)."""
     sign, logdet = np.linalg.slogdet(pseudo_inertia(theta))
     return np.where(sign > 0, -logdet, np.inf)
 
 
-def bregman(theta, thhat):
+def bregman(theta: ArrayLike, thhat: ArrayLike) -> FloatArray:
     """D(theta, thhat) of (BD) per body, as sum_i (x_i - log(1 + x_i)) over the eigenvalues x
     of Jhat^-1/2 (J - Jhat) Jhat^-1/2: J - Jhat = J(theta - thhat) is formed from the
     parameter difference, so the rounding is relative to the error, not to J (a divergence of
@@ -100,7 +103,7 @@ def bregman(theta, thhat):
     return np.sum(d, axis=-1)
 
 
-def hessian(thhat):
+def hessian(thhat: ArrayLike) -> FloatArray:
     """H(thhat)_kl = tr(Jhat^-1 E_k Jhat^-1 E_l), one 10x10 matrix per body (nb, 10, 10)
     (tests and the gain rule; the law never forms it)."""
     P = np.linalg.inv(pseudo_inertia(thhat))
@@ -108,7 +111,7 @@ def hessian(thhat):
     return np.einsum('bkij,blji->bkl', PE, PE)           # tr(P E_k P E_l)
 
 
-def consistent_rate(thhat, g, adapt, kappa):
+def consistent_rate(thhat: ArrayLike, g: ArrayLike, adapt: ArrayLike, kappa: ArrayLike) -> FloatArray:
     """The update (MD) per body, v_b = -(Gamma_b^-1 + kappa_b H(thhat_b))^-1 g_b, by
     numpy's solver (the reference of :func:`consistent_rate_inplace`). thhat, g, adapt of
     shape (nb, 10), kappa (nb,)."""
@@ -120,7 +123,7 @@ def consistent_rate(thhat, g, adapt, kappa):
 # ------------------------------------------------------------- compiled per-step kernels (§7.6)
 
 @kernel
-def _fill_j(th, o, J):
+def _fill_j(th: FloatArray, o: int, J: FloatArray) -> None:
     """J of (PC) from th[o:o + 10] into the 4x4 array J."""
     m, hx, hy, hz = th[o], th[o + 1], th[o + 2], th[o + 3]
     ixx, ixy, iyy, ixz, iyz, izz = th[o + 4], th[o + 5], th[o + 6], th[o + 7], th[o + 8], th[o + 9]
@@ -137,7 +140,7 @@ def _fill_j(th, o, J):
 
 
 @kernel
-def _chol4(A, L):
+def _chol4(A: FloatArray, L: FloatArray) -> bool:
     """Cholesky factor of a symmetric 4x4 A into L (lower); False where A is not positive
     definite (a pivot <= 0 or not finite)."""
     for i in range(4):
@@ -156,7 +159,7 @@ def _chol4(A, L):
     return True
 
 
-def _basis_entries():
+def _basis_entries() -> tuple[IntArray, FloatArray, IntArray]:
     """The nonzero entries (i, j, value) of each E_k, at most 3, as padded arrays."""
     E = pseudo_inertia(np.eye(N_BODY))
     idx = np.zeros((N_BODY, 3, 2), dtype=np.int64)
@@ -176,7 +179,7 @@ _E_IDX, _E_VAL, _E_CNT = _basis_entries()
 
 
 @kernel
-def _inverse4(J, L, P):
+def _inverse4(J: FloatArray, L: FloatArray, P: FloatArray) -> None:
     """P = J^-1 of a positive definite 4x4 J via its Cholesky factor L (computed here)."""
     _chol4(J, L)
     y = np.empty(4)
@@ -194,7 +197,7 @@ def _inverse4(J, L, P):
 
 
 @kernel
-def _hessian_into(J, L, P, H):
+def _hessian_into(J: FloatArray, L: FloatArray, P: FloatArray, H: FloatArray) -> None:
     """H_kl = tr(P E_k P E_l) = sum over the nonzeros (i, j, a) of E_k and (m, n, b) of E_l
     of a b P[j, m] P[n, i], P = J^-1, of one body into the 10x10 array H (E_k has at most
     three nonzeros, so about 300 products per body). J must be positive definite."""
@@ -213,7 +216,8 @@ def _hessian_into(J, L, P, H):
 
 
 @kernel
-def consistent_rate_inplace(thhat, thdot, winv, kappa, n_bodies):
+def consistent_rate_inplace(thhat: FloatArray, thdot: FloatArray, winv: FloatArray, kappa: FloatArray,
+                            n_bodies: int) -> None:
     """thdot holds -(Y^T r) on the body entries (theorem1_core with unit gains there);
     replace it, body by body, by the solution v of (Gamma_b^-1 + kappa_b H(thhat_b)) v =
     -(Y^T r)_b, the update (MD) of §7.6 (a 10x10 Cholesky solve per body; winv = 1/Gamma
@@ -261,7 +265,8 @@ def consistent_rate_inplace(thhat, thdot, winv, kappa, n_bodies):
 
 
 @kernel
-def safeguard_step_inplace(th_old, th_new, n_bodies, max_halvings, halvings):
+def safeguard_step_inplace(th_old: FloatArray, th_new: FloatArray, n_bodies: int, max_halvings: int,
+                           halvings: IntArray) -> None:
     """The sampled update (SG) of §7.6: the Euler step th_old -> th_new of each body, halved until
     J(th_new) - J(th_old)/2 is positive definite (one period may shrink J by at most half in
     any direction); halvings[b] = how often (-1: none worked, the body keeps th_old)."""
@@ -294,7 +299,7 @@ def safeguard_step_inplace(th_old, th_new, n_bodies, max_halvings, halvings):
 
 
 @kernel
-def is_euler_step(th_old, rate, th_new):
+def is_euler_step(th_old: FloatArray, rate: FloatArray, th_new: FloatArray) -> bool:
     """Is th_new = th_old + h rate for some h >= 0, up to the rounding of that step?"""
     rr = 0.0
     dr = 0.0
@@ -319,7 +324,7 @@ def is_euler_step(th_old, rate, th_new):
 
 
 @kernel
-def all_consistent(th, n_bodies):
+def all_consistent(th: FloatArray, n_bodies: int) -> bool:
     """Is every body of the flat vector th physically consistent, (PC)? (compiled: the step's
     check)."""
     J = np.empty((4, 4))

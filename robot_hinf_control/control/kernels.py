@@ -5,8 +5,11 @@ storage function of Theorem 1 and the dispatch by law id that the compiled loops
 Every kernel has the signature ``kernel(x, ref, thhat, gains, const, u_out, thdot_out)``
 (docs/architecture.md); rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
 """
+from __future__ import annotations
+
 import numpy as np
 
+from .._types import FloatArray
 from ..model.dynamics import gravity, inertia, regressor_into
 from .elastic_law import elastic_adaptive_hinf_kernel, elastic_post_step
 from ..jit import kernel
@@ -15,7 +18,8 @@ from ..jit import kernel
 # -------------------------------------------------------------------------------------- kernels
 
 @kernel
-def _sliding(x, ref, alpha2, e1, e2, r, s, sd):
+def _sliding(x: FloatArray, ref: FloatArray, alpha2: float, e1: FloatArray, e2: FloatArray, r: FloatArray, s: FloatArray,
+             sd: FloatArray) -> None:
     """e1, e2, r = e2 + alpha2 e1, s = qd' - alpha2 e1, sdot = qd'' - alpha2 e2 (§1.1)."""
     for j in range(2):
         e1[j] = x[j] - ref[0, j]
@@ -26,7 +30,9 @@ def _sliding(x, ref, alpha2, e1, e2, r, s, sd):
 
 
 @kernel
-def theorem1_core(e1, e2, r, y, th, gamma, beta1, alpha2, alpha3, adapt, mode, u_out, thdot_out):
+def theorem1_core(e1: FloatArray, e2: FloatArray, r: FloatArray, y: FloatArray, th: FloatArray, gamma: float, beta1: float,
+                  alpha2: float, alpha3: FloatArray, adapt: FloatArray, mode: int, u_out: FloatArray,
+                  thdot_out: FloatArray) -> None:
     """The Theorem 1 family on any number of joints n, given the regressor y = Y (n x p).
 
     mode 0: adaptive H-inf (10):  u = Y thhat - mu2 - alpha3 r,  thhat_dot = -Gamma Y^T r
@@ -57,7 +63,8 @@ def theorem1_core(e1, e2, r, y, th, gamma, beta1, alpha2, alpha3, adapt, mode, u
 
 
 @kernel
-def rigid_kernel(x, ref, thhat, gains, const, mode, u_out, thdot_out):
+def rigid_kernel(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray, mode: int, u_out: FloatArray,
+                 thdot_out: FloatArray) -> None:
     """Theorem 1 family (:func:`theorem1_core`) on the closed-form two-link arm, x[0:4]."""
     alpha2 = gains[2]
     e1 = np.empty(2)
@@ -77,14 +84,14 @@ def rigid_kernel(x, ref, thhat, gains, const, mode, u_out, thdot_out):
 
 
 @kernel
-def pd_kernel(x, ref, gains, u_out):
+def pd_kernel(x: FloatArray, ref: FloatArray, gains: FloatArray, u_out: FloatArray) -> None:
     """PD on the link errors (§1.5): u = -Kp e1 - Kd e2; gains = (kp1, kp2, kd1, kd2)."""
     for j in range(2):
         u_out[j] = -gains[j] * (x[j] - ref[0, j]) - gains[2 + j] * (x[2 + j] - ref[1, j])
 
 
 @kernel
-def motor_pd_kernel(x, ref, gains, const, u_out):
+def motor_pd_kernel(x: FloatArray, ref: FloatArray, gains: FloatArray, const: FloatArray, u_out: FloatArray) -> None:
     """Motor-side PD with gravity compensation for the elastic arm (Tomei-style baseline).
 
     qmd = qd + K0^{-1} g0(qd) is the motor position that holds the link at qd statically;
@@ -98,7 +105,8 @@ def motor_pd_kernel(x, ref, gains, const, u_out):
 
 
 @kernel
-def rigid_storage(x, ref, thhat, gains, a_true, with_estimates):
+def rigid_storage(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, a_true: FloatArray,
+                  with_estimates: int) -> float:
     """V of §1.4: 1/2 beta1 |e1|^2 + 1/2 r^T B(q) r + 1/2 thtilde^T Gamma^{-1} thtilde."""
     beta1 = gains[1]
     alpha2 = gains[2]
@@ -127,7 +135,8 @@ LAW_ID = {name: i for i, name in enumerate(LAWS)}
 
 
 @kernel
-def evaluate_law(law_id, x, ref, thhat, gains, const, u_out, thdot_out):
+def evaluate_law(law_id: int, x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray, u_out: FloatArray,
+                 thdot_out: FloatArray) -> None:
     """Dispatch on the law id (numba: no first-class functions, so the cache stays valid)."""
     if law_id <= 3:
         rigid_kernel(x, ref, thhat, gains, const, law_id, u_out, thdot_out)
@@ -140,7 +149,7 @@ def evaluate_law(law_id, x, ref, thhat, gains, const, u_out, thdot_out):
 
 
 @kernel
-def law_post_step(law_id, thhat, gains, const):
+def law_post_step(law_id: int, thhat: FloatArray, gains: FloatArray, const: FloatArray) -> None:
     """After each complete step of the estimates (Theorem 2: map thhat4, thhat6 onto D, §2.6)."""
     if law_id == 6:
         elastic_post_step(thhat, gains, const)

@@ -9,14 +9,20 @@ simulator and the bag analysis all build the very same object.
 
 Rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
 """
+from __future__ import annotations
+
+from typing import Any
+
 import numpy as np
 
 from .. import params as P
+from .._types import ArrayLike, FloatArray, Params
 from ..model.arm import JOINTS, RIGID_LABELS, ArmParameters
 from .conditions import GainError, check_pd_gains, check_theorem1_gains, linear_pd_gains
 from ..model.limits import effort_limits
-from ..motion.profiles import make_trajectory
+from ..motion.profiles import Trajectory, make_trajectory
 from .kernels import LAW_ID, _RIGID_MODE, evaluate_law, law_post_step
+
 
 
 # Motor PD: kp = the joint stiffness (1000 N m/rad) makes the series stiffness k kp/(k + kp)
@@ -26,7 +32,7 @@ from .kernels import LAW_ID, _RIGID_MODE, evaluate_law, law_post_step
 MOTOR_PD_DEFAULT = (1000.0, 60.0)
 
 
-def _per_joint(v, name):
+def _per_joint(v: ArrayLike, name: str) -> FloatArray:
     a = np.asarray(v, dtype=float).reshape(-1)
     if a.size == 1:
         a = np.repeat(a, 2)
@@ -44,8 +50,22 @@ class Law:
     """
 
     urdf = False
+    law_id: int            # the kernels' law id (kernels.LAW_ID); -1: evaluated in Python
+    # what every law has once configured (set by the subclass's __init__)
+    params: dict[str, Any]
+    name: str
+    model: str
+    gamma: float
+    notes: list[str]
+    trajectory: Trajectory
+    effort_limit: FloatArray
+    joint_names: tuple[str, ...]
+    gains: FloatArray
+    const: FloatArray
+    labels: tuple[str, ...]
+    thhat0: FloatArray
 
-    def _resolve(self, params):
+    def _resolve(self, params: Params | None) -> dict[str, Any]:
         """self.params, name, gamma and notes from the controller's parameters."""
         try:
             self.params = P.resolve('controller', params)
@@ -57,14 +77,14 @@ class Law:
         self.notes = []  # non-fatal remarks of the configuration (e.g. an estimate mapped onto D)
         return p
 
-    def _initial(self, vector, where=''):
+    def _initial(self, vector: FloatArray, where: str = '') -> FloatArray:
         """thhat0: ``initial_estimates`` when given (one per entry of vector), else
         ``initial_estimate_scale`` x vector (the nominal model's values)."""
         if self.params['initial_estimates']:
             return self._explicit_initial(vector.size, where)
         return float(self.params['initial_estimate_scale']) * vector
 
-    def _explicit_initial(self, n, where=''):
+    def _explicit_initial(self, n: int, where: str = '') -> FloatArray:
         th = np.asarray(self.params['initial_estimates'], dtype=float)
         if th.size != n:
             raise GainError(f'initial_estimates needs {n} values for law {self.name}{where}, '
@@ -72,13 +92,26 @@ class Law:
         return th.copy()
 
     @property
-    def n_estimates(self):
+    def n_estimates(self) -> int:
         return len(self.labels)
 
-    def reference(self, t):
+    def reference(self, t: float) -> FloatArray:
         return self.trajectory.eval_many(np.array([t]))[0]
 
-    def with_changes(self, changes):
+    @property
+    def has_storage(self) -> bool:
+        """Whether the law has a storage function V (:mod:`.storage`)."""
+        raise NotImplementedError
+
+    def evaluate(self, x: ArrayLike, ref: FloatArray, thhat: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """One law evaluation: returns (u, thhat_dot)."""
+        raise NotImplementedError
+
+    def post_step(self, thhat: FloatArray) -> None:
+        """After each complete step of the estimates, in place."""
+        raise NotImplementedError
+
+    def with_changes(self, changes: Params) -> Law:
         """A new law with some parameters changed, or GainError naming the broken condition."""
         merged = dict(self.params)
         merged.update(changes)
@@ -90,7 +123,7 @@ class ClosedFormLaw(Law):
     rigid baselines, Theorem 2 and the motor PD, evaluated by the kernels of
     :mod:`.kernels` (Theorem 2: :mod:`.elastic_law`)."""
 
-    def __init__(self, params):
+    def __init__(self, params: Params | None):
         p = self._resolve(params)
         self.model = p['model']
         self.law_id = LAW_ID[self.name]
@@ -105,7 +138,7 @@ class ClosedFormLaw(Law):
         self._configure()
 
     # ---- configuration per family
-    def _configure(self):
+    def _configure(self) -> None:
         p = self.params
         n = self.name
         if n in _RIGID_MODE:
@@ -137,7 +170,7 @@ class ClosedFormLaw(Law):
         else:
             self._configure_elastic()
 
-    def _configure_elastic(self):
+    def _configure_elastic(self) -> None:
         """Theorem 2 (§2.8): gains, a priori bounds, initial estimates per §2.7."""
         from . import elastic_law as E
         p = self.params
@@ -163,11 +196,11 @@ class ClosedFormLaw(Law):
 
     # ---- evaluation
     @property
-    def has_storage(self):
+    def has_storage(self) -> bool:
         return self.name in ('adaptive_hinf', 'slotine_li', 'computed_torque_hinf',
                              'computed_torque', 'elastic_adaptive_hinf')
 
-    def evaluate(self, x, ref, thhat):
+    def evaluate(self, x: ArrayLike, ref: FloatArray, thhat: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """One law evaluation: returns (u, thhat_dot); nothing is stored."""
         u = np.empty(2)
         thdot = np.zeros(self.n_estimates)
@@ -175,12 +208,12 @@ class ClosedFormLaw(Law):
                      self.gains, self.const, u, thdot)
         return u, thdot
 
-    def post_step(self, thhat):
+    def post_step(self, thhat: FloatArray) -> None:
         """After an Euler/RK4 step of the estimates (elastic: map thhat4, thhat6 onto D)."""
         law_post_step(self.law_id, thhat, self.gains, self.const)
 
 
-def make_law(params):
+def make_law(params: Params | None) -> Law:
     """The configured law of the controller's parameters: :class:`.urdf_law.UrdfLaw` for model
     urdf, else :class:`ClosedFormLaw`. Raises GainError naming a broken condition."""
     if dict(params or {}).get('model') == 'urdf':

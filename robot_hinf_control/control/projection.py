@@ -12,8 +12,11 @@
 All kernels are scalar numba code returning tuples (no allocation), so they can be
 called from the 1 kHz law kernel.
 """
+from __future__ import annotations
+
 import math
 
+from .._types import FloatArray
 from ..jit import kernel
 
 #: Face-activity tolerance of §2.6 ("s1 - b <= 1e-12" counts as on the face).
@@ -23,7 +26,7 @@ CANDIDATE_TOL = 1e-14
 
 
 @kernel
-def smooth_projection(th, tau, delta, g2):
+def smooth_projection(th: float, tau: float, delta: float, g2: float) -> tuple[float, float, float]:
     """Smooth projection (21) for one joint, G2 included (§2.5).
 
     Pi(th, tau) = tau                 if th >= delta or tau >= 0,
@@ -54,7 +57,7 @@ def smooth_projection(th, tau, delta, g2):
 
 
 @kernel
-def proj_d(s1, s2, tau1, tau2, b):
+def proj_d(s1: float, s2: float, tau1: float, tau2: float, b: float) -> tuple[float, float]:
     """Proj_D(s, tau) of (24)/(27) for D = {s1 >= b, s1 - s2 >= b}, b = alpha^2 (§2.6).
 
     Face 1 (normal n1 = (-1, 0)) is active when s1 - b <= 1e-12, face 2 (n2 = (-1, 1))
@@ -86,7 +89,7 @@ def proj_d(s1, s2, tau1, tau2, b):
 
 
 @kernel
-def map_onto_d(s1, s2, b):
+def map_onto_d(s1: float, s2: float, b: float) -> tuple[float, float]:
     """Euclidean projection of the point s onto D = {s1 >= b, s1 - s2 >= b} (§2.6).
 
     1. inside: keep; 2. s2 <= 0: (b, s2) (face 1); 3. closest point on the line of
@@ -105,7 +108,7 @@ def map_onto_d(s1, s2, b):
 
 
 @kernel
-def map_onto_d_inplace(v, i0, b):
+def map_onto_d_inplace(v: FloatArray, i0: int, b: float) -> bool:
     """Map the pair ``v[i0], v[i0 + 1]`` onto D in place (§2.6); returns True if it moved."""
     n1, n2 = map_onto_d(v[i0], v[i0 + 1], b)
     moved = n1 != v[i0] or n2 != v[i0 + 1]
@@ -114,7 +117,7 @@ def map_onto_d_inplace(v, i0, b):
     return moved
 
 
-def in_d(s, b, tol=0.0):
+def in_d(s: FloatArray, b: float, tol: float = 0.0) -> bool:
     """True if s = (s1, s2) lies in D (closed) for b = alpha^2, up to ``tol``.
 
     A point mapped onto face 2 by :func:`map_onto_d` satisfies s1 - s2 = b only up to

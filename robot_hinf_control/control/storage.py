@@ -9,22 +9,33 @@ Vdot + |z|^2 - gamma^2 |w|^2 = -(slack integrand); :func:`law_slack` is its one 
 kernel, integrated in the RK4 state by ``simulate(..., 'continuous', slack=True)`` so that
 R(t) + S(t) = 0 up to integration error (§5).
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, cast
+
 import numpy as np
 
+from .._types import ArrayLike, FloatArray
 from .elastic_generated import elastic_law_eval
 from .elastic_law import N_ESTIMATES, _i2_rhs_d, _storage_parts_d, true_estimate_vector
 from ..jit import kernel
 from .kernels import _sliding, rigid_storage
 
+if TYPE_CHECKING:
+    from .laws import Law
+    from .urdf_law import UrdfLaw
+
 
 @kernel
-def _rigid_series(x, ref, thhat, gains, a_true, with_est, out):
+def _rigid_series(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, a_true: FloatArray, with_est: int,
+                  out: FloatArray) -> None:
     for k in range(x.shape[0]):
         out[k] = rigid_storage(x[k], ref[k], thhat[k], gains, a_true, with_est)
 
 
 @kernel
-def _elastic_series(x, ref, thhat, gains, const, p_true, thtrue, out):
+def _elastic_series(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray, p_true: FloatArray,
+                    thtrue: FloatArray, out: FloatArray) -> None:
     u = np.empty(2)
     thd = np.empty(N_ESTIMATES)
     for k in range(x.shape[0]):
@@ -33,7 +44,8 @@ def _elastic_series(x, ref, thhat, gains, const, p_true, thtrue, out):
         out[k] = vs + ve
 
 
-def storage_series(law, x, ref, thhat, p_true):
+def storage_series(law: Law, x: ArrayLike, ref: FloatArray, thhat: FloatArray,
+                   p_true: FloatArray) -> FloatArray | None:
     """V(t_k) for every sample, or None when the law has no storage function (PD laws).
 
     ``p_true`` is the plant vector (rigid a, or elastic (a, k, J)). For the rigid laws
@@ -43,7 +55,7 @@ def storage_series(law, x, ref, thhat, p_true):
     x = np.ascontiguousarray(x, dtype=float)
     if getattr(law, 'urdf', False):
         # p_true: the true standard parameters in law.model_labels order (§7.2)
-        return law.storage_series(x, ref, thhat, p_true) if law.has_storage else None
+        return cast('UrdfLaw', law).storage_series(x, ref, thhat, p_true) if law.has_storage else None
     n = x.shape[0]
     out = np.empty(n)
     ref = np.ascontiguousarray(ref, dtype=float)
@@ -63,7 +75,7 @@ def storage_series(law, x, ref, thhat, p_true):
 # ------------------------------------------------------------------------------ slack (§5)
 
 @kernel
-def rigid_slack(x, ref, w, gains):
+def rigid_slack(x: FloatArray, ref: FloatArray, w: FloatArray, gains: FloatArray) -> float:
     """-(right-hand side of (I1)) = mu1 |e1|^2 + alpha3 |r|^2 + gamma^2 |w - w*|^2,
     w* = -r/(2 gamma^2), mu1 = alpha2 beta1 - alpha2^2 - 1 (Theorem 1, §1.4)."""
     gamma = gains[0]
@@ -86,7 +98,8 @@ def rigid_slack(x, ref, w, gains):
 
 
 @kernel
-def law_slack(law_id, x, ref, thhat, thdot, w, gains, const, p_true, thtrue):
+def law_slack(law_id: int, x: FloatArray, ref: FloatArray, thhat: FloatArray, thdot: FloatArray, w: FloatArray, gains: FloatArray,
+              const: FloatArray, p_true: FloatArray, thtrue: FloatArray) -> float:
     """Slack integrand of the law ``law_id`` (kernels.LAW_ID) at one point, >= 0.
 
     Theorem 1 (adaptive_hinf 0, computed_torque_hinf 3): :func:`rigid_slack`; Theorem 2

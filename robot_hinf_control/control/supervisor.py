@@ -34,13 +34,18 @@ rclpy, so that every rule is testable alone:
 
 Times are integer nanoseconds (stamps) and float seconds (wall clock, ``time.monotonic()``).
 """
+from __future__ import annotations
+
+from typing import Any
+
 import numpy as np
 
+from .._types import FloatArray
 from ..jit import kernel
 
 
 @kernel
-def finite_within(a, limit):
+def finite_within(a: FloatArray, limit: float) -> bool:
     """Every entry of ``a`` finite and of magnitude <= limit (the 1 kHz loops' checks)."""
     for i in range(a.size):
         v = a[i]
@@ -53,11 +58,11 @@ class Plausibility:
     """|position| <= position_bound and |velocity| <= velocity_bound for every joint
     (a bound of 0 disables that check)."""
 
-    def __init__(self, position_bound, velocity_bound):
+    def __init__(self, position_bound: float, velocity_bound: float):
         self.position_bound = float(position_bound)
         self.velocity_bound = float(velocity_bound)
 
-    def check(self, position, velocity):
+    def check(self, position: FloatArray, velocity: FloatArray) -> str | None:
         """None if plausible, else a short reason naming the worst joint value."""
         if finite_within(position, self.position_bound or np.inf) and \
                 finite_within(velocity, self.velocity_bound or np.inf):
@@ -73,7 +78,7 @@ class Plausibility:
         return None
 
 
-def format_stamp(t_ns):
+def format_stamp(t_ns: int | None) -> str:
     """A stamp [ns] as a log shows it: seconds with every nanosecond (1797895680.123456789 s),
     so that two wall-clock stamps 5 ms apart do not print alike."""
     if t_ns is None:
@@ -95,8 +100,8 @@ class StampGate:
     memo. ``provisional`` tells whether a restart can still be reverted.
     """
 
-    def __init__(self, max_jump_s, rebase_after=20, confirm_after=50, wall_factor=2.0,
-                 restart_holdoff_s=1.0):
+    def __init__(self, max_jump_s: float, rebase_after: int = 20, confirm_after: int = 50,
+                 wall_factor: float = 2.0, restart_holdoff_s: float = 1.0):
         self.max_jump_ns = int(round(float(max_jump_s) * 1e9))
         self.rebase_after = int(rebase_after)
         self.confirm_after = int(confirm_after)
@@ -105,42 +110,45 @@ class StampGate:
         # restart, restart-looking states are old for this long (a real sim restart takes
         # longer than that: a process starts)
         self.restart_holdoff_s = float(restart_holdoff_s)
-        self._last_restart_wall = None
+        self._last_restart_wall: float | None = None
         self.reset()
 
-    def reset(self):
-        self.last_ns = None
-        self.last_wall = None
-        self.lead_ns = None             # max of stamp - arrival over the accepted states
-        self._saved = None              # (last_ns, last_wall, memo) of the provisional old timeline
+    def reset(self) -> None:
+        self.last_ns: int | None = None
+        self.last_wall: float | None = None
+        self.lead_ns: int | None = None  # max of stamp - arrival over the accepted states
+        # (last_ns, last_wall, memo, lead_ns) of the provisional old timeline
+        self._saved: tuple[int, float, Any, int | None] | None = None
         self._confirm_left = 0
-        self._cand = None               # (t_ns, wall, count) of consistent rejected stamps
+        self._cand: tuple[int, float, int] | None = None             # (t_ns, wall, count) of consistent rejected stamps
 
     @property
-    def provisional(self):
+    def provisional(self) -> bool:
         return self._saved is not None
 
-    def _follows(self, last_ns, last_wall, t_ns, wall):
+    def _follows(self, last_ns: int, last_wall: float, t_ns: int, wall: float) -> bool:
         gap = t_ns - last_ns
         allowance = self.max_jump_ns + self.wall_factor * max(wall - last_wall, 0.0) * 1e9
         return 0 < gap <= allowance
 
-    def _within_lead(self, lead_ns, last_ns, t_ns, wall):
+    def _within_lead(self, lead_ns: int | None, last_ns: int, t_ns: int, wall: float) -> bool:
         return lead_ns is not None and t_ns > last_ns and \
             t_ns - int(wall * 1e9) <= lead_ns + self.max_jump_ns
 
-    def _lead(self, t_ns, wall):
+    def _lead(self, t_ns: int, wall: float) -> None:
         off = int(t_ns) - int(wall * 1e9)
         self.lead_ns = off if self.lead_ns is None else max(self.lead_ns, off)
 
-    def classify(self, t_ns, wall):
+    def classify(self, t_ns: int, wall: float) -> str:
         if self.last_ns is None:
             return 'ok'
         if self._saved is not None and (
                 self._follows(self._saved[0], self._saved[1], t_ns, wall)
                 or self._within_lead(self._saved[3], self._saved[0], t_ns, wall)):
             return 'revert'
-        if self._follows(self.last_ns, self.last_wall, t_ns, wall) or \
+        last_wall = self.last_wall
+        assert last_wall is not None            # accepted and set with last_ns
+        if self._follows(self.last_ns, last_wall, t_ns, wall) or \
                 self._within_lead(self.lead_ns, self.last_ns, t_ns, wall):
             return 'ok'
         if t_ns < self.last_ns and 0 <= t_ns <= self.max_jump_ns:
@@ -158,7 +166,7 @@ class StampGate:
             self._cand = (t_ns, wall, 1)
         return kind
 
-    def accept(self, t_ns, wall):
+    def accept(self, t_ns: int, wall: float) -> None:
         self.last_ns, self.last_wall = int(t_ns), float(wall)
         self._lead(t_ns, wall)
         self._cand = None
@@ -167,11 +175,11 @@ class StampGate:
             if self._confirm_left <= 0:
                 self._saved = None
 
-    def start_timeline(self, t_ns, wall, memo=None):
+    def start_timeline(self, t_ns: int, wall: float, memo: Any = None) -> None:
         """A restart: the state t_ns opens a new timeline; the old one (and ``memo``) stays
         provisional. A second restart while provisional keeps the first old timeline."""
         self._last_restart_wall = float(wall)
-        if self.last_ns is not None and self._saved is None:
+        if self.last_ns is not None and self.last_wall is not None and self._saved is None:
             self._saved = (self.last_ns, self.last_wall, memo, self.lead_ns)
         self._confirm_left = self.confirm_after
         self.last_ns, self.last_wall = int(t_ns), float(wall)
@@ -179,7 +187,7 @@ class StampGate:
         self._lead(t_ns, wall)
         self._cand = None
 
-    def revert(self, t_ns, wall):
+    def revert(self, t_ns: int, wall: float) -> Any:
         """Back to the provisional old timeline, which t_ns continues; returns its memo."""
         memo = self._saved[2] if self._saved is not None else None
         self.lead_ns = self._saved[3] if self._saved is not None else None
@@ -212,18 +220,18 @@ class StreamLock:
     topic, by name) reports any second publisher at ERROR anyway.
     """
 
-    def __init__(self, max_gap=1000, handover_s=0.5):
+    def __init__(self, max_gap: int = 1000, handover_s: float = 0.5):
         self.max_gap = int(max_gap)
         self.handover_s = float(handover_s)
         self.reset()
 
-    def reset(self):
-        self.last_seq = None
-        self.last_wall = None
+    def reset(self) -> None:
+        self.last_seq: int | None = None
+        self.last_wall: float | None = None
         self.foreign = 0
         self.handovers = 0
 
-    def classify(self, seq, wall):
+    def classify(self, seq: int | None, wall: float) -> str:
         if seq is None or seq <= 0:
             return 'locked'
         seq = int(seq)
@@ -233,7 +241,7 @@ class StreamLock:
         if self.last_seq < seq <= self.last_seq + self.max_gap:
             self.last_seq, self.last_wall = seq, float(wall)
             return 'locked'
-        if wall - self.last_wall >= self.handover_s:
+        if self.last_wall is not None and wall - self.last_wall >= self.handover_s:
             self.last_seq, self.last_wall = seq, float(wall)
             self.handovers += 1
             return 'handover'
@@ -254,11 +262,11 @@ class Freshness:
     published after the answer, fresh by construction). ``max_age_s`` <= 0 disables it.
     """
 
-    def __init__(self, max_age_s):
+    def __init__(self, max_age_s: float):
         self.max_age_ns = int(round(float(max_age_s) * 1e9))
-        self.best_ns = None
+        self.best_ns: int | None = None
 
-    def stale(self, source_ns, now_ns):
+    def stale(self, source_ns: int, now_ns: int) -> bool:
         if self.max_age_ns <= 0 or not source_ns:
             return False
         age = int(now_ns) - int(source_ns)

@@ -2,14 +2,22 @@
 from :class:`..model.urdf_model.UrdfModel`, the estimates the standard inertial parameters of
 the controller's URDF, optionally adapted in the consistent geometry of §7.6.
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .. import params as P
+from .._types import ArrayLike, FloatArray, IntArray, Params
 from .conditions import GainError, check_pd_gains, check_sliding_gains, linear_pd_gains
 from ..model.limits import urdf_effort_limits
 from ..motion.profiles import make_trajectory
 from .kernels import _RIGID_MODE, theorem1_core
 from .laws import Law
+
+if TYPE_CHECKING:
+    from ..model.urdf_model import UrdfModel
 
 
 # ------------------------------------------------------------------------- any arm (URDF, §7)
@@ -32,9 +40,13 @@ class UrdfLaw(Law):
     law_id = -1
     geometry, robust = 'euclidean', 'none'
     halvings = 0                            # safeguarded (halved) body steps so far, §7.6
-    _kappa = _ball = _memo = None          # set by _configure_adaptation (adaptive laws)
+    # set by _configure_adaptation (adaptive laws)
+    _kappa: FloatArray | None = None
+    _ball: tuple[FloatArray, float] | None = None
+    _memo: tuple[FloatArray, FloatArray] | None = None
+    _halvings: IntArray
 
-    def __init__(self, params, model=None):
+    def __init__(self, params: Params | None, model: UrdfModel | None = None):
         p = self._resolve(params)
         self.model = 'urdf'
         if self.name not in _URDF_LAWS:
@@ -61,7 +73,7 @@ class UrdfLaw(Law):
         else:
             self._configure_theorem1()
 
-    def _alpha3(self):
+    def _alpha3(self) -> FloatArray:
         p = self.params
         if p['alpha3_per_joint']:
             a3 = np.asarray(p['alpha3_per_joint'], dtype=float)
@@ -72,7 +84,7 @@ class UrdfLaw(Law):
             return a3
         return np.full(self.n, float(p['alpha3']))
 
-    def _adaptation_gain(self):
+    def _adaptation_gain(self) -> FloatArray:
         g = np.asarray(self.params['adaptation_gain'], dtype=float).reshape(-1)
         npar = self.nominal_theta.size
         nbody = len(self.robot.bodies)
@@ -97,7 +109,7 @@ class UrdfLaw(Law):
                             'entries <= 0')
         return g
 
-    def _configure_theorem1(self):
+    def _configure_theorem1(self) -> None:
         p = self.params
         adaptive = self.mode < 2
         check_sliding_gains(p['gamma'], p['beta1'], p['alpha2'], p['alpha3'])
@@ -113,7 +125,7 @@ class UrdfLaw(Law):
             self.labels, self.thhat0 = (), np.zeros(0)
         self._configure_adaptation(adaptive)
 
-    def _configure_adaptation(self, adaptive):
+    def _configure_adaptation(self, adaptive: bool) -> None:
         """adaptation_geometry (§7.6) and adaptation_robust (§7.7) of the adaptive laws.
 
         consistent: theorem1_core runs with unit gains on the body entries, so that it returns
@@ -160,7 +172,7 @@ class UrdfLaw(Law):
                                 '(nominal parameters all zero)')
             self._ball = (c.copy(), rho2)
 
-    def _configure_pd(self):
+    def _configure_pd(self) -> None:
         from ..motion.profiles import per_joint
         p = self.params
         a3 = self._alpha3()
@@ -177,10 +189,11 @@ class UrdfLaw(Law):
         self.labels, self.thhat0 = (), np.zeros(0)
 
     @property
-    def has_storage(self):
+    def has_storage(self) -> bool:
         return self.name != 'pd'
 
-    def sliding(self, x, ref):
+    def sliding(self, x: FloatArray, ref: FloatArray
+                ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """e1, e2, r, s, sdot of §1.1 on n joints."""
         n = self.n
         a2 = self.params['alpha2']
@@ -188,7 +201,7 @@ class UrdfLaw(Law):
         e2 = x[n:2 * n] - ref[1]
         return e1, e2, e2 + a2 * e1, ref[1] - a2 * e1, ref[2] - a2 * e2
 
-    def evaluate(self, x, ref, thhat):
+    def evaluate(self, x: ArrayLike, ref: FloatArray, thhat: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """One law evaluation: returns (u, thhat_dot); nothing is stored but, with the
         consistent geometry, this (thhat, rate) for post_step to recognise its Euler step."""
         x = np.asarray(x, dtype=float)
@@ -214,7 +227,7 @@ class UrdfLaw(Law):
                 self._memo = (th.copy(), thdot.copy())
         return u, thdot
 
-    def _metric_inverse(self, th, v):
+    def _metric_inverse(self, th: FloatArray, v: FloatArray) -> FloatArray:
         """M^-1 v for the metric M of the update (Gamma^-1, or Gamma_b^-1 + kappa_b H_b per
         body, (MD))."""
         out = self.adapt * v
@@ -223,9 +236,10 @@ class UrdfLaw(Law):
             self._geo.consistent_rate_inplace(th, out, self._winv, self._kappa, self._nb)
         return out
 
-    def _project_rate(self, th, thdot):
+    def _project_rate(self, th: FloatArray, thdot: FloatArray) -> None:
         """§7.7, (PR): on or outside the ball, remove the outward component of the rate in the
         update's own metric M: thdot - M^-1 n (n^T thdot) / (n^T M^-1 n), n = Gamma^-1 (thhat - c)."""
+        assert self._ball is not None     # evaluate calls it only then
         c, rho2 = self._ball
         eps = th - c
         n = eps / self.adapt
@@ -237,7 +251,7 @@ class UrdfLaw(Law):
         mn = self._metric_inverse(th, n)
         thdot -= mn * (out / float(n @ mn))
 
-    def post_step(self, thhat):
+    def post_step(self, thhat: FloatArray) -> None:
         """After the Euler step of the estimates, in place: consistent geometry -> the step
         halved per body until J(thhat_new) >= J(thhat_old)/2 (§7.6; ``halvings`` counts the
         halved steps, none in a well-tuned run); projection -> the radial retraction onto the
@@ -258,7 +272,7 @@ class UrdfLaw(Law):
             if q > rho2:
                 thhat[:] = c + eps * np.sqrt(rho2 / q)
 
-    def _clip_to_set(self, thhat):
+    def _clip_to_set(self, thhat: FloatArray) -> None:
         """A vector that is no step of the last evaluate (a reset, a foreign vector): every
         body's pseudo-inertia with its eigenvalues floored at 1e-6 of its largest at thhat0."""
         G = self._geo
@@ -270,7 +284,7 @@ class UrdfLaw(Law):
             J = (vec * np.maximum(lam, self._floor[b])) @ vec.T
             thhat[10 * b:10 * b + 10] = G.parameters_of(J)
 
-    def with_changes(self, changes):
+    def with_changes(self, changes: Params) -> UrdfLaw:
         merged = dict(self.params)
         merged.update(changes)
         structural = {k for k in changes if k in ('robot_description', 'urdf_path', 'joints',
@@ -281,7 +295,8 @@ class UrdfLaw(Law):
             new._memo = self._memo      # the pending step was taken along the old law's rate
         return new
 
-    def storage_series(self, x, ref, thhat, theta_true):
+    def storage_series(self, x: ArrayLike, ref: FloatArray, thhat: FloatArray,
+                       theta_true: ArrayLike) -> FloatArray:
         """V of §1.4 per sample with the true standard parameters ``theta_true`` (in
         ``model_labels`` order): r^T B r = r^T (R(q, 0, r) - R(q, 0, 0)) theta_true, so the
         true B needs no second model."""
@@ -303,7 +318,7 @@ class UrdfLaw(Law):
             out += self.estimate_storage(np.asarray(thhat, dtype=float), tt)
         return out
 
-    def estimate_storage(self, thhat, theta_true):
+    def estimate_storage(self, thhat: FloatArray, theta_true: FloatArray) -> FloatArray:
         """The estimate part of V per sample (thhat of shape (N, p)): consistent geometry
         1/2 thtilde^T Gamma^-1 thtilde + sum_b kappa_b D(theta_b, thhat_b) (BV); euclidean
         1/2 thtilde^T Gamma^-1 thtilde. +inf where an estimate is not

@@ -3,16 +3,21 @@
 The controller and the simulator share this description but never the *values*: the sim
 is configured with the plant's true parameters, the controller with its own nominal ones.
 """
+from __future__ import annotations
+
 from dataclasses import dataclass, field, fields
+from typing import Any, Iterable, Mapping
 
 import numpy as np
+
+from .._types import FloatArray
 
 RIGID_LABELS = ('a1', 'a2', 'a3', 'a4', 'a5')
 JOINTS = ('joint1', 'joint2')
 MOTOR_JOINTS = ('joint1_motor', 'joint2_motor')
 
 
-def _pair(v):
+def _pair(v: Iterable[float]) -> Any:
     return field(default_factory=lambda: list(v))
 
 
@@ -25,15 +30,15 @@ class ArmParameters:
     elastic joints k = 1000 N m/rad, J = 0.5 kg m^2 (a choice of the spec, §0.2).
     """
 
-    mass: list = _pair((10.0, 5.0))
-    length: list = _pair((1.0, 1.0))
-    com: list = _pair((0.5, 0.5))
-    inertia: list = _pair((10.0 / 12.0, 5.0 / 12.0))
+    mass: list[float] = _pair((10.0, 5.0))
+    length: list[float] = _pair((1.0, 1.0))
+    com: list[float] = _pair((0.5, 0.5))
+    inertia: list[float] = _pair((10.0 / 12.0, 5.0 / 12.0))
     gravity: float = 9.81
-    stiffness: list = _pair((1000.0, 1000.0))
-    motor_inertia: list = _pair((0.5, 0.5))
+    stiffness: list[float] = _pair((1000.0, 1000.0))
+    motor_inertia: list[float] = _pair((0.5, 0.5))
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name == 'gravity':
@@ -55,16 +60,16 @@ class ArmParameters:
             setattr(self, f.name, arr)
 
     @classmethod
-    def from_mapping(cls, m):
+    def from_mapping(cls, m: Mapping[str, Any]) -> ArmParameters:
         """Build from a mapping with the ROS parameter names (missing keys take defaults)."""
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in dict(m).items() if k in names})
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @property
-    def a(self):
+    def a(self) -> FloatArray:
         """Base parameters a = (a1..a5) of §0.2, linear in the regressor Y."""
         m1, m2 = self.mass
         l1, _ = self.length
@@ -80,22 +85,22 @@ class ArmParameters:
         ])
 
     @property
-    def k(self):
+    def k(self) -> FloatArray:
         return np.array(self.stiffness, dtype=float)
 
     @property
-    def J(self):
+    def J(self) -> FloatArray:
         return np.array(self.motor_inertia, dtype=float)
 
-    def rigid_vector(self):
+    def rigid_vector(self) -> FloatArray:
         """Plant vector of the rigid model: (a1..a5)."""
         return self.a
 
-    def elastic_vector(self):
+    def elastic_vector(self) -> FloatArray:
         """Plant vector of the elastic model: (a1..a5, k1, k2, J1, J2)."""
         return np.concatenate([self.a, self.k, self.J])
 
 
-def theta4(a):
+def theta4(a: FloatArray) -> FloatArray:
     """theta4 = (a1 a3 - a3^2, a2^2): det B = theta4^T Y4(q) (§0.2)."""
     return np.array([a[0] * a[2] - a[2] ** 2, a[1] ** 2])

@@ -4,12 +4,21 @@ Every profile is zero outside a finite window, so int |w|^2 < inf as the L2-gain
 requires. A profile maps times (N,) to an array (N, nw): rigid nw = 2 (w on the links),
 elastic nw = 4 (w1 on the links, then w2 on the motors).
 """
+from __future__ import annotations
+
+from typing import Any, Callable, Mapping
+
 import numpy as np
+
+from .._types import ArrayLike, FloatArray
 
 EDGE = 0.1  # raised-cosine edge length of §6.1 [s]
 
+# one channel of a profile: (channel, times (N,) -> values (N,), or a scalar for every time)
+Term = tuple[int, Callable[[FloatArray], FloatArray | float]]
 
-def window(t, t0, t1, edge=EDGE):
+
+def window(t: ArrayLike, t0: float, t1: float, edge: float = EDGE) -> FloatArray:
     """win(t; t0, t1) of §6.1: 1 on [t0 + edge, t1 - edge], C^1 raised-cosine edges, 0 outside."""
     t = np.asarray(t, dtype=float)
     out = np.zeros_like(t)
@@ -25,13 +34,13 @@ def window(t, t0, t1, edge=EDGE):
 class Profile:
     """Sum of per-channel terms, scaled by ``scale``."""
 
-    def __init__(self, name, nw, terms, scale=1.0):
+    def __init__(self, name: str, nw: int, terms: list[Term], scale: float = 1.0):
         self.name = name
         self.nw = nw
         self.terms = terms          # list of (channel, callable t -> values)
         self.scale = float(scale)
 
-    def eval_many(self, t):
+    def eval_many(self, t: ArrayLike) -> FloatArray:
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.zeros((t.size, self.nw))
         for ch, f in self.terms:
@@ -39,11 +48,11 @@ class Profile:
                 out[:, ch] += f(t)
         return self.scale * out
 
-    def eval(self, t):
+    def eval(self, t: float) -> FloatArray:
         return self.eval_many(np.array([t]))[0]
 
 
-def _paper_terms():
+def _paper_terms() -> list[Term]:
     """The documented stand-in for the paper's Fig. 1 (§6.1): pulses and sine bursts in [1, 9] s."""
     return [
         (0, lambda t: 10.0 * window(t, 1.0, 3.0) - 10.0 * window(t, 6.0, 7.5)),
@@ -53,7 +62,7 @@ def _paper_terms():
     ]
 
 
-def _arr(v, n, name):
+def _arr(v: Any, n: int, name: str) -> FloatArray:
     a = np.asarray(v if isinstance(v, (list, tuple, np.ndarray)) else [v], dtype=float).reshape(-1)
     if a.size == 1:
         a = np.repeat(a, n)
@@ -62,17 +71,19 @@ def _arr(v, n, name):
     return a
 
 
-def _noise_terms(nw, amplitude, t0, t1, seed, bandwidth):
+def _noise_terms(nw: int, amplitude: FloatArray, t0: float, t1: float, seed: int,
+                 bandwidth: float) -> list[Term]:
     """Seeded band-limited noise: random sines below ``bandwidth`` rad/s, windowed to [t0, t1]."""
     rng = np.random.default_rng(int(seed))
     n_modes = 16
-    terms = []
+    terms: list[Term] = []
     for ch in range(nw):
         freqs = rng.uniform(0.2, bandwidth, n_modes)
         phases = rng.uniform(0.0, 2 * np.pi, n_modes)
         gains = rng.normal(size=n_modes)
         gains *= amplitude[ch] / np.sqrt(0.5 * np.sum(gains ** 2))  # rms = amplitude
-        terms.append((ch, lambda t, f=freqs, p=phases, g=gains:
+        # (the type: ignore of these lambdas: mypy cannot type bound default arguments)
+        terms.append((ch, lambda t, f=freqs, p=phases, g=gains:  # type: ignore[misc]
                       window(t, t0, t1) * (np.sin(np.outer(t, f) + p) @ g)))
     return terms
 
@@ -80,7 +91,7 @@ def _noise_terms(nw, amplitude, t0, t1, seed, bandwidth):
 PROFILES = ('none', 'paper', 'pulses', 'steps', 'sine_bursts', 'noise')
 
 
-def make_disturbance(spec, nw):
+def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
     """Build a profile from the sim's ``disturbance.*`` parameters (dict without the prefix).
 
     Keys: ``profile`` (one of PROFILES), ``scale``, and for the parametric profiles
@@ -101,12 +112,14 @@ def make_disturbance(spec, nw):
         raise ValueError(f'disturbance window needs disturbance.t_end > disturbance.t_start + '
                          f'{2 * EDGE}, got [{t0}, {t1}]')
     amp = _arr(spec.get('amplitude', 5.0), nw, 'amplitude')
+    terms: list[Term]
     if name == 'none':
         terms = []
     elif name == 'paper':
         terms = _paper_terms()
     elif name == 'steps':
-        terms = [(ch, lambda t, a=amp[ch]: a * window(t, t0, t1)) for ch in range(nw)]
+        terms = [(ch, lambda t, a=amp[ch]: a * window(t, t0, t1))  # type: ignore[misc]
+                 for ch in range(nw)]
     elif name == 'pulses':
         period = float(spec.get('period', 2.0))
         duty = float(spec.get('duty', 0.5))
@@ -114,12 +127,14 @@ def make_disturbance(spec, nw):
             raise ValueError('disturbance pulses need period > 0, 0 < duty < 1, duty*period > 0.2 s')
         starts = np.arange(t0, t1, period)
 
-        def pulses(t, a):
+        def pulses(t: FloatArray, a: float) -> FloatArray | float:
             return a * sum(window(t, s, min(s + duty * period, t1)) for s in starts)
-        terms = [(ch, lambda t, a=amp[ch] * (-1) ** ch: pulses(t, a)) for ch in range(nw)]
+        terms = [(ch, lambda t, a=amp[ch] * (-1) ** ch: pulses(t, a))  # type: ignore[misc]
+                 for ch in range(nw)]
     elif name == 'sine_bursts':
         freq = _arr(spec.get('frequency', 4.0), nw, 'frequency')
-        terms = [(ch, lambda t, a=amp[ch], f=freq[ch]: a * np.sin(f * t) * window(t, t0, t1))
+        terms = [(ch, lambda t, a=amp[ch], f=freq[ch]:  # type: ignore[misc]
+                  a * np.sin(f * t) * window(t, t0, t1))
                  for ch in range(nw)]
     elif name == 'noise':
         terms = _noise_terms(nw, amp, t0, t1, spec.get('seed', 0), float(spec.get('bandwidth', 20.0)))

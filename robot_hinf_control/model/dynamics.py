@@ -4,15 +4,18 @@ All functions are scalarized numba kernels over float64 arrays (a 2x2 numpy solv
 costs microseconds; these cost tens of nanoseconds).  Parameter vector ``a`` is
 (a1..a5) of control-law.md §0.2; the elastic plant vector is (a1..a5, k1, k2, J1, J2).
 """
+from __future__ import annotations
+
 import math
 
 import numpy as np
 
+from .._types import ArrayLike, FloatArray
 from ..jit import kernel
 
 
 @kernel
-def inertia(q, a):
+def inertia(q: FloatArray, a: FloatArray) -> FloatArray:
     """B(q) of §0.2 (symmetric positive definite)."""
     c2 = math.cos(q[1])
     b = np.empty((2, 2))
@@ -24,7 +27,7 @@ def inertia(q, a):
 
 
 @kernel
-def coriolis(q, qd, a):
+def coriolis(q: FloatArray, qd: FloatArray, a: FloatArray) -> FloatArray:
     """C(q, qdot) in Christoffel form, so that Bdot - 2C is skew (P1)."""
     h = a[1] * math.sin(q[1])
     c = np.empty((2, 2))
@@ -36,7 +39,7 @@ def coriolis(q, qd, a):
 
 
 @kernel
-def inertia_dot(q, qd, a):
+def inertia_dot(q: FloatArray, qd: FloatArray, a: FloatArray) -> FloatArray:
     """Bdot = -a2 sin q2 qdot2 [[2, 1], [1, 0]]."""
     h = -a[1] * math.sin(q[1]) * qd[1]
     bd = np.empty((2, 2))
@@ -48,7 +51,7 @@ def inertia_dot(q, qd, a):
 
 
 @kernel
-def gravity(q, a):
+def gravity(q: FloatArray, a: FloatArray) -> FloatArray:
     """g(q) = (a4 cos q1 + a5 cos(q1+q2), a5 cos(q1+q2))."""
     c12 = math.cos(q[0] + q[1])
     g = np.empty(2)
@@ -58,7 +61,8 @@ def gravity(q, a):
 
 
 @kernel
-def regressor_into(q, qd, s, sd, y):
+def regressor_into(q: FloatArray, qd: FloatArray, s: FloatArray, sd: FloatArray,
+                   y: FloatArray) -> None:
     """Slotine-Li regressor: Y(q, qdot, s, sdot) a = B(q) sdot + C(q, qdot) s + g(q) (§0.2).
 
     Writes the 2x5 matrix into ``y`` (no allocation: this sits in the 1 kHz loop).
@@ -80,14 +84,14 @@ def regressor_into(q, qd, s, sd, y):
 
 
 @kernel
-def regressor(q, qd, s, sd):
+def regressor(q: FloatArray, qd: FloatArray, s: FloatArray, sd: FloatArray) -> FloatArray:
     y = np.empty((2, 5))
     regressor_into(q, qd, s, sd, y)
     return y
 
 
 @kernel
-def _link_accel(x, p, tau1, tau2, dx):
+def _link_accel(x: FloatArray, p: FloatArray, tau1: float, tau2: float, dx: FloatArray) -> None:
     """dx[0:4] = (qdot, qdd) of B(q) qdd + C(q, qdot) qdot + g(q) = tau, B^{-1} in closed form."""
     c2 = math.cos(x[1])
     h = p[1] * math.sin(x[1])
@@ -107,13 +111,13 @@ def _link_accel(x, p, tau1, tau2, dx):
 
 
 @kernel
-def rigid_rhs(x, u, w, p, dx):
+def rigid_rhs(x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, dx: FloatArray) -> None:
     """Rigid plant B qdd + C qdot + g + w = u (paper eq. 5), state x = (q, qdot)."""
     _link_accel(x, p, u[0] - w[0], u[1] - w[1], dx)
 
 
 @kernel
-def elastic_rhs(x, u, w, p, dx):
+def elastic_rhs(x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, dx: FloatArray) -> None:
     """Elastic-joint plant (Spong 1987, control-law.md §2), x = (ql, ql', qm, qm').
 
     B1(ql) ql'' + C ql' + g + K(ql - qm) + w1 = 0,   B2 qm'' - K(ql - qm) + w2 = u,
@@ -128,7 +132,7 @@ def elastic_rhs(x, u, w, p, dx):
     dx[7] = (u[1] + el2 - w[3]) / p[8]
 
 
-def elastic_energy(x, p):
+def elastic_energy(x: FloatArray, p: FloatArray) -> float:
     """Total mechanical energy of the elastic plant (for the u = w = 0 conservation test)."""
     q = np.asarray(x[0:2])
     b = inertia(q, p[:5])
@@ -138,14 +142,14 @@ def elastic_energy(x, p):
     return kin + pot + spring
 
 
-def rigid_energy(x, a):
+def rigid_energy(x: FloatArray, a: FloatArray) -> float:
     """Kinetic + potential energy of the rigid arm (gravity potential consistent with g(q))."""
     q = np.asarray(x[0:2])
     b = inertia(q, a)
     return 0.5 * x[2:4] @ b @ x[2:4] + a[3] * math.sin(q[0]) + a[4] * math.sin(q[0] + q[1])
 
 
-def static_motor_positions(ql, p):
+def static_motor_positions(ql: ArrayLike, p: FloatArray) -> FloatArray:
     """Motor positions that hold the elastic arm at rest at ql: qm = ql + K^{-1} g(ql) (§2.7)."""
     ql = np.asarray(ql, dtype=float)
     return ql + gravity(ql, p[:5]) / np.asarray(p[5:7])

@@ -4,14 +4,22 @@ The sim node and the offline simulator both advance the plant with :func:`plant_
 classical RK4 with ``substeps`` steps per control period, command u and disturbance w held
 (zero-order hold, control-law.md §6.1 sampled-data variant).
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Sequence
+
 import numpy as np
 
 from .. import params as P
+from .._types import ArrayLike, FloatArray, Params
 from .arm import JOINTS, MOTOR_JOINTS, RIGID_LABELS, ArmParameters
 from .disturbance import make_disturbance
 from .dynamics import elastic_rhs, rigid_rhs, static_motor_positions
 from .limits import effort_limits, saturate, urdf_effort_limits
 from ..jit import kernel
+
+if TYPE_CHECKING:
+    from .urdf_model import UrdfModel
 
 MODELS = ('rigid_2link', 'elastic_2link', 'urdf')
 MODEL_ID = {m: i for i, m in enumerate(MODELS)}
@@ -19,7 +27,8 @@ ELASTIC_PHYSICAL_LABELS = RIGID_LABELS + ('k1', 'k2', 'J1', 'J2')
 
 
 @kernel
-def plant_rhs(model_id, x, u, w, p, dx):
+def plant_rhs(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray,
+              dx: FloatArray) -> None:
     if model_id == 0:
         rigid_rhs(x, u, w, p, dx)
     else:
@@ -27,7 +36,8 @@ def plant_rhs(model_id, x, u, w, p, dx):
 
 
 @kernel
-def rk4_step(model_id, x, u, w, p, h):
+def rk4_step(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray,
+             h: float) -> None:
     """One classical RK4 step of length h with u and w held; updates x in place."""
     n = x.size
     k1 = np.empty(n)
@@ -50,7 +60,8 @@ def rk4_step(model_id, x, u, w, p, h):
 
 
 @kernel
-def plant_step(model_id, x, u, w, p, dt, substeps):
+def plant_step(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray,
+               dt: float, substeps: int) -> None:
     """Advance x in place over one period dt = substeps RK4 steps (u, w held)."""
     h = dt / substeps
     for _ in range(substeps):
@@ -58,7 +69,7 @@ def plant_step(model_id, x, u, w, p, dt, substeps):
 
 
 @kernel
-def runaway_index(x, max_velocity, max_position):
+def runaway_index(x: FloatArray, max_velocity: float, max_position: float) -> int:
     """-1 while x (blocks of (q1, q2, q1', q2')) is finite, every velocity within
     +-max_velocity and every position within +-max_position (0 = that check off); -2 if x is
     not finite; else the index into x of the first offending entry."""
@@ -79,12 +90,12 @@ class Plant:
     """A configured plant from the sim's parameters (names of params.SIM); model urdf builds
     a :class:`UrdfPlant`."""
 
-    def __new__(cls, params=None, *args, **kwargs):
+    def __new__(cls, params: Params | None = None, *args: Any, **kwargs: Any) -> Any:
         if cls is Plant and dict(params or {}).get('model') == 'urdf':
             return UrdfPlant(params)
         return super().__new__(cls)
 
-    def __init__(self, params):
+    def __init__(self, params: Params | None):
         self.params = P.resolve('sim', params)
         p = self.params
         self.model = p['model']
@@ -102,16 +113,17 @@ class Plant:
         self.link_joints = JOINTS
         self.joint_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
         self.disturbance_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
+        self.saturated = 0
 
     @property
-    def dt(self):
+    def dt(self) -> float:
         return self.period_ns * 1e-9
 
-    def actuator_limits(self, value):
+    def actuator_limits(self, value: ArrayLike) -> FloatArray:
         """The per-joint actuator limits of an ``effort_limit`` value (also a live change)."""
         return effort_limits(value)
 
-    def initial_state(self):
+    def initial_state(self) -> FloatArray:
         q0 = np.asarray(self.params['initial_positions'], dtype=float)
         v0 = np.asarray(self.params['initial_velocities'], dtype=float)
         if q0.size != 2 or v0.size != 2:
@@ -120,7 +132,7 @@ class Plant:
             return np.concatenate([q0, v0])
         return np.concatenate([q0, v0, static_motor_positions(q0, self.p), v0])
 
-    def true_parameters(self):
+    def true_parameters(self) -> tuple[tuple[str, ...], FloatArray]:
         """(labels, values): every parameter label the core defines for this model."""
         if not self.elastic:
             return RIGID_LABELS, self.p.copy()
@@ -128,13 +140,13 @@ class Plant:
         labels = ELASTIC_PHYSICAL_LABELS + tuple(E.ELASTIC_ESTIMATE_LABELS)
         return labels, np.concatenate([self.p, E.true_estimate_vector(self.p)])
 
-    def true_for(self, labels):
+    def true_for(self, labels: Sequence[str]) -> FloatArray:
         """The true values matching a law's estimate labels (NaN where the plant has none)."""
         names, values = self.true_parameters()
         lookup = dict(zip(names, values))
         return np.array([lookup.get(lab, np.nan) for lab in labels])
 
-    def runaway(self, x, max_velocity, max_position=0.0):
+    def runaway(self, x: FloatArray, max_velocity: float, max_position: float = 0.0) -> str | None:
         """None while the state is finite, every joint (link and motor) is no faster than
         ``max_velocity`` and within +-``max_position`` (0 = that check off); else the reason,
         naming the joint."""
@@ -149,7 +161,7 @@ class Plant:
                     f'runaway_velocity {max_velocity:g}')
         return f'|position| of {joint} = {abs(x[i]):.4g} rad > runaway_position {max_position:g}'
 
-    def step(self, x, u, w):
+    def step(self, x: FloatArray, u: ArrayLike, w: ArrayLike) -> FloatArray:
         """One control period in place: saturate u by effort_limit, RK4 substeps.
         Returns the applied u; ``self.saturated`` is the number of entries clipped."""
         u = np.array(u, dtype=float)
@@ -157,7 +169,7 @@ class Plant:
         plant_step(self.model_id, x, u, np.asarray(w, dtype=float), self.p, self.dt, self.substeps)
         return u
 
-    def joint_efforts(self, x, u_applied):
+    def joint_efforts(self, x: ArrayLike, u_applied: ArrayLike) -> FloatArray:
         """Effort field of joint_states: actuator torque; elastic link joints: spring torque
         K (qm - ql). One sample (x of shape (nx,)) or a series (shape (N, nx))."""
         u_applied = np.asarray(u_applied, dtype=float)
@@ -187,7 +199,7 @@ class UrdfPlant:
     elastic = False
     model_id = -1
 
-    def __init__(self, params, model=None):
+    def __init__(self, params: Params | None, model: UrdfModel | None = None):
         from .urdf_model import load_model
         from ..motion.profiles import per_joint
         self.params = P.resolve('sim', params)
@@ -226,17 +238,17 @@ class UrdfPlant:
         self._friction = bool(np.any(self.friction_viscous) or np.any(self.friction_coulomb))
 
     @property
-    def dt(self):
+    def dt(self) -> float:
         return self.period_ns * 1e-9
 
-    def actuator_limits(self, value):
+    def actuator_limits(self, value: Sequence[float] | np.ndarray) -> FloatArray:
         """As :meth:`Plant.actuator_limits`: the URDF's limits by default, and a cap always."""
         return urdf_effort_limits(value, self.robot.effort_limit, cap=True)
 
-    def initial_state(self):
+    def initial_state(self) -> FloatArray:
         return np.concatenate([self._q0, self._v0])
 
-    def true_parameters(self):
+    def true_parameters(self) -> tuple[tuple[str, ...], FloatArray]:
         """The URDF's standard parameters (``labels``, ``p``), and where the sim has friction
         the friction of every joint, ``<joint>.viscous`` and ``<joint>.coulomb`` (§7.8; a
         frictionless sim publishes what it always did, and the analysis takes a missing
@@ -248,14 +260,14 @@ class UrdfPlant:
             + tuple(f'{j}.coulomb' for j in names)
         return labels, np.concatenate([self.p, self.friction_viscous, self.friction_coulomb])
 
-    def true_for(self, labels):
+    def true_for(self, labels: Sequence[str]) -> FloatArray:
         """True values for a law's labels (NaN where the plant has none; friction or armature
         the sim does not have is zero)."""
         lookup = dict(zip(*self.true_parameters()))
         zero = ('.viscous', '.coulomb', '.armature')
         return np.array([lookup.get(lab, 0.0 if lab.endswith(zero) else np.nan) for lab in labels])
 
-    def rhs(self, x, u, w):
+    def rhs(self, x: FloatArray, u: FloatArray, w: FloatArray) -> FloatArray:
         n = self.n
         tau = u - w
         if self._friction:
@@ -263,7 +275,7 @@ class UrdfPlant:
                                                    self.friction_coulomb)
         return np.concatenate([x[n:], self.robot.acceleration(x[:n], x[n:], tau)])
 
-    def step(self, x, u, w):
+    def step(self, x: FloatArray, u: ArrayLike, w: ArrayLike) -> FloatArray:
         """One control period in place (saturate u, RK4 substeps); returns the applied u."""
         u = np.array(u, dtype=float)
         self.saturated = saturate(u, self.effort_limit)
@@ -277,7 +289,7 @@ class UrdfPlant:
             x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         return u
 
-    def runaway(self, x, max_velocity, max_position=0.0):
+    def runaway(self, x: FloatArray, max_velocity: float, max_position: float = 0.0) -> str | None:
         """As :meth:`Plant.runaway`, on x = (q, q') of n joints."""
         n = self.n
         if not np.all(np.isfinite(x)):
@@ -308,5 +320,9 @@ class UrdfPlant:
                         f'{self._qhi[i] - URDF_POSITION_MARGIN:g}] (urdf_limits)')
         return None
 
-    def joint_efforts(self, x, u_applied):
+    def joint_efforts(self, x: ArrayLike, u_applied: ArrayLike) -> FloatArray:
         return np.asarray(u_applied, dtype=float)
+
+
+#: a configured plant: the sim node and the offline loops take either
+SimPlant = Plant | UrdfPlant

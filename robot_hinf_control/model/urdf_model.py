@@ -37,16 +37,21 @@ two are mapped by an index array. The parameter vector is ordered by Pinocchio's
 (the tree order of the controlled joints), 10 labels per body ``<link>.<kind>`` with the
 kinds of :data:`KINDS`.
 """
+from __future__ import annotations
+
 import os
+from typing import Any, Sequence
 
 import numpy as np
+
+from .._types import ArrayLike, FloatArray, Params
 
 KINDS = ('m', 'mx', 'my', 'mz', 'ixx', 'ixy', 'iyy', 'ixz', 'iyz', 'izz')
 _SQRT2 = float(np.sqrt(2.0))
 URDF_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'urdf')
 
 
-def resolve_urdf_path(path):
+def resolve_urdf_path(path: str) -> str:
     """A URDF path as given, else relative to the package's ``urdf/`` folder (configs name the
     shipped arms by file name: ``panda.urdf``)."""
     if os.path.isfile(path):
@@ -61,7 +66,7 @@ def resolve_urdf_path(path):
                      f"({', '.join(sorted(f for f in os.listdir(URDF_DIR) if f.endswith('.urdf')))})")
 
 
-def urdf_xml(robot_description='', urdf_path=''):
+def urdf_xml(robot_description: str = '', urdf_path: str = '') -> str:
     """The URDF text: ``robot_description`` (the ROS convention: the XML itself) wins over
     ``urdf_path``."""
     if robot_description:
@@ -75,15 +80,18 @@ def urdf_xml(robot_description='', urdf_path=''):
 class UrdfModel:
     """The rigid dynamics of a URDF arm in command order (q, q' of length n)."""
 
-    def __init__(self, xml, joints=(), locked_positions=(), gravity=9.81, friction=False,
-                 friction_velocity_scale=0.05, armature=(), armature_columns=False):
+    def __init__(self, xml: str, joints: Sequence[str] = (), locked_positions: ArrayLike = (),
+                 gravity: float = 9.81, friction: bool = False,
+                 friction_velocity_scale: float = 0.05, armature: ArrayLike = (),
+                 armature_columns: bool = False):
         import pinocchio as pin
         self._pin = pin
         try:
             full = pin.buildModelFromXML(xml)
         except (RuntimeError, ValueError) as exc:
             raise ValueError(f'the URDF cannot be parsed: {exc}') from None
-        movable, unsupported = [], {}
+        movable: list[str] = []
+        unsupported: dict[str, Any] = {}
         for i in range(1, full.njoints):
             jm = full.joints[i]
             if jm.nv == 0:
@@ -131,16 +139,16 @@ class UrdfModel:
         self.model = model
         self.data = model.createData()
         self.name = full.name
-        self.joint_names = joints
+        self.joint_names: tuple[str, ...] = joints
         self.locked_joints = tuple(locked)
         self.locked_positions = tuple(self._locked_value(full, q_ref, n) for n in locked)
         self.n = len(joints)
         # command order -> Pinocchio's velocity index
-        self.index = np.array([model.joints[model.getJointId(j)].idx_v for j in joints])
-        self.lower = model.lowerPositionLimit[self.index].copy()
-        self.upper = model.upperPositionLimit[self.index].copy()
-        self.effort_limit = model.effortLimit[self.index].copy()
-        self.velocity_limit = model.velocityLimit[self.index].copy()
+        self.index: np.ndarray = np.array([model.joints[model.getJointId(j)].idx_v for j in joints])
+        self.lower: FloatArray = model.lowerPositionLimit[self.index].copy()
+        self.upper: FloatArray = model.upperPositionLimit[self.index].copy()
+        self.effort_limit: FloatArray = model.effortLimit[self.index].copy()
+        self.velocity_limit: FloatArray = model.velocityLimit[self.index].copy()
         arm = np.asarray(armature, dtype=float).reshape(-1)
         if arm.size:
             if arm.size not in (1, self.n) or np.any(arm < 0):
@@ -151,7 +159,8 @@ class UrdfModel:
             model.armature = full_arm
         self.armature = np.asarray(model.armature)[self.index].copy()
         self._with_armature = bool(np.any(self.armature != 0.0) or armature_columns)
-        labels, values = [], []
+        labels: list[str] = []
+        values: list[FloatArray] = []
         for i in range(1, model.njoints):
             link = self._body_name(i)
             labels += [f'{link}.{k}' for k in KINDS]
@@ -177,28 +186,28 @@ class UrdfModel:
         self._zero = np.zeros(model.nv)
 
     @staticmethod
-    def _locked_value(full, q_ref, name):
+    def _locked_value(full: Any, q_ref: FloatArray, name: str) -> float:
         jm = full.joints[full.getJointId(name)]
         if jm.nq == 2:
             return float(np.arctan2(q_ref[jm.idx_q + 1], q_ref[jm.idx_q]))
         return float(q_ref[jm.idx_q])
 
-    def _body_name(self, i):
+    def _body_name(self, i: int) -> str:
         for f in self.model.frames:
             if f.parentJoint == i and f.type == self._pin.FrameType.BODY:
                 return f.name
         return self.model.names[i]
 
     @property
-    def n_parameters(self):
+    def n_parameters(self) -> int:
         return self.theta.size
 
     # ---- Pinocchio order <-> command order
-    def _to_pin(self, v, out):
+    def _to_pin(self, v: ArrayLike, out: FloatArray) -> FloatArray:
         out[self.index] = v
         return out
 
-    def regressor(self, q, qd, s, sdot):
+    def regressor(self, q: ArrayLike, qd: ArrayLike, s: ArrayLike, sdot: ArrayLike) -> FloatArray:
         """Y(q, q', s, sdot) of §7.1 (n x p, rows in command order), from two regressor calls:
         2 R(q, q' + s/8, sdot/2) - R(q, sqrt2 (q' - s/8), 0) = B sdot + 2 [h(q' + s/8)
         - h(q' - s/8)] + g = B sdot + C(q, q') s + g (h quadratic, gravity once)."""
@@ -221,12 +230,12 @@ class UrdfModel:
             y = np.hstack([y, np.diag(qd), np.diag(np.tanh(qd / self.friction_velocity_scale))])
         return y
 
-    def friction_torque(self, qd, viscous, coulomb):
+    def friction_torque(self, qd: ArrayLike, viscous: ArrayLike, coulomb: ArrayLike) -> FloatArray:
         """F_v q' + F_c tanh(q'/v_s) per joint (§7.8), the plant's and the regressor's."""
         qd = np.asarray(qd, dtype=float)
         return viscous * qd + coulomb * np.tanh(qd / self.friction_velocity_scale)
 
-    def inertia_regressor(self, q, a):
+    def inertia_regressor(self, q: ArrayLike, a: ArrayLike) -> FloatArray:
         """The n x p matrix W with W theta = B(q) a for any parameters theta: R(q, 0, a) -
         R(q, 0, 0) (two calls), so a storage function needs B only of the true parameters."""
         pin, m, d = self._pin, self.model, self.data
@@ -240,35 +249,35 @@ class UrdfModel:
             w = np.hstack([w, np.zeros((self.n, 2 * self.n))])
         return w
 
-    def inertia(self, q):
+    def inertia(self, q: ArrayLike) -> FloatArray:
         """B(q) in command order (symmetric: Pinocchio's crba fills the upper triangle)."""
         b = self._pin.crba(self.model, self.data, self._to_pin(q, self._qp))
         b = np.triu(b) + np.triu(b, 1).T
         return b[np.ix_(self.index, self.index)]
 
-    def coriolis(self, q, qd):
+    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
         """C(q, q') in command order, Christoffel form (so Bdot - 2C is skew, (P1))."""
         c = self._pin.computeCoriolisMatrix(self.model, self.data, self._to_pin(q, self._qp),
                                             self._to_pin(qd, self._vp))
         return c[np.ix_(self.index, self.index)]
 
-    def gravity(self, q):
+    def gravity(self, q: ArrayLike) -> FloatArray:
         g = self._pin.computeGeneralizedGravity(self.model, self.data, self._to_pin(q, self._qp))
         return g[self.index]
 
-    def inverse_dynamics(self, q, qd, qdd):
+    def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> FloatArray:
         """B(q) q'' + C(q, q') q' + g(q) (RNEA) in command order."""
         tau = self._pin.rnea(self.model, self.data, self._to_pin(q, self._qp),
                              self._to_pin(qd, self._vp), self._to_pin(qdd, self._ap))
         return tau[self.index]
 
-    def acceleration(self, q, qd, tau):
+    def acceleration(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> FloatArray:
         """q'' of B q'' + C q' + g = tau by the articulated-body algorithm, command order."""
         qdd = self._pin.aba(self.model, self.data, self._to_pin(q, self._qp),
                             self._to_pin(qd, self._vp), self._to_pin(tau, self._ap))
         return qdd[self.index]
 
-    def energy(self, q, qd):
+    def energy(self, q: ArrayLike, qd: ArrayLike) -> float:
         """Kinetic + potential energy (the u = w = 0 conservation check)."""
         pin, m, d = self._pin, self.model, self.data
         qp = self._to_pin(q, self._qp).copy()
@@ -276,21 +285,21 @@ class UrdfModel:
         return pin.computeKineticEnergy(m, d, qp, vp) + pin.computePotentialEnergy(m, d, qp)
 
 
-def urdf_text_of(params):
+def urdf_text_of(params: Params | None) -> str | None:
     """The URDF text a node's parameters ran with when it came from ``urdf_path`` (None when
     ``robot_description`` holds it already, the model is not urdf, or the file is gone): a
     recorder and the offline writer store it next to the parameters (custom_data
     ``<node>_urdf``), so a bag carries its arm wherever it is analysed."""
-    if (params or {}).get('model') != 'urdf' or params.get('robot_description') \
-            or not params.get('urdf_path'):
+    p = params or {}
+    if p.get('model') != 'urdf' or p.get('robot_description') or not p.get('urdf_path'):
         return None
     try:
-        return urdf_xml('', params['urdf_path'])
+        return urdf_xml('', p['urdf_path'])
     except (OSError, ValueError):
         return None
 
 
-def load_model(params):
+def load_model(params: Params) -> UrdfModel:
     """The UrdfModel of a node's flat parameters (``robot_description`` / ``urdf_path``,
     ``joints``, ``locked_positions``, ``gravity``; the controller's ``friction_columns``,
     ``friction_velocity_scale`` and ``armature_columns``, the sim's ``armature``, §7.8)."""

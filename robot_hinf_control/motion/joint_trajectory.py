@@ -2,11 +2,18 @@
 velocities estimated, every segment retimed to the limits (never refused for speed) and joined
 C^4 to what the arm tracks now.
 """
+from __future__ import annotations
+
+from typing import Any, Sequence
 
 import numpy as np
 
-from .reference import Hold, ORDERS, Segment
-from .timing import _Check, _least_violating, _smallest
+from .._types import ArrayLike, FloatArray
+from .reference import Hold, ORDERS, Reference, Segment
+from .timing import Limits, TorqueFn, _Check, _least_violating, _smallest
+
+#: one JointTrajectory point: (time_from_start [s], positions, velocities or [], accelerations or [])
+Point = tuple[float, ArrayLike | None, ArrayLike | None, ArrayLike | None]
 
 
 # --- JointTrajectory (joint_trajectory_controller semantics) --------------------------------
@@ -18,13 +25,13 @@ class TrajectoryError(ValueError):
     KINDS = ('unknown_joint', 'missing_joint', 'duplicate_joint', 'empty', 'non_finite',
              'time_not_increasing', 'wrong_length', 'position_limit')
 
-    def __init__(self, kind, message):
+    def __init__(self, kind: str, message: str):
         assert kind in self.KINDS, kind
         super().__init__(message)
         self.kind = kind
 
 
-def _estimate_velocities(times, pos, given, vmax):
+def _estimate_velocities(times: FloatArray, pos: FloatArray, given: Sequence[FloatArray | None], vmax: FloatArray) -> FloatArray:
     """Velocities at knots 1..m: the given ones, else the mean of the adjacent slopes (0 where
     the slope changes sign or vanishes: a local extremum), clipped to the limit; the last 0.
     times (m + 1,), pos (m + 1, n) include knot 0 (the current reference)."""
@@ -41,8 +48,10 @@ def _estimate_velocities(times, pos, given, vmax):
     return v
 
 
-def plan_trajectory(reference, t_start, joint_names, msg_joint_names, points, limits,
-                    torque=None, effort_limit=None, effort_share=0.5):
+def plan_trajectory(reference: Reference, t_start: float, joint_names: Sequence[str],
+                    msg_joint_names: Sequence[str], points: Sequence[Point], limits: Limits,
+                    torque: TorqueFn | None = None, effort_limit: ArrayLike | None = None,
+                    effort_share: float = 0.5) -> dict[str, Any]:
     """Validate and splice a JointTrajectory into ``reference`` (mutates it on success only).
 
     points: list of (time_from_start_s, positions, velocities or [], accelerations or []) in
@@ -94,7 +103,7 @@ def plan_trajectory(reference, t_start, joint_names, msg_joint_names, points, li
     knots, offsets, worst = _retimed_knots(k0, positions, [None] + vel, acc, np.array(times),
                                            limits, torque, effort_limit, effort_share)
     knot_times = t_start + offsets
-    pieces = [(knot_times[i - 1], Segment(knot_times[i - 1], knots[i - 1], knot_times[i],
+    pieces: list[tuple[float, Segment | Hold]] = [(knot_times[i - 1], Segment(knot_times[i - 1], knots[i - 1], knot_times[i],
                                           knots[i])) for i in range(1, m + 1)]
     pieces.append((knot_times[-1], Hold(positions[-1])))
     reference.replace_from(t_start, pieces)
@@ -105,9 +114,9 @@ def plan_trajectory(reference, t_start, joint_names, msg_joint_names, points, li
             'over_limit': max(worst.values(), default=0.0)}
 
 
-def _check_joint_names(joint_names, msg_joint_names):
+def _check_joint_names(joint_names: list[str], msg_joint_names: list[str]) -> None:
     """The message names every controlled joint exactly once, and no other."""
-    seen = set()
+    seen: set[str] = set()
     for name in msg_joint_names:
         if name in seen:
             raise TrajectoryError('duplicate_joint', f"joint '{name}' appears twice in joint_names")
@@ -122,12 +131,17 @@ def _check_joint_names(joint_names, msg_joint_names):
                                   '(every controlled joint must be given)')
 
 
-def _validated_points(points, joint_names, msg_joint_names, limits):
+def _validated_points(points: list[Point], joint_names: list[str], msg_joint_names: list[str],
+                      limits: Limits
+                      ) -> tuple[list[float], list[FloatArray], list[FloatArray | None], list[FloatArray | None]]:
     """(times from start with 0 first, positions, velocities or None, accelerations or None)
     per point in the controlled joints' order, or the TrajectoryError of the first bad one."""
     n = len(joint_names)
     perm = [msg_joint_names.index(name) for name in joint_names]
-    times, pos, vel, acc = [0.0], [], [], []
+    times: list[float] = [0.0]
+    pos: list[FloatArray] = []
+    vel: list[FloatArray | None] = []
+    acc: list[FloatArray | None] = []
     for i, pt in enumerate(points):
         tfs, p, v, a = pt
         p, v, a = (np.asarray(x if x is not None else [], dtype=float).reshape(-1)
@@ -165,8 +179,10 @@ def _validated_points(points, joint_names, msg_joint_names, limits):
     return times, pos, vel, acc
 
 
-def _retimed_knots(k0, positions, given_v, acc, offsets, limits, torque, effort_limit,
-                   effort_share):
+def _retimed_knots(k0: FloatArray, positions: FloatArray, given_v: Sequence[FloatArray | None],
+                   acc: Sequence[FloatArray | None], offsets: FloatArray, limits: Limits,
+                   torque: TorqueFn | None, effort_limit: ArrayLike | None, effort_share: float
+                   ) -> tuple[list[FloatArray], FloatArray, dict[int, float]]:
     """(knot states, knot offsets from t_start after retiming, {segment: over_limit} of the
     segments no duration brings within the limits) (R2)."""
     m, n = positions.shape[0] - 1, positions.shape[1]
@@ -184,7 +200,7 @@ def _retimed_knots(k0, positions, given_v, acc, offsets, limits, torque, effort_
                     d[2] = acc[i - 1]
             knots.append(d)
         new = offsets.copy()
-        worst = {}
+        worst: dict[int, float] = {}
         for i in range(1, m + 1):
             h = offsets[i] - offsets[i - 1]
             check = _Check(knots[i - 1], knots[i], limits, torque, effort_limit, effort_share)

@@ -12,8 +12,13 @@ Also here: the torque a controller commands when it does not track (inactive, lo
 shutdown): the gravity torque of the *estimated* model, g(q, thhat) = Y(q, 0, 0, 0) thhat
 (with q' = s = s' = 0 the Slotine-Li regressor (P2) is the gravity regressor).
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Callable, Sequence, TypeGuard, cast
+
 import numpy as np
 
+from .._types import ArrayLike, FloatArray, Params
 from . import joint_trajectory as RJ
 from . import reference as R
 from . import timing as RT
@@ -21,10 +26,14 @@ from . import transfer as RS
 from ..model.dynamics import regressor
 from ..control.conditions import GainError
 
+if TYPE_CHECKING:
+    from ..control.laws import ClosedFormLaw, Law
+    from ..control.urdf_law import UrdfLaw
+
 SOURCES = ('profile', 'hold', 'trajectory')
 
 
-def _per_joint_or_inf(value, n, name):
+def _per_joint_or_inf(value: ArrayLike, n: int, name: str) -> FloatArray:
     v = np.asarray(value, dtype=float).reshape(-1)
     if v.size == 0:
         return np.full(n, np.inf)
@@ -35,7 +44,7 @@ def _per_joint_or_inf(value, n, name):
     return np.where(v > 0, v, np.inf)
 
 
-def limits_for(law):
+def limits_for(law: Law) -> RT.Limits:
     """reference.Limits of the motions the controller plans for ``law`` (§0.4): positions
     within the URDF limits minus ``reference.position_margin``; velocity
     ``reference.velocity_share`` x (``reference.max_velocity`` or the URDF's <limit
@@ -61,37 +70,37 @@ def limits_for(law):
     return RT.Limits(lower=lower, upper=upper, velocity=vel, acceleration=acc)
 
 
-def model_vector(law, thhat=None):
+def model_vector(law: Law, thhat: ArrayLike | None = None) -> FloatArray:
     """The parameter vector of the law's model torque: ``thhat`` for an adaptive law (its
     current estimates), else the nominal parameters (``law.const``'s model part)."""
     if thhat is not None and law.n_estimates and np.size(thhat) == law.n_estimates \
             and law.name != 'elastic_adaptive_hinf':
         return np.asarray(thhat, dtype=float)
     if getattr(law, 'urdf', False):
-        return law.nominal_theta
-    return law.nominal.a
+        return cast('UrdfLaw', law).nominal_theta
+    return cast('ClosedFormLaw', law).nominal.a
 
 
-def _regressor_of(law):
+def _regressor_of(law: Law) -> Callable[..., FloatArray]:
     robot = getattr(law, 'robot', None)
     if robot is not None:
         return robot.regressor
     return regressor
 
 
-def torque_fn(law, theta=None):
+def torque_fn(law: Law, theta: ArrayLike | None = None) -> RT.TorqueFn:
     """tau(q, q', q'') = Y(q, q', q', q'') theta: the inverse dynamics of the law's model
     (nominal unless ``theta`` is given; the link side of an elastic arm), for planning."""
     theta = model_vector(law) if theta is None else np.asarray(theta, dtype=float)
     reg = _regressor_of(law)
 
-    def tau(q, qd, qdd):
+    def tau(q: FloatArray, qd: FloatArray, qdd: FloatArray) -> FloatArray:
         return reg(np.asarray(q, float), np.asarray(qd, float), np.asarray(qd, float),
                    np.asarray(qdd, float)) @ theta
     return tau
 
 
-def gravity_torque(law, q, thhat=None):
+def gravity_torque(law: Law, q: ArrayLike, thhat: ArrayLike | None = None) -> FloatArray:
     """g(q, theta) = Y(q, 0, 0, 0) theta with the current estimates (adaptive laws) or the
     nominal parameters: what a controller that stops tracking commands to hold the arm."""
     q = np.asarray(q, dtype=float)
@@ -99,13 +108,14 @@ def gravity_torque(law, q, thhat=None):
     return _regressor_of(law)(q, z, z, z) @ model_vector(law, thhat)
 
 
-def _plan_kwargs(law):
+def _plan_kwargs(law: Law) -> dict[str, Any]:
     p = law.params
     return dict(torque=torque_fn(law), effort_limit=np.asarray(law.effort_limit, float),
                 effort_share=float(p['reference.effort_share']))
 
 
-def _initial_with(law, p, t0, q, v=None):
+def _initial_with(law: Law, p: Params, t0: float, q: ArrayLike, v: ArrayLike | None = None
+                  ) -> tuple[R.Reference, float]:
     kw = _plan_kwargs(law)
     return RS.start(law.trajectory, t0, np.asarray(q, dtype=float), limits=limits_for(law),
                    tolerance=float(p['reference.start_tolerance']),
@@ -115,7 +125,7 @@ def _initial_with(law, p, t0, q, v=None):
 AT_REST = 1e-3   # [rad/s]: a measured speed below this on every joint is a sensor's noise, not motion
 
 
-def moving(v):
+def moving(v: ArrayLike | None) -> TypeGuard[ArrayLike]:
     """True when a measured velocity ``v`` says the arm moves (any joint beyond AT_REST)."""
     if v is None:
         return False
@@ -123,7 +133,7 @@ def moving(v):
     return bool(np.any(np.abs(np.where(np.isfinite(v), v, 0.0)) > AT_REST))
 
 
-def _brake_then(law, t0, q, v):
+def _brake_then(law: Law, t0: float, q: FloatArray, v: ArrayLike) -> tuple[R.Reference, float]:
     """A moving arm (R3): the brake to rest, then the transfer onto the profile (profile
     source) or a hold where it came to rest (hold, trajectory)."""
     p = law.params
@@ -136,7 +146,8 @@ def _brake_then(law, t0, q, v):
     return new, T
 
 
-def initial_reference(law, t0, q, v=None):
+def initial_reference(law: Law, t0: float, q: ArrayLike, v: ArrayLike | None = None
+                      ) -> tuple[R.Reference, float]:
     """(Reference, transfer time) for an activation at reference time ``t0`` with the arm at
     ``q``: the profile, reached by a transfer (R2) unless the arm is within
     ``reference.start_tolerance`` of it (then the profile itself, bit for bit); a hold at q for
@@ -155,7 +166,8 @@ def initial_reference(law, t0, q, v=None):
                    t_min=float(law.params['reference.min_duration']), **kw)
 
 
-def recapture(law, ref, t, q, force=False, v=None):
+def recapture(law: Law, ref: R.Reference, t: float, q: FloatArray, force: bool = False,
+              v: ArrayLike | None = None) -> float:
     """After an interruption (a gap in the states, a timeout, a link error beyond
     ``recapture_error``): re-plan from where the arm is, in place. The profile source
     transfers back onto the profile (which kept running); hold and trajectory hold the
@@ -179,7 +191,7 @@ def recapture(law, ref, t, q, force=False, v=None):
     return T
 
 
-def guard_until_ns(law, t_ns, T):
+def guard_until_ns(law: Law, t_ns: int, T: float) -> int:
     """End [ns] of a recapture's brake and transfer of duration T [s] started at t_ns, during
     which the estimates' update is limited (``recapture_adaptation``, §0.4 R3; :func:`guard_rate`);
     -1 when it is not (``on``, or nothing was re-planned). Only recaptures are limited: a first
@@ -190,7 +202,7 @@ def guard_until_ns(law, t_ns, T):
     return int(t_ns) + int(round(float(T) * 1e9))
 
 
-def guard_rate(law):
+def guard_rate(law: Law) -> float:
     """The largest |thhat'| during a recapture's window: 2 |thhat0| per second (rate_limited),
     0 (freeze). Scale-free: the estimates may move by twice their initial size per second (on
     the paper arm any cap from 0.6 to 20 |thhat0| / s kept all 20 stalls of
@@ -200,7 +212,8 @@ def guard_rate(law):
     return 2.0 * float(np.linalg.norm(law.thhat0)) if law.n_estimates else 0.0
 
 
-def apply_trajectory(law, ref, t_start, names, points):
+def apply_trajectory(law: Law, ref: R.Reference, t_start: float, names: Sequence[str],
+                     points: Sequence[RJ.Point]) -> dict[str, Any]:
     """Validate and splice a JointTrajectory (``points``: (time_from_start, positions,
     velocities, accelerations)) into ``ref`` from ``t_start``; raises reference
     .TrajectoryError (kind, one line) and leaves ``ref`` untouched when it is refused."""
@@ -208,7 +221,7 @@ def apply_trajectory(law, ref, t_start, names, points):
                              limits_for(law), **_plan_kwargs(law))
 
 
-def check_profile(law, horizon=None):
+def check_profile(law: Law, horizon: float | None = None) -> None:
     """GainError when the profile leaves the position limits (with the margin) or exceeds the
     velocity limits anywhere within ``horizon`` seconds (default: 60 s at 1 ms): a profile
     the arm cannot follow is refused at configuration, naming the joint."""
@@ -233,7 +246,7 @@ def check_profile(law, horizon=None):
                             f'reference.velocity_share x its velocity limit = {lim.velocity[j]:.4g}')
 
 
-def check_reference_params(law):
+def check_reference_params(law: Law) -> None:
     """Refuse reference.* values that cannot work with this law (called by the node at
     configure and by run_offline): a source name, the limits' lengths, the profile."""
     p = law.params

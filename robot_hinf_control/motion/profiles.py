@@ -4,9 +4,25 @@ Theorem 1 needs qd, qd', qd''; Theorem 2 needs qd up to qd''''. Every trajectory
 an array of shape (..., 5, n): derivative order 0..4, joint 1..n (n = 2 for the closed-form
 arm, the controlled joints of a URDF arm, §7).
 """
+from __future__ import annotations
+
+from typing import Any, Mapping, Protocol, Sequence
+
 import numpy as np
 
+from .._types import ArrayLike, FloatArray
+
 ORDERS = 5
+
+
+class Trajectory(Protocol):
+    """What a law's ``trajectory`` is: a profile of this module (or a
+    :class:`.reference.Reference`), evaluated at many times at once."""
+
+    n: int
+
+    def eval_many(self, t: ArrayLike) -> FloatArray:
+        ...
 
 
 class Sine:
@@ -14,15 +30,15 @@ class Sine:
 
     kind = 'sine'
 
-    def __init__(self, amplitude=(0.1, 0.1), frequency=(2.0, 2.0), phase=(0.0, 0.0),
-                 offset=(0.0, 0.0)):
+    def __init__(self, amplitude: ArrayLike = (0.1, 0.1), frequency: ArrayLike = (2.0, 2.0),
+                 phase: ArrayLike = (0.0, 0.0), offset: ArrayLike = (0.0, 0.0)):
         self.amplitude = np.asarray(amplitude, dtype=float).reshape(-1)
         n = self.n = self.amplitude.size
         self.frequency = np.asarray(frequency, dtype=float).reshape(n)
         self.phase = np.asarray(phase, dtype=float).reshape(n)
         self.offset = np.asarray(offset, dtype=float).reshape(n)
 
-    def eval_many(self, t):
+    def eval_many(self, t: ArrayLike) -> FloatArray:
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.empty((t.size, ORDERS, self.n))
         for j in range(self.n):
@@ -43,7 +59,9 @@ class SumOfSines:
 
     kind = 'sum_of_sines'
 
-    def __init__(self, amplitudes, frequencies, phases=None, offset=(0.0, 0.0)):
+    def __init__(self, amplitudes: ArrayLike, frequencies: ArrayLike,
+                 phases: Sequence[Any] | np.ndarray | None = None,
+                 offset: ArrayLike = (0.0, 0.0)):
         a = np.asarray(amplitudes, dtype=float).reshape(-1)
         self.frequencies = np.asarray(frequencies, dtype=float).reshape(-1)
         self.offset = np.asarray(offset, dtype=float).reshape(-1)
@@ -57,7 +75,7 @@ class SumOfSines:
             ph = np.repeat(ph.reshape(n, 1), nj, axis=1)
         self.phases = ph.reshape(n, nj)
 
-    def eval_many(self, t):
+    def eval_many(self, t: ArrayLike) -> FloatArray:
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.zeros((t.size, ORDERS, self.n))
         for i, w in enumerate(self.frequencies):
@@ -81,7 +99,8 @@ class Quintic:
 
     kind = 'quintic'
 
-    def __init__(self, start=(0.0, 0.0), goal=(0.5, 0.5), t0=0.0, duration=2.0):
+    def __init__(self, start: ArrayLike = (0.0, 0.0), goal: ArrayLike = (0.5, 0.5), t0: float = 0.0,
+                 duration: float = 2.0):
         self.start = np.asarray(start, dtype=float).reshape(-1)
         self.n = self.start.size
         self.goal = np.asarray(goal, dtype=float).reshape(self.n)
@@ -90,7 +109,7 @@ class Quintic:
         if not self.duration > 0.0:
             raise ValueError(f'quintic duration must be > 0, got {self.duration}')
 
-    def eval_many(self, t):
+    def eval_many(self, t: ArrayLike) -> FloatArray:
         t = np.asarray(t, dtype=float).reshape(-1)
         T = self.duration
         s = (t - self.t0) / T
@@ -112,12 +131,12 @@ class Quintic:
         return out
 
 
-def evaluate(traj, t):
+def evaluate(traj: Trajectory, t: float) -> FloatArray:
     """Reference at one time t: array (5, n)."""
     return traj.eval_many(np.array([t]))[0]
 
 
-def per_joint(v, n, name):
+def per_joint(v: Any, n: int, name: str) -> list[float]:
     """One value per joint from 1 value (every joint) or n; two equal values (the parameter
     tables' two-link defaults) also count as one for every joint."""
     v = [float(x) for x in (v if isinstance(v, (list, tuple, np.ndarray)) else [v])]
@@ -130,13 +149,13 @@ def per_joint(v, n, name):
     return v
 
 
-def make_trajectory(spec, n=2):
+def make_trajectory(spec: Mapping[str, Any] | None, n: int = 2) -> Sine | Quintic | SumOfSines:
     """Build a trajectory from the controller's ``trajectory.*`` parameters (a dict without
     prefix) for n joints."""
     spec = dict(spec or {})
     kind = spec.pop('type', 'sine')
 
-    def pair(key, default):
+    def pair(key: str, default: tuple[float, float]) -> list[float]:
         return per_joint(spec.get(key, default), n, f'trajectory.{key}')
     if kind == 'sine':
         return Sine(pair('amplitude', (0.1, 0.1)), pair('frequency', (2.0, 2.0)),

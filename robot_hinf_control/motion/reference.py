@@ -8,9 +8,17 @@ the continuity Theorem 2 needs for a continuous storage function and torque (§0
 
 Pure numpy, no ROS: the controller node, the offline simulator and the lifecycle call it.
 """
+from __future__ import annotations
+
 import itertools
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+
+from .._types import ArrayLike, FloatArray
+
+if TYPE_CHECKING:
+    from .profiles import Trajectory
 
 
 ORDERS = 5   # derivative orders 0..4 (same as trajectory.ORDERS)
@@ -22,7 +30,7 @@ DEGREE = 2 * ORDERS - 1   # 9: matches ORDERS derivatives at both ends
 _VERSIONS = itertools.count(1)
 
 
-def _factorial_table():
+def _factorial_table() -> FloatArray:
     f = np.ones(DEGREE + 1)
     for k in range(1, DEGREE + 1):
         f[k] = f[k - 1] * k
@@ -51,7 +59,7 @@ class Segment:
 
     kind = 'segment'
 
-    def __init__(self, t0, d0, t1, d1):
+    def __init__(self, t0: float, d0: ArrayLike, t1: float, d1: ArrayLike):
         self.t0, self.t1 = float(t0), float(t1)
         self.h = self.t1 - self.t0
         if not (np.isfinite(self.t0) and np.isfinite(self.t1) and self.h > 0.0):
@@ -74,7 +82,7 @@ class Segment:
         self._fwd = _table(self.coef, self.h, np.ones((ORDERS, 1)))
         self._bwd = _table(_coefficients(d1 * hp * sign, d0 * hp * sign), self.h, sign)
 
-    def eval_many(self, t):
+    def eval_many(self, t: ArrayLike) -> FloatArray:
         """(N, 5, n) at the times t; meant for t inside [t0, t1] (the polynomial itself outside)."""
         t = np.asarray(t, dtype=float).reshape(-1)
         s = (t - self.t0) / self.h
@@ -93,7 +101,7 @@ class Segment:
         return out.reshape(t.size, ORDERS, self.n)
 
 
-def _coefficients(a, b):
+def _coefficients(a: FloatArray, b: FloatArray) -> FloatArray:
     """c0..c9 (10, n) of p(x) on [0, 1] with p^(m)(0) = a[m], p^(m)(1) = b[m], m = 0..4 (R1)."""
     c = np.empty((DEGREE + 1, a.shape[1]))
     c[:ORDERS] = a / _FACT[:ORDERS, None]
@@ -101,7 +109,7 @@ def _coefficients(a, b):
     return c
 
 
-def _table(c, h, sign):
+def _table(c: FloatArray, h: float, sign: np.ndarray) -> FloatArray:
     """(10, 5 n): coefficient of x^k in the m-th time derivative, c_{k+m} (k+m)!/k! sign_m/h^m."""
     n = c.shape[1]
     tab = np.zeros((DEGREE + 1, ORDERS, n))
@@ -116,13 +124,13 @@ class Hold:
 
     kind = 'hold'
 
-    def __init__(self, q):
+    def __init__(self, q: ArrayLike):
         self.q = np.array(q, dtype=float).reshape(-1)
         if not np.all(np.isfinite(self.q)):
             raise ValueError(f'hold position must be finite, got {self.q}')
         self.n = self.q.size
 
-    def eval_many(self, t):
+    def eval_many(self, t: ArrayLike) -> FloatArray:
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.zeros((t.size, ORDERS, self.n))
         out[:, 0, :] = self.q
@@ -145,20 +153,21 @@ class Reference:
     ``version`` grows with every change and is unique across Reference objects (one counter).
     """
 
-    def __init__(self, n, profile=None, hold=None, t0=0.0):
+    def __init__(self, n: int, profile: Trajectory | None = None, hold: ArrayLike | None = None,
+                 t0: float = 0.0):
         self.n = int(n)
         if profile is not None and hold is not None:
             raise ValueError('Reference: give a profile or a hold position, not both')
         if profile is not None:
-            piece = profile
+            piece: Trajectory = profile
         else:
             piece = Hold(np.zeros(self.n) if hold is None else hold)
         self._check_piece(piece)
         self._starts = np.array([float(t0)])
-        self._pieces = [piece]
+        self._pieces: list[Trajectory] = [piece]
         self.version = next(_VERSIONS)
 
-    def _check_piece(self, piece):
+    def _check_piece(self, piece: Trajectory) -> None:
         if not hasattr(piece, 'eval_many'):
             raise TypeError(f'Reference piece {piece!r} has no eval_many')
         pn = getattr(piece, 'n', self.n)
@@ -166,20 +175,20 @@ class Reference:
             raise ValueError(f'Reference of {self.n} joints got a piece of {pn}')
 
     @property
-    def pieces(self):
+    def pieces(self) -> list[tuple[float, Trajectory]]:
         """[(t_start, piece), ...] (a copy)."""
         return list(zip(self._starts.tolist(), self._pieces))
 
-    def piece_at(self, t):
+    def piece_at(self, t: float) -> tuple[float, Trajectory]:
         i = max(int(np.searchsorted(self._starts, float(t), side='right')) - 1, 0)
         return self._starts[i], self._pieces[i]
 
-    def _eval_piece(self, piece, t):
+    def _eval_piece(self, piece: Trajectory, t: FloatArray) -> FloatArray:
         if isinstance(piece, Segment):
             t = np.clip(t, piece.t0, piece.t1)
         return piece.eval_many(t)
 
-    def eval_many(self, t):
+    def eval_many(self, t: ArrayLike) -> FloatArray:
         """(N, 5, n) at the times t [s] (an array in any order)."""
         t = np.asarray(t, dtype=float).reshape(-1)
         if len(self._pieces) == 1:
@@ -198,11 +207,11 @@ class Reference:
                 out[mask] = self._eval_piece(self._pieces[i], t[mask])
         return out
 
-    def evaluate(self, t):
+    def evaluate(self, t: float) -> FloatArray:
         """(5, n) at one time t."""
         return self.eval_many(np.array([float(t)]))[0]
 
-    def replace_from(self, t, pieces):
+    def replace_from(self, t: float, pieces: Sequence[tuple[float, Trajectory]]) -> None:
         """Drop every piece starting at or after t, append ``pieces`` (a list of (t_start,
         piece), start times non-decreasing and >= t). The caller makes the junction at t
         smooth (plan_trajectory and start start their first segment at the current state)."""
@@ -222,21 +231,21 @@ class Reference:
         self._pieces = [p for p, k in zip(self._pieces, keep) if k] + [p for _, p in new]
         self.version = next(_VERSIONS)
 
-    def end_time(self):
+    def end_time(self) -> float:
         """Start of the final piece if it is a hold, else inf."""
         return float(self._starts[-1]) if self.holding else float('inf')
 
     @property
-    def holding(self):
+    def holding(self) -> bool:
         """True when the final piece is a hold (the reference comes to rest for good)."""
         return isinstance(self._pieces[-1], Hold)
 
-    def holding_at(self, t):
+    def holding_at(self, t: float) -> bool:
         """True when the final piece is a hold and t has reached its start."""
         return self.holding and float(t) >= self._starts[-1]
 
 
-def hold(t0, q):
+def hold(t0: float, q: ArrayLike) -> Reference:
     """A Reference resting at q from t0 on (all derivatives zero)."""
     q = np.asarray(q, dtype=float).reshape(-1)
     return Reference(q.size, hold=q, t0=t0)

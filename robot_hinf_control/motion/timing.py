@@ -2,11 +2,18 @@
 (:class:`Limits`), the check of a degree-9 segment against them on a fixed grid of samples
 (:class:`_Check`), and the shortest duration that passes (:func:`transfer_duration`).
 """
+from __future__ import annotations
+
 from dataclasses import dataclass
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from .._types import ArrayLike, FloatArray, IntArray
 from .reference import DEGREE, ORDERS, _FALL, _coefficients
+
+#: the nominal inverse dynamics tau(q, qd, qdd) of three (n,) arrays, (n,) (motion.planner.torque_fn)
+TorqueFn = Callable[[FloatArray, FloatArray, FloatArray], ArrayLike]
 
 
 @dataclass
@@ -18,7 +25,7 @@ class Limits:
     velocity: np.ndarray       # max |qd'|
     acceleration: np.ndarray   # max |qd''|
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.lower = np.asarray(self.lower, dtype=float).reshape(-1)
         n = self.lower.size
         for name in ('upper', 'velocity', 'acceleration'):
@@ -38,15 +45,15 @@ class Limits:
                 raise ValueError(f'Limits.{name} must be > 0 (np.inf where unknown), got {v}')
 
     @property
-    def n(self):
+    def n(self) -> int:
         return self.lower.size
 
     @classmethod
-    def none(cls, n):
+    def none(cls, n: int) -> Limits:
         inf = np.full(n, np.inf)
         return cls(-inf, inf.copy(), inf.copy(), inf.copy())
 
-    def scaled(self, share):
+    def scaled(self, share: float) -> Limits:
         """Velocity and acceleration times ``share`` (positions unchanged)."""
         share = float(share)
         if not share > 0.0:
@@ -64,7 +71,7 @@ _PEAK_SAFETY = 2.0    # a sampled peak's estimated excess counts this many times
 _EARLY = 8            # effort: samples of largest acceleration tried before all the others
 
 
-def _basis(samples):
+def _basis(samples: FloatArray) -> FloatArray:
     """H[j, side, m, i]: j-th s-derivative at samples[i] of the Hermite basis polynomial (R1)
     that has m-th derivative 1 at the end ``side`` (0: s = 0, 1: s = 1), all others 0."""
     eye = np.eye(ORDERS)
@@ -83,7 +90,7 @@ _S = np.linspace(0.0, 1.0, _SAMPLES)
 _H = _basis(_S)
 
 
-def _peak_ratio(values, limit):
+def _peak_ratio(values: FloatArray, limit: FloatArray) -> float:
     """Largest |value| / limit over the samples, interior local maxima refined by the parabola
     through them and their neighbours: between two of the 129 samples a peak of a degree-9
     polynomial rises up to ~1e-3 (relative) above the larger sample; the parabola's vertex
@@ -101,6 +108,17 @@ def _peak_ratio(values, limit):
     return float(worst)
 
 
+class _Ratio(Protocol):
+    """What the duration searches call: the violation ratio of a candidate T, and whether
+    T passes."""
+
+    def ratio(self, T: float, early: bool = False) -> float:
+        ...
+
+    def __call__(self, T: float) -> bool:
+        ...
+
+
 class _Check:
     """Feasibility of Segment(0, d0, T, d1) for one pair of end states (R2).
 
@@ -109,7 +127,8 @@ class _Check:
     candidate T costs a few array operations, not a segment.
     """
 
-    def __init__(self, d0, d1, limits, torque, effort_limit, effort_share):
+    def __init__(self, d0: ArrayLike, d1: ArrayLike, limits: Limits | None, torque: TorqueFn | None,
+                 effort_limit: ArrayLike | None, effort_share: float):
         self.d0 = np.array(d0, dtype=float)
         self.d1 = np.array(d1, dtype=float)
         n = self.d0.shape[1]
@@ -123,7 +142,7 @@ class _Check:
         self.check_v = bool(np.isfinite(self.limits.velocity).any())
         self.check_a = bool(np.isfinite(self.limits.acceleration).any())
         self.torque = torque
-        self.effort_joints = None
+        self.effort_joints: IntArray | None = None
         if torque is not None and effort_limit is not None:
             cap = float(effort_share) * np.broadcast_to(
                 np.asarray(effort_limit, dtype=float).reshape(-1), (n,))
@@ -136,7 +155,7 @@ class _Check:
                 self.effort_joints = np.flatnonzero(joints)
                 self.cap = cap[self.effort_joints] * (1.0 + 1e-9)
 
-    def derivative(self, j, T):
+    def derivative(self, j: int, T: float) -> FloatArray:
         """(N, n): the j-th time derivative of the segment at the samples."""
         P = self.P[j]
         out = P[0] * T ** -j
@@ -144,29 +163,30 @@ class _Check:
             out = out + P[m] * T ** (m - j)
         return out
 
-    def _torques(self, T, acc, early):
+    def _torques(self, T: float, acc: FloatArray, early: bool) -> FloatArray | None:
         """|tau| / cap of the effort joints at the samples (N, k); with ``early``, None as soon
         as one of the samples of largest acceleration exceeds (the common rejection)."""
         q, qd = self.derivative(0, T), self.derivative(1, T)
-        j = self.effort_joints
+        j, torque = self.effort_joints, self.torque
+        assert j is not None and torque is not None   # ratio asks only then
         tau = np.empty((_SAMPLES, j.size))
         done = np.zeros(_SAMPLES, dtype=bool)
         if early:
             for i in np.argsort(-np.abs(acc).max(axis=1))[:_EARLY]:
-                tau[i] = np.asarray(self.torque(q[i], qd[i], acc[i]), dtype=float)[j]
+                tau[i] = np.asarray(torque(q[i], qd[i], acc[i]), dtype=float)[j]
                 done[i] = True
                 if np.any(np.abs(tau[i]) > self.cap):
                     return None
         for i in np.flatnonzero(~done):
-            tau[i] = np.asarray(self.torque(q[i], qd[i], acc[i]), dtype=float)[j]
+            tau[i] = np.asarray(torque(q[i], qd[i], acc[i]), dtype=float)[j]
         return tau
 
-    def ratio(self, T, early=False):
+    def ratio(self, T: float, early: bool = False) -> float:
         """Largest |value| / limit over the checked quantities (<= 1: within), peaks refined
         (_peak_ratio); with ``early``, inf as soon as an effort sample is over."""
         T = float(T)
         worst = 0.0
-        acc = None
+        acc: FloatArray | None = None
         if self.check_v:
             worst = _peak_ratio(self.derivative(1, T), self.vmax)
             if early and worst > 1.0:
@@ -174,21 +194,23 @@ class _Check:
         if self.check_a or self.effort_joints is not None:
             acc = self.derivative(2, T)
         if self.check_a:
+            assert acc is not None
             worst = max(worst, _peak_ratio(acc, self.amax))
             if early and worst > 1.0:
                 return worst
         if self.effort_joints is not None:
+            assert acc is not None
             tau = self._torques(T, acc, early)
             if tau is None:
                 return float('inf')
             worst = max(worst, _peak_ratio(tau, self.cap))
         return worst
 
-    def __call__(self, T):
+    def __call__(self, T: float) -> bool:
         return self.ratio(T, early=True) <= 1.0
 
 
-def _least_violating(check, t_lo, t_max):
+def _least_violating(check: _Ratio, t_lo: float, t_max: float) -> tuple[float, float]:
     """When no duration is within the limits (a splice inherits a state whose own continuation
     crosses a limit): the shortest T on the grid whose violation is within 1 % of the least."""
     grid = [float(t_lo)]
@@ -200,7 +222,7 @@ def _least_violating(check, t_lo, t_max):
     return grid[i], float(ratios[i])
 
 
-def _smallest(check, t_lo, t_max):
+def _smallest(check: Callable[[float], Any], t_lo: float, t_max: float) -> float:
     """Smallest T in [t_lo, t_max] accepted by ``check``: geometric grid up from t_lo, then
     bisection to ~1 %; t_max when none is (the caller sees T == t_max)."""
     t_lo, t_max = float(t_lo), float(t_max)
@@ -224,8 +246,9 @@ def _smallest(check, t_lo, t_max):
     return good
 
 
-def transfer_duration(d0, d1, limits, torque=None, effort_limit=None, effort_share=0.5,
-                      t_min=0.05, t_max=120.0):
+def transfer_duration(d0: ArrayLike, d1: ArrayLike, limits: Limits | None, torque: TorqueFn | None = None,
+                      effort_limit: ArrayLike | None = None, effort_share: float = 0.5,
+                      t_min: float = 0.05, t_max: float = 120.0) -> float:
     """Smallest duration T of the transfer Segment(0, d0, T, d1) within the limits (R2).
 
     d0, d1: (5, n) end states. T is searched on a geometric grid (factor 1.1) from t_min and

@@ -2,20 +2,27 @@
 activation, from rest or after a brake) and :func:`brake` (a moving arm brought to rest within
 the limits).
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._types import ArrayLike, FloatArray
 from .reference import ORDERS, Reference, Segment, hold
-from .timing import _Check, _least_violating, _smallest
+from .timing import Limits, TorqueFn, _Check, _least_violating, _smallest
+
+if TYPE_CHECKING:
+    from .profiles import Trajectory
 
 
-def _rest(q, n):
+def _rest(q: ArrayLike, n: int) -> FloatArray:
     d = np.zeros((ORDERS, n))
     d[0] = q
     return d
 
 
-def _within_velocity(v, n, limits):
+def _within_velocity(v: ArrayLike, n: int, limits: Limits | None) -> FloatArray:
     """A measured velocity as a segment may start with it: finite, within 0.999 x the limits."""
     v = np.asarray(v, dtype=float).reshape(n)
     vmax = limits.velocity if limits is not None else np.full(n, np.inf)
@@ -25,8 +32,10 @@ def _within_velocity(v, n, limits):
 BRAKE_MAX_S = 5.0   # a brake longer than this is no brake: the least violating one is taken
 
 
-def brake(t0, q, v, limits=None, torque=None, effort_limit=None, effort_share=0.5,
-          t_min=0.05, t_max=BRAKE_MAX_S):
+def brake(t0: float, q: ArrayLike, v: ArrayLike, limits: Limits | None = None,
+          torque: TorqueFn | None = None, effort_limit: ArrayLike | None = None,
+          effort_share: float = 0.5, t_min: float = 0.05, t_max: float = BRAKE_MAX_S
+          ) -> tuple[Segment, float]:
     """(Segment, T): the arm measured at q moving at v (n,) brought to rest (R3); v is taken
     finite (non-finite entries 0) and within 0.999 x the velocity limits.
 
@@ -43,15 +52,15 @@ def brake(t0, q, v, limits=None, torque=None, effort_limit=None, effort_share=0.
     d0 = _rest(q, n)
     d0[1] = _within_velocity(v, n, limits)
 
-    def stop(T):
+    def stop(T: float) -> FloatArray:
         return _rest(q + 0.5 * float(T) * d0[1], n)
 
     class _Own:
         # _Check with the stop of each candidate T
-        def ratio(self, T, early=False):
+        def ratio(self, T: float, early: bool = False) -> float:
             return _Check(d0, stop(T), limits, torque, effort_limit, effort_share).ratio(T, early)
 
-        def __call__(self, T):
+        def __call__(self, T: float) -> bool:
             return self.ratio(T, early=True) <= 1.0
 
     check = _Own()
@@ -61,8 +70,10 @@ def brake(t0, q, v, limits=None, torque=None, effort_limit=None, effort_share=0.
     return Segment(t0, d0, t0 + T, stop(T)), T
 
 
-def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit=None,
-          effort_share=0.5, t_min=0.05, t_max=120.0, v=None):
+def start(profile: Trajectory | None, t0: float, q: ArrayLike, limits: Limits | None = None,
+          tolerance: float = 1e-3, torque: TorqueFn | None = None,
+          effort_limit: ArrayLike | None = None, effort_share: float = 0.5, t_min: float = 0.05,
+          t_max: float = 120.0, v: ArrayLike | None = None) -> tuple[Reference, float]:
     """The reference for an activation at time t0 with the arm measured at q (n,) (R2).
 
     If max |q - profile(t0)[0]| <= tolerance (per joint): Reference(n, profile=profile)
@@ -104,10 +115,10 @@ def start(profile, t0, q, limits=None, tolerance=1e-3, torque=None, effort_limit
             ref.replace_from(t0, [(t0, seg)] + list(rest_ref.pieces))
             return ref, T_b + T_t
 
-    def target(T):
+    def target(T: float) -> FloatArray:
         return profile.eval_many(np.array([t0 + T]))[0]
 
-    def check(T):
+    def check(T: float) -> bool:
         return _Check(d_rest, target(T), limits, torque, effort_limit, effort_share)(T)
 
     # Searching T with its own target is the fixed point of T <- (R2)(rest(q), profile(t0+T))

@@ -5,18 +5,25 @@ integrator, :mod:`robot_hinf_control.simulation.simulate`, sampled variant by de
 process, written to a bag in the exact format of the recorder (interfaces.md), so every
 downstream tool treats both alike.
 """
+from __future__ import annotations
+
 import datetime
 import os
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, cast
 
 import numpy as np
 import yaml
 
 from .. import params as P
-from ..control.laws import make_law
-from ..analysis.metrics import compute_metrics, format_summary
-from ..model.plant import Plant
-from .simulate import simulate
+from .._types import Params
+from ..control.laws import Law, make_law
+from ..analysis.metrics import Metrics, compute_metrics, format_summary
+from ..model.plant import Plant, SimPlant
+from .simulate import SimResult, simulate
 from ..control.storage import storage_series
+
+if TYPE_CHECKING:
+    from ..control.urdf_law import UrdfLaw
 
 NODES = ('sim', 'controller', 'recorder')
 
@@ -24,7 +31,7 @@ NODES = ('sim', 'controller', 'recorder')
 PACKAGE = 'robot_hinf_control'
 
 
-def config_dirs():
+def config_dirs() -> list[str]:
     """Where the shipped configs are: the source tree's ``config/`` when this module runs
     from one (the configs of this very code, before any installed copy), then the package's
     share folder of every ament prefix (colcon: ``<prefix>/share/robot_hinf_control/config``),
@@ -37,7 +44,7 @@ def config_dirs():
         up = os.path.dirname(up)
         prefixes.append(up)
     prefixes.append(sys.prefix)
-    out = []
+    out: list[str] = []
     for d in [os.path.join(os.path.dirname(here), 'config')] + \
             [os.path.join(p, 'share', PACKAGE, 'config') for p in prefixes]:
         if os.path.isdir(d) and d not in out:
@@ -45,7 +52,7 @@ def config_dirs():
     return out
 
 
-def find_config(path):
+def find_config(path: str | os.PathLike[str]) -> str:
     """``path`` if it exists; a bare name (``paper_rigid.yaml``, ``paper_rigid``) of a shipped
     config otherwise (:func:`config_dirs`), so ``run_experiment paper_rigid.yaml`` works from
     any folder under colcon as in the source tree. ValueError naming where it looked."""
@@ -62,7 +69,7 @@ def find_config(path):
                      f"configs ({', '.join(dirs) or 'none installed'})")
 
 
-def load_config(path):
+def load_config(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     """Read a ROS params file into {node: flat parameter dict} (nested keys joined by '.');
     a bare name is a shipped config (:func:`find_config`)."""
     path = find_config(path)
@@ -73,7 +80,7 @@ def load_config(path):
         raise ValueError(f'cannot read config {path}: {exc.strerror}') from None
     except yaml.YAMLError as exc:
         raise ValueError(f'config {path} is not valid YAML: {exc}') from None
-    cfg = {n: {} for n in NODES}
+    cfg: dict[str, dict[str, Any]] = {n: {} for n in NODES}
     for node, body in raw.items():
         name = node.strip('/').split('/')[-1]
         if name not in cfg:
@@ -87,9 +94,9 @@ def load_config(path):
     return cfg
 
 
-def parse_set(items):
+def parse_set(items: Iterable[str] | None) -> dict[str, dict[str, Any]]:
     """``--set node.param=value`` strings -> {node: {param: value}} (values parsed as YAML)."""
-    out = {n: {} for n in NODES}
+    out: dict[str, dict[str, Any]] = {n: {} for n in NODES}
     for item in items or ():
         key, sep, value = item.partition('=')
         node, dot, name = key.partition('.')
@@ -99,14 +106,16 @@ def parse_set(items):
     return out
 
 
-def merge(cfg, overrides):
+def merge(cfg: Mapping[str, Params], overrides: Mapping[str, Params] | None
+          ) -> dict[str, dict[str, Any]]:
     out = {n: dict(cfg.get(n, {})) for n in NODES}
     for n, d in (overrides or {}).items():
         out[n].update(d)
     return out
 
 
-def resolved(cfg, duration=None):
+def resolved(cfg: Mapping[str, Params], duration: float | None = None
+             ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Resolve both nodes' parameters against the table (type and range checks)."""
     sim = P.resolve('sim', cfg['sim'])
     ctrl = P.resolve('controller', cfg['controller'])
@@ -119,7 +128,7 @@ def resolved(cfg, duration=None):
     return sim, ctrl
 
 
-def default_output(config_path):
+def default_output(config_path: str) -> str:
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
     base = os.path.splitext(os.path.basename(config_path))[0]
     return os.path.join('bags', f'{base}_{stamp}')
@@ -128,7 +137,7 @@ def default_output(config_path):
 BAG_FILES = ('metadata.yaml', '.ready', '.metadata.yaml.tmp')
 
 
-def check_output(output_dir, force=False):
+def check_output(output_dir: str, force: bool = False) -> None:
     """Refuse an existing, non-empty output folder (one line naming it) unless ``force``;
     with ``force`` the earlier bag there (its ``*.mcap`` files, ``metadata.yaml``, the
     recorder's ``.ready``) is removed so the folder holds the new bag only; other files stay."""
@@ -145,13 +154,14 @@ def check_output(output_dir, force=False):
             os.remove(p)
 
 
-def params_yaml(params):
+def params_yaml(params: Params) -> str:
     return yaml.safe_dump({k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()},
                           sort_keys=True, default_flow_style=None)
 
 
-def run_offline(config_path, output_dir, duration=None, overrides=None, variant='sampled',
-                force=None):
+def run_offline(config_path: str, output_dir: str, duration: float | None = None,
+                overrides: Mapping[str, Params] | None = None, variant: str = 'sampled',
+                force: bool | None = None) -> tuple[str, Metrics, SimResult]:
     """Simulate in-process and write the bag; returns (bag folder, Metrics, SimResult).
 
     ``force``: None (library default) writes into ``output_dir`` as it is; False refuses an
@@ -170,7 +180,7 @@ def run_offline(config_path, output_dir, duration=None, overrides=None, variant=
     return output_dir, score(res, plant, law), res
 
 
-def divergence_reason(res, plant):
+def divergence_reason(res: SimResult, plant: SimPlant) -> str:
     """Why the sim's runaway rule (plant.Plant.runaway, the sim node's fail-safe) stopped an
     offline run, naming the joint and the limit as the sim node's line does. The run keeps the
     samples before the offending one, which is rebuilt by one more period from the last kept
@@ -185,7 +195,7 @@ def divergence_reason(res, plant):
     return why or 'the law output or the estimates stopped being finite'
 
 
-def divergence_line(res):
+def divergence_line(res: SimResult) -> str | None:
     """'plant diverged at t = ... s: <reason>' of a diverged offline run (the sim node's
     words), else None."""
     t = res.extra.get('diverged_at')
@@ -194,9 +204,10 @@ def divergence_line(res):
     return f"plant diverged at t = {t:.6g} s: {res.extra.get('diverged_why') or 'runaway'}"
 
 
-def score(res, plant, law):
+def score(res: SimResult, plant: SimPlant, law: Law) -> Metrics:
     """Metrics of a SimResult (storage function from the true plant parameters)."""
-    p_true = plant.true_for(law.model_labels) if getattr(law, 'urdf', False) else plant.p
+    p_true = plant.true_for(cast('UrdfLaw', law).model_labels) if getattr(law, 'urdf', False) \
+        else plant.p
     v = storage_series(law, res.x, res.ref, res.thhat, p_true) if law.has_storage else None
     m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,
                         iz=res.iz, iw=res.iw)
@@ -204,7 +215,8 @@ def score(res, plant, law):
     return m
 
 
-def write_bag(folder, res, plant, law, sim_params, ctrl_params):
+def write_bag(folder: str, res: SimResult, plant: SimPlant, law: Law, sim_params: Params,
+              ctrl_params: Params) -> str:
     """Write a SimResult as the recorder would have recorded it (docs/architecture.md):
     one message per topic and control step, log time = the step's simulation time;
     effort_commands labelled with the stamp of the state they answer (``stamp_ns``), as the
@@ -251,5 +263,5 @@ def write_bag(folder, res, plant, law, sim_params, ctrl_params):
     return folder
 
 
-def print_summary(title, m, out=print):
+def print_summary(title: str, m: Metrics, out: Callable[[str], Any] = print) -> None:
     out(format_summary(m, title))

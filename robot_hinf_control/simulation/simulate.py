@@ -12,10 +12,14 @@ R(t) + S(t) = 0 up to integration error; recorded as ``SimResult.slack``.
 A run records N + 1 samples k = 0..N (t_N = duration); the command of the last sample is
 computed and reported but not applied. The loop itself is one numba kernel per chunk.
 """
+from __future__ import annotations
+
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from .._types import ArrayLike, FloatArray, IntArray
 from ..jit import kernel
 from ..motion import planner
 from ..control.actuation import ANTI_WINDUP, cap_rate, limit_command, rate_delta
@@ -24,13 +28,20 @@ from ..model.limits import combined_limits, saturate
 from ..model.plant import plant_rhs, plant_step
 from ..control.storage import law_slack
 
+if TYPE_CHECKING:
+    from ..control.laws import Law
+    from ..model.plant import SimPlant
+    from ..motion.reference import Reference
+
 CHUNK = 20000  # samples per numba call: bounds the memory of precomputed references
 
 
 @kernel
-def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, substeps,
-                   law_limit, plant_limit, max_delta, freeze, u_prev, recap, guard, guard_cap,
-                   X, U, TH, last_applied):
+def _sampled_chunk(model_id: int, law_id: int, x: FloatArray, th: FloatArray, p: FloatArray, gains: FloatArray,
+                   const: FloatArray, refs: FloatArray, ws: FloatArray, dt: float, substeps: int,
+                   law_limit: FloatArray, plant_limit: FloatArray, max_delta: float, freeze: int,
+                   u_prev: FloatArray, recap: float, guard: int, guard_cap: float,
+                   X: FloatArray, U: FloatArray, TH: FloatArray, last_applied: int) -> int:
     """The controller's limits and anti-windup (actuation.limit_command, §1.6), then the
     plant's own effort limit; ``u_prev`` carries the last command across chunks. Returns the
     sample count done: fewer than the chunk's when a link error beyond ``recap`` (> 0) asks
@@ -67,7 +78,9 @@ def _sampled_chunk(model_id, law_id, x, th, p, gains, const, refs, ws, dt, subst
 
 
 @kernel
-def _closed_loop_rhs(model_id, law_id, nx, ns, z, ref, w, p, gains, const, limit, thtrue, dz, u):
+def _closed_loop_rhs(model_id: int, law_id: int, nx: int, ns: int, z: FloatArray, ref: FloatArray, w: FloatArray,
+                     p: FloatArray, gains: FloatArray, const: FloatArray, limit: FloatArray, thtrue: FloatArray, dz: FloatArray,
+                     u: FloatArray) -> None:
     """d/dt of (x, thhat, Iz, Iw[, S]) with the law evaluated at this stage; ns = 1 appends the
     slack integrand of storage.law_slack (verification mode), ns = 0 leaves it out."""
     nth = z.size - nx - 2 - ns
@@ -95,8 +108,10 @@ def _closed_loop_rhs(model_id, law_id, nx, ns, z, ref, w, p, gains, const, limit
 
 
 @kernel
-def _continuous_chunk(model_id, law_id, nx, ns, z, p, gains, const, thtrue, refs, ws, dt, substeps,
-                      limit, X, U, TH, IZ, IW, SL, last_applied):
+def _continuous_chunk(model_id: int, law_id: int, nx: int, ns: int, z: FloatArray, p: FloatArray, gains: FloatArray,
+                      const: FloatArray, thtrue: FloatArray, refs: FloatArray, ws: FloatArray, dt: float, substeps: int,
+                      limit: FloatArray, X: FloatArray, U: FloatArray, TH: FloatArray, IZ: FloatArray, IW: FloatArray, SL: FloatArray,
+                      last_applied: int) -> None:
     """refs/ws on the half-substep grid: index 2*substeps*k + m is t_k + m h/2.
 
     z = (x, thhat, Iz, Iw) or, with ns = 1, (x, thhat, Iz, Iw, S) recorded into SL."""
@@ -153,39 +168,39 @@ def _continuous_chunk(model_id, law_id, nx, ns, z, p, gains, const, thtrue, refs
 class SimResult:
     """Sampled series of one run; row k is the sample at t_ns[k]."""
 
-    t_ns: np.ndarray
-    x: np.ndarray            # (N+1, nx) plant state
-    u: np.ndarray            # (N+1, 2) command computed at t_k (applied over [t_k, t_k+1))
-    thhat: np.ndarray        # (N+1, n_est) estimates that produced u_k
-    ref: np.ndarray          # (N+1, 5, 2)
-    w: np.ndarray            # (N+1, nw) disturbance at t_k
+    t_ns: IntArray
+    x: FloatArray            # (N+1, nx) plant state
+    u: FloatArray            # (N+1, 2) command computed at t_k (applied over [t_k, t_k+1))
+    thhat: FloatArray        # (N+1, n_est) estimates that produced u_k
+    ref: FloatArray          # (N+1, 5, 2)
+    w: FloatArray            # (N+1, nw) disturbance at t_k
     variant: str
-    iz: np.ndarray = None    # continuous variant: int_0^t |z|^2 (RK4 state)
-    iw: np.ndarray = None
-    slack: np.ndarray = None  # continuous variant with slack=True: S(t) of §5 (RK4 state)
-    extra: dict = field(default_factory=dict)
+    iz: FloatArray | None = None    # continuous variant: int_0^t |z|^2 (RK4 state)
+    iw: FloatArray | None = None
+    slack: FloatArray | None = None  # continuous variant with slack=True: S(t) of §5 (RK4 state)
+    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def t(self):
-        return self.t_ns * 1e-9
+    def t(self) -> FloatArray:
+        return np.asarray(self.t_ns * 1e-9, dtype=np.float64)
 
     @property
-    def e1(self):
+    def e1(self) -> FloatArray:
         n = self.ref.shape[2]
         return self.x[:, 0:n] - self.ref[:, 0, :]
 
     @property
-    def e2(self):
+    def e2(self) -> FloatArray:
         n = self.ref.shape[2]
         return self.x[:, n:2 * n] - self.ref[:, 1, :]
 
 
-def sample_times_ns(duration, period_ns):
+def sample_times_ns(duration: float, period_ns: int) -> IntArray:
     n = int(round(duration * 1e9 / period_ns))
     return np.arange(n + 1, dtype=np.int64) * period_ns
 
 
-def run_reference(law, x0, reference=None):
+def run_reference(law: Law, x0: ArrayLike, reference: Reference | None = None) -> Reference:
     """The reference a run tracks: ``reference`` if given (a reference.Reference, e.g. with
     trajectories spliced in), else what the controller plans at activation for an arm
     starting at x0 (planner.initial_reference at t = 0: the profile itself when the arm starts
@@ -198,7 +213,7 @@ def run_reference(law, x0, reference=None):
     return planner.initial_reference(law, 0.0, x0[:n], v0)[0]
 
 
-def _controller_limits(plant, law):
+def _controller_limits(plant: SimPlant, law: Law) -> tuple[FloatArray, FloatArray, float, int, FloatArray]:
     """(law limit, plant limit, max change per period, freeze flag, previous-command buffer)."""
     delta = rate_delta(law.params, plant.dt)
     n = len(law.joint_names)
@@ -207,8 +222,9 @@ def _controller_limits(plant, law):
             np.full(n, np.nan) if delta > 0 else np.zeros(0))
 
 
-def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slack=False,
-             reference=None):
+def simulate(plant: SimPlant, law: Law, duration: float, variant: str = 'sampled',
+             x0: ArrayLike | None = None, thhat0: ArrayLike | None = None, slack: bool = False,
+             reference: Reference | None = None) -> SimResult:
     """Run the closed loop of ``plant`` (plant.Plant) and ``law`` (laws.Law) offline.
 
     ``slack=True`` (continuous variant only, verification): integrate the slack S of §5 in
@@ -235,7 +251,7 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
     cap = planner.guard_rate(law)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
-    recaptures = []
+    recaptures: list[float] = []
     X = np.empty((n, plant.nx))
     U = np.empty((n, 2))
     TH = np.empty((n, th.size))
@@ -276,6 +292,7 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
                     recaptures.append(float(t[k]))
                     ref_all[k:stop] = track.eval_many(t[k:stop])
         else:
+            assert iz is not None and iw is not None and sl is not None   # set above
             s = plant.substeps
             m = stop - start
             # half-substep grid from t_start to t_{stop-1} + dt (one extra period when last)
@@ -294,7 +311,7 @@ def simulate(plant, law, duration, variant='sampled', x0=None, thhat0=None, slac
                               float(plant.params.get('runaway_position', 0.0)))
 
 
-def _cut_at_divergence(res, max_velocity=0.0, max_position=0.0):
+def _cut_at_divergence(res: SimResult, max_velocity: float = 0.0, max_position: float = 0.0) -> SimResult:
     """An unstable loop (e.g. the rigid law on the elastic arm) overflows to inf/NaN or, with
     the actuators saturated, runs away: keep the samples before the first non-finite one or the
     first with a joint faster than ``max_velocity`` (the sim node's ``runaway_velocity`` rule,
@@ -322,8 +339,11 @@ def _cut_at_divergence(res, max_velocity=0.0, max_position=0.0):
     return res
 
 
-def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None, stall=None,
-                      delay=0, w_of=None):
+def simulate_stepwise(plant: SimPlant, law: Law, duration: float, x0: ArrayLike | None = None,
+                      thhat0: ArrayLike | None = None, reference: Reference | None = None,
+                      stall: tuple[float, float] | None = None, delay: int = 0,
+                      w_of: Callable[[int, FloatArray, FloatArray], ArrayLike] | None = None
+                      ) -> SimResult:
     """The sampled variant as a Python loop over ``law.evaluate`` and ``plant.step``: what the
     nodes do, for any plant and law (a URDF arm, §7, or a closed-form law on a URDF plant).
 
@@ -359,7 +379,7 @@ def simulate_stepwise(plant, law, duration, x0=None, thhat0=None, reference=None
     w_all = plant.disturbance.eval_many(t)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0))
-    recaptures = []
+    recaptures: list[float] = []
     vmax = float(plant.params.get('runaway_velocity', 0.0))
     pmax = float(plant.params.get('runaway_position', 0.0))
     stop = n

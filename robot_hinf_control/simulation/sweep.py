@@ -24,13 +24,18 @@ import json
 import math
 import os
 import re
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 from .. import params as P
+from .._types import Params
+
+if TYPE_CHECKING:
+    from ..analysis.evaluate import Analysis
 
 NODES = ('sim', 'controller', 'recorder')
 
 
-def l2_bound(gamma, v0, int_w2, slack=0.0):
+def l2_bound(gamma: float, v0: float | None, int_w2: float | None, slack: float = 0.0) -> float:
     """(B): the largest ||z||/||w|| Theorems 1/2 allow, sqrt(gamma^2 + (V(0) + slack)/int|w|^2)."""
     if int_w2 is None or not int_w2 > 0:
         return math.inf
@@ -40,7 +45,7 @@ def l2_bound(gamma, v0, int_w2, slack=0.0):
 THEOREM_LAWS = ('adaptive_hinf', 'elastic_adaptive_hinf', 'computed_torque_hinf')
 
 
-def bound_of(analysis, with_tolerance=True):
+def bound_of(analysis: Analysis, with_tolerance: bool = True) -> float:
     """(B) for an :class:`analysis.Analysis`; inf for laws without the guarantee (Slotine-Li,
     PD, computed torque: the theorem says nothing about them) or without a storage function."""
     m = analysis.metrics
@@ -50,7 +55,7 @@ def bound_of(analysis, with_tolerance=True):
     return l2_bound(m.gamma, m.v0, m.int_w2, slack)
 
 
-def resolve_key(key):
+def resolve_key(key: str) -> tuple[str, str]:
     """'gamma' -> ('controller', 'gamma'); 'sim.disturbance.scale' -> ('sim', 'disturbance.scale')."""
     node, dot, rest = key.partition('.')
     if dot and node in NODES:
@@ -64,7 +69,7 @@ def resolve_key(key):
     raise ValueError(f"sweep key '{key}' is neither NODE.PARAM nor a controller/sim parameter")
 
 
-def _text(v):
+def _text(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return ','.join(_text(x) for x in v)
     if isinstance(v, float):
@@ -72,14 +77,14 @@ def _text(v):
     return str(v)
 
 
-def point_name(point):
+def point_name(point: Mapping[str, Any]) -> str:
     """Folder name of a sweep point, e.g. ``gamma=0.1_law=pd`` (filesystem-safe)."""
     parts = [f'{k.split(".", 1)[1] if k.split(".", 1)[0] in NODES else k}={_text(v)}'
              for k, v in point.items()]
     return re.sub(r'[^A-Za-z0-9_.,=+-]', '_', '_'.join(parts)) or 'point'
 
 
-def combinations(sweeps):
+def combinations(sweeps: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     """Cartesian product of ``{key: [values]}`` -> list of {key: value} (order kept)."""
     keys = list(sweeps)
     for k in keys:
@@ -88,7 +93,8 @@ def combinations(sweeps):
     return [dict(zip(keys, vals)) for vals in itertools.product(*(sweeps[k] for k in keys))]
 
 
-def _merge(overrides, point):
+def _merge(overrides: Mapping[str, Params] | None, point: Mapping[str, Any]
+           ) -> dict[str, dict[str, Any]]:
     out = {n: dict((overrides or {}).get(n, {})) for n in NODES}
     for key, value in point.items():
         node, name = resolve_key(key)
@@ -96,7 +102,8 @@ def _merge(overrides, point):
     return out
 
 
-def _run_one(config_path, folder, offline, duration, overrides, variant):
+def _run_one(config_path: str, folder: str, offline: bool, duration: float | None,
+             overrides: Mapping[str, Params], variant: str) -> str:
     from . import experiment as X
     if hasattr(X, 'run'):
         return X.run(config_path, folder, offline=offline, duration=duration, overrides=overrides,
@@ -107,8 +114,10 @@ def _run_one(config_path, folder, offline, duration, overrides, variant):
     return run_graph(config_path, folder, duration=duration, overrides=overrides)
 
 
-def run_sweep(config_path, sweeps, output_dir, offline=True, duration=None, overrides=None,
-              variant='sampled', out=print, plot=True):
+def run_sweep(config_path: str, sweeps: Mapping[str, Sequence[Any]], output_dir: str,
+              offline: bool = True, duration: float | None = None,
+              overrides: Mapping[str, Params] | None = None, variant: str = 'sampled',
+              out: Callable[[str], Any] = print, plot: bool = True) -> list[tuple[dict[str, Any], str]]:
     """Run every combination of ``sweeps`` ({key: [values]}); returns [(point, bag folder)].
 
     Each bag is kept under ``output_dir/<point-name>/``. Prints the comparison table and the
@@ -121,8 +130,8 @@ def run_sweep(config_path, sweeps, output_dir, offline=True, duration=None, over
     for key in sweeps:
         resolve_key(key)
     os.makedirs(output_dir, exist_ok=True)
-    results = []
-    analyses = []
+    results: list[tuple[dict[str, Any], str]] = []
+    analyses: list[Analysis] = []
     for i, point in enumerate(points, 1):
         name = point_name(point)
         folder = os.path.join(output_dir, name)
@@ -146,9 +155,10 @@ def run_sweep(config_path, sweeps, output_dir, offline=True, duration=None, over
     return results
 
 
-def attenuation_points(results, analyses):
+def attenuation_points(results: Sequence[tuple[Mapping[str, Any], str]],
+                       analyses: Sequence[Analysis]) -> list[dict[str, Any]]:
     """One dict per point: gamma, measured l2_ratio, bound (B), e1_window, V(0), series."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for (point, bag), a in zip(results, analyses):
         m = a.metrics
         others = {k: v for k, v in point.items() if resolve_key(k) != ('controller', 'gamma')}
@@ -165,7 +175,7 @@ def attenuation_points(results, analyses):
     return rows
 
 
-def format_attenuation(rows):
+def format_attenuation(rows: Sequence[Mapping[str, Any]]) -> str:
     lines = ['attenuation: measured ||z||/||w|| against the bound sqrt(gamma^2 + V(0)/int|w|^2)',
              f'{"point":40s} {"gamma":>8s} {"ratio":>10s} {"bound":>10s} {"V(0)":>10s} '
              f'{"|e1| rms win":>12s}  verdict']
