@@ -26,7 +26,7 @@ from robot_hinf_control.simulation.experiment import load_config, resolved  # no
 from robot_hinf_control.jit import kernel  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
 from robot_hinf_control.analysis.metrics import dissipation_residual  # noqa: E402
-from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.model.plant import make_plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 from robot_hinf_control.control.storage import storage_series  # noqa: E402
 
@@ -48,7 +48,7 @@ def configured(disturb):
     if not disturb:
         cfg['sim']['disturbance.profile'] = 'none'
     s, c = resolved(cfg, 10.0)
-    return Plant(s), make_law(c)
+    return make_plant(s), make_law(c)
 
 
 def verification_run(plant, law):

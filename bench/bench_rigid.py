@@ -19,13 +19,13 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from timing import best  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
 from robot_hinf_control.control.kernels import evaluate_law  # noqa: E402
-from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.model.plant import make_plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 
 
 def main():
     law = make_law({})
-    plant = Plant({})
+    plant = make_plant({})
     x = np.array([0.01, -0.02, 0.1, 0.2])
     ref = law.reference(0.3)
     th = law.thhat0.copy()

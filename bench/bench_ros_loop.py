@@ -217,10 +217,10 @@ def role_sim(kind, mode, duration, rate):
     from std_msgs.msg import Float64MultiArray
 
     from robot_hinf_control.nodes.common import data_qos
-    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.model.plant import make_plant
     rclpy.init()
     node = Node('sim')
-    plant = Plant({'rate_hz': rate})
+    plant = make_plant({'rate_hz': rate})
     qos = data_qos(1000)
     pub = node.create_publisher(JointState, 'joint_states', qos)
     n_last = int(round(duration * 1e9 / plant.period_ns))

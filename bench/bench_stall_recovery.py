@@ -18,7 +18,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 
 from robot_hinf_control.simulation.experiment import load_config, merge, resolved  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
-from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.model.plant import make_plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate_stepwise  # noqa: E402
 
 CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'config', 'paper_rigid.yaml')
@@ -28,7 +28,7 @@ TRACK = 0.05
 def stall_run(t0, length=3.0, after=6.0, adaptation='rate_limited'):
     cfg = merge(load_config(CONFIG), {'controller': {'recapture_adaptation': adaptation}})
     sim_p, ctrl_p = resolved(cfg, None)
-    plant, law = Plant(sim_p), make_law(ctrl_p)
+    plant, law = make_plant(sim_p), make_law(ctrl_p)
     res = simulate_stepwise(plant, law, t0 + length + after, stall=(t0, length))
     t = res.t
     e = res.e1

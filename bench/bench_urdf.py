@@ -32,7 +32,7 @@ sys.path.insert(0, os.path.join(ROOT, 'bench'))
 from timing import best  # noqa: E402
 from robot_hinf_control.simulation import experiment as E  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
-from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.model.plant import make_plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 
 CONFIGS = {'UR5e': 'config/ur5e.yaml', 'Panda': 'config/panda.yaml'}
@@ -53,7 +53,7 @@ def stop(procs):
 def build(config):
     cfg = E.load_config(os.path.join(ROOT, config))
     sim_p, ctrl_p = E.resolved(cfg)
-    return Plant(sim_p), make_law(ctrl_p), sim_p
+    return make_plant(sim_p), make_law(ctrl_p), sim_p
 
 
 def per_call_us(fn, calls):

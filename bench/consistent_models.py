@@ -20,7 +20,7 @@ sys.path.insert(0, ROOT)
 from robot_hinf_control.simulation import experiment as E  # noqa: E402
 from robot_hinf_control.control import geometry as G  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
-from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.model.plant import make_plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate_stepwise  # noqa: E402
 
 CONFIGS = {'Panda': 'config/panda.yaml', 'UR5e': 'config/ur5e.yaml'}
@@ -55,7 +55,7 @@ def main():
         sim_p, ctrl_p = E.resolved(cfg)
         for geometry in ('euclidean', 'consistent'):
             law = make_law(dict(ctrl_p, adaptation_geometry=geometry))
-            plant = Plant(sim_p)
+            plant = make_plant(sim_p)
             res = simulate_stepwise(plant, law, sim_p['duration'])
             theta = plant.true_for(law.model_labels)
             qs = postures(law)

@@ -44,7 +44,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from robot_hinf_control.simulation import experiment as E  # noqa: E402
 from robot_hinf_control.model.disturbance import window  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
-from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.model.plant import make_plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import sample_times_ns, simulate, simulate_stepwise  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -55,7 +55,7 @@ TOOL_FRAMES = ('tool0', 'panda_hand_tcp', 'link2')
 def build(config, overrides=None, duration=None):
     cfg = E.merge(E.load_config(config), overrides)
     sim_p, ctrl_p = E.resolved(cfg, duration)
-    return Plant(sim_p), make_law(ctrl_p), sim_p
+    return make_plant(sim_p), make_law(ctrl_p), sim_p
 
 
 def run_loop(plant, law, duration, delay=0, worst_case=None):

@@ -18,7 +18,7 @@ def warm() -> float:
 
     from .control.kernels import LAW_ID
     from .control.laws import make_law
-    from .model.plant import Plant
+    from .model.plant import make_plant
     from .simulation.simulate import simulate
     from .control.storage import storage_series
 
@@ -26,7 +26,7 @@ def warm() -> float:
     for model, laws in (('rigid_2link', ('adaptive_hinf', 'slotine_li', 'computed_torque',
                                          'computed_torque_hinf', 'pd')),
                         ('elastic_2link', ('elastic_adaptive_hinf', 'motor_pd', 'adaptive_hinf'))):
-        plant = Plant({'model': model, 'disturbance.profile': 'paper'})
+        plant = make_plant({'model': model, 'disturbance.profile': 'paper'})
         for name in laws:
             assert name in LAW_ID
             params: dict[str, object] = {'model': model, 'law': name}
@@ -43,7 +43,7 @@ def warm() -> float:
             plant.step(plant.initial_state(), np.asarray(u), np.zeros(plant.nw))
             plant.runaway(plant.initial_state(), 1.0, 1.0)
     # model urdf calls the shared Theorem 1 kernel from Python (its own specialisation)
-    plant = Plant({'model': 'urdf', 'urdf_path': 'paper_2link.urdf'})
+    plant = make_plant({'model': 'urdf', 'urdf_path': 'paper_2link.urdf'})
     for name in ('adaptive_hinf', 'computed_torque_hinf'):
         law = make_law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
         simulate(plant, law, 0.002)

@@ -99,7 +99,7 @@ from rclpy.node import Node
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import common as C
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
 RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
@@ -128,7 +128,7 @@ class SimNode(Node):
         from std_msgs.msg import Float64MultiArray
 
         self.values = C.declare_table(self, 'sim')
-        self.plant = Plant(self.values)
+        self.plant = make_plant(self.values)
         pl = self.plant
         self.x = pl.initial_state()
         self.mode = self.values['mode']

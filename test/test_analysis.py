@@ -20,7 +20,7 @@ from robot_hinf_control.analysis.tables import format_table
 from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.bag.schema import full_text
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate
 from robot_hinf_control.control.storage import storage_series
 
@@ -242,7 +242,7 @@ def test_corrupted_and_truncated_bags(tmp_path):
 
 def test_commands_paired_in_order_with_late_start(tmp_path):
     """A recorder that missed the first 3 commands: the shift is found from applied efforts."""
-    plant, law = Plant({}), make_law({})
+    plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 0.5)
     bw = BagWriter(tmp_path / 'late')
     applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
@@ -257,7 +257,7 @@ def test_commands_paired_in_order_with_late_start(tmp_path):
 
 def test_commands_lost_mid_run_do_not_shift_the_rest(tmp_path):
     """The recorder lost 40 commands in the middle (seen in a lockstep graph run)."""
-    plant, law = Plant({}), make_law({})
+    plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 0.5)
     keep = np.r_[0:100, 140:res.t_ns.size]
     applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
@@ -297,7 +297,7 @@ def _sampled_with_gain_change(plant, law1, law2, duration, t_switch):
 
 
 def test_gain_change_restarts_the_residual(tmp_path):
-    plant = Plant({})
+    plant = make_plant({})
     p1 = {'law': 'adaptive_hinf', 'gamma': 0.1, 'adaptation_gain': [200.0]}
     change = {'gamma': 0.3, 'adaptation_gain': [100.0]}
     law1 = make_law(p1)
@@ -338,7 +338,7 @@ def test_bag_agrees_with_offline_ground_truth(tmp_path):
     """Offline run -> bag -> analyze_bag gives the numbers of metrics on the SimResult."""
     from robot_hinf_control.simulation import experiment as X
     from robot_hinf_control.analysis.metrics import compute_metrics
-    plant, law = Plant({}), make_law({})
+    plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 4.0)
     X.write_bag(str(tmp_path / 'gt'), res, plant, law, plant.params, law.params)
     v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
@@ -355,7 +355,7 @@ def test_bag_agrees_with_offline_ground_truth(tmp_path):
 
 def test_namespaced_topics_and_mcap_file_path(tmp_path):
     """A graph run under a namespace (/arm/joint_states ...), read from the .mcap file itself."""
-    plant, law = Plant({}), make_law({})
+    plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 0.3)
     bw = BagWriter(tmp_path / 'ns')
     applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
@@ -393,7 +393,7 @@ def test_late_commands_do_not_break_the_in_order_pairing():
 def test_decimated_estimates_residual_at_published_samples(tmp_path):
     """estimate_publish_decimation = 10: V is evaluated only where thhat was published."""
     from robot_hinf_control.simulation import experiment as X
-    plant, law = Plant({}), make_law({})
+    plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 2.0)
     X.write_bag(str(tmp_path / 'full'), res, plant, law, plant.params, law.params)
     bw = BagWriter(tmp_path / 'dec')

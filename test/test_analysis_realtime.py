@@ -18,7 +18,7 @@ from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.simulation.experiment import (load_config, merge, params_yaml, resolved,
                                            run_offline, score)
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -38,7 +38,7 @@ def offline(tmp_path_factory):
     overrides = {'sim': {'disturbance.profile': 'paper'}}
     _, metrics, res = run_offline(CONFIG, str(folder), duration=DURATION, overrides=overrides)
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), overrides), DURATION)
-    plant, law = Plant(sim_p), make_law(ctrl_p)
+    plant, law = make_plant(sim_p), make_law(ctrl_p)
     assert res.t_ns.size == N and res.extra.get('diverged_at') is None
     return {'full': folder, 'res': res, 'plant': plant, 'law': law, 'sim_p': sim_p,
             'metrics': metrics}
@@ -286,7 +286,7 @@ def test_rigid_law_on_the_elastic_arm_runs_away_with_default_limits():
     def run(sim_extra=None):
         s, c = resolved({'sim': {**cfg['sim'], **(sim_extra or {})},
                          'controller': {**cfg['controller'], **rigid}}, 3.0)
-        plant, law = Plant(s), make_law(c)
+        plant, law = make_plant(s), make_law(c)
         return plant, law, simulate(plant, law, 3.0, 'sampled')
 
     plant, law, res = run()

@@ -5,13 +5,13 @@ import pytest
 
 from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.analysis.metrics import compute_metrics
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate
 from robot_hinf_control.control.storage import storage_series
 
 
 def run(law_params=None, sim_params=None, variant='continuous', duration=10.0, gamma_v=None):
-    plant = Plant(sim_params or {})
+    plant = make_plant(sim_params or {})
     law = make_law(law_params or {})
     res = simulate(plant, law, duration, variant)
     # score every rigid law with the storage function of the gamma it claims (§6.3 notes)
@@ -133,7 +133,7 @@ def test_slack_identity_theorem1(gain, v0):
     """§5 sharper check: with S = int (mu1|e1|^2 + alpha3|r|^2 + gamma^2|w - w*|^2) dt in the RK4
     state, R(t) + S(t) = 0 to integration error (spec: 1e-10 to 4e-8 absolute at dt = 1 ms)
     for the paper row gamma = 0.1, Gamma = I and 200 I; Slotine-Li has no such identity."""
-    plant, law = Plant({}), make_law({'gamma': 0.1, 'adaptation_gain': gain})
+    plant, law = make_plant({}), make_law({'gamma': 0.1, 'adaptation_gain': gain})
     res = simulate(plant, law, 10.0, 'continuous', slack=True)
     v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
     m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,

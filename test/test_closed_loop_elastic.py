@@ -5,7 +5,7 @@ import pytest
 
 from robot_hinf_control.simulation.experiment import load_config, resolved, score
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate
 
 CFG = load_config('config/elastic.yaml')
@@ -24,7 +24,7 @@ NO_LIMIT = {'effort_limit': [0.0]}
 def run(ctrl=None, sim=None, variant='continuous', duration=10.0):
     s, c = resolved({'sim': {**CFG['sim'], **NO_LIMIT, **(sim or {})},
                      'controller': {**CFG['controller'], **NO_LIMIT, **(ctrl or {})}}, duration)
-    plant, law = Plant(s), make_law(c)
+    plant, law = make_plant(s), make_law(c)
     res = simulate(plant, law, duration, variant)
     return res, score(res, plant, law)
 

@@ -14,7 +14,7 @@ from robot_hinf_control.control import geometry as G
 from robot_hinf_control.simulation.experiment import load_config, resolved, run_offline
 from robot_hinf_control.control.conditions import GainError
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -78,7 +78,7 @@ def test_shipped_arms_are_consistent_and_the_euclidean_panda_run_is_not():
     sim_p, ctrl_p = panda_params()
     law = make_law(ctrl_p)
     assert G.consistent(G.bodies(law.nominal_theta, 7)).all()
-    res = simulate_stepwise(Plant(sim_p), law, 0.3)
+    res = simulate_stepwise(make_plant(sim_p), law, 0.3)
     bad = np.array([~G.consistent(G.bodies(th, 7)) for th in res.thhat])
     assert bad[-1].sum() >= 3
 
@@ -155,7 +155,7 @@ def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
     rng = np.random.default_rng(seed)
     sim_p, ctrl_p = panda_params()
     law = make_law(dict(ctrl_p, **CONSISTENT))
-    plant = Plant(sim_p)
+    plant = make_plant(sim_p)
     n, nb = law.n, 7
     theta = plant.true_for(law.model_labels)
     th = perturbed(theta, nb, rng, 0.1)
@@ -260,7 +260,7 @@ def test_panda_estimates_stay_consistent_and_the_bag_residual_is_within_toleranc
     assert abs(a.metrics.residual_max - metrics.residual_max) <= 1e-9 * max(1.0, metrics.v0)
     # the analysis scored it with the Bregman storage: V(0) is that of (BV), not the Euclidean
     sim_p, ctrl_p = panda_params()
-    plant = Plant(sim_p)
+    plant = make_plant(sim_p)
     theta = plant.true_for(make_law(ctrl_p).model_labels)
     lc = make_law(dict(ctrl_p, **CONSISTENT))
     v0 = lc.storage_series(res.x[:1], res.ref[:1], res.thhat[:1], theta)[0]
@@ -310,7 +310,7 @@ def test_an_estimate_from_outside_the_set_gets_a_finite_rate_and_is_floored_back
     sim_p, ctrl_p = panda_params()
     law = make_law(dict(ctrl_p, **CONSISTENT))
     euclid = make_law(ctrl_p)
-    res = simulate_stepwise(Plant(sim_p), euclid, 0.2)
+    res = simulate_stepwise(make_plant(sim_p), euclid, 0.2)
     th = res.thhat[-1].copy()
     assert not G.consistent(G.bodies(th, 7)).all()
     ref = law.reference(0.2)

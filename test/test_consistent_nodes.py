@@ -27,10 +27,10 @@ def test_consistent_projected_estimates_over_the_graph_equal_offline(tmp_path):
     from std_msgs.msg import Float64MultiArray
 
     from robot_hinf_control.control.laws import make_law
-    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.model.plant import make_plant
     from robot_hinf_control.simulation.simulate import simulate
 
-    plant = Plant(SIM_P)
+    plant = make_plant(SIM_P)
     law = make_law(CONSISTENT_P)
     res = simulate(plant, law, SIM_P['duration'], 'sampled')
     n = res.t_ns.size

@@ -11,7 +11,7 @@ import pytest
 from robot_hinf_control.control import geometry as G
 from robot_hinf_control.simulation.experiment import load_config, resolved, score
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -29,7 +29,7 @@ def relative_distance(law, th):
 def test_projection_is_tangent_and_turns_I1_into_D_pointwise(geometry):
     sim_p, ctrl_p = resolved(load_config(PANDA))
     free = make_law(dict(ctrl_p, adaptation_geometry=geometry))
-    plant = Plant(sim_p)
+    plant = make_plant(sim_p)
     n = free.n
     theta = plant.true_for(free.model_labels)      # = theta_c: inside the ball
     rng = np.random.default_rng(5)
@@ -81,12 +81,12 @@ def bias_run(ctrl_changes, duration=3.0):
     """The Panda config started at the exact parameters, under a constant bias of 5 % of
     each joint's effort limit from 0.2 s on (not square integrable)."""
     sim_p, ctrl_p = resolved(load_config(PANDA))
-    lim = Plant(sim_p).effort_limit
+    lim = make_plant(sim_p).effort_limit
     sim_p = dict(sim_p, duration=duration, **{
         'disturbance.profile': 'steps', 'disturbance.t_start': 0.2,
         'disturbance.t_end': duration + 10.0, 'disturbance.amplitude': list(0.05 * lim)})
     law = make_law(dict(ctrl_p, initial_estimate_scale=1.0, **ctrl_changes))
-    plant = Plant(sim_p)
+    plant = make_plant(sim_p)
     res = simulate_stepwise(plant, law, duration)
     return law, plant, res
 

@@ -13,7 +13,7 @@ from robot_hinf_control.model.dynamics import elastic_energy, elastic_rhs, gravi
 from robot_hinf_control.simulation.experiment import load_config, resolved
 from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.analysis.metrics import compute_metrics, l2_incremental
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate
 from robot_hinf_control.control.storage import storage_series
 
@@ -30,7 +30,7 @@ def configured(gamma=1.0, disturb=True):
             'alpha4': rec.alpha4, 'alpha5': rec.alpha5, 'effort_limit': [0.0]}
     sim = {**CFG['sim'], 'effort_limit': [0.0], **({} if disturb else {'disturbance.profile': 'none'})}
     s, c = resolved({'sim': sim, 'controller': ctrl}, 10.0)
-    return Plant(s), make_law(c)
+    return make_plant(s), make_law(c)
 
 
 @pytest.fixture(scope='module')

@@ -15,12 +15,12 @@ from robot_hinf_control.analysis import figures as F  # noqa: E402
 from robot_hinf_control.analysis.plotting import decimate  # noqa: E402
 from robot_hinf_control.analysis.estimate_figures import fig_estimates  # noqa: E402
 from robot_hinf_control.control.laws import make_law  # noqa: E402
-from robot_hinf_control.model.plant import Plant  # noqa: E402
+from robot_hinf_control.model.plant import make_plant  # noqa: E402
 from robot_hinf_control.simulation.simulate import simulate  # noqa: E402
 
 
 def _analysis(sim, ctrl, duration):
-    plant, law = Plant(sim), make_law(ctrl)
+    plant, law = make_plant(sim), make_law(ctrl)
     res = simulate(plant, law, duration)
     return A.analyze(run_from_sim(res, plant, law, name=ctrl.get('law', 'adaptive_hinf')))
 

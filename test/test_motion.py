@@ -18,7 +18,7 @@ from robot_hinf_control.motion import joint_trajectory as R
 from robot_hinf_control.simulation.experiment import load_config, merge, resolved, score
 from robot_hinf_control.control.conditions import GainError
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate
 
 PANDA_HOME = [0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4]
@@ -28,7 +28,7 @@ UR5E_HOME = [0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]
 def _setup(config, sim=None, controller=None, duration=None):
     over = {'sim': dict(sim or {}), 'controller': dict(controller or {})}
     sim_p, ctrl_p = resolved(merge(load_config(config), over), duration)
-    return Plant(sim_p), make_law(ctrl_p), sim_p
+    return make_plant(sim_p), make_law(ctrl_p), sim_p
 
 
 _BASE = {}

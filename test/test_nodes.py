@@ -124,11 +124,11 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
     from std_msgs.msg import Float64MultiArray
 
     from robot_hinf_control.control.laws import make_law
-    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.model.plant import make_plant
     from robot_hinf_control.simulation.simulate import simulate
 
     sim_p, ctrl_p = LOCKSTEP_CASES[case]
-    plant = Plant(sim_p)
+    plant = make_plant(sim_p)
     try:
         law = make_law(ctrl_p)
     except Exception as exc:  # noqa: BLE001 - a law still being written

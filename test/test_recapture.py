@@ -11,7 +11,7 @@ import pytest
 
 from robot_hinf_control.simulation.experiment import load_config, merge, resolved
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 
 from ros_fixtures import ROOT
@@ -22,7 +22,7 @@ CONFIG = f'{ROOT}/config/paper_rigid.yaml'
 def stalled(t0, adaptation='rate_limited', length=3.0, after=5.0):
     cfg = merge(load_config(CONFIG), {'controller': {'recapture_adaptation': adaptation}})
     sim_p, ctrl_p = resolved(cfg, None)
-    plant, law = Plant(sim_p), make_law(ctrl_p)
+    plant, law = make_plant(sim_p), make_law(ctrl_p)
     return simulate_stepwise(plant, law, t0 + length + after, stall=(t0, length)), law
 
 
@@ -82,7 +82,7 @@ def test_an_arm_moving_at_the_first_state_is_braked_first_offline_as_in_the_node
     from robot_hinf_control.simulation.simulate import simulate
     over = {'sim': {'initial_positions': [0.3, -0.5], 'initial_velocities': [-3.0, 4.0]}}
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), over), 6.0)
-    runs = [f(Plant(sim_p), make_law(ctrl_p), 6.0) for f in (simulate, simulate_stepwise)]
+    runs = [f(make_plant(sim_p), make_law(ctrl_p), 6.0) for f in (simulate, simulate_stepwise)]
     for res in runs:
         assert res.extra.get('diverged_at') is None
         np.testing.assert_array_equal(res.ref[0, 0], [0.3, -0.5])
@@ -101,8 +101,8 @@ def test_frozen_initial_estimates_would_drop_the_arm():
     over = {'sim': {'initial_positions': [0.2, 0.2], 'initial_velocities': [1.0, -1.0]},
             'controller': {'adaptation_gain': [1e-12]}}
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), over), 4.0)
-    res = simulate_stepwise(Plant(sim_p), make_law(ctrl_p), 4.0)
+    res = simulate_stepwise(make_plant(sim_p), make_law(ctrl_p), 4.0)
     assert res.extra.get('diverged_at') is not None or np.max(np.abs(res.e1[-500:])) > 0.5
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), {'sim': over['sim']}), 4.0)
-    res = simulate_stepwise(Plant(sim_p), make_law(ctrl_p), 4.0)
+    res = simulate_stepwise(make_plant(sim_p), make_law(ctrl_p), 4.0)
     assert res.extra.get('diverged_at') is None and np.max(np.abs(res.e1[-500:])) < 0.05

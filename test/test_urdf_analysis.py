@@ -29,7 +29,7 @@ from robot_hinf_control.bag import BagWriter, cdr
 from robot_hinf_control.simulation.experiment import (load_config, merge, params_yaml, resolved,
                                            run_offline)
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.model.urdf_model import URDF_DIR
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -78,7 +78,7 @@ def offline(config, folder, overrides=None, duration=None):
     """run_offline's bag with its score (metrics), SimResult, Plant and Law."""
     _, metrics, res = run_offline(config, str(folder), duration=duration, overrides=overrides)
     sim_p, ctrl_p = resolved(merge(load_config(config), overrides), duration)
-    return {'bag': str(folder), 'metrics': metrics, 'res': res, 'plant': Plant(sim_p),
+    return {'bag': str(folder), 'metrics': metrics, 'res': res, 'plant': make_plant(sim_p),
             'law': make_law(ctrl_p), 'sim_p': sim_p}
 
 

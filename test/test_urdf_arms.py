@@ -8,7 +8,7 @@ from robot_hinf_control.simulation.experiment import load_config, resolved, scor
 from robot_hinf_control.control.conditions import GainError
 from robot_hinf_control.control.laws import ClosedFormLaw, Law, make_law
 from robot_hinf_control.control.urdf_law import UrdfLaw
-from robot_hinf_control.model.plant import Plant, UrdfPlant
+from robot_hinf_control.model.plant import Plant, UrdfPlant, make_plant
 from robot_hinf_control.simulation.simulate import simulate
 
 PAPER = 'config/paper_rigid.yaml'
@@ -23,11 +23,14 @@ def paper():
 
 def test_factories_dispatch_on_the_model(paper):
     sim, ctrl = paper
-    assert isinstance(Plant(dict(sim, **URDF)), UrdfPlant)
+    assert isinstance(make_plant(dict(sim, **URDF)), UrdfPlant)
     assert isinstance(make_law(dict(ctrl, **URDF)), UrdfLaw)
-    assert type(Plant(sim)) is Plant and type(make_law(ctrl)) is ClosedFormLaw
+    assert type(make_plant(sim)) is Plant and type(make_law(ctrl)) is ClosedFormLaw
     # one abstraction: both kinds are a Law, with its with_changes
     assert isinstance(make_law(dict(ctrl, **URDF)), Law) and isinstance(make_law(ctrl), Law)
+    # Plant itself is the two-link plant only (it used to turn into a UrdfPlant by __new__)
+    with pytest.raises(ValueError, match='make_plant'):
+        Plant(dict(sim, **URDF))
 
 
 def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
@@ -35,8 +38,8 @@ def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
     scenario (10 s, 1 kHz, disturbance on)."""
     sim, ctrl = paper
     law = make_law(ctrl)
-    a = simulate(Plant(sim), law, 10.0)
-    b = simulate(Plant(dict(sim, **URDF)), law, 10.0)
+    a = simulate(make_plant(sim), law, 10.0)
+    b = simulate(make_plant(dict(sim, **URDF)), law, 10.0)
     np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.thhat, a.thhat, rtol=0, atol=1e-9)
@@ -45,8 +48,8 @@ def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
 @pytest.mark.parametrize('name', ['computed_torque_hinf', 'computed_torque', 'pd'])
 def test_urdf_laws_without_adaptation_reproduce_the_closed_form(paper, name):
     sim, ctrl = paper
-    cf_plant, cf_law = Plant(sim), make_law(dict(ctrl, law=name))
-    u_plant, u_law = Plant(dict(sim, **URDF)), make_law(dict(ctrl, law=name, **URDF))
+    cf_plant, cf_law = make_plant(sim), make_law(dict(ctrl, law=name))
+    u_plant, u_law = make_plant(dict(sim, **URDF)), make_law(dict(ctrl, law=name, **URDF))
     a = simulate(cf_plant, cf_law, 10.0)
     b = simulate(u_plant, u_law, 10.0)
     np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
@@ -61,7 +64,7 @@ def test_standard_parameter_estimates_start_at_half_and_keep_the_bound(paper):
     """The adaptive URDF law estimates the 20 standard parameters (a different estimator than
     the 5 base parameters, §7.2); with Gamma = 20 it keeps the dissipation bound."""
     sim, ctrl = paper
-    plant = Plant(dict(sim, **URDF))
+    plant = make_plant(dict(sim, **URDF))
     law = make_law(dict(ctrl, adaptation_gain=[20.0], **URDF))
     assert law.n_estimates == 20 and law.labels[0] == 'link1.m'
     np.testing.assert_allclose(law.thhat0, 0.5 * plant.p)
@@ -90,7 +93,7 @@ def _ur5e(law='adaptive_hinf', disturbance='none', **extra):
                                           'trajectory.amplitude': [0.05],
                                           'trajectory.phase': [-1.5707963267948966]})
     ctrl.update(extra)
-    return Plant(sim), make_law(ctrl)
+    return make_plant(sim), make_law(ctrl)
 
 
 def test_six_joint_arm_tracks_without_disturbance_and_keeps_the_bound_with_it():
@@ -110,7 +113,7 @@ def test_urdf_effort_limits_are_the_default_and_cap_explicit_ones():
     plant, law = _ur5e()
     np.testing.assert_allclose(plant.effort_limit, [150, 150, 150, 28, 28, 28])
     np.testing.assert_allclose(law.effort_limit, [150, 150, 150, 28, 28, 28])
-    capped = Plant(dict(UR5E, effort_limit=[100.0]))
+    capped = make_plant(dict(UR5E, effort_limit=[100.0]))
     np.testing.assert_allclose(capped.effort_limit, [100, 100, 100, 28, 28, 28])
     assert law.with_changes({'effort_limit': [10.0]}).effort_limit.tolist() == [10.0] * 6
 
@@ -148,7 +151,7 @@ def test_a_runaway_urdf_plant_stops_the_offline_run():
     at the sim's runaway rule instead of overflowing."""
     pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
     joints = [f'panda_joint{i}' for i in range(1, 8)]
-    plant = Plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
+    plant = make_plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
                    'initial_positions': pose, 'effort_limit': [0.0], 'disturbance.profile': 'none'})
     plant.effort_limit[:] = 0.0      # no saturation: let it run away
     law = make_law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
@@ -171,7 +174,7 @@ def test_urdf_limits_are_the_robots_safety_stop():
     # stretches stop adapting and the swing builds up later, 1.3 s instead of 0.09 s)
     law = make_law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
                'trajectory.offset': pose, 'anti_windup': 'none'})
-    plant = Plant(base)
+    plant = make_plant(base)
     res = simulate(plant, law, 2.0)
     assert 0.0 < res.extra['diverged_at'] < 0.5
     x = res.x[-1].copy()
@@ -184,7 +187,7 @@ def test_urdf_limits_are_the_robots_safety_stop():
     assert 'panda_joint4 = 0.1 is more than 0.1 beyond its URDF limits [-3.0718, -0.0698]' \
         in plant.runaway(x, 100.0, 100.0)
     assert plant.runaway(np.concatenate([pose, np.zeros(7)]), 100.0, 100.0) is None
-    free = Plant(dict(base, urdf_limits=False))
+    free = make_plant(dict(base, urdf_limits=False))
     res = simulate(free, law, 2.0)
     assert 'diverged_at' not in res.extra          # a violent limit cycle, within 100 rad/s
     assert np.abs(res.x[:, 7:]).max() > 5.0

@@ -18,7 +18,7 @@ import pytest
 
 from robot_hinf_control.simulation import experiment as E
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANDA_JOINTS = tuple(f'panda_joint{i}' for i in range(1, 8))
@@ -35,7 +35,7 @@ CONFIGS = {
 def build(name, overrides=None):
     cfg = E.merge(E.load_config(os.path.join(ROOT, 'config', name)), overrides)
     sim_p, ctrl_p = E.resolved(cfg)
-    return Plant(sim_p), make_law(ctrl_p)
+    return make_plant(sim_p), make_law(ctrl_p)
 
 
 @pytest.fixture(scope='module', params=sorted(CONFIGS))

@@ -11,7 +11,7 @@ import pytest
 
 from robot_hinf_control.simulation.experiment import load_config, resolved, score
 from robot_hinf_control.control.laws import make_law
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 from robot_hinf_control.model.urdf_model import UrdfModel, urdf_xml
 
@@ -53,11 +53,11 @@ def test_friction_columns_keep_the_regressor_exact():
 
 def test_sim_friction_dissipates_energy_at_its_power_and_is_published():
     sim_p, _ = resolved(load_config(PANDA))
-    plant = Plant(dict(sim_p, **FRICTION))
+    plant = make_plant(dict(sim_p, **FRICTION))
     labels, values = plant.true_parameters()
     lookup = dict(zip(labels, values))
     assert lookup['panda_joint3.viscous'] == 1.0 and lookup['panda_joint3.coulomb'] == 0.5
-    assert Plant(sim_p).true_for(['panda_joint3.viscous', 'panda_joint3.coulomb']).tolist() == [0, 0]
+    assert make_plant(sim_p).true_for(['panda_joint3.viscous', 'panda_joint3.coulomb']).tolist() == [0, 0]
     rng = np.random.default_rng(1)
     n = plant.n
     x = np.concatenate([plant.initial_state()[:n], rng.uniform(-0.5, 0.5, n)])
@@ -77,7 +77,7 @@ def test_sim_friction_dissipates_energy_at_its_power_and_is_published():
 @pytest.mark.parametrize('geometry', ['euclidean', 'consistent'])
 def test_identity_I1_pointwise_with_friction_in_plant_and_law(geometry):
     sim_p, ctrl_p = resolved(load_config(PANDA))
-    plant = Plant(dict(sim_p, **FRICTION))
+    plant = make_plant(dict(sim_p, **FRICTION))
     law = make_law(dict(ctrl_p, friction_columns=True, friction_velocity_scale=VS,
                    adaptation_geometry=geometry))
     theta = plant.true_for(law.model_labels)
@@ -117,7 +117,7 @@ def test_panda_with_friction_and_armature_residual_needs_the_columns():
     sim_p = dict(sim_p, duration=2.0, armature=[0.1], **FRICTION)
     out = {}
     for cols in (False, True):
-        plant = Plant(sim_p)
+        plant = make_plant(sim_p)
         law = make_law(dict(ctrl_p, friction_columns=cols, friction_velocity_scale=VS,
                        friction_adaptation_gain=[10.0], armature_columns=cols))
         res = simulate_stepwise(plant, law, 2.0)
@@ -132,7 +132,7 @@ def test_frictionless_sim_publishes_what_it_did_and_the_bag_is_scored_with_zero_
     from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.simulation.experiment import run_offline
     sim_p, _ = resolved(load_config(PANDA))
-    labels, _ = Plant(sim_p).true_parameters()
+    labels, _ = make_plant(sim_p).true_parameters()
     assert len(labels) == 70 and not any(lab.endswith('.viscous') for lab in labels)
     out = str(tmp_path / 'bag')
     _, metrics, res = run_offline(PANDA, out, duration=1.0, overrides={
@@ -168,6 +168,6 @@ def test_armature_in_the_sim_and_armature_columns_in_the_law():
     assert np.allclose(law_model.inertia_regressor(q, s) @ sim.theta, sim.inertia(q) @ s, atol=1e-12)
     # the sim publishes it, a sim without reads as zero
     sim_p, _ = resolved(load_config(PANDA))
-    lookup = dict(zip(*Plant(dict(sim_p, armature=arm.tolist())).true_parameters()))
+    lookup = dict(zip(*make_plant(dict(sim_p, armature=arm.tolist())).true_parameters()))
     assert lookup['panda_joint7.armature'] == arm[-1]
-    assert Plant(sim_p).true_for(['panda_joint7.armature']).tolist() == [0.0]
+    assert make_plant(sim_p).true_for(['panda_joint7.armature']).tolist() == [0.0]

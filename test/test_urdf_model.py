@@ -207,9 +207,9 @@ def test_urdf_plant_conserves_energy_without_input():
     """u = w = 0 from a moving start: Pinocchio's ABA under the project's RK4 (the plant's
     command-order mapping and substeps included) keeps Pinocchio's kinetic + potential
     energy to 1e-6 over 0.5 s."""
-    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.model.plant import make_plant
     pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
-    plant = Plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': list(PANDA_JOINTS),
+    plant = make_plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': list(PANDA_JOINTS),
                    'initial_positions': pose, 'initial_velocities': [0.5, -0.4, 0.3, 0.6, -0.8,
                                                                      0.7, 1.0],
                    'substeps': 4, 'disturbance.profile': 'none'})

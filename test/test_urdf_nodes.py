@@ -55,10 +55,10 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
     from std_msgs.msg import Float64MultiArray
 
     from robot_hinf_control.control.laws import make_law
-    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.model.plant import make_plant
     from robot_hinf_control.simulation.simulate import simulate
 
-    plant = Plant(SIM_P)
+    plant = make_plant(SIM_P)
     law = make_law(CTRL_P)
     assert plant.n == 7 and plant.robot.locked_joints == ('panda_finger_joint1',
                                                           'panda_finger_joint2')

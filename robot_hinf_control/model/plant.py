@@ -6,7 +6,7 @@ classical RK4 with ``substeps`` steps per control period, command u and disturba
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -86,18 +86,26 @@ def runaway_index(x: FloatArray, max_velocity: float, max_position: float) -> in
     return -1
 
 
-class Plant:
-    """A configured plant from the sim's parameters (names of params.SIM); model urdf builds
-    a :class:`UrdfPlant`."""
+def make_plant(params: Params | None) -> SimPlant:
+    """The configured plant of the sim's parameters (names of params.SIM): :class:`UrdfPlant`
+    for model urdf, else :class:`Plant` (the two-link arms), as
+    :func:`robot_hinf_control.control.laws.make_law` builds the law."""
+    if dict(params or {}).get('model') == 'urdf':
+        return UrdfPlant(params)
+    return Plant(params)
 
-    def __new__(cls, params: Params | None = None, *args: Any, **kwargs: Any) -> Any:
-        if cls is Plant and dict(params or {}).get('model') == 'urdf':
-            return UrdfPlant(params)
-        return super().__new__(cls)
+
+class Plant:
+    """A two-link plant (rigid_2link, elastic_2link) from the sim's parameters (names of
+    params.SIM). Build any plant with :func:`make_plant`: model urdf is a :class:`UrdfPlant`."""
 
     def __init__(self, params: Params | None):
         self.params = P.resolve('sim', params)
         p = self.params
+        if p['model'] == 'urdf':
+            # Plant(params) used to return a UrdfPlant here; say where that went
+            raise ValueError("Plant is the two-link plant: build model 'urdf' with "
+                             'make_plant(params), which returns a UrdfPlant')
         self.model = p['model']
         self.model_id = MODEL_ID[self.model]
         self.arm = ArmParameters.from_mapping(p)
@@ -324,5 +332,5 @@ class UrdfPlant:
         return np.asarray(u_applied, dtype=float)
 
 
-#: a configured plant: the sim node and the offline loops take either
+#: what :func:`make_plant` returns: the sim node and the offline loops take either
 SimPlant = Plant | UrdfPlant

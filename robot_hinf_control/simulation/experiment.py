@@ -18,7 +18,7 @@ from .. import params as P
 from .._types import Params
 from ..control.laws import Law, make_law
 from ..analysis.metrics import Metrics, compute_metrics, format_summary
-from ..model.plant import Plant, SimPlant
+from ..model.plant import SimPlant, make_plant
 from .simulate import SimResult, simulate
 from ..control.storage import storage_series
 
@@ -169,7 +169,7 @@ def run_offline(config_path: str, output_dir: str, duration: float | None = None
     ``run_experiment`` does), both only after the config has been validated."""
     cfg = merge(load_config(config_path), overrides)
     sim_p, ctrl_p = resolved(cfg, duration)
-    plant = Plant(sim_p)
+    plant = make_plant(sim_p)
     law = make_law(ctrl_p)
     if force is not None:
         check_output(output_dir, force)
