@@ -7,16 +7,18 @@ compiling). The kernels land in the on-disk cache of :mod:`robot_hinf_control.ji
 run only loads them. Every law on its model, both simulation variants (and the slack), the
 plant step and the storage functions are exercised, and the URDF path (§7) once.
 """
+from __future__ import annotations
+
 import sys
 import time
 
 
-def warm():
+def warm() -> float:
     import numpy as np
 
     from .control.kernels import LAW_ID
     from .control.laws import make_law
-    from .model.plant import Plant
+    from .model.plant import make_plant
     from .simulation.simulate import simulate
     from .control.storage import storage_series
 
@@ -24,10 +26,10 @@ def warm():
     for model, laws in (('rigid_2link', ('adaptive_hinf', 'slotine_li', 'computed_torque',
                                          'computed_torque_hinf', 'pd')),
                         ('elastic_2link', ('elastic_adaptive_hinf', 'motor_pd', 'adaptive_hinf'))):
-        plant = Plant({'model': model, 'disturbance.profile': 'paper'})
+        plant = make_plant({'model': model, 'disturbance.profile': 'paper'})
         for name in laws:
             assert name in LAW_ID
-            params = {'model': model, 'law': name}
+            params: dict[str, object] = {'model': model, 'law': name}
             if name == 'elastic_adaptive_hinf':
                 params.update(gamma=1.0, adaptation_gain=[200.0, 200.0, 1.0, 1.0, 1.0, 1.0])
             law = make_law(params)
@@ -41,7 +43,7 @@ def warm():
             plant.step(plant.initial_state(), np.asarray(u), np.zeros(plant.nw))
             plant.runaway(plant.initial_state(), 1.0, 1.0)
     # model urdf calls the shared Theorem 1 kernel from Python (its own specialisation)
-    plant = Plant({'model': 'urdf', 'urdf_path': 'paper_2link.urdf'})
+    plant = make_plant({'model': 'urdf', 'urdf_path': 'paper_2link.urdf'})
     for name in ('adaptive_hinf', 'computed_torque_hinf'):
         law = make_law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
         simulate(plant, law, 0.002)
@@ -56,7 +58,7 @@ def warm():
     return time.perf_counter() - t0
 
 
-def main():
+def main() -> int:
     dt = warm()
     print(f'numba kernels ready ({dt:.1f} s)')
     return 0

@@ -100,7 +100,7 @@ from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.control.supervisor import StreamLock
 from robot_hinf_control.nodes import common as C
-from robot_hinf_control.model.plant import Plant
+from robot_hinf_control.model.plant import make_plant
 
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp',
              'foreign_publisher')
@@ -131,7 +131,7 @@ class SimNode(Node):
         from std_msgs.msg import Float64MultiArray
 
         self.values = C.declare_table(self, 'sim')
-        self.plant = Plant(self.values)
+        self.plant = make_plant(self.values)
         pl = self.plant
         self.x = pl.initial_state()
         self.mode = self.values['mode']
