@@ -90,15 +90,14 @@ def test_hessian_is_that_of_minus_log_det_and_the_kernel_solves_the_update():
     th = np.array([random_body(rng) for _ in range(3)])
     H = G.hessian(th)
     eps = 1e-4
+    E = eps * np.eye(10)
+    ei, ej = E[:, None, :], E[None, :, :]            # (10, 1, 10) and (1, 10, 10): e_i, e_j
     for b in range(3):
-        def psi(t):
-            return G.log_det_potential(t[None])[0]
-        fd = np.empty((10, 10))
-        for i in range(10):
-            for j in range(10):
-                ei, ej = eps * np.eye(10)[i], eps * np.eye(10)[j]
-                fd[i, j] = (psi(th[b] + ei + ej) - psi(th[b] + ei - ej) - psi(th[b] - ei + ej)
-                            + psi(th[b] - ei - ej)) / (4 * eps * eps)
+        # the four-point central difference of psi at every (i, j), psi evaluated per body
+        # on the whole (4, 10, 10) grid of perturbed parameters in one call
+        pts = th[b] + np.stack([ei + ej, ei - ej, -ei + ej, -ei - ej])
+        p = G.log_det_potential(pts.reshape(-1, 10)).reshape(4, 10, 10)
+        fd = (p[0] - p[1] - p[2] + p[3]) / (4 * eps * eps)
         assert np.abs(fd - H[b]).max() <= 1e-5 * np.abs(H[b]).max()
         assert np.linalg.eigvalsh(H[b])[0] > 0
     # (MD): the compiled 10x10 solve equals numpy's, and the solution solves the system

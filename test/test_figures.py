@@ -34,7 +34,10 @@ def _check_png(path, min_bytes=15_000):
     # not blank: a good share of non-white pixels and several distinct colours
     non_white = np.mean(np.any(rgb < 0.95, axis=2))
     assert non_white > 0.02, (path, non_white)
-    assert np.unique((rgb * 255).astype(np.uint8).reshape(-1, 3), axis=0).shape[0] > 50
+    # several distinct colours: each RGB triple packed into one integer (np.unique along
+    # axis 0 of the (pixels, 3) array gives the same count, ten times slower)
+    c = (rgb * 255).astype(np.uint8).reshape(-1, 3).astype(np.uint32)
+    assert np.unique((c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]).size > 50
 
 
 @pytest.fixture(scope='module')

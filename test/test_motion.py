@@ -42,27 +42,34 @@ def _baseline(config):
     return _BASE[config]
 
 
-@pytest.mark.parametrize('config, start', [
-    ('config/panda.yaml', PANDA_HOME), ('config/panda.yaml', 'offset'),
-    ('config/ur5e.yaml', UR5E_HOME), ('config/ur5e.yaml', 'offset')])
-def test_urdf_arm_started_off_the_reference(config, start):
-    """Before: the Panda tripped the safety stop at 0.002 s from its home posture and stopped
-    for offsets >= 0.05 rad; the UR5 (the URDF before the UR5e's) saturated at 0.05 rad and
-    stopped at 0.1."""
+OFF_REFERENCE = [('config/panda.yaml', PANDA_HOME), ('config/panda.yaml', 'offset'),
+                 ('config/ur5e.yaml', UR5E_HOME), ('config/ur5e.yaml', 'offset')]
+AFTER_TRANSFER_S = 0.5     # the short run: the transfer and this much of the profile after it
+
+
+def _started_off(config, start, full):
+    """The shipped config with the arm started at ``start`` (its home posture, or 0.4 rad off
+    the profile on every joint): the whole run (``full``) or its first T + AFTER_TRANSFER_S
+    seconds (T: the transfer), which are the whole run's first samples exactly."""
     plant0, law0, _ = _setup(config)
     q_ref0 = law0.trajectory.eval_many(np.array([0.0]))[0][0]
     q0 = q_ref0 + 0.4 if start == 'offset' else np.array(start)
     plant, law, sim_p = _setup(config, sim={'initial_positions': q0.tolist()})
-    res = simulate(plant, law, sim_p['duration'])
-    m = score(res, plant, law)
+    ref, T = planner.initial_reference(law, 0.0, q0)
+    assert 1.0 <= T < 5.0
+    duration = sim_p['duration'] if full else min(T + AFTER_TRANSFER_S, sim_p['duration'])
+    res = simulate(plant, law, duration)
+    return res, score(res, plant, law), law, q0, T
+
+
+def _check_the_transfer(res, m, law, q0, T):
     assert res.extra.get('diverged_at') is None, res.extra
     n = law.n
     # the reference starts where the arm is, at rest, and joins the profile after the transfer
     np.testing.assert_array_equal(res.ref[0, 0], q0)
     np.testing.assert_array_equal(res.ref[0, 1:], np.zeros((4, n)))
-    ref, T = planner.initial_reference(law, 0.0, q0)
-    assert 1.0 <= T < 5.0
     after = res.t >= T
+    assert after.sum() > 100
     np.testing.assert_array_equal(res.ref[after], law.trajectory.eval_many(res.t[after]))
     # effort within the limits, with room (the transfer may use half of each limit)
     peak = np.abs(res.u).max(axis=0)
@@ -71,11 +78,29 @@ def test_urdf_arm_started_off_the_reference(config, start):
     # the transfer respects the planned velocity limits
     lim = planner.limits_for(law)
     assert np.all(np.abs(res.ref[:, 1]).max(axis=0) <= lim.velocity * (1 + 1e-6))
-    # then the late-window error is the shipped config's to a few per cent
+    # the dissipation inequality along the run (sampled data: the bound of §6.1)
+    assert m.residual_max <= 1e-3 * max(m.v0, 1.0)
+
+
+@pytest.mark.parametrize('config, start', OFF_REFERENCE)
+def test_urdf_arm_started_off_the_reference(config, start):
+    """Before: the Panda tripped the safety stop at 0.002 s from its home posture and stopped
+    for offsets >= 0.05 rad; the UR5 (the URDF before the UR5e's) saturated at 0.05 rad and
+    stopped at 0.1. The transfer and AFTER_TRANSFER_S s of the profile (the prefix of the
+    shipped run; the whole run is the slow test below)."""
+    _check_the_transfer(*_started_off(config, start, full=False))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('config, start', OFF_REFERENCE)
+def test_urdf_arm_started_off_the_reference_ends_like_the_shipped_run(config, start):
+    """The whole shipped run (10 s, about 1 ms per step of Python and Pinocchio): the transfer
+    as above, then the late-window error is the shipped config's to a few per cent."""
+    res, m, law, q0, T = _started_off(config, start, full=True)
+    _check_the_transfer(res, m, law, q0, T)
     _, m0 = _baseline(config)
     assert abs(m.e1_norm_rms_window / m0.e1_norm_rms_window - 1) < 0.03, \
         (m.e1_norm_rms_window, m0.e1_norm_rms_window)
-    assert m.residual_max <= 1e-3 * max(m.v0, 1.0)
 
 
 def test_paper_start_on_the_reference_has_no_transfer():

@@ -13,6 +13,10 @@ from robot_hinf_control.simulation.simulate import simulate
 
 PAPER = 'config/paper_rigid.yaml'
 URDF = {'model': 'urdf', 'urdf_path': 'paper_2link.urdf'}
+# The URDF path against the closed form: the same dynamics sample by sample, so the run needs
+# the transient and both channels of the paper disturbance (a pulse on joint 1 from 1 s, a
+# sine burst on joint 2 from 4 s), not the paper's 10 s (the URDF loop is Python, ~1 ms/step)
+SAME_S = 5.0
 
 
 @pytest.fixture(scope='module')
@@ -32,11 +36,12 @@ def test_factories_dispatch_on_the_model(paper):
 
 def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
     """Pinocchio's ABA integrated by RK4 equals the closed-form plant along the adaptive paper
-    scenario (10 s, 1 kHz, disturbance on)."""
+    scenario (its first SAME_S s at 1 kHz, disturbance on)."""
     sim, ctrl = paper
     law = make_law(ctrl)
-    a = simulate(Plant(sim), law, 10.0)
-    b = simulate(Plant(dict(sim, **URDF)), law, 10.0)
+    a = simulate(Plant(sim), law, SAME_S)
+    b = simulate(Plant(dict(sim, **URDF)), law, SAME_S)
+    assert np.abs(a.w[:, 0]).max() > 1.0 and np.abs(a.w[:, 1]).max() > 1.0   # both channels act
     np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.thhat, a.thhat, rtol=0, atol=1e-9)
@@ -47,8 +52,8 @@ def test_urdf_laws_without_adaptation_reproduce_the_closed_form(paper, name):
     sim, ctrl = paper
     cf_plant, cf_law = Plant(sim), make_law(dict(ctrl, law=name))
     u_plant, u_law = Plant(dict(sim, **URDF)), make_law(dict(ctrl, law=name, **URDF))
-    a = simulate(cf_plant, cf_law, 10.0)
-    b = simulate(u_plant, u_law, 10.0)
+    a = simulate(cf_plant, cf_law, SAME_S)
+    b = simulate(u_plant, u_law, SAME_S)
     np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
     ma, mb = score(a, cf_plant, cf_law), score(b, u_plant, u_law)
@@ -65,7 +70,7 @@ def test_standard_parameter_estimates_start_at_half_and_keep_the_bound(paper):
     law = make_law(dict(ctrl, adaptation_gain=[20.0], **URDF))
     assert law.n_estimates == 20 and law.labels[0] == 'link1.m'
     np.testing.assert_allclose(law.thhat0, 0.5 * plant.p)
-    res = simulate(plant, law, 10.0)
+    res = simulate(plant, law, SAME_S)
     m = score(res, plant, law)
     assert m.residual_max <= 1e-3 * max(m.v0, 1.0)
     # the zero columns of the planar arm (link1 mass, off-axis inertia) never adapt
