@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The test command: sets everything up from nothing (.venv, pinned installs), lints, then runs
-# the suite. Extra arguments go to pytest: `bash scripts/test.sh -m "not ros"` is the fast loop
-# (the pure-core tests; the marker is set by test/conftest.py, registered in pyproject.toml).
+# the suite. Extra arguments go to pytest: `bash scripts/test.sh -m "not ros and not slow"` is
+# the fast loop (the pure-core tests without the few long convergence runs; `ros` is set by
+# test/conftest.py, both markers are registered in pyproject.toml; add `-n 2` for both cores).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"

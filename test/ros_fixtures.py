@@ -20,6 +20,11 @@ import yaml
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# The hang guard of every wait on an event or a condition [s]. A wait returns as soon as what
+# it waits for has happened, so this is no claim on speed: it only ends a test that would
+# otherwise hang (a lost message, a dead process). Generous on purpose: a loaded machine
+# (other jobs on both cores) must not fail the suite. Timing claims belong in bench/.
+WAIT_S = 120.0
 DOMAIN_ID = 1 + os.getpid() % 49   # test_recorder.py uses 50..99
 
 
@@ -96,7 +101,7 @@ class NodeProcess:
         except subprocess.TimeoutExpired:
             return None
 
-    def stop(self, sig=signal.SIGINT, timeout=10.0):
+    def stop(self, sig=signal.SIGINT, timeout=60.0):
         if self.proc.poll() is None:
             # a process stopped by a test (SIGSTOP) acts on no other signal until continued
             self.proc.send_signal(signal.SIGCONT)
@@ -198,7 +203,8 @@ class Probe:
         with self.lock:
             self.inbox.get(topic, []).clear()
 
-    def wait_for(self, predicate, timeout):
+    def wait_for(self, predicate, timeout=WAIT_S):
+        """True as soon as ``predicate()`` holds (polled every 20 ms); False after ``timeout``."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if predicate():
@@ -206,7 +212,7 @@ class Probe:
             time.sleep(0.02)
         return bool(predicate())
 
-    def call(self, srv_type, name, request, timeout=10.0):
+    def call(self, srv_type, name, request, timeout=WAIT_S):
         cli = self.node.create_client(srv_type, name)
         try:
             if not cli.wait_for_service(timeout_sec=timeout):
@@ -251,3 +257,55 @@ def split_commands(msgs):
         a = answered_stamp(m)
         (stops if a == -2 else lost if a == -1 else answered).append(m)
     return answered, stops, lost
+
+
+def recorder_progress_ns(probe, topic='recorder/progress'):
+    """The newest recorder/progress stamp [ns] the probe received (-1: none), after
+    ``probe.subscribe(Clock, topic)``: the recorder has taken and written every progress topic
+    up to it, the event to wait for before stopping a recorder at the end of a lockstep run."""
+    msgs = probe.messages(topic)
+    return max((m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in msgs), default=-1)
+
+
+def _stamp_of(msg):
+    """The state stamp [ns] a message carries: its header, a command's label, a clock."""
+    if hasattr(msg, 'header'):
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    if hasattr(msg, 'clock'):
+        return msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+    a = answered_stamp(msg)
+    return a if a is not None else -1
+
+
+class ProbeProgress:
+    """The probe as a lockstep sim's recorder: publishes ``recorder/progress`` (the newest
+    stamp every topic in ``topics`` has reached in the probe's inboxes) every 10 ms, so the
+    sim never runs more than its window ahead of what the probe has taken. Without it a probe
+    that falls behind on a loaded machine loses the samples the exiting sim never delivered.
+    Create it before the sim starts, ``close()`` it in the test's ``finally``."""
+
+    def __init__(self, probe, topics, name='recorder/progress'):
+        from rosgraph_msgs.msg import Clock
+        self.probe, self.topics, self.Clock = probe, list(topics), Clock
+        self.pub = probe.publisher(Clock, name, depth=10)
+        self.timer = probe.node.create_timer(0.01, self._publish)
+
+    def progress_ns(self):
+        newest = []
+        for t in self.topics:
+            msgs = self.probe.messages(t)
+            newest.append(max((_stamp_of(m) for m in msgs[-3:]), default=-1))
+        return min(newest) if newest else -1
+
+    def _publish(self):
+        t = self.progress_ns()
+        if t >= 0:
+            m = self.Clock()
+            m.clock.sec, m.clock.nanosec = int(t // 1_000_000_000), int(t % 1_000_000_000)
+            self.pub.publish(m)
+
+    def matched(self):
+        return self.pub.get_subscription_count() >= 1
+
+    def close(self):
+        self.probe.node.destroy_timer(self.timer)

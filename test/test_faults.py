@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import NodeProcess, ROOT, ros_env, shared_probe, write_params
+from ros_fixtures import WAIT_S, NodeProcess, ROOT, answered_stamp, ros_env, shared_probe, write_params
 from test_nodes import (CTRL, CTRL_PARAMS, NS, SIM, _no_traceback, _reset,  # noqa: F401
                         controller)
 
@@ -43,7 +43,7 @@ def _start(fake, t0_s):
     t0 = int(t0_s * NS)
     fake.step(t0)
     assert fake.probe.wait_for(lambda: fake.estimates() and
-                               fake.estimates()[-1].header.stamp.sec == t0 // NS, 3)
+                               fake.estimates()[-1].header.stamp.sec == t0 // NS)
     _, rate = law.evaluate(X, law.reference(t0 * 1e-9), law.thhat0)
     return t0, law.thhat0.copy(), rate
 
@@ -53,7 +53,8 @@ def _expect_step(fake, t_prev, th_prev, rate_prev, t_ns, dt_cap=0.02):
     law = _law()
     n_est = len(fake.estimates())
     u = fake.step(t_ns)
-    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)
+    assert fake.probe.wait_for(lambda: fake.estimate(t_ns, n_est) is not None)
+    assert len(fake.estimates()) == n_est + 1, 'more than one estimator step'
     th = th_prev + min((t_ns - t_prev) * 1e-9, dt_cap) * rate_prev
     law.post_step(th)
     np.testing.assert_allclose(fake.estimates()[-1].position, th, rtol=1e-13, atol=1e-13)
@@ -75,13 +76,15 @@ def test_far_future_and_jumping_stamps_are_rejected(ctrl):
     n = len(fake.commands())
     fake.state((2 ** 31 - 1) * NS)            # sec = 2^31 - 1
     fake.state(t0 + int(1e6) * NS)            # +1e6 s
-    fake.state(t0 + 5 * NS)                   # +5 s within a few ms of wall time
-    time.sleep(0.3)
-    assert len(fake.commands()) == n, 'a jumping stamp was answered'
+    # +20 s a second or two of wall time later (one diagnostics report): the allowance is
+    # max_stamp_jump + 2 x the wall time, so this stays a jump unless 10 s of wall time pass
+    fake.state(t0 + 20 * NS)
     after = _counts(fake)
     assert int(after['rejected_stamp_jump']) - int(before['rejected_stamp_jump']) == 3
-    # the real timeline goes on: one ordinary step from the last accepted state
+    # the real timeline goes on: one ordinary step from the last accepted state, the only
+    # state answered since (an event: the states of one publisher are judged in order)
     _expect_step(fake, t0, th0, rate0, t0 + 1_000_000)
+    assert fake.answered_since(n) == [t0 + 1_000_000], 'a jumping stamp was answered'
 
 
 def test_absurd_but_finite_states_are_rejected(ctrl):
@@ -92,11 +95,10 @@ def test_absurd_but_finite_states_are_rejected(ctrl):
     fake.state(t0 + 1_000_000, position=(1e6, 0.0))
     fake.state(t0 + 2_000_000, velocity=(0.0, -1e4))
     fake.state(t0 + 3_000_000, position=(1e300, 1e300), velocity=(1e300, 0.0))
-    time.sleep(0.3)
-    assert len(fake.commands()) == n
     after = _counts(fake)
     assert int(after['rejected_implausible']) - int(before['rejected_implausible']) == 3
     th, _ = _expect_step(fake, t0, th0, rate0, t0 + 4_000_000)
+    assert fake.answered_since(n) == [t0 + 4_000_000], 'an implausible state was answered'
     assert np.all(np.abs(th) < 1e3)
 
 
@@ -117,7 +119,7 @@ def test_oversized_state_is_rejected_before_decoding(ctrl):
         fake.pub.publish(big)
         sent += 1
         if fake.probe.wait_for(lambda: int(_counts(fake)['rejected_oversized'])
-                               > int(before['rejected_oversized']), 3):
+                               > int(before['rejected_oversized']), 10):
             break
     _expect_step(fake, t0, th0, rate0, t0 + 2_000_000)
     after = _counts(fake)
@@ -140,17 +142,21 @@ def test_flood_of_junk_keeps_diagnostics_and_loop_alive(ctrl):
 
     th = threading.Thread(target=flood, daemon=True)
     fake.probe.clear('/diagnostics')
+
+    def during():
+        return [st for arr in fake.probe.messages('/diagnostics') for st in arr.status
+                if st.name == '/controller']
     th.start()
     try:
-        time.sleep(2.5)
-        during = [st for arr in fake.probe.messages('/diagnostics') for st in arr.status
-                  if st.name == '/controller']
+        # the flood goes on until two diagnostics came through it (an event; how fast they
+        # come on a loaded machine is no claim here) and more than 5000 junk states were sent
+        alive = fake.probe.wait_for(lambda: len(during()) >= 2 and sent[0] > 5000)
     finally:
         stop.set()
-        th.join(5)
+        th.join(WAIT_S)
+    assert not th.is_alive()
     assert sent[0] > 5000
-    assert len(during) >= 2, f'{len(during)} diagnostics during a flood of {sent[0]} messages'
-    time.sleep(0.3)
+    assert alive, f'{len(during())} diagnostics during a flood of {sent[0]} messages'
     _expect_step(fake, t0, th0, rate0, t0 + 1_000_000)
     vals = _counts(fake)
     assert int(vals['rejected_missing_name']) > 1000     # 'a', 'b' ignored; joint1, joint2 missing
@@ -171,9 +177,9 @@ def test_stalled_controller_answers_the_newest_state_only(ctrl):
         time.sleep(0.3)
     finally:
         proc.proc.send_signal(signal.SIGCONT)
-    assert fake.probe.wait_for(lambda: len(fake.commands()) > n, 5)
-    time.sleep(0.3)
-    new = fake.commands()[n:]
+    # the newest state is answered at last (no earlier one can be after it: they are old then)
+    assert fake.probe.wait_for(lambda: fake.answer(stamps[-1], n) is not None)
+    new = [c for c in fake.commands()[n:] if answered_stamp(c) != -1]   # no lost-state zeros
     labels = [c.layout.dim[0].label for c in new]
     assert labels[-1] == f'stamp_ns:{stamps[-1]:019d}', labels
     assert len(new) < len(stamps)
@@ -197,8 +203,8 @@ def test_sim_restart_is_followed_and_a_stray_restart_reverted(ctrl):
     # a stray state stamped 0 (e.g. a probe): answered from thhat0, then reverted
     n_est = len(fake.estimates())
     fake.step(0)
-    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)
-    np.testing.assert_array_equal(fake.estimates()[-1].position, law.thhat0)
+    assert fake.probe.wait_for(lambda: fake.estimate(0, n_est) is not None)
+    np.testing.assert_array_equal(fake.estimate(0, n_est).position, law.thhat0)
     _expect_step(fake, t1, th1, rate1, t1 + 1_000_000)     # the old timeline, restored
     vals = _counts(fake)
     assert int(vals['restarts']) - int(before['restarts']) == 1
@@ -209,19 +215,20 @@ def test_sim_restart_is_followed_and_a_stray_restart_reverted(ctrl):
     time.sleep(1.1)
     n_est = len(fake.estimates())
     fake.step(0)
-    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)
-    np.testing.assert_array_equal(fake.estimates()[-1].position, law.thhat0)
+    assert fake.probe.wait_for(lambda: fake.estimate(0, n_est) is not None)
+    np.testing.assert_array_equal(fake.estimate(0, n_est).position, law.thhat0)
     _, r0 = law.evaluate(X, law.reference(0.0), law.thhat0)
     th, rate = _expect_step(fake, 0, law.thhat0, r0, 1_000_000)
     t = 1_000_000
+    n = len(fake.commands())
     for _ in range(55):                    # past confirm_after: the restart is final
         t += 1_000_000
         fake.state(t)
-    time.sleep(0.5)
+    assert fake.probe.wait_for(lambda: fake.answer(t, n) is not None)   # all 55 judged
     n = len(fake.commands())
     fake.state(t1 + 3_000_000)             # the old timeline again: now only a jump
-    time.sleep(0.3)
-    assert len(fake.commands()) == n
+    fake.step(t + 1_000_000)               # ... and the new one goes on: the only answer
+    assert fake.answered_since(n) == [t + 1_000_000], fake.answered_since(n)
     st, vals = fake.fresh_diag()
     assert int(vals['restarts']) - int(before['restarts']) == 2
     assert int(vals['restarts_reverted']) - int(before['restarts_reverted']) == 1
@@ -232,14 +239,16 @@ def test_diagnostics_level_follows_the_current_condition(ctrl):
     after; hardware_id names the controlled arm's model."""
     _proc, fake = ctrl
     t0, _th0, _rate0 = _start(fake, 70.0)
+    fake.probe.clear('/diagnostics')
     fake.state(t0 + 1_000_000, position=(1e6, 0.0))          # one implausible state
+    # the level is judged on the rejections since the last report: the next one is WARN
     assert fake.probe.wait_for(lambda: (fake.diag() is not None and fake.diag().level == b'\x01'
-                                        and 'implausible' in fake.diag().message), 4), fake.diag()
+                                        and 'implausible' in fake.diag().message)), fake.diag()
     st = fake.diag()
     assert st.hardware_id == 'rigid_2link'
     fake.step(t0 + 2_000_000)                                 # a valid state: running again
-    assert fake.probe.wait_for(lambda: (fake.diag() is not None and fake.diag().level == b'\x00'),
-                               5), fake.diag()
+    assert fake.probe.wait_for(lambda: (fake.diag() is not None and fake.diag().level == b'\x00')), \
+        fake.diag()
 
 
 def test_descriptors_carry_ranges_and_array_lengths(ctrl):
@@ -264,7 +273,7 @@ def test_misspelled_ros__parameters_is_an_error_naming_the_key(tmp_path):
     cfg.write_text('/**/controller:\n  ros_parameters:\n    gamma: 0.3\n')
     proc = NodeProcess(CTRL, tmp_path / 'c.log', cfg)
     try:
-        assert proc.wait(60) == 1, proc.log()
+        assert proc.wait(WAIT_S) == 1, proc.log()
         lines = [ln for ln in proc.log().splitlines() if ln.strip()]
         assert len(lines) == 1 and 'ros_parameters' in lines[0] and 'misspelled' in lines[0], lines
     finally:
@@ -312,8 +321,8 @@ def test_sim_saturates_an_absurd_command(tmp_path):
     fc = FakeController(probe, lambda m: encode_float64_multiarray([1e300, -1e300]), ns='/sat')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/sat')
     try:
-        assert sim.wait(60) == 0, sim.log()
-        assert probe.wait_for(lambda: len(fc.states) >= 51, 5)
+        assert sim.wait(WAIT_S) == 0, sim.log()
+        assert probe.wait_for(lambda: len(fc.states) >= 51)
         eff = np.array([list(m.effort) for m in fc.states])
         pos = np.array([list(m.position) + list(m.velocity) for m in fc.states])
         assert np.all(np.isfinite(pos))
@@ -336,12 +345,12 @@ def test_sim_diverged_stops_integrating_and_keeps_serving(tmp_path):
     fc = FakeController(probe, lambda m: encode_float64_multiarray([1e300, 1e300]), ns='/div')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/div')
     try:
-        assert sim.wait_log('plant diverged at t =', 60), sim.log()
+        assert sim.wait_log('plant diverged at t =', WAIT_S), sim.log()
         n = len(fc.states)
         assert n < 10
         assert all(np.all(np.isfinite(list(m.position) + list(m.velocity))) for m in fc.states)
         assert probe.wait_for(lambda: (_sim_diag(probe, '/div/sim')[0] is not None and
-                                       _sim_diag(probe, '/div/sim')[0].level == b'\x02'), 5)
+                                       _sim_diag(probe, '/div/sim')[0].level == b'\x02'))
         st, vals = _sim_diag(probe, '/div/sim')
         assert 'plant diverged at t =' in st.message and math.isfinite(float(vals['diverged_at_s']))
         res = probe.call(GetParameters, '/div/sim/get_parameters',
@@ -378,7 +387,7 @@ def test_realtime_sim_zeroes_a_stale_command(tmp_path):
     fc = FakeController(probe, answer, ns='/stale')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/stale')
     try:
-        assert probe.wait_for(lambda: len({_stamp(m) for m in fc.states}) > 200, 30), sim.log()
+        assert probe.wait_for(lambda: len({_stamp(m) for m in fc.states}) > 200), sim.log()
         # while it waits the sim publishes state k again every period (state_resends): one
         # state per stamp, the last copy (as the recorder keeps it)
         by_stamp = {_stamp(m): m for m in list(fc.states)}

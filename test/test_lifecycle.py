@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 from lifecycle_msgs.msg import Transition
 
-from ros_fixtures import NodeProcess, answered_stamp, shared_probe, split_commands, write_params
+from ros_fixtures import WAIT_S, NodeProcess, shared_probe, split_commands, write_params
 from test_nodes import CTRL, NS, FakeSim, _no_traceback, _set, _wait_matched
 
 PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'autostart': False}
@@ -53,16 +53,16 @@ def _change(probe, transition_id):
     from lifecycle_msgs.srv import ChangeState
     req = ChangeState.Request()
     req.transition.id = transition_id
-    return probe.call(ChangeState, '/controller/change_state', req, timeout=15.0).success
+    return probe.call(ChangeState, '/controller/change_state', req).success
 
 
-def _shutdown(probe, proc, timeout=15.0):
+def _shutdown(probe, proc, timeout=WAIT_S):
     """Request the shutdown transition without waiting for the answer (the process may exit
     before it is delivered) and wait for the process to exit; returns its exit code."""
     from lifecycle_msgs.srv import ChangeState
     cli = probe.node.create_client(ChangeState, '/controller/change_state')
     try:
-        assert cli.wait_for_service(timeout_sec=10.0)
+        assert cli.wait_for_service(timeout_sec=WAIT_S)
         req = ChangeState.Request()
         req.transition.id = Transition.TRANSITION_ACTIVE_SHUTDOWN
         fut = cli.call_async(req)
@@ -97,8 +97,7 @@ class Rig:
     def step(self, q, v=(0.0, 0.0)):
         """One state at the next stamp; returns (stamp, the command answering it)."""
         t = self.next()
-        u = self.fake.step(t, position=q, velocity=v, timeout=10.0)
-        assert answered_stamp(self.fake.commands()[-1]) == t
+        u = self.fake.step(t, position=q, velocity=v)      # the command answering t
         return t, u
 
     def silent(self, q, n=5, settle=0.4):
@@ -111,7 +110,7 @@ class Rig:
 
     def reference_at(self, t_ns):
         assert self.probe.wait_for(lambda: any(self._stamp(m) == t_ns for m in
-                                               self.probe.messages('controller/reference')), 5)
+                                               self.probe.messages('controller/reference')))
         return next(m for m in self.probe.messages('controller/reference') if self._stamp(m) == t_ns)
 
     @staticmethod
@@ -124,11 +123,11 @@ class Rig:
         msg = JointTrajectory(joint_names=['joint1', 'joint2'])
         msg.points = [JointTrajectoryPoint(positions=list(positions),
                                            time_from_start=Duration(sec=2))]
-        assert self.probe.wait_for(lambda: self.traj.get_subscription_count() >= 1, 10)
+        assert self.probe.wait_for(lambda: self.traj.get_subscription_count() >= 1)
         self.traj.publish(msg)
 
     def diag(self):
-        return self.fake.fresh_diag(timeout=5.0)[1]
+        return self.fake.fresh_diag()[1]
 
 
 @pytest.fixture(scope='module')
@@ -139,12 +138,12 @@ def rig(tmp_path_factory):
     proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
     try:
         r = Rig(probe, proc)
-        assert proc.wait_log('controller unconfigured (autostart false)', 60), proc.log()
+        assert proc.wait_log('controller unconfigured (autostart false)', WAIT_S), proc.log()
         assert _wait_matched(r.fake.subs), proc.log()
-        assert probe.wait_for(lambda: r.fake.pub.get_subscription_count() >= 1, 20), proc.log()
+        assert probe.wait_for(lambda: r.fake.pub.get_subscription_count() >= 1), proc.log()
         yield r
     finally:
-        rc = proc.stop(signal.SIGINT, timeout=15.0)
+        rc = proc.stop(signal.SIGINT)
         probe.close()
     assert rc == 0, proc.log()[-3000:]
     _no_traceback(proc)
@@ -174,7 +173,7 @@ def test_configure_activate_deactivate_activate(rig):
     assert int(vals['inactive_commands']) == 3, vals
     assert int(vals['steps']) == 0                # no tracking step yet
     rig.send_trajectory()                         # not tracking: refused, counted
-    assert probe.wait_for(lambda: 'joint_trajectory refused' in rig.proc.log(), 5), rig.proc.log()
+    assert probe.wait_for(lambda: 'joint_trajectory refused' in rig.proc.log()), rig.proc.log()
     assert int(rig.diag()['trajectory_rejected_not_active']) == 1
 
     # ---- activate: tracking from where the arm is and how it moves (reference at Q_A with
@@ -202,7 +201,7 @@ def test_configure_activate_deactivate_activate(rig):
     t2, u2 = rig.step(x2[:2], v=x2[2:])
     th2 = th0 + (t2 - t1) * 1e-9 * rate1
     law.post_step(th2)
-    assert probe.wait_for(lambda: len(fake.estimates()) >= 2, 5)
+    assert probe.wait_for(lambda: len(fake.estimates()) >= 2)
     np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-12, atol=1e-12)
     u2_exp, rate2 = law.evaluate(x2, ref_obj.evaluate(t2 * 1e-9), th2)
     np.testing.assert_allclose(u2, u2_exp, rtol=1e-10, atol=1e-10)
@@ -211,12 +210,12 @@ def test_configure_activate_deactivate_activate(rig):
     t3, _u3 = rig.step(x3[:2], v=x3[2:])
     th3 = th2 + (t3 - t2) * 1e-9 * rate2
     law.post_step(th3)
-    assert probe.wait_for(lambda: len(fake.estimates()) >= 3, 5)
+    assert probe.wait_for(lambda: len(fake.estimates()) >= 3)
     np.testing.assert_allclose(fake.estimates()[-1].position, th3, rtol=1e-12, atol=1e-12)
     assert not np.allclose(th3, th0)
     x2, th2 = x3, th3                            # the last state and estimates, below
     rig.send_trajectory()                         # reference.source profile: wrong_source
-    assert probe.wait_for(lambda: 'refused: reference.source' in rig.proc.log(), 5)
+    assert probe.wait_for(lambda: 'refused: reference.source' in rig.proc.log())
     vals = rig.diag()
     assert vals['lifecycle_state'] == 'active', vals
     assert int(vals['trajectory_rejected_wrong_source']) == 1, vals
@@ -226,7 +225,7 @@ def test_configure_activate_deactivate_activate(rig):
     # every state answered with the holding torque
     n = len(fake.commands())
     assert _change(probe, Transition.TRANSITION_DEACTIVATE)
-    assert probe.wait_for(lambda: len(fake.commands()) > n, 5)
+    assert probe.wait_for(lambda: len(fake.commands()) > n)
     answered, stops, lost = split_commands(fake.commands()[n:])
     assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
     np.testing.assert_allclose(stops[0].data, _gravity(x2[:2], th2), rtol=1e-12, atol=1e-12)
@@ -257,7 +256,7 @@ def test_configure_activate_deactivate_activate(rig):
     assert r.successful, r.reason
     n = len(fake.commands())
     assert _change(probe, Transition.TRANSITION_DEACTIVATE)
-    assert probe.wait_for(lambda: len(fake.commands()) > n, 5)
+    assert probe.wait_for(lambda: len(fake.commands()) > n)
     assert rig.silent(Q_B) == []
     answered, stops, lost = split_commands(fake.commands()[n:])
     assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
@@ -285,7 +284,7 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
         _law(alpha2=5.0)
     assert not _change(probe, Transition.TRANSITION_CONFIGURE)
     assert _state(probe) == 'unconfigured'
-    assert rig.proc.wait_log('configure failed:', 5), rig.proc.log()[-2000:]
+    assert rig.proc.wait_log('configure failed:', WAIT_S), rig.proc.log()[-2000:]
     line = next(ln for ln in rig.proc.log().splitlines() if 'configure failed:' in ln)
     assert 'mu1' in line, line
     assert rig.silent(Q_A) == []
@@ -320,13 +319,13 @@ def _start(tmp_path, params=None):
 
 def _track(proc, probe, fake, q=Q_A, n=5):
     """Wait until the autostarted controller is matched, then n tracked states."""
-    assert proc.wait_log('controller ready', 60), proc.log()
+    assert proc.wait_log('controller ready', WAIT_S), proc.log()
     assert _wait_matched(fake.subs), proc.log()
-    assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
+    assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1), proc.log()
     t = NS
     for _ in range(n):
         t += 1_000_000
-        u = fake.step(t, position=q, velocity=(0.0, 0.0), timeout=10.0)
+        u = fake.step(t, position=q, velocity=(0.0, 0.0))
     assert np.abs(u).max() > 10.0                 # tracking torques, not zero
     return t
 
@@ -342,12 +341,12 @@ def test_shutdown_stop_command_reaches_the_robot(tmp_path):
         n = len(fake.commands())
         assert _shutdown(probe, proc) == 0, proc.log()[-3000:]
         assert 'shutdown: commanded zero effort' in proc.log()
-        assert probe.wait_for(lambda: len(fake.commands()) > n, 5), 'stop command lost'
+        assert probe.wait_for(lambda: len(fake.commands()) > n), 'stop command lost'
         answered, stops, lost = split_commands(fake.commands()[n:])
         assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
         assert list(stops[0].data) == [0.0, 0.0]
     finally:
-        proc.stop(timeout=10.0)
+        proc.stop()
         probe.close()
 
 
@@ -359,15 +358,15 @@ def test_sigint_sends_one_zero_stop_command_and_exits_0(tmp_path):
     try:
         _track(proc, probe, fake)
         n = len(fake.commands())
-        assert proc.stop(signal.SIGINT, timeout=15.0) == 0, proc.log()[-3000:]
-        probe.wait_for(lambda: len(fake.commands()) > n, 3)
-        time.sleep(0.2)
+        assert proc.stop(signal.SIGINT) == 0, proc.log()[-3000:]
+        assert probe.wait_for(lambda: len(fake.commands()) > n), 'stop command lost'
+        time.sleep(0.2)                       # room for a wrong second one (none may come)
         answered, stops, lost = split_commands(fake.commands()[n:])
         assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
         assert list(stops[0].data) == [0.0, 0.0]
         _no_traceback(proc)
     finally:
-        proc.stop(timeout=10.0)
+        proc.stop()
         probe.close()
 
 
@@ -381,7 +380,7 @@ def _accepted_or_refused(proc, probe, n_before):
         acc = log.count('points accepted')
         return 'accepted' if acc > n_before[0] else ('refused' if log.count(
             'joint_trajectory refused') > n_before[1] else None)
-    assert probe.wait_for(lambda: verdict() is not None, 10), proc.log()[-2000:]
+    assert probe.wait_for(lambda: verdict() is not None), proc.log()[-2000:]
     return verdict()
 
 
@@ -416,7 +415,7 @@ def test_trajectory_sent_between_activation_and_the_first_state(tmp_path):
             assert int(vals['trajectory_rejected_not_active']) == 1, vals
             np.testing.assert_array_equal(m.position, Q_A)
     finally:
-        rc = proc.stop(timeout=10.0)
+        rc = proc.stop()
         probe.close()
     assert rc == 0, proc.log()[-2000:]
 
@@ -437,12 +436,12 @@ def test_trajectory_sent_after_reset_before_the_next_state(tmp_path):
         rig.send_trajectory(positions=Q_B)
         probe.wait_for(lambda: proc.proc.poll() is not None or
                        proc.log().count('points accepted') > before[0] or
-                       proc.log().count('joint_trajectory refused') > before[1], 5)
+                       proc.log().count('joint_trajectory refused') > before[1])
         assert proc.proc.poll() is None, 'the controller died: ' + proc.log()[-2500:]
         rig.t_ns = 1_000_000                               # after ~/reset: a new timeline
-        rig.fake.step(rig.t_ns, position=Q_A, velocity=(0.0, 0.0), timeout=10.0)
+        rig.fake.step(rig.t_ns, position=Q_A, velocity=(0.0, 0.0))
     finally:
-        rc = proc.stop(timeout=10.0)
+        rc = proc.stop()
         probe.close()
     assert rc == 0, proc.log()[-2000:]
     _no_traceback(proc)

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import NodeProcess, answered_stamp, shared_probe, split_commands, write_params
+from ros_fixtures import WAIT_S, NodeProcess, ProbeProgress, answered_stamp, shared_probe, split_commands, write_params
 
 CTRL = 'robot_hinf_control.nodes.controller_node'
 SIM = 'sim_node.node'
@@ -109,7 +109,7 @@ LOCKSTEP_CASES = {
 }
 
 
-def _wait_matched(subs, timeout=20.0):
+def _wait_matched(subs, timeout=WAIT_S):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if all(s.get_publisher_count() >= 1 for s in subs):
@@ -141,7 +141,7 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
 
     cfg = write_params(tmp_path / 'p.yaml', sim=sim_p, controller=ctrl_p)
     probe = shared_probe()
-    ctrl = sim = None
+    ctrl = sim = progress = None
     topics = ['controller/tracking_error', 'effort_commands', 'joint_states', 'disturbance']
     if law.n_estimates:
         topics.append('controller/parameter_estimates')
@@ -154,15 +154,20 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
             from rosgraph_msgs.msg import Clock
             probe.subscribe(Clock, '/clock')
             topics.append('/clock')
+        # the probe paces the lockstep sim as a recorder would (recorder/progress): on a loaded
+        # machine it takes every sample however far behind it falls
+        progress = ProbeProgress(probe, topics)
         # sim first (it waits for the controller): the probe is matched to the sim's
         # publishers before the loop can start; then the controller
         sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
         sim_subs = [sb for sb, t in zip(subs, topics) if t in ('joint_states', 'disturbance', '/clock')]
         assert _wait_matched(sim_subs), sim.log()
+        assert probe.wait_for(progress.matched), sim.log()
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
         assert _wait_matched(subs[:2]), ctrl.log()
-        assert sim.wait(60) == 0, sim.log()
-        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics), 10), \
+        # lockstep: the run takes as long as the machine needs, every state is answered
+        assert sim.wait(WAIT_S) == 0, sim.log()
+        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), \
             [len(probe.messages(t)) for t in topics]
         assert ctrl.proc.poll() is None
         assert ctrl.stop(signal.SIGINT) == 0
@@ -170,6 +175,8 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
         _no_traceback(sim)
         assert 'sim finished: mode=lockstep states=%d' % n in sim.log()
     finally:
+        if progress is not None:
+            progress.close()
         if sim is not None:
             sim.stop()
         if ctrl is not None:
@@ -275,19 +282,39 @@ class FakeSim:
                     return st
         return None
 
-    def fresh_diag(self, timeout=4.0, node='/controller'):
+    def fresh_diag(self, timeout=WAIT_S, node='/controller'):
         self.probe.clear('/diagnostics')
         ok = self.probe.wait_for(lambda: self.diag(node) is not None, timeout)
         assert ok, 'no /diagnostics from ' + node
         st = self.diag(node)
         return st, {kv.key: kv.value for kv in st.values}
 
-    def step(self, t_ns, timeout=5.0, **kw):
-        """Send one state and wait for the one command answering it."""
+    def answer(self, t_ns, since=0):
+        """The first command after index ``since`` answering the state stamped ``t_ns`` (its
+        layout label), or None: a lost-state command (stamp -1) is no answer."""
+        for m in self.commands()[since:]:
+            if answered_stamp(m) == t_ns:
+                return m
+        return None
+
+    def step(self, t_ns, timeout=WAIT_S, **kw):
+        """Send one state and wait for the command answering it (by its stamp label: a
+        lost-state command that comes first on a slow machine is not taken for the answer)."""
         n = len(self.commands())
         self.state(t_ns, **kw)
-        assert self.probe.wait_for(lambda: len(self.commands()) >= n + 1, timeout), 'no command'
-        return np.array(self.commands()[-1].data)
+        assert self.probe.wait_for(lambda: self.answer(t_ns, n) is not None, timeout), 'no command'
+        return np.array(self.answer(t_ns, n).data)
+
+    def estimate(self, t_ns, since=0):
+        """The first estimates message after index ``since`` stamped ``t_ns``, or None."""
+        for m in self.estimates()[since:]:
+            if m.header.stamp.sec * NS + m.header.stamp.nanosec == t_ns:
+                return m
+        return None
+
+    def answered_since(self, n):
+        """The stamps answered by the commands after index ``n`` (lost-state ones left out)."""
+        return [a for a in map(answered_stamp, self.commands()[n:]) if a is not None and a >= 0]
 
 
 def controller_process(tmp_path_factory, name, params):
@@ -300,9 +327,9 @@ def controller_process(tmp_path_factory, name, params):
     fake = FakeSim(probe)
     proc = NodeProcess(CTRL, tmp / 'ctrl.log', cfg)
     try:
-        assert proc.wait_log('controller ready', 60), proc.log()
+        assert proc.wait_log('controller ready', WAIT_S), proc.log()
         assert _wait_matched(fake.subs), proc.log()
-        assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1, 20), proc.log()
+        assert probe.wait_for(lambda: fake.pub.get_subscription_count() >= 1), proc.log()
         fake.t_ns = 0
         yield proc, fake
     finally:
@@ -371,18 +398,17 @@ def test_bad_states_are_dropped_and_counted(controller):
     expect['old_stamp'] = 1
     fake.pub.publish(encode_joint_state(_next(fake), ('joint1', 'joint2'), [0.0, 0.0])[:-10])
     expect['malformed'] = 1
-    time.sleep(0.3)
-    assert len(fake.commands()) == n_cmd, 'a bad state was answered'
     # the state answered last, published again (a realtime sim whose answer was lost): the
-    # same command re-sent, bit for bit, without a second estimator step
+    # same command re-sent, bit for bit, without a second estimator step. The states of one
+    # publisher arrive in order, so once it is answered every bad one before it was judged:
+    # an event, not a wall-clock wait, tells that no bad state was answered
     fake.state(t1)
-    assert fake.probe.wait_for(lambda: len(fake.commands()) == n_cmd + 1, 3)
-    time.sleep(0.2)
-    assert len(fake.commands()) == n_cmd + 1
-    np.testing.assert_array_equal(fake.commands()[-1].data, u1)
-    assert fake.commands()[-1].layout.dim[0].label == f'stamp_ns:{t1:019d}'
+    assert fake.probe.wait_for(lambda: fake.answer(t1, n_cmd) is not None)
+    assert fake.answered_since(n_cmd) == [t1], ('a bad state was answered', fake.answered_since(n_cmd))
+    np.testing.assert_array_equal(fake.answer(t1, n_cmd).data, u1)
+    assert fake.answer(t1, n_cmd).layout.dim[0].label == f'stamp_ns:{t1:019d}'
+    st, vals = fake.fresh_diag()         # (a wrong second command would have come by now)
     assert len(fake.estimates()) == n_est
-    st, vals = fake.fresh_diag()
     assert int(vals['commands_resent']) - int(before['commands_resent']) == 1, vals
     for kind, c in expect.items():
         assert int(vals[f'rejected_{kind}']) - int(before[f'rejected_{kind}']) == c, (kind, vals)
@@ -398,7 +424,10 @@ def test_bad_states_are_dropped_and_counted(controller):
     law.post_step(th2)
     u2 = fake.step(t2, names=('joint2', 'gripper_joint', 'joint1'), position=(-0.02, 7.0, 0.01),
                    velocity=(0.1, math.nan, 0.0), effort=(0.0, 1.0, 0.0))
-    assert fake.probe.wait_for(lambda: len(fake.estimates()) >= n_est + 1, 3)
+    # exactly two commands since the bad states: the re-sent one and this answer
+    assert fake.answered_since(n_cmd) == [t1, t2], fake.answered_since(n_cmd)
+    assert fake.probe.wait_for(lambda: len(fake.estimates()) >= n_est + 1)
+    assert len(fake.estimates()) == n_est + 1
     np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-13, atol=1e-13)
     u2_exp, _ = law.evaluate(x1, law.reference(t2 * 1e-9), th2)
     np.testing.assert_allclose(u2, u2_exp, rtol=1e-12, atol=1e-12)
@@ -467,15 +496,17 @@ def test_reset_restores_initial_estimates(controller):
     from robot_hinf_control.control.laws import make_law
     _proc, fake = controller
     law = make_law(CTRL_PARAMS)
+    n = len(fake.estimates())
     for _ in range(5):
         fake.step(_next(fake), position=(0.2, -0.3), velocity=(1.0, -1.0))
-    fake.probe.wait_for(lambda: False, 0.1)
-    assert not np.allclose(fake.estimates()[-1].position, law.thhat0)
+    last = fake.t_ns
+    assert fake.probe.wait_for(lambda: fake.estimate(last, n) is not None)
+    assert not np.allclose(fake.estimate(last, n).position, law.thhat0)
     _reset(fake)
     n = len(fake.estimates())
     fake.t_ns = 1_000_000
     fake.step(fake.t_ns)        # after ~/reset stamps from the start again are accepted
-    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n, 3)
+    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n)
     np.testing.assert_array_equal(fake.estimates()[-1].position, law.thhat0)
     assert fake.estimates()[-1].header.stamp.nanosec == 1_000_000
 
@@ -484,24 +515,30 @@ def test_state_timeout_zero_effort_and_error(controller):
     _proc, fake = controller
     (r, r2) = _set(fake, state_timeout=TIMEOUT, **{'stop_behavior.lost_state': 'zero'})
     assert r.successful and r2.successful, (r.reason, r2.reason)
-    fake.step(_next(fake), position=(0.3, 0.3))
-    assert np.abs(np.array(fake.commands()[-1].data)).max() > 0
+    t = _next(fake)
+    assert np.abs(fake.step(t, position=(0.3, 0.3))).max() > 0
     n = len(fake.commands())
-    time.sleep(TIMEOUT + 0.3)
-    assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 2, 3)
-    assert all(list(m.data) == [0.0, 0.0] for m in fake.commands()[n:])
-    assert {answered_stamp(m) for m in fake.commands()[n:]} == {-1}
+    # no state for longer than state_timeout: zeros every 20 ms (waited for, not slept)
+    assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 2)
+    later = fake.commands()[n:]             # (the answer to t came before n: one publisher, in order)
+    assert all(list(m.data) == [0.0, 0.0] for m in later)
+    assert {answered_stamp(m) for m in later} == {-1}
     st, vals = fake.fresh_diag()
     assert st.level == b'\x02', (st.message, vals)
     assert float(vals['state_age_s']) > TIMEOUT
-    # states resume: no more zeros, the loop runs again
-    fake.step(_next(fake, 700_000_000))
-    time.sleep(0.1)
-    n = len(fake.commands())
-    time.sleep(0.2)
-    assert len(fake.commands()) == n
+    # states resume: the loop runs again and the zeros stop. Checked with state_timeout back
+    # at 5 s, so that a slow machine cannot time out again: between the answers of two
+    # states 0.2 s apart there is no zero (the 20 ms repetition would put ~10 there)
+    t = _next(fake, 700_000_000)
+    fake.step(t)
     (r,) = _set(fake, state_timeout=CTRL_PARAMS['state_timeout'])
     assert r.successful
+    fake.step(_next(fake))
+    n = len(fake.commands())
+    time.sleep(0.2)
+    t = _next(fake)
+    fake.step(t)
+    assert [answered_stamp(m) for m in fake.commands()[n:]] == [t], fake.commands()[n:]
 
 
 def test_lost_state_holds_against_gravity(controller):
@@ -514,10 +551,13 @@ def test_lost_state_holds_against_gravity(controller):
     (r, r2) = _set(fake, state_timeout=TIMEOUT, **{'stop_behavior.lost_state': 'gravity'})
     assert r.successful and r2.successful
     q = (0.4, -0.7)
-    fake.step(_next(fake), position=q)
-    th = np.array(fake.estimates()[-1].position)
+    n_est = len(fake.estimates())
+    t = _next(fake)
+    fake.step(t, position=q)
+    assert fake.probe.wait_for(lambda: fake.estimate(t, n_est) is not None)
+    th = np.array(fake.estimate(t, n_est).position)   # published with the answer to t
     n = len(fake.commands())
-    assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 3, TIMEOUT + 3)
+    assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 3)
     held = fake.commands()[n:]
     assert {answered_stamp(m) for m in held} == {-1}
     expected = planner.gravity_torque(make_law(CTRL_PARAMS), np.array(q), th)
@@ -534,7 +574,7 @@ def test_lost_state_holds_against_gravity(controller):
 
 def test_controller_exits_0_on_sigterm(tmp_path):
     proc = NodeProcess(CTRL, tmp_path / 'c.log', namespace='/sigterm_test')
-    assert proc.wait_log("law 'adaptive_hinf'", 30), proc.log()
+    assert proc.wait_log("law 'adaptive_hinf'", WAIT_S), proc.log()
     time.sleep(0.3)
     assert proc.stop(signal.SIGTERM) == 0, proc.log()
     _no_traceback(proc)
@@ -551,7 +591,7 @@ def test_realtime_loop_runs_and_both_exit_0(tmp_path):
     try:
         from diagnostic_msgs.msg import DiagnosticArray
         probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)
-        assert sim.wait_log('starting', 30), sim.log()
+        assert sim.wait_log('starting', WAIT_S), sim.log()
 
         def sim_diag():
             for arr in reversed(probe.messages('/diagnostics')):
@@ -560,7 +600,7 @@ def test_realtime_loop_runs_and_both_exit_0(tmp_path):
                         return {kv.key: kv.value for kv in st.values}
         # behaviour, not rates: the loop runs and answers (a rate bound flakes on a busy host)
         assert probe.wait_for(lambda: sim_diag() is not None and
-                              int(sim_diag()['state_index']) > 500, 30), sim.log()
+                              int(sim_diag()['state_index']) > 500), sim.log()
         vals = sim_diag()
         assert int(vals['rejected_total']) == 0 and math.isnan(float(vals['diverged_at_s'])), vals
         assert sim.stop(signal.SIGTERM) == 0, sim.log()

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import NodeProcess, ROOT, ros_env, shared_probe, split_commands, write_params
+from ros_fixtures import WAIT_S, NodeProcess, ROOT, answered_stamp, ros_env, shared_probe, split_commands, write_params
 from test_nodes import (CTRL, NS, SIM, _no_traceback, _reset, _set, _wait_matched,
                         controller_process)
 
@@ -83,10 +83,10 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
                               if t in ('joint_states', 'disturbance')]), sim.log()
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
         assert _wait_matched(subs[:2]), ctrl.log()
-        assert sim.wait(90) == 0, sim.log()
-        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics), 10), \
+        assert sim.wait(WAIT_S) == 0, sim.log()
+        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), \
             [len(probe.messages(t)) for t in topics]
-        assert probe.wait_for(lambda: probe.messages('sim/true_parameters'), 5)
+        assert probe.wait_for(lambda: probe.messages('sim/true_parameters'))
         assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
         _no_traceback(ctrl)
         _no_traceback(sim)
@@ -181,13 +181,13 @@ def test_extra_and_reordered_joints_are_accepted(panda_controller):
     t1 = 3 * NS
     n_est = len(fake.estimates())
     u1 = fake.step(t1, **_broadcast(q, qd))
-    cmd = fake.commands()[-1]
+    cmd = fake.answer(t1)
     assert cmd.layout.dim[0].label == f'stamp_ns:{t1:019d}' and cmd.layout.dim[0].size == 7
     u_exp, rate1 = law.evaluate(x, law.reference(t1 * 1e-9), law.thhat0)
     np.testing.assert_allclose(u1, np.clip(u_exp, -law.effort_limit, law.effort_limit),
                                rtol=1e-12, atol=1e-12)
     assert np.abs(u1).max() > 0.1
-    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)
+    assert fake.probe.wait_for(lambda: fake.estimate(t1, n_est) is not None)
     assert tuple(fake.estimates()[-1].name) == tuple(law.labels)
     # the next state (names in yet another order; effort NaN, as joint_state_broadcaster
     # fills it in without an effort state interface): one Euler step of the 70 estimates
@@ -195,8 +195,8 @@ def test_extra_and_reordered_joints_are_accepted(panda_controller):
     th2 = law.thhat0 + 1e-3 * rate1
     n_est = len(fake.estimates())
     u2 = fake.step(t2, **_broadcast(q, qd, names=tuple(reversed(BROADCAST)), effort=math.nan))
-    assert fake.probe.wait_for(lambda: len(fake.estimates()) > n_est, 3)
-    np.testing.assert_allclose(fake.estimates()[-1].position, th2, rtol=1e-13, atol=1e-13)
+    assert fake.probe.wait_for(lambda: fake.estimate(t2, n_est) is not None)
+    np.testing.assert_allclose(fake.estimate(t2, n_est).position, th2, rtol=1e-13, atol=1e-13)
     u2_exp, _ = law.evaluate(x, law.reference(t2 * 1e-9), th2)
     np.testing.assert_allclose(u2, np.clip(u2_exp, -law.effort_limit, law.effort_limit),
                                rtol=1e-12, atol=1e-12)
@@ -222,29 +222,33 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
     twice = BROADCAST + ('panda_finger_joint1',)
     fake.state(t + 1_000_000, **_broadcast(q, qd, names=without7))
     fake.state(t + 2_000_000, **_broadcast(q, qd, names=twice))
-    time.sleep(0.2)
-    assert len(fake.commands()) == n, 'a state without panda_joint7 was answered'
     _, vals = fake.fresh_diag()
     assert int(vals['rejected_missing_name']) - int(before['rejected_missing_name']) == 1, vals
     assert int(vals['rejected_duplicate_name']) - int(before['rejected_duplicate_name']) == 1
+    # both judged (counted above), none answered
+    assert fake.answered_since(n) == [], 'a state without panda_joint7 was answered'
     assert "missing ['panda_joint7']" in proc.log()
     # only incomplete states for longer than state_timeout (0.4 s): zero effort on 7 joints,
     # stamped -1 (it answers no state), and ERROR
     (r,) = _set(fake, state_timeout=0.4)
     assert r.successful, r.reason
-    end = time.monotonic() + 0.8
     k = 3
-    while time.monotonic() < end:
+
+    def incomplete_until_zeros():
+        # one incomplete state per poll (20 ms), until the watchdog's zeros have come
+        nonlocal k
         fake.state(t + k * 1_000_000, **_broadcast(q, qd, names=without7))
         k += 1
-        time.sleep(0.02)
-    assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 3, 3)
+        return len(fake.commands()) > n + 3
+    assert fake.probe.wait_for(incomplete_until_zeros)
     zeros = fake.commands()[n:]
     assert all(list(m.data) == [0.0] * 7 for m in zeros)
     assert all(m.layout.dim[0].label == 'stamp_ns:-000000000000000001' for m in zeros)
     st, vals = fake.fresh_diag()
     assert st.level == b'\x02', (st.message, vals)
-    assert int(vals['rejected_missing_name']) - int(before['rejected_missing_name']) >= k - 2
+    # every incomplete state judged and counted (k - 2 of them; waited for, not slept)
+    assert fake.probe.wait_for(lambda: int(fake.fresh_diag()[1]['rejected_missing_name'])
+                               - int(before['rejected_missing_name']) >= k - 2), vals
     # a complete state again: answered (a watchdog zero may still come first)
     t_ok = t + (k + 1) * 1_000_000
     fake.state(t_ok, **_broadcast(q, qd))
@@ -252,7 +256,7 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
 
     def answer():
         return [m for m in fake.commands() if m.layout.dim[0].label == label]
-    assert fake.probe.wait_for(answer, 5), 'the complete state was not answered'
+    assert fake.probe.wait_for(answer), 'the complete state was not answered'
     u = np.array(answer()[0].data)
     assert u.size == 7 and np.all(np.isfinite(u)) and np.abs(u).max() > 0
     (r,) = _set(fake, state_timeout=FAKE_CTRL['state_timeout'])
@@ -320,7 +324,7 @@ def test_mostly_saturated_commands_warn_with_the_likely_cause(panda_controller):
         t = 20 * NS
         fake.probe.clear('/diagnostics')
         warned = None
-        end = time.monotonic() + 6.0
+        end = time.monotonic() + WAIT_S                 # a hang guard: the event ends the loop
         k = 0
         while warned is None and time.monotonic() < end:   # steps across >= 1 whole window
             u = fake.step(t + k * 1_000_000, **_broadcast(q, qd))
@@ -329,10 +333,10 @@ def test_mostly_saturated_commands_warn_with_the_likely_cause(panda_controller):
             st = fake.diag('/controller')
             if st is not None and 'saturated at effort_limit' in st.message:
                 warned = st
-        assert warned is not None, 'no saturation warning in 6 s'
+        assert warned is not None, f'no saturation warning in {WAIT_S} s ({k} steps)'
         vals = {kv.key: kv.value for kv in warned.values}
         assert float(vals['saturated_share']) > 0.5 and warned.level == b'\x01', vals
-        assert proc.wait_log('the gains may be too high for this arm and rate', 5)
+        assert proc.wait_log('the gains may be too high for this arm and rate', WAIT_S)
     finally:
         (r,) = _set(fake, effort_limit=list(map(float, _law().effort_limit)))
         assert r.successful, r.reason
@@ -363,9 +367,9 @@ def test_ros2_control_remapping_as_documented(tmp_path):
     sub = probe.subscribe(Float64MultiArray, '/panda/effort_controller/commands')
     proc = NodeProcess(CTRL, tmp_path / 'c.log', ros_args=args, namespace='/r2c')
     try:
-        assert proc.wait_log('controller ready', 60), proc.log()
+        assert proc.wait_log('controller ready', WAIT_S), proc.log()
         assert _wait_matched([sub]), proc.log()
-        assert probe.wait_for(lambda: pub.get_subscription_count() >= 1, 20), proc.log()
+        assert probe.wait_for(lambda: pub.get_subscription_count() >= 1), proc.log()
         q = np.array(Q0) + 0.02
         qd = np.full(7, 0.01)
         t = time.time_ns()
@@ -374,9 +378,19 @@ def test_ros2_control_remapping_as_documented(tmp_path):
                        effort=kw['effort'])
         m.header.stamp.sec, m.header.stamp.nanosec = t // NS, t % NS
         pub.publish(m)
-        assert probe.wait_for(lambda: probe.messages('/panda/effort_controller/commands'), 5), \
-            proc.log()[-3000:]
-        (cmd,) = probe.messages('/panda/effort_controller/commands')
+
+        def answer(stamp):       # by its label: a lost-state command (-1) is none
+            return next((c for c in probe.messages('/panda/effort_controller/commands')
+                         if answered_stamp(c) == stamp), None)
+        assert probe.wait_for(lambda: answer(t) is not None), proc.log()[-3000:]
+        cmd = answer(t)
+        # the second state at once (the node's default state_timeout, 0.5 s, is the watchdog
+        # of a real robot: the expected values below are computed after both are answered)
+        t2 = t + 2_000_000
+        m.header.stamp.sec, m.header.stamp.nanosec = t2 // NS, t2 % NS
+        pub.publish(m)
+        assert probe.wait_for(lambda: answer(t2) is not None), proc.log()[-3000:]
+        cmd2 = answer(t2)
         x = np.concatenate([q[::-1], qd[::-1]])
         # reference_time first_state: the reference starts at the first state, whatever the
         # clock of the stamps; 0.02 rad off the profile, it starts where the arm is, braked
@@ -394,11 +408,6 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         np.testing.assert_allclose(cmd.data, np.clip(u_exp, -law.effort_limit, law.effort_limit),
                                    rtol=1e-12, atol=1e-12)
         assert cmd.layout.dim[0].label == f'stamp_ns:{t:019d}'
-        t2 = t + 2_000_000
-        m.header.stamp.sec, m.header.stamp.nanosec = t2 // NS, t2 % NS
-        pub.publish(m)
-        assert probe.wait_for(lambda: len(probe.messages('/panda/effort_controller/commands')) > 1, 5)
-        cmd2 = probe.messages('/panda/effort_controller/commands')[1]
         u2_exp, _ = law.evaluate(x, ref_obj.evaluate(2e-3), law.thhat0 + 2e-3 * rate)
         np.testing.assert_allclose(cmd2.data, np.clip(u2_exp, -law.effort_limit, law.effort_limit),
                                    rtol=1e-12, atol=1e-12)
@@ -466,8 +475,8 @@ def test_sim_rejects_a_command_of_the_wrong_length(tmp_path):
     fc = FakeController(probe, answer_twice, ns='/wrong_len')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/wrong_len')
     try:
-        assert sim.wait(60) == 0, sim.log()
-        assert probe.wait_for(lambda: len(fc.states) >= 11, 5)
+        assert sim.wait(WAIT_S) == 0, sim.log()
+        assert probe.wait_for(lambda: len(fc.states) >= 11)
         assert tuple(fc.states[0].name) == J
         np.testing.assert_array_equal(fc.states[0].position, Q0)
         eff = np.array([list(m.effort) for m in fc.states])
@@ -475,7 +484,7 @@ def test_sim_rejects_a_command_of_the_wrong_length(tmp_path):
         log = sim.log()
         assert 'effort_commands with 2 values (need 7)' in log, log[-2000:]
         assert 'wrong_length=1' in log, log[-2000:]
-        assert probe.wait_for(lambda: _sim_diag(probe, '/wrong_len/sim')[0] is not None, 5)
+        assert probe.wait_for(lambda: _sim_diag(probe, '/wrong_len/sim')[0] is not None)
         _, vals = _sim_diag(probe, '/wrong_len/sim')
         assert int(vals['rejected_wrong_length']) == 1 and vals['model'] == 'urdf', vals
     finally:
