@@ -557,7 +557,7 @@ def test_second_controller_cannot_take_over_a_lockstep_sim(tmp_path):
     from sensor_msgs.msg import JointState
 
     from robot_hinf_control.control.laws import make_law
-    from robot_hinf_control.model.plant import Plant
+    from robot_hinf_control.model.plant import make_plant
     from robot_hinf_control.nodes.common import data_qos
     from robot_hinf_control.simulation.simulate import simulate
 
@@ -565,7 +565,7 @@ def test_second_controller_cannot_take_over_a_lockstep_sim(tmp_path):
     with open(CONFIG) as f:
         cfg = yaml.safe_load(f)
     sim_p = dict(cfg['/**/sim']['ros__parameters'], mode='lockstep', duration=duration)
-    ref = simulate(Plant(sim_p), make_law(_ctrl_params()), duration, 'sampled')
+    ref = simulate(make_plant(sim_p), make_law(_ctrl_params()), duration, 'sampled')
     run = write_params(tmp_path / 'run.yaml', sim={'mode': 'lockstep', 'duration': duration})
     intruder = tmp_path / 'intruder.yaml'
     with open(intruder, 'w') as f:
