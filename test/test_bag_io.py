@@ -222,15 +222,16 @@ def test_writer_refuses_existing_bag_and_unknown_topic(tmp_path):
     w.close()
 
 
-def test_offline_write_speed(tmp_path):
-    """70k messages (10 s at 1 kHz x 7 topics) in well under a second (loose bound here)."""
+def test_offline_write_of_a_10_s_run(tmp_path):
+    """70k messages (10 s at 1 kHz x 7 topics) written and counted. How fast is a timing
+    claim, measured by bench/bench_bag_read.py (docs/benchmarks.md), not asserted here: a
+    loaded machine must not fail the suite."""
     run = make_run(10_000)
     t0 = time.perf_counter()
     w = write_run(tmp_path / 'speed', run)
     dt = time.perf_counter() - t0
     assert w.message_count == 70_001
     print(f'wrote {w.message_count} messages in {dt:.3f} s')
-    assert dt < 3.0
 
 
 # ----------------------------------------------------------------------------- reader

@@ -10,7 +10,7 @@ import signal
 
 import numpy as np
 
-from ros_fixtures import NodeProcess, shared_probe, split_commands, write_params
+from ros_fixtures import WAIT_S, NodeProcess, shared_probe, split_commands, write_params
 from test_nodes import CTRL, SIM, _no_traceback, _wait_matched
 from test_urdf_nodes import CTRL_P, SIM_P, _stamps
 
@@ -51,8 +51,8 @@ def test_consistent_projected_estimates_over_the_graph_equal_offline(tmp_path):
         assert _wait_matched([subs[1]]), sim.log()
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
         assert _wait_matched(subs[:1]), ctrl.log()
-        assert sim.wait(90) == 0, sim.log()
-        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics), 10), \
+        assert sim.wait(WAIT_S) == 0, sim.log()
+        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), \
             [len(probe.messages(t)) for t in topics]
         assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
         _no_traceback(ctrl)

@@ -53,7 +53,7 @@ def test_a_node_started_by_hand_applies_it(tmp_path, user):
     proc, log = _start(tmp_path, 'sim_node.node',
                        {'FASTDDS_DEFAULT_PROFILES_FILE': str(mine)} if user else {})
     try:
-        end = time.monotonic() + 60
+        end = time.monotonic() + 120          # a hang guard: the log line ends the wait
         text = ''
         while time.monotonic() < end and 'waiting for a joint_states subscriber' not in text:
             time.sleep(0.1)

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from ros_fixtures import NodeProcess, shared_probe, write_params
+from ros_fixtures import WAIT_S, NodeProcess, shared_probe, write_params
 from test_nodes import CTRL, SIM, _no_traceback
 
 REC = 'robot_hinf_control.nodes.bag_recorder'
@@ -34,15 +34,15 @@ def test_two_namespaced_graphs_each_analysis_shows_only_its_own(tmp_path):
             ns = f'/{arm}'
             procs[arm, 'rec'] = NodeProcess(REC, tmp_path / f'{arm}_rec.log', cfgs[arm],
                                             namespace=ns)
-            assert procs[arm, 'rec'].wait_log('recorder ready', 30), procs[arm, 'rec'].log()
+            assert procs[arm, 'rec'].wait_log('recorder ready', WAIT_S), procs[arm, 'rec'].log()
             procs[arm, 'ctrl'] = NodeProcess(CTRL, tmp_path / f'{arm}_ctrl.log', cfgs[arm],
                                              namespace=ns)
             assert procs[arm, 'ctrl'].wait_log('controller ready', 120), procs[arm, 'ctrl'].log()
-            assert procs[arm, 'rec'].wait_log('parameters of controller', 30)
+            assert procs[arm, 'rec'].wait_log('parameters of controller', WAIT_S)
         for arm in ('arm1', 'arm2'):
             procs[arm, 'sim'] = NodeProcess(SIM, tmp_path / f'{arm}_sim.log', cfgs[arm],
                                             namespace=f'/{arm}')
-        assert procs['arm2', 'sim'].wait_log('starting', 60), procs['arm2', 'sim'].log()
+        assert procs['arm2', 'sim'].wait_log('starting', WAIT_S), procs['arm2', 'sim'].log()
         time.sleep(0.5)
         res = probe.call(SetParameters, '/arm2/controller/set_parameters', SetParameters.Request(
             parameters=[Parameter(name='gamma', value=ParameterValue(

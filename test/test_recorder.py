@@ -23,6 +23,9 @@ from test_bag_io import run_check_bag  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOMAIN = 50 + os.getpid() % 50
+# the hang guard of every wait on an event (ros_fixtures.WAIT_S; that module is not imported
+# here: it sets another ROS_DOMAIN_ID at import)
+WAIT_S = 120.0
 NAMES = ['joint1', 'joint2']
 
 
@@ -83,7 +86,7 @@ class Publisher:
             except Exception:  # noqa: BLE001 - shutting down
                 return
 
-    def wait_matched(self, topics, timeout=15.0):
+    def wait_matched(self, topics, timeout=WAIT_S):
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if all(self.pubs[t].get_subscription_count() >= 1 for t in topics):
@@ -111,7 +114,7 @@ def start_recorder(out, *extra):
            '-p', f'output:={out}', '-p', 'parameter_timeout:=5.0', *extra]
     log = open(str(out) + '.log', 'w')
     proc = subprocess.Popen(cmd, env=_env(), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-    end = time.monotonic() + 30
+    end = time.monotonic() + WAIT_S
     while not os.path.exists(os.path.join(out, '.ready')):
         if proc.poll() is not None or time.monotonic() > end:
             proc.kill()
@@ -121,7 +124,7 @@ def start_recorder(out, *extra):
     return proc
 
 
-def stop(proc, sig=signal.SIGTERM, timeout=20):
+def stop(proc, sig=signal.SIGTERM, timeout=60):
     if proc.poll() is None:
         proc.send_signal(sig)
     try:
@@ -152,7 +155,7 @@ def test_sigterm_records_everything(ros, tmp_path):
         # are the recorder's fallback
         ctrl = rclpy.create_node('controller', context=ros, start_parameter_services=False)
         evpub = getattr(ctrl, '_parameter_event_publisher', None)
-        end = time.monotonic() + 10
+        end = time.monotonic() + WAIT_S
         while evpub is not None and evpub.get_subscription_count() < 1 and \
                 time.monotonic() < end:
             time.sleep(0.05)
@@ -167,20 +170,20 @@ def test_sigterm_records_everything(ros, tmp_path):
             if k % 50 == 0:
                 time.sleep(0.02)   # ~1.5 kHz bursts, well inside the depth of 1000
         # let parameters be fetched (the `sim` node answers; there is no `controller`)
-        end = time.monotonic() + 10
+        end = time.monotonic() + WAIT_S
         while time.monotonic() < end:
             if 'sim_parameters' in open(out / 'metadata.yaml').read():
                 break
             time.sleep(0.1)
         else:
-            raise AssertionError('sim parameters not stored within 10 s')
+            raise AssertionError(f'sim parameters not stored within {WAIT_S} s')
         # a gain change (-> /parameter_events) and a diagnostics message, both serialized
         # by rclpy itself
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         from rclpy.parameter import Parameter
         from rclpy.qos import QoSProfile
         diag = pub.node.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
-        end = time.monotonic() + 10
+        end = time.monotonic() + WAIT_S
         while diag.get_subscription_count() < 1 and time.monotonic() < end:
             time.sleep(0.05)
         da = DiagnosticArray()
@@ -272,7 +275,7 @@ def test_max_duration_and_refuses_existing_bag(ros, tmp_path):
     out = tmp_path / 'short'
     proc = start_recorder(out, '-p', 'max_duration:=1.5', '-p', 'topics:=[joint_states]')
     try:
-        rc = proc.wait(timeout=20)
+        rc = proc.wait(timeout=WAIT_S)
     finally:
         cleanup(proc)
     assert rc == 0, open(str(out) + '.log').read()
@@ -299,7 +302,7 @@ def test_sigint_finalizes(ros, tmp_path):
         # a topic outside the contract: subscribed once its publisher shows the type
         from std_msgs.msg import String
         cp = pub.node.create_publisher(String, '/custom_topic', 10)
-        end = time.monotonic() + 15
+        end = time.monotonic() + WAIT_S
         while cp.get_subscription_count() < 1 and time.monotonic() < end:
             time.sleep(0.05)
         for k in range(10):
@@ -359,7 +362,7 @@ def test_topic_of_another_type_is_reported_not_recorded(ros, tmp_path):
         wrong = pub.node.create_publisher(Float64MultiArray, 'disturbance', 10)
         pub.wait_matched(['joint_states'])
         log_path = str(out) + '.log'
-        end = time.monotonic() + 20
+        end = time.monotonic() + WAIT_S
         while 'is published as std_msgs/msg/Float64MultiArray' not in open(log_path).read():
             wrong.publish(Float64MultiArray(data=[1.0, 2.0]))
             assert time.monotonic() < end, open(log_path).read()

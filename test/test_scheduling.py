@@ -32,7 +32,7 @@ def receive_thread():
     time.sleep(30)
 threading.Thread(target=timer_thread, daemon=True).start()
 threading.Thread(target=receive_thread, daemon=True).start()
-started.wait(5)
+started.wait(60)          # a hang guard: set once the thread is named
 time.sleep(0.1)
 nice = min(os.getpriority(os.PRIO_PROCESS, 0) + 1, 19)
 os.setpriority(os.PRIO_PROCESS, 0, nice)        # the main thread's niceness must survive
