@@ -17,6 +17,8 @@ import time
 
 import yaml
 
+import domains
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -25,7 +27,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # otherwise hang (a lost message, a dead process). Generous on purpose: a loaded machine
 # (other jobs on both cores) must not fail the suite. Timing claims belong in bench/.
 WAIT_S = 120.0
-DOMAIN_ID = 1 + os.getpid() % 49   # test_recorder.py uses 50..99
+# a domain of its own, reserved host-wide (domains.py); test_recorder.py draws from 50..99
+DOMAIN_ID = domains.reserve(1, 49)
 
 
 def ros_env(extra=None):

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 import yaml
 
+import domains
 import ros_fixtures
 from ros_fixtures import ROOT, NodeProcess, shared_probe, write_params
 
@@ -33,7 +34,7 @@ from ros_fixtures import ROOT, NodeProcess, shared_probe, write_params
 # by pid): a second graph in the same domain is a second joint_states publisher, exactly the
 # attack these tests make, and made the first runs of this file see a stranger's sim restart.
 if ros_fixtures._SHARED is None:
-    ros_fixtures.DOMAIN_ID = 150 + os.getpid() % 60
+    ros_fixtures.DOMAIN_ID = domains.reserve(150, 60)
     os.environ['ROS_DOMAIN_ID'] = str(ros_fixtures.DOMAIN_ID)
 from test_nodes import CTRL, NS, SIM, _no_traceback
 

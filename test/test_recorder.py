@@ -19,10 +19,11 @@ rclpy = pytest.importorskip('rclpy')
 
 from robot_hinf_control.bag import BagTruncatedWarning, cdr, read_bag, recover_bag  # noqa: E402
 
+import domains  # noqa: E402
 from test_bag_io import run_check_bag  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DOMAIN = 50 + os.getpid() % 50
+DOMAIN = domains.reserve(50, 50)
 # the hang guard of every wait on an event (ros_fixtures.WAIT_S; that module is not imported
 # here: it sets another ROS_DOMAIN_ID at import)
 WAIT_S = 120.0

@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+import domains
 from robot_hinf_control import params as P
 from robot_hinf_control.nodes.usage import usage_requested, usage_text
 
@@ -24,7 +25,7 @@ TOPICS = {'sim': ['effort_commands', 'joint_states', 'disturbance', 'sim/true_pa
 
 def _env():
     env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(50 + os.getpid() % 50)
+    env['ROS_DOMAIN_ID'] = str(domains.reserve(50, 50))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONPATH'] = ROOT + os.pathsep + env.get('PYTHONPATH', '')
     return env
