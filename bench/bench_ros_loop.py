@@ -153,7 +153,7 @@ def role_ctrl(kind):
     from std_msgs.msg import Float64MultiArray
 
     from robot_hinf_control.control.laws import make_law
-    from robot_hinf_control.nodes.common import data_qos
+    from robot_hinf_control.nodes.qos import data_qos
     from robot_hinf_control.model.limits import saturate
     rclpy.init()
     node = Node('controller')
@@ -216,7 +216,7 @@ def role_sim(kind, mode, duration, rate):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from robot_hinf_control.nodes.common import data_qos
+    from robot_hinf_control.nodes.qos import data_qos
     from robot_hinf_control.model.plant import Plant
     rclpy.init()
     node = Node('sim')

@@ -83,7 +83,7 @@ every reliable subscriber has acknowledged every sample, and exits 0, logging a
 one-line summary ("sim finished: ...": achieved rate, state -> command latency median, p99,
 max, lag percentiles, missed periods, late ticks, speed as a multiple of real time).
 
-Loop: see robot_hinf_control.nodes.common (raw CDR in and out via robot_hinf_control.bag.cdr,
+Loop: see robot_hinf_control.nodes.fast_loop (raw CDR in and out via robot_hinf_control.bag.cdr,
 a hand-rolled wait set, ``spin_once(0)`` for the parameter services) and
 bench/bench_ros_loop.py.
 SIGINT and SIGTERM end the node with exit code 0, after the same one-line summary
@@ -98,7 +98,13 @@ from rclpy.node import Node
 
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
-from robot_hinf_control.nodes import common as C
+from robot_hinf_control.nodes import process
+from robot_hinf_control.nodes.diagnostics import ERROR, OK, WARN, KindLog, Stats, window_message
+from robot_hinf_control.nodes.fast_loop import FastLoop, ManualGroup
+from robot_hinf_control.nodes.inputs import state_block, unpack_state
+from robot_hinf_control.nodes.parameters import declare_table, parameter_value
+from robot_hinf_control.nodes.qos import data_qos, diagnostics_qos, latched_qos, loop_reader_qos
+from robot_hinf_control.nodes.scheduling import raise_priority
 from robot_hinf_control.model.plant import Plant
 
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
@@ -127,7 +133,7 @@ class SimNode(Node):
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        self.values = C.declare_table(self, 'sim')
+        self.values = declare_table(self, 'sim')
         self.plant = Plant(self.values)
         pl = self.plant
         self.x = pl.initial_state()
@@ -146,31 +152,31 @@ class SimNode(Node):
         self.catch_up = int(self.values['catch_up'])
         self.controller_lost = False
 
-        qos = C.data_qos(self.values['qos_depth'])
+        qos = data_qos(self.values['qos_depth'])
         self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
         self.pub_dist = self.create_publisher(JointState, 'disturbance', qos)
-        self.pub_true = self.create_publisher(JointState, 'sim/true_parameters', C.latched_qos())
+        self.pub_true = self.create_publisher(JointState, 'sim/true_parameters', latched_qos())
         self.pub_clock = (self.create_publisher(Clock, '/clock', qos)
                           if self.values['publish_clock'] else None)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', C.diagnostics_qos())
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         # realtime: the loop's reader is best effort (a lost packet must not hold the newer
         # commands back until its repair: across a lossy link the sim then starved to zero
         # effort); lockstep waits for every answer, so it reads reliably
         self.sub_cmd = self.create_subscription(
             Float64MultiArray, 'effort_commands', lambda _m: None,
-            qos if self.lockstep else C.loop_reader_qos(self.values['qos_depth']),
-            callback_group=C.ManualGroup(), raw=True)
+            qos if self.lockstep else loop_reader_qos(self.values['qos_depth']),
+            callback_group=ManualGroup(), raw=True)
         # lockstep flow control: a recorder's progress (the newest state stamp it has taken
         # on every topic); the sim never runs more than RECORDER_WINDOW states ahead of it
         self.sub_progress = self.create_subscription(
-            Clock, 'recorder/progress', lambda _m: None, C.data_qos(10),
-            callback_group=C.ManualGroup(), raw=True)
+            Clock, 'recorder/progress', lambda _m: None, data_qos(10),
+            callback_group=ManualGroup(), raw=True)
         self.progress_ns = -1
         self.recorder_waits = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         n = len(pl.joint_names)
-        self.block = C.state_block(pl.model, n)    # layout of x (common.pack_state)
+        self.block = state_block(pl.model, n)    # layout of x (inputs.pack_state)
         self.nu = nu = int(pl.effort_limit.size)   # actuators: values per command
         # a lockstep sim says so in every state (frame_id LOCKSTEP_FRAME): it waits for the
         # answer, so a controller never takes its silence (waiting for the recorder, for the
@@ -178,11 +184,11 @@ class SimNode(Node):
         self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n),
                                             frame_id=cdr.LOCKSTEP_FRAME if self.lockstep else '')
         self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
-        self.rejects = C.KindLog(self.get_logger(), CMD_KINDS)
-        self.loop = C.FastLoop(self, [self.sub_cmd])
+        self.rejects = KindLog(self.get_logger(), CMD_KINDS)
+        self.loop = FastLoop(self, [self.sub_cmd])
         # its own wait set: waiting for the recorder must not wake on queued commands (the
         # controller's watchdog zeros), nor the command wait on progress messages
-        self.progress_loop = C.FastLoop(self, [self.sub_progress])
+        self.progress_loop = FastLoop(self, [self.sub_progress])
         t0 = time.monotonic()
         pl.step(pl.initial_state(), np.zeros(nu), np.zeros(pl.nw))   # load the numba kernels now
         pl.runaway(pl.initial_state(), 1.0, 1.0)
@@ -208,7 +214,7 @@ class SimNode(Node):
                        'stale_commands': 0,
                        'saturated_commands': 0, 'watchdog_commands': 0, 'stop_commands': 0}
         self._events_window = dict(self.events)
-        self.step_stats = C.Stats()
+        self.step_stats = Stats()
         self.phase = 'waiting for subscribers'
         self.diverged = None           # (t_s, reason)
         self.t_start = None
@@ -236,7 +242,7 @@ class SimNode(Node):
                                 'answer_wait'):
                 continue
             try:
-                v = P.coerce('sim', prm.name, C.parameter_value(prm))
+                v = P.coerce('sim', prm.name, parameter_value(prm))
                 if prm.name == 'effort_limit':
                     v = self.plant.actuator_limits(v)
             except ValueError as exc:
@@ -275,7 +281,7 @@ class SimNode(Node):
         """Publish state self.k (x, applied effort, disturbance, clock)."""
         k = self.k
         t_ns = k * self.period_ns
-        pos, vel = C.unpack_state(self.x, self.block)
+        pos, vel = unpack_state(self.x, self.block)
         eff = self.plant.joint_efforts(self.x, self.u_applied)
         self._js_msg = self.enc_js.encode(t_ns, pos, vel, eff)
         self.pub_js.publish(self._js_msg)
@@ -422,30 +428,30 @@ class SimNode(Node):
         ev = {k: v - self._events_window[k] for k, v in self.events.items()}
         self._events_window = dict(self.events)
         if self.diverged is not None:
-            level, msg = C.ERROR, (f'plant diverged at t = {self.diverged[0]:.6g} s: '
+            level, msg = ERROR, (f'plant diverged at t = {self.diverged[0]:.6g} s: '
                                    f'{self.diverged[1]}; stopped (restart the sim)')
         elif self.phase != 'running':
-            level, msg = C.WARN, self.phase
+            level, msg = WARN, self.phase
         elif window:
-            level, msg = C.WARN, 'running; ' + C.window_message(window, 'effort_commands')
+            level, msg = WARN, 'running; ' + window_message(window, 'effort_commands')
         elif ev['lost_periods']:
-            level, msg = C.WARN, (f"running; {ev['lost_periods']} periods with zero effort in the "
+            level, msg = WARN, (f"running; {ev['lost_periods']} periods with zero effort in the "
                                   f'last second: no fresh command for {self.command_timeout:g} s '
                                   '(is the controller running?)')
         elif rt_lost:
-            level, msg = C.WARN, (f'running; real time lost: simulation time at '
+            level, msg = WARN, (f'running; real time lost: simulation time at '
                                   f'{self.rt_window:.2f}x wall time over the last {dt:.1f} s '
                                   f'({rt_run:.2f}x over the run; below {RT_WARN:g}; '
                                   f"{ev['lag_waits']} lag waits, {ev['late_ticks']} late ticks)")
         elif ev['lag_waits']:
-            level, msg = C.WARN, (f"running; waited {ev['lag_waits']} times in the last second for "
+            level, msg = WARN, (f"running; waited {ev['lag_waits']} times in the last second for "
                                   f'a command fresher than max_lag = {self.max_lag} periods '
                                   '(simulation time slips: the controller is slow)')
         elif ev['missed'] > 0.05 * max(n, 1):
-            level, msg = C.WARN, (f"running; {ev['missed']} of {n} periods missed their command "
+            level, msg = WARN, (f"running; {ev['missed']} of {n} periods missed their command "
                                   'in the last second')
         else:
-            level, msg = C.OK, 'running'
+            level, msg = OK, 'running'
         values = {'mode': self.mode, 'model': self.plant.model, 'state_index': self.k,
                   'sim_time_s': self.k * self.period_ns * 1e-9, 'rate_hz': rate,
                   'target_rate_hz': self.plant.rate_hz,
@@ -508,7 +514,7 @@ class SimNode(Node):
         settle = None
         last_counts = None
         t0 = time.monotonic()
-        while C.ok(self):
+        while process.ok(self):
             now = time.monotonic()
             js = self.pub_js.get_subscription_count()
             need = [js >= 1, self.sub_cmd.get_publisher_count() >= 1]
@@ -569,7 +575,7 @@ class SimNode(Node):
             return
         # both modes: in lockstep too, because a FIFO controller woken by our publish would
         # otherwise preempt this process in the middle of it (measured: 86 us per publish)
-        C.raise_priority(self, self.values['realtime_priority'])
+        raise_priority(self, self.values['realtime_priority'])
         self.phase = 'running'
         self.t_start = time.monotonic()
         self.rate_t0 = self.t_start
@@ -578,7 +584,7 @@ class SimNode(Node):
             self._run_lockstep(executor)
         else:
             self._run_realtime(executor)
-        if not C.ok(self):
+        if not process.ok(self):
             # SIGINT/SIGTERM (an unbounded run ends so): the same one-line summary
             if self.diverged is None and self.context.ok():
                 self.get_logger().info(self.summary('sim stopped'))
@@ -594,14 +600,14 @@ class SimNode(Node):
             self.get_logger().warning('the recorder has not taken the last states within '
                                       f'{ACK_TIMEOUT_S} s')
         # the last states must reach every (slower) subscriber before the node goes away
-        C.flush_publishers(self, [p for p in (self.pub_js, self.pub_dist, self.pub_clock,
-                                              self.pub_true) if p is not None], ACK_TIMEOUT_S)
+        process.flush_publishers(self, [p for p in (self.pub_js, self.pub_dist, self.pub_clock,
+                                                    self.pub_true) if p is not None], ACK_TIMEOUT_S)
 
     def _serve(self, executor):
         """After a divergence: no more states; parameters and diagnostics until stopped."""
         self.publish_diagnostics(time.monotonic())
         self._next_diag = time.monotonic() + 1.0
-        while C.ok(self):
+        while process.ok(self):
             if self.loop.wait(20_000_000):
                 while self.loop.take(self.sub_cmd) is not None:
                     pass
@@ -654,7 +660,7 @@ class SimNode(Node):
         self.recorder_waits += 1
         t0 = time.monotonic()
         last_log = t0 - 4.0          # the first line after 1 s of waiting, then every 5 s
-        while C.ok(self) and self.progress_ns < need:
+        while process.ok(self) and self.progress_ns < need:
             if self.sub_progress.get_publisher_count() == 0:
                 return True          # the recorder went away: nothing to wait for
             now = time.monotonic()
@@ -674,7 +680,7 @@ class SimNode(Node):
         loop = self.loop
         self._next_diag = time.monotonic() + 1.0
         last_warn = time.monotonic()
-        while C.ok(self):
+        while process.ok(self):
             if loop.wait(20_000_000) and self.take_commands():
                 if self._finished():
                     return
@@ -707,7 +713,7 @@ class SimNode(Node):
         stale_since = None             # since when no command within max_lag has come
         answer_since = None            # at a due tick, waiting (answer_wait) for state k's answer
         self._slow_due = time.monotonic() + SLOW_MAX_S
-        while C.ok(self):
+        while process.ok(self):
             now = time.monotonic_ns()
             if final_deadline is not None:
                 if self.answered_k >= self.k or now >= final_deadline:
@@ -813,7 +819,7 @@ class SimNode(Node):
 
 
 def main(args=None):
-    return C.run_node(SimNode, 'sim', args)
+    return process.run_node(SimNode, 'sim', args)
 
 
 if __name__ == '__main__':

@@ -173,7 +173,7 @@ class Probe:
                     return
 
     def subscribe(self, msg_type, topic, depth=10000, qos=None):
-        from robot_hinf_control.nodes.common import data_qos
+        from robot_hinf_control.nodes.qos import data_qos
         with self.lock:
             box = self.inbox[topic] = []      # a new subscription starts a new inbox
 
@@ -185,7 +185,7 @@ class Probe:
         return sub
 
     def publisher(self, msg_type, topic, depth=1000):
-        from robot_hinf_control.nodes.common import data_qos
+        from robot_hinf_control.nodes.qos import data_qos
         pub = self.node.create_publisher(msg_type, topic, data_qos(depth))
         self.entities.append(pub)
         return pub

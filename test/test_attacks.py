@@ -66,7 +66,7 @@ class Diags:
                     self.items.append((now, st.name, st.level[0] if isinstance(st.level, bytes)
                                        else int(st.level), st.message,
                                        {kv.key: kv.value for kv in st.values}))
-        from robot_hinf_control.nodes.common import diagnostics_qos
+        from robot_hinf_control.nodes.qos import diagnostics_qos
         self.sub = probe.node.create_subscription(DiagnosticArray, '/diagnostics', cb,
                                                   diagnostics_qos())
         probe.entities.append(self.sub)
@@ -193,7 +193,7 @@ def _state(g):
     """The newest joint_states message (bytes) of the sim (a subscription for a few
     messages only)."""
     from sensor_msgs.msg import JointState
-    from robot_hinf_control.nodes.common import data_qos
+    from robot_hinf_control.nodes.qos import data_qos
     got = []
     sub = g['probe'].node.create_subscription(JointState, 'joint_states', got.append,
                                               data_qos(10), raw=True)

@@ -279,7 +279,7 @@ class FakeController:
     def __init__(self, probe, answer, ns=''):
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
-        from robot_hinf_control.nodes.common import data_qos
+        from robot_hinf_control.nodes.qos import data_qos
         self.probe = probe
         self.pub = probe.publisher(Float64MultiArray, f'{ns}/effort_commands')
         self.states = []

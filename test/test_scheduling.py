@@ -1,5 +1,5 @@
 """What a node's threads get from the scheduler where SCHED_FIFO is refused (no root, no
-CAP_SYS_NICE, no rtprio limit: most users), robot_hinf_control.nodes.common.raise_priority:
+CAP_SYS_NICE, no rtprio limit: most users), robot_hinf_control.nodes.scheduling.raise_priority:
 
 * the loop's threads (the main thread, the DDS receive threads) a short EEVDF slice
   (sched_setattr, SCHED_OTHER, 0.1 ms), their niceness unchanged;
@@ -19,7 +19,7 @@ import pytest
 
 CHILD = r'''
 import ctypes, json, os, sys, threading, time
-from robot_hinf_control.nodes import common as C
+from robot_hinf_control.nodes import scheduling as S
 
 libc = ctypes.CDLL(None)
 started = threading.Event()
@@ -44,9 +44,9 @@ class Log:
 class Node:
     def get_logger(self): return Log()
 
-out = {'result': C.raise_priority(Node(), int(sys.argv[1])), 'log': Log.lines, 'threads': {},
+out = {'result': S.raise_priority(Node(), int(sys.argv[1])), 'log': Log.lines, 'threads': {},
        'nice': nice}
-for tid in C.task_ids():
+for tid in S.task_ids():
     name = open(f'/proc/self/task/{tid}/comm').read().strip()
     sl = None
     for line in open(f'/proc/self/task/{tid}/sched'):

@@ -99,7 +99,7 @@ class Graph:
 
     def subscribe(self):
         from sensor_msgs.msg import JointState
-        from robot_hinf_control.nodes.common import data_qos
+        from robot_hinf_control.nodes.qos import data_qos
         subs = []
         for topic in self.TOPICS:
             box = self.raw[topic]

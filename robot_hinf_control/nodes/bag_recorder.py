@@ -65,7 +65,10 @@ from ..bag import cdr
 from ..bag.writer import BagWriter
 from ..bag.metadata import qos_profile
 from ..bag.schema import normalize_type
-from .common import KindLog, ManualGroup, batch, declare_table, lower_priority, task_ids
+from .diagnostics import KindLog
+from .fast_loop import ManualGroup
+from .parameters import declare_table
+from .scheduling import batch, lower_priority, task_ids
 
 # relative contract name -> (type, QoS kind)
 CONTRACT_TOPICS = {
@@ -261,7 +264,7 @@ class Recorder:
         self._last_lt = 0
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
-        from .common import diagnostics_qos
+        from .qos import diagnostics_qos
         # flow control for lockstep sims: the newest state stamp every progress topic has
         # reached, taken and written (sim_node waits when it runs too far ahead of it)
         self.pub_progress = node.create_publisher(Clock, 'recorder/progress', QoSProfile(
@@ -747,7 +750,7 @@ def main(args=None):
     if handle_help('recorder', args):   # -h / --help: usage, exit 0, no node, no bag folder
         return 0
     from ..launch import apply_dds_profile
-    profile, ours = apply_dds_profile()  # as the other nodes (common.run_node)
+    profile, ours = apply_dds_profile()  # as the other nodes (process.run_node)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     rec = None

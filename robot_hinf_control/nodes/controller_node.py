@@ -68,7 +68,7 @@ Decisions where the contract is silent:
 * ``~/reset`` sets thhat = thhat0, drops the pending update and forgets the stamp timeline;
   effective at once.
 
-Loop (see robot_hinf_control.nodes.common.FastLoop and bench/bench_ros_loop.py): the state
+Loop (see robot_hinf_control.nodes.fast_loop.FastLoop and bench/bench_ros_loop.py): the state
 subscription is raw and taken by a hand-rolled wait-set loop in the main thread (it is in a
 callback group the executor never runs); JointState is decoded and every outgoing message
 encoded by the raw CDR codec robot_hinf_control.bag.cdr, so no Python message object is built
@@ -96,7 +96,13 @@ from ..control.laws import make_law
 from ..motion.joint_trajectory import TrajectoryError
 from ..control.supervisor import (Freshness, Plausibility, StampGate, StreamLock, finite_within,
                           format_stamp)
-from . import common as C
+from . import process
+from .diagnostics import ERROR, OK, WARN, KindLog, Stats, window_message
+from .fast_loop import FastLoop, ManualGroup
+from .inputs import REJECT_KINDS, StateMatcher, state_block, state_joint_names
+from .parameters import declare_table, parameter_value
+from .qos import data_qos, diagnostics_qos, loop_reader_qos
+from .scheduling import raise_priority
 
 REF_CHUNK = 200
 OUTPUT_MATCH_TIMEOUT = 3.0
@@ -147,36 +153,36 @@ class ControllerNode(LifecycleNode):
         from std_srvs.srv import Trigger
         from trajectory_msgs.msg import JointTrajectory
 
-        self.values = C.declare_table(self, 'controller')
-        qos = C.data_qos(self.values['qos_depth'])
+        self.values = declare_table(self, 'controller')
+        qos = data_qos(self.values['qos_depth'])
         self.sub_state = self.create_subscription(
-            JointState, 'joint_states', lambda _m: None, C.loop_reader_qos(self.values['qos_depth']),
-            callback_group=C.ManualGroup(), raw=True)
+            JointState, 'joint_states', lambda _m: None, loop_reader_qos(self.values['qos_depth']),
+            callback_group=ManualGroup(), raw=True)
         self.sub_traj = self.create_subscription(
             JointTrajectory, '~/joint_trajectory', self._on_trajectory, 10)
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'effort_commands', qos)
         self.pub_est = self.create_publisher(JointState, 'controller/parameter_estimates', qos)
         self.pub_ref = self.create_publisher(JointState, 'controller/reference', qos)
         self.pub_err = self.create_publisher(JointState, 'controller/tracking_error', qos)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', C.diagnostics_qos())
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.law = None
-        self.rejects = C.KindLog(self.get_logger(), C.REJECT_KINDS + ('foreign_publisher',))
+        self.rejects = KindLog(self.get_logger(), REJECT_KINDS + ('foreign_publisher',))
         self.publishers_seen = ()
         self.next_graph_check = 0.0
-        self.traj_rejects = C.KindLog(self.get_logger(), TRAJECTORY_REJECT_KINDS)
+        self.traj_rejects = KindLog(self.get_logger(), TRAJECTORY_REJECT_KINDS)
         self.events = {k: 0 for k in EVENT_KINDS}
         self._events_window = dict(self.events)
-        self.event_log = C.KindLog(self.get_logger(), ())   # throttled warnings of events
+        self.event_log = KindLog(self.get_logger(), ())   # throttled warnings of events
         self.active = False
         self.finalized = False
         self.steps = 0
-        self.compute = C.Stats()
+        self.compute = Stats()
         self.rate_steps = 0
         self.rate_t0 = time.monotonic()
-        self.loop = C.FastLoop(self, [self.sub_state])
+        self.loop = FastLoop(self, [self.sub_state])
         self._t_created = time.monotonic()
         self.zero_period = 0.02
         self.zero_sent = 0
@@ -206,7 +212,7 @@ class ControllerNode(LifecycleNode):
     def _read_values(self):
         out = {}
         for spec in P.CONTROLLER:
-            v = C.parameter_value(self.get_parameter(spec.name))
+            v = parameter_value(self.get_parameter(spec.name))
             out[spec.name] = P.coerce('controller', spec.name,
                                       v if v is not None else spec.default)
         return out
@@ -289,9 +295,9 @@ class ControllerNode(LifecycleNode):
         self.law = law
         self.thhat = law.thhat0.copy()
         self.state_names = tuple(getattr(law, 'state_joint_names', None)
-                                 or C.state_joint_names(law.model))
-        self.matcher = C.StateMatcher(
-            self.state_names, C.state_block(law.model, len(self.state_names)),
+                                 or state_joint_names(law.model))
+        self.matcher = StateMatcher(
+            self.state_names, state_block(law.model, len(self.state_names)),
             on_ignored=self._on_ignored)
         self.state_timeout = float(values['state_timeout'])
         self.decimation = int(values['estimate_publish_decimation'])
@@ -374,7 +380,7 @@ class ControllerNode(LifecycleNode):
                 return SetParametersResult(successful=False, reason='estimates_resets is set by '
                                            'the controller (call ~/reset to reset the estimates)')
             try:
-                changes[prm.name] = P.coerce('controller', prm.name, C.parameter_value(prm))
+                changes[prm.name] = P.coerce('controller', prm.name, parameter_value(prm))
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         if self.law is None:
@@ -830,7 +836,7 @@ class ControllerNode(LifecycleNode):
                       'trajectories_rejected': self.traj_rejects.total}
             for k, c in self.traj_rejects.counts.items():
                 values[f'trajectory_rejected_{k}'] = c
-            return (C.WARN, f'{self.lifecycle_label()}: not configured'
+            return (WARN, f'{self.lifecycle_label()}: not configured'
                     + (f' ({self._configure_error})' if getattr(self, '_configure_error', '') else ''),
                     values)
         n, mean, mx = self.compute.take()
@@ -842,26 +848,26 @@ class ControllerNode(LifecycleNode):
         ev_window = {k: v - self._events_window[k] for k, v in self.events.items()}
         self._events_window = dict(self.events)
         if self.timed_out:
-            level, msg = C.ERROR, (f'no valid joint_states for {age:.3g} s (timeout '
+            level, msg = ERROR, (f'no valid joint_states for {age:.3g} s (timeout '
                                    f'{self.state_timeout} s): zero effort')
             if window:
-                msg += '; ' + C.window_message(window, 'joint_states')
+                msg += '; ' + window_message(window, 'joint_states')
         elif self.last_valid_wall is None:
-            level, msg = C.WARN, 'waiting for joint_states'
+            level, msg = WARN, 'waiting for joint_states'
             if window:
-                msg += '; ' + C.window_message(window, 'joint_states')
+                msg += '; ' + window_message(window, 'joint_states')
         elif window:
-            level, msg = C.WARN, 'running; ' + C.window_message(window, 'joint_states')
+            level, msg = WARN, 'running; ' + window_message(window, 'joint_states')
         elif ev_window['output_non_finite'] or ev_window['estimate_rejected']:
-            level, msg = C.WARN, ('running; non-finite law output or estimate update in the last '
+            level, msg = WARN, ('running; non-finite law output or estimate update in the last '
                                   'second: zero effort / estimates held (check the gains)')
         else:
-            level, msg = C.OK, 'running'
+            level, msg = OK, 'running'
         if not self.active:
             msg = msg.replace('running', f'inactive ({self.values["stop_behavior.deactivate"]} '
                                          'effort)', 1)
         if len(self.publishers_seen) > 1:
-            level = C.ERROR
+            level = ERROR
             msg += (f'; {len(self.publishers_seen)} publishers on joint_states '
                     f'({", ".join(self.publishers_seen)}): the first stream is followed')
         sat_share = ev_window['saturated_commands'] / n if n else 0.0   # n: steps this window
@@ -872,8 +878,8 @@ class ControllerNode(LifecycleNode):
                     'last window: the gains may be too high for this arm and rate '
                     '(docs/control-law.md §7.4)')
             self._warn('saturated_commands', text)
-            if level == C.OK:
-                level, msg = C.WARN, 'running; ' + text
+            if level == OK:
+                level, msg = WARN, 'running; ' + text
         if ev_window['restarts']:
             msg += f"; sim restart followed (estimates: {self.restart_policy})"
         values = {'law': self.law.name, 'model': self.law.model, 'steps': self.steps,
@@ -934,7 +940,7 @@ class ControllerNode(LifecycleNode):
     def flush_outputs(self, timeout=5.0):
         """On SIGINT/SIGTERM: the last commands, errors, references and estimates reach a
         recorder that lags (at most ``timeout`` s), as the sim does with its states."""
-        C.flush_publishers(self, (self.pub_cmd, self.pub_err, self.pub_ref, self.pub_est), timeout)
+        process.flush_publishers(self, (self.pub_cmd, self.pub_err, self.pub_ref, self.pub_est), timeout)
 
     def outputs_matched(self):
         """Every output publisher matched with every subscriber the graph shows."""
@@ -949,11 +955,11 @@ class ControllerNode(LifecycleNode):
         first samples reach it. The state itself stays queued; the sim waits for its command."""
         end = time.monotonic() + OUTPUT_MATCH_TIMEOUT
         up = self._t_created + DISCOVERY_S
-        while C.ok(self) and time.monotonic() < end:
+        while process.ok(self) and time.monotonic() < end:
             if time.monotonic() >= up and self.outputs_matched():
                 return
             executor.spin_once(timeout_sec=0.005)
-        if C.ok(self):
+        if process.ok(self):
             self.get_logger().warning('not every subscriber of the outputs is matched; starting anyway')
 
     def run(self, executor):
@@ -965,10 +971,10 @@ class ControllerNode(LifecycleNode):
                     # a JointGroupEffortController applies the last command until told
                     # otherwise: leave it the documented one, not the last tracking torque
                     self._stop_command(self.values['stop_behavior.shutdown'], 'shutting down')
-                if self.finalized and not C._STOP:
+                if self.finalized and not process.stop_signalled():
                     # a lifecycle shutdown (no signal: run_node will not flush): the stop
                     # command reaches the driver before the process goes
-                    C.flush_publishers(self, (self.pub_cmd,), 2.0)
+                    process.flush_publishers(self, (self.pub_cmd,), 2.0)
                 self.get_logger().info(
                     f"controller stopped: {self.steps} states answered, {self.events['skipped']} "
                     f'skipped, {self.rejects.total} rejected, {self.events["restarts"]} restarts')
@@ -982,12 +988,12 @@ class ControllerNode(LifecycleNode):
                 break
 
     def _run(self, executor):
-        C.raise_priority(self, self.values['realtime_priority'])
+        raise_priority(self, self.values['realtime_priority'])
         loop = self.loop
         next_diag = time.monotonic() + 1.0
         started = False
         more = False
-        while C.ok(self) and not self.finalized:
+        while process.ok(self) and not self.finalized:
             now = time.monotonic()
             wait = min(next_diag - now, 0.02)
             if self.law is not None:
@@ -1038,7 +1044,7 @@ class ControllerNode(LifecycleNode):
 
 
 def main(args=None):
-    return C.run_node(ControllerNode, 'controller', args)
+    return process.run_node(ControllerNode, 'controller', args)
 
 
 if __name__ == '__main__':
