@@ -99,7 +99,7 @@ from rclpy.node import Node
 from robot_hinf_control import params as P
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import process
-from robot_hinf_control.nodes.diagnostics import ERROR, OK, WARN, KindLog, Stats, window_message
+from robot_hinf_control.nodes.diagnostics import KindLog, Stats
 from robot_hinf_control.nodes.fast_loop import FastLoop, ManualGroup
 from robot_hinf_control.nodes.inputs import state_block, unpack_state
 from robot_hinf_control.nodes.parameters import declare_table, parameter_value
@@ -107,36 +107,53 @@ from robot_hinf_control.nodes.qos import data_qos, diagnostics_qos, latched_qos,
 from robot_hinf_control.nodes.scheduling import raise_priority
 from robot_hinf_control.model.plant import Plant
 
+from .diagnostics import LAG_BINS, LAT_RING, SimDiagnostics
+from .lockstep import Lockstep
+from .realtime import SLOW_MAX_S, Realtime
+from .startup import SimStartup
+
 CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp')
-RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
-                          # (half the keep-last depth: the recorder's queues never overflow)
-SETTLE_S = 0.5            # the matched counts must hold still this long before state 0
-PAIR_WAIT_S = 10.0        # how long state 0 waits for each command publisher to read joint_states too
 ACK_TIMEOUT_S = 5.0       # at the end: wait this long for every subscriber to acknowledge
-SLACK_NS = 400_000         # realtime: slow work only with this much time left before the tick
-SLOW_MAX_S = 0.2          # ... but at least this often, whatever the load
 DIST_CHUNK = 200          # disturbance samples evaluated per numpy call
-LAT_RING = 1 << 17        # latencies kept for percentiles when running unbounded
 CMD_DRAIN_MAX = 64        # commands taken per wake-up at most (the newest valid one is held)
 MAX_COMMAND_BYTES = 4096  # far above any command for a few joints
-LAG_BINS = 12             # lag histogram: 0 .. 10 periods, and more
-RT_WARN = 0.9             # realtime: WARN when simulation time runs slower than this x wall time
-RT_WINDOW_MIN_S = 0.5     # ... over a diagnostics window at least this long
-RT_LOG_EVERY_S = 10.0     # the "real time lost" log line at most this often
 
 
-class SimNode(Node):
+class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
+    """The simulated arm; ``run()`` publishes the states and integrates the plant until the
+    run ends (or the node is stopped). Its parts are the mixins of the sim_node package;
+    here are its construction, its live parameters, the step of the plant, the states it
+    publishes and the commands it takes."""
+
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-
         self.values = declare_table(self, 'sim')
         self.plant = Plant(self.values)
         pl = self.plant
         self.x = pl.initial_state()
+        self._read_values()
+        self._create_endpoints()
+        n = len(pl.joint_names)
+        self.block = state_block(pl.model, n)    # layout of x (inputs.pack_state)
+        self.nu = int(pl.effort_limit.size)   # actuators: values per command
+        # a lockstep sim says so in every state (frame_id LOCKSTEP_FRAME): it waits for the
+        # answer, so a controller never takes its silence (waiting for the recorder, for the
+        # CPU) for a lost robot
+        self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n),
+                                            frame_id=cdr.LOCKSTEP_FRAME if self.lockstep else '')
+        self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
+        self.rejects = KindLog(self.get_logger(), CMD_KINDS)
+        self.loop = FastLoop(self, [self.sub_cmd])
+        # its own wait set: waiting for the recorder must not wake on queued commands (the
+        # controller's watchdog zeros), nor the command wait on progress messages
+        self.progress_loop = FastLoop(self, [self.sub_progress])
+        self._load_kernels()
+        self._init_run()
+        self._log_start()
+
+    def _read_values(self):
+        """The node's own settings from the declared values."""
+        pl = self.plant
         self.mode = self.values['mode']
         self.lockstep = self.mode == 'lockstep'
         self.period_ns = pl.period_ns
@@ -151,6 +168,13 @@ class SimNode(Node):
         self.answer_wait = float(self.values['answer_wait'])
         self.catch_up = int(self.values['catch_up'])
         self.controller_lost = False
+
+    def _create_endpoints(self):
+        """The publishers and the raw (loop-taken) subscriptions of the contract."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
 
         qos = data_qos(self.values['qos_depth'])
         self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
@@ -175,26 +199,20 @@ class SimNode(Node):
         self.recorder_waits = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        n = len(pl.joint_names)
-        self.block = state_block(pl.model, n)    # layout of x (inputs.pack_state)
-        self.nu = nu = int(pl.effort_limit.size)   # actuators: values per command
-        # a lockstep sim says so in every state (frame_id LOCKSTEP_FRAME): it waits for the
-        # answer, so a controller never takes its silence (waiting for the recorder, for the
-        # CPU) for a lost robot
-        self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n),
-                                            frame_id=cdr.LOCKSTEP_FRAME if self.lockstep else '')
-        self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
-        self.rejects = KindLog(self.get_logger(), CMD_KINDS)
-        self.loop = FastLoop(self, [self.sub_cmd])
-        # its own wait set: waiting for the recorder must not wake on queued commands (the
-        # controller's watchdog zeros), nor the command wait on progress messages
-        self.progress_loop = FastLoop(self, [self.sub_progress])
+    def _load_kernels(self):
+        pl = self.plant
+        nu = self.nu
         t0 = time.monotonic()
         pl.step(pl.initial_state(), np.zeros(nu), np.zeros(pl.nw))   # load the numba kernels now
         pl.runaway(pl.initial_state(), 1.0, 1.0)
         if time.monotonic() - t0 > 2.0:    # not from the cache (jit.COLD_NOTICE said so)
             self.get_logger().info(f'numba kernels compiled in {time.monotonic() - t0:.0f} s')
 
+    def _init_run(self):
+        """The state of a run before state 0: the held command, the latency and lag records,
+        the counters."""
+        pl = self.plant
+        nu = self.nu
         self.k = 0                     # index of the last published state
         self.u_held = np.zeros(nu)     # newest valid command
         self.held_j = None             # index of the state it answers (None: no state)
@@ -224,6 +242,10 @@ class SimNode(Node):
         self.rt_window = float('nan')  # real-time factor over the last diagnostics window
         self.rt_window_min = float('nan')
         self._rt_logged = None         # when "real time lost" was last logged
+
+    def _log_start(self):
+        pl = self.plant
+        duration = float(self.values['duration'])
         robot = getattr(pl, 'robot', None)
         if robot is not None:
             self.get_logger().info(
@@ -259,7 +281,7 @@ class SimNode(Node):
                 self.command_timeout = float(v)
         return SetParametersResult(successful=True)
 
-    # -------------------------------------------------------------------------- helpers
+    # ------------------------------------------------------------------- states, commands
     def _disturbance(self, k):
         i = k - self._dist_k0
         if not 0 <= i < self._dist.shape[0]:
@@ -388,187 +410,7 @@ class SimNode(Node):
                 got = True
         return got
 
-    # ------------------------------------------------------------------------ diagnostics
-    def _latencies(self, n):
-        """The newest min(n, recorded, LAT_RING) latencies in microseconds."""
-        n = min(n, self.lat_n, LAT_RING)
-        idx = (self.lat_n - n + np.arange(n)) % LAT_RING
-        return self.lat[idx].astype(float) * 1e-3
-
-    def lag_percentile(self, p, hist=None):
-        h = self.lag_hist if hist is None else hist
-        n = int(h.sum())
-        if not n:
-            return float('nan')
-        c = np.cumsum(h)
-        return float(np.searchsorted(c, p / 100.0 * n))
-
-    def publish_diagnostics(self, now):
-        n, mean, mx = self.step_stats.take()
-        dt = now - self.rate_t0
-        rate = (self.k - self.rate_k0) / dt if dt > 0 else 0.0
-        self.rate_k0, self.rate_t0 = self.k, now
-        rt_run = self.realtime_factor(now)
-        rt_lost = False
-        if self.phase == 'running' and dt >= RT_WINDOW_MIN_S:
-            self.rt_window = rate / self.plant.rate_hz
-            if not self.rt_window >= self.rt_window_min:
-                self.rt_window_min = self.rt_window
-            rt_lost = not self.lockstep and self.rt_window < RT_WARN
-            if rt_lost and (self._rt_logged is None or now - self._rt_logged >= RT_LOG_EVERY_S):
-                self._rt_logged = now
-                self.get_logger().warning(
-                    f'real time lost: simulation time ran at {self.rt_window:.2f}x wall time over '
-                    f'the last {dt:.1f} s ({rt_run:.2f}x over the run; WARN below {RT_WARN:g}): '
-                    f"{self.events['lag_waits']} lag waits, {self.events['late_ticks']} late ticks "
-                    'so far (a slow controller or a busy CPU; realtime_priority needs root or an '
-                    'rtprio limit)')
-        lat = self._latencies(2000)
-        window = self.rejects.take_window()
-        ev = {k: v - self._events_window[k] for k, v in self.events.items()}
-        self._events_window = dict(self.events)
-        if self.diverged is not None:
-            level, msg = ERROR, (f'plant diverged at t = {self.diverged[0]:.6g} s: '
-                                   f'{self.diverged[1]}; stopped (restart the sim)')
-        elif self.phase != 'running':
-            level, msg = WARN, self.phase
-        elif window:
-            level, msg = WARN, 'running; ' + window_message(window, 'effort_commands')
-        elif ev['lost_periods']:
-            level, msg = WARN, (f"running; {ev['lost_periods']} periods with zero effort in the "
-                                  f'last second: no fresh command for {self.command_timeout:g} s '
-                                  '(is the controller running?)')
-        elif rt_lost:
-            level, msg = WARN, (f'running; real time lost: simulation time at '
-                                  f'{self.rt_window:.2f}x wall time over the last {dt:.1f} s '
-                                  f'({rt_run:.2f}x over the run; below {RT_WARN:g}; '
-                                  f"{ev['lag_waits']} lag waits, {ev['late_ticks']} late ticks)")
-        elif ev['lag_waits']:
-            level, msg = WARN, (f"running; waited {ev['lag_waits']} times in the last second for "
-                                  f'a command fresher than max_lag = {self.max_lag} periods '
-                                  '(simulation time slips: the controller is slow)')
-        elif ev['missed'] > 0.05 * max(n, 1):
-            level, msg = WARN, (f"running; {ev['missed']} of {n} periods missed their command "
-                                  'in the last second')
-        else:
-            level, msg = OK, 'running'
-        values = {'mode': self.mode, 'model': self.plant.model, 'state_index': self.k,
-                  'sim_time_s': self.k * self.period_ns * 1e-9, 'rate_hz': rate,
-                  'target_rate_hz': self.plant.rate_hz,
-                  'realtime_factor': self.rt_window, 'realtime_factor_run': rt_run,
-                  'realtime_factor_min': self.rt_window_min,
-                  'step_compute_time_mean_us': mean * 1e6, 'step_compute_time_max_us': mx * 1e6,
-                  'latency_median_us': float(np.median(lat)) if lat.size else float('nan'),
-                  'latency_max_us': float(lat.max()) if lat.size else float('nan'),
-                  'lag_p50_periods': self.lag_percentile(50), 'lag_p99_periods': self.lag_percentile(99),
-                  'lag_max_periods': float(np.flatnonzero(self.lag_hist).max()) if self.lag_hist.any() else float('nan'),
-                  'missed_periods': self.events['missed'], 'late_ticks': self.events['late_ticks'],
-                  'rejected_total': self.rejects.total, 'recorder_waits': self.recorder_waits,
-                  'diverged_at_s': self.diverged[0] if self.diverged else float('nan')}
-        for kk in ('lag_waits', 'late_periods', 'lost_periods', 'state_resends', 'stale_commands',
-                   'saturated_commands', 'watchdog_commands', 'stop_commands'):
-            values[kk] = self.events[kk]
-        for kk, c in self.rejects.counts.items():
-            values[f'rejected_{kk}'] = c
-        self.pub_diag.publish(cdr.encode_diagnostic_array(
-            self.get_clock().now().nanoseconds,
-            [(level, self.get_fully_qualified_name(), msg, self.plant.model, values)]))
-
-    def realtime_factor(self, now=None):
-        """Simulated time / wall time since state 0 (nan before it)."""
-        if not self.t_start:
-            return float('nan')
-        wall = (time.monotonic() if now is None else now) - self.t_start
-        return self.k * self.period_ns * 1e-9 / wall if wall > 0 else float('nan')
-
-    def summary(self, title='sim finished'):
-        wall = time.monotonic() - self.t_start if self.t_start else 0.0
-        lat = self._latencies(LAT_RING)
-        sim_t = self.k * self.period_ns * 1e-9
-        q = (lambda p: float(np.percentile(lat, p))) if lat.size else (lambda p: float('nan'))
-        hist = ' '.join(f'{i}{"+" if i == LAG_BINS - 1 else ""}:{int(c)}'
-                        for i, c in enumerate(self.lag_hist) if c)
-        e = self.events
-        return (f'{title}: mode={self.mode} states={self.k + 1} wall={wall:.3f}s '
-                f'rate={self.k / wall if wall > 0 else 0:.1f}Hz xRT={sim_t / wall if wall > 0 else 0:.2f} '
-                f'latency_us median={q(50):.1f} p99={q(99):.1f} max={lat.max() if lat.size else float("nan"):.1f} '
-                f'lag_periods p50={self.lag_percentile(50):.0f} p99={self.lag_percentile(99):.0f} '
-                f'hist=[{hist}] '
-                f"missed={e['missed']} late_ticks={e['late_ticks']} lag_waits={e['lag_waits']} "
-                f"late_periods={e['late_periods']} "
-                f"lost_periods={e['lost_periods']} state_resends={e['state_resends']} "
-                f"recorder_waits={self.recorder_waits} "
-                f"watchdog_commands={e['watchdog_commands']}"
-                f"{' (ignored)' if self.lockstep else ''} stop_commands={e['stop_commands']} "
-                f"stale={e['stale_commands']} "
-                f"saturated={e['saturated_commands']} "
-                f'rejected={self.rejects.total} ({", ".join(f"{k}={v}" for k, v in self.rejects.counts.items() if v)}) '
-                f'realtime_factor={sim_t / wall if wall > 0 else float("nan"):.3f} '
-                f'window_min={self.rt_window_min:.3f}'
-                + (f' REAL TIME LOST (below {RT_WARN:g})'
-                   if not self.lockstep and wall > 0 and sim_t / wall < RT_WARN else ''))
-
-    # ------------------------------------------------------------------------------ loops
-    def wait_for_match(self, executor):
-        logged = 0.0
-        settle = None
-        last_counts = None
-        t0 = time.monotonic()
-        while process.ok(self):
-            now = time.monotonic()
-            js = self.pub_js.get_subscription_count()
-            need = [js >= 1, self.sub_cmd.get_publisher_count() >= 1]
-            relaxed = now - t0 > 2.0 and all(need)
-            if not relaxed:
-                need.append(js >= self.count_subscribers(self.pub_js.topic_name))
-                need.append(self.pub_dist.get_subscription_count()
-                            >= self.count_subscribers(self.pub_dist.topic_name))
-                if self.pub_clock is not None:
-                    need.append(self.pub_clock.get_subscription_count()
-                                >= self.count_subscribers(self.pub_clock.topic_name))
-            if now - t0 <= PAIR_WAIT_S:
-                # a controller's command publisher seen before its joint_states subscription (a
-                # slow or lossy discovery): starting then lets the arm fall until the controller
-                # sees its first state; a commander that reads no joint_states (a hand-made
-                # publisher) is accepted after PAIR_WAIT_S
-                need.append(self._commanders_read_states())
-            counts = (js, self.count_subscribers(self.pub_js.topic_name),
-                      self.pub_dist.get_subscription_count(), self.sub_cmd.get_publisher_count())
-            if counts != last_counts:
-                settle = None          # the graph is still changing
-                last_counts = counts
-            if all(need):
-                if settle is None:
-                    settle = now + SETTLE_S
-                elif now >= settle:
-                    who = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in
-                                 self.get_subscriptions_info_by_topic(
-                                     self.pub_js.topic_name))
-                    self.get_logger().info(
-                        f'matched ({js} joint_states subscribers {who}, '
-                        f'{self.sub_cmd.get_publisher_count()} effort_commands publishers): starting')
-                    return True
-            else:
-                settle = None
-            if now - logged > 5.0:
-                logged = now
-                self.get_logger().info('waiting for a joint_states subscriber and an '
-                                       'effort_commands publisher')
-            executor.spin_once(timeout_sec=0.02)
-        return False
-
-    def _commanders_read_states(self):
-        """Every node publishing effort_commands also subscribes to joint_states (graph). An
-        endpoint whose node is not known yet (its node's graph info has not arrived: seen
-        across network namespaces) proves nothing: not yet."""
-        def nodes(infos):
-            return {(i.node_namespace, i.node_name) for i in infos}
-        cmd = nodes(self.get_publishers_info_by_topic(self.sub_cmd.topic_name))
-        js = nodes(self.get_subscriptions_info_by_topic(self.pub_js.topic_name))
-        if any(name == '_NODE_NAME_UNKNOWN_' for _, name in cmd | js):
-            return False
-        return cmd <= js
-
+    # ------------------------------------------------------------------------------ run
     def run(self, executor):
         self.publish_true_parameters()
         if not self.wait_for_match(executor):
@@ -621,201 +463,8 @@ class SimNode(Node):
         self.loop.service(executor, force=force)
         self._slow_due = now + SLOW_MAX_S
 
-    def _wait_limit_ns(self):
-        """How long a due tick waits for a command within max_lag: ``command_timeout``
-        (lag_policy wait), ``lag_wait`` periods (hold; then the held command acts late)."""
-        if self.lag_policy == 'hold':
-            return int(min(self.lag_wait * self.period_ns, self.command_timeout * 1e9))
-        return int(self.command_timeout * 1e9)
-
-    def _fresh(self):
-        """The newest command answers a state at most max_lag periods before state k (and
-        there is one: before the first command the held effort is no answer at all, so a
-        realtime sim waits for it instead of integrating the first periods at zero effort)."""
-        return self.answered_k >= 0 and self.k - self.answered_k <= self.max_lag
-
     def _finished(self):
         return self.n_last is not None and self.k >= self.n_last
-
-    def _take_progress(self):
-        while True:
-            data = self.progress_loop.take(self.sub_progress)
-            if data is None:
-                return
-            try:
-                t = cdr.decode_clock(data)
-            except cdr.CdrError:
-                continue
-            if t > self.progress_ns:
-                self.progress_ns = t
-
-    def _wait_for_recorder(self, executor, k, timeout=None):
-        """Lockstep: block until a recorder (if one publishes its progress) has taken state
-        k - RECORDER_WINDOW on every topic: a stalled recorder (SIGSTOP, a busy machine) then
-        stalls the run instead of losing samples. False if ``timeout`` s passed."""
-        self._take_progress()
-        need = (k - RECORDER_WINDOW) * self.period_ns if timeout is None else k * self.period_ns
-        if self.progress_ns >= need or self.sub_progress.get_publisher_count() == 0:
-            return True
-        self.recorder_waits += 1
-        t0 = time.monotonic()
-        last_log = t0 - 4.0          # the first line after 1 s of waiting, then every 5 s
-        while process.ok(self) and self.progress_ns < need:
-            if self.sub_progress.get_publisher_count() == 0:
-                return True          # the recorder went away: nothing to wait for
-            now = time.monotonic()
-            if timeout is not None and now - t0 > timeout:
-                return False
-            if now - last_log > 5.0:
-                last_log = now
-                self.get_logger().warning(
-                    f'lockstep: waiting for the recorder (it has state '
-                    f'{self.progress_ns * 1e-9:.4g} s, the sim is at {k * self.period_ns * 1e-9:.4g} s)')
-            self.progress_loop.wait(20_000_000)
-            self._take_progress()
-            self._slow(executor, now)
-        return True
-
-    def _run_lockstep(self, executor):
-        loop = self.loop
-        self._next_diag = time.monotonic() + 1.0
-        last_warn = time.monotonic()
-        while process.ok(self):
-            if loop.wait(20_000_000) and self.take_commands():
-                if self._finished():
-                    return
-                if not self.step():
-                    return
-                self.k += 1
-                self._wait_for_recorder(executor, self.k)
-                self.publish_state()
-                last_warn = time.monotonic()
-            else:
-                now = time.monotonic()
-                if now - last_warn > 5.0:
-                    last_warn = now
-                    self.get_logger().warning(f'lockstep: still waiting for the command of state {self.k}')
-            now = time.monotonic()
-            if now >= self._next_diag:
-                self.publish_diagnostics(now)
-                self._next_diag = now + 1.0
-            loop.service(executor)
-
-    def _run_realtime(self, executor):
-        loop = self.loop
-        period = self.period_ns
-        next_tick = time.monotonic_ns() + period
-        self._next_diag = time.monotonic() + 1.0
-        final_deadline = None
-        waiting_since = None           # at a due tick, waiting for a fresh enough command
-        next_resend = 1 << 62          # while waiting: when state k is published again
-        resend_gap = period
-        stale_since = None             # since when no command within max_lag has come
-        answer_since = None            # at a due tick, waiting (answer_wait) for state k's answer
-        self._slow_due = time.monotonic() + SLOW_MAX_S
-        while process.ok(self):
-            now = time.monotonic_ns()
-            if final_deadline is not None:
-                if self.answered_k >= self.k or now >= final_deadline:
-                    return
-                timeout = final_deadline - now
-            elif waiting_since is not None:
-                # integrated while waiting: the tick is past due, publish the next state now
-                # (it once waited on here until command_timeout: nothing more comes while the
-                # controller has answered the newest state; 0.044x real time beside a hog)
-                timeout = 0 if self.stepped else \
-                    min(waiting_since + self._wait_limit_ns(), next_resend) - now
-            elif answer_since is not None:
-                timeout = 0 if self.stepped else \
-                    answer_since + int(self.answer_wait * period) - now
-            else:
-                timeout = next_tick - now
-            if timeout > 0 and loop.wait(timeout):
-                got = self.take_commands()
-                if final_deadline is None and not self.stepped and \
-                        (got or (waiting_since is not None and self._fresh())):
-                    if not self.step():
-                        return
-                    if waiting_since is None and answer_since is None:
-                        # slack until the next tick: diagnostics and parameter services, only
-                        # if enough of it is left (or they have waited too long)
-                        t = time.monotonic()
-                        if next_tick - time.monotonic_ns() > SLACK_NS or t > self._slow_due:
-                            self._slow(executor, t)
-                continue
-            if final_deadline is not None:
-                continue
-            now = time.monotonic_ns()
-            if now < next_tick:
-                continue
-            if not self.stepped:
-                timeout_ns = int(self.command_timeout * 1e9)
-                if answer_since is None and self.answer_wait > 0 and self._fresh() and \
-                        not self.controller_lost:
-                    # the newest command answers an older state: give state k's own answer a
-                    # moment (a controller at normal priority wakes late) before acting on
-                    # the older one; a caught-up tick waits so too, so a burst of late ticks
-                    # does not outrun the controller
-                    answer_since = now
-                    continue
-                if self._fresh() or self.controller_lost:
-                    self.events['missed'] += 1
-                    stale_since = None
-                elif waiting_since is None:
-                    waiting_since = now          # simulation time stops until a fresh command
-                    # state k again after 2 periods, then 4, 8, ...: only if the controller kept
-                    # up until now (a lost packet, not a slow controller: that one would only
-                    # get more to answer)
-                    resend_gap = 2 * period
-                    next_resend = now + resend_gap if self.arrival_lag is not None and \
-                        self.arrival_lag <= 1 else 1 << 62
-                    if stale_since is None:
-                        stale_since = now
-                    self.events['lag_waits'] += 1
-                    continue
-                elif now - stale_since >= timeout_ns:
-                    self.controller_lost = True
-                    stale_since = None
-                    self.events['missed'] += 1
-                    self.get_logger().warning(
-                        f'no command fresher than {self.max_lag} periods for '
-                        f'{self.command_timeout:g} s: the controller is lost, zero effort '
-                        'until fresh commands come back')
-                elif now - waiting_since >= self._wait_limit_ns():
-                    # lag_policy hold: simulation time stays on the wall clock, the period
-                    # acts on the held command (older than max_lag), counted
-                    self.events['missed'] += 1
-                    self.events['late_periods'] += 1
-                else:
-                    if now >= next_resend:
-                        self.resend_state()
-                        resend_gap *= 2
-                        next_resend = now + resend_gap
-                    continue
-                if not self.step():
-                    return
-            else:
-                stale_since = None
-            waiting_since = None
-            answer_since = None
-            self.k += 1
-            self.publish_state()
-            if self._finished():
-                final_deadline = time.monotonic_ns() + max(10 * period, 1_000_000_000)
-            if now - next_tick > period:
-                self.events['late_ticks'] += 1
-                if now - next_tick <= self.catch_up * period:
-                    # simulation time stays on the wall clock: the next ticks are due at once,
-                    # each still waiting (answer_wait) for its own answer, so a late wake-up
-                    # costs no simulated time (re-anchoring cost 10 % of it without FIFO)
-                    next_tick += period
-                else:
-                    next_tick = now + period
-            else:
-                next_tick += period
-            t = time.monotonic()
-            if t > self._slow_due:
-                self._slow(executor, t)
 
 
 def main(args=None):
