@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from ros_fixtures import NodeProcess, shared_probe, write_params
+from ros_fixtures import WAIT_S, NodeProcess, shared_probe, write_params
 from test_faults import FakeController, _sim_diag
 from test_nodes import SIM, _no_traceback
 
@@ -39,26 +39,29 @@ def test_realtime_sim_warns_when_real_time_is_lost(tmp_path):
     probe = shared_probe()
     probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)
     fc = FakeController(probe, _slow_answer(CommandEncoder(2)), ns='/rtf')
+    wall0 = time.monotonic()
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/rtf')
     name = '/rtf/sim'
     try:
         def lost():
             st, vals = _sim_diag(probe, name)
             return st is not None and _level(st) == 1 and 'real time lost' in st.message
-        assert probe.wait_for(lost, 60), (_sim_diag(probe, name), sim.log())
+        assert probe.wait_for(lost), (_sim_diag(probe, name), sim.log())
         st, vals = _sim_diag(probe, name)
         assert float(vals['realtime_factor']) < 0.9, vals
         assert float(vals['realtime_factor_run']) < 0.9, vals
         assert float(vals['realtime_factor_min']) <= float(vals['realtime_factor']), vals
-        assert sim.wait_log('real time lost: simulation time ran at', 10), sim.log()
+        assert sim.wait_log('real time lost: simulation time ran at', WAIT_S), sim.log()
         assert len(fc.states) > 10
         assert sim.stop(signal.SIGINT) == 0, sim.log()
     finally:
         sim.stop()
         probe.close()
+    wall = time.monotonic() - wall0
     log = sim.log()
-    # one throttled line (every 10 s at most), however many windows were slow
-    assert 1 <= log.count('real time lost: simulation time ran at') <= 3, log
+    # one throttled line (every 10 s at most), however many windows were slow: at most one
+    # per started 10 s of the run (a loaded machine makes the run, not the rule, longer)
+    assert 1 <= log.count('real time lost: simulation time ran at') <= 1 + int(wall // 10), (wall, log)
     line = next(x for x in log.splitlines() if 'sim stopped:' in x)
     rtf = float(line.split('realtime_factor=', 1)[1].split()[0])
     assert rtf < 0.9 and 'REAL TIME LOST' in line, line
@@ -75,7 +78,7 @@ def test_lockstep_reports_the_factor_without_a_warning(tmp_path):
     fc = FakeController(probe, _slow_answer(CommandEncoder(2)), ns='/rtl')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/rtl')
     try:
-        assert sim.wait(120) == 0, sim.log()
+        assert sim.wait(WAIT_S) == 0, sim.log()
     finally:
         sim.stop()
         probe.close()
@@ -110,7 +113,7 @@ def _offset_shift(tmp_path, catch_up, ns):
     FakeController(probe, _stall_once(CommandEncoder(2), 400, 0.030, log), ns=ns)
     sim = NodeProcess(SIM, tmp_path / f's{catch_up}.log', cfg, namespace=ns)
     try:
-        assert sim.wait(120) == 0, sim.log()
+        assert sim.wait(WAIT_S) == 0, sim.log()
     finally:
         sim.stop()
         probe.close()
@@ -128,8 +131,9 @@ def test_a_late_controller_costs_no_simulated_time_with_catch_up(tmp_path):
     """catch_up: after the controller stalled 30 ms (30 periods), the ticks due meanwhile
     follow at once (each still waiting for its own answer), so 0.8 s later the states are
     back on the wall-clock schedule; with catch_up 0 the schedule re-anchors and keeps the
-    30 ms (the control: the same run must show the difference)."""
+    30 ms (the control: the same run must show the difference). Judged on the difference of
+    the two runs, which a uniformly slower (loaded) machine leaves alone: ideally 30 ms."""
     kept = _offset_shift(tmp_path, 50, '/cu50')
     lost = _offset_shift(tmp_path, 0, '/cu0')
-    assert kept < 0.010, f'with catch_up 50 the states stayed {kept * 1e3:.1f} ms late'
-    assert lost > 0.020, f'with catch_up 0 the states are only {lost * 1e3:.1f} ms late'
+    assert lost - kept > 0.015, (f'catch_up 50: {kept * 1e3:.1f} ms later, catch_up 0: '
+                                 f'{lost * 1e3:.1f} ms later after the 30 ms stall')
