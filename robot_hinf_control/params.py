@@ -385,6 +385,9 @@ RECORDER = [
 ]
 
 TABLES = {'sim': SIM, 'controller': CONTROLLER, 'recorder': RECORDER}
+# name -> spec per node: coerce runs once per parameter of every law (re)build, and a live
+# set_parameters rebuilds the law inside the controller's loop thread
+_SPECS = {node: {p.name: p for p in table} for node, table in TABLES.items()}
 
 
 def defaults(node: str) -> dict[str, Any]:
@@ -455,7 +458,7 @@ def coerce(node: str, name: str, value: Any) -> Any:
     that spells a number counts as that number (PyYAML reads ``1e-3`` as a string).
     The message names the parameter: ``parameter 'controller.gamma' expects double, got True``.
     """
-    spec = {p.name: p for p in TABLES[node]}.get(name)
+    spec = _SPECS[node].get(name) if node in _SPECS else None
     v: Any
     if spec is None:
         raise ValueError(f"unknown parameter '{node}.{name}'")

@@ -117,8 +117,12 @@ def test_realtime_losses_are_counted_exactly(tmp_path):
     for t in ('/effort_commands', '/controller/tracking_error', '/controller/reference',
               '/controller/parameter_estimates'):
         published[t] = int(m.group(1))
-    # and the commands answering no state (a stop command at the end, after the stall)
+    # and the commands answering no state (a stop command at the end, after the stall), and
+    # the last command published again for a state the sim resent (commands_resent)
     published['/effort_commands'] += counts['no_state']
+    r = re.search(r'(\d+) commands resent', ctrl.log())
+    assert r, ctrl.log()[-2000:]
+    published['/effort_commands'] += int(r.group(1))
     lost_any = 0
     for t, n in published.items():
         assert losses[t]['recorded'] == counts[t], (t, losses[t], counts[t])

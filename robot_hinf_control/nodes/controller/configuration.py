@@ -1,6 +1,8 @@
 """The controller's configuration: the law and everything sized by it built from the
 parameters (lifecycle *configure*), and live parameter changes (``ros2 param set``).
 """
+import time
+
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 
@@ -122,6 +124,20 @@ class Configuration:
             f"joint_states also carries {', '.join(names)}: not controlled, ignored (listed as "
             "ignored_joints in diagnostics)")
 
+    GAIN_LOG_PERIOD = 1.0   # [s] between two 'gains changed' lines
+
+    def _log_gain_change(self, law_changes):
+        # rclpy's logger inspects the caller's frame (about 1 ms): this runs in the loop thread,
+        # so a storm of parameter calls is logged once per GAIN_LOG_PERIOD with a count
+        now = time.monotonic()
+        self._gain_changes = getattr(self, '_gain_changes', 0) + 1
+        if now - getattr(self, '_gain_log_t', -1e9) < self.GAIN_LOG_PERIOD:
+            return
+        more = self._gain_changes - 1
+        self._gain_changes, self._gain_log_t = 0, now
+        self.get_logger().info(f'gains changed: {law_changes}'
+                               + (f' ({more} earlier changes not logged)' if more else ''))
+
     def _on_set_parameters(self, parameters):
         changes = {}
         table = {p.name for p in P.CONTROLLER}
@@ -151,7 +167,7 @@ class Configuration:
                     successful=False, reason='the change would alter the estimate vector')
         if new_law is not None:
             self.law = new_law
-            self.get_logger().info(f'gains changed: {law_changes}')
+            self._log_gain_change(law_changes)
             self.anti_windup = ANTI_WINDUP[new_law.params['anti_windup']]
             self.rate_limit = float(new_law.params['effort_rate_limit'])
         self.values.update(changes)

@@ -56,7 +56,8 @@ class ControllerLoop:
                     process.flush_publishers(self, (self.pub_cmd,), 2.0)
                 self.get_logger().info(
                     f"controller stopped: {self.steps} states answered, {self.events['skipped']} "
-                    f'skipped, {self.rejects.total} rejected, {self.events["restarts"]} restarts')
+                    f'skipped, {self.rejects.total} rejected, {self.events["restarts"]} restarts, '
+                    f'{self.events["commands_resent"]} commands resent')
             except Exception:  # noqa: BLE001 - logging at shutdown is best effort
                 pass
 
