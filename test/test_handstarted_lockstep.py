@@ -1,12 +1,16 @@
 """A lockstep graph started by hand (the three executables, ``--params-file CONFIG``, as
 ``ros2 run`` starts them) stays deterministic when the sim waits: the recorder is stopped
-(SIGSTOP) for 5 s, far longer than the controller's shipped ``state_timeout`` (0.5 s), so
-the sim waits for the recorder's flow control and the controller's watchdog fires meanwhile.
+(SIGSTOP) for 0.9 s; the controller's ``state_timeout`` is 0.3 s here (shipped: 0.5 s), so the
+sim waits for the recorder's flow control about twice as long and the controller's watchdog
+fires meanwhile.
+(Under 1 s: a reader stopped longer can be cut off for good by Fast DDS's shared-memory
+transport, docs/not-done.md, "Recorder losses in realtime".)
 
 The sim integrates a period only with the command answering the state it published; the
 watchdog's zeros (stamp -1, answering no state) are counted and never applied, so the
 recorded states equal the offline run's bit for bit.
 """
+
 import os
 import re
 import signal
@@ -19,15 +23,20 @@ from test_nodes import CTRL, SIM, _no_traceback
 
 REC = 'robot_hinf_control.nodes.bag_recorder'
 DURATION = 3.0
-STALL_S = 5.0
+STALL_S = 0.9
+STATE_TIMEOUT = 0.3  # [s] the controller's watchdog: well inside the sim's wait for the recorder
 
 
 def _hand_started_graph(tmp_path, config):
     """recorder, controller, sim with the config's params file (and a second one with the
-    output and duration only); the recorder stopped 5 s early in the run."""
+    output and duration only); the recorder stopped for STALL_S early in the run."""
     cfg = os.path.join(ROOT, 'config', config)
-    run = write_params(tmp_path / 'run.yaml', sim={'duration': DURATION},
-                       recorder={'output': str(tmp_path / 'bag')})
+    run = write_params(
+        tmp_path / 'run.yaml',
+        sim={'duration': DURATION},
+        controller={'state_timeout': STATE_TIMEOUT},
+        recorder={'output': str(tmp_path / 'bag')},
+    )
     extra = ('--params-file', run)
     rec = NodeProcess(REC, tmp_path / 'rec.log', cfg, ros_args=extra)
     ctrl = sim = None
@@ -61,6 +70,7 @@ def _hand_started_graph(tmp_path, config):
 def _offline(tmp_path, config):
     from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
+
     E.run_offline(os.path.join(ROOT, 'config', config), str(tmp_path / 'offline'), DURATION)
     return read_bag(str(tmp_path / 'offline'))
 
@@ -74,17 +84,19 @@ def _assert_states_equal(graph, offline):
 
 
 def test_a_lockstep_sim_waiting_for_its_recorder_is_not_a_lost_robot(tmp_path):
-    """PD, recorder stopped 5 s (ten times the controller's state_timeout): the lockstep sim's
+    """PD, recorder stopped 0.9 s (three times the controller's state_timeout): the lockstep sim's
     states say 'lockstep' (frame_id), so the controller publishes no lost-state command while
     the sim waits, and the states are the offline run's."""
     from robot_hinf_control.bag.reader import read_bag
+
     bag, sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
     graph = read_bag(bag)
     cmd = graph['/effort_commands']
     assert int(np.sum(cmd.answered_ns == -1)) == 0
     m = re.search(r'watchdog_commands=(\d+)', sim.log())
     assert m and int(m.group(1)) == 0, sim.log()[-2000:]
-    assert 'waiting for the recorder' in sim.log()
+    m = re.search(r'recorder_waits=(\d+)', sim.log())  # (the warning line needs 1 s of one wait)
+    assert m and int(m.group(1)) > 0, sim.log()[-2000:]
     # every state answered once, and the states are the offline run's
     states = graph['/joint_states']
     np.testing.assert_array_equal(np.sort(cmd.answered_ns[cmd.answered_ns >= 0]), states.stamps_ns)
@@ -92,24 +104,29 @@ def test_a_lockstep_sim_waiting_for_its_recorder_is_not_a_lost_robot(tmp_path):
 
 
 def test_adaptive_lockstep_with_a_stalled_recorder_equals_offline(tmp_path):
-    """paper_rigid.yaml (adaptive: the estimates too), recorder stopped 5 s: the recorded
+    """paper_rigid.yaml (adaptive: the estimates too), recorder stopped 0.9 s: the recorded
     states and estimates are the offline run's bit for bit, every state answered once."""
     from robot_hinf_control.bag.reader import read_bag
+
     bag, sim = _hand_started_graph(tmp_path, 'paper_rigid.yaml')
     graph = read_bag(bag)
     offline = _offline(tmp_path, 'paper_rigid.yaml')
     _assert_states_equal(graph, offline)
-    np.testing.assert_array_equal(graph['/controller/parameter_estimates'].position,
-                                  offline['/controller/parameter_estimates'].position)
+    np.testing.assert_array_equal(
+        graph['/controller/parameter_estimates'].position, offline['/controller/parameter_estimates'].position
+    )
     cmd = graph['/effort_commands']
-    np.testing.assert_array_equal(np.sort(cmd.answered_ns[cmd.answered_ns >= 0]),
-                                  graph['/joint_states'].stamps_ns)
+    np.testing.assert_array_equal(
+        np.sort(cmd.answered_ns[cmd.answered_ns >= 0]), graph['/joint_states'].stamps_ns
+    )
 
 
 def test_lockstep_with_a_stalled_recorder_records_one_command_per_state(tmp_path):
     """A lockstep sim marks its states (frame_id 'lockstep'): the controller does not take a sim
-    that waits 5 s for its recorder for a lost robot, so no lost-state command is published."""
+    that waits for its recorder longer than state_timeout for a lost robot, so no lost-state
+    command is published."""
     from robot_hinf_control.bag.reader import read_bag
+
     bag, _sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
     graph = read_bag(bag)
     cmd = graph['/effort_commands']
@@ -123,6 +140,7 @@ def test_an_unbounded_sim_prints_its_summary_on_sigint(tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from ros_fixtures import shared_probe
+
     probe = shared_probe()
     probe.subscribe(JointState, '/unb/joint_states')
     probe.publisher(Float64MultiArray, '/unb/effort_commands')

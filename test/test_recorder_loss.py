@@ -76,9 +76,12 @@ def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
 
 
 def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
-    bag, rec, _ctrl, sim = _graph(tmp_path, 'lockstep', 3.0, stall_at=0.3, stall_s=3.0)
+    # (a stall under 1 s: a reader stopped longer can be cut off for good by Fast DDS's
+    # shared-memory transport, docs/not-done.md; the sim waits all the same, it runs only
+    # half a second ahead of its recorder)
+    bag, rec, _ctrl, sim = _graph(tmp_path, 'lockstep', 3.0, stall_at=0.3, stall_s=0.9)
     counts = _count(str(bag))
-    # the controller's wall-clock watchdog fires during the 3 s stall: its zeros are recorded
+    # the controller's wall-clock watchdog may fire during the stall: its zeros are recorded
     # (the sim ignored them, so it says: watchdog_commands=N (ignored)); every other command
     # answers one state (once controller_node stops its watchdog for a waiting lockstep sim,
     # no_state is its stop command alone)
@@ -88,8 +91,10 @@ def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
     for t in TOPICS:
         assert counts.get(t) == 3001, (t, counts)
     assert 'samples lost' not in rec.log()
-    # the 3 s stall was longer than the run takes: the sim must have waited for the recorder
-    assert 'waiting for the recorder' in sim.log(), sim.log()[-2000:]
+    # the sim runs at most half a second ahead of its recorder: it must have waited for it
+    # (counted per wait; the warning line only comes after 1 s of one wait)
+    m = re.search(r'recorder_waits=(\d+)', sim.log())
+    assert m and int(m.group(1)) > 0, sim.log()[-2000:]
 
 
 def test_realtime_losses_are_counted_exactly(tmp_path):
