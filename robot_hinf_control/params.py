@@ -458,7 +458,7 @@ def coerce(node: str, name: str, value: Any) -> Any:
     that spells a number counts as that number (PyYAML reads ``1e-3`` as a string).
     The message names the parameter: ``parameter 'controller.gamma' expects double, got True``.
     """
-    spec = _SPECS[node].get(name) if node in _SPECS else None
+    spec = _SPECS[node].get(name)
     v: Any
     if spec is None:
         raise ValueError(f"unknown parameter '{node}.{name}'")

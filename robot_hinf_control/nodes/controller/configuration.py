@@ -125,13 +125,15 @@ class Configuration:
             "ignored_joints in diagnostics)")
 
     GAIN_LOG_PERIOD = 1.0   # [s] between two 'gains changed' lines
+    _gain_changes = 0       # changes since the last 'gains changed' line
+    _gain_log_t = -1e9      # when it was logged [monotonic s]
 
     def _log_gain_change(self, law_changes):
         # rclpy's logger inspects the caller's frame (about 1 ms): this runs in the loop thread,
         # so a storm of parameter calls is logged once per GAIN_LOG_PERIOD with a count
         now = time.monotonic()
-        self._gain_changes = getattr(self, '_gain_changes', 0) + 1
-        if now - getattr(self, '_gain_log_t', -1e9) < self.GAIN_LOG_PERIOD:
+        self._gain_changes += 1
+        if now - self._gain_log_t < self.GAIN_LOG_PERIOD:
             return
         more = self._gain_changes - 1
         self._gain_changes, self._gain_log_t = 0, now
