@@ -382,3 +382,47 @@ def test_topic_of_another_type_is_reported_not_recorded(ros, tmp_path):
     assert 'Float64MultiArray' in warn['/disturbance'], warn
     a = analyze_bag(str(out))
     assert any('/disturbance not recorded' in n and 'Float64MultiArray' in n for n in a.notes), a.notes
+
+
+def test_parameter_fetch_survives_turns_longer_than_its_retry_interval(ros):
+    """A recorder far behind takes its answers late: each of its turns here lasts 2.5 s, more
+    than the fetch's 2 s retry interval, and the answer of a turn is there only after the
+    turn's own spin (the target node is spun by the test, after the fetch). A late answer
+    still counts and the retry clock also counts turns, so the fetch completes in a few turns
+    (it used to expire each answer just before the executor read it, and never finished:
+    CI, stop 22)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from robot_hinf_control.nodes.recorder.parameters import ParamFetch
+    target = rclpy.create_node('slow_target', context=ros)
+    target.declare_parameter('model', 'rigid_2link')
+    target.declare_parameter('mass', [1.5, 2.5])
+    node = rclpy.create_node('fetch_probe', context=ros)
+    ex_target, ex = SingleThreadedExecutor(context=ros), SingleThreadedExecutor(context=ros)
+    ex_target.add_node(target)
+    ex.add_node(node)
+    done = []
+    fetch = ParamFetch(node, 'slow_target', 'slow_target_parameters')
+    try:
+        end = time.monotonic() + WAIT_S
+        while not (fetch.list_cli.service_is_ready() and fetch.get_cli.service_is_ready()):
+            assert time.monotonic() < end, 'the parameter services never appeared'
+            ex.spin_once(timeout_sec=0.05)
+        turns = 0
+        while not done and turns < 8:
+            fetch.step(done.append)            # the recorder's slow tick: step, then spin
+            for _ in range(8):
+                ex.spin_once(timeout_sec=0.0)
+            end = time.monotonic() + 0.5       # the target answers what it was asked
+            while time.monotonic() < end:
+                ex_target.spin_once(timeout_sec=0.05)
+            turns += 1
+            if not done:
+                time.sleep(2.0)                # the rest of a turn that drains a backlog
+        assert done, f'no parameters after {turns} turns of 2.5 s (state {fetch.state})'
+        assert turns <= 4, turns
+        assert fetch.result['model'] == 'rigid_2link'
+        assert fetch.result['mass'] == [1.5, 2.5]
+        assert 'use_sim_time' in fetch.result
+    finally:
+        node.destroy_node()
+        target.destroy_node()

@@ -266,9 +266,14 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
                 self.request_stop(f'max_duration {max_d:g} s reached')
 
     def _slow(self, now):
+        # answers first, then the fetches' retry clocks: a turn that took longer than the
+        # retry interval must not expire the answer that is waiting to be read
+        for _ in range(8):
+            if not self.node.context.ok():
+                break
+            self.executor.spin_once(timeout_sec=0.0)
         for f in self.fetch:
-            if f.state != 'done':
-                f.step(self._params_done)
+            f.step(self._params_done)
         if not self.param_warned and now > self.param_deadline:
             missing = [f.target for f in self.fetch if f.state != 'done']
             if missing:
@@ -276,10 +281,6 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
                               f'{self.params["parameter_timeout"]:g} s; recording without them '
                               '(still trying)')
             self.param_warned = True
-        for _ in range(8):
-            if not self.node.context.ok():
-                break
-            self.executor.spin_once(timeout_sec=0.0)
         if now >= self._next_graph:
             self._next_graph = now + 0.5
             self._graph_tick()

@@ -44,32 +44,63 @@ def parameters_yaml(values: dict) -> str:
 
 
 class ParamFetch:
-    """Reads every parameter of one node through its parameter services, asynchronously."""
+    """Reads every parameter of one node through its parameter services, asynchronously.
+
+    A request is never abandoned: an answer that arrives after the retry interval is as good
+    as one that came in time, whichever request it answers. A retry only sends the request
+    again (a request or its answer can be lost when the service's node restarts). The
+    interval counts the recorder's own turns as well as seconds: a recorder that is far
+    behind (each turn drains thousands of queued messages) takes its answers late, and a
+    wall-clock timeout alone then expired before every answer was read, for ever.
+    """
+
+    RETRY_S = 2.0
+    RETRY_TURNS = 3   # slow ticks that must also have passed (each spins the executor)
 
     def __init__(self, node, target: str, key: str):
         self.node, self.target, self.key = node, target, key
         self.list_cli = node.create_client(ListParameters, f'{target}/list_parameters')
         self.get_cli = node.create_client(GetParameters, f'{target}/get_parameters')
-        self.state = 'waiting'   # waiting -> listing -> getting -> done | failed
+        self.state = 'waiting'   # waiting -> listing -> getting -> done
         self.names: list[str] = []
         self.result: dict | None = None
         self.sent_at = 0.0
+        self.turns = 0           # slow ticks since the newest request
+        self.retries = 0
 
     def step(self, on_done):
+        """One slow tick (after the executor has run the answers that arrived)."""
+        if self.state == 'done':
+            return
         now = time.monotonic()
+        self.turns += 1
         if self.state == 'waiting':
             if self.list_cli.service_is_ready() and self.get_cli.service_is_ready():
-                self.state = 'listing'
-                self.sent_at = now
-                fut = self.list_cli.call_async(ListParameters.Request(prefixes=[], depth=0))
-                fut.add_done_callback(lambda f: self._listed(f, on_done))
-        elif self.state in ('listing', 'getting') and now - self.sent_at > 2.0:
-            self.node.get_logger().warn(f'no answer from {self.target} parameter services; '
-                                        'retrying')
-            self.state = 'waiting'
+                self._send_list(on_done, now)
+        elif now - self.sent_at > self.RETRY_S and self.turns > self.RETRY_TURNS:
+            self.retries += 1
+            if self.retries in (1, 10) or self.retries % 100 == 0:
+                self.node.get_logger().warn(
+                    f'no answer from {self.target} parameter services for '
+                    f'{now - self.sent_at:.1f} s (retry {self.retries}); asking again')
+            if self.state == 'listing':
+                self._send_list(on_done, now)
+            else:
+                self._send_get(on_done, now)
+
+    def _send_list(self, on_done, now):
+        self.state = 'listing'
+        self.sent_at, self.turns = now, 0
+        fut = self.list_cli.call_async(ListParameters.Request(prefixes=[], depth=0))
+        fut.add_done_callback(lambda f: self._listed(f, on_done))
+
+    def _send_get(self, on_done, now):
+        self.sent_at, self.turns = now, 0
+        fut = self.get_cli.call_async(GetParameters.Request(names=self.names))
+        fut.add_done_callback(lambda f: self._got(f, on_done))
 
     def _listed(self, fut, on_done):
-        if self.state != 'listing':
+        if self.state != 'listing':   # an earlier request's answer came after a later one's
             return
         try:
             names = sorted(fut.result().result.names)
@@ -79,9 +110,7 @@ class ParamFetch:
             return
         self.names = names
         self.state = 'getting'
-        self.sent_at = time.monotonic()
-        fut2 = self.get_cli.call_async(GetParameters.Request(names=names))
-        fut2.add_done_callback(lambda f: self._got(f, on_done))
+        self._send_get(on_done, time.monotonic())
 
     def _got(self, fut, on_done):
         if self.state != 'getting':
@@ -90,6 +119,9 @@ class ParamFetch:
             values = fut.result().values
         except Exception as e:  # noqa: BLE001
             self.node.get_logger().warn(f'get_parameters of {self.target} failed: {e}')
+            self.state = 'waiting'
+            return
+        if len(values) != len(self.names):   # an answer to another node's list: ask again
             self.state = 'waiting'
             return
         self.result = {n: parameter_value(v) for n, v in zip(self.names, values)}
