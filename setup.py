@@ -1,4 +1,5 @@
 """ament_python package robot_hinf_control (colcon build, or pip install on a machine with no ROS)."""
+
 import os
 from glob import glob
 
@@ -9,8 +10,7 @@ package_name = 'robot_hinf_control'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=find_packages(include=['robot_hinf_control', 'robot_hinf_control.*',
-                                    'sim_node', 'sim_node.*']),
+    packages=find_packages(include=['robot_hinf_control', 'robot_hinf_control.*', 'sim_node', 'sim_node.*']),
     package_data={'robot_hinf_control': ['py.typed', 'urdf/*.urdf', 'urdf/LICENSE.*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -23,7 +23,7 @@ setup(
     maintainer='robot_hinf_control developers',
     maintainer_email='dev@robot-hinf-control.invalid',
     description='Adaptive nonlinear H-infinity tracking (Battilotti & Lanari 1997) for rigid '
-                'and elastic-joint arms, as ROS 2 nodes with rosbag2 recording and analysis.',
+    'and elastic-joint arms, as ROS 2 nodes with rosbag2 recording and analysis.',
     license='Apache-2.0',
     python_requires='>=3.10',
     entry_points={

@@ -7,6 +7,7 @@ Writes (once, cached under --bag) the offline run of --config (config/paper_rigi
 3.6 million messages, ~0.5 GB), then times ``read_bag`` and ``analyze`` separately and
 together (what ``analyze_bag`` does, without the figures). Target: >= 1e6 messages/minute.
 """
+
 import argparse
 import os
 import shutil
@@ -23,13 +24,17 @@ def main(argv=None):
     ap.add_argument('--duration', type=float, default=600.0, help='simulated seconds (default 600)')
     ap.add_argument('--bag', help='bag folder to (re)use (default: a temporary folder)')
     ap.add_argument('--keep', action='store_true', help='keep the temporary bag')
-    ap.add_argument('--config', default=os.path.join(ROOT, 'config', 'paper_rigid.yaml'),
-                    help='experiment config (default config/paper_rigid.yaml; e.g. config/elastic.yaml)')
+    ap.add_argument(
+        '--config',
+        default=os.path.join(ROOT, 'config', 'paper_rigid.yaml'),
+        help='experiment config (default config/paper_rigid.yaml; e.g. config/elastic.yaml)',
+    )
     ap.add_argument('--figures', action='store_true', help='also time the PNG figures')
     args = ap.parse_args(argv)
     from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.simulation import experiment as X
     from robot_hinf_control.bag.reader import read_bag
+
     tmp = None
     bag = args.bag
     if bag is None:
@@ -41,7 +46,7 @@ def main(argv=None):
         print(f'wrote {bag} ({args.duration:g} s at 1 kHz) in {time.perf_counter() - t0:.1f} s')
     size = sum(os.path.getsize(os.path.join(bag, f)) for f in os.listdir(bag))
     try:
-        A.analyze_bag(bag, window=(0.0, 0.5))      # warm numba caches / imports (tiny window)
+        A.analyze_bag(bag, window=(0.0, 0.5))  # warm numba caches / imports (tiny window)
         t0 = time.perf_counter()
         data = read_bag(bag)
         t1 = time.perf_counter()
@@ -50,13 +55,15 @@ def main(argv=None):
         t2 = time.perf_counter()
         a = A.analyze_bag(bag)
         t3 = time.perf_counter()
-        print(f'bag: {n:,} messages, {size / 1e6:.0f} MB, {a.samples:,} samples '
-              f'({a.metrics.duration:g} s)')
+        print(f'bag: {n:,} messages, {size / 1e6:.0f} MB, {a.samples:,} samples ({a.metrics.duration:g} s)')
         print(f'read_bag:            {t1 - t0:6.2f} s  {n / (t1 - t0) * 60 / 1e6:6.2f} M msgs/min')
-        print(f'analyze_bag (total): {t3 - t2:6.2f} s  {n / (t3 - t2) * 60 / 1e6:6.2f} M msgs/min'
-              f'   (target >= 1 M msgs/min)')
+        print(
+            f'analyze_bag (total): {t3 - t2:6.2f} s  {n / (t3 - t2) * 60 / 1e6:6.2f} M msgs/min'
+            f'   (target >= 1 M msgs/min)'
+        )
         if args.figures:
             from robot_hinf_control.analysis.figures import make_figures
+
             t4 = time.perf_counter()
             make_figures([a], os.path.join(tmp or os.path.dirname(bag), 'bench_figures'))
             print(f'figures:             {time.perf_counter() - t4:6.2f} s')

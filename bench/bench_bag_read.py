@@ -9,6 +9,7 @@ with read_bag (records located + every payload decoded into numpy arrays) and pr
 per minute for both, plus, for comparison, mcap-ros2-support's generic decoder (Python objects)
 on a 10 s bag. Best of --repeat reads.
 """
+
 import argparse
 import os
 import shutil
@@ -35,17 +36,29 @@ def write(folder, minutes, ntopics, block_s=60):
     for a in range(0, n_total, block_s * 1000):
         n = min(block_s * 1000, n_total - a)
         t = (np.arange(a, a + n, dtype=np.int64)) * 1_000_000
-        w.write_joint_states('joint_states', t, NAMES4, rng.normal(size=(n, 4)),
-                             rng.normal(size=(n, 4)), rng.normal(size=(n, 4)))
+        w.write_joint_states(
+            'joint_states',
+            t,
+            NAMES4,
+            rng.normal(size=(n, 4)),
+            rng.normal(size=(n, 4)),
+            rng.normal(size=(n, 4)),
+        )
         w.write_float64_multiarrays('effort_commands', t, rng.normal(size=(n, 2)))
-        w.write_joint_states('controller/parameter_estimates', t, LABELS,
-                             rng.normal(size=(n, 5)))
+        w.write_joint_states('controller/parameter_estimates', t, LABELS, rng.normal(size=(n, 5)))
         if ntopics == 7:
             w.write_joint_states('disturbance', t, NAMES4, None, None, rng.normal(size=(n, 4)))
-            w.write_joint_states('controller/reference', t, NAMES2, rng.normal(size=(n, 2)),
-                                 rng.normal(size=(n, 2)), rng.normal(size=(n, 2)))
-            w.write_joint_states('controller/tracking_error', t, NAMES2,
-                                 rng.normal(size=(n, 2)), rng.normal(size=(n, 2)))
+            w.write_joint_states(
+                'controller/reference',
+                t,
+                NAMES2,
+                rng.normal(size=(n, 2)),
+                rng.normal(size=(n, 2)),
+                rng.normal(size=(n, 2)),
+            )
+            w.write_joint_states(
+                'controller/tracking_error', t, NAMES2, rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+            )
             w.write_clocks('/clock', t)
         w.flush()
     md = w.close()
@@ -68,9 +81,11 @@ def main():
     try:
         n, wt = write(folder, args.minutes, args.topics)
         size = sum(os.path.getsize(os.path.join(folder, f)) for f in os.listdir(folder))
-        print(f'write: {n} messages ({args.minutes:g} min at 1 kHz x {args.topics} topics), '
-              f'{size / 1e6:.0f} MB, {wt:.2f} s -> {n / wt * 60 / 1e6:.1f} M msgs/min '
-              f'({n / wt / 1e3:.0f} k msgs/s)')
+        print(
+            f'write: {n} messages ({args.minutes:g} min at 1 kHz x {args.topics} topics), '
+            f'{size / 1e6:.0f} MB, {wt:.2f} s -> {n / wt * 60 / 1e6:.1f} M msgs/min '
+            f'({n / wt / 1e3:.0f} k msgs/s)'
+        )
         best = None
         for _ in range(args.repeat):
             t0 = time.perf_counter()
@@ -80,25 +95,34 @@ def main():
         assert b.message_count == n, (b.message_count, n)
         js = b['joint_states']
         assert js.position.shape == (int(args.minutes * 60000), 4)
-        print(f'read_bag: {n} messages decoded into arrays in {best:.2f} s -> '
-              f'{n / best * 60 / 1e6:.1f} M msgs/min ({n / best / 1e6:.2f} M msgs/s)')
+        print(
+            f'read_bag: {n} messages decoded into arrays in {best:.2f} s -> '
+            f'{n / best * 60 / 1e6:.1f} M msgs/min ({n / best / 1e6:.2f} M msgs/s)'
+        )
         # generic decoder, for comparison, on a 10 s bag (it decodes every message into
         # Python objects, so the whole 10-minute bag would take minutes)
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
+
         small = folder + '_10s'
         k, _ = write(small, 10 / 60, args.topics)
         t0 = time.perf_counter()
         with open(read_bag(small, decode=False).files[0], 'rb') as f:
-            got = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()])
-                      .iter_decoded_messages(log_time_order=False))
+            got = sum(
+                1
+                for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                    log_time_order=False
+                )
+            )
         dt = time.perf_counter() - t0
         assert got == k
         t0 = time.perf_counter()
         read_bag(small)
         dt2 = time.perf_counter() - t0
-        print(f'10 s bag ({k} messages): mcap-ros2-support generic decoder '
-              f'{k / dt * 60 / 1e6:.2f} M msgs/min, read_bag {k / dt2 * 60 / 1e6:.1f} M msgs/min')
+        print(
+            f'10 s bag ({k} messages): mcap-ros2-support generic decoder '
+            f'{k / dt * 60 / 1e6:.2f} M msgs/min, read_bag {k / dt2 * 60 / 1e6:.1f} M msgs/min'
+        )
         if not args.keep:
             shutil.rmtree(small, ignore_errors=True)
     finally:

@@ -11,6 +11,7 @@ written when full or 0.5 s old), once per compression. Prints the file size, the
 (best of --repeat), messages per second, the real-time factor against the 1 kHz stream and
 the size ratio against the uncompressed file; then reads each bag back with ``read_bag``.
 """
+
 import argparse
 import os
 import shutil
@@ -37,8 +38,7 @@ def contract_stream(tmp, minutes):
     run_offline(os.path.join(ROOT, 'config', 'paper_rigid.yaml'), src, duration=minutes * 60.0)
     files = [f for f in os.listdir(src) if f.endswith('.mcap')]
     scan = scan_mcap(os.path.join(src, files[0]))
-    topics = {cid: (topic, scan.schemas[sid][0]) for cid, (topic, sid, _, _) in
-              scan.channels.items()}
+    topics = {cid: (topic, scan.schemas[sid][0]) for cid, (topic, sid, _, _) in scan.channels.items()}
     order = np.argsort(scan.log, kind='stable')
     ch, log = scan.ch[order].tolist(), scan.log[order].tolist()
     msgs = [(topics[c][0], scan.payload(int(i)), lt) for c, i, lt in zip(ch, order.tolist(), log)]
@@ -69,24 +69,26 @@ def main():
         topics, msgs = contract_stream(tmp, args.minutes)
         n = len(msgs)
         stream_s = args.minutes * 60.0
-        print(f'stream: {n} messages, {len(topics)} topics, {stream_s:g} s at 1 kHz '
-              f'(paper scenario, offline)')
+        print(
+            f'stream: {n} messages, {len(topics)} topics, {stream_s:g} s at 1 kHz (paper scenario, offline)'
+        )
         base = None
         for comp in ('none', 'zstd', 'lz4'):
             folder = os.path.join(out, f'bag_{comp}')
             path = {}
-            tb, tm = best(lambda: path.update(p=write(folder, comp, topics, msgs)),
-                          args.repeat)
+            tb, tm = best(lambda: path.update(p=write(folder, comp, topics, msgs)), args.repeat)
             size = os.path.getsize(path['p'])
             base = base or size
             t0 = time.perf_counter()
             b = read_bag(folder)
             rt = time.perf_counter() - t0
             assert b.message_count == n, (b.message_count, n)
-            print(f'{comp:>5}: {size / 1e6:7.1f} MB (ratio {base / size:4.2f}x, '
-                  f'{size / base * 100:5.1f} %)  write {tb:5.2f} s (median {tm:5.2f}) = '
-                  f'{n / tb / 1e3:5.0f} k msgs/s = {stream_s / tb:5.0f}x real time; '
-                  f'read_bag {rt:4.2f} s')
+            print(
+                f'{comp:>5}: {size / 1e6:7.1f} MB (ratio {base / size:4.2f}x, '
+                f'{size / base * 100:5.1f} %)  write {tb:5.2f} s (median {tm:5.2f}) = '
+                f'{n / tb / 1e3:5.0f} k msgs/s = {stream_s / tb:5.0f}x real time; '
+                f'read_bag {rt:4.2f} s'
+            )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -8,6 +8,7 @@ Euler step, with ``adaptation_geometry`` euclidean (today) and consistent (a 10x
 solve per body in evaluate, the step safeguard in post_step), and with
 ``adaptation_robust: projection``: median and p99 of N individually timed calls [us].
 """
+
 import argparse
 import os
 import sys
@@ -27,8 +28,11 @@ VARIANTS = {
     'euclidean': {},
     'consistent': {'adaptation_geometry': 'consistent'},
     'euclidean + projection': {'adaptation_robust': 'projection', 'adaptation_bound': 0.1},
-    'consistent + projection': {'adaptation_geometry': 'consistent',
-                                'adaptation_robust': 'projection', 'adaptation_bound': 0.1},
+    'consistent + projection': {
+        'adaptation_geometry': 'consistent',
+        'adaptation_robust': 'projection',
+        'adaptation_bound': 0.1,
+    },
 }
 
 
@@ -39,8 +43,7 @@ def timings(config, changes, calls):
     n = law.n
     ref = law.reference(0.7)
     rng = np.random.default_rng(1)
-    x = np.concatenate([ref[0] + 0.01 * rng.standard_normal(n),
-                        ref[1] + 0.05 * rng.standard_normal(n)])
+    x = np.concatenate([ref[0] + 0.01 * rng.standard_normal(n), ref[1] + 0.05 * rng.standard_normal(n)])
     th = law.thhat0.copy()
 
     def step():
@@ -63,9 +66,12 @@ def main():
     for arm, config in CONFIGS.items():
         for name, changes in VARIANTS.items():
             law, ev, full = timings(config, changes, args.calls)
-            print(f'{arm} ({law.n} joints, {law.n_estimates} estimates) {name}: evaluate median '
-                  f'{ev[0]:.1f} us, p99 {ev[1]:.1f} us; evaluate + Euler + post_step median '
-                  f'{full[0]:.1f} us, p99 {full[1]:.1f} us', flush=True)
+            print(
+                f'{arm} ({law.n} joints, {law.n_estimates} estimates) {name}: evaluate median '
+                f'{ev[0]:.1f} us, p99 {ev[1]:.1f} us; evaluate + Euler + post_step median '
+                f'{full[0]:.1f} us, p99 {full[1]:.1f} us',
+                flush=True,
+            )
 
 
 if __name__ == '__main__':

@@ -11,6 +11,7 @@ law in every stage = 4 law evaluations per step), plain and in the verification 
 intermediates, then the storage function V at every sample for R(t) and |R + S|), best of
 several repetitions after a warm-up (numba's cache is warm after the first run on a machine).
 """
+
 import os
 import sys
 import time
@@ -37,7 +38,7 @@ CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))
 def _loop(n, x, ref, th, gains, const, u, thd):
     acc = 0.0
     for i in range(n):
-        x[0] = 1e-9 * i          # defeat loop-invariant hoisting
+        x[0] = 1e-9 * i  # defeat loop-invariant hoisting
         E.elastic_adaptive_hinf_kernel(x, ref, th, gains, const, u, thd)
         acc += u[0]
     return acc
@@ -86,7 +87,9 @@ def main():
 
     nl = 200000
     b, m = best(lambda: _loop(nl, x, ref, th, gains, const, u, thd), 5)
-    print(f'Theorem 2 step, inside a compiled loop:       {1e6 * b / nl:.3f} us (median {1e6 * m / nl:.3f} us)')
+    print(
+        f'Theorem 2 step, inside a compiled loop:       {1e6 * b / nl:.3f} us (median {1e6 * m / nl:.3f} us)'
+    )
 
     def post():
         for _ in range(n):
@@ -99,13 +102,17 @@ def main():
         pl, lw = configured(disturb)
         tag = 'on ' if disturb else 'off'
         b, m = best(lambda: simulate(pl, lw, 10.0, 'continuous'), 5)
-        print(f'10 s elastic scenario, continuous variant, w {tag}: '
-              f'{b:.3f} s (median {m:.3f} s) = {10.0 / b:.0f}x real time (40000 law evaluations)')
+        print(
+            f'10 s elastic scenario, continuous variant, w {tag}: '
+            f'{b:.3f} s (median {m:.3f} s) = {10.0 / b:.0f}x real time (40000 law evaluations)'
+        )
         b, m = best(lambda: verification_run(pl, lw), 5)
         rmax, ident = verification_run(pl, lw)
-        print(f'  same with slack=True + V at every sample:   {b:.3f} s (median {m:.3f} s) = '
-              f'{10.0 / b:.0f}x real time (80000 law evaluations + 10001 storage evaluations); '
-              f'max R = {rmax:.2e}, max |R + S| = {ident:.2e}')
+        print(
+            f'  same with slack=True + V at every sample:   {b:.3f} s (median {m:.3f} s) = '
+            f'{10.0 / b:.0f}x real time (80000 law evaluations + 10001 storage evaluations); '
+            f'max R = {rmax:.2e}, max |R + S| = {ident:.2e}'
+        )
 
 
 if __name__ == '__main__':

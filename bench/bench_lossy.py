@@ -13,6 +13,7 @@ controller's skipped states, and the packets iptables dropped. The namespaces an
 are removed in every case (also on Ctrl-C). test/test_lossy_network.py uses
 :func:`run_lossy`.
 """
+
 import argparse
 import json
 import os
@@ -28,10 +29,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 CONFIG = os.path.join(ROOT, 'config', 'paper_rigid.yaml')
-MODULES = {'recorder': 'robot_hinf_control.nodes.bag_recorder',
-           'controller': 'robot_hinf_control.nodes.controller_node',
-           'sim': 'sim_node.node'}
-ADDR = ('10.216.16.1', '10.216.16.2')     # sim side, controller side (a private /30)
+MODULES = {
+    'recorder': 'robot_hinf_control.nodes.bag_recorder',
+    'controller': 'robot_hinf_control.nodes.controller_node',
+    'sim': 'sim_node.node',
+}
+ADDR = ('10.216.16.1', '10.216.16.2')  # sim side, controller side (a private /30)
 
 
 def _run(*args, check=True):
@@ -50,8 +53,26 @@ def unavailable():
         r = _run('ip', 'netns', 'add', ns, check=False)
         if r.returncode:
             return f'ip netns add failed: {r.stderr.strip()}'
-        r = _run('ip', 'netns', 'exec', ns, 'iptables', '-A', 'OUTPUT', '-o', 'lo', '-m',
-                 'statistic', '--mode', 'random', '--probability', '0.05', '-j', 'DROP', check=False)
+        r = _run(
+            'ip',
+            'netns',
+            'exec',
+            ns,
+            'iptables',
+            '-A',
+            'OUTPUT',
+            '-o',
+            'lo',
+            '-m',
+            'statistic',
+            '--mode',
+            'random',
+            '--probability',
+            '0.05',
+            '-j',
+            'DROP',
+            check=False,
+        )
         if r.returncode:
             return f'iptables statistic match unavailable: {r.stderr.strip()}'
     finally:
@@ -81,9 +102,25 @@ class LossyLink:
                 # discovery multicast goes out on the veth (the namespace has no default route)
                 _run('ip', '-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', veth)
                 if self.loss > 0:
-                    _run('ip', 'netns', 'exec', ns, 'iptables', '-A', 'OUTPUT', '-o', veth, '-m',
-                         'statistic', '--mode', 'random', '--probability', f'{self.loss:.4f}',
-                         '-j', 'DROP')
+                    _run(
+                        'ip',
+                        'netns',
+                        'exec',
+                        ns,
+                        'iptables',
+                        '-A',
+                        'OUTPUT',
+                        '-o',
+                        veth,
+                        '-m',
+                        'statistic',
+                        '--mode',
+                        'random',
+                        '--probability',
+                        f'{self.loss:.4f}',
+                        '-j',
+                        'DROP',
+                    )
         except BaseException:
             self.__exit__()
             raise
@@ -93,14 +130,13 @@ class LossyLink:
         """Packets iptables dropped (sim side, controller side)."""
         out = []
         for ns in self.ns:
-            r = _run('ip', 'netns', 'exec', ns, 'iptables', '-L', 'OUTPUT', '-v', '-x', '-n',
-                     check=False)
+            r = _run('ip', 'netns', 'exec', ns, 'iptables', '-L', 'OUTPUT', '-v', '-x', '-n', check=False)
             m = re.search(r'^\s*(\d+)\s+\d+\s+DROP', r.stdout, re.M)
             out.append(int(m.group(1)) if m else 0)
         return tuple(out)
 
     def __exit__(self, *exc):
-        for ns in self.ns:          # deleting a namespace deletes its end of the veth (both)
+        for ns in self.ns:  # deleting a namespace deletes its end of the veth (both)
             _run('ip', 'netns', 'del', ns, check=False)
         _run('ip', 'link', 'del', self.veth[0], check=False)
         return False
@@ -108,15 +144,16 @@ class LossyLink:
 
 def _env():
     from robot_hinf_control.launch import discovery_profile
+
     env = dict(os.environ)
     # BENCH_LOSSY_SRC: run the nodes of another source tree (a copy with a QoS change to try)
     src = os.environ.get('BENCH_LOSSY_SRC') or ROOT
     env['PYTHONPATH'] = src + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
     env['ROS_STATIC_PEERS'] = ';'.join(ADDR)
-    env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'     # no shared memory across the namespaces
+    env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # no shared memory across the namespaces
     env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', discovery_profile())
-    env.setdefault('ROS_DOMAIN_ID', '42')           # the namespaces isolate it anyway
+    env.setdefault('ROS_DOMAIN_ID', '42')  # the namespaces isolate it anyway
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
     return env
@@ -127,10 +164,25 @@ class _Proc:
         self.log_path = log_path
         self._log = open(log_path, 'w')
         self.proc = subprocess.Popen(
-            ['ip', 'netns', 'exec', ns, sys.executable, '-m', MODULES[node], '--ros-args',
-             '--params-file', CONFIG, '--params-file', params],
-            stdout=self._log, stderr=subprocess.STDOUT, env=_env(),
-            cwd=os.environ.get('BENCH_LOSSY_SRC') or ROOT)
+            [
+                'ip',
+                'netns',
+                'exec',
+                ns,
+                sys.executable,
+                '-m',
+                MODULES[node],
+                '--ros-args',
+                '--params-file',
+                CONFIG,
+                '--params-file',
+                params,
+            ],
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=_env(),
+            cwd=os.environ.get('BENCH_LOSSY_SRC') or ROOT,
+        )
 
     def log(self):
         with open(self.log_path) as f:
@@ -172,10 +224,13 @@ def run_lossy(out, loss, duration=10.0, log_dir=None, extra=None):
     overrides {node: {param: value}} (e.g. a controller qos change to try)."""
     import yaml
     from robot_hinf_control.analysis.bag_runs import analyze_bag
+
     log_dir = log_dir or tempfile.mkdtemp(prefix='bench_lossy_')
     os.makedirs(log_dir, exist_ok=True)
-    params = {'sim': {'mode': 'realtime', 'duration': float(duration)},
-              'recorder': {'output': os.path.abspath(out)}}
+    params = {
+        'sim': {'mode': 'realtime', 'duration': float(duration)},
+        'recorder': {'output': os.path.abspath(out)},
+    }
     for node, vals in (extra or {}).items():
         params.setdefault(node, {}).update(vals)
     run_yaml = os.path.join(log_dir, 'run.yaml')
@@ -189,18 +244,19 @@ def run_lossy(out, loss, duration=10.0, log_dir=None, extra=None):
             procs['recorder'] = _Proc(ns_sim, 'recorder', run_yaml, os.path.join(log_dir, 'rec.log'))
             if not procs['recorder'].wait_log('recorder ready', 60):
                 raise GraphFailed('recorder not ready:\n' + procs['recorder'].log()[-2000:])
-            procs['controller'] = _Proc(ns_ctrl, 'controller', run_yaml,
-                                        os.path.join(log_dir, 'ctrl.log'))
+            procs['controller'] = _Proc(ns_ctrl, 'controller', run_yaml, os.path.join(log_dir, 'ctrl.log'))
             if not procs['controller'].wait_log('controller ready', 120):
                 raise GraphFailed('controller not ready:\n' + procs['controller'].log()[-2000:])
             if not procs['recorder'].wait_log('parameters of controller', 60):
-                raise GraphFailed('the recorder did not discover the controller across the '
-                                  'link:\n' + procs['recorder'].log()[-2000:])
+                raise GraphFailed(
+                    'the recorder did not discover the controller across the '
+                    'link:\n' + procs['recorder'].log()[-2000:]
+                )
             procs['sim'] = _Proc(ns_sim, 'sim', run_yaml, os.path.join(log_dir, 'sim.log'))
             end = time.monotonic() + 120 + 10 * duration
             while procs['sim'].proc.poll() is None:
                 if 'plant diverged at t =' in procs['sim'].log():
-                    diverged = True         # it keeps serving until stopped: the run is over
+                    diverged = True  # it keeps serving until stopped: the run is over
                     procs['sim'].stop()
                     break
                 if time.monotonic() > end:
@@ -225,16 +281,24 @@ def run_lossy(out, loss, duration=10.0, log_dir=None, extra=None):
     def num(key, text):
         mm = re.search(rf'{key}=(\d+)', text)
         return int(mm.group(1)) if mm else None
+
     res = {
-        'loss': loss, 'bag': os.path.abspath(out), 'log_dir': log_dir,
+        'loss': loss,
+        'bag': os.path.abspath(out),
+        'log_dir': log_dir,
         'diverged_at': a.diverged_at if a.diverged_at is not None else (float('nan') if diverged else None),
-        'e1_rms': [float(v) for v in m.e1_rms], 'e1_max': [float(v) for v in m.e1_max],
-        'residual_max': m.residual_max, 'residual_tolerance': a.residual_tolerance,
+        'e1_rms': [float(v) for v in m.e1_rms],
+        'e1_max': [float(v) for v in m.e1_max],
+        'residual_max': m.residual_max,
+        'residual_tolerance': a.residual_tolerance,
         'residual_ok': a.residual_ok,
-        'states': num('states', sim_log), 'lost_periods': num('lost_periods', sim_log),
-        'missed_periods': num('missed', sim_log), 'lag_waits': num('lag_waits', sim_log),
-        'skipped_states': (int(mm.group(1)) if (mm := re.search(r'states answered, (\d+) skipped',
-                                                                 ctrl_log)) else None),
+        'states': num('states', sim_log),
+        'lost_periods': num('lost_periods', sim_log),
+        'missed_periods': num('missed', sim_log),
+        'lag_waits': num('lag_waits', sim_log),
+        'skipped_states': (
+            int(mm.group(1)) if (mm := re.search(r'states answered, (\d+) skipped', ctrl_log)) else None
+        ),
         'dropped_packets': dropped,
         'sim_summary': next((ln for ln in sim_log.splitlines() if 'sim finished' in ln), ''),
     }
@@ -248,8 +312,10 @@ def main(argv=None):
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--keep', help='keep the bags and logs under this folder')
     args = ap.parse_args(argv)
-    def on_term(signum, _frame):     # SIGTERM too: the finally clauses remove the namespaces
+
+    def on_term(signum, _frame):  # SIGTERM too: the finally clauses remove the namespaces
         raise KeyboardInterrupt(f'signal {signum}')
+
     signal.signal(signal.SIGTERM, on_term)
     why = unavailable()
     if why:
@@ -257,8 +323,10 @@ def main(argv=None):
         return 2
     base = args.keep or tempfile.mkdtemp(prefix='bench_lossy_')
     rows = []
-    print(f'{"loss %":>6} {"e1 rms [rad]":>22} {"e1 max [rad]":>22} {"residual/tol":>14} '
-          f'{"lost":>6} {"missed":>7} {"skipped":>8} {"dropped (s,c)":>14}')
+    print(
+        f'{"loss %":>6} {"e1 rms [rad]":>22} {"e1 max [rad]":>22} {"residual/tol":>14} '
+        f'{"lost":>6} {"missed":>7} {"skipped":>8} {"dropped (s,c)":>14}'
+    )
     for pct in [float(x) for x in args.loss.split(',')]:
         d = os.path.join(base, f'loss_{pct:g}')
         try:
@@ -269,14 +337,21 @@ def main(argv=None):
             continue
         rows.append(r)
         if r['diverged_at'] is not None:
-            print(f'{pct:6g} plant diverged at t = {r["diverged_at"]:.3f} s (e1 max '
-                  f"{[round(v, 3) for v in r['e1_max']]} rad)")
+            print(
+                f'{pct:6g} plant diverged at t = {r["diverged_at"]:.3f} s (e1 max '
+                f"{[round(v, 3) for v in r['e1_max']]} rad)"
+            )
             continue
-        rt = (f"{r['residual_max']:.3g}/{r['residual_tolerance']:.3g}"
-              if r['residual_max'] is not None else 'n/a')
-        print(f"{pct:6g} {str([round(v, 4) for v in r['e1_rms']]):>22} "
-              f"{str([round(v, 4) for v in r['e1_max']]):>22} {rt:>14} {r['lost_periods']!s:>6} "
-              f"{r['missed_periods']!s:>7} {r['skipped_states']!s:>8} {str(r['dropped_packets']):>14}")
+        rt = (
+            f"{r['residual_max']:.3g}/{r['residual_tolerance']:.3g}"
+            if r['residual_max'] is not None
+            else 'n/a'
+        )
+        print(
+            f"{pct:6g} {str([round(v, 4) for v in r['e1_rms']]):>22} "
+            f"{str([round(v, 4) for v in r['e1_max']]):>22} {rt:>14} {r['lost_periods']!s:>6} "
+            f"{r['missed_periods']!s:>7} {r['skipped_states']!s:>8} {str(r['dropped_packets']):>14}"
+        )
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(rows, f, indent=1)

@@ -30,6 +30,7 @@ c. reading into arrays, on the 10-minute bag (written by our writer, as analyze_
    inside each chunk, located through the Message Index records. Messages/min; the derived
    analyze_bag speed = measured analyze_bag time - read_bag time + that reader's time.
 """
+
 import argparse
 import ctypes
 import multiprocessing as mp
@@ -69,16 +70,17 @@ class LibRecorder:
 
     def __init__(self, path, compression, topics, chunk_size, flush_s=FLUSH_S):
         from mcap.writer import CompressionType, Writer
+
         self.f = open(path, 'wb', buffering=1 << 20)
-        comp = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
-                'lz4': CompressionType.LZ4}[compression]
+        comp = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}[
+            compression
+        ]
         self.w = Writer(self.f, chunk_size=chunk_size, compression=comp)
         self.w.start(profile='ros2', library='mcap python 1.6.0 (bench)')
         self.cid, self.seq = {}, {}
         for topic, tname in topics:
             sid = self.w.register_schema(tname, 'ros2msg', full_text(tname).encode())
-            meta = {'offered_qos_profiles': dump_yaml([qos_profile()]),
-                    'topic_type_hash': type_hash(tname)}
+            meta = {'offered_qos_profiles': dump_yaml([qos_profile()]), 'topic_type_hash': type_hash(tname)}
             self.cid[topic] = self.w.register_channel(topic, 'cdr', sid, meta)
             self.seq[topic] = 0
         self.f.flush()
@@ -102,8 +104,13 @@ def make_writer(kind, folder, compression, topics, chunk_size):
     """(write_raw, close, path) of a fresh bag in ``folder``."""
     shutil.rmtree(folder, ignore_errors=True)
     if kind == 'ours':
-        w = BagWriter(folder, chunk_flush_s=FLUSH_S, chunk_size=chunk_size,
-                      metadata_snapshot_s=1.0, compression=compression)
+        w = BagWriter(
+            folder,
+            chunk_flush_s=FLUSH_S,
+            chunk_size=chunk_size,
+            metadata_snapshot_s=1.0,
+            compression=compression,
+        )
         for topic, tname in topics:
             w.add_topic(topic, tname)
         return w.write_raw, w.close, w.path
@@ -129,7 +136,7 @@ def _child(kind, folder, compression, topics, msgs, chunk_size, counter, started
     lt0 = msgs[0][2]
     last = None
     for i, (topic, data, lt) in enumerate(msgs):
-        if paced and lt != last:       # one 1 kHz period = 7 messages, sleep up to its time
+        if paced and lt != last:  # one 1 kHz period = 7 messages, sleep up to its time
             last = lt
             ahead = (lt - lt0) * 1e-9 - (time.monotonic() - t0)
             if ahead > 0.0005:
@@ -137,7 +144,7 @@ def _child(kind, folder, compression, topics, msgs, chunk_size, counter, started
         wr(topic, data, lt)
         counter.value = i + 1
     started.wait()
-    time.sleep(3600)                  # never finalize: the parent kills us
+    time.sleep(3600)  # never finalize: the parent kills us
 
 
 def killed_file(kind, folder, compression, topics, msgs, chunk_size, kill_at, paced):
@@ -146,8 +153,9 @@ def killed_file(kind, folder, compression, topics, msgs, chunk_size, kill_at, pa
     ctx = mp.get_context('fork')
     counter = ctx.Value(ctypes.c_longlong, 0, lock=False)
     started = ctx.Event()
-    p = ctx.Process(target=_child, args=(kind, folder, compression, topics, msgs, chunk_size,
-                                         counter, started, paced))
+    p = ctx.Process(
+        target=_child, args=(kind, folder, compression, topics, msgs, chunk_size, counter, started, paced)
+    )
     p.start()
     if not started.wait(60):
         p.kill()
@@ -181,18 +189,24 @@ def evaluate_cut(path, handed, msgs):
     try:
         s = scan_mcap(path)
         topic_of = {c: v[0] for c, v in s.channels.items()}
-        out['ours_prefix'] = prefix_ok((topic_of[int(c)] for c in s.ch),
-                                       (s.payload(i) for i in range(s.ch.size)),
-                                       s.log.tolist(), msgs) and s.ch.size <= handed
+        out['ours_prefix'] = (
+            prefix_ok(
+                (topic_of[int(c)] for c in s.ch),
+                (s.payload(i) for i in range(s.ch.size)),
+                s.log.tolist(),
+                msgs,
+            )
+            and s.ch.size <= handed
+        )
     except Exception as e:  # noqa: BLE001
         out['ours_prefix'] = f'{type(e).__name__}'
     # the library's indexed reader
     from mcap.reader import make_reader
     from mcap.stream_reader import StreamReader
+
     try:
         with open(path, 'rb') as f:
-            out['lib_make_reader'] = sum(1 for _ in make_reader(f).iter_messages(
-                log_time_order=False))
+            out['lib_make_reader'] = sum(1 for _ in make_reader(f).iter_messages(log_time_order=False))
     except Exception as e:  # noqa: BLE001
         out['lib_make_reader'] = f'{type(e).__name__}'
     # the library's stream reader: records until the cut
@@ -210,10 +224,11 @@ def evaluate_cut(path, handed, msgs):
                         got.append((channels.get(rec.channel_id), rec.data, rec.log_time))
         except Exception as e:  # noqa: BLE001
             err = type(e).__name__
-        ok = len(got) <= handed and prefix_ok((g[0] for g in got), (g[1] for g in got),
-                                              (g[2] for g in got), msgs)
+        ok = len(got) <= handed and prefix_ok(
+            (g[0] for g in got), (g[1] for g in got), (g[2] for g in got), msgs
+        )
         bad = 0
-        if not ok:   # how many of the yielded messages differ from what was written
+        if not ok:  # how many of the yielded messages differ from what was written
             bad = sum(1 for g, m in zip(got, msgs) if g != m) + max(0, len(got) - handed)
         out[key] = (len(got), err, ok, bad)
     # recover_bag on a copy
@@ -225,8 +240,7 @@ def evaluate_cut(path, handed, msgs):
         md = recover_bag(rec_dir)
         rp = os.path.join(rec_dir, os.path.basename(path))
         with open(rp, 'rb') as f:
-            lib_after = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages(
-                log_time_order=False))
+            lib_after = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False))
         out['recovered'] = (md['message_count'], lib_after)
     except Exception as e:  # noqa: BLE001
         out['recovered'] = f'{type(e).__name__}: {e}'
@@ -246,8 +260,9 @@ def _decode_topics(channels, schemas, per_ch):
         tname = schemas[sid]
         dec = R._DECODERS.get(tname)
         if dec is None:
-            series[topic] = [bytes(sources[int(a)][int(o):int(o) + int(k)])
-                             for a, o, k in zip(src, off, ln)]
+            series[topic] = [
+                bytes(sources[int(a)][int(o) : int(o) + int(k)]) for a, o, k in zip(src, off, ln)
+            ]
         else:
             series[topic] = dec(topic, sources, src, off, ln, log, pub)
     return series
@@ -257,11 +272,11 @@ def read_lib_iter(path):
     """make_reader(f).iter_messages(): one library Message per message; payloads joined per
     channel, then the vectorized decoders."""
     from mcap.reader import make_reader
+
     data, logs, pubs = {}, {}, {}
     channels, schemas = {}, {}
     with open(path, 'rb') as f:
-        for sch, ch, m in make_reader(f, validate_crcs=True).iter_messages(
-                log_time_order=False):
+        for sch, ch, m in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
             c = m.channel_id
             lst = data.get(c)
             if lst is None:
@@ -276,8 +291,14 @@ def read_lib_iter(path):
     for c, lst in data.items():
         ln = np.fromiter((len(p) for p in lst), dtype=np.int64, count=len(lst))
         off = np.concatenate([[0], np.cumsum(ln)[:-1]])
-        per_ch[c] = ([b''.join(lst)], np.zeros(ln.size, dtype=np.int64), off, ln,
-                     np.array(logs[c], dtype=np.int64), np.array(pubs[c], dtype=np.int64))
+        per_ch[c] = (
+            [b''.join(lst)],
+            np.zeros(ln.size, dtype=np.int64),
+            off,
+            ln,
+            np.array(logs[c], dtype=np.int64),
+            np.array(pubs[c], dtype=np.int64),
+        )
     return _decode_topics(channels, schemas, per_ch)
 
 
@@ -290,9 +311,10 @@ def read_lib_chunks(path):
     at the offsets of its Message Index records (no per-message Python)."""
     from mcap.records import Channel, Chunk, MessageIndex, Schema
     from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
+
     channels, schemas = {}, {}
-    sources, parts = [], []          # parts: (source id, offsets of the message records)
-    pending = None                   # (source id, chunk records) awaiting its indexes
+    sources, parts = [], []  # parts: (source id, offsets of the message records)
+    pending = None  # (source id, chunk records) awaiting its indexes
     pend_offs = []
 
     def close_pending():
@@ -319,7 +341,7 @@ def read_lib_chunks(path):
             if isinstance(rec, Chunk):
                 close_pending()
                 stream, _ = get_chunk_data_stream(rec, validate_crc=True)
-                raw = stream._stream.getbuffer()     # the decompressed chunk records
+                raw = stream._stream.getbuffer()  # the decompressed chunk records
                 sources.append(raw)
                 pending = (len(sources) - 1, raw)
                 # schemas / channels inside the chunk (the library's writer puts them there)
@@ -343,12 +365,9 @@ def read_lib_chunks(path):
         hdr = arr[offs[:, None] + _HDR_COLS]
         assert (hdr[:, 0] == 5).all()
         ln = np.ascontiguousarray(hdr[:, 1:9]).view('<u8').ravel().astype(np.int64)
-        cols['ch'].append(np.ascontiguousarray(hdr[:, 9:11]).view('<u2').ravel()
-                          .astype(np.int64))
-        cols['log'].append(np.ascontiguousarray(hdr[:, 15:23]).view('<u8').ravel()
-                           .astype(np.int64))
-        cols['pub'].append(np.ascontiguousarray(hdr[:, 23:31]).view('<u8').ravel()
-                           .astype(np.int64))
+        cols['ch'].append(np.ascontiguousarray(hdr[:, 9:11]).view('<u2').ravel().astype(np.int64))
+        cols['log'].append(np.ascontiguousarray(hdr[:, 15:23]).view('<u8').ravel().astype(np.int64))
+        cols['pub'].append(np.ascontiguousarray(hdr[:, 23:31]).view('<u8').ravel().astype(np.int64))
         cols['off'].append(offs + MSG_HEADER)
         cols['ln'].append(ln - 22)
         cols['src'].append(np.full(offs.size, sid, dtype=np.int64))
@@ -356,8 +375,7 @@ def read_lib_chunks(path):
     per_ch = {}
     for cid in np.unique(c['ch']).tolist():
         sel = np.flatnonzero(c['ch'] == cid)
-        per_ch[cid] = (sources, c['src'][sel], c['off'][sel], c['ln'][sel], c['log'][sel],
-                       c['pub'][sel])
+        per_ch[cid] = (sources, c['src'][sel], c['off'][sel], c['ln'][sel], c['log'][sel], c['pub'][sel])
     return _decode_topics(channels, schemas, per_ch)
 
 
@@ -366,14 +384,18 @@ def same_series(ref, series):
     for topic, s in series.items():
         r = ref[topic]
         if hasattr(r, 'position'):
-            if not (np.array_equal(r.position, s.position, equal_nan=True) and
-                    np.array_equal(r.stamps_ns, s.stamps_ns) and
-                    np.array_equal(r.effort, s.effort, equal_nan=True) and
-                    np.array_equal(r.log_time_ns, s.log_time_ns)):
+            if not (
+                np.array_equal(r.position, s.position, equal_nan=True)
+                and np.array_equal(r.stamps_ns, s.stamps_ns)
+                and np.array_equal(r.effort, s.effort, equal_nan=True)
+                and np.array_equal(r.log_time_ns, s.log_time_ns)
+            ):
                 return False
         elif hasattr(r, 'data'):
-            if not (np.array_equal(r.data, s.data, equal_nan=True) and
-                    np.array_equal(r.log_time_ns, s.log_time_ns)):
+            if not (
+                np.array_equal(r.data, s.data, equal_nan=True)
+                and np.array_equal(r.log_time_ns, s.log_time_ns)
+            ):
                 return False
     return set(series) == set(ref.series)
 
@@ -389,9 +411,12 @@ def main():
     ap.add_argument('--skip-crash', action='store_true')
     ap.add_argument('--skip-read', action='store_true')
     args = ap.parse_args()
-    print(f'load average at start: {" ".join(f"{x:.2f}" for x in os.getloadavg())} '
-          f'({os.cpu_count()} cores)', flush=True)
+    print(
+        f'load average at start: {" ".join(f"{x:.2f}" for x in os.getloadavg())} ({os.cpu_count()} cores)',
+        flush=True,
+    )
     import mcap
+
     print(f'mcap {getattr(mcap, "__version__", "1.6.0")}', flush=True)
     tmp = tempfile.mkdtemp(prefix='bench_mcap_')
     try:
@@ -399,9 +424,12 @@ def main():
         topics, msgs = contract_stream(tmp, args.minutes)
         n = len(msgs)
         chunk = sum(len(p) + MSG_HEADER for _, p, _ in msgs[:3500])
-        print(f'stream: {n} messages, {len(topics)} topics, {args.minutes:g} min at 1 kHz '
-              f'(built in {time.perf_counter() - t0:.0f} s); chunk size {chunk} B '
-              f'(= 3500 messages = 0.5 s)', flush=True)
+        print(
+            f'stream: {n} messages, {len(topics)} topics, {args.minutes:g} min at 1 kHz '
+            f'(built in {time.perf_counter() - t0:.0f} s); chunk size {chunk} B '
+            f'(= 3500 messages = 0.5 s)',
+            flush=True,
+        )
         source = os.path.join(tmp, 'source')
 
         lib_zstd = None
@@ -412,15 +440,19 @@ def main():
                 for comp in ('none', 'zstd'):
                     folder = os.path.join(tmp, f'w_{kind}_{comp}')
                     res = {}
-                    tb, tm = best(lambda: res.update(
-                        p=write_all(kind, folder, comp, topics, msgs, chunk)), args.repeat)
+                    tb, tm = best(
+                        lambda: res.update(p=write_all(kind, folder, comp, topics, msgs, chunk)), args.repeat
+                    )
                     size = os.path.getsize(res['p'])
                     base = base or size
                     b = read_bag(folder)
                     assert b.message_count == n, (kind, comp, b.message_count, n)
-                    print(f'  {kind:>4} {comp:>4}: {n / tb / 1e3:5.0f} k msgs/s '
-                          f'({tb:5.2f} s, median {tm:5.2f}), {size / 1e6:6.1f} MB '
-                          f'({size / base * 100:5.1f} %)', flush=True)
+                    print(
+                        f'  {kind:>4} {comp:>4}: {n / tb / 1e3:5.0f} k msgs/s '
+                        f'({tb:5.2f} s, median {tm:5.2f}), {size / 1e6:6.1f} MB '
+                        f'({size / base * 100:5.1f} %)',
+                        flush=True,
+                    )
                     if kind == 'mcap' and comp == 'zstd':
                         lib_zstd = res['p']
                     else:
@@ -435,25 +467,28 @@ def main():
                 for comp in ('none', 'zstd'):
                     for paced, at in runs:
                         folder = os.path.join(tmp, 'cut', f'{kind}_{comp}')
-                        path, handed = killed_file(kind, folder, comp, topics, msgs, chunk,
-                                                   at, paced)
+                        path, handed = killed_file(kind, folder, comp, topics, msgs, chunk, at, paced)
                         r = evaluate_cut(path, handed, msgs)
                         ours = r['ours']
-                        frac = f'{ours / handed * 100:5.1f} %' if isinstance(ours, int) \
-                            else '  -  '
-                        print(f'  {kind:>4} {comp:>4} {"1 kHz" if paced else "full "} '
-                              f'kill@{at:.2f}s: handed {handed:8d}; ours {ours} ({frac}, '
-                              f'prefix {r["ours_prefix"]}, warned {r.get("ours_warned")}); '
-                              f'make_reader {r["lib_make_reader"]}; '
-                              f'StreamReader (n, stop, exact prefix, bad) {r["lib_stream"]}, '
-                              f'crc {r["lib_stream_crc"]}; recover_bag (ours, lib reads) '
-                              f'{r["recovered"]}', flush=True)
+                        frac = f'{ours / handed * 100:5.1f} %' if isinstance(ours, int) else '  -  '
+                        print(
+                            f'  {kind:>4} {comp:>4} {"1 kHz" if paced else "full "} '
+                            f'kill@{at:.2f}s: handed {handed:8d}; ours {ours} ({frac}, '
+                            f'prefix {r["ours_prefix"]}, warned {r.get("ours_warned")}); '
+                            f'make_reader {r["lib_make_reader"]}; '
+                            f'StreamReader (n, stop, exact prefix, bad) {r["lib_stream"]}, '
+                            f'crc {r["lib_stream_crc"]}; recover_bag (ours, lib reads) '
+                            f'{r["recovered"]}',
+                            flush=True,
+                        )
                         shutil.rmtree(folder, ignore_errors=True)
 
         if not args.skip_crash:
-            print('\n(b2) the file cut at %d byte positions (any byte: a write cut by the kill or '
-                  'a power loss), the first 10 s of the stream' % args.cuts)
-            sub = msgs[:min(len(msgs), 70_000)]
+            print(
+                '\n(b2) the file cut at %d byte positions (any byte: a write cut by the kill or '
+                'a power loss), the first 10 s of the stream' % args.cuts
+            )
+            sub = msgs[: min(len(msgs), 70_000)]
             for kind in ('ours', 'mcap'):
                 for comp in ('none', 'zstd'):
                     folder = os.path.join(tmp, f'sweep_{kind}_{comp}')
@@ -472,26 +507,30 @@ def main():
                         with open(cp, 'wb') as f:
                             f.write(data)
                         r = evaluate_cut(cp, len(sub), sub)
-                        for key, v in (('ours', r['ours_prefix'] is True),
-                                       ('stream', r['lib_stream'][2]),
-                                       ('stream_crc', r['lib_stream_crc'][2]),
-                                       ('stream_bad', r['lib_stream'][3] > 0),
-                                       ('recover', isinstance(r['recovered'], tuple) and
-                                        r['recovered'][0] == r['ours'])):
+                        for key, v in (
+                            ('ours', r['ours_prefix'] is True),
+                            ('stream', r['lib_stream'][2]),
+                            ('stream_crc', r['lib_stream_crc'][2]),
+                            ('stream_bad', r['lib_stream'][3] > 0),
+                            ('recover', isinstance(r['recovered'], tuple) and r['recovered'][0] == r['ours']),
+                        ):
                             tally[key] = tally.get(key, 0) + bool(v)
                         if isinstance(r['ours'], int):
                             tally['n_ours'] = tally.get('n_ours', 0) + r['ours']
                         tally['n_stream'] = tally.get('n_stream', 0) + r['lib_stream'][0]
-                        tally['make_reader_fails'] = tally.get('make_reader_fails', 0) + \
-                            (not isinstance(r['lib_make_reader'], int))
-                    print(f'  {kind:>4} {comp:>4}: exact prefix: ours {tally["ours"]}/{args.cuts}, '
-                          f'StreamReader {tally["stream"]}/{args.cuts} (with CRCs '
-                          f'{tally["stream_crc"]}/{args.cuts}; yielded a damaged message '
-                          f'{tally["stream_bad"]}/{args.cuts}); make_reader fails '
-                          f'{tally["make_reader_fails"]}/{args.cuts}; recover_bag = ours '
-                          f'{tally["recover"]}/{args.cuts}; messages kept, all cuts: ours '
-                          f'{tally.get("n_ours", 0)}, StreamReader {tally["n_stream"]}',
-                          flush=True)
+                        tally['make_reader_fails'] = tally.get('make_reader_fails', 0) + (
+                            not isinstance(r['lib_make_reader'], int)
+                        )
+                    print(
+                        f'  {kind:>4} {comp:>4}: exact prefix: ours {tally["ours"]}/{args.cuts}, '
+                        f'StreamReader {tally["stream"]}/{args.cuts} (with CRCs '
+                        f'{tally["stream_crc"]}/{args.cuts}; yielded a damaged message '
+                        f'{tally["stream_bad"]}/{args.cuts}); make_reader fails '
+                        f'{tally["make_reader_fails"]}/{args.cuts}; recover_bag = ours '
+                        f'{tally["recover"]}/{args.cuts}; messages kept, all cuts: ours '
+                        f'{tally.get("n_ours", 0)}, StreamReader {tally["n_stream"]}',
+                        flush=True,
+                    )
                     shutil.rmtree(folder, ignore_errors=True)
             shutil.rmtree(os.path.join(tmp, 'sweep_cut'), ignore_errors=True)
 
@@ -499,35 +538,46 @@ def main():
             print('\n(c) reading into arrays (best of %d)' % args.repeat)
             del msgs
             from robot_hinf_control.analysis import bag_runs as A
+
             files = [('10-min bag (ours, offline run)', source)]
             if lib_zstd:
                 files.append(('10-min bag, mcap library zstd', lib_zstd))
             for label, bag in files:
-                mfile = bag if bag.endswith('.mcap') else \
-                    [os.path.join(bag, f) for f in os.listdir(bag) if f.endswith('.mcap')][0]
+                mfile = (
+                    bag
+                    if bag.endswith('.mcap')
+                    else [os.path.join(bag, f) for f in os.listdir(bag) if f.endswith('.mcap')][0]
+                )
                 ref = read_bag(mfile)
                 nmsg = ref.message_count
                 t_ours, _ = best(lambda: read_bag(mfile), args.repeat)
-                line = [f'  {label}: {nmsg} messages; read_bag {t_ours:5.2f} s = '
-                        f'{nmsg / t_ours * 60 / 1e6:5.1f} M msgs/min']
+                line = [
+                    f'  {label}: {nmsg} messages; read_bag {t_ours:5.2f} s = '
+                    f'{nmsg / t_ours * 60 / 1e6:5.1f} M msgs/min'
+                ]
                 times = {'ours': t_ours}
                 for name, fn in (('lib-chunks', read_lib_chunks), ('lib-iter', read_lib_iter)):
                     out = {}
-                    t, _ = best(lambda: out.update(s=fn(mfile)), 1 if name == 'lib-iter'
-                                else args.repeat)
+                    t, _ = best(lambda: out.update(s=fn(mfile)), 1 if name == 'lib-iter' else args.repeat)
                     ok = same_series(ref, out['s'])
                     times[name] = t
-                    line.append(f'{name} {t:5.2f} s = {nmsg / t * 60 / 1e6:5.1f} M msgs/min '
-                                f'(arrays equal: {ok})')
+                    line.append(
+                        f'{name} {t:5.2f} s = {nmsg / t * 60 / 1e6:5.1f} M msgs/min (arrays equal: {ok})'
+                    )
                 print('; '.join(line), flush=True)
                 if bag == source:
                     A.analyze_bag(bag, window=(0.0, 0.5))
                     t_an, _ = best(lambda: A.analyze_bag(bag), 1)
-                    print(f'  analyze_bag (measured, our reader) {t_an:5.2f} s = '
-                          f'{nmsg / t_an * 60 / 1e6:5.1f} M msgs/min; derived with '
-                          + ', '.join(f'{k}: {nmsg / (t_an - t_ours + t) * 60 / 1e6:5.1f} M '
-                                      f'msgs/min' for k, t in times.items() if k != 'ours'),
-                          flush=True)
+                    print(
+                        f'  analyze_bag (measured, our reader) {t_an:5.2f} s = '
+                        f'{nmsg / t_an * 60 / 1e6:5.1f} M msgs/min; derived with '
+                        + ', '.join(
+                            f'{k}: {nmsg / (t_an - t_ours + t) * 60 / 1e6:5.1f} M msgs/min'
+                            for k, t in times.items()
+                            if k != 'ours'
+                        ),
+                        flush=True,
+                    )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -16,6 +16,7 @@ Three parts (each the real graph: recorder, controller and sim processes over DD
     python bench/bench_recorder.py [--parts stall,speed,realtime,soak] [--runs 10]
                                    [--duration 10] [--stall 5] [--hogs 2] [--soak 600]
 """
+
 import argparse
 import os
 import re
@@ -36,8 +37,14 @@ from ros_fixtures import NodeProcess, write_params  # noqa: E402
 REC = 'robot_hinf_control.nodes.bag_recorder'
 CTRL = 'robot_hinf_control.nodes.controller_node'
 SIM = 'sim_node.node'
-TOPICS = ('/joint_states', '/disturbance', '/effort_commands', '/controller/tracking_error',
-          '/controller/reference', '/controller/parameter_estimates')
+TOPICS = (
+    '/joint_states',
+    '/disturbance',
+    '/effort_commands',
+    '/controller/tracking_error',
+    '/controller/reference',
+    '/controller/parameter_estimates',
+)
 
 
 def hogs(n):
@@ -52,6 +59,7 @@ def kill(procs):
 
 def count(bag):
     from mcap.reader import make_reader
+
     path = [os.path.join(bag, f) for f in os.listdir(bag) if f.endswith('.mcap')][0]
     out = {}
     with open(path, 'rb') as f:
@@ -66,12 +74,18 @@ def against_offline(tmp, cfg, duration):
     import numpy as np
     from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
+
     E.run_offline(cfg, os.path.join(tmp, 'offline'), duration)
     g, o = read_bag(os.path.join(tmp, 'bag')), read_bag(os.path.join(tmp, 'offline'))
     same = len(g['/joint_states']) == len(o['/joint_states']) and all(
         np.array_equal(getattr(g[t], f), getattr(o[t], f))
-        for t, f in (('/joint_states', 'position'), ('/joint_states', 'velocity'),
-                     ('/joint_states', 'effort'), ('/controller/parameter_estimates', 'position')))
+        for t, f in (
+            ('/joint_states', 'position'),
+            ('/joint_states', 'velocity'),
+            ('/joint_states', 'effort'),
+            ('/controller/parameter_estimates', 'position'),
+        )
+    )
     return same, int(np.sum(g['/effort_commands'].answered_ns < 0))
 
 
@@ -88,9 +102,11 @@ def rss_kb(pid):
 
 def graph(tmp, mode, duration, stall_at=None, stall_s=0.0, flow=True, rss=False):
     # the controller's shipped state_timeout (0.5 s), however long the sim waits
-    cfg = write_params(os.path.join(tmp, 'p.yaml'),
-                       sim={'mode': mode, 'duration': duration},
-                       recorder={'output': os.path.join(tmp, 'bag'), 'flow_control': flow})
+    cfg = write_params(
+        os.path.join(tmp, 'p.yaml'),
+        sim={'mode': mode, 'duration': duration},
+        recorder={'output': os.path.join(tmp, 'bag'), 'flow_control': flow},
+    )
     rec = NodeProcess(REC, os.path.join(tmp, 'rec.log'), cfg)
     ctrl = sim = None
     out = {}
@@ -103,8 +119,9 @@ def graph(tmp, mode, duration, stall_at=None, stall_s=0.0, flow=True, rss=False)
         assert sim.wait_log('starting', 60), sim.log()
         if rss:
             time.sleep(5.0)
-            out['rss_start'] = {n: rss_kb(p.proc.pid) for n, p in
-                                (('recorder', rec), ('controller', ctrl), ('sim', sim))}
+            out['rss_start'] = {
+                n: rss_kb(p.proc.pid) for n, p in (('recorder', rec), ('controller', ctrl), ('sim', sim))
+            }
         if stall_at is not None:
             time.sleep(stall_at)
             rec.proc.send_signal(signal.SIGSTOP)
@@ -112,8 +129,9 @@ def graph(tmp, mode, duration, stall_at=None, stall_s=0.0, flow=True, rss=False)
             rec.proc.send_signal(signal.SIGCONT)
         if rss:
             time.sleep(max(duration - 10.0, 0.0))
-            out['rss_end'] = {n: rss_kb(p.proc.pid) for n, p in
-                              (('recorder', rec), ('controller', ctrl), ('sim', sim))}
+            out['rss_end'] = {
+                n: rss_kb(p.proc.pid) for n, p in (('recorder', rec), ('controller', ctrl), ('sim', sim))
+            }
         assert sim.wait(duration * 20 + 120) == 0, sim.log()
         assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
         time.sleep(0.5)
@@ -134,7 +152,7 @@ def graph(tmp, mode, duration, stall_at=None, stall_s=0.0, flow=True, rss=False)
     finally:
         for p in (sim, ctrl, rec):
             if p is not None:
-                p.stop()          # resumes a recorder left stopped, then stops it
+                p.stop()  # resumes a recorder left stopped, then stops it
 
 
 def published(out):
@@ -155,17 +173,22 @@ def part_stall(args):
             good = all(out['counts'].get(t) == n for t in TOPICS)
             ok += good
             same += out['equal_offline']
-            print(f'  stall run {i}: ' + ', '.join(f"{t.split('/')[-1]} {out['counts'].get(t)}"
-                                                  for t in TOPICS)
-                  + f"  xRT {out['xrt']}  {'all ' + str(n) if good else 'NOT ' + str(n)}"
-                  f"  watchdog commands {out['watchdog']}"
-                  f"  {'= offline' if out['equal_offline'] else 'DIFFERS from offline'}",
-                  flush=True)
+            print(
+                f'  stall run {i}: '
+                + ', '.join(f"{t.split('/')[-1]} {out['counts'].get(t)}" for t in TOPICS)
+                + f"  xRT {out['xrt']}  {'all ' + str(n) if good else 'NOT ' + str(n)}"
+                f"  watchdog commands {out['watchdog']}"
+                f"  {'= offline' if out['equal_offline'] else 'DIFFERS from offline'}",
+                flush=True,
+            )
     finally:
         kill(h)
-    print(f'stall: {ok} of {args.runs} lockstep runs ({args.duration:g} s, {args.hogs} hogs, '
-          f'recorder stopped {args.stall:g} s) recorded exactly one sample per state on every '
-          f'topic; {same} equal the offline run bit for bit', flush=True)
+    print(
+        f'stall: {ok} of {args.runs} lockstep runs ({args.duration:g} s, {args.hogs} hogs, '
+        f'recorder stopped {args.stall:g} s) recorded exactly one sample per state on every '
+        f'topic; {same} equal the offline run bit for bit',
+        flush=True,
+    )
 
 
 def part_speed(args):
@@ -179,9 +202,11 @@ def part_speed(args):
                     with tempfile.TemporaryDirectory() as tmp:
                         xs.append(graph(tmp, 'lockstep', args.duration, flow=flow)['xrt'])
                 res[flow] = sorted(xs)[1]
-            print(f'speed: lockstep xRT with {load} hogs: flow control off {res[False]:.2f}, '
-                  f'on {res[True]:.2f} ({(res[True] / res[False] - 1) * 100:+.1f} %), median of 3',
-                  flush=True)
+            print(
+                f'speed: lockstep xRT with {load} hogs: flow control off {res[False]:.2f}, '
+                f'on {res[True]:.2f} ({(res[True] / res[False] - 1) * 100:+.1f} %), median of 3',
+                flush=True,
+            )
         finally:
             kill(h)
 
@@ -196,10 +221,12 @@ def part_realtime(args):
     pub = published(out)
     for t in TOPICS:
         true = pub[t] - out['counts'].get(t, 0)
-        print(f"realtime: {t}: published {pub[t]}, recorded {out['counts'].get(t)}, lost (truth) "
-              f"{true}, recorder's count {out['losses'].get(t, {}).get('lost')}"
-              f"{'  OK' if true == out['losses'].get(t, {}).get('lost') else '  MISMATCH'}",
-              flush=True)
+        print(
+            f"realtime: {t}: published {pub[t]}, recorded {out['counts'].get(t)}, lost (truth) "
+            f"{true}, recorder's count {out['losses'].get(t, {}).get('lost')}"
+            f"{'  OK' if true == out['losses'].get(t, {}).get('lost') else '  MISMATCH'}",
+            flush=True,
+        )
 
 
 def part_soak(args):
@@ -208,11 +235,17 @@ def part_soak(args):
     pub = published(out)
     print(f"soak: {args.soak:g} s realtime at 1 kHz, xRT {out['xrt']}", flush=True)
     for n in ('recorder', 'controller', 'sim'):
-        print(f"soak: RSS {n}: {out['rss_start'][n] / 1024:.1f} MB at 5 s, "
-              f"{out['rss_end'][n] / 1024:.1f} MB at {args.soak - 5:g} s", flush=True)
+        print(
+            f"soak: RSS {n}: {out['rss_start'][n] / 1024:.1f} MB at 5 s, "
+            f"{out['rss_end'][n] / 1024:.1f} MB at {args.soak - 5:g} s",
+            flush=True,
+        )
     for t in TOPICS:
-        print(f"soak: {t}: published {pub[t]}, recorded {out['counts'].get(t)}, recorder's lost "
-              f"count {out['losses'].get(t, {}).get('lost')}", flush=True)
+        print(
+            f"soak: {t}: published {pub[t]}, recorded {out['counts'].get(t)}, recorder's lost "
+            f"count {out['losses'].get(t, {}).get('lost')}",
+            flush=True,
+        )
 
 
 def main():

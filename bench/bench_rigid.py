@@ -8,6 +8,7 @@ step inside the compiled loop (amortized), and the whole 10 s / 1 kHz scenario f
 simulator variants, best of several repetitions after a warm-up (numba's cache is warm after
 the first run on a machine).
 """
+
 import os
 import sys
 
@@ -37,26 +38,31 @@ def main():
     def calls():
         for _ in range(n):
             evaluate_law(law.law_id, x, ref, th, law.gains, law.const, u, thdot)
+
     b, m = best(calls, 5)
     print(f'Theorem 1 step, Python call into the kernel: {b / n * 1e6:.2f} us (median {m / n * 1e6:.2f})')
 
     def wrapper():
         for _ in range(n // 10):
             law.evaluate(x, ref, th)
+
     b, m = best(wrapper, 5)
     print(f'Theorem 1 step via Law.evaluate (allocating): {b / (n // 10) * 1e6:.2f} us')
 
     def traj():
         for _ in range(n // 10):
             law.reference(0.3)
+
     b, m = best(traj, 5)
     print(f'reference evaluation at one time:            {b / (n // 10) * 1e6:.2f} us')
 
     for variant in ('sampled', 'continuous'):
         simulate(plant, law, 10.0, variant)
         b, m = best(lambda: simulate(plant, law, 10.0, variant), 7)
-        print(f'offline 10 s paper scenario, {variant:10s}: {b * 1e3:.1f} ms (median {m * 1e3:.1f}) '
-              f'= {10.0 / b:.0f}x real time; {b / 10001 * 1e6:.2f} us per closed-loop step')
+        print(
+            f'offline 10 s paper scenario, {variant:10s}: {b * 1e3:.1f} ms (median {m * 1e3:.1f}) '
+            f'= {10.0 / b:.0f}x real time; {b / 10001 * 1e6:.2f} us per closed-loop step'
+        )
 
 
 if __name__ == '__main__':

@@ -45,6 +45,7 @@ users' jobs; numbers vary run to run by +-20 %):
 * rclpy 7.1.6 EventsExecutor: ``spin()`` runs no callback at all (``spin_once`` works, used
   here) and the process ignores SIGTERM/SIGINT in ``spin()``.
 """
+
 import argparse
 import os
 import re
@@ -59,9 +60,11 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-SUMMARY = re.compile(r'sim finished: mode=(\w+) states=(\d+) wall=([\d.]+)s rate=([\d.]+)Hz '
-                     r'xRT=([\d.]+) latency_us median=([\d.na]+) p99=([\d.na]+) max=([\d.na]+) '
-                     r'.*?missed=(\d+) late_ticks=(\d+)')
+SUMMARY = re.compile(
+    r'sim finished: mode=(\w+) states=(\d+) wall=([\d.]+)s rate=([\d.]+)Hz '
+    r'xRT=([\d.]+) latency_us median=([\d.na]+) p99=([\d.na]+) max=([\d.na]+) '
+    r'.*?missed=(\d+) late_ticks=(\d+)'
+)
 
 
 def env_for(domain, extra=None):
@@ -76,8 +79,7 @@ def env_for(domain, extra=None):
 
 
 def _start(cmd, log, env):
-    return subprocess.Popen(cmd, stdout=open(log, 'w'), stderr=subprocess.STDOUT, env=env,
-                            cwd=ROOT)
+    return subprocess.Popen(cmd, stdout=open(log, 'w'), stderr=subprocess.STDOUT, env=env, cwd=ROOT)
 
 
 def _stop(p, timeout=10):
@@ -99,26 +101,69 @@ def run_pair(variant, mode, duration, rate, domain, tmp):
     sim_log = os.path.join(tmp, f'{variant}_{mode}_sim.log')
     try:
         if variant.startswith('loop'):
-            p = ['-p', f'mode:={mode}', '-p', f'duration:={float(duration)}',
-                 '-p', f'rate_hz:={float(rate)}']
+            p = ['-p', f'mode:={mode}', '-p', f'duration:={float(duration)}', '-p', f'rate_hz:={float(rate)}']
             if variant == 'loop+recorder':
                 out = os.path.join(tmp, f'bag_{mode}')
-                procs.append(_start([py, '-m', 'robot_hinf_control.nodes.bag_recorder', '--ros-args',
-                                     '-p', f'output:={out}'], os.path.join(tmp, f'rec_{mode}.log'), env))
+                procs.append(
+                    _start(
+                        [
+                            py,
+                            '-m',
+                            'robot_hinf_control.nodes.bag_recorder',
+                            '--ros-args',
+                            '-p',
+                            f'output:={out}',
+                        ],
+                        os.path.join(tmp, f'rec_{mode}.log'),
+                        env,
+                    )
+                )
                 end = time.time() + 30
                 while not os.path.exists(os.path.join(out, '.ready')) and time.time() < end:
                     time.sleep(0.05)
-            procs.append(_start([py, '-m', 'robot_hinf_control.nodes.controller_node', '--ros-args',
-                                 '-p', 'state_timeout:=5.0'],
-                                os.path.join(tmp, f'{variant}_{mode}_ctrl.log'), env))
+            procs.append(
+                _start(
+                    [
+                        py,
+                        '-m',
+                        'robot_hinf_control.nodes.controller_node',
+                        '--ros-args',
+                        '-p',
+                        'state_timeout:=5.0',
+                    ],
+                    os.path.join(tmp, f'{variant}_{mode}_ctrl.log'),
+                    env,
+                )
+            )
             if variant == 'loop+recorder':
                 time.sleep(1.0)
             sim = _start([py, '-m', 'sim_node.node', '--ros-args', *p], sim_log, env)
         else:
-            procs.append(_start([py, __file__, '--role', 'ctrl', '--executor', variant],
-                                os.path.join(tmp, f'{variant}_{mode}_ctrl.log'), env))
-            sim = _start([py, __file__, '--role', 'sim', '--executor', variant, '--mode', mode,
-                          '--duration', str(duration), '--rate', str(rate)], sim_log, env)
+            procs.append(
+                _start(
+                    [py, __file__, '--role', 'ctrl', '--executor', variant],
+                    os.path.join(tmp, f'{variant}_{mode}_ctrl.log'),
+                    env,
+                )
+            )
+            sim = _start(
+                [
+                    py,
+                    __file__,
+                    '--role',
+                    'sim',
+                    '--executor',
+                    variant,
+                    '--mode',
+                    mode,
+                    '--duration',
+                    str(duration),
+                    '--rate',
+                    str(rate),
+                ],
+                sim_log,
+                env,
+            )
         try:
             sim.wait(60 + 10 * duration)
         except subprocess.TimeoutExpired:
@@ -137,11 +182,14 @@ def run_pair(variant, mode, duration, rate, domain, tmp):
 
 # ------------------------------------------------------------- executor-based reference pair
 
+
 def _executor(kind, context=None):
     if kind == 'events':
         from rclpy.experimental.events_executor import EventsExecutor
+
         return EventsExecutor()
     from rclpy.executors import SingleThreadedExecutor
+
     return SingleThreadedExecutor()
 
 
@@ -155,6 +203,7 @@ def role_ctrl(kind):
     from robot_hinf_control.control.laws import make_law
     from robot_hinf_control.nodes.qos import data_qos
     from robot_hinf_control.model.limits import saturate
+
     rclpy.init()
     node = Node('controller')
     law = make_law({})
@@ -162,8 +211,10 @@ def role_ctrl(kind):
     state = {'pending': None, 't': None}
     qos = data_qos(1000)
     pub = node.create_publisher(Float64MultiArray, 'effort_commands', qos)
-    pubs = [node.create_publisher(JointState, t, qos) for t in
-            ('controller/tracking_error', 'controller/reference', 'controller/parameter_estimates')]
+    pubs = [
+        node.create_publisher(JointState, t, qos)
+        for t in ('controller/tracking_error', 'controller/reference', 'controller/parameter_estimates')
+    ]
 
     def on_state(msg):
         try:
@@ -183,11 +234,18 @@ def role_ctrl(kind):
         saturate(u, law.effort_limit)
         pub.publish(Float64MultiArray(data=u.tolist()))
         stamp = msg.header.stamp
-        e = JointState(name=['joint1', 'joint2'], position=(x[0:2] - ref[0]).tolist(),
-                       velocity=(x[2:4] - ref[1]).tolist())
+        e = JointState(
+            name=['joint1', 'joint2'],
+            position=(x[0:2] - ref[0]).tolist(),
+            velocity=(x[2:4] - ref[1]).tolist(),
+        )
         e.header.stamp = stamp
-        r = JointState(name=['joint1', 'joint2'], position=ref[0].tolist(),
-                       velocity=ref[1].tolist(), effort=ref[2].tolist())
+        r = JointState(
+            name=['joint1', 'joint2'],
+            position=ref[0].tolist(),
+            velocity=ref[1].tolist(),
+            effort=ref[2].tolist(),
+        )
         r.header.stamp = stamp
         est = JointState(name=list(law.labels), position=th.tolist())
         est.header.stamp = stamp
@@ -218,22 +276,38 @@ def role_sim(kind, mode, duration, rate):
 
     from robot_hinf_control.nodes.qos import data_qos
     from robot_hinf_control.model.plant import make_plant
+
     rclpy.init()
     node = Node('sim')
     plant = make_plant({'rate_hz': rate})
     qos = data_qos(1000)
     pub = node.create_publisher(JointState, 'joint_states', qos)
     n_last = int(round(duration * 1e9 / plant.period_ns))
-    s = {'k': 0, 'answered': 0, 'u': np.zeros(2), 'x': plant.initial_state(), 'stepped': False,
-         'missed': 0, 'late': 0, 'tick0': None, 'lat': [], 't_pub': {}, 'uap': np.zeros(2)}
+    s = {
+        'k': 0,
+        'answered': 0,
+        'u': np.zeros(2),
+        'x': plant.initial_state(),
+        'stepped': False,
+        'missed': 0,
+        'late': 0,
+        'tick0': None,
+        'lat': [],
+        't_pub': {},
+        'uap': np.zeros(2),
+    }
     done = Future()
 
     def publish():
         k = s['k']
         t_ns = k * plant.period_ns
         x = s['x']
-        m = JointState(name=['joint1', 'joint2'], position=x[0:2].tolist(), velocity=x[2:4].tolist(),
-                       effort=s['uap'].tolist())
+        m = JointState(
+            name=['joint1', 'joint2'],
+            position=x[0:2].tolist(),
+            velocity=x[2:4].tolist(),
+            effort=s['uap'].tolist(),
+        )
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
         pub.publish(m)
         s['t_pub'][k] = time.perf_counter_ns()
@@ -296,10 +370,13 @@ def role_sim(kind, mode, duration, rate):
         wall = time.monotonic() - t0
         lat = np.asarray(s['lat'], dtype=float) * 1e-3
         sim_t = s['k'] * plant.period_ns * 1e-9
-        print(f"sim finished: mode={mode} states={s['k'] + 1} wall={wall:.3f}s "
-              f"rate={s['k'] / wall:.1f}Hz xRT={sim_t / wall:.2f} latency_us median={np.median(lat):.1f} "
-              f"p99={np.percentile(lat, 99):.1f} max={lat.max():.1f} missed={s['missed']} "
-              f"late_ticks={s['late']}", flush=True)
+        print(
+            f"sim finished: mode={mode} states={s['k'] + 1} wall={wall:.3f}s "
+            f"rate={s['k'] / wall:.1f}Hz xRT={sim_t / wall:.2f} latency_us median={np.median(lat):.1f} "
+            f"p99={np.percentile(lat, 99):.1f} max={lat.max():.1f} missed={s['missed']} "
+            f"late_ticks={s['late']}",
+            flush=True,
+        )
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -308,11 +385,13 @@ def role_sim(kind, mode, duration, rate):
 
 # ------------------------------------------------------------------------ platform baseline
 
+
 def platform_jitter(rate, seconds):
     """A bare 1/rate sleep loop in this process: how late does the OS wake us (no DDS)?"""
     import ctypes
+
     try:
-        ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)     # PR_SET_TIMERSLACK = 1 ns
+        ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK = 1 ns
     except (OSError, AttributeError):
         pass
     period = int(round(1e9 / rate))
@@ -333,11 +412,16 @@ def platform_jitter(rate, seconds):
 
 # --------------------------------------------------------------------------------- main
 
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--duration', type=float, default=10.0, help='realtime run [s]')
-    ap.add_argument('--lockstep-duration', type=float, default=None,
-                    help='lockstep run [s of sim time] (default = --duration)')
+    ap.add_argument(
+        '--lockstep-duration',
+        type=float,
+        default=None,
+        help='lockstep run [s of sim time] (default = --duration)',
+    )
     ap.add_argument('--rate', type=float, default=1000.0)
     ap.add_argument('--variants', default='loop,loop+recorder,loop-async,single,events')
     ap.add_argument('--domain', type=int, default=None)
@@ -352,14 +436,20 @@ def main():
     domain = a.domain if a.domain is not None else 101 + os.getpid() % 100
     domain = 1 + domain % 100
     tmp = tempfile.mkdtemp(prefix='bench_ros_loop_')
-    print(f'# {a.rate:g} Hz, realtime {a.duration:g} s, logs in {tmp}, ROS_DOMAIN_ID={domain}, '
-          f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}')
-    hdr = (f'{"variant":14s} {"mode":9s} {"rate Hz":>8s} {"med us":>8s} {"p99 us":>8s} {"max us":>9s} '
-           f'{"missed":>7s} {"late":>5s} {"xRT":>6s} {"load":>5s}')
+    print(
+        f'# {a.rate:g} Hz, realtime {a.duration:g} s, logs in {tmp}, ROS_DOMAIN_ID={domain}, '
+        f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}'
+    )
+    hdr = (
+        f'{"variant":14s} {"mode":9s} {"rate Hz":>8s} {"med us":>8s} {"p99 us":>8s} {"max us":>9s} '
+        f'{"missed":>7s} {"late":>5s} {"xRT":>6s} {"load":>5s}'
+    )
     over = platform_jitter(a.rate, min(a.duration, 5.0))
-    print(f'# platform: bare sleep loop at {a.rate:g} Hz, wake-up lateness median {np.median(over):.1f} us, '
-          f'p99 {np.percentile(over, 99):.1f} us, max {over.max():.1f} us, '
-          f'{int((over > 1e6 / a.rate).sum())} of {over.size} wake-ups > 1 period late')
+    print(
+        f'# platform: bare sleep loop at {a.rate:g} Hz, wake-up lateness median {np.median(over):.1f} us, '
+        f'p99 {np.percentile(over, 99):.1f} us, max {over.max():.1f} us, '
+        f'{int((over > 1e6 / a.rate).sum())} of {over.size} wake-ups > 1 period late'
+    )
     print(hdr)
     for v in a.variants.split(','):
         for mode, dur in (('realtime', a.duration), ('lockstep', a.lockstep_duration or a.duration)):
@@ -368,9 +458,11 @@ def main():
             if isinstance(r, str):
                 print(f'{v:14s} {mode:9s} FAILED {r}')
                 continue
-            print(f"{v:14s} {mode:9s} {r['rate']:8.1f} {r['median']:8.1f} {r['p99']:8.1f} "
-                  f"{r['max']:9.1f} {int(r['missed']):7d} {int(r['late']):5d} {r['xrt']:6.2f} {load:5.2f}",
-                  flush=True)
+            print(
+                f"{v:14s} {mode:9s} {r['rate']:8.1f} {r['median']:8.1f} {r['p99']:8.1f} "
+                f"{r['max']:9.1f} {int(r['missed']):7d} {int(r['late']):5d} {r['xrt']:6.2f} {load:5.2f}",
+                flush=True,
+            )
     return 0
 
 

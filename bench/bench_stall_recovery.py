@@ -8,6 +8,7 @@ commands after it, and whether the arm ran away; with recapture_adaptation rate_
 
     .venv/bin/python bench/bench_stall_recovery.py [--step 0.5]
 """
+
 import argparse
 import os
 import sys
@@ -33,14 +34,20 @@ def stall_run(t0, length=3.0, after=6.0, adaptation='rate_limited'):
     t = res.t
     e = res.e1
     t_r = res.extra['recaptures'][0] if res.extra.get('recaptures') else None
-    out = {'t0': t0, 'fall_rad': float(np.max(np.abs(e[(t >= t0)]))),
-           'diverged_at': res.extra.get('diverged_at')}
+    out = {
+        't0': t0,
+        'fall_rad': float(np.max(np.abs(e[(t >= t0)]))),
+        'diverged_at': res.extra.get('diverged_at'),
+    }
     if out['diverged_at'] is not None or t_r is None:
         return out
     after_r = t >= t_r
     bad = np.flatnonzero(after_r & np.any(np.abs(e) >= TRACK, axis=1))
-    out['recovery_s'] = float('inf') if bad.size and bad[-1] == t.size - 1 else \
-        (float(t[bad[-1] + 1] - t_r) if bad.size else 0.0)
+    out['recovery_s'] = (
+        float('inf')
+        if bad.size and bad[-1] == t.size - 1
+        else (float(t[bad[-1] + 1] - t_r) if bad.size else 0.0)
+    )
     late = (t >= t_r + 3.0) & (t <= t_r + 4.0)
     out['e1_3to4s'] = float(np.max(np.abs(e[late])))
     lim = np.asarray(law.effort_limit, float)
@@ -60,12 +67,16 @@ def main():
             if r['diverged_at'] is not None:
                 print(f"{r['t0']:6.2f} {r['fall_rad']:9.3f}   ran away at {r['diverged_at']:.3f} s")
             else:
-                print(f"{r['t0']:6.2f} {r['fall_rad']:9.3f} {r['recovery_s']:11.3f} "
-                      f"{r['e1_3to4s']:9.4f} {r['saturated']:9.3f}")
+                print(
+                    f"{r['t0']:6.2f} {r['fall_rad']:9.3f} {r['recovery_s']:11.3f} "
+                    f"{r['e1_3to4s']:9.4f} {r['saturated']:9.3f}"
+                )
         ok = [r for r in rows if r['diverged_at'] is None]
-        print(f'ran away: {len(rows) - len(ok)} of {len(rows)}; recovered within 3 s: '
-              f"{sum(r['recovery_s'] <= 3.0 for r in ok)}; worst |e1| 3-4 s after: "
-              f"{max((r['e1_3to4s'] for r in ok), default=float('nan')):.3f} rad")
+        print(
+            f'ran away: {len(rows) - len(ok)} of {len(rows)}; recovered within 3 s: '
+            f"{sum(r['recovery_s'] <= 3.0 for r in ok)}; worst |e1| 3-4 s after: "
+            f"{max((r['e1_3to4s'] for r in ok), default=float('nan')):.3f} rad"
+        )
 
 
 if __name__ == '__main__':

@@ -16,6 +16,7 @@ with its own 600 s deadline, started and killed by this script):
   ``experiment.run_offline`` (plus the bag and the metrics with the storage function), best
   and median of R runs, as a multiple of real time.
 """
+
 import argparse
 import os
 import subprocess
@@ -111,15 +112,21 @@ def main():
             print(f'--- {load} CPU hog(s)', flush=True)
             for arm, config in CONFIGS.items():
                 law, step, reg, rk4 = step_timings(config, args.calls)
-                print(f'{arm} ({law.n} joints, {law.n_estimates} estimates) control step '
-                      f'UrdfLaw.evaluate: median {step[0]:.1f} us, p99 {step[1]:.1f} us '
-                      f'(regressor alone {reg[0]:.1f} / {reg[1]:.1f} us); plant RK4 period '
-                      f'{rk4[0]:.1f} / {rk4[1]:.1f} us', flush=True)
+                print(
+                    f'{arm} ({law.n} joints, {law.n_estimates} estimates) control step '
+                    f'UrdfLaw.evaluate: median {step[0]:.1f} us, p99 {step[1]:.1f} us '
+                    f'(regressor alone {reg[0]:.1f} / {reg[1]:.1f} us); plant RK4 period '
+                    f'{rk4[0]:.1f} / {rk4[1]:.1f} us',
+                    flush=True,
+                )
             for arm, config in CONFIGS.items():
                 dur, (b, m), (bo, mo) = offline_timings(config, args.reps)
-                print(f'{arm} offline {dur:g} s scenario: closed loop {b:.2f} s (median {m:.2f}) = '
-                      f'{dur / b:.1f}x real time; run_offline with bag and metrics {bo:.2f} s '
-                      f'(median {mo:.2f}) = {dur / bo:.1f}x', flush=True)
+                print(
+                    f'{arm} offline {dur:g} s scenario: closed loop {b:.2f} s (median {m:.2f}) = '
+                    f'{dur / b:.1f}x real time; run_offline with bag and metrics {bo:.2f} s '
+                    f'(median {mo:.2f}) = {dur / bo:.1f}x',
+                    flush=True,
+                )
         finally:
             stop(hp)
 

@@ -11,6 +11,7 @@ controller's /diagnostics (target: 0 rejected, 0 restarts).
 
     python bench/bench_wall_stamps.py [--seconds 10] [--hogs 0,1,2] [--rates 100,1000]
 """
+
 import argparse
 import os
 import subprocess
@@ -29,12 +30,15 @@ def main():
     ap.add_argument('--hogs', default='0,1')
     ap.add_argument('--rates', default='100,1000')
     a = ap.parse_args()
-    from ros_fixtures import shared_probe, write_params      # the tests' real-node helpers
+    from ros_fixtures import shared_probe, write_params  # the tests' real-node helpers
     from test_nodes import FakeSim
     from ros_fixtures import NodeProcess
+
     tmp = tempfile.mkdtemp(prefix='bench_wall_')
-    cfg = write_params(os.path.join(tmp, 'p.yaml'), controller={
-        'reference_time': 'first_state', 'reference.source': 'hold', 'state_timeout': 5.0})
+    cfg = write_params(
+        os.path.join(tmp, 'p.yaml'),
+        controller={'reference_time': 'first_state', 'reference.source': 'hold', 'state_timeout': 5.0},
+    )
     probe = shared_probe()
     fake = FakeSim(probe)
     proc = NodeProcess('robot_hinf_control.nodes.controller_node', os.path.join(tmp, 'c.log'), cfg)
@@ -59,11 +63,16 @@ def main():
 
                     def d(k):
                         return int(float(v.get(k, 0)) - float(v0.get(k, 0)))
-                    rows.append((hogs, rate, n, d('steps'), d('skipped_states'), d('rejected_total'),
-                                 d('restarts')))
-                    print(f'hogs {hogs}  {rate:6.0f} Hz: sent {n}, answered {d("steps")}, skipped '
-                          f'{d("skipped_states")}, rejected {d("rejected_total")}, restarts '
-                          f'{d("restarts")}', flush=True)
+
+                    rows.append(
+                        (hogs, rate, n, d('steps'), d('skipped_states'), d('rejected_total'), d('restarts'))
+                    )
+                    print(
+                        f'hogs {hogs}  {rate:6.0f} Hz: sent {n}, answered {d("steps")}, skipped '
+                        f'{d("skipped_states")}, rejected {d("rejected_total")}, restarts '
+                        f'{d("restarts")}',
+                        flush=True,
+                    )
             finally:
                 for p in hp:
                     p.kill()

@@ -9,6 +9,7 @@ against g(q; theta) at the reference's centre and 4 postures around it (seeded, 
 joint, inside the joint limits): relative error |g_hat - g| / |g| per posture, and how many
 bodies end physically inconsistent. Not a timing: prints numbers for the docs.
 """
+
 import os
 import sys
 
@@ -62,10 +63,12 @@ def main():
             e0 = gravity_errors(law, res.thhat[0], theta, qs)
             e1 = gravity_errors(law, res.thhat[-1], theta, qs)
             bad = int(np.sum(~G.consistent(G.bodies(res.thhat[-1], len(law.robot.bodies)))))
-            print(f'{arm} {geometry}: gravity torque relative error at 5 postures, t = 0: '
-                  f'{np.round(e0, 3).tolist()}; after {sim_p["duration"]:g} s: '
-                  f'{np.round(e1, 3).tolist()}; bodies inconsistent at the end: {bad}',
-                  flush=True)
+            print(
+                f'{arm} {geometry}: gravity torque relative error at 5 postures, t = 0: '
+                f'{np.round(e0, 3).tolist()}; after {sim_p["duration"]:g} s: '
+                f'{np.round(e1, 3).tolist()}; bodies inconsistent at the end: {bad}',
+                flush=True,
+            )
 
 
 if __name__ == '__main__':

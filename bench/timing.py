@@ -1,4 +1,5 @@
 """Shared timing helper of the benchmark scripts (best and median of repeated runs)."""
+
 import time
 
 import numpy as np

@@ -16,9 +16,9 @@ recorder's bag folder (default bags/<UTC time>); ``namespace``: one graph per na
 Needs the ROS ``launch`` and ``launch_ros`` packages (a ROS install; they are not on PyPI):
 test/test_launch.py runs this file only where they are importable.
 """
+
 from launch import LaunchDescription
-from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction,
-                            RegisterEventHandler)
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit, OnProcessIO
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -36,20 +36,28 @@ def _after(target, text, actions):
             fired.append(True)
             return actions
         return None
-    return RegisterEventHandler(OnProcessIO(target_action=target, on_stdout=on_io,
-                                            on_stderr=on_io))
+
+    return RegisterEventHandler(OnProcessIO(target_action=target, on_stdout=on_io, on_stderr=on_io))
 
 
 def _graph(context):
     from robot_hinf_control.simulation.experiment import find_config
+
     config = find_config(LaunchConfiguration('config').perform(context))
     ns = LaunchConfiguration('namespace').perform(context)
     duration = LaunchConfiguration('duration').perform(context)
     output = LaunchConfiguration('output').perform(context)
 
     def node(executable, name, extra):
-        return Node(package=PACKAGE, executable=executable, name=name, namespace=ns,
-                    parameters=[config] + ([extra] if extra else []), output='screen')
+        return Node(
+            package=PACKAGE,
+            executable=executable,
+            name=name,
+            namespace=ns,
+            parameters=[config] + ([extra] if extra else []),
+            output='screen',
+        )
+
     recorder = node('bag_recorder', 'recorder', {'output': output} if output else {})
     controller = node('controller_node', 'controller', {})
     sim = node('sim_node', 'sim', {'duration': float(duration)} if duration else {})
@@ -57,20 +65,29 @@ def _graph(context):
         recorder,
         _after(recorder, 'recorder ready', [controller]),
         _after(controller, 'controller ready', [sim]),
-        RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=[
-            EmitEvent(event=Shutdown(reason='the sim finished'))])),
+        RegisterEventHandler(
+            OnProcessExit(target_action=sim, on_exit=[EmitEvent(event=Shutdown(reason='the sim finished'))])
+        ),
     ]
 
 
 def generate_launch_description():
-    return LaunchDescription([
-        DeclareLaunchArgument('config', default_value='paper_rigid.yaml',
-                              description='params file, or the name of a shipped config'),
-        DeclareLaunchArgument('namespace', default_value='',
-                              description='namespace of the three nodes and their topics'),
-        DeclareLaunchArgument('duration', default_value='',
-                              description='simulated seconds (overrides sim.duration)'),
-        DeclareLaunchArgument('output', default_value='',
-                              description='bag folder (default bags/<UTC time>)'),
-        OpaqueFunction(function=_graph),
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                'config',
+                default_value='paper_rigid.yaml',
+                description='params file, or the name of a shipped config',
+            ),
+            DeclareLaunchArgument(
+                'namespace', default_value='', description='namespace of the three nodes and their topics'
+            ),
+            DeclareLaunchArgument(
+                'duration', default_value='', description='simulated seconds (overrides sim.duration)'
+            ),
+            DeclareLaunchArgument(
+                'output', default_value='', description='bag folder (default bags/<UTC time>)'
+            ),
+            OpaqueFunction(function=_graph),
+        ]
+    )

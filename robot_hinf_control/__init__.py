@@ -6,4 +6,5 @@ The pure core (no rclpy): :mod:`.model` (the plants), :mod:`.control` (the laws)
 The ROS shells live in :mod:`robot_hinf_control.nodes` and the top-level ``sim_node``
 package.  Equation tags refer to ``docs/control-law.md``.
 """
+
 __version__ = '0.1.0'

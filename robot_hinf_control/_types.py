@@ -7,6 +7,7 @@ is what a public function accepts and converts with ``np.asarray`` (lists from a
 or a ROS parameter, tuples, arrays). ``Params`` is a flat ``{dotted.name: value}`` mapping of
 one node's parameters (:mod:`.params`): its values are of the table's ROS types, so ``Any``.
 """
+
 from __future__ import annotations
 
 from typing import Any, Mapping, TypeAlias

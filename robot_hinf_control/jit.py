@@ -14,6 +14,7 @@ the nodes, keep it). ``NUMBA_CACHE_DIR`` set by the user wins. An empty cache is
 on stderr when this module is imported (:data:`COLD_NOTICE`): a node's first start then
 compiles for about a minute before it is ready, and must not look hung.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -47,13 +48,17 @@ if 'NUMBA_CACHE_DIR' not in os.environ:
 try:
     import numba as _numba
     from numba.core import config as _config
+
     _config.CACHE_DIR = os.environ['NUMBA_CACHE_DIR']  # type: ignore[attr-defined]  # in case numba was imported before us
 except ImportError as _exc:  # pragma: no cover - numba is pinned; this keeps the core importable
     # say so: every kernel then runs as plain Python, about 15x slower (a stray module named
     # like one of numba's imports on sys.path did this silently once)
     import sys as _sys
-    print(f'robot_hinf_control: numba unavailable ({_exc}): kernels run as plain Python, '
-          'much slower', file=_sys.stderr)
+
+    print(
+        f'robot_hinf_control: numba unavailable ({_exc}): kernels run as plain Python, much slower',
+        file=_sys.stderr,
+    )
     _numba = None  # type: ignore[assignment]
 
 
@@ -68,14 +73,17 @@ def cache_is_cold(folder: str | None = None) -> bool:
     return True
 
 
-COLD_NOTICE = ('robot_hinf_control: the numba kernel cache {dir} is empty: compiling the '
-               'kernels now (about a minute on a busy 2-core machine, once per source '
-               'version; `python -m robot_hinf_control.warmup` or scripts/bootstrap.sh does '
-               'it ahead)')
+COLD_NOTICE = (
+    'robot_hinf_control: the numba kernel cache {dir} is empty: compiling the '
+    'kernels now (about a minute on a busy 2-core machine, once per source '
+    'version; `python -m robot_hinf_control.warmup` or scripts/bootstrap.sh does '
+    'it ahead)'
+)
 
 if _numba is not None and cache_is_cold():
     # a cold start must not look like a hung node: say what the minute is spent on
     import sys as _sys
+
     print(COLD_NOTICE.format(dir=os.environ['NUMBA_CACHE_DIR']), file=_sys.stderr, flush=True)
 
 

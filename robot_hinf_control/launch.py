@@ -35,6 +35,7 @@ chose wins.
 (an integer for a double parameter becomes a double, lists become ``[a, b]``). As the offline
 runner does, the controller's ``model`` follows the sim's.
 """
+
 import os
 import signal
 import subprocess
@@ -120,8 +121,9 @@ class _Proc:
         self._log = open(self.log_path, 'w')
         cmd = [sys.executable, '-m', module, '--ros-args', *ros_args]
         self.cmd = cmd
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env,
-                                     start_new_session=True)
+        self.proc = subprocess.Popen(
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+        )
 
     def log_text(self):
         try:
@@ -226,7 +228,7 @@ def apply_dds_profile(env=None, cwd=None):
         return local, False
     try:
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = discovery_profile()
-    except OSError:              # no writable temporary folder: Fast DDS's defaults
+    except OSError:  # no writable temporary folder: Fast DDS's defaults
         return None, False
     return env['FASTRTPS_DEFAULT_PROFILES_FILE'], True
 
@@ -244,6 +246,7 @@ def _child_env(extra=None):
 def _graph_params(config_path, duration, overrides):
     """(config path, per-node overrides, resolved sim parameters) of one graph run."""
     from .simulation.experiment import find_config, load_config, merge
+
     config_path = find_config(config_path)
     cfg = merge(load_config(config_path), overrides or {})
     over = {n: dict((overrides or {}).get(n, {})) for n in MODULES}
@@ -339,14 +342,26 @@ class _Graph:
             p = self.procs.get(name)
             if p is not None:
                 if p.running():
-                    p.proc.send_signal(signal.SIGCONT)     # in case it was stopped
+                    p.proc.send_signal(signal.SIGCONT)  # in case it was stopped
                     p.stop(10.0)
                 p.close()
 
 
-def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir=None,
-              ready_timeout=120.0, discovery_timeout=15.0, run_timeout=None, stop_timeout=30.0, drain_s=0.5, env=None,
-              force=False):
+def run_graph(
+    config_path,
+    output_dir,
+    duration=None,
+    overrides=None,
+    *,
+    log_dir=None,
+    ready_timeout=120.0,
+    discovery_timeout=15.0,
+    run_timeout=None,
+    stop_timeout=30.0,
+    drain_s=0.5,
+    env=None,
+    force=False,
+):
     """Run recorder, controller and sim on ``config_path``; returns the bag folder.
 
     ``duration`` (s of simulation time) overrides ``sim.duration``; ``run_timeout`` bounds the
@@ -357,7 +372,8 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
     config_path, over, sim_p = _graph_params(config_path, duration, overrides)
     output_dir = os.path.abspath(output_dir)
     from .simulation.experiment import check_output
-    check_output(output_dir, force)     # non-empty: refused, unless force (old bag removed)
+
+    check_output(output_dir, force)  # non-empty: refused, unless force (old bag removed)
     over['recorder']['output'] = output_dir
     os.makedirs(os.path.dirname(output_dir) or '.', exist_ok=True)
     log_dir = log_dir or tempfile.mkdtemp(prefix='run_graph_')
@@ -369,17 +385,27 @@ def run_graph(config_path, output_dir, duration=None, overrides=None, *, log_dir
     # sessions (so a terminal's Ctrl-C reaches only the launcher) and would otherwise run on
     previous = None
     if threading.current_thread() is threading.main_thread():
+
         def on_term(signum, _frame):
             raise KeyboardInterrupt(f'signal {signum}')
+
         previous = signal.signal(signal.SIGTERM, on_term)
     try:
         rec = graph.start('recorder')
-        graph.wait_ready('recorder', lambda: (os.path.exists(os.path.join(output_dir, '.ready'))
-                                              or 'recorder ready' in rec.log_text()),
-                         ready_timeout, 'not ready')
+        graph.wait_ready(
+            'recorder',
+            lambda: os.path.exists(os.path.join(output_dir, '.ready')) or 'recorder ready' in rec.log_text(),
+            ready_timeout,
+            'not ready',
+        )
         ctrl = graph.start('controller')
-        graph.wait_ready('controller', lambda: 'controller ready' in ctrl.log_text(),
-                         ready_timeout, 'not ready to compute', alive=('recorder',))
+        graph.wait_ready(
+            'controller',
+            lambda: 'controller ready' in ctrl.log_text(),
+            ready_timeout,
+            'not ready to compute',
+            alive=('recorder',),
+        )
         # the recorder has discovered the controller once it has read its parameters; only
         # then start the sim (whose start-up waits for every subscriber it has discovered)
         end = time.monotonic() + discovery_timeout

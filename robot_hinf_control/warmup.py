@@ -7,6 +7,7 @@ compiling). The kernels land in the on-disk cache of :mod:`robot_hinf_control.ji
 run only loads them. Every law on its model, both simulation variants (and the slack), the
 plant step and the storage functions are exercised, and the URDF path (§7) once.
 """
+
 from __future__ import annotations
 
 import sys
@@ -23,9 +24,10 @@ def warm() -> float:
     from .control.storage import storage_series
 
     t0 = time.perf_counter()
-    for model, laws in (('rigid_2link', ('adaptive_hinf', 'slotine_li', 'computed_torque',
-                                         'computed_torque_hinf', 'pd')),
-                        ('elastic_2link', ('elastic_adaptive_hinf', 'motor_pd', 'adaptive_hinf'))):
+    for model, laws in (
+        ('rigid_2link', ('adaptive_hinf', 'slotine_li', 'computed_torque', 'computed_torque_hinf', 'pd')),
+        ('elastic_2link', ('elastic_adaptive_hinf', 'motor_pd', 'adaptive_hinf')),
+    ):
         plant = make_plant({'model': model, 'disturbance.profile': 'paper'})
         for name in laws:
             assert name in LAW_ID
@@ -48,11 +50,13 @@ def warm() -> float:
         law = make_law({'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'law': name})
         simulate(plant, law, 0.002)
     from .control.actuation import cap_rate, limit_command
-    for n in (2, 6, 7):              # the controller node calls it per step, from Python
+
+    for n in (2, 6, 7):  # the controller node calls it per step, from Python
         limit_command(np.zeros(n), np.ones(n), np.zeros(0), 0.0)
         limit_command(np.zeros(n), np.ones(n), np.zeros(n), 1.0)
-    cap_rate(np.ones(5), 0.5)        # ... and this one in a recapture's window
+    cap_rate(np.ones(5), 0.5)  # ... and this one in a recapture's window
     from .control.supervisor import Plausibility, finite_within
+
     finite_within(np.zeros(2), 1.0)
     Plausibility(1.0, 1.0).check(np.zeros(2), np.zeros(2))
     return time.perf_counter() - t0

@@ -17,6 +17,7 @@ analyses the disturbed bags with analyze_bag's code, and writes into --out:
 * README_table.md: the metrics tables for the README (control-law.md §6.3 / §6.4 columns,
   plus the attenuation table).
 """
+
 import argparse
 import os
 import shutil
@@ -26,14 +27,20 @@ import tempfile
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-LAWS = [('adaptive_hinf', 'config/paper_rigid.yaml', None),
-        ('slotine_li', 'config/baseline_slotine_li.yaml', None),
-        ('pd', 'config/baseline_pd.yaml', None)]
-ELASTIC = [('elastic_adaptive_hinf', 'config/elastic.yaml', None),
-           ('motor_pd', 'config/elastic.yaml', {'controller': {'law': 'motor_pd'}})]
-PANDA = [('adaptive_hinf', 'config/panda.yaml', None),
-         ('slotine_li', 'config/panda.yaml', {'controller': {'law': 'slotine_li'}}),
-         ('pd', 'config/panda.yaml', {'controller': {'law': 'pd'}})]
+LAWS = [
+    ('adaptive_hinf', 'config/paper_rigid.yaml', None),
+    ('slotine_li', 'config/baseline_slotine_li.yaml', None),
+    ('pd', 'config/baseline_pd.yaml', None),
+]
+ELASTIC = [
+    ('elastic_adaptive_hinf', 'config/elastic.yaml', None),
+    ('motor_pd', 'config/elastic.yaml', {'controller': {'law': 'motor_pd'}}),
+]
+PANDA = [
+    ('adaptive_hinf', 'config/panda.yaml', None),
+    ('slotine_li', 'config/panda.yaml', {'controller': {'law': 'slotine_li'}}),
+    ('pd', 'config/panda.yaml', {'controller': {'law': 'pd'}}),
+]
 NO_W = {'sim': {'disturbance.profile': 'none'}}
 
 
@@ -41,6 +48,7 @@ def l2_inc(a_w, a_0):
     """L2inc = sqrt(int|z_w - z_0|^2 / int|w|^2) (§6.1): the disturbance-induced part."""
     import numpy as np
     from robot_hinf_control.analysis.metrics import cumulative_trapezoid
+
     rw, r0 = a_w.run, a_0.run
     assert np.array_equal(rw.t_ns, r0.t_ns)
     dz = np.sum((rw.e1 - r0.e1) ** 2 + (rw.e2 - r0.e2) ** 2, axis=1)
@@ -51,6 +59,7 @@ def run_laws(laws, work):
     """Offline runs with and without w; returns (analyses with w, analyses without)."""
     from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.simulation import experiment as X
+
     rows_w, rows_0 = [], []
     for name, cfg, ov in laws:
         bag_w = os.path.join(work, name)
@@ -66,9 +75,11 @@ def run_laws(laws, work):
 
 
 def table(rows_w, rows_0):
-    head = ('| controller | rms / max \\|e1\\|, 5-10 s, with w [rad] | rms / max \\|e1\\|, w = 0 [rad] '
-            '| rms e1 per joint, with w [rad] | L2 | L2inc | max residual R | peak \\|u\\| [N m] '
-            '| effort rms [N m] | estimate error at 10 s (rel.) |')
+    head = (
+        '| controller | rms / max \\|e1\\|, 5-10 s, with w [rad] | rms / max \\|e1\\|, w = 0 [rad] '
+        '| rms e1 per joint, with w [rad] | L2 | L2inc | max residual R | peak \\|u\\| [N m] '
+        '| effort rms [N m] | estimate error at 10 s (rel.) |'
+    )
     lines = [head, '|' + '---|' * head.count(' | ') + '---|']
     for a, b in zip(rows_w, rows_0):
         m, m0 = a.metrics, b.metrics
@@ -77,14 +88,18 @@ def table(rows_w, rows_0):
         else:
             val = '0' if m.residual_max == 0 else f'{m.residual_max:+.3g}'
             resid = f"{val} ({'ok' if a.residual_ok else '**violated**'})"
-        est = '-' if not a.estimates else \
-            f"{a.estimates['error_final']:.3g} ({a.estimates['error_final_rel']:.2f})"
+        est = (
+            '-'
+            if not a.estimates
+            else f"{a.estimates['error_final']:.3g} ({a.estimates['error_final_rel']:.2f})"
+        )
         lines.append(
             f'| {a.label} | {m.e1_norm_rms_window:.4f} / {m.e1_norm_max_window:.4f} '
             f'| {m0.e1_norm_rms_window:.4f} / {m0.e1_norm_max_window:.4f} '
             f'| {m.e1_rms_window[0]:.4f}, {m.e1_rms_window[1]:.4f} | {m.l2_ratio:.4f} '
             f'| {l2_inc(a, b):.4f} | {resid} | {m.effort_peak_abs:.0f} '
-            f'| {m.effort_rms[0]:.1f}, {m.effort_rms[1]:.1f} | {est} |')
+            f'| {m.effort_rms[0]:.1f}, {m.effort_rms[1]:.1f} | {est} |'
+        )
     return '\n'.join(lines)
 
 
@@ -94,11 +109,13 @@ def main(argv=None):
     ap.add_argument('--keep-bags', metavar='DIR', help='write the bags here and keep them')
     args = ap.parse_args(argv)
     import matplotlib
+
     matplotlib.use('Agg')
     from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.analysis.tables import format_table
     from robot_hinf_control.simulation import sweep as S
     from robot_hinf_control.analysis.figures import make_figures
+
     work = args.keep_bags or tempfile.mkdtemp(prefix='make_figures_')
     os.makedirs(args.out, exist_ok=True)
     try:
@@ -112,12 +129,14 @@ def main(argv=None):
         sweep_dir = os.path.join(work, 'sweep')
         if os.path.isdir(sweep_dir):
             shutil.rmtree(sweep_dir)
-        results = S.run_sweep(os.path.join(ROOT, 'config/paper_rigid.yaml'),
-                              {'gamma': [0.1, 0.3, 1.0], 'initial_estimate_scale': [1.0, 0.5]},
-                              sweep_dir, overrides={'sim': {'initial_velocities': [0.2, 0.2]}},
-                              out=lines.append)
-        shutil.copy(os.path.join(sweep_dir, 'attenuation.png'), os.path.join(args.out,
-                                                                          'attenuation.png'))
+        results = S.run_sweep(
+            os.path.join(ROOT, 'config/paper_rigid.yaml'),
+            {'gamma': [0.1, 0.3, 1.0], 'initial_estimate_scale': [1.0, 0.5]},
+            sweep_dir,
+            overrides={'sim': {'initial_velocities': [0.2, 0.2]}},
+            out=lines.append,
+        )
+        shutil.copy(os.path.join(sweep_dir, 'attenuation.png'), os.path.join(args.out, 'attenuation.png'))
         paths.append(os.path.join(args.out, 'attenuation.png'))
         analyses = [A.analyze_bag(bag) for _, bag in results]
         att = S.attenuation_points(results, analyses)
@@ -140,8 +159,10 @@ def main(argv=None):
         ]
         for r in sorted(att, key=lambda r: (-r['point']['initial_estimate_scale'], r['gamma'])):
             init = 'exact' if r['point']['initial_estimate_scale'] == 1.0 else 'theta/2 (paper)'
-            doc.append(f"| {r['gamma']:g} | {init} | {r['v0']:.3g} | {r['l2_ratio']:.4f} "
-                       f"| {r['bound']:.4f} | {r['e1_window']:.4f} |")
+            doc.append(
+                f"| {r['gamma']:g} | {init} | {r['v0']:.3g} | {r['l2_ratio']:.4f} "
+                f"| {r['bound']:.4f} | {r['e1_window']:.4f} |"
+            )
         doc += [
             '',
             '### Elastic joints (Theorem 2, control-law.md §6.4), offline, sampled at 1 kHz',
@@ -159,8 +180,12 @@ def main(argv=None):
             '',
             table(el_w, el_0),
             '',
-            'Figures: ' + ', '.join(f'`{os.path.basename(p)}`' for p in paths)
-            + '; elastic: ' + ', '.join(f'`elastic/{os.path.basename(p)}`' for p in el_paths), '']
+            'Figures: '
+            + ', '.join(f'`{os.path.basename(p)}`' for p in paths)
+            + '; elastic: '
+            + ', '.join(f'`elastic/{os.path.basename(p)}`' for p in el_paths),
+            '',
+        ]
         with open(os.path.join(args.out, 'README_table.md'), 'w') as f:
             f.write('\n'.join(doc))
         print(format_table(rows_w, [a.law for a in rows_w]))

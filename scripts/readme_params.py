@@ -6,6 +6,7 @@
 The tables sit between `<!-- params:NODE -->` and `<!-- /params:NODE -->` markers, one pair
 per node (sim, controller, recorder); the text around them is written by hand.
 """
+
 import os
 import re
 import sys

@@ -8,6 +8,8 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash scripts/bootstrap.sh
 . scripts/env.sh
-# lint (pyproject.toml [tool.ruff]); a violation fails the test command before any test runs
+# lint and layout (pyproject.toml [tool.ruff]); either fails the test command before any test
+# runs (`.venv/bin/ruff format .` applies the layout)
 .venv/bin/ruff check --quiet .
+.venv/bin/ruff format --check --quiet .
 exec .venv/bin/python -m pytest -q -p no:cacheprovider -c pyproject.toml --rootdir "$root" test "$@"

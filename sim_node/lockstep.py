@@ -2,13 +2,14 @@
 period, publish state k + 1; never more than RECORDER_WINDOW states ahead of a recorder's
 progress, so a stalled recorder stalls the run instead of losing samples.
 """
+
 import time
 
 from robot_hinf_control.bag import cdr
 from robot_hinf_control.nodes import process
 
-RECORDER_WINDOW = 500     # lockstep: states the sim may run ahead of a recorder's progress
-                          # (half the keep-last depth: the recorder's queues never overflow)
+RECORDER_WINDOW = 500  # lockstep: states the sim may run ahead of a recorder's progress
+# (half the keep-last depth: the recorder's queues never overflow)
 
 
 class Lockstep:
@@ -36,10 +37,10 @@ class Lockstep:
             return True
         self.recorder_waits += 1
         t0 = time.monotonic()
-        last_log = t0 - 4.0          # the first line after 1 s of waiting, then every 5 s
+        last_log = t0 - 4.0  # the first line after 1 s of waiting, then every 5 s
         while process.ok(self) and self.progress_ns < need:
             if self.sub_progress.get_publisher_count() == 0:
-                return True          # the recorder went away: nothing to wait for
+                return True  # the recorder went away: nothing to wait for
             now = time.monotonic()
             if timeout is not None and now - t0 > timeout:
                 return False
@@ -47,7 +48,8 @@ class Lockstep:
                 last_log = now
                 self.get_logger().warning(
                     f'lockstep: waiting for the recorder (it has state '
-                    f'{self.progress_ns * 1e-9:.4g} s, the sim is at {k * self.period_ns * 1e-9:.4g} s)')
+                    f'{self.progress_ns * 1e-9:.4g} s, the sim is at {k * self.period_ns * 1e-9:.4g} s)'
+                )
             self.progress_loop.wait(20_000_000)
             self._take_progress()
             self._slow(executor, now)

@@ -89,6 +89,7 @@ bench/bench_ros_loop.py.
 SIGINT and SIGTERM end the node with exit code 0, after the same one-line summary
 ("sim stopped: ...", e.g. of an unbounded run).
 """
+
 import sys
 import time
 
@@ -113,12 +114,11 @@ from .lockstep import Lockstep
 from .realtime import SLOW_MAX_S, Realtime
 from .startup import SimStartup
 
-CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp',
-             'foreign_publisher')
-HANDOVER_S = 0.5          # a silent commander hands over to a new one (a restarted controller)
-ACK_TIMEOUT_S = 5.0       # at the end: wait this long for every subscriber to acknowledge
-DIST_CHUNK = 200          # disturbance samples evaluated per numpy call
-CMD_DRAIN_MAX = 64        # commands taken per wake-up at most (the newest valid one is held)
+CMD_KINDS = ('oversized', 'malformed', 'wrong_length', 'non_finite', 'unknown_stamp', 'foreign_publisher')
+HANDOVER_S = 0.5  # a silent commander hands over to a new one (a restarted controller)
+ACK_TIMEOUT_S = 5.0  # at the end: wait this long for every subscriber to acknowledge
+DIST_CHUNK = 200  # disturbance samples evaluated per numpy call
+CMD_DRAIN_MAX = 64  # commands taken per wake-up at most (the newest valid one is held)
 MAX_COMMAND_BYTES = 4096  # far above any command for a few joints
 
 
@@ -137,13 +137,14 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
         self._read_values()
         self._create_endpoints()
         n = len(pl.joint_names)
-        self.block = state_block(pl.model, n)    # layout of x (inputs.pack_state)
-        self.nu = int(pl.effort_limit.size)   # actuators: values per command
+        self.block = state_block(pl.model, n)  # layout of x (inputs.pack_state)
+        self.nu = int(pl.effort_limit.size)  # actuators: values per command
         # a lockstep sim says so in every state (frame_id LOCKSTEP_FRAME): it waits for the
         # answer, so a controller never takes its silence (waiting for the recorder, for the
         # CPU) for a lost robot
-        self.enc_js = cdr.JointStateEncoder(pl.joint_names, (n, n, n),
-                                            frame_id=cdr.LOCKSTEP_FRAME if self.lockstep else '')
+        self.enc_js = cdr.JointStateEncoder(
+            pl.joint_names, (n, n, n), frame_id=cdr.LOCKSTEP_FRAME if self.lockstep else ''
+        )
         self.enc_dist = cdr.JointStateEncoder(pl.disturbance_names, (0, 0, pl.nw))
         self.rejects = KindLog(self.get_logger(), CMD_KINDS)
         # one commander: the stamps of a second controller's commands (another graph in the
@@ -188,21 +189,24 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
         self.pub_js = self.create_publisher(JointState, 'joint_states', qos)
         self.pub_dist = self.create_publisher(JointState, 'disturbance', qos)
         self.pub_true = self.create_publisher(JointState, 'sim/true_parameters', latched_qos())
-        self.pub_clock = (self.create_publisher(Clock, '/clock', qos)
-                          if self.values['publish_clock'] else None)
+        self.pub_clock = self.create_publisher(Clock, '/clock', qos) if self.values['publish_clock'] else None
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         # realtime: the loop's reader is best effort (a lost packet must not hold the newer
         # commands back until its repair: across a lossy link the sim then starved to zero
         # effort); lockstep waits for every answer, so it reads reliably
         self.sub_cmd = self.create_subscription(
-            Float64MultiArray, 'effort_commands', lambda _m: None,
+            Float64MultiArray,
+            'effort_commands',
+            lambda _m: None,
             qos if self.lockstep else loop_reader_qos(self.values['qos_depth']),
-            callback_group=ManualGroup(), raw=True)
+            callback_group=ManualGroup(),
+            raw=True,
+        )
         # lockstep flow control: a recorder's progress (the newest state stamp it has taken
         # on every topic); the sim never runs more than RECORDER_WINDOW states ahead of it
         self.sub_progress = self.create_subscription(
-            Clock, 'recorder/progress', lambda _m: None, data_qos(10),
-            callback_group=ManualGroup(), raw=True)
+            Clock, 'recorder/progress', lambda _m: None, data_qos(10), callback_group=ManualGroup(), raw=True
+        )
         self.progress_ns = -1
         self.recorder_waits = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -211,9 +215,9 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
         pl = self.plant
         nu = self.nu
         t0 = time.monotonic()
-        pl.step(pl.initial_state(), np.zeros(nu), np.zeros(pl.nw))   # load the numba kernels now
+        pl.step(pl.initial_state(), np.zeros(nu), np.zeros(pl.nw))  # load the numba kernels now
         pl.runaway(pl.initial_state(), 1.0, 1.0)
-        if time.monotonic() - t0 > 2.0:    # not from the cache (jit.COLD_NOTICE said so)
+        if time.monotonic() - t0 > 2.0:  # not from the cache (jit.COLD_NOTICE said so)
             self.get_logger().info(f'numba kernels compiled in {time.monotonic() - t0:.0f} s')
 
     def _init_run(self):
@@ -221,35 +225,43 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
         the counters."""
         pl = self.plant
         nu = self.nu
-        self.k = 0                     # index of the last published state
-        self.u_held = np.zeros(nu)     # newest valid command
-        self.held_j = None             # index of the state it answers (None: no state)
-        self.answered_k = -1           # newest state index a command has answered
+        self.k = 0  # index of the last published state
+        self.u_held = np.zeros(nu)  # newest valid command
+        self.held_j = None  # index of the state it answers (None: no state)
+        self.answered_k = -1  # newest state index a command has answered
         self.u_applied = np.zeros(nu)
-        self.stepped = False           # state k already integrated to k + 1
+        self.stepped = False  # state k already integrated to k + 1
         self.w = np.zeros(pl.nw)
         self._dist_k0 = 0
         self._dist = np.zeros((0, pl.nw))
         self.t_pub = np.zeros(LAT_RING, dtype=np.int64)
-        self.lat = np.zeros(LAT_RING, dtype=np.int64)   # state -> command latencies [ns], a ring
+        self.lat = np.zeros(LAT_RING, dtype=np.int64)  # state -> command latencies [ns], a ring
         self.lat_n = 0
         self.lag_hist = np.zeros(LAG_BINS, dtype=np.int64)
-        self.arrival_lag = None        # periods between the newest command's state and its arrival
-        self.events = {'missed': 0, 'late_ticks': 0, 'lag_waits': 0, 'late_periods': 0,
-                       'lost_periods': 0, 'state_resends': 0,
-                       'stale_commands': 0,
-                       'saturated_commands': 0, 'watchdog_commands': 0, 'stop_commands': 0}
+        self.arrival_lag = None  # periods between the newest command's state and its arrival
+        self.events = {
+            'missed': 0,
+            'late_ticks': 0,
+            'lag_waits': 0,
+            'late_periods': 0,
+            'lost_periods': 0,
+            'state_resends': 0,
+            'stale_commands': 0,
+            'saturated_commands': 0,
+            'watchdog_commands': 0,
+            'stop_commands': 0,
+        }
         self._events_window = dict(self.events)
         self.step_stats = Stats()
         self.phase = 'waiting for subscribers'
-        self.diverged = None           # (t_s, reason)
+        self.diverged = None  # (t_s, reason)
         self.t_start = None
         self.rate_k0 = 0
         self.rate_t0 = time.monotonic()
         self._slow_due = 0.0
         self.rt_window = float('nan')  # real-time factor over the last diagnostics window
         self.rt_window_min = float('nan')
-        self._rt_logged = None         # when "real time lost" was last logged
+        self._rt_logged = None  # when "real time lost" was last logged
 
     def _log_start(self):
         pl = self.plant
@@ -258,18 +270,22 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
         if robot is not None:
             self.get_logger().info(
                 f"robot '{robot.name}': joints {', '.join(pl.joint_names)}"
-                + (f"; locked {', '.join(f'{j} at {v:g}' for j, v in zip(robot.locked_joints, robot.locked_positions))}"
-                   if robot.locked_joints else ''))
+                + (
+                    f"; locked {', '.join(f'{j} at {v:g}' for j, v in zip(robot.locked_joints, robot.locked_positions))}"
+                    if robot.locked_joints
+                    else ''
+                )
+            )
         self.get_logger().info(
             f"model '{pl.model}', {self.mode} at {pl.rate_hz:g} Hz, "
             f"duration {'unbounded' if self.n_last is None else f'{duration:g} s ({self.n_last + 1} states)'}, "
-            f"effort limit {pl.effort_limit.tolist()} N m")
+            f"effort limit {pl.effort_limit.tolist()} N m"
+        )
 
     # ----------------------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
         for prm in parameters:
-            if prm.name not in ('effort_limit', 'command_timeout', 'max_lag', 'lag_wait',
-                                'answer_wait'):
+            if prm.name not in ('effort_limit', 'command_timeout', 'max_lag', 'lag_wait', 'answer_wait'):
                 continue
             try:
                 v = P.coerce('sim', prm.name, parameter_value(prm))
@@ -301,6 +317,7 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
 
     def publish_true_parameters(self):
         from sensor_msgs.msg import JointState
+
         labels, values = self.plant.true_parameters()
         msg = JointState()
         msg.name = list(labels)
@@ -352,8 +369,10 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
             t = (k + 1) * self.period_ns * 1e-9
             self.diverged = (t, why)
             self.phase = 'diverged'
-            self.get_logger().error(f'plant diverged at t = {t:.6g} s: {why}; stopped integrating '
-                                    '(parameters and diagnostics stay served)')
+            self.get_logger().error(
+                f'plant diverged at t = {t:.6g} s: {why}; stopped integrating '
+                '(parameters and diagnostics stay served)'
+            )
             return False
         return True
 
@@ -368,13 +387,18 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
             data, seq, _src = taken
             who = self.cmd_lock.classify(seq, time.monotonic())
             if who == 'foreign':
-                self.rejects.hit('foreign_publisher', 'effort_commands rejected: from a second '
-                                 f'publisher (sequence number {seq}, the locked stream is at '
-                                 f'{self.cmd_lock.last_seq}): only the first controller commands')
+                self.rejects.hit(
+                    'foreign_publisher',
+                    'effort_commands rejected: from a second '
+                    f'publisher (sequence number {seq}, the locked stream is at '
+                    f'{self.cmd_lock.last_seq}): only the first controller commands',
+                )
                 continue
             if who == 'handover':
-                self.get_logger().warning('effort_commands: the commanding publisher was silent '
-                                          f'for {HANDOVER_S:g} s and a new one publishes: following it')
+                self.get_logger().warning(
+                    'effort_commands: the commanding publisher was silent '
+                    f'for {HANDOVER_S:g} s and a new one publishes: following it'
+                )
             now = time.perf_counter_ns()
             if len(data) > MAX_COMMAND_BYTES:
                 self.rejects.hit('oversized', f'effort_commands of {len(data)} bytes: not decoded')
@@ -385,14 +409,13 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
                 self.rejects.hit('malformed', f'malformed effort_commands ({exc})')
                 continue
             if u.size != self.nu:
-                self.rejects.hit('wrong_length', f'effort_commands with {u.size} values '
-                                                 f'(need {self.nu})')
+                self.rejects.hit('wrong_length', f'effort_commands with {u.size} values (need {self.nu})')
                 continue
             if not np.isfinite(u).all():
                 self.rejects.hit('non_finite', f'effort_commands not finite: {u.tolist()}')
                 continue
             if ans is None:
-                j = self.k                      # unstamped: answers the newest state
+                j = self.k  # unstamped: answers the newest state
             elif ans < 0:
                 # -1: the controller's watchdog (lost states); -2: a stop command (deactivated)
                 self.events['watchdog_commands' if ans == -1 else 'stop_commands'] += 1
@@ -402,12 +425,14 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
                     # fired meanwhile has lost nothing; applying its zeros would integrate a
                     # period open loop and end determinism
                     continue
-                j = None                        # realtime: the watchdog's zeros are applied
+                j = None  # realtime: the watchdog's zeros are applied
             else:
                 j, r = divmod(ans, self.period_ns)
                 if r or j > self.k:
-                    self.rejects.hit('unknown_stamp', f'effort_commands answering stamp {ans} ns, '
-                                                      'which was never published')
+                    self.rejects.hit(
+                        'unknown_stamp',
+                        f'effort_commands answering stamp {ans} ns, which was never published',
+                    )
                     continue
                 if j < self.answered_k or (self.lockstep and j != self.k):
                     # lockstep: state k is integrated with the answer to state k, nothing else
@@ -455,13 +480,14 @@ class SimNode(Lockstep, Realtime, SimStartup, SimDiagnostics, Node):
         self.phase = 'finished'
         self.publish_diagnostics(time.monotonic())
         self.get_logger().info(self.summary())
-        if self.mode == 'lockstep' and not self._wait_for_recorder(executor, self.k,
-                                                                   timeout=ACK_TIMEOUT_S):
-            self.get_logger().warning('the recorder has not taken the last states within '
-                                      f'{ACK_TIMEOUT_S} s')
+        if self.mode == 'lockstep' and not self._wait_for_recorder(executor, self.k, timeout=ACK_TIMEOUT_S):
+            self.get_logger().warning(f'the recorder has not taken the last states within {ACK_TIMEOUT_S} s')
         # the last states must reach every (slower) subscriber before the node goes away
-        process.flush_publishers(self, [p for p in (self.pub_js, self.pub_dist, self.pub_clock,
-                                                    self.pub_true) if p is not None], ACK_TIMEOUT_S)
+        process.flush_publishers(
+            self,
+            [p for p in (self.pub_js, self.pub_dist, self.pub_clock, self.pub_true) if p is not None],
+            ACK_TIMEOUT_S,
+        )
 
     def _serve(self, executor):
         """After a divergence: no more states; parameters and diagnostics until stopped."""

@@ -3,12 +3,13 @@ bounded by ``max_lag`` (the rules are the sim node's docstring): a due tick wait
 answer, then for a fresh enough command, re-sends its state over a lossy link, declares the
 controller lost after ``command_timeout``; late ticks are caught up.
 """
+
 import time
 
 from robot_hinf_control.nodes import process
 
-SLACK_NS = 400_000         # realtime: slow work only with this much time left before the tick
-SLOW_MAX_S = 0.2          # ... but at least this often, whatever the load
+SLACK_NS = 400_000  # realtime: slow work only with this much time left before the tick
+SLOW_MAX_S = 0.2  # ... but at least this often, whatever the load
 
 
 class Realtime:
@@ -45,17 +46,22 @@ class Realtime:
                 # integrated while waiting: the tick is past due, publish the next state now
                 # (it once waited on here until command_timeout: nothing more comes while the
                 # controller has answered the newest state; 0.044x real time beside a hog)
-                timeout = 0 if self.stepped else \
-                    min(due.waiting_since + self._wait_limit_ns(), due.next_resend) - now
+                timeout = (
+                    0
+                    if self.stepped
+                    else min(due.waiting_since + self._wait_limit_ns(), due.next_resend) - now
+                )
             elif due.answer_since is not None:
-                timeout = 0 if self.stepped else \
-                    due.answer_since + int(self.answer_wait * period) - now
+                timeout = 0 if self.stepped else due.answer_since + int(self.answer_wait * period) - now
             else:
                 timeout = next_tick - now
             if timeout > 0 and loop.wait(timeout):
                 got = self.take_commands()
-                if final_deadline is None and not self.stepped and \
-                        (got or (due.waiting_since is not None and self._fresh())):
+                if (
+                    final_deadline is None
+                    and not self.stepped
+                    and (got or (due.waiting_since is not None and self._fresh()))
+                ):
                     if not self.step():
                         return
                     if due.waiting_since is None and due.answer_since is None:
@@ -103,8 +109,7 @@ class Realtime:
         (with the held command, or zero effort once the controller is lost), False to wait on
         (for state k's own answer, for a command within max_lag; re-sending state k)."""
         timeout_ns = int(self.command_timeout * 1e9)
-        if due.answer_since is None and self.answer_wait > 0 and self._fresh() and \
-                not self.controller_lost:
+        if due.answer_since is None and self.answer_wait > 0 and self._fresh() and not self.controller_lost:
             # the newest command answers an older state: give state k's own answer a
             # moment (a controller at normal priority wakes late) before acting on
             # the older one; a caught-up tick waits so too, so a burst of late ticks
@@ -115,13 +120,14 @@ class Realtime:
             self.events['missed'] += 1
             due.stale_since = None
         elif due.waiting_since is None:
-            due.waiting_since = now          # simulation time stops until a fresh command
+            due.waiting_since = now  # simulation time stops until a fresh command
             # state k again after 2 periods, then 4, 8, ...: only if the controller kept
             # up until now (a lost packet, not a slow controller: that one would only
             # get more to answer)
             due.resend_gap = 2 * self.period_ns
-            due.next_resend = now + due.resend_gap if self.arrival_lag is not None and \
-                self.arrival_lag <= 1 else 1 << 62
+            due.next_resend = (
+                now + due.resend_gap if self.arrival_lag is not None and self.arrival_lag <= 1 else 1 << 62
+            )
             if due.stale_since is None:
                 due.stale_since = now
             self.events['lag_waits'] += 1
@@ -133,7 +139,8 @@ class Realtime:
             self.get_logger().warning(
                 f'no command fresher than {self.max_lag} periods for '
                 f'{self.command_timeout:g} s: the controller is lost, zero effort '
-                'until fresh commands come back')
+                'until fresh commands come back'
+            )
         elif now - due.waiting_since >= self._wait_limit_ns():
             # lag_policy hold: simulation time stays on the wall clock, the period
             # acts on the held command (older than max_lag), counted
@@ -155,8 +162,8 @@ class _DueTick:
     __slots__ = ('waiting_since', 'next_resend', 'resend_gap', 'stale_since', 'answer_since')
 
     def __init__(self, period):
-        self.waiting_since = None      # at a due tick, waiting for a fresh enough command
-        self.next_resend = 1 << 62     # while waiting: when state k is published again
+        self.waiting_since = None  # at a due tick, waiting for a fresh enough command
+        self.next_resend = 1 << 62  # while waiting: when state k is published again
         self.resend_gap = period
-        self.stale_since = None        # since when no command within max_lag has come
-        self.answer_since = None       # at a due tick, waiting (answer_wait) for state k's answer
+        self.stale_since = None  # since when no command within max_lag has come
+        self.answer_since = None  # at a due tick, waiting (answer_wait) for state k's answer

@@ -8,6 +8,7 @@ simulation, bags, analysis in one process). A new test file is covered
 without anyone remembering the marker; a module can also mark itself with
 `pytestmark = pytest.mark.ros`.
 """
+
 import ast
 import functools
 import os
@@ -20,8 +21,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 LOCAL_DIRS = (HERE, os.path.join(os.path.dirname(HERE), 'bench'))
 
 # top-level module names whose import makes a test module `ros`
-ROS_TOP = {'rclpy', 'launch', 'launch_ros', 'subprocess', 'multiprocessing', 'ros_fixtures',
-           'sim_node'}
+ROS_TOP = {'rclpy', 'launch', 'launch_ros', 'subprocess', 'multiprocessing', 'ros_fixtures', 'sim_node'}
 # dotted prefixes inside the package: the ROS shells and the process launcher
 ROS_PREFIXES = ('robot_hinf_control.nodes', 'robot_hinf_control.cli', 'robot_hinf_control.launch')
 
@@ -49,8 +49,13 @@ def is_ros_module(path, _seen=()):
         top = name.split('.')[0]
         for d in LOCAL_DIRS:
             local = os.path.join(d, top + '.py')
-            if top != 'conftest' and os.path.isfile(local) and local != path \
-                    and local not in _seen and is_ros_module(local, _seen + (path,)):
+            if (
+                top != 'conftest'
+                and os.path.isfile(local)
+                and local != path
+                and local not in _seen
+                and is_ros_module(local, _seen + (path,))
+            ):
                 return True
     return False
 

@@ -8,6 +8,7 @@ directory; the first one whose lock no live process holds is taken and held unti
 process exits (flock: released by the kernel, even on SIGKILL). scripts/env.sh takes its
 domain from the same lock files.
 """
+
 import fcntl
 import os
 import tempfile
@@ -38,6 +39,8 @@ def reserve(first, count):
         _HELD[key] = (domain, f)
         return domain
     domain = first + start
-    print(f'domains: all of {first}..{first + count - 1} are taken; sharing {domain}',
-          file=__import__('sys').stderr)
+    print(
+        f'domains: all of {first}..{first + count - 1} are taken; sharing {domain}',
+        file=__import__('sys').stderr,
+    )
     return domain

@@ -7,6 +7,7 @@
 * :class:`Probe` is an rclpy node in its own context spun by a background thread, with
   helpers to subscribe (messages stored in lists), publish and wait with timeouts.
 """
+
 import atexit
 import os
 import signal
@@ -48,6 +49,7 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # a participant that joins a running graph is otherwise sometimes matched only seconds later.
 if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
     from robot_hinf_control.launch import discovery_profile
+
     os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = discovery_profile()
 
 
@@ -63,7 +65,7 @@ def write_params(path, sim=None, controller=None, recorder=None):
     body = {}
     for name, vals in (('sim', sim), ('controller', controller), ('recorder', recorder)):
         if vals is not None:
-            body[f'/**/{name}'] = {'ros__parameters': dict(vals)}   # any namespace
+            body[f'/**/{name}'] = {'ros__parameters': dict(vals)}  # any namespace
     with open(path, 'w') as f:
         yaml.dump(body, f, Dumper=_NoAliases)
     return str(path)
@@ -81,8 +83,9 @@ class NodeProcess:
         args += list(ros_args)
         self.log_path = str(log_path)
         self._log = open(self.log_path, 'w')
-        self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=ros_env(), cwd=ROOT)
+        self.proc = subprocess.Popen(
+            args, stdout=self._log, stderr=subprocess.STDOUT, env=ros_env(), cwd=ROOT
+        )
 
     def log(self):
         with open(self.log_path) as f:
@@ -159,6 +162,7 @@ class Probe:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
+
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)
@@ -182,18 +186,21 @@ class Probe:
 
     def subscribe(self, msg_type, topic, depth=10000, qos=None):
         from robot_hinf_control.nodes.qos import data_qos
+
         with self.lock:
-            box = self.inbox[topic] = []      # a new subscription starts a new inbox
+            box = self.inbox[topic] = []  # a new subscription starts a new inbox
 
         def cb(msg):
             with self.lock:
                 box.append(msg)
+
         sub = self.node.create_subscription(msg_type, topic, cb, qos or data_qos(depth))
         self.entities.append(sub)
         return sub
 
     def publisher(self, msg_type, topic, depth=1000):
         from robot_hinf_control.nodes.qos import data_qos
+
         pub = self.node.create_publisher(msg_type, topic, data_qos(depth))
         self.entities.append(pub)
         return pub
@@ -289,6 +296,7 @@ class ProbeProgress:
 
     def __init__(self, probe, topics, name='recorder/progress'):
         from rosgraph_msgs.msg import Clock
+
         self.probe, self.topics, self.Clock = probe, list(topics), Clock
         self.pub = probe.publisher(Clock, name, depth=10)
         self.timer = probe.node.create_timer(0.01, self._publish)

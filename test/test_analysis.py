@@ -1,6 +1,7 @@
 """analyze_bag: metrics of small synthetic bags against hand-computed values, missing topics,
 corrupted/truncated bags, in-order command pairing, gain changes from /parameter_events, and
 agreement with the offline ground truth (simulate + metrics)."""
+
 import json
 import math
 import os
@@ -31,20 +32,36 @@ RIGID = ['a1', 'a2', 'a3', 'a4', 'a5']
 
 def analyze_cli(*args):
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
-    return subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', *args],
-                          capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
+    return subprocess.run(
+        [sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+        env=env,
+    )
 
 
 def encoder(type_name):
     from mcap_ros2._dynamic import serialize_dynamic
+
     return serialize_dynamic(type_name, full_text(type_name))[type_name]
 
 
 def pvalue(v):
     """rcl_interfaces/ParameterValue dict for a double, double array or string."""
-    d = {'type': 0, 'bool_value': False, 'integer_value': 0, 'double_value': 0.0,
-         'string_value': '', 'byte_array_value': [], 'bool_array_value': [],
-         'integer_array_value': [], 'double_array_value': [], 'string_array_value': []}
+    d = {
+        'type': 0,
+        'bool_value': False,
+        'integer_value': 0,
+        'double_value': 0.0,
+        'string_value': '',
+        'byte_array_value': [],
+        'bool_array_value': [],
+        'integer_array_value': [],
+        'double_array_value': [],
+        'string_array_value': [],
+    }
     if isinstance(v, str):
         d.update(type=4, string_value=v)
     elif isinstance(v, (list, tuple)):
@@ -55,20 +72,35 @@ def pvalue(v):
 
 
 def parameter_event(stamp_ns, changes, node='/controller'):
-    sec, nsec = divmod(int(stamp_ns), 10 ** 9)
-    return encoder('rcl_interfaces/msg/ParameterEvent')({
-        'stamp': {'sec': sec, 'nanosec': nsec}, 'node': node, 'new_parameters': [],
-        'changed_parameters': [{'name': k, 'value': pvalue(v)} for k, v in changes.items()],
-        'deleted_parameters': []})
+    sec, nsec = divmod(int(stamp_ns), 10**9)
+    return encoder('rcl_interfaces/msg/ParameterEvent')(
+        {
+            'stamp': {'sec': sec, 'nanosec': nsec},
+            'node': node,
+            'new_parameters': [],
+            'changed_parameters': [{'name': k, 'value': pvalue(v)} for k, v in changes.items()],
+            'deleted_parameters': [],
+        }
+    )
 
 
 def diagnostic_array(stamp_ns, statuses):
-    sec, nsec = divmod(int(stamp_ns), 10 ** 9)
-    return encoder('diagnostic_msgs/msg/DiagnosticArray')({
-        'header': {'stamp': {'sec': sec, 'nanosec': nsec}, 'frame_id': ''},
-        'status': [{'level': 0, 'name': name, 'message': 'ok', 'hardware_id': 'sim',
-                    'values': [{'key': k, 'value': str(v)} for k, v in kv.items()]}
-                   for name, kv in statuses]})
+    sec, nsec = divmod(int(stamp_ns), 10**9)
+    return encoder('diagnostic_msgs/msg/DiagnosticArray')(
+        {
+            'header': {'stamp': {'sec': sec, 'nanosec': nsec}, 'frame_id': ''},
+            'status': [
+                {
+                    'level': 0,
+                    'name': name,
+                    'message': 'ok',
+                    'hardware_id': 'sim',
+                    'values': [{'key': k, 'value': str(v)} for k, v in kv.items()],
+                }
+                for name, kv in statuses
+            ],
+        }
+    )
 
 
 def params_text(d):
@@ -108,22 +140,48 @@ def write_hand_bag(folder, skip=(), controller=None, diagnostics=True):
         th[:, 3] += EST_ERR
         bw.write_joint_states('/controller/parameter_estimates', T_NS, RIGID, th)
     if 'true' not in skip:
-        bw.add_topic('/sim/true_parameters', 'sensor_msgs/msg/JointState', qos='transient_local',
-                     depth=1)
+        bw.add_topic('/sim/true_parameters', 'sensor_msgs/msg/JointState', qos='transient_local', depth=1)
         bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(0, RIGID, TRUE, [], []), 0)
     if diagnostics:
         bw.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
         # the nodes' key-values: rejected_total and one counter per kind (not double counted)
         for k, (a, b) in enumerate([(0, 1), (2, 3)]):
-            bw.write_raw('/diagnostics', diagnostic_array(T_NS[2 * k], [
-                ('/controller', {'rejected_total': a, 'rejected_nan': a, 'rate_hz': 9.9 + k,
-                                 'compute_time_mean_us': 10.0 * (k + 1),
-                                 'compute_time_max_us': 30.0 * (k + 1)}),
-                ('/sim', {'rejected_total': b, 'rejected_size': 1, 'rejected_nan': b - 1,
-                          'rate_hz': 10.0, 'target_rate_hz': 10.0, 'missed_periods': k})]),
-                int(T_NS[2 * k]) + 1)
-    bw.close({'sim_parameters': params_text({'model': 'rigid_2link', 'rate_hz': 10.0}),
-              'controller_parameters': params_text(law)})
+            bw.write_raw(
+                '/diagnostics',
+                diagnostic_array(
+                    T_NS[2 * k],
+                    [
+                        (
+                            '/controller',
+                            {
+                                'rejected_total': a,
+                                'rejected_nan': a,
+                                'rate_hz': 9.9 + k,
+                                'compute_time_mean_us': 10.0 * (k + 1),
+                                'compute_time_max_us': 30.0 * (k + 1),
+                            },
+                        ),
+                        (
+                            '/sim',
+                            {
+                                'rejected_total': b,
+                                'rejected_size': 1,
+                                'rejected_nan': b - 1,
+                                'rate_hz': 10.0,
+                                'target_rate_hz': 10.0,
+                                'missed_periods': k,
+                            },
+                        ),
+                    ],
+                ),
+                int(T_NS[2 * k]) + 1,
+            )
+    bw.close(
+        {
+            'sim_parameters': params_text({'model': 'rigid_2link', 'rate_hz': 10.0}),
+            'controller_parameters': params_text(law),
+        }
+    )
     return folder
 
 
@@ -143,19 +201,18 @@ def test_hand_computed_metrics(tmp_path):
     assert m.int_z2 == pytest.approx(0.006)
     assert m.int_w2 == pytest.approx(0.4)
     assert m.l2_ratio == pytest.approx(math.sqrt(0.006 / 0.4))
-    assert m.residual_max is None and 'storage' in a.residual_note      # PD: no V
+    assert m.residual_max is None and 'storage' in a.residual_note  # PD: no V
     e = a.estimates
     assert e['error_initial'] == pytest.approx(4.0) and e['error_final'] == pytest.approx(0.08)
     assert e['error_final_rel'] == pytest.approx(0.02)
-    assert e['convergence_time'] == pytest.approx(0.3)      # <= 0.4 = 10 % from t = 0.3 s on
+    assert e['convergence_time'] == pytest.approx(0.3)  # <= 0.4 = 10 % from t = 0.3 s on
     assert a.rejected_inputs == 2 + 3 and a.rejected_by_source == {'controller': 2, 'sim': 3}
     assert a.rate['rate_stamps_hz'] == pytest.approx(10.0)
     assert a.rate['rate_diagnostics_hz'] == pytest.approx({'controller': 10.9, 'sim': 10.0})
     d = a.rate['diagnostics']
     assert d['controller']['compute_time_mean_us'] == pytest.approx(15.0)
     assert d['controller']['compute_time_max_us'] == pytest.approx(60.0)
-    assert d['sim']['missed_periods'] == 1 and d['sim']['rejected'] == {'rejected_size': 1,
-                                                                         'rejected_nan': 2}
+    assert d['sim']['missed_periods'] == 1 and d['sim']['rejected'] == {'rejected_size': 1, 'rejected_nan': 2}
     assert a.rate['stamp_gaps'] == 0
 
 
@@ -171,7 +228,7 @@ def test_window_option(tmp_path):
 
 def test_convergence_time_definition():
     t = np.arange(6.0)
-    assert convergence_time(t, [1, 0.5, 0.05, 0.2, 0.05, 0.01]) == 4.0   # re-entry counts
+    assert convergence_time(t, [1, 0.5, 0.05, 0.2, 0.05, 0.01]) == 4.0  # re-entry counts
     assert convergence_time(t, [1, 0.5, 0.05, 0.05, 0.05, 0.2]) is None  # leaves at the end
     assert convergence_time(t, [0, 0, 0, 0, 0, 0]) == 0.0
 
@@ -184,7 +241,7 @@ def test_cli_single_bag_table_and_json(tmp_path):
     assert len([f for f in os.listdir(tmp_path / 'figs') if f.endswith('.png')]) == 6
     out = proc.stdout
     assert 'L2 ratio ||z||/||w||' in out and 'rejected inputs' in out
-    assert 'summary hand' in out and 'dissipation residual' in out   # format_summary lines
+    assert 'summary hand' in out and 'dissipation residual' in out  # format_summary lines
     doc = json.loads(js.read_text())
     m = doc['bags']['hand']['metrics']
     assert m['l2_ratio'] == pytest.approx(math.sqrt(0.015))
@@ -192,15 +249,18 @@ def test_cli_single_bag_table_and_json(tmp_path):
 
 
 def test_missing_topics_reported_not_a_crash(tmp_path):
-    bag = write_hand_bag(tmp_path / 'partial', skip=('effort_commands', 'disturbance', 'estimates',
-                                                     'true', 'tracking_error'),
-                         controller={'law': 'adaptive_hinf'}, diagnostics=False)
+    bag = write_hand_bag(
+        tmp_path / 'partial',
+        skip=('effort_commands', 'disturbance', 'estimates', 'true', 'tracking_error'),
+        controller={'law': 'adaptive_hinf'},
+        diagnostics=False,
+    )
     a = A.analyze_bag(bag)
     text = ' | '.join(a.notes)
     assert 'controller/tracking_error missing' in text and 'disturbance missing' in text
     assert 'parameter_estimates is not recorded' in text
-    assert a.metrics.e1_max[0] == pytest.approx(0.2)   # from joint_states - reference
-    assert a.metrics.effort_peak == pytest.approx([3.0, 2.0])   # from the applied efforts
+    assert a.metrics.e1_max[0] == pytest.approx(0.2)  # from joint_states - reference
+    assert a.metrics.effort_peak == pytest.approx([3.0, 2.0])  # from the applied efforts
     assert a.metrics.residual_max is None and a.residual_note
     proc = analyze_cli(str(bag))
     assert proc.returncode == 0, proc.stderr
@@ -213,7 +273,7 @@ def test_bag_without_states_is_a_named_error(tmp_path):
     proc = analyze_cli(str(bag), str(good))
     assert proc.returncode == 1
     assert str(bag) in proc.stderr and 'Traceback' not in proc.stderr
-    assert 'good' in proc.stdout      # the other bag is still analysed
+    assert 'good' in proc.stdout  # the other bag is still analysed
 
 
 def test_corrupted_and_truncated_bags(tmp_path):
@@ -221,10 +281,11 @@ def test_corrupted_and_truncated_bags(tmp_path):
     mcap = next(p for p in os.listdir(src) if p.endswith('.mcap'))
     data = (src / mcap).read_bytes()
     cases = {}
-    for name, payload in [('truncated', data[: len(data) * 2 // 3]),
-                          ('garbage', b'this is not an mcap file at all' * 10),
-                          ('flipped', data[:200] + bytes(b ^ 0xFF for b in data[200:400]) +
-                           data[400:])]:
+    for name, payload in [
+        ('truncated', data[: len(data) * 2 // 3]),
+        ('garbage', b'this is not an mcap file at all' * 10),
+        ('flipped', data[:200] + bytes(b ^ 0xFF for b in data[200:400]) + data[400:]),
+    ]:
         folder = tmp_path / name
         folder.mkdir()
         (folder / mcap).write_bytes(payload)
@@ -259,7 +320,7 @@ def test_commands_lost_mid_run_do_not_shift_the_rest(tmp_path):
     """The recorder lost 40 commands in the middle (seen in a lockstep graph run)."""
     plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 0.5)
-    keep = np.r_[0:100, 140:res.t_ns.size]
+    keep = np.r_[0:100, 140 : res.t_ns.size]
     applied = np.vstack([np.zeros((1, 2)), res.u[:-1]])
     bw = BagWriter(tmp_path / 'lost')
     bw.write_joint_states('/joint_states', res.t_ns, LINK, res.x[:, :2], res.x[:, 2:], applied)
@@ -267,8 +328,9 @@ def test_commands_lost_mid_run_do_not_shift_the_rest(tmp_path):
     bw.write_joint_states('/controller/tracking_error', res.t_ns, LINK, res.e1, res.e2)
     bw.close({'controller_parameters': params_text({'law': 'adaptive_hinf'})})
     run = A.run_from_bag(tmp_path / 'lost')
-    assert any('0 commands without a recorded state, 40 states without a recorded command' in n
-               for n in run.notes), run.notes
+    assert any(
+        '0 commands without a recorded state, 40 states without a recorded command' in n for n in run.notes
+    ), run.notes
     np.testing.assert_array_equal(run.u[keep], res.u[keep])
     # the 40 lost ones are filled from the applied efforts of the next state (= u_k)
     np.testing.assert_array_equal(run.u[100:140], res.u[100:140])
@@ -305,8 +367,9 @@ def test_gain_change_restarts_the_residual(tmp_path):
     t_ns, X, U, TH, refs, ws, ks = _sampled_with_gain_change(plant, law1, law2, 2.5, 1.5)
     e1, e2 = X[:, :2] - refs[:, 0], X[:, 2:] - refs[:, 1]
     bw = BagWriter(tmp_path / 'change')
-    bw.write_joint_states('/joint_states', t_ns, LINK, X[:, :2], X[:, 2:],
-                          np.vstack([np.zeros((1, 2)), U[:-1]]))
+    bw.write_joint_states(
+        '/joint_states', t_ns, LINK, X[:, :2], X[:, 2:], np.vstack([np.zeros((1, 2)), U[:-1]])
+    )
     bw.write_float64_multiarrays('/effort_commands', t_ns, U)
     bw.write_joint_states('/disturbance', t_ns, LINK, None, None, ws)
     bw.write_joint_states('/controller/parameter_estimates', t_ns, RIGID, TH)
@@ -314,19 +377,18 @@ def test_gain_change_restarts_the_residual(tmp_path):
     bw.add_topic('/sim/true_parameters', 'sensor_msgs/msg/JointState', qos='transient_local', depth=1)
     bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(0, RIGID, plant.p, [], []), 0)
     bw.add_topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent')
-    ev_log = int(t_ns[ks]) - 500_000          # published between states ks-1 and ks
+    ev_log = int(t_ns[ks]) - 500_000  # published between states ks-1 and ks
     bw.write_raw('/parameter_events', parameter_event(ev_log, change), ev_log)
-    bw.write_raw('/parameter_events', parameter_event(ev_log, {'gamma': 5.0}, node='/other'),
-                 ev_log + 1)
-    late = int(t_ns[ks + 500])                  # not a gain: same law, no restart
+    bw.write_raw('/parameter_events', parameter_event(ev_log, {'gamma': 5.0}, node='/other'), ev_log + 1)
+    late = int(t_ns[ks + 500])  # not a gain: same law, no restart
     bw.write_raw('/parameter_events', parameter_event(late, {'state_timeout': 2.0}), late)
     bw.close({'controller_parameters': params_text(p1)})
     a = A.analyze_bag(tmp_path / 'change')
     assert [s['t_start'] for s in a.segments] == pytest.approx([0.0, 1.5])
     assert a.segments[1]['gamma'] == 0.3
     # ground truth: residual of each segment with its own law, gamma and start
-    iz = cumulative_trapezoid(np.sum(e1 ** 2 + e2 ** 2, axis=1), t_ns * 1e-9)
-    iw = cumulative_held(np.sum(ws ** 2, axis=1), t_ns * 1e-9)
+    iz = cumulative_trapezoid(np.sum(e1**2 + e2**2, axis=1), t_ns * 1e-9)
+    iw = cumulative_held(np.sum(ws**2, axis=1), t_ns * 1e-9)
     v2 = storage_series(law2, X[ks:], refs[ks:], TH[ks:], plant.p)
     r2 = v2 - v2[0] + iz[ks:] - iz[ks] - 0.09 * (iw[ks:] - iw[ks])
     np.testing.assert_allclose(a.metrics.residual[ks:], r2, rtol=1e-12, atol=1e-12)
@@ -338,6 +400,7 @@ def test_bag_agrees_with_offline_ground_truth(tmp_path):
     """Offline run -> bag -> analyze_bag gives the numbers of metrics on the SimResult."""
     from robot_hinf_control.simulation import experiment as X
     from robot_hinf_control.analysis.metrics import compute_metrics
+
     plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 4.0)
     X.write_bag(str(tmp_path / 'gt'), res, plant, law, plant.params, law.params)
@@ -378,7 +441,7 @@ def test_late_commands_do_not_break_the_in_order_pairing():
     n = 3000
     u = rng.normal(size=(n, 2)) * 50
     applied = np.vstack([np.zeros((1, 2)), u[:-1]])
-    for k in range(1200, 1230):           # over [t_k, t_k+1) the sim applied u_{k-1}, not u_k
+    for k in range(1200, 1230):  # over [t_k, t_k+1) the sim applied u_{k-1}, not u_k
         applied[k + 1] = u[k - 1]
     out, note = _pair_commands(u, applied)
     np.testing.assert_array_equal(out, u)
@@ -393,6 +456,7 @@ def test_late_commands_do_not_break_the_in_order_pairing():
 def test_decimated_estimates_residual_at_published_samples(tmp_path):
     """estimate_publish_decimation = 10: V is evaluated only where thhat was published."""
     from robot_hinf_control.simulation import experiment as X
+
     plant, law = make_plant({}), make_law({})
     res = simulate(plant, law, 2.0)
     X.write_bag(str(tmp_path / 'full'), res, plant, law, plant.params, law.params)

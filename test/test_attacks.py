@@ -16,6 +16,7 @@ asserted on simulation time (stamps) or on counters, never on wall-clock duratio
 event-based with generous timeouts. What each attack did to the robot is printed (pytest -s)
 for the README table.
 """
+
 import os
 import re
 import signal
@@ -40,7 +41,7 @@ from test_nodes import CTRL, NS, SIM, _no_traceback
 
 REC = 'robot_hinf_control.nodes.bag_recorder'
 CONFIG = os.path.join(ROOT, 'config', 'paper_rigid.yaml')
-TRACK = 0.05          # |e1| [rad] that counts as tracking (the issue's criterion)
+TRACK = 0.05  # |e1| [rad] that counts as tracking (the issue's criterion)
 
 
 def _ctrl_params():
@@ -50,6 +51,7 @@ def _ctrl_params():
 
 def _thhat0():
     from robot_hinf_control.control.laws import make_law
+
     return make_law(_ctrl_params()).thhat0.copy()
 
 
@@ -58,6 +60,7 @@ class Diags:
 
     def __init__(self, probe):
         from diagnostic_msgs.msg import DiagnosticArray
+
         self.lock = threading.Lock()
         self.items = []
 
@@ -65,12 +68,19 @@ class Diags:
             now = time.monotonic()
             with self.lock:
                 for st in msg.status:
-                    self.items.append((now, st.name, st.level[0] if isinstance(st.level, bytes)
-                                       else int(st.level), st.message,
-                                       {kv.key: kv.value for kv in st.values}))
+                    self.items.append(
+                        (
+                            now,
+                            st.name,
+                            st.level[0] if isinstance(st.level, bytes) else int(st.level),
+                            st.message,
+                            {kv.key: kv.value for kv in st.values},
+                        )
+                    )
+
         from robot_hinf_control.nodes.qos import diagnostics_qos
-        self.sub = probe.node.create_subscription(DiagnosticArray, '/diagnostics', cb,
-                                                  diagnostics_qos())
+
+        self.sub = probe.node.create_subscription(DiagnosticArray, '/diagnostics', cb, diagnostics_qos())
         probe.entities.append(self.sub)
 
     def since(self, name, t0=0.0):
@@ -94,6 +104,7 @@ def _num(vals, key):
 
 def _get_param(probe, node, name):
     from rcl_interfaces.srv import GetParameters
+
     res = probe.call(GetParameters, f'{node}/get_parameters', GetParameters.Request(names=[name]))
     return res.values[0].integer_value
 
@@ -135,8 +146,7 @@ def graph(tmp_path_factory):
     try:
         assert ctrl.wait_log('controller ready', 120), ctrl.log()
         sim = NodeProcess(SIM, tmp / 'sim.log', CONFIG, ros_args=extra)
-        assert probe.wait_for(lambda: _answered_s(diags) > 1.0, 120), \
-            (ctrl.log()[-3000:], sim.log()[-3000:])
+        assert probe.wait_for(lambda: _answered_s(diags) > 1.0, 120), (ctrl.log()[-3000:], sim.log()[-3000:])
         yield {'probe': probe, 'diags': diags, 'ctrl': ctrl, 'sim': sim, 'tmp': tmp}
     finally:
         rc_sim = sim.stop(signal.SIGINT, 20) if sim is not None else 0
@@ -160,8 +170,7 @@ class Recording:
     def __init__(self, g, name):
         self.out = g['tmp'] / name
         run = write_params(g['tmp'] / f'{name}.yaml', recorder={'output': str(self.out)})
-        self.proc = NodeProcess(REC, g['tmp'] / f'{name}_rec.log', CONFIG,
-                                ros_args=('--params-file', run))
+        self.proc = NodeProcess(REC, g['tmp'] / f'{name}_rec.log', CONFIG, ros_args=('--params-file', run))
         self.g = g
         try:
             assert self.proc.wait_log('recorder ready', 60), self.proc.log()
@@ -175,20 +184,26 @@ class Recording:
 
     def stop(self):
         from robot_hinf_control.bag.reader import read_bag
+
         rc = self.proc.stop(signal.SIGINT, 60)
         assert rc == 0, self.proc.log()[-2000:]
         data = read_bag(str(self.out))
         te = data['/controller/tracking_error']
         est = data['/controller/parameter_estimates']
-        return (np.asarray(te.stamps_ns, np.int64), np.asarray(te.position, float),
-                np.asarray(est.stamps_ns, np.int64), np.asarray(est.position, float))
+        return (
+            np.asarray(te.stamps_ns, np.int64),
+            np.asarray(te.position, float),
+            np.asarray(est.stamps_ns, np.int64),
+            np.asarray(est.position, float),
+        )
 
 
 def _wait_sim_s(g, seconds, timeout=90):
     """Wait until the answered stamps advanced by ``seconds`` of simulation time."""
     t0 = _answered_s(g['diags'])
-    assert g['probe'].wait_for(lambda: _answered_s(g['diags']) > t0 + seconds, timeout), \
+    assert g['probe'].wait_for(lambda: _answered_s(g['diags']) > t0 + seconds, timeout), (
         f'the controller answered up to {_answered_s(g["diags"]):.3f} s, waiting for {t0 + seconds:.3f} s'
+    )
 
 
 def _state(g):
@@ -196,9 +211,9 @@ def _state(g):
     messages only)."""
     from sensor_msgs.msg import JointState
     from robot_hinf_control.nodes.qos import data_qos
+
     got = []
-    sub = g['probe'].node.create_subscription(JointState, 'joint_states', got.append,
-                                              data_qos(10), raw=True)
+    sub = g['probe'].node.create_subscription(JointState, 'joint_states', got.append, data_qos(10), raw=True)
     try:
         assert g['probe'].wait_for(lambda: len(got) >= 5, 20), 'no joint_states'
         return got[-1]
@@ -226,6 +241,7 @@ class TestRealtimeAttacks:
         old_stamp), |e1| as without the spoof, ERROR naming the second publisher."""
         from sensor_msgs.msg import JointState
         from robot_hinf_control.bag import cdr
+
         g = graph
         probe, diags = g['probe'], g['diags']
         rec = Recording(g, 'spoof')
@@ -253,27 +269,38 @@ class TestRealtimeAttacks:
             th = threading.Thread(target=spoof, daemon=True)
             th.start()
             try:
-                named = probe.wait_for(lambda: any(
-                    it[2] == 2 and 'test_probe' in it[3] for it in diags.since('/controller', t_start)), 10)
+                named = probe.wait_for(
+                    lambda: any(
+                        it[2] == 2 and 'test_probe' in it[3] for it in diags.since('/controller', t_start)
+                    ),
+                    10,
+                )
                 time.sleep(max(0.0, 4.0 - (time.monotonic() - t_start)))
             finally:
                 stop.set()
                 th.join(5)
                 probe.node.destroy_publisher(pub)
                 probe.entities.remove(pub)
-            first_error = [it for it in diags.since('/controller', t_start)
-                           if it[2] == 2 and 'test_probe' in it[3]]
+            first_error = [
+                it for it in diags.since('/controller', t_start) if it[2] == 2 and 'test_probe' in it[3]
+            ]
             _wait_sim_s(g, 1.0)
             vals = diags.fresh(probe, '/controller')[4]
         finally:
             t, e, _te, _th = rec.stop()
-        d = {k: int(_num(vals, k) - _num(before, k)) for k in
-             ('rejected_foreign_publisher', 'rejected_old_stamp', 'rejected_stamp_jump', 'restarts')}
+        d = {
+            k: int(_num(vals, k) - _num(before, k))
+            for k in ('rejected_foreign_publisher', 'rejected_old_stamp', 'rejected_stamp_jump', 'restarts')
+        }
         during = (t >= stamps[0]) & (t <= stamps[-1]) if stamps else np.zeros(t.size, bool)
-        _report('spoof 15 ms ahead, 88 Hz', sent=sent[0], **d,
-                e1_max_before=round(_before(t, e, stamps[0] if stamps else 0), 4),
-                e1_max_during=round(float(np.max(np.abs(e[during]))), 4) if during.any() else None,
-                error_after_s=round(first_error[0][0] - t_start, 2) if first_error else None)
+        _report(
+            'spoof 15 ms ahead, 88 Hz',
+            sent=sent[0],
+            **d,
+            e1_max_before=round(_before(t, e, stamps[0] if stamps else 0), 4),
+            e1_max_during=round(float(np.max(np.abs(e[during]))), 4) if during.any() else None,
+            error_after_s=round(first_error[0][0] - t_start, 2) if first_error else None,
+        )
         assert named, 'no ERROR naming the second publisher (test_probe) in /diagnostics'
         assert 'test_probe' in g['ctrl'].log() and 'publishers on' in g['ctrl'].log()
         assert d['rejected_foreign_publisher'] > 0.5 * sent[0]
@@ -287,6 +314,7 @@ class TestRealtimeAttacks:
         tracking; every call is answered in the end."""
         from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
+
         g = graph
         probe, diags = g['probe'], g['diags']
         rec = Recording(g, 'storm')
@@ -296,9 +324,16 @@ class TestRealtimeAttacks:
             base = np.mean([_num(it[4], 'rate_hz') for it in diags.since('/controller', t_b)[-3:]])
             cli = probe.node.create_client(SetParameters, '/controller/set_parameters')
             assert cli.wait_for_service(timeout_sec=10)
-            req = SetParameters.Request(parameters=[Parameter(
-                name='gamma', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                                   double_value=float(_ctrl_params()['gamma'])))])
+            req = SetParameters.Request(
+                parameters=[
+                    Parameter(
+                        name='gamma',
+                        value=ParameterValue(
+                            type=ParameterType.PARAMETER_DOUBLE, double_value=float(_ctrl_params()['gamma'])
+                        ),
+                    )
+                ]
+            )
             sent, lat, ok = [], [], []
             t_start = time.monotonic()
             s_start = _answered_s(diags)
@@ -310,6 +345,7 @@ class TestRealtimeAttacks:
                     def done(f, t_s=t_s):
                         lat.append(time.monotonic() - t_s)
                         ok.append(all(r.successful for r in f.result().results))
+
                     fut.add_done_callback(done)
                     sent.append(fut)
                     time.sleep(max(0.0, t_start + len(sent) / 200.0 - time.monotonic()))
@@ -324,13 +360,18 @@ class TestRealtimeAttacks:
             t, e, _te, _th = rec.stop()
         rate = np.mean([_num(it[4], 'rate_hz') for it in during]) if during else float('nan')
         sel = t >= int(s_start * 1e9)
-        _report('parameter storm 200/s for 3 s', calls=len(sent), answered=len(lat),
-                rate_before_hz=round(float(base), 1), rate_during_hz=round(float(rate), 1),
-                sim_rate_during_hz=sim_rate,
-                latency_p50_s=round(float(np.median(lat)), 3) if lat else None,
-                latency_max_s=round(float(np.max(lat)), 3) if lat else None,
-                e1_max_before=round(_before(t, e, int(s_start * 1e9)), 4),
-                e1_max=round(float(np.max(np.abs(e[sel]))), 4))
+        _report(
+            'parameter storm 200/s for 3 s',
+            calls=len(sent),
+            answered=len(lat),
+            rate_before_hz=round(float(base), 1),
+            rate_during_hz=round(float(rate), 1),
+            sim_rate_during_hz=sim_rate,
+            latency_p50_s=round(float(np.median(lat)), 3) if lat else None,
+            latency_max_s=round(float(np.max(lat)), 3) if lat else None,
+            e1_max_before=round(_before(t, e, int(s_start * 1e9)), 4),
+            e1_max=round(float(np.max(np.abs(e[sel]))), 4),
+        )
         assert during, 'no diagnostics during the storm'
         assert rate >= 0.8 * base, f'loop rate {rate:.0f} Hz during the storm, {base:.0f} Hz before'
         assert answered and all(ok), f'{len(lat)} of {len(sent)} calls answered'
@@ -341,6 +382,7 @@ class TestRealtimeAttacks:
         one restart per second (each reverted by the real stream), the arm tracks."""
         from sensor_msgs.msg import JointState
         from robot_hinf_control.bag import cdr
+
         g = graph
         probe, diags = g['probe'], g['diags']
         rec = Recording(g, 'flood')
@@ -371,13 +413,20 @@ class TestRealtimeAttacks:
             resets1 = _get_param(probe, '/controller', 'estimates_resets')
         finally:
             t, e, _te, _th = rec.stop()
-        dd = {k: int(_num(vals, k) - _num(before, k)) for k in
-              ('restarts', 'restarts_reverted', 'rejected_foreign_publisher', 'rejected_old_stamp')}
+        dd = {
+            k: int(_num(vals, k) - _num(before, k))
+            for k in ('restarts', 'restarts_reverted', 'rejected_foreign_publisher', 'rejected_old_stamp')
+        }
         sel = t >= int(s_start * 1e9)
-        _report('stamp-0 flood 5 k/s for 3 s', sent=sent, rate_per_s=round(sent / flood_s),
-                sim_rate_during_hz=sim_rate,
-                **dd, e1_max_before=round(_before(t, e, int(s_start * 1e9)), 4),
-                e1_max=round(float(np.max(np.abs(e[sel]))), 4))
+        _report(
+            'stamp-0 flood 5 k/s for 3 s',
+            sent=sent,
+            rate_per_s=round(sent / flood_s),
+            sim_rate_during_hz=sim_rate,
+            **dd,
+            e1_max_before=round(_before(t, e, int(s_start * 1e9)), 4),
+            e1_max=round(float(np.max(np.abs(e[sel]))), 4),
+        )
         assert sent == 15000
         assert dd['restarts'] <= int(np.ceil(flood_s)) + 1
         assert dd['restarts_reverted'] == dd['restarts']
@@ -419,30 +468,41 @@ class TestStalledController:
         th_before = th[np.flatnonzero(t_est <= t_s)[-1]]
         th_after = th[t_est >= t_r]
         rec_s = _recovery_s(t, e, t_r)
-        _report('controller SIGSTOP 3 s', e1_max_before=round(_before(t, e, t_s), 4),
-                fall_max_e1_rad=round(float(np.max(np.abs(e[t >= t_r]))), 3),
-                answered_gap_s=round((t_r - t_s) * 1e-9, 3),
-                e1_max_3to4s_after=round(float(np.max(np.abs(e[late]))), 4),
-                recovery_s=round(rec_s, 3),
-                restarts=int(_num(vals, 'restarts') - _num(before, 'restarts')),
-                recaptures=int(_num(vals, 'recaptures') - _num(before, 'recaptures')),
-                stamp_jump=int(_num(vals, 'rejected_stamp_jump') - _num(before, 'rejected_stamp_jump')))
+        _report(
+            'controller SIGSTOP 3 s',
+            e1_max_before=round(_before(t, e, t_s), 4),
+            fall_max_e1_rad=round(float(np.max(np.abs(e[t >= t_r]))), 3),
+            answered_gap_s=round((t_r - t_s) * 1e-9, 3),
+            e1_max_3to4s_after=round(float(np.max(np.abs(e[late]))), 4),
+            recovery_s=round(rec_s, 3),
+            restarts=int(_num(vals, 'restarts') - _num(before, 'restarts')),
+            recaptures=int(_num(vals, 'recaptures') - _num(before, 'recaptures')),
+            stamp_jump=int(_num(vals, 'rejected_stamp_jump') - _num(before, 'rejected_stamp_jump')),
+        )
         assert 'plant diverged' not in g['sim'].log(), g['sim'].log()[-1500:]
         assert _num(vals, 'restarts') == _num(before, 'restarts'), 'a stalled controller is no sim restart'
-        assert _num(vals, 'adaptation_guarded') > _num(before, 'adaptation_guarded'), \
+        assert _num(vals, 'adaptation_guarded') > _num(before, 'adaptation_guarded'), (
             'the recapture transfer was learned from at full speed (recapture_adaptation)'
+        )
         assert resets1 == resets0
-        assert not np.any(np.all(np.isclose(th_after, th0, rtol=1e-12, atol=0), axis=1)), \
+        assert not np.any(np.all(np.isclose(th_after, th0, rtol=1e-12, atol=0), axis=1)), (
             'the estimates jumped back to thhat0'
-        assert np.linalg.norm(th_after[0] - th_before) < np.linalg.norm(th_before - th0), \
-            (th_before, th_after[0], th0)
-        assert vals.get('recaptures') is not None and \
-            _num(vals, 'recaptures') > _num(before, 'recaptures'), 'no recapture after the stall'
+        )
+        assert np.linalg.norm(th_after[0] - th_before) < np.linalg.norm(th_before - th0), (
+            th_before,
+            th_after[0],
+            th0,
+        )
+        assert vals.get('recaptures') is not None and _num(vals, 'recaptures') > _num(before, 'recaptures'), (
+            'no recapture after the stall'
+        )
         if np.max(np.abs(e[late])) >= TRACK:
             # offline every one of 20 stall starts is back within 2.2 s (brake R3, update
             # capped RL; bench/bench_stall_recovery.py); a loaded machine may still stretch it
-            pytest.xfail(f'|e1| {np.max(np.abs(e[late]), axis=0)} 3-4 s after the resume '
-                         f'(fall {np.max(np.abs(e[t >= t_r])):.3g} rad)')
+            pytest.xfail(
+                f'|e1| {np.max(np.abs(e[late]), axis=0)} 3-4 s after the resume '
+                f'(fall {np.max(np.abs(e[t >= t_r])):.3g} rad)'
+            )
 
 
 # ------------------------------------------------------------ recorded runs (items 6, 7)
@@ -456,6 +516,7 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
     from robot_hinf_control.analysis.evaluate import analyze
     from robot_hinf_control.analysis.bag_runs import analyze_bag, run_from_bag
     from robot_hinf_control.launch import run_graph
+
     probe = shared_probe()
     diags = Diags(probe)
     out = tmp_path / 'bag'
@@ -463,15 +524,22 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
 
     def run():
         try:
-            box['bag'] = run_graph(CONFIG, str(out), duration=8.0,
-                                   overrides={'sim': {'mode': 'realtime'}}, log_dir=str(tmp_path / 'logs'))
+            box['bag'] = run_graph(
+                CONFIG,
+                str(out),
+                duration=8.0,
+                overrides={'sim': {'mode': 'realtime'}},
+                log_dir=str(tmp_path / 'logs'),
+            )
         except Exception as exc:  # noqa: BLE001 - re-raised below
             box['error'] = exc
+
     th = threading.Thread(target=run, daemon=True)
     th.start()
     try:
-        assert probe.wait_for(lambda: _answered_s(diags) > 4.0 or not th.is_alive(), 240), \
+        assert probe.wait_for(lambda: _answered_s(diags) > 4.0 or not th.is_alive(), 240), (
             'the run did not reach 4 s'
+        )
         assert th.is_alive(), box.get('error')
         res = probe.call(Trigger, '/controller/reset', Trigger.Request(), timeout=20)
         assert res.success, res.message
@@ -493,13 +561,18 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
     # reset's jump of V (estimates back to thhat0) is charged to the law
     run_.gain_changes = [(i, c) for i, c in run_.gain_changes if 'estimates_resets' not in c]
     blind = analyze(run_).metrics.residual
-    prev = blind[:k][np.isfinite(blind[:k])]      # (samples without own estimates are NaN)
+    prev = blind[:k][np.isfinite(blind[:k])]  # (samples without own estimates are NaN)
     rise = float(np.nanmax(blind[k:]) - prev[-1])
-    _report('~/reset in a recorded run', residual_max=round(a.metrics.residual_max, 4),
-            residual_max_after_0_1s=round(float(np.nanmax(r[run_.t >= 0.1])), 4),
-            tolerance=round(a.residual_tolerance, 4), residual_ok=a.residual_ok,
-            reset_at_s=round(float(run_.t[k]), 3),
-            residual_rise_after_reset_without_trace=round(rise, 4), notes=note)
+    _report(
+        '~/reset in a recorded run',
+        residual_max=round(a.metrics.residual_max, 4),
+        residual_max_after_0_1s=round(float(np.nanmax(r[run_.t >= 0.1])), 4),
+        tolerance=round(a.residual_tolerance, 4),
+        residual_ok=a.residual_ok,
+        reset_at_s=round(float(run_.t[k]), 3),
+        residual_rise_after_reset_without_trace=round(rise, 4),
+        notes=note,
+    )
     assert note and note[0].startswith('1 estimate reset'), a.notes
     # the whole run within tolerance, except (a product bug of the realtime start, reported
     # for issue 16) the first periods: a command answering state 0 that arrives after tick 1
@@ -507,8 +580,10 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
     t_s = run_.t
     assert np.nanmax(r[t_s >= 0.1]) <= a.residual_tolerance, (np.nanmax(r[t_s >= 0.1]), a.residual_tolerance)
     if not a.residual_ok:
-        print(f'[issue 16] residual {a.metrics.residual_max:.3g} > {a.residual_tolerance:.3g} only '
-              'in the first 0.1 s (the realtime start without a command: sim_node)')
+        print(
+            f'[issue 16] residual {a.metrics.residual_max:.3g} > {a.residual_tolerance:.3g} only '
+            'in the first 0.1 s (the realtime start without a command: sim_node)'
+        )
     assert r[k] == 0.0, 'the residual must start again at the sample of the reset'
     assert np.nanmax(r[k:]) <= a.residual_tolerance
     assert rise > a.residual_tolerance, 'the reset must matter to the residual (else this proves nothing)'
@@ -518,8 +593,11 @@ def test_lockstep_sim_restarted_under_a_running_recorder_completes(tmp_path):
     """Attack 7: recorder and controller keep running, a lockstep sim runs 1 s and a second
     one (stamps from 0 again) runs 1 s: the second completes (the recorder republishes its
     progress periodically, so the new sim gets it past state 500)."""
-    run = write_params(tmp_path / 'run.yaml', sim={'mode': 'lockstep', 'duration': 1.0},
-                       recorder={'output': str(tmp_path / 'bag')})
+    run = write_params(
+        tmp_path / 'run.yaml',
+        sim={'mode': 'lockstep', 'duration': 1.0},
+        recorder={'output': str(tmp_path / 'bag')},
+    )
     extra = ('--params-file', run)
     rec = NodeProcess(REC, tmp_path / 'rec.log', CONFIG, ros_args=extra)
     ctrl = sims = None
@@ -572,8 +650,16 @@ def test_second_controller_cannot_take_over_a_lockstep_sim(tmp_path):
     run = write_params(tmp_path / 'run.yaml', sim={'mode': 'lockstep', 'duration': duration})
     intruder = tmp_path / 'intruder.yaml'
     with open(intruder, 'w') as f:
-        yaml.safe_dump({'/**/intruder': {'ros__parameters': dict(
-            _ctrl_params(), adaptation_gain=[20.0], beta1=6.0, autostart=False)}}, f)
+        yaml.safe_dump(
+            {
+                '/**/intruder': {
+                    'ros__parameters': dict(
+                        _ctrl_params(), adaptation_gain=[20.0], beta1=6.0, autostart=False
+                    )
+                }
+            },
+            f,
+        )
     probe = shared_probe()
     box = []
     sub = probe.node.create_subscription(JointState, 'joint_states', box.append, data_qos(5))
@@ -586,18 +672,21 @@ def test_second_controller_cannot_take_over_a_lockstep_sim(tmp_path):
         req = ChangeState.Request()
         req.transition.id = tid
         return probe.call(ChangeState, '/intruder/change_state', req, timeout=60.0).success
+
     procs = []
     try:
-        other = NodeProcess(CTRL, tmp_path / 'intruder.log', str(intruder),
-                            ros_args=('-r', '__node:=intruder'))
+        other = NodeProcess(
+            CTRL, tmp_path / 'intruder.log', str(intruder), ros_args=('-r', '__node:=intruder')
+        )
         procs.append(other)
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', CONFIG, ros_args=('--params-file', run))
         procs.append(ctrl)
         assert ctrl.wait_log('controller ready', 120), ctrl.log()[-2000:]
         sim = NodeProcess(SIM, tmp_path / 'sim.log', CONFIG, ros_args=('--params-file', run))
         procs.append(sim)
-        assert probe.wait_for(lambda: stamp() >= 1_200_000_000 or sim.proc.poll() is not None,
-                              300), sim.log()[-2000:]
+        assert probe.wait_for(lambda: stamp() >= 1_200_000_000 or sim.proc.poll() is not None, 300), (
+            sim.log()[-2000:]
+        )
         assert change(Transition.TRANSITION_CONFIGURE), other.log()[-2000:]
         assert change(Transition.TRANSITION_ACTIVATE), other.log()[-2000:]
         assert sim.wait(300) == 0, sim.log()[-3000:]
@@ -610,8 +699,11 @@ def test_second_controller_cannot_take_over_a_lockstep_sim(tmp_path):
     np.testing.assert_allclose(np.array(box[-1].position), ref.x[-1, :2], rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.array(box[-1].velocity), ref.x[-1, 2:4], rtol=0, atol=1e-9)
     m = re.search(r'foreign_publisher=(\d+)', log)
-    assert m and int(m.group(1)) > 0, ('no command of the second controller reached the sim: '
-                                       'nothing was tested', log[-2000:], other.log()[-2000:])
+    assert m and int(m.group(1)) > 0, (
+        'no command of the second controller reached the sim: nothing was tested',
+        log[-2000:],
+        other.log()[-2000:],
+    )
     _report('a second controller joins a lockstep graph', foreign_commands=int(m.group(1)))
     for p in procs:
         _no_traceback(p)

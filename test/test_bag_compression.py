@@ -9,6 +9,7 @@
   the uncompressed original;
 * the recorder node with compression:=zstd (real DDS, test_recorder's helpers).
 """
+
 import json
 import os
 import shutil
@@ -33,19 +34,30 @@ N = 3000
 def _write(folder, compression, chunk_size=20000):
     """N joint_states + N effort_commands (streaming writes) and N batch-written tracking
     errors."""
-    w = BagWriter(folder, compression=compression, chunk_size=chunk_size,
-                  custom_data={'sim_parameters': 'model: rigid_2link\n'})
+    w = BagWriter(
+        folder,
+        compression=compression,
+        chunk_size=chunk_size,
+        custom_data={'sim_parameters': 'model: rigid_2link\n'},
+    )
     w.add_topic('joint_states', 'sensor_msgs/msg/JointState')
     w.add_topic('effort_commands', 'std_msgs/msg/Float64MultiArray')
     t = 10**9 + np.arange(N, dtype=np.int64) * 1_000_000
     for k in range(N):
-        w.write_raw('joint_states', cdr.encode_joint_state(int(t[k]), NAMES,
-                                                           [np.sin(k / 50), k], [0.5, 0.25],
-                                                           [1.0, -k]), int(t[k]))
+        w.write_raw(
+            'joint_states',
+            cdr.encode_joint_state(int(t[k]), NAMES, [np.sin(k / 50), k], [0.5, 0.25], [1.0, -k]),
+            int(t[k]),
+        )
         w.write_raw('effort_commands', cdr.encode_float64_multiarray([k, -k]), int(t[k]) + 1)
-    w.write_joint_states('controller/tracking_error', t, NAMES,   # logged after the stream
-                         np.column_stack([np.arange(N), -np.arange(N)]) * 1e-3,
-                         np.zeros((N, 2)), log_times_ns=t + N * 1_000_000)
+    w.write_joint_states(
+        'controller/tracking_error',
+        t,
+        NAMES,  # logged after the stream
+        np.column_stack([np.arange(N), -np.arange(N)]) * 1e-3,
+        np.zeros((N, 2)),
+        log_times_ns=t + N * 1_000_000,
+    )
     return w.close(), t
 
 
@@ -66,6 +78,7 @@ def _check_read(folder, t):
 def test_compressed_bag_read_by_independent_decoders_and_ours(tmp_path, compression):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     folder = tmp_path / compression
     md, t = _write(folder, compression)
     assert md['message_count'] == 3 * N
@@ -76,8 +89,10 @@ def test_compressed_bag_read_by_independent_decoders_and_ours(tmp_path, compress
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         assert len(summary.chunk_indexes) > 5
-        assert all(ci.compression == compression and ci.compressed_size < ci.uncompressed_size
-                   for ci in summary.chunk_indexes)
+        assert all(
+            ci.compression == compression and ci.compressed_size < ci.uncompressed_size
+            for ci in summary.chunk_indexes
+        )
         seen = {}
         for _, channel, message, msg in reader.iter_decoded_messages(log_time_order=False):
             i = seen.get(channel.topic, 0)
@@ -114,7 +129,7 @@ def test_cut_compressed_bag_reads_a_prefix_and_recovers(tmp_path, compression):
         w.write_raw('joint_states', cdr.encode_joint_state(k * 1000, NAMES, [k, 0.0]), k * 1000)
     w.maybe_flush()
     cut = tmp_path / 'cut'
-    shutil.copytree(folder, cut)      # what is on disk now, writer still open
+    shutil.copytree(folder, cut)  # what is on disk now, writer still open
     w.close()
     with pytest.warns(BagTruncatedWarning):
         b = read_bag(cut)
@@ -134,24 +149,28 @@ def _rewrite_with_mcap_library(src_folder, dst_folder, compression):
     """The same bag (schemas, channels with their metadata, rosbag2 records, messages,
     metadata.yaml) written by the `mcap` library's own writer with chunk compression."""
     from mcap.writer import CompressionType, Writer
+
     os.makedirs(dst_folder)
     name = [f for f in os.listdir(src_folder) if f.endswith('.mcap')][0]
     scan = scan_mcap(os.path.join(src_folder, name))
     with open(os.path.join(dst_folder, name), 'wb') as f:
-        w = Writer(f, compression={'zstd': CompressionType.ZSTD,
-                                   'lz4': CompressionType.LZ4}[compression],
-                   chunk_size=64 * 1024)
+        w = Writer(
+            f,
+            compression={'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}[compression],
+            chunk_size=64 * 1024,
+        )
         w.start(profile='ros2', library='mcap python (test)')
-        sids = {sid: w.register_schema(n, enc, data) for sid, (n, enc, data) in
-                scan.schemas.items()}
-        cids = {cid: w.register_channel(topic, enc, sids[sid], meta) for cid, (topic, sid, enc,
-                                                                             meta)
-                in scan.channels.items()}
+        sids = {sid: w.register_schema(n, enc, data) for sid, (n, enc, data) in scan.schemas.items()}
+        cids = {
+            cid: w.register_channel(topic, enc, sids[sid], meta)
+            for cid, (topic, sid, enc, meta) in scan.channels.items()
+        }
         for rec_name, meta in scan.metadata:
             w.add_metadata(rec_name, meta)
         for i in np.argsort(scan.log, kind='stable').tolist():
-            w.add_message(cids[int(scan.ch[i])], int(scan.log[i]), scan.payload(i),
-                          int(scan.pub[i]), int(scan.seq[i]))
+            w.add_message(
+                cids[int(scan.ch[i])], int(scan.log[i]), scan.payload(i), int(scan.pub[i]), int(scan.seq[i])
+            )
         w.finish()
     shutil.copy(os.path.join(src_folder, 'metadata.yaml'), dst_folder)
     return os.path.join(dst_folder, name)
@@ -161,6 +180,7 @@ def test_mcap_library_zstd_bag_through_analyze_bag(tmp_path):
     from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.analysis.evaluate import parse_window
     from robot_hinf_control.simulation.experiment import run_offline
+
     src = tmp_path / 'paper'
     run_offline(os.path.join(ROOT, 'config', 'paper_rigid.yaml'), str(src), duration=2.0)
     dst = tmp_path / 'zstd' / 'paper'
@@ -175,8 +195,9 @@ def test_mcap_library_zstd_bag_through_analyze_bag(tmp_path):
         for k in ('path', 'name', 'bag'):
             d.pop(k, None)
         return d
+
     d0 = doc(a0)
-    assert len(json.dumps(d0)) > 500     # the whole metrics document, not an empty shell
+    assert len(json.dumps(d0)) > 500  # the whole metrics document, not an empty shell
     assert doc(a1) == d0
     b = read_bag(str(dst))
     assert len(b['joint_states']) == 2001 and 'controller_parameters' in b.custom_data
@@ -187,13 +208,13 @@ def test_recorder_records_zstd(tmp_path):
     pytest.importorskip('rclpy')
     import test_recorder as R
     import rclpy
+
     os.environ['ROS_DOMAIN_ID'] = str(R.DOMAIN)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=R.DOMAIN)
     out = tmp_path / 'rec'
-    proc = R.start_recorder(out, '-p', 'compression:=zstd',
-                            '-p', 'topics:=[joint_states, effort_commands]')
+    proc = R.start_recorder(out, '-p', 'compression:=zstd', '-p', 'topics:=[joint_states, effort_commands]')
     pub = None
     n = 300
     try:
@@ -203,6 +224,7 @@ def test_recorder_records_zstd(tmp_path):
         for k in range(n):
             pub.publish_step(k, topics)
         import time
+
         time.sleep(1.0)
         rc = R.stop(proc)
     finally:

@@ -1,5 +1,6 @@
 """Closed-loop verification of Theorem 1 (control-law.md §5, §6.3): dissipation, tracking,
 attenuation figures, and the baselines' failures."""
+
 import numpy as np
 import pytest
 
@@ -16,18 +17,41 @@ def run(law_params=None, sim_params=None, variant='continuous', duration=10.0, g
     res = simulate(plant, law, duration, variant)
     # score every rigid law with the storage function of the gamma it claims (§6.3 notes)
     v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
-    m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, window=(duration / 2, duration),
-                        gamma=gamma_v or law.gamma, v=v, iz=res.iz, iw=res.iw)
+    m = compute_metrics(
+        res.t,
+        res.e1,
+        res.e2,
+        res.u,
+        res.w,
+        window=(duration / 2, duration),
+        gamma=gamma_v or law.gamma,
+        v=v,
+        iz=res.iz,
+        iw=res.iw,
+    )
     return res, m
 
 
-DISTURBANCES = [{'disturbance.profile': 'paper'}] + [
-    {'disturbance.profile': 'noise', 'disturbance.seed': s, 'disturbance.amplitude': [8.0, 4.0],
-     'disturbance.bandwidth': 30.0} for s in (1, 2, 3)] + [
-    {'disturbance.profile': 'pulses', 'disturbance.amplitude': [15.0, 6.0]},
-    {'disturbance.profile': 'sine_bursts', 'disturbance.amplitude': [6.0, 6.0],
-     'disturbance.frequency': [9.0, 13.0]},
-]
+DISTURBANCES = (
+    [{'disturbance.profile': 'paper'}]
+    + [
+        {
+            'disturbance.profile': 'noise',
+            'disturbance.seed': s,
+            'disturbance.amplitude': [8.0, 4.0],
+            'disturbance.bandwidth': 30.0,
+        }
+        for s in (1, 2, 3)
+    ]
+    + [
+        {'disturbance.profile': 'pulses', 'disturbance.amplitude': [15.0, 6.0]},
+        {
+            'disturbance.profile': 'sine_bursts',
+            'disturbance.amplitude': [6.0, 6.0],
+            'disturbance.frequency': [9.0, 13.0],
+        },
+    ]
+)
 
 
 @pytest.mark.parametrize('gamma', [0.1, 0.3, 1.0])
@@ -106,7 +130,7 @@ def test_incremental_l2_gain_of_paper_row():
     rw, m = run({}, {}, 'continuous')
     r0, _ = run({}, {'disturbance.profile': 'none'}, 'continuous')
     dz = np.hstack([rw.e1 - r0.e1, rw.e2 - r0.e2])
-    l2inc = np.sqrt(np.trapezoid(np.sum(dz ** 2, axis=1), rw.t) / m.int_w2)
+    l2inc = np.sqrt(np.trapezoid(np.sum(dz**2, axis=1), rw.t) / m.int_w2)
     assert l2inc == pytest.approx(0.0117, rel=0.05)
     assert l2inc < 0.1
 
@@ -136,8 +160,7 @@ def test_slack_identity_theorem1(gain, v0):
     plant, law = make_plant({}), make_law({'gamma': 0.1, 'adaptation_gain': gain})
     res = simulate(plant, law, 10.0, 'continuous', slack=True)
     v = storage_series(law, res.x, res.ref, res.thhat, plant.p)
-    m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,
-                        iz=res.iz, iw=res.iw)
+    m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v, iz=res.iz, iw=res.iw)
     assert m.v0 == pytest.approx(v0, rel=1e-3)
     assert res.slack.shape == (10001,) and res.slack[0] == 0.0
     assert np.all(np.diff(res.slack) >= 0.0) and res.slack[-1] > 1.0
@@ -148,5 +171,5 @@ def test_slack_identity_theorem1(gain, v0):
     r_sl = simulate(plant, sl, 10.0, 'continuous', slack=True)
     assert np.all(r_sl.slack == 0.0)
     v_sl = storage_series(sl, r_sl.x, r_sl.ref, r_sl.thhat, plant.p)
-    resid = v_sl - v_sl[0] + r_sl.iz - 0.1 ** 2 * r_sl.iw
+    resid = v_sl - v_sl[0] + r_sl.iz - 0.1**2 * r_sl.iw
     assert np.max(np.abs(resid + r_sl.slack)) > 1e-2

@@ -1,5 +1,6 @@
 """Closed-loop verification of Theorem 2 on the elastic arm (control-law.md §6.4), through the
 same simulator, plant and Law objects as the offline runs and the nodes."""
+
 import numpy as np
 import pytest
 
@@ -22,17 +23,24 @@ NO_LIMIT = {'effort_limit': [0.0]}
 
 
 def run(ctrl=None, sim=None, variant='continuous', duration=10.0):
-    s, c = resolved({'sim': {**CFG['sim'], **NO_LIMIT, **(sim or {})},
-                     'controller': {**CFG['controller'], **NO_LIMIT, **(ctrl or {})}}, duration)
+    s, c = resolved(
+        {
+            'sim': {**CFG['sim'], **NO_LIMIT, **(sim or {})},
+            'controller': {**CFG['controller'], **NO_LIMIT, **(ctrl or {})},
+        },
+        duration,
+    )
     plant, law = make_plant(s), make_law(c)
     res = simulate(plant, law, duration, variant)
     return res, score(res, plant, law)
 
 
 # gamma -> (rms/max |e1| on [5, 10] with w, without w, L2, peak |u|), spec §6.4
-ROWS = {1.0: ((0.0311, 0.0606), (0.0054, 0.0089), 0.019, 166),
-        0.3: ((0.0261, 0.0554), (0.0060, 0.0099), 0.013, 164),
-        0.1: ((0.0144, 0.0313), (0.0052, 0.0092), 0.006, 613)}
+ROWS = {
+    1.0: ((0.0311, 0.0606), (0.0054, 0.0089), 0.019, 166),
+    0.3: ((0.0261, 0.0554), (0.0060, 0.0099), 0.013, 164),
+    0.1: ((0.0144, 0.0313), (0.0052, 0.0092), 0.006, 613),
+}
 
 
 @pytest.mark.parametrize('gamma', sorted(ROWS))
@@ -81,11 +89,12 @@ def test_link_error_goes_to_zero_without_disturbance():
 def test_estimates_keep_their_constraints_along_the_run():
     res, _ = run(variant='sampled')
     from robot_hinf_control.control.elastic_law import TH4, TH6
+
     th = res.thhat
-    assert np.all(th[:, 7:9] >= 200.0)                 # thhat2 >= delta/2
+    assert np.all(th[:, 7:9] >= 200.0)  # thhat2 >= delta/2
     for o in (TH4, TH6):
-        assert np.all(th[:, o] >= 2.0 - 1e-12)          # D: s1 >= alpha^2
-        assert np.all(th[:, o] - th[:, o + 1] >= 2.0 - 1e-12)   # s1 - s2 >= alpha^2
+        assert np.all(th[:, o] >= 2.0 - 1e-12)  # D: s1 >= alpha^2
+        assert np.all(th[:, o] - th[:, o + 1] >= 2.0 - 1e-12)  # s1 - s2 >= alpha^2
 
 
 def test_rigid_law_on_the_elastic_arm_fails():
@@ -106,6 +115,7 @@ def test_motor_pd_baseline_runs():
 
 def test_bad_elastic_configuration_is_refused():
     from robot_hinf_control.control.conditions import GainError
+
     base = resolved(CFG)[1]
     with pytest.raises(GainError, match='six adaptation gains'):
         make_law({**base, 'adaptation_gain': [200.0]})

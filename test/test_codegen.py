@@ -1,4 +1,5 @@
 """The Theorem 2 code generator (§2.4): byte-stable output, monomial bases of §2.2/§2.3."""
+
 import os
 import subprocess
 import sys
@@ -51,16 +52,17 @@ def test_regeneration_is_byte_identical(tmp_path):
     # ... and through the command line into a temp file, with another hash seed
     out = tmp_path / 'gen.py'
     env = dict(os.environ, PYTHONHASHSEED='4242', PYTHONPATH=ROOT)
-    code = ('import sys; from robot_hinf_control.codegen.generate_elastic import generate; '
-            'open(sys.argv[1], "w", encoding="utf-8", newline="\\n").write(generate())')
+    code = (
+        'import sys; from robot_hinf_control.codegen.generate_elastic import generate; '
+        'open(sys.argv[1], "w", encoding="utf-8", newline="\\n").write(generate())'
+    )
     subprocess.run([sys.executable, '-c', code, str(out)], check=True, env=env, cwd=ROOT, timeout=300)
     assert out.read_bytes() == committed.encode('utf-8')
 
 
 def test_printer_basic_forms():
     x, y = sp.symbols('x y')
-    assert GE.pr(x ** 2) == 'x*x'
-    assert GE.pr(1 / (x * y ** 2)) == '1.0/(x*y*y)'
+    assert GE.pr(x**2) == 'x*x'
+    assert GE.pr(1 / (x * y**2)) == '1.0/(x*y*y)'
     assert GE.pr(-x / 2) == '(-1.0/2.0)*x'
-    assert eval(GE.pr(3 * x - y ** 3 / (x + 1)), {'x': 1.5, 'y': 2.0}) == pytest.approx(
-        3 * 1.5 - 8.0 / 2.5)
+    assert eval(GE.pr(3 * x - y**3 / (x + 1)), {'x': 1.5, 'y': 2.0}) == pytest.approx(3 * 1.5 - 8.0 / 2.5)

@@ -3,6 +3,7 @@ barrier's Hessian and Bregman divergence, the identity (I1) with the storage (BV
 the step safeguard (SG), and runs of the Panda whose estimates stay physically consistent
 while today's Euclidean law's do not, with the residual of the bag within tolerance.
 """
+
 import os
 
 import numpy as np
@@ -36,19 +37,20 @@ def perturbed(theta, nb, rng, size=0.3):
     out = theta.copy()
     for b in range(nb):
         s = np.eye(4) + size * rng.standard_normal((4, 4))
-        J = G.pseudo_inertia(theta[10 * b:10 * b + 10])
-        out[10 * b:10 * b + 10] = G.parameters_of(s @ J @ s.T)
+        J = G.pseudo_inertia(theta[10 * b : 10 * b + 10])
+        out[10 * b : 10 * b + 10] = G.parameters_of(s @ J @ s.T)
     return out
 
 
 # ------------------------------------------------------------------ the pseudo-inertia (PC)
+
 
 def test_pseudo_inertia_of_a_box_and_of_a_point_mass():
     # uniform box of mass m and sides (a, b, c) with its centre at p: int x x^T dm about the
     # origin is m (diag(a^2, b^2, c^2) / 12 + p p^T)
     m, (a, b, c), p = 2.0, (0.3, 0.2, 0.1), np.array([0.1, -0.2, 0.05])
     ic = m / 12 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
-    i0 = ic + m * (p @ p * np.eye(3) - np.outer(p, p))      # parallel axis
+    i0 = ic + m * (p @ p * np.eye(3) - np.outer(p, p))  # parallel axis
     th = np.array([m, *(m * p), i0[0, 0], i0[0, 1], i0[1, 1], i0[0, 2], i0[1, 2], i0[2, 2]])
     J = G.pseudo_inertia(th)
     want = np.zeros((4, 4))
@@ -61,8 +63,14 @@ def test_pseudo_inertia_of_a_box_and_of_a_point_mass():
     # a point mass is on the boundary (J of rank 1), a body breaking the triangle inequality
     # of its principal inertias (ixx > iyy + izz) and a negative mass are outside
     point = np.array([m, *(m * p), *[0.0] * 6])
-    point[4:] = [m * (p @ p - p[0] ** 2), -m * p[0] * p[1], m * (p @ p - p[1] ** 2),
-                 -m * p[0] * p[2], -m * p[1] * p[2], m * (p @ p - p[2] ** 2)]
+    point[4:] = [
+        m * (p @ p - p[0] ** 2),
+        -m * p[0] * p[1],
+        m * (p @ p - p[1] ** 2),
+        -m * p[0] * p[2],
+        -m * p[1] * p[2],
+        m * (p @ p - p[2] ** 2),
+    ]
     assert np.linalg.matrix_rank(G.pseudo_inertia(point), tol=1e-12) == 1
     assert not G.consistent(point[None]).all() or G.min_eigenvalues(point[None])[0] < 1e-12
     bad = th.copy()
@@ -85,13 +93,14 @@ def test_shipped_arms_are_consistent_and_the_euclidean_panda_run_is_not():
 
 # -------------------------------------------------- the barrier: Hessian, divergence (BD)
 
+
 def test_hessian_is_that_of_minus_log_det_and_the_kernel_solves_the_update():
     rng = np.random.default_rng(3)
     th = np.array([random_body(rng) for _ in range(3)])
     H = G.hessian(th)
     eps = 1e-4
     E = eps * np.eye(10)
-    ei, ej = E[:, None, :], E[None, :, :]            # (10, 1, 10) and (1, 10, 10): e_i, e_j
+    ei, ej = E[:, None, :], E[None, :, :]  # (10, 1, 10) and (1, 10, 10): e_i, e_j
     for b in range(3):
         # the four-point central difference of psi at every (i, j), psi evaluated per body
         # on the whole (4, 10, 10) grid of perturbed parameters in one call
@@ -123,8 +132,12 @@ def test_bregman_divergence_its_derivative_and_its_barrier():
     psi = G.log_det_potential
     eps = 1e-6
     for b in range(2):
-        grad = np.array([(psi((th_hat[b] + eps * e)[None]) - psi((th_hat[b] - eps * e)[None]))[0]
-                         / (2 * eps) for e in np.eye(10)])
+        grad = np.array(
+            [
+                (psi((th_hat[b] + eps * e)[None]) - psi((th_hat[b] - eps * e)[None]))[0] / (2 * eps)
+                for e in np.eye(10)
+            ]
+        )
         direct = psi(th[b][None])[0] - psi(th_hat[b][None])[0] - grad @ (th[b] - th_hat[b])
         assert abs(direct - G.bregman(th[b][None], th_hat[b][None])[0]) <= 1e-7
     # d/dt D(theta, thhat(t)) = thtilde^T H(thhat) thhat' (§7.6), by central differences
@@ -144,6 +157,7 @@ def test_bregman_divergence_its_derivative_and_its_barrier():
 
 
 # ---------------------------------------------------------- the identity (I1) pointwise
+
 
 @pytest.mark.parametrize('seed', [0, 1, 2])
 def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
@@ -168,19 +182,21 @@ def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
     h = 1e-3
 
     def V(k):
-        return law.storage_series((x + k * h * xdot)[None], law.reference(t0 + k * h)[None],
-                                  (th + k * h * rate)[None], theta)[0]
+        return law.storage_series(
+            (x + k * h * xdot)[None], law.reference(t0 + k * h)[None], (th + k * h * rate)[None], theta
+        )[0]
 
     def est(lw, k):
         return lw.estimate_storage((th + k * h * rate)[None], theta)[0]
 
     def ddt(f):
         return (8 * (f(1) - f(-1)) - (f(2) - f(-2))) / (12 * h)
+
     vdot = ddt(V)
     e1, e2, r, s, sd = law.sliding(x, ref)
-    g2 = law.gamma ** 2
+    g2 = law.gamma**2
     lhs = vdot + e1 @ e1 + e2 @ e2 - g2 * (w @ w)
-    mu1 = law.alpha2 * law.beta1 - law.alpha2 ** 2 - 1
+    mu1 = law.alpha2 * law.beta1 - law.alpha2**2 - 1
     dw = w + r / (2 * g2)
     rhs = -mu1 * (e1 @ e1) - np.sum(law.alpha3 * r * r) - g2 * (dw @ dw)
     assert abs(lhs - rhs) <= 1e-6 * max(abs(rhs), abs(vdot))
@@ -194,6 +210,7 @@ def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
 
 
 # ------------------------------------------------------------------- the sampled step (SG)
+
 
 def test_post_step_never_leaves_the_set():
     sim_p, ctrl_p = panda_params()
@@ -233,12 +250,12 @@ def test_inconsistent_initial_estimates_are_refused():
 
 # ------------------------------------------------------------------- along trajectories
 
+
 @pytest.fixture(scope='module')
 def panda_bag(tmp_path_factory):
     d = tmp_path_factory.mktemp('consistent')
     out = str(d / 'bag')
-    _, metrics, res = run_offline(PANDA, out, duration=1.5,
-                                  overrides={'controller': dict(CONSISTENT)})
+    _, metrics, res = run_offline(PANDA, out, duration=1.5, overrides={'controller': dict(CONSISTENT)})
     return out, metrics, res
 
 

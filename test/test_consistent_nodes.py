@@ -6,6 +6,7 @@ thhat + dt * rate and calls ``post_step`` (docs/architecture.md), the offline lo
 so the safeguard (SG) and the retraction act identically; the estimates stay consistent and
 in the ball. Real processes over DDS.
 """
+
 import signal
 
 import numpy as np
@@ -16,10 +17,11 @@ from test_urdf_nodes import CTRL_P, SIM_P, _stamps
 
 from robot_hinf_control.control import geometry as G
 
-BOUND = 0.5          # thhat(0) = theta_c / 2 starts on the sphere: the projection acts at once
-                     # (for the first periods, until the estimates turn inwards)
-CONSISTENT_P = dict(CTRL_P, adaptation_geometry='consistent', adaptation_robust='projection',
-                    adaptation_bound=BOUND)
+BOUND = 0.5  # thhat(0) = theta_c / 2 starts on the sphere: the projection acts at once
+# (for the first periods, until the estimates turn inwards)
+CONSISTENT_P = dict(
+    CTRL_P, adaptation_geometry='consistent', adaptation_robust='projection', adaptation_bound=BOUND
+)
 
 
 def test_consistent_projected_estimates_over_the_graph_equal_offline(tmp_path):
@@ -45,15 +47,17 @@ def test_consistent_projected_estimates_over_the_graph_equal_offline(tmp_path):
     topics = ['effort_commands', 'joint_states', 'controller/parameter_estimates']
     sim = ctrl = None
     try:
-        subs = [probe.subscribe(Float64MultiArray if t == 'effort_commands' else JointState, t)
-                for t in topics]
+        subs = [
+            probe.subscribe(Float64MultiArray if t == 'effort_commands' else JointState, t) for t in topics
+        ]
         sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
         assert _wait_matched([subs[1]]), sim.log()
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
         assert _wait_matched(subs[:1]), ctrl.log()
         assert sim.wait(WAIT_S) == 0, sim.log()
-        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), \
-            [len(probe.messages(t)) for t in topics]
+        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), [
+            len(probe.messages(t)) for t in topics
+        ]
         assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
         _no_traceback(ctrl)
         _no_traceback(sim)

@@ -3,6 +3,7 @@ estimates in the ball, and the identity (I1) turns into (D) with the extra term 
 pointwise for both geometries; under a constant bias the estimates of the Panda drift out of
 the ball without it and stay in it with it, with the residual of (D) within tolerance.
 """
+
 import os
 
 import numpy as np
@@ -31,7 +32,7 @@ def test_projection_is_tangent_and_turns_I1_into_D_pointwise(geometry):
     free = make_law(dict(ctrl_p, adaptation_geometry=geometry))
     plant = make_plant(sim_p)
     n = free.n
-    theta = plant.true_for(free.model_labels)      # = theta_c: inside the ball
+    theta = plant.true_for(free.model_labels)  # = theta_c: inside the ball
     rng = np.random.default_rng(5)
     t0 = 0.8
     ref = free.reference(t0)
@@ -44,31 +45,34 @@ def test_projection_is_tangent_and_turns_I1_into_D_pointwise(geometry):
         th = c.copy()
         for b in range(7):
             S = np.eye(4) + 0.05 * rng.standard_normal((4, 4))
-            th[10 * b:10 * b + 10] = G.parameters_of(S @ G.pseudo_inertia(c[10 * b:10 * b + 10]) @ S.T)
+            th[10 * b : 10 * b + 10] = G.parameters_of(S @ G.pseudo_inertia(c[10 * b : 10 * b + 10]) @ S.T)
         _, v = free.evaluate(x, ref, th)
         if ((th - c) / free.adapt) @ v > 0:
             break
     bound = relative_distance(free, th)[0]
-    law = make_law(dict(ctrl_p, adaptation_geometry=geometry, adaptation_robust='projection',
-                   adaptation_bound=bound))
+    law = make_law(
+        dict(ctrl_p, adaptation_geometry=geometry, adaptation_robust='projection', adaptation_bound=bound)
+    )
     u, rate = law.evaluate(x, ref, th)
     uf, v = free.evaluate(x, ref, th)
     nrm = (th - c) / law.adapt
-    assert np.array_equal(u, uf) and nrm @ v > 0          # active
-    assert abs(nrm @ rate) <= 1e-9 * abs(nrm @ v)          # tangent: the ball is invariant
+    assert np.array_equal(u, uf) and nrm @ v > 0  # active
+    assert abs(nrm @ rate) <= 1e-9 * abs(nrm @ v)  # tangent: the ball is invariant
     # (I1) with the extra term: Vdot + |z|^2 - gamma^2 |w|^2 = rhs(I1) - pi, pi >= 0 the
     # projection's term -(thtilde^T n)(n^T v)/(n^T M^-1 n) of §7.7
     xdot = plant.rhs(x, u, w)
     h = 1e-3
 
     def V(k):
-        return law.storage_series((x + k * h * xdot)[None], law.reference(t0 + k * h)[None],
-                                  (th + k * h * rate)[None], theta)[0]
+        return law.storage_series(
+            (x + k * h * xdot)[None], law.reference(t0 + k * h)[None], (th + k * h * rate)[None], theta
+        )[0]
+
     vdot = (8 * (V(1) - V(-1)) - (V(2) - V(-2))) / (12 * h)
     e1, e2, r, s, sd = law.sliding(x, ref)
-    g2 = law.gamma ** 2
+    g2 = law.gamma**2
     lhs = vdot + e1 @ e1 + e2 @ e2 - g2 * (w @ w)
-    mu1 = law.alpha2 * law.beta1 - law.alpha2 ** 2 - 1
+    mu1 = law.alpha2 * law.beta1 - law.alpha2**2 - 1
     dw = w + r / (2 * g2)
     rhs = -mu1 * (e1 @ e1) - np.sum(law.alpha3 * r * r) - g2 * (dw @ dw)
     minv_n = law._metric_inverse(th, nrm)
@@ -82,9 +86,16 @@ def bias_run(ctrl_changes, duration=3.0):
     each joint's effort limit from 0.2 s on (not square integrable)."""
     sim_p, ctrl_p = resolved(load_config(PANDA))
     lim = make_plant(sim_p).effort_limit
-    sim_p = dict(sim_p, duration=duration, **{
-        'disturbance.profile': 'steps', 'disturbance.t_start': 0.2,
-        'disturbance.t_end': duration + 10.0, 'disturbance.amplitude': list(0.05 * lim)})
+    sim_p = dict(
+        sim_p,
+        duration=duration,
+        **{
+            'disturbance.profile': 'steps',
+            'disturbance.t_start': 0.2,
+            'disturbance.t_end': duration + 10.0,
+            'disturbance.amplitude': list(0.05 * lim),
+        },
+    )
     law = make_law(dict(ctrl_p, initial_estimate_scale=1.0, **ctrl_changes))
     plant = make_plant(sim_p)
     res = simulate_stepwise(plant, law, duration)
@@ -107,8 +118,10 @@ def test_constant_bias_drives_the_estimates_out_of_the_ball_without_projection()
 
 def test_projection_with_the_consistent_geometry_keeps_both_sets():
     bound = 0.03
-    law, _, res = bias_run({'adaptation_geometry': 'consistent', 'adaptation_robust': 'projection',
-                            'adaptation_bound': bound}, duration=2.0)
+    law, _, res = bias_run(
+        {'adaptation_geometry': 'consistent', 'adaptation_robust': 'projection', 'adaptation_bound': bound},
+        duration=2.0,
+    )
     d = relative_distance(law, res.thhat)
     assert d.max() <= bound * (1 + 1e-12) and d.max() > 0.99 * bound
     lam = np.array([G.min_eigenvalues(G.bodies(th, 7)) for th in res.thhat])

@@ -12,6 +12,7 @@
 
 Pure text checks, well under a second.
 """
+
 import ast
 import os
 import re
@@ -22,14 +23,14 @@ CONTROL_LAW = os.path.join(ROOT, 'docs', 'control-law.md')
 INTERFACES = os.path.join(ROOT, 'docs', 'interfaces.md')
 CODE_DIRS = ('robot_hinf_control', 'sim_node', 'test', 'scripts', 'bench')
 SKIP_DIRS = {'.git', '.venv', 'bags', '__pycache__', '.pytest_cache', 'build', 'install', 'log'}
-OLD_FOLDER = 'shared' + '/design/'   # split, so that this file does not match itself
+OLD_FOLDER = 'shared' + '/design/'  # split, so that this file does not match itself
 
 # "(I1)", "(D)", "(CS)", "(P1)", "(Phi3)", "(B)", "(HJI)": a capital, at most two more letters,
 # optional digits; "(21)": one or two digits, optionally a letter. Not after a name, quote or
 # bracket, so calls and indexing such as q(0), x'(0), f(2) are not tags.
 _NOT_AFTER = r"(?<![\w')\]])"
 TAG = re.compile(_NOT_AFTER + r"\((?P<tag>[A-Z][A-Za-z]{0,2}[0-9]*|[0-9]{1,2}[a-z]?)\)(?!\w)")
-EQ = re.compile(r"\beqs?\.\s*(?P<num>[0-9]{1,2}[a-z]?)\b")          # "eq. 15", "eqs. 24"
+EQ = re.compile(r"\beqs?\.\s*(?P<num>[0-9]{1,2}[a-z]?)\b")  # "eq. 15", "eqs. 24"
 SECTION = re.compile(r"§(?P<sec>[0-9]+(?:\.[0-9]+)*)")
 HEADING = re.compile(r"^#{2,6}\s+(?P<sec>[0-9]+(?:\.[0-9]+)*)\.?\s")
 BOLD_TAG = re.compile(r"\*\*\((?P<tag>[^()*\s]+)\)\*\*")
@@ -37,8 +38,8 @@ LINE_END_TAG = re.compile(r"\((?P<tag>[^()\s]+)\)\s*$")
 
 # Parenthesised letters or numbers in docstrings/comments that are not citations.
 NOT_CITATIONS = (
-    re.compile(r"header \(4\) \+ stamp \(8\)"),           # bag/cdr.py: byte counts
-    re.compile(r"thhat[46] \(2\)"),                        # elastic_law.py: block lengths
+    re.compile(r"header \(4\) \+ stamp \(8\)"),  # bag/cdr.py: byte counts
+    re.compile(r"thhat[46] \(2\)"),  # elastic_law.py: block lengths
 )
 
 
@@ -86,8 +87,11 @@ def doc_texts(path):
         node = stack.pop()
         for field in ('body', 'orelse', 'finalbody', 'handlers'):
             for child in getattr(node, field, ()) or ():
-                if isinstance(child, ast.Expr) and isinstance(child.value, ast.Constant) \
-                        and isinstance(child.value.value, str):
+                if (
+                    isinstance(child, ast.Expr)
+                    and isinstance(child.value, ast.Constant)
+                    and isinstance(child.value.value, str)
+                ):
                     out.append((child.lineno, child.value.value))
                 elif isinstance(child, ast.AST):
                     stack.append(child)
@@ -142,9 +146,10 @@ def test_definitions_cover_the_core_tags():
 
 def test_every_cited_tag_and_section_is_defined():
     bad = undefined_citations()
-    assert not bad, ('cited in docstrings/comments but not defined in docs/control-law.md '
-                     '(bold **(tag)**, a tag closing a formula line, or a numbered heading):\n'
-                     + '\n'.join(bad))
+    assert not bad, (
+        'cited in docstrings/comments but not defined in docs/control-law.md '
+        '(bold **(tag)**, a tag closing a formula line, or a numbered heading):\n' + '\n'.join(bad)
+    )
 
 
 def test_markdown_and_yaml_sections_exist():
@@ -170,8 +175,7 @@ def test_nothing_points_to_the_old_shared_design_folder():
     needle = OLD_FOLDER.encode()
     bad = []
     for dirpath, dirnames, filenames in os.walk(ROOT):
-        dirnames[:] = sorted(x for x in dirnames
-                             if x not in SKIP_DIRS and not x.endswith('.egg-info'))
+        dirnames[:] = sorted(x for x in dirnames if x not in SKIP_DIRS and not x.endswith('.egg-info'))
         for name in filenames:
             if name.endswith(('.pyc', '.png', '.mcap')):
                 continue
@@ -183,16 +187,21 @@ def test_nothing_points_to_the_old_shared_design_folder():
                 continue
             if needle in data:
                 bad.append(os.path.relpath(path, ROOT))
-    assert not bad, (f'{OLD_FOLDER} no longer exists next to a clone; point to '
-                     f'docs/control-law.md / docs/interfaces.md instead: {bad}')
+    assert not bad, (
+        f'{OLD_FOLDER} no longer exists next to a clone; point to '
+        f'docs/control-law.md / docs/interfaces.md instead: {bad}'
+    )
 
 
 # ------------------------------------------------------------------- the checks can fail
 
+
 def test_the_checker_finds_bogus_citations(tmp_path):
     p = tmp_path / 'bogus.py'
-    p.write_text('"""Uses (I9), paper eq. 42 and §9.7; (I1) and §2.6 are fine."""\n'
-                 'x = f(2)  # indexing q(0) and (42) in a comment\n')
+    p.write_text(
+        '"""Uses (I9), paper eq. 42 and §9.7; (I1) and §2.6 are fine."""\n'
+        'x = f(2)  # indexing q(0) and (42) in a comment\n'
+    )
     bad = undefined_citations([str(p)])
     got = {b.split(': ', 1)[1] for b in bad}
     assert got == {'(I9)', '(42)', '§9.7'}, bad
@@ -200,8 +209,9 @@ def test_the_checker_finds_bogus_citations(tmp_path):
 
 def test_the_parser_sees_definitions(tmp_path):
     md = tmp_path / 'law.md'
-    md.write_text('## 3. Three\n### 3.1 Sub\nsee **(Q7)**\n```\nv = 1     (17)\n```\n'
-                  'text (18) is only mentioned\n')
+    md.write_text(
+        '## 3. Three\n### 3.1 Sub\nsee **(Q7)**\n```\nv = 1     (17)\n```\ntext (18) is only mentioned\n'
+    )
     tags, sections = definitions(str(md))
     assert tags == {'Q7', '17'} and sections == {'3', '3.1'}
 
@@ -226,7 +236,7 @@ def anchors(path):
                 fenced = not fenced
             elif not fenced and re.match(r"#{1,6}\s", line):
                 slug, n = _slug(line.lstrip('#')), 1
-                while slug in out:      # repeated headings get -1, -2, ...
+                while slug in out:  # repeated headings get -1, -2, ...
                     slug, n = f'{_slug(line.lstrip("#"))}-{n}', n + 1
                 out.add(slug)
     return out
@@ -245,11 +255,14 @@ def broken_links(paths):
                     continue
                 for m in LINK.finditer(line):
                     target = m.group('target') or m.group('image')
-                    if re.match(r"[a-z]+:", target):          # http:, https:, mailto:
+                    if re.match(r"[a-z]+:", target):  # http:, https:, mailto:
                         continue
                     file_part, _, anchor = target.partition('#')
-                    dest = os.path.normpath(os.path.join(os.path.dirname(path), file_part)) \
-                        if file_part else path
+                    dest = (
+                        os.path.normpath(os.path.join(os.path.dirname(path), file_part))
+                        if file_part
+                        else path
+                    )
                     where = f'{os.path.relpath(path, ROOT)}:{n}: {target}'
                     if not os.path.exists(dest):
                         bad.append(f'{where} (no such file)')
@@ -260,8 +273,9 @@ def broken_links(paths):
 
 def user_docs():
     docs = os.path.join(ROOT, 'docs')
-    return [os.path.join(ROOT, 'README.md'), os.path.join(ROOT, 'CONTRIBUTING.md')] + \
-        sorted(os.path.join(docs, x) for x in os.listdir(docs) if x.endswith('.md'))
+    return [os.path.join(ROOT, 'README.md'), os.path.join(ROOT, 'CONTRIBUTING.md')] + sorted(
+        os.path.join(docs, x) for x in os.listdir(docs) if x.endswith('.md')
+    )
 
 
 def test_every_relative_link_in_the_readme_and_docs_resolves():
@@ -271,12 +285,17 @@ def test_every_relative_link_in_the_readme_and_docs_resolves():
 
 def test_the_link_checker_finds_broken_links(tmp_path):
     (tmp_path / 'b.md').write_text('# A title, here\n## Sub (x)\n')
-    (tmp_path / 'a.md').write_text('[ok](b.md) [ok](b.md#a-title-here) [ok](b.md#sub-x) '
-                                   '[web](https://x.invalid/y)\n[no](c.md) [no](b.md#nope)\n'
-                                   '```\n[in code](z.md)\n```\n![img](fig.png)\n')
+    (tmp_path / 'a.md').write_text(
+        '[ok](b.md) [ok](b.md#a-title-here) [ok](b.md#sub-x) '
+        '[web](https://x.invalid/y)\n[no](c.md) [no](b.md#nope)\n'
+        '```\n[in code](z.md)\n```\n![img](fig.png)\n'
+    )
     got = [b.split(': ', 1)[1] for b in broken_links([str(tmp_path / 'a.md')])]
-    assert got == ['c.md (no such file)', 'b.md#nope (no heading with that anchor)',
-                   'fig.png (no such file)'], got
+    assert got == [
+        'c.md (no such file)',
+        'b.md#nope (no heading with that anchor)',
+        'fig.png (no such file)',
+    ], got
 
 
 def test_the_readme_is_a_front_door():
@@ -292,31 +311,43 @@ def test_the_readme_is_a_front_door():
 def test_parameter_tables_in_docs_are_current():
     """docs/parameters.md's tables are what scripts/readme_params.py renders from params.py."""
     import importlib.util
+
     spec = importlib.util.spec_from_file_location(
-        'readme_params', os.path.join(ROOT, 'scripts', 'readme_params.py'))
+        'readme_params', os.path.join(ROOT, 'scripts', 'readme_params.py')
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     with open(mod.PARAMETERS_MD, encoding='utf-8') as f:
         text = f.read()
     for node in mod.NODES:
         assert f'<!-- params:{node} -->' in text and f'<!-- /params:{node} -->' in text
-    assert mod.render(text) == text, ('docs/parameters.md parameter tables are stale: run '
-                                      '.venv/bin/python scripts/readme_params.py')
+    assert mod.render(text) == text, (
+        'docs/parameters.md parameter tables are stale: run .venv/bin/python scripts/readme_params.py'
+    )
 
 
 def test_the_ros_marker_follows_imports(tmp_path):
     """test/conftest.py: what starts nodes, processes or DDS is `ros`, the pure core is not."""
     import conftest
-    cases = {'pure': 'import numpy\nfrom robot_hinf_control.control import laws\n',
-             'rclpy': 'def f():\n    import rclpy\n',
-             'proc': 'from subprocess import run\n',
-             'shell': 'from robot_hinf_control.nodes import usage\n',
-             'launch': 'from robot_hinf_control import launch\n',
-             'helper': 'import ros_fixtures\n'}
+
+    cases = {
+        'pure': 'import numpy\nfrom robot_hinf_control.control import laws\n',
+        'rclpy': 'def f():\n    import rclpy\n',
+        'proc': 'from subprocess import run\n',
+        'shell': 'from robot_hinf_control.nodes import usage\n',
+        'launch': 'from robot_hinf_control import launch\n',
+        'helper': 'import ros_fixtures\n',
+    }
     got = {}
     for name, src in cases.items():
         p = tmp_path / f'{name}.py'
         p.write_text(src)
         got[name] = conftest.is_ros_module(str(p))
-    assert got == {'pure': False, 'rclpy': True, 'proc': True, 'shell': True, 'launch': True,
-                   'helper': True}, got
+    assert got == {
+        'pure': False,
+        'rclpy': True,
+        'proc': True,
+        'shell': True,
+        'launch': True,
+        'helper': True,
+    }, got

@@ -1,10 +1,20 @@
 """Model identities of the two-link arm (control-law.md §0.2) on random states."""
+
 import numpy as np
 import pytest
 
 from robot_hinf_control.model.arm import ArmParameters, theta4
-from robot_hinf_control.model.dynamics import (coriolis, elastic_rhs, gravity, inertia, inertia_dot,
-                                         regressor, rigid_energy, rigid_rhs, static_motor_positions)
+from robot_hinf_control.model.dynamics import (
+    coriolis,
+    elastic_rhs,
+    gravity,
+    inertia,
+    inertia_dot,
+    regressor,
+    rigid_energy,
+    rigid_rhs,
+    static_motor_positions,
+)
 from robot_hinf_control.model.plant import rk4_step
 
 A = ArmParameters().a
@@ -32,7 +42,7 @@ def test_inertia_symmetric_positive_definite_and_det(v):
     np.testing.assert_array_equal(b, b.T)
     assert np.all(np.linalg.eigvalsh(b) > 0)
     det = np.linalg.det(b)
-    assert np.isclose(det, theta4(A) @ [1.0, -np.cos(v[1]) ** 2])
+    assert np.isclose(det, theta4(A) @ [1.0, -(np.cos(v[1]) ** 2)])
     assert 275 / 36 - 1e-9 <= det <= 125 / 9 + 1e-9
 
 

@@ -1,5 +1,6 @@
 """Figures: every PNG is written, non-trivial in size and not blank, for one and several
 runs, rigid and elastic (the Theorem 2 estimate panel, the motor-side figure)."""
+
 import os
 
 import numpy as np
@@ -42,8 +43,11 @@ def _check_png(path, min_bytes=15_000):
 
 @pytest.fixture(scope='module')
 def rigid_runs():
-    return [_analysis({}, {}, 3.0), _analysis({}, {'law': 'slotine_li'}, 3.0),
-            _analysis({}, {'law': 'pd'}, 3.0)]
+    return [
+        _analysis({}, {}, 3.0),
+        _analysis({}, {'law': 'slotine_li'}, 3.0),
+        _analysis({}, {'law': 'pd'}, 3.0),
+    ]
 
 
 def test_rigid_figures_overlay(rigid_runs, tmp_path):
@@ -54,15 +58,18 @@ def test_rigid_figures_overlay(rigid_runs, tmp_path):
 
 
 def test_single_run_figures(rigid_runs, tmp_path):
-    pd = rigid_runs[2:]                                  # PD: no estimates, no residual
+    pd = rigid_runs[2:]  # PD: no estimates, no residual
     p = fig_estimates(pd, tmp_path / 'estimates.png')  # a note saying so
     assert os.path.getsize(p) > 3_000
     _check_png(F.fig_residual(pd, tmp_path / 'residual.png'))
 
 
 def test_legend_labels_name_law_and_gains(rigid_runs):
-    assert [a.label for a in rigid_runs] == ['adaptive_hinf γ=0.1 Γ=200', 'slotine_li Γ=200',
-                                            'pd Kp=40.5 Kd=27']
+    assert [a.label for a in rigid_runs] == [
+        'adaptive_hinf γ=0.1 Γ=200',
+        'slotine_li Γ=200',
+        'pd Kp=40.5 Kd=27',
+    ]
 
 
 def test_decimation_keeps_peaks_and_ends():
@@ -76,10 +83,13 @@ def test_decimation_keeps_peaks_and_ends():
 
 def test_elastic_figures(tmp_path):
     sim = {'model': 'elastic_2link'}
-    ctrl = {'model': 'elastic_2link', 'law': 'elastic_adaptive_hinf', 'gamma': 1.0,
-            'adaptation_gain': [200.0, 200.0, 1.0, 1.0, 1.0, 1.0]}
-    runs = [_analysis(sim, ctrl, 0.6),
-            _analysis(sim, {'model': 'elastic_2link', 'law': 'motor_pd'}, 0.6)]
+    ctrl = {
+        'model': 'elastic_2link',
+        'law': 'elastic_adaptive_hinf',
+        'gamma': 1.0,
+        'adaptation_gain': [200.0, 200.0, 1.0, 1.0, 1.0, 1.0],
+    }
+    runs = [_analysis(sim, ctrl, 0.6), _analysis(sim, {'model': 'elastic_2link', 'law': 'motor_pd'}, 0.6)]
     paths = F.make_figures(runs, tmp_path)
     assert os.path.basename(paths[-1]) == 'elastic_motor.png'
     for p in paths:
@@ -87,6 +97,14 @@ def test_elastic_figures(tmp_path):
 
 
 def test_attenuation_figure(tmp_path):
-    pts = [{'gamma': g, 'l2_ratio': 0.02 + 0.01 * g, 'bound': np.hypot(g, 0.1),
-            'e1_window': 0.02 + 0.005 * g, 'series': 'adaptive_hinf'} for g in (0.1, 0.3, 1.0)]
+    pts = [
+        {
+            'gamma': g,
+            'l2_ratio': 0.02 + 0.01 * g,
+            'bound': np.hypot(g, 0.1),
+            'e1_window': 0.02 + 0.005 * g,
+            'series': 'adaptive_hinf',
+        }
+        for g in (0.1, 0.3, 1.0)
+    ]
     _check_png(F.fig_attenuation(pts, tmp_path / 'att.png'))

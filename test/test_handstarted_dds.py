@@ -4,6 +4,7 @@ themselves, so three nodes started by hand (``ros2 run``, no environment variabl
 as under run_experiment; a profile the user chose (either environment variable, or the
 ``DEFAULT_FASTRTPS_PROFILES.xml`` Fast DDS loads from the working directory) or another RMW
 is left alone."""
+
 import subprocess
 import sys
 
@@ -40,20 +41,27 @@ def _start(tmp_path, module, env_changes):
         env.pop(var, None)
     env.update(env_changes)
     log = open(tmp_path / 'node.log', 'w')
-    proc = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '-p', 'duration:=0.0'],
-                            stdout=log, stderr=subprocess.STDOUT, env=env, cwd=str(tmp_path))
+    proc = subprocess.Popen(
+        [sys.executable, '-m', module, '--ros-args', '-p', 'duration:=0.0'],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=env,
+        cwd=str(tmp_path),
+    )
     return proc, log
 
 
 @pytest.mark.parametrize('user', [False, True])
 def test_a_node_started_by_hand_applies_it(tmp_path, user):
     import time
+
     mine = tmp_path / 'mine.xml'
     mine.write_text(DISCOVERY_XML.replace('robot_hinf_control_discovery', 'mine'))
-    proc, log = _start(tmp_path, 'sim_node.node',
-                       {'FASTDDS_DEFAULT_PROFILES_FILE': str(mine)} if user else {})
+    proc, log = _start(
+        tmp_path, 'sim_node.node', {'FASTDDS_DEFAULT_PROFILES_FILE': str(mine)} if user else {}
+    )
     try:
-        end = time.monotonic() + 120          # a hang guard: the log line ends the wait
+        end = time.monotonic() + 120  # a hang guard: the log line ends the wait
         text = ''
         while time.monotonic() < end and 'waiting for a joint_states subscriber' not in text:
             time.sleep(0.1)
@@ -68,8 +76,11 @@ def test_a_node_started_by_hand_applies_it(tmp_path, user):
             rc = proc.wait(5)
         log.close()
     text = (tmp_path / 'node.log').read_text()
-    want = (f'Fast DDS profile {mine} (yours)' if user else
-            f'Fast DDS profile {discovery_profile()} (0.25 s announcements, 0.1 s heartbeats)')
+    want = (
+        f'Fast DDS profile {mine} (yours)'
+        if user
+        else f'Fast DDS profile {discovery_profile()} (0.25 s announcements, 0.1 s heartbeats)'
+    )
     assert want in text, text[-3000:]
     assert 'XMLPARSER' not in text and 'Error' not in text, text[-3000:]
     assert rc == 0, text[-3000:]

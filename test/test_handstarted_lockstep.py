@@ -10,6 +10,7 @@ The sim integrates a period only with the command answering the state it publish
 watchdog's zeros (stamp -1, answering no state) are counted and never applied, so the
 recorded states equal the offline run's bit for bit.
 """
+
 import os
 import re
 import signal
@@ -30,9 +31,12 @@ def _hand_started_graph(tmp_path, config):
     """recorder, controller, sim with the config's params file (and a second one with the
     output and duration only); the recorder stopped for STALL_S early in the run."""
     cfg = os.path.join(ROOT, 'config', config)
-    run = write_params(tmp_path / 'run.yaml', sim={'duration': DURATION},
-                       controller={'state_timeout': STATE_TIMEOUT},
-                       recorder={'output': str(tmp_path / 'bag')})
+    run = write_params(
+        tmp_path / 'run.yaml',
+        sim={'duration': DURATION},
+        controller={'state_timeout': STATE_TIMEOUT},
+        recorder={'output': str(tmp_path / 'bag')},
+    )
     extra = ('--params-file', run)
     rec = NodeProcess(REC, tmp_path / 'rec.log', cfg, ros_args=extra)
     ctrl = sim = None
@@ -66,6 +70,7 @@ def _hand_started_graph(tmp_path, config):
 def _offline(tmp_path, config):
     from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
+
     E.run_offline(os.path.join(ROOT, 'config', config), str(tmp_path / 'offline'), DURATION)
     return read_bag(str(tmp_path / 'offline'))
 
@@ -83,6 +88,7 @@ def test_a_lockstep_sim_waiting_for_its_recorder_is_not_a_lost_robot(tmp_path):
     states say 'lockstep' (frame_id), so the controller publishes no lost-state command while
     the sim waits, and the states are the offline run's."""
     from robot_hinf_control.bag.reader import read_bag
+
     bag, sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
     graph = read_bag(bag)
     cmd = graph['/effort_commands']
@@ -101,15 +107,18 @@ def test_adaptive_lockstep_with_a_stalled_recorder_equals_offline(tmp_path):
     """paper_rigid.yaml (adaptive: the estimates too), recorder stopped 0.9 s: the recorded
     states and estimates are the offline run's bit for bit, every state answered once."""
     from robot_hinf_control.bag.reader import read_bag
+
     bag, sim = _hand_started_graph(tmp_path, 'paper_rigid.yaml')
     graph = read_bag(bag)
     offline = _offline(tmp_path, 'paper_rigid.yaml')
     _assert_states_equal(graph, offline)
-    np.testing.assert_array_equal(graph['/controller/parameter_estimates'].position,
-                                  offline['/controller/parameter_estimates'].position)
+    np.testing.assert_array_equal(
+        graph['/controller/parameter_estimates'].position, offline['/controller/parameter_estimates'].position
+    )
     cmd = graph['/effort_commands']
-    np.testing.assert_array_equal(np.sort(cmd.answered_ns[cmd.answered_ns >= 0]),
-                                  graph['/joint_states'].stamps_ns)
+    np.testing.assert_array_equal(
+        np.sort(cmd.answered_ns[cmd.answered_ns >= 0]), graph['/joint_states'].stamps_ns
+    )
 
 
 def test_lockstep_with_a_stalled_recorder_records_one_command_per_state(tmp_path):
@@ -117,6 +126,7 @@ def test_lockstep_with_a_stalled_recorder_records_one_command_per_state(tmp_path
     that waits for its recorder longer than state_timeout for a lost robot, so no lost-state
     command is published."""
     from robot_hinf_control.bag.reader import read_bag
+
     bag, _sim = _hand_started_graph(tmp_path, 'baseline_pd.yaml')
     graph = read_bag(bag)
     cmd = graph['/effort_commands']
@@ -130,6 +140,7 @@ def test_an_unbounded_sim_prints_its_summary_on_sigint(tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from ros_fixtures import shared_probe
+
     probe = shared_probe()
     probe.subscribe(JointState, '/unb/joint_states')
     probe.publisher(Float64MultiArray, '/unb/effort_commands')

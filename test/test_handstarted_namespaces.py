@@ -3,6 +3,7 @@ controller, sim with the same params file, ``-r __ns:=/armN``), one live gain ch
 (``ros2 param set /arm2/controller gamma 0.5``): /parameter_events and /diagnostics are
 global, yet each bag's analysis shows only its own graph: /arm1's has no gain change and
 equals its offline run bit for bit, /arm2's has the change."""
+
 import os
 import signal
 import time
@@ -22,31 +23,40 @@ def test_two_namespaced_graphs_each_analysis_shows_only_its_own(tmp_path):
     from robot_hinf_control.analysis.evaluate import _diagnostics_report
     from robot_hinf_control.simulation import experiment as E
     from robot_hinf_control.bag.reader import read_bag
+
     probe = shared_probe()
     procs = {}
     cfgs = {}
     try:
         for arm, mode in (('arm1', 'lockstep'), ('arm2', 'realtime')):
-            cfgs[arm] = write_params(tmp_path / f'{arm}.yaml',
-                                     sim={'mode': mode, 'duration': 3.0},
-                                     controller={'law': 'adaptive_hinf'},
-                                     recorder={'output': str(tmp_path / arm)})
+            cfgs[arm] = write_params(
+                tmp_path / f'{arm}.yaml',
+                sim={'mode': mode, 'duration': 3.0},
+                controller={'law': 'adaptive_hinf'},
+                recorder={'output': str(tmp_path / arm)},
+            )
             ns = f'/{arm}'
-            procs[arm, 'rec'] = NodeProcess(REC, tmp_path / f'{arm}_rec.log', cfgs[arm],
-                                            namespace=ns)
+            procs[arm, 'rec'] = NodeProcess(REC, tmp_path / f'{arm}_rec.log', cfgs[arm], namespace=ns)
             assert procs[arm, 'rec'].wait_log('recorder ready', WAIT_S), procs[arm, 'rec'].log()
-            procs[arm, 'ctrl'] = NodeProcess(CTRL, tmp_path / f'{arm}_ctrl.log', cfgs[arm],
-                                             namespace=ns)
+            procs[arm, 'ctrl'] = NodeProcess(CTRL, tmp_path / f'{arm}_ctrl.log', cfgs[arm], namespace=ns)
             assert procs[arm, 'ctrl'].wait_log('controller ready', 120), procs[arm, 'ctrl'].log()
             assert procs[arm, 'rec'].wait_log('parameters of controller', WAIT_S)
         for arm in ('arm1', 'arm2'):
-            procs[arm, 'sim'] = NodeProcess(SIM, tmp_path / f'{arm}_sim.log', cfgs[arm],
-                                            namespace=f'/{arm}')
+            procs[arm, 'sim'] = NodeProcess(SIM, tmp_path / f'{arm}_sim.log', cfgs[arm], namespace=f'/{arm}')
         assert procs['arm2', 'sim'].wait_log('starting', WAIT_S), procs['arm2', 'sim'].log()
         time.sleep(0.5)
-        res = probe.call(SetParameters, '/arm2/controller/set_parameters', SetParameters.Request(
-            parameters=[Parameter(name='gamma', value=ParameterValue(
-                type=ParameterType.PARAMETER_DOUBLE, double_value=0.5))]))
+        res = probe.call(
+            SetParameters,
+            '/arm2/controller/set_parameters',
+            SetParameters.Request(
+                parameters=[
+                    Parameter(
+                        name='gamma',
+                        value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.5),
+                    )
+                ]
+            ),
+        )
         assert res.results[0].successful, res.results[0].reason
         for arm in ('arm1', 'arm2'):
             assert procs[arm, 'sim'].wait(120) == 0, procs[arm, 'sim'].log()

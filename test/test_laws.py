@@ -1,4 +1,5 @@
 """Theorem 1 and baselines: gain conditions (§1.3) and the pointwise identity (I1)."""
+
 import math
 
 import numpy as np
@@ -14,6 +15,7 @@ A = ArmParameters().a
 
 
 # ----------------------------------------------------------------------------- gain conditions
+
 
 def test_defaults_are_valid_and_mu1():
     law = make_law({})
@@ -45,12 +47,18 @@ def test_alpha2_interval_boundaries(law):
         make_law({'law': law, 'alpha2': a2})
 
 
-@pytest.mark.parametrize('change, condition', [
-    ({'alpha3': 0.0}, 'alpha3 > 0'), ({'alpha3': -1.0}, 'alpha3 > 0'),
-    ({'gamma': 0.0}, 'gamma > 0'), ({'gamma': -0.1}, 'gamma > 0'),
-    ({'adaptation_gain': [0.0]}, 'Gamma > 0'), ({'adaptation_gain': [1, 1, -1, 1, 1]}, 'Gamma > 0'),
-    ({'adaptation_gain': [1.0, 2.0]}, '1 or 5 values'),
-])
+@pytest.mark.parametrize(
+    'change, condition',
+    [
+        ({'alpha3': 0.0}, 'alpha3 > 0'),
+        ({'alpha3': -1.0}, 'alpha3 > 0'),
+        ({'gamma': 0.0}, 'gamma > 0'),
+        ({'gamma': -0.1}, 'gamma > 0'),
+        ({'adaptation_gain': [0.0]}, 'Gamma > 0'),
+        ({'adaptation_gain': [1, 1, -1, 1, 1]}, 'Gamma > 0'),
+        ({'adaptation_gain': [1.0, 2.0]}, '1 or 5 values'),
+    ],
+)
 def test_bad_gains_name_their_condition(change, condition):
     with pytest.raises(GainError, match=condition.replace('(', r'\(')):
         make_law(change)
@@ -83,6 +91,7 @@ def test_elastic_only_laws_need_the_elastic_model():
 
 # ------------------------------------------------------------------------ pointwise identity (I1)
 
+
 def _identity_terms(law, x, ref_fn, th, w, t, a_true):
     """Vdot + |z|^2 - gamma^2 |w|^2 by a 4th-order central difference along the closed loop,
     against -mu1|e1|^2 - alpha3|r|^2 - gamma^2|w - w*|^2 (I1)."""
@@ -95,18 +104,20 @@ def _identity_terms(law, x, ref_fn, th, w, t, a_true):
 
     def v_state(s):  # state part of V only: the estimate part is differentiated exactly
         xs = x + s * dx
-        return storage_series(law, xs[None], ref_fn(t + s)[None], th[None], a_true)[0] \
-            - 0.5 * np.sum((th - a_true) ** 2 / gam)
+        return storage_series(law, xs[None], ref_fn(t + s)[None], th[None], a_true)[0] - 0.5 * np.sum(
+            (th - a_true) ** 2 / gam
+        )
+
     h = 1e-4
     vdot = (-v_state(2 * h) + 8 * v_state(h) - 8 * v_state(-h) + v_state(-2 * h)) / (12 * h)
     vdot += np.sum((th - a_true) * thdot / gam)
     e1 = x[0:2] - ref[0]
     e2 = x[2:4] - ref[1]
     r = e2 + alpha2 * e1
-    lhs = vdot + e1 @ e1 + e2 @ e2 - gamma ** 2 * w @ w
-    mu1 = alpha2 * beta1 - alpha2 ** 2 - 1
-    wstar = -r / (2 * gamma ** 2)
-    rhs = -mu1 * e1 @ e1 - alpha3 * r @ r - gamma ** 2 * (w - wstar) @ (w - wstar)
+    lhs = vdot + e1 @ e1 + e2 @ e2 - gamma**2 * w @ w
+    mu1 = alpha2 * beta1 - alpha2**2 - 1
+    wstar = -r / (2 * gamma**2)
+    rhs = -mu1 * e1 @ e1 - alpha3 * r @ r - gamma**2 * (w - wstar) @ (w - wstar)
     return lhs, rhs, abs(vdot)
 
 
@@ -134,7 +145,7 @@ def test_slotine_li_breaks_the_identity():
         th = A * rng.uniform(0.5, 1.5, 5)
         ref = law.reference(1.0)
         r = x[2:4] - ref[1] + 1.5 * (x[0:2] - ref[0])
-        w = -r / (2 * 0.1 ** 2)  # the worst case w* of (CS)
+        w = -r / (2 * 0.1**2)  # the worst case w* of (CS)
         lhs, _, _ = _identity_terms(law, x, law.reference, th, w, 1.0, A)
         worst = max(worst, lhs)
         lhs_h, rhs_h, _ = _identity_terms(hinf, x, hinf.reference, th, w, 1.0, A)
@@ -149,6 +160,8 @@ def test_computed_torque_uses_known_parameters():
     x = np.concatenate([ref[0], ref[1]])
     u, thdot = law.evaluate(x, ref, np.zeros(0))
     from robot_hinf_control.model.dynamics import coriolis, gravity, inertia
-    np.testing.assert_allclose(u, inertia(ref[0], A) @ ref[2] + coriolis(ref[0], ref[1], A) @ ref[1]
-                               + gravity(ref[0], A), rtol=1e-12)
+
+    np.testing.assert_allclose(
+        u, inertia(ref[0], A) @ ref[2] + coriolis(ref[0], ref[1], A) @ ref[1] + gravity(ref[0], A), rtol=1e-12
+    )
     assert thdot.size == 0

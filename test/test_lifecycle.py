@@ -24,6 +24,7 @@ manager would. What the robot receives at each step is checked by value:
   first state, or after ``~/reset`` before the next state, is refused ``not_active`` (there is
   no motion to join yet) and the controller goes on.
 """
+
 import signal
 import time
 
@@ -35,22 +36,25 @@ from ros_fixtures import WAIT_S, NodeProcess, shared_probe, split_commands, writ
 from test_nodes import CTRL, NS, FakeSim, _no_traceback, _set, _wait_matched
 
 PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'autostart': False}
-Q_A = np.array([0.3, -0.4])        # where the arm is at the first activation
-Q_B = np.array([-0.2, 0.5])        # ... moved there (by hand) while inactive
+Q_A = np.array([0.3, -0.4])  # where the arm is at the first activation
+Q_B = np.array([-0.2, 0.5])  # ... moved there (by hand) while inactive
 
 
 def _law(**changes):
     from robot_hinf_control.control.laws import make_law
+
     return make_law(dict(PARAMS, **changes))
 
 
 def _gravity(q, thhat):
     from robot_hinf_control.motion import planner
+
     return planner.gravity_torque(_law(), np.asarray(q, float), np.asarray(thhat, float))
 
 
 def _change(probe, transition_id):
     from lifecycle_msgs.srv import ChangeState
+
     req = ChangeState.Request()
     req.transition.id = transition_id
     return probe.call(ChangeState, '/controller/change_state', req).success
@@ -60,6 +64,7 @@ def _shutdown(probe, proc, timeout=WAIT_S):
     """Request the shutdown transition without waiting for the answer (the process may exit
     before it is delivered) and wait for the process to exit; returns its exit code."""
     from lifecycle_msgs.srv import ChangeState
+
     cli = probe.node.create_client(ChangeState, '/controller/change_state')
     try:
         assert cli.wait_for_service(timeout_sec=WAIT_S)
@@ -75,6 +80,7 @@ def _shutdown(probe, proc, timeout=WAIT_S):
 
 def _state(probe):
     from lifecycle_msgs.srv import GetState
+
     return probe.call(GetState, '/controller/get_state', GetState.Request()).current_state.label
 
 
@@ -84,11 +90,12 @@ class Rig:
     def __init__(self, probe, proc):
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
+
         self.probe, self.proc = probe, proc
         self.fake = FakeSim(probe)
         probe.subscribe(JointState, 'controller/reference')
         self.traj = probe.publisher(JointTrajectory, '/controller/joint_trajectory', depth=10)
-        self.t_ns = NS             # away from 0: going back near 0 would be a sim restart
+        self.t_ns = NS  # away from 0: going back near 0 would be a sim restart
 
     def next(self):
         self.t_ns += 1_000_000
@@ -97,7 +104,7 @@ class Rig:
     def step(self, q, v=(0.0, 0.0)):
         """One state at the next stamp; returns (stamp, the command answering it)."""
         t = self.next()
-        u = self.fake.step(t, position=q, velocity=v)      # the command answering t
+        u = self.fake.step(t, position=q, velocity=v)  # the command answering t
         return t, u
 
     def silent(self, q, n=5, settle=0.4):
@@ -109,8 +116,9 @@ class Rig:
         return self.fake.commands()[before:]
 
     def reference_at(self, t_ns):
-        assert self.probe.wait_for(lambda: any(self._stamp(m) == t_ns for m in
-                                               self.probe.messages('controller/reference')))
+        assert self.probe.wait_for(
+            lambda: any(self._stamp(m) == t_ns for m in self.probe.messages('controller/reference'))
+        )
         return next(m for m in self.probe.messages('controller/reference') if self._stamp(m) == t_ns)
 
     @staticmethod
@@ -120,9 +128,9 @@ class Rig:
     def send_trajectory(self, positions=(0.1, 0.1)):
         from builtin_interfaces.msg import Duration
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
         msg = JointTrajectory(joint_names=['joint1', 'joint2'])
-        msg.points = [JointTrajectoryPoint(positions=list(positions),
-                                           time_from_start=Duration(sec=2))]
+        msg.points = [JointTrajectoryPoint(positions=list(positions), time_from_start=Duration(sec=2))]
         assert self.probe.wait_for(lambda: self.traj.get_subscription_count() >= 1)
         self.traj.publish(msg)
 
@@ -151,6 +159,7 @@ def rig(tmp_path_factory):
 
 def test_configure_activate_deactivate_activate(rig):
     from robot_hinf_control.motion import planner
+
     probe, fake = rig.probe, rig.fake
     law = _law()
     th0 = law.thhat0.copy()
@@ -164,15 +173,15 @@ def test_configure_activate_deactivate_activate(rig):
     assert _change(probe, Transition.TRANSITION_CONFIGURE), rig.proc.log()[-2000:]
     assert _state(probe) == 'inactive'
     g_a = _gravity(Q_A, th0)
-    assert np.abs(g_a).max() > 10.0               # the paper's arm: not a zero command
+    assert np.abs(g_a).max() > 10.0  # the paper's arm: not a zero command
     for _ in range(3):
         _t, u = rig.step(Q_A)
         np.testing.assert_allclose(u, g_a, rtol=1e-12, atol=1e-12)
     vals = rig.diag()
     assert vals['lifecycle_state'] == 'inactive', vals
     assert int(vals['inactive_commands']) == 3, vals
-    assert int(vals['steps']) == 0                # no tracking step yet
-    rig.send_trajectory()                         # not tracking: refused, counted
+    assert int(vals['steps']) == 0  # no tracking step yet
+    rig.send_trajectory()  # not tracking: refused, counted
     assert probe.wait_for(lambda: 'joint_trajectory refused' in rig.proc.log()), rig.proc.log()
     assert int(rig.diag()['trajectory_rejected_not_active']) == 1
 
@@ -180,10 +189,10 @@ def test_configure_activate_deactivate_activate(rig):
     # the measured velocity: braked, then transferred, §0.4 R3), adapting
     assert _change(probe, Transition.TRANSITION_ACTIVATE), rig.proc.log()[-2000:]
     assert _state(probe) == 'active'
-    x1 = np.concatenate([Q_A, [0.2, -0.1]])       # moving: the reference starts with its velocity
+    x1 = np.concatenate([Q_A, [0.2, -0.1]])  # moving: the reference starts with its velocity
     t1, u1 = rig.step(Q_A, v=x1[2:])
     ref_obj, transfer = planner.initial_reference(law, t1 * 1e-9, Q_A, x1[2:])
-    assert transfer > 0.0                         # off the sine profile: a transfer onto it
+    assert transfer > 0.0  # off the sine profile: a transfer onto it
     ref1 = ref_obj.evaluate(t1 * 1e-9)
     np.testing.assert_array_equal(ref1[0], Q_A)
     np.testing.assert_array_equal(ref1[1], x1[2:])
@@ -195,7 +204,7 @@ def test_configure_activate_deactivate_activate(rig):
     assert 'the arm moves at the first state' in rig.proc.log()
     u1_exp, rate1 = law.evaluate(x1, ref1, th0)
     np.testing.assert_allclose(u1, u1_exp, rtol=1e-12, atol=1e-12)
-    assert np.abs(u1 - g_a).max() > 1e-3          # the law's output, not the holding torque
+    assert np.abs(u1 - g_a).max() > 1e-3  # the law's output, not the holding torque
     # the second state: one Euler step of the estimates from the first (dt from the stamps)
     x2 = np.concatenate([Q_A + 1e-3 * x1[2:], [0.1, 0.0]])
     t2, u2 = rig.step(x2[:2], v=x2[2:])
@@ -213,8 +222,8 @@ def test_configure_activate_deactivate_activate(rig):
     assert probe.wait_for(lambda: len(fake.estimates()) >= 3)
     np.testing.assert_allclose(fake.estimates()[-1].position, th3, rtol=1e-12, atol=1e-12)
     assert not np.allclose(th3, th0)
-    x2, th2 = x3, th3                            # the last state and estimates, below
-    rig.send_trajectory()                         # reference.source profile: wrong_source
+    x2, th2 = x3, th3  # the last state and estimates, below
+    rig.send_trajectory()  # reference.source profile: wrong_source
     assert probe.wait_for(lambda: 'refused: reference.source' in rig.proc.log())
     vals = rig.diag()
     assert vals['lifecycle_state'] == 'active', vals
@@ -230,7 +239,7 @@ def test_configure_activate_deactivate_activate(rig):
     assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
     np.testing.assert_allclose(stops[0].data, _gravity(x2[:2], th2), rtol=1e-12, atol=1e-12)
     assert _state(probe) == 'inactive'
-    g_b = _gravity(Q_B, th2)                      # moved by hand to Q_B: held there
+    g_b = _gravity(Q_B, th2)  # moved by hand to Q_B: held there
     for _ in range(3):
         _t, u = rig.step(Q_B)
         np.testing.assert_allclose(u, g_b, rtol=1e-12, atol=1e-12)
@@ -274,12 +283,13 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
     if state == 'inactive':
         assert _change(probe, Transition.TRANSITION_CLEANUP)
     assert _state(probe) == 'unconfigured'
-    assert rig.silent(Q_A) == []                 # cleaned up: nothing commanded
+    assert rig.silent(Q_A) == []  # cleaned up: nothing commanded
 
     # in the descriptor's range (0..1e4), refused by the law: mu1 = 5*3 - 25 - 1 < 0
     (r,) = _set(fake, alpha2=5.0)
-    assert r.successful, r.reason               # unconfigured: judged at configure
+    assert r.successful, r.reason  # unconfigured: judged at configure
     from robot_hinf_control.control.conditions import GainError
+
     with pytest.raises(GainError):
         _law(alpha2=5.0)
     assert not _change(probe, Transition.TRANSITION_CONFIGURE)
@@ -304,7 +314,7 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
     assert _shutdown(probe, rig.proc) == 0, rig.proc.log()[-3000:]
     log = rig.proc.log()
     assert log.count('shutdown: commanded zero effort [0.0, 0.0] N m') == 1, log[-2000:]
-    assert 'shutting down: commanded' not in log        # no second stop command
+    assert 'shutting down: commanded' not in log  # no second stop command
     time.sleep(0.2)
     answered, _stops, lost = split_commands(fake.commands()[n:])
     assert (len(answered), len(lost)) == (0, 0)
@@ -312,8 +322,9 @@ def test_failed_configure_stays_unconfigured_then_shutdown_exits_0(rig):
 
 
 def _start(tmp_path, params=None):
-    cfg = write_params(tmp_path / 'p.yaml', controller=params or {'law': 'adaptive_hinf',
-                                                                 'state_timeout': 5.0})
+    cfg = write_params(
+        tmp_path / 'p.yaml', controller=params or {'law': 'adaptive_hinf', 'state_timeout': 5.0}
+    )
     return NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
 
 
@@ -326,7 +337,7 @@ def _track(proc, probe, fake, q=Q_A, n=5):
     for _ in range(n):
         t += 1_000_000
         u = fake.step(t, position=q, velocity=(0.0, 0.0))
-    assert np.abs(u).max() > 10.0                 # tracking torques, not zero
+    assert np.abs(u).max() > 10.0  # tracking torques, not zero
     return t
 
 
@@ -360,7 +371,7 @@ def test_sigint_sends_one_zero_stop_command_and_exits_0(tmp_path):
         n = len(fake.commands())
         assert proc.stop(signal.SIGINT) == 0, proc.log()[-3000:]
         assert probe.wait_for(lambda: len(fake.commands()) > n), 'stop command lost'
-        time.sleep(0.2)                       # room for a wrong second one (none may come)
+        time.sleep(0.2)  # room for a wrong second one (none may come)
         answered, stops, lost = split_commands(fake.commands()[n:])
         assert (len(answered), len(stops), len(lost)) == (0, 1, 0)
         assert list(stops[0].data) == [0.0, 0.0]
@@ -375,11 +386,16 @@ TRAJ_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'reference.source':
 
 def _accepted_or_refused(proc, probe, n_before):
     """Wait for the controller's verdict on one more trajectory: 'accepted' or 'refused'."""
+
     def verdict():
         log = proc.log()
         acc = log.count('points accepted')
-        return 'accepted' if acc > n_before[0] else ('refused' if log.count(
-            'joint_trajectory refused') > n_before[1] else None)
+        return (
+            'accepted'
+            if acc > n_before[0]
+            else ('refused' if log.count('joint_trajectory refused') > n_before[1] else None)
+        )
+
     assert probe.wait_for(lambda: verdict() is not None), proc.log()[-2000:]
     return verdict()
 
@@ -395,22 +411,26 @@ def test_trajectory_sent_between_activation_and_the_first_state(tmp_path):
     try:
         rig.t_ns = _track(proc, probe, rig.fake)
         assert _change(probe, Transition.TRANSITION_DEACTIVATE)
-        rig.step(Q_A)                                     # inactive: gravity answer
+        rig.step(Q_A)  # inactive: gravity answer
         assert _change(probe, Transition.TRANSITION_ACTIVATE)
         log = proc.log()
         before = (log.count('points accepted'), log.count('joint_trajectory refused'))
-        rig.send_trajectory(positions=Q_B)                # 1 point, 2 s, stamp 0
+        rig.send_trajectory(positions=Q_B)  # 1 point, 2 s, stamp 0
         verdict = _accepted_or_refused(proc, probe, before)
-        for _ in range(300):                              # 0.3 s of states at Q_A
+        for _ in range(300):  # 0.3 s of states at Q_A
             t, _u = rig.step(Q_A)
         m = rig.reference_at(t)
         moved = np.abs(np.array(m.position) - Q_A).max()
         vals = rig.diag()
-        print(f'\nverdict {verdict}; reference moved {moved:.3e} rad in 0.3 s; '
-              f"accepted {vals['trajectories_accepted']}, rejected {vals['trajectories_rejected']}")
+        print(
+            f'\nverdict {verdict}; reference moved {moved:.3e} rad in 0.3 s; '
+            f"accepted {vals['trajectories_accepted']}, rejected {vals['trajectories_rejected']}"
+        )
         if verdict == 'accepted':
-            assert moved > 1e-3, ('accepted and counted, but the reference still holds Q_A: '
-                                  'the trajectory was dropped at the first state')
+            assert moved > 1e-3, (
+                'accepted and counted, but the reference still holds Q_A: '
+                'the trajectory was dropped at the first state'
+            )
         else:
             assert int(vals['trajectory_rejected_not_active']) == 1, vals
             np.testing.assert_array_equal(m.position, Q_A)
@@ -425,6 +445,7 @@ def test_trajectory_sent_after_reset_before_the_next_state(tmp_path):
     no 'now' to start from: it must be refused (or held back), and the controller must go on
     answering states."""
     from test_nodes import _reset
+
     probe = shared_probe()
     rig = Rig(probe, None)
     proc = rig.proc = _start(tmp_path, TRAJ_PARAMS)
@@ -434,11 +455,15 @@ def test_trajectory_sent_after_reset_before_the_next_state(tmp_path):
         log = proc.log()
         before = (log.count('points accepted'), log.count('joint_trajectory refused'))
         rig.send_trajectory(positions=Q_B)
-        probe.wait_for(lambda: proc.proc.poll() is not None or
-                       proc.log().count('points accepted') > before[0] or
-                       proc.log().count('joint_trajectory refused') > before[1])
+        probe.wait_for(
+            lambda: (
+                proc.proc.poll() is not None
+                or proc.log().count('points accepted') > before[0]
+                or proc.log().count('joint_trajectory refused') > before[1]
+            )
+        )
         assert proc.proc.poll() is None, 'the controller died: ' + proc.log()[-2500:]
-        rig.t_ns = 1_000_000                               # after ~/reset: a new timeline
+        rig.t_ns = 1_000_000  # after ~/reset: a new timeline
         rig.fake.step(rig.t_ns, position=Q_A, velocity=(0.0, 0.0))
     finally:
         rc = proc.stop()

@@ -9,6 +9,7 @@ library writes are covered the other way too: cut, they read as a prefix and
 ``read_bag``: test_bag_io.test_reader_accepts_foreign_mcap and
 test_bag_compression.test_mcap_library_zstd_bag_through_analyze_bag.)
 """
+
 import os
 import signal
 import subprocess
@@ -28,8 +29,7 @@ N = 3000
 
 
 def _payload(k):
-    return cdr.encode_joint_state(k * 1_000_000, NAMES, [float(k), 0.5], [0.0, 0.0],
-                                  [1.0, -float(k)])
+    return cdr.encode_joint_state(k * 1_000_000, NAMES, [float(k), 0.5], [0.0, 0.0], [1.0, -float(k)])
 
 
 def _stream_library(f):
@@ -37,6 +37,7 @@ def _stream_library(f):
     end (or cut) of the file, and the exception that stopped it (None at a footer)."""
     from mcap.records import Message
     from mcap.stream_reader import StreamReader
+
     got = []
     try:
         for rec in StreamReader(f, validate_crcs=True).records:
@@ -49,14 +50,18 @@ def _stream_library(f):
 
 def _library_indexed_count(path):
     from mcap.reader import make_reader
+
     with open(path, 'rb') as f:
         return sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
 
 
 def _is_prefix(js, m):
-    return (len(js) == m and np.array_equal(js.position[:, 0], np.arange(m)) and
-            np.array_equal(js.stamps_ns, np.arange(m) * 1_000_000) and
-            np.array_equal(js.effort[:, 1], -np.arange(m)))
+    return (
+        len(js) == m
+        and np.array_equal(js.position[:, 0], np.arange(m))
+        and np.array_equal(js.stamps_ns, np.arange(m) * 1_000_000)
+        and np.array_equal(js.effort[:, 1], -np.arange(m))
+    )
 
 
 def test_sigkilled_writer_exact_prefix_and_library_reads_every_complete_chunk(tmp_path):
@@ -87,7 +92,7 @@ def test_sigkilled_writer_exact_prefix_and_library_reads_every_complete_chunk(tm
         b = read_bag(folder)
     assert b.truncated
     m = len(b['joint_states'])
-    assert N - 200 < m < N                       # only the buffered chunk is lost
+    assert N - 200 < m < N  # only the buffered chunk is lost
     assert _is_prefix(b['joint_states'], m)
     # the library: its indexed reader refuses the file (no footer) ...
     with pytest.raises(Exception):
@@ -108,6 +113,7 @@ def test_sigkilled_writer_exact_prefix_and_library_reads_every_complete_chunk(tm
 
 def _write_ours(folder):
     from robot_hinf_control.bag import BagWriter
+
     w = BagWriter(folder, chunk_size=20000)
     w.add_topic('joint_states', 'sensor_msgs/msg/JointState')
     for k in range(N):
@@ -118,16 +124,22 @@ def _write_ours(folder):
 
 def _write_library(folder, compression):
     from mcap.writer import CompressionType, Writer
+
     os.makedirs(folder)
     path = os.path.join(folder, os.path.basename(folder) + '_0.mcap')
     with open(path, 'wb') as f:
-        w = Writer(f, chunk_size=20000, compression={'none': CompressionType.NONE,
-                                                     'zstd': CompressionType.ZSTD}[compression])
+        w = Writer(
+            f,
+            chunk_size=20000,
+            compression={'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD}[compression],
+        )
         w.start(profile='ros2', library='mcap python (test)')
-        sid = w.register_schema('sensor_msgs/msg/JointState', 'ros2msg',
-                                full_text('sensor_msgs/msg/JointState').encode())
-        cid = w.register_channel('/joint_states', 'cdr', sid, {'offered_qos_profiles': '',
-                                                               'topic_type_hash': ''})
+        sid = w.register_schema(
+            'sensor_msgs/msg/JointState', 'ros2msg', full_text('sensor_msgs/msg/JointState').encode()
+        )
+        cid = w.register_channel(
+            '/joint_states', 'cdr', sid, {'offered_qos_profiles': '', 'topic_type_hash': ''}
+        )
         for k in range(N):
             w.add_message(cid, k * 1_000_000, _payload(k), k * 1_000_000, k + 1)
         w.finish()
@@ -135,8 +147,7 @@ def _write_library(folder, compression):
 
 
 @pytest.mark.parametrize('writer', ['ours-none', 'mcap-none', 'mcap-zstd'])
-def test_cut_anywhere_ours_is_an_exact_prefix_never_shorter_than_the_library(tmp_path,
-                                                                               writer):
+def test_cut_anywhere_ours_is_an_exact_prefix_never_shorter_than_the_library(tmp_path, writer):
     """A file cut at any byte (a write cut short): ours reads an exact prefix, with at least
     the library StreamReader's messages (which never yields a damaged one), and strictly more
     when the cut falls inside an uncompressed chunk; recover_bag finalizes every cut."""
@@ -167,6 +178,6 @@ def test_cut_anywhere_ours_is_an_exact_prefix_never_shorter_than_the_library(tmp
             assert recover_bag(cut)['message_count'] == m
             assert _library_indexed_count(cp) == m
     if comp == 'none':
-        assert more >= 6       # the complete records of the partly written chunk
+        assert more >= 6  # the complete records of the partly written chunk
     else:
-        assert more == 0       # a compressed chunk is all or nothing, for both
+        assert more == 0  # a compressed chunk is all or nothing, for both

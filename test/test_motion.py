@@ -10,6 +10,7 @@
   5-waypoint JointTrajectory sent to the elastic arm (continuous variant, §5).
 * The effort-rate limit and the gravity torque of the estimated model.
 """
+
 import numpy as np
 import pytest
 
@@ -42,9 +43,13 @@ def _baseline(config):
     return _BASE[config]
 
 
-OFF_REFERENCE = [('config/panda.yaml', PANDA_HOME), ('config/panda.yaml', 'offset'),
-                 ('config/ur5e.yaml', UR5E_HOME), ('config/ur5e.yaml', 'offset')]
-AFTER_TRANSFER_S = 0.5     # the short run: the transfer and this much of the profile after it
+OFF_REFERENCE = [
+    ('config/panda.yaml', PANDA_HOME),
+    ('config/panda.yaml', 'offset'),
+    ('config/ur5e.yaml', UR5E_HOME),
+    ('config/ur5e.yaml', 'offset'),
+]
+AFTER_TRANSFER_S = 0.5  # the short run: the transfer and this much of the profile after it
 
 
 def _started_off(config, start, full):
@@ -99,8 +104,10 @@ def test_urdf_arm_started_off_the_reference_ends_like_the_shipped_run(config, st
     res, m, law, q0, T = _started_off(config, start, full=True)
     _check_the_transfer(res, m, law, q0, T)
     _, m0 = _baseline(config)
-    assert abs(m.e1_norm_rms_window / m0.e1_norm_rms_window - 1) < 0.03, \
-        (m.e1_norm_rms_window, m0.e1_norm_rms_window)
+    assert abs(m.e1_norm_rms_window / m0.e1_norm_rms_window - 1) < 0.03, (
+        m.e1_norm_rms_window,
+        m0.e1_norm_rms_window,
+    )
 
 
 def test_paper_start_on_the_reference_has_no_transfer():
@@ -125,7 +132,7 @@ def test_hold_and_trajectory_sources_hold_the_measured_position():
 def test_profile_outside_the_urdf_limits_is_refused():
     plant, law, _ = _setup('config/panda.yaml')
     p = dict(law.params)
-    p['trajectory.offset'] = [0.0, -0.3, 0.0, -0.2, 0.0, 2.0, 0.8]   # joint 4 up to 0.1 > -0.07 - margin
+    p['trajectory.offset'] = [0.0, -0.3, 0.0, -0.2, 0.0, 2.0, 0.8]  # joint 4 up to 0.1 > -0.07 - margin
     with pytest.raises(GainError, match='panda_joint4'):
         planner.check_reference_params(make_law(p))
 
@@ -134,16 +141,18 @@ def test_gravity_torque_is_the_model_gravity():
     """g(q, theta) = Y(q, 0, 0, 0) theta: the closed form's g(q) with theta = a, and the
     URDF model's gravity (Pinocchio) with the nominal standard parameters."""
     from robot_hinf_control.model.dynamics import gravity
+
     plant, law, _ = _setup('config/paper_rigid.yaml')
     q = np.array([0.3, -1.1])
-    np.testing.assert_allclose(planner.gravity_torque(law, q, law.nominal.a), gravity(q, law.nominal.a),
-                               rtol=1e-13)
-    np.testing.assert_allclose(planner.gravity_torque(law, q, law.thhat0), gravity(q, law.thhat0),
-                               rtol=1e-13)
+    np.testing.assert_allclose(
+        planner.gravity_torque(law, q, law.nominal.a), gravity(q, law.nominal.a), rtol=1e-13
+    )
+    np.testing.assert_allclose(planner.gravity_torque(law, q, law.thhat0), gravity(q, law.thhat0), rtol=1e-13)
     plant, law, _ = _setup('config/panda.yaml')
     q = np.array(PANDA_HOME)
-    np.testing.assert_allclose(planner.gravity_torque(law, q, law.nominal_theta),
-                               law.robot.gravity(q), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(
+        planner.gravity_torque(law, q, law.nominal_theta), law.robot.gravity(q), rtol=1e-9, atol=1e-9
+    )
 
 
 def _saturating(anti_windup):
@@ -153,11 +162,22 @@ def _saturating(anti_windup):
     recapture's own cap on the update (recapture_adaptation, RL) is off: this compares the
     anti-windup rules alone."""
     lim = [200.0, 60.0]
-    plant, law, _ = _setup('config/paper_rigid.yaml',
-                           sim={'disturbance.profile': 'steps', 'disturbance.amplitude': [120.0, 30.0],
-                                'disturbance.t_start': 1.0, 'disturbance.t_end': 2.0, 'effort_limit': lim},
-                           controller={'effort_limit': lim, 'anti_windup': anti_windup,
-                                       'recapture_error': 0.5, 'recapture_adaptation': 'on'})
+    plant, law, _ = _setup(
+        'config/paper_rigid.yaml',
+        sim={
+            'disturbance.profile': 'steps',
+            'disturbance.amplitude': [120.0, 30.0],
+            'disturbance.t_start': 1.0,
+            'disturbance.t_end': 2.0,
+            'effort_limit': lim,
+        },
+        controller={
+            'effort_limit': lim,
+            'anti_windup': anti_windup,
+            'recapture_error': 0.5,
+            'recapture_adaptation': 'on',
+        },
+    )
     res = simulate(plant, law, 8.0)
     sat = np.any(np.abs(res.u) >= law.effort_limit * (1 - 1e-12), axis=1)
     return res, law, sat
@@ -169,7 +189,7 @@ def test_anti_windup_freezes_the_estimates_while_saturated():
     res_f, law, sat_f = _saturating('freeze')
     res_n, _, sat_n = _saturating('none')
     assert res_f.extra.get('diverged_at') is None and res_n.extra.get('diverged_at') is None
-    assert 0.5 < sat_f.sum() * 1e-3 < 1.5, sat_f.sum()       # it does saturate, about a second
+    assert 0.5 < sat_f.sum() * 1e-3 < 1.5, sat_f.sum()  # it does saturate, about a second
     k = np.flatnonzero(sat_f[:-1])
     # freeze: the update of every saturated period is dropped, so th_{k+1} = th_k there
     np.testing.assert_array_equal(res_f.thhat[k + 1], res_f.thhat[k])
@@ -196,19 +216,27 @@ def test_effort_rate_limit_bounds_every_change():
     assert du.max() <= 200.0 * 1e-3 * (1 + 1e-12)
     plant0, law0, _ = _setup('config/paper_rigid.yaml')
     res0 = simulate(plant0, law0, 2.0)
-    assert np.abs(np.diff(res0.u, axis=0)).max() > 0.4    # the limit does act on this run
+    assert np.abs(np.diff(res0.u, axis=0)).max() > 0.4  # the limit does act on this run
 
 
 def test_theorem2_with_a_trajectory_source_keeps_the_bound():
     """A 5-waypoint trajectory spliced into a hold on the elastic arm; the continuous variant
     with the slack of §5: R(t) + S(t) = 0 up to integration error, so R <= tol along a reference
     built by the trajectory machinery (C^4 at every knot, §0.4)."""
-    plant, law, sim_p = _setup('config/elastic.yaml', sim={'disturbance.profile': 'paper'},
-                               controller={'reference.source': 'trajectory'})
+    plant, law, sim_p = _setup(
+        'config/elastic.yaml',
+        sim={'disturbance.profile': 'paper'},
+        controller={'reference.source': 'trajectory'},
+    )
     x0 = plant.initial_state()
     ref, _ = planner.initial_reference(law, 0.0, x0[:2])
-    pts = [(0.5, [0.05, 0.0], [], []), (1.0, [0.1, -0.05], [], []), (1.5, [0.05, 0.05], [], []),
-           (2.0, [0.0, 0.1], [], []), (2.5, [0.0, 0.0], [], [])]
+    pts = [
+        (0.5, [0.05, 0.0], [], []),
+        (1.0, [0.1, -0.05], [], []),
+        (1.5, [0.05, 0.05], [], []),
+        (2.0, [0.0, 0.1], [], []),
+        (2.5, [0.0, 0.0], [], []),
+    ]
     info = planner.apply_trajectory(law, ref, 0.2, ['joint1', 'joint2'], pts)
     assert info['t_end'] >= 2.7 - 1e-9
     res = simulate(plant, law, 3.5, variant='continuous', reference=ref)

@@ -7,6 +7,7 @@
 * A driver stamping its states with its own wall clock at 100 Hz and 1 kHz (time.time_ns(),
   the publisher's clock, with the jitter of a Python loop): 0 rejected, 0 restarts.
 """
+
 import json
 import os
 import subprocess
@@ -27,21 +28,42 @@ from robot_hinf_control.simulation import experiment as E  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-UR5E_OFF = '[0.8,-0.5,2.1,-1.0,-0.77,0.9]'    # config/ur5e.yaml's profile start + 0.4 rad
+UR5E_OFF = '[0.8,-0.5,2.1,-1.0,-0.77,0.9]'  # config/ur5e.yaml's profile start + 0.4 rad
 
 
-@pytest.mark.parametrize('name, extra', [('panda_offset.yaml', []),
-                                         ('ur5e.yaml', [f'sim.initial_positions={UR5E_OFF}'])])
+@pytest.mark.parametrize(
+    'name, extra', [('panda_offset.yaml', []), ('ur5e.yaml', [f'sim.initial_positions={UR5E_OFF}'])]
+)
 def test_arm_started_off_its_reference_over_the_graph(tmp_path, name, extra):
     cfg = os.path.join(ROOT, 'config', name)
     out = tmp_path / 'graph'
     sets = [a for x in extra for a in ('--set', x)]
-    proc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.run_experiment', cfg,
-                           '--duration', '1.5', '--output', str(out)] + sets, capture_output=True,
-                          text=True, timeout=300, cwd=ROOT, env=ros_env())
+    proc = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'robot_hinf_control.cli.run_experiment',
+            cfg,
+            '--duration',
+            '1.5',
+            '--output',
+            str(out),
+        ]
+        + sets,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+        env=ros_env(),
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    doc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', str(out),
-                          '--json', '-'], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    doc = subprocess.run(
+        [sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', str(out), '--json', '-'],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert doc.returncode == 0, doc.stderr
     (run,) = json.loads(doc.stdout)['bags'].values()
     over = E.parse_set(extra) if extra else None
@@ -59,8 +81,11 @@ def test_arm_started_off_its_reference_over_the_graph(tmp_path, name, extra):
 
 @pytest.fixture(scope='module')
 def wall_controller(tmp_path_factory):
-    yield from controller_process(tmp_path_factory, 'wallctrl', {
-        'law': 'adaptive_hinf', 'reference_time': 'first_state', 'reference.source': 'hold'})
+    yield from controller_process(
+        tmp_path_factory,
+        'wallctrl',
+        {'law': 'adaptive_hinf', 'reference_time': 'first_state', 'reference.source': 'hold'},
+    )
 
 
 @pytest.mark.parametrize('rate_hz, seconds', [(100.0, 3.0), (1000.0, 2.0)])
@@ -75,11 +100,12 @@ def test_wall_clock_stamps_from_the_publisher_are_all_accepted(wall_controller, 
         period = 1.0 / rate_hz
         nxt = time.monotonic()
         for _ in range(n):
-            t_ns = time.time_ns()      # the driver's own clock, taken, then sent
+            t_ns = time.time_ns()  # the driver's own clock, taken, then sent
             fake.state(t_ns, position=(0.2, -0.3), velocity=(0.0, 0.0))
             sent.append(t_ns)
             nxt += period
             time.sleep(max(nxt - time.monotonic(), 0.0))
+
     th = threading.Thread(target=driver)
     th.start()
     th.join(timeout=seconds * 10 + 30)

@@ -7,6 +7,7 @@
 * SIGINT / SIGTERM -> exit code 0 without a traceback; entry points importable;
 * the hand-written CDR codec agrees with rclpy's serializer.
 """
+
 import itertools
 import math
 import signal
@@ -15,7 +16,15 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import WAIT_S, NodeProcess, ProbeProgress, answered_stamp, shared_probe, split_commands, write_params
+from ros_fixtures import (
+    WAIT_S,
+    NodeProcess,
+    ProbeProgress,
+    answered_stamp,
+    shared_probe,
+    split_commands,
+    write_params,
+)
 
 CTRL = 'robot_hinf_control.nodes.controller_node'
 SIM = 'sim_node.node'
@@ -29,9 +38,11 @@ def _no_traceback(proc):
 
 # --------------------------------------------------------------------------- pure checks
 
+
 def test_entry_points_importable():
     import importlib
     import os
+
     for mod in (CTRL, SIM):
         assert callable(importlib.import_module(mod).main)
     setup = open(os.path.join(os.path.dirname(os.path.dirname(__file__)), 'setup.py')).read()
@@ -45,18 +56,20 @@ def test_cdr_codec_matches_rclpy():
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from robot_hinf_control.bag import cdr
+
     t_ns = 12 * NS + 345
     for names in [(), ('a',), ('joint1', 'joint2'), ('abcdef',), ('abcdefg', 'x', 'joint1_motor')]:
         for frame in ('', 'abc', 'frame_x'):
             for lens in itertools.product(sorted({0, len(names)}), repeat=3):
                 arrs = [np.arange(k, dtype=float) + 0.5 for k in lens]
-                m = JointState(name=list(names), position=list(arrs[0]), velocity=list(arrs[1]),
-                               effort=list(arrs[2]))
+                m = JointState(
+                    name=list(names), position=list(arrs[0]), velocity=list(arrs[1]), effort=list(arrs[2])
+                )
                 m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = 12, 345, frame
                 ref = serialize_message(m)
                 mine = cdr.encode_joint_state(t_ns, names, *arrs, frame_id=frame)
                 assert deserialize_message(mine, JointState) == m
-                assert len(mine) <= len(ref)          # rclpy may pad, we do not
+                assert len(mine) <= len(ref)  # rclpy may pad, we do not
                 d = cdr.decode_joint_state_arrays(ref)
                 assert d[0] == t_ns and d[1] == tuple(names)
                 for a, b in zip(d[2:], arrs):
@@ -72,7 +85,8 @@ def test_cdr_codec_matches_rclpy():
         mine = cdr.encode_float64_multiarray(data)
         assert list(deserialize_message(mine, Float64MultiArray).data) == data
         np.testing.assert_array_equal(
-            cdr.decode_float64_multiarray(serialize_message(Float64MultiArray(data=data))), data)
+            cdr.decode_float64_multiarray(serialize_message(Float64MultiArray(data=data))), data
+        )
     m = Float64MultiArray(data=[1.0, 2.0])
     m.layout.dim = [MultiArrayDimension(label='xy', size=2, stride=2)]
     np.testing.assert_array_equal(cdr.decode_float64_multiarray(serialize_message(m)), [1.0, 2.0])
@@ -80,32 +94,51 @@ def test_cdr_codec_matches_rclpy():
         cdr.decode_joint_state_arrays(cdr.encode_joint_state(0, ('joint1',), [1.0])[:-6])
     # diagnostics (raw in both nodes)
     from diagnostic_msgs.msg import DiagnosticArray
-    statuses = [(1, '/sim', 'late', 'robot_hinf_control', {'rate': 998.25, 'missed': 3}),
-                (0, 'x', '', '', {})]
+
+    statuses = [
+        (1, '/sim', 'late', 'robot_hinf_control', {'rate': 998.25, 'missed': 3}),
+        (0, 'x', '', '', {}),
+    ]
     d = deserialize_message(cdr.encode_diagnostic_array(t_ns, statuses), DiagnosticArray)
     assert (d.header.stamp.sec, d.header.stamp.nanosec) == (12, 345)
-    assert [(s.level, s.name, s.message, s.hardware_id, [(v.key, v.value) for v in s.values])
-            for s in d.status] == [
+    assert [
+        (s.level, s.name, s.message, s.hardware_id, [(v.key, v.value) for v in s.values]) for s in d.status
+    ] == [
         (b'\x01', '/sim', 'late', 'robot_hinf_control', [('rate', '998.25'), ('missed', '3')]),
-        (b'\x00', 'x', '', '', [])]
+        (b'\x00', 'x', '', '', []),
+    ]
 
 
 # ------------------------------------------------------------------ lockstep == offline
 
-LOCKSTEP_SIM = {'mode': 'lockstep', 'duration': 1.2, 'rate_hz': 1000.0,
-                'initial_positions': [0.05, -0.03], 'initial_velocities': [0.1, 0.0],
-                'disturbance.profile': 'paper'}
+LOCKSTEP_SIM = {
+    'mode': 'lockstep',
+    'duration': 1.2,
+    'rate_hz': 1000.0,
+    'initial_positions': [0.05, -0.03],
+    'initial_velocities': [0.1, 0.0],
+    'disturbance.profile': 'paper',
+}
 LOCKSTEP_CTRL = {'law': 'adaptive_hinf', 'state_timeout': 5.0}
 ELASTIC = {'model': 'elastic_2link'}
 LOCKSTEP_CASES = {
     'rigid_adaptive_hinf': (dict(LOCKSTEP_SIM, publish_clock=True), LOCKSTEP_CTRL),
     # Theorem 2 on the elastic arm: 4 joints in joint_states, motor disturbances, more estimates
-    'elastic_adaptive_hinf': (dict(LOCKSTEP_SIM, duration=0.4, **ELASTIC),
-                              dict(LOCKSTEP_CTRL, law='elastic_adaptive_hinf', gamma=1.0,
-                                   adaptation_gain=[200.0, 200.0, 1.0, 1.0, 1.0, 1.0], **ELASTIC)),
+    'elastic_adaptive_hinf': (
+        dict(LOCKSTEP_SIM, duration=0.4, **ELASTIC),
+        dict(
+            LOCKSTEP_CTRL,
+            law='elastic_adaptive_hinf',
+            gamma=1.0,
+            adaptation_gain=[200.0, 200.0, 1.0, 1.0, 1.0, 1.0],
+            **ELASTIC,
+        ),
+    ),
     # a law without estimates (publishes none), with effort saturation in the controller
-    'elastic_motor_pd_saturated': (dict(LOCKSTEP_SIM, duration=0.3, **ELASTIC),
-                                   dict(LOCKSTEP_CTRL, law='motor_pd', effort_limit=20.0, **ELASTIC)),
+    'elastic_motor_pd_saturated': (
+        dict(LOCKSTEP_SIM, duration=0.3, **ELASTIC),
+        dict(LOCKSTEP_CTRL, law='motor_pd', effort_limit=20.0, **ELASTIC),
+    ),
 }
 
 
@@ -146,12 +179,14 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
     if law.n_estimates:
         topics.append('controller/parameter_estimates')
     try:
-        subs = [probe.subscribe(Float64MultiArray if t == 'effort_commands' else JointState, t)
-                for t in topics]
+        subs = [
+            probe.subscribe(Float64MultiArray if t == 'effort_commands' else JointState, t) for t in topics
+        ]
         if not law.n_estimates:
             probe.subscribe(JointState, 'controller/parameter_estimates')
         if sim_p.get('publish_clock'):
             from rosgraph_msgs.msg import Clock
+
             probe.subscribe(Clock, '/clock')
             topics.append('/clock')
         # the probe paces the lockstep sim as a recorder would (recorder/progress): on a loaded
@@ -167,8 +202,9 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
         assert _wait_matched(subs[:2]), ctrl.log()
         # lockstep: the run takes as long as the machine needs, every state is answered
         assert sim.wait(WAIT_S) == 0, sim.log()
-        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), \
-            [len(probe.messages(t)) for t in topics]
+        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), [
+            len(probe.messages(t)) for t in topics
+        ]
         assert ctrl.proc.poll() is None
         assert ctrl.stop(signal.SIGINT) == 0
         _no_traceback(ctrl)
@@ -198,6 +234,7 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
 
     def stamps(msgs):
         return np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs], dtype=np.int64)
+
     for msgs in (err,) + ((est,) if est else ()):
         np.testing.assert_array_equal(stamps(msgs), res.t_ns)
     np.testing.assert_array_equal(stamps(js), res.t_ns[first_js:])
@@ -209,8 +246,7 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
         np.testing.assert_allclose(np.array([m.position for m in est]), res.thhat, rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.array([m.data for m in cmd]), res.u, rtol=0, atol=1e-8)
     if dist:
-        np.testing.assert_allclose(np.array([m.effort for m in dist]), res.w[first_dist:],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.array([m.effort for m in dist]), res.w[first_dist:], rtol=0, atol=1e-12)
         assert list(dist[0].name) == list(plant.disturbance_names)
     if js:
         x = res.x[first_js:]
@@ -229,20 +265,26 @@ def test_lockstep_equals_offline_sampled(tmp_path, case):
         if plant.elastic:
             spring = plant.p[5:7] * (x[:, 4:6] - x[:, 0:2])
             np.testing.assert_allclose(eff[:, 0:2], spring, rtol=0, atol=1e-7)
-    assert np.abs(res.e1).max() > 1e-3         # the comparison is not trivially about zeros
+    assert np.abs(res.e1).max() > 1e-3  # the comparison is not trivially about zeros
     if sim_p.get('publish_clock'):
         clock = probe.messages('/clock')
         assert len(clock) == n
-        np.testing.assert_array_equal([c.clock.sec * NS + c.clock.nanosec for c in clock],
-                                      res.t_ns[n - len(clock):])
+        np.testing.assert_array_equal(
+            [c.clock.sec * NS + c.clock.nanosec for c in clock], res.t_ns[n - len(clock) :]
+        )
 
 
 # --------------------------------------------------------- controller against a fake sim
 
 # the fake sim jumps the arm to arbitrary states: the law is probed directly, with no
 # transfer from where the arm is (reference.start_tolerance wide; §0.4 has its own tests)
-CTRL_PARAMS = {'law': 'adaptive_hinf', 'state_timeout': 5.0, 'reference.start_tolerance': 10.0,
-               'recapture_error': 0.0, 'recapture_gap': 0.0}
+CTRL_PARAMS = {
+    'law': 'adaptive_hinf',
+    'state_timeout': 5.0,
+    'reference.start_tolerance': 10.0,
+    'recapture_error': 0.0,
+    'recapture_gap': 0.0,
+}
 TIMEOUT = 0.4
 
 
@@ -253,18 +295,26 @@ class FakeSim:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
+
         self.probe = probe
         self.JointState = JointState
         self.pub = probe.publisher(JointState, 'joint_states')
         self.raw_pub = self.pub
-        self.subs = [probe.subscribe(Float64MultiArray, 'effort_commands'),
-                     probe.subscribe(JointState, 'controller/parameter_estimates')]
+        self.subs = [
+            probe.subscribe(Float64MultiArray, 'effort_commands'),
+            probe.subscribe(JointState, 'controller/parameter_estimates'),
+        ]
         probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)
 
-    def state(self, t_ns, names=('joint1', 'joint2'), position=(0.01, -0.02),
-              velocity=(0.0, 0.1), effort=(0.0, 0.0)):
-        m = self.JointState(name=list(names), position=[float(v) for v in position],
-                            velocity=[float(v) for v in velocity], effort=[float(v) for v in effort])
+    def state(
+        self, t_ns, names=('joint1', 'joint2'), position=(0.01, -0.02), velocity=(0.0, 0.1), effort=(0.0, 0.0)
+    ):
+        m = self.JointState(
+            name=list(names),
+            position=[float(v) for v in position],
+            velocity=[float(v) for v in velocity],
+            effort=[float(v) for v in effort],
+        )
         m.header.stamp.sec, m.header.stamp.nanosec = int(t_ns // NS), int(t_ns % NS)
         self.pub.publish(m)
 
@@ -351,6 +401,7 @@ def _next(fake, dt_ns=1_000_000):
 
 def _reset(fake):
     from std_srvs.srv import Trigger
+
     res = fake.probe.call(Trigger, '/controller/reset', Trigger.Request())
     assert res.success, res.message
 
@@ -358,6 +409,7 @@ def _reset(fake):
 def test_bad_states_are_dropped_and_counted(controller):
     from robot_hinf_control.control.laws import make_law
     from robot_hinf_control.bag.cdr import encode_joint_state
+
     _proc, fake = controller
     law = make_law(CTRL_PARAMS)
     _reset(fake)
@@ -379,11 +431,25 @@ def test_bad_states_are_dropped_and_counted(controller):
         ('missing_name', dict(names=('joint1',), position=(0.0,), velocity=(0.0,), effort=(0.0,))),
         # a joint that is not controlled is ignored, but joint2 is still missing
         ('missing_name', dict(names=('joint1', 'elbow'))),
-        ('missing_name', dict(names=('joint1', 'joint3', 'elbow'), position=(0.0, 0.0, 0.0),
-                              velocity=(0.0, 0.0, 0.0), effort=(0.0, 0.0, 0.0))),
+        (
+            'missing_name',
+            dict(
+                names=('joint1', 'joint3', 'elbow'),
+                position=(0.0, 0.0, 0.0),
+                velocity=(0.0, 0.0, 0.0),
+                effort=(0.0, 0.0, 0.0),
+            ),
+        ),
         ('duplicate_name', dict(names=('joint1', 'joint1'))),
-        ('duplicate_name', dict(names=('joint1', 'joint2', 'tool', 'tool'), position=(0.0,) * 4,
-                                velocity=(0.0,) * 4, effort=(0.0,) * 4)),
+        (
+            'duplicate_name',
+            dict(
+                names=('joint1', 'joint2', 'tool', 'tool'),
+                position=(0.0,) * 4,
+                velocity=(0.0,) * 4,
+                effort=(0.0,) * 4,
+            ),
+        ),
         # the lengths are judged against the message's own names, extra ones included
         ('wrong_length', dict(names=('joint1', 'joint2', 'tool'))),
         ('wrong_length', dict(position=(0.0,))),
@@ -394,7 +460,7 @@ def test_bad_states_are_dropped_and_counted(controller):
     for kind, kw in bad:
         fake.state(_next(fake), **kw)
         expect[kind] = expect.get(kind, 0) + 1
-    fake.state(t1 - 500_000)              # older
+    fake.state(t1 - 500_000)  # older
     expect['old_stamp'] = 1
     fake.pub.publish(encode_joint_state(_next(fake), ('joint1', 'joint2'), [0.0, 0.0])[:-10])
     expect['malformed'] = 1
@@ -407,14 +473,14 @@ def test_bad_states_are_dropped_and_counted(controller):
     assert fake.answered_since(n_cmd) == [t1], ('a bad state was answered', fake.answered_since(n_cmd))
     np.testing.assert_array_equal(fake.answer(t1, n_cmd).data, u1)
     assert fake.answer(t1, n_cmd).layout.dim[0].label == f'stamp_ns:{t1:019d}'
-    st, vals = fake.fresh_diag()         # (a wrong second command would have come by now)
+    st, vals = fake.fresh_diag()  # (a wrong second command would have come by now)
     assert len(fake.estimates()) == n_est
     assert int(vals['commands_resent']) - int(before['commands_resent']) == 1, vals
     for kind, c in expect.items():
         assert int(vals[f'rejected_{kind}']) - int(before[f'rejected_{kind}']) == c, (kind, vals)
-    assert st.level == b'\x01'            # WARN: running with rejected inputs
+    assert st.level == b'\x01'  # WARN: running with rejected inputs
 
-    assert 'unknown_name' not in ' '.join(vals)      # extra names are no rejection any more
+    assert 'unknown_name' not in ' '.join(vals)  # extra names are no rejection any more
 
     # the estimator was not touched: the next valid state applies exactly one Euler step
     # from the last accepted state, with dt from the stamps (names in another order, and a
@@ -422,8 +488,13 @@ def test_bad_states_are_dropped_and_counted(controller):
     t2 = _next(fake)
     th2 = law.thhat0 + (t2 - t1) * 1e-9 * rate1
     law.post_step(th2)
-    u2 = fake.step(t2, names=('joint2', 'gripper_joint', 'joint1'), position=(-0.02, 7.0, 0.01),
-                   velocity=(0.1, math.nan, 0.0), effort=(0.0, 1.0, 0.0))
+    u2 = fake.step(
+        t2,
+        names=('joint2', 'gripper_joint', 'joint1'),
+        position=(-0.02, 7.0, 0.01),
+        velocity=(0.1, math.nan, 0.0),
+        effort=(0.0, 1.0, 0.0),
+    )
     # exactly two commands since the bad states: the re-sent one and this answer
     assert fake.answered_since(n_cmd) == [t1, t2], fake.answered_since(n_cmd)
     assert fake.probe.wait_for(lambda: len(fake.estimates()) >= n_est + 1)
@@ -440,6 +511,7 @@ def test_bad_states_are_dropped_and_counted(controller):
 def _set(fake, **values):
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
+
     req = SetParameters.Request()
     req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
     return fake.probe.call(SetParameters, '/controller/set_parameters', req).results
@@ -448,6 +520,7 @@ def _set(fake, **values):
 def _get(fake, *names):
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
+
     req = GetParameters.Request(names=list(names))
     res = fake.probe.call(GetParameters, '/controller/get_parameters', req)
     return [parameter_value_to_python(v) for v in res.values]
@@ -455,6 +528,7 @@ def _get(fake, *names):
 
 def test_live_gain_change_and_refusal(controller):
     from robot_hinf_control.control.laws import make_law
+
     _proc, fake = controller
     x = np.array([0.01, -0.02, 0.0, 0.1])
 
@@ -463,20 +537,19 @@ def test_live_gain_change_and_refusal(controller):
     (r,) = _set(fake, alpha2=5.0)
     assert not r.successful and 'mu1' in r.reason, r.reason
     # outside the descriptor's numerically safe range: refused by rclpy before the law sees it
-    for bad in (dict(gamma=-1.0), dict(gamma=1e-200), dict(adaptation_gain=[1e300]),
-                dict(kp=[1e300, 1.0])):
+    for bad in (dict(gamma=-1.0), dict(gamma=1e-200), dict(adaptation_gain=[1e300]), dict(kp=[1e300, 1.0])):
         (r,) = _set(fake, **bad)
-        assert not r.successful and ('out of range' in r.reason or 'outside' in r.reason), \
-            (bad, r.reason)
+        assert not r.successful and ('out of range' in r.reason or 'outside' in r.reason), (bad, r.reason)
     (r,) = _set(fake, law='pd')
-    assert not r.successful                          # read-only
+    assert not r.successful  # read-only
     assert _get(fake, 'beta1', 'alpha2', 'gamma') == [3.0, 1.5, 0.1]
     _reset(fake)
     t = _next(fake)
     u = fake.step(t)
     law = make_law(CTRL_PARAMS)
-    np.testing.assert_allclose(u, law.evaluate(x, law.reference(t * 1e-9), law.thhat0)[0],
-                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        u, law.evaluate(x, law.reference(t * 1e-9), law.thhat0)[0], rtol=1e-12, atol=1e-12
+    )
 
     (r,) = _set(fake, gamma=0.2)
     assert r.successful, r.reason
@@ -494,6 +567,7 @@ def test_live_gain_change_and_refusal(controller):
 
 def test_reset_restores_initial_estimates(controller):
     from robot_hinf_control.control.laws import make_law
+
     _proc, fake = controller
     law = make_law(CTRL_PARAMS)
     n = len(fake.estimates())
@@ -505,7 +579,7 @@ def test_reset_restores_initial_estimates(controller):
     _reset(fake)
     n = len(fake.estimates())
     fake.t_ns = 1_000_000
-    fake.step(fake.t_ns)        # after ~/reset stamps from the start again are accepted
+    fake.step(fake.t_ns)  # after ~/reset stamps from the start again are accepted
     assert fake.probe.wait_for(lambda: len(fake.estimates()) > n)
     np.testing.assert_array_equal(fake.estimates()[-1].position, law.thhat0)
     assert fake.estimates()[-1].header.stamp.nanosec == 1_000_000
@@ -520,7 +594,7 @@ def test_state_timeout_zero_effort_and_error(controller):
     n = len(fake.commands())
     # no state for longer than state_timeout: zeros every 20 ms (waited for, not slept)
     assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 2)
-    later = fake.commands()[n:]             # (the answer to t came before n: one publisher, in order)
+    later = fake.commands()[n:]  # (the answer to t came before n: one publisher, in order)
     assert all(list(m.data) == [0.0, 0.0] for m in later)
     assert {answered_stamp(m) for m in later} == {-1}
     st, vals = fake.fresh_diag()
@@ -547,6 +621,7 @@ def test_lost_state_holds_against_gravity(controller):
     had (the published ones), stamped -1 (answering no state)."""
     from robot_hinf_control.motion import planner
     from robot_hinf_control.control.laws import make_law
+
     _proc, fake = controller
     (r, r2) = _set(fake, state_timeout=TIMEOUT, **{'stop_behavior.lost_state': 'gravity'})
     assert r.successful and r2.successful
@@ -555,22 +630,24 @@ def test_lost_state_holds_against_gravity(controller):
     t = _next(fake)
     fake.step(t, position=q)
     assert fake.probe.wait_for(lambda: fake.estimate(t, n_est) is not None)
-    th = np.array(fake.estimate(t, n_est).position)   # published with the answer to t
+    th = np.array(fake.estimate(t, n_est).position)  # published with the answer to t
     n = len(fake.commands())
     assert fake.probe.wait_for(lambda: len(fake.commands()) > n + 3)
     held = fake.commands()[n:]
     assert {answered_stamp(m) for m in held} == {-1}
     expected = planner.gravity_torque(make_law(CTRL_PARAMS), np.array(q), th)
     # the estimates of the last answered step (its pending update is discarded at the timeout)
-    np.testing.assert_allclose(np.array([m.data for m in held]), np.tile(expected, (len(held), 1)),
-                               rtol=1e-9, atol=1e-9)
-    assert np.abs(expected).max() > 10.0      # gravity of the paper's arm: not a zero command
+    np.testing.assert_allclose(
+        np.array([m.data for m in held]), np.tile(expected, (len(held), 1)), rtol=1e-9, atol=1e-9
+    )
+    assert np.abs(expected).max() > 10.0  # gravity of the paper's arm: not a zero command
     fake.step(_next(fake, 700_000_000))
     (r,) = _set(fake, state_timeout=CTRL_PARAMS['state_timeout'])
     assert r.successful
 
 
 # --------------------------------------------------------------------------- signals
+
 
 def test_controller_exits_0_on_sigterm(tmp_path):
     proc = NodeProcess(CTRL, tmp_path / 'c.log', namespace='/sigterm_test')
@@ -583,13 +660,15 @@ def test_controller_exits_0_on_sigterm(tmp_path):
 def test_realtime_loop_runs_and_both_exit_0(tmp_path):
     """Realtime sim (unbounded) + controller in their own namespace; SIGTERM the sim and SIGINT
     the controller while running."""
-    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': 'realtime', 'duration': 0.0},
-                       controller={'state_timeout': 2.0})
+    cfg = write_params(
+        tmp_path / 'p.yaml', sim={'mode': 'realtime', 'duration': 0.0}, controller={'state_timeout': 2.0}
+    )
     ctrl = NodeProcess(CTRL, tmp_path / 'c.log', cfg, namespace='/rt_test')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/rt_test')
     probe = shared_probe()
     try:
         from diagnostic_msgs.msg import DiagnosticArray
+
         probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)
         assert sim.wait_log('starting', WAIT_S), sim.log()
 
@@ -598,9 +677,11 @@ def test_realtime_loop_runs_and_both_exit_0(tmp_path):
                 for st in arr.status:
                     if st.name == '/rt_test/sim':
                         return {kv.key: kv.value for kv in st.values}
+
         # behaviour, not rates: the loop runs and answers (a rate bound flakes on a busy host)
-        assert probe.wait_for(lambda: sim_diag() is not None and
-                              int(sim_diag()['state_index']) > 500), sim.log()
+        assert probe.wait_for(lambda: sim_diag() is not None and int(sim_diag()['state_index']) > 500), (
+            sim.log()
+        )
         vals = sim_diag()
         assert int(vals['rejected_total']) == 0 and math.isnan(float(vals['diverged_at_s'])), vals
         assert sim.stop(signal.SIGTERM) == 0, sim.log()

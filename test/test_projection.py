@@ -1,10 +1,17 @@
 """Projections of Theorem 2: smooth Pi of (21) (§2.5), Proj_D of (24)/(27) and the map onto D (§2.6)."""
+
 import math
 
 import numpy as np
 import pytest
 
-from robot_hinf_control.control.projection import in_d, map_onto_d, map_onto_d_inplace, proj_d, smooth_projection
+from robot_hinf_control.control.projection import (
+    in_d,
+    map_onto_d,
+    map_onto_d_inplace,
+    proj_d,
+    smooth_projection,
+)
 
 DELTA = 400.0
 B = 2.0  # alpha^2
@@ -16,11 +23,12 @@ def pi_ref(th, tau, delta):
     if th >= delta or tau >= 0:
         return tau
     y = min(max((th - delta / 2) / (delta / 2), 0.0), 1.0)
-    f = 3 * y * y - 2 * y ** 3
+    f = 3 * y * y - 2 * y**3
     return 0.0 if f == 0 else f ** (-tau) * tau
 
 
 # ----------------------------------------------------------------------------- (21)
+
 
 @pytest.mark.parametrize('th, tau', [(500.0, -3.0), (400.0, -3.0), (250.0, 2.0), (250.0, 0.0), (100.0, 0.0)])
 def test_first_branch(th, tau):
@@ -55,8 +63,8 @@ def test_c1_across_tau_zero():
         pm = smooth_projection(th, -eps, DELTA, 1.0)
         pp = smooth_projection(th, eps, DELTA, 1.0)
         assert abs(pm[0] - pp[0]) < 3 * eps
-        assert pm[2] == pytest.approx(pp[2], abs=1e-5)   # dPi/dtau -> 1 from both sides
-        assert abs(pm[1]) < 1e-5                         # dPi/dth -> 0
+        assert pm[2] == pytest.approx(pp[2], abs=1e-5)  # dPi/dtau -> 1 from both sides
+        assert abs(pm[1]) < 1e-5  # dPi/dth -> 0
     assert smooth_projection(th, 0.0, DELTA, 1.0) == (0.0, 0.0, 1.0)
 
 
@@ -106,9 +114,9 @@ def boundary_points(n):
     pts = []
     for _ in range(n):
         kind = RNG.integers(3)
-        if kind == 0:      # face 1 only
+        if kind == 0:  # face 1 only
             pts.append((B, -RNG.exponential(3.0)))
-        elif kind == 1:    # face 2 only
+        elif kind == 1:  # face 2 only
             s1 = B + RNG.exponential(3.0)
             pts.append((s1, s1 - B))
         else:
@@ -143,9 +151,9 @@ def test_proj_d_on_boundary_cone_and_dissipative():
 
 def test_proj_d_vertex_rules():
     # both faces block: n1^T tau > 0 (tau1 < 0) and n2^T tau > 0 (tau2 > tau1)
-    assert proj_d(B, 0.0, -3.0, -1.0, B) == (0.0, -1.0)      # tau2 <= 0 -> (0, tau2)
-    assert proj_d(B, 0.0, -1.0, 3.0, B) == (1.0, 1.0)        # tau1 + tau2 >= 0 -> c2
-    assert proj_d(B, 0.0, -3.0, 1.0, B) == (0.0, 0.0)        # otherwise 0
+    assert proj_d(B, 0.0, -3.0, -1.0, B) == (0.0, -1.0)  # tau2 <= 0 -> (0, tau2)
+    assert proj_d(B, 0.0, -1.0, 3.0, B) == (1.0, 1.0)  # tau1 + tau2 >= 0 -> c2
+    assert proj_d(B, 0.0, -3.0, 1.0, B) == (0.0, 0.0)  # otherwise 0
     # only face 2 blocks at the vertex: (0, tau2) is rejected by face 2, c2 accepted
     assert proj_d(B, 0.0, 1.0, 3.0, B) == (2.0, 2.0)
     # only face 1 blocks at the vertex
@@ -173,12 +181,13 @@ def test_estimates_stay_in_d_under_adversarial_rates():
             y = s + dt * np.array(p)
             before = np.linalg.norm(y - theta)
             s = np.array(map_onto_d(y[0], y[1], B))
-            assert in_d(s, B, tol=1e-12)   # face 2 holds up to rounding (a few ulps)
-            assert np.linalg.norm(s - theta) <= before + 1e-12   # the map never moves away
+            assert in_d(s, B, tol=1e-12)  # face 2 holds up to rounding (a few ulps)
+            assert np.linalg.norm(s - theta) <= before + 1e-12  # the map never moves away
         assert np.all(np.isfinite(s)) and dist0 >= 0
 
 
 # ----------------------------------------------------------------------------- map onto D
+
 
 def test_map_onto_d_is_euclidean_projection():
     samples = np.concatenate([random_point_of_d(300), boundary_points(100), [[B, 0.0]]])

@@ -6,6 +6,7 @@ The "controller" is the probe, answering every state after a sleep: a realtime s
 for fresh commands (sim.lag_policy = wait) then runs far below real time. No rate is asserted
 beyond "below 0.9 when forced to"; every wait is generous.
 """
+
 import signal
 import time
 
@@ -17,26 +18,35 @@ from test_faults import FakeController, _sim_diag
 from test_nodes import SIM, _no_traceback
 
 NS = 1_000_000_000
-SLOW_S = 0.005                   # the probe answers each state after this long (5 periods)
+SLOW_S = 0.005  # the probe answers each state after this long (5 periods)
 
 
 def _level(st):
-    return st.level[0] if isinstance(st.level, bytes) else int(st.level)   # WARN = 1
+    return st.level[0] if isinstance(st.level, bytes) else int(st.level)  # WARN = 1
 
 
 def _slow_answer(enc):
     def answer(m):
         time.sleep(SLOW_S)
         return enc.encode(m.header.stamp.sec * NS + m.header.stamp.nanosec, (0.0, 0.0))
+
     return answer
 
 
 def test_realtime_sim_warns_when_real_time_is_lost(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from robot_hinf_control.bag.cdr import CommandEncoder
-    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': 'realtime', 'duration': 0.0,
-                                                 'lag_policy': 'wait', 'realtime_priority': 0,
-                                                 'disturbance.profile': 'none'})
+
+    cfg = write_params(
+        tmp_path / 'p.yaml',
+        sim={
+            'mode': 'realtime',
+            'duration': 0.0,
+            'lag_policy': 'wait',
+            'realtime_priority': 0,
+            'disturbance.profile': 'none',
+        },
+    )
     probe = shared_probe()
     probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)
     fc = FakeController(probe, _slow_answer(CommandEncoder(2)), ns='/rtf')
@@ -44,9 +54,11 @@ def test_realtime_sim_warns_when_real_time_is_lost(tmp_path):
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/rtf')
     name = '/rtf/sim'
     try:
+
         def lost():
             st, vals = _sim_diag(probe, name)
             return st is not None and _level(st) == 1 and 'real time lost' in st.message
+
         assert probe.wait_for(lost), (_sim_diag(probe, name), sim.log())
         st, vals = _sim_diag(probe, name)
         assert float(vals['realtime_factor']) < 0.9, vals
@@ -72,9 +84,11 @@ def test_realtime_sim_warns_when_real_time_is_lost(tmp_path):
 def test_lockstep_reports_the_factor_without_a_warning(tmp_path):
     """Lockstep is not meant to keep real time: the factor is in the summary, no WARN."""
     from robot_hinf_control.bag.cdr import CommandEncoder
-    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': 'lockstep', 'duration': 0.3,
-                                                 'realtime_priority': 0,
-                                                 'disturbance.profile': 'none'})
+
+    cfg = write_params(
+        tmp_path / 'p.yaml',
+        sim={'mode': 'lockstep', 'duration': 0.3, 'realtime_priority': 0, 'disturbance.profile': 'none'},
+    )
     probe = shared_probe()
     fc = FakeController(probe, _slow_answer(CommandEncoder(2)), ns='/rtl')
     sim = NodeProcess(SIM, tmp_path / 's.log', cfg, namespace='/rtl')
@@ -93,12 +107,14 @@ def test_lockstep_reports_the_factor_without_a_warning(tmp_path):
 
 def _stall_once(enc, at, stall_s, log):
     """Answer every state at once, but stall stall_s once at state ``at``; log (wall, stamp)."""
+
     def answer(m):
         t = m.header.stamp.sec * NS + m.header.stamp.nanosec
         log.append((time.monotonic_ns(), t))
         if len(log) == at:
             time.sleep(stall_s)
         return enc.encode(t, (0.0, 0.0))
+
     return answer
 
 
@@ -106,9 +122,17 @@ def _offset_shift(tmp_path, catch_up, ns):
     """How much later (wall clock against simulated time) the states come after a 30 ms
     stall of the controller than before it [s]."""
     from robot_hinf_control.bag.cdr import CommandEncoder
-    cfg = write_params(tmp_path / f'c{catch_up}.yaml', sim={
-        'mode': 'realtime', 'duration': 1.5, 'catch_up': catch_up, 'realtime_priority': 0,
-        'disturbance.profile': 'none'})
+
+    cfg = write_params(
+        tmp_path / f'c{catch_up}.yaml',
+        sim={
+            'mode': 'realtime',
+            'duration': 1.5,
+            'catch_up': catch_up,
+            'realtime_priority': 0,
+            'disturbance.profile': 'none',
+        },
+    )
     probe = shared_probe()
     log = []
     FakeController(probe, _stall_once(CommandEncoder(2), 400, 0.030, log), ns=ns)
@@ -128,9 +152,12 @@ def _offset_shift(tmp_path, catch_up, ns):
     return float(np.median(after) - np.median(before))
 
 
-@pytest.mark.xfail(strict=False, reason='a wall-clock claim (30 ms of stall against the '
-                   'schedule): failed once on a quiet machine, passes most runs; the catch-up '
-                   'is measured by bench/bench_realtime.py (docs/benchmarks.md)')
+@pytest.mark.xfail(
+    strict=False,
+    reason='a wall-clock claim (30 ms of stall against the '
+    'schedule): failed once on a quiet machine, passes most runs; the catch-up '
+    'is measured by bench/bench_realtime.py (docs/benchmarks.md)',
+)
 def test_a_late_controller_costs_no_simulated_time_with_catch_up(tmp_path):
     """catch_up: after the controller stalled 30 ms (30 periods), the ticks due meanwhile
     follow at once (each still waiting for its own answer), so 0.8 s later the states are
@@ -139,5 +166,6 @@ def test_a_late_controller_costs_no_simulated_time_with_catch_up(tmp_path):
     the two runs, which a uniformly slower (loaded) machine leaves alone: ideally 30 ms."""
     kept = _offset_shift(tmp_path, 50, '/cu50')
     lost = _offset_shift(tmp_path, 0, '/cu0')
-    assert lost - kept > 0.015, (f'catch_up 50: {kept * 1e3:.1f} ms later, catch_up 0: '
-                                 f'{lost * 1e3:.1f} ms later after the 30 ms stall')
+    assert lost - kept > 0.015, (
+        f'catch_up 50: {kept * 1e3:.1f} ms later, catch_up 0: {lost * 1e3:.1f} ms later after the 30 ms stall'
+    )

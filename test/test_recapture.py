@@ -6,6 +6,7 @@ command for command_timeout, then zero effort: the arm falls 3-7 rad and moves a
 ones where the recapture without the brake and the freeze ran the arm away or saturated it
 for seconds (bench/bench_stall_recovery.py sweeps them all).
 """
+
 import numpy as np
 import pytest
 
@@ -33,7 +34,7 @@ def test_a_fallen_arm_is_braked_and_brought_back_within_3_s(t0):
     t, e = res.t, res.e1
     (t_r,) = res.extra['recaptures']
     assert t0 + 3.0 <= t_r < t0 + 3.0 + 2e-3
-    assert np.max(np.abs(e[(t >= t0) & (t < t_r)])) > 2.5          # the arm did fall
+    assert np.max(np.abs(e[(t >= t0) & (t < t_r)])) > 2.5  # the arm did fall
     after = t >= t_r
     lim = np.asarray(law.effort_limit, float)
     saturated = np.mean(np.any(np.abs(res.u[after]) >= lim * (1 - 1e-12), axis=1))
@@ -45,7 +46,7 @@ def test_a_fallen_arm_is_braked_and_brought_back_within_3_s(t0):
     k = np.flatnonzero(after & (t < t_r + 1.0))
     speed = np.linalg.norm(np.diff(res.thhat[k], axis=0), axis=1) / law_dt(res)
     assert speed.max() <= cap * (1 + 1e-9), (speed.max(), cap)
-    assert speed.max() > 0.5 * cap                                  # limited, not frozen
+    assert speed.max() > 0.5 * cap  # limited, not frozen
 
 
 def law_dt(res):
@@ -69,8 +70,7 @@ def test_learning_from_the_stall_transient_winds_the_estimates_up():
     recapture's transient winds the estimates up until the saturated arm spins away (what the
     freeze prevents)."""
     res, law = stalled(6.5, 'on')
-    assert res.extra.get('diverged_at') is not None or \
-        np.max(np.abs(res.e1[res.t >= res.t[-1] - 1.0])) > 1.0
+    assert res.extra.get('diverged_at') is not None or np.max(np.abs(res.e1[res.t >= res.t[-1] - 1.0])) > 1.0
 
 
 def test_an_arm_moving_at_the_first_state_is_braked_first_offline_as_in_the_node():
@@ -80,6 +80,7 @@ def test_an_arm_moving_at_the_first_state_is_braked_first_offline_as_in_the_node
     estimates hold half the arm's weight), and the compiled loop (simulate) and the node's step
     order (simulate_stepwise) agree."""
     from robot_hinf_control.simulation.simulate import simulate
+
     over = {'sim': {'initial_positions': [0.3, -0.5], 'initial_velocities': [-3.0, 4.0]}}
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), over), 6.0)
     runs = [f(make_plant(sim_p), make_law(ctrl_p), 6.0) for f in (simulate, simulate_stepwise)]
@@ -90,7 +91,7 @@ def test_an_arm_moving_at_the_first_state_is_braked_first_offline_as_in_the_node
         assert np.max(np.abs(res.e1[res.t >= 5.0])) < 0.05
         lim = np.asarray(make_law(ctrl_p).effort_limit, float)
         assert np.mean(np.any(np.abs(res.u) >= lim * (1 - 1e-12), axis=1)) < 0.1
-        assert not np.allclose(res.thhat[100], res.thhat[0])     # adapting from the start
+        assert not np.allclose(res.thhat[100], res.thhat[0])  # adapting from the start
     np.testing.assert_allclose(runs[0].x, runs[1].x, rtol=0, atol=1e-9)
 
 
@@ -98,8 +99,10 @@ def test_frozen_initial_estimates_would_drop_the_arm():
     """Why a first plan adapts: the same start with the estimates held at thhat0 (half the
     true parameters) the whole time cannot hold the arm's weight: it hangs 0.9 rad below its
     reference (with the adaptation frozen over the transfer only, it fell and spun away)."""
-    over = {'sim': {'initial_positions': [0.2, 0.2], 'initial_velocities': [1.0, -1.0]},
-            'controller': {'adaptation_gain': [1e-12]}}
+    over = {
+        'sim': {'initial_positions': [0.2, 0.2], 'initial_velocities': [1.0, -1.0]},
+        'controller': {'adaptation_gain': [1e-12]},
+    }
     sim_p, ctrl_p = resolved(merge(load_config(CONFIG), over), 4.0)
     res = simulate_stepwise(make_plant(sim_p), make_law(ctrl_p), 4.0)
     assert res.extra.get('diverged_at') is not None or np.max(np.abs(res.e1[-500:])) > 0.5

@@ -5,6 +5,7 @@
 * SIGKILL while publishing -> the file reads (truncation warning) and holds an exact prefix of
   what was published, missing at most the last ~1 s; recover_bag makes it a conformant bag.
 """
+
 import os
 import signal
 import subprocess
@@ -57,22 +58,24 @@ class Publisher:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
+
         self.node = rclpy.create_node('sim', context=ctx)
         self.node.declare_parameter('model', 'rigid_2link')
         self.node.declare_parameter('mass', [1.5, 2.5])
         self.node.declare_parameter('rate_hz', 1000.0)
-        data = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        data = QoSProfile(
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+        )
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self.pubs = {
             'joint_states': self.node.create_publisher(JointState, 'joint_states', data),
-            'effort_commands': self.node.create_publisher(Float64MultiArray, 'effort_commands',
-                                                          data),
+            'effort_commands': self.node.create_publisher(Float64MultiArray, 'effort_commands', data),
             'controller/tracking_error': self.node.create_publisher(
-                JointState, 'controller/tracking_error', data),
-            'sim/true_parameters': self.node.create_publisher(JointState,
-                                                              'sim/true_parameters', latched),
+                JointState, 'controller/tracking_error', data
+            ),
+            'sim/true_parameters': self.node.create_publisher(JointState, 'sim/true_parameters', latched),
         }
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
@@ -111,8 +114,17 @@ class Publisher:
 
 
 def start_recorder(out, *extra):
-    cmd = [sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder', '--ros-args',
-           '-p', f'output:={out}', '-p', 'parameter_timeout:=5.0', *extra]
+    cmd = [
+        sys.executable,
+        '-m',
+        'robot_hinf_control.nodes.bag_recorder',
+        '--ros-args',
+        '-p',
+        f'output:={out}',
+        '-p',
+        'parameter_timeout:=5.0',
+        *extra,
+    ]
     log = open(str(out) + '.log', 'w')
     proc = subprocess.Popen(cmd, env=_env(), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
     end = time.monotonic() + WAIT_S
@@ -157,8 +169,7 @@ def test_sigterm_records_everything(ros, tmp_path):
         ctrl = rclpy.create_node('controller', context=ros, start_parameter_services=False)
         evpub = getattr(ctrl, '_parameter_event_publisher', None)
         end = time.monotonic() + WAIT_S
-        while evpub is not None and evpub.get_subscription_count() < 1 and \
-                time.monotonic() < end:
+        while evpub is not None and evpub.get_subscription_count() < 1 and time.monotonic() < end:
             time.sleep(0.05)
         ctrl.declare_parameter('law', 'adaptive_hinf')
         ctrl.declare_parameter('gamma', 0.2)
@@ -169,7 +180,7 @@ def test_sigterm_records_everything(ros, tmp_path):
         for k in range(n):
             pub.publish_step(k, topics)
             if k % 50 == 0:
-                time.sleep(0.02)   # ~1.5 kHz bursts, well inside the depth of 1000
+                time.sleep(0.02)  # ~1.5 kHz bursts, well inside the depth of 1000
         # let parameters be fetched (the `sim` node answers; there is no `controller`)
         end = time.monotonic() + WAIT_S
         while time.monotonic() < end:
@@ -183,13 +194,20 @@ def test_sigterm_records_everything(ros, tmp_path):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         from rclpy.parameter import Parameter
         from rclpy.qos import QoSProfile
+
         diag = pub.node.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
         end = time.monotonic() + WAIT_S
         while diag.get_subscription_count() < 1 and time.monotonic() < end:
             time.sleep(0.05)
         da = DiagnosticArray()
-        da.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name='sim', message='ok',
-                                      values=[KeyValue(key='rate', value='1000')])]
+        da.status = [
+            DiagnosticStatus(
+                level=DiagnosticStatus.OK,
+                name='sim',
+                message='ok',
+                values=[KeyValue(key='rate', value='1000')],
+            )
+        ]
         diag.publish(da)
         pub.node.set_parameters([Parameter('rate_hz', value=500.0)])
         time.sleep(1.0)
@@ -201,8 +219,9 @@ def test_sigterm_records_everything(ros, tmp_path):
     log = open(str(out) + '.log').read()
     assert rc == 0, log
     assert 'recorder ready' in log and 'parameters of sim in custom_data[sim_parameters]' in log, log
-    assert 'parameters of controller in custom_data[controller_parameters] (from its ' \
-        '/parameter_events' in log, log
+    assert (
+        'parameters of controller in custom_data[controller_parameters] (from its /parameter_events' in log
+    ), log
     assert not os.path.exists(out / '.ready')
     run_check_bag(out, '--expect-topic', f'/joint_states:sensor_msgs/msg/JointState:{n}')
     b = read_bag(out)
@@ -215,18 +234,19 @@ def test_sigterm_records_everything(ros, tmp_path):
     assert len(b['effort_commands']) == n
     assert np.array_equal(b['effort_commands'].data[:, 0], np.arange(n))
     assert len(b['sim/true_parameters']) == 1
-    assert b.topics['/sim/true_parameters'].offered_qos_profiles[0]['durability'] == \
-        'transient_local'
+    assert b.topics['/sim/true_parameters'].offered_qos_profiles[0]['durability'] == 'transient_local'
     assert np.all(np.diff(b['joint_states'].log_time_ns) >= 0)
     import yaml
+
     simp = yaml.safe_load(b.custom_data['sim_parameters'])
     assert simp['model'] == 'rigid_2link' and simp['mass'] == [1.5, 2.5]
     assert simp['rate_hz'] == 1000.0
     ctrlp = yaml.safe_load(b.custom_data['controller_parameters'])
     assert ctrlp['law'] == 'adaptive_hinf' and ctrlp['gamma'] == 0.2
     events = [e for e in b['/parameter_events'].decode() if e.node == '/sim']
-    assert any(p.name == 'rate_hz' and p.value.double_value == 500.0
-               for e in events for p in e.changed_parameters), (events, log)
+    assert any(
+        p.name == 'rate_hz' and p.value.double_value == 500.0 for e in events for p in e.changed_parameters
+    ), (events, log)
     # the recorder's own status (recorded / lost per topic) is recorded too: leave it out
     d = [m for m in b['/diagnostics'].decode() if m.status[0].name != '/recorder']
     assert len(d) == 1 and d[0].status[0].values[0].value == '1000', (d, log)
@@ -284,8 +304,14 @@ def test_max_duration_and_refuses_existing_bag(ros, tmp_path):
     assert os.path.isfile(out / 'metadata.yaml')
     # a second recorder into the same folder refuses (exit 1, bag untouched)
     before = open(out / 'metadata.yaml').read()
-    cmd = [sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder', '--ros-args',
-           '-p', f'output:={out}']
+    cmd = [
+        sys.executable,
+        '-m',
+        'robot_hinf_control.nodes.bag_recorder',
+        '--ros-args',
+        '-p',
+        f'output:={out}',
+    ]
     r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=30, cwd=ROOT)
     assert r.returncode == 1 and 'already holds a bag' in (r.stdout + r.stderr)
     assert open(out / 'metadata.yaml').read() == before
@@ -302,6 +328,7 @@ def test_sigint_finalizes(ros, tmp_path):
             pub.publish_step(k, ['joint_states'])
         # a topic outside the contract: subscribed once its publisher shows the type
         from std_msgs.msg import String
+
         cp = pub.node.create_publisher(String, '/custom_topic', 10)
         end = time.monotonic() + WAIT_S
         while cp.get_subscription_count() < 1 and time.monotonic() < end:
@@ -331,21 +358,31 @@ def test_recover_command_finalizes_a_killed_recording(ros, tmp_path):
         for k in range(300):
             pub.publish_step(k, ['joint_states'])
             time.sleep(0.002)
-        time.sleep(1.2)                      # past a chunk flush
+        time.sleep(1.2)  # past a chunk flush
         proc.kill()
         proc.wait(timeout=10)
     finally:
         cleanup(proc, pub)
-    r = subprocess.run([sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder',
-                        '--recover', str(out)], capture_output=True, text=True, timeout=60,
-                       env=_env(), cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder', '--recover', str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=_env(),
+        cwd=ROOT,
+    )
     assert r.returncode == 0 and 'recovered' in r.stdout, r.stdout + r.stderr
-    b = read_bag(out)                        # finalized: no truncation warning any more
+    b = read_bag(out)  # finalized: no truncation warning any more
     assert not b.truncated and len(b['joint_states']) == 300
     run_check_bag(out)
-    r = subprocess.run([sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder',
-                        '--recover', str(tmp_path / 'nope')], capture_output=True, text=True,
-                       timeout=60, env=_env(), cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, '-m', 'robot_hinf_control.nodes.bag_recorder', '--recover', str(tmp_path / 'nope')],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=_env(),
+        cwd=ROOT,
+    )
     assert r.returncode == 1 and 'cannot recover' in r.stderr, r.stderr
 
 
@@ -355,6 +392,7 @@ def test_topic_of_another_type_is_reported_not_recorded(ros, tmp_path):
     import yaml
     from std_msgs.msg import Float64MultiArray
     from robot_hinf_control.analysis.bag_runs import analyze_bag
+
     out = tmp_path / 'typed'
     proc = start_recorder(out, '-p', 'topics:=[joint_states, disturbance, controller/tracking_error]')
     pub = None
@@ -393,6 +431,7 @@ def test_parameter_fetch_survives_turns_longer_than_its_retry_interval(ros):
     CI, stop 22)."""
     from rclpy.executors import SingleThreadedExecutor
     from robot_hinf_control.nodes.recorder.parameters import ParamFetch
+
     target = rclpy.create_node('slow_target', context=ros)
     target.declare_parameter('model', 'rigid_2link')
     target.declare_parameter('mass', [1.5, 2.5])
@@ -409,15 +448,15 @@ def test_parameter_fetch_survives_turns_longer_than_its_retry_interval(ros):
             ex.spin_once(timeout_sec=0.05)
         turns = 0
         while not done and turns < 8:
-            fetch.step(done.append)            # the recorder's slow tick: step, then spin
+            fetch.step(done.append)  # the recorder's slow tick: step, then spin
             for _ in range(8):
                 ex.spin_once(timeout_sec=0.0)
-            end = time.monotonic() + 0.5       # the target answers what it was asked
+            end = time.monotonic() + 0.5  # the target answers what it was asked
             while time.monotonic() < end:
                 ex_target.spin_once(timeout_sec=0.05)
             turns += 1
             if not done:
-                time.sleep(2.0)                # the rest of a turn that drains a backlog
+                time.sleep(2.0)  # the rest of a turn that drains a backlog
         assert done, f'no parameters after {turns} turns of 2.5 s (state {fetch.state})'
         assert turns <= 4, turns
         assert fetch.result['model'] == 'rigid_2link'

@@ -8,6 +8,7 @@ DDS) with the recorder stalled (SIGSTOP, then SIGCONT) in the middle of a run.
   recorder lost is counted exactly, per topic, from the publishers' sequence numbers, and
   equals published - recorded; analyze_bag puts it at the top of its notes.
 """
+
 import os
 import re
 import signal
@@ -18,11 +19,17 @@ from ros_fixtures import NodeProcess, write_params
 from test_nodes import CTRL, SIM, _no_traceback
 
 REC = 'robot_hinf_control.nodes.bag_recorder'
-TOPICS = ('/joint_states', '/disturbance', '/effort_commands', '/controller/tracking_error',
-          '/controller/reference', '/controller/parameter_estimates')
+TOPICS = (
+    '/joint_states',
+    '/disturbance',
+    '/effort_commands',
+    '/controller/tracking_error',
+    '/controller/reference',
+    '/controller/parameter_estimates',
+)
 
 
-NO_STATE_LABEL = 'stamp_ns:-'     # -1: the watchdog's zeros, -2: a stop command
+NO_STATE_LABEL = 'stamp_ns:-'  # -1: the watchdog's zeros, -2: a stop command
 
 
 def _count(bag):
@@ -30,14 +37,19 @@ def _count(bag):
     commands answering no state (watchdog, stop) also under 'no_state'."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     path = [os.path.join(bag, f) for f in os.listdir(bag) if f.endswith('.mcap')][0]
     counts = {'no_state': 0}
     with open(path, 'rb') as f:
         for _schema, channel, _message, msg in make_reader(
-                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            if channel.topic == '/effort_commands' and msg.layout.dim and \
-                    msg.layout.dim[0].label.startswith(NO_STATE_LABEL):
+            if (
+                channel.topic == '/effort_commands'
+                and msg.layout.dim
+                and msg.layout.dim[0].label.startswith(NO_STATE_LABEL)
+            ):
                 counts['no_state'] += 1
     return counts
 
@@ -45,8 +57,11 @@ def _count(bag):
 def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
     # the controller's shipped state_timeout (0.5 s): a lockstep sim that waits longer for
     # the recorder is not a lost sim
-    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': mode, 'duration': duration},
-                       recorder={'output': str(tmp_path / 'bag'), 'qos_depth': recorder_depth})
+    cfg = write_params(
+        tmp_path / 'p.yaml',
+        sim={'mode': mode, 'duration': duration},
+        recorder={'output': str(tmp_path / 'bag'), 'qos_depth': recorder_depth},
+    )
     rec = NodeProcess(REC, tmp_path / 'rec.log', cfg)
     ctrl = sim = None
     try:
@@ -72,7 +87,7 @@ def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
     finally:
         for p in (sim, ctrl, rec):
             if p is not None:
-                p.stop()          # resumes a recorder left stopped, then stops it
+                p.stop()  # resumes a recorder left stopped, then stops it
 
 
 def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
@@ -100,13 +115,13 @@ def test_lockstep_with_a_stalled_recorder_loses_nothing(tmp_path):
 def test_realtime_losses_are_counted_exactly(tmp_path):
     import yaml
     from robot_hinf_control.analysis.bag_runs import analyze_bag
+
     # the recorder's queues are 100 deep here (the writers' 1000): after the stall the samples
     # the writers kept overflow them for sure, so the counting path is exercised
     # (a stall shorter than ~1 s: beside a writer that goes on at 1 kHz, a longer one was seen
     # to wedge Fast DDS's shared-memory delivery to the stopped reader for good, a trailing loss
     # no sequence number can reveal; see the README's not-done list)
-    bag, rec, ctrl, sim = _graph(tmp_path, 'realtime', 4.0, stall_at=0.5, stall_s=0.8,
-                                 recorder_depth=100)
+    bag, rec, ctrl, sim = _graph(tmp_path, 'realtime', 4.0, stall_at=0.5, stall_s=0.8, recorder_depth=100)
     counts = _count(str(bag))
     with open(os.path.join(bag, 'metadata.yaml')) as f:
         md = yaml.safe_load(f)['rosbag2_bagfile_information']
@@ -119,8 +134,12 @@ def test_realtime_losses_are_counted_exactly(tmp_path):
     published['/joint_states'] += int(r.group(1))
     m = re.search(r'controller stopped: (\d+) states answered', ctrl.log())
     assert m, ctrl.log()[-2000:]
-    for t in ('/effort_commands', '/controller/tracking_error', '/controller/reference',
-              '/controller/parameter_estimates'):
+    for t in (
+        '/effort_commands',
+        '/controller/tracking_error',
+        '/controller/reference',
+        '/controller/parameter_estimates',
+    ):
         published[t] = int(m.group(1))
     # and the commands answering no state (a stop command at the end, after the stall), and
     # the last command published again for a state the sim resent (commands_resent)
@@ -148,9 +167,13 @@ def test_a_sigkilled_recording_keeps_its_loss_count_and_recover_clears_ready(tmp
     import sys
     import yaml
     from ros_fixtures import ROOT, ros_env
+
     bag = tmp_path / 'bag'
-    cfg = write_params(tmp_path / 'p.yaml', sim={'mode': 'realtime', 'duration': 8.0},
-                       recorder={'output': str(bag), 'qos_depth': 100})
+    cfg = write_params(
+        tmp_path / 'p.yaml',
+        sim={'mode': 'realtime', 'duration': 8.0},
+        recorder={'output': str(bag), 'qos_depth': 100},
+    )
     rec = NodeProcess(REC, tmp_path / 'rec.log', cfg)
     ctrl = sim = None
     try:
@@ -167,7 +190,7 @@ def test_a_sigkilled_recording_keeps_its_loss_count_and_recover_clears_ready(tmp
         finally:
             rec.proc.send_signal(signal.SIGCONT)
         assert rec.wait_log('samples lost before this one', 20), rec.log()[-3000:]
-        time.sleep(2.5)                 # the recorder saves a new loss within a second
+        time.sleep(2.5)  # the recorder saves a new loss within a second
         rec.proc.send_signal(signal.SIGKILL)
         rec.proc.wait(10)
     finally:
@@ -176,8 +199,14 @@ def test_a_sigkilled_recording_keeps_its_loss_count_and_recover_clears_ready(tmp
                 p.stop()
     assert (bag / '.ready').exists()
     (bag / 'metadata.yaml').unlink()
-    proc = subprocess.run([sys.executable, '-m', REC, '--recover', str(bag)], capture_output=True,
-                          text=True, timeout=120, cwd=ROOT, env=ros_env())
+    proc = subprocess.run(
+        [sys.executable, '-m', REC, '--recover', str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+        env=ros_env(),
+    )
     assert proc.returncode == 0, proc.stderr
     assert not (bag / '.ready').exists()
     with open(bag / 'metadata.yaml') as f:
@@ -187,8 +216,11 @@ def test_a_sigkilled_recording_keeps_its_loss_count_and_recover_clears_ready(tmp
     assert lost > 0, losses
     assert f'{lost} samples lost while recording' in proc.stdout, proc.stdout
     # each count at least what the log said before the kill
-    for topic, n in re.findall(r'(/[\w/]+): \d+ samples lost before this one \(sequence '
-                               r'\d+\.\.\d+\); (\d+) lost so far', rec.log()):
+    for topic, n in re.findall(
+        r'(/[\w/]+): \d+ samples lost before this one \(sequence '
+        r'\d+\.\.\d+\); (\d+) lost so far',
+        rec.log(),
+    ):
         assert losses[topic]['lost'] >= int(n), (topic, n, losses)
 
 
@@ -196,11 +228,18 @@ def test_recover_refuses_a_recording_in_progress(tmp_path):
     import subprocess
     import sys
     from ros_fixtures import ROOT, ros_env
+
     bag = tmp_path / 'live'
     bag.mkdir()
-    (bag / '.ready').write_text(f'{os.getpid()}\n')   # this very process: alive
+    (bag / '.ready').write_text(f'{os.getpid()}\n')  # this very process: alive
     # (the recover process itself is not it: refused without touching the folder)
-    proc = subprocess.run([sys.executable, '-m', REC, '--recover', str(bag)], capture_output=True,
-                          text=True, timeout=60, cwd=ROOT, env=ros_env())
+    proc = subprocess.run(
+        [sys.executable, '-m', REC, '--recover', str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        env=ros_env(),
+    )
     assert proc.returncode == 1 and 'is still recording' in proc.stderr, proc.stderr
     assert (bag / '.ready').exists()

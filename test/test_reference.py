@@ -1,5 +1,6 @@
 """The reference generator (§0.4): profiles bit for bit, degree-9 Hermite segments (R1), the
 transfer from the measured position (R2), holds and JointTrajectory splices. Pure core."""
+
 import numpy as np
 import pytest
 
@@ -63,7 +64,7 @@ PROFILES = [
 
 @pytest.mark.parametrize('profile', PROFILES, ids=lambda p: p.kind)
 def test_single_profile_reference_is_the_profile_bit_for_bit(profile):
-    t = np.random.default_rng(1).uniform(-1.0, 30.0, 333)       # any order, before t0 too
+    t = np.random.default_rng(1).uniform(-1.0, 30.0, 333)  # any order, before t0 too
     ref = R.Reference(2, profile=profile)
     assert np.array_equal(ref.eval_many(t), profile.eval_many(t))
     assert np.array_equal(ref.evaluate(1.234), profile.eval_many([1.234])[0])
@@ -86,9 +87,9 @@ def test_multi_piece_reference_evaluates_each_piece_in_any_order():
     for ti, oi in zip(t, out):
         piece = prof if (ti < 1.0 or 2.0 <= ti < 4.0) else seg if ti < 2.0 else None
         want = R.Hold([0.3, -0.2]).eval_many([ti])[0] if piece is None else piece.eval_many([ti])[0]
-        if piece is seg:      # one matrix product per batch: rounding may differ with the size
+        if piece is seg:  # one matrix product per batch: rounding may differ with the size
             assert np.allclose(oi, want, rtol=1e-14, atol=1e-15)
-        else:                 # the profile's part stays bit for bit
+        else:  # the profile's part stays bit for bit
             assert np.array_equal(oi, want)
     assert ref.holding and ref.end_time() == 4.0
     assert not ref.holding_at(3.9) and ref.holding_at(4.0)
@@ -97,7 +98,7 @@ def test_multi_piece_reference_evaluates_each_piece_in_any_order():
     assert np.array_equal(ref.eval_many([1.2]), seg.eval_many([1.2]))
     assert np.all(ref.eval_many([1.5, 5.0])[:, 0] == 0.0)
     with pytest.raises(ValueError):
-        ref.replace_from(2.0, [(1.0, R.Hold([0.0, 0.0]))])     # a piece before the splice time
+        ref.replace_from(2.0, [(1.0, R.Hold([0.0, 0.0]))])  # a piece before the splice time
 
 
 def test_a_final_segment_freezes_at_its_end_state():
@@ -118,6 +119,7 @@ def test_versions_never_repeat_across_references():
 
 
 # --- segments (R1) ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize('h', [0.05, 1.3, 40.0])
 def test_segment_matches_both_end_states_and_is_its_own_derivative(h):
@@ -146,8 +148,10 @@ def test_segment_matches_both_end_states_and_is_its_own_derivative(h):
 
 def test_segment_between_equal_states_is_that_motion():
     # a constant-velocity motion is matched exactly: the segment is the line itself
-    d0 = np.zeros((5, 1)); d0[1] = 0.4
-    d1 = d0.copy(); d1[0] = 0.4 * 2.5
+    d0 = np.zeros((5, 1))
+    d0[1] = 0.4
+    d1 = d0.copy()
+    d1[0] = 0.4 * 2.5
     seg = R.Segment(0.0, d0, 2.5, d1)
     t = np.linspace(0.0, 2.5, 11)
     out = seg.eval_many(t)
@@ -157,6 +161,7 @@ def test_segment_between_equal_states_is_that_motion():
 
 
 # --- hold ------------------------------------------------------------------------------------
+
 
 def test_hold_is_constant_with_zero_derivatives():
     ref = R.hold(3.0, [0.25, -1.0])
@@ -170,11 +175,14 @@ def test_hold_is_constant_with_zero_derivatives():
 
 # --- the transfer (R2) -----------------------------------------------------------------------
 
+
 def peak_ratios(ref, t0, t1, lim, effort_limit=None, share=0.5):
     t = dense(t0, t1)
     d = ref.eval_many(t)
-    ratios = {'velocity': np.max(np.abs(d[:, 1]) / lim.velocity),
-              'acceleration': np.max(np.abs(d[:, 2]) / lim.acceleration)}
+    ratios = {
+        'velocity': np.max(np.abs(d[:, 1]) / lim.velocity),
+        'acceleration': np.max(np.abs(d[:, 2]) / lim.acceleration),
+    }
     if effort_limit is not None:
         tau = np.array([torque(x[0], x[1], x[2]) for x in d])
         ratios['effort'] = np.max(np.abs(tau) / (share * np.asarray(effort_limit)))
@@ -203,10 +211,10 @@ def test_start_with_torque_keeps_the_nominal_effort_within_its_share():
     prof = Sine()
     t0, q = 0.7, np.array([0.3, -0.25])
     lim = limits2(v=(3.0, 3.0), acc=(20.0, 20.0))
-    effort = np.array([260.0, 80.0])                 # share 0.5: 130 / 40 N m; gravity 118 / 24
+    effort = np.array([260.0, 80.0])  # share 0.5: 130 / 40 N m; gravity 118 / 24
     T_free = RS.start(prof, t0, q, lim)[1]
     ref, T = RS.start(prof, t0, q, lim, torque=torque, effort_limit=effort, effort_share=0.5)
-    assert T > 1.2 * T_free                          # the effort share is what binds here
+    assert T > 1.2 * T_free  # the effort share is what binds here
     assert_knot_c4(ref, t0 + T)
     ratios = peak_ratios(ref, t0, t0 + T, lim, effort, 0.5)
     assert max(ratios.values()) <= 1.0 + 1e-9
@@ -215,14 +223,18 @@ def test_start_with_torque_keeps_the_nominal_effort_within_its_share():
 
 def test_transfer_duration_cannot_help_a_target_beyond_the_limits():
     d0 = np.zeros((5, 2))
-    d1 = np.zeros((5, 2)); d1[0] = 0.5; d1[1] = [2.0, 0.0]           # target velocity 2 > 1
+    d1 = np.zeros((5, 2))
+    d1[0] = 0.5
+    d1[1] = [2.0, 0.0]  # target velocity 2 > 1
     assert RT.transfer_duration(d0, d1, limits2(), t_max=7.0) == 7.0
 
 
 def test_transfer_reaches_an_end_state_exactly_on_the_limit():
     # arriving at the velocity limit (approached from below) is within the limits
     d0 = np.zeros((5, 2))
-    d1 = np.zeros((5, 2)); d1[0] = [2.0, 0.5]; d1[1] = [1.0, 0.0]
+    d1 = np.zeros((5, 2))
+    d1[0] = [2.0, 0.5]
+    d1[1] = [1.0, 0.0]
     lim = limits2(v=(1.0, 1.0))
     T = RT.transfer_duration(d0, d1, lim, t_max=50.0)
     assert T < 10.0
@@ -233,8 +245,7 @@ def test_transfer_reaches_an_end_state_exactly_on_the_limit():
 def test_transfers_between_random_states_honour_the_limits_between_samples():
     rng = np.random.default_rng(5)
     for _ in range(40):
-        lim = RT.Limits(-np.full(3, 9.0), np.full(3, 9.0), rng.uniform(0.5, 2.0, 3),
-                       rng.uniform(1.0, 5.0, 3))
+        lim = RT.Limits(-np.full(3, 9.0), np.full(3, 9.0), rng.uniform(0.5, 2.0, 3), rng.uniform(1.0, 5.0, 3))
         d0, d1 = np.zeros((5, 3)), np.zeros((5, 3))
         for d in (d0, d1):
             d[0] = rng.uniform(-1.0, 1.0, 3)
@@ -243,14 +254,14 @@ def test_transfers_between_random_states_honour_the_limits_between_samples():
         if T == 60.0:
             continue
         d = R.Segment(0.0, d0, T, d1).eval_many(dense(0.0, T, 20001))
-        worst = max(np.max(np.abs(d[:, 1]) / lim.velocity),
-                    np.max(np.abs(d[:, 2]) / lim.acceleration))
-        assert 0.97 < worst <= 1.0 + 1e-9          # within, and tight (the smallest T)
+        worst = max(np.max(np.abs(d[:, 1]) / lim.velocity), np.max(np.abs(d[:, 2]) / lim.acceleration))
+        assert 0.97 < worst <= 1.0 + 1e-9  # within, and tight (the smallest T)
 
 
 def test_transfer_effort_check_skips_a_joint_whose_static_torque_exceeds_its_share():
     d0 = np.zeros((5, 2))
-    d1 = np.zeros((5, 2)); d1[0] = [0.4, -0.3]
+    d1 = np.zeros((5, 2))
+    d1[0] = [0.4, -0.3]
     lim = limits2(v=(3.0, 3.0), acc=(20.0, 20.0))
     free = RT.transfer_duration(d0, d1, lim)
     # joint 2's share of 40 N m (20) is below its gravity (24.5 N m): its check is skipped
@@ -262,6 +273,7 @@ def test_transfer_effort_check_skips_a_joint_whose_static_torque_exceeds_its_sha
 
 
 # --- the brake of a moving arm (R3) ----------------------------------------------------------
+
 
 def test_brake_stops_half_the_coasting_distance_ahead_without_reversing():
     q, v = np.array([0.3, -1.2]), np.array([2.0, -0.8])
@@ -305,8 +317,7 @@ def test_start_from_a_moving_arm_brakes_then_transfers_c4():
 
 # --- JointTrajectory -------------------------------------------------------------------------
 
-WAYPOINTS = [(0.6, [0.2, -0.1]), (1.2, [0.5, 0.1]), (1.8, [0.4, 0.3]), (2.6, [0.0, 0.2]),
-             (3.0, [-0.1, 0.2])]
+WAYPOINTS = [(0.6, [0.2, -0.1]), (1.2, [0.5, 0.1]), (1.8, [0.4, 0.3]), (2.6, [0.0, 0.2]), (3.0, [-0.1, 0.2])]
 
 
 def moving_reference():
@@ -330,8 +341,9 @@ def check_trajectory(ref, info, t_start, points, given_v=None, given_a=None):
                 assert np.max(np.abs(d[2] - given_a[i])) < 1e-9
             else:
                 assert np.max(np.abs(d[2])) < 1e-9
-            assert np.max(np.abs(d[3:])) < 1e-8 * max(1.0, np.max(np.abs(ref.eval_many(
-                dense(t_start, times[-1], 101))[:, 3:])))
+            assert np.max(np.abs(d[3:])) < 1e-8 * max(
+                1.0, np.max(np.abs(ref.eval_many(dense(t_start, times[-1], 101))[:, 3:]))
+            )
         assert_knot_c4(ref, tk)
     after = ref.eval_many(times[-1] + np.array([0.0, 0.5, 100.0]))
     assert np.all(after[:, 0] == points[-1][1]) and np.all(after[:, 1:] == 0.0)
@@ -345,15 +357,23 @@ def test_trajectory_passes_through_every_waypoint_c4_and_holds_the_last(given):
     before = ref.evaluate(t_start)
     vel = [[0.3, 0.2], [-0.1, 0.3], [-0.4, 0.0], [-0.1, 0.0], [0.0, 0.0]]
     acc = [[0.5, 0.0], [-0.5, 0.2], [0.0, -0.3], [0.2, 0.1], [0.0, 0.0]]
-    pts = [(tf, p, vel[i] if given != 'positions' else [], acc[i] if given == 'accelerations'
-            else []) for i, (tf, p) in enumerate(WAYPOINTS)]
+    pts = [
+        (tf, p, vel[i] if given != 'positions' else [], acc[i] if given == 'accelerations' else [])
+        for i, (tf, p) in enumerate(WAYPOINTS)
+    ]
     # the message lists the joints in the other order
     msg = [(tf, p[::-1], v[::-1], a[::-1]) for tf, p, v, a in pts]
     info = RJ.plan_trajectory(ref, t_start, NAMES, NAMES[::-1], msg, RT.Limits.none(2))
     assert not info['retimed'] and info['stretch_s'] == 0.0
     assert np.allclose(info['times'], t_start + np.array([w[0] for w in WAYPOINTS]), atol=1e-12)
-    check_trajectory(ref, info, t_start, [(tf, np.array(p)) for tf, p in WAYPOINTS],
-                     None if given == 'positions' else vel, acc if given == 'accelerations' else None)
+    check_trajectory(
+        ref,
+        info,
+        t_start,
+        [(tf, np.array(p)) for tf, p in WAYPOINTS],
+        None if given == 'positions' else vel,
+        acc if given == 'accelerations' else None,
+    )
     # the splice at t_start is C^4 (the first knot is the reference's own state)
     after = ref.evaluate(t_start)
     assert order_rel(after, before) < 1e-9
@@ -372,7 +392,7 @@ def test_second_trajectory_spliced_mid_motion_is_c4_at_the_splice():
     ref = moving_reference()
     pts = [(tf, p, [], []) for tf, p in WAYPOINTS]
     first = RJ.plan_trajectory(ref, 1.0, NAMES, NAMES, pts, limits2())
-    t_splice = 2.37                                     # inside a segment, the arm moving
+    t_splice = 2.37  # inside a segment, the arm moving
     before = ref.evaluate(t_splice)
     t_before = np.linspace(0.0, t_splice, 200, endpoint=False)
     earlier = ref.eval_many(t_before)

@@ -9,6 +9,7 @@ CAP_SYS_NICE, no rtprio limit: most users), robot_hinf_control.nodes.scheduling.
 Each case runs in a child process (the test process keeps its own scheduling). Where the test
 runs as root, the child drops CAP_SYS_NICE with ``setpriv`` so FIFO is really refused.
 """
+
 import json
 import os
 import shutil

@@ -1,6 +1,7 @@
 """The realtime loop's pure pieces: the stamp gate and plausibility (supervisor.py), the effort
 limits (model.limits: saturate / effort_limits / combined_limits) and the stamped effort_commands codec
 (bag.cdr.CommandEncoder / decode_command) against rclpy's own deserializer."""
+
 import numpy as np
 import pytest
 
@@ -38,7 +39,7 @@ def run_timeline(g, t0_ns, n, period_ns=MS, wall0=0.0):
 def test_first_state_is_ok_and_consecutive_states_are_ok():
     g = gate()
     assert g.last_ns is None and not g.provisional
-    assert g.classify(123_456_789, 5.0) == 'ok'      # any stamp opens the timeline
+    assert g.classify(123_456_789, 5.0) == 'ok'  # any stamp opens the timeline
     g.accept(123_456_789, 5.0)
     assert (g.last_ns, g.last_wall) == (123_456_789, 5.0)
     assert run_timeline(g, 123_456_789 + MS, 100, wall0=5.001) == ['ok'] * 100
@@ -48,16 +49,16 @@ def test_first_state_is_ok_and_consecutive_states_are_ok():
 
 def test_far_future_stamps_are_rejected_and_do_not_poison_the_timeline():
     g = gate()
-    assert run_timeline(g, 0, 1001) == ['ok'] * 1001          # up to t = 1 s, wall 1 s
+    assert run_timeline(g, 0, 1001) == ['ok'] * 1001  # up to t = 1 s, wall 1 s
     last = g.last_ns
     assert last == S
-    far = [(2 ** 31 - 1) * S, (2 ** 31 - 1) * S + 999_999_999, last + 10 ** 6 * S]
+    far = [(2**31 - 1) * S, (2**31 - 1) * S + 999_999_999, last + 10**6 * S]
     for t in far:
         assert g.classify(t, 1.0) == 'stamp_jump'
-        assert g.last_ns == last and g.last_wall == 1.0       # nothing moved
+        assert g.last_ns == last and g.last_wall == 1.0  # nothing moved
     # repeating the same far-future stamp (a stuck forger) is not a consistent run: no rebase
     for _ in range(100):
-        assert feed(g, (2 ** 31 - 1) * S, 1.0) == 'stamp_jump'
+        assert feed(g, (2**31 - 1) * S, 1.0) == 'stamp_jump'
     # the next ordinary state is accepted, and the timeline continues
     assert feed(g, last + MS, 1.001) == 'ok'
     assert g.last_ns == last + MS
@@ -72,8 +73,8 @@ def test_gap_allowance_grows_with_wall_time():
     assert g.classify(S + gap, 0.0) == 'stamp_jump'
     assert g.classify(S + gap, 0.0399) == 'stamp_jump'
     assert g.classify(S + gap, 0.0401) == 'ok'
-    assert g.classify(S + gap, 0.1) == 'ok'                 # 100 ms of wall time: accepted
-    assert g.classify(S + 20 * MS, 0.0) == 'ok'             # within max_jump, no wall time
+    assert g.classify(S + gap, 0.1) == 'ok'  # 100 ms of wall time: accepted
+    assert g.classify(S + 20 * MS, 0.0) == 'ok'  # within max_jump, no wall time
     assert g.classify(S + 20 * MS + 1, 0.0) == 'stamp_jump'
     # a clock that went backwards never shrinks the allowance below max_jump
     assert g.classify(S + 20 * MS, -5.0) == 'ok'
@@ -92,37 +93,37 @@ def test_old_and_duplicate_stamps():
     g = gate()
     run_timeline(g, S, 5)
     last = g.last_ns
-    assert g.classify(last, 0.004) == 'old_stamp'            # duplicate
-    assert g.classify(last - MS, 0.004) == 'old_stamp'       # late copy
+    assert g.classify(last, 0.004) == 'old_stamp'  # duplicate
+    assert g.classify(last - MS, 0.004) == 'old_stamp'  # late copy
     assert g.classify(S // 2, 0.004) == 'old_stamp'
-    assert g.classify(20 * MS + 1, 0.004) == 'old_stamp'     # just beyond a timeline start
+    assert g.classify(20 * MS + 1, 0.004) == 'old_stamp'  # just beyond a timeline start
     assert g.last_ns == last
 
 
 def test_stamp_back_to_zero_is_a_restart_then_a_new_timeline():
     g = gate()
-    run_timeline(g, 0, 5001)                                 # t = 0 .. 5 s
+    run_timeline(g, 0, 5001)  # t = 0 .. 5 s
     assert g.last_ns == 5 * S
     assert g.classify(0, 5.001) == 'restart'
-    assert g.classify(20 * MS, 5.001) == 'restart'           # the start of a timeline: <= max_jump
+    assert g.classify(20 * MS, 5.001) == 'restart'  # the start of a timeline: <= max_jump
     g.start_timeline(0, 5.001)
     assert g.provisional and g.last_ns == 0
     assert run_timeline(g, MS, 10, wall0=5.002) == ['ok'] * 10
-    assert g.provisional                                     # 10 < confirm_after = 50
+    assert g.provisional  # 10 < confirm_after = 50
 
 
 def test_old_timeline_while_provisional_is_a_revert():
-    g = gate(restart_holdoff_s=0.0)     # (the holdoff has its own test)
+    g = gate(restart_holdoff_s=0.0)  # (the holdoff has its own test)
     run_timeline(g, 0, 5001)
-    assert feed(g, 0, 5.001) == 'restart'                    # one stray stamp-0 message
-    assert feed(g, MS, 5.002) == 'ok'                        # (a lockstep sim would continue)
+    assert feed(g, 0, 5.001) == 'restart'  # one stray stamp-0 message
+    assert feed(g, MS, 5.002) == 'ok'  # (a lockstep sim would continue)
     v = g.classify(5 * S + MS, 5.003)
     assert v == 'revert'
     g.revert(5 * S + MS, 5.003)
     assert not g.provisional and g.last_ns == 5 * S + MS
     assert run_timeline(g, 5 * S + 2 * MS, 5, wall0=5.004) == ['ok'] * 5
     # the stray timeline is now old
-    assert g.classify(2 * MS, 5.01) == 'restart'             # still a timeline start
+    assert g.classify(2 * MS, 5.01) == 'restart'  # still a timeline start
     assert g.classify(30 * MS, 5.01) == 'old_stamp'
 
 
@@ -132,8 +133,8 @@ def test_restart_is_final_after_confirm_after_states():
     assert feed(g, 0, 5.001) == 'restart'
     assert run_timeline(g, MS, 49, wall0=5.002) == ['ok'] * 49
     assert g.provisional
-    assert g.classify(5 * S + MS, 5.051) == 'revert'         # still revertible after 49
-    assert feed(g, 50 * MS, 5.051) == 'ok'                   # the 50th accepted state
+    assert g.classify(5 * S + MS, 5.051) == 'revert'  # still revertible after 49
+    assert feed(g, 50 * MS, 5.051) == 'ok'  # the 50th accepted state
     assert not g.provisional
     for t in (5 * S + MS, 5 * S + 2 * MS, 6 * S):
         assert g.classify(t, 5.052) == 'stamp_jump'
@@ -158,10 +159,10 @@ def test_a_flood_of_stamp_zero_states_restarts_at_most_once_per_holdoff():
     g = gate(restart_holdoff_s=1.0)
     run_timeline(g, 0, 5001)
     verdicts = []
-    for k in range(2000):                     # the real stream goes on at 1 kHz
+    for k in range(2000):  # the real stream goes on at 1 kHz
         t_real = 5 * S + (k + 1) * MS
         wall = 5.0 + (k + 1) * 1e-3
-        for j in range(5):                    # and 5 stamp-0 states between two real ones
+        for j in range(5):  # and 5 stamp-0 states between two real ones
             verdicts.append(feed(g, 0, wall - 1e-4 * (5 - j)))
         assert feed(g, t_real, wall) in ('ok', 'revert')
     restarts = verdicts.count('restart')
@@ -175,6 +176,7 @@ def test_stream_lock_keeps_the_first_publisher_and_hands_over_after_silence():
     never displaces the locked 1 kHz stream; after the locked stream stops for handover_s a
     new one (a restarted driver, numbering from 1) is followed."""
     from robot_hinf_control.control.supervisor import StreamLock
+
     lock = StreamLock(max_gap=1000, handover_s=0.5)
     real_seq, spoof_seq = 10_000, 1
     out = {'locked': 0, 'foreign': 0, 'handover': 0}
@@ -194,14 +196,14 @@ def test_stream_lock_keeps_the_first_publisher_and_hands_over_after_silence():
     assert lock.classify(1, wall + 0.8) == 'foreign'
     assert lock.classify(2, wall + 0.7 + 0.51) == 'handover'
     assert lock.classify(3, wall + 1.3) == 'locked'
-    assert lock.classify(real_seq + 1, wall + 1.3) == 'foreign'     # the old one is gone
+    assert lock.classify(real_seq + 1, wall + 1.3) == 'foreign'  # the old one is gone
     assert lock.handovers == 1
-    assert lock.classify(None, wall) == 'locked'                     # no numbers: no lock
+    assert lock.classify(None, wall) == 'locked'  # no numbers: no lock
 
 
 def test_a_peer_switching_to_the_wall_clock_is_rebased():
     g = gate(rebase_after=20)
-    run_timeline(g, 0, 1001)                                 # sim time up to 1 s
+    run_timeline(g, 0, 1001)  # sim time up to 1 s
     wall0 = 1.7e18
     verdicts = [feed(g, int(wall0) + k * MS, 1.001 + k * 1e-3) for k in range(25)]
     assert verdicts == ['stamp_jump'] * 19 + ['restart'] + ['ok'] * 5
@@ -219,7 +221,7 @@ def test_an_accepted_state_breaks_the_rebase_run():
     run_timeline(g, 0, 101)
     t_sim = 100 * MS
     out = []
-    for k in range(60):                                       # forged run interleaved with the sim
+    for k in range(60):  # forged run interleaved with the sim
         out.append(feed(g, int(1.7e18) + k * MS, 0.101 + k * 1e-3))
         if k % 10 == 9:
             t_sim += MS
@@ -232,7 +234,7 @@ def test_a_junk_stream_never_rebases():
     g = gate(rebase_after=20)
     run_timeline(g, 0, 1001)
     last = g.last_ns
-    junk = rng.integers(100 * MS, 2 ** 62, size=20000)
+    junk = rng.integers(100 * MS, 2**62, size=20000)
     verdicts = {feed(g, int(t), 1.0 + 1e-3 * i) for i, t in enumerate(junk)}
     assert verdicts <= {'stamp_jump', 'old_stamp'}
     assert g.last_ns == last and not g.provisional
@@ -268,7 +270,7 @@ def _jittery_arrivals(rate_hz, seconds, seed, stall_every=None):
         sends.append(stamp + hold)
         t = max(t + period, stamp + hold + 0.2 * period)
     stamps = 1_797_895_680 * S + np.round(np.array(stamps) * 1e9).astype(np.int64)
-    stamps = np.maximum.accumulate(stamps + np.arange(stamps.size))   # a driver's stamps increase
+    stamps = np.maximum.accumulate(stamps + np.arange(stamps.size))  # a driver's stamps increase
     arrive = 500.0 + np.array(sends) + 1e-4 + rng.exponential(5e-4, stamps.size)
     if stall_every:
         for t0 in np.arange(stall_every, seconds, stall_every):
@@ -306,10 +308,10 @@ def test_a_state_queued_across_a_receiver_stall_does_not_make_the_next_a_jump():
     """The controller stops for 3 s (SIGSTOP); the state queued before the stall is taken at
     the resume's wall time, then the live ones: every one ok."""
     g = gate()
-    run_timeline(g, 5 * S, 1000, wall0=100.0)               # 1 kHz, wall advancing with stamps
-    t_q = 5 * S + 1000 * MS                                 # queued just before the stall
-    assert feed(g, t_q, 104.0) == 'ok'                      # taken 3 s late
-    assert feed(g, 5 * S + 4000 * MS, 104.0005) == 'ok'     # the live state, 3 s further
+    run_timeline(g, 5 * S, 1000, wall0=100.0)  # 1 kHz, wall advancing with stamps
+    t_q = 5 * S + 1000 * MS  # queued just before the stall
+    assert feed(g, t_q, 104.0) == 'ok'  # taken 3 s late
+    assert feed(g, 5 * S + 4000 * MS, 104.0005) == 'ok'  # the live state, 3 s further
     assert feed(g, 5 * S + 4001 * MS, 104.0015) == 'ok'
 
 
@@ -322,7 +324,7 @@ def test_format_stamp_shows_every_nanosecond():
 
 def test_plausibility_bounds():
     p = Plausibility(20.0, 50.0)
-    assert p.check(np.array([20.0, -20.0]), np.array([50.0, -50.0])) is None   # bounds inclusive
+    assert p.check(np.array([20.0, -20.0]), np.array([50.0, -50.0])) is None  # bounds inclusive
     why = p.check(np.array([0.0, -20.5]), np.array([0.0, 0.0]))
     assert why == '|position| = 20.5 rad > position_bound 20'
     why = p.check(np.array([0.0, 0.0]), np.array([-1e6, 3.0]))
@@ -344,10 +346,10 @@ def test_saturate_per_joint_counts_clipped_entries():
     assert saturate(u, np.array([3.0, 4.0])) == 2
     assert u.tolist() == [3.0, -4.0]
     u = np.array([2.0, -200.0])
-    assert saturate(u, np.array([3.0, 0.0])) == 0            # 0 = joint unlimited
+    assert saturate(u, np.array([3.0, 0.0])) == 0  # 0 = joint unlimited
     assert u.tolist() == [2.0, -200.0]
     u = np.array([3.0, -3.0])
-    assert saturate(u, np.array([3.0, 3.0])) == 0            # at the limit: not clipped
+    assert saturate(u, np.array([3.0, 3.0])) == 0  # at the limit: not clipped
     u = np.array([-7.0, 9.0])
     assert saturate(u, np.array([0.0, 2.5])) == 1
     assert u.tolist() == [-7.0, 2.5]
@@ -376,6 +378,7 @@ def test_effort_limits_and_combined_limits():
 def _ros_decode(payload):
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
+
     return deserialize_message(payload, Float64MultiArray)
 
 
@@ -383,8 +386,7 @@ def _ros_decode(payload):
 def test_command_encoder_round_trip_through_rclpy(n):
     enc = cdr.CommandEncoder(n)
     rng = np.random.default_rng(n)
-    stamps = [0, 1, 999_999_999, 1_234_567_890_123, (2 ** 31 - 1) * S + 999_999_999,
-              2 ** 63 - 1, -1]
+    stamps = [0, 1, 999_999_999, 1_234_567_890_123, (2**31 - 1) * S + 999_999_999, 2**63 - 1, -1]
     lengths = set()
     for t in stamps:
         vals = rng.normal(size=n) * 100
@@ -404,21 +406,22 @@ def test_command_encoder_round_trip_through_rclpy(n):
         assert cdr.decode_float64_multiarray(b).tobytes() == vals.tobytes()
     assert lengths == {enc.length}
     # the vectorized stamp parser of the bag reader
-    mat = np.frombuffer(b''.join(enc.encode(t, np.zeros(n)) for t in stamps),
-                        dtype=np.uint8).reshape(len(stamps), -1)
+    mat = np.frombuffer(b''.join(enc.encode(t, np.zeros(n)) for t in stamps), dtype=np.uint8).reshape(
+        len(stamps), -1
+    )
     assert enc.stamps(mat).tolist() == stamps
     assert enc.matches(mat).all()
 
 
 def test_command_encoder_negative_stamps():
     enc = cdr.CommandEncoder(2)
-    for t in (-1, -5, -10 ** 18 + 1):
+    for t in (-1, -5, -(10**18) + 1):
         data, answered = cdr.decode_command(enc.encode(t, [1.0, 2.0]))
         assert answered == t and data.tolist() == [1.0, 2.0]
         assert _ros_decode(enc.encode(t, [1.0, 2.0])).layout.dim[0].label == f'stamp_ns:{t:019d}'
     # a stamp that does not fit the 19 characters must not claim to answer state 0: it
     # answers no state (-1), like the watchdog's commands
-    for t in (-10 ** 18, -2 ** 63, -(2 ** 31) * S):
+    for t in (-(10**18), -(2**63), -(2**31) * S):
         b = enc.encode(t, [1.0, 2.0])
         assert len(b) == enc.length
         assert cdr.decode_command(b)[1] == -1
@@ -441,6 +444,7 @@ def test_command_payloads_decode_from_rclpy_serialized_messages():
     different first label answers nothing."""
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
     m = Float64MultiArray()
     m.layout.dim = [MultiArrayDimension(label='stamp_ns:42', size=2, stride=2)]
     m.data = [3.0, -4.0]

@@ -1,5 +1,6 @@
 """Sweeps: one bag per point, the attenuation curve, and every measured L2 ratio under the
 Theorem 1 bound sqrt(gamma^2 + V(0)/int|w|^2) (= gamma from zero error, exact estimates)."""
+
 import json
 import math
 import os
@@ -36,9 +37,13 @@ def sweep(tmp_path_factory):
     # zero initial error: q(0) = qd(0) = 0, q'(0) = qd'(0) = 0.2 rad/s; exact (scale 1) or the
     # paper's (scale 0.5) initial estimates
     lines = []
-    results = S.run_sweep(CONFIG, {'gamma': GAMMAS, 'initial_estimate_scale': [1.0, 0.5]}, out,
-                          overrides={'sim': {'initial_velocities': [0.2, 0.2]}},
-                          out=lines.append)
+    results = S.run_sweep(
+        CONFIG,
+        {'gamma': GAMMAS, 'initial_estimate_scale': [1.0, 0.5]},
+        out,
+        overrides={'sim': {'initial_velocities': [0.2, 0.2]}},
+        out=lines.append,
+    )
     return out, results, '\n'.join(lines)
 
 
@@ -57,25 +62,29 @@ def test_every_ratio_under_its_bound_and_curve_monotone(sweep):
     out, _, _ = sweep
     rows = json.loads((out / 'sweep.json').read_text())['points']
     for exact in (True, False):
-        pts = sorted([r for r in rows if (r['point']['initial_estimate_scale'] == 1.0) == exact],
-                     key=lambda r: r['gamma'])
+        pts = sorted(
+            [r for r in rows if (r['point']['initial_estimate_scale'] == 1.0) == exact],
+            key=lambda r: r['gamma'],
+        )
         assert [r['gamma'] for r in pts] == GAMMAS
         for r in pts:
             assert r['residual_ok'], r
             assert r['l2_ratio'] <= r['bound'], r
             if exact:
                 assert r['v0'] == pytest.approx(0.0, abs=1e-12)
-                assert r['l2_ratio'] < r['gamma']           # under the line ratio = gamma
+                assert r['l2_ratio'] < r['gamma']  # under the line ratio = gamma
             else:
                 assert r['bound'] == pytest.approx(
-                    math.sqrt(r['gamma'] ** 2 + (r['v0'] + 1e-3 * max(r['v0'], 1)) / r['int_w2']))
+                    math.sqrt(r['gamma'] ** 2 + (r['v0'] + 1e-3 * max(r['v0'], 1)) / r['int_w2'])
+                )
         ratios = [r['l2_ratio'] for r in pts]
-        assert all(b >= 0.95 * a for a, b in zip(ratios, ratios[1:])), ratios   # monotone enough
+        assert all(b >= 0.95 * a for a, b in zip(ratios, ratios[1:])), ratios  # monotone enough
         assert ratios[-1] > ratios[0]
 
 
 def test_analyze_bag_on_the_sweep_folder(sweep):
     """analyze_bag OUTPUT_DIR compares every point's bag side by side."""
     from robot_hinf_control.cli.analyze_bag import expand_bags
+
     out, results, _ = sweep
     assert expand_bags([str(out)]) == sorted(str(b) for _, b in results)

@@ -1,4 +1,5 @@
 """Reference trajectories (analytic derivatives) and disturbance profiles (§0.3, §6.1)."""
+
 import numpy as np
 import pytest
 
@@ -7,8 +8,13 @@ from robot_hinf_control.motion.profiles import make_trajectory
 
 SPECS = [
     {'type': 'sine'},
-    {'type': 'sine', 'amplitude': [0.2, -0.1], 'frequency': [1.0, 3.0], 'phase': [0.3, 1.0],
-     'offset': [0.5, 0.0]},
+    {
+        'type': 'sine',
+        'amplitude': [0.2, -0.1],
+        'frequency': [1.0, 3.0],
+        'phase': [0.3, 1.0],
+        'offset': [0.5, 0.0],
+    },
     {'type': 'quintic', 'start': [0.0, 0.2], 'goal': [1.0, -0.3], 't0': 0.5, 'duration': 2.0},
     {'type': 'sum_of_sines', 'amplitudes': [0.05, 0.03, 0.02], 'frequencies': [1.0, 2.7, 5.1]},
 ]
@@ -31,14 +37,16 @@ def test_derivatives_are_consistent(spec):
 def test_paper_reference():
     ref = make_trajectory({}).eval_many(np.array([0.0, 0.3]))
     for k in range(5):
-        np.testing.assert_allclose(ref[:, k, 0], 0.1 * 2 ** k * np.sin(2 * np.array([0.0, 0.3]) + k * np.pi / 2),
-                                   atol=1e-15)
+        np.testing.assert_allclose(
+            ref[:, k, 0], 0.1 * 2**k * np.sin(2 * np.array([0.0, 0.3]) + k * np.pi / 2), atol=1e-15
+        )
     np.testing.assert_allclose(ref[0, 1], [0.2, 0.2])
 
 
 def test_quintic_is_at_rest_at_both_ends():
-    traj = make_trajectory({'type': 'quintic', 'start': [0.1, 0.2], 'goal': [0.7, -0.4],
-                            't0': 1.0, 'duration': 2.0})
+    traj = make_trajectory(
+        {'type': 'quintic', 'start': [0.1, 0.2], 'goal': [0.7, -0.4], 't0': 1.0, 'duration': 2.0}
+    )
     a = traj.eval_many(np.array([0.0, 1.0, 3.0, 5.0]))
     np.testing.assert_allclose(a[0, 0], [0.1, 0.2])
     np.testing.assert_allclose(a[-1, 0], [0.7, -0.4])
@@ -53,9 +61,9 @@ def test_unknown_trajectory_refused():
 def test_paper_profile_energy_matches_spec():
     t = np.arange(0, 100001) * 1e-4
     w = make_disturbance({'profile': 'paper'}, 2).eval_many(t)
-    assert np.trapezoid((w ** 2).sum(1), t) == pytest.approx(386.24, abs=0.01)
+    assert np.trapezoid((w**2).sum(1), t) == pytest.approx(386.24, abs=0.01)
     w = make_disturbance({'profile': 'paper'}, 4).eval_many(t)
-    assert np.trapezoid((w ** 2).sum(1), t) == pytest.approx(505.99, abs=0.01)
+    assert np.trapezoid((w**2).sum(1), t) == pytest.approx(505.99, abs=0.01)
 
 
 def test_window_is_c1_with_raised_cosine_edges():
@@ -78,7 +86,7 @@ def test_profiles_are_square_integrable_and_seeded(profile):
     outside = (t < 1.0) | (t > 9.0 if profile == 'paper' else t > 6.0)
     np.testing.assert_array_equal(w[outside], 0.0)
     if profile != 'none':
-        assert np.sum(w ** 2) > 0
+        assert np.sum(w**2) > 0
     again = make_disturbance(spec, 2).eval_many(t)
     np.testing.assert_array_equal(w, again)
 

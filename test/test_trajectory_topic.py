@@ -26,6 +26,7 @@ from the controller's log (``accepted: from <t> s``).
 * examples/send_trajectory.py, run as a subprocess, with the joint names in the other order:
   accepted and mapped by name; the ``ros2 topic pub`` lines of examples/README.md accepted.
 """
+
 import math
 import os
 import re
@@ -42,15 +43,33 @@ from test_nodes import CTRL, NS, SIM, _no_traceback, _wait_matched
 
 ARM = {'model': 'urdf', 'urdf_path': 'paper_2link.urdf', 'gravity': 9.81}
 Q0 = [0.1, -0.2]
-SIM_P = dict(ARM, mode='lockstep', duration=0.0, rate_hz=1000.0, initial_positions=Q0,
-             initial_velocities=[0.0, 0.0], **{'disturbance.profile': 'none'})
-CTRL_P = dict(ARM, law='adaptive_hinf', gamma=0.1, beta1=3.0, alpha2=1.5, alpha3=1.0,
-              adaptation_gain=[20.0], state_timeout=5.0, **{'reference.source': 'trajectory'})
+SIM_P = dict(
+    ARM,
+    mode='lockstep',
+    duration=0.0,
+    rate_hz=1000.0,
+    initial_positions=Q0,
+    initial_velocities=[0.0, 0.0],
+    **{'disturbance.profile': 'none'},
+)
+CTRL_P = dict(
+    ARM,
+    law='adaptive_hinf',
+    gamma=0.1,
+    beta1=3.0,
+    alpha2=1.5,
+    alpha3=1.0,
+    adaptation_gain=[20.0],
+    state_timeout=5.0,
+    **{'reference.source': 'trajectory'},
+)
 J = ['joint1', 'joint2']
-LEAD = 0.8            # s of simulated time from the probe's progress to a trajectory's start
-WINDOW = 0.5          # the sim runs at most 500 states (0.5 s) ahead of the progress published
-ACCEPTED = re.compile(r'joint_trajectory of (\d+) points accepted: from ([0-9.]+) s to ([0-9.]+) s'
-                      r' \(reference time\)(, slowed down)?')
+LEAD = 0.8  # s of simulated time from the probe's progress to a trajectory's start
+WINDOW = 0.5  # the sim runs at most 500 states (0.5 s) ahead of the progress published
+ACCEPTED = re.compile(
+    r'joint_trajectory of (\d+) points accepted: from ([0-9.]+) s to ([0-9.]+) s'
+    r' \(reference time\)(, slowed down)?'
+)
 
 # trajectory A (positions only) and B (velocities at every point; the last one 0)
 A_T = [1.0, 1.6, 2.2, 2.8, 3.6]
@@ -59,10 +78,10 @@ B_T = [0.6, 1.2, 1.8, 2.4, 3.0]
 B_P = [[0.15, -0.2], [0.05, -0.3], [0.0, -0.25], [0.1, -0.15], [0.2, -0.1]]
 B_V = [[-0.15, -0.15], [-0.1, 0.0], [0.05, 0.12], [0.15, 0.1], [0.0, 0.0]]
 # trajectory C replaces B after B's second waypoint, between two knots of B
-C_AFTER = 1.55        # C starts at least this long after B's start (B's knots: 1.2, 1.8)
+C_AFTER = 1.55  # C starts at least this long after B's start (B's knots: 1.2, 1.8)
 C_T = [0.8, 1.4, 2.0, 2.6, 3.4]
 C_P = [[0.1, -0.3], [0.2, -0.35], [0.3, -0.3], [0.35, -0.2], [0.3, -0.15]]
-E1_BOUND = 0.05       # rad
+E1_BOUND = 0.05  # rad
 
 
 def _raw_stamp(data):
@@ -88,6 +107,7 @@ class Graph:
     def __init__(self, probe, sim, ctrl):
         from rosgraph_msgs.msg import Clock
         from trajectory_msgs.msg import JointTrajectory
+
         self.probe, self.sim, self.ctrl = probe, sim, ctrl
         self.pub = probe.publisher(JointTrajectory, '/controller/joint_trajectory', depth=10)
         self.Clock = Clock
@@ -100,11 +120,13 @@ class Graph:
     def subscribe(self):
         from sensor_msgs.msg import JointState
         from robot_hinf_control.nodes.qos import data_qos
+
         subs = []
         for topic in self.TOPICS:
             box = self.raw[topic]
-            subs.append(self.probe.node.create_subscription(
-                JointState, topic, box.append, data_qos(100000), raw=True))
+            subs.append(
+                self.probe.node.create_subscription(JointState, topic, box.append, data_qos(100000), raw=True)
+            )
             self.probe.entities.append(subs[-1])
         return subs
 
@@ -115,9 +137,10 @@ class Graph:
     def _arrays(self, topic):
         """(t_ns, position, velocity, effort) of every sample of ``topic``, in stamp order."""
         from robot_hinf_control.bag.cdr import decode_joint_state_arrays
+
         cols = self.decoded[topic]
         box = self.raw[topic]
-        for data in box[len(cols[0]):len(box)]:
+        for data in box[len(cols[0]) : len(box)]:
             t_ns, _names, pos, vel, eff = decode_joint_state_arrays(data)
             for c, v in zip(cols, (t_ns, pos, vel, eff)):
                 c.append(v)
@@ -167,6 +190,7 @@ class Graph:
         frozen progress (ms grid; resumed by ``accepted``); 0: start now."""
         from builtin_interfaces.msg import Duration
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
         if stamp_ns is None:
             stamp_ns = (self.freeze() // 1_000_000) * 1_000_000 + int(LEAD * NS)
         msg = JointTrajectory(joint_names=list(names))
@@ -187,8 +211,10 @@ class Graph:
     def accepted(self, k, timeout=20.0):
         """(t_start_ns, t_end_s, retimed) of the k-th accepted trajectory (1-based) in the
         log; resumes a frozen sim."""
+
         def found():
             return len(ACCEPTED.findall(self.ctrl.log())) >= k
+
         try:
             assert self.probe.wait_for(found, timeout), self.ctrl.log()[-3000:]
         finally:
@@ -205,6 +231,7 @@ class Graph:
                 for st in arr.status:
                     if st.name == '/controller':
                         return {kv.key: kv.value for kv in st.values}
+
         assert self.probe.wait_for(lambda: latest() is not None, 5)
         return latest()
 
@@ -213,6 +240,7 @@ class Graph:
 def graph(tmp_path_factory):
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
+
     tmp = tmp_path_factory.mktemp('traj')
     cfg = write_params(tmp / 'p.yaml', sim=SIM_P, controller=CTRL_P)
     probe = shared_probe()
@@ -248,6 +276,7 @@ def _offline(hold_at, *trajectories):
     from robot_hinf_control.motion import planner
     from robot_hinf_control.motion import reference as R
     from robot_hinf_control.control.laws import make_law
+
     law = make_law(CTRL_P)
     ref = R.hold(0.0, np.array(hold_at, float))
     for t0, pos, times, vel in trajectories:
@@ -263,14 +292,15 @@ def _check_waypoints(g, t0_ns, times, positions, velocities=None, tol=1e-9):
         k = g.at(t0_ns + int(round(tfs * NS)))
         np.testing.assert_allclose(qd[k], p, rtol=0, atol=tol, err_msg=f'waypoint {i}')
         if velocities is not None:
-            np.testing.assert_allclose(qd1[k], velocities[i], rtol=0, atol=1e-7,
-                                       err_msg=f'velocity at waypoint {i}')
+            np.testing.assert_allclose(
+                qd1[k], velocities[i], rtol=0, atol=1e-7, err_msg=f'velocity at waypoint {i}'
+            )
 
 
 def test_positions_only_trajectory_passes_its_waypoints_then_holds(graph):
     g = graph
     t, qd, qd1, qd2 = g.ref()
-    np.testing.assert_array_equal(qd[-1], Q0)           # holding where the arm started
+    np.testing.assert_array_equal(qd[-1], Q0)  # holding where the arm started
     np.testing.assert_array_equal(qd1[-1], [0.0, 0.0])
     stamp = g.send(A_P, A_T)
     t0, t_end, retimed = g.accepted(1)
@@ -280,22 +310,24 @@ def test_positions_only_trajectory_passes_its_waypoints_then_holds(graph):
     _check_waypoints(g, t0, A_T, A_P)
     t, qd, qd1, qd2 = g.ref()
     before = (t < t0) & (t > t0 - 200_000_000)
-    np.testing.assert_array_equal(qd[before], np.tile(Q0, (before.sum(), 1)))   # held until t0
+    np.testing.assert_array_equal(qd[before], np.tile(Q0, (before.sum(), 1)))  # held until t0
     after = t > t0 + int(A_T[-1] * NS)
     assert after.sum() > 200
     np.testing.assert_array_equal(qd[after], np.tile(A_P[-1], (after.sum(), 1)))
     np.testing.assert_array_equal(qd1[after], 0.0)
     np.testing.assert_array_equal(qd2[after], 0.0)
     moving = (t >= t0) & (t <= t0 + int(A_T[-1] * NS))
-    assert np.abs(qd1[moving]).max() > 0.2               # it did move
+    assert np.abs(qd1[moving]).max() > 0.2  # it did move
     exp = _offline(Q0, (t0, A_P, A_T, None)).eval_many(t[moving] * 1e-9)
     for k, r in enumerate((qd, qd1, qd2)):
         np.testing.assert_allclose(r[moving], exp[:, k], rtol=0, atol=1e-9)
     te, e1 = g.err()
     w = (te >= t0) & (te <= t0 + int((A_T[-1] + 0.3) * NS))
     rms, mx = float(np.sqrt(np.mean(e1[w] ** 2))), float(np.abs(e1[w]).max())
-    print(f'\ntrajectory A (5 waypoints, positions only): |e1| rms {rms:.3e} rad, max {mx:.3e} rad '
-          f'over {w.sum()} samples')
+    print(
+        f'\ntrajectory A (5 waypoints, positions only): |e1| rms {rms:.3e} rad, max {mx:.3e} rad '
+        f'over {w.sum()} samples'
+    )
     assert mx < E1_BOUND, (rms, mx)
 
 
@@ -304,15 +336,16 @@ def test_trajectory_replaced_mid_motion_is_spliced_without_a_jump(graph):
     g.send(B_P, B_T, velocities=B_V)
     tb, _, retimed = g.accepted(2)
     assert not retimed
-    g.wait_until(tb * 1e-9 + 0.7)                         # B under way: moving
-    frozen = g.freeze()                                  # the sim stops within WINDOW of it
+    g.wait_until(tb * 1e-9 + 0.7)  # B under way: moving
+    frozen = g.freeze()  # the sim stops within WINDOW of it
     stamp_c = max(tb + int(C_AFTER * NS), (frozen // 1_000_000) * 1_000_000 + int(LEAD * NS))
-    assert tb + int(B_T[1] * NS) < stamp_c < tb + int((B_T[2] - 0.05) * NS), \
+    assert tb + int(B_T[1] * NS) < stamp_c < tb + int((B_T[2] - 0.05) * NS), (
         'the probe passed the planned splice time between two knots of B'
+    )
     g.send(C_P, C_T, stamp_ns=stamp_c)
     tc, t_end, retimed = g.accepted(3)
     assert not retimed
-    assert tc == stamp_c, (tc, stamp_c)                  # an absolute start in the future
+    assert tc == stamp_c, (tc, stamp_c)  # an absolute start in the future
     g.wait_until(t_end + 0.4)
     # B's waypoints before the splice, with their velocities; C's after it
     _check_waypoints(g, tb, B_T[:2], B_P[:2], B_V[:2])
@@ -320,28 +353,32 @@ def test_trajectory_replaced_mid_motion_is_spliced_without_a_jump(graph):
     t, qd, qd1, qd2 = g.ref()
     # the same splice offline (planner.apply_trajectory on the hold A ended in): the recorded
     # reference is that one, sample for sample; B alone would have gone elsewhere
-    only_b, both = _offline(A_P[-1], (tb, B_P, B_T, B_V)), _offline(A_P[-1], (tb, B_P, B_T, B_V),
-                                                                   (tc, C_P, C_T, None))
+    only_b, both = (
+        _offline(A_P[-1], (tb, B_P, B_T, B_V)),
+        _offline(A_P[-1], (tb, B_P, B_T, B_V), (tc, C_P, C_T, None)),
+    )
     w = (t >= tb) & (t <= tc + int((C_T[-1] + 0.4) * NS))
     exp = both.eval_many(t[w] * 1e-9)
     for k, r in enumerate((qd, qd1, qd2)):
         np.testing.assert_allclose(r[w], exp[:, k], rtol=0, atol=1e-9)
     alone = only_b.eval_many(t[w] * 1e-9)[:, 0]
-    assert np.abs(alone - qd[w]).max() > 0.05             # C replaced the rest of B
+    assert np.abs(alone - qd[w]).max() > 0.05  # C replaced the rest of B
     np.testing.assert_allclose(alone[t[w] < tc], qd[w][t[w] < tc], rtol=0, atol=1e-12)
     # the splice: the change over the period into the splice sample against the periods around
     s = g.at(tc)
-    assert np.all(np.diff(t[s - 60:s + 61]) == 1_000_000), 'reference samples missing at the splice'
+    assert np.all(np.diff(t[s - 60 : s + 61]) == 1_000_000), 'reference samples missing at the splice'
     report = []
     for name, r in (('qd', qd), ("qd'", qd1), ("qd''", qd2)):
-        d = np.diff(r[s - 60:s + 61], axis=0)              # d[59] = r[s] - r[s-1]
-        dd = np.diff(d, axis=0)                            # dd[58] = change of the change at s
+        d = np.diff(r[s - 60 : s + 61], axis=0)  # d[59] = r[s] - r[s-1]
+        dd = np.diff(d, axis=0)  # dd[58] = change of the change at s
         step = np.abs(d[59]).max()
         around = np.abs(np.delete(d, 59, axis=0)).max()
         curv = np.abs(dd[58]).max()
         curv_around = np.abs(np.delete(dd, [58, 59], axis=0)).max()
-        report.append(f'{name}: {step:.3e} across the splice period vs max {around:.3e} '
-                      f'in the 60 periods each side; second difference {curv:.3e} vs {curv_around:.3e}')
+        report.append(
+            f'{name}: {step:.3e} across the splice period vs max {around:.3e} '
+            f'in the 60 periods each side; second difference {curv:.3e} vs {curv_around:.3e}'
+        )
         assert step <= 1.05 * around + 1e-12, report[-1]
         assert curv <= 1.5 * curv_around + 1e-12, report[-1]
     print('\nsplice of C into B at %.3f s:\n  ' % (tc * 1e-9) + '\n  '.join(report))
@@ -353,8 +390,10 @@ def test_trajectory_replaced_mid_motion_is_spliced_without_a_jump(graph):
     te, e1 = g.err()
     w = (te >= tb) & (te <= tc + int((C_T[-1] + 0.4) * NS))
     rms, mx = float(np.sqrt(np.mean(e1[w] ** 2))), float(np.abs(e1[w]).max())
-    print(f'trajectories B (with velocities) + C (spliced): |e1| rms {rms:.3e} rad, max '
-          f'{mx:.3e} rad over {w.sum()} samples')
+    print(
+        f'trajectories B (with velocities) + C (spliced): |e1| rms {rms:.3e} rad, max '
+        f'{mx:.3e} rad over {w.sum()} samples'
+    )
     assert mx < E1_BOUND, (rms, mx)
     vals = g.diag()
     assert int(vals['trajectories_accepted']) == 3 and int(vals['trajectories_retimed']) == 0, vals
@@ -363,6 +402,7 @@ def test_trajectory_replaced_mid_motion_is_spliced_without_a_jump(graph):
 def test_each_refused_kind_is_refused_counted_and_the_motion_goes_on(graph):
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectoryPoint as P
+
     g = graph
     held = np.array(g.ref()[1][-1])
     np.testing.assert_array_equal(held, C_P[-1])
@@ -372,9 +412,12 @@ def test_each_refused_kind_is_refused_counted_and_the_motion_goes_on(graph):
 
     def pts(*points):
         return [P(positions=p, time_from_start=Duration(sec=s)) for p, s in points]
+
     bad = {
-        'unknown_joint': dict(names=['joint1', 'joint2', 'joint3'],
-                              raw_points=[P(positions=[0.0, 0.0, 0.0], time_from_start=sec)]),
+        'unknown_joint': dict(
+            names=['joint1', 'joint2', 'joint3'],
+            raw_points=[P(positions=[0.0, 0.0, 0.0], time_from_start=sec)],
+        ),
         'missing_joint': dict(names=['joint1'], raw_points=[P(positions=[0.0], time_from_start=sec)]),
         'duplicate_joint': dict(names=['joint1', 'joint1'], raw_points=pts(([0.0, 0.0], 1))),
         'empty': dict(raw_points=[]),
@@ -390,6 +433,7 @@ def test_each_refused_kind_is_refused_counted_and_the_motion_goes_on(graph):
     def counted():
         v = g.diag()
         return int(v['trajectories_rejected']) - int(before['trajectories_rejected']) >= len(bad)
+
     assert g.probe.wait_for(counted, 20), g.ctrl.log()[-3000:]
     vals = g.diag()
     log = g.ctrl.log()
@@ -400,7 +444,7 @@ def test_each_refused_kind_is_refused_counted_and_the_motion_goes_on(graph):
     assert int(vals['trajectories_accepted']) == int(before['trajectories_accepted'])
     assert len(ACCEPTED.findall(log)) == n_acc
     # the motion goes on (states still answered) and the reference is unchanged: still the hold
-    t_refused = g.progress_ns() + int(WINDOW * NS) + 1_000_000   # the sim is before this
+    t_refused = g.progress_ns() + int(WINDOW * NS) + 1_000_000  # the sim is before this
     g.wait_until(t_refused * 1e-9 + 0.2)
     t, qd, qd1, _ = g.ref()
     later = t >= t_refused
@@ -413,9 +457,18 @@ def test_example_client_with_joint_names_in_another_order(graph):
     g = graph
     n_acc = len(ACCEPTED.findall(g.ctrl.log()))
     target = {'joint1': 0.22, 'joint2': -0.31}
-    cmd = [sys.executable, os.path.join(ROOT, 'examples', 'send_trajectory.py'),
-           '--joints', 'joint2', 'joint1', '--positions', str(target['joint2']),
-           str(target['joint1']), '--time', '1.0']
+    cmd = [
+        sys.executable,
+        os.path.join(ROOT, 'examples', 'send_trajectory.py'),
+        '--joints',
+        'joint2',
+        'joint1',
+        '--positions',
+        str(target['joint2']),
+        str(target['joint1']),
+        '--time',
+        '1.0',
+    ]
     res = subprocess.run(cmd, env=ros_env(), cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stdout + res.stderr
     t0, t_end, _ = g.accepted(n_acc + 1)
@@ -426,8 +479,7 @@ def test_example_client_with_joint_names_in_another_order(graph):
     t, qd, qd1, _ = g.ref()
     np.testing.assert_allclose(qd[k], [target['joint1'], target['joint2']], rtol=0, atol=1e-9)
     later = t > t0 + int(1.0 * NS)
-    np.testing.assert_array_equal(qd[later], np.tile([target['joint1'], target['joint2']],
-                                                     (later.sum(), 1)))
+    np.testing.assert_array_equal(qd[later], np.tile([target['joint1'], target['joint2']], (later.sum(), 1)))
     te, e1 = g.err()
     w = te >= t0
     assert np.abs(e1[w]).max() < E1_BOUND
@@ -438,6 +490,7 @@ def _fill(msg, values):
     installed here): set the fields of ``msg`` from a dict, nested messages and sequences of
     messages included."""
     import importlib
+
     types = msg.get_fields_and_field_types()
     for key, value in values.items():
         assert key in types, f'{type(msg).__name__} has no field {key!r}'
@@ -445,7 +498,7 @@ def _fill(msg, values):
         if isinstance(value, dict):
             _fill(getattr(msg, key), value)
         elif isinstance(value, list) and value and isinstance(value[0], dict):
-            pkg, name = typ[len('sequence<'):-1].split('/')
+            pkg, name = typ[len('sequence<') : -1].split('/')
             cls = getattr(importlib.import_module(f'{pkg}.msg'), name)
             items = []
             for v in value:
@@ -453,8 +506,7 @@ def _fill(msg, values):
                 _fill(items[-1], v)
             setattr(msg, key, items)
         else:
-            setattr(msg, key, [float(v) for v in value] if typ.startswith('sequence<double')
-                    else value)
+            setattr(msg, key, [float(v) for v in value] if typ.startswith('sequence<double') else value)
 
 
 def test_readme_command_lines_are_accepted(graph):
@@ -465,6 +517,7 @@ def test_readme_command_lines_are_accepted(graph):
 
     import yaml
     from trajectory_msgs.msg import JointTrajectory
+
     g = graph
     text = open(os.path.join(ROOT, 'examples', 'README.md')).read()
     lines = [ln for ln in text.splitlines() if ln.startswith('ros2 topic pub --once')]

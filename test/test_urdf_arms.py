@@ -1,6 +1,7 @@
 """Theorem 1 on URDF arms (control-law.md §7): the paper arm through the URDF path reproduces the
 closed form, the gain conditions and refusals of the two-link laws hold on n joints, and the
 dissipation identity holds along sampled runs of a 6-joint arm."""
+
 import numpy as np
 import pytest
 
@@ -44,7 +45,7 @@ def test_urdf_plant_with_the_closed_form_law_is_the_paper_run(paper):
     law = make_law(ctrl)
     a = simulate(make_plant(sim), law, SAME_S)
     b = simulate(make_plant(dict(sim, **URDF)), law, SAME_S)
-    assert np.abs(a.w[:, 0]).max() > 1.0 and np.abs(a.w[:, 1]).max() > 1.0   # both channels act
+    assert np.abs(a.w[:, 0]).max() > 1.0 and np.abs(a.w[:, 1]).max() > 1.0  # both channels act
     np.testing.assert_allclose(b.e1, a.e1, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.thhat, a.thhat, rtol=0, atol=1e-9)
@@ -90,13 +91,33 @@ def _ur5e(law='adaptive_hinf', disturbance='none', **extra):
     """The UR5e with the rotor inertia of config/ur5e.yaml (armature 0.1 kg m^2 per joint in the
     sim, estimated through the armature columns): its bare wrist 3 (1.3e-4 kg m^2) cannot be
     damped by any Kd >= 1 sampled at 1 kHz (control-law.md §7.4)."""
-    sim = dict(UR5E, initial_positions=UR5E_POSE, armature=[0.1], **{'disturbance.profile': disturbance,
-                                                  'disturbance.amplitude': [2.0, 2.0, 1.0, 0.3, 0.3, 0.1],
-                                                  'disturbance.t_start': 0.5, 'disturbance.t_end': 2.5})
-    ctrl = dict(UR5E, law=law, gamma=0.5, beta1=3.0, alpha2=1.5, alpha3=0.5, armature_columns=True,
-                adaptation_gain=[1.0], **{'trajectory.type': 'sine', 'trajectory.offset': UR5E_POSE,
-                                          'trajectory.amplitude': [0.05],
-                                          'trajectory.phase': [-1.5707963267948966]})
+    sim = dict(
+        UR5E,
+        initial_positions=UR5E_POSE,
+        armature=[0.1],
+        **{
+            'disturbance.profile': disturbance,
+            'disturbance.amplitude': [2.0, 2.0, 1.0, 0.3, 0.3, 0.1],
+            'disturbance.t_start': 0.5,
+            'disturbance.t_end': 2.5,
+        },
+    )
+    ctrl = dict(
+        UR5E,
+        law=law,
+        gamma=0.5,
+        beta1=3.0,
+        alpha2=1.5,
+        alpha3=0.5,
+        armature_columns=True,
+        adaptation_gain=[1.0],
+        **{
+            'trajectory.type': 'sine',
+            'trajectory.offset': UR5E_POSE,
+            'trajectory.amplitude': [0.05],
+            'trajectory.phase': [-1.5707963267948966],
+        },
+    )
     ctrl.update(extra)
     return make_plant(sim), make_law(ctrl)
 
@@ -123,25 +144,29 @@ def test_urdf_effort_limits_are_the_default_and_cap_explicit_ones():
     assert law.with_changes({'effort_limit': [10.0]}).effort_limit.tolist() == [10.0] * 6
 
 
-@pytest.mark.parametrize('change, match', [
-    ({'law': 'elastic_adaptive_hinf'}, r'§7\.5'),
-    ({'law': 'motor_pd'}, 'needs model elastic_2link'),
-    ({'beta1': 2.0}, 'beta1 > 2'),
-    ({'alpha2': 3.0}, 'mu1'),
-    ({'alpha3_per_joint': [1.0, 2.0]}, 'needs 6 values'),
-    ({'alpha3_per_joint': [1.0, 1.0, 1.0, 1.0, 1.0, 0.0]}, 'alpha3 > 0'),
-    ({'adaptation_gain': [1.0, 2.0]}, '1, 10 .* or 66'),   # 60 body + 6 armature
-    ({'initial_estimates': [1.0]}, 'needs 66 values'),
-    ({'joints': ['elbow_joint', 'nope']}, 'not movable joints'),
-])
+@pytest.mark.parametrize(
+    'change, match',
+    [
+        ({'law': 'elastic_adaptive_hinf'}, r'§7\.5'),
+        ({'law': 'motor_pd'}, 'needs model elastic_2link'),
+        ({'beta1': 2.0}, 'beta1 > 2'),
+        ({'alpha2': 3.0}, 'mu1'),
+        ({'alpha3_per_joint': [1.0, 2.0]}, 'needs 6 values'),
+        ({'alpha3_per_joint': [1.0, 1.0, 1.0, 1.0, 1.0, 0.0]}, 'alpha3 > 0'),
+        ({'adaptation_gain': [1.0, 2.0]}, '1, 10 .* or 66'),  # 60 body + 6 armature
+        ({'initial_estimates': [1.0]}, 'needs 66 values'),
+        ({'joints': ['elbow_joint', 'nope']}, 'not movable joints'),
+    ],
+)
 def test_bad_gains_and_models_are_refused_naming_the_condition(change, match):
     with pytest.raises(GainError, match=match):
         _ur5e(**change) if 'law' not in change else make_law(dict(UR5E, **change))
 
 
 def test_per_joint_damping_and_gamma_per_kind_are_applied():
-    _, law = _ur5e(alpha3_per_joint=[4.0, 4.0, 2.0, 0.5, 0.5, 0.25],
-                  adaptation_gain=[1, 2, 3, 4, 5, 6, 7, 8, 9, 10])
+    _, law = _ur5e(
+        alpha3_per_joint=[4.0, 4.0, 2.0, 0.5, 0.5, 0.25], adaptation_gain=[1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    )
     np.testing.assert_allclose(law.alpha3, [4.0, 4.0, 2.0, 0.5, 0.5, 0.25])
     np.testing.assert_allclose(law.adapt[:20], list(range(1, 11)) * 2)
     # live tuning keeps the model object (no URDF re-parse) and re-checks the conditions
@@ -156,11 +181,27 @@ def test_a_runaway_urdf_plant_stops_the_offline_run():
     at the sim's runaway rule instead of overflowing."""
     pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
     joints = [f'panda_joint{i}' for i in range(1, 8)]
-    plant = make_plant({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
-                   'initial_positions': pose, 'effort_limit': [0.0], 'disturbance.profile': 'none'})
-    plant.effort_limit[:] = 0.0      # no saturation: let it run away
-    law = make_law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
-               'effort_limit': [0.0], 'trajectory.offset': pose})
+    plant = make_plant(
+        {
+            'model': 'urdf',
+            'urdf_path': 'panda.urdf',
+            'joints': joints,
+            'initial_positions': pose,
+            'effort_limit': [0.0],
+            'disturbance.profile': 'none',
+        }
+    )
+    plant.effort_limit[:] = 0.0  # no saturation: let it run away
+    law = make_law(
+        {
+            'model': 'urdf',
+            'urdf_path': 'panda.urdf',
+            'joints': joints,
+            'gamma': 0.1,
+            'effort_limit': [0.0],
+            'trajectory.offset': pose,
+        }
+    )
     res = simulate(plant, law, 1.0)
     assert 'diverged_at' in res.extra and res.extra['diverged_at'] < 0.5
     assert np.all(np.isfinite(res.x))
@@ -173,26 +214,39 @@ def test_urdf_limits_are_the_robots_safety_stop():
     the joint and the limit; without, only the 100 rad/s rule applies."""
     pose = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
     joints = [f'panda_joint{i}' for i in range(1, 8)]
-    base = {'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints,
-            'initial_positions': pose, 'disturbance.profile': 'none'}
+    base = {
+        'model': 'urdf',
+        'urdf_path': 'panda.urdf',
+        'joints': joints,
+        'initial_positions': pose,
+        'disturbance.profile': 'none',
+    }
     # anti_windup none: the paper's law as published (with the default freeze the saturated
     # stretches stop adapting and the swing builds up later, 1.3 s instead of 0.09 s)
-    law = make_law({'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': joints, 'gamma': 0.1,
-               'trajectory.offset': pose, 'anti_windup': 'none'})
+    law = make_law(
+        {
+            'model': 'urdf',
+            'urdf_path': 'panda.urdf',
+            'joints': joints,
+            'gamma': 0.1,
+            'trajectory.offset': pose,
+            'anti_windup': 'none',
+        }
+    )
     plant = make_plant(base)
     res = simulate(plant, law, 2.0)
     assert 0.0 < res.extra['diverged_at'] < 0.5
     x = res.x[-1].copy()
-    x[7 + 5] = 4.0                       # joint 6: 4 rad/s > 1.5 x 2.61
+    x[7 + 5] = 4.0  # joint 6: 4 rad/s > 1.5 x 2.61
     why = plant.runaway(x, 100.0, 100.0)
-    assert why == ('|velocity| of panda_joint6 = 4 > 1.5 x its URDF velocity limit 2.61 '
-                   '(urdf_limits)'), why
+    assert why == ('|velocity| of panda_joint6 = 4 > 1.5 x its URDF velocity limit 2.61 (urdf_limits)'), why
     x = np.concatenate([pose, np.zeros(7)])
-    x[3] = 0.1                           # joint 4 above its upper limit -0.0698 by 0.17
-    assert 'panda_joint4 = 0.1 is more than 0.1 beyond its URDF limits [-3.0718, -0.0698]' \
-        in plant.runaway(x, 100.0, 100.0)
+    x[3] = 0.1  # joint 4 above its upper limit -0.0698 by 0.17
+    assert 'panda_joint4 = 0.1 is more than 0.1 beyond its URDF limits [-3.0718, -0.0698]' in plant.runaway(
+        x, 100.0, 100.0
+    )
     assert plant.runaway(np.concatenate([pose, np.zeros(7)]), 100.0, 100.0) is None
     free = make_plant(dict(base, urdf_limits=False))
     res = simulate(free, law, 2.0)
-    assert 'diverged_at' not in res.extra          # a violent limit cycle, within 100 rad/s
+    assert 'diverged_at' not in res.extra  # a violent limit cycle, within 100 rad/s
     assert np.abs(res.x[:, 7:]).max() > 5.0

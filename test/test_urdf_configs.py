@@ -11,6 +11,7 @@ sampled velocity loop keeps max_t lambda_max(B^-1 Kd) dt <= 0.3 (control-law.md 
 effort limits are the URDF's. The 10 s numbers are in the README ("Robot arms from URDF"),
 printed by bench/urdf_margins.py.
 """
+
 import os
 
 import numpy as np
@@ -26,8 +27,18 @@ PANDA_JOINTS = tuple(f'panda_joint{i}' for i in range(1, 8))
 # config: (joints, URDF effort limits, late-window |e1| max bound [rad])
 CONFIGS = {
     'paper_rigid_urdf.yaml': (('joint1', 'joint2'), (300.0, 150.0), 0.03),
-    'ur5e.yaml': (('shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint',
-                  'wrist_2_joint', 'wrist_3_joint'), (150.0, 150.0, 150.0, 28.0, 28.0, 28.0), 0.03),
+    'ur5e.yaml': (
+        (
+            'shoulder_pan_joint',
+            'shoulder_lift_joint',
+            'elbow_joint',
+            'wrist_1_joint',
+            'wrist_2_joint',
+            'wrist_3_joint',
+        ),
+        (150.0, 150.0, 150.0, 28.0, 28.0, 28.0),
+        0.03,
+    ),
     'panda.yaml': (PANDA_JOINTS, (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0), 0.05),
 }
 
@@ -84,10 +95,10 @@ def test_config_is_what_its_comments_say(name):
     times = np.linspace(0.0, 10.0, 101)
     q = law.trajectory.eval_many(times)[:, 0]
     assert np.all(q > law.robot.lower + 0.5) and np.all(q < law.robot.upper - 0.5)
-    kd = 0.25 / law.gamma ** 2 + 1.0 + law.alpha3
+    kd = 0.25 / law.gamma**2 + 1.0 + law.alpha3
     worst = 0.0
     for qk in q[::5]:
-        li = np.linalg.inv(np.linalg.cholesky(plant.robot.inertia(qk)))   # the sim's B
+        li = np.linalg.inv(np.linalg.cholesky(plant.robot.inertia(qk)))  # the sim's B
         worst = max(worst, np.linalg.eigvalsh(li @ np.diag(kd) @ li.T)[-1] * plant.dt)
     assert worst <= 0.301, worst
 
@@ -112,8 +123,12 @@ def test_ur5e_adaptation_gain_is_per_kind_and_estimates_the_armature():
 def test_slotine_li_breaks_the_bound_on_the_paper_arm(tmp_path):
     """Theorem 1 without mu2 has no storage inequality: on the paper arm (gamma = 0.1) its
     residual goes positive within the first 4 s of the paper disturbance."""
-    _, m, _ = E.run_offline(os.path.join(ROOT, 'config', 'paper_rigid_urdf.yaml'), str(tmp_path),
-                            duration=4.0, overrides={'controller': {'law': 'slotine_li'}})
+    _, m, _ = E.run_offline(
+        os.path.join(ROOT, 'config', 'paper_rigid_urdf.yaml'),
+        str(tmp_path),
+        duration=4.0,
+        overrides={'controller': {'law': 'slotine_li'}},
+    )
     assert m.residual_max > 1e-2, m.residual_max
 
 
@@ -125,17 +140,38 @@ def test_config_runs_over_the_ros_graph_as_offline(name, tmp_path):
     import json
     import subprocess
     import sys
+
     pytest.importorskip('rclpy')
     from ros_fixtures import ros_env
+
     cfg = os.path.join(ROOT, 'config', name)
     out = tmp_path / 'graph'
-    proc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.run_experiment', cfg,
-                           '--duration', '0.5', '--output', str(out)], capture_output=True,
-                          text=True, timeout=240, cwd=ROOT, env=ros_env())
+    proc = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'robot_hinf_control.cli.run_experiment',
+            cfg,
+            '--duration',
+            '0.5',
+            '--output',
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
+        env=ros_env(),
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert 'residual max R(t)' in proc.stdout and ' ok' in proc.stdout
-    doc = subprocess.run([sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', str(out),
-                          '--json', '-'], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    doc = subprocess.run(
+        [sys.executable, '-m', 'robot_hinf_control.cli.analyze_bag', str(out), '--json', '-'],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert doc.returncode == 0, doc.stderr
     (run,) = json.loads(doc.stdout)['bags'].values()
     _, m, _ = E.run_offline(cfg, str(tmp_path / 'offline'), duration=0.5)

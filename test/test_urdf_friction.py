@@ -4,6 +4,7 @@ the sim's friction dissipates energy at the rate q'^T tau_f, the identity (I1) h
 pointwise with friction in the plant and in the law, and along a Panda run the analysis'
 residual is within tolerance with the columns and violated without them.
 """
+
 import os
 
 import numpy as np
@@ -29,14 +30,14 @@ def panda_model(friction):
 def test_friction_columns_keep_the_regressor_exact():
     rb, plain = panda_model(True), panda_model(False)
     n = rb.n
-    assert rb.labels[-2 * n:] == tuple(f'{j}.viscous' for j in J7) + tuple(f'{j}.coulomb' for j in J7)
-    assert rb.labels[:-2 * n] == plain.labels
+    assert rb.labels[-2 * n :] == tuple(f'{j}.viscous' for j in J7) + tuple(f'{j}.coulomb' for j in J7)
+    assert rb.labels[: -2 * n] == plain.labels
     # nominal friction: the URDF's <dynamics damping="0.003" friction="0.0">
-    assert np.allclose(rb.theta[-2 * n:-n], 0.003) and np.all(rb.theta[-n:] == 0.0)
+    assert np.allclose(rb.theta[-2 * n : -n], 0.003) and np.all(rb.theta[-n:] == 0.0)
     rng = np.random.default_rng(0)
     th = rb.theta.copy()
     fv, fc = rng.uniform(0.1, 2.0, n), rng.uniform(0.1, 1.0, n)
-    th[-2 * n:] = np.concatenate([fv, fc])
+    th[-2 * n :] = np.concatenate([fv, fc])
     for _ in range(3):
         q, qd = rng.uniform(-1, 1, n), rng.uniform(-0.3, 0.3, n)
         s, sd = rng.standard_normal(n), rng.standard_normal(n)
@@ -44,10 +45,11 @@ def test_friction_columns_keep_the_regressor_exact():
         want = plain.inertia(q) @ sd + plain.coriolis(q, qd) @ s + plain.gravity(q) + f
         assert np.allclose(rb.regressor(q, qd, s, sd) @ th, want, rtol=0, atol=1e-10)
         # with s = q' it is the plant's torque: RNEA plus friction
-        assert np.allclose(rb.regressor(q, qd, qd, sd) @ th,
-                           plain.inverse_dynamics(q, qd, sd) + f, rtol=0, atol=1e-10)
+        assert np.allclose(
+            rb.regressor(q, qd, qd, sd) @ th, plain.inverse_dynamics(q, qd, sd) + f, rtol=0, atol=1e-10
+        )
         # B has no friction: the storage function's B r
-        assert np.array_equal(rb.inertia_regressor(q, s)[:, -2 * n:], np.zeros((n, 2 * n)))
+        assert np.array_equal(rb.inertia_regressor(q, s)[:, -2 * n :], np.zeros((n, 2 * n)))
         assert np.allclose(rb.inertia_regressor(q, s) @ th, plain.inertia(q) @ s, atol=1e-12)
 
 
@@ -78,8 +80,9 @@ def test_sim_friction_dissipates_energy_at_its_power_and_is_published():
 def test_identity_I1_pointwise_with_friction_in_plant_and_law(geometry):
     sim_p, ctrl_p = resolved(load_config(PANDA))
     plant = make_plant(dict(sim_p, **FRICTION))
-    law = make_law(dict(ctrl_p, friction_columns=True, friction_velocity_scale=VS,
-                   adaptation_geometry=geometry))
+    law = make_law(
+        dict(ctrl_p, friction_columns=True, friction_velocity_scale=VS, adaptation_geometry=geometry)
+    )
     theta = plant.true_for(law.model_labels)
     assert np.all(np.isfinite(theta)) and theta[-1] == 0.5
     rng = np.random.default_rng(2)
@@ -94,18 +97,20 @@ def test_identity_I1_pointwise_with_friction_in_plant_and_law(geometry):
     h = 1e-4
 
     def V(k):
-        return law.storage_series((x + k * h * xdot)[None], law.reference(t0 + k * h)[None],
-                                  (th + k * h * rate)[None], theta)[0]
+        return law.storage_series(
+            (x + k * h * xdot)[None], law.reference(t0 + k * h)[None], (th + k * h * rate)[None], theta
+        )[0]
+
     vdot = (8 * (V(1) - V(-1)) - (V(2) - V(-2))) / (12 * h)
     e1, e2, r, s, sd = law.sliding(x, ref)
-    g2 = law.gamma ** 2
+    g2 = law.gamma**2
     lhs = vdot + e1 @ e1 + e2 @ e2 - g2 * (w @ w)
-    mu1 = law.alpha2 * law.beta1 - law.alpha2 ** 2 - 1
+    mu1 = law.alpha2 * law.beta1 - law.alpha2**2 - 1
     dw = w + r / (2 * g2)
     rhs = -mu1 * (e1 @ e1) - np.sum(law.alpha3 * r * r) - g2 * (dw @ dw)
     assert abs(lhs - rhs) <= 1e-6 * max(abs(rhs), abs(vdot))
     # the friction estimates adapt at their own gain
-    assert np.allclose(law.adapt[-2 * n:], 1.0)
+    assert np.allclose(law.adapt[-2 * n :], 1.0)
 
 
 def test_panda_with_friction_and_armature_residual_needs_the_columns():
@@ -118,8 +123,15 @@ def test_panda_with_friction_and_armature_residual_needs_the_columns():
     out = {}
     for cols in (False, True):
         plant = make_plant(sim_p)
-        law = make_law(dict(ctrl_p, friction_columns=cols, friction_velocity_scale=VS,
-                       friction_adaptation_gain=[10.0], armature_columns=cols))
+        law = make_law(
+            dict(
+                ctrl_p,
+                friction_columns=cols,
+                friction_velocity_scale=VS,
+                friction_adaptation_gain=[10.0],
+                armature_columns=cols,
+            )
+        )
         res = simulate_stepwise(plant, law, 2.0)
         m = score(res, plant, law)
         e1 = np.linalg.norm(res.x[:, :7] - res.ref[:, 0], axis=1)
@@ -131,13 +143,19 @@ def test_panda_with_friction_and_armature_residual_needs_the_columns():
 def test_frictionless_sim_publishes_what_it_did_and_the_bag_is_scored_with_zero_friction(tmp_path):
     from robot_hinf_control.analysis import bag_runs as A
     from robot_hinf_control.simulation.experiment import run_offline
+
     sim_p, _ = resolved(load_config(PANDA))
     labels, _ = make_plant(sim_p).true_parameters()
     assert len(labels) == 70 and not any(lab.endswith('.viscous') for lab in labels)
     out = str(tmp_path / 'bag')
-    _, metrics, res = run_offline(PANDA, out, duration=1.0, overrides={
-        'controller': {'friction_columns': True, 'friction_velocity_scale': VS,
-                       'armature_columns': True}})
+    _, metrics, res = run_offline(
+        PANDA,
+        out,
+        duration=1.0,
+        overrides={
+            'controller': {'friction_columns': True, 'friction_velocity_scale': VS, 'armature_columns': True}
+        },
+    )
     a = A.analyze_bag(out)
     assert a.residual_note == '' and a.residual_ok
     assert abs(a.metrics.residual_max - metrics.residual_max) <= 1e-9 * max(1.0, metrics.v0)
@@ -160,8 +178,7 @@ def test_armature_in_the_sim_and_armature_columns_in_the_law():
     assert np.allclose(sim.inertia(q), plain.inertia(q) + np.diag(arm), atol=1e-12)
     tau = rng.standard_normal(n)
     qdd = sim.acceleration(q, qd, tau)
-    assert np.allclose(sim.inertia(q) @ qdd + plain.coriolis(q, qd) @ qd + plain.gravity(q), tau,
-                       atol=1e-9)
+    assert np.allclose(sim.inertia(q) @ qdd + plain.coriolis(q, qd) @ qd + plain.gravity(q), tau, atol=1e-9)
     # the law's columns: Y theta = (B + diag(a)) sdot + C s + g with the sim's true vector
     want = sim.inertia(q) @ sd + plain.coriolis(q, qd) @ s + plain.gravity(q)
     assert np.allclose(law_model.regressor(q, qd, s, sd) @ sim.theta, want, atol=1e-10)

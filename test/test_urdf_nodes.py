@@ -15,6 +15,7 @@ its two finger joints locked. Real processes over DDS, no mocks.
 * refusals in one line with exit 1: Theorem 2 on model urdf, a joint the URDF does not have;
   the sim rejects a command with the two-link arm's 2 values (``wrong_length``).
 """
+
 import math
 import signal
 import subprocess
@@ -24,30 +25,54 @@ import time
 import numpy as np
 import pytest
 
-from ros_fixtures import WAIT_S, NodeProcess, ROOT, answered_stamp, ros_env, shared_probe, split_commands, write_params
-from test_nodes import (CTRL, NS, SIM, _no_traceback, _reset, _set, _wait_matched,
-                        controller_process)
+from ros_fixtures import (
+    WAIT_S,
+    NodeProcess,
+    ROOT,
+    answered_stamp,
+    ros_env,
+    shared_probe,
+    split_commands,
+    write_params,
+)
+from test_nodes import CTRL, NS, SIM, _no_traceback, _reset, _set, _wait_matched, controller_process
 
 J = tuple(f'panda_joint{i}' for i in range(1, 8))
-Q0 = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]       # a rest pose inside every joint's limits
+Q0 = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]  # a rest pose inside every joint's limits
 PANDA = {'model': 'urdf', 'urdf_path': 'panda.urdf', 'joints': list(J)}
-SIM_P = dict(PANDA, mode='lockstep', duration=0.6, rate_hz=1000.0, initial_positions=Q0,
-             initial_velocities=[0.05, -0.05, 0.0, 0.1, 0.0, -0.1, 0.05],
-             **{'disturbance.profile': 'sine_bursts', 'disturbance.t_start': 0.1,
-                'disturbance.t_end': 0.5, 'disturbance.amplitude': [2.0],
-                'disturbance.frequency': [20.0]})
+SIM_P = dict(
+    PANDA,
+    mode='lockstep',
+    duration=0.6,
+    rate_hz=1000.0,
+    initial_positions=Q0,
+    initial_velocities=[0.05, -0.05, 0.0, 0.1, 0.0, -0.1, 0.05],
+    **{
+        'disturbance.profile': 'sine_bursts',
+        'disturbance.t_start': 0.1,
+        'disturbance.t_end': 0.5,
+        'disturbance.amplitude': [2.0],
+        'disturbance.frequency': [20.0],
+    },
+)
 # gamma 0.5: at 1 kHz the default 0.1 (1/(4 gamma^2) = 25 N m s/rad on r) is too stiff for the
 # Panda's light wrist joints sampled at 1 kHz
-CTRL_P = dict(PANDA, law='adaptive_hinf', gamma=0.5, adaptation_gain=[1.0], state_timeout=5.0,
-              **{'trajectory.offset': Q0})
+CTRL_P = dict(
+    PANDA,
+    law='adaptive_hinf',
+    gamma=0.5,
+    adaptation_gain=[1.0],
+    state_timeout=5.0,
+    **{'trajectory.offset': Q0},
+)
 
 
 def _stamps(msgs):
-    return np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs],
-                    dtype=np.int64)
+    return np.array([m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs], dtype=np.int64)
 
 
 # ------------------------------------------------------------------ lockstep == offline
+
 
 def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -60,32 +85,43 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
 
     plant = make_plant(SIM_P)
     law = make_law(CTRL_P)
-    assert plant.n == 7 and plant.robot.locked_joints == ('panda_finger_joint1',
-                                                          'panda_finger_joint2')
+    assert plant.n == 7 and plant.robot.locked_joints == ('panda_finger_joint1', 'panda_finger_joint2')
     res = simulate(plant, law, SIM_P['duration'], 'sampled')
     n = res.t_ns.size
     assert n == 601 and not res.extra and res.u.shape == (n, 7)
 
     cfg = write_params(tmp_path / 'p.yaml', sim=SIM_P, controller=CTRL_P)
     probe = shared_probe()
-    topics = ['controller/tracking_error', 'effort_commands', 'joint_states', 'disturbance',
-              'controller/parameter_estimates', 'controller/reference']
+    topics = [
+        'controller/tracking_error',
+        'effort_commands',
+        'joint_states',
+        'disturbance',
+        'controller/parameter_estimates',
+        'controller/reference',
+    ]
     sim = ctrl = None
     try:
-        subs = [probe.subscribe(Float64MultiArray if t == 'effort_commands' else JointState, t)
-                for t in topics]
-        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        subs = [
+            probe.subscribe(Float64MultiArray if t == 'effort_commands' else JointState, t) for t in topics
+        ]
+        latched = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         probe.subscribe(JointState, 'sim/true_parameters', qos=latched)
         sim = NodeProcess(SIM, tmp_path / 'sim.log', cfg)
-        assert _wait_matched([s for s, t in zip(subs, topics)
-                              if t in ('joint_states', 'disturbance')]), sim.log()
+        assert _wait_matched([s for s, t in zip(subs, topics) if t in ('joint_states', 'disturbance')]), (
+            sim.log()
+        )
         ctrl = NodeProcess(CTRL, tmp_path / 'ctrl.log', cfg)
         assert _wait_matched(subs[:2]), ctrl.log()
         assert sim.wait(WAIT_S) == 0, sim.log()
-        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), \
-            [len(probe.messages(t)) for t in topics]
+        assert probe.wait_for(lambda: all(len(probe.messages(t)) >= n for t in topics)), [
+            len(probe.messages(t)) for t in topics
+        ]
         assert probe.wait_for(lambda: probe.messages('sim/true_parameters'))
         assert ctrl.stop(signal.SIGINT) == 0, ctrl.log()
         _no_traceback(ctrl)
@@ -98,10 +134,18 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
                 p.stop()
         probe.close()
 
-    js, cmd, err, est, ref, dist = (probe.messages(t) for t in (
-        'joint_states', 'effort_commands', 'controller/tracking_error',
-        'controller/parameter_estimates', 'controller/reference', 'disturbance'))
-    cmd, stops, lost = split_commands(cmd)     # SIGINT: one stop command (stamp -2)
+    js, cmd, err, est, ref, dist = (
+        probe.messages(t)
+        for t in (
+            'joint_states',
+            'effort_commands',
+            'controller/tracking_error',
+            'controller/parameter_estimates',
+            'controller/reference',
+            'disturbance',
+        )
+    )
+    cmd, stops, lost = split_commands(cmd)  # SIGINT: one stop command (stamp -2)
     assert len(stops) == 1 and not lost
     assert len(js) == len(cmd) == len(err) == len(est) == len(ref) == len(dist) == n
     for msgs in (js, err, est, ref, dist):
@@ -109,15 +153,13 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
     # names: the controlled joints in command order (the locked fingers are not published)
     for msgs in (js, err, ref, dist):
         assert tuple(msgs[0].name) == J
-    assert [c.layout.dim[0].label for c in cmd[:2]] == [f'stamp_ns:{0:019d}',
-                                                       f'stamp_ns:{1_000_000:019d}']
+    assert [c.layout.dim[0].label for c in cmd[:2]] == [f'stamp_ns:{0:019d}', f'stamp_ns:{1_000_000:019d}']
     assert {c.layout.dim[0].size for c in cmd} == {7}
     # bit for bit: the same law evaluations, the same Pinocchio integration, the same stamps
     np.testing.assert_array_equal(np.array([m.position for m in js]), res.x[:, :7])
     np.testing.assert_array_equal(np.array([m.velocity for m in js]), res.x[:, 7:])
     np.testing.assert_array_equal(np.array([m.data for m in cmd]), res.u)
-    np.testing.assert_array_equal(np.array([m.effort for m in js]),
-                                  np.vstack([np.zeros((1, 7)), res.u[:-1]]))
+    np.testing.assert_array_equal(np.array([m.effort for m in js]), np.vstack([np.zeros((1, 7)), res.u[:-1]]))
     np.testing.assert_array_equal(np.array([m.position for m in err]), res.e1)
     np.testing.assert_array_equal(np.array([m.velocity for m in err]), res.e2)
     np.testing.assert_array_equal(np.array([m.position for m in ref]), res.ref[:, 0])
@@ -135,28 +177,46 @@ def test_panda_lockstep_equals_offline_bit_for_bit(tmp_path):
 
 # --------------------------------------------------------- controller against a fake sim
 
-JOINTS_CMD = tuple(reversed(J))          # a command order that is not the URDF's tree order
+JOINTS_CMD = tuple(reversed(J))  # a command order that is not the URDF's tree order
 # the fake jumps the arm between states: no transfer or recapture (test_motion covers them);
 # lost states command zero effort here (the gravity default is tested in test_nodes)
-FAKE_CTRL = dict(PANDA, joints=list(JOINTS_CMD), law='adaptive_hinf', gamma=0.5,
-                 adaptation_gain=[1.0], state_timeout=5.0, recapture_gap=0.0,
-                 **{'trajectory.offset': Q0[::-1], 'reference.start_tolerance': 10.0,
-                    'stop_behavior.lost_state': 'zero'})
+FAKE_CTRL = dict(
+    PANDA,
+    joints=list(JOINTS_CMD),
+    law='adaptive_hinf',
+    gamma=0.5,
+    adaptation_gain=[1.0],
+    state_timeout=5.0,
+    recapture_gap=0.0,
+    **{'trajectory.offset': Q0[::-1], 'reference.start_tolerance': 10.0, 'stop_behavior.lost_state': 'zero'},
+)
 EXTRA = ('panda_finger_joint1', 'panda_finger_joint2', 'tool_changer_joint')
 # what a joint_state_broadcaster might publish: every joint, in its own order
-BROADCAST = ('panda_finger_joint2', J[3], J[0], 'tool_changer_joint', J[6], J[1], J[5], J[2],
-             J[4], 'panda_finger_joint1')
+BROADCAST = (
+    'panda_finger_joint2',
+    J[3],
+    J[0],
+    'tool_changer_joint',
+    J[6],
+    J[1],
+    J[5],
+    J[2],
+    J[4],
+    'panda_finger_joint1',
+)
 
 
 def _broadcast(q, qd, names=BROADCAST, effort=0.0):
     """position / velocity / effort lists for ``names`` from q, qd in URDF order (as J); the
     extra joints get values the controller must not look at."""
     pos, vel = dict(zip(J, q)), dict(zip(J, qd))
-    extra = {'panda_finger_joint1': 0.04, 'panda_finger_joint2': 0.04,
-             'tool_changer_joint': 1e9}
-    return dict(names=names, position=[pos.get(nm, extra.get(nm)) for nm in names],
-                velocity=[vel.get(nm, math.nan) for nm in names],
-                effort=[effort] * len(names))
+    extra = {'panda_finger_joint1': 0.04, 'panda_finger_joint2': 0.04, 'tool_changer_joint': 1e9}
+    return dict(
+        names=names,
+        position=[pos.get(nm, extra.get(nm)) for nm in names],
+        velocity=[vel.get(nm, math.nan) for nm in names],
+        effort=[effort] * len(names),
+    )
 
 
 @pytest.fixture(scope='module')
@@ -166,6 +226,7 @@ def panda_controller(tmp_path_factory):
 
 def _law():
     from robot_hinf_control.control.laws import make_law
+
     return make_law(FAKE_CTRL)
 
 
@@ -176,7 +237,7 @@ def test_extra_and_reordered_joints_are_accepted(panda_controller):
     _reset(fake)
     q = np.array(Q0) + 0.01 * np.arange(7)
     qd = 0.02 * np.arange(7) - 0.05
-    x = np.concatenate([q[::-1], qd[::-1]])         # (q, q') in the controller's joints order
+    x = np.concatenate([q[::-1], qd[::-1]])  # (q, q') in the controller's joints order
     _, before = fake.fresh_diag()
     t1 = 3 * NS
     n_est = len(fake.estimates())
@@ -184,8 +245,9 @@ def test_extra_and_reordered_joints_are_accepted(panda_controller):
     cmd = fake.answer(t1)
     assert cmd.layout.dim[0].label == f'stamp_ns:{t1:019d}' and cmd.layout.dim[0].size == 7
     u_exp, rate1 = law.evaluate(x, law.reference(t1 * 1e-9), law.thhat0)
-    np.testing.assert_allclose(u1, np.clip(u_exp, -law.effort_limit, law.effort_limit),
-                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        u1, np.clip(u_exp, -law.effort_limit, law.effort_limit), rtol=1e-12, atol=1e-12
+    )
     assert np.abs(u1).max() > 0.1
     assert fake.probe.wait_for(lambda: fake.estimate(t1, n_est) is not None)
     assert tuple(fake.estimates()[-1].name) == tuple(law.labels)
@@ -198,8 +260,9 @@ def test_extra_and_reordered_joints_are_accepted(panda_controller):
     assert fake.probe.wait_for(lambda: fake.estimate(t2, n_est) is not None)
     np.testing.assert_allclose(fake.estimate(t2, n_est).position, th2, rtol=1e-13, atol=1e-13)
     u2_exp, _ = law.evaluate(x, law.reference(t2 * 1e-9), th2)
-    np.testing.assert_allclose(u2, np.clip(u2_exp, -law.effort_limit, law.effort_limit),
-                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        u2, np.clip(u2_exp, -law.effort_limit, law.effort_limit), rtol=1e-12, atol=1e-12
+    )
     # information, not a rejection: the names in diagnostics, one INFO line
     st, vals = fake.fresh_diag()
     assert set(vals['ignored_joints'].split(', ')) == set(EXTRA), vals
@@ -240,6 +303,7 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
         fake.state(t + k * 1_000_000, **_broadcast(q, qd, names=without7))
         k += 1
         return len(fake.commands()) > n + 3
+
     assert fake.probe.wait_for(incomplete_until_zeros)
     zeros = fake.commands()[n:]
     assert all(list(m.data) == [0.0] * 7 for m in zeros)
@@ -247,8 +311,11 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
     st, vals = fake.fresh_diag()
     assert st.level == b'\x02', (st.message, vals)
     # every incomplete state judged and counted (k - 2 of them; waited for, not slept)
-    assert fake.probe.wait_for(lambda: int(fake.fresh_diag()[1]['rejected_missing_name'])
-                               - int(before['rejected_missing_name']) >= k - 2), vals
+    assert fake.probe.wait_for(
+        lambda: (
+            int(fake.fresh_diag()[1]['rejected_missing_name']) - int(before['rejected_missing_name']) >= k - 2
+        )
+    ), vals
     # a complete state again: answered (a watchdog zero may still come first)
     t_ok = t + (k + 1) * 1_000_000
     fake.state(t_ok, **_broadcast(q, qd))
@@ -256,6 +323,7 @@ def test_missing_joint_is_rejected_and_the_watchdog_commands_zero(panda_controll
 
     def answer():
         return [m for m in fake.commands() if m.layout.dim[0].label == label]
+
     assert fake.probe.wait_for(answer), 'the complete state was not answered'
     u = np.array(answer()[0].data)
     assert u.size == 7 and np.all(np.isfinite(u)) and np.abs(u).max() > 0
@@ -267,6 +335,7 @@ def test_diagnostics_carry_the_learned_model(panda_controller):
     """Per body: mass, centre of mass, smallest pseudo-inertia eigenvalue, consistent or not,
     from the estimates the controller holds (here thhat0 = 0.5 x the URDF's: consistent)."""
     from robot_hinf_control.control import geometry as G
+
     _proc, fake = panda_controller
     _reset(fake)
     st, vals = fake.fresh_diag()
@@ -275,8 +344,9 @@ def test_diagnostics_carry_the_learned_model(panda_controller):
     th = G.bodies(law.thhat0, len(law.robot.bodies))
     for b, row in zip(law.robot.bodies, th):
         text = vals[f'learned_{b}']
-        assert text.startswith(f'm {row[0]:.4g} kg, c ({row[1] / row[0]:.4g}, ') and \
-            text.endswith('consistent'), text
+        assert text.startswith(f'm {row[0]:.4g} kg, c ({row[1] / row[0]:.4g}, ') and text.endswith(
+            'consistent'
+        ), text
 
 
 def test_live_tuning_on_seven_joints(panda_controller):
@@ -295,8 +365,9 @@ def test_live_tuning_on_seven_joints(panda_controller):
     u = fake.step(t, **_broadcast(q, qd))
     tuned = law.with_changes({'alpha3_per_joint': a3, 'gamma': 0.7})
     u_exp, _ = tuned.evaluate(x, tuned.reference(t * 1e-9), tuned.thhat0)
-    np.testing.assert_allclose(u, np.clip(u_exp, -tuned.effort_limit, tuned.effort_limit),
-                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        u, np.clip(u_exp, -tuned.effort_limit, tuned.effort_limit), rtol=1e-12, atol=1e-12
+    )
     (bad,) = _set(fake, alpha3_per_joint=[1.0, 2.0])
     assert not bad.successful and 'needs 7 values' in bad.reason, bad.reason
     (bad,) = _set(fake, beta1=2.0)
@@ -305,9 +376,13 @@ def test_live_tuning_on_seven_joints(panda_controller):
     assert np.all(np.isfinite(u2)) and not np.allclose(u2, 0.0)
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
-    req = SetParameters.Request(parameters=[   # an empty list needs its type spelled out
-        Parameter('alpha3_per_joint', Parameter.Type.DOUBLE_ARRAY, []).to_parameter_msg(),
-        Parameter('gamma', value=FAKE_CTRL['gamma']).to_parameter_msg()])
+
+    req = SetParameters.Request(
+        parameters=[  # an empty list needs its type spelled out
+            Parameter('alpha3_per_joint', Parameter.Type.DOUBLE_ARRAY, []).to_parameter_msg(),
+            Parameter('gamma', value=FAKE_CTRL['gamma']).to_parameter_msg(),
+        ]
+    )
     res = fake.probe.call(SetParameters, '/controller/set_parameters', req).results
     assert all(r.successful for r in res), [r.reason for r in res]
 
@@ -324,9 +399,9 @@ def test_mostly_saturated_commands_warn_with_the_likely_cause(panda_controller):
         t = 20 * NS
         fake.probe.clear('/diagnostics')
         warned = None
-        end = time.monotonic() + WAIT_S                 # a hang guard: the event ends the loop
+        end = time.monotonic() + WAIT_S  # a hang guard: the event ends the loop
         k = 0
-        while warned is None and time.monotonic() < end:   # steps across >= 1 whole window
+        while warned is None and time.monotonic() < end:  # steps across >= 1 whole window
             u = fake.step(t + k * 1_000_000, **_broadcast(q, qd))
             assert np.all(np.abs(u) <= 0.01)
             k += 1
@@ -344,6 +419,7 @@ def test_mostly_saturated_commands_warn_with_the_likely_cause(panda_controller):
 
 # ------------------------------------------------------- ros2_control (docs/interfaces.md)
 
+
 def test_ros2_control_remapping_as_documented(tmp_path):
     """The worked example of docs/interfaces.md ("ros2_control robots"): the controller
     remapped to a joint_state_broadcaster's joint_states and a JointGroupEffortController's
@@ -353,15 +429,29 @@ def test_ros2_control_remapping_as_documented(tmp_path):
     from std_msgs.msg import Float64MultiArray
 
     from robot_hinf_control.model.urdf_model import resolve_urdf_path
+
     xml = open(resolve_urdf_path('panda.urdf')).read()
     law = _law()
-    args = ['-r', 'joint_states:=/panda/joint_states',
-            '-r', 'effort_commands:=/panda/effort_controller/commands',
-            '-p', 'model:=urdf', '-p', f'robot_description:={xml}',
-            '-p', f"joints:=[{', '.join(JOINTS_CMD)}]",
-            '-p', f"trajectory.offset:=[{', '.join(map(repr, Q0[::-1]))}]",
-            '-p', 'gamma:=0.5', '-p', 'adaptation_gain:=[1.0]',
-            '-p', 'reference_time:=first_state']
+    args = [
+        '-r',
+        'joint_states:=/panda/joint_states',
+        '-r',
+        'effort_commands:=/panda/effort_controller/commands',
+        '-p',
+        'model:=urdf',
+        '-p',
+        f'robot_description:={xml}',
+        '-p',
+        f"joints:=[{', '.join(JOINTS_CMD)}]",
+        '-p',
+        f"trajectory.offset:=[{', '.join(map(repr, Q0[::-1]))}]",
+        '-p',
+        'gamma:=0.5',
+        '-p',
+        'adaptation_gain:=[1.0]',
+        '-p',
+        'reference_time:=first_state',
+    ]
     probe = shared_probe()
     pub = probe.publisher(JointState, '/panda/joint_states')
     sub = probe.subscribe(Float64MultiArray, '/panda/effort_controller/commands')
@@ -374,14 +464,22 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         qd = np.full(7, 0.01)
         t = time.time_ns()
         kw = _broadcast(q, qd, effort=math.nan)
-        m = JointState(name=list(kw['names']), position=kw['position'], velocity=kw['velocity'],
-                       effort=kw['effort'])
+        m = JointState(
+            name=list(kw['names']), position=kw['position'], velocity=kw['velocity'], effort=kw['effort']
+        )
         m.header.stamp.sec, m.header.stamp.nanosec = t // NS, t % NS
         pub.publish(m)
 
-        def answer(stamp):       # by its label: a lost-state command (-1) is none
-            return next((c for c in probe.messages('/panda/effort_controller/commands')
-                         if answered_stamp(c) == stamp), None)
+        def answer(stamp):  # by its label: a lost-state command (-1) is none
+            return next(
+                (
+                    c
+                    for c in probe.messages('/panda/effort_controller/commands')
+                    if answered_stamp(c) == stamp
+                ),
+                None,
+            )
+
         assert probe.wait_for(lambda: answer(t) is not None), proc.log()[-3000:]
         cmd = answer(t)
         # the second state at once (the node's default state_timeout, 0.5 s, is the watchdog
@@ -397,20 +495,29 @@ def test_ros2_control_remapping_as_documented(tmp_path):
         # from how it moves (R3), and transfers onto it (control-law.md §0.4)
         from robot_hinf_control.motion import planner
         from robot_hinf_control.control.laws import make_law
-        law = make_law({**law.params, 'reference.start_tolerance': 1e-3, 'recapture_gap': 0.1,
-                   'stop_behavior.lost_state': 'gravity'})     # this node's defaults
+
+        law = make_law(
+            {
+                **law.params,
+                'reference.start_tolerance': 1e-3,
+                'recapture_gap': 0.1,
+                'stop_behavior.lost_state': 'gravity',
+            }
+        )  # this node's defaults
         ref_obj, T = planner.initial_reference(law, 0.0, x[:7], x[7:])
         assert T > 0.0
         np.testing.assert_array_equal(ref_obj.evaluate(0.0)[0], x[:7])
         np.testing.assert_array_equal(ref_obj.evaluate(0.0)[1], x[7:])
         u_exp, rate = law.evaluate(x, ref_obj.evaluate(0.0), law.thhat0)
         # data: one effort per joint in the joints order (all JointGroupEffortController reads)
-        np.testing.assert_allclose(cmd.data, np.clip(u_exp, -law.effort_limit, law.effort_limit),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            cmd.data, np.clip(u_exp, -law.effort_limit, law.effort_limit), rtol=1e-12, atol=1e-12
+        )
         assert cmd.layout.dim[0].label == f'stamp_ns:{t:019d}'
         u2_exp, _ = law.evaluate(x, ref_obj.evaluate(2e-3), law.thhat0 + 2e-3 * rate)
-        np.testing.assert_allclose(cmd2.data, np.clip(u2_exp, -law.effort_limit, law.effort_limit),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            cmd2.data, np.clip(u2_exp, -law.effort_limit, law.effort_limit), rtol=1e-12, atol=1e-12
+        )
         assert proc.stop(signal.SIGINT) == 0, proc.log()
         _no_traceback(proc)
     finally:
@@ -420,10 +527,16 @@ def test_ros2_control_remapping_as_documented(tmp_path):
 
 # ------------------------------------------------------------------------------ refusals
 
+
 def _run_node(module, params, timeout=60):
-    return subprocess.run([sys.executable, '-m', module, '--ros-args', '--params-file', params],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT,
-                          env=ros_env())
+    return subprocess.run(
+        [sys.executable, '-m', module, '--ros-args', '--params-file', params],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        env=ros_env(),
+    )
 
 
 def _one_line(proc, code):
@@ -438,8 +551,9 @@ def _one_line(proc, code):
 def test_controller_refuses_theorem2_on_model_urdf(tmp_path):
     cfg = write_params(tmp_path / 'p.yaml', controller=dict(PANDA, law='elastic_adaptive_hinf'))
     line = _one_line(_run_node(CTRL, cfg), 1)
-    assert line.startswith('controller: invalid configuration: law elastic_adaptive_hinf '
-                           'needs model elastic_2link'), line
+    assert line.startswith(
+        'controller: invalid configuration: law elastic_adaptive_hinf needs model elastic_2link'
+    ), line
     assert 'model urdf runs' in line, line
 
 
@@ -456,10 +570,11 @@ def test_sim_rejects_a_command_of_the_wrong_length(tmp_path):
     from test_faults import FakeController, _sim_diag
 
     from robot_hinf_control.bag.cdr import CommandEncoder
+
     enc2, enc7 = CommandEncoder(2), CommandEncoder(7)
     seen = []
 
-    def answer(m):       # the two-link arm's command first, then a 7-joint one
+    def answer(m):  # the two-link arm's command first, then a 7-joint one
         t = m.header.stamp.sec * NS + m.header.stamp.nanosec
         seen.append(t)
         return enc2.encode(t, (1.0, 2.0)) if len(seen) == 1 else enc7.encode(t, np.full(7, 0.5))
@@ -469,6 +584,7 @@ def test_sim_rejects_a_command_of_the_wrong_length(tmp_path):
         if len(seen) == 1:
             fc.pub.publish(enc7.encode(seen[0], np.full(7, 0.5)))
         return out
+
     cfg = write_params(tmp_path / 'p.yaml', sim=dict(SIM_P, duration=0.01))
     probe = shared_probe()
     probe.subscribe(DiagnosticArray, '/diagnostics', depth=100)

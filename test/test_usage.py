@@ -4,6 +4,7 @@ The real console scripts (and `python -m sim_node.node`) run as subprocesses in 
 temporary working directory, so a help request that started the recorder would leave its
 default `bags/<UTC timestamp>` folder behind.
 """
+
 import os
 import subprocess
 import sys
@@ -17,10 +18,17 @@ from robot_hinf_control.nodes.usage import usage_requested, usage_text
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
 EXES = {'sim': 'sim_node', 'controller': 'controller_node', 'recorder': 'bag_recorder'}
-TOPICS = {'sim': ['effort_commands', 'joint_states', 'disturbance', 'sim/true_parameters'],
-          'controller': ['joint_states', 'effort_commands', 'controller/parameter_estimates',
-                         'controller/reference', 'controller/tracking_error'],
-          'recorder': ['joint_states', '/parameter_events', 'metadata.yaml']}
+TOPICS = {
+    'sim': ['effort_commands', 'joint_states', 'disturbance', 'sim/true_parameters'],
+    'controller': [
+        'joint_states',
+        'effort_commands',
+        'controller/parameter_estimates',
+        'controller/reference',
+        'controller/tracking_error',
+    ],
+    'recorder': ['joint_states', '/parameter_events', 'metadata.yaml'],
+}
 
 
 def _env():
@@ -55,7 +63,7 @@ def test_executable_help_exits_0_without_a_node(tmp_path, node, flag):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith(f'usage: {EXES[node]} ')
     _check_output(node, proc.stdout)
-    assert os.listdir(tmp_path) == []          # no bags/<timestamp> folder, nothing at all
+    assert os.listdir(tmp_path) == []  # no bags/<timestamp> folder, nothing at all
     assert '[INFO]' not in proc.stderr and 'recorder ready' not in proc.stderr
 
 
@@ -64,8 +72,7 @@ def test_module_help_and_ros_args_after_help(tmp_path):
     assert proc.returncode == 0, proc.stderr
     _check_output('sim', proc.stdout)
     # help before --ros-args wins; the ROS arguments are not even parsed
-    proc = _run([os.path.join(BIN, 'bag_recorder'), '-h', '--ros-args', '-p', 'output:=x'],
-                tmp_path)
+    proc = _run([os.path.join(BIN, 'bag_recorder'), '-h', '--ros-args', '-p', 'output:=x'], tmp_path)
     assert proc.returncode == 0, proc.stderr
     _check_output('recorder', proc.stdout)
     assert os.listdir(tmp_path) == []

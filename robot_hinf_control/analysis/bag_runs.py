@@ -2,6 +2,7 @@
 per timeline, the node parameters and URDF joints of each, the reference's origin, the plant's
 divergence.
 """
+
 from __future__ import annotations
 
 import os
@@ -15,19 +16,32 @@ from .evaluate import _isnum, _short, analyze
 from .pairing import _pair_by_stamp, _pair_commands, align
 from .run import AnalysisError, LINK_JOINTS, MOTOR_JOINTS, Run, build_law
 from .timelines import _drop_foreign_states, _slice_series, _timeline_cuts
-from .topics import (BagError, _columns, _diagnostics, _expected_joints, _param_diff, _parameter_events,
-                     _params_of, _recorded_joints, _recorder_losses, _resolve_topics, run_namespace)
+from .topics import (
+    BagError,
+    _columns,
+    _diagnostics,
+    _expected_joints,
+    _param_diff,
+    _parameter_events,
+    _params_of,
+    _recorded_joints,
+    _recorder_losses,
+    _resolve_topics,
+    run_namespace,
+)
 
 
-def run_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
-                 topics: Mapping[str, str] | None = None) -> Run:
+def run_from_bag(
+    path: str | os.PathLike[str], allow_truncated: bool = False, topics: Mapping[str, str] | None = None
+) -> Run:
     """Read a bag folder (or .mcap file) into a :class:`Run`; raises BagError naming the file.
     A bag of several runs (stamps that go back: :func:`runs_from_bag`) gives its last run."""
     return runs_from_bag(path, allow_truncated, topics)[-1]
 
 
-def runs_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
-                  topics: Mapping[str, str] | None = None) -> list[Run]:
+def runs_from_bag(
+    path: str | os.PathLike[str], allow_truncated: bool = False, topics: Mapping[str, str] | None = None
+) -> list[Run]:
     """Read a bag into one :class:`Run` per timeline: [run] normally; a bag whose master
     stamps (joint_states, else tracking_error) go back and continue from there (a sim restart
     mid-recording) holds several runs, named ``<path>#1``, ``#2``, ..., each with the messages
@@ -37,6 +51,7 @@ def runs_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
     import warnings as _warnings
     from ..bag.mcap_scan import BagReadError, BagTruncatedWarning
     from ..bag.reader import read_bag
+
     notes = []
     try:
         with _warnings.catch_warnings():
@@ -52,29 +67,36 @@ def runs_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
             raise BagError(f'{msg} (use --allow-truncated to analyse the complete part)')
         notes.append(msg)
     for key, infile, used in getattr(data, 'custom_data_conflicts', ()):
-        notes.append(f"custom_data['{key}'] of metadata.yaml differs from the in-file rosbag2 "
-                     f"metadata record ({data.custom_data_record}){_param_diff(infile, used)}: "
-                     'the metadata.yaml value is used')
+        notes.append(
+            f"custom_data['{key}'] of metadata.yaml differs from the in-file rosbag2 "
+            f"metadata record ({data.custom_data_record}){_param_diff(infile, used)}: "
+            'the metadata.yaml value is used'
+        )
     topic = _resolve_topics(data, topics, notes, _expected_joints(data.custom_data))
     data = _drop_foreign_states(data, topic, notes)
     missing = [name for name, t in topic.items() if t is None]
     for name in missing:
         if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
             notes.append(f'topic {name} missing')
-    master_topic = next((topic[n] for n in ('joint_states', 'controller/tracking_error')
-                         if topic[n] and len(data[topic[n]])), None)
-    spans: list[tuple[int, int | None, int]] = []    # (log lo, log hi or None, first log)
+    master_topic = next(
+        (topic[n] for n in ('joint_states', 'controller/tracking_error') if topic[n] and len(data[topic[n]])),
+        None,
+    )
+    spans: list[tuple[int, int | None, int]] = []  # (log lo, log hi or None, first log)
     if master_topic is not None:
         master = data[master_topic]
         order = np.argsort(master.log_time_ns, kind='stable')
         cuts = _timeline_cuts(master.stamps_ns[order])
         if cuts:
             log = master.log_time_ns[order].astype(np.int64)
-            bounds: list[int | None] = [int(log[0]) - 1] + \
-                [int((log[c - 1] + log[c]) // 2) + 1 for c in cuts] + [None]
+            bounds: list[int | None] = (
+                [int(log[0]) - 1] + [int((log[c - 1] + log[c]) // 2) + 1 for c in cuts] + [None]
+            )
             firsts = [0] + cuts
-            spans = [(int(bounds[i]), bounds[i + 1], int(log[firsts[i]]))  # type: ignore[arg-type]
-                     for i in range(len(firsts))]
+            spans = [
+                (int(bounds[i]), bounds[i + 1], int(log[firsts[i]]))  # type: ignore[arg-type]
+                for i in range(len(firsts))
+            ]
     try:
         if not spans:
             run = _run_from_data(path, data, topic, notes)
@@ -84,8 +106,7 @@ def runs_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
         if topic['/parameter_events']:
             ns, strict = run_namespace(data.custom_data, topic)
             try:
-                events = _parameter_events(data[topic['/parameter_events']], ns=ns,
-                                           strict=strict)
+                events = _parameter_events(data[topic['/parameter_events']], ns=ns, strict=strict)
             except Exception:  # noqa: BLE001 - reported by _run_from_data
                 events = []
         runs = []
@@ -103,17 +124,18 @@ def runs_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
                 series[t] = _slice_series(ser, mask)
             sub = dataclasses.replace(data, series=series)
             st = series[master_topic].stamps_ns
-            seg_notes = [f'{master_topic} stamps go back {k - 1} time(s) (a sim restart '
-                         f'mid-recording?): the bag holds {k} runs, analysed separately as '
-                         f'#1..#{k}; this is #{i}, stamps {st.min() * 1e-9:g} to '
-                         f'{st.max() * 1e-9:g} s'] + list(notes)
+            seg_notes = [
+                f'{master_topic} stamps go back {k - 1} time(s) (a sim restart '
+                f'mid-recording?): the bag holds {k} runs, analysed separately as '
+                f'#1..#{k}; this is #{i}, stamps {st.min() * 1e-9:g} to '
+                f'{st.max() * 1e-9:g} s'
+            ] + list(notes)
             prior = {}
             for ev_log, _, ch in events:
                 if i > 1 and ev_log < first_log:
                     prior.update(ch)
             try:
-                run = _run_from_data(path, sub, topic, seg_notes, prior_changes=prior,
-                                     first_timeline=i == 1)
+                run = _run_from_data(path, sub, topic, seg_notes, prior_changes=prior, first_timeline=i == 1)
             except AnalysisError as exc:
                 raise AnalysisError(f'run #{i}: {exc}') from None
             run.name = f'{base}#{i}'
@@ -121,7 +143,7 @@ def runs_from_bag(path: str | os.PathLike[str], allow_truncated: bool = False,
             runs.append(run)
         return runs
     except AnalysisError as exc:
-        hints = [n for n in notes if 'could be it' in n]      # ambiguous by type: say so
+        hints = [n for n in notes if 'could be it' in n]  # ambiguous by type: say so
         raise BagError(f'{path}: {exc}' + (f" ({'; '.join(hints)})" if hints else '')) from None
     except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
         raise BagError(f'{path}: malformed content: {type(exc).__name__}: {exc}') from None
@@ -136,11 +158,12 @@ def _urdf_joints(law, sim_p, ctrl_p, js, notes):
     if joints:
         return joints, robot
     if js is not None and js.names:
-        notes.append('model urdf without a readable URDF or joints parameter: every joint of '
-                     'joint_states taken as controlled')
+        notes.append(
+            'model urdf without a readable URDF or joints parameter: every joint of '
+            'joint_states taken as controlled'
+        )
         return tuple(js.names), None
-    raise AnalysisError('model urdf: no joint names (no readable URDF, no joints parameter, no '
-                        'joint_states)')
+    raise AnalysisError('model urdf: no joint names (no readable URDF, no joints parameter, no joint_states)')
 
 
 def _reference_origin(ctrl_p, data, topic, t_ns, notes):
@@ -165,8 +188,7 @@ def _reference_origin(ctrl_p, data, topic, t_ns, notes):
             first, how = int(np.min(data[topic[name]].stamps_ns)), f'the first {name} stamp'
     if first is None:
         first, how = int(t_ns[0]), 'the first joint_states stamp'
-    notes.append(f'reference_time first_state: the reference runs from t = {first * 1e-9:.9g} s '
-                 f'({how})')
+    notes.append(f'reference_time first_state: the reference runs from t = {first * 1e-9:.9g} s ({how})')
     return first
 
 
@@ -175,8 +197,10 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
     ctrl_p = _params_of(data.custom_data, 'controller', notes)
     if prior_changes and ctrl_p is not None:
         ctrl_p = {**ctrl_p, **prior_changes}
-        notes.append(f'controller parameters of this run: the recorded ones with the '
-                     f"change(s) of /parameter_events before it ({', '.join(sorted(prior_changes))})")
+        notes.append(
+            f'controller parameters of this run: the recorded ones with the '
+            f"change(s) of /parameter_events before it ({', '.join(sorted(prior_changes))})"
+        )
     js = data[topic['joint_states']] if topic['joint_states'] else None
     te = data[topic['controller/tracking_error']] if topic['controller/tracking_error'] else None
     master, rows, t_ns, log_ns = _master_timeline(js, te, notes)
@@ -199,8 +223,9 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
     u, answered = _commands(data, topic, t_ns, applied, len(joints), notes)
     w = None
     if topic['disturbance']:
-        w = _disturbance(data[topic['disturbance']], t_ns,
-                         LINK_JOINTS + MOTOR_JOINTS if elastic else joints, notes)
+        w = _disturbance(
+            data[topic['disturbance']], t_ns, LINK_JOINTS + MOTOR_JOINTS if elastic else joints, notes
+        )
     thhat, labels, est_exact = _estimates(data, topic, t_ns, law, ctrl_p, first_timeline, notes)
     true = None
     if topic['sim/true_parameters']:
@@ -211,8 +236,9 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
     foreign: set[str] = set()
     gain_changes = []
     if topic['/parameter_events']:
-        gain_changes = _gain_changes(data[topic['/parameter_events']], master, rows, log_ns,
-                                     ns, strict, foreign, notes)
+        gain_changes = _gain_changes(
+            data[topic['/parameter_events']], master, rows, log_ns, ns, strict, foreign, notes
+        )
     diags = []
     if topic['/diagnostics']:
         try:
@@ -220,19 +246,42 @@ def _run_from_data(path, data, topic, notes, prior_changes=None, first_timeline=
         except Exception as exc:  # noqa: BLE001
             notes.append(f'/diagnostics not decodable: {exc}')
     if foreign:
-        notes.append(f"/parameter_events and /diagnostics of other graphs' nodes ignored "
-                     f"({', '.join(sorted(foreign))}): this run's are {ns or ''}/sim, "
-                     f"{ns or ''}/controller")
-    run = Run(name=os.fspath(path), t_ns=t_ns, model=model, x=x, e1=e1, e2=e2, u=u, w=w,
-              thhat=thhat, labels=labels, true=true, sim_params=sim_p, controller_params=ctrl_p,
-              gain_changes=gain_changes, log_ns=log_ns, diagnostics=diags, notes=notes,
-              est_exact=est_exact, answered=answered, applied=applied, joints=tuple(joints),
-              robot=robot, ref_origin_ns=origin_ns)
+        notes.append(
+            f"/parameter_events and /diagnostics of other graphs' nodes ignored "
+            f"({', '.join(sorted(foreign))}): this run's are {ns or ''}/sim, "
+            f"{ns or ''}/controller"
+        )
+    run = Run(
+        name=os.fspath(path),
+        t_ns=t_ns,
+        model=model,
+        x=x,
+        e1=e1,
+        e2=e2,
+        u=u,
+        w=w,
+        thhat=thhat,
+        labels=labels,
+        true=true,
+        sim_params=sim_p,
+        controller_params=ctrl_p,
+        gain_changes=gain_changes,
+        log_ns=log_ns,
+        diagnostics=diags,
+        notes=notes,
+        est_exact=est_exact,
+        answered=answered,
+        applied=applied,
+        joints=tuple(joints),
+        robot=robot,
+        ref_origin_ns=origin_ns,
+    )
     run.recorder_losses = _recorder_losses(data.custom_data, notes)
     run.diverged_at, why = _divergence(run)
     if run.diverged_at is not None:
-        notes.insert(0, f'plant diverged at t = {run.diverged_at:.6g} s ({why}): metrics cover '
-                        'the run up to there')
+        notes.insert(
+            0, f'plant diverged at t = {run.diverged_at:.6g} s ({why}): metrics cover the run up to there'
+        )
     return run
 
 
@@ -271,15 +320,16 @@ def _state(js, master, rows, joints, elastic, notes):
         act = MOTOR_JOINTS if elastic else joints
         pos = _columns(js, 'position', joints)[rows]
         vel = _columns(js, 'velocity', joints)[rows]
-        x[:, 0:nj], x[:, nj:2 * nj] = pos, vel
+        x[:, 0:nj], x[:, nj : 2 * nj] = pos, vel
         if elastic:
             x[:, 4:6] = _columns(js, 'position', MOTOR_JOINTS)[rows]
             x[:, 6:8] = _columns(js, 'velocity', MOTOR_JOINTS)[rows]
         applied = _columns(js, 'effort', act)[rows]
         recorded = [a for a in (js.position, js.velocity) if a.size]
         if recorded and not any(np.isfinite(a).any() for a in recorded):
-            raise AnalysisError('joint_states hold no finite position or velocity (all NaN/inf): '
-                                'nothing to analyse')
+            raise AnalysisError(
+                'joint_states hold no finite position or velocity (all NaN/inf): nothing to analyse'
+            )
         if not np.all(np.isfinite(x)):
             notes.append('joint_states lacks some joints/fields of the state')
     elif js is None:
@@ -315,20 +365,23 @@ def _tracking_errors(data, topic, te, t_ns, joints, law, origin_ns, x, notes):
                 notes.append('reference rebuilt from the controller trajectory parameters')
                 ref = (r5[:, 0], r5[:, 1])
             else:
-                ref = (np.where(np.isfinite(ref[0]), ref[0], r5[:, 0]),
-                       np.where(np.isfinite(ref[1]), ref[1], r5[:, 1]))
+                ref = (
+                    np.where(np.isfinite(ref[0]), ref[0], r5[:, 0]),
+                    np.where(np.isfinite(ref[1]), ref[1], r5[:, 1]),
+                )
         if ref is not None and np.any(np.isfinite(x[:, 0])):
-            c1, c2 = x[:, 0:nj] - ref[0], x[:, nj:2 * nj] - ref[1]
+            c1, c2 = x[:, 0:nj] - ref[0], x[:, nj : 2 * nj] - ref[1]
             if e1 is None:
                 e1, e2 = c1, c2
                 notes.append('tracking errors computed from joint_states and the reference')
             else:
-                assert e2 is not None                   # recorded with e1
+                assert e2 is not None  # recorded with e1
                 bad = ~np.isfinite(e1)
                 e1[bad], e2[bad] = c1[bad], c2[bad]
     if e1 is None:
-        raise AnalysisError('neither tracking_error nor (joint_states and a reference): '
-                            'no tracking error to score')
+        raise AnalysisError(
+            'neither tracking_error nor (joint_states and a reference): no tracking error to score'
+        )
     return e1, e2
 
 
@@ -354,12 +407,13 @@ def _commands(data, topic, t_ns, applied, nj, notes):
     else:
         u = np.full((n, nj), np.nan)
     if np.any(~np.isfinite(u)) and np.any(np.isfinite(applied)):
-        nxt = np.vstack([applied[1:], applied[-1:]])       # applied over [t_k, t_k+1) = u_k
+        nxt = np.vstack([applied[1:], applied[-1:]])  # applied over [t_k, t_k+1) = u_k
         fill = ~np.isfinite(u) & np.isfinite(nxt)
         if np.any(fill):
             u[fill] = nxt[fill]
-            notes.append(f'{int(np.count_nonzero(np.any(fill, axis=1)))} commands taken from the '
-                         'applied joint efforts')
+            notes.append(
+                f'{int(np.count_nonzero(np.any(fill, axis=1)))} commands taken from the applied joint efforts'
+            )
     return u, answered
 
 
@@ -386,8 +440,12 @@ def _estimates(data, topic, t_ns, law, ctrl_p, first_timeline, notes):
             thhat, miss = align(t_ns, es.stamps_ns, vals, hold=True)
             exact_vals, held = align(t_ns, es.stamps_ns, vals)
             before = t_ns < np.min(es.stamps_ns)
-            if before.any() and law is not None and law.n_estimates and (
-                    first_timeline or (ctrl_p or {}).get('restart_estimates') == 'initial'):
+            if (
+                before.any()
+                and law is not None
+                and law.n_estimates
+                and (first_timeline or (ctrl_p or {}).get('restart_estimates') == 'initial')
+            ):
                 # states the controller did not answer before its first answer (a realtime
                 # start, the newest state wins): its estimates were thhat0 there, exactly
                 th0 = dict(zip(law.labels, law.thhat0))
@@ -395,13 +453,17 @@ def _estimates(data, topic, t_ns, law, ctrl_p, first_timeline, notes):
                 thhat[before] = row
                 exact_vals[before] = row
                 held -= int(np.count_nonzero(before))
-                notes.append(f'estimates before the controller\'s first answer ({int(before.sum())} '
-                             'stamps): its initial estimates thhat0')
+                notes.append(
+                    f'estimates before the controller\'s first answer ({int(before.sum())} '
+                    'stamps): its initial estimates thhat0'
+                )
             if held:
                 est_exact = np.all(np.isfinite(exact_vals), axis=1)
-                notes.append(f'estimates held between samples at {held} of {n} stamps '
-                             '(decimated publishing): the residual is evaluated at the '
-                             f'{int(np.count_nonzero(est_exact))} samples with estimates')
+                notes.append(
+                    f'estimates held between samples at {held} of {n} stamps '
+                    '(decimated publishing): the residual is evaluated at the '
+                    f'{int(np.count_nonzero(est_exact))} samples with estimates'
+                )
     elif law is not None and law.n_estimates:
         notes.append('law adapts but controller/parameter_estimates is not recorded')
     return thhat, labels, est_exact
@@ -454,10 +516,12 @@ def _divergence(run):
     return None, ''
 
 
-def analyze_bag_runs(path: str | os.PathLike[str],
-                     window: tuple[float | None, float | None] | None = None,
-                     allow_truncated: bool = False, topics: Mapping[str, str] | None = None
-                     ) -> list[Analysis]:
+def analyze_bag_runs(
+    path: str | os.PathLike[str],
+    window: tuple[float | None, float | None] | None = None,
+    allow_truncated: bool = False,
+    topics: Mapping[str, str] | None = None,
+) -> list[Analysis]:
     """runs_from_bag + analyze: one Analysis per run of the bag (a sim restart mid-recording
     gives several, named ``<path>#1``, ...); raises BagError naming the file."""
     out = []
@@ -469,15 +533,22 @@ def analyze_bag_runs(path: str | os.PathLike[str],
     return out
 
 
-def analyze_bag(path: str | os.PathLike[str], window: tuple[float | None, float | None] | None = None,
-                allow_truncated: bool = False, topics: Mapping[str, str] | None = None) -> Analysis:
+def analyze_bag(
+    path: str | os.PathLike[str],
+    window: tuple[float | None, float | None] | None = None,
+    allow_truncated: bool = False,
+    topics: Mapping[str, str] | None = None,
+) -> Analysis:
     """run_from_bag + analyze; raises BagError naming the file. A bag of several runs
     gives the analysis of its last one (``analyze_bag_runs`` gives all)."""
     return analyze_bag_runs(path, window, allow_truncated, topics)[-1]
 
 
-def print_bag_summary(path: str | os.PathLike[str], out: Callable[[str], Any] = print,
-                      window: tuple[float | None, float | None] | None = None) -> Analysis:
+def print_bag_summary(
+    path: str | os.PathLike[str],
+    out: Callable[[str], Any] = print,
+    window: tuple[float | None, float | None] | None = None,
+) -> Analysis:
     """The run_experiment summary (metrics.format_summary) of a recorded bag, plus notes."""
     a = analyze_bag(path, window)
     out(a.summary())

@@ -3,6 +3,7 @@ th2.* and the normalized error norms of th3..th6); URDF arms: masses per body, p
 normalized error, model torque error Y(thhat - theta) per joint (:func:`_fig_estimates_urdf`
 says why).
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Sequence
@@ -13,8 +14,20 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
-from .plotting import (COLORS, RUN_STYLES, STYLE, _auto_log, _convergence_axes, _finish, _joints,
-                       _labels, _log_ticks, _palette, _plot, _title)
+from .plotting import (
+    COLORS,
+    RUN_STYLES,
+    STYLE,
+    _auto_log,
+    _convergence_axes,
+    _finish,
+    _joints,
+    _labels,
+    _log_ticks,
+    _palette,
+    _plot,
+    _title,
+)
 
 if TYPE_CHECKING:
     from .evaluate import Analysis
@@ -37,8 +50,14 @@ def fig_estimates(analyses: Sequence[Analysis], path: str) -> str:
     with plt.rc_context(STYLE):
         if not with_est:
             fig, ax = plt.subplots(figsize=(6, 2.5))
-            ax.text(0.5, 0.5, 'no adaptive estimates in these runs\n(' + '; '.join(labels) + ')',
-                    ha='center', va='center', transform=ax.transAxes)
+            ax.text(
+                0.5,
+                0.5,
+                'no adaptive estimates in these runs\n(' + '; '.join(labels) + ')',
+                ha='center',
+                va='center',
+                transform=ax.transAxes,
+            )
             ax.set_axis_off()
             return _finish(fig, path)
         if any(a.model == 'urdf' for _, a in with_est):
@@ -54,11 +73,12 @@ def fig_estimates(analyses: Sequence[Analysis], path: str) -> str:
                 g = lab.split('.', 1)[0] if '.' in lab else None
                 if g and g not in ('th1', 'th2') and g not in groups:
                     groups.append(g)
-        npanel = len(names) + 1          # + the error-norm panel
+        npanel = len(names) + 1  # + the error-norm panel
         ncol = 2 if npanel <= 6 else 3
         nrow = int(np.ceil(npanel / ncol))
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 2.1 * nrow + 0.8), sharex=True,
-                                 squeeze=False)
+        fig, axes = plt.subplots(
+            nrow, ncol, figsize=(4.2 * ncol, 2.1 * nrow + 0.8), sharex=True, squeeze=False
+        )
         flat = axes.ravel()
         for p, lab in enumerate(names):
             ax = flat[p]
@@ -66,7 +86,7 @@ def fig_estimates(analyses: Sequence[Analysis], path: str) -> str:
             for i, a in with_est:
                 labs = list(a.run.labels)
                 if lab in labs:
-                    assert a.run.thhat is not None          # with_est
+                    assert a.run.thhat is not None  # with_est
                     _plot(ax, a.run.t, a.run.thhat[:, labs.index(lab)], COLORS[i % 10], labels[i])
                     if a.run.true and lab in a.run.true:
                         truth = a.run.true[lab]
@@ -86,10 +106,16 @@ def fig_estimates(analyses: Sequence[Analysis], path: str) -> str:
                     theta = np.array([a.run.true.get(labs[k], np.nan) for k in cols])
                     if not np.all(np.isfinite(theta)) or np.linalg.norm(theta) == 0:
                         continue
-                    assert a.run.thhat is not None          # with_est
+                    assert a.run.thhat is not None  # with_est
                     err = np.linalg.norm(a.run.thhat[:, cols] - theta, axis=1) / np.linalg.norm(theta)
-                    _plot(ax, a.run.t, err, COLORS[i % 10],
-                          f'{g} ({len(cols)})' if i == with_est[0][0] else None, ls=styles[s % 4])
+                    _plot(
+                        ax,
+                        a.run.t,
+                        err,
+                        COLORS[i % 10],
+                        f'{g} ({len(cols)})' if i == with_est[0][0] else None,
+                        ls=styles[s % 4],
+                    )
             _auto_log(ax)
             if ax.get_yscale() == 'log':
                 _log_ticks(ax)
@@ -155,7 +181,7 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
         fig, axes = plt.subplots(2, 2, figsize=(11, 7.6), sharex=True)
         (ax_m, ax_b), (ax_t, ax_e) = axes
         has_tau = False
-        named = set()             # (panel, name) already in a legend: the first run drawing it
+        named = set()  # (panel, name) already in a legend: the first run drawing it
 
         def once(ax, name):
             if (id(ax), name) in named:
@@ -172,8 +198,11 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
                 m = true.get(b + '.m')
                 if m and np.isfinite(m):
                     _plot(ax_m, t, th[:, labs.index(b + '.m')] / m, bcol[b], once(ax_m, b), ls=ls)
-                cols = [k for k, lab in enumerate(labs) if lab.rpartition('.')[0] == b
-                        and lab in true and np.isfinite(true[lab])]
+                cols = [
+                    k
+                    for k, lab in enumerate(labs)
+                    if lab.rpartition('.')[0] == b and lab in true and np.isfinite(true[lab])
+                ]
                 theta = np.array([true[labs[k]] for k in cols])
                 if cols and np.linalg.norm(theta) > 0:
                     err = np.linalg.norm(th[:, cols] - theta, axis=1) / np.linalg.norm(theta)
@@ -187,8 +216,7 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
             if err is not None and np.any(np.isfinite(err)) and err[0] > 0:
                 _plot(ax_e, t, err / err[0], COLORS[i % 10], labels[i], ls=ls)
         ax_m.axhline(1.0, color='k', ls='--', lw=1.0)
-        ax_m.set_title('mass estimates / true mass, per body  (dashed: true)', loc='left',
-                       fontsize=9)
+        ax_m.set_title('mass estimates / true mass, per body  (dashed: true)', loc='left', fontsize=9)
         ax_m.set_ylabel('m̂ / m [-]')
         ax_b.set_title('|θ̂_b − θ_b| / |θ_b| per body (its 10 parameters)', loc='left', fontsize=9)
         ax_b.set_ylabel('normalized error [-]')
@@ -199,8 +227,7 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
         ax_t.set_title("model torque error Y(q, q', s, ṡ)(θ̂ − θ) per joint", loc='left', fontsize=9)
         ax_t.set_ylabel('[N m]')
         if not has_tau:
-            ax_t.text(0.5, 0.5, 'no true parameters: not computed', transform=ax_t.transAxes,
-                      ha='center')
+            ax_t.text(0.5, 0.5, 'no true parameters: not computed', transform=ax_t.transAxes, ha='center')
         _convergence_axes(ax_e, '|θ̂ − θ| / |θ̂(0) − θ|, all estimates')
         for ax, names in ((ax_m, bodies), (ax_t, joints)):
             if ax.get_legend_handles_labels()[0]:
@@ -217,5 +244,12 @@ def _fig_estimates_urdf(with_est, labels, path, analyses):
 
 def _estimate_unit(lab):
     base = lab.split('.', 1)[-1]
-    return {'a1': 'a1 [kg m²]', 'a2': 'a2 [kg m²]', 'a3': 'a3 [kg m²]', 'a4': 'a4 [N m]',
-            'a5': 'a5 [N m]', 'k1': 'k1 [N m/rad]', 'k2': 'k2 [N m/rad]'}.get(base, base)
+    return {
+        'a1': 'a1 [kg m²]',
+        'a2': 'a2 [kg m²]',
+        'a3': 'a3 [kg m²]',
+        'a4': 'a4 [N m]',
+        'a5': 'a5 [N m]',
+        'k1': 'k1 [N m/rad]',
+        'k2': 'k2 [N m/rad]',
+    }.get(base, base)

@@ -1,6 +1,7 @@
 """Scoring one :class:`.run.Run` (:func:`analyze`): metrics, the estimates' errors and
 convergence time, the estimate rates, rejected inputs and the achieved loop rate.
 """
+
 from __future__ import annotations
 
 import bisect
@@ -14,11 +15,19 @@ from .._types import ArrayLike, FloatArray
 
 from .metrics import Metrics, compute_metrics, cumulative_held, cumulative_trapezoid, format_summary
 from .residual import _consistency_report, _model_torque_error, _residual, _torque_error_report
-from .run import (AnalysisError, CONVERGENCE_FRACTION, LINK_JOINTS, RESIDUAL_TOLERANCE, Run,
-                  build_law, law_label)
+from .run import (
+    AnalysisError,
+    CONVERGENCE_FRACTION,
+    LINK_JOINTS,
+    RESIDUAL_TOLERANCE,
+    Run,
+    build_law,
+    law_label,
+)
 
 
 # --------------------------------------------------------------------------------- analysis
+
 
 @dataclass
 class Analysis:
@@ -33,7 +42,7 @@ class Analysis:
     residual_tolerance: float | None = None
     residual_ok: bool | None = None
     residual_note: str = ''
-    segments: list[dict[str, Any]] = field(default_factory=list)      # [{t_start, changes, gamma}]
+    segments: list[dict[str, Any]] = field(default_factory=list)  # [{t_start, changes, gamma}]
     estimates: dict[str, Any] | None = None
     rejected_inputs: int | None = None
     rejected_by_source: dict[str, int] | None = None
@@ -48,7 +57,7 @@ class Analysis:
     recorder_losses: dict[str, Any] | None = None
     diverged_at: float | None = None
     joints: tuple[str, ...] = LINK_JOINTS  # controlled joints (the columns of e1, e2, u)
-    robot: str | None = None          # URDF arms: the robot's name
+    robot: str | None = None  # URDF arms: the robot's name
     torque_error_series: FloatArray | None = field(default=None, repr=False)  # URDF: e_tau (N, n)
 
     @property
@@ -61,8 +70,18 @@ class Analysis:
     def per_joint(self) -> dict[str, dict[str, float]]:
         """{joint name: its metrics} (the per-joint lists of Metrics keyed by joint name)."""
         m = self.metrics
-        keys = ('e1_rms', 'e1_max', 'e1_rms_window', 'e1_max_window', 'e2_rms', 'e2_max',
-                'e2_rms_window', 'e2_max_window', 'effort_rms', 'effort_peak')
+        keys = (
+            'e1_rms',
+            'e1_max',
+            'e1_rms_window',
+            'e1_max_window',
+            'e2_rms',
+            'e2_max',
+            'e2_rms_window',
+            'e2_max_window',
+            'effort_rms',
+            'effort_peak',
+        )
         out = {}
         for j, name in enumerate(self.joints):
             out[name] = {k: getattr(m, k)[j] for k in keys if j < len(getattr(m, k))}
@@ -72,21 +91,32 @@ class Analysis:
         m = self.metrics.as_dict()
         m['window'] = list(m['window'])
         extra = {}
-        if self.model == 'urdf':      # (the two-link JSON stays as it was)
-            extra = {'robot': self.robot, 'joints': list(self.joints),
-                     'per_joint': self.per_joint()}
-        return _jsonable({
-            'name': self.name, 'label': self.label, 'law': self.law, 'model': self.model,
-            'samples': self.samples, 'metrics': m,
-            'residual_tolerance': self.residual_tolerance, 'residual_ok': self.residual_ok,
-            'residual_note': self.residual_note, 'segments': self.segments,
-            'estimates': self.estimates, 'rejected_inputs': self.rejected_inputs,
-            'rejected_by_source': self.rejected_by_source, 'rate': self.rate, 'notes': self.notes,
-            'loop': self.loop, 'diverged_at': self.diverged_at,
-            'recorder_losses': self.recorder_losses,
-            'missing_topics': self.run.missing if self.run is not None else [],
-            **extra,
-        })
+        if self.model == 'urdf':  # (the two-link JSON stays as it was)
+            extra = {'robot': self.robot, 'joints': list(self.joints), 'per_joint': self.per_joint()}
+        return _jsonable(
+            {
+                'name': self.name,
+                'label': self.label,
+                'law': self.law,
+                'model': self.model,
+                'samples': self.samples,
+                'metrics': m,
+                'residual_tolerance': self.residual_tolerance,
+                'residual_ok': self.residual_ok,
+                'residual_note': self.residual_note,
+                'segments': self.segments,
+                'estimates': self.estimates,
+                'rejected_inputs': self.rejected_inputs,
+                'rejected_by_source': self.rejected_by_source,
+                'rate': self.rate,
+                'notes': self.notes,
+                'loop': self.loop,
+                'diverged_at': self.diverged_at,
+                'recorder_losses': self.recorder_losses,
+                'missing_topics': self.run.missing if self.run is not None else [],
+                **extra,
+            }
+        )
 
     def summary(self) -> str:
         """The run_experiment summary lines (metrics.format_summary) for this run."""
@@ -158,7 +188,8 @@ def _estimate_report(run):
     err = np.linalg.norm(diff, axis=1)
     rep: dict[str, Any] = {
         'labels_compared': len(idx),
-        'error_initial': float(err[0]), 'error_final': float(err[-1]),
+        'error_initial': float(err[0]),
+        'error_final': float(err[-1]),
         'error_final_rel': float(err[-1] / err[0]) if err[0] > 0 else 0.0,
         'convergence_fraction': CONVERGENCE_FRACTION,
         'convergence_time': convergence_time(t, err),
@@ -175,7 +206,9 @@ def _estimate_report(run):
         for g, cols in groups.items():
             e = np.linalg.norm(diff[:, cols], axis=1)
             rep['groups'][g] = {
-                'n': len(cols), 'error_initial': float(e[0]), 'error_final': float(e[-1]),
+                'n': len(cols),
+                'error_initial': float(e[0]),
+                'error_final': float(e[-1]),
                 'error_final_rel': float(e[-1] / e[0]) if e[0] > 0 else 0.0,
                 'convergence_time': convergence_time(t, e),
                 'norm_true': float(np.linalg.norm(theta[cols])),
@@ -231,13 +264,16 @@ def _diagnostics_report(run):
         d: dict[str, Any] = {'messages': len(msgs)}
         rates = [float(kv['rate_hz']) for kv in msgs[1:] if _isnum(kv.get('rate_hz'))]
         if not rates:
-            rates = [float(v) for kv in msgs for k, v in kv.items()
-                     if 'achieved' in k.lower() and _isnum(v)]
+            rates = [float(v) for kv in msgs for k, v in kv.items() if 'achieved' in k.lower() and _isnum(v)]
         if rates:
             d['rate_hz_mean'] = float(np.mean(rates))
             d['rate_hz_min'] = float(np.min(rates))
-        for key, agg in (('compute_time_mean_us', np.mean), ('step_compute_time_mean_us', np.mean),
-                         ('compute_time_max_us', np.max), ('step_compute_time_max_us', np.max)):
+        for key, agg in (
+            ('compute_time_mean_us', np.mean),
+            ('step_compute_time_mean_us', np.mean),
+            ('compute_time_max_us', np.max),
+            ('step_compute_time_max_us', np.max),
+        ):
             vals = [float(kv[key]) for kv in msgs if _isnum(kv.get(key))]
             if vals:
                 d[key.replace('step_', '')] = float(agg(vals))
@@ -270,7 +306,7 @@ def _loop_report(run):
     rep['skipped'] = rep['states'] - rep['answered']
     rep['answered_share'] = rep['answered'] / n if n else None
     idx = np.flatnonzero(run.answered & np.all(np.isfinite(run.u), axis=1))
-    lookup: dict[bytes, list[int]] = {}   # command bytes -> the answered states with it (increasing)
+    lookup: dict[bytes, list[int]] = {}  # command bytes -> the answered states with it (increasing)
     u = np.ascontiguousarray(run.u, dtype=np.float64)
     for k in idx.tolist():
         lookup.setdefault(u[k].tobytes(), []).append(k)
@@ -322,8 +358,10 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
     else:
         win = (t[0] if window[0] is None else window[0], t[-1] if window[1] is None else window[1])
         if not np.any((t >= win[0] - 1e-12) & (t <= win[1] + 1e-12)):
-            raise AnalysisError(f'{run.name}: window [{win[0]:g}, {win[1]:g}] s holds no sample '
-                                f'(run spans [{t[0]:g}, {t[-1]:g}] s)')
+            raise AnalysisError(
+                f'{run.name}: window [{win[0]:g}, {win[1]:g}] s holds no sample '
+                f'(run spans [{t[0]:g}, {t[-1]:g}] s)'
+            )
     w = run.w
     if w is None:
         w = np.zeros((t.size, run.e1.shape[1]))
@@ -332,12 +370,13 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
     if not np.all(good):
         notes.append(f'{int(np.count_nonzero(~good))} samples without tracking error dropped')
     if np.count_nonzero(good) < 2:
-        raise AnalysisError(f'{run.name}: fewer than 2 samples with a finite tracking error'
-                            + (f' (plant diverged at t = {run.diverged_at:.6g} s)'
-                               if run.diverged_at is not None else ''))
+        raise AnalysisError(
+            f'{run.name}: fewer than 2 samples with a finite tracking error'
+            + (f' (plant diverged at t = {run.diverged_at:.6g} s)' if run.diverged_at is not None else '')
+        )
     u = np.where(np.isfinite(run.u), run.u, np.nan)
-    z2 = np.sum(e1 ** 2, axis=1) + np.sum(e2 ** 2, axis=1)
-    w2 = np.sum(w ** 2, axis=1)
+    z2 = np.sum(e1**2, axis=1) + np.sum(e2**2, axis=1)
+    w2 = np.sum(w**2, axis=1)
     # integrate over time since the first stamp: wall-clock stamps (~1.7e9 s, a robot's) have
     # a resolution of 2.4e-7 s as doubles, 2.4e-4 of a 1 ms period; sim stamps start at 0
     ti = t if run.t_ns[0] == 0 else (run.t_ns - run.t_ns[0]) * 1e-9
@@ -361,16 +400,27 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
     if not np.all(np.isfinite(uu)):
         notes.append('effort metrics over the samples with a command only')
         uu = np.where(np.isfinite(uu), uu, 0.0)
-    m = compute_metrics(t[good], e1[good], e2[good], uu, w[good], window=win, gamma=gamma,
-                        iz=iz[good], iw=iw[good])
-    a = Analysis(name=run.name, label=label, law=law_name, model=run.model, metrics=m,
-                 samples=int(t.size), run=run, iz=iz, iw=iw, joints=tuple(run.joints),
-                 robot=run.robot)
+    m = compute_metrics(
+        t[good], e1[good], e2[good], uu, w[good], window=win, gamma=gamma, iz=iz[good], iw=iw[good]
+    )
+    a = Analysis(
+        name=run.name,
+        label=label,
+        law=law_name,
+        model=run.model,
+        metrics=m,
+        samples=int(t.size),
+        run=run,
+        iz=iz,
+        iw=iw,
+        joints=tuple(run.joints),
+        robot=run.robot,
+    )
     if run.w is None:
         notes.append('no disturbance topic: L2 ratio undefined (w taken as 0)')
     if law is not None:
         r, v0, segs, why = _residual(run, law, iz, iw)
-        notes.extend(x for x in run.notes if x not in notes)   # e.g. the estimate resets
+        notes.extend(x for x in run.notes if x not in notes)  # e.g. the estimate resets
         a.segments = segs
         changed = [sg for sg in segs[1:] if 'error' not in sg]
         if changed:
@@ -393,7 +443,9 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
             a.estimates['model_torque_error'] = _torque_error_report(t, a.torque_error_series, win)
         a.estimates['mass_ratio_final'] = {
             lab[:-2]: a.estimates['final'][lab] / a.estimates['true'][lab]
-            for lab in a.estimates['final'] if lab.endswith('.m') and a.estimates['true'][lab]}
+            for lab in a.estimates['final']
+            if lab.endswith('.m') and a.estimates['true'][lab]
+        }
         a.estimates['consistency'] = _consistency_report(run, law)
     a.rejected_inputs, a.rejected_by_source = _rejected(run)
     a.rate = _rate_report(run)
@@ -407,6 +459,7 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
 def _cut(run, keep):
     """The Run restricted to the samples ``keep`` (a prefix: before a divergence)."""
     import dataclasses
+
     changes = {}
     for f in dataclasses.fields(run):
         v = getattr(run, f.name)

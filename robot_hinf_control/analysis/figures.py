@@ -27,6 +27,7 @@ relative error over all estimates instead of one panel per estimate
 
 matplotlib only, the Agg backend (no display needed).
 """
+
 from __future__ import annotations
 
 import os
@@ -40,31 +41,67 @@ import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 
 from .estimate_figures import fig_estimates
-from .plotting import (COLORS, DPI, STYLE, _finish, _grid_joints, _grid_time_axes, _has_positive,
-                       _joint_grid, _joints, _labels, _log_floor, _log_ticks, _plot, _relative_time,
-                       _shade, _shade_handle, _spans, _time_axes, _title)
+from .plotting import (
+    COLORS,
+    DPI,
+    STYLE,
+    _finish,
+    _grid_joints,
+    _grid_time_axes,
+    _has_positive,
+    _joint_grid,
+    _joints,
+    _labels,
+    _log_floor,
+    _log_ticks,
+    _plot,
+    _relative_time,
+    _shade,
+    _shade_handle,
+    _spans,
+    _time_axes,
+    _title,
+)
 
 if TYPE_CHECKING:
     from .evaluate import Analysis
 
 
-FIGURE_FILES = ('fig1_disturbance.png', 'fig2_control.png', 'fig3_position_error.png',
-                'fig4_velocity_error.png', 'estimates.png', 'residual.png')
+FIGURE_FILES = (
+    'fig1_disturbance.png',
+    'fig2_control.png',
+    'fig3_position_error.png',
+    'fig4_velocity_error.png',
+    'estimates.png',
+    'residual.png',
+)
 
 
 # ------------------------------------------------------------------------- the figures
 
+
 def fig_disturbance(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 1: disturbances per joint [N m]."""
     if _grid_joints(analyses) is not None:
-        return _per_joint_grid(analyses, path, lambda a: a.run.w, 'w [N m]',
-                               'Fig. 1: disturbances', _grid_joints(analyses), shade=False)
+        return _per_joint_grid(
+            analyses,
+            path,
+            lambda a: a.run.w,
+            'w [N m]',
+            'Fig. 1: disturbances',
+            _grid_joints(analyses),
+            shade=False,
+        )
     elastic = any(a.run.elastic for a in analyses)
     with plt.rc_context(STYLE):
         if elastic:
             fig, axes = plt.subplots(2, 2, figsize=(10, 5.2), sharex=True)
-            names = [('w1 link 1 [N m]', 0), ('w1 link 2 [N m]', 1), ('w2 motor 1 [N m]', 2),
-                     ('w2 motor 2 [N m]', 3)]
+            names = [
+                ('w1 link 1 [N m]', 0),
+                ('w1 link 2 [N m]', 1),
+                ('w2 motor 1 [N m]', 2),
+                ('w2 motor 2 [N m]', 3),
+            ]
         else:
             fig, axes = plt.subplots(2, 1, figsize=(8, 4.8), sharex=True)
             names = [('w joint 1 [N m]', 0), ('w joint 2 [N m]', 1)]
@@ -76,19 +113,31 @@ def fig_disturbance(analyses: Sequence[Analysis], path: str) -> str:
             w = a.run.w
             if w is None:
                 continue
-            same = [k for k, (t0, w0) in enumerate(shown)
-                    if w0.shape == w.shape and np.array_equal(t0, a.run.t_ns) and np.allclose(w0, w)]
+            same = [
+                k
+                for k, (t0, w0) in enumerate(shown)
+                if w0.shape == w.shape and np.array_equal(t0, a.run.t_ns) and np.allclose(w0, w)
+            ]
             if same:
-                continue      # identical disturbance: drawn once
+                continue  # identical disturbance: drawn once
             shown.append((a.run.t_ns, w))
-            if len(analyses) > 1 and i == 0 and all(
-                    b.run.w is not None and b.run.w.shape == w.shape and b.run.t_ns.size == w.shape[0]
-                    and np.allclose(b.run.w, w) for b in analyses):
+            if (
+                len(analyses) > 1
+                and i == 0
+                and all(
+                    b.run.w is not None
+                    and b.run.w.shape == w.shape
+                    and b.run.t_ns.size == w.shape[0]
+                    and np.allclose(b.run.w, w)
+                    for b in analyses
+                )
+            ):
                 labels = ['all runs (identical)'] + labels[1:]
             for ax, (name, col) in zip(flat, names):
                 if col < w.shape[1]:
-                    _plot(ax, a.run.t, w[:, col], COLORS[i % 10], labels[i],
-                          ls='-' if len(shown) == 1 else '--')
+                    _plot(
+                        ax, a.run.t, w[:, col], COLORS[i % 10], labels[i], ls='-' if len(shown) == 1 else '--'
+                    )
                     drawn = True
         for ax, (name, _) in zip(flat, names):
             ax.set_ylabel(name)
@@ -99,8 +148,7 @@ def fig_disturbance(analyses: Sequence[Analysis], path: str) -> str:
         return _finish(fig, path, flat[0])
 
 
-def _per_joint_grid(analyses, path, series, ylabel, title, names, log_norm_label=None,
-                    shade=True):
+def _per_joint_grid(analyses, path, series, ylabel, title, names, log_norm_label=None, shade=True):
     """n joints (URDF arms): one panel per joint (titled with its name, the runs overlaid in
     their colours), then the norm over the joints on a log scale. A grid keeps every joint on
     its own scale: on a 7-joint arm the errors of the wrist and of the base differ by orders
@@ -167,10 +215,11 @@ def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None
                 nrm = np.where(nrm > 0, nrm, np.nan)
                 _plot(axes[2], a.run.t, nrm, COLORS[i % 10], labels[i])
         side = 'motor' if ylabel.startswith('u') and any(a.run.elastic for a in analyses) else 'joint'
-        own = _joints(analyses[0])      # a two-joint URDF arm with other names: its names
+        own = _joints(analyses[0])  # a two-joint URDF arm with other names: its names
         for j in range(2):
-            axes[j].set_ylabel(f'{ylabel} {side} {j + 1}' if own == ('joint1', 'joint2')
-                               else f'{ylabel} {own[j]}')
+            axes[j].set_ylabel(
+                f'{ylabel} {side} {j + 1}' if own == ('joint1', 'joint2') else f'{ylabel} {own[j]}'
+            )
             axes[j].axhline(0, color='k', lw=0.5)
         if log_norm_label:
             if _has_positive(axes[2]):
@@ -186,28 +235,28 @@ def _per_joint_figure(analyses, path, series, ylabel, title, log_norm_label=None
 
 def fig_control(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 2: control inputs [N m] (the command computed at each sample)."""
-    return _per_joint_figure(analyses, path, lambda a: a.run.u, 'u [N m]',
-                             'Fig. 2: control inputs')
+    return _per_joint_figure(analyses, path, lambda a: a.run.u, 'u [N m]', 'Fig. 2: control inputs')
 
 
 def fig_position_error(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 3: position errors e1 = q - qd [rad]."""
-    return _per_joint_figure(analyses, path, lambda a: a.run.e1, 'e1 [rad]',
-                             'Fig. 3: position errors', '|e1| [rad] (log)')
+    return _per_joint_figure(
+        analyses, path, lambda a: a.run.e1, 'e1 [rad]', 'Fig. 3: position errors', '|e1| [rad] (log)'
+    )
 
 
 def fig_velocity_error(analyses: Sequence[Analysis], path: str) -> str:
     """Fig. 4: velocity errors e2 = q' - qd' [rad/s]."""
-    return _per_joint_figure(analyses, path, lambda a: a.run.e2, 'e2 [rad/s]',
-                             'Fig. 4: velocity errors', '|e2| [rad/s] (log)')
+    return _per_joint_figure(
+        analyses, path, lambda a: a.run.e2, 'e2 [rad/s]', 'Fig. 4: velocity errors', '|e2| [rad/s] (log)'
+    )
 
 
 def fig_residual(analyses: Sequence[Analysis], path: str) -> str:
     """R(t) = V(t) - V(t0) + int|z|^2 - gamma^2 int|w|^2 (§5); <= 0 is what Theorems 1/2 promise."""
     labels = _labels(analyses)
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5.4), sharex=True,
-                                 gridspec_kw={'height_ratios': [2, 1]})
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5.4), sharex=True, gridspec_kw={'height_ratios': [2, 1]})
         missing = []
         maxima = []
         tol = None
@@ -216,7 +265,7 @@ def fig_residual(analyses: Sequence[Analysis], path: str) -> str:
             if r is None:
                 missing.append(f'{labels[i]}: {a.residual_note or "n/a"}')
                 continue
-            fin = np.isfinite(r)           # decimated estimates: R only where they were published
+            fin = np.isfinite(r)  # decimated estimates: R only where they were published
             _plot(axes[0], a.run.t[fin], r[fin], COLORS[i % 10], labels[i])
             tol = max(tol or 0.0, a.residual_tolerance or 0.0)
             for s in a.segments[1:]:
@@ -224,8 +273,13 @@ def fig_residual(analyses: Sequence[Analysis], path: str) -> str:
                     axes[0].axvline(s['t_start'], color=COLORS[i % 10], ls=':', lw=0.8)
             k = int(np.nanargmax(r))
             axes[0].plot(a.run.t[k], r[k], 'o', color=COLORS[i % 10], ms=5)
-            maxima.append((COLORS[i % 10], f"max R = {r[k]:+.3g} at t = {a.run.t[k]:.3g} s  "
-                           f"({'ok' if a.residual_ok else 'VIOLATED'})"))
+            maxima.append(
+                (
+                    COLORS[i % 10],
+                    f"max R = {r[k]:+.3g} at t = {a.run.t[k]:.3g} s  "
+                    f"({'ok' if a.residual_ok else 'VIOLATED'})",
+                )
+            )
         for i, a in enumerate(analyses):
             z, w = a.iz, a.iw
             if z is None or w is None or not np.any(w > 0):
@@ -242,24 +296,38 @@ def fig_residual(analyses: Sequence[Analysis], path: str) -> str:
         if tol:
             lo, hi = axes[0].get_ylim()
             span = hi - lo
-            axes[0].axhspan(0, tol, color='tab:green', alpha=0.12, lw=0,
-                            label=f'tolerance 1e-3·max(V(0),1) = {tol:.2g}')
+            axes[0].axhspan(
+                0, tol, color='tab:green', alpha=0.12, lw=0, label=f'tolerance 1e-3·max(V(0),1) = {tol:.2g}'
+            )
             # the band must not set the scale: show it up to 15 % of the data range above 0
             axes[0].set_ylim(lo, max(hi, min(tol, 0.15 * span)) + 0.05 * span)
         axes[0].set_ylabel('R(t) [J]  (unit weights)')
-        axes[0].set_title('dissipation residual: V(t) - V(0) + ∫|z|² - γ²∫|w|²  (must stay ≤ 0; '
-                          'dotted: gain change, restart)', loc='left', fontsize=9)
+        axes[0].set_title(
+            'dissipation residual: V(t) - V(0) + ∫|z|² - γ²∫|w|²  (must stay ≤ 0; '
+            'dotted: gain change, restart)',
+            loc='left',
+            fontsize=9,
+        )
         maxima += [('0.35', f'no residual: {text}') for text in missing]
         for m, (col, text) in enumerate(maxima):
-            axes[0].text(0.99, 0.97 - 0.075 * m, text, transform=axes[0].transAxes, ha='right',
-                         va='top', fontsize=8, color=col,
-                         bbox=dict(facecolor='white', edgecolor='none', alpha=0.8, pad=1))
+            axes[0].text(
+                0.99,
+                0.97 - 0.075 * m,
+                text,
+                transform=axes[0].transAxes,
+                ha='right',
+                va='top',
+                fontsize=8,
+                color=col,
+                bbox=dict(facecolor='white', edgecolor='none', alpha=0.8, pad=1),
+            )
         if _has_positive(axes[1]):
             axes[1].set_yscale('log')
             _log_ticks(axes[1])
         axes[1].set_ylabel('running ||z||/||w|| [-]')
-        axes[1].set_title('running L2 ratio sqrt(∫|z|²/∫|w|²), from 1 % of ∫|w|²  (dashed: γ)',
-                          loc='left', fontsize=9)
+        axes[1].set_title(
+            'running L2 ratio sqrt(∫|z|²/∫|w|²), from 1 % of ∫|w|²  (dashed: γ)', loc='left', fontsize=9
+        )
         axes[1].set_xlabel('t [s]')
         _title(fig, 'Dissipation inequality (D)', analyses)
         return _finish(fig, path, axes)
@@ -306,8 +374,9 @@ def make_figures(analyses: Iterable[Analysis], out_dir: str) -> list[str]:
     return out
 
 
-def fig_attenuation(points: Sequence[Mapping[str, Any]], path: str,
-                    title: str = 'Attenuation: measured L2 ratio against γ') -> str:
+def fig_attenuation(
+    points: Sequence[Mapping[str, Any]], path: str, title: str = 'Attenuation: measured L2 ratio against γ'
+) -> str:
     """Sweep curve. ``points``: dicts with gamma, l2_ratio, bound (sqrt(gamma^2 + V(0)/int|w|^2)),
     e1_window (|e1| rms over the late window) and series (text of the other swept values)."""
     fmt = matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}')
@@ -324,12 +393,14 @@ def fig_attenuation(points: Sequence[Mapping[str, Any]], path: str,
             g = np.array([p['gamma'] for p in pts], dtype=float)
             col = COLORS[c % 10]
             lab = name or 'measured'
-            axes[0].plot(g, [p['l2_ratio'] for p in pts], 'o-', color=col,
-                         label=f'{lab}: measured ||z||/||w||')
+            axes[0].plot(
+                g, [p['l2_ratio'] for p in pts], 'o-', color=col, label=f'{lab}: measured ||z||/||w||'
+            )
             b = np.array([p['bound'] for p in pts], dtype=float)
             if np.any(np.isfinite(b) & (np.abs(b - g) > 0.01 * g)):
-                axes[0].plot(g, b, 'v--', color=col, ms=5, lw=0.8,
-                             label=f'{lab}: bound sqrt(γ² + V(0)/∫|w|²)')
+                axes[0].plot(
+                    g, b, 'v--', color=col, ms=5, lw=0.8, label=f'{lab}: bound sqrt(γ² + V(0)/∫|w|²)'
+                )
             axes[1].plot(g, [p['e1_window'] for p in pts], 's-', color=col, label=lab)
         for ax in axes:
             ax.set_xscale('log')

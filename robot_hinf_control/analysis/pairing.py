@@ -2,6 +2,7 @@
 ``effort_commands`` message answered, by its layout label (:func:`_pair_by_stamp`) or, without
 one, in order anchored on bit-equal applied efforts (:func:`_pair_commands`).
 """
+
 from __future__ import annotations
 
 
@@ -10,9 +11,9 @@ import numpy as np
 from .._types import ArrayLike, FloatArray, IntArray
 
 
-
-def align(master_ns: IntArray, stamps_ns: ArrayLike, values: ArrayLike, hold: bool = False
-          ) -> tuple[FloatArray, int]:
+def align(
+    master_ns: IntArray, stamps_ns: ArrayLike, values: ArrayLike, hold: bool = False
+) -> tuple[FloatArray, int]:
     """Rows of ``values`` at the master stamps: exact stamp matches (``hold``: the latest at or
     before), NaN elsewhere. Duplicate stamps: the last one recorded wins."""
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
@@ -50,7 +51,7 @@ def _pair_commands(cmd, applied):
     anchors_i = np.zeros(0, dtype=np.int64)
     anchors_k = np.zeros(0, dtype=np.int64)
     if n_s > 1 and n_c and np.any(np.isfinite(applied[1:])):
-        row = f'V{8 * nu}'                  # one row of nu float64 as one comparable item
+        row = f'V{8 * nu}'  # one row of nu float64 as one comparable item
         av = np.ascontiguousarray(applied[1:, :nu], dtype=np.float64).view(row).ravel()
         cv = c2.view(row).ravel()
         order = np.argsort(av, kind='stable')
@@ -79,12 +80,16 @@ def _pair_commands(cmd, applied):
     note = ''
     paired = int(np.count_nonzero(valid))
     if offsets.size == 1 and offsets[0] != 0:
-        note = (f'effort_commands paired with a shift of {int(offsets[0]):+d} states (the applied '
-                'efforts in joint_states match it; recorder started late?)')
+        note = (
+            f'effort_commands paired with a shift of {int(offsets[0]):+d} states (the applied '
+            'efforts in joint_states match it; recorder started late?)'
+        )
     elif offsets.size > 1:
-        note = (f'{n_c} effort_commands for {n_s} joint_states, paired by the applied efforts: '
-                f'{n_c - paired} commands without a recorded state, {n_s - paired} states '
-                'without a recorded command (messages lost by the recorder?)')
+        note = (
+            f'{n_c} effort_commands for {n_s} joint_states, paired by the applied efforts: '
+            f'{n_c - paired} commands without a recorded state, {n_s - paired} states '
+            'without a recorded command (messages lost by the recorder?)'
+        )
     elif n_c != n_s and not anchors_i.size:
         note = f'{n_c} effort_commands for {n_s} joint_states: paired in order from the first'
     return u, note
@@ -99,10 +104,11 @@ def _robust_offsets(d, width=501):
     A grey opening (min then max filter over ``width`` anchors) removes the positive bumps
     narrower than ``width`` and keeps the steps."""
     from scipy.ndimage import grey_opening
+
     d = np.asarray(d, dtype=np.int64)
     if d.size < 3:
         return d.copy()
-    w = min(width, d.size - (1 - d.size % 2))       # odd, <= size
+    w = min(width, d.size - (1 - d.size % 2))  # odd, <= size
     return grey_opening(d, size=w, mode='nearest')
 
 
@@ -128,14 +134,15 @@ def _pair_by_stamp(cmd, answered_ns, t_ns, nu=2):
         parts.append(f'{unknown} commands answer a state that is not in the bag')
     watchdog = int(np.count_nonzero(a == -1))
     if watchdog:
-        parts.append(f'{watchdog} watchdog commands (lost state: zero or gravity effort, '
-                     'answering no state)')
+        parts.append(f'{watchdog} watchdog commands (lost state: zero or gravity effort, answering no state)')
     stops = int(np.count_nonzero(a == -2))
     if stops:
         parts.append(f'{stops} stop commands (deactivate or shutdown: stop_behavior)')
     skipped = n - int(np.count_nonzero(answered))
     if skipped:
-        parts.append(f'{skipped} of {n} states ({skipped / n:.1%}) not answered: skipped by the '
-                     'controller (it answers the newest state) or their command was lost; '
-                     'their effort is the one the sim applied')
+        parts.append(
+            f'{skipped} of {n} states ({skipped / n:.1%}) not answered: skipped by the '
+            'controller (it answers the newest state) or their command was lost; '
+            'their effort is the one the sim applied'
+        )
     return u, answered, '; '.join(parts)

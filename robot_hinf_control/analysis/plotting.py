@@ -2,6 +2,7 @@
 ``MAX_POINTS``, labels, the shaded disturbance window, log axes with a floor, the per-joint
 grids of URDF arms, stamp time relative to a run's start; matplotlib, the Agg backend only.
 """
+
 from __future__ import annotations
 
 import os
@@ -20,14 +21,32 @@ if TYPE_CHECKING:
     from matplotlib.typing import RcKeyType
 
 
-COLORS = ('#1f77b4', '#d62728', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2',
-          '#7f7f7f', '#bcbd22', '#17becf')
-MAX_POINTS = 3000          # per line, after min/max decimation
+COLORS = (
+    '#1f77b4',
+    '#d62728',
+    '#2ca02c',
+    '#ff7f0e',
+    '#9467bd',
+    '#8c564b',
+    '#e377c2',
+    '#7f7f7f',
+    '#bcbd22',
+    '#17becf',
+)
+MAX_POINTS = 3000  # per line, after min/max decimation
 DPI = 110
 STYLE: dict[RcKeyType, Any] = {
-    'axes.grid': True, 'grid.alpha': 0.3, 'grid.linewidth': 0.6, 'axes.spines.top': False,
-    'axes.spines.right': False, 'font.size': 9, 'axes.titlesize': 10, 'axes.labelsize': 9,
-    'legend.fontsize': 8, 'legend.framealpha': 0.85, 'lines.linewidth': 1.1,
+    'axes.grid': True,
+    'grid.alpha': 0.3,
+    'grid.linewidth': 0.6,
+    'axes.spines.top': False,
+    'axes.spines.right': False,
+    'font.size': 9,
+    'axes.titlesize': 10,
+    'axes.labelsize': 9,
+    'legend.fontsize': 8,
+    'legend.framealpha': 0.85,
+    'lines.linewidth': 1.1,
     'figure.constrained_layout.use': True,
 }
 
@@ -54,7 +73,7 @@ def decimate(t: ArrayLike, y: ArrayLike, max_points: int = MAX_POINTS) -> tuple[
     tt = np.stack([tb[rows, lo], tb[rows, hi]], axis=1).reshape(-1)
     yy = np.stack([yb[rows, lo], yb[rows, hi]], axis=1).reshape(-1)
     yy[np.repeat(~ok, 2)] = np.nan
-    if m < n:                      # the remainder (< size samples) as is
+    if m < n:  # the remainder (< size samples) as is
         tt = np.concatenate([tt, t[m:]])
         yy = np.concatenate([yy, y[m:]])
     return tt, yy
@@ -107,6 +126,7 @@ def _shade_handle(spans):
     if not spans:
         return []
     from matplotlib.patches import Patch
+
     return [Patch(color='0.5', alpha=0.15, lw=0, label='disturbance active')]
 
 
@@ -118,7 +138,7 @@ def _log_floor(ax, decades=4.0):
     ys = ys[np.isfinite(ys) & (ys > 0)]
     if ys.size:
         hi = ax.get_ylim()[1]
-        ax.set_ylim(max(np.percentile(ys, 2) / 2, hi * 10 ** -decades), hi)
+        ax.set_ylim(max(np.percentile(ys, 2) / 2, hi * 10**-decades), hi)
 
 
 def _finish(fig, path, handles_ax=None, ncol=None, extra=()):
@@ -144,12 +164,12 @@ def _title(fig, text, analyses):
     models = {getattr(a, 'model_text', a.model) for a in analyses}
     t0 = getattr(analyses[0], 'figure_t0_ns', 0) if analyses else 0
     since = ''
-    if t0:                              # exact: seconds and nanoseconds of the stamp
-        since = f';  t = stamp − {t0 // 10 ** 9}.{t0 % 10 ** 9:09d}'.rstrip('0').rstrip('.') + ' s'
+    if t0:  # exact: seconds and nanoseconds of the stamp
+        since = f';  t = stamp − {t0 // 10**9}.{t0 % 10**9:09d}'.rstrip('0').rstrip('.') + ' s'
     fig.suptitle(f"{text}  ({', '.join(sorted(models))}){since}", fontsize=11, fontweight='bold')
 
 
-WALL_CLOCK_NS = 10 ** 15      # stamps beyond 1e6 s (11.6 days) are wall-clock time, not sim time
+WALL_CLOCK_NS = 10**15  # stamps beyond 1e6 s (11.6 days) are wall-clock time, not sim time
 
 
 def _relative_time(analyses):
@@ -157,6 +177,7 @@ def _relative_time(analyses):
     against the time since the earliest first stamp, every figure's title says from when;
     simulation stamps (from 0) are drawn as they are. Returns shifted copies."""
     import dataclasses
+
     firsts = [int(a.run.t_ns[0]) for a in analyses if a.run is not None and a.run.t_ns.size]
     if not firsts or min(firsts) < WALL_CLOCK_NS:
         return analyses
@@ -164,8 +185,7 @@ def _relative_time(analyses):
     out = []
     for a in analyses:
         run = dataclasses.replace(a.run, t_ns=a.run.t_ns - t0)
-        segs = [dict(sg, t_start=sg['t_start'] - t0 * 1e-9) if 't_start' in sg else sg
-                for sg in a.segments]
+        segs = [dict(sg, t_start=sg['t_start'] - t0 * 1e-9) if 't_start' in sg else sg for sg in a.segments]
         b = dataclasses.replace(a, run=run, segments=segs)
         b.figure_t0_ns = t0
         out.append(b)
@@ -207,8 +227,9 @@ def _joint_grid(npanel, height=1.9):
     panel of every column carries the time axis."""
     ncol = 2 if npanel <= 8 else 3
     nrow = int(np.ceil(npanel / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, height * nrow + 1.0), sharex=True,
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(5.0 * ncol, height * nrow + 1.0), sharex=True, squeeze=False
+    )
     flat = axes.ravel()
     for q in range(npanel, flat.size):
         flat[q].set_axis_off()
@@ -240,9 +261,10 @@ def _palette(n):
 def _log_ticks(ax):
     """Decade labels as plain numbers (0.01, 0.1, 1), no minor labels."""
     lo, hi = ax.get_ylim()
-    narrow = lo > 0 and hi / lo < 10 ** 2.5
-    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(
-        base=10.0, subs=(1.0, 2.0, 5.0) if narrow else (1.0,)))
+    narrow = lo > 0 and hi / lo < 10**2.5
+    ax.yaxis.set_major_locator(
+        matplotlib.ticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0) if narrow else (1.0,))
+    )
     ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f'{v:g}'))
     ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
 
@@ -259,9 +281,17 @@ def _convergence_axes(ax, title):
     """A relative estimate-error panel: the convergence threshold of analyze_bag marked and
     labelled, y from 0."""
     from .run import CONVERGENCE_FRACTION
+
     ax.axhline(CONVERGENCE_FRACTION, color='k', ls=':', lw=1.0)
-    ax.text(0.99, CONVERGENCE_FRACTION, f'{CONVERGENCE_FRACTION:.0%}: converged',
-            transform=ax.get_yaxis_transform(), ha='right', va='bottom', fontsize=7)
+    ax.text(
+        0.99,
+        CONVERGENCE_FRACTION,
+        f'{CONVERGENCE_FRACTION:.0%}: converged',
+        transform=ax.get_yaxis_transform(),
+        ha='right',
+        va='bottom',
+        fontsize=7,
+    )
     ax.set_ylim(bottom=0)
     ax.set_title(title, loc='left', fontsize=9)
     ax.set_ylabel('relative error [-]')

@@ -2,6 +2,7 @@
 every gain change and estimate reset), the model torque error e_tau = Y (thhat - theta) and the
 physical consistency of the estimates of a URDF arm (§7.6).
 """
+
 from __future__ import annotations
 
 
@@ -27,8 +28,7 @@ def _true_plant_vector(run, law=None):
     true = run.true or {}
     if getattr(law, 'urdf', False) and true:
         # a sim without friction or armature publishes no such labels (control-law.md §7.8)
-        true = {lab: 0.0 for lab in labs
-                if lab.endswith(('.viscous', '.coulomb', '.armature'))} | true
+        true = {lab: 0.0 for lab in labs if lab.endswith(('.viscous', '.coulomb', '.armature'))} | true
     if not true or any(lab not in true for lab in labs):
         return None
     return np.array([true[lab] for lab in labs], dtype=float)
@@ -38,9 +38,11 @@ def _no_truth_note(run, law):
     if getattr(law, 'urdf', False) and run.true:
         have = sum(lab in run.true for lab in law.model_labels)
         miss = [lab for lab in law.model_labels if lab not in run.true]
-        return (f'sim/true_parameters has {have} of the {len(law.model_labels)} standard '
-                f"parameters of the controller's URDF (missing e.g. {', '.join(miss[:3])}): "
-                "the sim's URDF has other bodies or joints")
+        return (
+            f'sim/true_parameters has {have} of the {len(law.model_labels)} standard '
+            f"parameters of the controller's URDF (missing e.g. {', '.join(miss[:3])}): "
+            "the sim's URDF has other bodies or joints"
+        )
     return 'no true parameters in the bag (sim/true_parameters)'
 
 
@@ -51,10 +53,11 @@ def tracked_reference(run: Run, law: Law) -> FloatArray:
     where the recorded tracking errors say the controller tracked something else (a
     trajectory it was sent, a recapture), orders 0 and 1 are the recorded x - e."""
     from ..motion import planner
+
     n = len(law.joint_names)
     t = run.t_ref
     q0 = run.x[0, :n] if run.x.shape[1] >= n else np.full(n, np.nan)
-    v0 = run.x[0, n:2 * n] if run.x.shape[1] >= 2 * n else None
+    v0 = run.x[0, n : 2 * n] if run.x.shape[1] >= 2 * n else None
     if np.all(np.isfinite(q0)):
         ref = planner.initial_reference(law, float(t[0]), q0, v0)[0].eval_many(t)
     else:
@@ -62,10 +65,10 @@ def tracked_reference(run: Run, law: Law) -> FloatArray:
     if run.e1 is not None and run.e2 is not None and run.x.shape[1] >= 2 * n:
         with np.errstate(invalid='ignore'):
             r0 = run.x[:, :n] - run.e1[:, :n]
-            r1 = run.x[:, n:2 * n] - run.e2[:, :n]
+            r1 = run.x[:, n : 2 * n] - run.e2[:, :n]
             off = np.all(np.isfinite(r0) & np.isfinite(r1), axis=1) & (
-                np.any(np.abs(r0 - ref[:, 0]) > 1e-9, axis=1)
-                | np.any(np.abs(r1 - ref[:, 1]) > 1e-9, axis=1))
+                np.any(np.abs(r0 - ref[:, 0]) > 1e-9, axis=1) | np.any(np.abs(r1 - ref[:, 1]) > 1e-9, axis=1)
+            )
         ref[off, 0] = r0[off]
         ref[off, 1] = r1[off]
     return ref
@@ -91,12 +94,12 @@ def _model_torque_error(run, law):
         return None
     ref = tracked_reference(run, law)
     out = np.full((run.t_ns.size, n), np.nan)
-    ok = np.all(np.isfinite(run.x[:, :2 * n]), axis=1) & np.all(np.isfinite(th), axis=1)
+    ok = np.all(np.isfinite(run.x[:, : 2 * n]), axis=1) & np.all(np.isfinite(th), axis=1)
     rb = law.robot
     for k in np.flatnonzero(ok):
         x = run.x[k]
         _, _, _, s, sd = law.sliding(x, ref[k])
-        out[k] = rb.regressor(x[:n], x[n:2 * n], s, sd) @ (th[k] - theta)
+        out[k] = rb.regressor(x[:n], x[n : 2 * n], s, sd) @ (th[k] - theta)
     return out
 
 
@@ -106,6 +109,7 @@ def _consistency_report(run, law):
     the smallest eigenvalue over the run; the share of samples with any body inconsistent.
     None without estimates of every body."""
     from ..control import geometry as G
+
     if not getattr(law, 'urdf', False) or not law.n_estimates or run.thhat is None:
         return None
     th = _reorder(run.thhat, run.labels, law.labels)
@@ -115,12 +119,14 @@ def _consistency_report(run, law):
     th = th[np.all(np.isfinite(th), axis=1)]
     if not th.shape[0]:
         return None
-    lam = np.linalg.eigvalsh(G.pseudo_inertia(th[:, :G.N_BODY * nb].reshape(-1, nb, G.N_BODY)))[..., 0]
+    lam = np.linalg.eigvalsh(G.pseudo_inertia(th[:, : G.N_BODY * nb].reshape(-1, nb, G.N_BODY)))[..., 0]
     bad = lam <= 0.0
-    return {'geometry': getattr(law, 'geometry', 'euclidean'),
-            'inconsistent_any': float(np.mean(bad.any(axis=1))),
-            'inconsistent': {b: float(np.mean(bad[:, i])) for i, b in enumerate(law.robot.bodies)},
-            'min_eigenvalue': {b: float(lam[:, i].min()) for i, b in enumerate(law.robot.bodies)}}
+    return {
+        'geometry': getattr(law, 'geometry', 'euclidean'),
+        'inconsistent_any': float(np.mean(bad.any(axis=1))),
+        'inconsistent': {b: float(np.mean(bad[:, i])) for i, b in enumerate(law.robot.bodies)},
+        'min_eigenvalue': {b: float(lam[:, i].min()) for i, b in enumerate(law.robot.bodies)},
+    }
 
 
 def _torque_error_report(t, tau, win):
@@ -134,10 +140,13 @@ def _torque_error_report(t, tau, win):
     if not np.any(sel):
         sel = np.ones(t.size, bool)
     nrm = np.linalg.norm(tau, axis=1)
-    return {'rms': np.sqrt(np.mean(tau ** 2, axis=0)).tolist(),
-            'rms_window': np.sqrt(np.mean(tau[sel] ** 2, axis=0)).tolist(),
-            'norm_initial': float(nrm[0]), 'norm_rms_window': float(np.sqrt(np.mean(nrm[sel] ** 2))),
-            'norm_max': float(nrm.max())}
+    return {
+        'rms': np.sqrt(np.mean(tau**2, axis=0)).tolist(),
+        'rms_window': np.sqrt(np.mean(tau[sel] ** 2, axis=0)).tolist(),
+        'norm_initial': float(nrm[0]),
+        'norm_rms_window': float(np.sqrt(np.mean(nrm[sel] ** 2))),
+        'norm_max': float(nrm.max()),
+    }
 
 
 def _residual(run, law, iz, iw):
@@ -146,6 +155,7 @@ def _residual(run, law, iz, iw):
     see the module docstring)."""
     from ..control.conditions import GainError
     from ..control.storage import storage_series
+
     p_true = _true_plant_vector(run, law)
     if p_true is None:
         return None, None, [], _no_truth_note(run, law)
@@ -166,8 +176,9 @@ def _residual(run, law, iz, iw):
     n = run.t_ns.size
     bounds = [0]
     laws = [law]
-    segments = [{'t_start': float(run.t[0]), 'changes': {}, 'gamma': law.gamma,
-                 'label': law_label(law.params)}]
+    segments = [
+        {'t_start': float(run.t[0]), 'changes': {}, 'gamma': law.gamma, 'label': law_label(law.params)}
+    ]
     exact = run.est_exact if (law.n_estimates and run.est_exact is not None) else np.ones(n, bool)
     resets = []
     for k, changes in sorted(run.gain_changes, key=lambda c: c[0]):
@@ -188,7 +199,7 @@ def _residual(run, law, iz, iw):
             segments.append({'t_start': float(run.t[k]), 'changes': changes, 'error': str(exc)})
             continue
         if np.array_equal(new.gains, laws[-1].gains) and np.array_equal(new.const, laws[-1].const):
-            continue          # e.g. state_timeout, decimation: the same law, V unchanged
+            continue  # e.g. state_timeout, decimation: the same law, V unchanged
         if k == bounds[-1]:
             laws[-1] = new
             segments[-1]['changes'].update(changes)
@@ -197,12 +208,20 @@ def _residual(run, law, iz, iw):
             continue
         bounds.append(k)
         laws.append(new)
-        segments.append({'t_start': float(run.t[k]), 'changes': changes, 'gamma': new.gamma,
-                         'label': law_label(new.params)})
+        segments.append(
+            {
+                't_start': float(run.t[k]),
+                'changes': changes,
+                'gamma': new.gamma,
+                'label': law_label(new.params),
+            }
+        )
     segments = [s for s in segments if 'error' not in s] + [s for s in segments if 'error' in s]
     if resets:
-        note = (f'{len(resets)} estimate reset(s) (estimates_resets in /parameter_events): the '
-                'residual starts again there')
+        note = (
+            f'{len(resets)} estimate reset(s) (estimates_resets in /parameter_events): the '
+            'residual starts again there'
+        )
         if note not in run.notes:
             run.notes.append(note)
         # the same law from the reset on, its integration restarted there
@@ -225,13 +244,13 @@ def _residual(run, law, iz, iw):
         if v0 is None:
             v0 = float(v[0])
         s0 = sel[0]
-        r[sel] = v - v[0] + (iz[sel] - iz[s0]) - lw.gamma ** 2 * (iw[sel] - iw[s0])
+        r[sel] = v - v[0] + (iz[sel] - iz[s0]) - lw.gamma**2 * (iw[sel] - iw[s0])
     if v0 is None:
         return None, None, segments, 'no sample with its own parameter estimates'
     return r, v0, segments, ''
 
 
-RESET_SEARCH = 2000     # samples either side of a reset event searched for the jump to thhat0
+RESET_SEARCH = 2000  # samples either side of a reset event searched for the jump to thhat0
 
 
 def _reset_sample(th, exact, thhat0, k):

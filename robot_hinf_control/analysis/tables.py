@@ -1,6 +1,7 @@
 """Report tables of several analyses: one row a quantity, one column a run (plain text for
 the terminal, Markdown for the docs).
 """
+
 from __future__ import annotations
 
 import math
@@ -14,6 +15,7 @@ if TYPE_CHECKING:
 
 
 # ------------------------------------------------------------------------------------ table
+
 
 def _fmt(v, spec='{:.4g}'):
     if v is None:
@@ -39,6 +41,7 @@ def compact_names(names: Iterable[str]) -> str:
     names = list(names)
     if len(names) > 2:
         import re
+
         found = [re.fullmatch(r'(.*?)(\d+)', nm) for nm in names]
         parts = [m for m in found if m is not None]
         if len(parts) == len(found) and len({m.group(1) for m in parts}) == 1:
@@ -49,6 +52,7 @@ def compact_names(names: Iterable[str]) -> str:
 
 
 # the cells of table_rows: one function of an Analysis a row
+
 
 def _cell_window(a):
     return f'[{a.metrics.window[0]:g}, {a.metrics.window[1]:g}] s'
@@ -96,8 +100,7 @@ def _cell_compute(a):
 
 
 def _cell_missing_topics(a):
-    miss = [t for t in a.run.missing
-            if not (t == 'controller/parameter_estimates' and a.law in NO_ESTIMATES)]
+    miss = [t for t in a.run.missing if not (t == 'controller/parameter_estimates' and a.law in NO_ESTIMATES)]
     # an offline run has no node diagnostics and no parameter changes: not a defect
     optional = [t for t in miss if t in ('/diagnostics', '/parameter_events')]
     required = [t for t in miss if t not in optional]
@@ -121,8 +124,11 @@ def _cell_lag(a):
     if not lp or 'lag_p50' not in lp:
         return '-'
     hist = ' '.join(f'{k}:{v}' for k, v in lp['lag_hist'].items())
-    return (f"{lp['lag_p50']:.0f} / {lp['lag_p99']:.0f} / {lp['lag_max']}  [{hist}"
-            + (f"; unknown {lp['lag_unknown']}" if lp['lag_unknown'] else '') + ']')
+    return (
+        f"{lp['lag_p50']:.0f} / {lp['lag_p99']:.0f} / {lp['lag_max']}  [{hist}"
+        + (f"; unknown {lp['lag_unknown']}" if lp['lag_unknown'] else '')
+        + ']'
+    )
 
 
 def _cell_joints(a):
@@ -143,6 +149,7 @@ def _cell_consistency(a):
 
 def table_rows(analyses: Sequence[Analysis]) -> list[tuple[str, list[str]]]:
     """[(row title, [cell per analysis])]: the rows of the comparison table."""
+
     def row(title: str, fn: Callable[[Analysis], str]) -> tuple[str, list[str]]:
         cells = []
         for a in analyses:
@@ -169,8 +176,10 @@ def table_rows(analyses: Sequence[Analysis]) -> list[tuple[str, list[str]]]:
         row('e2 max all [rad/s]', lambda a: _fmt(a.metrics.e2_max)),
         row('e2 rms window [rad/s]', lambda a: _fmt(a.metrics.e2_rms_window)),
         row('e2 max window [rad/s]', lambda a: _fmt(a.metrics.e2_max_window)),
-        row('|e1| rms / max window [rad]',
-            lambda a: _fmt([a.metrics.e1_norm_rms_window, a.metrics.e1_norm_max_window])),
+        row(
+            '|e1| rms / max window [rad]',
+            lambda a: _fmt([a.metrics.e1_norm_rms_window, a.metrics.e1_norm_max_window]),
+        ),
         row('effort rms [N m]', lambda a: _fmt(a.metrics.effort_rms)),
         row('effort peak [N m]', lambda a: _fmt(a.metrics.effort_peak)),
         row('L2 ratio ||z||/||w||', lambda a: _fmt(a.metrics.l2_ratio)),
@@ -187,24 +196,50 @@ def table_rows(analyses: Sequence[Analysis]) -> list[tuple[str, list[str]]]:
         row('rejected inputs', _cell_rejected),
         row('states answered', _cell_answered),
         row('command lag p50/p99/max [periods]', _cell_lag),
-        row('diagnostics rate [Hz]', lambda a: ', '.join(
-            f'{k} {v:.1f}' for k, v in (a.rate or {}).get('rate_diagnostics_hz', {}).items()) or '-'),
+        row(
+            'diagnostics rate [Hz]',
+            lambda a: (
+                ', '.join(f'{k} {v:.1f}' for k, v in (a.rate or {}).get('rate_diagnostics_hz', {}).items())
+                or '-'
+            ),
+        ),
         row('controller compute mean/max [us]', _cell_compute),
         row('loop rate stamps [Hz]', lambda a: _cell_rate(a, 'rate_stamps_hz')),
         row('loop rate recording [Hz]', lambda a: _cell_rate(a, 'rate_log_hz')),
         row('real-time factor', lambda a: _cell_rate(a, 'realtime_factor', '{:.3g}')),
         row('topics missing', _cell_missing_topics),
-        row('samples lost (recorder count)', lambda a: '-' if a.recorder_losses is None else (
-            ', '.join(f"{t.strip('/')} {d['lost']}" for t, d in sorted(a.recorder_losses.items())
-                      if d.get('lost')) or '0')),
-        row('stamp gaps / missing samples',
-            lambda a: f"{(a.rate or {}).get('stamp_gaps', 0)} / {(a.rate or {}).get('missing_samples', 0)}"),
+        row(
+            'samples lost (recorder count)',
+            lambda a: (
+                '-'
+                if a.recorder_losses is None
+                else (
+                    ', '.join(
+                        f"{t.strip('/')} {d['lost']}"
+                        for t, d in sorted(a.recorder_losses.items())
+                        if d.get('lost')
+                    )
+                    or '0'
+                )
+            ),
+        ),
+        row(
+            'stamp gaps / missing samples',
+            lambda a: f"{(a.rate or {}).get('stamp_gaps', 0)} / {(a.rate or {}).get('missing_samples', 0)}",
+        ),
     ]
-    optional = {'  th1 rel. error / conv.', 'joints',
-                '  model torque error |Y(th-theta)| t0 / rms window [N m]', 'diagnostics rate [Hz]',
-                '  samples with a body inconsistent / min eig J(th)', 'controller compute mean/max [us]',
-                'plant diverged at [s]', 'states answered', 'command lag p50/p99/max [periods]',
-                'samples lost (recorder count)'}
+    optional = {
+        '  th1 rel. error / conv.',
+        'joints',
+        '  model torque error |Y(th-theta)| t0 / rms window [N m]',
+        'diagnostics rate [Hz]',
+        '  samples with a body inconsistent / min eig J(th)',
+        'controller compute mean/max [us]',
+        'plant diverged at [s]',
+        'states answered',
+        'command lag p50/p99/max [periods]',
+        'samples lost (recorder count)',
+    }
     rows = [r for r in rows if r[0] not in optional or any(c != '-' for c in r[1])]
     return rows
 
@@ -223,8 +258,9 @@ def format_table(analyses: Sequence[Analysis], names: Sequence[str] | None = Non
     return '\n'.join(line.rstrip() for line in lines)
 
 
-def markdown_table(analyses: Sequence[Analysis], names: Sequence[str] | None = None,
-                   rows: Collection[str] | None = None) -> str:
+def markdown_table(
+    analyses: Sequence[Analysis], names: Sequence[str] | None = None, rows: Collection[str] | None = None
+) -> str:
     """The same table in GitHub markdown (README)."""
     all_rows = table_rows(analyses)
     if rows is not None:

@@ -1,16 +1,16 @@
 """One bag, several timelines: where the stamps restart (a sim restarted while the recorder
 ran) and dropping the states of a foreign publisher.
 """
+
 from __future__ import annotations
 
 
 import numpy as np
 
 
-
 # a timeline goes back (sim restart) when the stamps after the step stay below the old ones
-_RESTART_CONFIRM = 3          # samples after the step that must stay below the old timeline
-_MAX_BACK_STEPS = 1000        # beyond this the stamps are just unordered: one timeline
+_RESTART_CONFIRM = 3  # samples after the step that must stay below the old timeline
+_MAX_BACK_STEPS = 1000  # beyond this the stamps are just unordered: one timeline
 
 
 def _timeline_cuts(stamps):
@@ -25,7 +25,7 @@ def _timeline_cuts(stamps):
     for b in back:
         start = cuts[-1] if cuts else 0
         newest = st[start:b].max()
-        nxt = st[b + 1:b + 1 + _RESTART_CONFIRM]
+        nxt = st[b + 1 : b + 1 + _RESTART_CONFIRM]
         if st[b] < newest and nxt.size and np.all(nxt < newest):
             cuts.append(int(b))
     return cuts
@@ -39,6 +39,7 @@ def _drop_foreign_states(data, topic, notes):
     off the loop's timeline, and the controller rejected it: dropped, with a note. A bag
     without stamped commands is taken as it is."""
     import dataclasses
+
     js_t, cmd_t = topic.get('joint_states'), topic.get('effort_commands')
     if not js_t or not cmd_t:
         return data
@@ -77,15 +78,18 @@ def _drop_foreign_states(data, topic, notes):
     ours = np.empty(n, bool)
     ours[order] = ours_sorted
     bad = st[~ours_sorted]
-    notes.append(f'{bad.size} {js_t} message(s) answered by no command and off the '
-                 f'timeline of the controlled loop (another publisher? stamps '
-                 f'{bad.min() * 1e-9:.6g} to {bad.max() * 1e-9:.6g} s): ignored')
+    notes.append(
+        f'{bad.size} {js_t} message(s) answered by no command and off the '
+        f'timeline of the controlled loop (another publisher? stamps '
+        f'{bad.min() * 1e-9:.6g} to {bad.max() * 1e-9:.6g} s): ignored'
+    )
     return dataclasses.replace(data, series={**data.series, js_t: _slice_series(js, ours)})
 
 
 def _slice_series(series, mask):
     """The messages ``mask`` of one reader series (any kind)."""
     import dataclasses
+
     n = len(series)
     idx = np.flatnonzero(mask)
     ch = {}

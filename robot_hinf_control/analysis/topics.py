@@ -2,6 +2,7 @@
 shape (a foreign bag), the run's namespace and own nodes, the controller's parameter events,
 ``/diagnostics``, and the node parameters a recorder stored with the bag.
 """
+
 from __future__ import annotations
 
 
@@ -14,6 +15,7 @@ from .run import LINK_JOINTS, TOPICS
 
 
 # ------------------------------------------------------------------------------ from a bag
+
 
 class BagError(ValueError):
     """A bag cannot be read or analysed; the message names the file."""
@@ -46,16 +48,23 @@ def parse_topic_map(items: Iterable[str] | None) -> dict[str, str]:
         key = _contract_name(name.strip())
         bag_topic = bag_topic.strip()
         if not sep or not bag_topic or key is None:
-            raise ValueError(f"--topic expects NAME=BAGTOPIC with NAME one of "
-                             f"{', '.join(TOPICS)}, got {item!r}")
+            raise ValueError(
+                f"--topic expects NAME=BAGTOPIC with NAME one of {', '.join(TOPICS)}, got {item!r}"
+            )
         out[key] = bag_topic if bag_topic.startswith('/') else '/' + bag_topic
     return out
 
 
 # contract topics found by type (and a look at the content) when not found by name; the
 # other JointState topics (reference, tracking_error, estimates) look alike: --topic only
-_BY_TYPE = ('joint_states', 'effort_commands', 'disturbance', 'sim/true_parameters',
-            '/diagnostics', '/parameter_events')
+_BY_TYPE = (
+    'joint_states',
+    'effort_commands',
+    'disturbance',
+    'sim/true_parameters',
+    '/diagnostics',
+    '/parameter_events',
+)
 
 
 def _fits(name, series, joints=LINK_JOINTS):
@@ -68,8 +77,8 @@ def _fits(name, series, joints=LINK_JOINTS):
         return has and series.position.size > 0 and series.velocity.size > 0
     if name == 'disturbance':
         return has and series.position.size == 0 and series.effort.size > 0
-    if name == 'sim/true_parameters':     # latched, published once (estimates: every step)
-        if joints is None or tuple(joints) != LINK_JOINTS:      # URDF: <link>.m, ...
+    if name == 'sim/true_parameters':  # latched, published once (estimates: every step)
+        if joints is None or tuple(joints) != LINK_JOINTS:  # URDF: <link>.m, ...
             return any(nm.endswith('.m') for nm in names) and len(series) <= 10
         return {'a1', 'a2', 'a3', 'a4', 'a5'} <= names and len(series) <= 10
     if name == 'effort_commands':
@@ -88,11 +97,14 @@ def _resolve_topics(data, topic_map, notes, joints=LINK_JOINTS):
         info = data.topics.get(bag_topic)
         if info is None:
             same = sorted(t for t, i in data.topics.items() if i.type == TOPICS[name])
-            raise BagError(f"{data.path}: --topic {name}={bag_topic}: no such topic in the bag "
-                           f"({TOPICS[name]} topics: {', '.join(same) or 'none'})")
+            raise BagError(
+                f"{data.path}: --topic {name}={bag_topic}: no such topic in the bag "
+                f"({TOPICS[name]} topics: {', '.join(same) or 'none'})"
+            )
         if info.type != TOPICS[name]:
-            raise BagError(f'{data.path}: --topic {name}={bag_topic}: {bag_topic} is '
-                           f'{info.type}, not {TOPICS[name]}')
+            raise BagError(
+                f'{data.path}: --topic {name}={bag_topic}: {bag_topic} is {info.type}, not {TOPICS[name]}'
+            )
         topic[name] = bag_topic
         if bag_topic != _find_topic(data, name):
             notes.append(f'topic {name} read from {bag_topic} (--topic)')
@@ -107,22 +119,33 @@ def _resolve_topics(data, topic_map, notes, joints=LINK_JOINTS):
         if topic[name] is not None:
             continue
         # never a topic named like another contract topic (a namespaced reference is no state)
-        free = [t for t in data.series
-                if t not in claimed and data.topics[t].type == TOPICS[name]
-                and not any(t.endswith('/' + o.lstrip('/')) for o in TOPICS if o != name)]
+        free = [
+            t
+            for t in data.series
+            if t not in claimed
+            and data.topics[t].type == TOPICS[name]
+            and not any(t.endswith('/' + o.lstrip('/')) for o in TOPICS if o != name)
+        ]
         cand = [t for t in free if _fits(name, data.series[t], joints)]
         if len(cand) == 1:
             topic[name] = cand[0]
             claimed.add(cand[0])
-            what = (f" with joints {', '.join(joints)}" if joints else '') \
-                if name in ('joint_states', 'disturbance') else ''
-            notes.append(f'topic {name} not in the bag by that name: read from {cand[0]}, the '
-                         f'only unclaimed {TOPICS[name]} topic{what} (--topic '
-                         f'{name}=BAGTOPIC chooses another)')
+            what = (
+                (f" with joints {', '.join(joints)}" if joints else '')
+                if name in ('joint_states', 'disturbance')
+                else ''
+            )
+            notes.append(
+                f'topic {name} not in the bag by that name: read from {cand[0]}, the '
+                f'only unclaimed {TOPICS[name]} topic{what} (--topic '
+                f'{name}=BAGTOPIC chooses another)'
+            )
         elif len(cand) > 1:
-            notes.append(f"topic {name} not in the bag by that name and {len(cand)} unclaimed "
-                         f"{TOPICS[name]} topics could be it ({', '.join(sorted(cand))}): "
-                         f'choose one with --topic {name}=BAGTOPIC')
+            notes.append(
+                f"topic {name} not in the bag by that name and {len(cand)} unclaimed "
+                f"{TOPICS[name]} topics could be it ({', '.join(sorted(cand))}): "
+                f'choose one with --topic {name}=BAGTOPIC'
+            )
     return topic
 
 
@@ -150,12 +173,17 @@ def _columns(series, field_name, names):
 def _param_value(v):
     """rcl_interfaces/ParameterValue -> Python value (None: not set)."""
     t = int(getattr(v, 'type', 0))
-    return {1: lambda: bool(v.bool_value), 2: lambda: int(v.integer_value),
-            3: lambda: float(v.double_value), 4: lambda: str(v.string_value),
-            5: lambda: list(v.byte_array_value), 6: lambda: [bool(x) for x in v.bool_array_value],
-            7: lambda: [int(x) for x in v.integer_array_value],
-            8: lambda: [float(x) for x in v.double_array_value],
-            9: lambda: [str(x) for x in v.string_array_value]}.get(t, lambda: None)()
+    return {
+        1: lambda: bool(v.bool_value),
+        2: lambda: int(v.integer_value),
+        3: lambda: float(v.double_value),
+        4: lambda: str(v.string_value),
+        5: lambda: list(v.byte_array_value),
+        6: lambda: [bool(x) for x in v.bool_array_value],
+        7: lambda: [int(x) for x in v.integer_array_value],
+        8: lambda: [float(x) for x in v.double_array_value],
+        9: lambda: [str(x) for x in v.string_array_value],
+    }.get(t, lambda: None)()
 
 
 OUR_NODES = ('sim', 'controller', 'recorder')
@@ -263,6 +291,7 @@ def _params_of(custom, node, notes):
 
 def _load_yaml_params(text, what, notes):
     import yaml
+
     if text is None:
         notes.append(f'no {what} in metadata custom_data')
         return None
@@ -277,6 +306,7 @@ def _load_yaml_params(text, what, notes):
 def _param_diff(a, b, limit=4):
     """' (gamma: 0.1 in the record, 0.3 in metadata.yaml)' for two parameter YAML texts."""
     import yaml
+
     try:
         da = P.flatten_params(yaml.safe_load(a) or {})
         db = P.flatten_params(yaml.safe_load(b) or {})
@@ -287,8 +317,10 @@ def _param_diff(a, b, limit=4):
     keys = sorted(k for k in set(da) | set(db) if da.get(k) != db.get(k))
     if not keys:
         return ''
-    parts = [f'{k}: {da.get(k, "absent")!r} in the record, {db.get(k, "absent")!r} in '
-             'metadata.yaml' for k in keys[:limit]]
+    parts = [
+        f'{k}: {da.get(k, "absent")!r} in the record, {db.get(k, "absent")!r} in metadata.yaml'
+        for k in keys[:limit]
+    ]
     return ' (' + '; '.join(parts) + (f'; {len(keys) - limit} more' if len(keys) > limit else '') + ')'
 
 
@@ -300,6 +332,7 @@ def _recorded_joints(sim_p, ctrl_p):
         if p and p.get('joints'):
             return tuple(str(j) for j in p['joints']), None
     from ..model.urdf_model import load_model
+
     for p in (ctrl_p, sim_p):
         if p and (p.get('robot_description') or p.get('urdf_path')):
             try:
@@ -314,6 +347,7 @@ def _recorder_losses(custom, notes):
     """The recorder's own count of lost samples (custom_data ``recorder_losses``, from the
     publishers' sequence numbers) and its warnings (a topic published with another type)."""
     import yaml
+
     warn = custom.get('recorder_warnings')
     if warn:
         try:
@@ -331,6 +365,9 @@ def _recorder_losses(custom, notes):
     lost = {t: int(d.get('lost', 0)) for t, d in losses.items() if isinstance(d, dict)}
     if any(lost.values()):
         parts = ', '.join(f'{t} {n}' for t, n in sorted(lost.items()) if n)
-        notes.insert(0, f'THE RECORDER LOST {sum(lost.values())} SAMPLES ({parts}): the '
-                        'metrics and the residual are computed over the samples recorded only')
+        notes.insert(
+            0,
+            f'THE RECORDER LOST {sum(lost.values())} SAMPLES ({parts}): the '
+            'metrics and the residual are computed over the samples recorded only',
+        )
     return losses

@@ -5,10 +5,22 @@ CDR codec of the package, also used by the rclpy nodes) and ``schema`` for detai
 them ``mcap_format`` (the container), ``mcap_scan`` (walking a file), ``series`` (decoding a
 topic) and ``metadata`` (rosbag2's YAML).
 """
-from .cdr import (CdrError, JointStateEncoder, decode_clock,  # noqa: F401
-                  decode_float64_multiarray, decode_joint_state, decode_joint_state_arrays,
-                  encode_clock, encode_clocks, encode_diagnostic_array, encode_float64_multiarray,
-                  encode_float64_multiarrays, encode_joint_state, encode_joint_states)
+
+from .cdr import (  # noqa: F401 - the package's public names
+    CdrError,
+    JointStateEncoder,
+    decode_clock,
+    decode_float64_multiarray,
+    decode_joint_state,
+    decode_joint_state_arrays,
+    encode_clock,
+    encode_clocks,
+    encode_diagnostic_array,
+    encode_float64_multiarray,
+    encode_float64_multiarrays,
+    encode_joint_state,
+    encode_joint_states,
+)
 from .mcap_scan import BagReadError, BagTruncatedWarning  # noqa: F401
 from .reader import BagData, read_bag  # noqa: F401
 from .series import ClockSeries, Float64ArraySeries, JointStateSeries, RawSeries, TopicInfo  # noqa: F401

@@ -24,6 +24,7 @@ Decoders: ``decode_joint_state`` (one message, any layout; frame_id and names li
 what the controller validates), ``decode_float64_multiarray``, ``decode_clock``; the bag
 reader decodes rows of one layout vectorized itself.
 """
+
 from __future__ import annotations
 
 import struct
@@ -36,11 +37,26 @@ from .._types import ArrayLike, FloatArray, IntArray
 #: what the decoders read: a payload, or a buffer of several (``b[start:end]``)
 Buffer = bytes | bytearray | memoryview
 
-__all__ = ['CDR_LE_HEADER', 'encode_joint_state', 'encode_float64_multiarray', 'encode_clock',
-           'encode_diagnostic_array', 'encode_joint_states', 'encode_float64_multiarrays',
-           'encode_clocks', 'JointStateEncoder', 'decode_joint_state',
-           'decode_joint_state_arrays', 'decode_float64_multiarray', 'decode_clock',
-           'joint_state_layout', 'CdrError', 'split_stamp', 'CommandEncoder', 'decode_command']
+__all__ = [
+    'CDR_LE_HEADER',
+    'encode_joint_state',
+    'encode_float64_multiarray',
+    'encode_clock',
+    'encode_diagnostic_array',
+    'encode_joint_states',
+    'encode_float64_multiarrays',
+    'encode_clocks',
+    'JointStateEncoder',
+    'decode_joint_state',
+    'decode_joint_state_arrays',
+    'decode_float64_multiarray',
+    'decode_clock',
+    'joint_state_layout',
+    'CdrError',
+    'split_stamp',
+    'CommandEncoder',
+    'decode_command',
+]
 
 CDR_LE_HEADER = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
@@ -96,9 +112,16 @@ def _header_prefix(sec: int, nsec: int, frame_id: str, pad: bytes = b'\x00') -> 
     return w
 
 
-def encode_joint_state(stamp_ns: int, names: Sequence[str], position: ArrayLike = (),
-                       velocity: ArrayLike = (), effort: ArrayLike = (), frame_id: str = '', *,
-                       _pad: bytes = b'\x00') -> bytes:
+def encode_joint_state(
+    stamp_ns: int,
+    names: Sequence[str],
+    position: ArrayLike = (),
+    velocity: ArrayLike = (),
+    effort: ArrayLike = (),
+    frame_id: str = '',
+    *,
+    _pad: bytes = b'\x00',
+) -> bytes:
     """sensor_msgs/msg/JointState -> exact CDR payload bytes.
 
     (``_pad`` is the alignment padding byte, for tests that mask padding out.)"""
@@ -112,7 +135,7 @@ def encode_joint_state(stamp_ns: int, names: Sequence[str], position: ArrayLike 
     return bytes(w.b)
 
 
-_F64MA_HEAD = CDR_LE_HEADER + bytes(8)    # empty layout.dim, layout.data_offset 0
+_F64MA_HEAD = CDR_LE_HEADER + bytes(8)  # empty layout.dim, layout.data_offset 0
 _F64MA_EMPTY = _F64MA_HEAD + _U32.pack(0)
 
 
@@ -159,12 +182,12 @@ def _as_2d(a, n_msgs: int, name: str) -> np.ndarray | None:
     return arr
 
 
-def joint_state_layout(names: Sequence[str], n_pos: int, n_vel: int, n_eff: int,
-                       frame_id: str = '') -> tuple[bytes, dict]:
+def joint_state_layout(
+    names: Sequence[str], n_pos: int, n_vel: int, n_eff: int, frame_id: str = ''
+) -> tuple[bytes, dict]:
     """Template bytes of a JointState with zero stamp/values and the byte offsets of its
     fields (absolute, including the 4-byte encapsulation header)."""
-    proto = encode_joint_state(0, names, np.zeros(n_pos), np.zeros(n_vel), np.zeros(n_eff),
-                               frame_id)
+    proto = encode_joint_state(0, names, np.zeros(n_pos), np.zeros(n_vel), np.zeros(n_eff), frame_id)
     # walk the prototype to find the offsets
     off = {}
     p = 12  # encapsulation header (4) + stamp (8)
@@ -188,19 +211,24 @@ def joint_state_layout(names: Sequence[str], n_pos: int, n_vel: int, n_eff: int,
     return proto, off
 
 
-def encode_joint_states(stamps_ns: ArrayLike, names: Sequence[str], position: ArrayLike | None = None,
-                        velocity: ArrayLike | None = None, effort: ArrayLike | None = None,
-                        frame_id: str = '') -> np.ndarray:
+def encode_joint_states(
+    stamps_ns: ArrayLike,
+    names: Sequence[str],
+    position: ArrayLike | None = None,
+    velocity: ArrayLike | None = None,
+    effort: ArrayLike | None = None,
+    frame_id: str = '',
+) -> np.ndarray:
     """N JointState payloads of one layout at once -> (N, L) uint8 array (row i = message i).
 
     ``position``, ``velocity``, ``effort``: (N, n_i) arrays or None (empty field)."""
     stamps = np.asarray(stamps_ns, dtype=np.int64).ravel()
     n = stamps.size
-    arrays = {k: _as_2d(v, n, k) for k, v in
-              (('position', position), ('velocity', velocity), ('effort', effort))}
+    arrays = {
+        k: _as_2d(v, n, k) for k, v in (('position', position), ('velocity', velocity), ('effort', effort))
+    }
     counts = {k: (0 if v is None else v.shape[1]) for k, v in arrays.items()}
-    proto, off = joint_state_layout(names, counts['position'], counts['velocity'],
-                                    counts['effort'], frame_id)
+    proto, off = joint_state_layout(names, counts['position'], counts['velocity'], counts['effort'], frame_id)
     out = np.empty((n, len(proto)), dtype=np.uint8)
     out[:] = np.frombuffer(proto, dtype=np.uint8)
     sec, nsec = _stamp_arrays(stamps)
@@ -209,7 +237,7 @@ def encode_joint_states(stamps_ns: ArrayLike, names: Sequence[str], position: Ar
     for k, arr in arrays.items():
         if arr is not None and arr.shape[1]:
             o = off[k]
-            out[:, o:o + 8 * arr.shape[1]] = np.ascontiguousarray(arr).view(np.uint8)
+            out[:, o : o + 8 * arr.shape[1]] = np.ascontiguousarray(arr).view(np.uint8)
     return out
 
 
@@ -223,7 +251,7 @@ def encode_float64_multiarrays(values: ArrayLike) -> np.ndarray:
     out = np.empty((n, len(proto)), dtype=np.uint8)
     out[:] = np.frombuffer(proto, dtype=np.uint8)
     if m:
-        out[:, len(proto) - 8 * m:] = arr.view(np.uint8)
+        out[:, len(proto) - 8 * m :] = arr.view(np.uint8)
     return out
 
 
@@ -257,8 +285,9 @@ class JointStateEncoder:
         self.names = tuple(names)
         self.lengths = tuple(lengths) if lengths is not None else (n, n, n)
         n_pos, n_vel, n_eff = self.lengths
-        tmpl = encode_joint_state(0, self.names, np.zeros(n_pos), np.zeros(n_vel), np.zeros(n_eff),
-                                  frame_id=frame_id)
+        tmpl = encode_joint_state(
+            0, self.names, np.zeros(n_pos), np.zeros(n_vel), np.zeros(n_eff), frame_id=frame_id
+        )
         self._template = bytearray(tmpl)
         # locate the fields: re-walk the layout (payload offsets; absolute = + 4)
         off = 8
@@ -268,12 +297,12 @@ class JointStateEncoder:
             off += (-off) % 4
             off += 4 + len(s.encode()) + 1
         self._names_end = 4 + off
-        self._names_block = bytes(tmpl[12:self._names_end])
+        self._names_block = bytes(tmpl[12 : self._names_end])
         self._offsets: list[tuple[int, struct.Struct, int] | None] = []
         counts = []
         for k in self.lengths:
             off += (-off) % 4 + 4
-            counts.append((off, k))    # absolute offset of the count: off - 4 + 4
+            counts.append((off, k))  # absolute offset of the count: off - 4 + 4
             if k:
                 off += (-off) % 8
                 self._offsets.append((off + 4, struct.Struct(f'<{k}d'), k))
@@ -288,8 +317,7 @@ class JointStateEncoder:
         array lengths, frame_id): (t_ns, position, velocity, effort), or None for any other
         layout (the caller then takes the general decoder)."""
         tmpl = self._template
-        if not len(tmpl) <= len(data) < len(tmpl) + 8 or \
-                data[12:self._names_end] != self._names_block:
+        if not len(tmpl) <= len(data) < len(tmpl) + 8 or data[12 : self._names_end] != self._names_block:
             return None
         for o, k in self._counts:
             if _U32.unpack_from(data, o)[0] != k:
@@ -297,8 +325,7 @@ class JointStateEncoder:
         sec, nsec = _I32U32.unpack_from(data, 4)
         out = [sec * _NS + nsec]
         for slot in self._offsets:
-            out.append(np.array(slot[1].unpack_from(data, slot[0])) if slot is not None
-                       else np.zeros(0))
+            out.append(np.array(slot[1].unpack_from(data, slot[0])) if slot is not None else np.zeros(0))
         return tuple(out)
 
     def encode(self, t_ns: int, *arrays: Sequence[float]) -> bytes:
@@ -317,8 +344,9 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def encode_diagnostic_array(stamp_ns: int,
-                            statuses: Sequence[tuple[int, str, str, str, dict[str, Any]]]) -> bytes:
+def encode_diagnostic_array(
+    stamp_ns: int, statuses: Sequence[tuple[int, str, str, str, dict[str, Any]]]
+) -> bytes:
     """diagnostic_msgs/msg/DiagnosticArray -> exact CDR payload bytes (raw publishing: ~20 us
     instead of ~1 ms for building the Python message). ``statuses`` = [(level, name, message,
     hardware_id, {key: value})]; float values are written with ``%.6g``."""
@@ -348,7 +376,7 @@ def _open(b, start, end):
     if end - start < 4:
         raise CdrError('payload shorter than the CDR encapsulation header')
     if b[start] != 0 or b[start + 1] not in (0, 1):
-        raise CdrError(f'unsupported CDR encapsulation {bytes(b[start:start + 4]).hex()}')
+        raise CdrError(f'unsupported CDR encapsulation {bytes(b[start : start + 4]).hex()}')
     return (_LE if b[start + 1] == 1 else _BE), start + 4, end
 
 
@@ -360,7 +388,7 @@ def _decode_joint_state(b, start, end, errors):
     p = base + 8
     strings = []
     nn = 0
-    while True:                   # frame_id, then the name count and the names
+    while True:  # frame_id, then the name count and the names
         p += (base - p) % 4
         if p + 4 > end:
             raise CdrError('payload too short (uint32)')
@@ -368,7 +396,7 @@ def _decode_joint_state(b, start, end, errors):
         p += 4
         if sl == 0 or p + sl > end:
             raise CdrError('bad string length')
-        strings.append(bytes(b[p:p + sl - 1]))
+        strings.append(bytes(b[p : p + sl - 1]))
         p += sl
         if len(strings) == 1:
             p += (base - p) % 4
@@ -403,15 +431,17 @@ def _decode_joint_state(b, start, end, errors):
     return sec * _NS + nsec, frame, names, arrays[0], arrays[1], arrays[2]
 
 
-def decode_joint_state(b: Buffer, start: int = 0, end: int | None = None
-                       ) -> tuple[int, str, list[str], FloatArray, FloatArray, FloatArray]:
+def decode_joint_state(
+    b: Buffer, start: int = 0, end: int | None = None
+) -> tuple[int, str, list[str], FloatArray, FloatArray, FloatArray]:
     """One JointState payload (``b[start:end]``) -> (stamp_ns, frame_id, names, position,
     velocity, effort); names a list, undecodable UTF-8 replaced, arrays float64 copies."""
     return _decode_joint_state(b, start, end, 'replace')
 
 
-def decode_joint_state_arrays(b: Buffer, start: int = 0, end: int | None = None
-                              ) -> tuple[int, tuple[str, ...], FloatArray, FloatArray, FloatArray]:
+def decode_joint_state_arrays(
+    b: Buffer, start: int = 0, end: int | None = None
+) -> tuple[int, tuple[str, ...], FloatArray, FloatArray, FloatArray]:
     """One JointState payload -> (stamp_ns, names, position, velocity, effort): names a tuple
     (hashable, what the controller's StateMatcher keys on), a name that is not valid UTF-8 is a
     CdrError (a malformed message), frame_id not returned."""
@@ -419,7 +449,7 @@ def decode_joint_state_arrays(b: Buffer, start: int = 0, end: int | None = None
     return s, tuple(names), pos, vel, eff
 
 
-_F64x2 = struct.Struct('<4xIII4x2d')   # the common case: CDR_LE, no dims, 2 values
+_F64x2 = struct.Struct('<4xIII4x2d')  # the common case: CDR_LE, no dims, 2 values
 
 
 def decode_float64_multiarray(b: Buffer, start: int = 0, end: int | None = None) -> FloatArray:
@@ -438,9 +468,9 @@ def decode_command(b: Buffer, start: int = 0, end: int | None = None) -> tuple[F
         if n == 2 and nd == 0:
             return np.array((x, y)), None
         # the stamped layout of CommandEncoder(2): fixed offsets, no parsing
-        if end - start == _CMD2_LEN and nd == 1 and b[start + 12:start + 21] == COMMAND_STAMP_LABEL:
+        if end - start == _CMD2_LEN and nd == 1 and b[start + 12 : start + 21] == COMMAND_STAMP_LABEL:
             try:
-                answered = int(b[start + 21:start + 21 + _CMD_DIGITS])
+                answered = int(b[start + 21 : start + 21 + _CMD_DIGITS])
             except ValueError:
                 answered = None
             if answered is not None:
@@ -454,7 +484,7 @@ def decode_command(b: Buffer, start: int = 0, end: int | None = None) -> tuple[F
     p += 4
     if 12 * nd > end - p:
         raise CdrError('bad dim count')
-    for _ in range(nd):           # layout.dim[]: label, size, stride
+    for _ in range(nd):  # layout.dim[]: label, size, stride
         p += (base - p) % 4
         if p + 4 > end:
             raise CdrError('payload too short (uint32)')
@@ -462,17 +492,20 @@ def decode_command(b: Buffer, start: int = 0, end: int | None = None) -> tuple[F
         p += 4
         if sl == 0 or p + sl > end:
             raise CdrError('bad string length')
-        if answered is None and sl > len(COMMAND_STAMP_LABEL) and \
-                bytes(b[p:p + len(COMMAND_STAMP_LABEL)]) == COMMAND_STAMP_LABEL:
+        if (
+            answered is None
+            and sl > len(COMMAND_STAMP_LABEL)
+            and bytes(b[p : p + len(COMMAND_STAMP_LABEL)]) == COMMAND_STAMP_LABEL
+        ):
             try:
-                answered = int(bytes(b[p + len(COMMAND_STAMP_LABEL):p + sl - 1]))
+                answered = int(bytes(b[p + len(COMMAND_STAMP_LABEL) : p + sl - 1]))
             except ValueError:
                 raise CdrError('bad stamp_ns label') from None
         p += sl
         p += (base - p) % 4
         p += 8
     p += (base - p) % 4
-    p += 4                        # data_offset
+    p += 4  # data_offset
     if p + 4 > end:
         raise CdrError('payload too short (uint32)')
     (k,) = u32.unpack_from(b, p)
@@ -486,8 +519,8 @@ def decode_command(b: Buffer, start: int = 0, end: int | None = None) -> tuple[F
 
 
 COMMAND_STAMP_LABEL = b'stamp_ns:'
-_CMD_DIGITS = 19          # int64 nanoseconds, zero-padded: every command has the same length
-_CMD2_LEN = 76            # CommandEncoder(2).length (checked in the tests)
+_CMD_DIGITS = 19  # int64 nanoseconds, zero-padded: every command has the same length
+_CMD2_LEN = 76  # CommandEncoder(2).length (checked in the tests)
 _CMD2_DATA = struct.Struct('<2d')
 
 
@@ -510,7 +543,7 @@ class CommandEncoder:
         w.string(COMMAND_STAMP_LABEL.decode() + '0' * _CMD_DIGITS)
         w.u32(self.n)
         w.u32(self.n)
-        w.u32(0)                  # data_offset
+        w.u32(0)  # data_offset
         w.f64seq(np.zeros(self.n))
         self._template = bytearray(w.b)
         self._label_at = 4 + 8 + len(COMMAND_STAMP_LABEL)
@@ -521,16 +554,16 @@ class CommandEncoder:
     def encode(self, answered_ns: int, values: Sequence[float]) -> bytes:
         buf = self._template
         t = int(answered_ns)
-        if not -10 ** (_CMD_DIGITS - 1) < t < 10 ** _CMD_DIGITS:
-            t = -1                # does not fit the label: answers no state (never state 0)
+        if not -(10 ** (_CMD_DIGITS - 1)) < t < 10**_CMD_DIGITS:
+            t = -1  # does not fit the label: answers no state (never state 0)
         digits = f'{t:0{_CMD_DIGITS}d}'
-        buf[self._label_at:self._label_at + _CMD_DIGITS] = digits.encode()
+        buf[self._label_at : self._label_at + _CMD_DIGITS] = digits.encode()
         self._pack.pack_into(buf, self._data_at, *values)
         return bytes(buf)
 
     def stamps(self, mat: np.ndarray) -> IntArray:
         """answered_ns of an (N, length) uint8 matrix of payloads of this layout (bag reader)."""
-        d = mat[:, self._label_at:self._label_at + _CMD_DIGITS]
+        d = mat[:, self._label_at : self._label_at + _CMD_DIGITS]
         neg = d[:, 0] == ord('-')
         dd = d.astype(np.int64) - ord('0')
         dd[neg, 0] = 0
@@ -542,7 +575,7 @@ class CommandEncoder:
     def matches(self, mat: np.ndarray) -> np.ndarray:
         """Rows of ``mat`` that have exactly this layout (everything but stamp and data)."""
         t = np.frombuffer(bytes(self._template), dtype=np.uint8)
-        fixed = np.r_[0:self._label_at, self._label_at + _CMD_DIGITS:self._data_at]
+        fixed = np.r_[0 : self._label_at, self._label_at + _CMD_DIGITS : self._data_at]
         return (mat[:, fixed] == t[fixed]).all(axis=1)
 
 

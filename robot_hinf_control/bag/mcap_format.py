@@ -1,13 +1,12 @@
 """The MCAP container, shared by the writer and the scanner: magic, opcodes, record framing,
 the string / map encodings of the records' fields, and the compression of a file's first chunk.
 """
+
 from __future__ import annotations
 
 import os
 import struct
 from typing import Mapping
-
-
 
 
 MAGIC = b'\x89MCAP0\r\n'
@@ -18,7 +17,7 @@ OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 13, 14, 15
 
 _REC = struct.Struct('<BQ')
 _MSG = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log_time, publish_time
-MSG_HEADER_LEN = _MSG.size      # 31
+MSG_HEADER_LEN = _MSG.size  # 31
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
 
 
@@ -39,7 +38,7 @@ def chunk_compression(path: str | os.PathLike[str]) -> str:
                 if len(body) < 32:
                     return ''
                 (n,) = _U32.unpack_from(body, 28)
-                return body[32:32 + n].decode('utf-8', 'replace')
+                return body[32 : 32 + n].decode('utf-8', 'replace')
             f.seek(ln, 1)
 
 

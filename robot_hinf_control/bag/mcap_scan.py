@@ -3,6 +3,7 @@ loop iteration per message) into an :class:`McapScan` of schemas, channels and e
 (channel, times, payload offset); chunks found by their index, else by walking the data section;
 zstd and lz4 chunks decompressed; a file cut short (no footer) is salvaged up to the cut.
 """
+
 from __future__ import annotations
 
 import struct
@@ -30,14 +31,15 @@ class BagTruncatedWarning(UserWarning):
 @dataclass
 class McapScan:
     """Everything found in one .mcap file (messages as offsets into ``sources``)."""
+
     path: str
     profile: str = ''
     library: str = ''
-    schemas: dict = field(default_factory=dict)    # id -> (name, encoding, data bytes)
-    channels: dict = field(default_factory=dict)   # id -> (topic, schema_id, encoding, meta)
-    metadata: list = field(default_factory=list)   # [(name, {k: v})]
+    schemas: dict = field(default_factory=dict)  # id -> (name, encoding, data bytes)
+    channels: dict = field(default_factory=dict)  # id -> (topic, schema_id, encoding, meta)
+    metadata: list = field(default_factory=list)  # [(name, {k: v})]
     statistics: tuple | None = None
-    sources: list = field(default_factory=list)    # [bytes-like]
+    sources: list = field(default_factory=list)  # [bytes-like]
     # the message columns, (N,) each, set by the scan (_Scan.result; an empty file: size 0)
     ch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -51,13 +53,13 @@ class McapScan:
 
     def payload(self, i: int) -> bytes:
         o = int(self.off[i])
-        return bytes(self.sources[int(self.src[i])][o:o + int(self.ln[i])])
+        return bytes(self.sources[int(self.src[i])][o : o + int(self.ln[i])])
 
 
 def _rd_str(b, p):
     (n,) = _U32.unpack_from(b, p)
     p += 4
-    return bytes(b[p:p + n]).decode('utf-8'), p + n
+    return bytes(b[p : p + n]).decode('utf-8'), p + n
 
 
 def _rd_map(b, p):
@@ -76,6 +78,7 @@ def _decompress(path, compression, data, usize):
     if compression == 'zstd':
         try:
             import zstandard
+
             return zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
         except ImportError:
             try:
@@ -84,15 +87,15 @@ def _decompress(path, compression, data, usize):
                 try:
                     from backports import zstd
                 except ImportError:
-                    raise BagReadError(f'{path}: zstd-compressed chunks need the '
-                                       '`zstandard` package') from None
+                    raise BagReadError(
+                        f'{path}: zstd-compressed chunks need the `zstandard` package'
+                    ) from None
             return zstd.decompress(data)
     if compression == 'lz4':
         try:
             import lz4.frame
         except ImportError:
-            raise BagReadError(f'{path}: lz4-compressed chunks need the `lz4` package') \
-                from None
+            raise BagReadError(f'{path}: lz4-compressed chunks need the `lz4` package') from None
         return lz4.frame.decompress(data)
     raise BagReadError(f'{path}: unsupported chunk compression {compression!r}')
 
@@ -106,8 +109,7 @@ def scan_mcap(path: str) -> McapScan:
         raise BagReadError(f'{path}: cannot read: {e}') from None
     size = len(buf)
     if size < 8 or buf[:8] != MAGIC:
-        raise BagReadError(f'{path}: not an MCAP file (leading magic missing; '
-                           f'{size} bytes)')
+        raise BagReadError(f'{path}: not an MCAP file (leading magic missing; {size} bytes)')
     scan = _Scan(path, buf)
     scan.top_level()
     return scan.result(scan.chunk_messages())
@@ -124,15 +126,17 @@ class _Scan:
         self.res = McapScan(path=path)
         self.res.sources = [buf]
         self.chs, self.logs, self.pubs, self.seqs, self.offs, self.lns = [], [], [], [], [], []
-        self.src_marks = [(0, 0)]   # (first message index, source id)
-        self.dec = None             # the decompressed chunks, one buffer (source 1)
+        self.src_marks = [(0, 0)]  # (first message index, source id)
+        self.dec = None  # the decompressed chunks, one buffer (source 1)
         self.chunks = []
         self.data_end = False
 
     def cut(self, where, msg):
         if self.finalized:
-            raise BagReadError(f'{self.path}: corrupted: {msg} at byte {where} (file has its '
-                               'trailing magic, so this is not a truncation)')
+            raise BagReadError(
+                f'{self.path}: corrupted: {msg} at byte {where} (file has its '
+                'trailing magic, so this is not a truncation)'
+            )
         self.res.truncated = True
         self.res.problem = f'{msg} at byte {where} of {self.size}'
 
@@ -141,8 +145,14 @@ class _Scan:
         res, path = self.res, self.path
         unpack_rec = _REC.unpack_from
         unpack_msg = _MSG.unpack_from
-        ch_a, lo_a, pu_a, se_a, of_a, ln_a = (self.chs.append, self.logs.append, self.pubs.append,
-                                              self.seqs.append, self.offs.append, self.lns.append)
+        ch_a, lo_a, pu_a, se_a, of_a, ln_a = (
+            self.chs.append,
+            self.logs.append,
+            self.pubs.append,
+            self.seqs.append,
+            self.offs.append,
+            self.lns.append,
+        )
         while p < end:
             if p + 9 > end:
                 return p, False
@@ -173,7 +183,7 @@ class _Scan:
                     name, r = _rd_str(b, body + 2)
                     enc, r = _rd_str(b, r)
                     (dl,) = _U32.unpack_from(b, r)
-                    res.schemas.setdefault(sid, (name, enc, bytes(b[r + 4:r + 4 + dl])))
+                    res.schemas.setdefault(sid, (name, enc, bytes(b[r + 4 : r + 4 + dl])))
                 elif op == 4:
                     cid, sid = struct.unpack_from('<HH', b, body)
                     topic, r = _rd_str(b, body + 4)
@@ -188,7 +198,7 @@ class _Scan:
                     meta, r = _rd_map(b, r)
                     res.metadata.append((name, meta))
                 elif op == 11:
-                    mc, = _U64.unpack_from(b, body)
+                    (mc,) = _U64.unpack_from(b, body)
                     res.statistics = (mc,)
                 elif op == 6 and top_level:
                     self.chunk(body, q)
@@ -198,18 +208,17 @@ class _Scan:
                         (cid,) = _U16.unpack_from(b, body)
                         (nb,) = _U32.unpack_from(b, body + 2)
                         chunks[-1]['index'][cid] = np.frombuffer(
-                            b, dtype='<u8', count=(nb // 16) * 2, offset=body + 6)
+                            b, dtype='<u8', count=(nb // 16) * 2, offset=body + 6
+                        )
                 elif op == 2 and top_level:
                     return q, True
                 elif op in (7, 8, 9, 10, 13, 14, 15) or op >= 0x80:
                     if op == 15:
                         self.data_end = True
                 else:
-                    raise BagReadError(f'{path}: corrupted: invalid record opcode 0x{op:02x} '
-                                       f'at byte {p}')
+                    raise BagReadError(f'{path}: corrupted: invalid record opcode 0x{op:02x} at byte {p}')
             except struct.error as e:
-                raise BagReadError(f'{path}: corrupted record (opcode 0x{op:02x}) at byte '
-                                   f'{p}: {e}') from None
+                raise BagReadError(f'{path}: corrupted record (opcode 0x{op:02x}) at byte {p}: {e}') from None
             p = q
         return p, True
 
@@ -225,21 +234,20 @@ class _Scan:
             raise BagReadError(f'{path}: corrupted chunk at byte {body - 9}')
         if comp == '':
             data_src, a, b_end, sid = buf, rs, rs + rlen, 0
-            if crc and zlib.crc32(memoryview(buf)[rs:rs + rlen]) != crc:
-                raise BagReadError(f'{path}: corrupted: chunk at byte {body - 9} fails its '
-                                   'CRC check')
+            if crc and zlib.crc32(memoryview(buf)[rs : rs + rlen]) != crc:
+                raise BagReadError(f'{path}: corrupted: chunk at byte {body - 9} fails its CRC check')
         else:
-            data = _decompress(path, comp, bytes(buf[rs:rs + rlen]), usize)
+            data = _decompress(path, comp, bytes(buf[rs : rs + rlen]), usize)
             if len(data) != usize or (crc and zlib.crc32(data) != crc):
-                raise BagReadError(f'{path}: corrupted: compressed chunk at byte {body - 9} '
-                                   'fails its size/CRC check')
+                raise BagReadError(
+                    f'{path}: corrupted: compressed chunk at byte {body - 9} fails its size/CRC check'
+                )
             if self.dec is None:
                 self.dec = bytearray()
             a = len(self.dec)
             self.dec.extend(data)
             data_src, b_end, sid = self.dec, len(self.dec), 1
-        self.chunks.append({'src': data_src, 'a': a, 'b': b_end, 'sid': sid, 'index': {},
-                            'pos': body - 9})
+        self.chunks.append({'src': data_src, 'a': a, 'b': b_end, 'sid': sid, 'index': {}, 'pos': body - 9})
 
     def top_level(self):
         """The records outside chunks, up to the footer or where the file was cut."""
@@ -280,22 +288,28 @@ class _Scan:
         res, chunks = self.res, self.chunks
         n_top = len(self.chs)
         fast = None
-        if self.finalized and self.data_end and res.statistics is not None and chunks and \
-                all(c['index'] for c in chunks):
+        if (
+            self.finalized
+            and self.data_end
+            and res.statistics is not None
+            and chunks
+            and all(c['index'] for c in chunks)
+        ):
             fast = _chunks_from_index(chunks, set(res.channels))
             if fast is not None and fast[0].size + n_top != res.statistics[0]:
                 fast = None
         if fast is None:
             for c in chunks:
                 if 'salvage' in c:
-                    salvage_chunk(self.buf, c['salvage'], self.size, self.chs, self.src_marks,
-                                  self.records)
+                    salvage_chunk(self.buf, c['salvage'], self.size, self.chs, self.src_marks, self.records)
                     continue
                 self.src_marks.append((len(self.chs), c['sid']))
                 pos, ok = self.records(c['src'], c['a'], c['b'], False)
                 if not ok:
-                    raise BagReadError(f'{self.path}: corrupted: record inside the chunk at byte '
-                                       f'{c["pos"]} runs past the chunk end')
+                    raise BagReadError(
+                        f'{self.path}: corrupted: record inside the chunk at byte '
+                        f'{c["pos"]} runs past the chunk end'
+                    )
                 self.src_marks.append((len(self.chs), 0))
         return fast
 
@@ -369,8 +383,14 @@ def _chunks_from_index(chunks, channel_ids):
     return tuple(np.concatenate(x) for x in out)
 
 
-def salvage_chunk(buf: bytes | memoryview, p: int, size: int, chs: list[Any],
-                  src_marks: list[tuple[int, int]], scan_records: Callable[..., Any]) -> None:
+def salvage_chunk(
+    buf: bytes | memoryview,
+    p: int,
+    size: int,
+    chs: list[Any],
+    src_marks: list[tuple[int, int]],
+    scan_records: Callable[..., Any],
+) -> None:
     """A chunk cut by the end of the file: read its complete inner records (uncompressed)."""
     try:
         body = p + 9

@@ -33,6 +33,7 @@ raises ``BagReadError`` naming the file. A file cut short (no footer: the writer
 yields every complete message before the cut, a ``BagTruncatedWarning`` and
 ``BagData.truncated = True`` (use ``writer.recover_bag`` to finalize it).
 """
+
 from __future__ import annotations
 
 import glob
@@ -80,8 +81,7 @@ class BagData:
             t = topic if topic.startswith('/') else '/' + topic
             if t in self.series:
                 return self.series[t]
-            raise KeyError(f'topic {topic!r} not in {self.path} (has {sorted(self.series)})') \
-                from None
+            raise KeyError(f'topic {topic!r} not in {self.path} (has {sorted(self.series)})') from None
 
     def __contains__(self, topic: str) -> bool:
         return topic in self.series or ('/' + topic) in self.series
@@ -110,8 +110,9 @@ def _load_yaml_qos(text):
         return []
 
 
-def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None, *,
-             decode: bool = True) -> BagData:
+def read_bag(
+    path: str | os.PathLike[str], topics: Iterable[str] | None = None, *, decode: bool = True
+) -> BagData:
     """Read a rosbag2 MCAP bag (folder or .mcap file) into per-topic numpy series.
 
     ``topics``: names to read (default all); names not in the bag are listed in
@@ -139,12 +140,24 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None, 
         if wanted is None or topic in wanted:
             series[topic] = _topic_series(path, topic, info, scans, parts, decode)
     for k, _, _ in conflicts:
-        warn_list.append(f'{path}: custom_data[{k!r}] of metadata.yaml differs from the in-file '
-                         f'rosbag2 metadata record of {os.path.basename(last[0])}: '
-                         'the metadata.yaml value is used')
-    return BagData(path, files, md, custom, infos, series, missing, warn_list, truncated,
-                   custom_data_conflicts=conflicts,
-                   custom_data_record=os.path.basename(last[0]) if last else '')
+        warn_list.append(
+            f'{path}: custom_data[{k!r}] of metadata.yaml differs from the in-file '
+            f'rosbag2 metadata record of {os.path.basename(last[0])}: '
+            'the metadata.yaml value is used'
+        )
+    return BagData(
+        path,
+        files,
+        md,
+        custom,
+        infos,
+        series,
+        missing,
+        warn_list,
+        truncated,
+        custom_data_conflicts=conflicts,
+        custom_data_record=os.path.basename(last[0]) if last else '',
+    )
 
 
 def _bag_files(path, warn_list):
@@ -172,8 +185,7 @@ def _bag_files(path, warn_list):
         if not files:
             files = sorted(glob.glob(os.path.join(path, '*.mcap')))
             if md is not None and files:
-                warn_list.append(f'{path}: reading {len(files)} .mcap files not listed in '
-                                 'metadata.yaml')
+                warn_list.append(f'{path}: reading {len(files)} .mcap files not listed in metadata.yaml')
         if not files:
             raise BagReadError(f'{path}: no .mcap file in the bag folder')
     elif os.path.isfile(path):
@@ -190,8 +202,10 @@ def _scan_warnings(scans, warn_list):
     for s in scans:
         if s.truncated:
             truncated = True
-            msg = (f'{s.path}: truncated ({s.problem}; the writer was probably killed): '
-                   f'read the {s.ch.size} complete messages before the cut')
+            msg = (
+                f'{s.path}: truncated ({s.problem}; the writer was probably killed): '
+                f'read the {s.ch.size} complete messages before the cut'
+            )
             warn_list.append(msg)
             warnings.warn(msg, BagTruncatedWarning, stacklevel=3)
         if s.profile and s.profile != 'ros2':
@@ -223,8 +237,11 @@ def _merged_metadata(scans, md, warn_list):
     if isinstance(md.get('custom_data'), dict):
         if md is not infile:
             # metadata.yaml wins (what ``ros2 bag info`` shows), but never silently
-            conflicts = [(k, custom[k], v) for k, v in md['custom_data'].items()
-                         if k in custom and str(custom[k]) != str(v)]
+            conflicts = [
+                (k, custom[k], v)
+                for k, v in md['custom_data'].items()
+                if k in custom and str(custom[k]) != str(v)
+            ]
         custom.update(md['custom_data'])
     return md, custom, conflicts, last
 
@@ -240,23 +257,30 @@ def _topic_infos(scans, yaml_topics):
             tname = sch[0] if sch else (yaml_topics.get(topic, {}).get('type', ''))
             if topic not in infos:
                 qos = _load_yaml_qos(meta.get('offered_qos_profiles'))
-                if not qos and isinstance(yaml_topics.get(topic, {}).get(
-                        'offered_qos_profiles'), list):
+                if not qos and isinstance(yaml_topics.get(topic, {}).get('offered_qos_profiles'), list):
                     qos = yaml_topics[topic]['offered_qos_profiles']
                 infos[topic] = TopicInfo(
-                    topic, tname, 0, enc, qos,
-                    meta.get('topic_type_hash', yaml_topics.get(topic, {}).get(
-                        'type_description_hash', '')),
+                    topic,
+                    tname,
+                    0,
+                    enc,
+                    qos,
+                    meta.get('topic_type_hash', yaml_topics.get(topic, {}).get('type_description_hash', '')),
                     sch[2].decode('utf-8', 'replace') if sch else '',
-                    sch[1] if sch else '')
+                    sch[1] if sch else '',
+                )
             per_topic.setdefault(topic, []).append((si, cid))
     for topic in yaml_topics:
         if topic not in infos:
             tm = yaml_topics[topic]
-            infos[topic] = TopicInfo(topic, tm.get('type', ''), 0,
-                                     tm.get('serialization_format', 'cdr'),
-                                     tm.get('offered_qos_profiles') or [],
-                                     tm.get('type_description_hash', ''))
+            infos[topic] = TopicInfo(
+                topic,
+                tm.get('type', ''),
+                0,
+                tm.get('serialization_format', 'cdr'),
+                tm.get('offered_qos_profiles') or [],
+                tm.get('type_description_hash', ''),
+            )
     return infos, per_topic
 
 
@@ -278,15 +302,13 @@ def _topic_series(path, topic, info, scans, parts, decode):
         ln_l.append(s.ln[sel])
         log_l.append(s.log[sel])
         pub_l.append(s.pub[sel])
-    cat = (lambda lst: np.concatenate(lst) if lst else np.zeros(0, dtype=np.int64))
+    cat = lambda lst: np.concatenate(lst) if lst else np.zeros(0, dtype=np.int64)
     src, off, ln, log, pub = (cat(src_l), cat(off_l), cat(ln_l), cat(log_l), cat(pub_l))
     dec = _DECODERS.get(info.type) if decode else None
     try:
         if dec is not None and info.serialization_format == 'cdr':
             return dec(topic, sources, src, off, ln, log, pub)
     except cdr.CdrError as e:
-        raise BagReadError(f'{path}: topic {topic}: payload does not parse as '
-                           f'{info.type}: {e}') from None
-    payloads = [bytes(sources[int(a)][int(o):int(o) + int(k)])
-                for a, o, k in zip(src, off, ln)]
+        raise BagReadError(f'{path}: topic {topic}: payload does not parse as {info.type}: {e}') from None
+    payloads = [bytes(sources[int(a)][int(o) : int(o) + int(k)]) for a, o, k in zip(src, off, ln)]
     return RawSeries(topic, info.type, log, pub, payloads, info.definition)

@@ -13,6 +13,7 @@ Interface packages are looked up under, in order: ``$AMENT_PREFIX_PATH`` entries
 the package's Python module is installed under (PyPI wheels put ``share/`` next to ``lib/``),
 ``sys.prefix`` and ``sys.base_prefix``.
 """
+
 from __future__ import annotations
 
 import functools
@@ -22,17 +23,38 @@ import os
 import re
 import sys
 
-__all__ = ['DefinitionNotFoundError', 'full_text', 'type_hash', 'find_share_dir',
-           'normalize_type', 'split_type', 'SEPARATOR']
+__all__ = [
+    'DefinitionNotFoundError',
+    'full_text',
+    'type_hash',
+    'find_share_dir',
+    'normalize_type',
+    'split_type',
+    'SEPARATOR',
+]
 
 SEPARATOR = '=' * 80 + '\n'
 # the expressions rosbag2_cpp's LocalMessageDefinitionSource uses
-PACKAGE_TYPENAME_RE = re.compile(
-    r'^([a-zA-Z][a-zA-Z0-9_]*)/((?:msg|srv)/)?([a-zA-Z][a-zA-Z0-9_]*)$')
+PACKAGE_TYPENAME_RE = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/((?:msg|srv)/)?([a-zA-Z][a-zA-Z0-9_]*)$')
 MSG_FIELD_TYPE_RE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
-PRIMITIVE_TYPES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8',
-                             'int16', 'uint16', 'int32', 'uint32', 'int64', 'uint64',
-                             'string'})
+PRIMITIVE_TYPES = frozenset(
+    {
+        'bool',
+        'byte',
+        'char',
+        'float32',
+        'float64',
+        'int8',
+        'uint8',
+        'int16',
+        'uint16',
+        'int32',
+        'uint32',
+        'int64',
+        'uint64',
+        'string',
+    }
+)
 
 
 class DefinitionNotFoundError(LookupError):
@@ -85,7 +107,8 @@ def find_share_dir(pkg: str) -> str:
         if os.path.isdir(os.path.join(d, 'msg')) or os.path.isfile(os.path.join(d, 'package.xml')):
             return d
     raise DefinitionNotFoundError(
-        f'interface package {pkg!r} not found (looked for share/{pkg} under {tried})')
+        f'interface package {pkg!r} not found (looked for share/{pkg} under {tried})'
+    )
 
 
 @functools.lru_cache(maxsize=None)

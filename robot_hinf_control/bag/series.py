@@ -3,6 +3,7 @@
 messages all have one layout are gathered into an (N, L) byte matrix and the fields are numpy
 views of its columns; other topics fall back to a per-message CDR parser.
 """
+
 from __future__ import annotations
 
 import struct
@@ -91,10 +92,11 @@ class RawSeries:
         """Decode every payload with mcap-ros2-support (from the bag's schema text)."""
         from mcap.records import Schema
         from mcap_ros2.decoder import DecoderFactory
-        dec = DecoderFactory().decoder_for('cdr', Schema(id=1, name=self.type,
-                                                         encoding='ros2msg',
-                                                         data=self.definition.encode()))
-        if dec is None:   # ros2msg schemas always decode; say so if that ever changes
+
+        dec = DecoderFactory().decoder_for(
+            'cdr', Schema(id=1, name=self.type, encoding='ros2msg', data=self.definition.encode())
+        )
+        if dec is None:  # ros2msg schemas always decode; say so if that ever changes
             raise ValueError(f'no CDR decoder for {self.type}')
         return [dec(p) for p in self.payloads]
 
@@ -131,8 +133,9 @@ def _gather(scan_sources, src, off, length):
                 o0 = int(o[a])
                 if step < 0 or o0 + step * (k - 1) + length > arr.size:
                     continue
-                view = np.lib.stride_tricks.as_strided(arr[o0:], shape=(k, length),
-                                                       strides=(step, 1), writeable=False)
+                view = np.lib.stride_tricks.as_strided(
+                    arr[o0:], shape=(k, length), strides=(step, 1), writeable=False
+                )
                 if contiguous:
                     out[a:b] = view
                 else:
@@ -142,13 +145,13 @@ def _gather(scan_sources, src, off, length):
         else:
             rest = np.arange(o.size)
         for a in range(0, rest.size, _GATHER_BLOCK):
-            r = rest[a:a + _GATHER_BLOCK]
+            r = rest[a : a + _GATHER_BLOCK]
             out[rows[r]] = arr[o[r][:, None] + cols]
     return out
 
 
 def _u32col(mat, o):
-    return np.ascontiguousarray(mat[:, o:o + 4]).view('<u4').ravel()
+    return np.ascontiguousarray(mat[:, o : o + 4]).view('<u4').ravel()
 
 
 def _js_layout(row: bytes):
@@ -189,8 +192,7 @@ def _joint_states(topic, scan_sources, src, off, ln, log, pub) -> JointStateSeri
             prefix_end, fields, end = _js_layout(row0)
             if not 0 <= L - end <= 3:  # <= 3 alignment pad bytes may end a wire payload
                 raise ValueError('length mismatch')
-            same = (mat[:, :2] == mat[0, :2]).all() and \
-                (mat[:, 12:prefix_end] == mat[0, 12:prefix_end]).all()
+            same = (mat[:, :2] == mat[0, :2]).all() and (mat[:, 12:prefix_end] == mat[0, 12:prefix_end]).all()
             for co, _, cnt in fields:
                 same = same and bool((_u32col(mat, co) == cnt).all())
             if not same:
@@ -203,10 +205,10 @@ def _joint_states(topic, scan_sources, src, off, ln, log, pub) -> JointStateSeri
             _, frame, names, _, _, _ = cdr.decode_joint_state(row0)
             arrs = []
             for _, do, cnt in fields:
-                arrs.append(np.ascontiguousarray(mat[:, do:do + 8 * cnt]).view('<f8')
-                            .reshape(n, cnt))
-            return JointStateSeries(topic, log, pub, sec * 1_000_000_000 + nsec, names,
-                                    arrs[0], arrs[1], arrs[2], frame)
+                arrs.append(np.ascontiguousarray(mat[:, do : do + 8 * cnt]).view('<f8').reshape(n, cnt))
+            return JointStateSeries(
+                topic, log, pub, sec * 1_000_000_000 + nsec, names, arrs[0], arrs[1], arrs[2], frame
+            )
     # per-message fallback (any layout, either endianness)
     stamps = np.empty(n, dtype=np.int64)
     names_pm: list[Any] = []
@@ -224,14 +226,15 @@ def _joint_states(topic, scan_sources, src, off, ln, log, pub) -> JointStateSeri
         width = max((a.size for a in lst), default=0)
         m = np.full((n, width), np.nan)
         for i, a in enumerate(lst):
-            m[i, :a.size] = a
+            m[i, : a.size] = a
         mats.append(m)
     constant = all(x == names_pm[0] for x in names_pm) if names_pm else True
     names = names_pm[0] if names_pm else []
     if not constant:
         names = max(names_pm, key=len)
-    return JointStateSeries(topic, log, pub, stamps, list(names), mats[0], mats[1], mats[2],
-                            frame, None if constant else names_pm)
+    return JointStateSeries(
+        topic, log, pub, stamps, list(names), mats[0], mats[1], mats[2], frame, None if constant else names_pm
+    )
 
 
 def _f64_arrays(topic, scan_sources, src, off, ln, log, pub) -> Float64ArraySeries:
@@ -239,19 +242,18 @@ def _f64_arrays(topic, scan_sources, src, off, ln, log, pub) -> Float64ArraySeri
     if n and ln.min() == ln.max():
         L = int(ln[0])
         mat = _gather(scan_sources, src, off, L)
-        if L >= 16 and (mat[:, :2] == np.array([0, 1], np.uint8)).all() and \
-                not _u32col(mat, 4).any():
+        if L >= 16 and (mat[:, :2] == np.array([0, 1], np.uint8)).all() and not _u32col(mat, 4).any():
             cnt = _u32col(mat, 12)
             m = int(cnt[0])
             if (cnt == m).all() and (L == 20 + 8 * m or (m == 0 and L == 16)):
-                data = np.ascontiguousarray(mat[:, 20:20 + 8 * m]).view('<f8').reshape(n, m)
+                data = np.ascontiguousarray(mat[:, 20 : 20 + 8 * m]).view('<f8').reshape(n, m)
                 return Float64ArraySeries(topic, log, pub, data)
-        for m in range(1, 65):        # stamped commands (cdr.CommandEncoder) of m joints
+        for m in range(1, 65):  # stamped commands (cdr.CommandEncoder) of m joints
             enc = _command_encoder(m)
             if enc.length > L:
                 break
             if enc.length == L and enc.matches(mat).all():
-                data = np.ascontiguousarray(mat[:, L - 8 * m:]).view('<f8').reshape(n, m)
+                data = np.ascontiguousarray(mat[:, L - 8 * m :]).view('<f8').reshape(n, m)
                 return Float64ArraySeries(topic, log, pub, data, enc.stamps(mat))
     rows = []
     stamps = []
@@ -263,7 +265,7 @@ def _f64_arrays(topic, scan_sources, src, off, ln, log, pub) -> Float64ArraySeri
     width = max((r.size for r in rows), default=0)
     data = np.full((n, width), np.nan)
     for i, r in enumerate(rows):
-        data[i, :r.size] = r
+        data[i, : r.size] = r
     answered = None
     if n and any(a is not None for a in stamps):
         answered = np.array([-1 if a is None else a for a in stamps], dtype=np.int64)
@@ -286,13 +288,16 @@ def _clocks(topic, scan_sources, src, off, ln, log, pub) -> ClockSeries:
         mat = _gather(scan_sources, src, off, int(ln[0]))
         if (mat[:, :2] == np.array([0, 1], np.uint8)).all():
             sec = np.ascontiguousarray(mat[:, 4:8]).view('<i4').ravel().astype(np.int64)
-            return ClockSeries(topic, log, pub, sec * 1_000_000_000 +
-                               _u32col(mat, 8).astype(np.int64))
-    st = np.array([cdr.decode_clock(scan_sources[int(s)], int(o), int(o) + int(k))
-                   for s, o, k in zip(src, off, ln)], dtype=np.int64)
+            return ClockSeries(topic, log, pub, sec * 1_000_000_000 + _u32col(mat, 8).astype(np.int64))
+    st = np.array(
+        [cdr.decode_clock(scan_sources[int(s)], int(o), int(o) + int(k)) for s, o, k in zip(src, off, ln)],
+        dtype=np.int64,
+    )
     return ClockSeries(topic, log, pub, st)
 
 
-_DECODERS = {'sensor_msgs/msg/JointState': _joint_states,
-             'std_msgs/msg/Float64MultiArray': _f64_arrays,
-             'rosgraph_msgs/msg/Clock': _clocks}
+_DECODERS = {
+    'sensor_msgs/msg/JointState': _joint_states,
+    'std_msgs/msg/Float64MultiArray': _f64_arrays,
+    'rosgraph_msgs/msg/Clock': _clocks,
+}

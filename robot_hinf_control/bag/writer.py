@@ -40,6 +40,7 @@ Offline writing of whole runs: ``write_joint_states`` / ``write_float64_multiarr
 batches are merged by log time (stable: ties keep the order in which the batches were queued)
 and written at the next ``flush()``, ``write_raw()`` or ``close()``.
 """
+
 from __future__ import annotations
 
 import os
@@ -54,10 +55,31 @@ import yaml
 from .._types import ArrayLike
 from . import cdr
 from .schema import full_text, normalize_type, type_hash as lookup_type_hash
-from .mcap_format import (MAGIC, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END, OP_FOOTER,
-                          OP_HEADER, OP_MESSAGE, OP_MESSAGE_INDEX, OP_METADATA, OP_METADATA_INDEX,
-                          OP_SCHEMA, OP_STATISTICS, OP_SUMMARY_OFFSET, _MSG, _REC, _U16, _U32, _U64,
-                          _map_ss, _record, _s, chunk_compression)
+from .mcap_format import (
+    MAGIC,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_CHUNK_INDEX,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
+    OP_METADATA_INDEX,
+    OP_SCHEMA,
+    OP_STATISTICS,
+    OP_SUMMARY_OFFSET,
+    _MSG,
+    _REC,
+    _U16,
+    _U32,
+    _U64,
+    _map_ss,
+    _record,
+    _s,
+    chunk_compression,
+)
 from .metadata import _norm_topic, _qos_list, bag_metadata_yaml, dump_yaml
 
 
@@ -72,7 +94,7 @@ class BagWriteError(RuntimeError):
 
 
 COMPRESSIONS = ('none', 'zstd', 'lz4')
-ZSTD_LEVEL = 1   # zstandard's fastest non-negative level (the zstd_fast preset uses the fastest)
+ZSTD_LEVEL = 1  # zstandard's fastest non-negative level (the zstd_fast preset uses the fastest)
 
 
 def _compressor(compression: str, level: int | None = None):
@@ -85,8 +107,9 @@ def _compressor(compression: str, level: int | None = None):
             import zstandard
         except ImportError:
             raise BagWriteError('compression zstd needs the `zstandard` package') from None
-        z = zstandard.ZstdCompressor(level=ZSTD_LEVEL if level is None else int(level),
-                                     write_content_size=True)
+        z = zstandard.ZstdCompressor(
+            level=ZSTD_LEVEL if level is None else int(level), write_content_size=True
+        )
         return 'zstd', z.compress
     if c == 'lz4':
         try:
@@ -95,17 +118,24 @@ def _compressor(compression: str, level: int | None = None):
             raise BagWriteError('compression lz4 needs the `lz4` package') from None
         lvl = 0 if level is None else int(level)
         return 'lz4', lambda b: lz4.frame.compress(b, compression_level=lvl, store_size=True)
-    raise BagWriteError(f"compression must be one of {', '.join(COMPRESSIONS)}, "
-                        f"got {compression!r}")
+    raise BagWriteError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
 
 
 class _Topic:
-    __slots__ = ('name', 'type', 'channel_id', 'schema_id', 'qos', 'type_hash', 'count',
-                 'seq', 'serialization_format')
+    __slots__ = (
+        'name',
+        'type',
+        'channel_id',
+        'schema_id',
+        'qos',
+        'type_hash',
+        'count',
+        'seq',
+        'serialization_format',
+    )
 
     def __init__(self, name, type_name, channel_id, schema_id, qos, thash):
-        self.name, self.type, self.channel_id, self.schema_id = name, type_name, channel_id, \
-            schema_id
+        self.name, self.type, self.channel_id, self.schema_id = name, type_name, channel_id, schema_id
         self.qos, self.type_hash = qos, thash
         self.count = 0
         self.seq = 0
@@ -133,25 +163,32 @@ class BagWriter:
     ``compression_level`` (zstd level, default 1; lz4 frame level, default 0).
     """
 
-    _final: dict[str, Any]        # the BagMetadata dict, once closed
+    _final: dict[str, Any]  # the BagMetadata dict, once closed
 
-    def __init__(self, folder: str | os.PathLike, *, chunk_flush_s: float = 0.5,
-                 chunk_size: int = 768 * 1024, custom_data: Mapping[str, str] | None = None,
-                 metadata_snapshot_s: float | None = None, file_name: str | None = None,
-                 ros_distro: str = 'jazzy', exist_ok: bool = False,
-                 tmp_suffix: str | None = None, compression: str = 'none',
-                 compression_level: int | None = None):
+    def __init__(
+        self,
+        folder: str | os.PathLike,
+        *,
+        chunk_flush_s: float = 0.5,
+        chunk_size: int = 768 * 1024,
+        custom_data: Mapping[str, str] | None = None,
+        metadata_snapshot_s: float | None = None,
+        file_name: str | None = None,
+        ros_distro: str = 'jazzy',
+        exist_ok: bool = False,
+        tmp_suffix: str | None = None,
+        compression: str = 'none',
+        compression_level: int | None = None,
+    ):
         self.folder = os.fspath(folder)
         self.compression, self._compress = _compressor(compression, compression_level)
         base = os.path.basename(os.path.normpath(os.path.abspath(self.folder)))
         self.file_name = file_name or f'{base}_0.mcap'
         self.path = os.path.join(self.folder, self.file_name)
         if os.path.isdir(self.folder) and not exist_ok:
-            existing = [f for f in os.listdir(self.folder)
-                        if f.endswith('.mcap') or f == 'metadata.yaml']
+            existing = [f for f in os.listdir(self.folder) if f.endswith('.mcap') or f == 'metadata.yaml']
             if existing:
-                raise BagWriteError(f'{self.folder}: already holds a bag ({existing}); '
-                                    'refusing to overwrite')
+                raise BagWriteError(f'{self.folder}: already holds a bag ({existing}); refusing to overwrite')
         os.makedirs(self.folder, exist_ok=True)
         self._write_path = self.path + tmp_suffix if tmp_suffix else self.path
         self._f = open(self._write_path, 'wb', buffering=1 << 20)
@@ -182,9 +219,9 @@ class BagWriter:
         self._closed = False
         self._write(MAGIC)
         self._write(_record(OP_HEADER, _s(PROFILE) + _s(LIBRARY)))
-        self._write_metadata_record('rosbag2',
-                                    {'serialized_metadata': dump_yaml(self._bag_metadata(
-                                        initial=True))})
+        self._write_metadata_record(
+            'rosbag2', {'serialized_metadata': dump_yaml(self._bag_metadata(initial=True))}
+        )
         self._f.flush()
 
     # ---------------------------------------------------------------- low level
@@ -196,17 +233,24 @@ class BagWriter:
         rec = _record(OP_METADATA, _s(name) + _map_ss(data))
         offset = self._pos
         self._write(rec)
-        self._metadata_indexes.append(_record(OP_METADATA_INDEX, _U64.pack(offset) +
-                                              _U64.pack(len(rec)) + _s(name)))
+        self._metadata_indexes.append(
+            _record(OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _s(name))
+        )
         self._metadata_count += 1
 
     # ---------------------------------------------------------------- topics
-    def add_topic(self, topic: str, type_name: str,
-                  qos: str | Mapping[str, Any] | Sequence[Mapping[str, Any]] = 'reliable',
-                  depth: int = 1000, *,
-                  offered_qos_profiles: Sequence[Mapping] | None = None,
-                  type_hash: str | None = None, definition: str | None = None,
-                  schema_encoding: str = 'ros2msg') -> int:
+    def add_topic(
+        self,
+        topic: str,
+        type_name: str,
+        qos: str | Mapping[str, Any] | Sequence[Mapping[str, Any]] = 'reliable',
+        depth: int = 1000,
+        *,
+        offered_qos_profiles: Sequence[Mapping] | None = None,
+        type_hash: str | None = None,
+        definition: str | None = None,
+        schema_encoding: str = 'ros2msg',
+    ) -> int:
         """Create the channel of ``topic`` (leading '/' added) of type ``type_name``.
 
         ``qos``: 'reliable' (reliable, volatile, keep-last ``depth``), 'transient_local'
@@ -221,28 +265,25 @@ class BagWriter:
         if name in self._topics:
             t = self._topics[name]
             if t.type != tname:
-                raise BagWriteError(f'topic {name} already added with type {t.type}, '
-                                    f'not {tname}')
+                raise BagWriteError(f'topic {name} already added with type {t.type}, not {tname}')
             return t.channel_id
         if tname not in self._schemas:
             text = full_text(tname) if definition is None else definition
             sid = len(self._schemas) + 1
             data = text.encode('utf-8')
             self._schemas[tname] = (sid, schema_encoding, data)
-            rec = _record(OP_SCHEMA, _U16.pack(sid) + _s(tname) + _s(schema_encoding) +
-                          _U32.pack(len(data)) + data)
+            rec = _record(
+                OP_SCHEMA, _U16.pack(sid) + _s(tname) + _s(schema_encoding) + _U32.pack(len(data)) + data
+            )
             self._schema_records.append(rec)
             self._write(rec)
         sid = self._schemas[tname][0]
         thash = lookup_type_hash(tname) if type_hash is None else type_hash
-        qlist = _qos_list(offered_qos_profiles if offered_qos_profiles is not None else qos,
-                          depth)
+        qlist = _qos_list(offered_qos_profiles if offered_qos_profiles is not None else qos, depth)
         cid = len(self._topics) + 1
         t = _Topic(name, tname, cid, sid, qlist, thash)
-        meta = {'offered_qos_profiles': dump_yaml(qlist) if qlist else '',
-                'topic_type_hash': thash}
-        rec = _record(OP_CHANNEL, _U16.pack(cid) + _U16.pack(sid) + _s(name) + _s('cdr') +
-                      _map_ss(meta))
+        meta = {'offered_qos_profiles': dump_yaml(qlist) if qlist else '', 'topic_type_hash': thash}
+        rec = _record(OP_CHANNEL, _U16.pack(cid) + _U16.pack(sid) + _s(name) + _s('cdr') + _map_ss(meta))
         self._channel_records.append(rec)
         self._write(rec)
         self._topics[name] = t
@@ -267,8 +308,9 @@ class BagWriter:
                 raise BagWriteError(f'unknown topic {topic!r}: call add_topic first') from None
 
     # ---------------------------------------------------------------- streaming writes
-    def write_raw(self, topic: str, data: bytes, log_time_ns: int,
-                  publish_time_ns: int | None = None) -> None:
+    def write_raw(
+        self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
         """Append one message: ``data`` = the CDR payload as received on the wire."""
         if self._pending:
             self.flush_batches()
@@ -280,7 +322,7 @@ class BagWriter:
         buf = self._chunk
         off = len(buf)
         if not off:
-            self._chunk_t0 = time.monotonic()   # chunk age counts from its first message
+            self._chunk_t0 = time.monotonic()  # chunk age counts from its first message
         buf += _MSG.pack(OP_MESSAGE, 22 + len(data), t.channel_id, t.seq & 0xFFFFFFFF, lt, pt)
         buf += data
         idx = self._chunk_idx.get(t.channel_id)
@@ -291,14 +333,13 @@ class BagWriter:
         if self._chunk_start is None:
             self._chunk_start = self._chunk_end = lt
         else:
-            assert self._chunk_end is not None           # set with _chunk_start
+            assert self._chunk_end is not None  # set with _chunk_start
             if lt < self._chunk_start:
                 self._chunk_start = lt
             if lt > self._chunk_end:
                 self._chunk_end = lt
         self._msg_count += 1
-        if len(buf) >= self.chunk_size or \
-                time.monotonic() - self._chunk_t0 >= self.chunk_flush_s:
+        if len(buf) >= self.chunk_size or time.monotonic() - self._chunk_t0 >= self.chunk_flush_s:
             self._flush_chunk()
 
     def maybe_flush(self) -> bool:
@@ -325,7 +366,7 @@ class BagWriter:
         records = bytes(self._chunk)
         index = {ch: np.asarray(v, dtype='<u8').tobytes() for ch, v in self._chunk_idx.items()}
         start, end = self._chunk_start, self._chunk_end
-        assert start is not None and end is not None    # set by the chunk's first message
+        assert start is not None and end is not None  # set by the chunk's first message
         self._chunk = bytearray()
         self._chunk_idx = {}
         self._chunk_start = self._chunk_end = None
@@ -333,16 +374,14 @@ class BagWriter:
         self._f.flush()
         self._maybe_snapshot()
 
-    def _write_chunk(self, records: bytes, start: int, end: int,
-                     index: Mapping[int, bytes]) -> None:
+    def _write_chunk(self, records: bytes, start: int, end: int, index: Mapping[int, bytes]) -> None:
         """One Chunk record + its Message Index records; ``index[ch]`` = packed
         (log_time u64, offset u64) pairs."""
         n = len(records)
         crc = zlib.crc32(records)
         data = records if self._compress is None else self._compress(records)
         m = len(data)
-        content = struct.pack('<QQQI', start, end, n, crc) + _s(self.compression) + \
-            _U64.pack(m)
+        content = struct.pack('<QQQI', start, end, n, crc) + _s(self.compression) + _U64.pack(m)
         chunk_offset = self._pos
         self._write(_REC.pack(OP_CHUNK, len(content) + m) + content)
         self._write(data)
@@ -352,15 +391,21 @@ class BagWriter:
         for ch in sorted(index):
             entries = index[ch]
             mi_offsets[ch] = self._pos
-            self._write(_record(OP_MESSAGE_INDEX, _U16.pack(ch) + _U32.pack(len(entries)) +
-                                entries))
+            self._write(_record(OP_MESSAGE_INDEX, _U16.pack(ch) + _U32.pack(len(entries)) + entries))
         mi_len = self._pos - mi_start
         mio = b''.join(_U16.pack(ch) + _U64.pack(o) for ch, o in mi_offsets.items())
-        self._chunk_indexes.append(_record(
-            OP_CHUNK_INDEX,
-            struct.pack('<QQQQ', start, end, chunk_offset, chunk_length) +
-            _U32.pack(len(mio)) + mio + _U64.pack(mi_len) + _s(self.compression) +
-            _U64.pack(m) + _U64.pack(n)))
+        self._chunk_indexes.append(
+            _record(
+                OP_CHUNK_INDEX,
+                struct.pack('<QQQQ', start, end, chunk_offset, chunk_length)
+                + _U32.pack(len(mio))
+                + mio
+                + _U64.pack(mi_len)
+                + _s(self.compression)
+                + _U64.pack(m)
+                + _U64.pack(n),
+            )
+        )
         self._start = start if self._start is None else min(self._start, start)
         self._end = end if self._end is None else max(self._end, end)
 
@@ -373,36 +418,48 @@ class BagWriter:
             self.write_metadata_yaml()
 
     # ---------------------------------------------------------------- batch writes
-    def write_batch(self, topic: str, payloads: np.ndarray | Iterable[bytes], log_times_ns: ArrayLike,
-                    publish_times_ns: ArrayLike | None = None) -> None:
+    def write_batch(
+        self,
+        topic: str,
+        payloads: np.ndarray | Iterable[bytes],
+        log_times_ns: ArrayLike,
+        publish_times_ns: ArrayLike | None = None,
+    ) -> None:
         """Queue N messages of one topic: ``payloads`` an (N, L) uint8 array (equal sizes)
         or a list of bytes; ``log_times_ns`` (N,). Written, merged by log time with the
         other queued batches, at the next flush()/write_raw()/close()."""
         t = self._topic(topic)
         log = np.asarray(log_times_ns, dtype=np.int64).ravel()
-        pub = log if publish_times_ns is None else \
-            np.asarray(publish_times_ns, dtype=np.int64).ravel()
+        pub = log if publish_times_ns is None else np.asarray(publish_times_ns, dtype=np.int64).ravel()
         if isinstance(payloads, np.ndarray):
             if payloads.ndim != 2 or payloads.dtype != np.uint8:
                 raise ValueError('payloads must be an (N, L) uint8 array or a list of bytes')
         elif not isinstance(payloads, list):
             payloads = list(payloads)
         if len(payloads) != log.size or pub.size != log.size:
-            raise ValueError(f'{t.name}: {len(payloads)} payloads, {log.size} log times, '
-                             f'{pub.size} publish times')
+            raise ValueError(
+                f'{t.name}: {len(payloads)} payloads, {log.size} log times, {pub.size} publish times'
+            )
         if log.size:
             self._pending.append(_Batch(t, payloads, log, pub))
 
-    def write_joint_states(self, topic: str, stamps_ns: ArrayLike, names: Sequence[str],
-                           position: ArrayLike | None = None, velocity: ArrayLike | None = None,
-                           effort: ArrayLike | None = None, *, log_times_ns: ArrayLike | None = None,
-                           frame_id: str = '') -> None:
+    def write_joint_states(
+        self,
+        topic: str,
+        stamps_ns: ArrayLike,
+        names: Sequence[str],
+        position: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+        effort: ArrayLike | None = None,
+        *,
+        log_times_ns: ArrayLike | None = None,
+        frame_id: str = '',
+    ) -> None:
         """Queue N sensor_msgs/JointState messages from (N, n) arrays (None = empty field);
         log time = stamp unless ``log_times_ns`` is given. The topic is added (reliable) if
         new."""
         self.add_topic(topic, 'sensor_msgs/msg/JointState')
-        payloads = cdr.encode_joint_states(stamps_ns, names, position, velocity, effort,
-                                           frame_id)
+        payloads = cdr.encode_joint_states(stamps_ns, names, position, velocity, effort, frame_id)
         self.write_batch(topic, payloads, stamps_ns if log_times_ns is None else log_times_ns)
 
     def write_float64_multiarrays(self, topic: str, log_times_ns: ArrayLike, values: ArrayLike) -> None:
@@ -410,11 +467,14 @@ class BagWriter:
         self.add_topic(topic, 'std_msgs/msg/Float64MultiArray')
         self.write_batch(topic, cdr.encode_float64_multiarrays(values), log_times_ns)
 
-    def write_clocks(self, topic: str, stamps_ns: ArrayLike, *, log_times_ns: ArrayLike | None = None) -> None:
+    def write_clocks(
+        self, topic: str, stamps_ns: ArrayLike, *, log_times_ns: ArrayLike | None = None
+    ) -> None:
         """Queue N rosgraph_msgs/Clock messages."""
         self.add_topic(topic, 'rosgraph_msgs/msg/Clock')
-        self.write_batch(topic, cdr.encode_clocks(stamps_ns),
-                         stamps_ns if log_times_ns is None else log_times_ns)
+        self.write_batch(
+            topic, cdr.encode_clocks(stamps_ns), stamps_ns if log_times_ns is None else log_times_ns
+        )
 
     def flush_batches(self) -> None:
         """Merge the queued batches by log time and write them as chunks."""
@@ -426,13 +486,22 @@ class BagWriter:
         for b in batches:
             t = b.topic
             n = b.log.size
-            seq = (np.arange(t.seq + 1, t.seq + 1 + n, dtype=np.uint64) & 0xFFFFFFFF)
+            seq = np.arange(t.seq + 1, t.seq + 1 + n, dtype=np.uint64) & 0xFFFFFFFF
             t.seq += n
             t.count += n
             if isinstance(b.payloads, np.ndarray):
                 length = b.payloads.shape[1]
-                dt = np.dtype([('op', 'u1'), ('len', '<u8'), ('ch', '<u2'), ('seq', '<u4'),
-                               ('log', '<u8'), ('pub', '<u8'), ('data', 'u1', (length,))])
+                dt = np.dtype(
+                    [
+                        ('op', 'u1'),
+                        ('len', '<u8'),
+                        ('ch', '<u2'),
+                        ('seq', '<u4'),
+                        ('log', '<u8'),
+                        ('pub', '<u8'),
+                        ('data', 'u1', (length,)),
+                    ]
+                )
                 rec = np.empty(n, dtype=dt)
                 rec['op'] = OP_MESSAGE
                 rec['len'] = 22 + length
@@ -443,18 +512,18 @@ class BagWriter:
                 rec['data'] = b.payloads
                 mats.append(rec.view(np.uint8).reshape(n, dt.itemsize))
             else:
-                rows = [_MSG.pack(OP_MESSAGE, 22 + len(p), t.channel_id, int(s), int(lt),
-                                  int(pt)) + bytes(p)
-                        for p, s, lt, pt in zip(b.payloads, seq.tolist(), b.log.tolist(),
-                                                b.pub.tolist())]
+                rows = [
+                    _MSG.pack(OP_MESSAGE, 22 + len(p), t.channel_id, int(s), int(lt), int(pt)) + bytes(p)
+                    for p, s, lt, pt in zip(b.payloads, seq.tolist(), b.log.tolist(), b.pub.tolist())
+                ]
                 mats.append(rows)
         self._msg_count += sum(b.log.size for b in batches)
-        same_times = all(isinstance(m, np.ndarray) for m in mats) and \
-            all(b.log.size == batches[0].log.size and np.array_equal(b.log, batches[0].log)
-                for b in batches[1:])
+        same_times = all(isinstance(m, np.ndarray) for m in mats) and all(
+            b.log.size == batches[0].log.size and np.array_equal(b.log, batches[0].log) for b in batches[1:]
+        )
         if same_times:
             # every topic has a message at every log time: row-wise interleave, vectorized
-            arrs = cast('list[np.ndarray]', mats)          # same_times: arrays only
+            arrs = cast('list[np.ndarray]', mats)  # same_times: arrays only
             blob = np.hstack(arrs).tobytes() if len(arrs) > 1 else arrs[0].tobytes()
             n = batches[0].log.size
             log = np.broadcast_to(batches[0].log[:, None], (n, len(batches))).ravel()
@@ -463,25 +532,27 @@ class BagWriter:
         else:
             log_all = np.concatenate([b.log for b in batches])
             order = np.argsort(log_all, kind='stable')
-            bidx = np.concatenate([np.full(b.log.size, i, dtype=np.int64)
-                                   for i, b in enumerate(batches)])[order]
-            ridx = np.concatenate([np.arange(b.log.size, dtype=np.int64)
-                                   for b in batches])[order]
+            bidx = np.concatenate([np.full(b.log.size, i, dtype=np.int64) for i, b in enumerate(batches)])[
+                order
+            ]
+            ridx = np.concatenate([np.arange(b.log.size, dtype=np.int64) for b in batches])[order]
             views: list[Sequence[bytes | memoryview]] = []
             for m in mats:
                 if isinstance(m, np.ndarray):
                     mv = memoryview(m.tobytes())
                     w = m.shape[1]
-                    views.append([mv[i * w:(i + 1) * w] for i in range(m.shape[0])])
+                    views.append([mv[i * w : (i + 1) * w] for i in range(m.shape[0])])
                 else:
                     views.append(m)
             blob = b''.join([views[bi][ri] for bi, ri in zip(bidx.tolist(), ridx.tolist())])
             log = log_all[order]
             ch = np.array([b.topic.channel_id for b in batches], dtype=np.int64)[bidx]
-            sizes_per = [np.full(b.log.size, m.shape[1], dtype=np.int64)
-                         if isinstance(m, np.ndarray)
-                         else np.array([len(r) for r in m], dtype=np.int64)
-                         for b, m in zip(batches, mats)]
+            sizes_per = [
+                np.full(b.log.size, m.shape[1], dtype=np.int64)
+                if isinstance(m, np.ndarray)
+                else np.array([len(r) for r in m], dtype=np.int64)
+                for b, m in zip(batches, mats)
+            ]
             sizes = np.concatenate(sizes_per)[order]
         ends = np.cumsum(sizes)
         starts = ends - sizes
@@ -512,15 +583,25 @@ class BagWriter:
         if initial or self._start is None:
             start, dur = INT64_MAX, 0
         else:
-            assert self._end is not None                    # set with _start
+            assert self._end is not None  # set with _start
             start, dur = self._start, self._end - self._start
-        topics: list[dict[str, Any]] = [] if initial else [
-            {'topic_metadata': {'name': t.name, 'type': t.type,
-                                'serialization_format': t.serialization_format,
-                                'offered_qos_profiles': t.qos,
-                                'type_description_hash': t.type_hash},
-             'message_count': t.count - self._buffered_count(t)}
-            for t in self._topics.values()]
+        topics: list[dict[str, Any]] = (
+            []
+            if initial
+            else [
+                {
+                    'topic_metadata': {
+                        'name': t.name,
+                        'type': t.type,
+                        'serialization_format': t.serialization_format,
+                        'offered_qos_profiles': t.qos,
+                        'type_description_hash': t.type_hash,
+                    },
+                    'message_count': t.count - self._buffered_count(t),
+                }
+                for t in self._topics.values()
+            ]
+        )
         count = 0 if initial else sum(x['message_count'] for x in topics)
         return {
             'version': 9,
@@ -532,16 +613,20 @@ class BagWriter:
             'compression_format': '',
             'compression_mode': '',
             'relative_file_paths': [self.file_name],
-            'files': [{'path': self.file_name,
-                       'starting_time': {'nanoseconds_since_epoch': int(start)},
-                       'duration': {'nanoseconds': int(dur)},
-                       'message_count': int(count)}],
+            'files': [
+                {
+                    'path': self.file_name,
+                    'starting_time': {'nanoseconds_since_epoch': int(start)},
+                    'duration': {'nanoseconds': int(dur)},
+                    'message_count': int(count),
+                }
+            ],
             'custom_data': dict(self.custom_data) if self.custom_data else None,
             'ros_distro': self.ros_distro,
         }
 
     def _buffered_count(self, t: _Topic) -> int:
-        idx = self._chunk_idx.get(t.channel_id)   # queued batches are not counted yet
+        idx = self._chunk_idx.get(t.channel_id)  # queued batches are not counted yet
         return len(idx) // 2 if idx else 0
 
     def metadata(self) -> dict:
@@ -556,8 +641,7 @@ class BagWriter:
             f.write(text)
         os.replace(tmp, os.path.join(self.folder, 'metadata.yaml'))
 
-    def update_custom_data(self, custom_data: Mapping[str, str], *,
-                           write_record: bool = True) -> None:
+    def update_custom_data(self, custom_data: Mapping[str, str], *, write_record: bool = True) -> None:
         """Add ``custom_data`` entries now; with ``write_record`` also write an updated
         ``rosbag2`` metadata record into the file (so a crash keeps them)."""
         for k, v in custom_data.items():
@@ -566,8 +650,7 @@ class BagWriter:
             self.custom_data[k] = v
         if write_record:
             self._flush_chunk()
-            self._write_metadata_record('rosbag2', {'serialized_metadata': dump_yaml(
-                self._bag_metadata())})
+            self._write_metadata_record('rosbag2', {'serialized_metadata': dump_yaml(self._bag_metadata())})
             self._f.flush()
             if self.metadata_snapshot_s is not None:
                 self._last_snapshot = time.monotonic()
@@ -599,12 +682,23 @@ class BagWriter:
 
         group(OP_SCHEMA, self._schema_records)
         group(OP_CHANNEL, self._channel_records)
-        counts = b''.join(_U16.pack(t.channel_id) + _U64.pack(t.count)
-                          for t in self._topics.values() if t.count)
-        stats = struct.pack('<QHIIII', self._msg_count, len(self._schemas), len(self._topics),
-                            0, self._metadata_count, len(self._chunk_indexes)) + \
-            struct.pack('<QQ', self._start or 0, self._end or 0) + _U32.pack(len(counts)) + \
-            counts
+        counts = b''.join(
+            _U16.pack(t.channel_id) + _U64.pack(t.count) for t in self._topics.values() if t.count
+        )
+        stats = (
+            struct.pack(
+                '<QHIIII',
+                self._msg_count,
+                len(self._schemas),
+                len(self._topics),
+                0,
+                self._metadata_count,
+                len(self._chunk_indexes),
+            )
+            + struct.pack('<QQ', self._start or 0, self._end or 0)
+            + _U32.pack(len(counts))
+            + counts
+        )
         group(OP_STATISTICS, [_record(OP_STATISTICS, stats)])
         group(OP_CHUNK_INDEX, self._chunk_indexes)
         group(OP_METADATA_INDEX, self._metadata_indexes)
@@ -612,8 +706,7 @@ class BagWriter:
         for op, s, ln in groups:
             summary.extend(_record(OP_SUMMARY_OFFSET, struct.pack('<BQQ', op, s, ln)))
         # footer: CRC32 over the summary section up to and including summary_offset_start
-        summary.extend(_REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) +
-                       _U64.pack(summary_offset_start))
+        summary.extend(_REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(summary_offset_start))
         crc = zlib.crc32(summary)
         self._write(bytes(summary) + _U32.pack(crc) + MAGIC)
         self._f.close()
@@ -653,8 +746,12 @@ class BagWriter:
             pass
 
 
-def write_messages(folder: str | os.PathLike[str], messages: Iterable[tuple[str, str, bytes, int]], *,
-                   custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
+def write_messages(
+    folder: str | os.PathLike[str],
+    messages: Iterable[tuple[str, str, bytes, int]],
+    *,
+    custom_data: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
     """Convenience: write (topic, type, payload, log_time_ns) tuples to a new bag."""
     with BagWriter(folder, custom_data=custom_data) as w:
         for topic, type_name, data, t in messages:
@@ -676,6 +773,7 @@ def recover_bag(folder: str | os.PathLike) -> dict:
     file."""
     from .mcap_scan import BagReadError, scan_mcap
     from .reader import _load_yaml_qos, _yaml
+
     folder = os.fspath(folder)
     files = sorted(f for f in os.listdir(folder) if f.endswith('.mcap'))
     if len(files) != 1:
@@ -702,8 +800,14 @@ def recover_bag(folder: str | os.PathLike) -> dict:
                 custom.update({str(k): str(v) for k, v in cd.items()})
         except Exception:  # noqa: BLE001 - a snapshot cut mid-write is not fatal
             pass
-    w = BagWriter(folder, exist_ok=True, file_name=name, tmp_suffix='.recovering',
-                  custom_data=custom, compression=chunk_compression(path) or 'none')
+    w = BagWriter(
+        folder,
+        exist_ok=True,
+        file_name=name,
+        tmp_suffix='.recovering',
+        custom_data=custom,
+        compression=chunk_compression(path) or 'none',
+    )
     topic_of = {}
     try:
         for cid in sorted(scan.channels):
@@ -711,10 +815,14 @@ def recover_bag(folder: str | os.PathLike) -> dict:
             sch = scan.schemas.get(sid)
             if sch is None:
                 continue
-            w.add_topic(topic, sch[0],
-                        offered_qos_profiles=_load_yaml_qos(meta.get('offered_qos_profiles')),
-                        type_hash=meta.get('topic_type_hash', ''),
-                        definition=sch[2].decode('utf-8'), schema_encoding=sch[1])
+            w.add_topic(
+                topic,
+                sch[0],
+                offered_qos_profiles=_load_yaml_qos(meta.get('offered_qos_profiles')),
+                type_hash=meta.get('topic_type_hash', ''),
+                definition=sch[2].decode('utf-8'),
+                schema_encoding=sch[1],
+            )
             w._topic(topic).serialization_format = enc
             topic_of[cid] = topic
         order = np.argsort(scan.log, kind='stable')

@@ -12,6 +12,7 @@ command line). URDF arms (model urdf) are analysed on the joints the controller'
 ``joints`` name (per-joint columns, the residual from the controller's URDF with the true
 parameters of sim/true_parameters; robot_hinf_control.analysis).
 """
+
 import argparse
 import json
 import os
@@ -19,20 +20,37 @@ import sys
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog='analyze_bag', description=__doc__.split('\n\n')[1],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('bags', nargs='+', metavar='BAG',
-                   help='bag folder (or .mcap file); a folder of bags (a sweep) means all of them')
+    p = argparse.ArgumentParser(
+        prog='analyze_bag',
+        description=__doc__.split('\n\n')[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        'bags',
+        nargs='+',
+        metavar='BAG',
+        help='bag folder (or .mcap file); a folder of bags (a sweep) means all of them',
+    )
     p.add_argument('--plots', metavar='DIR', help='write PNG figures into DIR')
     p.add_argument('--json', metavar='FILE', help='write every metric as JSON ("-" = stdout)')
-    p.add_argument('--window', metavar='T0:T1',
-                   help='late window in seconds of stamp time (default: the last half; '
-                        'either side may be omitted, e.g. 5:)')
-    p.add_argument('--allow-truncated', action='store_true',
-                   help='analyse the complete part of a truncated bag instead of failing')
-    p.add_argument('--topic', action='append', default=[], metavar='NAME=BAGTOPIC',
-                   help='read contract topic NAME from bag topic BAGTOPIC, e.g. '
-                        'joint_states=/my_states (repeatable)')
+    p.add_argument(
+        '--window',
+        metavar='T0:T1',
+        help='late window in seconds of stamp time (default: the last half; '
+        'either side may be omitted, e.g. 5:)',
+    )
+    p.add_argument(
+        '--allow-truncated',
+        action='store_true',
+        help='analyse the complete part of a truncated bag instead of failing',
+    )
+    p.add_argument(
+        '--topic',
+        action='append',
+        default=[],
+        metavar='NAME=BAGTOPIC',
+        help='read contract topic NAME from bag topic BAGTOPIC, e.g. joint_states=/my_states (repeatable)',
+    )
     return p
 
 
@@ -40,10 +58,16 @@ def expand_bags(paths):
     """A folder that is not a bag but holds bags (a sweep's output) stands for those bags."""
     out = []
     for p in paths:
-        if os.path.isdir(p) and not os.path.isfile(os.path.join(p, 'metadata.yaml')) and \
-                not any(f.endswith('.mcap') for f in os.listdir(p)):
-            subs = sorted(os.path.join(p, d) for d in os.listdir(p)
-                          if os.path.isfile(os.path.join(p, d, 'metadata.yaml')))
+        if (
+            os.path.isdir(p)
+            and not os.path.isfile(os.path.join(p, 'metadata.yaml'))
+            and not any(f.endswith('.mcap') for f in os.listdir(p))
+        ):
+            subs = sorted(
+                os.path.join(p, d)
+                for d in os.listdir(p)
+                if os.path.isfile(os.path.join(p, d, 'metadata.yaml'))
+            )
             if subs:
                 out.extend(subs)
                 continue
@@ -63,6 +87,7 @@ def main(argv=None):
     from ..analysis.metrics import format_summary
     from ..analysis.tables import format_table
     from ..analysis.evaluate import parse_window
+
     try:
         window = parse_window(args.window)
         topics = A.parse_topic_map(args.topic)
@@ -74,8 +99,9 @@ def main(argv=None):
     results, failed = [], []
     for path in expand_bags(args.bags):
         try:
-            results.extend(analyze_bag_runs(path, window, allow_truncated=args.allow_truncated,
-                                              topics=topics))
+            results.extend(
+                analyze_bag_runs(path, window, allow_truncated=args.allow_truncated, topics=topics)
+            )
         except A.BagError as exc:
             print(f'analyze_bag: error: {exc}', file=sys.stderr)
             failed.append(path)
@@ -97,11 +123,11 @@ def main(argv=None):
         try:
             if args.plots:
                 from ..analysis.figures import make_figures
+
                 paths = make_figures(results, args.plots)
                 print(f'\nfigures: {", ".join(paths)}', file=out)
             if args.json:
-                doc = {'bags': {n: a.as_dict() for n, a in zip(names, results)},
-                       'failed': failed}
+                doc = {'bags': {n: a.as_dict() for n, a in zip(names, results)}, 'failed': failed}
                 text = json.dumps(doc, indent=1, allow_nan=False)
                 if args.json == '-':
                     print(text)
@@ -113,8 +139,9 @@ def main(argv=None):
             print(f'analyze_bag: error: {exc}', file=sys.stderr)
             return 1
         except Exception as exc:  # noqa: BLE001 - a figure bug must not hide the table
-            print(f'analyze_bag: error while writing figures/JSON: {type(exc).__name__}: {exc}',
-                  file=sys.stderr)
+            print(
+                f'analyze_bag: error while writing figures/JSON: {type(exc).__name__}: {exc}', file=sys.stderr
+            )
             return 1
     return 1 if failed else 0
 

@@ -25,6 +25,7 @@ of §2.8.  The output is byte-stable: every iteration is over sorted / insertion
 containers, and the script re-executes itself with ``PYTHONHASHSEED=0`` (sympy's CSE
 breaks ties through hashing).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,8 +43,9 @@ Expr = Any
 Exps = tuple[int, ...]
 
 SYMPY_VERSION = '1.14.0'
-OUT_DEFAULT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                           'control', 'elastic_generated.py')
+OUT_DEFAULT = os.path.join(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'control', 'elastic_generated.py'
+)
 
 #: Physical parameters over which Phi3 / Phi5 are expanded (exponent-tuple order).
 PARAMS = ('a1', 'a2', 'a3', 'a4', 'a5', 'k1', 'k2', 'J1', 'J2')
@@ -53,7 +55,8 @@ NAME_ORDER = ('J1', 'J2', 'a1', 'a2', 'a3', 'a4', 'a5', 'k1', 'k2')
 #: theta3 of §2.2, transcribed from the spec (asserted equal to the generated order).
 THETA3_SPEC = (
     'k2, k1, a3, a2, a1, a3 k2, a3 k1, a3 a5, a3 a4, a3^2, a2 k2, a2 k1, a2 a5, a2 a4, '
-    'a2 a3, a2^2, a1 k2, a1 a5, a1 a3, a1 a2, a1^2')
+    'a2 a3, a2^2, a1 k2, a1 a5, a1 a3, a1 a2, a1^2'
+)
 #: theta5 of §2.3, transcribed from the spec.
 THETA5_SPEC = (
     'J2 a3, J1 a3, a3^2, J2 a2, J1 a2, a2^2, J2 a1, J1 a1, '
@@ -64,7 +67,8 @@ THETA5_SPEC = (
     'J1 a1 a3, a1 a3 k2, a1 a3 k1, J2 a1 a2, J1 a1 a2, J2 a1^2, J1 a1^2, J2^2 a3^2, '
     'J1 J2 a3^2, J1^2 a3^2, a3^4, J2^2 a2 a3, J1 J2 a2 a3, J1^2 a2 a3, J2^2 a2^2, J1 J2 a2^2, '
     'J1^2 a2^2, a2^2 a3^2, a2^4, J2^2 a1 a3, J1 J2 a1 a3, J1^2 a1 a3, a1 a3^3, J2^2 a1 a2, '
-    'J1 J2 a1 a2, J1^2 a1 a2, a1 a2^2 a3, J2^2 a1^2, J1 J2 a1^2, J1^2 a1^2, a1^2 a3^2')
+    'J1 J2 a1 a2, J1^2 a1 a2, a1 a2^2 a3, J2^2 a1^2, J1 J2 a1^2, J1^2 a1^2, a1^2 a3^2'
+)
 
 
 def _spec_list(text: str, sep: str) -> tuple[str, ...]:
@@ -103,6 +107,7 @@ def sort_monomials(keys: Iterable[Exps], nvars: int) -> list[Exps]:
 
 # ---------------------------------------------------------------------------------------
 # polynomials in the physical parameters with sympy-expression coefficients
+
 
 class PPoly:
     """Polynomial in PARAMS: {exponent tuple: sympy coefficient} (insertion ordered)."""
@@ -160,8 +165,10 @@ def _pp(o: Any) -> PPoly:
 
 
 def mat_mul(a: Sequence[Sequence[Any]], b: Sequence[Sequence[Any]]) -> list[list[PPoly]]:
-    return [[sum((a[i][k] * b[k][j] for k in range(len(b))), PPoly())
-             for j in range(len(b[0]))] for i in range(len(a))]
+    return [
+        [sum((a[i][k] * b[k][j] for k in range(len(b))), PPoly()) for j in range(len(b[0]))]
+        for i in range(len(a))
+    ]
 
 
 def mat_vec(a: Sequence[Sequence[Any]], v: Sequence[Any]) -> list[PPoly]:
@@ -186,6 +193,7 @@ def collect(vec: Sequence[PPoly], nvars: int) -> tuple[list[Exps], list[list[Exp
 
 # ---------------------------------------------------------------------------------------
 # total-derivative operator of §2
+
 
 class TotalDerivative:
     """d/dt along the closed loop, split as (F_0, F_acc,1, F_acc,2) (coefficients of ql'').
@@ -237,9 +245,14 @@ class TotalDerivative:
 # ---------------------------------------------------------------------------------------
 # code printer (plain scalar Python; integer powers as products)
 
+
 def _needs_paren_factor(e: Expr) -> bool:
-    return e.is_Add or (e.is_Number and e.is_negative) or e.is_Mul or (
-        e.is_Pow and not (e.exp.is_Integer and e.exp > 0))
+    return (
+        e.is_Add
+        or (e.is_Number and e.is_negative)
+        or e.is_Mul
+        or (e.is_Pow and not (e.exp.is_Integer and e.exp > 0))
+    )
 
 
 def _pf(e: Expr) -> str:
@@ -339,39 +352,70 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
     ql, v, qm, wm = vec('ql', 2), vec('v', 2), vec('qm', 2), vec('wm', 2)
     qd = [vec(f'qd{k}', 2) for k in range(5)]
     cs1, sn1, cs2, sn2, cs12, sn12 = (S(n) for n in ('cs1', 'sn1', 'cs2', 'sn2', 'cs12', 'sn12'))
-    th1, th2, th3, th4, th5, th6 = (vec('th1', 7), vec('th2', 2), vec('th3', 21), vec('th4', 2),
-                                    vec('th5', 71), vec('th6', 2))
+    th1, th2, th3, th4, th5, th6 = (
+        vec('th1', 7),
+        vec('th2', 2),
+        vec('th3', 21),
+        vec('th4', 2),
+        vec('th5', 71),
+        vec('th6', 2),
+    )
     ig, beta1, alpha2, alpha3, alpha4, alpha5, c3, c4 = (
-        S(n) for n in ('ig', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4'))
+        S(n) for n in ('ig', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4')
+    )
     G1, G3, G5 = S('G1'), S('G3'), S('G5')
     gains = [ig, beta1, alpha2, alpha3, alpha4, alpha5, c3, c4, G1, G3, G5]
 
     # ---- layer 1 (stage 0)
-    e1, e2, r, sv, sdv, n3, u3, tau2, th1d = (vec('e1', 2), vec('e2', 2), vec('r', 2),
-                                              vec('sv', 2), vec('sdv', 2), vec('n3', 2),
-                                              vec('u3', 2), vec('tau2', 2), vec('th1d', 7))
+    e1, e2, r, sv, sdv, n3, u3, tau2, th1d = (
+        vec('e1', 2),
+        vec('e2', 2),
+        vec('r', 2),
+        vec('sv', 2),
+        vec('sdv', 2),
+        vec('n3', 2),
+        vec('u3', 2),
+        vec('tau2', 2),
+        vec('th1d', 7),
+    )
     defs: dict[Expr, Expr] = {}
     b_e = [(e1[i], ql[i] - qd[0][i]) for i in range(2)] + [(e2[i], v[i] - qd[1][i]) for i in range(2)]
-    b_r = ([(r[i], e2[i] + alpha2 * e1[i]) for i in range(2)]
-           + [(sv[i], qd[1][i] - alpha2 * e1[i]) for i in range(2)]
-           + [(sdv[i], qd[2][i] - alpha2 * e2[i]) for i in range(2)])
-    Y1 = [[sdv[0], cs2 * (2 * sdv[0] + sdv[1]) - sn2 * (v[1] * sv[0] + (v[0] + v[1]) * sv[1]),
-           sdv[1], cs1, cs12, ql[0], 0],
-          [0, cs2 * sdv[0] + sn2 * v[0] * sv[0], sdv[0] + sdv[1], 0, cs12, 0, ql[1]]]
+    b_r = (
+        [(r[i], e2[i] + alpha2 * e1[i]) for i in range(2)]
+        + [(sv[i], qd[1][i] - alpha2 * e1[i]) for i in range(2)]
+        + [(sdv[i], qd[2][i] - alpha2 * e2[i]) for i in range(2)]
+    )
+    Y1 = [
+        [
+            sdv[0],
+            cs2 * (2 * sdv[0] + sdv[1]) - sn2 * (v[1] * sv[0] + (v[0] + v[1]) * sv[1]),
+            sdv[1],
+            cs1,
+            cs12,
+            ql[0],
+            0,
+        ],
+        [0, cs2 * sdv[0] + sn2 * v[0] * sv[0], sdv[0] + sdv[1], 0, cs12, 0, ql[1]],
+    ]
     mu2 = [ig * r[i] + (beta1 - alpha2) * e1[i] + e2[i] for i in range(2)]
-    b_n = ([(n3[i], sum(Y1[i][k] * th1[k] for k in range(7)) - mu2[i] - alpha3 * r[i]) for i in range(2)]
-           + [(th1d[k], -G1 * (Y1[0][k] * r[0] + Y1[1][k] * r[1])) for k in range(7)])
+    b_n = [(n3[i], sum(Y1[i][k] * th1[k] for k in range(7)) - mu2[i] - alpha3 * r[i]) for i in range(2)] + [
+        (th1d[k], -G1 * (Y1[0][k] * r[0] + Y1[1][k] * r[1])) for k in range(7)
+    ]
     b_u3 = [(u3[i], n3[i] / th2[i]) for i in range(2)]
     b_tau = [(tau2[i], u3[i] * r[i]) for i in range(2)]
     for blk in (b_e, b_r, b_n, b_u3, b_tau):
         defs.update(blk)
-    stage0 = [Block('layer 1: e1, e2', b_e), Block('layer 1: r, s, sdot', b_r),
-              Block('layer 1: Y1 thhat1 - mu2 - alpha3 r, thhat1_dot = -G1 Y1^T r', b_n),
-              Block('layer 1: u3', b_u3), Block('layer 1: tau2 = u3 o r', b_tau)]
+    stage0 = [
+        Block('layer 1: e1, e2', b_e),
+        Block('layer 1: r, s, sdot', b_r),
+        Block('layer 1: Y1 thhat1 - mu2 - alpha3 r, thhat1_dot = -G1 Y1^T r', b_n),
+        Block('layer 1: u3', b_u3),
+        Block('layer 1: tau2 = u3 o r', b_tau),
+    ]
 
     # ---- layer 2 (stage 1): total derivatives of u3
     P, Pth, Ptau = vec('P', 2), vec('Pth', 2), vec('Ptau', 2)
-    base: dict[Expr, Any] = {}      # a rate triple, or a callable returning one
+    base: dict[Expr, Any] = {}  # a rate triple, or a callable returning one
     for i in range(2):
         base[ql[i]] = (v[i], 0, 0)
         base[v[i]] = (0, 1 if i == 0 else 0, 1 if i == 1 else 0)
@@ -393,8 +437,9 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
 
         def prate(i: int = i) -> tuple[Expr, Expr, Expr]:
             dt = eng2.rate(tau2[i])
-            assert dt is not None      # tau2 is a defined symbol, never a constant
+            assert dt is not None  # tau2 is a defined symbol, never a constant
             return (Pth[i] * P[i] + Ptau[i] * dt[0], Ptau[i] * dt[1], Ptau[i] * dt[2])
+
         base2[P[i]] = prate
     A, M = vec('A', 2), mat('M', 2, 2)
     dA0, Aacc, dM0 = vec('dA0', 2), mat('Aacc', 2, 2), mat('dM0', 2, 2)
@@ -439,8 +484,10 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
     Deltadot = a2 * a2 * (2 * cs2 * sn2 * v[1])
     adj = [[a3, -(a3 + a2 * cs2)], [-(a3 + a2 * cs2), a1 + a2 * (2 * cs2)]]
     adj2 = mat_mul(adj, adj)
-    h = [k1 * (qm[0] - ql[0]) + a2 * (sn2 * (v[0] * v[1] + (v[0] + v[1]) * v[1])) - a4 * cs1 - a5 * cs12,
-         k2 * (qm[1] - ql[1]) - a2 * (sn2 * v[0] * v[0]) - a5 * cs12]
+    h = [
+        k1 * (qm[0] - ql[0]) + a2 * (sn2 * (v[0] * v[1] + (v[0] + v[1]) * v[1])) - a4 * cs1 - a5 * cs12,
+        k2 * (qm[1] - ql[1]) - a2 * (sn2 * v[0] * v[0]) - a5 * cs12,
+    ]
     eta1 = vec('eta1', 2)
     adj_h = mat_vec(adj, h)
     Mp = [[PPoly.const(M[i][j]) for j in range(2)] for i in range(2)]
@@ -450,8 +497,14 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
     M_adj_h = mat_vec(Mp, adj_h)
     M_adj_r = mat_vec(Mp, mat_vec(adj, r))
     M_adj2_MT_eta = mat_vec(Mp, mat_vec(adj2, mat_vec(MT, eta1)))
-    phi3 = [c3 * Delta * A[i] + c3 * M_adj_h[i] - sp.Rational(1, 2) * c3 * Deltadot * eta1[i]
-            - Kd[i] * r[i] + ig * (2 * c3 * M_adj_r[i] - c3 * c3 * M_adj2_MT_eta[i]) for i in range(2)]
+    phi3 = [
+        c3 * Delta * A[i]
+        + c3 * M_adj_h[i]
+        - sp.Rational(1, 2) * c3 * Deltadot * eta1[i]
+        - Kd[i] * r[i]
+        + ig * (2 * c3 * M_adj_r[i] - c3 * c3 * M_adj2_MT_eta[i])
+        for i in range(2)
+    ]
     keys3, Y3c = collect(phi3, 7)
     names3 = tuple(monomial_name(k) for k in keys3)
     assert names3 == spec_theta3_names(), (names3, spec_theta3_names())
@@ -461,18 +514,23 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
     den4 = S('den4')
     b_eta1 = [(eta1[i], qm[i] - u3[i]) for i in range(2)]
     b_y3 = [(Y3[i][m], Y3c[i][m]) for i in range(2) for m in range(21)]
-    b_u4a = ([(th3d[m], -G3 * (Y3[0][m] * eta1[0] + Y3[1][m] * eta1[1])) for m in range(21)]
-             + [(n4[i], sum(Y3[i][m] * th3[m] for m in range(21)) - alpha4 * eta1[i]) for i in range(2)]
-             + [(den4, c3 * (th4[0] - th4[1] * c2sq))])
+    b_u4a = (
+        [(th3d[m], -G3 * (Y3[0][m] * eta1[0] + Y3[1][m] * eta1[1])) for m in range(21)]
+        + [(n4[i], sum(Y3[i][m] * th3[m] for m in range(21)) - alpha4 * eta1[i]) for i in range(2)]
+        + [(den4, c3 * (th4[0] - th4[1] * c2sq))]
+    )
     b_u4b = [(u4[i], n4[i] / den4) for i in range(2)]
     ew = S('eu4')
     b_tau4 = [(ew, eta1[0] * u4[0] + eta1[1] * u4[1])]
     b_tau4b = [(tau4[0], c3 * ew), (tau4[1], -c3 * c2sq * ew)]
-    stage2 = [Block('layer 3: eta1 = qm - u3', b_eta1),
-              Block('layer 3: Y3 (2 x 21), columns in the theta3 order of §2.2', b_y3),
-              Block('layer 3: thhat3_dot = -G3 Y3^T eta1; Y3 thhat3 - alpha4 eta1; c3 thhat4^T Y4', b_u4a),
-              Block('layer 3: u4', b_u4b), Block('layer 3: eta1^T u4', b_tau4),
-              Block('layer 3: tau4 = c3 Y4 (eta1^T u4)', b_tau4b)]
+    stage2 = [
+        Block('layer 3: eta1 = qm - u3', b_eta1),
+        Block('layer 3: Y3 (2 x 21), columns in the theta3 order of §2.2', b_y3),
+        Block('layer 3: thhat3_dot = -G3 Y3^T eta1; Y3 thhat3 - alpha4 eta1; c3 thhat4^T Y4', b_u4a),
+        Block('layer 3: u4', b_u4b),
+        Block('layer 3: eta1^T u4', b_tau4),
+        Block('layer 3: tau4 = c3 Y4 (eta1^T u4)', b_tau4b),
+    ]
     for blk in (b_eta1, b_y3, b_u4a, b_u4b):
         defs.update(blk)
 
@@ -487,21 +545,26 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
     for m in range(21):
         base4[th3[m]] = (th3d[m], 0, 0)
     # th3d are numbers here (their own rates are never needed): make them constants
-    eng4 = TotalDerivative(base4, {s: e for s, e in defs.items() if s not in base4 and s not in th3d},
-                           gains + th3d)
+    eng4 = TotalDerivative(
+        base4, {s: e for s, e in defs.items() if s not in base4 and s not in th3d}, gains + th3d
+    )
     A4, L = vec('A4', 2), mat('L', 2, 2)
     b4 = []
     du4: list[tuple[Expr, Expr, Expr]] = []
     for i in range(2):
         r4 = eng4.rate(u4[i])
-        assert r4 is not None      # u4 is a defined symbol, never a constant
+        assert r4 is not None  # u4 is a defined symbol, never a constant
         du4.append(r4)
     for i in range(2):
         b4.append((A4[i], du4[i][0]))
     for i in range(2):
         for j in range(2):
             b4.append((L[i][j], du4[i][1 + j]))
-    stage3 = [Block('layer 4: A4 = (du4/dt)_0, L = du4/dql\' (placeholders A, M, dA, dM, thhat3_dot, thhat4_dot)', b4)]
+    stage3 = [
+        Block(
+            'layer 4: A4 = (du4/dt)_0, L = du4/dql\' (placeholders A, M, dA, dM, thhat3_dot, thhat4_dot)', b4
+        )
+    ]
 
     # ---- layer 5 (stage 4): Phi5 -> Y5
     eta2 = vec('eta2', 2)
@@ -514,10 +577,15 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
     B2_eta2 = [B2[i] * eta2[i] for i in range(2)]
     B2L_adj2_LT_B2_eta2 = mat_vec(B2L, mat_vec(adj2, mat_vec(LT, B2_eta2)))
     Delta2 = Delta * Delta
-    phi5 = [-c3 * Delta * eta1[i] - c4 * Delta * Kd[i] * (ql[i] - qm[i]) + c4 * Delta * B2[i] * A4[i]
-            + c4 * B2L_adj_h[i] - sp.Rational(1, 2) * c4 * Deltadot * B2_eta2[i]
-            - ig * (2 * c4 * B2L_adj_rho[i] + c4 * c4 * B2L_adj2_LT_B2_eta2[i] + c4 * c4 * Delta2 * eta2[i])
-            for i in range(2)]
+    phi5 = [
+        -c3 * Delta * eta1[i]
+        - c4 * Delta * Kd[i] * (ql[i] - qm[i])
+        + c4 * Delta * B2[i] * A4[i]
+        + c4 * B2L_adj_h[i]
+        - sp.Rational(1, 2) * c4 * Deltadot * B2_eta2[i]
+        - ig * (2 * c4 * B2L_adj_rho[i] + c4 * c4 * B2L_adj2_LT_B2_eta2[i] + c4 * c4 * Delta2 * eta2[i])
+        for i in range(2)
+    ]
     keys5, Y5c = collect(phi5, 9)
     names5 = tuple(monomial_name(k) for k in keys5)
     assert names5 == spec_theta5_names(), (names5, spec_theta5_names())
@@ -527,18 +595,23 @@ def build() -> tuple[list[list[Block]], list[Exps], list[Exps], dict[str, float]
     den6 = S('den6')
     b_eta2 = [(eta2[i], wm[i] - u4[i]) for i in range(2)]
     b_y5 = [(Y5[i][m], Y5c[i][m]) for i in range(2) for m in range(71)]
-    b_ua = ([(th5d[m], -G5 * (Y5[0][m] * eta2[0] + Y5[1][m] * eta2[1])) for m in range(71)]
-            + [(n5[i], sum(Y5[i][m] * th5[m] for m in range(71)) - alpha5 * eta2[i]) for i in range(2)]
-            + [(den6, c4 * (th6[0] - th6[1] * c2sq))])
+    b_ua = (
+        [(th5d[m], -G5 * (Y5[0][m] * eta2[0] + Y5[1][m] * eta2[1])) for m in range(71)]
+        + [(n5[i], sum(Y5[i][m] * th5[m] for m in range(71)) - alpha5 * eta2[i]) for i in range(2)]
+        + [(den6, c4 * (th6[0] - th6[1] * c2sq))]
+    )
     b_ub = [(u[i], n5[i] / den6) for i in range(2)]
     eu = S('eu')
     b_tau6 = [(eu, eta2[0] * u[0] + eta2[1] * u[1])]
     b_tau6b = [(tau6[0], c4 * eu), (tau6[1], -c4 * c2sq * eu)]
-    stage4 = [Block('layer 5: eta2 = qm\' - u4', b_eta2),
-              Block('layer 5: Y5 (2 x 71), columns in the theta5 order of §2.3', b_y5),
-              Block('layer 5: thhat5_dot = -G5 Y5^T eta2; Y5 thhat5 - alpha5 eta2; c4 thhat6^T Y4', b_ua),
-              Block('layer 5: u (motor torques)', b_ub), Block('layer 5: eta2^T u', b_tau6),
-              Block('layer 5: tau6 = c4 Y4 (eta2^T u)', b_tau6b)]
+    stage4 = [
+        Block('layer 5: eta2 = qm\' - u4', b_eta2),
+        Block('layer 5: Y5 (2 x 71), columns in the theta5 order of §2.3', b_y5),
+        Block('layer 5: thhat5_dot = -G5 Y5^T eta2; Y5 thhat5 - alpha5 eta2; c4 thhat6^T Y4', b_ua),
+        Block('layer 5: u (motor torques)', b_ub),
+        Block('layer 5: eta2^T u', b_tau6),
+        Block('layer 5: tau6 = c4 Y4 (eta2^T u)', b_tau6b),
+    ]
     info = {'t_layer2': t_l2, 't_build': time.time() - t0}
     return [stage0, stage1, stage2, stage3, stage4], keys3, keys5, info
 
@@ -579,12 +652,50 @@ THETA5_EXPONENTS = {exps5!r}
 DIAG_NAMES = {diag!r}
 '''
 
-DIAG = ('u3_1', 'u3_2', 'tau2_1', 'tau2_2', 'P_1', 'P_2', 'Pth_1', 'Pth_2', 'Ptau_1', 'Ptau_2',
-        'A_1', 'A_2', 'M_1_1', 'M_1_2', 'M_2_1', 'M_2_2',
-        'eta1_1', 'eta1_2', 'den4', 'u4_1', 'u4_2', 'tau4_1', 'tau4_2',
-        'A4_1', 'A4_2', 'L_1_1', 'L_1_2', 'L_2_1', 'L_2_2',
-        'eta2_1', 'eta2_2', 'den6', 'u_1', 'u_2', 'tau6_1', 'tau6_2',
-        'r_1', 'r_2', 'e1_1', 'e1_2', 'e2_1', 'e2_2')
+DIAG = (
+    'u3_1',
+    'u3_2',
+    'tau2_1',
+    'tau2_2',
+    'P_1',
+    'P_2',
+    'Pth_1',
+    'Pth_2',
+    'Ptau_1',
+    'Ptau_2',
+    'A_1',
+    'A_2',
+    'M_1_1',
+    'M_1_2',
+    'M_2_1',
+    'M_2_2',
+    'eta1_1',
+    'eta1_2',
+    'den4',
+    'u4_1',
+    'u4_2',
+    'tau4_1',
+    'tau4_2',
+    'A4_1',
+    'A4_2',
+    'L_1_1',
+    'L_1_2',
+    'L_2_1',
+    'L_2_2',
+    'eta2_1',
+    'eta2_2',
+    'den6',
+    'u_1',
+    'u_2',
+    'tau6_1',
+    'tau6_2',
+    'r_1',
+    'r_2',
+    'e1_1',
+    'e1_2',
+    'e2_1',
+    'e2_2',
+)
 
 
 def _emit_block(lines: list[str], blk: Block, bid: int) -> None:
@@ -600,15 +711,24 @@ def _emit_block(lines: list[str], blk: Block, bid: int) -> None:
 def emit(stages: Sequence[Sequence[Block]], keys3: Sequence[Exps], keys5: Sequence[Exps]) -> str:
     names3 = tuple(monomial_name(k) for k in keys3)
     names5 = tuple(monomial_name(k) for k in keys5)
-    out = [HEADER.format(sympy=sp.__version__, names3=names3, names5=names5,
-                         exps3=tuple(tuple(k[:7]) for k in keys3),
-                         exps5=tuple(tuple(k) for k in keys5), diag=DIAG)]
+    out = [
+        HEADER.format(
+            sympy=sp.__version__,
+            names3=names3,
+            names5=names5,
+            exps3=tuple(tuple(k[:7]) for k in keys3),
+            exps5=tuple(tuple(k) for k in keys5),
+            diag=DIAG,
+        )
+    ]
     L = []
     L.append('')
     L.append('@kernel')
     L.append('def elastic_law_eval(x: FloatArray, ref: FloatArray, th: FloatArray, gains: FloatArray,')
-    L.append('                     const: FloatArray, u_out: FloatArray, thdot_out: FloatArray'
-             ') -> tuple[float, ...]:')
+    L.append(
+        '                     const: FloatArray, u_out: FloatArray, thdot_out: FloatArray'
+        ') -> tuple[float, ...]:'
+    )
     L.append('    """One evaluation of the Theorem 2 law (§2.8 steps 1-6).')
     L.append('')
     L.append('    x = (ql, ql\', qm, qm\'), ref[k, j] = qd_j^(k) (k = 0..4), th = the 105 estimates')
@@ -625,8 +745,22 @@ def emit(stages: Sequence[Sequence[Block]], keys3: Sequence[Exps], keys5: Sequen
     for name, o, k in offs:
         for i in range(k):
             L.append(f'    {name}_{i + 1} = th[{o + i}]')
-    gnames = ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4',
-              'G1', 'G2', 'G3', 'G4', 'G5', 'G6')
+    gnames = (
+        'gamma',
+        'beta1',
+        'alpha2',
+        'alpha3',
+        'alpha4',
+        'alpha5',
+        'c3',
+        'c4',
+        'G1',
+        'G2',
+        'G3',
+        'G4',
+        'G5',
+        'G6',
+    )
     for i, n in enumerate(gnames):
         L.append(f'    {n} = gains[{i}]')
     L.append('    delta_1 = const[0]')
@@ -690,8 +824,9 @@ def emit(stages: Sequence[Sequence[Block]], keys3: Sequence[Exps], keys5: Sequen
 def generate() -> str:
     """Build and return the module source (str)."""
     if sp.__version__ != SYMPY_VERSION:
-        raise RuntimeError(f'sympy {SYMPY_VERSION} is required for byte-stable output, '
-                           f'found {sp.__version__}')
+        raise RuntimeError(
+            f'sympy {SYMPY_VERSION} is required for byte-stable output, found {sp.__version__}'
+        )
     stages, keys3, keys5, _ = build()
     return emit(stages, keys3, keys5)
 

@@ -7,6 +7,7 @@ not hold; ``anti_windup`` = freeze then skips that period's estimate update, so 
 estimates never integrate the rate of a law that is not acting (§1.6). The controller node and
 the offline loops (simulation/simulate.py) call the same kernel.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -57,4 +58,3 @@ def rate_delta(params: Params, period_s: float) -> float:
     """The largest command change per period from ``effort_rate_limit`` [N m/s] (0 = none)."""
     r = float(params.get('effort_rate_limit', 0.0) or 0.0)
     return r * float(period_s) if r > 0 else 0.0
-

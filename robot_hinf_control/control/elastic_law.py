@@ -22,6 +22,7 @@ thhat4 (2) | thhat5 (71, §2.3 order) | thhat6 (2); labels :data:`ELASTIC_ESTIMA
 ``x`` = (ql1, ql2, ql'1, ql'2, qm1, qm2, qm'1, qm'2); ``ref[k, j]`` = qd_j^(k), k = 0..4;
 plant vector ``p`` = (a1..a5, k1, k2, J1, J2).
 """
+
 from __future__ import annotations
 
 import math
@@ -33,18 +34,37 @@ import numpy as np
 from .._types import ArrayLike, FloatArray
 from ..model.arm import theta4 as _theta4
 from .conditions import check_sliding_gains
-from .elastic_generated import (DIAG_NAMES, THETA3_EXPONENTS, THETA3_MONOMIALS,
-                                THETA5_EXPONENTS, THETA5_MONOMIALS, elastic_law_eval)
+from .elastic_generated import (
+    DIAG_NAMES,
+    THETA3_EXPONENTS,
+    THETA3_MONOMIALS,
+    THETA5_EXPONENTS,
+    THETA5_MONOMIALS,
+    elastic_law_eval,
+)
 from ..jit import kernel
 from .projection import in_d, map_onto_d, map_onto_d_inplace
 
-GAINS_LAYOUT = ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5', 'c3', 'c4',
-                'G1', 'G2', 'G3', 'G4', 'G5', 'G6')
+GAINS_LAYOUT = (
+    'gamma',
+    'beta1',
+    'alpha2',
+    'alpha3',
+    'alpha4',
+    'alpha5',
+    'c3',
+    'c4',
+    'G1',
+    'G2',
+    'G3',
+    'G4',
+    'G5',
+    'G6',
+)
 CONST_LAYOUT = ('delta_1', 'delta_2', 'alpha_sq')
 
 #: (name, offset, length) of the six estimate blocks inside the 105-vector (§2.8).
-BLOCKS = (('th1', 0, 7), ('th2', 7, 2), ('th3', 9, 21), ('th4', 30, 2), ('th5', 32, 71),
-          ('th6', 103, 2))
+BLOCKS = (('th1', 0, 7), ('th2', 7, 2), ('th3', 9, 21), ('th4', 30, 2), ('th5', 32, 71), ('th6', 103, 2))
 N_ESTIMATES = 105
 TH4 = 30
 TH6 = 103
@@ -55,7 +75,8 @@ ELASTIC_ESTIMATE_LABELS = tuple(
     + [f'th3.{m}' for m in THETA3_MONOMIALS]
     + ['th4.1', 'th4.2']
     + [f'th5.{m}' for m in THETA5_MONOMIALS]
-    + ['th6.1', 'th6.2'])
+    + ['th6.1', 'th6.2']
+)
 assert len(ELASTIC_ESTIMATE_LABELS) == N_ESTIMATES
 
 #: Index of each entry of the tuple returned by the generated law.
@@ -65,6 +86,7 @@ DIAG_INDEX = {n: i for i, n in enumerate(DIAG_NAMES)}
 # ---------------------------------------------------------------------------------------
 # parameter vectors (§2.2, §2.3, §2.7)
 
+
 def _monomials(p: ArrayLike, exps: Sequence[Sequence[int]]) -> FloatArray:
     p = np.asarray(p, dtype=float)
     out = np.empty(len(exps))
@@ -72,7 +94,7 @@ def _monomials(p: ArrayLike, exps: Sequence[Sequence[int]]) -> FloatArray:
         v = 1.0
         for base, k in zip(p, e):
             if k:
-                v *= base ** k
+                v *= base**k
         out[i] = v
     return out
 
@@ -119,6 +141,7 @@ def initial_estimates(p0: ArrayLike, sigma: float = 0.5) -> FloatArray:
 # ---------------------------------------------------------------------------------------
 # gains
 
+
 @dataclass
 class ElasticGains:
     """Theorem 2 gains and a priori knowledge, defaults of §2.8 / §6.4 for gamma = 1."""
@@ -152,8 +175,20 @@ class ElasticGains:
             raise ValueError(f'G needs six scalars G1..G6, got {len(G)}')
         if len(d) != 2:
             raise ValueError(f'delta needs one value per joint (2), got {len(d)}')
-        gains = np.array([self.gamma, self.beta1, self.alpha2, self.alpha3, self.alpha4,
-                          self.alpha5, self.c3, self.c4, *G], dtype=float)
+        gains = np.array(
+            [
+                self.gamma,
+                self.beta1,
+                self.alpha2,
+                self.alpha3,
+                self.alpha4,
+                self.alpha5,
+                self.c3,
+                self.c4,
+                *G,
+            ],
+            dtype=float,
+        )
         const = np.array([*d, self.alpha_sq], dtype=float)
         return gains, const
 
@@ -177,8 +212,9 @@ def pack_gains(mapping: Mapping[str, Any], strict: bool = False) -> tuple[FloatA
         if key in m:
             vals = np.atleast_1d(np.asarray(m.pop(key), dtype=float)).tolist()
             if len(vals) != 6:
-                raise ValueError(f'{key}: Theorem 2 needs six scalar adaptation gains G1..G6, '
-                                 f'got {len(vals)} value(s)')
+                raise ValueError(
+                    f'{key}: Theorem 2 needs six scalar adaptation gains G1..G6, got {len(vals)} value(s)'
+                )
             G = vals
     for i in range(6):
         if f'G{i + 1}' in m:
@@ -196,7 +232,9 @@ def pack_gains(mapping: Mapping[str, Any], strict: bool = False) -> tuple[FloatA
     return ElasticGains(G=tuple(G), delta=tuple(d), **kw).pack()
 
 
-def check_initial_estimates(thhat0: ArrayLike, gains: ArrayLike, const: FloatArray) -> tuple[FloatArray, list[str]]:
+def check_initial_estimates(
+    thhat0: ArrayLike, gains: ArrayLike, const: FloatArray
+) -> tuple[FloatArray, list[str]]:
     """Check the gains, map thhat4(0), thhat6(0) onto D if needed (§2.7) and check thhat2(0).
 
     Returns (thhat0 as used, list of notes).  Raises ValueError naming the violated condition.
@@ -245,15 +283,21 @@ def check_elastic_gains(gains: ArrayLike, const: ArrayLike, thhat0: ArrayLike | 
         for i in range(2):
             t2 = th[7 + i]
             if not t2 > 0.5 * c[i]:
-                raise ValueError(f'thhat2_{i + 1}(0) > delta_{i + 1}/2 violated '
-                                 f'(thhat2_{i + 1}(0) = {t2}, delta_{i + 1} = {c[i]})')
+                raise ValueError(
+                    f'thhat2_{i + 1}(0) > delta_{i + 1}/2 violated '
+                    f'(thhat2_{i + 1}(0) = {t2}, delta_{i + 1} = {c[i]})'
+                )
             if t2 < c[i]:
-                warnings.append(f'thhat2_{i + 1}(0) = {t2} < delta_{i + 1} = {c[i]}: '
-                                f'projection (21) starts in its second branch')
+                warnings.append(
+                    f'thhat2_{i + 1}(0) = {t2} < delta_{i + 1} = {c[i]}: '
+                    f'projection (21) starts in its second branch'
+                )
         for name, o in (('thhat4', TH4), ('thhat6', TH6)):
-            if not in_d(th[o:o + 2], c[2]):
-                raise ValueError(f'{name}(0) in D violated ({name}(0) = {tuple(float(v) for v in th[o:o + 2])}, '
-                                 f'D = {{s1 >= {c[2]}, s1 - s2 >= {c[2]}}}); map it onto D first')
+            if not in_d(th[o : o + 2], c[2]):
+                raise ValueError(
+                    f'{name}(0) in D violated ({name}(0) = {tuple(float(v) for v in th[o : o + 2])}, '
+                    f'D = {{s1 >= {c[2]}, s1 - s2 >= {c[2]}}}); map it onto D first'
+                )
     return warnings
 
 
@@ -273,9 +317,17 @@ def map_initial_onto_d(thhat0: ArrayLike, const: FloatArray) -> tuple[FloatArray
 # ---------------------------------------------------------------------------------------
 # the law kernel
 
+
 @kernel
-def elastic_adaptive_hinf_kernel(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray,
-                                 u_out: FloatArray, thdot_out: FloatArray) -> None:
+def elastic_adaptive_hinf_kernel(
+    x: FloatArray,
+    ref: FloatArray,
+    thhat: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    u_out: FloatArray,
+    thdot_out: FloatArray,
+) -> None:
     """Theorem 2 law (§2.8 steps 1-6): writes u_out[2] (motor torques), thdot_out[105]."""
     elastic_law_eval(x, ref, thhat, gains, const, u_out, thdot_out)
 
@@ -287,12 +339,21 @@ def elastic_post_step(thhat: FloatArray, gains: FloatArray, const: FloatArray) -
     map_onto_d_inplace(thhat, TH6, const[2])
 
 
-def elastic_law_diagnostics(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike) -> dict[str, Any]:
+def elastic_law_diagnostics(
+    x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike
+) -> dict[str, Any]:
     """Evaluate the law once; return a dict of u, thdot and every DIAG_NAMES intermediate."""
     u = np.zeros(2)
     thd = np.zeros(N_ESTIMATES)
-    d = elastic_law_eval(np.asarray(x, float), np.asarray(ref, float), np.asarray(thhat, float),
-                         np.asarray(gains, float), np.asarray(const, float), u, thd)
+    d = elastic_law_eval(
+        np.asarray(x, float),
+        np.asarray(ref, float),
+        np.asarray(thhat, float),
+        np.asarray(gains, float),
+        np.asarray(const, float),
+        u,
+        thd,
+    )
     out: dict[str, Any] = {n: d[i] for i, n in enumerate(DIAG_NAMES)}
     out['u'] = u
     out['thdot'] = thd
@@ -302,9 +363,11 @@ def elastic_law_diagnostics(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gain
 # ---------------------------------------------------------------------------------------
 # storage function and identity (I2)
 
+
 @kernel
-def _storage_parts_d(x: FloatArray, th: FloatArray, gains: FloatArray, p: FloatArray, thtrue: FloatArray, d: tuple[float, ...]
-                     ) -> tuple[float, float]:
+def _storage_parts_d(
+    x: FloatArray, th: FloatArray, gains: FloatArray, p: FloatArray, thtrue: FloatArray, d: tuple[float, ...]
+) -> tuple[float, float]:
     """(V_state, V_est) of (I2) from the law's diagnostic tuple d (true p for Delta, B1, B2)."""
     beta1 = gains[1]
     c3 = gains[6]
@@ -322,10 +385,12 @@ def _storage_parts_d(x: FloatArray, th: FloatArray, gains: FloatArray, p: FloatA
     n2 = d[17]
     m1 = d[29]
     m2 = d[30]
-    vs = (0.5 * beta1 * (e11 * e11 + e12 * e12)
-          + 0.5 * (b11 * r1 * r1 + 2.0 * b12 * r1 * r2 + b22 * r2 * r2)
-          + 0.5 * c3 * delta * (n1 * n1 + n2 * n2)
-          + 0.5 * c4 * delta * (p[7] * m1 * m1 + p[8] * m2 * m2))
+    vs = (
+        0.5 * beta1 * (e11 * e11 + e12 * e12)
+        + 0.5 * (b11 * r1 * r1 + 2.0 * b12 * r1 * r2 + b22 * r2 * r2)
+        + 0.5 * c3 * delta * (n1 * n1 + n2 * n2)
+        + 0.5 * c4 * delta * (p[7] * m1 * m1 + p[8] * m2 * m2)
+    )
     ve = 0.0
     for i in range(105):
         gi = _block_gain(i, gains)
@@ -350,8 +415,16 @@ def _block_gain(i: int, gains: FloatArray) -> float:
 
 
 @kernel
-def _i2_rhs_d(x: FloatArray, th: FloatArray, thd: FloatArray, w: FloatArray, gains: FloatArray, const: FloatArray, p: FloatArray,
-              d: tuple[float, ...]) -> float:
+def _i2_rhs_d(
+    x: FloatArray,
+    th: FloatArray,
+    thd: FloatArray,
+    w: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    p: FloatArray,
+    d: tuple[float, ...],
+) -> float:
     """Right-hand side of (I2) (slack terms) from the law's diagnostic tuple d."""
     gamma = gains[0]
     beta1 = gains[1]
@@ -404,9 +477,13 @@ def _i2_rhs_d(x: FloatArray, th: FloatArray, thd: FloatArray, w: FloatArray, gai
     dw2 = w[1] - rho12 * g2i
     dw3 = w[2] - rho21 * g2i
     dw4 = w[3] - rho22 * g2i
-    rhs = (-mu1 * (e11 * e11 + e12 * e12) - alpha3 * (r1 * r1 + r2 * r2)
-           - alpha4 * (n1 * n1 + n2 * n2) - alpha5 * (m1 * m1 + m2 * m2)
-           - gamma * gamma * (dw1 * dw1 + dw2 * dw2 + dw3 * dw3 + dw4 * dw4))
+    rhs = (
+        -mu1 * (e11 * e11 + e12 * e12)
+        - alpha3 * (r1 * r1 + r2 * r2)
+        - alpha4 * (n1 * n1 + n2 * n2)
+        - alpha5 * (m1 * m1 + m2 * m2)
+        - gamma * gamma * (dw1 * dw1 + dw2 * dw2 + dw3 * dw3 + dw4 * dw4)
+    )
     # projection terms thtilde^T (thhat_dot / G - tau)
     t4a = a1 * a3 - a3 * a3
     t4b = a2 * a2
@@ -419,8 +496,9 @@ def _i2_rhs_d(x: FloatArray, th: FloatArray, thd: FloatArray, w: FloatArray, gai
     return rhs
 
 
-def elastic_storage_parts(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike,
-                          p_true: ArrayLike) -> tuple[float, float]:
+def elastic_storage_parts(
+    x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike, p_true: ArrayLike
+) -> tuple[float, float]:
     """(V_state, V_est): V of (I2) split into its state part and sum 1/2 |thtilde_i|^2 / G_i."""
     p = np.asarray(p_true, dtype=float)
     u = np.zeros(2)
@@ -432,7 +510,9 @@ def elastic_storage_parts(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains:
     return _storage_parts_d(x, th, g, p, true_estimate_vector(p), d)
 
 
-def elastic_storage(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike, p_true: ArrayLike) -> float:
+def elastic_storage(
+    x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: ArrayLike, const: ArrayLike, p_true: ArrayLike
+) -> float:
     """V of (I2): V2 + 1/2 c3 Delta |eta1|^2 + 1/2 c4 Delta eta2^T B2 eta2 + sum 1/2|thtilde_i|^2/G_i.
 
     Delta, B1, B2 use the true plant p_true; thtilde = thhat - true_estimate_vector(p_true).
@@ -441,8 +521,15 @@ def elastic_storage(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, gains: Array
     return vs + ve
 
 
-def elastic_identity_rhs(x: ArrayLike, ref: ArrayLike, thhat: ArrayLike, w: ArrayLike, gains: ArrayLike, const: ArrayLike,
-                         p_true: ArrayLike) -> float:
+def elastic_identity_rhs(
+    x: ArrayLike,
+    ref: ArrayLike,
+    thhat: ArrayLike,
+    w: ArrayLike,
+    gains: ArrayLike,
+    const: ArrayLike,
+    p_true: ArrayLike,
+) -> float:
     """Right-hand side of (I2) at one point (the slack terms, <= 0):
 
     -mu1|e1|^2 - alpha3|r|^2 - alpha4|eta1|^2 - alpha5|eta2|^2 - gamma^2|w - w*|^2
@@ -468,6 +555,15 @@ def estimate_rate_part(thhat: ArrayLike, thdot: ArrayLike, gains: ArrayLike, p_t
 
 
 # the kernels above index the diagnostic tuple by position: keep them in sync
-assert (DIAG_INDEX['tau2_1'], DIAG_INDEX['M_1_1'], DIAG_INDEX['eta1_1'], DIAG_INDEX['tau4_1'],
-        DIAG_INDEX['L_1_1'], DIAG_INDEX['eta2_1'], DIAG_INDEX['tau6_1'], DIAG_INDEX['r_1'],
-        DIAG_INDEX['e1_1'], DIAG_INDEX['e2_1']) == (2, 12, 16, 21, 25, 29, 34, 36, 38, 40)
+assert (
+    DIAG_INDEX['tau2_1'],
+    DIAG_INDEX['M_1_1'],
+    DIAG_INDEX['eta1_1'],
+    DIAG_INDEX['tau4_1'],
+    DIAG_INDEX['L_1_1'],
+    DIAG_INDEX['eta2_1'],
+    DIAG_INDEX['tau6_1'],
+    DIAG_INDEX['r_1'],
+    DIAG_INDEX['e1_1'],
+    DIAG_INDEX['e2_1'],
+) == (2, 12, 16, 21, 25, 29, 34, 36, 38, 40)

@@ -20,6 +20,7 @@ form (SG) halves a step that would shrink J by more than half (:func:`safeguard_
 The numpy functions work on arrays of bodies, theta of shape (nb, 10) and J of shape
 (nb, 4, 4) (tests, the storage function, the gain rule); the kernels on flat vectors.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -53,15 +54,27 @@ def parameters_of(J: ArrayLike) -> FloatArray:
     (I = tr(Sigma) 1 - Sigma)."""
     J = np.asarray(J, dtype=float)
     s00, s11, s22 = J[..., 0, 0], J[..., 1, 1], J[..., 2, 2]
-    return np.stack([J[..., 3, 3], J[..., 0, 3], J[..., 1, 3], J[..., 2, 3],
-                     s11 + s22, -J[..., 0, 1], s00 + s22, -J[..., 0, 2], -J[..., 1, 2],
-                     s00 + s11], axis=-1)
+    return np.stack(
+        [
+            J[..., 3, 3],
+            J[..., 0, 3],
+            J[..., 1, 3],
+            J[..., 2, 3],
+            s11 + s22,
+            -J[..., 0, 1],
+            s00 + s22,
+            -J[..., 0, 2],
+            -J[..., 1, 2],
+            s00 + s11,
+        ],
+        axis=-1,
+    )
 
 
 def bodies(theta: ArrayLike, n_bodies: int) -> FloatArray:
     """The (nb, 10) view of the body parameters of a parameter vector (armature entries after
     them are not included)."""
-    return np.asarray(theta, dtype=float)[:N_BODY * n_bodies].reshape(n_bodies, N_BODY)
+    return np.asarray(theta, dtype=float)[: N_BODY * n_bodies].reshape(n_bodies, N_BODY)
 
 
 def min_eigenvalues(theta: ArrayLike) -> FloatArray:
@@ -107,8 +120,8 @@ def hessian(thhat: ArrayLike) -> FloatArray:
     """H(thhat)_kl = tr(Jhat^-1 E_k Jhat^-1 E_l), one 10x10 matrix per body (nb, 10, 10)
     (tests and the gain rule; the law never forms it)."""
     P = np.linalg.inv(pseudo_inertia(thhat))
-    PE = np.einsum('bij,kjl->bkil', P, pseudo_inertia(np.eye(N_BODY)))   # P E_k
-    return np.einsum('bkij,blji->bkl', PE, PE)           # tr(P E_k P E_l)
+    PE = np.einsum('bij,kjl->bkil', P, pseudo_inertia(np.eye(N_BODY)))  # P E_k
+    return np.einsum('bkij,blji->bkl', PE, PE)  # tr(P E_k P E_l)
 
 
 def consistent_rate(thhat: ArrayLike, g: ArrayLike, adapt: ArrayLike, kappa: ArrayLike) -> FloatArray:
@@ -121,6 +134,7 @@ def consistent_rate(thhat: ArrayLike, g: ArrayLike, adapt: ArrayLike, kappa: Arr
 
 
 # ------------------------------------------------------------- compiled per-step kernels (§7.6)
+
 
 @kernel
 def _fill_j(th: FloatArray, o: int, J: FloatArray) -> None:
@@ -216,8 +230,9 @@ def _hessian_into(J: FloatArray, L: FloatArray, P: FloatArray, H: FloatArray) ->
 
 
 @kernel
-def consistent_rate_inplace(thhat: FloatArray, thdot: FloatArray, winv: FloatArray, kappa: FloatArray,
-                            n_bodies: int) -> None:
+def consistent_rate_inplace(
+    thhat: FloatArray, thdot: FloatArray, winv: FloatArray, kappa: FloatArray, n_bodies: int
+) -> None:
     """thdot holds -(Y^T r) on the body entries (theorem1_core with unit gains there);
     replace it, body by body, by the solution v of (Gamma_b^-1 + kappa_b H(thhat_b)) v =
     -(Y^T r)_b, the update (MD) of §7.6 (a 10x10 Cholesky solve per body; winv = 1/Gamma
@@ -265,8 +280,9 @@ def consistent_rate_inplace(thhat: FloatArray, thdot: FloatArray, winv: FloatArr
 
 
 @kernel
-def safeguard_step_inplace(th_old: FloatArray, th_new: FloatArray, n_bodies: int, max_halvings: int,
-                           halvings: IntArray) -> None:
+def safeguard_step_inplace(
+    th_old: FloatArray, th_new: FloatArray, n_bodies: int, max_halvings: int, halvings: IntArray
+) -> None:
     """The sampled update (SG) of §7.6: the Euler step th_old -> th_new of each body, halved until
     J(th_new) - J(th_old)/2 is positive definite (one period may shrink J by at most half in
     any direction); halvings[b] = how often (-1: none worked, the body keeps th_old)."""

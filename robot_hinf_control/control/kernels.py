@@ -5,6 +5,7 @@ storage function of Theorem 1 and the dispatch by law id that the compiled loops
 Every kernel has the signature ``kernel(x, ref, thhat, gains, const, u_out, thdot_out)``
 (docs/architecture.md); rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,9 +18,18 @@ from ..jit import kernel
 
 # -------------------------------------------------------------------------------------- kernels
 
+
 @kernel
-def _sliding(x: FloatArray, ref: FloatArray, alpha2: float, e1: FloatArray, e2: FloatArray, r: FloatArray, s: FloatArray,
-             sd: FloatArray) -> None:
+def _sliding(
+    x: FloatArray,
+    ref: FloatArray,
+    alpha2: float,
+    e1: FloatArray,
+    e2: FloatArray,
+    r: FloatArray,
+    s: FloatArray,
+    sd: FloatArray,
+) -> None:
     """e1, e2, r = e2 + alpha2 e1, s = qd' - alpha2 e1, sdot = qd'' - alpha2 e2 (§1.1)."""
     for j in range(2):
         e1[j] = x[j] - ref[0, j]
@@ -30,9 +40,21 @@ def _sliding(x: FloatArray, ref: FloatArray, alpha2: float, e1: FloatArray, e2: 
 
 
 @kernel
-def theorem1_core(e1: FloatArray, e2: FloatArray, r: FloatArray, y: FloatArray, th: FloatArray, gamma: float, beta1: float,
-                  alpha2: float, alpha3: FloatArray, adapt: FloatArray, mode: int, u_out: FloatArray,
-                  thdot_out: FloatArray) -> None:
+def theorem1_core(
+    e1: FloatArray,
+    e2: FloatArray,
+    r: FloatArray,
+    y: FloatArray,
+    th: FloatArray,
+    gamma: float,
+    beta1: float,
+    alpha2: float,
+    alpha3: FloatArray,
+    adapt: FloatArray,
+    mode: int,
+    u_out: FloatArray,
+    thdot_out: FloatArray,
+) -> None:
     """The Theorem 1 family on any number of joints n, given the regressor y = Y (n x p).
 
     mode 0: adaptive H-inf (10):  u = Y thhat - mu2 - alpha3 r,  thhat_dot = -Gamma Y^T r
@@ -63,8 +85,16 @@ def theorem1_core(e1: FloatArray, e2: FloatArray, r: FloatArray, y: FloatArray, 
 
 
 @kernel
-def rigid_kernel(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray, mode: int, u_out: FloatArray,
-                 thdot_out: FloatArray) -> None:
+def rigid_kernel(
+    x: FloatArray,
+    ref: FloatArray,
+    thhat: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    mode: int,
+    u_out: FloatArray,
+    thdot_out: FloatArray,
+) -> None:
     """Theorem 1 family (:func:`theorem1_core`) on the closed-form two-link arm, x[0:4]."""
     alpha2 = gains[2]
     e1 = np.empty(2)
@@ -79,8 +109,7 @@ def rigid_kernel(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: Float
     a3 = np.empty(2)
     a3[0] = gains[3]
     a3[1] = gains[3]
-    theorem1_core(e1, e2, r, y, th, gains[0], gains[1], alpha2, a3, gains[4:9], mode,
-                  u_out, thdot_out)
+    theorem1_core(e1, e2, r, y, th, gains[0], gains[1], alpha2, a3, gains[4:9], mode, u_out, thdot_out)
 
 
 @kernel
@@ -91,7 +120,9 @@ def pd_kernel(x: FloatArray, ref: FloatArray, gains: FloatArray, u_out: FloatArr
 
 
 @kernel
-def motor_pd_kernel(x: FloatArray, ref: FloatArray, gains: FloatArray, const: FloatArray, u_out: FloatArray) -> None:
+def motor_pd_kernel(
+    x: FloatArray, ref: FloatArray, gains: FloatArray, const: FloatArray, u_out: FloatArray
+) -> None:
     """Motor-side PD with gravity compensation for the elastic arm (Tomei-style baseline).
 
     qmd = qd + K0^{-1} g0(qd) is the motor position that holds the link at qd statically;
@@ -105,8 +136,14 @@ def motor_pd_kernel(x: FloatArray, ref: FloatArray, gains: FloatArray, const: Fl
 
 
 @kernel
-def rigid_storage(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, a_true: FloatArray,
-                  with_estimates: int) -> float:
+def rigid_storage(
+    x: FloatArray,
+    ref: FloatArray,
+    thhat: FloatArray,
+    gains: FloatArray,
+    a_true: FloatArray,
+    with_estimates: int,
+) -> float:
     """V of §1.4: 1/2 beta1 |e1|^2 + 1/2 r^T B(q) r + 1/2 thtilde^T Gamma^{-1} thtilde."""
     beta1 = gains[1]
     alpha2 = gains[2]
@@ -128,15 +165,30 @@ def rigid_storage(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: Floa
 
 # ----------------------------------------------------------------------------------- wrappers
 
-LAWS = ('adaptive_hinf', 'slotine_li', 'computed_torque', 'computed_torque_hinf', 'pd',
-        'motor_pd', 'elastic_adaptive_hinf')
+LAWS = (
+    'adaptive_hinf',
+    'slotine_li',
+    'computed_torque',
+    'computed_torque_hinf',
+    'pd',
+    'motor_pd',
+    'elastic_adaptive_hinf',
+)
 _RIGID_MODE = {'adaptive_hinf': 0, 'slotine_li': 1, 'computed_torque': 2, 'computed_torque_hinf': 3}
 LAW_ID = {name: i for i, name in enumerate(LAWS)}
 
 
 @kernel
-def evaluate_law(law_id: int, x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray, u_out: FloatArray,
-                 thdot_out: FloatArray) -> None:
+def evaluate_law(
+    law_id: int,
+    x: FloatArray,
+    ref: FloatArray,
+    thhat: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    u_out: FloatArray,
+    thdot_out: FloatArray,
+) -> None:
     """Dispatch on the law id (numba: no first-class functions, so the cache stays valid)."""
     if law_id <= 3:
         rigid_kernel(x, ref, thhat, gains, const, law_id, u_out, thdot_out)

@@ -9,6 +9,7 @@ simulator and the bag analysis all build the very same object.
 
 Rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -22,7 +23,6 @@ from .conditions import GainError, check_pd_gains, check_theorem1_gains, linear_
 from ..model.limits import effort_limits
 from ..motion.profiles import Trajectory, make_trajectory
 from .kernels import LAW_ID, _RIGID_MODE, evaluate_law, law_post_step
-
 
 
 # Motor PD: kp = the joint stiffness (1000 N m/rad) makes the series stiffness k kp/(k + kp)
@@ -50,7 +50,7 @@ class Law:
     """
 
     urdf = False
-    law_id: int            # the kernels' law id (kernels.LAW_ID); -1: evaluated in Python
+    law_id: int  # the kernels' law id (kernels.LAW_ID); -1: evaluated in Python
     # what every law has once configured (set by the subclass's __init__)
     params: dict[str, Any]
     name: str
@@ -69,7 +69,7 @@ class Law:
         """self.params, name, gamma and notes from the controller's parameters."""
         try:
             self.params = P.resolve('controller', params)
-        except ValueError as exc:      # a value outside its numerically safe range
+        except ValueError as exc:  # a value outside its numerically safe range
             raise GainError(str(exc)) from None
         p = self.params
         self.name = p['law']
@@ -87,8 +87,7 @@ class Law:
     def _explicit_initial(self, n: int, where: str = '') -> FloatArray:
         th = np.asarray(self.params['initial_estimates'], dtype=float)
         if th.size != n:
-            raise GainError(f'initial_estimates needs {n} values for law {self.name}{where}, '
-                            f'got {th.size}')
+            raise GainError(f'initial_estimates needs {n} values for law {self.name}{where}, got {th.size}')
         return th.copy()
 
     @property
@@ -144,8 +143,9 @@ class ClosedFormLaw(Law):
         if n in _RIGID_MODE:
             self.mode = _RIGID_MODE[n]
             adaptive = self.mode < 2
-            check_theorem1_gains(p['gamma'], p['beta1'], p['alpha2'], p['alpha3'],
-                                 p['adaptation_gain'] if adaptive else None)
+            check_theorem1_gains(
+                p['gamma'], p['beta1'], p['alpha2'], p['alpha3'], p['adaptation_gain'] if adaptive else None
+            )
             gam = np.asarray(p['adaptation_gain'], dtype=float)
             gam = np.repeat(gam, 5) if gam.size == 1 else gam
             self.gains = np.concatenate([[p['gamma'], p['beta1'], p['alpha2'], p['alpha3']], gam])
@@ -157,8 +157,9 @@ class ClosedFormLaw(Law):
                 self.labels, self.thhat0 = (), np.zeros(0)
         elif n in ('pd', 'motor_pd'):
             if n == 'pd':
-                kp0, kd0 = linear_pd_gains(p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'],
-                                           p['alpha2'], p['alpha3'])
+                kp0, kd0 = linear_pd_gains(
+                    p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'], p['alpha2'], p['alpha3']
+                )
             else:
                 kp0, kd0 = MOTOR_PD_DEFAULT
             kp = _per_joint(p['kp'] or [kp0], 'kp')
@@ -173,6 +174,7 @@ class ClosedFormLaw(Law):
     def _configure_elastic(self) -> None:
         """Theorem 2 (§2.8): gains, a priori bounds, initial estimates per §2.7."""
         from . import elastic_law as E
+
         p = self.params
         G = np.asarray(p['adaptation_gain'], dtype=float).reshape(-1)
         if G.size != 6:
@@ -181,9 +183,23 @@ class ClosedFormLaw(Law):
         if delta.size != 2:
             raise GainError(f'delta needs one value per joint (2), got {delta.size}')
         try:
-            self.gains, self.const = E.pack_gains({
-                k: p[k] for k in ('gamma', 'beta1', 'alpha2', 'alpha3', 'alpha4', 'alpha5',
-                                  'c3', 'c4', 'alpha_sq')} | {'G': tuple(G), 'delta': tuple(delta)})
+            self.gains, self.const = E.pack_gains(
+                {
+                    k: p[k]
+                    for k in (
+                        'gamma',
+                        'beta1',
+                        'alpha2',
+                        'alpha3',
+                        'alpha4',
+                        'alpha5',
+                        'c3',
+                        'c4',
+                        'alpha_sq',
+                    )
+                }
+                | {'G': tuple(G), 'delta': tuple(delta)}
+            )
             self.labels = E.ELASTIC_ESTIMATE_LABELS
             if p['initial_estimates']:
                 th0 = self._explicit_initial(len(self.labels))
@@ -197,15 +213,28 @@ class ClosedFormLaw(Law):
     # ---- evaluation
     @property
     def has_storage(self) -> bool:
-        return self.name in ('adaptive_hinf', 'slotine_li', 'computed_torque_hinf',
-                             'computed_torque', 'elastic_adaptive_hinf')
+        return self.name in (
+            'adaptive_hinf',
+            'slotine_li',
+            'computed_torque_hinf',
+            'computed_torque',
+            'elastic_adaptive_hinf',
+        )
 
     def evaluate(self, x: ArrayLike, ref: FloatArray, thhat: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """One law evaluation: returns (u, thhat_dot); nothing is stored."""
         u = np.empty(2)
         thdot = np.zeros(self.n_estimates)
-        evaluate_law(self.law_id, np.asarray(x, dtype=float), ref, np.asarray(thhat, dtype=float),
-                     self.gains, self.const, u, thdot)
+        evaluate_law(
+            self.law_id,
+            np.asarray(x, dtype=float),
+            ref,
+            np.asarray(thhat, dtype=float),
+            self.gains,
+            self.const,
+            u,
+            thdot,
+        )
         return u, thdot
 
     def post_step(self, thhat: FloatArray) -> None:
@@ -217,6 +246,7 @@ def make_law(params: Params | None) -> Law:
     """The configured law of the controller's parameters: :class:`.urdf_law.UrdfLaw` for model
     urdf, else :class:`ClosedFormLaw`. Raises GainError naming a broken condition."""
     if dict(params or {}).get('model') == 'urdf':
-        from .urdf_law import UrdfLaw     # Pinocchio's side loads only for a URDF arm
+        from .urdf_law import UrdfLaw  # Pinocchio's side loads only for a URDF arm
+
         return UrdfLaw(params)
     return ClosedFormLaw(params)

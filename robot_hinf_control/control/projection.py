@@ -12,6 +12,7 @@
 All kernels are scalar numba code returning tuples (no allocation), so they can be
 called from the 1 kHz law kernel.
 """
+
 from __future__ import annotations
 
 import math
@@ -49,9 +50,9 @@ def smooth_projection(th: float, tau: float, delta: float, g2: float) -> tuple[f
     f = y * y * (3.0 - 2.0 * y)
     fp = 6.0 * y * (1.0 - y) / half
     lf = math.log(f)
-    fmt = math.exp(-tau * lf)          # f^(-tau), in (0, 1]
+    fmt = math.exp(-tau * lf)  # f^(-tau), in (0, 1]
     pi = fmt * tau
-    dth = -tau * tau * fmt / f * fp    # -tau^2 f^(-tau-1) f'
+    dth = -tau * tau * fmt / f * fp  # -tau^2 f^(-tau-1) f'
     dtau = fmt * (1.0 - tau * lf)
     return g2 * pi, g2 * dth, g2 * dtau
 

@@ -9,6 +9,7 @@ Vdot + |z|^2 - gamma^2 |w|^2 = -(slack integrand); :func:`law_slack` is its one 
 kernel, integrated in the RK4 state by ``simulate(..., 'continuous', slack=True)`` so that
 R(t) + S(t) = 0 up to integration error (§5).
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, cast
@@ -27,15 +28,30 @@ if TYPE_CHECKING:
 
 
 @kernel
-def _rigid_series(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, a_true: FloatArray, with_est: int,
-                  out: FloatArray) -> None:
+def _rigid_series(
+    x: FloatArray,
+    ref: FloatArray,
+    thhat: FloatArray,
+    gains: FloatArray,
+    a_true: FloatArray,
+    with_est: int,
+    out: FloatArray,
+) -> None:
     for k in range(x.shape[0]):
         out[k] = rigid_storage(x[k], ref[k], thhat[k], gains, a_true, with_est)
 
 
 @kernel
-def _elastic_series(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: FloatArray, const: FloatArray, p_true: FloatArray,
-                    thtrue: FloatArray, out: FloatArray) -> None:
+def _elastic_series(
+    x: FloatArray,
+    ref: FloatArray,
+    thhat: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    p_true: FloatArray,
+    thtrue: FloatArray,
+    out: FloatArray,
+) -> None:
     u = np.empty(2)
     thd = np.empty(N_ESTIMATES)
     for k in range(x.shape[0]):
@@ -44,8 +60,9 @@ def _elastic_series(x: FloatArray, ref: FloatArray, thhat: FloatArray, gains: Fl
         out[k] = vs + ve
 
 
-def storage_series(law: Law, x: ArrayLike, ref: FloatArray, thhat: FloatArray,
-                   p_true: FloatArray) -> FloatArray | None:
+def storage_series(
+    law: Law, x: ArrayLike, ref: FloatArray, thhat: FloatArray, p_true: FloatArray
+) -> FloatArray | None:
     """V(t_k) for every sample, or None when the law has no storage function (PD laws).
 
     ``p_true`` is the plant vector (rigid a, or elastic (a, k, J)). For the rigid laws
@@ -66,13 +83,22 @@ def storage_series(law: Law, x: ArrayLike, ref: FloatArray, thhat: FloatArray,
         return out
     if law.name == 'elastic_adaptive_hinf':
         p = np.asarray(p_true, dtype=float)
-        _elastic_series(x, ref, np.ascontiguousarray(thhat, dtype=float), law.gains, law.const,
-                        p, true_estimate_vector(p), out)
+        _elastic_series(
+            x,
+            ref,
+            np.ascontiguousarray(thhat, dtype=float),
+            law.gains,
+            law.const,
+            p,
+            true_estimate_vector(p),
+            out,
+        )
         return out
     return None
 
 
 # ------------------------------------------------------------------------------ slack (§5)
+
 
 @kernel
 def rigid_slack(x: FloatArray, ref: FloatArray, w: FloatArray, gains: FloatArray) -> float:
@@ -98,8 +124,18 @@ def rigid_slack(x: FloatArray, ref: FloatArray, w: FloatArray, gains: FloatArray
 
 
 @kernel
-def law_slack(law_id: int, x: FloatArray, ref: FloatArray, thhat: FloatArray, thdot: FloatArray, w: FloatArray, gains: FloatArray,
-              const: FloatArray, p_true: FloatArray, thtrue: FloatArray) -> float:
+def law_slack(
+    law_id: int,
+    x: FloatArray,
+    ref: FloatArray,
+    thhat: FloatArray,
+    thdot: FloatArray,
+    w: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    p_true: FloatArray,
+    thtrue: FloatArray,
+) -> float:
     """Slack integrand of the law ``law_id`` (kernels.LAW_ID) at one point, >= 0.
 
     Theorem 1 (adaptive_hinf 0, computed_torque_hinf 3): :func:`rigid_slack`; Theorem 2

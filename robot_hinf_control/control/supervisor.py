@@ -34,6 +34,7 @@ rclpy, so that every rule is testable alone:
 
 Times are integer nanoseconds (stamps) and float seconds (wall clock, ``time.monotonic()``).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -64,8 +65,9 @@ class Plausibility:
 
     def check(self, position: FloatArray, velocity: FloatArray) -> str | None:
         """None if plausible, else a short reason naming the worst joint value."""
-        if finite_within(position, self.position_bound or np.inf) and \
-                finite_within(velocity, self.velocity_bound or np.inf):
+        if finite_within(position, self.position_bound or np.inf) and finite_within(
+            velocity, self.velocity_bound or np.inf
+        ):
             return None
         if self.position_bound > 0:
             a = np.abs(position)
@@ -100,8 +102,14 @@ class StampGate:
     memo. ``provisional`` tells whether a restart can still be reverted.
     """
 
-    def __init__(self, max_jump_s: float, rebase_after: int = 20, confirm_after: int = 50,
-                 wall_factor: float = 2.0, restart_holdoff_s: float = 1.0):
+    def __init__(
+        self,
+        max_jump_s: float,
+        rebase_after: int = 20,
+        confirm_after: int = 50,
+        wall_factor: float = 2.0,
+        restart_holdoff_s: float = 1.0,
+    ):
         self.max_jump_ns = int(round(float(max_jump_s) * 1e9))
         self.rebase_after = int(rebase_after)
         self.confirm_after = int(confirm_after)
@@ -120,7 +128,7 @@ class StampGate:
         # (last_ns, last_wall, memo, lead_ns) of the provisional old timeline
         self._saved: tuple[int, float, Any, int | None] | None = None
         self._confirm_left = 0
-        self._cand: tuple[int, float, int] | None = None             # (t_ns, wall, count) of consistent rejected stamps
+        self._cand: tuple[int, float, int] | None = None  # (t_ns, wall, count) of consistent rejected stamps
 
     @property
     def provisional(self) -> bool:
@@ -132,8 +140,7 @@ class StampGate:
         return 0 < gap <= allowance
 
     def _within_lead(self, lead_ns: int | None, last_ns: int, t_ns: int, wall: float) -> bool:
-        return lead_ns is not None and t_ns > last_ns and \
-            t_ns - int(wall * 1e9) <= lead_ns + self.max_jump_ns
+        return lead_ns is not None and t_ns > last_ns and t_ns - int(wall * 1e9) <= lead_ns + self.max_jump_ns
 
     def _lead(self, t_ns: int, wall: float) -> None:
         off = int(t_ns) - int(wall * 1e9)
@@ -143,17 +150,21 @@ class StampGate:
         if self.last_ns is None:
             return 'ok'
         if self._saved is not None and (
-                self._follows(self._saved[0], self._saved[1], t_ns, wall)
-                or self._within_lead(self._saved[3], self._saved[0], t_ns, wall)):
+            self._follows(self._saved[0], self._saved[1], t_ns, wall)
+            or self._within_lead(self._saved[3], self._saved[0], t_ns, wall)
+        ):
             return 'revert'
         last_wall = self.last_wall
-        assert last_wall is not None            # accepted and set with last_ns
-        if self._follows(self.last_ns, last_wall, t_ns, wall) or \
-                self._within_lead(self.lead_ns, self.last_ns, t_ns, wall):
+        assert last_wall is not None  # accepted and set with last_ns
+        if self._follows(self.last_ns, last_wall, t_ns, wall) or self._within_lead(
+            self.lead_ns, self.last_ns, t_ns, wall
+        ):
             return 'ok'
         if t_ns < self.last_ns and 0 <= t_ns <= self.max_jump_ns:
-            if self._last_restart_wall is not None and \
-                    wall - self._last_restart_wall < self.restart_holdoff_s:
+            if (
+                self._last_restart_wall is not None
+                and wall - self._last_restart_wall < self.restart_holdoff_s
+            ):
                 return 'old_stamp'
             return 'restart'
         kind = 'stamp_jump' if t_ns > self.last_ns else 'old_stamp'

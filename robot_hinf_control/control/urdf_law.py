@@ -2,6 +2,7 @@
 from :class:`..model.urdf_model.UrdfModel`, the estimates the standard inertial parameters of
 the controller's URDF, optionally adapted in the consistent geometry of §7.6.
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -39,7 +40,7 @@ class UrdfLaw(Law):
     urdf = True
     law_id = -1
     geometry, robust = 'euclidean', 'none'
-    halvings = 0                            # safeguarded (halved) body steps so far, §7.6
+    halvings = 0  # safeguarded (halved) body steps so far, §7.6
     # set by _configure_adaptation (adaptive laws)
     _kappa: FloatArray | None = None
     _ball: tuple[FloatArray, float] | None = None
@@ -50,11 +51,14 @@ class UrdfLaw(Law):
         p = self._resolve(params)
         self.model = 'urdf'
         if self.name not in _URDF_LAWS:
-            raise GainError(f"law {self.name} needs model elastic_2link: Theorem 2 is written for the "
-                            "two-link elastic arm (its regressors are generated for it, §2.4; what n joints "
-                            "would need: docs/control-law.md §7.5); "
-                            f"model urdf runs {', '.join(_URDF_LAWS)}")
+            raise GainError(
+                f"law {self.name} needs model elastic_2link: Theorem 2 is written for the "
+                "two-link elastic arm (its regressors are generated for it, §2.4; what n joints "
+                "would need: docs/control-law.md §7.5); "
+                f"model urdf runs {', '.join(_URDF_LAWS)}"
+            )
         from ..model.urdf_model import load_model
+
         try:
             self.robot = model if model is not None else load_model(p)
         except ValueError as exc:
@@ -97,16 +101,20 @@ class UrdfLaw(Law):
             # the friction entries (the last 2 n, §7.8) take their own gains
             fg = np.asarray(self.params['friction_adaptation_gain'], dtype=float).reshape(-1)
             if fg.size not in (1, 2):
-                raise GainError('friction_adaptation_gain needs 1 or 2 values (viscous, Coulomb), '
-                                f'got {fg.size}')
+                raise GainError(
+                    f'friction_adaptation_gain needs 1 or 2 values (viscous, Coulomb), got {fg.size}'
+                )
             g = g.copy()
-            g[npar - 2 * self.n:] = np.repeat(np.resize(fg, 2), self.n)
+            g[npar - 2 * self.n :] = np.repeat(np.resize(fg, 2), self.n)
         if g.size != npar:
-            raise GainError(f'adaptation_gain needs 1, 10 (one per kind) or {npar} values (one per '
-                            f'estimate) on this model, got {g.size}')
+            raise GainError(
+                f'adaptation_gain needs 1, 10 (one per kind) or {npar} values (one per '
+                f'estimate) on this model, got {g.size}'
+            )
         if not np.all(g > 0.0):
-            raise GainError(f'condition Gamma > 0 violated: adaptation_gain has {int(np.sum(g <= 0))} '
-                            'entries <= 0')
+            raise GainError(
+                f'condition Gamma > 0 violated: adaptation_gain has {int(np.sum(g <= 0))} entries <= 0'
+            )
         return g
 
     def _configure_theorem1(self) -> None:
@@ -136,6 +144,7 @@ class UrdfLaw(Law):
         the update is never faster than -Gamma Y^T r anywhere. Armature and friction entries
         stay Euclidean."""
         from . import geometry as G
+
         p = self.params
         self._geo = G
         self._core_adapt = self.adapt
@@ -151,16 +160,17 @@ class UrdfLaw(Law):
             if not ok.all():
                 lam = G.min_eigenvalues(th0)
                 bad = [f'{self.robot.bodies[b]} ({lam[b]:.3g})' for b in np.flatnonzero(~ok)]
-                raise GainError('adaptation_geometry consistent needs physically consistent '
-                                'initial estimates (every pseudo-inertia positive definite, '
-                                'control-law.md §7.6); smallest eigenvalue <= 0 for '
-                                + ', '.join(bad))
+                raise GainError(
+                    'adaptation_geometry consistent needs physically consistent '
+                    'initial estimates (every pseudo-inertia positive definite, '
+                    'control-law.md §7.6); smallest eigenvalue <= 0 for ' + ', '.join(bad)
+                )
             gam = np.sqrt(G.bodies(self.adapt, nb))
             sym = gam[:, :, None] * G.hessian(th0) * gam[:, None, :]
             self._kappa = float(p['adaptation_barrier']) / np.linalg.eigvalsh(sym)[:, 0]
             self._winv = 1.0 / self.adapt
             self._core_adapt = self.adapt.copy()
-            self._core_adapt[:G.N_BODY * nb] = 1.0
+            self._core_adapt[: G.N_BODY * nb] = 1.0
             self._halvings = np.zeros(nb, dtype=np.int64)
             # floor of the fallback retraction (a vector that is no step of the last evaluate)
             self._floor = 1e-6 * np.linalg.eigvalsh(G.pseudo_inertia(th0))[:, -1]
@@ -168,12 +178,15 @@ class UrdfLaw(Law):
             c = self.nominal_theta
             rho2 = float(p['adaptation_bound']) ** 2 * float(np.sum(c * c / self.adapt))
             if not rho2 > 0:
-                raise GainError('adaptation_robust projection needs a ball of positive radius '
-                                '(nominal parameters all zero)')
+                raise GainError(
+                    'adaptation_robust projection needs a ball of positive radius '
+                    '(nominal parameters all zero)'
+                )
             self._ball = (c.copy(), rho2)
 
     def _configure_pd(self) -> None:
         from ..motion.profiles import per_joint
+
         p = self.params
         a3 = self._alpha3()
         kp0, kd0 = linear_pd_gains(p['gamma'], p['beta1'], p['alpha2'], a3)
@@ -192,13 +205,14 @@ class UrdfLaw(Law):
     def has_storage(self) -> bool:
         return self.name != 'pd'
 
-    def sliding(self, x: FloatArray, ref: FloatArray
-                ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    def sliding(
+        self, x: FloatArray, ref: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """e1, e2, r, s, sdot of §1.1 on n joints."""
         n = self.n
         a2 = self.params['alpha2']
         e1 = x[:n] - ref[0]
-        e2 = x[n:2 * n] - ref[1]
+        e2 = x[n : 2 * n] - ref[1]
         return e1, e2, e2 + a2 * e1, ref[1] - a2 * e1, ref[2] - a2 * e2
 
     def evaluate(self, x: ArrayLike, ref: FloatArray, thhat: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -209,17 +223,29 @@ class UrdfLaw(Law):
         u = np.empty(n)
         thdot = np.zeros(self.n_estimates)
         if self.name == 'pd':
-            u[:] = -self.kp * (x[:n] - ref[0]) - self.kd * (x[n:2 * n] - ref[1])
+            u[:] = -self.kp * (x[:n] - ref[0]) - self.kd * (x[n : 2 * n] - ref[1])
             return u, thdot
         e1, e2, r, s, sd = self.sliding(x, ref)
-        y = self.robot.regressor(x[:n], x[n:2 * n], s, sd)
+        y = self.robot.regressor(x[:n], x[n : 2 * n], s, sd)
         th = np.asarray(thhat, dtype=float) if self.mode < 2 else self.const
-        theorem1_core(e1, e2, r, y, th, self.gamma, self.beta1, self.alpha2, self.alpha3,
-                      self._core_adapt, self.mode, u, thdot)
+        theorem1_core(
+            e1,
+            e2,
+            r,
+            y,
+            th,
+            self.gamma,
+            self.beta1,
+            self.alpha2,
+            self.alpha3,
+            self._core_adapt,
+            self.mode,
+            u,
+            thdot,
+        )
         if self.mode < 2:
             if self._kappa is not None:
-                self._geo.consistent_rate_inplace(th, thdot, self._winv, self._kappa,
-                                                  self._nb)
+                self._geo.consistent_rate_inplace(th, thdot, self._winv, self._kappa, self._nb)
             if self._ball is not None:
                 self._project_rate(th, thdot)
             if self._kappa is not None:
@@ -232,18 +258,18 @@ class UrdfLaw(Law):
         body, (MD))."""
         out = self.adapt * v
         if self._kappa is not None:
-            out[:10 * self._nb] = v[:10 * self._nb]
+            out[: 10 * self._nb] = v[: 10 * self._nb]
             self._geo.consistent_rate_inplace(th, out, self._winv, self._kappa, self._nb)
         return out
 
     def _project_rate(self, th: FloatArray, thdot: FloatArray) -> None:
         """§7.7, (PR): on or outside the ball, remove the outward component of the rate in the
         update's own metric M: thdot - M^-1 n (n^T thdot) / (n^T M^-1 n), n = Gamma^-1 (thhat - c)."""
-        assert self._ball is not None     # evaluate calls it only then
+        assert self._ball is not None  # evaluate calls it only then
         c, rho2 = self._ball
         eps = th - c
         n = eps / self.adapt
-        if float(eps @ n) < rho2 * (1.0 - 1e-9):     # (the retraction lands on it up to rounding)
+        if float(eps @ n) < rho2 * (1.0 - 1e-9):  # (the retraction lands on it up to rounding)
             return
         out = float(n @ thdot)
         if out <= 0.0:
@@ -258,9 +284,12 @@ class UrdfLaw(Law):
         ball (§7.7)."""
         if self._kappa is not None:
             memo = self._memo
-            if memo is not None and memo[0].shape == np.shape(thhat) \
-                    and self._geo.is_euler_step(memo[0], memo[1], thhat) \
-                    and self._geo.all_consistent(memo[0], self._nb):
+            if (
+                memo is not None
+                and memo[0].shape == np.shape(thhat)
+                and self._geo.is_euler_step(memo[0], memo[1], thhat)
+                and self._geo.all_consistent(memo[0], self._nb)
+            ):
                 self._geo.safeguard_step_inplace(memo[0], thhat, self._nb, 60, self._halvings)
                 self.halvings += int(np.count_nonzero(self._halvings))
             else:
@@ -282,21 +311,24 @@ class UrdfLaw(Law):
         for b in np.flatnonzero(~ok):
             lam, vec = np.linalg.eigh(G.pseudo_inertia(th[b]))
             J = (vec * np.maximum(lam, self._floor[b])) @ vec.T
-            thhat[10 * b:10 * b + 10] = G.parameters_of(J)
+            thhat[10 * b : 10 * b + 10] = G.parameters_of(J)
 
     def with_changes(self, changes: Params) -> UrdfLaw:
         merged = dict(self.params)
         merged.update(changes)
-        structural = {k for k in changes if k in ('robot_description', 'urdf_path', 'joints',
-                                                  'locked_positions', 'gravity')}
+        structural = {
+            k
+            for k in changes
+            if k in ('robot_description', 'urdf_path', 'joints', 'locked_positions', 'gravity')
+        }
         new = UrdfLaw(merged, None if structural else self.robot)
-        if getattr(new, '_kappa', None) is not None and self._memo is not None \
-                and not structural:
-            new._memo = self._memo      # the pending step was taken along the old law's rate
+        if getattr(new, '_kappa', None) is not None and self._memo is not None and not structural:
+            new._memo = self._memo  # the pending step was taken along the old law's rate
         return new
 
-    def storage_series(self, x: ArrayLike, ref: FloatArray, thhat: FloatArray,
-                       theta_true: ArrayLike) -> FloatArray:
+    def storage_series(
+        self, x: ArrayLike, ref: FloatArray, thhat: FloatArray, theta_true: ArrayLike
+    ) -> FloatArray:
         """V of §1.4 per sample with the true standard parameters ``theta_true`` (in
         ``model_labels`` order): r^T B r = r^T (R(q, 0, r) - R(q, 0, 0)) theta_true, so the
         true B needs no second model."""

@@ -3,6 +3,7 @@
 The controller and the simulator share this description but never the *values*: the sim
 is configured with the plant's true parameters, the controller with its own nominal ones.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
@@ -76,13 +77,15 @@ class ArmParameters:
         lc1, lc2 = self.com
         i1, i2 = self.inertia
         g0 = self.gravity
-        return np.array([
-            i1 + i2 + m1 * lc1 ** 2 + m2 * (l1 ** 2 + lc2 ** 2),
-            m2 * l1 * lc2,
-            i2 + m2 * lc2 ** 2,
-            (m1 * lc1 + m2 * l1) * g0,
-            m2 * lc2 * g0,
-        ])
+        return np.array(
+            [
+                i1 + i2 + m1 * lc1**2 + m2 * (l1**2 + lc2**2),
+                m2 * l1 * lc2,
+                i2 + m2 * lc2**2,
+                (m1 * lc1 + m2 * l1) * g0,
+                m2 * lc2 * g0,
+            ]
+        )
 
     @property
     def k(self) -> FloatArray:

@@ -4,6 +4,7 @@ Every profile is zero outside a finite window, so int |w|^2 < inf as the L2-gain
 requires. A profile maps times (N,) to an array (N, nw): rigid nw = 2 (w on the links),
 elastic nw = 4 (w1 on the links, then w2 on the motors).
 """
+
 from __future__ import annotations
 
 from typing import Any, Callable, Mapping
@@ -37,7 +38,7 @@ class Profile:
     def __init__(self, name: str, nw: int, terms: list[Term], scale: float = 1.0):
         self.name = name
         self.nw = nw
-        self.terms = terms          # list of (channel, callable t -> values)
+        self.terms = terms  # list of (channel, callable t -> values)
         self.scale = float(scale)
 
     def eval_many(self, t: ArrayLike) -> FloatArray:
@@ -71,8 +72,9 @@ def _arr(v: Any, n: int, name: str) -> FloatArray:
     return a
 
 
-def _noise_terms(nw: int, amplitude: FloatArray, t0: float, t1: float, seed: int,
-                 bandwidth: float) -> list[Term]:
+def _noise_terms(
+    nw: int, amplitude: FloatArray, t0: float, t1: float, seed: int, bandwidth: float
+) -> list[Term]:
     """Seeded band-limited noise: random sines below ``bandwidth`` rad/s, windowed to [t0, t1]."""
     rng = np.random.default_rng(int(seed))
     n_modes = 16
@@ -81,10 +83,16 @@ def _noise_terms(nw: int, amplitude: FloatArray, t0: float, t1: float, seed: int
         freqs = rng.uniform(0.2, bandwidth, n_modes)
         phases = rng.uniform(0.0, 2 * np.pi, n_modes)
         gains = rng.normal(size=n_modes)
-        gains *= amplitude[ch] / np.sqrt(0.5 * np.sum(gains ** 2))  # rms = amplitude
+        gains *= amplitude[ch] / np.sqrt(0.5 * np.sum(gains**2))  # rms = amplitude
         # (the type: ignore of these lambdas: mypy cannot type bound default arguments)
-        terms.append((ch, lambda t, f=freqs, p=phases, g=gains:  # type: ignore[misc]
-                      window(t, t0, t1) * (np.sin(np.outer(t, f) + p) @ g)))
+        terms.append(
+            (
+                ch,
+                lambda t, f=freqs, p=phases, g=gains: (  # type: ignore[misc]
+                    window(t, t0, t1) * (np.sin(np.outer(t, f) + p) @ g)
+                ),
+            )
+        )
     return terms
 
 
@@ -105,12 +113,15 @@ def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
         raise ValueError('disturbance.scale must be finite')
     t0 = float(spec.get('t_start', 1.0))
     t1 = float(spec.get('t_end', 9.0))
-    if t1 < t0:        # an inverted window is a configuration error whatever the profile
-        raise ValueError(f'disturbance.t_end = {t1:g} is before disturbance.t_start = {t0:g}: '
-                         'the disturbance window [t_start, t_end] is inverted')
+    if t1 < t0:  # an inverted window is a configuration error whatever the profile
+        raise ValueError(
+            f'disturbance.t_end = {t1:g} is before disturbance.t_start = {t0:g}: '
+            'the disturbance window [t_start, t_end] is inverted'
+        )
     if name not in ('none', 'paper') and not t1 > t0 + 2 * EDGE:
-        raise ValueError(f'disturbance window needs disturbance.t_end > disturbance.t_start + '
-                         f'{2 * EDGE}, got [{t0}, {t1}]')
+        raise ValueError(
+            f'disturbance window needs disturbance.t_end > disturbance.t_start + {2 * EDGE}, got [{t0}, {t1}]'
+        )
     amp = _arr(spec.get('amplitude', 5.0), nw, 'amplitude')
     terms: list[Term]
     if name == 'none':
@@ -118,8 +129,10 @@ def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
     elif name == 'paper':
         terms = _paper_terms()
     elif name == 'steps':
-        terms = [(ch, lambda t, a=amp[ch]: a * window(t, t0, t1))  # type: ignore[misc]
-                 for ch in range(nw)]
+        terms = [
+            (ch, lambda t, a=amp[ch]: a * window(t, t0, t1))  # type: ignore[misc]
+            for ch in range(nw)
+        ]
     elif name == 'pulses':
         period = float(spec.get('period', 2.0))
         duty = float(spec.get('duty', 0.5))
@@ -129,13 +142,22 @@ def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
 
         def pulses(t: FloatArray, a: float) -> FloatArray | float:
             return a * sum(window(t, s, min(s + duty * period, t1)) for s in starts)
-        terms = [(ch, lambda t, a=amp[ch] * (-1) ** ch: pulses(t, a))  # type: ignore[misc]
-                 for ch in range(nw)]
+
+        terms = [
+            (ch, lambda t, a=amp[ch] * (-1) ** ch: pulses(t, a))  # type: ignore[misc]
+            for ch in range(nw)
+        ]
     elif name == 'sine_bursts':
         freq = _arr(spec.get('frequency', 4.0), nw, 'frequency')
-        terms = [(ch, lambda t, a=amp[ch], f=freq[ch]:  # type: ignore[misc]
-                  a * np.sin(f * t) * window(t, t0, t1))
-                 for ch in range(nw)]
+        terms = [
+            (
+                ch,
+                lambda t, a=amp[ch], f=freq[ch]: (  # type: ignore[misc]
+                    a * np.sin(f * t) * window(t, t0, t1)
+                ),
+            )
+            for ch in range(nw)
+        ]
     elif name == 'noise':
         terms = _noise_terms(nw, amp, t0, t1, spec.get('seed', 0), float(spec.get('bandwidth', 20.0)))
     else:

@@ -4,6 +4,7 @@ All functions are scalarized numba kernels over float64 arrays (a 2x2 numpy solv
 costs microseconds; these cost tens of nanoseconds).  Parameter vector ``a`` is
 (a1..a5) of control-law.md §0.2; the elastic plant vector is (a1..a5, k1, k2, J1, J2).
 """
+
 from __future__ import annotations
 
 import math
@@ -61,8 +62,7 @@ def gravity(q: FloatArray, a: FloatArray) -> FloatArray:
 
 
 @kernel
-def regressor_into(q: FloatArray, qd: FloatArray, s: FloatArray, sd: FloatArray,
-                   y: FloatArray) -> None:
+def regressor_into(q: FloatArray, qd: FloatArray, s: FloatArray, sd: FloatArray, y: FloatArray) -> None:
     """Slotine-Li regressor: Y(q, qdot, s, sdot) a = B(q) sdot + C(q, qdot) s + g(q) (§0.2).
 
     Writes the 2x5 matrix into ``y`` (no allocation: this sits in the 1 kHz loop).

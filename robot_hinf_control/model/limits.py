@@ -1,6 +1,7 @@
 """The effort limits of an arm (§1.6): per-joint limits from a parameter value, a URDF arm's
 own ``<limit effort>``, the tighter of two limits, and the clip to them. Both the plant (its
 actuators) and the laws (the controller's limit) read them from here."""
+
 from __future__ import annotations
 
 from typing import Sequence
@@ -39,8 +40,9 @@ def effort_limits(value: ArrayLike, n: int = 2, name: str = 'effort_limit') -> F
     return a
 
 
-def urdf_effort_limits(value: Sequence[float] | np.ndarray, urdf_limits: ArrayLike,
-                       cap: bool = False) -> FloatArray:
+def urdf_effort_limits(
+    value: Sequence[float] | np.ndarray, urdf_limits: ArrayLike, cap: bool = False
+) -> FloatArray:
     """Per-joint limits of a URDF arm from an ``effort_limit`` value (§7.4): the table's
     two-link default means the URDF's own ``<limit effort>``; ``cap`` (actuators): any other
     value is capped by them too."""

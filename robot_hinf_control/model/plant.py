@@ -4,6 +4,7 @@ The sim node and the offline simulator both advance the plant with :func:`plant_
 classical RK4 with ``substeps`` steps per control period, command u and disturbance w held
 (zero-order hold, control-law.md §6.1 sampled-data variant).
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Sequence
@@ -27,8 +28,9 @@ ELASTIC_PHYSICAL_LABELS = RIGID_LABELS + ('k1', 'k2', 'J1', 'J2')
 
 
 @kernel
-def plant_rhs(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray,
-              dx: FloatArray) -> None:
+def plant_rhs(
+    model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, dx: FloatArray
+) -> None:
     if model_id == 0:
         rigid_rhs(x, u, w, p, dx)
     else:
@@ -36,8 +38,7 @@ def plant_rhs(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: Flo
 
 
 @kernel
-def rk4_step(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray,
-             h: float) -> None:
+def rk4_step(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, h: float) -> None:
     """One classical RK4 step of length h with u and w held; updates x in place."""
     n = x.size
     k1 = np.empty(n)
@@ -60,8 +61,9 @@ def rk4_step(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: Floa
 
 
 @kernel
-def plant_step(model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray,
-               dt: float, substeps: int) -> None:
+def plant_step(
+    model_id: int, x: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, dt: float, substeps: int
+) -> None:
     """Advance x in place over one period dt = substeps RK4 steps (u, w held)."""
     h = dt / substeps
     for _ in range(substeps):
@@ -104,8 +106,10 @@ class Plant:
         p = self.params
         if p['model'] == 'urdf':
             # Plant(params) used to return a UrdfPlant here; say where that went
-            raise ValueError("Plant is the two-link plant: build model 'urdf' with "
-                             'make_plant(params), which returns a UrdfPlant')
+            raise ValueError(
+                "Plant is the two-link plant: build model 'urdf' with "
+                'make_plant(params), which returns a UrdfPlant'
+            )
         self.model = p['model']
         self.model_id = MODEL_ID[self.model]
         self.arm = ArmParameters.from_mapping(p)
@@ -145,6 +149,7 @@ class Plant:
         if not self.elastic:
             return RIGID_LABELS, self.p.copy()
         from ..control import elastic_law as E
+
         labels = ELASTIC_PHYSICAL_LABELS + tuple(E.ELASTIC_ESTIMATE_LABELS)
         return labels, np.concatenate([self.p, E.true_estimate_vector(self.p)])
 
@@ -165,8 +170,7 @@ class Plant:
             return 'state not finite'
         joint = self.joint_names[2 * (i // 4) + i % 2]
         if i % 4 >= 2:
-            return (f'|velocity| of {joint} = {abs(x[i]):.4g} rad/s > '
-                    f'runaway_velocity {max_velocity:g}')
+            return f'|velocity| of {joint} = {abs(x[i]):.4g} rad/s > runaway_velocity {max_velocity:g}'
         return f'|position| of {joint} = {abs(x[i]):.4g} rad > runaway_position {max_position:g}'
 
     def step(self, x: FloatArray, u: ArrayLike, w: ArrayLike) -> FloatArray:
@@ -188,8 +192,8 @@ class Plant:
         return np.concatenate([spring, u_applied], axis=-1)
 
 
-URDF_VELOCITY_FACTOR = 1.5   # x <limit velocity>: beyond it a real arm's safety layer stops
-URDF_POSITION_MARGIN = 0.1   # rad (m) beyond <limit lower/upper>: past the hardware end stops
+URDF_VELOCITY_FACTOR = 1.5  # x <limit velocity>: beyond it a real arm's safety layer stops
+URDF_POSITION_MARGIN = 0.1  # rad (m) beyond <limit lower/upper>: past the hardware end stops
 
 
 class UrdfPlant:
@@ -210,6 +214,7 @@ class UrdfPlant:
     def __init__(self, params: Params | None, model: UrdfModel | None = None):
         from .urdf_model import load_model
         from ..motion.profiles import per_joint
+
         self.params = P.resolve('sim', params)
         p = self.params
         self.model = 'urdf'
@@ -239,10 +244,14 @@ class UrdfPlant:
         self._v0 = np.asarray(per_joint(p['initial_velocities'], n, 'initial_velocities'))
         self.saturated = 0
         # joint friction F_v q' + F_c tanh(q'/v_s) (control-law.md §7.8), none by default
-        self.friction_viscous = np.asarray(per_joint(p['friction_viscous'], n, 'friction_viscous')
-                                           if p['friction_viscous'] else np.zeros(n), dtype=float)
-        self.friction_coulomb = np.asarray(per_joint(p['friction_coulomb'], n, 'friction_coulomb')
-                                           if p['friction_coulomb'] else np.zeros(n), dtype=float)
+        self.friction_viscous = np.asarray(
+            per_joint(p['friction_viscous'], n, 'friction_viscous') if p['friction_viscous'] else np.zeros(n),
+            dtype=float,
+        )
+        self.friction_coulomb = np.asarray(
+            per_joint(p['friction_coulomb'], n, 'friction_coulomb') if p['friction_coulomb'] else np.zeros(n),
+            dtype=float,
+        )
         self._friction = bool(np.any(self.friction_viscous) or np.any(self.friction_coulomb))
 
     @property
@@ -264,8 +273,7 @@ class UrdfPlant:
         if not self._friction:
             return self.labels, self.p.copy()
         names = self.robot.joint_names
-        labels = self.labels + tuple(f'{j}.viscous' for j in names) \
-            + tuple(f'{j}.coulomb' for j in names)
+        labels = self.labels + tuple(f'{j}.viscous' for j in names) + tuple(f'{j}.coulomb' for j in names)
         return labels, np.concatenate([self.p, self.friction_viscous, self.friction_coulomb])
 
     def true_for(self, labels: Sequence[str]) -> FloatArray:
@@ -279,8 +287,7 @@ class UrdfPlant:
         n = self.n
         tau = u - w
         if self._friction:
-            tau = tau - self.robot.friction_torque(x[n:], self.friction_viscous,
-                                                   self.friction_coulomb)
+            tau = tau - self.robot.friction_torque(x[n:], self.friction_viscous, self.friction_coulomb)
         return np.concatenate([x[n:], self.robot.acceleration(x[:n], x[n:], tau)])
 
     def step(self, x: FloatArray, u: ArrayLike, w: ArrayLike) -> FloatArray:
@@ -305,27 +312,35 @@ class UrdfPlant:
         if max_velocity > 0:
             i = int(np.argmax(np.abs(x[n:])))
             if abs(x[n + i]) > max_velocity:
-                return (f'|velocity| of {self.joint_names[i]} = {abs(x[n + i]):.4g} rad/s > '
-                        f'runaway_velocity {max_velocity:g}')
+                return (
+                    f'|velocity| of {self.joint_names[i]} = {abs(x[n + i]):.4g} rad/s > '
+                    f'runaway_velocity {max_velocity:g}'
+                )
         if max_position > 0:
             i = int(np.argmax(np.abs(x[:n])))
             if abs(x[i]) > max_position:
-                return (f'|position| of {self.joint_names[i]} = {abs(x[i]):.4g} rad > '
-                        f'runaway_position {max_position:g}')
+                return (
+                    f'|position| of {self.joint_names[i]} = {abs(x[i]):.4g} rad > '
+                    f'runaway_position {max_position:g}'
+                )
         if self.check_limits:
             over = np.abs(x[n:]) > self._vmax
             if over.any():
                 i = int(np.argmax(over))
-                return (f'|velocity| of {self.joint_names[i]} = {abs(x[n + i]):.4g} > '
-                        f'{URDF_VELOCITY_FACTOR:g} x its URDF velocity limit '
-                        f'{self._vmax[i] / URDF_VELOCITY_FACTOR:g} (urdf_limits)')
+                return (
+                    f'|velocity| of {self.joint_names[i]} = {abs(x[n + i]):.4g} > '
+                    f'{URDF_VELOCITY_FACTOR:g} x its URDF velocity limit '
+                    f'{self._vmax[i] / URDF_VELOCITY_FACTOR:g} (urdf_limits)'
+                )
             out = (x[:n] < self._qlo) | (x[:n] > self._qhi)
             if out.any():
                 i = int(np.argmax(out))
-                return (f'position of {self.joint_names[i]} = {x[i]:.4g} is more than '
-                        f'{URDF_POSITION_MARGIN:g} beyond its URDF limits '
-                        f'[{self._qlo[i] + URDF_POSITION_MARGIN:g}, '
-                        f'{self._qhi[i] - URDF_POSITION_MARGIN:g}] (urdf_limits)')
+                return (
+                    f'position of {self.joint_names[i]} = {x[i]:.4g} is more than '
+                    f'{URDF_POSITION_MARGIN:g} beyond its URDF limits '
+                    f'[{self._qlo[i] + URDF_POSITION_MARGIN:g}, '
+                    f'{self._qhi[i] - URDF_POSITION_MARGIN:g}] (urdf_limits)'
+                )
         return None
 
     def joint_efforts(self, x: ArrayLike, u_applied: ArrayLike) -> FloatArray:

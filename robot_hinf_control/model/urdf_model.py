@@ -37,6 +37,7 @@ two are mapped by an index array. The parameter vector is ordered by Pinocchio's
 (the tree order of the controlled joints), 10 labels per body ``<link>.<kind>`` with the
 kinds of :data:`KINDS`.
 """
+
 from __future__ import annotations
 
 import os
@@ -62,8 +63,10 @@ def resolve_urdf_path(path: str) -> str:
     shipped = os.path.join(URDF_DIR, os.path.basename(path))
     if os.path.isfile(shipped):
         return shipped
-    raise ValueError(f"urdf_path '{path}' is neither a file nor one of the shipped URDFs "
-                     f"({', '.join(sorted(f for f in os.listdir(URDF_DIR) if f.endswith('.urdf')))})")
+    raise ValueError(
+        f"urdf_path '{path}' is neither a file nor one of the shipped URDFs "
+        f"({', '.join(sorted(f for f in os.listdir(URDF_DIR) if f.endswith('.urdf')))})"
+    )
 
 
 def urdf_xml(robot_description: str = '', urdf_path: str = '') -> str:
@@ -80,11 +83,19 @@ def urdf_xml(robot_description: str = '', urdf_path: str = '') -> str:
 class UrdfModel:
     """The rigid dynamics of a URDF arm in command order (q, q' of length n)."""
 
-    def __init__(self, xml: str, joints: Sequence[str] = (), locked_positions: ArrayLike = (),
-                 gravity: float = 9.81, friction: bool = False,
-                 friction_velocity_scale: float = 0.05, armature: ArrayLike = (),
-                 armature_columns: bool = False):
+    def __init__(
+        self,
+        xml: str,
+        joints: Sequence[str] = (),
+        locked_positions: ArrayLike = (),
+        gravity: float = 9.81,
+        friction: bool = False,
+        friction_velocity_scale: float = 0.05,
+        armature: ArrayLike = (),
+        armature_columns: bool = False,
+    ):
         import pinocchio as pin
+
         self._pin = pin
         try:
             full = pin.buildModelFromXML(xml)
@@ -103,38 +114,44 @@ class UrdfModel:
         for name in joints:
             if name in unsupported:
                 jm = unsupported[name]
-                raise ValueError(f"joint '{name}' ({jm.shortname()}) has {jm.nq} position "
-                                 "coordinates: only 1-DoF revolute and prismatic joints can be "
-                                 "controlled (declare a continuous joint revolute with limits, or "
-                                 "leave it out of joints to lock it)")
+                raise ValueError(
+                    f"joint '{name}' ({jm.shortname()}) has {jm.nq} position "
+                    "coordinates: only 1-DoF revolute and prismatic joints can be "
+                    "controlled (declare a continuous joint revolute with limits, or "
+                    "leave it out of joints to lock it)"
+                )
         dup = sorted({j for j in joints if joints.count(j) > 1})
         if dup:
             raise ValueError(f'joints names {dup} more than once')
         unknown = [j for j in joints if j not in movable]
         if unknown:
-            raise ValueError(f'joints {unknown} are not movable joints of the URDF '
-                             f'(its movable joints: {movable})')
+            raise ValueError(
+                f'joints {unknown} are not movable joints of the URDF (its movable joints: {movable})'
+            )
         locked = [j for j in movable if j not in joints]
         lp = np.asarray(locked_positions, dtype=float).reshape(-1)
         if lp.size not in (0, len(locked)):
-            raise ValueError(f'locked_positions needs {len(locked)} values (one per locked joint '
-                             f'{locked}) or none, got {lp.size}')
+            raise ValueError(
+                f'locked_positions needs {len(locked)} values (one per locked joint '
+                f'{locked}) or none, got {lp.size}'
+            )
         q_ref = pin.neutral(full)
         for k, name in enumerate(locked):
             jid = full.getJointId(name)
             jm = full.joints[jid]
             iq = jm.idx_q
-            if jm.nq == 2 and jm.nv == 1:     # continuous: (cos, sin) of the angle
+            if jm.nq == 2 and jm.nv == 1:  # continuous: (cos, sin) of the angle
                 angle = lp[k] if lp.size else 0.0
-                q_ref[iq:iq + 2] = (np.cos(angle), np.sin(angle))
+                q_ref[iq : iq + 2] = (np.cos(angle), np.sin(angle))
             elif jm.nq != 1:
-                raise ValueError(f"joint '{name}' ({jm.shortname()}) cannot be locked at a "
-                                 "position: only 1-DoF joints are supported")
+                raise ValueError(
+                    f"joint '{name}' ({jm.shortname()}) cannot be locked at a "
+                    "position: only 1-DoF joints are supported"
+                )
             else:
                 lo, hi = full.lowerPositionLimit[iq], full.upperPositionLimit[iq]
                 q_ref[iq] = lp[k] if lp.size else float(np.clip(0.0, lo, hi))
-        model = pin.buildReducedModel(full, [full.getJointId(n) for n in locked], q_ref) \
-            if locked else full
+        model = pin.buildReducedModel(full, [full.getJointId(n) for n in locked], q_ref) if locked else full
         model.gravity.linear = np.array([0.0, 0.0, -float(gravity)])
         self.model = model
         self.data = model.createData()
@@ -152,8 +169,9 @@ class UrdfModel:
         arm = np.asarray(armature, dtype=float).reshape(-1)
         if arm.size:
             if arm.size not in (1, self.n) or np.any(arm < 0):
-                raise ValueError(f'armature needs 1 or {self.n} values >= 0 (one per joint), '
-                                 f'got {arm.tolist()}')
+                raise ValueError(
+                    f'armature needs 1 or {self.n} values >= 0 (one per joint), got {arm.tolist()}'
+                )
             full_arm = np.asarray(model.armature, dtype=float).copy()
             full_arm[self.index] = np.resize(arm, self.n)
             model.armature = full_arm
@@ -172,11 +190,15 @@ class UrdfModel:
         self.friction_velocity_scale = float(friction_velocity_scale)
         if self.friction:
             if not self.friction_velocity_scale > 0:
-                raise ValueError('friction_velocity_scale must be > 0 (the tanh of the smooth '
-                                 f'Coulomb term), got {friction_velocity_scale}')
+                raise ValueError(
+                    'friction_velocity_scale must be > 0 (the tanh of the smooth '
+                    f'Coulomb term), got {friction_velocity_scale}'
+                )
             labels += [f'{j}.viscous' for j in joints] + [f'{j}.coulomb' for j in joints]
-            values += [np.asarray(model.damping)[self.index].copy(),
-                       np.asarray(model.friction)[self.index].copy()]
+            values += [
+                np.asarray(model.damping)[self.index].copy(),
+                np.asarray(model.friction)[self.index].copy(),
+            ]
         self.labels = tuple(labels)
         self.theta = np.concatenate(values)
         self.bodies = tuple(self._body_name(i) for i in range(1, model.njoints))
@@ -257,8 +279,9 @@ class UrdfModel:
 
     def coriolis(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
         """C(q, q') in command order, Christoffel form (so Bdot - 2C is skew, (P1))."""
-        c = self._pin.computeCoriolisMatrix(self.model, self.data, self._to_pin(q, self._qp),
-                                            self._to_pin(qd, self._vp))
+        c = self._pin.computeCoriolisMatrix(
+            self.model, self.data, self._to_pin(q, self._qp), self._to_pin(qd, self._vp)
+        )
         return c[np.ix_(self.index, self.index)]
 
     def gravity(self, q: ArrayLike) -> FloatArray:
@@ -267,14 +290,24 @@ class UrdfModel:
 
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> FloatArray:
         """B(q) q'' + C(q, q') q' + g(q) (RNEA) in command order."""
-        tau = self._pin.rnea(self.model, self.data, self._to_pin(q, self._qp),
-                             self._to_pin(qd, self._vp), self._to_pin(qdd, self._ap))
+        tau = self._pin.rnea(
+            self.model,
+            self.data,
+            self._to_pin(q, self._qp),
+            self._to_pin(qd, self._vp),
+            self._to_pin(qdd, self._ap),
+        )
         return tau[self.index]
 
     def acceleration(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> FloatArray:
         """q'' of B q'' + C q' + g = tau by the articulated-body algorithm, command order."""
-        qdd = self._pin.aba(self.model, self.data, self._to_pin(q, self._qp),
-                            self._to_pin(qd, self._vp), self._to_pin(tau, self._ap))
+        qdd = self._pin.aba(
+            self.model,
+            self.data,
+            self._to_pin(q, self._qp),
+            self._to_pin(qd, self._vp),
+            self._to_pin(tau, self._ap),
+        )
         return qdd[self.index]
 
     def energy(self, q: ArrayLike, qd: ArrayLike) -> float:
@@ -303,8 +336,13 @@ def load_model(params: Params) -> UrdfModel:
     """The UrdfModel of a node's flat parameters (``robot_description`` / ``urdf_path``,
     ``joints``, ``locked_positions``, ``gravity``; the controller's ``friction_columns``,
     ``friction_velocity_scale`` and ``armature_columns``, the sim's ``armature``, §7.8)."""
-    return UrdfModel(urdf_xml(params.get('robot_description', ''), params.get('urdf_path', '')),
-                     params.get('joints') or (), params.get('locked_positions') or (),
-                     params.get('gravity', 9.81), bool(params.get('friction_columns', False)),
-                     params.get('friction_velocity_scale', 0.05), params.get('armature') or (),
-                     bool(params.get('armature_columns', False)))
+    return UrdfModel(
+        urdf_xml(params.get('robot_description', ''), params.get('urdf_path', '')),
+        params.get('joints') or (),
+        params.get('locked_positions') or (),
+        params.get('gravity', 9.81),
+        bool(params.get('friction_columns', False)),
+        params.get('friction_velocity_scale', 0.05),
+        params.get('armature') or (),
+        bool(params.get('armature_columns', False)),
+    )

@@ -2,6 +2,7 @@
 velocities estimated, every segment retimed to the limits (never refused for speed) and joined
 C^4 to what the arm tracks now.
 """
+
 from __future__ import annotations
 
 from typing import Any, Sequence
@@ -18,12 +19,21 @@ Point = tuple[float, ArrayLike | None, ArrayLike | None, ArrayLike | None]
 
 # --- JointTrajectory (joint_trajectory_controller semantics) --------------------------------
 
+
 class TrajectoryError(ValueError):
     """A refused JointTrajectory; ``kind`` is one of KINDS, the message one line naming the
     joint / point index / value."""
 
-    KINDS = ('unknown_joint', 'missing_joint', 'duplicate_joint', 'empty', 'non_finite',
-             'time_not_increasing', 'wrong_length', 'position_limit')
+    KINDS = (
+        'unknown_joint',
+        'missing_joint',
+        'duplicate_joint',
+        'empty',
+        'non_finite',
+        'time_not_increasing',
+        'wrong_length',
+        'position_limit',
+    )
 
     def __init__(self, kind: str, message: str):
         assert kind in self.KINDS, kind
@@ -31,12 +41,14 @@ class TrajectoryError(ValueError):
         self.kind = kind
 
 
-def _estimate_velocities(times: FloatArray, pos: FloatArray, given: Sequence[FloatArray | None], vmax: FloatArray) -> FloatArray:
+def _estimate_velocities(
+    times: FloatArray, pos: FloatArray, given: Sequence[FloatArray | None], vmax: FloatArray
+) -> FloatArray:
     """Velocities at knots 1..m: the given ones, else the mean of the adjacent slopes (0 where
     the slope changes sign or vanishes: a local extremum), clipped to the limit; the last 0.
     times (m + 1,), pos (m + 1, n) include knot 0 (the current reference)."""
     m = len(times) - 1
-    slopes = np.diff(pos, axis=0) / np.diff(times)[:, None]     # (m, n): slope into knot i+1
+    slopes = np.diff(pos, axis=0) / np.diff(times)[:, None]  # (m, n): slope into knot i+1
     v = np.zeros((m + 1, pos.shape[1]))
     for i in range(1, m):
         if given[i] is not None:
@@ -48,10 +60,17 @@ def _estimate_velocities(times: FloatArray, pos: FloatArray, given: Sequence[Flo
     return v
 
 
-def plan_trajectory(reference: Reference, t_start: float, joint_names: Sequence[str],
-                    msg_joint_names: Sequence[str], points: Sequence[Point], limits: Limits,
-                    torque: TorqueFn | None = None, effort_limit: ArrayLike | None = None,
-                    effort_share: float = 0.5) -> dict[str, Any]:
+def plan_trajectory(
+    reference: Reference,
+    t_start: float,
+    joint_names: Sequence[str],
+    msg_joint_names: Sequence[str],
+    points: Sequence[Point],
+    limits: Limits,
+    torque: TorqueFn | None = None,
+    effort_limit: ArrayLike | None = None,
+    effort_share: float = 0.5,
+) -> dict[str, Any]:
     """Validate and splice a JointTrajectory into ``reference`` (mutates it on success only).
 
     points: list of (time_from_start_s, positions, velocities or [], accelerations or []) in
@@ -87,8 +106,7 @@ def plan_trajectory(reference: Reference, t_start: float, joint_names: Sequence[
     msg_joint_names = list(msg_joint_names)
     n = len(joint_names)
     if reference.n != n:
-        raise ValueError(f'plan_trajectory: reference has {reference.n} joints, '
-                         f'joint_names {n}')
+        raise ValueError(f'plan_trajectory: reference has {reference.n} joints, joint_names {n}')
     _check_joint_names(joint_names, msg_joint_names)
     points = list(points)
     if not points:
@@ -97,21 +115,31 @@ def plan_trajectory(reference: Reference, t_start: float, joint_names: Sequence[
     times, pos, vel, acc = _validated_points(points, joint_names, msg_joint_names, limits)
     m = len(points)
     k0 = reference.evaluate(t_start)
-    end_zeroed = (vel[-1] is not None and np.any(vel[-1] != 0.0)) or \
-                 (acc[-1] is not None and np.any(acc[-1] != 0.0))
-    positions = np.vstack([k0[0]] + pos)                      # (m + 1, n)
-    knots, offsets, worst = _retimed_knots(k0, positions, [None] + vel, acc, np.array(times),
-                                           limits, torque, effort_limit, effort_share)
+    end_zeroed = (vel[-1] is not None and np.any(vel[-1] != 0.0)) or (
+        acc[-1] is not None and np.any(acc[-1] != 0.0)
+    )
+    positions = np.vstack([k0[0]] + pos)  # (m + 1, n)
+    knots, offsets, worst = _retimed_knots(
+        k0, positions, [None] + vel, acc, np.array(times), limits, torque, effort_limit, effort_share
+    )
     knot_times = t_start + offsets
-    pieces: list[tuple[float, Segment | Hold]] = [(knot_times[i - 1], Segment(knot_times[i - 1], knots[i - 1], knot_times[i],
-                                          knots[i])) for i in range(1, m + 1)]
+    pieces: list[tuple[float, Segment | Hold]] = [
+        (knot_times[i - 1], Segment(knot_times[i - 1], knots[i - 1], knot_times[i], knots[i]))
+        for i in range(1, m + 1)
+    ]
     pieces.append((knot_times[-1], Hold(positions[-1])))
     reference.replace_from(t_start, pieces)
     stretch = float(offsets[-1] - times[-1])
-    return {'t_end': float(knot_times[-1]), 'retimed': bool(stretch > 1e-12),
-            'stretch_s': max(stretch, 0.0), 'segments': m, 'times': knot_times[1:].copy(),
-            'end_state_zeroed': bool(end_zeroed), 'limits_met': not worst,
-            'over_limit': max(worst.values(), default=0.0)}
+    return {
+        't_end': float(knot_times[-1]),
+        'retimed': bool(stretch > 1e-12),
+        'stretch_s': max(stretch, 0.0),
+        'segments': m,
+        'times': knot_times[1:].copy(),
+        'end_state_zeroed': bool(end_zeroed),
+        'limits_met': not worst,
+        'over_limit': max(worst.values(), default=0.0),
+    }
 
 
 def _check_joint_names(joint_names: list[str], msg_joint_names: list[str]) -> None:
@@ -123,17 +151,20 @@ def _check_joint_names(joint_names: list[str], msg_joint_names: list[str]) -> No
         seen.add(name)
     for name in msg_joint_names:
         if name not in joint_names:
-            raise TrajectoryError('unknown_joint', f"unknown joint '{name}' (controlled: "
-                                  f"{', '.join(joint_names)})")
+            raise TrajectoryError(
+                'unknown_joint', f"unknown joint '{name}' (controlled: {', '.join(joint_names)})"
+            )
     for name in joint_names:
         if name not in seen:
-            raise TrajectoryError('missing_joint', f"joint '{name}' missing from the trajectory "
-                                  '(every controlled joint must be given)')
+            raise TrajectoryError(
+                'missing_joint',
+                f"joint '{name}' missing from the trajectory (every controlled joint must be given)",
+            )
 
 
-def _validated_points(points: list[Point], joint_names: list[str], msg_joint_names: list[str],
-                      limits: Limits
-                      ) -> tuple[list[float], list[FloatArray], list[FloatArray | None], list[FloatArray | None]]:
+def _validated_points(
+    points: list[Point], joint_names: list[str], msg_joint_names: list[str], limits: Limits
+) -> tuple[list[float], list[FloatArray], list[FloatArray | None], list[FloatArray | None]]:
     """(times from start with 0 first, positions, velocities or None, accelerations or None)
     per point in the controlled joints' order, or the TrajectoryError of the first bad one."""
     n = len(joint_names)
@@ -144,17 +175,19 @@ def _validated_points(points: list[Point], joint_names: list[str], msg_joint_nam
     acc: list[FloatArray | None] = []
     for i, pt in enumerate(points):
         tfs, p, v, a = pt
-        p, v, a = (np.asarray(x if x is not None else [], dtype=float).reshape(-1)
-                   for x in (p, v, a))
+        p, v, a = (np.asarray(x if x is not None else [], dtype=float).reshape(-1) for x in (p, v, a))
         if p.size != n:
             raise TrajectoryError('wrong_length', f'point {i}: {p.size} positions for {n} joints')
         for what, x in (('velocities', v), ('accelerations', a)):
             if x.size not in (0, n):
-                raise TrajectoryError('wrong_length',
-                                      f'point {i}: {x.size} {what} for {n} joints (0 or {n})')
+                raise TrajectoryError('wrong_length', f'point {i}: {x.size} {what} for {n} joints (0 or {n})')
         tfs = float(tfs)
-        for what, x in (('time_from_start', np.array([tfs])), ('positions', p),
-                        ('velocities', v), ('accelerations', a)):
+        for what, x in (
+            ('time_from_start', np.array([tfs])),
+            ('positions', p),
+            ('velocities', v),
+            ('accelerations', a),
+        ):
             bad = ~np.isfinite(x)
             if bad.any():
                 j = int(np.argmax(bad))
@@ -163,15 +196,19 @@ def _validated_points(points: list[Point], joint_names: list[str], msg_joint_nam
         if not tfs > times[-1]:
             raise TrajectoryError(
                 'time_not_increasing',
-                f'point {i}: time_from_start {tfs} s must be > 0' if i == 0 else
-                f'point {i}: time_from_start {tfs} s not after point {i - 1} ({times[-1]} s)')
+                f'point {i}: time_from_start {tfs} s must be > 0'
+                if i == 0
+                else f'point {i}: time_from_start {tfs} s not after point {i - 1} ({times[-1]} s)',
+            )
         p, v, a = p[perm], (v[perm] if v.size else None), (a[perm] if a.size else None)
         out = (p < limits.lower) | (p > limits.upper)
         if out.any():
             j = int(np.argmax(out))
-            raise TrajectoryError('position_limit',
-                                  f"point {i} joint '{joint_names[j]}': position {p[j]} outside "
-                                  f'[{limits.lower[j]}, {limits.upper[j]}]')
+            raise TrajectoryError(
+                'position_limit',
+                f"point {i} joint '{joint_names[j]}': position {p[j]} outside "
+                f'[{limits.lower[j]}, {limits.upper[j]}]',
+            )
         times.append(tfs)
         pos.append(p)
         vel.append(v)
@@ -179,10 +216,17 @@ def _validated_points(points: list[Point], joint_names: list[str], msg_joint_nam
     return times, pos, vel, acc
 
 
-def _retimed_knots(k0: FloatArray, positions: FloatArray, given_v: Sequence[FloatArray | None],
-                   acc: Sequence[FloatArray | None], offsets: FloatArray, limits: Limits,
-                   torque: TorqueFn | None, effort_limit: ArrayLike | None, effort_share: float
-                   ) -> tuple[list[FloatArray], FloatArray, dict[int, float]]:
+def _retimed_knots(
+    k0: FloatArray,
+    positions: FloatArray,
+    given_v: Sequence[FloatArray | None],
+    acc: Sequence[FloatArray | None],
+    offsets: FloatArray,
+    limits: Limits,
+    torque: TorqueFn | None,
+    effort_limit: ArrayLike | None,
+    effort_share: float,
+) -> tuple[list[FloatArray], FloatArray, dict[int, float]]:
     """(knot states, knot offsets from t_start after retiming, {segment: over_limit} of the
     segments no duration brings within the limits) (R2)."""
     m, n = positions.shape[0] - 1, positions.shape[1]

@@ -12,6 +12,7 @@ Also here: the torque a controller commands when it does not track (inactive, lo
 shutdown): the gravity torque of the *estimated* model, g(q, thhat) = Y(q, 0, 0, 0) thhat
 (with q' = s = s' = 0 the Slotine-Li regressor (P2) is the gravity regressor).
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, Callable, Sequence, TypeGuard, cast
@@ -73,8 +74,12 @@ def limits_for(law: Law) -> RT.Limits:
 def model_vector(law: Law, thhat: ArrayLike | None = None) -> FloatArray:
     """The parameter vector of the law's model torque: ``thhat`` for an adaptive law (its
     current estimates), else the nominal parameters (``law.const``'s model part)."""
-    if thhat is not None and law.n_estimates and np.size(thhat) == law.n_estimates \
-            and law.name != 'elastic_adaptive_hinf':
+    if (
+        thhat is not None
+        and law.n_estimates
+        and np.size(thhat) == law.n_estimates
+        and law.name != 'elastic_adaptive_hinf'
+    ):
         return np.asarray(thhat, dtype=float)
     if getattr(law, 'urdf', False):
         return cast('UrdfLaw', law).nominal_theta
@@ -95,8 +100,11 @@ def torque_fn(law: Law, theta: ArrayLike | None = None) -> RT.TorqueFn:
     reg = _regressor_of(law)
 
     def tau(q: FloatArray, qd: FloatArray, qdd: FloatArray) -> FloatArray:
-        return reg(np.asarray(q, float), np.asarray(qd, float), np.asarray(qd, float),
-                   np.asarray(qdd, float)) @ theta
+        return (
+            reg(np.asarray(q, float), np.asarray(qd, float), np.asarray(qd, float), np.asarray(qdd, float))
+            @ theta
+        )
+
     return tau
 
 
@@ -110,19 +118,30 @@ def gravity_torque(law: Law, q: ArrayLike, thhat: ArrayLike | None = None) -> Fl
 
 def _plan_kwargs(law: Law) -> dict[str, Any]:
     p = law.params
-    return dict(torque=torque_fn(law), effort_limit=np.asarray(law.effort_limit, float),
-                effort_share=float(p['reference.effort_share']))
+    return dict(
+        torque=torque_fn(law),
+        effort_limit=np.asarray(law.effort_limit, float),
+        effort_share=float(p['reference.effort_share']),
+    )
 
 
-def _initial_with(law: Law, p: Params, t0: float, q: ArrayLike, v: ArrayLike | None = None
-                  ) -> tuple[R.Reference, float]:
+def _initial_with(
+    law: Law, p: Params, t0: float, q: ArrayLike, v: ArrayLike | None = None
+) -> tuple[R.Reference, float]:
     kw = _plan_kwargs(law)
-    return RS.start(law.trajectory, t0, np.asarray(q, dtype=float), limits=limits_for(law),
-                   tolerance=float(p['reference.start_tolerance']),
-                   t_min=float(p['reference.min_duration']), v=v, **kw)
+    return RS.start(
+        law.trajectory,
+        t0,
+        np.asarray(q, dtype=float),
+        limits=limits_for(law),
+        tolerance=float(p['reference.start_tolerance']),
+        t_min=float(p['reference.min_duration']),
+        v=v,
+        **kw,
+    )
 
 
-AT_REST = 1e-3   # [rad/s]: a measured speed below this on every joint is a sensor's noise, not motion
+AT_REST = 1e-3  # [rad/s]: a measured speed below this on every joint is a sensor's noise, not motion
 
 
 def moving(v: ArrayLike | None) -> TypeGuard[ArrayLike]:
@@ -139,15 +158,15 @@ def _brake_then(law: Law, t0: float, q: FloatArray, v: ArrayLike) -> tuple[R.Ref
     p = law.params
     if p['reference.source'] == 'profile':
         return _initial_with(law, p, t0, q, v)
-    seg, T = RS.brake(t0, np.asarray(q, dtype=float), v, limits=limits_for(law),
-                     **_plan_kwargs(law))
+    seg, T = RS.brake(t0, np.asarray(q, dtype=float), v, limits=limits_for(law), **_plan_kwargs(law))
     new = R.Reference(len(q), hold=seg.d1[0], t0=t0)
     new.replace_from(t0, [(t0, seg), (t0 + T, R.Hold(seg.d1[0]))])
     return new, T
 
 
-def initial_reference(law: Law, t0: float, q: ArrayLike, v: ArrayLike | None = None
-                      ) -> tuple[R.Reference, float]:
+def initial_reference(
+    law: Law, t0: float, q: ArrayLike, v: ArrayLike | None = None
+) -> tuple[R.Reference, float]:
     """(Reference, transfer time) for an activation at reference time ``t0`` with the arm at
     ``q``: the profile, reached by a transfer (R2) unless the arm is within
     ``reference.start_tolerance`` of it (then the profile itself, bit for bit); a hold at q for
@@ -161,13 +180,20 @@ def initial_reference(law: Law, t0: float, q: ArrayLike, v: ArrayLike | None = N
     if source != 'profile':
         return R.hold(t0, q), 0.0
     kw = _plan_kwargs(law)
-    return RS.start(law.trajectory, t0, q, limits=limits_for(law),
-                   tolerance=float(law.params['reference.start_tolerance']),
-                   t_min=float(law.params['reference.min_duration']), **kw)
+    return RS.start(
+        law.trajectory,
+        t0,
+        q,
+        limits=limits_for(law),
+        tolerance=float(law.params['reference.start_tolerance']),
+        t_min=float(law.params['reference.min_duration']),
+        **kw,
+    )
 
 
-def recapture(law: Law, ref: R.Reference, t: float, q: FloatArray, force: bool = False,
-              v: ArrayLike | None = None) -> float:
+def recapture(
+    law: Law, ref: R.Reference, t: float, q: FloatArray, force: bool = False, v: ArrayLike | None = None
+) -> float:
     """After an interruption (a gap in the states, a timeout, a link error beyond
     ``recapture_error``): re-plan from where the arm is, in place. The profile source
     transfers back onto the profile (which kept running); hold and trajectory hold the
@@ -212,13 +238,15 @@ def guard_rate(law: Law) -> float:
     return 2.0 * float(np.linalg.norm(law.thhat0)) if law.n_estimates else 0.0
 
 
-def apply_trajectory(law: Law, ref: R.Reference, t_start: float, names: Sequence[str],
-                     points: Sequence[RJ.Point]) -> dict[str, Any]:
+def apply_trajectory(
+    law: Law, ref: R.Reference, t_start: float, names: Sequence[str], points: Sequence[RJ.Point]
+) -> dict[str, Any]:
     """Validate and splice a JointTrajectory (``points``: (time_from_start, positions,
     velocities, accelerations)) into ``ref`` from ``t_start``; raises reference
     .TrajectoryError (kind, one line) and leaves ``ref`` untouched when it is refused."""
-    return RJ.plan_trajectory(ref, t_start, tuple(law.joint_names), tuple(names), points,
-                             limits_for(law), **_plan_kwargs(law))
+    return RJ.plan_trajectory(
+        ref, t_start, tuple(law.joint_names), tuple(names), points, limits_for(law), **_plan_kwargs(law)
+    )
 
 
 def check_profile(law: Law, horizon: float | None = None) -> None:
@@ -228,8 +256,7 @@ def check_profile(law: Law, horizon: float | None = None) -> None:
     if law.params['reference.source'] != 'profile':
         return
     lim = limits_for(law)
-    if not (np.isfinite(lim.lower).any() or np.isfinite(lim.upper).any()
-            or np.isfinite(lim.velocity).any()):
+    if not (np.isfinite(lim.lower).any() or np.isfinite(lim.upper).any() or np.isfinite(lim.velocity).any()):
         return
     t = np.arange(0.0, horizon or 60.0, 1e-3)
     r = law.trajectory.eval_many(t)
@@ -237,13 +264,17 @@ def check_profile(law: Law, horizon: float | None = None) -> None:
     for j, name in enumerate(names):
         lo, hi = r[:, 0, j].min(), r[:, 0, j].max()
         if lo < lim.lower[j] or hi > lim.upper[j]:
-            raise GainError(f'the trajectory profile takes {name} to [{lo:.4g}, {hi:.4g}] rad, '
-                            f'outside its limits with the margin [{lim.lower[j]:.4g}, '
-                            f'{lim.upper[j]:.4g}] (reference.position_margin)')
+            raise GainError(
+                f'the trajectory profile takes {name} to [{lo:.4g}, {hi:.4g}] rad, '
+                f'outside its limits with the margin [{lim.lower[j]:.4g}, '
+                f'{lim.upper[j]:.4g}] (reference.position_margin)'
+            )
         v = np.abs(r[:, 1, j]).max()
         if v > lim.velocity[j] * (1 + 1e-9):
-            raise GainError(f'the trajectory profile moves {name} at {v:.4g} rad/s, beyond '
-                            f'reference.velocity_share x its velocity limit = {lim.velocity[j]:.4g}')
+            raise GainError(
+                f'the trajectory profile moves {name} at {v:.4g} rad/s, beyond '
+                f'reference.velocity_share x its velocity limit = {lim.velocity[j]:.4g}'
+            )
 
 
 def check_reference_params(law: Law) -> None:
@@ -256,6 +287,17 @@ def check_reference_params(law: Law) -> None:
     check_profile(law)
 
 
-__all__ = ['limits_for', 'torque_fn', 'gravity_torque', 'initial_reference', 'recapture', 'moving',
-           'guard_until_ns', 'guard_rate',
-           'apply_trajectory', 'check_profile', 'check_reference_params', 'model_vector']
+__all__ = [
+    'limits_for',
+    'torque_fn',
+    'gravity_torque',
+    'initial_reference',
+    'recapture',
+    'moving',
+    'guard_until_ns',
+    'guard_rate',
+    'apply_trajectory',
+    'check_profile',
+    'check_reference_params',
+    'model_vector',
+]

@@ -4,6 +4,7 @@ Theorem 1 needs qd, qd', qd''; Theorem 2 needs qd up to qd''''. Every trajectory
 an array of shape (..., 5, n): derivative order 0..4, joint 1..n (n = 2 for the closed-form
 arm, the controlled joints of a URDF arm, §7).
 """
+
 from __future__ import annotations
 
 from typing import Any, Mapping, Protocol, Sequence
@@ -21,8 +22,7 @@ class Trajectory(Protocol):
 
     n: int
 
-    def eval_many(self, t: ArrayLike) -> FloatArray:
-        ...
+    def eval_many(self, t: ArrayLike) -> FloatArray: ...
 
 
 class Sine:
@@ -30,8 +30,13 @@ class Sine:
 
     kind = 'sine'
 
-    def __init__(self, amplitude: ArrayLike = (0.1, 0.1), frequency: ArrayLike = (2.0, 2.0),
-                 phase: ArrayLike = (0.0, 0.0), offset: ArrayLike = (0.0, 0.0)):
+    def __init__(
+        self,
+        amplitude: ArrayLike = (0.1, 0.1),
+        frequency: ArrayLike = (2.0, 2.0),
+        phase: ArrayLike = (0.0, 0.0),
+        offset: ArrayLike = (0.0, 0.0),
+    ):
         self.amplitude = np.asarray(amplitude, dtype=float).reshape(-1)
         n = self.n = self.amplitude.size
         self.frequency = np.asarray(frequency, dtype=float).reshape(n)
@@ -49,7 +54,7 @@ class Sine:
             # d^k/dt^k sin = w^k sin(arg + k pi/2): cycle through (s, c, -s, -c)
             cyc = (s, c, -s, -c, s)
             for k in range(ORDERS):
-                out[:, k, j] = a * w ** k * cyc[k]
+                out[:, k, j] = a * w**k * cyc[k]
             out[:, 0, j] += self.offset[j]
         return out
 
@@ -59,9 +64,13 @@ class SumOfSines:
 
     kind = 'sum_of_sines'
 
-    def __init__(self, amplitudes: ArrayLike, frequencies: ArrayLike,
-                 phases: Sequence[Any] | np.ndarray | None = None,
-                 offset: ArrayLike = (0.0, 0.0)):
+    def __init__(
+        self,
+        amplitudes: ArrayLike,
+        frequencies: ArrayLike,
+        phases: Sequence[Any] | np.ndarray | None = None,
+        offset: ArrayLike = (0.0, 0.0),
+    ):
         a = np.asarray(amplitudes, dtype=float).reshape(-1)
         self.frequencies = np.asarray(frequencies, dtype=float).reshape(-1)
         self.offset = np.asarray(offset, dtype=float).reshape(-1)
@@ -84,7 +93,7 @@ class SumOfSines:
                 s, c = np.sin(arg), np.cos(arg)
                 cyc = (s, c, -s, -c, s)
                 for k in range(ORDERS):
-                    out[:, k, j] += self.amplitudes[i, j] * w ** k * cyc[k]
+                    out[:, k, j] += self.amplitudes[i, j] * w**k * cyc[k]
         out[:, 0, :] += self.offset
         return out
 
@@ -99,8 +108,13 @@ class Quintic:
 
     kind = 'quintic'
 
-    def __init__(self, start: ArrayLike = (0.0, 0.0), goal: ArrayLike = (0.5, 0.5), t0: float = 0.0,
-                 duration: float = 2.0):
+    def __init__(
+        self,
+        start: ArrayLike = (0.0, 0.0),
+        goal: ArrayLike = (0.5, 0.5),
+        t0: float = 0.0,
+        duration: float = 2.0,
+    ):
         self.start = np.asarray(start, dtype=float).reshape(-1)
         self.n = self.start.size
         self.goal = np.asarray(goal, dtype=float).reshape(self.n)
@@ -116,11 +130,11 @@ class Quintic:
         inside = (s > 0.0) & (s < 1.0)
         s = np.clip(s, 0.0, 1.0)
         polys = (
-            10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5,
-            (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T,
-            (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2,
-            (60 - 360 * s + 360 * s ** 2) / T ** 3,
-            (-360 + 720 * s) / T ** 4,
+            10 * s**3 - 15 * s**4 + 6 * s**5,
+            (30 * s**2 - 60 * s**3 + 30 * s**4) / T,
+            (60 * s - 180 * s**2 + 120 * s**3) / T**2,
+            (60 - 360 * s + 360 * s**2) / T**3,
+            (-360 + 720 * s) / T**4,
         )
         out = np.empty((t.size, ORDERS, self.n))
         d = self.goal - self.start
@@ -157,13 +171,26 @@ def make_trajectory(spec: Mapping[str, Any] | None, n: int = 2) -> Sine | Quinti
 
     def pair(key: str, default: tuple[float, float]) -> list[float]:
         return per_joint(spec.get(key, default), n, f'trajectory.{key}')
+
     if kind == 'sine':
-        return Sine(pair('amplitude', (0.1, 0.1)), pair('frequency', (2.0, 2.0)),
-                    pair('phase', (0.0, 0.0)), pair('offset', (0.0, 0.0)))
+        return Sine(
+            pair('amplitude', (0.1, 0.1)),
+            pair('frequency', (2.0, 2.0)),
+            pair('phase', (0.0, 0.0)),
+            pair('offset', (0.0, 0.0)),
+        )
     if kind == 'quintic':
-        return Quintic(pair('start', (0.0, 0.0)), pair('goal', (0.5, 0.5)),
-                       float(spec.get('t0', 0.0)), float(spec.get('duration', 2.0)))
+        return Quintic(
+            pair('start', (0.0, 0.0)),
+            pair('goal', (0.5, 0.5)),
+            float(spec.get('t0', 0.0)),
+            float(spec.get('duration', 2.0)),
+        )
     if kind == 'sum_of_sines':
-        return SumOfSines(spec.get('amplitudes', (0.05, 0.03)), spec.get('frequencies', (1.0, 3.0)),
-                          spec.get('phases') or None, pair('offset', (0.0, 0.0)))
+        return SumOfSines(
+            spec.get('amplitudes', (0.05, 0.03)),
+            spec.get('frequencies', (1.0, 3.0)),
+            spec.get('phases') or None,
+            pair('offset', (0.0, 0.0)),
+        )
     raise ValueError(f"unknown trajectory.type '{kind}' (sine, quintic, sum_of_sines)")

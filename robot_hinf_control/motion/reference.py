@@ -8,6 +8,7 @@ the continuity Theorem 2 needs for a continuous storage function and torque (§0
 
 Pure numpy, no ROS: the controller node, the offline simulator and the lifecycle call it.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -21,8 +22,8 @@ if TYPE_CHECKING:
     from .profiles import Trajectory
 
 
-ORDERS = 5   # derivative orders 0..4 (same as trajectory.ORDERS)
-DEGREE = 2 * ORDERS - 1   # 9: matches ORDERS derivatives at both ends
+ORDERS = 5  # derivative orders 0..4 (same as trajectory.ORDERS)
+DEGREE = 2 * ORDERS - 1  # 9: matches ORDERS derivatives at both ends
 
 # Every Reference change takes a fresh number from one process-wide counter: versions grow
 # with every change (as "+= 1" would) and, besides, never repeat across Reference objects,
@@ -39,12 +40,13 @@ def _factorial_table() -> FloatArray:
 
 _FACT = _factorial_table()
 # _FALL[k, m] = k! / (k - m)!: the factor d^m/ds^m s^k = _FALL[k, m] s^(k - m) (0 for m > k)
-_FALL = np.array([[_FACT[k] / _FACT[k - m] if m <= k else 0.0 for m in range(ORDERS)]
-                  for k in range(DEGREE + 1)])
+_FALL = np.array(
+    [[_FACT[k] / _FACT[k - m] if m <= k else 0.0 for m in range(ORDERS)] for k in range(DEGREE + 1)]
+)
 # The end conditions on the upper coefficients c5..c9 (R1): M c_hi = b - (lower part)
 _HI = np.arange(ORDERS, DEGREE + 1)
-_M_HI_INV = np.linalg.inv(_FALL[_HI, :].T)          # (5, 5), rows m, columns k - 5
-_M_LO = _FALL[:ORDERS, :].T                          # (5, 5): rows m, columns k = 0..4
+_M_HI_INV = np.linalg.inv(_FALL[_HI, :].T)  # (5, 5), rows m, columns k - 5
+_M_LO = _FALL[:ORDERS, :].T  # (5, 5): rows m, columns k = 0..4
 
 
 class Segment:
@@ -67,13 +69,14 @@ class Segment:
         d0 = np.array(d0, dtype=float)
         d1 = np.array(d1, dtype=float)
         if d0.ndim != 2 or d0.shape[0] != ORDERS or d0.shape != d1.shape:
-            raise ValueError(f'Segment end conditions must both be ({ORDERS}, n), got '
-                             f'{d0.shape} and {d1.shape}')
+            raise ValueError(
+                f'Segment end conditions must both be ({ORDERS}, n), got {d0.shape} and {d1.shape}'
+            )
         if not (np.all(np.isfinite(d0)) and np.all(np.isfinite(d1))):
             raise ValueError('Segment end conditions must be finite')
         self.n = d0.shape[1]
         self.d0, self.d1 = d0, d1
-        hp = self.h ** np.arange(ORDERS)[:, None]            # (5, 1): d^m/ds^m = h^m d^m/dt^m
+        hp = self.h ** np.arange(ORDERS)[:, None]  # (5, 1): d^m/ds^m = h^m d^m/dt^m
         sign = (-1.0) ** np.arange(ORDERS)[:, None]
         # Two expansions of the same polynomial, about t0 in s and about t1 in u = 1 - s: each
         # reproduces its own end state to rounding (one expansion alone loses digits at the
@@ -115,7 +118,7 @@ def _table(c: FloatArray, h: float, sign: np.ndarray) -> FloatArray:
     tab = np.zeros((DEGREE + 1, ORDERS, n))
     for m in range(ORDERS):
         k = np.arange(DEGREE + 1 - m)
-        tab[k, m, :] = c[k + m] * _FALL[k + m, m][:, None] * (sign[m, 0] / h ** m)
+        tab[k, m, :] = c[k + m] * _FALL[k + m, m][:, None] * (sign[m, 0] / h**m)
     return tab.reshape(DEGREE + 1, ORDERS * n)
 
 
@@ -153,8 +156,9 @@ class Reference:
     ``version`` grows with every change and is unique across Reference objects (one counter).
     """
 
-    def __init__(self, n: int, profile: Trajectory | None = None, hold: ArrayLike | None = None,
-                 t0: float = 0.0):
+    def __init__(
+        self, n: int, profile: Trajectory | None = None, hold: ArrayLike | None = None, t0: float = 0.0
+    ):
         self.n = int(n)
         if profile is not None and hold is not None:
             raise ValueError('Reference: give a profile or a hold position, not both')
@@ -198,7 +202,7 @@ class Reference:
         if t.size == 0:
             return np.empty((0, ORDERS, self.n))
         lo, hi = int(idx.min()), int(idx.max())
-        if lo == hi:          # the usual chunk: all samples in one piece
+        if lo == hi:  # the usual chunk: all samples in one piece
             return self._eval_piece(self._pieces[lo], t)
         out = np.empty((t.size, ORDERS, self.n))
         for i in range(lo, hi + 1):
@@ -220,8 +224,10 @@ class Reference:
         prev = t
         for ts, p in new:
             if not np.isfinite(ts) or ts < prev:
-                raise ValueError(f'replace_from({t}): piece start times must be finite, '
-                                 f'non-decreasing and >= {t}, got {[s for s, _ in new]}')
+                raise ValueError(
+                    f'replace_from({t}): piece start times must be finite, '
+                    f'non-decreasing and >= {t}, got {[s for s, _ in new]}'
+                )
             prev = ts
             self._check_piece(p)
         keep = self._starts < t

@@ -2,6 +2,7 @@
 (:class:`Limits`), the check of a degree-9 segment against them on a fixed grid of samples
 (:class:`_Check`), and the shortest duration that passes (:func:`transfer_duration`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,10 +21,10 @@ TorqueFn = Callable[[FloatArray, FloatArray, FloatArray], ArrayLike]
 class Limits:
     """Per joint (arrays of n); np.inf where unknown."""
 
-    lower: np.ndarray          # position lower limit [rad] (already including any margin)
+    lower: np.ndarray  # position lower limit [rad] (already including any margin)
     upper: np.ndarray
-    velocity: np.ndarray       # max |qd'|
-    acceleration: np.ndarray   # max |qd''|
+    velocity: np.ndarray  # max |qd'|
+    acceleration: np.ndarray  # max |qd''|
 
     def __post_init__(self) -> None:
         self.lower = np.asarray(self.lower, dtype=float).reshape(-1)
@@ -58,17 +59,16 @@ class Limits:
         share = float(share)
         if not share > 0.0:
             raise ValueError(f'Limits.scaled: share must be > 0, got {share}')
-        return Limits(self.lower.copy(), self.upper.copy(), self.velocity * share,
-                      self.acceleration * share)
+        return Limits(self.lower.copy(), self.upper.copy(), self.velocity * share, self.acceleration * share)
 
 
 # --- the transfer duration (R2) -------------------------------------------------------------
 
-_SAMPLES = 129     # check points per candidate duration (ends included)
-_GROW = 1.1        # geometric grid factor
-_REFINE = 1.01     # bisection stops at this ratio
-_PEAK_SAFETY = 2.0    # a sampled peak's estimated excess counts this many times
-_EARLY = 8            # effort: samples of largest acceleration tried before all the others
+_SAMPLES = 129  # check points per candidate duration (ends included)
+_GROW = 1.1  # geometric grid factor
+_REFINE = 1.01  # bisection stops at this ratio
+_PEAK_SAFETY = 2.0  # a sampled peak's estimated excess counts this many times
+_EARLY = 8  # effort: samples of largest acceleration tried before all the others
 
 
 def _basis(samples: FloatArray) -> FloatArray:
@@ -78,10 +78,10 @@ def _basis(samples: FloatArray) -> FloatArray:
     zero = np.zeros((ORDERS, ORDERS))
     H = np.empty((3, 2, ORDERS, samples.size))
     for side, (a, b) in enumerate(((eye, zero), (zero, eye))):
-        c = _coefficients(a, b)                                  # (10, m)
+        c = _coefficients(a, b)  # (10, m)
         for j in range(3):
             k = np.arange(j, DEGREE + 1)
-            powers = samples[:, None] ** (k - j)                 # (N, 10 - j)
+            powers = samples[:, None] ** (k - j)  # (N, 10 - j)
             H[j, side] = (powers @ (c[k] * _FALL[k, j][:, None])).T
     return H
 
@@ -112,11 +112,9 @@ class _Ratio(Protocol):
     """What the duration searches call: the violation ratio of a candidate T, and whether
     T passes."""
 
-    def ratio(self, T: float, early: bool = False) -> float:
-        ...
+    def ratio(self, T: float, early: bool = False) -> float: ...
 
-    def __call__(self, T: float) -> bool:
-        ...
+    def __call__(self, T: float) -> bool: ...
 
 
 class _Check:
@@ -127,15 +125,24 @@ class _Check:
     candidate T costs a few array operations, not a segment.
     """
 
-    def __init__(self, d0: ArrayLike, d1: ArrayLike, limits: Limits | None, torque: TorqueFn | None,
-                 effort_limit: ArrayLike | None, effort_share: float):
+    def __init__(
+        self,
+        d0: ArrayLike,
+        d1: ArrayLike,
+        limits: Limits | None,
+        torque: TorqueFn | None,
+        effort_limit: ArrayLike | None,
+        effort_share: float,
+    ):
         self.d0 = np.array(d0, dtype=float)
         self.d1 = np.array(d1, dtype=float)
         n = self.d0.shape[1]
         self.limits = Limits.none(n) if limits is None else limits
         # P[j, m] (N, n) = H[j, 0, m] d0[m] + H[j, 1, m] d1[m]
-        self.P = (_H[:, 0, :, :, None] * self.d0[None, :, None, :]
-                  + _H[:, 1, :, :, None] * self.d1[None, :, None, :])
+        self.P = (
+            _H[:, 0, :, :, None] * self.d0[None, :, None, :]
+            + _H[:, 1, :, :, None] * self.d1[None, :, None, :]
+        )
         # a hair of slack: an end state may sit exactly on a limit
         self.vmax = self.limits.velocity * (1.0 + 1e-9)
         self.amax = self.limits.acceleration * (1.0 + 1e-9)
@@ -145,10 +152,13 @@ class _Check:
         self.effort_joints: IntArray | None = None
         if torque is not None and effort_limit is not None:
             cap = float(effort_share) * np.broadcast_to(
-                np.asarray(effort_limit, dtype=float).reshape(-1), (n,))
+                np.asarray(effort_limit, dtype=float).reshape(-1), (n,)
+            )
             zero = np.zeros(n)
-            static = np.maximum(np.abs(np.asarray(torque(self.d0[0], zero, zero), float)),
-                                np.abs(np.asarray(torque(self.d1[0], zero, zero), float)))
+            static = np.maximum(
+                np.abs(np.asarray(torque(self.d0[0], zero, zero), float)),
+                np.abs(np.asarray(torque(self.d1[0], zero, zero), float)),
+            )
             # a joint whose static torque alone exceeds its share cannot be helped by time
             joints = np.isfinite(cap) & (static <= cap)
             if joints.any():
@@ -158,7 +168,7 @@ class _Check:
     def derivative(self, j: int, T: float) -> FloatArray:
         """(N, n): the j-th time derivative of the segment at the samples."""
         P = self.P[j]
-        out = P[0] * T ** -j
+        out = P[0] * T**-j
         for m in range(1, ORDERS):
             out = out + P[m] * T ** (m - j)
         return out
@@ -168,7 +178,7 @@ class _Check:
         as one of the samples of largest acceleration exceeds (the common rejection)."""
         q, qd = self.derivative(0, T), self.derivative(1, T)
         j, torque = self.effort_joints, self.torque
-        assert j is not None and torque is not None   # ratio asks only then
+        assert j is not None and torque is not None  # ratio asks only then
         tau = np.empty((_SAMPLES, j.size))
         done = np.zeros(_SAMPLES, dtype=bool)
         if early:
@@ -246,9 +256,16 @@ def _smallest(check: Callable[[float], Any], t_lo: float, t_max: float) -> float
     return good
 
 
-def transfer_duration(d0: ArrayLike, d1: ArrayLike, limits: Limits | None, torque: TorqueFn | None = None,
-                      effort_limit: ArrayLike | None = None, effort_share: float = 0.5,
-                      t_min: float = 0.05, t_max: float = 120.0) -> float:
+def transfer_duration(
+    d0: ArrayLike,
+    d1: ArrayLike,
+    limits: Limits | None,
+    torque: TorqueFn | None = None,
+    effort_limit: ArrayLike | None = None,
+    effort_share: float = 0.5,
+    t_min: float = 0.05,
+    t_max: float = 120.0,
+) -> float:
     """Smallest duration T of the transfer Segment(0, d0, T, d1) within the limits (R2).
 
     d0, d1: (5, n) end states. T is searched on a geometric grid (factor 1.1) from t_min and

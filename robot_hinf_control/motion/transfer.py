@@ -2,6 +2,7 @@
 activation, from rest or after a brake) and :func:`brake` (a moving arm brought to rest within
 the limits).
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -29,13 +30,20 @@ def _within_velocity(v: ArrayLike, n: int, limits: Limits | None) -> FloatArray:
     return np.clip(np.where(np.isfinite(v), v, 0.0), -0.999 * vmax, 0.999 * vmax)
 
 
-BRAKE_MAX_S = 5.0   # a brake longer than this is no brake: the least violating one is taken
+BRAKE_MAX_S = 5.0  # a brake longer than this is no brake: the least violating one is taken
 
 
-def brake(t0: float, q: ArrayLike, v: ArrayLike, limits: Limits | None = None,
-          torque: TorqueFn | None = None, effort_limit: ArrayLike | None = None,
-          effort_share: float = 0.5, t_min: float = 0.05, t_max: float = BRAKE_MAX_S
-          ) -> tuple[Segment, float]:
+def brake(
+    t0: float,
+    q: ArrayLike,
+    v: ArrayLike,
+    limits: Limits | None = None,
+    torque: TorqueFn | None = None,
+    effort_limit: ArrayLike | None = None,
+    effort_share: float = 0.5,
+    t_min: float = 0.05,
+    t_max: float = BRAKE_MAX_S,
+) -> tuple[Segment, float]:
     """(Segment, T): the arm measured at q moving at v (n,) brought to rest (R3); v is taken
     finite (non-finite entries 0) and within 0.999 x the velocity limits.
 
@@ -70,10 +78,19 @@ def brake(t0: float, q: ArrayLike, v: ArrayLike, limits: Limits | None = None,
     return Segment(t0, d0, t0 + T, stop(T)), T
 
 
-def start(profile: Trajectory | None, t0: float, q: ArrayLike, limits: Limits | None = None,
-          tolerance: float = 1e-3, torque: TorqueFn | None = None,
-          effort_limit: ArrayLike | None = None, effort_share: float = 0.5, t_min: float = 0.05,
-          t_max: float = 120.0, v: ArrayLike | None = None) -> tuple[Reference, float]:
+def start(
+    profile: Trajectory | None,
+    t0: float,
+    q: ArrayLike,
+    limits: Limits | None = None,
+    tolerance: float = 1e-3,
+    torque: TorqueFn | None = None,
+    effort_limit: ArrayLike | None = None,
+    effort_share: float = 0.5,
+    t_min: float = 0.05,
+    t_max: float = 120.0,
+    v: ArrayLike | None = None,
+) -> tuple[Reference, float]:
     """The reference for an activation at time t0 with the arm measured at q (n,) (R2).
 
     If max |q - profile(t0)[0]| <= tolerance (per joint): Reference(n, profile=profile)
@@ -107,10 +124,10 @@ def start(profile: Trajectory | None, t0: float, q: ArrayLike, limits: Limits | 
             # a moving arm: brake it to rest first (R3), then the transfer from that rest;
             # one segment from (q, v) onto the profile would carry the arm along v for as long
             # as the transfer lasts (120 s when no duration is feasible: hundreds of radians)
-            seg, T_b = brake(t0, q, v, limits, torque, effort_limit, effort_share,
-                             t_min=min(t_min, 0.05))
-            rest_ref, T_t = start(profile, t0 + T_b, seg.d1[0], limits, -1.0, torque,
-                                  effort_limit, effort_share, t_min, t_max)
+            seg, T_b = brake(t0, q, v, limits, torque, effort_limit, effort_share, t_min=min(t_min, 0.05))
+            rest_ref, T_t = start(
+                profile, t0 + T_b, seg.d1[0], limits, -1.0, torque, effort_limit, effort_share, t_min, t_max
+            )
             ref = Reference(n, hold=q, t0=t0)
             ref.replace_from(t0, [(t0, seg)] + list(rest_ref.pieces))
             return ref, T_b + T_t

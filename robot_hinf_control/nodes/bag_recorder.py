@@ -42,6 +42,7 @@ How it works (losses and flow control: docs/interfaces.md, "Recording without si
 * ``custom_data['recorder_namespace']``: the recorder's namespace, so analyze_bag keeps only
   that graph's nodes from the global ``/parameter_events`` and ``/diagnostics``.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -66,8 +67,8 @@ from .recorder.progress import PROGRESS_TOPICS, Progress
 from .recorder.subscriptions import CONTRACT_TOPICS, RecordedTopic, Subscriptions
 from .scheduling import batch, lower_priority, task_ids
 
-DRAIN_MAX = 5000          # messages taken from one subscription per loop iteration
-SLOW_PERIOD = 0.02        # s between executor spins (parameter clients, discovery)
+DRAIN_MAX = 5000  # messages taken from one subscription per loop iteration
+SLOW_PERIOD = 0.02  # s between executor spins (parameter clients, discovery)
 CHUNK_FLUSH_S = 0.5
 METADATA_SNAPSHOT_S = 1.0
 # niceness added to the recorder's threads (no permission needed), so that it yields the CPU
@@ -94,17 +95,21 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
         self.log = log
         self.params = self._declare()
         out = self.params['output'] or os.path.join(
-            'bags', datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ'))
+            'bags', datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+        )
         self.output = out
         self.depth = int(self.params['qos_depth'])
         self.group = ManualGroup()
         self.subs: list[RecordedTopic] = []
         self.pending: dict[str, str] = {}  # resolved topic -> '' (type unknown yet)
         self.stop_reason = None
-        self.events: list[bytes] = []   # recorded /parameter_events payloads (fallback)
-        self.writer = BagWriter(out, chunk_flush_s=CHUNK_FLUSH_S,
-                                metadata_snapshot_s=METADATA_SNAPSHOT_S,
-                                compression=self.params.get('compression', 'none'))
+        self.events: list[bytes] = []  # recorded /parameter_events payloads (fallback)
+        self.writer = BagWriter(
+            out,
+            chunk_flush_s=CHUNK_FLUSH_S,
+            metadata_snapshot_s=METADATA_SNAPSHOT_S,
+            compression=self.params.get('compression', 'none'),
+        )
         self._last_lt = 0
         self._create_publishers()
         self._progress_sent = None
@@ -115,7 +120,7 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
         self._loss_log = KindLog(log, ())
         self._losses_saved = None
         self._lost_saved = 0
-        self.warnings = {}              # topic -> warning text (type mismatch)
+        self.warnings = {}  # topic -> warning text (type mismatch)
         self._tracked_names = {node.resolve_topic_name(t) for t in TRACKED_TOPICS}
         self._progress_names = {node.resolve_topic_name(t) for t in PROGRESS_TOPICS}
         self._subscribe_requested()
@@ -135,12 +140,24 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
         from .qos import diagnostics_qos
+
         node = self.node
         # flow control for lockstep sims: the newest state stamp every progress topic has
         # reached, taken and written (sim_node waits when it runs too far ahead of it)
-        self.pub_progress = node.create_publisher(Clock, 'recorder/progress', QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.VOLATILE)) if self.params['flow_control'] else None
+        self.pub_progress = (
+            node.create_publisher(
+                Clock,
+                'recorder/progress',
+                QoSProfile(
+                    history=HistoryPolicy.KEEP_LAST,
+                    depth=10,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE,
+                ),
+            )
+            if self.params['flow_control']
+            else None
+        )
         self.pub_diag = node.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
 
     def _subscribe_requested(self):
@@ -165,13 +182,16 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
         # the graph this bag belongs to: /parameter_events and /diagnostics are global, so
         # analyze_bag keeps only the nodes of this namespace (<ns>/sim, <ns>/controller)
         self.writer.update_custom_data(
-            {'recorder_namespace': node.get_namespace().rstrip('/') or '/'}, write_record=False)
+            {'recorder_namespace': node.get_namespace().rstrip('/') or '/'}, write_record=False
+        )
         os.makedirs(out, exist_ok=True)
         with open(os.path.join(out, '.ready'), 'w') as f:
             f.write(f'{os.getpid()}\n')
-        self.log.info(f'recorder ready: recording {len(self.subs)} topics'
-                      f'{f" (+{len(self.pending)} awaiting a publisher)" if self.pending else ""}'
-                      f' to {out}')
+        self.log.info(
+            f'recorder ready: recording {len(self.subs)} topics'
+            f'{f" (+{len(self.pending)} awaiting a publisher)" if self.pending else ""}'
+            f' to {out}'
+        )
 
     def _declare(self):
         values = declare_table(self.node, 'recorder')
@@ -277,9 +297,11 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
         if not self.param_warned and now > self.param_deadline:
             missing = [f.target for f in self.fetch if f.state != 'done']
             if missing:
-                self.log.warn(f'parameters of {missing} not available after '
-                              f'{self.params["parameter_timeout"]:g} s; recording without them '
-                              '(still trying)')
+                self.log.warn(
+                    f'parameters of {missing} not available after '
+                    f'{self.params["parameter_timeout"]:g} s; recording without them '
+                    '(still trying)'
+                )
             self.param_warned = True
         if now >= self._next_graph:
             self._next_graph = now + 0.5
@@ -311,19 +333,23 @@ class Recorder(Subscriptions, RecordedParameters, Losses, Progress):
         except OSError:
             pass
         counts = ', '.join(f'{s.topic}={s.count}' for s in self.subs if s.count)
-        self.log.info(f'recorder finished ({self.stop_reason or "shutdown"}): '
-                      f'{md["message_count"]} messages in {self.output} [{counts}]')
+        self.log.info(
+            f'recorder finished ({self.stop_reason or "shutdown"}): '
+            f'{md["message_count"]} messages in {self.output} [{counts}]'
+        )
 
 
 def main(args=None):
     from .recorder.recover import recover_main
     from .usage import handle_help
+
     argv = sys.argv[1:] if args is None else list(args)
     if argv[:1] == ['--recover']:
         return recover_main(argv[1:])
-    if handle_help('recorder', args):   # -h / --help: usage, exit 0, no node, no bag folder
+    if handle_help('recorder', args):  # -h / --help: usage, exit 0, no node, no bag folder
         return 0
     from ..launch import apply_dds_profile
+
     profile, ours = apply_dds_profile()  # as the other nodes (process.run_node)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
@@ -341,8 +367,10 @@ def main(args=None):
     try:
         node = rclpy.create_node('recorder')
         if profile:
-            node.get_logger().info(f"Fast DDS profile {profile} "
-                                   f"({'0.25 s announcements, 0.1 s heartbeats' if ours else 'yours'})")
+            node.get_logger().info(
+                f"Fast DDS profile {profile} "
+                f"({'0.25 s announcements, 0.1 s heartbeats' if ours else 'yours'})"
+            )
         rec = Recorder(node)
         rec.run()
     except (KeyboardInterrupt, ExternalShutdownException):

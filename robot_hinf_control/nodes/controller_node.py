@@ -79,6 +79,7 @@ project's 2-vCPU VM the lockstep loop runs at 2.3-2.6x real time at 1 kHz, again
 for the same work in executor callbacks with typed messages (1.8x with the EventsExecutor).
 /diagnostics at 1 Hz (raw too). SIGINT and SIGTERM end the node with exit code 0.
 """
+
 import sys
 import time
 
@@ -101,13 +102,24 @@ from .inputs import REJECT_KINDS
 from .parameters import declare_table
 from .qos import data_qos, diagnostics_qos, loop_reader_qos
 
-STATE_LABELS = {LcState.PRIMARY_STATE_UNCONFIGURED: 'unconfigured',
-                LcState.PRIMARY_STATE_INACTIVE: 'inactive', LcState.PRIMARY_STATE_ACTIVE: 'active',
-                LcState.PRIMARY_STATE_FINALIZED: 'finalized'}
+STATE_LABELS = {
+    LcState.PRIMARY_STATE_UNCONFIGURED: 'unconfigured',
+    LcState.PRIMARY_STATE_INACTIVE: 'inactive',
+    LcState.PRIMARY_STATE_ACTIVE: 'active',
+    LcState.PRIMARY_STATE_FINALIZED: 'finalized',
+}
 
 
-class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Trajectories,
-                     ControllerDiagnostics, Configuration, LifecycleNode):
+class ControllerNode(
+    ControllerLoop,
+    StateIntake,
+    ControlStep,
+    Stopping,
+    Trajectories,
+    ControllerDiagnostics,
+    Configuration,
+    LifecycleNode,
+):
     """The controller; ``run()`` is its loop (returns on shutdown or when finalized). Its
     parts are the mixins of robot_hinf_control.nodes.controller; here are its construction,
     its lifecycle transitions and ``~/reset``.
@@ -120,8 +132,8 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
     ``autostart`` (default) configures and activates at start-up.
     """
 
-    guard_until_ns = -1   # end of a recapture's transfer, on the reference clock (motion.guard_until_ns)
-    last_cmd = None       # the encoded command of the last answered state (re-sent on a resend)
+    guard_until_ns = -1  # end of a recapture's transfer, on the reference clock (motion.guard_until_ns)
+    last_cmd = None  # the encoded command of the last answered state (re-sent on a resend)
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -134,10 +146,16 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
         self.values = declare_table(self, 'controller')
         qos = data_qos(self.values['qos_depth'])
         self.sub_state = self.create_subscription(
-            JointState, 'joint_states', lambda _m: None, loop_reader_qos(self.values['qos_depth']),
-            callback_group=ManualGroup(), raw=True)
+            JointState,
+            'joint_states',
+            lambda _m: None,
+            loop_reader_qos(self.values['qos_depth']),
+            callback_group=ManualGroup(),
+            raw=True,
+        )
         self.sub_traj = self.create_subscription(
-            JointTrajectory, '~/joint_trajectory', self._on_trajectory, 10)
+            JointTrajectory, '~/joint_trajectory', self._on_trajectory, 10
+        )
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'effort_commands', qos)
         self.pub_est = self.create_publisher(JointState, 'controller/parameter_estimates', qos)
         self.pub_ref = self.create_publisher(JointState, 'controller/reference', qos)
@@ -153,7 +171,7 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
         self.traj_rejects = KindLog(self.get_logger(), TRAJECTORY_REJECT_KINDS)
         self.events = {k: 0 for k in EVENT_KINDS}
         self._events_window = dict(self.events)
-        self.event_log = KindLog(self.get_logger(), ())   # throttled warnings of events
+        self.event_log = KindLog(self.get_logger(), ())  # throttled warnings of events
         self.active = False
         self.finalized = False
         self.steps = 0
@@ -168,7 +186,7 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
         self.last_x = None
         self._configure_error = ''
         if self.values['autostart']:
-            self._quiet_failure = True      # run_node prints the one line of a refused config
+            self._quiet_failure = True  # run_node prints the one line of a refused config
             self.trigger_configure()
             self._quiet_failure = False
             if self.law is None:
@@ -176,8 +194,10 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
             self.trigger_activate()
             self.get_logger().info('controller ready: kernels loaded, first evaluation done')
         else:
-            self.get_logger().info("controller unconfigured (autostart false): waiting for "
-                                   "'ros2 lifecycle set /controller configure'")
+            self.get_logger().info(
+                "controller unconfigured (autostart false): waiting for "
+                "'ros2 lifecycle set /controller configure'"
+            )
 
     # ------------------------------------------------------------------ lifecycle
     def lifecycle_label(self):
@@ -204,8 +224,10 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
         self.active = True
         self.need_start = True
         self.pending = None
-        self.get_logger().info('activated: the next state starts the reference where the arm is '
-                               f"(reference.source = {self.law.params['reference.source']})")
+        self.get_logger().info(
+            'activated: the next state starts the reference where the arm is '
+            f"(reference.source = {self.law.params['reference.source']})"
+        )
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state):
@@ -253,6 +275,7 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
         """Record an estimate reset in /parameter_events (the bag's trace of it: the analysis
         restarts the residual where the estimates jump back to thhat0)."""
         from rclpy.parameter import Parameter
+
         n = int(self.get_parameter('estimates_resets').value) + 1
         self._own_change = True
         try:
@@ -272,8 +295,7 @@ class ControllerNode(ControllerLoop, StateIntake, ControlStep, Stopping, Traject
         self.lock.reset()
         self._count_reset()
         response.success = True
-        response.message = (f'estimates reset to thhat0 ({self.law.n_estimates} values); '
-                            'stamp history cleared')
+        response.message = f'estimates reset to thhat0 ({self.law.n_estimates} values); stamp history cleared'
         self.get_logger().info('estimates reset to thhat0')
         return response
 

@@ -2,6 +2,7 @@
 (:class:`KindLog`), the one-line summary of a window of rejections, the /diagnostics levels and
 the running mean/max of a duration (:class:`Stats`).
 """
+
 import time
 
 

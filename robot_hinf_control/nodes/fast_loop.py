@@ -4,6 +4,7 @@ subscriptions that are invisible to the node's executor (:class:`ManualGroup`), 
 cadence. The 1 kHz loops take and publish serialized bytes (:mod:`robot_hinf_control.bag.cdr`)
 and never build Python message objects.
 """
+
 import time
 
 from rclpy.callback_groups import CallbackGroup
@@ -78,7 +79,7 @@ class FastLoop:
         info = res[1] if len(res) > 1 and isinstance(res[1], dict) else {}
         return res[0], info.get('publication_sequence_number'), info.get('source_timestamp')
 
-    SERVICE_SHARE = 0.1     # parameter/lifecycle/reset services get at most this share of the time
+    SERVICE_SHARE = 0.1  # parameter/lifecycle/reset services get at most this share of the time
 
     def service(self, executor, force=False):
         """One ``spin_once(0)`` of the node's executor, at most every ``slow_period`` s and at

@@ -3,14 +3,25 @@ names not controlled are ignored), validated, and packed into the state vector o
 docs/architecture.md (and back). rclpy-free: the nodes decode the bytes with
 :mod:`robot_hinf_control.bag.cdr` and judge the stamp with :mod:`robot_hinf_control.control.supervisor`.
 """
+
 import numpy as np
 
-REJECT_KINDS = ('oversized', 'malformed', 'non_finite', 'missing_name', 'duplicate_name',
-                'wrong_length', 'implausible', 'old_stamp', 'stamp_jump')
+REJECT_KINDS = (
+    'oversized',
+    'malformed',
+    'non_finite',
+    'missing_name',
+    'duplicate_name',
+    'wrong_length',
+    'implausible',
+    'old_stamp',
+    'stamp_jump',
+)
 
 
 def state_joint_names(model):
     from ..model.arm import JOINTS, MOTOR_JOINTS
+
     return JOINTS + MOTOR_JOINTS if model == 'elastic_2link' else JOINTS
 
 
@@ -33,8 +44,8 @@ def pack_state(position, velocity, block=None):
         return np.concatenate((position, velocity))
     out = np.empty(2 * n)
     for b in range(n // block):
-        out[2 * block * b:2 * block * b + block] = position[block * b:block * (b + 1)]
-        out[2 * block * b + block:2 * block * (b + 1)] = velocity[block * b:block * (b + 1)]
+        out[2 * block * b : 2 * block * b + block] = position[block * b : block * (b + 1)]
+        out[2 * block * b + block : 2 * block * (b + 1)] = velocity[block * b : block * (b + 1)]
     return out
 
 
@@ -45,8 +56,8 @@ def unpack_state(x, block=None):
     if block is None or block >= n:
         return x[:n], x[n:]
     nb = n // block
-    pos = np.concatenate([x[2 * block * b:2 * block * b + block] for b in range(nb)])
-    vel = np.concatenate([x[2 * block * b + block:2 * block * (b + 1)] for b in range(nb)])
+    pos = np.concatenate([x[2 * block * b : 2 * block * b + block] for b in range(nb)])
+    vel = np.concatenate([x[2 * block * b + block : 2 * block * (b + 1)] for b in range(nb)])
     return pos, vel
 
 
@@ -68,7 +79,7 @@ class StateMatcher:
     the state vector (blocks of ``block`` joints, :func:`pack_state`); ``check`` does both.
     """
 
-    CACHE = 64     # layouts whose permutation is kept
+    CACHE = 64  # layouts whose permutation is kept
 
     def __init__(self, names, block=None, on_ignored=None):
         self.names = tuple(names)
@@ -112,8 +123,9 @@ class StateMatcher:
             return None, None, kind
         n = len(names)
         if position.size != n or velocity.size != n or effort.size not in (0, n):
-            self.why = (f'{n} names, {position.size} positions, {velocity.size} velocities, '
-                        f'{effort.size} efforts')
+            self.why = (
+                f'{n} names, {position.size} positions, {velocity.size} velocities, {effort.size} efforts'
+            )
             return None, None, 'wrong_length'
         if perm is not None:
             position = position[perm]

@@ -9,12 +9,12 @@ an empty-array default (``kp: []``) is declared as a typed, empty array (rclpy w
 ``BYTE_ARRAY``). :func:`check_params_files` refuses a params file whose section rcl would
 silently ignore.
 """
+
 import array
 import math
 
 import numpy as np
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 
 from .. import params as P
@@ -27,30 +27,44 @@ _TYPES = {
     'double_array': (ParameterType.PARAMETER_DOUBLE_ARRAY, Parameter.Type.DOUBLE_ARRAY),
     'string_array': (ParameterType.PARAMETER_STRING_ARRAY, Parameter.Type.STRING_ARRAY),
 }
-_INT64_MAX = 2 ** 63 - 1
+_INT64_MAX = 2**63 - 1
 
 
 def descriptor_for(spec):
     """The ParameterDescriptor of one params.Param."""
-    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.type][0],
-                            description=spec.description, read_only=bool(spec.read_only))
+    d = ParameterDescriptor(
+        name=spec.name,
+        type=_TYPES[spec.type][0],
+        description=spec.description,
+        read_only=bool(spec.read_only),
+    )
     if spec.choices:
         d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
     if spec.lo is not None or spec.hi is not None:
         if spec.type == 'double':
-            d.floating_point_range = [FloatingPointRange(
-                from_value=float(spec.lo) if spec.lo is not None else -math.inf,
-                to_value=float(spec.hi) if spec.hi is not None else math.inf, step=0.0)]
+            d.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(spec.lo) if spec.lo is not None else -math.inf,
+                    to_value=float(spec.hi) if spec.hi is not None else math.inf,
+                    step=0.0,
+                )
+            ]
         elif spec.type == 'integer':
-            d.integer_range = [IntegerRange(
-                from_value=int(spec.lo) if spec.lo is not None else -_INT64_MAX,
-                to_value=int(spec.hi) if spec.hi is not None else _INT64_MAX, step=0)]
+            d.integer_range = [
+                IntegerRange(
+                    from_value=int(spec.lo) if spec.lo is not None else -_INT64_MAX,
+                    to_value=int(spec.hi) if spec.hi is not None else _INT64_MAX,
+                    step=0,
+                )
+            ]
         else:  # array bounds are checked by params.coerce (descriptors range scalars only)
-            d.additional_constraints = (d.additional_constraints + '; ' if d.additional_constraints
-                                        else '') + f'every value in [{spec.lo}, {spec.hi}]'
+            d.additional_constraints = (
+                d.additional_constraints + '; ' if d.additional_constraints else ''
+            ) + f'every value in [{spec.lo}, {spec.hi}]'
     if spec.length:
-        d.additional_constraints = (d.additional_constraints + '; ' if d.additional_constraints
-                                    else '') + spec.length
+        d.additional_constraints = (
+            d.additional_constraints + '; ' if d.additional_constraints else ''
+        ) + spec.length
     return d
 
 
@@ -64,7 +78,7 @@ def _coerced_override(node, spec):
     if spec.type == 'double' and t == Parameter.Type.INTEGER:
         return float(ov.value)
     if spec.type == 'integer' and t == Parameter.Type.DOUBLE:
-        return int(ov.value)   # a whole number: params.coerce refused 2.5 before
+        return int(ov.value)  # a whole number: params.coerce refused 2.5 before
     if spec.type == 'double_array' and t == Parameter.Type.INTEGER_ARRAY:
         return [float(v) for v in ov.value]
     if spec.type == 'double_array' and t in (Parameter.Type.DOUBLE, Parameter.Type.INTEGER):
@@ -72,7 +86,7 @@ def _coerced_override(node, spec):
     if spec.type == 'string_array' and t == Parameter.Type.STRING:
         return [ov.value]
     if spec.type.endswith('_array') and t == Parameter.Type.NOT_SET:
-        return []    # ``[]`` in a params file (``ros2 param dump`` of an empty array): untyped
+        return []  # ``[]`` in a params file (``ros2 param dump`` of an empty array): untyped
     return None
 
 
@@ -84,8 +98,11 @@ def unknown_overrides(node, table_name):
     """The params-file/``-p`` names given to ``node`` that its table does not have (a typo:
     ``gama``), sorted; rclpy would silently leave them undeclared."""
     known = {p.name for p in P.TABLES[table_name]}
-    return sorted(n for n in getattr(node, '_parameter_overrides', {})
-                  if n not in known and n not in ROS_OWNED and not n.startswith('qos_overrides.'))
+    return sorted(
+        n
+        for n in getattr(node, '_parameter_overrides', {})
+        if n not in known and n not in ROS_OWNED and not n.startswith('qos_overrides.')
+    )
 
 
 def declare_table(node, table_name):
@@ -97,15 +114,17 @@ def declare_table(node, table_name):
     """
     unknown = unknown_overrides(node, table_name)
     if unknown:
-        raise ValueError(f"unknown parameter '{table_name}.{unknown[0]}'"
-                         + (f" (and {', '.join(unknown[1:])})" if unknown[1:] else '')
-                         + f': not a parameter of {table_name} (misspelled?)')
+        raise ValueError(
+            f"unknown parameter '{table_name}.{unknown[0]}'"
+            + (f" (and {', '.join(unknown[1:])})" if unknown[1:] else '')
+            + f': not a parameter of {table_name} (misspelled?)'
+        )
     out = {}
     overrides = getattr(node, '_parameter_overrides', {})
     for spec in P.TABLES[table_name]:
         desc = descriptor_for(spec)
         coerced = _coerced_override(node, spec)
-        if spec.name in overrides and coerced != []:   # our message (naming the condition)
+        if spec.name in overrides and coerced != []:  # our message (naming the condition)
             P.coerce(table_name, spec.name, parameter_value(overrides[spec.name]))
         default = spec.default
         if coerced is not None:
@@ -113,8 +132,7 @@ def declare_table(node, table_name):
         else:
             value, ignore = default, False
         if isinstance(value, (list, tuple)) and len(value) == 0:
-            param = node.declare_parameter(spec.name, _TYPES[spec.type][1], desc,
-                                           ignore_override=ignore)
+            param = node.declare_parameter(spec.name, _TYPES[spec.type][1], desc, ignore_override=ignore)
             if param.type_ == Parameter.Type.NOT_SET:
                 # rclpy infers BYTE_ARRAY from [], so store the typed empty array directly.
                 empty = Parameter(spec.name, _TYPES[spec.type][1], [])
@@ -146,6 +164,7 @@ def check_params_files(argv):
     parameters under ``ros__parameters``. rcl silently ignores a section with that key
     misspelled, so the node would run its defaults; raises ValueError naming the key."""
     import yaml
+
     files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == '--params-file']
     for path in files:
         try:
@@ -158,5 +177,7 @@ def check_params_files(argv):
         for section, body in doc.items():
             extra = sorted(set(body) - {'ros__parameters'}) if isinstance(body, dict) else body
             if extra:
-                raise ValueError(f"params file {path}: section '{section}' holds {extra!r}: its "
-                                 "parameters belong under 'ros__parameters' (misspelled?)")
+                raise ValueError(
+                    f"params file {path}: section '{section}' holds {extra!r}: its "
+                    "parameters belong under 'ros__parameters' (misspelled?)"
+                )

@@ -1,6 +1,7 @@
 """The process of a fast-loop node: ``run_node`` (its ``main``: usage, the params files, rclpy,
 the stop signals, the DDS teardown), the stop flag its loop checks, the flush of the last samples.
 """
+
 import time
 
 import rclpy
@@ -10,7 +11,7 @@ from .parameters import check_params_files
 from .scheduling import reduce_timer_slack
 
 
-_STOP = []   # the signal that asked the process to stop (run_node's handler), if any
+_STOP = []  # the signal that asked the process to stop (run_node's handler), if any
 
 
 def ok(node):
@@ -27,6 +28,7 @@ def flush_publishers(node, publishers, timeout):
     """Before the node goes away: wait (at most ``timeout`` s in all) until every reliable
     subscriber has acknowledged every sample, so a slower recorder gets the last ones."""
     from rclpy.duration import Duration
+
     end = time.monotonic() + timeout
     for pub in publishers:
         left = max(end - time.monotonic(), 0.0)
@@ -37,7 +39,7 @@ def flush_publishers(node, publishers, timeout):
             return
 
 
-TEARDOWN_S = 10.0   # run_node: the longest the DDS teardown may take after the loop ended
+TEARDOWN_S = 10.0  # run_node: the longest the DDS teardown may take after the loop ended
 
 
 def run_node(make_node, name, args=None):
@@ -48,6 +50,7 @@ def run_node(make_node, name, args=None):
     ``-h`` / ``--help`` before any ``--ros-args``: usage (nodes/usage.py), exit 0, no node.
     """
     import sys
+
     rc = _before_init(name, args)
     if rc is not None:
         return rc
@@ -55,16 +58,18 @@ def run_node(make_node, name, args=None):
     # before the DDS participant exists: the graph's discovery and heartbeat settings, so a
     # node started by hand performs as under run_experiment (an explicit user profile wins)
     from ..launch import apply_dds_profile
+
     profile, ours = apply_dds_profile()
 
     from rclpy.executors import ExternalShutdownException
 
     if not _init(name, args):
         return 1
-    running = {}        # 'node', 'executor': what a signal wakes and the teardown destroys
+    running = {}  # 'node', 'executor': what a signal wakes and the teardown destroys
     _handle_signals(running)
     try:
         from rclpy.exceptions import ParameterException
+
         try:
             running['node'] = make_node()
         except (ValueError, ParameterException) as exc:
@@ -73,7 +78,7 @@ def run_node(make_node, name, args=None):
         _run(running, profile, ours)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:   # noqa: BLE001 - a publish racing the signal handler's shutdown
+    except Exception:  # noqa: BLE001 - a publish racing the signal handler's shutdown
         if rclpy.ok():
             raise
     finally:
@@ -86,6 +91,7 @@ def _before_init(name, args):
     params file whose structure is wrong; None to go on."""
     import sys
     from .usage import handle_help
+
     if handle_help(name, args):
         return 0
     try:
@@ -107,7 +113,7 @@ def _init(name, args):
     # samples) instead of rclpy shutting its context down under it
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except _rclpy.RCLError as exc:   # e.g. a params file rcl cannot parse (YAML aliases)
+    except _rclpy.RCLError as exc:  # e.g. a params file rcl cannot parse (YAML aliases)
         print(f'{name}: invalid configuration: ' + ' '.join(str(exc).split()), file=sys.stderr)
         return False
     return True
@@ -131,15 +137,17 @@ def _run(running, profile, ours):
     """The node built: its executor, then its loop until it ends; a stopped node flushes."""
     import gc
     from rclpy.executors import SingleThreadedExecutor
+
     node = running['node']
     if profile:
-        node.get_logger().info(f"Fast DDS profile {profile} "
-                               f"({'0.25 s announcements, 0.1 s heartbeats' if ours else 'yours'})")
+        node.get_logger().info(
+            f"Fast DDS profile {profile} ({'0.25 s announcements, 0.1 s heartbeats' if ours else 'yours'})"
+        )
     executor = running['executor'] = SingleThreadedExecutor()
     executor.add_node(node)
     reduce_timer_slack()
     gc.collect()
-    gc.freeze()      # start-up objects leave the collector: no long gen-2 pauses in the loop
+    gc.freeze()  # start-up objects leave the collector: no long gen-2 pauses in the loop
     node.run(executor)
     if _STOP and hasattr(node, 'flush_outputs'):
         node.flush_outputs()
@@ -150,6 +158,7 @@ def _teardown(executor, node):
     import os
     import signal
     import threading
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     # a node told to stop stops: the loop has ended and its last messages are flushed, so

@@ -3,12 +3,14 @@ slice for the loop's threads and SCHED_BATCH for the DDS timer threads; a higher
 non-critical process; 1 ns timer slack (docs/interfaces.md, "Realtime loop and failure
 handling", Scheduling).
 """
+
 import ctypes
 import struct
 
 
 def task_ids():
     import os
+
     try:
         return [int(t) for t in os.listdir('/proc/self/task')]
     except OSError:
@@ -16,10 +18,9 @@ def task_ids():
 
 
 # sched_setattr(2) has no wrapper in Python's os module; its number per architecture
-_SYS_SCHED_SETATTR = {'x86_64': 314, 'aarch64': 274, 'riscv64': 274, 'armv7l': 380,
-                      'i686': 351}
-_SCHED_ATTR = struct.Struct('IIQiIQQQII')   # struct sched_attr, SCHED_ATTR_SIZE_VER1 (56 bytes)
-SHORT_SLICE_NS = 100_000                    # the kernel's smallest custom slice (0.1 ms)
+_SYS_SCHED_SETATTR = {'x86_64': 314, 'aarch64': 274, 'riscv64': 274, 'armv7l': 380, 'i686': 351}
+_SCHED_ATTR = struct.Struct('IIQiIQQQII')  # struct sched_attr, SCHED_ATTR_SIZE_VER1 (56 bytes)
+SHORT_SLICE_NS = 100_000  # the kernel's smallest custom slice (0.1 ms)
 
 
 def short_slice(tids=None, slice_ns=SHORT_SLICE_NS):
@@ -35,6 +36,7 @@ def short_slice(tids=None, slice_ns=SHORT_SLICE_NS):
     is checked for a SCHED_OTHER slice), and the niceness stays what it was."""
     import os
     import platform
+
     nr = _SYS_SCHED_SETATTR.get(platform.machine())
     if nr is None:
         return 0
@@ -43,13 +45,14 @@ def short_slice(tids=None, slice_ns=SHORT_SLICE_NS):
     except OSError:
         return 0
     done = 0
-    for tid in (tids if tids is not None else task_ids()):
+    for tid in tids if tids is not None else task_ids():
         try:
             nice = os.getpriority(os.PRIO_PROCESS, tid)
         except OSError:
             continue
         buf = ctypes.create_string_buffer(
-            _SCHED_ATTR.pack(_SCHED_ATTR.size, 0, 0, nice, 0, int(slice_ns), 0, 0, 0, 0))
+            _SCHED_ATTR.pack(_SCHED_ATTR.size, 0, 0, nice, 0, int(slice_ns), 0, 0, 0, 0)
+        )
         if libc.syscall(nr, tid, buf, 0) == 0:
             done += 1
     return done
@@ -75,6 +78,7 @@ def batch(tid=0):
     preempted the loop thread in the middle of its period (SCHED_FIFO threads of equal
     priority do not preempt each other, which is much of why FIFO ran lockstep 2.3x faster)."""
     import os
+
     try:
         os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
         return True
@@ -94,6 +98,7 @@ def raise_priority(node, priority):
     its message arrives; the kernel's RT throttling (95 % by default) still leaves the others
     time, and every loop of this package blocks in a wait between steps."""
     import os
+
     if priority <= 0 or not hasattr(os, 'sched_setscheduler'):
         return 'normal'
     tids = task_ids()
@@ -103,8 +108,12 @@ def raise_priority(node, priority):
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
         except (OSError, ValueError) as exc:
             failed = exc
-    if failed is not None and len(tids) == 1 or failed is not None and \
-            os.sched_getscheduler(0) != os.SCHED_FIFO:
+    if (
+        failed is not None
+        and len(tids) == 1
+        or failed is not None
+        and os.sched_getscheduler(0) != os.SCHED_FIFO
+    ):
         timers = [t for t in tids if _thread_name(t).startswith(TIMER_THREADS)]
         for tid in timers:
             batch(tid)
@@ -114,10 +123,13 @@ def raise_priority(node, priority):
                 f'realtime_priority {priority}: SCHED_FIFO not allowed here ({failed}); '
                 f'running at normal priority with a {SHORT_SLICE_NS // 1000} us scheduler '
                 f'slice for {n} threads (wakes ahead of CPU hogs, no extra CPU share), '
-                f'SCHED_BATCH for {len(timers)} DDS timer threads')
+                f'SCHED_BATCH for {len(timers)} DDS timer threads'
+            )
             return 'short_slice'
-        node.get_logger().warning(f'realtime_priority {priority}: SCHED_FIFO not allowed here '
-                                  f'({failed}); running at normal priority')
+        node.get_logger().warning(
+            f'realtime_priority {priority}: SCHED_FIFO not allowed here '
+            f'({failed}); running at normal priority'
+        )
         return 'normal'
     node.get_logger().info(f'SCHED_FIFO priority {priority} for {len(tids)} threads')
     return 'fifo'
@@ -129,6 +141,7 @@ def lower_priority(node, niceness):
     non-critical process (the recorder) yields the CPU to a control loop at normal
     priority. Needs no permission (lowering one's priority is always allowed). Logs once."""
     import os
+
     if niceness <= 0 or not hasattr(os, 'setpriority'):
         return False
     try:

@@ -8,6 +8,7 @@ The parameter list is rendered from the declarative table ``robot_hinf_control.p
 Only the arguments before the first ``--ros-args`` count: ``--ros-args -p name:=--help`` or a
 remapping that happens to contain ``-h`` is left to rclpy.
 """
+
 from __future__ import annotations
 
 import sys
@@ -22,31 +23,39 @@ NODES = {
         'sim_node',
         'the simulated rigid or elastic two-link arm (plant of robot_hinf_control.model.plant)',
         ['effort_commands (std_msgs/Float64MultiArray)'],
-        ['joint_states (sensor_msgs/JointState)',
-         'disturbance (sensor_msgs/JointState)',
-         'sim/true_parameters (sensor_msgs/JointState, transient-local)',
-         '/clock (rosgraph_msgs/Clock, if publish_clock)',
-         '/diagnostics (diagnostic_msgs/DiagnosticArray, about 1 Hz)'],
+        [
+            'joint_states (sensor_msgs/JointState)',
+            'disturbance (sensor_msgs/JointState)',
+            'sim/true_parameters (sensor_msgs/JointState, transient-local)',
+            '/clock (rosgraph_msgs/Clock, if publish_clock)',
+            '/diagnostics (diagnostic_msgs/DiagnosticArray, about 1 Hz)',
+        ],
     ),
     'controller': (
         'controller_node',
         'the adaptive nonlinear H-infinity controller (Theorem 1 / 2) and its baselines',
         ['joint_states (sensor_msgs/JointState)'],
-        ['effort_commands (std_msgs/Float64MultiArray)',
-         'controller/parameter_estimates (sensor_msgs/JointState)',
-         'controller/reference (sensor_msgs/JointState)',
-         'controller/tracking_error (sensor_msgs/JointState)',
-         '/diagnostics (diagnostic_msgs/DiagnosticArray, about 1 Hz)',
-         'service ~/reset (std_srvs/Trigger)'],
+        [
+            'effort_commands (std_msgs/Float64MultiArray)',
+            'controller/parameter_estimates (sensor_msgs/JointState)',
+            'controller/reference (sensor_msgs/JointState)',
+            'controller/tracking_error (sensor_msgs/JointState)',
+            '/diagnostics (diagnostic_msgs/DiagnosticArray, about 1 Hz)',
+            'service ~/reset (std_srvs/Trigger)',
+        ],
     ),
     'recorder': (
         'bag_recorder',
         'records the contract topics into a rosbag2 (Jazzy) MCAP bag folder',
-        ['joint_states, effort_commands, disturbance, sim/true_parameters, '
-         'controller/parameter_estimates, controller/reference, controller/tracking_error, '
-         '/diagnostics, /clock, /parameter_events (raw bytes; or the `topics` parameter)'],
-        ['the bag folder <output>/ (<name>_0.mcap, metadata.yaml); reads the parameters of '
-         'the sim and controller nodes into custom_data'],
+        [
+            'joint_states, effort_commands, disturbance, sim/true_parameters, '
+            'controller/parameter_estimates, controller/reference, controller/tracking_error, '
+            '/diagnostics, /clock, /parameter_events (raw bytes; or the `topics` parameter)'
+        ],
+        [
+            'the bag folder <output>/ (<name>_0.mcap, metadata.yaml); reads the parameters of '
+            'the sim and controller nodes into custom_data'
+        ],
     ),
 }
 
@@ -98,11 +107,9 @@ def parameter_lines(node: str) -> list[str]:
 
 def usage_text(node: str) -> str:
     exe, summary, subs, pubs = NODES[node]
-    example = {'sim': 'mode:=lockstep', 'controller': 'gamma:=0.3',
-               'recorder': 'output:=bags/manual'}[node]
+    example = {'sim': 'mode:=lockstep', 'controller': 'gamma:=0.3', 'recorder': 'output:=bags/manual'}[node]
     lines = [
-        f'usage: {exe} [-h|--help] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] '
-        '[-r FROM:=TO ...]]',
+        f'usage: {exe} [-h|--help] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]',
         '',
         f'{exe} (ROS 2 node `{node}`): {summary}.',
         '',
@@ -110,15 +117,18 @@ def usage_text(node: str) -> str:
         f'  {exe} --ros-args -p {example}',
         f'  {exe} --ros-args --params-file config/paper_rigid.yaml   '
         f'(section `{node}:` / `/**:` with ros__parameters)',
-        *(['"live" parameters can also be changed while running (ros2 param set '
-           f'/{node} NAME VALUE); read-only ones only at start.']
-          if any(not p.read_only for p in P.TABLES[node]) else
-          ['Every parameter is read-only: it is read once at start.']),
+        *(
+            [
+                '"live" parameters can also be changed while running (ros2 param set '
+                f'/{node} NAME VALUE); read-only ones only at start.'
+            ]
+            if any(not p.read_only for p in P.TABLES[node])
+            else ['Every parameter is read-only: it is read once at start.']
+        ),
         '',
         'topics (relative names: namespaces and remapping apply):',
         '  subscribes: ' + ('\n              '.join(subs)),
-        ('  writes:     ' if node == 'recorder' else '  publishes:  ') +
-        ('\n              '.join(pubs)),
+        ('  writes:     ' if node == 'recorder' else '  publishes:  ') + ('\n              '.join(pubs)),
         '',
         f'parameters ({len(P.TABLES[node])}):',
         *parameter_lines(node),

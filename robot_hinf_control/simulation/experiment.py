@@ -5,6 +5,7 @@ integrator, :mod:`robot_hinf_control.simulation.simulate`, sampled variant by de
 process, written to a bag in the exact format of the recorder (interfaces.md), so every
 downstream tool treats both alike.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -37,16 +38,18 @@ def config_dirs() -> list[str]:
     share folder of every ament prefix (colcon: ``<prefix>/share/robot_hinf_control/config``),
     of the install prefix this module lies in and of ``sys.prefix`` (a pip install)."""
     import sys
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))   # the package's root
+
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the package's root
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     up = here
-    for _ in range(5):            # <prefix>/lib/python3.X/site-packages/robot_hinf_control
+    for _ in range(5):  # <prefix>/lib/python3.X/site-packages/robot_hinf_control
         up = os.path.dirname(up)
         prefixes.append(up)
     prefixes.append(sys.prefix)
     out: list[str] = []
-    for d in [os.path.join(os.path.dirname(here), 'config')] + \
-            [os.path.join(p, 'share', PACKAGE, 'config') for p in prefixes]:
+    for d in [os.path.join(os.path.dirname(here), 'config')] + [
+        os.path.join(p, 'share', PACKAGE, 'config') for p in prefixes
+    ]:
         if os.path.isdir(d) and d not in out:
             out.append(d)
     return out
@@ -65,8 +68,10 @@ def find_config(path: str | os.PathLike[str]) -> str:
         for n in names:
             if os.path.isfile(os.path.join(d, n)):
                 return os.path.join(d, n)
-    raise ValueError(f"cannot read config {path}: no such file here nor among the shipped "
-                     f"configs ({', '.join(dirs) or 'none installed'})")
+    raise ValueError(
+        f"cannot read config {path}: no such file here nor among the shipped "
+        f"configs ({', '.join(dirs) or 'none installed'})"
+    )
 
 
 def load_config(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
@@ -88,8 +93,10 @@ def load_config(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
         body = body or {}
         if not isinstance(body, dict) or set(body) - {'ros__parameters'}:
             extra = sorted(set(body) - {'ros__parameters'}) if isinstance(body, dict) else body
-            raise ValueError(f"config {path}: section '{node}' holds {extra!r}: its parameters "
-                             "belong under 'ros__parameters' (misspelled?)")
+            raise ValueError(
+                f"config {path}: section '{node}' holds {extra!r}: its parameters "
+                "belong under 'ros__parameters' (misspelled?)"
+            )
         cfg[name] = P.flatten_params(body.get('ros__parameters') or {})
     return cfg
 
@@ -106,16 +113,16 @@ def parse_set(items: Iterable[str] | None) -> dict[str, dict[str, Any]]:
     return out
 
 
-def merge(cfg: Mapping[str, Params], overrides: Mapping[str, Params] | None
-          ) -> dict[str, dict[str, Any]]:
+def merge(cfg: Mapping[str, Params], overrides: Mapping[str, Params] | None) -> dict[str, dict[str, Any]]:
     out = {n: dict(cfg.get(n, {})) for n in NODES}
     for n, d in (overrides or {}).items():
         out[n].update(d)
     return out
 
 
-def resolved(cfg: Mapping[str, Params], duration: float | None = None
-             ) -> tuple[dict[str, Any], dict[str, Any]]:
+def resolved(
+    cfg: Mapping[str, Params], duration: float | None = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """Resolve both nodes' parameters against the table (type and range checks)."""
     sim = P.resolve('sim', cfg['sim'])
     ctrl = P.resolve('controller', cfg['controller'])
@@ -146,8 +153,10 @@ def check_output(output_dir: str, force: bool = False) -> None:
             raise ValueError(f'output {output_dir} exists and is not a folder')
         return
     if not force:
-        raise ValueError(f'output folder {output_dir} exists and is not empty '
-                         '(--force writes into it, replacing the bag there)')
+        raise ValueError(
+            f'output folder {output_dir} exists and is not empty '
+            '(--force writes into it, replacing the bag there)'
+        )
     for f in os.listdir(output_dir):
         p = os.path.join(output_dir, f)
         if os.path.isfile(p) and (f in BAG_FILES or '.mcap' in f):
@@ -155,13 +164,21 @@ def check_output(output_dir: str, force: bool = False) -> None:
 
 
 def params_yaml(params: Params) -> str:
-    return yaml.safe_dump({k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()},
-                          sort_keys=True, default_flow_style=None)
+    return yaml.safe_dump(
+        {k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()},
+        sort_keys=True,
+        default_flow_style=None,
+    )
 
 
-def run_offline(config_path: str, output_dir: str, duration: float | None = None,
-                overrides: Mapping[str, Params] | None = None, variant: str = 'sampled',
-                force: bool | None = None) -> tuple[str, Metrics, SimResult]:
+def run_offline(
+    config_path: str,
+    output_dir: str,
+    duration: float | None = None,
+    overrides: Mapping[str, Params] | None = None,
+    variant: str = 'sampled',
+    force: bool | None = None,
+) -> tuple[str, Metrics, SimResult]:
     """Simulate in-process and write the bag; returns (bag folder, Metrics, SimResult).
 
     ``force``: None (library default) writes into ``output_dir`` as it is; False refuses an
@@ -206,55 +223,55 @@ def divergence_line(res: SimResult) -> str | None:
 
 def score(res: SimResult, plant: SimPlant, law: Law) -> Metrics:
     """Metrics of a SimResult (storage function from the true plant parameters)."""
-    p_true = plant.true_for(cast('UrdfLaw', law).model_labels) if getattr(law, 'urdf', False) \
-        else plant.p
+    p_true = plant.true_for(cast('UrdfLaw', law).model_labels) if getattr(law, 'urdf', False) else plant.p
     v = storage_series(law, res.x, res.ref, res.thhat, p_true) if law.has_storage else None
-    m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v,
-                        iz=res.iz, iw=res.iw)
+    m = compute_metrics(res.t, res.e1, res.e2, res.u, res.w, gamma=law.gamma, v=v, iz=res.iz, iw=res.iw)
     m.diverged_at = res.extra.get('diverged_at')
     return m
 
 
-def write_bag(folder: str, res: SimResult, plant: SimPlant, law: Law, sim_params: Params,
-              ctrl_params: Params) -> str:
+def write_bag(
+    folder: str, res: SimResult, plant: SimPlant, law: Law, sim_params: Params, ctrl_params: Params
+) -> str:
     """Write a SimResult as the recorder would have recorded it (docs/architecture.md):
     one message per topic and control step, log time = the step's simulation time;
     effort_commands labelled with the stamp of the state they answer (``stamp_ns``), as the
     controller node's."""
     from ..bag.writer import BagWriter
     from ..bag import cdr
+
     t = res.t_ns
-    nu = res.u.shape[1]                  # actuated joints (2, or n of a URDF arm)
+    nu = res.u.shape[1]  # actuated joints (2, or n of a URDF arm)
     applied = np.vstack([np.zeros((1, nu)), res.u[:-1]])  # u_{k-1} acts over the period ending at t_k
     efforts = plant.joint_efforts(res.x, applied)
     if plant.elastic:
         pos = np.hstack([res.x[:, 0:2], res.x[:, 4:6]])
         vel = np.hstack([res.x[:, 2:4], res.x[:, 6:8]])
     else:
-        n = res.x.shape[1] // 2          # rigid: x = (q, q') of n joints
-        pos, vel = res.x[:, 0:n], res.x[:, n:2 * n]
+        n = res.x.shape[1] // 2  # rigid: x = (q, q') of n joints
+        pos, vel = res.x[:, 0:n], res.x[:, n : 2 * n]
     link = list(plant.link_joints)
     bw = BagWriter(folder, exist_ok=True)
     labels, values = plant.true_parameters()
     bw.add_topic('/sim/true_parameters', 'sensor_msgs/msg/JointState', qos='transient_local', depth=1)
-    bw.write_raw('/sim/true_parameters', cdr.encode_joint_state(int(t[0]), list(labels), values, [], []),
-                 int(t[0]))
+    bw.write_raw(
+        '/sim/true_parameters', cdr.encode_joint_state(int(t[0]), list(labels), values, [], []), int(t[0])
+    )
     bw.write_joint_states('/joint_states', t, list(plant.joint_names), pos, vel, efforts)
     # stamped like the controller's (cdr.CommandEncoder): each command answers the state of
     # its stamp, so a bag pairs commands and states the same way, offline or from the graph
     enc = cdr.CommandEncoder(nu)
     commands = b''.join(enc.encode(int(s), u) for s, u in zip(t, res.u))
     bw.add_topic('/effort_commands', 'std_msgs/msg/Float64MultiArray')
-    bw.write_batch('/effort_commands',
-                   np.frombuffer(commands, dtype=np.uint8).reshape(t.size, enc.length), t)
+    bw.write_batch('/effort_commands', np.frombuffer(commands, dtype=np.uint8).reshape(t.size, enc.length), t)
     bw.write_joint_states('/disturbance', t, list(plant.disturbance_names), None, None, res.w)
     if law.n_estimates:
         bw.write_joint_states('/controller/parameter_estimates', t, list(law.labels), res.thhat)
     bw.write_joint_states('/controller/reference', t, link, res.ref[:, 0], res.ref[:, 1], res.ref[:, 2])
     bw.write_joint_states('/controller/tracking_error', t, link, res.e1, res.e2)
     from ..model.urdf_model import urdf_text_of
-    custom = {'sim_parameters': params_yaml(sim_params),
-              'controller_parameters': params_yaml(ctrl_params)}
+
+    custom = {'sim_parameters': params_yaml(sim_params), 'controller_parameters': params_yaml(ctrl_params)}
     for node, params in (('sim', sim_params), ('controller', ctrl_params)):
         xml = urdf_text_of(params)
         if xml:

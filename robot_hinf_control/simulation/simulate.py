@@ -12,6 +12,7 @@ R(t) + S(t) = 0 up to integration error; recorded as ``SimResult.slack``.
 A run records N + 1 samples k = 0..N (t_N = duration); the command of the last sample is
 computed and reported but not applied. The loop itself is one numba kernel per chunk.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -37,11 +38,31 @@ CHUNK = 20000  # samples per numba call: bounds the memory of precomputed refere
 
 
 @kernel
-def _sampled_chunk(model_id: int, law_id: int, x: FloatArray, th: FloatArray, p: FloatArray, gains: FloatArray,
-                   const: FloatArray, refs: FloatArray, ws: FloatArray, dt: float, substeps: int,
-                   law_limit: FloatArray, plant_limit: FloatArray, max_delta: float, freeze: int,
-                   u_prev: FloatArray, recap: float, guard: int, guard_cap: float,
-                   X: FloatArray, U: FloatArray, TH: FloatArray, last_applied: int) -> int:
+def _sampled_chunk(
+    model_id: int,
+    law_id: int,
+    x: FloatArray,
+    th: FloatArray,
+    p: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    refs: FloatArray,
+    ws: FloatArray,
+    dt: float,
+    substeps: int,
+    law_limit: FloatArray,
+    plant_limit: FloatArray,
+    max_delta: float,
+    freeze: int,
+    u_prev: FloatArray,
+    recap: float,
+    guard: int,
+    guard_cap: float,
+    X: FloatArray,
+    U: FloatArray,
+    TH: FloatArray,
+    last_applied: int,
+) -> int:
     """The controller's limits and anti-windup (actuation.limit_command, §1.6), then the
     plant's own effort limit; ``u_prev`` carries the last command across chunks. Returns the
     sample count done: fewer than the chunk's when a link error beyond ``recap`` (> 0) asks
@@ -78,14 +99,27 @@ def _sampled_chunk(model_id: int, law_id: int, x: FloatArray, th: FloatArray, p:
 
 
 @kernel
-def _closed_loop_rhs(model_id: int, law_id: int, nx: int, ns: int, z: FloatArray, ref: FloatArray, w: FloatArray,
-                     p: FloatArray, gains: FloatArray, const: FloatArray, limit: FloatArray, thtrue: FloatArray, dz: FloatArray,
-                     u: FloatArray) -> None:
+def _closed_loop_rhs(
+    model_id: int,
+    law_id: int,
+    nx: int,
+    ns: int,
+    z: FloatArray,
+    ref: FloatArray,
+    w: FloatArray,
+    p: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    limit: FloatArray,
+    thtrue: FloatArray,
+    dz: FloatArray,
+    u: FloatArray,
+) -> None:
     """d/dt of (x, thhat, Iz, Iw[, S]) with the law evaluated at this stage; ns = 1 appends the
     slack integrand of storage.law_slack (verification mode), ns = 0 leaves it out."""
     nth = z.size - nx - 2 - ns
     x = z[0:nx]
-    th = z[nx:nx + nth]
+    th = z[nx : nx + nth]
     thdot = np.zeros(nth)
     evaluate_law(law_id, x, ref, th, gains, const, u, thdot)
     saturate(u, limit)
@@ -108,10 +142,29 @@ def _closed_loop_rhs(model_id: int, law_id: int, nx: int, ns: int, z: FloatArray
 
 
 @kernel
-def _continuous_chunk(model_id: int, law_id: int, nx: int, ns: int, z: FloatArray, p: FloatArray, gains: FloatArray,
-                      const: FloatArray, thtrue: FloatArray, refs: FloatArray, ws: FloatArray, dt: float, substeps: int,
-                      limit: FloatArray, X: FloatArray, U: FloatArray, TH: FloatArray, IZ: FloatArray, IW: FloatArray, SL: FloatArray,
-                      last_applied: int) -> None:
+def _continuous_chunk(
+    model_id: int,
+    law_id: int,
+    nx: int,
+    ns: int,
+    z: FloatArray,
+    p: FloatArray,
+    gains: FloatArray,
+    const: FloatArray,
+    thtrue: FloatArray,
+    refs: FloatArray,
+    ws: FloatArray,
+    dt: float,
+    substeps: int,
+    limit: FloatArray,
+    X: FloatArray,
+    U: FloatArray,
+    TH: FloatArray,
+    IZ: FloatArray,
+    IW: FloatArray,
+    SL: FloatArray,
+    last_applied: int,
+) -> None:
     """refs/ws on the half-substep grid: index 2*substeps*k + m is t_k + m h/2.
 
     z = (x, thhat, Iz, Iw) or, with ns = 1, (x, thhat, Iz, Iw, S) recorded into SL."""
@@ -128,33 +181,38 @@ def _continuous_chunk(model_id: int, law_id: int, nx: int, ns: int, z: FloatArra
     th = np.empty(nth)
     for k in range(n):
         X[k, :] = z[0:nx]
-        TH[k, :] = z[nx:nx + nth]
+        TH[k, :] = z[nx : nx + nth]
         IZ[k] = z[nx + nth]
         IW[k] = z[nx + nth + 1]
         if ns:
             SL[k] = z[nx + nth + 2]
         base = 2 * substeps * k
-        _closed_loop_rhs(model_id, law_id, nx, ns, z, refs[base], ws[base], p, gains, const, limit,
-                         thtrue, k1, u)
+        _closed_loop_rhs(
+            model_id, law_id, nx, ns, z, refs[base], ws[base], p, gains, const, limit, thtrue, k1, u
+        )
         U[k, :] = u
         if k == n - 1 and last_applied == 0:
             break
         for m in range(substeps):
             i0 = base + 2 * m
-            _closed_loop_rhs(model_id, law_id, nx, ns, z, refs[i0], ws[i0], p, gains, const, limit,
-                             thtrue, k1, u)
+            _closed_loop_rhs(
+                model_id, law_id, nx, ns, z, refs[i0], ws[i0], p, gains, const, limit, thtrue, k1, u
+            )
             for i in range(nz):
                 tmp[i] = z[i] + 0.5 * h * k1[i]
-            _closed_loop_rhs(model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
-                             limit, thtrue, k2, u)
+            _closed_loop_rhs(
+                model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const, limit, thtrue, k2, u
+            )
             for i in range(nz):
                 tmp[i] = z[i] + 0.5 * h * k2[i]
-            _closed_loop_rhs(model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const,
-                             limit, thtrue, k3, u)
+            _closed_loop_rhs(
+                model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const, limit, thtrue, k3, u
+            )
             for i in range(nz):
                 tmp[i] = z[i] + h * k3[i]
-            _closed_loop_rhs(model_id, law_id, nx, ns, tmp, refs[i0 + 2], ws[i0 + 2], p, gains, const,
-                             limit, thtrue, k4, u)
+            _closed_loop_rhs(
+                model_id, law_id, nx, ns, tmp, refs[i0 + 2], ws[i0 + 2], p, gains, const, limit, thtrue, k4, u
+            )
             for i in range(nz):
                 z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(nth):
@@ -169,13 +227,13 @@ class SimResult:
     """Sampled series of one run; row k is the sample at t_ns[k]."""
 
     t_ns: IntArray
-    x: FloatArray            # (N+1, nx) plant state
-    u: FloatArray            # (N+1, 2) command computed at t_k (applied over [t_k, t_k+1))
-    thhat: FloatArray        # (N+1, n_est) estimates that produced u_k
-    ref: FloatArray          # (N+1, 5, 2)
-    w: FloatArray            # (N+1, nw) disturbance at t_k
+    x: FloatArray  # (N+1, nx) plant state
+    u: FloatArray  # (N+1, 2) command computed at t_k (applied over [t_k, t_k+1))
+    thhat: FloatArray  # (N+1, n_est) estimates that produced u_k
+    ref: FloatArray  # (N+1, 5, 2)
+    w: FloatArray  # (N+1, nw) disturbance at t_k
     variant: str
-    iz: FloatArray | None = None    # continuous variant: int_0^t |z|^2 (RK4 state)
+    iz: FloatArray | None = None  # continuous variant: int_0^t |z|^2 (RK4 state)
     iw: FloatArray | None = None
     slack: FloatArray | None = None  # continuous variant with slack=True: S(t) of §5 (RK4 state)
     extra: dict[str, Any] = field(default_factory=dict)
@@ -192,7 +250,7 @@ class SimResult:
     @property
     def e2(self) -> FloatArray:
         n = self.ref.shape[2]
-        return self.x[:, n:2 * n] - self.ref[:, 1, :]
+        return self.x[:, n : 2 * n] - self.ref[:, 1, :]
 
 
 def sample_times_ns(duration: float, period_ns: int) -> IntArray:
@@ -209,7 +267,7 @@ def run_reference(law: Law, x0: ArrayLike, reference: Reference | None = None) -
         return reference
     n = len(law.joint_names)
     x0 = np.asarray(x0, dtype=float)
-    v0 = x0[n:2 * n] if x0.size >= 2 * n else None
+    v0 = x0[n : 2 * n] if x0.size >= 2 * n else None
     return planner.initial_reference(law, 0.0, x0[:n], v0)[0]
 
 
@@ -217,14 +275,25 @@ def _controller_limits(plant: SimPlant, law: Law) -> tuple[FloatArray, FloatArra
     """(law limit, plant limit, max change per period, freeze flag, previous-command buffer)."""
     delta = rate_delta(law.params, plant.dt)
     n = len(law.joint_names)
-    return (np.asarray(law.effort_limit, dtype=float), np.asarray(plant.effort_limit, dtype=float),
-            delta, ANTI_WINDUP[law.params.get('anti_windup', 'freeze')],
-            np.full(n, np.nan) if delta > 0 else np.zeros(0))
+    return (
+        np.asarray(law.effort_limit, dtype=float),
+        np.asarray(plant.effort_limit, dtype=float),
+        delta,
+        ANTI_WINDUP[law.params.get('anti_windup', 'freeze')],
+        np.full(n, np.nan) if delta > 0 else np.zeros(0),
+    )
 
 
-def simulate(plant: SimPlant, law: Law, duration: float, variant: str = 'sampled',
-             x0: ArrayLike | None = None, thhat0: ArrayLike | None = None, slack: bool = False,
-             reference: Reference | None = None) -> SimResult:
+def simulate(
+    plant: SimPlant,
+    law: Law,
+    duration: float,
+    variant: str = 'sampled',
+    x0: ArrayLike | None = None,
+    thhat0: ArrayLike | None = None,
+    slack: bool = False,
+    reference: Reference | None = None,
+) -> SimResult:
     """Run the closed loop of ``plant`` (plant.Plant) and ``law`` (laws.Law) offline.
 
     ``slack=True`` (continuous variant only, verification): integrate the slack S of §5 in
@@ -235,19 +304,22 @@ def simulate(plant: SimPlant, law: Law, duration: float, variant: str = 'sampled
         raise ValueError(f"variant must be 'sampled' or 'continuous', got {variant!r}")
     if plant.model_id < 0 or law.law_id < 0:
         if variant != 'sampled':
-            raise ValueError('model urdf runs the sampled variant only (Pinocchio is called '
-                             'from Python, not inside the compiled RK4 loop)')
+            raise ValueError(
+                'model urdf runs the sampled variant only (Pinocchio is called '
+                'from Python, not inside the compiled RK4 loop)'
+            )
         return simulate_stepwise(plant, law, duration, x0, thhat0, reference)
     if slack and variant != 'continuous':
-        raise ValueError("slack=True needs the continuous variant (the identity of §5 holds "
-                         "only in continuous time)")
+        raise ValueError(
+            "slack=True needs the continuous variant (the identity of §5 holds only in continuous time)"
+        )
     t_ns = sample_times_ns(duration, plant.period_ns)
     n = t_ns.size
     dt = plant.dt
     x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
     track = run_reference(law, x, reference)
-    guard_ns = -1                  # a first plan adapts freely (planner.guard_until_ns)
+    guard_ns = -1  # a first plan adapts freely (planner.guard_until_ns)
     cap = planner.guard_rate(law)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
@@ -278,11 +350,31 @@ def simulate(plant: SimPlant, law: Law, duration: float, variant: str = 'sampled
             k = start
             while k < stop:
                 guard = int(np.count_nonzero(t_ns[k:stop] < guard_ns))
-                done = _sampled_chunk(plant.model_id, law.law_id, x, th, plant.p, law.gains,
-                                      law.const, ref_all[k:stop], w_all[k:stop], dt,
-                                      plant.substeps, law_limit, plant_limit, max_delta, freeze,
-                                      u_prev, recap, guard, cap, X[k:stop], U[k:stop], TH[k:stop],
-                                      last)
+                done = _sampled_chunk(
+                    plant.model_id,
+                    law.law_id,
+                    x,
+                    th,
+                    plant.p,
+                    law.gains,
+                    law.const,
+                    ref_all[k:stop],
+                    w_all[k:stop],
+                    dt,
+                    plant.substeps,
+                    law_limit,
+                    plant_limit,
+                    max_delta,
+                    freeze,
+                    u_prev,
+                    recap,
+                    guard,
+                    cap,
+                    X[k:stop],
+                    U[k:stop],
+                    TH[k:stop],
+                    last,
+                )
                 k += done
                 if k < stop:
                     # a link error beyond recapture_error: re-plan from where the arm is
@@ -292,23 +384,55 @@ def simulate(plant: SimPlant, law: Law, duration: float, variant: str = 'sampled
                     recaptures.append(float(t[k]))
                     ref_all[k:stop] = track.eval_many(t[k:stop])
         else:
-            assert iz is not None and iw is not None and sl is not None   # set above
+            assert iz is not None and iw is not None and sl is not None  # set above
             s = plant.substeps
             m = stop - start
             # half-substep grid from t_start to t_{stop-1} + dt (one extra period when last)
             fine = t[start] + np.arange(2 * s * m + 1) * (dt / (2 * s))
             refs = track.eval_many(fine)
             ws = plant.disturbance.eval_many(fine)
-            _continuous_chunk(plant.model_id, law.law_id, plant.nx, ns, z, plant.p, law.gains,
-                              law.const, thtrue, refs, ws, dt, s, limit, X[start:stop], U[start:stop],
-                              TH[start:stop], iz[start:stop], iw[start:stop],
-                              sl[start:stop] if ns else sl, last)
-    res = SimResult(t_ns=t_ns, x=X, u=U, thhat=TH, ref=ref_all, w=w_all, variant=variant,
-                    iz=iz, iw=iw, slack=sl if ns else None)
+            _continuous_chunk(
+                plant.model_id,
+                law.law_id,
+                plant.nx,
+                ns,
+                z,
+                plant.p,
+                law.gains,
+                law.const,
+                thtrue,
+                refs,
+                ws,
+                dt,
+                s,
+                limit,
+                X[start:stop],
+                U[start:stop],
+                TH[start:stop],
+                iz[start:stop],
+                iw[start:stop],
+                sl[start:stop] if ns else sl,
+                last,
+            )
+    res = SimResult(
+        t_ns=t_ns,
+        x=X,
+        u=U,
+        thhat=TH,
+        ref=ref_all,
+        w=w_all,
+        variant=variant,
+        iz=iz,
+        iw=iw,
+        slack=sl if ns else None,
+    )
     if recaptures:
         res.extra['recaptures'] = recaptures
-    return _cut_at_divergence(res, float(plant.params.get('runaway_velocity', 0.0)),
-                              float(plant.params.get('runaway_position', 0.0)))
+    return _cut_at_divergence(
+        res,
+        float(plant.params.get('runaway_velocity', 0.0)),
+        float(plant.params.get('runaway_position', 0.0)),
+    )
 
 
 def _cut_at_divergence(res: SimResult, max_velocity: float = 0.0, max_position: float = 0.0) -> SimResult:
@@ -316,16 +440,17 @@ def _cut_at_divergence(res: SimResult, max_velocity: float = 0.0, max_position: 
     the actuators saturated, runs away: keep the samples before the first non-finite one or the
     first with a joint faster than ``max_velocity`` (the sim node's ``runaway_velocity`` rule,
     plant.Plant.runaway) and say when it happened in ``extra``."""
-    finite = np.isfinite(res.x).all(axis=1) & np.isfinite(res.u).all(axis=1) \
-        & np.isfinite(res.thhat).all(axis=1)
+    finite = (
+        np.isfinite(res.x).all(axis=1) & np.isfinite(res.u).all(axis=1) & np.isfinite(res.thhat).all(axis=1)
+    )
     if max_velocity > 0:
         nb = res.x.shape[1] // 4
-        vel = np.concatenate([res.x[:, 4 * b + 2:4 * b + 4] for b in range(nb)], axis=1)
+        vel = np.concatenate([res.x[:, 4 * b + 2 : 4 * b + 4] for b in range(nb)], axis=1)
         with np.errstate(invalid='ignore'):
             finite &= ~(np.abs(vel) > max_velocity).any(axis=1)
     if max_position > 0:
         nb = res.x.shape[1] // 4
-        pos = np.concatenate([res.x[:, 4 * b:4 * b + 2] for b in range(nb)], axis=1)
+        pos = np.concatenate([res.x[:, 4 * b : 4 * b + 2] for b in range(nb)], axis=1)
         with np.errstate(invalid='ignore'):
             finite &= ~(np.abs(pos) > max_position).any(axis=1)
     if finite.all():
@@ -335,15 +460,21 @@ def _cut_at_divergence(res: SimResult, max_velocity: float = 0.0, max_position: 
     for name in ('t_ns', 'x', 'u', 'thhat', 'ref', 'w', 'iz', 'iw', 'slack'):
         arr = getattr(res, name)
         if arr is not None:
-            setattr(res, name, arr[:max(k, 1)])
+            setattr(res, name, arr[: max(k, 1)])
     return res
 
 
-def simulate_stepwise(plant: SimPlant, law: Law, duration: float, x0: ArrayLike | None = None,
-                      thhat0: ArrayLike | None = None, reference: Reference | None = None,
-                      stall: tuple[float, float] | None = None, delay: int = 0,
-                      w_of: Callable[[int, FloatArray, FloatArray], ArrayLike] | None = None
-                      ) -> SimResult:
+def simulate_stepwise(
+    plant: SimPlant,
+    law: Law,
+    duration: float,
+    x0: ArrayLike | None = None,
+    thhat0: ArrayLike | None = None,
+    reference: Reference | None = None,
+    stall: tuple[float, float] | None = None,
+    delay: int = 0,
+    w_of: Callable[[int, FloatArray, FloatArray], ArrayLike] | None = None,
+) -> SimResult:
     """The sampled variant as a Python loop over ``law.evaluate`` and ``plant.step``: what the
     nodes do, for any plant and law (a URDF arm, §7, or a closed-form law on a URDF plant).
 
@@ -373,7 +504,7 @@ def simulate_stepwise(plant: SimPlant, law: Law, duration: float, x0: ArrayLike 
     U = np.empty((n, nu))
     TH = np.empty((n, th.size))
     track = run_reference(law, x, reference)
-    guard_ns = -1                  # a first plan adapts freely (planner.guard_until_ns)
+    guard_ns = -1  # a first plan adapts freely (planner.guard_until_ns)
     cap = planner.guard_rate(law)
     ref_all = track.eval_many(t)
     w_all = plant.disturbance.eval_many(t)
@@ -411,7 +542,7 @@ def simulate_stepwise(plant: SimPlant, law: Law, duration: float, x0: ArrayLike 
             continue
         if stalled:
             stalled = False
-            T = planner.recapture(law, track, t[k], x[:nu], v=x[nu:2 * nu].copy())
+            T = planner.recapture(law, track, t[k], x[:nu], v=x[nu : 2 * nu].copy())
             guard_ns = planner.guard_until_ns(law, t_ns[k], T)
             recaptures.append(float(t[k]))
             ref_all[k:] = track.eval_many(t[k:])
@@ -439,8 +570,15 @@ def simulate_stepwise(plant: SimPlant, law: Law, duration: float, x0: ArrayLike 
                 cap_rate(thdot, cap)
             th += dt * thdot
         law.post_step(th)
-    res = SimResult(t_ns=t_ns[:stop], x=X[:stop], u=U[:stop], thhat=TH[:stop],
-                    ref=ref_all[:stop], w=w_all[:stop], variant='sampled')
+    res = SimResult(
+        t_ns=t_ns[:stop],
+        x=X[:stop],
+        u=U[:stop],
+        thhat=TH[:stop],
+        ref=ref_all[:stop],
+        w=w_all[:stop],
+        variant='sampled',
+    )
     if diverged is not None:
         res.extra['diverged_at'] = diverged
     if recaptures:

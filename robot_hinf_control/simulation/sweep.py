@@ -17,6 +17,7 @@ A sweep key is ``node.param`` (``sim.``/``controller.`` prefix) or a bare parame
 looked up in the controller table first, then the sim's (``gamma``, ``law``,
 ``adaptation_gain``, ``disturbance.scale``, ...).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -39,7 +40,7 @@ def l2_bound(gamma: float, v0: float | None, int_w2: float | None, slack: float 
     """(B): the largest ||z||/||w|| Theorems 1/2 allow, sqrt(gamma^2 + (V(0) + slack)/int|w|^2)."""
     if int_w2 is None or not int_w2 > 0:
         return math.inf
-    return math.sqrt(gamma ** 2 + max(float(v0 or 0.0) + slack, 0.0) / int_w2)
+    return math.sqrt(gamma**2 + max(float(v0 or 0.0) + slack, 0.0) / int_w2)
 
 
 THEOREM_LAWS = ('adaptive_hinf', 'elastic_adaptive_hinf', 'computed_torque_hinf')
@@ -79,8 +80,9 @@ def _text(v: Any) -> str:
 
 def point_name(point: Mapping[str, Any]) -> str:
     """Folder name of a sweep point, e.g. ``gamma=0.1_law=pd`` (filesystem-safe)."""
-    parts = [f'{k.split(".", 1)[1] if k.split(".", 1)[0] in NODES else k}={_text(v)}'
-             for k, v in point.items()]
+    parts = [
+        f'{k.split(".", 1)[1] if k.split(".", 1)[0] in NODES else k}={_text(v)}' for k, v in point.items()
+    ]
     return re.sub(r'[^A-Za-z0-9_.,=+-]', '_', '_'.join(parts)) or 'point'
 
 
@@ -93,8 +95,7 @@ def combinations(sweeps: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(keys, vals)) for vals in itertools.product(*(sweeps[k] for k in keys))]
 
 
-def _merge(overrides: Mapping[str, Params] | None, point: Mapping[str, Any]
-           ) -> dict[str, dict[str, Any]]:
+def _merge(overrides: Mapping[str, Params] | None, point: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     out = {n: dict((overrides or {}).get(n, {})) for n in NODES}
     for key, value in point.items():
         node, name = resolve_key(key)
@@ -102,22 +103,38 @@ def _merge(overrides: Mapping[str, Params] | None, point: Mapping[str, Any]
     return out
 
 
-def _run_one(config_path: str, folder: str, offline: bool, duration: float | None,
-             overrides: Mapping[str, Params], variant: str) -> str:
+def _run_one(
+    config_path: str,
+    folder: str,
+    offline: bool,
+    duration: float | None,
+    overrides: Mapping[str, Params],
+    variant: str,
+) -> str:
     from . import experiment as X
+
     if hasattr(X, 'run'):
-        return X.run(config_path, folder, offline=offline, duration=duration, overrides=overrides,
-                     variant=variant)
+        return X.run(
+            config_path, folder, offline=offline, duration=duration, overrides=overrides, variant=variant
+        )
     if offline:
         return X.run_offline(config_path, folder, duration, overrides, variant)[0]
     from ..launch import run_graph
+
     return run_graph(config_path, folder, duration=duration, overrides=overrides)
 
 
-def run_sweep(config_path: str, sweeps: Mapping[str, Sequence[Any]], output_dir: str,
-              offline: bool = True, duration: float | None = None,
-              overrides: Mapping[str, Params] | None = None, variant: str = 'sampled',
-              out: Callable[[str], Any] = print, plot: bool = True) -> list[tuple[dict[str, Any], str]]:
+def run_sweep(
+    config_path: str,
+    sweeps: Mapping[str, Sequence[Any]],
+    output_dir: str,
+    offline: bool = True,
+    duration: float | None = None,
+    overrides: Mapping[str, Params] | None = None,
+    variant: str = 'sampled',
+    out: Callable[[str], Any] = print,
+    plot: bool = True,
+) -> list[tuple[dict[str, Any], str]]:
     """Run every combination of ``sweeps`` ({key: [values]}); returns [(point, bag folder)].
 
     Each bag is kept under ``output_dir/<point-name>/``. Prints the comparison table and the
@@ -126,6 +143,7 @@ def run_sweep(config_path: str, sweeps: Mapping[str, Sequence[Any]], output_dir:
     """
     from ..analysis import bag_runs as A
     from ..analysis.tables import format_table
+
     points = combinations(sweeps)
     for key in sweeps:
         resolve_key(key)
@@ -145,46 +163,69 @@ def run_sweep(config_path: str, sweeps: Mapping[str, Sequence[Any]], output_dir:
     out('')
     out(format_attenuation(rows))
     with open(os.path.join(output_dir, 'sweep.json'), 'w') as f:
-        json.dump({'config': os.fspath(config_path), 'sweeps': sweeps, 'points': rows,
-                   'bags': {n: a.as_dict() for n, a in zip(names, analyses)}}, f, indent=1,
-                  default=str)
+        json.dump(
+            {
+                'config': os.fspath(config_path),
+                'sweeps': sweeps,
+                'points': rows,
+                'bags': {n: a.as_dict() for n, a in zip(names, analyses)},
+            },
+            f,
+            indent=1,
+            default=str,
+        )
     if plot and rows:
         from ..analysis.figures import fig_attenuation
+
         path = fig_attenuation(rows, os.path.join(output_dir, 'attenuation.png'))
         out(f'attenuation curve: {path}')
     return results
 
 
-def attenuation_points(results: Sequence[tuple[Mapping[str, Any], str]],
-                       analyses: Sequence[Analysis]) -> list[dict[str, Any]]:
+def attenuation_points(
+    results: Sequence[tuple[Mapping[str, Any], str]], analyses: Sequence[Analysis]
+) -> list[dict[str, Any]]:
     """One dict per point: gamma, measured l2_ratio, bound (B), e1_window, V(0), series."""
     rows: list[dict[str, Any]] = []
     for (point, bag), a in zip(results, analyses):
         m = a.metrics
         others = {k: v for k, v in point.items() if resolve_key(k) != ('controller', 'gamma')}
         series = ', '.join(f'{k}={_text(v)}' for k, v in others.items())
-        rows.append({
-            'point': {k: v for k, v in point.items()}, 'bag': os.fspath(bag),
-            'series': series or a.label.split(' γ=')[0],
-            'law': a.law, 'gamma': m.gamma, 'l2_ratio': m.l2_ratio,
-            'bound': bound_of(a), 'bound_exact': bound_of(a, with_tolerance=False),
-            'v0': m.v0, 'int_w2': m.int_w2, 'e1_window': m.e1_norm_rms_window,
-            'e1_window_max': m.e1_norm_max_window, 'residual_max': m.residual_max,
-            'residual_ok': a.residual_ok, 'under_bound': bool(m.l2_ratio <= bound_of(a)),
-        })
+        rows.append(
+            {
+                'point': {k: v for k, v in point.items()},
+                'bag': os.fspath(bag),
+                'series': series or a.label.split(' γ=')[0],
+                'law': a.law,
+                'gamma': m.gamma,
+                'l2_ratio': m.l2_ratio,
+                'bound': bound_of(a),
+                'bound_exact': bound_of(a, with_tolerance=False),
+                'v0': m.v0,
+                'int_w2': m.int_w2,
+                'e1_window': m.e1_norm_rms_window,
+                'e1_window_max': m.e1_norm_max_window,
+                'residual_max': m.residual_max,
+                'residual_ok': a.residual_ok,
+                'under_bound': bool(m.l2_ratio <= bound_of(a)),
+            }
+        )
     return rows
 
 
 def format_attenuation(rows: Sequence[Mapping[str, Any]]) -> str:
-    lines = ['attenuation: measured ||z||/||w|| against the bound sqrt(gamma^2 + V(0)/int|w|^2)',
-             f'{"point":40s} {"gamma":>8s} {"ratio":>10s} {"bound":>10s} {"V(0)":>10s} '
-             f'{"|e1| rms win":>12s}  verdict']
+    lines = [
+        'attenuation: measured ||z||/||w|| against the bound sqrt(gamma^2 + V(0)/int|w|^2)',
+        f'{"point":40s} {"gamma":>8s} {"ratio":>10s} {"bound":>10s} {"V(0)":>10s} '
+        f'{"|e1| rms win":>12s}  verdict',
+    ]
     for r in rows:
         name = point_name(r['point'])
         v0 = '-' if r['v0'] is None else f"{r['v0']:.4g}"
-        verdict = 'no guarantee' if math.isinf(r['bound']) else \
-            ('under' if r['under_bound'] else 'ABOVE')
+        verdict = 'no guarantee' if math.isinf(r['bound']) else ('under' if r['under_bound'] else 'ABOVE')
         bound = '-' if math.isinf(r['bound']) else f"{r['bound']:.4g}"
-        lines.append(f"{name:40s} {r['gamma']:8.4g} {r['l2_ratio']:10.4g} {bound:>10s} "
-                     f"{v0:>10s} {r['e1_window']:12.4g}  {verdict}")
+        lines.append(
+            f"{name:40s} {r['gamma']:8.4g} {r['l2_ratio']:10.4g} {bound:>10s} "
+            f"{v0:>10s} {r['e1_window']:12.4g}  {verdict}"
+        )
     return '\n'.join(lines)

@@ -1,6 +1,7 @@
 """The controller's configuration: the law and everything sized by it built from the
 parameters (lifecycle *configure*), and live parameter changes (``ros2 param set``).
 """
+
 import time
 
 import numpy as np
@@ -17,10 +18,23 @@ from ..inputs import StateMatcher, state_block, state_joint_names
 from ..parameters import parameter_value
 
 # parameters of the node, not of the law: a live change never builds a new law
-NODE_ONLY = ('realtime_priority', 'state_timeout', 'estimate_publish_decimation', 'qos_depth', 'position_bound',
-             'velocity_bound', 'max_stamp_jump', 'restart_estimates', 'max_state_bytes', 'autostart',
-             'stop_behavior.deactivate', 'stop_behavior.shutdown', 'stop_behavior.lost_state',
-             'recapture_gap', 'estimates_resets')
+NODE_ONLY = (
+    'realtime_priority',
+    'state_timeout',
+    'estimate_publish_decimation',
+    'qos_depth',
+    'position_bound',
+    'velocity_bound',
+    'max_stamp_jump',
+    'restart_estimates',
+    'max_state_bytes',
+    'autostart',
+    'stop_behavior.deactivate',
+    'stop_behavior.shutdown',
+    'stop_behavior.lost_state',
+    'recapture_gap',
+    'estimates_resets',
+)
 
 
 class Configuration:
@@ -31,8 +45,7 @@ class Configuration:
         out = {}
         for spec in P.CONTROLLER:
             v = parameter_value(self.get_parameter(spec.name))
-            out[spec.name] = P.coerce('controller', spec.name,
-                                      v if v is not None else spec.default)
+            out[spec.name] = P.coerce('controller', spec.name, v if v is not None else spec.default)
         return out
 
     def _configure(self, values):
@@ -41,30 +54,28 @@ class Configuration:
         motion.check_reference_params(law)
         self.law = law
         self.thhat = law.thhat0.copy()
-        self.state_names = tuple(getattr(law, 'state_joint_names', None)
-                                 or state_joint_names(law.model))
+        self.state_names = tuple(getattr(law, 'state_joint_names', None) or state_joint_names(law.model))
         self.matcher = StateMatcher(
-            self.state_names, state_block(law.model, len(self.state_names)),
-            on_ignored=self._on_ignored)
+            self.state_names, state_block(law.model, len(self.state_names)), on_ignored=self._on_ignored
+        )
         self._configure_supervisors(values)
         link = tuple(law.joint_names)
-        nj = self.n_joints = len(link)      # commanded (link) joints: 2, or the URDF's n
+        nj = self.n_joints = len(link)  # commanded (link) joints: 2, or the URDF's n
         self.enc_ref = cdr.JointStateEncoder(link, (nj, nj, nj))
         self.enc_err = cdr.JointStateEncoder(link, (nj, nj, 0))
         self.enc_cmd = cdr.CommandEncoder(nj)
         self._make_est_encoder()
         n = len(self.state_names)
         self.dec_state = cdr.JointStateEncoder(self.state_names, (n, n, n))
-        self.dec_lockstep = cdr.JointStateEncoder(self.state_names, (n, n, n),
-                                                  frame_id=cdr.LOCKSTEP_FRAME)
-        self.peer_lockstep = False   # the last valid state came from a lockstep sim
+        self.dec_lockstep = cdr.JointStateEncoder(self.state_names, (n, n, n), frame_id=cdr.LOCKSTEP_FRAME)
+        self.peer_lockstep = False  # the last valid state came from a lockstep sim
         self._ref_cache = None
-        self.ref_obj = None          # reference.Reference, planned at the first active state
+        self.ref_obj = None  # reference.Reference, planned at the first active state
         self.need_start = True
         self.u_prev = np.zeros(0)
-        self.pending = None          # rate_j of the last answered state j
-        self.last_t_ns = None        # stamp of the last answered state
-        self.period_ns = None        # smallest stamp step seen (the reference cache's grid)
+        self.pending = None  # rate_j of the last answered state j
+        self.last_t_ns = None  # stamp of the last answered state
+        self.period_ns = None  # smallest stamp step seen (the reference cache's grid)
         # reference_time first_state: a robot's stamps are wall-clock time (about 1.7e9 s), so
         # the reference runs from the first answered state of the timeline instead
         self.origin_from_first = values['reference_time'] == 'first_state'
@@ -76,14 +87,21 @@ class Configuration:
         self._state_lockstep = False
         self._load_kernels(law, nj)
         robot = getattr(law, 'robot', None)
-        where = (f" (robot '{robot.name}', {robot.n} joints"
-                 + (f", locked {', '.join(robot.locked_joints)}" if robot.locked_joints else '')
-                 + ')') if robot is not None else ''
+        where = (
+            (
+                f" (robot '{robot.name}', {robot.n} joints"
+                + (f", locked {', '.join(robot.locked_joints)}" if robot.locked_joints else '')
+                + ')'
+            )
+            if robot is not None
+            else ''
+        )
         self.get_logger().info(
             f"configured: law '{law.name}' on model '{law.model}'{where}, {law.n_estimates} "
             f"estimates, expecting joints {', '.join(self.state_names)}, commanding "
             f"{', '.join(link)}, effort limit {law.effort_limit.tolist()} N m, reference "
-            f"{values['reference.source']}")
+            f"{values['reference.source']}"
+        )
 
     def _configure_supervisors(self, values):
         """What judges the states (timeout, plausibility, stamps, stream, freshness) and what
@@ -98,8 +116,10 @@ class Configuration:
         self.fresh = Freshness(values['recapture_gap'])
         # a keep-last queue drops up to qos_depth samples between two takes under a flood;
         # network losses add a few: the locked stream's numbers may jump by that much
-        self.lock = StreamLock(max_gap=max(1000, 10 * int(values['qos_depth'])),
-                               handover_s=self.state_timeout if self.state_timeout > 0 else 0.5)
+        self.lock = StreamLock(
+            max_gap=max(1000, 10 * int(values['qos_depth'])),
+            handover_s=self.state_timeout if self.state_timeout > 0 else 0.5,
+        )
         self.anti_windup = ANTI_WINDUP[values['anti_windup']]
         self.rate_limit = float(values['effort_rate_limit'])
         self.recapture_gap_ns = int(round(float(values['recapture_gap']) * 1e9))
@@ -111,7 +131,7 @@ class Configuration:
         law.evaluate(x0, law.reference(0.0), self.thhat)
         law.post_step(self.thhat.copy())
         limit_command(np.zeros(nj), law.effort_limit, np.zeros(nj), 1.0)
-        cap_rate(np.ones(max(law.n_estimates, 1)), 0.5)   # a recapture's cap (RL)
+        cap_rate(np.ones(max(law.n_estimates, 1)), 0.5)  # a recapture's cap (RL)
         finite_within(np.zeros(nj), 1.0)
         self.plausible.check(np.zeros(nj), np.zeros(nj))
 
@@ -122,11 +142,12 @@ class Configuration:
     def _on_ignored(self, names):
         self.get_logger().info(
             f"joint_states also carries {', '.join(names)}: not controlled, ignored (listed as "
-            "ignored_joints in diagnostics)")
+            "ignored_joints in diagnostics)"
+        )
 
-    GAIN_LOG_PERIOD = 1.0   # [s] between two 'gains changed' lines
-    _gain_changes = 0       # changes since the last 'gains changed' line
-    _gain_log_t = -1e9      # when it was logged [monotonic s]
+    GAIN_LOG_PERIOD = 1.0  # [s] between two 'gains changed' lines
+    _gain_changes = 0  # changes since the last 'gains changed' line
+    _gain_log_t = -1e9  # when it was logged [monotonic s]
 
     def _log_gain_change(self, law_changes):
         # rclpy's logger inspects the caller's frame (about 1 ms): this runs in the loop thread,
@@ -137,8 +158,9 @@ class Configuration:
             return
         more = self._gain_changes - 1
         self._gain_changes, self._gain_log_t = 0, now
-        self.get_logger().info(f'gains changed: {law_changes}'
-                               + (f' ({more} earlier changes not logged)' if more else ''))
+        self.get_logger().info(
+            f'gains changed: {law_changes}' + (f' ({more} earlier changes not logged)' if more else '')
+        )
 
     def _on_set_parameters(self, parameters):
         changes = {}
@@ -147,8 +169,10 @@ class Configuration:
             if prm.name not in table:
                 continue
             if prm.name == 'estimates_resets' and not getattr(self, '_own_change', False):
-                return SetParametersResult(successful=False, reason='estimates_resets is set by '
-                                           'the controller (call ~/reset to reset the estimates)')
+                return SetParametersResult(
+                    successful=False,
+                    reason='estimates_resets is set by the controller (call ~/reset to reset the estimates)',
+                )
             try:
                 changes[prm.name] = P.coerce('controller', prm.name, parameter_value(prm))
             except ValueError as exc:
@@ -166,7 +190,8 @@ class Configuration:
                 return SetParametersResult(successful=False, reason=str(exc))
             if tuple(new_law.labels) != tuple(self.law.labels):
                 return SetParametersResult(
-                    successful=False, reason='the change would alter the estimate vector')
+                    successful=False, reason='the change would alter the estimate vector'
+                )
         if new_law is not None:
             self.law = new_law
             self._log_gain_change(law_changes)
@@ -178,8 +203,10 @@ class Configuration:
         if 'estimate_publish_decimation' in changes:
             self.decimation = int(changes['estimate_publish_decimation'])
         if 'position_bound' in changes or 'velocity_bound' in changes:
-            self.plausible = Plausibility(changes.get('position_bound', self.plausible.position_bound),
-                                          changes.get('velocity_bound', self.plausible.velocity_bound))
+            self.plausible = Plausibility(
+                changes.get('position_bound', self.plausible.position_bound),
+                changes.get('velocity_bound', self.plausible.velocity_bound),
+            )
         if 'max_stamp_jump' in changes:
             self.max_jump_s = float(changes['max_stamp_jump'])
             self.gate.max_jump_ns = int(round(self.max_jump_s * 1e9))

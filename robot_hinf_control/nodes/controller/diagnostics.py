@@ -1,15 +1,28 @@
 """The controller's /diagnostics (1 Hz): its level and message from the last window, its
 counters, and on a URDF arm the learned body parameters; the event counters behind them.
 """
+
 import numpy as np
 
 from ...bag import cdr
 from ..diagnostics import ERROR, OK, WARN, window_message
 
-EVENT_KINDS = ('skipped', 'restarts', 'restarts_reverted', 'saturated_commands',
-               'output_non_finite', 'estimate_rejected', 'adaptation_frozen', 'recaptures',
-               'trajectories_accepted', 'trajectories_retimed', 'inactive_commands',
-               'stale_skipped', 'adaptation_guarded', 'commands_resent')
+EVENT_KINDS = (
+    'skipped',
+    'restarts',
+    'restarts_reverted',
+    'saturated_commands',
+    'output_non_finite',
+    'estimate_rejected',
+    'adaptation_frozen',
+    'recaptures',
+    'trajectories_accepted',
+    'trajectories_retimed',
+    'inactive_commands',
+    'stale_skipped',
+    'adaptation_guarded',
+    'commands_resent',
+)
 SATURATION_WARN_SHARE = 0.5  # WARN above this share of saturated commands per window
 
 
@@ -37,39 +50,51 @@ class ControllerDiagnostics:
         ev_window = {k: v - self._events_window[k] for k, v in self.events.items()}
         self._events_window = dict(self.events)
         level, msg = self._status_message(window, ev_window, age)
-        sat_share = ev_window['saturated_commands'] / n if n else 0.0   # n: steps this window
+        sat_share = ev_window['saturated_commands'] / n if n else 0.0  # n: steps this window
         if sat_share > SATURATION_WARN_SHARE and n >= 10:
             # saturation breaks (I1) while it acts; most of the time saturated is a gain
             # problem, not a disturbance: say so instead of only counting
-            text = (f'{100 * sat_share:.0f} % of the commands saturated at effort_limit in the '
-                    'last window: the gains may be too high for this arm and rate '
-                    '(docs/control-law.md §7.4)')
+            text = (
+                f'{100 * sat_share:.0f} % of the commands saturated at effort_limit in the '
+                'last window: the gains may be too high for this arm and rate '
+                '(docs/control-law.md §7.4)'
+            )
             self._warn('saturated_commands', text)
             if level == OK:
                 level, msg = WARN, 'running; ' + text
         if ev_window['restarts']:
             msg += f"; sim restart followed (estimates: {self.restart_policy})"
-        values = {'law': self.law.name, 'model': self.law.model, 'steps': self.steps,
-                  'rate_hz': rate, 'compute_time_mean_us': mean * 1e6,
-                  'compute_time_max_us': mx * 1e6, 'state_age_s': age,
-                  'rejected_total': self.rejects.total}
+        values = {
+            'law': self.law.name,
+            'model': self.law.model,
+            'steps': self.steps,
+            'rate_hz': rate,
+            'compute_time_mean_us': mean * 1e6,
+            'compute_time_max_us': mx * 1e6,
+            'state_age_s': age,
+            'rejected_total': self.rejects.total,
+        }
         self._status_counters(values, n, ev_window['skipped'], sat_share)
         return level, msg, values
 
     def _status_unconfigured(self):
-        values = {'lifecycle_state': self.lifecycle_label(),
-                  'trajectories_rejected': self.traj_rejects.total}
+        values = {'lifecycle_state': self.lifecycle_label(), 'trajectories_rejected': self.traj_rejects.total}
         for k, c in self.traj_rejects.counts.items():
             values[f'trajectory_rejected_{k}'] = c
-        return (WARN, f'{self.lifecycle_label()}: not configured'
-                + (f' ({self._configure_error})' if getattr(self, '_configure_error', '') else ''),
-                values)
+        return (
+            WARN,
+            f'{self.lifecycle_label()}: not configured'
+            + (f' ({self._configure_error})' if getattr(self, '_configure_error', '') else ''),
+            values,
+        )
 
     def _status_message(self, window, ev_window, age):
         """The level and message of a configured controller (before saturation and restarts)."""
         if self.timed_out:
-            level, msg = ERROR, (f'no valid joint_states for {age:.3g} s (timeout '
-                                 f'{self.state_timeout} s): zero effort')
+            level, msg = (
+                ERROR,
+                (f'no valid joint_states for {age:.3g} s (timeout {self.state_timeout} s): zero effort'),
+            )
             if window:
                 msg += '; ' + window_message(window, 'joint_states')
         elif self.last_valid_wall is None:
@@ -79,17 +104,23 @@ class ControllerDiagnostics:
         elif window:
             level, msg = WARN, 'running; ' + window_message(window, 'joint_states')
         elif ev_window['output_non_finite'] or ev_window['estimate_rejected']:
-            level, msg = WARN, ('running; non-finite law output or estimate update in the last '
-                                'second: zero effort / estimates held (check the gains)')
+            level, msg = (
+                WARN,
+                (
+                    'running; non-finite law output or estimate update in the last '
+                    'second: zero effort / estimates held (check the gains)'
+                ),
+            )
         else:
             level, msg = OK, 'running'
         if not self.active:
-            msg = msg.replace('running', f'inactive ({self.values["stop_behavior.deactivate"]} '
-                                         'effort)', 1)
+            msg = msg.replace('running', f'inactive ({self.values["stop_behavior.deactivate"]} effort)', 1)
         if len(self.publishers_seen) > 1:
             level = ERROR
-            msg += (f'; {len(self.publishers_seen)} publishers on joint_states '
-                    f'({", ".join(self.publishers_seen)}): the first stream is followed')
+            msg += (
+                f'; {len(self.publishers_seen)} publishers on joint_states '
+                f'({", ".join(self.publishers_seen)}): the first stream is followed'
+            )
         return level, msg
 
     def _status_counters(self, values, answered, skipped, sat_share):
@@ -122,6 +153,7 @@ class ControllerDiagnostics:
         if not getattr(law, 'urdf', False) or not law.n_estimates:
             return {}
         from ...control import geometry as G
+
         nb = len(law.robot.bodies)
         th = G.bodies(self.thhat, nb)
         ok = G.consistent(th)
@@ -130,13 +162,25 @@ class ControllerDiagnostics:
         for b, row, k, lm in zip(law.robot.bodies, th, ok, lam):
             m = row[0]
             c = row[1:4] / m if m > 0 else np.full(3, np.nan)
-            out[f'learned_{b}'] = (f'm {m:.4g} kg, c ({c[0]:.4g}, {c[1]:.4g}, {c[2]:.4g}) m, '
-                                   f'J_min {lm:.3g}, ' + ('consistent' if k else 'INCONSISTENT'))
+            out[f'learned_{b}'] = (
+                f'm {m:.4g} kg, c ({c[0]:.4g}, {c[1]:.4g}, {c[2]:.4g}) m, '
+                f'J_min {lm:.3g}, ' + ('consistent' if k else 'INCONSISTENT')
+            )
         return out
 
     def publish_diagnostics(self, now):
         level, msg, values = self.status(now)
-        self.pub_diag.publish(cdr.encode_diagnostic_array(
-            self.get_clock().now().nanoseconds,
-            [(level, self.get_fully_qualified_name(), msg,
-              self.law.model if self.law is not None else '', values)]))
+        self.pub_diag.publish(
+            cdr.encode_diagnostic_array(
+                self.get_clock().now().nanoseconds,
+                [
+                    (
+                        level,
+                        self.get_fully_qualified_name(),
+                        msg,
+                        self.law.model if self.law is not None else '',
+                        values,
+                    )
+                ],
+            )
+        )

@@ -2,12 +2,13 @@
 every state (its publisher, its form, its plausibility, its stamp) and answers only the newest
 valid one; a sim restart and its revert. The rules are the controller node's docstring.
 """
+
 import time
 
 from ...bag import cdr
 from ...control.supervisor import format_stamp
 
-DRAIN_MAX = 64         # states taken per wake-up at most (the newest valid one is answered)
+DRAIN_MAX = 64  # states taken per wake-up at most (the newest valid one is answered)
 DRAIN_BUDGET_S = 0.002  # and at most this much work per wake-up
 
 
@@ -18,8 +19,10 @@ class StateIntake:
     def _validate(self, data):
         """(t_ns, x) of a well-formed, plausible state, or None (rejection counted)."""
         if len(data) > self.max_bytes:
-            self.rejects.hit('oversized', f'joint_states of {len(data)} bytes > max_state_bytes '
-                                          f'{self.max_bytes}: not decoded')
+            self.rejects.hit(
+                'oversized',
+                f'joint_states of {len(data)} bytes > max_state_bytes {self.max_bytes}: not decoded',
+            )
             return None
         fast = self.dec_state.decode(data)
         lockstep = False
@@ -40,8 +43,7 @@ class StateIntake:
         if kind is not None:
             shown = list(names[:12]) + (['...'] if len(names) > 12 else [])
             why = f'{matcher.why}; ' if matcher.why else ''
-            self.rejects.hit(kind, f'joint_states rejected: {kind} ({why}names {shown}, '
-                                   f'stamp {t_ns} ns)')
+            self.rejects.hit(kind, f'joint_states rejected: {kind} ({why}names {shown}, stamp {t_ns} ns)')
             return None
         why = self.plausible.check(pos, vel)
         if why is not None:
@@ -60,11 +62,13 @@ class StateIntake:
             self._count_reset()
         self._forget_timeline()
         self._event('restarts')
-        self._warn('restarts',
+        self._warn(
+            'restarts',
             f'joint_states stamps went from {format_stamp(old)} to {format_stamp(t_ns)}: '
             'sim restart followed, estimates '
             f"{'reset to the initial ones' if self.restart_policy == 'initial' else 'kept'} "
-            f'(restart_estimates = {self.restart_policy})')
+            f'(restart_estimates = {self.restart_policy})',
+        )
         return memo
 
     def _revert(self, t_ns, memo):
@@ -72,9 +76,11 @@ class StateIntake:
         self.thhat[:] = th
         self._ref_cache = None
         self._event('restarts_reverted')
-        self._warn('restarts_reverted',
+        self._warn(
+            'restarts_reverted',
             f'a state at {format_stamp(t_ns)} continues the timeline before the restart: the '
-            'restart was a stray message, estimates restored')
+            'restart was a stray message, estimates restored',
+        )
 
     def drain(self):
         """Take the queued states (within the budget) and answer the newest valid one.
@@ -95,18 +101,23 @@ class StateIntake:
             taken += 1
             who = lock.classify(seq, time.monotonic())
             if who == 'foreign':
-                self.rejects.hit('foreign_publisher', 'joint_states rejected: from a second '
-                                 f'publisher (sequence number {seq}, the locked stream is at '
-                                 f'{lock.last_seq}); see the ERROR naming the publishers')
+                self.rejects.hit(
+                    'foreign_publisher',
+                    'joint_states rejected: from a second '
+                    f'publisher (sequence number {seq}, the locked stream is at '
+                    f'{lock.last_seq}); see the ERROR naming the publishers',
+                )
                 self.next_graph_check = min(self.next_graph_check, time.monotonic() + 0.1)
                 continue
             if who == 'handover':
-                self._warn('handover', 'joint_states: the locked publisher was silent for '
-                                       f'{lock.handover_s:g} s and a new one publishes: following '
-                                       'it (a restarted driver or sim)')
+                self._warn(
+                    'handover',
+                    'joint_states: the locked publisher was silent for '
+                    f'{lock.handover_s:g} s and a new one publishes: following '
+                    'it (a restarted driver or sim)',
+                )
             cand = self._validate(data)
-            if cand is not None and not self._state_lockstep and \
-                    self.fresh.stale(src_ns, time.time_ns()):
+            if cand is not None and not self._state_lockstep and self.fresh.stale(src_ns, time.time_ns()):
                 # a backlog (the history DDS replays after a stall of this process): skipped,
                 # so the loop answers the first fresh state and re-plans from there
                 self._event('stale_skipped')
@@ -115,18 +126,25 @@ class StateIntake:
                 t_ns, x = cand
                 wall = time.monotonic()
                 verdict = gate.classify(t_ns, wall)
-                if verdict == 'old_stamp' and t_ns == self.last_t_ns and self.last_cmd is not None \
-                        and self.active:
+                if (
+                    verdict == 'old_stamp'
+                    and t_ns == self.last_t_ns
+                    and self.last_cmd is not None
+                    and self.active
+                ):
                     # the state answered last, published again: a realtime sim over a lossy
                     # link that did not get the answer (the command is re-sent, nothing stepped)
                     resend = True
                 elif verdict == 'old_stamp' and newest is not None and t_ns == newest[0]:
-                    pass        # a copy of the state about to be answered (a resend)
+                    pass  # a copy of the state about to be answered (a resend)
                 elif verdict in ('old_stamp', 'stamp_jump'):
-                    self.rejects.hit(verdict, f'joint_states rejected: {verdict} (stamp '
-                                              f'{format_stamp(t_ns)}, last accepted '
-                                              f'{format_stamp(gate.last_ns)}, '
-                                              f'{(t_ns - gate.last_ns) * 1e-9:+.6f} s)')
+                    self.rejects.hit(
+                        verdict,
+                        f'joint_states rejected: {verdict} (stamp '
+                        f'{format_stamp(t_ns)}, last accepted '
+                        f'{format_stamp(gate.last_ns)}, '
+                        f'{(t_ns - gate.last_ns) * 1e-9:+.6f} s)',
+                    )
                 else:
                     if newest is not None:
                         self._event('skipped')
@@ -156,12 +174,17 @@ class StateIntake:
             infos = self.get_publishers_info_by_topic(self.sub_state.topic_name)
         except Exception:  # noqa: BLE001 - a graph query racing shutdown
             return
-        pubs = tuple(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name} (gid "
-                            f"{bytes(i.endpoint_gid[:16]).hex()})" for i in infos))
+        pubs = tuple(
+            sorted(
+                f"{i.node_namespace.rstrip('/')}/{i.node_name} (gid {bytes(i.endpoint_gid[:16]).hex()})"
+                for i in infos
+            )
+        )
         if len(pubs) > 1 and pubs != self.publishers_seen:
             self.get_logger().error(
                 f'{len(pubs)} publishers on {self.sub_state.topic_name}: {", ".join(pubs)}; '
-                'only the first stream is acted on, the others are rejected as foreign_publisher')
+                'only the first stream is acted on, the others are rejected as foreign_publisher'
+            )
         elif len(pubs) <= 1 and len(self.publishers_seen) > 1:
             self.get_logger().info(f'one publisher on {self.sub_state.topic_name} again')
         self.publishers_seen = pubs

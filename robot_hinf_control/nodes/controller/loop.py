@@ -3,6 +3,7 @@ the states taken in the main thread, the watchdog, the graph check, diagnostics 
 services between steps; the wait for a recorder's subscriptions before the first state; the
 last commands at the end.
 """
+
 import time
 
 from .. import process
@@ -10,7 +11,7 @@ from ..scheduling import raise_priority
 from .intake import DRAIN_MAX
 
 OUTPUT_MATCH_TIMEOUT = 3.0
-DISCOVERY_S = 1.0      # a node younger than this may not have discovered every subscriber yet
+DISCOVERY_S = 1.0  # a node younger than this may not have discovered every subscriber yet
 
 
 class ControllerLoop:
@@ -57,7 +58,8 @@ class ControllerLoop:
                 self.get_logger().info(
                     f"controller stopped: {self.steps} states answered, {self.events['skipped']} "
                     f'skipped, {self.rejects.total} rejected, {self.events["restarts"]} restarts, '
-                    f'{self.events["commands_resent"]} commands resent')
+                    f'{self.events["commands_resent"]} commands resent'
+                )
             except Exception:  # noqa: BLE001 - logging at shutdown is best effort
                 pass
 
@@ -79,8 +81,7 @@ class ControllerLoop:
             if self.law is not None:
                 if self.timed_out:
                     wait = min(wait, self.next_zero - now)
-                elif self.last_valid_wall is not None and self.state_timeout > 0 \
-                        and not self.peer_lockstep:
+                elif self.last_valid_wall is not None and self.state_timeout > 0 and not self.peer_lockstep:
                     # (a lockstep peer never times out: without this guard the wait went
                     # negative once the timeout had passed and the loop spun at full speed)
                     wait = min(wait, self.last_valid_wall + self.state_timeout - now + 1e-4)

@@ -3,6 +3,7 @@ pending estimate update, the reference (planned at the first state, re-planned a
 recapture, evaluated in chunks on the stamp grid), the law, the command's limits, the
 published outputs.
 """
+
 import time
 
 import numpy as np
@@ -12,7 +13,7 @@ from ...control.supervisor import finite_within
 from ...motion import planner as motion
 
 REF_CHUNK = 200
-ESTIMATE_LIMIT = 1e8   # |thhat| beyond this is numerically absurd for any arm
+ESTIMATE_LIMIT = 1e8  # |thhat| beyond this is numerically absurd for any arm
 
 
 class ControlStep:
@@ -33,8 +34,10 @@ class ControlStep:
                 th[:] = th_new
             else:
                 self._event('estimate_rejected')
-                self._warn('estimate_rejected', 'estimate update not applied: it would leave the '
-                                                'estimates non-finite or beyond 1e8')
+                self._warn(
+                    'estimate_rejected',
+                    'estimate update not applied: it would leave the estimates non-finite or beyond 1e8',
+                )
             if self.period_ns is None or gap < self.period_ns:
                 self.period_ns = gap
         elif self.last_t_ns is not None:
@@ -42,11 +45,11 @@ class ControlStep:
         if self.origin_ns is None:
             self.origin_ns = t_ns
         t_ref_ns = t_ns - self.origin_ns
-        nj = self.n_joints      # x starts with (q, q') of the link joints in every model
+        nj = self.n_joints  # x starts with (q, q') of the link joints in every model
         if self.need_start:
-            self._start_reference(t_ref_ns, x[:nj], x[nj:2 * nj])
+            self._start_reference(t_ref_ns, x[:nj], x[nj : 2 * nj])
         elif self.recapture_gap_ns and gap is not None and gap > self.recapture_gap_ns:
-            self._recapture(t_ref_ns, x[:nj], gap, v=x[nj:2 * nj])
+            self._recapture(t_ref_ns, x[:nj], gap, v=x[nj : 2 * nj])
         ref = self._reference(t_ref_ns)
         recap = law.params['recapture_error']
         if recap > 0.0 and np.any(np.abs(x[:nj] - ref[0]) > recap):
@@ -59,8 +62,10 @@ class ControlStep:
         u, rate = law.evaluate(x, ref, th)
         if not (finite_within(u, np.inf) and finite_within(rate, np.inf)):
             self._event('output_non_finite')
-            self._warn('output_non_finite', f'law output not finite (u = {u.tolist()}): zero '
-                                            'effort, no adaptation this step')
+            self._warn(
+                'output_non_finite',
+                f'law output not finite (u = {u.tolist()}): zero effort, no adaptation this step',
+            )
             u = np.zeros(nj)
             rate = np.zeros_like(rate)
         if t_ref_ns < self.guard_until_ns and rate.size:
@@ -80,7 +85,7 @@ class ControlStep:
             self.u_prev = u.copy()
         self.last_cmd = self.enc_cmd.encode(t_ns, u)
         self.pub_cmd.publish(self.last_cmd)
-        self.pub_err.publish(self.enc_err.encode(t_ns, x[0:nj] - ref[0], x[nj:2 * nj] - ref[1]))
+        self.pub_err.publish(self.enc_err.encode(t_ns, x[0:nj] - ref[0], x[nj : 2 * nj] - ref[1]))
         self.pub_ref.publish(self.enc_ref.encode(t_ns, ref[0], ref[1], ref[2]))
         if self.enc_est is not None and self.steps % self.decimation == 0:
             self.pub_est.publish(self.enc_est.encode(t_ns, th))
@@ -102,10 +107,12 @@ class ControlStep:
         braking it first if it moves (R3: it fell before the first state was answered)."""
         self.need_start = False
         self.ref_obj, T = motion.initial_reference(self.law, t_ref_ns * 1e-9, q, v)
-        self.guard_until_ns = -1        # a first plan adapts freely (motion.guard_until_ns)
+        self.guard_until_ns = -1  # a first plan adapts freely (motion.guard_until_ns)
         if motion.moving(v):
-            self.get_logger().warn(f'the arm moves at the first state ({np.round(v, 4).tolist()} rad/s): '
-                                   f'braked, then transferred ({T:.3f} s)')
+            self.get_logger().warn(
+                f'the arm moves at the first state ({np.round(v, 4).tolist()} rad/s): '
+                f'braked, then transferred ({T:.3f} s)'
+            )
         self._ref_cache = None
         self.u_prev = np.zeros(0)
         src = self.law.params['reference.source']
@@ -113,10 +120,12 @@ class ControlStep:
             off = np.abs(q - self.law.trajectory.eval_many(np.array([t_ref_ns * 1e-9]))[0][0])
             self.get_logger().info(
                 f'started {off.max():.4g} rad off the profile ({self.law.joint_names[int(off.argmax())]}): '
-                f'transfer of {T:.3f} s from the measured position onto it')
+                f'transfer of {T:.3f} s from the measured position onto it'
+            )
         elif src != 'profile':
-            self.get_logger().info(f'holding the measured position {np.round(q, 5).tolist()} '
-                                   f'(reference.source = {src})')
+            self.get_logger().info(
+                f'holding the measured position {np.round(q, 5).tolist()} (reference.source = {src})'
+            )
 
     def _recapture(self, t_ref_ns, q, gap, force=False, v=None):
         """After a gap in the answered states, or with the arm beyond recapture_error from its
@@ -125,10 +134,14 @@ class ControlStep:
         self._ref_cache = None
         self.guard_until_ns = motion.guard_until_ns(self.law, t_ref_ns, T)
         self._event('recaptures')
-        why = (f'no state answered for {gap * 1e-9:.3f} s' if gap is not None else
-               f"link error beyond recapture_error {self.law.params['recapture_error']} rad")
-        self._warn('recaptures', f'{why}: reference re-planned from the measured position '
-                                 f'(transfer {T:.3f} s)')
+        why = (
+            f'no state answered for {gap * 1e-9:.3f} s'
+            if gap is not None
+            else f"link error beyond recapture_error {self.law.params['recapture_error']} rad"
+        )
+        self._warn(
+            'recaptures', f'{why}: reference re-planned from the measured position (transfer {T:.3f} s)'
+        )
 
     def _reference(self, t_ns):
         """ref(t_k), evaluated REF_CHUNK samples ahead on the stamp grid (one numpy call per

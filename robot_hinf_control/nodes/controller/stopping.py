@@ -3,6 +3,7 @@
 zero effort) at deactivation, shutdown and error, an inactive controller's answers, and the
 watchdog of lost states (``state_timeout``).
 """
+
 import time
 
 import numpy as np
@@ -11,8 +12,8 @@ from ...control.actuation import limit_command
 from ...control.supervisor import finite_within
 from ...motion import planner as motion
 
-NO_STATE_NS = -1       # the answered stamp of a command that answers no state (lost state)
-STOP_NS = -2           # ... and of a stop command (deactivate, shutdown: stop_behavior.*)
+NO_STATE_NS = -1  # the answered stamp of a command that answers no state (lost state)
+STOP_NS = -2  # ... and of a stop command (deactivate, shutdown: stop_behavior.*)
 
 
 class Stopping:
@@ -35,7 +36,7 @@ class Stopping:
         x = self.last_x if x is None else x
         if x is None:
             return np.zeros(self.n_joints)
-        u = motion.gravity_torque(self.law, x[:self.n_joints], self.thhat)
+        u = motion.gravity_torque(self.law, x[: self.n_joints], self.thhat)
         if not finite_within(u, np.inf):
             return np.zeros(self.n_joints)
         limit_command(u, self.law.effort_limit, np.zeros(0), 0.0)
@@ -79,9 +80,14 @@ class Stopping:
             self.lost_u = self._hold_torque() if how == 'gravity' else np.zeros(self.n_joints)
             self.get_logger().error(
                 f'no valid joint_states for {self.state_timeout} s: commanding '
-                + ('the estimated gravity torque at the last measured position '
-                   f'{np.round(self.lost_u, 3).tolist()} N m' if how == 'gravity' else 'zero effort')
-                + ' (stop_behavior.lost_state)')
+                + (
+                    'the estimated gravity torque at the last measured position '
+                    f'{np.round(self.lost_u, 3).tolist()} N m'
+                    if how == 'gravity'
+                    else 'zero effort'
+                )
+                + ' (stop_behavior.lost_state)'
+            )
         if now >= self.next_zero:
             self.pub_cmd.publish(self.enc_cmd.encode(NO_STATE_NS, self.lost_u))
             self.zero_sent += 1

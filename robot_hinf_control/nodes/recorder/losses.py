@@ -3,6 +3,7 @@ topic, from the gaps in its publisher's DDS sequence numbers; kept in the bag (`
 ``recorder_losses``, in-file at once when a new loss comes) and in the recorder's
 /diagnostics.
 """
+
 from __future__ import annotations
 
 import yaml
@@ -30,10 +31,13 @@ class Losses:
             s.gaps += 1
             self._lost_window += n
             # each topic's loss at once, then at most every 5 s
-            self._loss_log.throttled(s.topic, f'{s.topic}: {n} samples lost before this one '
-                                              f'(sequence {last + 1}..{seq - 1}); {s.lost} lost so '
-                                              f'far in {s.gaps} gaps: the recorder fell behind '
-                                              'the keep-last depth')
+            self._loss_log.throttled(
+                s.topic,
+                f'{s.topic}: {n} samples lost before this one '
+                f'(sequence {last + 1}..{seq - 1}); {s.lost} lost so '
+                f'far in {s.gaps} gaps: the recorder fell behind '
+                'the keep-last depth',
+            )
         # seq <= last: a new writer (a restarted node): its numbering starts again
 
     def losses(self):
@@ -65,8 +69,13 @@ class Losses:
         if self.warnings:
             level, msg = 2, '; '.join(self.warnings.values())
         elif self._lost_window:
-            level, msg = 1, (f'{self._lost_window} samples lost in the last second ({lost} in '
-                             'all): the recorder falls behind; see lost_<topic>')
+            level, msg = (
+                1,
+                (
+                    f'{self._lost_window} samples lost in the last second ({lost} in '
+                    'all): the recorder falls behind; see lost_<topic>'
+                ),
+            )
         else:
             level, msg = 0, 'recording'
         self._lost_window = 0
@@ -78,6 +87,9 @@ class Losses:
                 values[f'lost_{key}'] = s.lost
         p = self.progress_ns()
         values['progress_stamp_ns'] = p if p is not None else -1
-        self.pub_diag.publish(cdr.encode_diagnostic_array(
-            self.node.get_clock().now().nanoseconds,
-            [(level, self.node.get_fully_qualified_name(), msg, 'bag_recorder', values)]))
+        self.pub_diag.publish(
+            cdr.encode_diagnostic_array(
+                self.node.get_clock().now().nanoseconds,
+                [(level, self.node.get_fully_qualified_name(), msg, 'bag_recorder', values)],
+            )
+        )

@@ -3,6 +3,7 @@ read through their parameter services (list_parameters + get_parameters) and sto
 in the bag's ``custom_data``, or, for a node whose services never answered, its declarations
 on the recorded ``/parameter_events``.
 """
+
 from __future__ import annotations
 
 import time
@@ -55,17 +56,17 @@ class ParamFetch:
     """
 
     RETRY_S = 2.0
-    RETRY_TURNS = 3   # slow ticks that must also have passed (each spins the executor)
+    RETRY_TURNS = 3  # slow ticks that must also have passed (each spins the executor)
 
     def __init__(self, node, target: str, key: str):
         self.node, self.target, self.key = node, target, key
         self.list_cli = node.create_client(ListParameters, f'{target}/list_parameters')
         self.get_cli = node.create_client(GetParameters, f'{target}/get_parameters')
-        self.state = 'waiting'   # waiting -> listing -> getting -> done
+        self.state = 'waiting'  # waiting -> listing -> getting -> done
         self.names: list[str] = []
         self.result: dict | None = None
         self.sent_at = 0.0
-        self.turns = 0           # slow ticks since the newest request
+        self.turns = 0  # slow ticks since the newest request
         self.retries = 0
 
     def step(self, on_done):
@@ -82,7 +83,8 @@ class ParamFetch:
             if self.retries in (1, 10) or self.retries % 100 == 0:
                 self.node.get_logger().warn(
                     f'no answer from {self.target} parameter services for '
-                    f'{now - self.sent_at:.1f} s (retry {self.retries}); asking again')
+                    f'{now - self.sent_at:.1f} s (retry {self.retries}); asking again'
+                )
             if self.state == 'listing':
                 self._send_list(on_done, now)
             else:
@@ -100,7 +102,7 @@ class ParamFetch:
         fut.add_done_callback(lambda f: self._got(f, on_done))
 
     def _listed(self, fut, on_done):
-        if self.state != 'listing':   # an earlier request's answer came after a later one's
+        if self.state != 'listing':  # an earlier request's answer came after a later one's
             return
         try:
             names = sorted(fut.result().result.names)
@@ -121,7 +123,7 @@ class ParamFetch:
             self.node.get_logger().warn(f'get_parameters of {self.target} failed: {e}')
             self.state = 'waiting'
             return
-        if len(values) != len(self.names):   # an answer to another node's list: ask again
+        if len(values) != len(self.names):  # an answer to another node's list: ask again
             self.state = 'waiting'
             return
         self.result = {n: parameter_value(v) for n, v in zip(self.names, values)}
@@ -134,14 +136,14 @@ class RecordedParameters:
 
     def _params_done(self, fetch: ParamFetch):
         from ...model.urdf_model import urdf_text_of
+
         text = parameters_yaml(fetch.result)
         data = {fetch.key: text}
         xml = urdf_text_of(fetch.result)
-        if xml:   # the arm the node ran with, whatever happens to its file later
+        if xml:  # the arm the node ran with, whatever happens to its file later
             data[fetch.key.replace('_parameters', '_urdf')] = xml
         self.writer.update_custom_data(data)
-        self.log.info(f'stored {len(fetch.result)} parameters of {fetch.target} in '
-                      f'custom_data[{fetch.key}]')
+        self.log.info(f'stored {len(fetch.result)} parameters of {fetch.target} in custom_data[{fetch.key}]')
 
     def _params_from_events(self, fetch: ParamFetch):
         """Fallback when a node's parameter services were never reached (e.g. it exited
@@ -150,6 +152,7 @@ class RecordedParameters:
             return
         from rclpy.serialization import deserialize_message
         from rcl_interfaces.msg import ParameterEvent
+
         ns = self.node.get_namespace().rstrip('/')
         fqn = f'{ns}/{fetch.target}'
         values = {}
@@ -164,8 +167,9 @@ class RecordedParameters:
         if values:
             fetch.result = values
             fetch.state = 'done'
-            self.writer.update_custom_data({fetch.key: parameters_yaml(values)},
-                                           write_record=False)
-            self.log.info(f'stored {len(values)} parameters of {fetch.target} in '
-                          f'custom_data[{fetch.key}] (from its /parameter_events '
-                          'declarations; its parameter services never answered)')
+            self.writer.update_custom_data({fetch.key: parameters_yaml(values)}, write_record=False)
+            self.log.info(
+                f'stored {len(values)} parameters of {fetch.target} in '
+                f'custom_data[{fetch.key}] (from its /parameter_events '
+                'declarations; its parameter services never answered)'
+            )

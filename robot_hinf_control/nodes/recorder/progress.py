@@ -1,6 +1,7 @@
 """The recorder's progress, what a lockstep sim may not run ahead of (flow control): the
 newest state stamp taken on every progress topic, published on ``recorder/progress``.
 """
+
 from __future__ import annotations
 
 import struct
@@ -10,10 +11,15 @@ from .subscriptions import RecordedTopic
 
 # topics whose newest stamp makes the recorder's progress (what a lockstep sim may not run
 # ahead of): every one of them carries the stamp of a state, once per answered state
-PROGRESS_TOPICS = ('joint_states', 'disturbance', 'effort_commands', 'controller/reference',
-                   'controller/tracking_error')
+PROGRESS_TOPICS = (
+    'joint_states',
+    'disturbance',
+    'effort_commands',
+    'controller/reference',
+    'controller/tracking_error',
+)
 PROGRESS_PERIOD_S = 0.005  # publish recorder/progress at most this often (when it advanced)
-PROGRESS_REPEAT_S = 0.2    # ... and at least this often (a sim that subscribed later, e.g. a
+PROGRESS_REPEAT_S = 0.2  # ... and at least this often (a sim that subscribed later, e.g. a
 #                            lockstep sim restarted under this recorder, gets the value too)
 _STAMP = struct.Struct('<iI')
 
@@ -43,8 +49,11 @@ class Progress:
         if self.pub_progress is None:
             return
         p = self.progress_ns()
-        if p is None or now < self._next_progress or (
-                p == self._progress_sent and now < self._repeat_progress):
+        if (
+            p is None
+            or now < self._next_progress
+            or (p == self._progress_sent and now < self._repeat_progress)
+        ):
             return
         self._progress_sent = p
         self._next_progress = now + PROGRESS_PERIOD_S

@@ -1,6 +1,7 @@
 """``bag_recorder --recover BAG [BAG ...]``: finalize the bags of a killed recorder
 (robot_hinf_control.bag.recover_bag), refusing one whose recorder still runs.
 """
+
 import os
 import sys
 
@@ -10,6 +11,7 @@ import yaml
 def recover_main(argv):
     """``bag_recorder --recover BAG [BAG ...]``: finalize bags whose recorder was killed."""
     from ...bag import BagReadError, recover_bag
+
     if not argv:
         print('usage: bag_recorder --recover BAG [BAG ...]', file=sys.stderr)
         return 2
@@ -18,8 +20,10 @@ def recover_main(argv):
         ready = os.path.join(folder, '.ready')
         pid = _ready_pid(ready)
         if pid is not None and _alive(pid):
-            print(f'bag_recorder: cannot recover {folder}: its recorder (pid {pid}) is still '
-                  'recording', file=sys.stderr)
+            print(
+                f'bag_recorder: cannot recover {folder}: its recorder (pid {pid}) is still recording',
+                file=sys.stderr,
+            )
             rc = 1
             continue
         try:
@@ -29,12 +33,14 @@ def recover_main(argv):
             rc = 1
             continue
         try:
-            os.remove(ready)       # the marker of a live recorder, whose process is gone
+            os.remove(ready)  # the marker of a live recorder, whose process is gone
         except OSError:
             pass
         lost = _lost_total(md)
-        print(f'{folder}: recovered, {md.get("message_count", "?")} messages'
-              + (f'; {lost} samples lost while recording (recorder_losses)' if lost else ''))
+        print(
+            f'{folder}: recovered, {md.get("message_count", "?")} messages'
+            + (f'; {lost} samples lost while recording (recorder_losses)' if lost else '')
+        )
     return rc
 
 
@@ -55,7 +61,7 @@ def _alive(pid):
         return False
     except PermissionError:
         return True
-    try:                           # a zombie (killed, not yet reaped) records nothing
+    try:  # a zombie (killed, not yet reaped) records nothing
         with open(f'/proc/{pid}/stat') as f:
             return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
     except (OSError, IndexError):
