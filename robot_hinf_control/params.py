@@ -22,11 +22,13 @@ that order (KUKA LBR iiwa 14: 320 / 176 N m at its shoulder / elbow class joints
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping, TypeVar, overload
 
 import numpy as np
 
 from .model.arm import ArmParameters
+from .param_group import ParamGroup
+from .param_structs import STRUCTS, ControllerParams, RecorderParams, SimParams
 
 _ARM = ArmParameters()
 EFFORT_LIMIT = [300.0, 150.0]
@@ -1062,12 +1064,36 @@ def coerce(node: str, name: str, value: Any) -> Any:
     return v
 
 
-def resolve(node: str, overrides: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Defaults of ``node`` updated with ``overrides`` (each coerced and range-checked)."""
+@overload
+def resolve(node: Literal['sim'], overrides: Mapping[str, Any] | None) -> SimParams: ...
+@overload
+def resolve(node: Literal['controller'], overrides: Mapping[str, Any] | None) -> ControllerParams: ...
+@overload
+def resolve(node: Literal['recorder'], overrides: Mapping[str, Any] | None) -> RecorderParams: ...
+@overload
+def resolve(node: str, overrides: Mapping[str, Any] | None) -> ParamGroup: ...
+def resolve(node: str, overrides: Mapping[str, Any] | None) -> ParamGroup:
+    """The typed struct of ``node`` (:mod:`.param_structs`): the defaults updated with
+    ``overrides`` (a flat ``{dotted.name: value}`` mapping, each value coerced and
+    range-checked). A struct of ``node`` is returned as it is: parameters are resolved once,
+    where they enter (a config file, the ROS parameters, a bag), and the constructors that
+    take them (``make_plant``, ``make_law``) do not parse them again."""
+    struct = STRUCTS[node]
+    if isinstance(overrides, struct):
+        return overrides
     out = defaults(node)
     for k, v in (overrides or {}).items():
         out[k] = coerce(node, k, v)
-    return out
+    return struct.from_flat(out)
+
+
+G = TypeVar('G', bound=ParamGroup)
+
+
+def changed(params: G, changes: Mapping[str, Any]) -> G:
+    """``params`` (a resolved struct) with ``changes`` (flat dotted names) coerced,
+    range-checked and applied; the other values are not parsed again."""
+    return params.replace({k: coerce(params.NODE, k, v) for k, v in changes.items()})
 
 
 def sub(params: Mapping[str, Any], prefix: str) -> dict[str, Any]:

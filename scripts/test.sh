@@ -12,4 +12,6 @@ bash scripts/bootstrap.sh
 # runs (`.venv/bin/ruff format .` applies the layout)
 .venv/bin/ruff check --quiet .
 .venv/bin/ruff format --check --quiet .
+# the core's types (pyproject.toml [tool.mypy]; about 25 s from nothing, seconds when cached)
+.venv/bin/mypy
 exec .venv/bin/python -m pytest -q -p no:cacheprovider -c pyproject.toml --rootdir "$root" test "$@"

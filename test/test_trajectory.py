@@ -54,7 +54,8 @@ def test_quintic_is_at_rest_at_both_ends():
 
 
 def test_unknown_trajectory_refused():
-    with pytest.raises(ValueError, match='unknown trajectory'):
+    # the table's choices refuse it, naming the parameter and what it may be
+    with pytest.raises(ValueError, match=r"trajectory\.type' must be one of sine, quintic"):
         make_trajectory({'type': 'spiral'})
 
 
@@ -99,7 +100,7 @@ def test_noise_seed_changes_the_signal():
 
 
 def test_bad_disturbance_refused():
-    with pytest.raises(ValueError, match='unknown disturbance'):
+    with pytest.raises(ValueError, match=r"disturbance\.profile' must be one of none, paper"):
         make_disturbance({'profile': 'earthquake'}, 2)
     with pytest.raises(ValueError, match='t_end'):
         make_disturbance({'profile': 'steps', 't_start': 3.0, 't_end': 3.1}, 2)

@@ -12,12 +12,12 @@ Rigid gains vector: ``(gamma, beta1, alpha2, alpha3, Gamma_1..Gamma_5)``.
 
 from __future__ import annotations
 
-from typing import Any
 
 import numpy as np
 
 from .. import params as P
 from .._types import ArrayLike, FloatArray, Params
+from ..param_structs import ControllerParams
 from ..model.arm import JOINTS, RIGID_LABELS, ArmParameters
 from .conditions import GainError, check_pd_gains, check_theorem1_gains, linear_pd_gains
 from ..model.limits import effort_limits
@@ -52,7 +52,7 @@ class Law:
     urdf = False
     law_id: int  # the kernels' law id (kernels.LAW_ID); -1: evaluated in Python
     # what every law has once configured (set by the subclass's __init__)
-    params: dict[str, Any]
+    params: ControllerParams
     name: str
     model: str
     gamma: float
@@ -65,27 +65,27 @@ class Law:
     labels: tuple[str, ...]
     thhat0: FloatArray
 
-    def _resolve(self, params: Params | None) -> dict[str, Any]:
+    def _resolve(self, params: Params | None) -> ControllerParams:
         """self.params, name, gamma and notes from the controller's parameters."""
         try:
             self.params = P.resolve('controller', params)
         except ValueError as exc:  # a value outside its numerically safe range
             raise GainError(str(exc)) from None
         p = self.params
-        self.name = p['law']
-        self.gamma = float(p['gamma'])
+        self.name = p.law
+        self.gamma = float(p.gamma)
         self.notes = []  # non-fatal remarks of the configuration (e.g. an estimate mapped onto D)
         return p
 
     def _initial(self, vector: FloatArray, where: str = '') -> FloatArray:
         """thhat0: ``initial_estimates`` when given (one per entry of vector), else
         ``initial_estimate_scale`` x vector (the nominal model's values)."""
-        if self.params['initial_estimates']:
+        if self.params.initial_estimates:
             return self._explicit_initial(vector.size, where)
-        return float(self.params['initial_estimate_scale']) * vector
+        return float(self.params.initial_estimate_scale) * vector
 
     def _explicit_initial(self, n: int, where: str = '') -> FloatArray:
-        th = np.asarray(self.params['initial_estimates'], dtype=float)
+        th = np.asarray(self.params.initial_estimates, dtype=float)
         if th.size != n:
             raise GainError(f'initial_estimates needs {n} values for law {self.name}{where}, got {th.size}')
         return th.copy()
@@ -112,9 +112,14 @@ class Law:
 
     def with_changes(self, changes: Params) -> Law:
         """A new law with some parameters changed, or GainError naming the broken condition."""
-        merged = dict(self.params)
-        merged.update(changes)
-        return make_law(merged)
+        return make_law(self._changed(changes))
+
+    def _changed(self, changes: Params) -> ControllerParams:
+        """self.params with ``changes`` coerced and checked (only those: the rest is resolved)."""
+        try:
+            return P.changed(self.params, changes)
+        except ValueError as exc:  # a value outside its numerically safe range
+            raise GainError(str(exc)) from None
 
 
 class ClosedFormLaw(Law):
@@ -124,11 +129,11 @@ class ClosedFormLaw(Law):
 
     def __init__(self, params: Params | None):
         p = self._resolve(params)
-        self.model = p['model']
+        self.model = p.model
         self.law_id = LAW_ID[self.name]
         self.nominal = ArmParameters.from_mapping(p)
-        self.trajectory = make_trajectory(P.sub(p, 'trajectory'))
-        self.effort_limit = effort_limits(p['effort_limit'])
+        self.trajectory = make_trajectory(p.trajectory)
+        self.effort_limit = effort_limits(p.effort_limit)
         self.joint_names = JOINTS
         if self.name == 'elastic_adaptive_hinf' and self.model != 'elastic_2link':
             raise GainError('law elastic_adaptive_hinf needs model elastic_2link')
@@ -144,11 +149,11 @@ class ClosedFormLaw(Law):
             self.mode = _RIGID_MODE[n]
             adaptive = self.mode < 2
             check_theorem1_gains(
-                p['gamma'], p['beta1'], p['alpha2'], p['alpha3'], p['adaptation_gain'] if adaptive else None
+                p.gamma, p.beta1, p.alpha2, p.alpha3, p.adaptation_gain if adaptive else None
             )
-            gam = np.asarray(p['adaptation_gain'], dtype=float)
+            gam = np.asarray(p.adaptation_gain, dtype=float)
             gam = np.repeat(gam, 5) if gam.size == 1 else gam
-            self.gains = np.concatenate([[p['gamma'], p['beta1'], p['alpha2'], p['alpha3']], gam])
+            self.gains = np.concatenate([[p.gamma, p.beta1, p.alpha2, p.alpha3], gam])
             self.const = self.nominal.a.copy()
             if adaptive:
                 self.labels = RIGID_LABELS
@@ -157,13 +162,11 @@ class ClosedFormLaw(Law):
                 self.labels, self.thhat0 = (), np.zeros(0)
         elif n in ('pd', 'motor_pd'):
             if n == 'pd':
-                kp0, kd0 = linear_pd_gains(
-                    p['gamma'] if p['gamma'] > 0 else 0.1, p['beta1'], p['alpha2'], p['alpha3']
-                )
+                kp0, kd0 = linear_pd_gains(p.gamma if p.gamma > 0 else 0.1, p.beta1, p.alpha2, p.alpha3)
             else:
                 kp0, kd0 = MOTOR_PD_DEFAULT
-            kp = _per_joint(p['kp'] or [kp0], 'kp')
-            kd = _per_joint(p['kd'] or [kd0], 'kd')
+            kp = _per_joint(p.kp or np.atleast_1d(kp0), 'kp')
+            kd = _per_joint(p.kd or np.atleast_1d(kd0), 'kd')
             check_pd_gains(kp, kd)
             self.gains = np.concatenate([kp, kd])
             self.const = np.concatenate([self.nominal.a, self.nominal.k])
@@ -176,10 +179,10 @@ class ClosedFormLaw(Law):
         from . import elastic_law as E
 
         p = self.params
-        G = np.asarray(p['adaptation_gain'], dtype=float).reshape(-1)
+        G = np.asarray(p.adaptation_gain, dtype=float).reshape(-1)
         if G.size != 6:
             raise GainError(f'Theorem 2 needs six adaptation gains G1..G6 in adaptation_gain, got {G.size}')
-        delta = np.asarray(p['delta'], dtype=float).reshape(-1)
+        delta = np.asarray(p.delta, dtype=float).reshape(-1)
         if delta.size != 2:
             raise GainError(f'delta needs one value per joint (2), got {delta.size}')
         try:
@@ -201,10 +204,10 @@ class ClosedFormLaw(Law):
                 | {'G': tuple(G), 'delta': tuple(delta)}
             )
             self.labels = E.ELASTIC_ESTIMATE_LABELS
-            if p['initial_estimates']:
+            if p.initial_estimates:
                 th0 = self._explicit_initial(len(self.labels))
             else:
-                th0 = E.initial_estimates(self.nominal.elastic_vector(), p['initial_estimate_scale'])
+                th0 = E.initial_estimates(self.nominal.elastic_vector(), p.initial_estimate_scale)
             th0, self.notes = E.check_initial_estimates(th0, self.gains, self.const)
         except ValueError as exc:
             raise GainError(str(exc)) from None

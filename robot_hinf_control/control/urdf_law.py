@@ -9,7 +9,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import params as P
 from .._types import ArrayLike, FloatArray, IntArray, Params
 from .conditions import GainError, check_pd_gains, check_sliding_gains, linear_pd_gains
 from ..model.limits import urdf_effort_limits
@@ -69,8 +68,8 @@ class UrdfLaw(Law):
         self.state_joint_names = rb.joint_names
         self.model_labels = rb.labels
         self.nominal_theta = rb.theta.copy()
-        self.trajectory = make_trajectory(P.sub(p, 'trajectory'), n)
-        self.effort_limit = urdf_effort_limits(p['effort_limit'], rb.effort_limit)
+        self.trajectory = make_trajectory(p.trajectory, n)
+        self.effort_limit = urdf_effort_limits(p.effort_limit, rb.effort_limit)
         self.mode = _RIGID_MODE.get(self.name, -1)
         if self.name == 'pd':
             self._configure_pd()
@@ -79,17 +78,17 @@ class UrdfLaw(Law):
 
     def _alpha3(self) -> FloatArray:
         p = self.params
-        if p['alpha3_per_joint']:
-            a3 = np.asarray(p['alpha3_per_joint'], dtype=float)
+        if p.alpha3_per_joint:
+            a3 = np.asarray(p.alpha3_per_joint, dtype=float)
             if a3.size != self.n:
                 raise GainError(f'alpha3_per_joint needs {self.n} values (one per joint), got {a3.size}')
             if not np.all(a3 > 0):
                 raise GainError(f'condition alpha3 > 0 violated: alpha3_per_joint = {a3.tolist()}')
             return a3
-        return np.full(self.n, float(p['alpha3']))
+        return np.full(self.n, float(p.alpha3))
 
     def _adaptation_gain(self) -> FloatArray:
-        g = np.asarray(self.params['adaptation_gain'], dtype=float).reshape(-1)
+        g = np.asarray(self.params.adaptation_gain, dtype=float).reshape(-1)
         npar = self.nominal_theta.size
         nbody = len(self.robot.bodies)
         per_estimate = g.size == npar and not (npar == 10 and g.size == 10)
@@ -99,7 +98,7 @@ class UrdfLaw(Law):
             g = np.concatenate([np.tile(g, nbody), np.repeat(g[-1:], npar - 10 * nbody)])
         if g.size == npar and self.robot.friction and not per_estimate:
             # the friction entries (the last 2 n, §7.8) take their own gains
-            fg = np.asarray(self.params['friction_adaptation_gain'], dtype=float).reshape(-1)
+            fg = np.asarray(self.params.friction_adaptation_gain, dtype=float).reshape(-1)
             if fg.size not in (1, 2):
                 raise GainError(
                     f'friction_adaptation_gain needs 1 or 2 values (viscous, Coulomb), got {fg.size}'
@@ -120,11 +119,11 @@ class UrdfLaw(Law):
     def _configure_theorem1(self) -> None:
         p = self.params
         adaptive = self.mode < 2
-        check_sliding_gains(p['gamma'], p['beta1'], p['alpha2'], p['alpha3'])
+        check_sliding_gains(p.gamma, p.beta1, p.alpha2, p.alpha3)
         self.alpha3 = self._alpha3()
         self.adapt = self._adaptation_gain() if adaptive else np.zeros(0)
-        self.beta1, self.alpha2 = float(p['beta1']), float(p['alpha2'])
-        self.gains = np.concatenate([[p['gamma'], p['beta1'], p['alpha2']], self.alpha3, self.adapt])
+        self.beta1, self.alpha2 = float(p.beta1), float(p.alpha2)
+        self.gains = np.concatenate([[p.gamma, p.beta1, p.alpha2], self.alpha3, self.adapt])
         self.const = self.nominal_theta.copy()
         if adaptive:
             self.labels = self.model_labels
@@ -151,8 +150,8 @@ class UrdfLaw(Law):
         self._kappa = None
         self._memo = None
         self._ball = None
-        self.geometry = p['adaptation_geometry'] if adaptive else 'euclidean'
-        self.robust = p['adaptation_robust'] if adaptive else 'none'
+        self.geometry = p.adaptation_geometry if adaptive else 'euclidean'
+        self.robust = p.adaptation_robust if adaptive else 'none'
         nb = self._nb = len(self.robot.bodies)
         if self.geometry == 'consistent':
             th0 = G.bodies(self.thhat0, nb)
@@ -167,7 +166,7 @@ class UrdfLaw(Law):
                 )
             gam = np.sqrt(G.bodies(self.adapt, nb))
             sym = gam[:, :, None] * G.hessian(th0) * gam[:, None, :]
-            self._kappa = float(p['adaptation_barrier']) / np.linalg.eigvalsh(sym)[:, 0]
+            self._kappa = float(p.adaptation_barrier) / np.linalg.eigvalsh(sym)[:, 0]
             self._winv = 1.0 / self.adapt
             self._core_adapt = self.adapt.copy()
             self._core_adapt[: G.N_BODY * nb] = 1.0
@@ -176,7 +175,7 @@ class UrdfLaw(Law):
             self._floor = 1e-6 * np.linalg.eigvalsh(G.pseudo_inertia(th0))[:, -1]
         if self.robust == 'projection':
             c = self.nominal_theta
-            rho2 = float(p['adaptation_bound']) ** 2 * float(np.sum(c * c / self.adapt))
+            rho2 = float(p.adaptation_bound) ** 2 * float(np.sum(c * c / self.adapt))
             if not rho2 > 0:
                 raise GainError(
                     'adaptation_robust projection needs a ball of positive radius '
@@ -189,10 +188,10 @@ class UrdfLaw(Law):
 
         p = self.params
         a3 = self._alpha3()
-        kp0, kd0 = linear_pd_gains(p['gamma'], p['beta1'], p['alpha2'], a3)
+        kp0, kd0 = linear_pd_gains(p.gamma, p.beta1, p.alpha2, a3)
         try:
-            kp = np.asarray(per_joint(p['kp'], self.n, 'kp') if p['kp'] else kp0, dtype=float)
-            kd = np.asarray(per_joint(p['kd'], self.n, 'kd') if p['kd'] else kd0, dtype=float)
+            kp = np.asarray(per_joint(p.kp, self.n, 'kp') if p.kp else kp0, dtype=float)
+            kd = np.asarray(per_joint(p.kd, self.n, 'kd') if p.kd else kd0, dtype=float)
         except ValueError as exc:
             raise GainError(str(exc)) from None
         check_pd_gains(kp, kd)
@@ -210,7 +209,7 @@ class UrdfLaw(Law):
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """e1, e2, r, s, sdot of §1.1 on n joints."""
         n = self.n
-        a2 = self.params['alpha2']
+        a2 = self.params.alpha2
         e1 = x[:n] - ref[0]
         e2 = x[n : 2 * n] - ref[1]
         return e1, e2, e2 + a2 * e1, ref[1] - a2 * e1, ref[2] - a2 * e2
@@ -314,8 +313,7 @@ class UrdfLaw(Law):
             thhat[10 * b : 10 * b + 10] = G.parameters_of(J)
 
     def with_changes(self, changes: Params) -> UrdfLaw:
-        merged = dict(self.params)
-        merged.update(changes)
+        merged = self._changed(changes)
         structural = {
             k
             for k in changes

@@ -12,6 +12,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .._types import ArrayLike, FloatArray
+from ..param_structs import SimDisturbanceParams
 
 EDGE = 0.1  # raised-cosine edge length of §6.1 [s]
 
@@ -99,20 +100,27 @@ def _noise_terms(
 PROFILES = ('none', 'paper', 'pulses', 'steps', 'sine_bursts', 'noise')
 
 
-def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
-    """Build a profile from the sim's ``disturbance.*`` parameters (dict without the prefix).
+def disturbance_params(spec: SimDisturbanceParams | Mapping[str, Any] | None) -> SimDisturbanceParams:
+    """The sim's ``disturbance.*`` parameters as their typed group: a resolved one as it is
+    (``SimParams.disturbance``), a partial dict without the prefix resolved against the table
+    (its defaults, types and ranges; the table is the one place of a default)."""
+    if isinstance(spec, SimDisturbanceParams):
+        return spec
+    from .. import params as P  # the tables import the model: resolved lazily
 
-    Keys: ``profile`` (one of PROFILES), ``scale``, and for the parametric profiles
-    ``amplitude`` (per channel), ``t_start``, ``t_end``, ``frequency`` (rad/s), ``period``,
-    ``duty``, ``seed``, ``bandwidth``.
+    return P.resolve('sim', {f'disturbance.{k}': v for k, v in (spec or {}).items()}).disturbance
+
+
+def make_disturbance(spec: SimDisturbanceParams | Mapping[str, Any] | None, nw: int) -> Profile:
+    """Build a profile of nw channels from the sim's ``disturbance.*`` parameters
+    (:func:`disturbance_params`): ``profile`` (one of PROFILES), ``scale``, and for the
+    parametric profiles ``amplitude`` (per channel), ``t_start``, ``t_end``, ``frequency``
+    (rad/s), ``period``, ``duty``, ``seed``, ``bandwidth``.
     """
-    spec = dict(spec or {})
-    name = spec.get('profile', 'paper')
-    scale = float(spec.get('scale', 1.0))
+    d = disturbance_params(spec)
+    name, scale, t0, t1 = d.profile, d.scale, d.t_start, d.t_end
     if not np.isfinite(scale):
         raise ValueError('disturbance.scale must be finite')
-    t0 = float(spec.get('t_start', 1.0))
-    t1 = float(spec.get('t_end', 9.0))
     if t1 < t0:  # an inverted window is a configuration error whatever the profile
         raise ValueError(
             f'disturbance.t_end = {t1:g} is before disturbance.t_start = {t0:g}: '
@@ -122,7 +130,7 @@ def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
         raise ValueError(
             f'disturbance window needs disturbance.t_end > disturbance.t_start + {2 * EDGE}, got [{t0}, {t1}]'
         )
-    amp = _arr(spec.get('amplitude', 5.0), nw, 'amplitude')
+    amp = _arr(d.amplitude, nw, 'amplitude')
     terms: list[Term]
     if name == 'none':
         terms = []
@@ -134,8 +142,7 @@ def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
             for ch in range(nw)
         ]
     elif name == 'pulses':
-        period = float(spec.get('period', 2.0))
-        duty = float(spec.get('duty', 0.5))
+        period, duty = d.period, d.duty
         if not (period > 0 and 0 < duty < 1 and duty * period > 2 * EDGE):
             raise ValueError('disturbance pulses need period > 0, 0 < duty < 1, duty*period > 0.2 s')
         starts = np.arange(t0, t1, period)
@@ -148,7 +155,7 @@ def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
             for ch in range(nw)
         ]
     elif name == 'sine_bursts':
-        freq = _arr(spec.get('frequency', 4.0), nw, 'frequency')
+        freq = _arr(d.frequency, nw, 'frequency')
         terms = [
             (
                 ch,
@@ -159,7 +166,7 @@ def make_disturbance(spec: Mapping[str, Any] | None, nw: int) -> Profile:
             for ch in range(nw)
         ]
     elif name == 'noise':
-        terms = _noise_terms(nw, amp, t0, t1, spec.get('seed', 0), float(spec.get('bandwidth', 20.0)))
+        terms = _noise_terms(nw, amp, t0, t1, d.seed, d.bandwidth)
     else:
         raise ValueError(f"unknown disturbance.profile '{name}' ({', '.join(PROFILES)})")
     return Profile(name, nw, terms, scale)

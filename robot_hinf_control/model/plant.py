@@ -104,24 +104,24 @@ class Plant:
     def __init__(self, params: Params | None):
         self.params = P.resolve('sim', params)
         p = self.params
-        if p['model'] == 'urdf':
+        if p.model == 'urdf':
             # Plant(params) used to return a UrdfPlant here; say where that went
             raise ValueError(
                 "Plant is the two-link plant: build model 'urdf' with "
                 'make_plant(params), which returns a UrdfPlant'
             )
-        self.model = p['model']
+        self.model = p.model
         self.model_id = MODEL_ID[self.model]
         self.arm = ArmParameters.from_mapping(p)
         self.elastic = self.model == 'elastic_2link'
         self.p = self.arm.elastic_vector() if self.elastic else self.arm.rigid_vector()
         self.nx = 8 if self.elastic else 4
         self.nw = 4 if self.elastic else 2
-        self.rate_hz = float(p['rate_hz'])
+        self.rate_hz = float(p.rate_hz)
         self.period_ns = int(round(1e9 / self.rate_hz))
-        self.substeps = int(p['substeps'])
-        self.effort_limit = self.actuator_limits(p['effort_limit'])
-        self.disturbance = make_disturbance(P.sub(p, 'disturbance'), self.nw)
+        self.substeps = int(p.substeps)
+        self.effort_limit = self.actuator_limits(p.effort_limit)
+        self.disturbance = make_disturbance(p.disturbance, self.nw)
         self.link_joints = JOINTS
         self.joint_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
         self.disturbance_names = JOINTS + MOTOR_JOINTS if self.elastic else JOINTS
@@ -136,8 +136,8 @@ class Plant:
         return effort_limits(value)
 
     def initial_state(self) -> FloatArray:
-        q0 = np.asarray(self.params['initial_positions'], dtype=float)
-        v0 = np.asarray(self.params['initial_velocities'], dtype=float)
+        q0 = np.asarray(self.params.initial_positions, dtype=float)
+        v0 = np.asarray(self.params.initial_velocities, dtype=float)
         if q0.size != 2 or v0.size != 2:
             raise ValueError('initial_positions and initial_velocities need 2 values each')
         if not self.elastic:
@@ -225,31 +225,31 @@ class UrdfPlant:
         self.labels = rb.labels
         self.nx = 2 * n
         self.nw = n
-        self.rate_hz = float(p['rate_hz'])
+        self.rate_hz = float(p.rate_hz)
         self.period_ns = int(round(1e9 / self.rate_hz))
-        self.substeps = int(p['substeps'])
-        self.effort_limit = self.actuator_limits(p['effort_limit'])
-        self.disturbance = make_disturbance(P.sub(p, 'disturbance'), n)
+        self.substeps = int(p.substeps)
+        self.effort_limit = self.actuator_limits(p.effort_limit)
+        self.disturbance = make_disturbance(p.disturbance, n)
         self.link_joints = rb.joint_names
         self.joint_names = rb.joint_names
         self.disturbance_names = rb.joint_names
         # the URDF's limits as the robot's safety stop (§7.4): where the URDF gives them
-        self.check_limits = bool(p['urdf_limits'])
+        self.check_limits = bool(p.urdf_limits)
         vel = rb.velocity_limit
         self._vmax = np.where(np.isfinite(vel) & (vel > 0), URDF_VELOCITY_FACTOR * vel, np.inf)
         finite = np.isfinite(rb.lower) & np.isfinite(rb.upper) & (rb.upper - rb.lower < 1e6)
         self._qlo = np.where(finite, rb.lower - URDF_POSITION_MARGIN, -np.inf)
         self._qhi = np.where(finite, rb.upper + URDF_POSITION_MARGIN, np.inf)
-        self._q0 = np.asarray(per_joint(p['initial_positions'], n, 'initial_positions'))
-        self._v0 = np.asarray(per_joint(p['initial_velocities'], n, 'initial_velocities'))
+        self._q0 = np.asarray(per_joint(p.initial_positions, n, 'initial_positions'))
+        self._v0 = np.asarray(per_joint(p.initial_velocities, n, 'initial_velocities'))
         self.saturated = 0
         # joint friction F_v q' + F_c tanh(q'/v_s) (control-law.md §7.8), none by default
         self.friction_viscous = np.asarray(
-            per_joint(p['friction_viscous'], n, 'friction_viscous') if p['friction_viscous'] else np.zeros(n),
+            per_joint(p.friction_viscous, n, 'friction_viscous') if p.friction_viscous else np.zeros(n),
             dtype=float,
         )
         self.friction_coulomb = np.asarray(
-            per_joint(p['friction_coulomb'], n, 'friction_coulomb') if p['friction_coulomb'] else np.zeros(n),
+            per_joint(p.friction_coulomb, n, 'friction_coulomb') if p.friction_coulomb else np.zeros(n),
             dtype=float,
         )
         self._friction = bool(np.any(self.friction_viscous) or np.any(self.friction_coulomb))

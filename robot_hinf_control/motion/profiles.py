@@ -12,6 +12,7 @@ from typing import Any, Mapping, Protocol, Sequence
 import numpy as np
 
 from .._types import ArrayLike, FloatArray
+from ..param_structs import ControllerTrajectoryParams
 
 ORDERS = 5
 
@@ -163,34 +164,38 @@ def per_joint(v: Any, n: int, name: str) -> list[float]:
     return v
 
 
-def make_trajectory(spec: Mapping[str, Any] | None, n: int = 2) -> Sine | Quintic | SumOfSines:
-    """Build a trajectory from the controller's ``trajectory.*`` parameters (a dict without
-    prefix) for n joints."""
-    spec = dict(spec or {})
-    kind = spec.pop('type', 'sine')
+def trajectory_params(
+    spec: ControllerTrajectoryParams | Mapping[str, Any] | None,
+) -> ControllerTrajectoryParams:
+    """The controller's ``trajectory.*`` parameters as their typed group: a resolved one as it
+    is (``ControllerParams.trajectory``), a partial dict without the prefix resolved against the
+    table (its defaults, types and ranges; the table is the one place of a default)."""
+    if isinstance(spec, ControllerTrajectoryParams):
+        return spec
+    from .. import params as P  # the tables import the model: resolved lazily
 
-    def pair(key: str, default: tuple[float, float]) -> list[float]:
-        return per_joint(spec.get(key, default), n, f'trajectory.{key}')
+    return P.resolve('controller', {f'trajectory.{k}': v for k, v in (spec or {}).items()}).trajectory
 
-    if kind == 'sine':
+
+def make_trajectory(
+    spec: ControllerTrajectoryParams | Mapping[str, Any] | None, n: int = 2
+) -> Sine | Quintic | SumOfSines:
+    """Build a trajectory for n joints from the controller's ``trajectory.*`` parameters
+    (:func:`trajectory_params`)."""
+    t = trajectory_params(spec)
+
+    def pair(key: str, value: list[float]) -> list[float]:
+        return per_joint(value, n, f'trajectory.{key}')
+
+    if t.type == 'sine':
         return Sine(
-            pair('amplitude', (0.1, 0.1)),
-            pair('frequency', (2.0, 2.0)),
-            pair('phase', (0.0, 0.0)),
-            pair('offset', (0.0, 0.0)),
+            pair('amplitude', t.amplitude),
+            pair('frequency', t.frequency),
+            pair('phase', t.phase),
+            pair('offset', t.offset),
         )
-    if kind == 'quintic':
-        return Quintic(
-            pair('start', (0.0, 0.0)),
-            pair('goal', (0.5, 0.5)),
-            float(spec.get('t0', 0.0)),
-            float(spec.get('duration', 2.0)),
-        )
-    if kind == 'sum_of_sines':
-        return SumOfSines(
-            spec.get('amplitudes', (0.05, 0.03)),
-            spec.get('frequencies', (1.0, 3.0)),
-            spec.get('phases') or None,
-            pair('offset', (0.0, 0.0)),
-        )
-    raise ValueError(f"unknown trajectory.type '{kind}' (sine, quintic, sum_of_sines)")
+    if t.type == 'quintic':
+        return Quintic(pair('start', t.start), pair('goal', t.goal), t.t0, t.duration)
+    if t.type == 'sum_of_sines':
+        return SumOfSines(t.amplitudes, t.frequencies, None, pair('offset', t.offset))
+    raise ValueError(f"unknown trajectory.type '{t.type}' (sine, quintic, sum_of_sines)")

@@ -17,6 +17,7 @@ import yaml
 
 from .. import params as P
 from .._types import Params
+from ..param_structs import ControllerParams, SimParams
 from ..control.laws import Law, make_law
 from ..analysis.metrics import Metrics, compute_metrics, format_summary
 from ..model.plant import SimPlant, make_plant
@@ -120,18 +121,17 @@ def merge(cfg: Mapping[str, Params], overrides: Mapping[str, Params] | None) -> 
     return out
 
 
-def resolved(
-    cfg: Mapping[str, Params], duration: float | None = None
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Resolve both nodes' parameters against the table (type and range checks)."""
+def resolved(cfg: Mapping[str, Params], duration: float | None = None) -> tuple[SimParams, ControllerParams]:
+    """Both nodes' typed parameters, resolved once against the tables (type and range checks):
+    what the plant, the law and the run take as they are."""
     sim = P.resolve('sim', cfg['sim'])
     ctrl = P.resolve('controller', cfg['controller'])
     if duration is not None:
-        sim['duration'] = float(duration)
-    if not sim['duration'] > 0:
+        sim = P.changed(sim, {'duration': duration})
+    if not sim.duration > 0:
         raise ValueError('an experiment needs sim.duration > 0 (or --duration)')
-    if ctrl['model'] != sim['model']:
-        ctrl['model'] = sim['model']
+    if ctrl.model != sim.model:
+        ctrl = ctrl.replace({'model': sim.model})
     return sim, ctrl
 
 
