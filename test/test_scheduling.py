@@ -45,7 +45,8 @@ class Log:
 class Node:
     def get_logger(self): return Log()
 
-out = {'result': S.raise_priority(Node(), int(sys.argv[1])), 'log': Log.lines, 'threads': {},
+fn = S.recorder_priority if sys.argv[2:] == ['recorder'] else S.raise_priority
+out = {'result': fn(Node(), int(sys.argv[1])), 'log': Log.lines, 'threads': {},
        'nice': nice}
 for tid in S.task_ids():
     name = open(f'/proc/self/task/{tid}/comm').read().strip()
@@ -68,8 +69,8 @@ def _kernel_has_slices():
         return False
 
 
-def _child(priority, drop_fifo):
-    cmd = [sys.executable, '-c', CHILD, str(priority)]
+def _child(priority, drop_fifo, recorder=False):
+    cmd = [sys.executable, '-c', CHILD, str(priority)] + (['recorder'] if recorder else [])
     if drop_fifo:
         cmd = ['setpriv', '--bounding-set', '-sys_nice', '--inh-caps', '-sys_nice'] + cmd
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
@@ -77,14 +78,14 @@ def _child(priority, drop_fifo):
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def _fifo_refused_child():
+def _fifo_refused_child(priority=10, recorder=False):
     """Run the child where FIFO is refused: as a normal user it is (unless an rtprio limit
     allows it: then skip), as root drop CAP_SYS_NICE."""
     if os.geteuid() == 0:
         if shutil.which('setpriv') is None:
             pytest.skip('running as root without setpriv: cannot refuse SCHED_FIFO here')
-        return _child(10, drop_fifo=True)
-    out = _child(10, drop_fifo=False)
+        return _child(priority, drop_fifo=True, recorder=recorder)
+    out = _child(priority, drop_fifo=False, recorder=recorder)
     if out['result'] == 'fifo':
         pytest.skip('this user may use SCHED_FIFO (rtprio limit): nothing to fall back from')
     return out
@@ -122,3 +123,24 @@ def test_fifo_where_allowed():
     if out['result'] != 'fifo':
         pytest.skip('SCHED_FIFO is not allowed for this user')
     assert all(t['policy'] == os.SCHED_FIFO for t in out['threads'].values()), out['threads']
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='Linux scheduler')
+def test_the_recorder_runs_fifo_below_the_loops_where_allowed():
+    """The recorder (scheduling.recorder_priority, its realtime_priority 1): FIFO below the
+    loops' 10 for every thread, so CPU hogs cannot starve it."""
+    out = _child(1, drop_fifo=False, recorder=True)
+    if out['result'] != 'fifo':
+        pytest.skip('SCHED_FIFO is not allowed for this user')
+    assert all(t['policy'] == os.SCHED_FIFO for t in out['threads'].values()), out['threads']
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='Linux scheduler')
+def test_the_recorder_falls_back_to_batch_where_fifo_is_refused_and_at_zero():
+    out = _fifo_refused_child(1, recorder=True)
+    assert out['result'] == 'batch', out
+    assert all(t['policy'] == os.SCHED_BATCH for t in out['threads'].values()), out['threads']
+    assert any('SCHED_FIFO not allowed' in m for m in out['log']), out['log']
+    out = _child(0, drop_fifo=False, recorder=True)
+    assert out['result'] == 'batch', out
+    assert all(t['policy'] == os.SCHED_BATCH for t in out['threads'].values()), out['threads']

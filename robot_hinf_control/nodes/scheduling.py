@@ -86,6 +86,38 @@ def batch(tid=0):
         return False
 
 
+def recorder_priority(node, priority, batch_fallback=True):
+    """SCHED_FIFO at ``priority`` (below the loops') for every thread of a non-critical process
+    that must still keep up (the recorder), where the OS allows it; else, or at 0, SCHED_BATCH
+    (``batch_fallback``). Logs the outcome once; returns 'fifo', 'batch' or 'normal'.
+
+    Why: beside two CPU hogs a recorder at normal priority gets a third of a core, less than
+    seven topics at 1 kHz need, and lost 60 % of a realtime run's samples (counted, but lost).
+    At FIFO 1 it runs before any normal process and is still preempted by the loops."""
+    import os
+
+    failed = None
+    if priority > 0 and hasattr(os, 'sched_setscheduler'):
+        tids = task_ids()
+        for tid in tids:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+            except (OSError, ValueError) as exc:
+                failed = exc
+                break
+        if failed is None:
+            node.get_logger().info(f'SCHED_FIFO priority {priority} for {len(tids)} threads')
+            return 'fifo'
+    if not batch_fallback:
+        return 'normal'
+    tids = task_ids()
+    for tid in tids:
+        batch(tid)  # also undoes a partial FIFO
+    why = f'SCHED_FIFO not allowed here ({failed})' if failed is not None else 'realtime_priority 0'
+    node.get_logger().info(f'{why}: SCHED_BATCH for {len(tids)} threads')
+    return 'batch'
+
+
 def raise_priority(node, priority):
     """SCHED_FIFO at ``priority`` for every thread of the process (the loop and the DDS
     threads, which deliver its messages), where the OS allows it; where it does not (no root,
