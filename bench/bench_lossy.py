@@ -152,8 +152,7 @@ def _env():
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
     env['ROS_STATIC_PEERS'] = ';'.join(ADDR)
     env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # no shared memory across the namespaces
-    # (the default profile's shared-memory transport would join the namespaces past the link)
-    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', discovery_profile(shm=False))
+    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', discovery_profile())
     env.setdefault('ROS_DOMAIN_ID', '42')  # the namespaces isolate it anyway
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'

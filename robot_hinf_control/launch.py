@@ -162,13 +162,12 @@ class _Proc:
             self._log.close()
 
 
-_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- robot_hinf_control: faster participant discovery for a graph started process by process,
-     and a shared-memory transport that survives a stalled reader -->
+DISCOVERY_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<!-- robot_hinf_control: faster participant discovery for a graph started process by process -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-{transports}  <participant profile_name="robot_hinf_control_discovery" is_default_profile="true">
+  <participant profile_name="robot_hinf_control_discovery" is_default_profile="true">
     <rtps>
-{user_transports}      <builtin>
+      <builtin>
         <discovery_config>
           <leaseDuration><sec>10</sec></leaseDuration>
           <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
@@ -186,59 +185,22 @@ _PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
-_SHM_TRANSPORTS = """  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>robot_hinf_control_shm</transport_id>
-      <type>SHM</type>
-      <segment_size>4194304</segment_size>
-      <port_queue_capacity>8192</port_queue_capacity>
-      <healthy_check_timeout_ms>60000</healthy_check_timeout_ms>
-    </transport_descriptor>
-    <transport_descriptor>
-      <transport_id>robot_hinf_control_udp</transport_id>
-      <type>UDPv4</type>
-    </transport_descriptor>
-  </transport_descriptors>
-"""
-_SHM_USER_TRANSPORTS = """      <userTransports>
-        <transport_id>robot_hinf_control_shm</transport_id>
-        <transport_id>robot_hinf_control_udp</transport_id>
-      </userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>
-"""
-DISCOVERY_XML = _PROFILE_XML.format(transports=_SHM_TRANSPORTS, user_transports=_SHM_USER_TRANSPORTS)
-# without the transports: Fast DDS's built-in ones, as FASTDDS_BUILTIN_TRANSPORTS chooses them
-# (bench_lossy: UDPv4 only, no shared memory between its network namespaces)
-DISCOVERY_XML_BUILTIN_TRANSPORTS = _PROFILE_XML.format(transports='', user_transports='')
-
-
-def discovery_profile(shm=True):
+def discovery_profile():
     """Path of a Fast DDS XML profile with participant announcements every 0.25 s (default
     3 s), 10 initial announcements 50 ms apart and writer heartbeats every 0.1 s (default 3 s).
     Measured here: a participant joining a running graph was sometimes matched only after the
     next 3 s announcement (so the sim could start before the recorder was matched to it), and
-    a writer waited up to 3 s for the acknowledgement of its last samples.
-
-    Its transports are Fast DDS's two built-in ones (shared memory, UDPv4), the shared memory
-    one with a port queue of 8192 messages (default 512), a 4 MB segment (default 0.5 MB) and a
-    60 s port health check (default 1 s). With the defaults, a recorder stopped for 3 s
-    (SIGSTOP) in a lockstep run got nothing more from the controller's writers once resumed, in
-    about one run of four (test_recorder_loss): the writers' samples overflowed its port, the
-    port failed the 1 s health check and was never written to again. With these, none in 40
-    such runs. ``shm=False``: the profile without these transports (Fast DDS's built-in
-    ones, which FASTDDS_BUILTIN_TRANSPORTS can choose)."""
-    text = DISCOVERY_XML if shm else DISCOVERY_XML_BUILTIN_TRANSPORTS
-    name = f'robot_hinf_control_discovery_{os.getuid()}{"" if shm else "_builtin"}.xml'
-    path = os.path.join(tempfile.gettempdir(), name)
+    a writer waited up to 3 s for the acknowledgement of its last samples."""
+    path = os.path.join(tempfile.gettempdir(), f'robot_hinf_control_discovery_{os.getuid()}.xml')
     try:
         with open(path) as f:
-            if f.read() == text:
+            if f.read() == DISCOVERY_XML:
                 return path
     except OSError:
         pass
     tmp = path + f'.{os.getpid()}'
     with open(tmp, 'w') as f:
-        f.write(text)
+        f.write(DISCOVERY_XML)
     os.replace(tmp, path)
     return path
 

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The test command: sets everything up from nothing (.venv, pinned installs), lints, then runs
-# the suite. Extra arguments go to pytest: `bash scripts/test.sh -m "not ros and not slow"` is
+# the suite (the pure-core tests on two cores, then the `ros` ones). Extra arguments go to one
+# pytest run of the whole selection: `bash scripts/test.sh -m "not ros and not slow"` is
 # the fast loop (the pure-core tests without the few long convergence runs; `ros` is set by
 # test/conftest.py, both markers are registered in pyproject.toml; add `-n 2` for both cores).
 set -euo pipefail
@@ -14,4 +15,13 @@ bash scripts/bootstrap.sh
 .venv/bin/ruff format --check --quiet .
 # the core's types (pyproject.toml [tool.mypy]; about 25 s from nothing, seconds when cached)
 .venv/bin/mypy
-exec .venv/bin/python -m pytest -q -p no:cacheprovider -c pyproject.toml --rootdir "$root" test "$@"
+pytest=(.venv/bin/python -m pytest -q -p no:cacheprovider -c pyproject.toml --rootdir "$root" test)
+if [ "$#" -gt 0 ]; then
+    exec "${pytest[@]}" "$@"
+fi
+# the whole suite: the pure-core tests on both cores (pytest-xdist), then the `ros` tests one
+# at a time (each starts a process graph that needs the machine to itself)
+status=0
+"${pytest[@]}" -m "not ros" -n 2 || status=$?
+"${pytest[@]}" -m ros || status=$?
+exit "$status"
