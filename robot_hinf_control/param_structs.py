@@ -424,10 +424,10 @@ class RecorderParams(ParamGroup):
     #: keep-last depth of every subscription [1, inf] (read-only)
     qos_depth: int
     #: SCHED_FIFO priority of the recorder's threads where the OS allows it (root, CAP_SYS_NICE or an
-    #: rtprio limit): below the nodes' loops (their realtime_priority, default 10), above every normal
-    #: process, so that CPU hogs cannot make a realtime recording fall behind its queues; where it refuses,
-    #: and at 0, SCHED_BATCH (the same share as a normal process, without preempting the loops) [0, 98]
-    #: (read-only)
+    #: rtprio limit), e.g. 1: below the nodes' loops (their realtime_priority, default 10), above every
+    #: normal process, so that CPU hogs cannot make a realtime recording fall behind its queues; 0
+    #: (default), or where the OS refuses, SCHED_BATCH (the same share as a normal process, without
+    #: preempting the loops) [0, 98] (read-only)
     realtime_priority: int
     #: publish recorder/progress (the newest state stamp recorded on every topic) so that a lockstep sim
     #: never runs more than 500 states ahead of what is recorded: nothing is lost whatever the load; false

@@ -921,12 +921,12 @@ RECORDER = [
     Param(
         'realtime_priority',
         'integer',
-        1,
+        0,
         'SCHED_FIFO priority of the recorder\'s threads where the OS allows it (root, CAP_SYS_NICE '
-        'or an rtprio limit): below the nodes\' loops (their realtime_priority, default 10), above '
-        'every normal process, so that CPU hogs cannot make a realtime recording fall behind its '
-        'queues; where it refuses, and at 0, SCHED_BATCH (the same share as a normal process, '
-        'without preempting the loops)',
+        'or an rtprio limit), e.g. 1: below the nodes\' loops (their realtime_priority, default 10), '
+        'above every normal process, so that CPU hogs cannot make a realtime recording fall behind '
+        'its queues; 0 (default), or where the OS refuses, SCHED_BATCH (the same share as a normal '
+        'process, without preempting the loops)',
         lo=0,
         hi=98,
         read_only=True,

@@ -127,7 +127,7 @@ def test_fifo_where_allowed():
 
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='Linux scheduler')
 def test_the_recorder_runs_fifo_below_the_loops_where_allowed():
-    """The recorder (scheduling.recorder_priority, its realtime_priority 1): FIFO below the
+    """The recorder (scheduling.recorder_priority) at realtime_priority 1: FIFO below the
     loops' 10 for every thread, so CPU hogs cannot starve it."""
     out = _child(1, drop_fifo=False, recorder=True)
     if out['result'] != 'fifo':
