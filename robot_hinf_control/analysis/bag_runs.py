@@ -47,12 +47,43 @@ def runs_from_bag(
     mid-recording) holds several runs, named ``<path>#1``, ``#2``, ..., each with the messages
     recorded in its log-time span, and a note saying so. ``topics``: {contract topic: bag
     topic} (``--topic``, :func:`parse_topic_map`)."""
-    import dataclasses
+    notes: list[str] = []
+    data = _read(path, allow_truncated, notes)
+    topic = _resolve_topics(data, topics, notes, _expected_joints(data.custom_data))
+    data = _drop_foreign_states(data, topic, notes)
+    missing = [name for name, t in topic.items() if t is None]
+    for name in missing:
+        if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
+            notes.append(f'topic {name} missing')
+    master_topic = next(
+        (topic[n] for n in ('joint_states', 'controller/tracking_error') if topic[n] and len(data[topic[n]])),
+        None,
+    )
+    spans = _timeline_spans(data[master_topic]) if master_topic is not None else []
+    try:
+        if not spans:
+            run = _run_from_data(path, data, topic, notes)
+            run.missing = missing
+            return [run]
+        runs = _timeline_runs(path, data, topic, notes, master_topic, spans)
+        for run in runs:
+            run.missing = missing
+        return runs
+    except AnalysisError as exc:
+        hints = [n for n in notes if 'could be it' in n]  # ambiguous by type: say so
+        raise BagError(f'{path}: {exc}' + (f" ({'; '.join(hints)})" if hints else '')) from None
+    except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
+        raise BagError(f'{path}: malformed content: {type(exc).__name__}: {exc}') from None
+
+
+def _read(path, allow_truncated, notes):
+    """The bag's data (read_bag), its read errors as BagError; a truncated bag is refused
+    unless ``allow_truncated`` (then noted), as is a custom_data conflict between
+    metadata.yaml and the in-file record (noted, metadata.yaml wins)."""
     import warnings as _warnings
     from ..bag.mcap_scan import BagReadError, BagTruncatedWarning
     from ..bag.reader import read_bag
 
-    notes = []
     try:
         with _warnings.catch_warnings():
             _warnings.simplefilter('ignore', BagTruncatedWarning)
@@ -72,81 +103,72 @@ def runs_from_bag(
             f"metadata record ({data.custom_data_record}){_param_diff(infile, used)}: "
             'the metadata.yaml value is used'
         )
-    topic = _resolve_topics(data, topics, notes, _expected_joints(data.custom_data))
-    data = _drop_foreign_states(data, topic, notes)
-    missing = [name for name, t in topic.items() if t is None]
-    for name in missing:
-        if name not in ('/parameter_events', '/diagnostics', 'controller/parameter_estimates'):
-            notes.append(f'topic {name} missing')
-    master_topic = next(
-        (topic[n] for n in ('joint_states', 'controller/tracking_error') if topic[n] and len(data[topic[n]])),
-        None,
+    return data
+
+
+def _timeline_spans(master) -> list[tuple[int, int | None, int]]:
+    """The log-time spans (lo, hi or None, first log time) of the timelines of the master
+    series, cut where its stamps go back; [] when they never do."""
+    order = np.argsort(master.log_time_ns, kind='stable')
+    cuts = _timeline_cuts(master.stamps_ns[order])
+    if not cuts:
+        return []
+    log = master.log_time_ns[order].astype(np.int64)
+    # a cut between two states is half way between their log times
+    bounds: list[int | None] = (
+        [int(log[0]) - 1] + [int((log[c - 1] + log[c]) // 2) + 1 for c in cuts] + [None]
     )
-    spans: list[tuple[int, int | None, int]] = []  # (log lo, log hi or None, first log)
-    if master_topic is not None:
-        master = data[master_topic]
-        order = np.argsort(master.log_time_ns, kind='stable')
-        cuts = _timeline_cuts(master.stamps_ns[order])
-        if cuts:
-            log = master.log_time_ns[order].astype(np.int64)
-            bounds: list[int | None] = (
-                [int(log[0]) - 1] + [int((log[c - 1] + log[c]) // 2) + 1 for c in cuts] + [None]
-            )
-            firsts = [0] + cuts
-            spans = [
-                (int(bounds[i]), bounds[i + 1], int(log[firsts[i]]))  # type: ignore[arg-type]
-                for i in range(len(firsts))
-            ]
-    try:
-        if not spans:
-            run = _run_from_data(path, data, topic, notes)
-            run.missing = missing
-            return [run]
-        events = []
-        if topic['/parameter_events']:
-            ns, strict = run_namespace(data.custom_data, topic)
-            try:
-                events = _parameter_events(data[topic['/parameter_events']], ns=ns, strict=strict)
-            except Exception:  # noqa: BLE001 - reported by _run_from_data
-                events = []
-        runs = []
-        k = len(spans)
-        base = os.fspath(path)
-        for i, (lo, hi, first_log) in enumerate(spans, 1):
-            series = {}
-            for t, ser in data.series.items():
-                lt = np.asarray(ser.log_time_ns, dtype=np.int64)
-                mask = np.ones(lt.size, bool) if hi is None else lt < hi
-                # the true parameters are latched (sent once): the newest one before the end;
-                # the first run also has what was recorded before its first state
-                if i > 1 and t != topic['sim/true_parameters']:
-                    mask &= lt >= lo
-                series[t] = _slice_series(ser, mask)
-            sub = dataclasses.replace(data, series=series)
-            st = series[master_topic].stamps_ns
-            seg_notes = [
-                f'{master_topic} stamps go back {k - 1} time(s) (a sim restart '
-                f'mid-recording?): the bag holds {k} runs, analysed separately as '
-                f'#1..#{k}; this is #{i}, stamps {st.min() * 1e-9:g} to '
-                f'{st.max() * 1e-9:g} s'
-            ] + list(notes)
-            prior = {}
-            for ev_log, _, ch in events:
-                if i > 1 and ev_log < first_log:
-                    prior.update(ch)
-            try:
-                run = _run_from_data(path, sub, topic, seg_notes, prior_changes=prior, first_timeline=i == 1)
-            except AnalysisError as exc:
-                raise AnalysisError(f'run #{i}: {exc}') from None
-            run.name = f'{base}#{i}'
-            run.missing = missing
-            runs.append(run)
-        return runs
-    except AnalysisError as exc:
-        hints = [n for n in notes if 'could be it' in n]  # ambiguous by type: say so
-        raise BagError(f'{path}: {exc}' + (f" ({'; '.join(hints)})" if hints else '')) from None
-    except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
-        raise BagError(f'{path}: malformed content: {type(exc).__name__}: {exc}') from None
+    firsts = [0] + cuts
+    return [
+        (int(bounds[i]), bounds[i + 1], int(log[firsts[i]]))  # type: ignore[arg-type]
+        for i in range(len(firsts))
+    ]
+
+
+def _timeline_runs(path, data, topic, notes, master_topic, spans) -> list[Run]:
+    """One Run per timeline span: the messages recorded in its span (the latched true
+    parameters: the newest before its end), the parameter changes before it applied."""
+    import dataclasses
+
+    events = []
+    if topic['/parameter_events']:
+        ns, strict = run_namespace(data.custom_data, topic)
+        try:
+            events = _parameter_events(data[topic['/parameter_events']], ns=ns, strict=strict)
+        except Exception:  # noqa: BLE001 - reported by _run_from_data
+            events = []
+    runs = []
+    k = len(spans)
+    base = os.fspath(path)
+    for i, (lo, hi, first_log) in enumerate(spans, 1):
+        series = {}
+        for t, ser in data.series.items():
+            lt = np.asarray(ser.log_time_ns, dtype=np.int64)
+            mask = np.ones(lt.size, bool) if hi is None else lt < hi
+            # the true parameters are latched (sent once): the newest one before the end;
+            # the first run also has what was recorded before its first state
+            if i > 1 and t != topic['sim/true_parameters']:
+                mask &= lt >= lo
+            series[t] = _slice_series(ser, mask)
+        sub = dataclasses.replace(data, series=series)
+        st = series[master_topic].stamps_ns
+        seg_notes = [
+            f'{master_topic} stamps go back {k - 1} time(s) (a sim restart '
+            f'mid-recording?): the bag holds {k} runs, analysed separately as '
+            f'#1..#{k}; this is #{i}, stamps {st.min() * 1e-9:g} to '
+            f'{st.max() * 1e-9:g} s'
+        ] + list(notes)
+        prior = {}
+        for ev_log, _, ch in events:
+            if i > 1 and ev_log < first_log:
+                prior.update(ch)
+        try:
+            run = _run_from_data(path, sub, topic, seg_notes, prior_changes=prior, first_timeline=i == 1)
+        except AnalysisError as exc:
+            raise AnalysisError(f'run #{i}: {exc}') from None
+        run.name = f'{base}#{i}'
+        runs.append(run)
+    return runs
 
 
 def _urdf_joints(law, sim_p, ctrl_p, js, notes):

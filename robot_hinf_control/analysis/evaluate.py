@@ -353,15 +353,7 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
         if np.count_nonzero(keep) >= 2 and not np.all(keep):
             run = _cut(run, keep)
             t = run.t
-    if window is None:
-        win = (t[0] + 0.5 * (t[-1] - t[0]), t[-1])
-    else:
-        win = (t[0] if window[0] is None else window[0], t[-1] if window[1] is None else window[1])
-        if not np.any((t >= win[0] - 1e-12) & (t <= win[1] + 1e-12)):
-            raise AnalysisError(
-                f'{run.name}: window [{win[0]:g}, {win[1]:g}] s holds no sample '
-                f'(run spans [{t[0]:g}, {t[-1]:g}] s)'
-            )
+    win = _window(run.name, t, window)
     w = run.w
     if w is None:
         w = np.zeros((t.size, run.e1.shape[1]))
@@ -382,20 +374,8 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
     ti = t if run.t_ns[0] == 0 else (run.t_ns - run.t_ns[0]) * 1e-9
     iz = run.iz if run.iz is not None else cumulative_trapezoid(np.where(good, z2, 0.0), ti)
     iw = run.iw if run.iw is not None else cumulative_held(np.where(np.isfinite(w2), w2, 0.0), ti)
-    law = None
-    gamma = None
-    label = run.name
-    law_name = '?'
-    if run.controller_params is not None:
-        try:
-            law = build_law(run.controller_params)
-            gamma = law.gamma
-            label = law_label(run.controller_params)
-            law_name = law.name
-        except Exception as exc:  # noqa: BLE001 - report, keep the other metrics
-            notes.append(f'controller parameters do not rebuild a law: {exc}')
-    else:
-        notes.append('no controller_parameters in metadata: no law, no residual')
+    law, label, law_name = _law_of(run, notes)
+    gamma = law.gamma if law is not None else None
     uu = u[good]
     if not np.all(np.isfinite(uu)):
         notes.append('effort metrics over the samples with a command only')
@@ -419,34 +399,11 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
     if run.w is None:
         notes.append('no disturbance topic: L2 ratio undefined (w taken as 0)')
     if law is not None:
-        r, v0, segs, why = _residual(run, law, iz, iw)
+        _add_residual(a, law, iz, iw)
         notes.extend(x for x in run.notes if x not in notes)  # e.g. the estimate resets
-        a.segments = segs
-        changed = [sg for sg in segs[1:] if 'error' not in sg]
-        if changed:
-            last = changed[-1]
-            gains = last['label'].split(' ', 1)[1] if ' ' in last['label'] else last['label']
-            a.label += f" → {gains} at {last['t_start']:.3g} s"
-        if r is not None:
-            m.residual = r
-            m.v0 = v0
-            m.residual_max = float(np.nanmax(r))
-            m.residual_final = float(r[np.flatnonzero(np.isfinite(r))[-1]])
-            a.residual_tolerance = RESIDUAL_TOLERANCE * max(v0, 1.0)
-            a.residual_ok = bool(m.residual_max <= a.residual_tolerance)
-        else:
-            a.residual_note = why
     a.estimates, a.est_error_series = _estimate_report(run)
     if a.estimates is not None and getattr(law, 'urdf', False):
-        a.torque_error_series = _model_torque_error(run, law)
-        if a.torque_error_series is not None:
-            a.estimates['model_torque_error'] = _torque_error_report(t, a.torque_error_series, win)
-        a.estimates['mass_ratio_final'] = {
-            lab[:-2]: a.estimates['final'][lab] / a.estimates['true'][lab]
-            for lab in a.estimates['final']
-            if lab.endswith('.m') and a.estimates['true'][lab]
-        }
-        a.estimates['consistency'] = _consistency_report(run, law)
+        _add_urdf_estimates(a, law, win)
     a.rejected_inputs, a.rejected_by_source = _rejected(run)
     a.rate = _rate_report(run)
     a.loop = _loop_report(run)
@@ -454,6 +411,71 @@ def analyze(run: Run, window: tuple[float | None, float | None] | None = None) -
     a.recorder_losses = run.recorder_losses
     a.notes = notes
     return a
+
+
+def _window(name: str, t: np.ndarray, window: tuple[float | None, float | None] | None):
+    """The metrics window [s]: the second half of the run by default; None parts are the
+    run's ends; a window without a sample is refused."""
+    if window is None:
+        return (t[0] + 0.5 * (t[-1] - t[0]), t[-1])
+    win = (t[0] if window[0] is None else window[0], t[-1] if window[1] is None else window[1])
+    if not np.any((t >= win[0] - 1e-12) & (t <= win[1] + 1e-12)):
+        raise AnalysisError(
+            f'{name}: window [{win[0]:g}, {win[1]:g}] s holds no sample (run spans [{t[0]:g}, {t[-1]:g}] s)'
+        )
+    return win
+
+
+def _law_of(run: Run, notes: list[str]):
+    """(law, label, law name) rebuilt from the run's controller parameters; (None, run name,
+    '?') with a note when there are none or they do not build a law."""
+    if run.controller_params is None:
+        notes.append('no controller_parameters in metadata: no law, no residual')
+        return None, run.name, '?'
+    try:
+        law = build_law(run.controller_params)
+        return law, law_label(run.controller_params), law.name
+    except Exception as exc:  # noqa: BLE001 - report, keep the other metrics
+        notes.append(f'controller parameters do not rebuild a law: {exc}')
+        return None, run.name, '?'
+
+
+def _add_residual(a: Analysis, law, iz: np.ndarray, iw: np.ndarray) -> None:
+    """The dissipation residual R(t) of §5 into ``a`` (its segments where the gains changed,
+    the label naming the last change, the verdict against RESIDUAL_TOLERANCE)."""
+    m = a.metrics
+    r, v0, segs, why = _residual(a.run, law, iz, iw)
+    a.segments = segs
+    changed = [sg for sg in segs[1:] if 'error' not in sg]
+    if changed:
+        last = changed[-1]
+        gains = last['label'].split(' ', 1)[1] if ' ' in last['label'] else last['label']
+        a.label += f" → {gains} at {last['t_start']:.3g} s"
+    if r is None:
+        a.residual_note = why
+        return
+    m.residual = r
+    m.v0 = v0
+    m.residual_max = float(np.nanmax(r))
+    m.residual_final = float(r[np.flatnonzero(np.isfinite(r))[-1]])
+    a.residual_tolerance = RESIDUAL_TOLERANCE * max(v0, 1.0)
+    a.residual_ok = bool(m.residual_max <= a.residual_tolerance)
+
+
+def _add_urdf_estimates(a: Analysis, law, win) -> None:
+    """What only a URDF arm's estimates show (§7.6): the model torque error, the final mass
+    ratios and the physical consistency of the estimates."""
+    run, est = a.run, a.estimates
+    assert est is not None
+    a.torque_error_series = _model_torque_error(run, law)
+    if a.torque_error_series is not None:
+        est['model_torque_error'] = _torque_error_report(run.t, a.torque_error_series, win)
+    est['mass_ratio_final'] = {
+        lab[:-2]: est['final'][lab] / est['true'][lab]
+        for lab in est['final']
+        if lab.endswith('.m') and est['true'][lab]
+    }
+    est['consistency'] = _consistency_report(run, law)
 
 
 def _cut(run, keep):

@@ -1,8 +1,8 @@
 """rosbag2 (ROS 2 Jazzy) MCAP bags without rclpy: writer, fast reader, CDR codecs.
 
-See ``writer`` (``BagWriter``, ``recover_bag``), ``reader`` (``read_bag``), ``cdr`` (the one
-CDR codec of the package, also used by the rclpy nodes) and ``schema`` for details; beneath
-them ``mcap_format`` (the container), ``mcap_scan`` (walking a file), ``series`` (decoding a
+See ``writer`` (``BagWriter``; ``batches``, its array path), ``recovery``
+(``recover_bag``), ``reader`` (``read_bag``), ``cdr`` (the one CDR codec of the package, also
+used by the rclpy nodes) and ``schema`` for details; beneath them ``mcap_format`` (the container), ``mcap_scan`` (walking a file), ``series`` (decoding a
 topic) and ``metadata`` (rosbag2's YAML).
 """
 
@@ -26,4 +26,5 @@ from .reader import BagData, read_bag  # noqa: F401
 from .series import ClockSeries, Float64ArraySeries, JointStateSeries, RawSeries, TopicInfo  # noqa: F401
 from .schema import full_text, type_hash  # noqa: F401
 from .metadata import qos_profile  # noqa: F401
-from .writer import BagWriteError, BagWriter, recover_bag  # noqa: F401
+from .recovery import recover_bag  # noqa: F401
+from .writer import BagWriteError, BagWriter  # noqa: F401

@@ -31,7 +31,7 @@ back to a per-message CDR parser.
 Errors: a file that is not MCAP, whose CRCs do not match, or whose records do not parse
 raises ``BagReadError`` naming the file. A file cut short (no footer: the writer was killed)
 yields every complete message before the cut, a ``BagTruncatedWarning`` and
-``BagData.truncated = True`` (use ``writer.recover_bag`` to finalize it).
+``BagData.truncated = True`` (use ``recovery.recover_bag`` to finalize it).
 """
 
 from __future__ import annotations

@@ -47,10 +47,9 @@ import os
 import struct
 import time
 import zlib
-from typing import Any, Iterable, Literal, Mapping, Sequence, cast
+from typing import Any, Iterable, Literal, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from .._types import ArrayLike
 from . import cdr
@@ -78,12 +77,12 @@ from .mcap_format import (
     _map_ss,
     _record,
     _s,
-    chunk_compression,
 )
+from .batches import chunk_slices, merge_by_log_time, message_records
 from .metadata import _norm_topic, _qos_list, bag_metadata_yaml, dump_yaml
 
 
-__all__ = ['BagWriter', 'recover_bag', 'BagWriteError', 'write_messages', 'COMPRESSIONS']
+__all__ = ['BagWriter', 'BagWriteError', 'write_messages', 'COMPRESSIONS']
 PROFILE = 'ros2'
 LIBRARY = 'robot_hinf_control.bag (rosbag2 jazzy layout)'
 INT64_MAX = 9223372036854775807
@@ -482,98 +481,18 @@ class BagWriter:
             return
         self._flush_chunk()
         batches, self._pending = self._pending, []
-        mats: list[np.ndarray | list[bytes]] = []
+        mats = []
         for b in batches:
             t = b.topic
-            n = b.log.size
-            seq = np.arange(t.seq + 1, t.seq + 1 + n, dtype=np.uint64) & 0xFFFFFFFF
-            t.seq += n
-            t.count += n
-            if isinstance(b.payloads, np.ndarray):
-                length = b.payloads.shape[1]
-                dt = np.dtype(
-                    [
-                        ('op', 'u1'),
-                        ('len', '<u8'),
-                        ('ch', '<u2'),
-                        ('seq', '<u4'),
-                        ('log', '<u8'),
-                        ('pub', '<u8'),
-                        ('data', 'u1', (length,)),
-                    ]
-                )
-                rec = np.empty(n, dtype=dt)
-                rec['op'] = OP_MESSAGE
-                rec['len'] = 22 + length
-                rec['ch'] = t.channel_id
-                rec['seq'] = seq
-                rec['log'] = b.log
-                rec['pub'] = b.pub
-                rec['data'] = b.payloads
-                mats.append(rec.view(np.uint8).reshape(n, dt.itemsize))
-            else:
-                rows = [
-                    _MSG.pack(OP_MESSAGE, 22 + len(p), t.channel_id, int(s), int(lt), int(pt)) + bytes(p)
-                    for p, s, lt, pt in zip(b.payloads, seq.tolist(), b.log.tolist(), b.pub.tolist())
-                ]
-                mats.append(rows)
+            mats.append(message_records(t.channel_id, t.seq, b.payloads, b.log, b.pub))
+            t.seq += b.log.size
+            t.count += b.log.size
         self._msg_count += sum(b.log.size for b in batches)
-        same_times = all(isinstance(m, np.ndarray) for m in mats) and all(
-            b.log.size == batches[0].log.size and np.array_equal(b.log, batches[0].log) for b in batches[1:]
+        blob, log, ch, sizes = merge_by_log_time(
+            [b.log for b in batches], [b.topic.channel_id for b in batches], mats
         )
-        if same_times:
-            # every topic has a message at every log time: row-wise interleave, vectorized
-            arrs = cast('list[np.ndarray]', mats)  # same_times: arrays only
-            blob = np.hstack(arrs).tobytes() if len(arrs) > 1 else arrs[0].tobytes()
-            n = batches[0].log.size
-            log = np.broadcast_to(batches[0].log[:, None], (n, len(batches))).ravel()
-            ch = np.tile(np.array([b.topic.channel_id for b in batches], dtype=np.int64), n)
-            sizes = np.tile(np.array([m.shape[1] for m in arrs], dtype=np.int64), n)
-        else:
-            log_all = np.concatenate([b.log for b in batches])
-            order = np.argsort(log_all, kind='stable')
-            bidx = np.concatenate([np.full(b.log.size, i, dtype=np.int64) for i, b in enumerate(batches)])[
-                order
-            ]
-            ridx = np.concatenate([np.arange(b.log.size, dtype=np.int64) for b in batches])[order]
-            views: list[Sequence[bytes | memoryview]] = []
-            for m in mats:
-                if isinstance(m, np.ndarray):
-                    mv = memoryview(m.tobytes())
-                    w = m.shape[1]
-                    views.append([mv[i * w : (i + 1) * w] for i in range(m.shape[0])])
-                else:
-                    views.append(m)
-            blob = b''.join([views[bi][ri] for bi, ri in zip(bidx.tolist(), ridx.tolist())])
-            log = log_all[order]
-            ch = np.array([b.topic.channel_id for b in batches], dtype=np.int64)[bidx]
-            sizes_per = [
-                np.full(b.log.size, m.shape[1], dtype=np.int64)
-                if isinstance(m, np.ndarray)
-                else np.array([len(r) for r in m], dtype=np.int64)
-                for b, m in zip(batches, mats)
-            ]
-            sizes = np.concatenate(sizes_per)[order]
-        ends = np.cumsum(sizes)
-        starts = ends - sizes
-        # chunk boundaries: ~chunk_size bytes each
-        cno = starts // max(self.chunk_size, 1)
-        cuts = np.flatnonzero(np.diff(cno)) + 1
-        bounds = np.concatenate([[0], cuts, [sizes.size]])
         mv = memoryview(blob)
-        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
-            base = int(starts[a])
-            stop = int(ends[b - 1])
-            lg = log[a:b]
-            chs = ch[a:b]
-            offs = (starts[a:b] - base).astype('<u8')
-            index = {}
-            for c in np.unique(chs).tolist():
-                sel = chs == c
-                pairs = np.empty((int(sel.sum()), 2), dtype='<u8')
-                pairs[:, 0] = lg[sel]
-                pairs[:, 1] = offs[sel]
-                index[c] = pairs.tobytes()
+        for base, stop, lg, index in chunk_slices(log, ch, sizes, self.chunk_size):
             self._write_chunk(bytes(mv[base:stop]), int(lg.min()), int(lg.max()), index)
         self._f.flush()
         self._maybe_snapshot()
@@ -758,84 +677,3 @@ def write_messages(
             w.add_topic(topic, type_name)
             w.write_raw(topic, data, t)
     return w._final
-
-
-def recover_bag(folder: str | os.PathLike) -> dict:
-    """Finalize a bag whose writer was killed (like ``ros2 bag reindex``, for our layout).
-
-    Every complete message of the cut ``.mcap`` file (including the complete records of a
-    partly written last chunk) is rewritten, with its channels, schemas, QoS, type hashes and
-    the ``custom_data`` of the last in-file ``rosbag2`` record / ``metadata.yaml``, into a
-    finalized file of the same name (chunks compressed as the original's first chunk), and
-    ``metadata.yaml`` is rebuilt. A file that is already
-    finalized is left as it is (only ``metadata.yaml`` is rebuilt if missing). Returns the
-    new BagMetadata dict. Raises ``reader.BagReadError`` for a corrupted (not merely cut)
-    file."""
-    from .mcap_scan import BagReadError, scan_mcap
-    from .reader import _load_yaml_qos, _yaml
-
-    folder = os.fspath(folder)
-    files = sorted(f for f in os.listdir(folder) if f.endswith('.mcap'))
-    if len(files) != 1:
-        raise BagReadError(f'{folder}: recover_bag handles single-file bags; found {files}')
-    name = files[0]
-    path = os.path.join(folder, name)
-    scan = scan_mcap(path)
-    custom = {}
-    for rec_name, meta in scan.metadata:
-        if rec_name == 'rosbag2' and 'serialized_metadata' in meta:
-            try:
-                md = _yaml(meta['serialized_metadata'])
-                if isinstance(md, dict) and isinstance(md.get('custom_data'), dict):
-                    custom = dict(md['custom_data'])
-            except yaml.YAMLError:
-                pass
-    mpath = os.path.join(folder, 'metadata.yaml')
-    if os.path.isfile(mpath):
-        try:
-            with open(mpath, encoding='utf-8') as f:
-                doc = _yaml(f.read())
-            cd = doc['rosbag2_bagfile_information'].get('custom_data')
-            if isinstance(cd, dict):
-                custom.update({str(k): str(v) for k, v in cd.items()})
-        except Exception:  # noqa: BLE001 - a snapshot cut mid-write is not fatal
-            pass
-    w = BagWriter(
-        folder,
-        exist_ok=True,
-        file_name=name,
-        tmp_suffix='.recovering',
-        custom_data=custom,
-        compression=chunk_compression(path) or 'none',
-    )
-    topic_of = {}
-    try:
-        for cid in sorted(scan.channels):
-            topic, sid, enc, meta = scan.channels[cid]
-            sch = scan.schemas.get(sid)
-            if sch is None:
-                continue
-            w.add_topic(
-                topic,
-                sch[0],
-                offered_qos_profiles=_load_yaml_qos(meta.get('offered_qos_profiles')),
-                type_hash=meta.get('topic_type_hash', ''),
-                definition=sch[2].decode('utf-8'),
-                schema_encoding=sch[1],
-            )
-            w._topic(topic).serialization_format = enc
-            topic_of[cid] = topic
-        order = np.argsort(scan.log, kind='stable')
-        for i in order.tolist():
-            c = int(scan.ch[i])
-            if c in topic_of:
-                w.write_raw(topic_of[c], scan.payload(i), int(scan.log[i]), int(scan.pub[i]))
-        return w.close()
-    except BaseException:
-        if not w.closed:
-            w._f.close()
-            try:
-                os.remove(w._write_path)
-            except OSError:
-                pass
-        raise

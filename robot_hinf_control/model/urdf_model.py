@@ -101,56 +101,8 @@ class UrdfModel:
             full = pin.buildModelFromXML(xml)
         except (RuntimeError, ValueError) as exc:
             raise ValueError(f'the URDF cannot be parsed: {exc}') from None
-        movable: list[str] = []
-        unsupported: dict[str, Any] = {}
-        for i in range(1, full.njoints):
-            jm = full.joints[i]
-            if jm.nv == 0:
-                continue
-            movable.append(full.names[i])
-            if jm.nq != 1 or jm.nv != 1:
-                unsupported[full.names[i]] = jm
-        joints = tuple(joints) or tuple(movable)
-        for name in joints:
-            if name in unsupported:
-                jm = unsupported[name]
-                raise ValueError(
-                    f"joint '{name}' ({jm.shortname()}) has {jm.nq} position "
-                    "coordinates: only 1-DoF revolute and prismatic joints can be "
-                    "controlled (declare a continuous joint revolute with limits, or "
-                    "leave it out of joints to lock it)"
-                )
-        dup = sorted({j for j in joints if joints.count(j) > 1})
-        if dup:
-            raise ValueError(f'joints names {dup} more than once')
-        unknown = [j for j in joints if j not in movable]
-        if unknown:
-            raise ValueError(
-                f'joints {unknown} are not movable joints of the URDF (its movable joints: {movable})'
-            )
-        locked = [j for j in movable if j not in joints]
-        lp = np.asarray(locked_positions, dtype=float).reshape(-1)
-        if lp.size not in (0, len(locked)):
-            raise ValueError(
-                f'locked_positions needs {len(locked)} values (one per locked joint '
-                f'{locked}) or none, got {lp.size}'
-            )
-        q_ref = pin.neutral(full)
-        for k, name in enumerate(locked):
-            jid = full.getJointId(name)
-            jm = full.joints[jid]
-            iq = jm.idx_q
-            if jm.nq == 2 and jm.nv == 1:  # continuous: (cos, sin) of the angle
-                angle = lp[k] if lp.size else 0.0
-                q_ref[iq : iq + 2] = (np.cos(angle), np.sin(angle))
-            elif jm.nq != 1:
-                raise ValueError(
-                    f"joint '{name}' ({jm.shortname()}) cannot be locked at a "
-                    "position: only 1-DoF joints are supported"
-                )
-            else:
-                lo, hi = full.lowerPositionLimit[iq], full.upperPositionLimit[iq]
-                q_ref[iq] = lp[k] if lp.size else float(np.clip(0.0, lo, hi))
+        joints, locked = _controlled_joints(full, tuple(joints))
+        q_ref = _locking_configuration(pin, full, locked, locked_positions)
         model = pin.buildReducedModel(full, [full.getJointId(n) for n in locked], q_ref) if locked else full
         model.gravity.linear = np.array([0.0, 0.0, -float(gravity)])
         self.model = model
@@ -177,28 +129,14 @@ class UrdfModel:
             model.armature = full_arm
         self.armature = np.asarray(model.armature)[self.index].copy()
         self._with_armature = bool(np.any(self.armature != 0.0) or armature_columns)
-        labels: list[str] = []
-        values: list[FloatArray] = []
-        for i in range(1, model.njoints):
-            link = self._body_name(i)
-            labels += [f'{link}.{k}' for k in KINDS]
-            values.append(np.asarray(model.inertias[i].toDynamicParameters()).reshape(-1))
-        if self._with_armature:
-            labels += [f'{j}.armature' for j in joints]
-            values.append(self.armature)
         self.friction = bool(friction)
         self.friction_velocity_scale = float(friction_velocity_scale)
-        if self.friction:
-            if not self.friction_velocity_scale > 0:
-                raise ValueError(
-                    'friction_velocity_scale must be > 0 (the tanh of the smooth '
-                    f'Coulomb term), got {friction_velocity_scale}'
-                )
-            labels += [f'{j}.viscous' for j in joints] + [f'{j}.coulomb' for j in joints]
-            values += [
-                np.asarray(model.damping)[self.index].copy(),
-                np.asarray(model.friction)[self.index].copy(),
-            ]
+        if self.friction and not self.friction_velocity_scale > 0:
+            raise ValueError(
+                'friction_velocity_scale must be > 0 (the tanh of the smooth '
+                f'Coulomb term), got {friction_velocity_scale}'
+            )
+        labels, values = self._parameter_vector()
         self.labels = tuple(labels)
         self.theta = np.concatenate(values)
         self.bodies = tuple(self._body_name(i) for i in range(1, model.njoints))
@@ -206,6 +144,28 @@ class UrdfModel:
         self._vp = np.zeros(model.nv)
         self._ap = np.zeros(model.nv)
         self._zero = np.zeros(model.nv)
+
+    def _parameter_vector(self) -> tuple[list[str], list[FloatArray]]:
+        """The labels and values of θ (§7.2, §7.8): 10 standard parameters per body, then the
+        armatures (when modelled) and the friction coefficients (when on), per joint."""
+        model = self.model
+        labels: list[str] = []
+        values: list[FloatArray] = []
+        for i in range(1, model.njoints):
+            link = self._body_name(i)
+            labels += [f'{link}.{k}' for k in KINDS]
+            values.append(np.asarray(model.inertias[i].toDynamicParameters()).reshape(-1))
+        if self._with_armature:
+            labels += [f'{j}.armature' for j in self.joint_names]
+            values.append(self.armature)
+        if self.friction:
+            labels += [f'{j}.viscous' for j in self.joint_names]
+            labels += [f'{j}.coulomb' for j in self.joint_names]
+            values += [
+                np.asarray(model.damping)[self.index].copy(),
+                np.asarray(model.friction)[self.index].copy(),
+            ]
+        return labels, values
 
     @staticmethod
     def _locked_value(full: Any, q_ref: FloatArray, name: str) -> float:
@@ -346,3 +306,65 @@ def load_model(params: Params) -> UrdfModel:
         params.get('armature') or (),
         bool(params.get('armature_columns', False)),
     )
+
+
+def _controlled_joints(full: Any, joints: tuple[str, ...]) -> tuple[tuple[str, ...], list[str]]:
+    """(the controlled joints, the locked ones) of a full Pinocchio model: ``joints`` (default:
+    every movable joint), each a 1-DoF movable joint named once; the other movable joints
+    are locked."""
+    movable: list[str] = []
+    unsupported: dict[str, Any] = {}
+    for i in range(1, full.njoints):
+        jm = full.joints[i]
+        if jm.nv == 0:
+            continue
+        movable.append(full.names[i])
+        if jm.nq != 1 or jm.nv != 1:
+            unsupported[full.names[i]] = jm
+    joints = joints or tuple(movable)
+    for name in joints:
+        if name in unsupported:
+            jm = unsupported[name]
+            raise ValueError(
+                f"joint '{name}' ({jm.shortname()}) has {jm.nq} position "
+                "coordinates: only 1-DoF revolute and prismatic joints can be "
+                "controlled (declare a continuous joint revolute with limits, or "
+                "leave it out of joints to lock it)"
+            )
+    dup = sorted({j for j in joints if joints.count(j) > 1})
+    if dup:
+        raise ValueError(f'joints names {dup} more than once')
+    unknown = [j for j in joints if j not in movable]
+    if unknown:
+        raise ValueError(
+            f'joints {unknown} are not movable joints of the URDF (its movable joints: {movable})'
+        )
+    return joints, [j for j in movable if j not in joints]
+
+
+def _locking_configuration(pin: Any, full: Any, locked: list[str], locked_positions: ArrayLike) -> FloatArray:
+    """The configuration of the full model the locked joints are frozen at: their
+    ``locked_positions`` (one per locked joint, or none: 0 clipped into the joint's limits;
+    a continuous joint at angle 0)."""
+    lp = np.asarray(locked_positions, dtype=float).reshape(-1)
+    if lp.size not in (0, len(locked)):
+        raise ValueError(
+            f'locked_positions needs {len(locked)} values (one per locked joint '
+            f'{locked}) or none, got {lp.size}'
+        )
+    q_ref = np.asarray(pin.neutral(full), dtype=float)
+    for k, name in enumerate(locked):
+        jm = full.joints[full.getJointId(name)]
+        iq = jm.idx_q
+        if jm.nq == 2 and jm.nv == 1:  # continuous: (cos, sin) of the angle
+            angle = lp[k] if lp.size else 0.0
+            q_ref[iq : iq + 2] = (np.cos(angle), np.sin(angle))
+        elif jm.nq != 1:
+            raise ValueError(
+                f"joint '{name}' ({jm.shortname()}) cannot be locked at a "
+                "position: only 1-DoF joints are supported"
+            )
+        else:
+            lo, hi = full.lowerPositionLimit[iq], full.upperPositionLimit[iq]
+            q_ref[iq] = lp[k] if lp.size else float(np.clip(0.0, lo, hi))
+    return q_ref

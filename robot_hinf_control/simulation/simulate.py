@@ -10,7 +10,7 @@ slack S(t) = int -(right-hand side of (I1)/(I2)) dt (integrand: ``storage.law_sl
 R(t) + S(t) = 0 up to integration error; recorded as ``SimResult.slack``.
 
 A run records N + 1 samples k = 0..N (t_N = duration); the command of the last sample is
-computed and reported but not applied. The loop itself is one numba kernel per chunk.
+computed and reported but not applied. The loop itself is one numba kernel per chunk (``loops``).
 """
 
 from __future__ import annotations
@@ -21,13 +21,10 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from .._types import ArrayLike, FloatArray, IntArray
-from ..jit import kernel
 from ..motion import planner
 from ..control.actuation import ANTI_WINDUP, cap_rate, limit_command, rate_delta
-from ..control.kernels import evaluate_law, law_post_step
 from ..model.limits import combined_limits, saturate
-from ..model.plant import plant_rhs, plant_step
-from ..control.storage import law_slack
+from .loops import continuous_chunk, sampled_chunk
 
 if TYPE_CHECKING:
     from ..control.laws import Law
@@ -35,191 +32,6 @@ if TYPE_CHECKING:
     from ..motion.reference import Reference
 
 CHUNK = 20000  # samples per numba call: bounds the memory of precomputed references
-
-
-@kernel
-def _sampled_chunk(
-    model_id: int,
-    law_id: int,
-    x: FloatArray,
-    th: FloatArray,
-    p: FloatArray,
-    gains: FloatArray,
-    const: FloatArray,
-    refs: FloatArray,
-    ws: FloatArray,
-    dt: float,
-    substeps: int,
-    law_limit: FloatArray,
-    plant_limit: FloatArray,
-    max_delta: float,
-    freeze: int,
-    u_prev: FloatArray,
-    recap: float,
-    guard: int,
-    guard_cap: float,
-    X: FloatArray,
-    U: FloatArray,
-    TH: FloatArray,
-    last_applied: int,
-) -> int:
-    """The controller's limits and anti-windup (actuation.limit_command, §1.6), then the
-    plant's own effort limit; ``u_prev`` carries the last command across chunks. Returns the
-    sample count done: fewer than the chunk's when a link error beyond ``recap`` (> 0) asks
-    for a recapture at that sample (the caller re-plans the reference and resumes there).
-    The first ``guard`` samples lie in a recapture's transfer: the update's speed is capped
-    at ``guard_cap`` (planner.guard_rate, recapture_adaptation, §0.4 R3)."""
-    n = refs.shape[0]
-    u = np.empty(2)
-    thdot = np.zeros(th.size)
-    for k in range(n):
-        X[k, :] = x
-        TH[k, :] = th
-        if recap > 0.0:
-            for j in range(2):
-                if abs(x[j] - refs[k, 0, j]) > recap:
-                    return k
-        evaluate_law(law_id, x, refs[k], th, gains, const, u, thdot)
-        changed = limit_command(u, law_limit, u_prev, max_delta)
-        if u_prev.size == u.size:
-            for i in range(u.size):
-                u_prev[i] = u[i]
-        saturate(u, plant_limit)
-        U[k, :] = u
-        if k == n - 1 and last_applied == 0:
-            break
-        plant_step(model_id, x, u, ws[k], p, dt, substeps)
-        if not (freeze == 1 and changed > 0):
-            if k < guard:
-                cap_rate(thdot, guard_cap)
-            for i in range(th.size):
-                th[i] += dt * thdot[i]
-        law_post_step(law_id, th, gains, const)
-    return n
-
-
-@kernel
-def _closed_loop_rhs(
-    model_id: int,
-    law_id: int,
-    nx: int,
-    ns: int,
-    z: FloatArray,
-    ref: FloatArray,
-    w: FloatArray,
-    p: FloatArray,
-    gains: FloatArray,
-    const: FloatArray,
-    limit: FloatArray,
-    thtrue: FloatArray,
-    dz: FloatArray,
-    u: FloatArray,
-) -> None:
-    """d/dt of (x, thhat, Iz, Iw[, S]) with the law evaluated at this stage; ns = 1 appends the
-    slack integrand of storage.law_slack (verification mode), ns = 0 leaves it out."""
-    nth = z.size - nx - 2 - ns
-    x = z[0:nx]
-    th = z[nx : nx + nth]
-    thdot = np.zeros(nth)
-    evaluate_law(law_id, x, ref, th, gains, const, u, thdot)
-    saturate(u, limit)
-    dx = np.empty(nx)
-    plant_rhs(model_id, x, u, w, p, dx)
-    for i in range(nx):
-        dz[i] = dx[i]
-    for i in range(nth):
-        dz[nx + i] = thdot[i]
-    e = 0.0
-    for j in range(2):
-        e += (x[j] - ref[0, j]) ** 2 + (x[2 + j] - ref[1, j]) ** 2
-    dz[nx + nth] = e
-    ww = 0.0
-    for i in range(w.size):
-        ww += w[i] * w[i]
-    dz[nx + nth + 1] = ww
-    if ns:
-        dz[nx + nth + 2] = law_slack(law_id, x, ref, th, thdot, w, gains, const, p, thtrue)
-
-
-@kernel
-def _continuous_chunk(
-    model_id: int,
-    law_id: int,
-    nx: int,
-    ns: int,
-    z: FloatArray,
-    p: FloatArray,
-    gains: FloatArray,
-    const: FloatArray,
-    thtrue: FloatArray,
-    refs: FloatArray,
-    ws: FloatArray,
-    dt: float,
-    substeps: int,
-    limit: FloatArray,
-    X: FloatArray,
-    U: FloatArray,
-    TH: FloatArray,
-    IZ: FloatArray,
-    IW: FloatArray,
-    SL: FloatArray,
-    last_applied: int,
-) -> None:
-    """refs/ws on the half-substep grid: index 2*substeps*k + m is t_k + m h/2.
-
-    z = (x, thhat, Iz, Iw) or, with ns = 1, (x, thhat, Iz, Iw, S) recorded into SL."""
-    n = X.shape[0]
-    nz = z.size
-    nth = nz - nx - 2 - ns
-    h = dt / substeps
-    k1 = np.empty(nz)
-    k2 = np.empty(nz)
-    k3 = np.empty(nz)
-    k4 = np.empty(nz)
-    tmp = np.empty(nz)
-    u = np.empty(2)
-    th = np.empty(nth)
-    for k in range(n):
-        X[k, :] = z[0:nx]
-        TH[k, :] = z[nx : nx + nth]
-        IZ[k] = z[nx + nth]
-        IW[k] = z[nx + nth + 1]
-        if ns:
-            SL[k] = z[nx + nth + 2]
-        base = 2 * substeps * k
-        _closed_loop_rhs(
-            model_id, law_id, nx, ns, z, refs[base], ws[base], p, gains, const, limit, thtrue, k1, u
-        )
-        U[k, :] = u
-        if k == n - 1 and last_applied == 0:
-            break
-        for m in range(substeps):
-            i0 = base + 2 * m
-            _closed_loop_rhs(
-                model_id, law_id, nx, ns, z, refs[i0], ws[i0], p, gains, const, limit, thtrue, k1, u
-            )
-            for i in range(nz):
-                tmp[i] = z[i] + 0.5 * h * k1[i]
-            _closed_loop_rhs(
-                model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const, limit, thtrue, k2, u
-            )
-            for i in range(nz):
-                tmp[i] = z[i] + 0.5 * h * k2[i]
-            _closed_loop_rhs(
-                model_id, law_id, nx, ns, tmp, refs[i0 + 1], ws[i0 + 1], p, gains, const, limit, thtrue, k3, u
-            )
-            for i in range(nz):
-                tmp[i] = z[i] + h * k3[i]
-            _closed_loop_rhs(
-                model_id, law_id, nx, ns, tmp, refs[i0 + 2], ws[i0 + 2], p, gains, const, limit, thtrue, k4, u
-            )
-            for i in range(nz):
-                z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        for i in range(nth):
-            th[i] = z[nx + i]
-        law_post_step(law_id, th, gains, const)
-        for i in range(nth):
-            z[nx + i] = th[i]
 
 
 @dataclass
@@ -315,105 +127,21 @@ def simulate(
         )
     t_ns = sample_times_ns(duration, plant.period_ns)
     n = t_ns.size
-    dt = plant.dt
     x = (plant.initial_state() if x0 is None else np.array(x0, dtype=float)).copy()
     th = (law.thhat0 if thhat0 is None else np.asarray(thhat0, dtype=float)).copy()
     track = run_reference(law, x, reference)
-    guard_ns = -1  # a first plan adapts freely (planner.guard_until_ns)
-    cap = planner.guard_rate(law)
-    law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
-    recap = float(law.params.get('recapture_error', 0.0)) if variant == 'sampled' else 0.0
-    recaptures: list[float] = []
     X = np.empty((n, plant.nx))
     U = np.empty((n, 2))
     TH = np.empty((n, th.size))
-    t = t_ns * 1e-9
     ref_all = np.empty((n, 5, 2))
     w_all = np.empty((n, plant.nw))
+    out = (X, U, TH, ref_all, w_all)
     iz = iw = sl = None
-    ns = 1 if slack else 0
-    # controller and sim may both saturate (0 = none): the tighter limit acts
-    limit = combined_limits(plant.effort_limit, law.effort_limit)
-    if variant == 'continuous':
-        iz = np.empty(n)
-        iw = np.empty(n)
-        z = np.concatenate([x, th, [0.0, 0.0], [0.0] * ns])
-        sl = np.empty(n) if ns else np.empty(0)
-        thtrue = plant.true_for(law.labels) if ns else np.empty(0)
-    for start in range(0, n, CHUNK):
-        stop = min(start + CHUNK, n)
-        last = 1 if stop < n else 0
-        ts = t[start:stop]
-        ref_all[start:stop] = track.eval_many(ts)
-        w_all[start:stop] = plant.disturbance.eval_many(ts)
-        if variant == 'sampled':
-            k = start
-            while k < stop:
-                guard = int(np.count_nonzero(t_ns[k:stop] < guard_ns))
-                done = _sampled_chunk(
-                    plant.model_id,
-                    law.law_id,
-                    x,
-                    th,
-                    plant.p,
-                    law.gains,
-                    law.const,
-                    ref_all[k:stop],
-                    w_all[k:stop],
-                    dt,
-                    plant.substeps,
-                    law_limit,
-                    plant_limit,
-                    max_delta,
-                    freeze,
-                    u_prev,
-                    recap,
-                    guard,
-                    cap,
-                    X[k:stop],
-                    U[k:stop],
-                    TH[k:stop],
-                    last,
-                )
-                k += done
-                if k < stop:
-                    # a link error beyond recapture_error: re-plan from where the arm is
-                    # (as the node does at that state), then go on from sample k
-                    T = planner.recapture(law, track, t[k], x[:2], force=True)
-                    guard_ns = planner.guard_until_ns(law, t_ns[k], T)
-                    recaptures.append(float(t[k]))
-                    ref_all[k:stop] = track.eval_many(t[k:stop])
-        else:
-            assert iz is not None and iw is not None and sl is not None  # set above
-            s = plant.substeps
-            m = stop - start
-            # half-substep grid from t_start to t_{stop-1} + dt (one extra period when last)
-            fine = t[start] + np.arange(2 * s * m + 1) * (dt / (2 * s))
-            refs = track.eval_many(fine)
-            ws = plant.disturbance.eval_many(fine)
-            _continuous_chunk(
-                plant.model_id,
-                law.law_id,
-                plant.nx,
-                ns,
-                z,
-                plant.p,
-                law.gains,
-                law.const,
-                thtrue,
-                refs,
-                ws,
-                dt,
-                s,
-                limit,
-                X[start:stop],
-                U[start:stop],
-                TH[start:stop],
-                iz[start:stop],
-                iw[start:stop],
-                sl[start:stop] if ns else sl,
-                last,
-            )
+    recaptures: list[float] = []
+    if variant == 'sampled':
+        recaptures = _run_sampled(plant, law, t_ns, x, th, track, out)
+    else:
+        iz, iw, sl = _run_continuous(plant, law, t_ns, x, th, track, out, slack)
     res = SimResult(
         t_ns=t_ns,
         x=X,
@@ -424,7 +152,7 @@ def simulate(
         variant=variant,
         iz=iz,
         iw=iw,
-        slack=sl if ns else None,
+        slack=sl,
     )
     if recaptures:
         res.extra['recaptures'] = recaptures
@@ -433,6 +161,134 @@ def simulate(
         float(plant.params.get('runaway_velocity', 0.0)),
         float(plant.params.get('runaway_position', 0.0)),
     )
+
+
+# the arrays a run fills row by row: X, U, TH, ref, w
+_Series = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+def _run_sampled(
+    plant: SimPlant,
+    law: Law,
+    t_ns: IntArray,
+    x: FloatArray,
+    th: FloatArray,
+    track: Reference,
+    out: _Series,
+) -> list[float]:
+    """The compiled sampled loop over ``t_ns``, CHUNK samples at a time, into ``out`` =
+    (X, U, TH, ref, w); ``x`` and ``th`` advance in place. A link error beyond
+    ``recapture_error`` stops a chunk: the reference is re-planned from where the arm is (as
+    the node does at that state) and the chunk goes on from that sample. Returns the
+    recapture times [s]."""
+    X, U, TH, ref_all, w_all = out
+    n = t_ns.size
+    t = t_ns * 1e-9
+    guard_ns = -1  # a first plan adapts freely (planner.guard_until_ns)
+    cap = planner.guard_rate(law)
+    law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
+    recap = float(law.params.get('recapture_error', 0.0))
+    recaptures: list[float] = []
+    for start in range(0, n, CHUNK):
+        stop = min(start + CHUNK, n)
+        last = 1 if stop < n else 0
+        ts = t[start:stop]
+        ref_all[start:stop] = track.eval_many(ts)
+        w_all[start:stop] = plant.disturbance.eval_many(ts)
+        k = start
+        while k < stop:
+            guard = int(np.count_nonzero(t_ns[k:stop] < guard_ns))
+            done = sampled_chunk(
+                plant.model_id,
+                law.law_id,
+                x,
+                th,
+                plant.p,
+                law.gains,
+                law.const,
+                ref_all[k:stop],
+                w_all[k:stop],
+                plant.dt,
+                plant.substeps,
+                law_limit,
+                plant_limit,
+                max_delta,
+                freeze,
+                u_prev,
+                recap,
+                guard,
+                cap,
+                X[k:stop],
+                U[k:stop],
+                TH[k:stop],
+                last,
+            )
+            k += done
+            if k < stop:
+                T = planner.recapture(law, track, t[k], x[:2], force=True)
+                guard_ns = planner.guard_until_ns(law, t_ns[k], T)
+                recaptures.append(float(t[k]))
+                ref_all[k:stop] = track.eval_many(t[k:stop])
+    return recaptures
+
+
+def _run_continuous(
+    plant: SimPlant,
+    law: Law,
+    t_ns: IntArray,
+    x: FloatArray,
+    th: FloatArray,
+    track: Reference,
+    out: _Series,
+    slack: bool,
+) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """The compiled continuous loop (RK4 on the half-substep grid, §5) over ``t_ns`` into
+    ``out`` = (X, U, TH, ref, w). Returns (int |z|^2, int |w|^2, the slack S or None)."""
+    X, U, TH, ref_all, w_all = out
+    n = t_ns.size
+    t = t_ns * 1e-9
+    dt, s = plant.dt, plant.substeps
+    ns = 1 if slack else 0
+    # controller and sim may both saturate (0 = none): the tighter limit acts
+    limit = combined_limits(plant.effort_limit, law.effort_limit)
+    iz = np.empty(n)
+    iw = np.empty(n)
+    z = np.concatenate([x, th, [0.0, 0.0], [0.0] * ns])
+    sl = np.empty(n) if ns else np.empty(0)
+    thtrue = plant.true_for(law.labels) if ns else np.empty(0)
+    for start in range(0, n, CHUNK):
+        stop = min(start + CHUNK, n)
+        last = 1 if stop < n else 0
+        ts = t[start:stop]
+        ref_all[start:stop] = track.eval_many(ts)
+        w_all[start:stop] = plant.disturbance.eval_many(ts)
+        m = stop - start
+        # half-substep grid from t_start to t_{stop-1} + dt (one extra period when last)
+        fine = t[start] + np.arange(2 * s * m + 1) * (dt / (2 * s))
+        continuous_chunk(
+            plant.model_id,
+            law.law_id,
+            plant.nx,
+            ns,
+            z,
+            plant.p,
+            law.gains,
+            law.const,
+            thtrue,
+            track.eval_many(fine),
+            plant.disturbance.eval_many(fine),
+            dt,
+            s,
+            limit,
+            X[start:stop],
+            U[start:stop],
+            TH[start:stop],
+            iz[start:stop],
+            iw[start:stop],
+            sl[start:stop] if ns else sl,
+            last,
+        )
+    return iz, iw, (sl if ns else None)
 
 
 def _cut_at_divergence(res: SimResult, max_velocity: float = 0.0, max_position: float = 0.0) -> SimResult:
