@@ -9,6 +9,10 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash scripts/bootstrap.sh
 . scripts/env.sh
+# pytest rewrites the asserts of every test module it collects: 7-8 s per process each run
+# when Python may not write bytecode (some environments set this), a fraction of a second
+# from test/__pycache__ (git-ignored) after the first run
+unset PYTHONDONTWRITEBYTECODE
 # lint and layout (pyproject.toml [tool.ruff]); either fails the test command before any test
 # runs (`.venv/bin/ruff format .` applies the layout)
 .venv/bin/ruff check --quiet .

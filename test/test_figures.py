@@ -50,6 +50,7 @@ def rigid_runs():
     ]
 
 
+@pytest.mark.slow
 def test_rigid_figures_overlay(rigid_runs, tmp_path):
     paths = F.make_figures(rigid_runs, tmp_path)
     assert [os.path.basename(p) for p in paths] == list(F.FIGURE_FILES)
@@ -81,6 +82,7 @@ def test_decimation_keeps_peaks_and_ends():
     assert yy.max() == 7.0 and tt[-1] == t[-1] and tt[0] == t[0]
 
 
+@pytest.mark.slow
 def test_elastic_figures(tmp_path):
     sim = {'model': 'elastic_2link'}
     ctrl = {
