@@ -37,6 +37,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import sympy as sp
 
+from ..control.elastic_layout import GAINS_LAYOUT
+
 #: a sympy expression (sympy is not typed: Any)
 Expr = Any
 #: an exponent tuple over PARAMS
@@ -745,22 +747,7 @@ def emit(stages: Sequence[Sequence[Block]], keys3: Sequence[Exps], keys5: Sequen
     for name, o, k in offs:
         for i in range(k):
             L.append(f'    {name}_{i + 1} = th[{o + i}]')
-    gnames = (
-        'gamma',
-        'beta1',
-        'alpha2',
-        'alpha3',
-        'alpha4',
-        'alpha5',
-        'c3',
-        'c4',
-        'G1',
-        'G2',
-        'G3',
-        'G4',
-        'G5',
-        'G6',
-    )
+    gnames = GAINS_LAYOUT
     for i, n in enumerate(gnames):
         L.append(f'    {n} = gains[{i}]')
     L.append('    delta_1 = const[0]')

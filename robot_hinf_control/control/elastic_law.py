@@ -43,25 +43,9 @@ from .elastic_generated import (
     elastic_law_eval,
 )
 from ..jit import kernel
+from .elastic_layout import CONST_LAYOUT, GAINS_LAYOUT, SCALAR_GAINS  # noqa: F401 - the law's layout
 from .projection import in_d, map_onto_d, map_onto_d_inplace
 
-GAINS_LAYOUT = (
-    'gamma',
-    'beta1',
-    'alpha2',
-    'alpha3',
-    'alpha4',
-    'alpha5',
-    'c3',
-    'c4',
-    'G1',
-    'G2',
-    'G3',
-    'G4',
-    'G5',
-    'G6',
-)
-CONST_LAYOUT = ('delta_1', 'delta_2', 'alpha_sq')
 
 #: (name, offset, length) of the six estimate blocks inside the 105-vector (§2.8).
 BLOCKS = (('th1', 0, 7), ('th2', 7, 2), ('th3', 9, 21), ('th4', 30, 2), ('th5', 32, 71), ('th6', 103, 2))

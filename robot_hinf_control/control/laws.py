@@ -187,21 +187,7 @@ class ClosedFormLaw(Law):
             raise GainError(f'delta needs one value per joint (2), got {delta.size}')
         try:
             self.gains, self.const = E.pack_gains(
-                {
-                    k: p[k]
-                    for k in (
-                        'gamma',
-                        'beta1',
-                        'alpha2',
-                        'alpha3',
-                        'alpha4',
-                        'alpha5',
-                        'c3',
-                        'c4',
-                        'alpha_sq',
-                    )
-                }
-                | {'G': tuple(G), 'delta': tuple(delta)}
+                {k: p[k] for k in E.SCALAR_GAINS} | {'G': tuple(G), 'delta': tuple(delta)}
             )
             self.labels = E.ELASTIC_ESTIMATE_LABELS
             if p.initial_estimates:

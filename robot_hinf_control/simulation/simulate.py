@@ -16,7 +16,7 @@ computed and reported but not applied. The loop itself is one numba kernel per c
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 import numpy as np
 
@@ -163,6 +163,19 @@ def simulate(
     )
 
 
+def _chunks(
+    t: np.ndarray, track: Reference, plant: SimPlant, ref_all: FloatArray, w_all: FloatArray
+) -> Iterator[tuple[int, int, int]]:
+    """(start, stop, last) of each CHUNK of samples (last = 1 unless it ends the run), its
+    references and disturbances filled in before it is yielded."""
+    n = t.size
+    for start in range(0, n, CHUNK):
+        stop = min(start + CHUNK, n)
+        ref_all[start:stop] = track.eval_many(t[start:stop])
+        w_all[start:stop] = plant.disturbance.eval_many(t[start:stop])
+        yield start, stop, 1 if stop < n else 0
+
+
 # the arrays a run fills row by row: X, U, TH, ref, w
 _Series = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
@@ -182,19 +195,13 @@ def _run_sampled(
     the node does at that state) and the chunk goes on from that sample. Returns the
     recapture times [s]."""
     X, U, TH, ref_all, w_all = out
-    n = t_ns.size
     t = t_ns * 1e-9
     guard_ns = -1  # a first plan adapts freely (planner.guard_until_ns)
     cap = planner.guard_rate(law)
     law_limit, plant_limit, max_delta, freeze, u_prev = _controller_limits(plant, law)
     recap = float(law.params.get('recapture_error', 0.0))
     recaptures: list[float] = []
-    for start in range(0, n, CHUNK):
-        stop = min(start + CHUNK, n)
-        last = 1 if stop < n else 0
-        ts = t[start:stop]
-        ref_all[start:stop] = track.eval_many(ts)
-        w_all[start:stop] = plant.disturbance.eval_many(ts)
+    for start, stop, last in _chunks(t, track, plant, ref_all, w_all):
         k = start
         while k < stop:
             guard = int(np.count_nonzero(t_ns[k:stop] < guard_ns))
@@ -256,12 +263,7 @@ def _run_continuous(
     z = np.concatenate([x, th, [0.0, 0.0], [0.0] * ns])
     sl = np.empty(n) if ns else np.empty(0)
     thtrue = plant.true_for(law.labels) if ns else np.empty(0)
-    for start in range(0, n, CHUNK):
-        stop = min(start + CHUNK, n)
-        last = 1 if stop < n else 0
-        ts = t[start:stop]
-        ref_all[start:stop] = track.eval_many(ts)
-        w_all[start:stop] = plant.disturbance.eval_many(ts)
+    for start, stop, last in _chunks(t, track, plant, ref_all, w_all):
         m = stop - start
         # half-substep grid from t_start to t_{stop-1} + dt (one extra period when last)
         fine = t[start] + np.arange(2 * s * m + 1) * (dt / (2 * s))
