@@ -18,6 +18,8 @@ from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 
+from dissipation import central_rate, i1_sides, storage_rate
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANDA = os.path.join(ROOT, 'config', 'panda.yaml')
 CONSISTENT = {'adaptation_geometry': 'consistent'}
@@ -177,36 +179,22 @@ def test_identity_I1_holds_pointwise_with_the_bregman_storage(seed):
     x = np.concatenate([ref[0] + 0.02 * rng.standard_normal(n), ref[1] + 0.1 * rng.standard_normal(n)])
     w = rng.standard_normal(n)
     u, rate = law.evaluate(x, ref, th)
-    xdot = plant.rhs(x, u, w)
-    # 4th-order central differences: the barrier term of V is large against its derivative
     h = 1e-3
-
-    def V(k):
-        return law.storage_series(
-            (x + k * h * xdot)[None], law.reference(t0 + k * h)[None], (th + k * h * rate)[None], theta
-        )[0]
 
     def est(lw, k):
         return lw.estimate_storage((th + k * h * rate)[None], theta)[0]
 
-    def ddt(f):
-        return (8 * (f(1) - f(-1)) - (f(2) - f(-2))) / (12 * h)
-
-    vdot = ddt(V)
-    e1, e2, r, s, sd = law.sliding(x, ref)
-    g2 = law.gamma**2
-    lhs = vdot + e1 @ e1 + e2 @ e2 - g2 * (w @ w)
-    mu1 = law.alpha2 * law.beta1 - law.alpha2**2 - 1
-    dw = w + r / (2 * g2)
-    rhs = -mu1 * (e1 @ e1) - np.sum(law.alpha3 * r * r) - g2 * (dw @ dw)
+    vdot = storage_rate(law, plant, x, t0, th, u, rate, w, theta, h)
+    lhs, rhs = i1_sides(law, x, ref, w, vdot)
     assert abs(lhs - rhs) <= 1e-6 * max(abs(rhs), abs(vdot))
     # the estimate part on its own
+    _e1, _e2, r, s, sd = law.sliding(x, ref)
     y = law.robot.regressor(x[:n], x[n:], s, sd)
     want = -(y @ (th - theta)) @ r
-    assert abs(ddt(lambda k: est(law, k)) - want) <= 1e-6 * abs(want)
+    assert abs(central_rate(lambda k: est(law, k), h) - want) <= 1e-6 * abs(want)
     # ... which the Euclidean storage does not satisfy along this update (the test can fail)
     euclid = make_law(ctrl_p)
-    assert abs(ddt(lambda k: est(euclid, k)) - want) > 1e-2 * abs(want)
+    assert abs(central_rate(lambda k: est(euclid, k), h) - want) > 1e-2 * abs(want)
 
 
 # ------------------------------------------------------------------- the sampled step (SG)

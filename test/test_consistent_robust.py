@@ -15,6 +15,8 @@ from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
 
+from dissipation import i1_sides, storage_rate
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANDA = os.path.join(ROOT, 'config', 'panda.yaml')
 
@@ -60,21 +62,8 @@ def test_projection_is_tangent_and_turns_I1_into_D_pointwise(geometry):
     assert abs(nrm @ rate) <= 1e-9 * abs(nrm @ v)  # tangent: the ball is invariant
     # (I1) with the extra term: Vdot + |z|^2 - gamma^2 |w|^2 = rhs(I1) - pi, pi >= 0 the
     # projection's term -(thtilde^T n)(n^T v)/(n^T M^-1 n) of §7.7
-    xdot = plant.rhs(x, u, w)
-    h = 1e-3
-
-    def V(k):
-        return law.storage_series(
-            (x + k * h * xdot)[None], law.reference(t0 + k * h)[None], (th + k * h * rate)[None], theta
-        )[0]
-
-    vdot = (8 * (V(1) - V(-1)) - (V(2) - V(-2))) / (12 * h)
-    e1, e2, r, s, sd = law.sliding(x, ref)
-    g2 = law.gamma**2
-    lhs = vdot + e1 @ e1 + e2 @ e2 - g2 * (w @ w)
-    mu1 = law.alpha2 * law.beta1 - law.alpha2**2 - 1
-    dw = w + r / (2 * g2)
-    rhs = -mu1 * (e1 @ e1) - np.sum(law.alpha3 * r * r) - g2 * (dw @ dw)
+    vdot = storage_rate(law, plant, x, t0, th, u, rate, w, theta, h=1e-3)
+    lhs, rhs = i1_sides(law, x, ref, w, vdot)
     minv_n = law._metric_inverse(th, nrm)
     pi = ((th - theta) @ nrm) * (nrm @ v) / (nrm @ minv_n)
     assert pi > 0

@@ -14,6 +14,8 @@ from robot_hinf_control.simulation.experiment import load_config, resolved, scor
 from robot_hinf_control.control.laws import make_law
 from robot_hinf_control.model.plant import make_plant
 from robot_hinf_control.simulation.simulate import simulate_stepwise
+
+from dissipation import i1_sides, storage_rate
 from robot_hinf_control.model.urdf_model import UrdfModel, urdf_xml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -93,21 +95,8 @@ def test_identity_I1_pointwise_with_friction_in_plant_and_law(geometry):
     x = np.concatenate([ref[0] + 0.02 * rng.standard_normal(n), ref[1] + 0.1 * rng.standard_normal(n)])
     w = rng.standard_normal(n)
     u, rate = law.evaluate(x, ref, th)
-    xdot = plant.rhs(x, u, w)
-    h = 1e-4
-
-    def V(k):
-        return law.storage_series(
-            (x + k * h * xdot)[None], law.reference(t0 + k * h)[None], (th + k * h * rate)[None], theta
-        )[0]
-
-    vdot = (8 * (V(1) - V(-1)) - (V(2) - V(-2))) / (12 * h)
-    e1, e2, r, s, sd = law.sliding(x, ref)
-    g2 = law.gamma**2
-    lhs = vdot + e1 @ e1 + e2 @ e2 - g2 * (w @ w)
-    mu1 = law.alpha2 * law.beta1 - law.alpha2**2 - 1
-    dw = w + r / (2 * g2)
-    rhs = -mu1 * (e1 @ e1) - np.sum(law.alpha3 * r * r) - g2 * (dw @ dw)
+    vdot = storage_rate(law, plant, x, t0, th, u, rate, w, theta, h=1e-4)
+    lhs, rhs = i1_sides(law, x, ref, w, vdot)
     assert abs(lhs - rhs) <= 1e-6 * max(abs(rhs), abs(vdot))
     # the friction estimates adapt at their own gain
     assert np.allclose(law.adapt[-2 * n :], 1.0)
