@@ -5,18 +5,9 @@ validated and spliced into the reference (motion.planner.apply_trajectory), or r
 from ...motion import planner as motion
 from ...motion.joint_trajectory import TrajectoryError
 
-TRAJECTORY_REJECT_KINDS = (
-    'unknown_joint',
-    'missing_joint',
-    'duplicate_joint',
-    'empty',
-    'non_finite',
-    'time_not_increasing',
-    'wrong_length',
-    'position_limit',
-    'wrong_source',
-    'not_active',
-)
+# the planner's refusals, then the node's own (a trajectory outside reference.source
+# 'trajectory', or before activation)
+TRAJECTORY_REJECT_KINDS = TrajectoryError.KINDS + ('wrong_source', 'not_active')
 
 
 class Trajectories:
