@@ -167,8 +167,10 @@ def test_colcon_style_install_layout(tmp_path):
         f'"--duration", "0.01", "--output", "out"]; '
         f'runpy.run_path({str(script)!r}, run_name="__main__")'
     )
+    # a hang guard only: the installed copy's kernels are compiled on this first run (numba's
+    # cache is per source path), about a minute on 2 quiet cores, over 2 beside 4 CPU hogs
     run = subprocess.run(
-        [sys.executable, '-c', code], capture_output=True, text=True, timeout=120, env=env, cwd=str(elsewhere)
+        [sys.executable, '-c', code], capture_output=True, text=True, timeout=600, env=env, cwd=str(elsewhere)
     )
     assert run.returncode == 0, run.stderr[-2000:]
     shipped = prefix / 'share' / 'robot_hinf_control' / 'config' / 'paper_rigid.yaml'
