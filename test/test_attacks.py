@@ -528,11 +528,7 @@ def test_reset_during_a_recorded_run_restarts_the_residual(tmp_path):
                 CONFIG,
                 str(out),
                 duration=8.0,
-                # the claim is about the recorded run: a recorder at normal priority beside
-                # CPU hogs falls behind its queues and lost the reset's samples (in 3 of 3 runs
-                # beside 2 hogs once, in a full-suite run beside 4); SCHED_FIFO 1, below the
-                # loops, where allowed
-                overrides={'sim': {'mode': 'realtime'}, 'recorder': {'realtime_priority': 1}},
+                overrides={'sim': {'mode': 'realtime'}},
                 log_dir=str(tmp_path / 'logs'),
             )
         except Exception as exc:  # noqa: BLE001 - re-raised below

@@ -54,17 +54,13 @@ def _count(bag):
     return counts
 
 
-def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000, recorder_priority=0):
+def _graph(tmp_path, mode, duration, stall_at, stall_s, recorder_depth=1000):
     # the controller's shipped state_timeout (0.5 s): a lockstep sim that waits longer for
     # the recorder is not a lost sim
     cfg = write_params(
         tmp_path / 'p.yaml',
         sim={'mode': mode, 'duration': duration},
-        recorder={
-            'output': str(tmp_path / 'bag'),
-            'qos_depth': recorder_depth,
-            'realtime_priority': recorder_priority,
-        },
+        recorder={'output': str(tmp_path / 'bag'), 'qos_depth': recorder_depth},
     )
     rec = NodeProcess(REC, tmp_path / 'rec.log', cfg)
     ctrl = sim = None
@@ -125,13 +121,7 @@ def test_realtime_losses_are_counted_exactly(tmp_path):
     # (a stall shorter than ~1 s: beside a writer that goes on at 1 kHz, a longer one was seen
     # to wedge Fast DDS's shared-memory delivery to the stopped reader for good, a trailing loss
     # no sequence number can reveal; see the README's not-done list)
-    # the recorder at SCHED_FIFO 1 (below the loops) where allowed: the losses to count are the
-    # stall's. At normal priority beside 4 CPU hogs it fell behind for the whole run (404 of
-    # 3966 samples recorded), and the samples a writer still held when its node exited never
-    # reached it: a trailing loss no sequence number reveals (docs/not-done.md)
-    bag, rec, ctrl, sim = _graph(
-        tmp_path, 'realtime', 4.0, stall_at=0.5, stall_s=0.8, recorder_depth=100, recorder_priority=1
-    )
+    bag, rec, ctrl, sim = _graph(tmp_path, 'realtime', 4.0, stall_at=0.5, stall_s=0.8, recorder_depth=100)
     counts = _count(str(bag))
     with open(os.path.join(bag, 'metadata.yaml')) as f:
         md = yaml.safe_load(f)['rosbag2_bagfile_information']

@@ -123,7 +123,7 @@ class ParamFetch:
             self.node.get_logger().warn(f'get_parameters of {self.target} failed: {e}')
             self.state = 'waiting'
             return
-        if len(values) != len(self.names):  # an answer to another node's list: ask again
+        if len(values) != len(self.names):  # not an answer to this list of names: ask again
             self.state = 'waiting'
             return
         self.result = {n: parameter_value(v) for n, v in zip(self.names, values)}
